@@ -1,0 +1,39 @@
+# smampc — the two commands a user needs: `make demo` and `make test`.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+OUT    ?= results
+JOBS   ?= 2
+
+.PHONY: demo test lint bench plant clean venv
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[dev,robustness]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+## demo: the toolbox's main job (the paper's experiments on the simulated rig)
+demo: $(STAMP)
+	$(BIN)/smampc reproduce --out $(OUT)
+
+## plant: the SMA wire demonstration (validation table and hysteresis plots)
+plant: $(STAMP)
+	$(BIN)/smampc plant --out $(OUT)/plant
+
+## test: the whole suite (unit, property, closed-loop regression, notebooks)
+test: $(STAMP)
+	$(BIN)/python -m pytest -n $(JOBS) tests
+
+lint: $(STAMP)
+	$(BIN)/ruff check smampc tests benchmarks
+	$(BIN)/mypy
+
+bench: $(STAMP)
+	@for f in benchmarks/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,75 @@
+"""smampc — adaptive predictive control for shape memory alloy (SMA) wire actuators.
+
+The public API, by module (each is importable on its own; names below are also available
+directly from ``smampc`` and are imported lazily, on first use):
+
+model
+    :class:`Carima` — CARIMA/ARX model, polynomial conventions, python-control conversion.
+identification
+    :func:`batch_arx`, :class:`RecursiveLeastSquares`, :class:`BiermanRLS`,
+    :class:`ArxIdentifier`, :func:`prbs`, :func:`multisine`.
+gpc
+    :class:`Gpc` — Generalized Predictive Control built symbolically in CasADi.
+constrained
+    :class:`ConstrainedGpc` — the current-limited GPC solved as a QP with OSQP.
+adaptive
+    :class:`AdaptiveGpc` — identification + GPC, one sample end to end.
+analysis
+    GPC as an equivalent linear (RST) controller; margins and sensitivities.
+pid
+    :class:`Pid`, :func:`design_pid` — the baseline.
+plant
+    :class:`SmaParameters`, :class:`SmaActuator`, :class:`PlantTrajectory` — the wire.
+safety
+    :class:`Supervisor` — sensor validation, command conditioning, thermal protection.
+sim, metrics
+    closed-loop harness, references, :class:`SimResult`, tracking metrics.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+# public name -> submodule that defines it
+_PUBLIC: dict[str, str] = {
+    "Carima": "model",
+    "batch_arx": "identification",
+    "ArxFit": "identification",
+    "RecursiveLeastSquares": "identification",
+    "BiermanRLS": "identification",
+    "ArxIdentifier": "identification",
+    "prbs": "identification",
+    "multisine": "identification",
+    "Gpc": "gpc",
+    "ConstrainedGpc": "constrained",
+    "AdaptiveGpc": "adaptive",
+    "Pid": "pid",
+    "design_pid": "pid",
+    "SmaParameters": "plant",
+    "SmaActuator": "plant",
+    "PlantTrajectory": "plant",
+    "Supervisor": "safety",
+    "SimResult": "sim",
+    "simulate_closed_loop": "sim",
+}
+
+__all__ = [*sorted(_PUBLIC), "__version__"]
+
+if TYPE_CHECKING:  # pragma: no cover - for static analysis only
+    from smampc.model import Carima
+
+
+def __getattr__(name: str) -> Any:
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'smampc' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"smampc.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
