@@ -1,0 +1,768 @@
+"""Closed-loop harness, references with preview, and :class:`SimResult` (issue 5, item 2).
+
+One sample ``k`` at ``t_k = k dt`` (the order of :func:`simulate_closed_loop`):
+
+1. read ``y_k``, the plant's measurement at ``t_k`` (after the previous interval);
+2. ``w_future = r(t_k + j dt)`` for ``j = 0 … horizon`` (the controller's preview);
+3. ``u_k = controller.step(y_k, w_future)`` (A);
+4. optionally ``u_k ← supervisor(u_k, y_k, t_k)``;
+5. ``plant.step(u_k)`` holds ``u_k`` over ``[t_k, t_k + dt)``; if the current the plant really
+   applied differs (clamp, overheat guard) and the controller has ``track``, it is told.
+
+The harness knows the plant and the controller only through the structural protocols
+:class:`Plant` and :class:`Controller`, so it runs the SMA simulator
+(``smampc.plant.SmaActuator``) and the linear stand-in :class:`LinearPlant` alike.
+"""
+
+from __future__ import annotations
+
+import abc
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from smampc._validation import check_array, check_finite, check_int, check_range
+from smampc.model import Carima
+
+__all__ = [
+    "Controller",
+    "LinearPlant",
+    "LinearPlantParameters",
+    "LinearPlantSample",
+    "Plant",
+    "Pulse",
+    "Reference",
+    "SimResult",
+    "Sine",
+    "Staircase",
+    "Step",
+    "pulse",
+    "simulate_closed_loop",
+    "sine",
+    "staircase",
+    "step",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+# ============================================================================ protocols
+@runtime_checkable
+class Controller(Protocol):
+    """What the harness needs from a controller.
+
+    Attributes
+    ----------
+    horizon : int
+        Preview samples beyond ``t`` (0 for PID); ``w_future`` has ``horizon + 1`` entries.
+    info : dict[str, float], optional
+        Diagnostics of the last step; the harness logs every key.
+    """
+
+    horizon: int
+
+    def reset(self) -> None:
+        """Return to the initial state."""
+
+    def step(self, y: float, w_future: FloatArray) -> float:
+        """Command (A) from the measurement ``y`` (mm) and ``w_future[k] = r(t + k)`` (mm)."""
+        ...
+
+
+class PlantSampleLike(Protocol):
+    """The fields of a plant sample the harness logs (``smampc.plant.PlantSample`` has them)."""
+
+    @property
+    def current(self) -> float: ...  # A, as applied
+    @property
+    def position(self) -> float: ...  # mm, true contraction
+    @property
+    def measured(self) -> float: ...  # mm, sensor
+    @property
+    def temperature(self) -> float: ...  # °C
+    @property
+    def martensite(self) -> float: ...  # –
+    @property
+    def power(self) -> float: ...  # W
+
+
+class PlantParamsLike(Protocol):
+    """Plant parameters the harness reads."""
+
+    @property
+    def dt(self) -> float: ...
+    @property
+    def i_max(self) -> float: ...
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What the harness needs from a plant (``SmaActuator`` and :class:`LinearPlant`).
+
+    ``reset()`` returns to the initial state; after it ``last`` is the sample at t = 0 (or
+    None, in which case the harness takes one zero-current interval as a pre-roll).
+    ``step(current, dt=None)`` holds ``current`` (A) for ``dt`` (default ``params.dt``) and
+    returns the measured position (mm); ``last`` then describes the end of that interval, with
+    ``current`` as actually applied.
+    """
+
+    def reset(self) -> None: ...
+
+    def step(self, current: float, dt: float | None = None) -> float: ...
+
+    @property
+    def last(self) -> Any: ...
+
+    @property
+    def params(self) -> Any: ...
+
+
+# ============================================================================ references
+class Reference(abc.ABC):
+    """Base of the references: ``r(t)`` in mm and its preview.
+
+    Subclasses implement :meth:`__call__` and :meth:`window` (the metric window).
+    """
+
+    @abc.abstractmethod
+    def __call__(self, t: ArrayLike) -> FloatArray:
+        """``r(t)`` in mm for an array of times in s."""
+
+    def preview(self, t0: float, dt: float, horizon: int) -> FloatArray:
+        """``r(t0 + k dt)`` for ``k = 0 … horizon``, shape (horizon + 1,), mm."""
+        horizon = check_int("horizon", horizon, 0)
+        return self(t0 + dt * np.arange(horizon + 1))
+
+    def window(self) -> tuple[float, float]:
+        """Default metric window ``(t_start, t_end)`` in s (documented per reference)."""
+        return (0.0, math.inf)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Type name and fields (for metadata)."""
+        d: dict[str, Any] = {"type": type(self).__name__}
+        if dataclasses.is_dataclass(self):
+            for f in dataclasses.fields(self):
+                v = getattr(self, f.name)
+                d[f.name] = list(v) if isinstance(v, tuple) else v
+        return d
+
+
+@dataclass(frozen=True)
+class Step(Reference):
+    """Step from ``initial`` to ``final`` (mm) at ``time`` (s). Metric window: from ``time``."""
+
+    final: float
+    time: float = 0.0
+    initial: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "final", check_finite("final", self.final))
+        object.__setattr__(self, "time", check_finite("time", self.time))
+        object.__setattr__(self, "initial", check_finite("initial", self.initial))
+
+    def __call__(self, t: ArrayLike) -> FloatArray:
+        t_arr = np.asarray(t, dtype=float)
+        return np.where(t_arr >= self.time - 1e-9, self.final, self.initial).astype(float)
+
+    def window(self) -> tuple[float, float]:
+        return (self.time, math.inf)
+
+
+@dataclass(frozen=True)
+class Pulse(Reference):
+    """``base + amplitude`` (mm) for ``start ≤ t < start + width``, ``base`` elsewhere.
+
+    Metric window: from ``start`` (the whole response, rise and return).
+    """
+
+    amplitude: float
+    start: float = 0.0
+    width: float = 10.0
+    base: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "amplitude", check_finite("amplitude", self.amplitude))
+        object.__setattr__(self, "start", check_finite("start", self.start))
+        object.__setattr__(self, "width", check_range("width", self.width, 0.0, lo_open=True))
+        object.__setattr__(self, "base", check_finite("base", self.base))
+
+    def __call__(self, t: ArrayLike) -> FloatArray:
+        t_arr = np.asarray(t, dtype=float)
+        on = (t_arr >= self.start - 1e-9) & (t_arr < self.start + self.width - 1e-9)
+        return np.where(on, self.base + self.amplitude, self.base).astype(float)
+
+    def window(self) -> tuple[float, float]:
+        return (self.start, math.inf)
+
+
+@dataclass(frozen=True)
+class Sine(Reference):
+    """``offset + amplitude · sin(2π (t − start)/period + phase)`` (mm) for ``t ≥ start``.
+
+    Before ``start`` the value at ``start`` is held. Metric window: after the first period,
+    ``[start + period, ∞)`` (the initial transient from rest is excluded).
+    """
+
+    period: float
+    amplitude: float
+    offset: float = 0.0
+    phase: float = 0.0
+    start: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "period", check_range("period", self.period, 0.0, lo_open=True))
+        object.__setattr__(self, "amplitude", check_finite("amplitude", self.amplitude))
+        object.__setattr__(self, "offset", check_finite("offset", self.offset))
+        object.__setattr__(self, "phase", check_finite("phase", self.phase))
+        object.__setattr__(self, "start", check_finite("start", self.start))
+
+    def __call__(self, t: ArrayLike) -> FloatArray:
+        tt = np.maximum(np.asarray(t, dtype=float) - self.start, 0.0)
+        return np.asarray(
+            self.offset + self.amplitude * np.sin(2.0 * np.pi * tt / self.period + self.phase),
+            dtype=float,
+        )
+
+    def window(self) -> tuple[float, float]:
+        return (self.start + self.period, math.inf)
+
+
+@dataclass(frozen=True)
+class Staircase(Reference):
+    """``levels[j]`` (mm) on ``[start + j·dwell, start + (j+1)·dwell)``; the last level holds.
+
+    Before ``start`` the first level. Metric window: from ``start``.
+    """
+
+    levels: tuple[float, ...]
+    dwell: float
+    start: float = 0.0
+
+    def __post_init__(self) -> None:
+        lv = check_array("levels", self.levels, min_len=1)
+        object.__setattr__(self, "levels", tuple(float(v) for v in lv))
+        object.__setattr__(self, "dwell", check_range("dwell", self.dwell, 0.0, lo_open=True))
+        object.__setattr__(self, "start", check_finite("start", self.start))
+
+    def __call__(self, t: ArrayLike) -> FloatArray:
+        tt = np.asarray(t, dtype=float) - self.start
+        j = np.floor(tt / self.dwell + 1e-9)
+        j = np.clip(j, 0, len(self.levels) - 1).astype(int)
+        return np.asarray(self.levels, dtype=float)[j]
+
+    def window(self) -> tuple[float, float]:
+        return (self.start, math.inf)
+
+
+def step(final: float, *, time: float = 0.0, initial: float = 0.0) -> Step:
+    """A :class:`Step` reference (mm, s)."""
+    return Step(final, time, initial)
+
+
+def pulse(amplitude: float, *, start: float = 0.0, width: float = 10.0, base: float = 0.0) -> Pulse:
+    """A :class:`Pulse` reference (mm, s)."""
+    return Pulse(amplitude, start, width, base)
+
+
+def sine(
+    period: float, amplitude: float, offset: float = 0.0, *, phase: float = 0.0, start: float = 0.0
+) -> Sine:
+    """A :class:`Sine` reference: period (s), amplitude and offset (mm), phase (rad)."""
+    return Sine(period, amplitude, offset, phase, start)
+
+
+def staircase(levels: Sequence[float], dwell: float, *, start: float = 0.0) -> Staircase:
+    """A :class:`Staircase` reference: levels (mm), dwell per level (s)."""
+    return Staircase(tuple(levels), dwell, start)
+
+
+# ============================================================================ linear plant
+@dataclass(frozen=True)
+class LinearPlantParameters:
+    """Parameters of :class:`LinearPlant` (the attribute names match ``SmaParameters``).
+
+    Attributes
+    ----------
+    dt : float
+        Sample time (s), the model's.
+    i_max, i_min : float
+        Current limits (A); commands outside are clamped.
+    noise_std : float
+        Standard deviation of the additive Gaussian sensor noise (mm).
+    resistance : float
+        Wire resistance (Ω) used for the power log ``I² R`` (W).
+    t_cutoff, t_amb : float
+        Present for interface compatibility (no thermal state: inf and nan).
+    """
+
+    dt: float
+    i_max: float = 0.85
+    i_min: float = 0.0
+    noise_std: float = 0.0
+    resistance: float = 2.2
+    t_cutoff: float = math.inf
+    t_amb: float = math.nan
+
+
+@dataclass(frozen=True)
+class LinearPlantSample:
+    """One sample of :class:`LinearPlant` (same fields as ``smampc.plant.PlantSample``).
+
+    ``temperature``, ``martensite`` and ``stress`` are NaN (no such state).
+    """
+
+    time: float
+    current: float
+    position: float
+    measured: float
+    temperature: float
+    martensite: float
+    stress: float
+    resistance: float
+    power: float
+    guard_tripped: bool
+    clamped: bool
+
+
+class LinearPlant:
+    """A linear stand-in plant: the deterministic part of a :class:`~smampc.model.Carima`.
+
+    ``A(q⁻¹) x(t) = B(q⁻¹) u(t − 1 − d)`` (deviation from the rest point ``(u0, y0)``),
+    measured ``y = x + n``, ``n ~ N(0, noise_std²)`` from a seeded generator. Useful to test a
+    controller on a known linear model, and to check the harness against an exact closed loop.
+
+    Parameters
+    ----------
+    model : Carima
+        The model (its ``dt`` is the plant's sample time).
+    i_max, i_min : float
+        Current limits (A); a command outside is clamped and ``last.clamped`` is set.
+    noise_std : float
+        Sensor noise standard deviation (mm), ≥ 0.
+    seed : int, optional
+        Seed of the noise generator; ``reset()`` restarts the same noise sequence.
+    u0, y0 : float
+        Rest point: the plant is at ``y0`` (mm) under ``u0`` (A) at t < 0.
+    resistance : float
+        Ω, for the power log.
+    """
+
+    def __init__(
+        self,
+        model: Carima,
+        *,
+        i_max: float = 0.85,
+        i_min: float = 0.0,
+        noise_std: float = 0.0,
+        seed: int | None = None,
+        u0: float = 0.0,
+        y0: float = 0.0,
+        resistance: float = 2.2,
+    ) -> None:
+        if not isinstance(model, Carima):
+            raise TypeError(f"model must be a Carima, got {type(model).__name__}")
+        i_min = check_finite("i_min", i_min)
+        self.model = model
+        self.params = LinearPlantParameters(
+            dt=model.dt,
+            i_max=check_range("i_max", i_max, i_min, lo_open=True),
+            i_min=i_min,
+            noise_std=check_range("noise_std", noise_std, 0.0),
+            resistance=check_range("resistance", resistance, 0.0),
+        )
+        self.seed = None if seed is None else check_int("seed", seed, 0)
+        self.u0 = check_range("u0", u0, i_min, self.params.i_max)
+        self.y0 = check_finite("y0", y0)
+        self.reset()
+
+    def reset(self) -> None:
+        """Return to the rest point, restart the noise sequence."""
+        self._rng = np.random.default_rng(self.seed)
+        self.time = 0.0
+        self.clamp_count = 0
+        self.guard_trips = 0
+        # past deviations: x(t−1) … x(t−na), u(t−1) … u(t−nk−nb+1)
+        self._x_past = np.zeros(self.model.na)
+        self._u_past = np.zeros(self.model.nk + self.model.nb - 1)
+        self._x = 0.0  # deviation at the current time
+        self.last = self._sample(self.u0, clamped=False)
+
+    def _sample(self, current: float, *, clamped: bool) -> LinearPlantSample:
+        position = self.y0 + self._x
+        noise = self._rng.normal(0.0, self.params.noise_std) if self.params.noise_std else 0.0
+        r = self.params.resistance
+        return LinearPlantSample(
+            time=self.time,
+            current=current,
+            position=position,
+            measured=position + noise,
+            temperature=math.nan,
+            martensite=math.nan,
+            stress=math.nan,
+            resistance=r,
+            power=current * current * r,
+            guard_tripped=False,
+            clamped=clamped,
+        )
+
+    def step(self, current: float, dt: float | None = None) -> float:
+        """Hold ``current`` (A) for one sample; return the measured position (mm).
+
+        Raises
+        ------
+        ValueError
+            Non-finite current, or ``dt`` different from the model's sample time.
+        """
+        u = check_finite("current", current)
+        if dt is not None and abs(check_finite("dt", dt) - self.params.dt) > 1e-12:
+            raise ValueError(
+                f"dt={dt:g}: a LinearPlant only steps by its model's dt={self.params.dt:g}"
+            )
+        p = self.params
+        u_applied = min(max(u, p.i_min), p.i_max)
+        clamped = u_applied != u
+        self.clamp_count += int(clamped)
+        # x(t+1) = −Σ a_i x(t+1−i) + Σ b_j u(t+1−nk−j), all in deviation from the rest point
+        m = self.model
+        u_hist = np.concatenate([[u_applied - self.u0], self._u_past])  # u(t), u(t−1), …
+        x_hist = np.concatenate([[self._x], self._x_past])[: m.na]  # x(t), x(t−1), …
+        x_next = float(-np.dot(m.a[1:], x_hist) + np.dot(m.b, u_hist[m.nk - 1 : m.nk - 1 + m.nb]))
+        if m.na:
+            self._x_past = x_hist
+        self._u_past = u_hist[:-1]
+        self._x = x_next
+        self.time += p.dt
+        self.last = self._sample(u_applied, clamped=clamped)
+        return float(self.last.measured)
+
+
+# ============================================================================ result
+_SIGNALS = (
+    ("time", "s"),
+    ("reference", "mm"),
+    ("measured", "mm"),
+    ("position", "mm"),
+    ("command", "A"),
+    ("current", "A"),
+    ("temperature", "C"),
+    ("martensite", "1"),
+    ("power", "W"),
+)
+
+
+@dataclass
+class SimResult:
+    """A closed-loop run, sample ``k`` at ``time[k] = k dt``.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,), s
+    reference : ndarray, shape (n,), mm
+        ``r(t_k)``.
+    measured : ndarray, shape (n,), mm
+        ``y_k``, the measurement the controller saw at ``t_k``.
+    position : ndarray, shape (n,), mm
+        True contraction at ``t_k``.
+    command : ndarray, shape (n,), A
+        Controller output (before the supervisor; its output is the diagnostic
+        ``supervised_command``).
+    current : ndarray, shape (n,), A
+        Current as applied by the plant over ``[t_k, t_k + dt)``.
+    temperature : ndarray, shape (n,), °C
+        Wire temperature at ``t_k`` (NaN for a plant without one).
+    martensite : ndarray, shape (n,)
+        Martensite fraction at ``t_k`` (NaN for a plant without one).
+    power : ndarray, shape (n,), W
+        Electrical power reported by the plant for the interval starting at ``t_k``.
+    diagnostics : dict[str, ndarray]
+        One array of shape (n,) per key of ``controller.info`` (NaN where a key was missing).
+    metadata : dict
+        ``dt``, ``n_steps``, ``controller``, ``plant``, ``plant_params``, ``seed``,
+        ``reference`` (type and fields), ``metric_window`` ([t0, t1] s), ``versions``,
+        ``wall_time_s`` and any user metadata.
+    """
+
+    time: FloatArray
+    reference: FloatArray
+    measured: FloatArray
+    position: FloatArray
+    command: FloatArray
+    current: FloatArray
+    temperature: FloatArray
+    martensite: FloatArray
+    power: FloatArray
+    diagnostics: dict[str, FloatArray] = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dt(self) -> float:
+        """Sample time (s)."""
+        return float(self.metadata.get("dt", self.time[1] - self.time[0]))
+
+    @property
+    def error(self) -> FloatArray:
+        """Tracking error ``r − y`` (mm) on the measured signal."""
+        return self.reference - self.measured
+
+    # ------------------------------------------------------------------ export
+    def to_csv(self, path: str | Path) -> None:
+        """Write the signals (one row per sample; units in the header) and diagnostics."""
+        cols = [(f"{name}_{unit}", getattr(self, name)) for name, unit in _SIGNALS]
+        cols += [(f"diag_{k}", v) for k, v in self.diagnostics.items()]
+        with Path(path).open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([c for c, _ in cols])
+            for row in zip(*(v for _, v in cols), strict=True):
+                w.writerow([repr(float(x)) for x in row])
+
+    def to_json(self, path: str | Path) -> None:
+        """Write everything as strict JSON (non-finite numbers as ``null``)."""
+        doc = {
+            "signals": {name: _encode(getattr(self, name)) for name, _ in _SIGNALS},
+            "units": dict(_SIGNALS),
+            "diagnostics": {k: _encode(v) for k, v in self.diagnostics.items()},
+            "metadata": _jsonable(self.metadata),
+        }
+        Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False))
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> SimResult:
+        """Read a file written by :meth:`to_json`."""
+        doc = json.loads(Path(path).read_text())
+        sig = {name: _decode(doc["signals"][name]) for name, _ in _SIGNALS}
+        diag = {k: _decode(v) for k, v in doc.get("diagnostics", {}).items()}
+        return cls(**sig, diagnostics=diag, metadata=_unjson(doc.get("metadata", {})))
+
+
+def _encode(a: FloatArray) -> list[float | None]:
+    return [float(x) if math.isfinite(x) else None for x in np.asarray(a, dtype=float)]
+
+
+def _decode(v: list[float | None]) -> FloatArray:
+    return np.array([math.nan if x is None else x for x in v], dtype=float)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [_jsonable(v) for v in obj.tolist()]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else {"nonfinite": repr(f)}
+    if obj is None or isinstance(obj, str):
+        return obj
+    return repr(obj)
+
+
+def _unjson(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        if set(obj) == {"nonfinite"}:
+            return float(obj["nonfinite"])
+        return {k: _unjson(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_unjson(v) for v in obj]
+    return obj
+
+
+# ============================================================================ harness
+def _versions() -> dict[str, str]:
+    import importlib
+
+    out: dict[str, str] = {}
+    for mod in ("numpy", "scipy", "casadi", "control", "osqp", "smampc"):
+        try:
+            m = importlib.import_module(mod)
+            out[mod] = str(getattr(m, "__version__", "unknown"))
+        except ImportError:
+            out[mod] = "not installed"
+    return out
+
+
+def _params_dict(params: Any) -> dict[str, Any]:
+    if dataclasses.is_dataclass(params) and not isinstance(params, type):
+        return {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
+    return {k: v for k, v in vars(params).items() if not k.startswith("_")}
+
+
+class _Progress:
+    """A tqdm bar if tqdm is installed, else a stderr counter updated every 5 %."""
+
+    def __init__(self, n: int, label: str) -> None:
+        self.n = n
+        self.label = label
+        self.bar: Any = None
+        self.next_pct = 0
+        try:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=n, desc=label, file=sys.stderr, leave=False)
+        except ImportError:
+            self.bar = None
+
+    def update(self, k: int) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+            return
+        pct = (100 * (k + 1)) // max(self.n, 1)
+        if pct >= self.next_pct:
+            sys.stderr.write(f"\r{self.label}: {k + 1}/{self.n} ({pct:3d} %)")
+            sys.stderr.flush()
+            self.next_pct = pct + 5
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        else:
+            sys.stderr.write("\n")
+
+
+def simulate_closed_loop(
+    controller: Controller,
+    plant: Plant,
+    reference: Reference | Callable[[FloatArray], FloatArray],
+    *,
+    duration: float | None = None,
+    n_steps: int | None = None,
+    supervisor: Callable[[float, float, float], float] | None = None,
+    track_applied: bool = True,
+    reset: bool = True,
+    progress: bool = False,
+    metric_window: tuple[float, float] | None = None,
+    **metadata: Any,
+) -> SimResult:
+    """Run ``controller`` against ``plant`` following ``reference`` (see the module docstring).
+
+    Parameters
+    ----------
+    controller : Controller
+        ``reset()``, ``step(y, w_future) -> u`` (A), ``horizon``, optional ``info``.
+    plant : Plant
+        ``reset()``, ``step(u) -> y``, ``last``, ``params`` (``dt``, ``i_max``).
+    reference : Reference or callable
+        ``r(t)`` in mm, vectorised over a time array.
+    duration : float, optional
+        Run length in s (``n_steps = round(duration/dt)``). Give exactly one of ``duration``
+        and ``n_steps``.
+    n_steps : int, optional
+        Number of samples.
+    supervisor : callable, optional
+        ``condition(u, y, t) -> u`` applied to every command before the plant.
+    track_applied : bool
+        If the current the plant applied differs from the command and the controller has a
+        ``track(u)`` method (e.g. :class:`smampc.pid.Pid`), call it (bumpless anti-windup
+        against the plant's clamp and overheat guard).
+    reset : bool
+        Reset controller and plant first (default True).
+    progress : bool
+        Show progress on stderr (tqdm if installed).
+    metric_window : (float, float), optional
+        Metric window stored in the metadata; default ``reference.window()``.
+    **metadata
+        Extra entries for ``SimResult.metadata`` (e.g. ``seed=0``, ``experiment="step"``).
+
+    Returns
+    -------
+    SimResult
+    """
+    dt = check_range("plant.params.dt", plant.params.dt, 0.0, lo_open=True)
+    if (duration is None) == (n_steps is None):
+        raise ValueError(f"duration={duration!r}, n_steps={n_steps!r}: give exactly one")
+    if n_steps is None:
+        dur = check_range("duration", duration, 0.0, lo_open=True)
+        n = round(dur / dt)
+    else:
+        n = check_int("n_steps", n_steps, 1)
+    n = max(n, 1)
+    horizon = check_int("controller.horizon", getattr(controller, "horizon", 0), 0)
+    if reset:
+        controller.reset()
+        plant.reset()
+    sample = plant.last
+    if sample is None:  # plant without an initial sample: one zero-current pre-roll interval
+        plant.step(0.0)
+        sample = plant.last
+    tracker = getattr(controller, "track", None) if track_applied else None
+
+    sig = {name: np.full(n, np.nan) for name, _ in _SIGNALS}
+    diag: dict[str, FloatArray] = {}
+    t: FloatArray = dt * np.arange(n, dtype=float)
+    sig["time"] = t
+    sig["reference"] = np.asarray(reference(t), dtype=float)
+    offsets = dt * np.arange(horizon + 1)
+    bar = _Progress(n, type(controller).__name__) if progress else None
+    wall0 = _time.perf_counter()
+    for k in range(n):
+        y = float(sample.measured)
+        sig["measured"][k] = y
+        sig["position"][k] = float(sample.position)
+        sig["temperature"][k] = float(getattr(sample, "temperature", math.nan))
+        sig["martensite"][k] = float(getattr(sample, "martensite", math.nan))
+        w_future = np.asarray(reference(t[k] + offsets), dtype=float)
+        u_ctrl = float(controller.step(y, w_future))
+        sig["command"][k] = u_ctrl
+        u = u_ctrl
+        if supervisor is not None:
+            u = float(supervisor(u_ctrl, y, float(t[k])))
+            sup = diag.get("supervised_command")
+            if sup is None:
+                sup = diag["supervised_command"] = np.full(n, np.nan)
+            sup[k] = u
+        info = getattr(controller, "info", None)
+        if info:
+            for key, val in info.items():
+                arr = diag.get(key)
+                if arr is None:
+                    arr = diag[key] = np.full(n, np.nan)
+                arr[k] = float(val)
+        plant.step(u)
+        sample = plant.last
+        applied = float(sample.current)
+        sig["current"][k] = applied
+        sig["power"][k] = float(getattr(sample, "power", math.nan))
+        if tracker is not None and math.isfinite(applied) and applied != u_ctrl:
+            tracker(applied)
+        if bar is not None:
+            bar.update(k)
+    wall = _time.perf_counter() - wall0
+    if bar is not None:
+        bar.close()
+
+    if metric_window is None:
+        win = reference.window() if isinstance(reference, Reference) else (0.0, math.inf)
+    else:
+        win = (check_finite("metric_window[0]", metric_window[0]), float(metric_window[1]))
+    meta: dict[str, Any] = {
+        "dt": dt,
+        "n_steps": n,
+        "controller": type(controller).__name__,
+        "controller_horizon": horizon,
+        "plant": type(plant).__name__,
+        "plant_params": _params_dict(plant.params),
+        "seed": getattr(plant, "seed", None),
+        "reference": reference.to_dict()
+        if isinstance(reference, Reference)
+        else {"type": getattr(reference, "__name__", type(reference).__name__)},
+        "metric_window": [win[0], win[1]],
+        "i_max": float(plant.params.i_max),
+        "versions": _versions(),
+        "wall_time_s": wall,
+    }
+    meta.update(metadata)
+    return SimResult(**sig, diagnostics=diag, metadata=meta)
