@@ -1,0 +1,697 @@
+"""Safety supervisor between any controller and the drive (issue 8, item 1).
+
+One :class:`Supervisor` sits between a controller and the current drive of the SMA wire and
+holds a few guarantees whatever the numerics upstream return (``../shared/reliability.md``):
+
+* **sensor validation** (:meth:`Supervisor.check_measurement`): non-finite samples, ADC rails,
+  readings outside a guard band, implausible rates, a stuck wiper while current flows, and a
+  broken clock are rejected (the caller skips its estimator update for a rejected sample);
+  ``disconnect_limit`` (≤ 3) consecutive disconnects or ``reject_limit`` consecutive
+  rejections latch a FAULT; :meth:`Supervisor.rearm` is the only way out, and only once the
+  sensor has been healthy for ``rearm_samples`` samples;
+* **command conditioning** (:meth:`Supervisor.condition`) on every step: the result is always
+  finite and within ``[0, u_max]``, increases are slew-limited, a thermal estimate derates and
+  trips the current with an enforced cool-down, and the current is 0 while a FAULT is latched;
+* a **freshness watchdog** (:meth:`Supervisor.command_at`, :meth:`Supervisor.expire`): no
+  command older than ``max_age`` is held;
+* a **mode state machine** NORMAL → FALLBACK (the caller reports the primary controller's
+  health, with hysteresis on the way back) → FAULT, and the last applied command for bumpless
+  transfer (:attr:`Supervisor.last_command`, to feed a PID's ``track``);
+* an **event log** of :class:`SafetyEvent` and :class:`SafetyCounters`.
+
+:func:`wrap` turns any controller (``reset()``, ``step(y, w_future) -> u``, ``horizon``) into a
+supervised one with the same protocol.
+
+The per-step logic uses scalar floats and ``math`` only, with few branches, so that it can be
+mirrored one-to-one in CasADi and C. One sample, in order::
+
+    check = sup.check_measurement(y, t)     # skip the estimator update if not check.valid
+    u = sup.condition(u_request, t)         # the current to apply until the next sample
+
+The slew rule
+-------------
+Let ``u_prev`` be the last applied command (0 after a watchdog expiry or a reset) and ``dt`` the
+time since it was applied (0 when the clock is invalid). Then every result satisfies
+``0 <= u <= u_max`` and ``u <= u_prev + slew · dt``. Decreases are never rate-limited, whatever
+their origin (controller, derating, trip, fault, watchdog): less current can only cool the wire,
+and protection must act at once — safety over smoothness.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+from smampc._safety_settings import (
+    CommandLimits,
+    FallbackSettings,
+    SensorLimits,
+    SupervisorSettings,
+    ThermalModel,
+    WatchdogSettings,
+)
+from smampc._safety_types import (
+    _REASON_COUNTER,
+    EventKind,
+    MeasurementCheck,
+    Mode,
+    Reason,
+    SafetyCounters,
+    SafetyEvent,
+    _as_float,
+)
+from smampc._validation import check_range
+
+__all__ = [
+    "CommandLimits",
+    "EventKind",
+    "FallbackSettings",
+    "MeasurementCheck",
+    "Mode",
+    "Reason",
+    "SafetyCounters",
+    "SafetyEvent",
+    "SensorLimits",
+    "Supervised",
+    "Supervisor",
+    "SupervisorSettings",
+    "ThermalModel",
+    "WatchdogSettings",
+    "wrap",
+]
+
+
+class Supervisor:
+    """Sensor validation, command conditioning, thermal protection, watchdog and fallback.
+
+    Parameters
+    ----------
+    settings : SupervisorSettings, optional
+        Defaults to :meth:`SupervisorSettings.sma_default`.
+
+    Notes
+    -----
+    State (all scalars, as in the C mirror): the mode; the measurement checker's last time,
+    last accepted sample, consecutive-reject, consecutive-disconnect, healthy and stuck
+    counters; the last applied command and its time; the time of the last finite request; the
+    wire temperature estimate and the time it is integrated to; the trip latch; the primary
+    health counters.
+
+    The temperature estimate integrates the applied current exactly for piecewise-constant
+    current (:meth:`ThermalModel.step`). The current applied at a call of :meth:`condition` is
+    assumed held until the next call, unless :meth:`expire` (or :meth:`command_at`) zeroed it
+    earlier — so a drive that does not honour the watchdog is still accounted for
+    conservatively. The current limit is the smallest of the linear derating
+    ``u_max · clip((t_trip − T)/(t_trip − t_derate), 0, 1)`` and the look-ahead bound
+    :meth:`ThermalModel.max_current` over ``max_age`` (the longest a command can be held), so
+    the estimate reaches ``t_trip`` only if a command is held longer than ``max_age`` or the
+    clock jumps; the trip then cuts the current until the estimate is down to ``t_reenable``.
+    """
+
+    def __init__(self, settings: SupervisorSettings | None = None) -> None:
+        if settings is None:
+            settings = SupervisorSettings.sma_default()
+        if not isinstance(settings, SupervisorSettings):
+            raise TypeError(f"settings={settings!r} must be a SupervisorSettings instance")
+        self._settings = settings
+        self._events: deque[SafetyEvent] = deque(maxlen=settings.max_events)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, *, t: float | None = None, temperature: float | None = None) -> None:
+        """Forget everything: NORMAL mode, zero current, wire at ``temperature``.
+
+        Parameters
+        ----------
+        t : float, s, optional
+            Time base: the drive is taken to have been at zero current since ``t``, so the
+            first :meth:`condition` after it has a slew budget ``slew · (t1 − t)``. Without it
+            the first command is 0 (no elapsed time to ramp over).
+        temperature : float, °C, optional
+            Initial wire temperature estimate (default: the model's ambient). Start hot if the
+            wire may still be warm.
+        """
+        th = self._settings.thermal
+        temp = (
+            th.t_amb
+            if temperature is None
+            else check_range("temperature", temperature, -273.15, lo_open=True)
+        )
+        self._mode = Mode.NORMAL
+        self._fault_reason = Reason.OK
+        # measurement checker
+        self._has_meas = False
+        self._t_meas = 0.0
+        self._has_ok = False
+        self._y_ok = 0.0
+        self._t_ok = 0.0
+        self._n_reject = 0
+        self._n_disconnect = 0
+        self._n_healthy = 0
+        self._has_stuck_ref = False
+        self._stuck_ref = 0.0
+        self._stuck_count = 0
+        # command conditioning
+        self._u = 0.0
+        self._has_t_cmd = t is not None
+        self._t_cmd = 0.0 if t is None else check_range("t", t)
+        self._has_req = False
+        self._t_req = 0.0
+        self._bad_run = False
+        self._clock_run = False
+        # thermal
+        self._temp = temp
+        self._t_thermal = self._t_cmd
+        self._tripped = False
+        self._derating = False
+        # fallback
+        self._n_fail = 0
+        self._n_ok = 0
+        self._t_now = self._t_cmd
+        self._counters = SafetyCounters()
+        self._events.clear()
+
+    @property
+    def settings(self) -> SupervisorSettings:
+        """The settings (frozen)."""
+        return self._settings
+
+    @property
+    def mode(self) -> Mode:
+        """Current mode (NORMAL, FALLBACK or FAULT)."""
+        return self._mode
+
+    @property
+    def fault_latched(self) -> bool:
+        """Whether a sensor FAULT is latched."""
+        return self._mode is Mode.FAULT
+
+    @property
+    def fault_reason(self) -> Reason:
+        """Reason of the sample that latched the last FAULT (``Reason.OK`` if none)."""
+        return self._fault_reason
+
+    @property
+    def tripped(self) -> bool:
+        """Whether the thermal trip is active (cool-down in progress)."""
+        return self._tripped
+
+    @property
+    def temperature(self) -> float:
+        """Wire temperature estimate (°C) at :attr:`temperature_time`."""
+        return self._temp
+
+    @property
+    def temperature_time(self) -> float:
+        """Time (s) up to which the temperature estimate is integrated."""
+        return self._t_thermal
+
+    @property
+    def last_command(self) -> float:
+        """Last applied command (A), for bumpless transfer (a fallback's ``track``)."""
+        return self._u
+
+    @property
+    def events(self) -> list[SafetyEvent]:
+        """The event log, oldest first (at most ``settings.max_events`` entries)."""
+        return list(self._events)
+
+    @property
+    def counters(self) -> SafetyCounters:
+        """A copy of the counters."""
+        return replace(self._counters)
+
+    def _log(self, kind: EventKind, detail: str, action: str) -> None:
+        if len(self._events) == self._events.maxlen:
+            self._counters.events_dropped += 1
+        self._events.append(SafetyEvent(self._t_now, kind, detail, action))
+
+    # ------------------------------------------------------------ measurement
+    def check_measurement(self, y: float, t: float) -> MeasurementCheck:
+        """Validate one position sample.
+
+        Parameters
+        ----------
+        y : float, mm
+            Measured position.
+        t : float, s
+            Sample time (must increase from sample to sample).
+
+        Returns
+        -------
+        MeasurementCheck
+            ``valid`` is False for a rejected sample: the caller must not use it (no estimator
+            update, hold the command). ``fault`` is True while a FAULT is latched.
+        """
+        sl = self._settings.sensor
+        c = self._counters
+        c.measurements += 1
+        yf = _as_float(y)
+        tf = _as_float(t)
+        time_ok = math.isfinite(tf) and (not self._has_meas or tf > self._t_meas)
+        if time_ok:
+            self._t_now = max(self._t_now, tf)
+        finite = math.isfinite(yf)
+        rail = finite and (yf <= sl.rail_low or yf >= sl.rail_high)
+        band = finite and (yf < sl.y_min or yf > sl.y_max)
+        rate = (
+            finite
+            and time_ok
+            and self._has_ok
+            and abs(yf - self._y_ok) > sl.max_rate * (tf - self._t_ok) + sl.rate_allowance
+        )
+        stuck = False
+        if finite and time_ok and not (rail or band or rate):
+            # stuck: the run of samples within stuck_epsilon of its first value, while current
+            # flows, reaches stuck_samples.
+            same = self._has_stuck_ref and abs(yf - self._stuck_ref) <= sl.stuck_epsilon
+            if same and self._u > sl.stuck_current:
+                self._stuck_count += 1
+            else:
+                self._has_stuck_ref = True
+                self._stuck_ref = yf
+                self._stuck_count = 1
+            stuck = sl.stuck_samples > 0 and self._stuck_count >= sl.stuck_samples
+
+        if not finite:
+            reason = Reason.NON_FINITE
+        elif rail:
+            reason = Reason.RAIL
+        elif not time_ok:
+            reason = Reason.TIME
+        elif band:
+            reason = Reason.GUARD_BAND
+        elif rate:
+            reason = Reason.RATE
+        elif stuck:
+            reason = Reason.STUCK
+        else:
+            reason = Reason.OK
+        valid = reason is Reason.OK
+        disconnect = reason in (Reason.NON_FINITE, Reason.RAIL)
+
+        if valid:
+            self._n_reject = 0
+            self._n_disconnect = 0
+            self._n_healthy += 1
+            self._has_ok = True
+            self._y_ok = yf
+            self._t_ok = tf
+        else:
+            if self._n_reject == 0:
+                self._log(
+                    EventKind.SENSOR_REJECT,
+                    f"y={yf!r} mm at t={tf!r} s rejected: {reason.name}",
+                    "sample not to be used; command held",
+                )
+            self._n_reject += 1
+            self._n_disconnect = self._n_disconnect + 1 if disconnect else 0
+            self._n_healthy = 0
+            c.rejected += 1
+            name = _REASON_COUNTER[reason]
+            setattr(c, name, getattr(c, name) + 1)
+        if time_ok:
+            self._has_meas = True
+            self._t_meas = tf
+
+        latch = self._mode is not Mode.FAULT and (
+            self._n_disconnect >= sl.disconnect_limit or self._n_reject >= sl.reject_limit
+        )
+        if latch:
+            self._mode = Mode.FAULT
+            self._fault_reason = reason
+            c.faults += 1
+            self._log(
+                EventKind.FAULT_LATCHED,
+                f"{self._n_reject} consecutive rejected samples "
+                f"({self._n_disconnect} disconnects), last: {reason.name}",
+                "FAULT latched: zero current until rearm()",
+            )
+        return MeasurementCheck(valid, reason, self._mode is Mode.FAULT, latch)
+
+    def rearm(self) -> bool:
+        """Leave a latched FAULT, if the sensor has been healthy for ``rearm_samples`` samples.
+
+        Returns
+        -------
+        bool
+            True if re-armed (mode NORMAL); False if no FAULT was latched or the sensor is not
+            healthy yet (logged as ``REARM_REFUSED``).
+        """
+        if self._mode is not Mode.FAULT:
+            return False
+        need = self._settings.sensor.rearm_samples
+        if self._n_healthy < need:
+            self._counters.rearms_refused += 1
+            self._log(
+                EventKind.REARM_REFUSED,
+                f"only {self._n_healthy} of {need} consecutive healthy samples",
+                "FAULT stays latched",
+            )
+            return False
+        self._mode = Mode.NORMAL
+        self._n_reject = 0
+        self._n_disconnect = 0
+        self._n_fail = 0
+        self._n_ok = 0
+        self._counters.rearms += 1
+        self._log(
+            EventKind.REARMED,
+            f"{self._n_healthy} consecutive healthy samples",
+            "mode NORMAL; current enabled (slew-limited from 0)",
+        )
+        return True
+
+    # --------------------------------------------------------------- fallback
+    def report_primary_health(self, ok: bool, reason: str = "", *, t: float | None = None) -> Mode:
+        """Report whether the primary controller produced a usable command this sample.
+
+        ``failures_to_fallback`` consecutive unhealthy reports switch NORMAL → FALLBACK;
+        ``recovery_samples`` consecutive healthy reports switch back. A latched FAULT is not
+        affected.
+
+        Parameters
+        ----------
+        ok : bool
+            Primary healthy (model check passed, QP solved with a finite result, …).
+        reason : str
+            Why not, for the event log.
+        t : float, s, optional
+            Time of the report (default: the last time seen).
+
+        Returns
+        -------
+        Mode
+            The mode after the report: use the fallback controller while it is FALLBACK.
+        """
+        if t is not None and math.isfinite(_as_float(t)):
+            self._t_now = max(self._t_now, float(t))
+        fb = self._settings.fallback
+        if bool(ok):
+            self._n_fail = 0
+            self._n_ok += 1
+            if self._mode is Mode.FALLBACK and self._n_ok >= fb.recovery_samples:
+                self._mode = Mode.NORMAL
+                self._log(
+                    EventKind.FALLBACK_LEFT,
+                    f"primary healthy for {self._n_ok} samples",
+                    "mode NORMAL: primary controller back in charge",
+                )
+        else:
+            self._n_ok = 0
+            self._n_fail += 1
+            self._counters.primary_failures += 1
+            if self._mode is Mode.NORMAL and self._n_fail >= fb.failures_to_fallback:
+                self._mode = Mode.FALLBACK
+                self._counters.fallbacks += 1
+                self._log(
+                    EventKind.FALLBACK_ENTERED,
+                    f"primary unhealthy: {reason}" if reason else "primary unhealthy",
+                    "mode FALLBACK: fallback controller in charge (bumpless)",
+                )
+        return self._mode
+
+    # ---------------------------------------------------------------- command
+    def condition(self, u_request: float, t: float) -> float:
+        """Turn a requested current into a safe one, to be applied until the next sample.
+
+        Parameters
+        ----------
+        u_request : float, A
+            What the controller asks for; any value (NaN, ±Inf, huge, negative) is accepted.
+            A non-finite request holds the last applied command as long as the last finite
+            request is at most ``max_age`` old, and gives 0 after that.
+        t : float, s
+            Time at which the result is applied. A non-finite time or one not after the
+            previous command's is a clock fault: no slew budget (the result is at most the last
+            command), and the temperature estimate is raised as if the last command had been
+            held for ``max_age``.
+
+        Returns
+        -------
+        float, A
+            Finite, in ``[0, u_max]``, at most ``last_command + slew · dt``, at most the
+            thermal limits, 0 while tripped or while a FAULT is latched.
+        """
+        cmd = self._settings.command
+        th = self._settings.thermal
+        max_age = self._settings.watchdog.max_age
+        c = self._counters
+        c.commands += 1
+        tf = _as_float(t)
+        time_ok = math.isfinite(tf) and (not self._has_t_cmd or tf > self._t_cmd)
+
+        # 1. thermal estimate up to now, with the current actually applied since the last call
+        if time_ok:
+            dt = tf - self._t_cmd if self._has_t_cmd else 0.0
+            if self._has_t_cmd:
+                self._temp = th.step(self._temp, self._u, max(tf - self._t_thermal, 0.0))
+            self._t_thermal = tf
+            self._t_now = max(self._t_now, tf)
+            self._clock_run = False
+        else:
+            dt = 0.0
+            self._temp = max(self._temp, th.step(self._temp, self._u, max_age))
+            c.clock_faults += 1
+            if not self._clock_run:
+                self._log(
+                    EventKind.CLOCK,
+                    f"command time t={tf!r} s is not after {self._t_cmd!r} s",
+                    "no increase; temperature estimate raised by a max_age hold",
+                )
+            self._clock_run = True
+
+        # 2. thermal latch: trip at t_trip, enforced cool-down to t_reenable
+        if not self._tripped and self._temp >= th.t_trip:
+            self._tripped = True
+            c.trips += 1
+            self._log(
+                EventKind.THERMAL_TRIP,
+                f"wire estimate {self._temp:.2f} °C >= t_trip {th.t_trip:g} °C",
+                f"zero current until the estimate is <= {th.t_reenable:g} °C",
+            )
+        elif self._tripped and self._temp <= th.t_reenable:
+            self._tripped = False
+            self._log(
+                EventKind.THERMAL_REENABLE,
+                f"wire estimate {self._temp:.2f} °C <= t_reenable {th.t_reenable:g} °C",
+                "current enabled (slew-limited from 0)",
+            )
+        in_band = self._temp >= th.t_derate
+        if in_band and not self._derating:
+            self._log(
+                EventKind.DERATING,
+                f"wire estimate {self._temp:.2f} °C >= t_derate {th.t_derate:g} °C",
+                "current limit reduced linearly toward 0 at t_trip",
+            )
+        self._derating = in_band
+
+        # 3. the request: finite, or hold the last command while it is fresh
+        r = _as_float(u_request)
+        if math.isfinite(r):
+            if time_ok:
+                self._has_req = True
+                self._t_req = tf
+            self._bad_run = False
+        else:
+            c.bad_requests += 1
+            fresh = time_ok and self._has_req and tf - self._t_req <= max_age
+            if not self._bad_run:
+                self._log(
+                    EventKind.BAD_REQUEST,
+                    f"non-finite request {r!r} A",
+                    "holding the last command while fresh (max_age), then 0",
+                )
+            self._bad_run = True
+            r = self._u if fresh else 0.0
+        r_clip = min(max(r, cmd.u_min), cmd.u_max)
+        if r_clip != r:
+            c.clipped += 1
+
+        # 4. limits: slew on increases, thermal derating and look-ahead, trip, fault
+        slew_cap = self._u + cmd.slew * dt
+        derate_cap = cmd.u_max * th.derate_factor(self._temp)
+        thermal_cap = min(derate_cap, th.max_current(self._temp, max_age))
+        enabled = not self._tripped and self._mode is not Mode.FAULT
+        u = min(r_clip, slew_cap, thermal_cap)
+        u = max(u, 0.0) if enabled else 0.0
+        if slew_cap < r_clip and slew_cap <= thermal_cap:
+            c.slew_limited += 1
+        if thermal_cap < r_clip and thermal_cap < slew_cap:
+            c.derated += 1
+        c.tripped_samples += self._tripped
+        c.fault_samples += self._mode is Mode.FAULT
+
+        self._u = u
+        if time_ok:
+            self._has_t_cmd = True
+            self._t_cmd = tf
+        return u
+
+    # --------------------------------------------------------------- watchdog
+    def expire(self, t: float) -> bool:
+        """Zero the held command if it is older than ``max_age`` at time ``t``.
+
+        The temperature estimate is integrated with the old command up to the moment it
+        expired, and with 0 from then on. A non-finite ``t`` or one before the command's time
+        cannot prove freshness and expires the command.
+
+        Returns
+        -------
+        bool
+            True if a non-zero command expired now.
+        """
+        max_age = self._settings.watchdog.max_age
+        tf = _as_float(t)
+        fresh = math.isfinite(tf) and self._has_t_cmd and 0.0 <= tf - self._t_cmd <= max_age
+        if fresh or self._u == 0.0:
+            return False
+        th = self._settings.thermal
+        t_end = self._t_cmd + max_age
+        self._temp = th.step(self._temp, self._u, max(t_end - self._t_thermal, 0.0))
+        self._t_thermal = max(self._t_thermal, t_end)
+        self._counters.watchdog_expiries += 1
+        self._log(
+            EventKind.WATCHDOG_EXPIRED,
+            f"command {self._u:.4g} A from t={self._t_cmd:g} s is older than {max_age:g} s "
+            f"at t={tf!r} s",
+            "command set to 0",
+        )
+        self._u = 0.0
+        return True
+
+    def command_at(self, t: float) -> float:
+        """The command the drive should apply at time ``t`` (A): the last one, or 0 if stale.
+
+        For the drive's (faster) loop in real-time use; calls :meth:`expire`.
+        """
+        self.expire(t)
+        return self._u
+
+
+# ------------------------------------------------------------------------ wrap
+def _healthy_from_info(controller: Any) -> tuple[bool, str]:
+    info = getattr(controller, "info", None)
+    if isinstance(info, Mapping) and "healthy" in info:
+        ok = bool(info["healthy"])
+        return ok, "" if ok else str(info.get("reason", "controller reports unhealthy"))
+    return True, ""
+
+
+class Supervised:
+    """A controller behind a :class:`Supervisor`, with the same ``reset``/``step`` protocol.
+
+    Every step: validate ``y``; with a usable sample, step the primary controller (and the
+    fallback, if any), report the primary's health (a finite command, an exception-free step,
+    and ``info["healthy"]`` when the controller's ``info`` mapping has that key), and take the
+    fallback's command while the mode is FALLBACK; with a rejected sample or a latched FAULT,
+    call no controller and hold the last command. The request is then conditioned, and the
+    applied command is passed to every controller that has a ``track(u)`` method (bumpless
+    transfer both ways).
+
+    Parameters
+    ----------
+    controller : object
+        Primary controller: ``reset()``, ``step(y, w_future) -> float``, ``horizon``.
+    supervisor : Supervisor
+    dt : float, s
+        Sample period; step k is taken at ``t = k · dt`` and the supervisor is reset with the
+        drive at zero current since ``t = −dt``.
+    fallback : object, optional
+        Controller used in FALLBACK mode (e.g. a PID with ``track``).
+    """
+
+    def __init__(
+        self,
+        controller: Any,
+        supervisor: Supervisor,
+        *,
+        dt: float,
+        fallback: Any | None = None,
+    ) -> None:
+        for name, obj in (("controller", controller), ("fallback", fallback)):
+            if obj is not None and not (
+                callable(getattr(obj, "step", None)) and callable(getattr(obj, "reset", None))
+            ):
+                raise TypeError(f"{name}={obj!r} needs reset() and step(y, w_future) methods")
+        if not isinstance(supervisor, Supervisor):
+            raise TypeError(f"supervisor={supervisor!r} must be a Supervisor instance")
+        self.controller = controller
+        self.fallback = fallback
+        self.supervisor = supervisor
+        self.dt = check_range("dt", dt, 0.0, lo_open=True)
+        self._k = 0
+        self._last_check: MeasurementCheck | None = None
+        self._last_request = 0.0
+        self.reset()
+
+    @property
+    def horizon(self) -> int:
+        """Reference preview the primary controller needs (its ``horizon``)."""
+        return int(getattr(self.controller, "horizon", 1))
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """Mode, last measurement check, last request, counters, and the inner ``info``."""
+        return {
+            "mode": self.supervisor.mode,
+            "measurement": self._last_check,
+            "request": self._last_request,
+            "command": self.supervisor.last_command,
+            "temperature": self.supervisor.temperature,
+            "counters": self.supervisor.counters,
+            "inner": getattr(self.controller, "info", None),
+        }
+
+    def reset(self) -> None:
+        """Reset the controllers and the supervisor (zero current since ``t = −dt``)."""
+        self.controller.reset()
+        if self.fallback is not None:
+            self.fallback.reset()
+        self.supervisor.reset(t=-self.dt)
+        self._k = 0
+        self._last_check = None
+        self._last_request = 0.0
+
+    def _step_inner(self, ctrl: Any, y: float, w_future: Any) -> tuple[float, str]:
+        try:
+            u = _as_float(ctrl.step(y, w_future))
+        except (ArithmeticError, ValueError) as exc:  # numerical failure: reported, not hidden
+            return math.nan, f"{type(exc).__name__}: {exc}"
+        return u, "" if math.isfinite(u) else f"non-finite command {u!r}"
+
+    def step(self, y: float, w_future: Any) -> float:
+        """One sample: validate ``y``, step the controller(s), condition the command (A)."""
+        sup = self.supervisor
+        t = self._k * self.dt
+        self._k += 1
+        check = sup.check_measurement(y, t)
+        self._last_check = check
+        if check.usable:
+            u_primary, why = self._step_inner(self.controller, y, w_future)
+            ok, why_info = _healthy_from_info(self.controller)
+            ok = ok and not why
+            mode = sup.report_primary_health(ok, why or why_info, t=t)
+            request = u_primary
+            if mode is Mode.FALLBACK and self.fallback is not None:
+                request, _ = self._step_inner(self.fallback, y, w_future)
+        else:
+            request = sup.last_command
+        self._last_request = request
+        u = sup.condition(request, t)
+        for ctrl in (self.controller, self.fallback):
+            track = getattr(ctrl, "track", None)
+            if callable(track):
+                track(u)
+        return u
+
+
+def wrap(controller: Any, supervisor: Supervisor, *, dt: float, fallback: Any = None) -> Supervised:
+    """Put ``controller`` (and an optional ``fallback``) behind ``supervisor``.
+
+    See :class:`Supervised`.
+    """
+    return Supervised(controller, supervisor, dt=dt, fallback=fallback)
