@@ -1,0 +1,220 @@
+"""Tracking, step-response, energy and thermal metrics of a closed-loop run (issue 5, item 3).
+
+All metrics are computed over a *window* ``[t0, t1]`` of the run (s). The default is the one
+the reference documents and :func:`smampc.sim.simulate_closed_loop` stores in
+``result.metadata["metric_window"]``:
+
+* sines: after the first period (``[start + period, ∞)``), so the transient from rest is out;
+* steps: from the step time; pulses: from the pulse start; staircases: from the first level.
+
+Definitions (``e = r − y`` on the measured signal by default, ``dt`` the sample time, sums
+over the window's samples):
+
+``rmse_mm``
+    ``√(mean e²)``.
+``max_abs_error_mm``
+    ``max |e|``.
+``iae_mm_s``
+    ``Σ |e| dt`` (rectangle rule, consistent with the zero-order hold).
+``overshoot_pct``, ``settling_time_s``, ``steady_state_error_mm``
+    On the *step segment*: the first part of the window over which the reference is constant
+    (a step: the whole window; a pulse: its on-phase; a staircase: its first level). With
+    ``y0`` the measurement at the segment start, ``r_f`` the reference on it and
+    ``Δ = r_f − y0``: overshoot ``= 100 · max(0, max(sign(Δ)(y − y0)) − |Δ|) / |Δ|``;
+    settling time = time from the segment start to the first sample after which
+    ``|y − r_f| < 0.02 |Δ|`` holds to the segment end (NaN if the last sample is outside);
+    steady-state error = mean of ``e`` over the last 10 % of the segment. These are
+    ``control.step_info``'s definitions applied to ``y − y0`` with final value ``Δ``.
+    All three are NaN when the segment has fewer than 3 samples (a sine) or ``Δ = 0``.
+``energy_J``
+    ``Σ P dt`` with ``P`` the plant's power log (W), or ``Σ I² R dt`` if ``resistance`` is
+    given.
+``peak_temperature_C``
+    Maximum wire temperature (NaN if the plant has none).
+``max_current_A``, ``min_current_A``
+    Extremes of the applied current.
+``time_at_limit_s``
+    ``dt`` times the number of samples with the applied current within ``1e-6 A`` of the upper
+    limit ``I_max`` (the heating limit; time at 0 A is the plant cooling freely and is not
+    counted).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smampc._validation import check_range
+
+__all__ = ["METRIC_KEYS", "compute_metrics", "step_segment_metrics"]
+
+FloatArray = NDArray[np.float64]
+
+METRIC_KEYS: tuple[str, ...] = (
+    "rmse_mm",
+    "max_abs_error_mm",
+    "iae_mm_s",
+    "overshoot_pct",
+    "settling_time_s",
+    "steady_state_error_mm",
+    "energy_J",
+    "peak_temperature_C",
+    "max_current_A",
+    "min_current_A",
+    "time_at_limit_s",
+)
+
+
+def step_segment_metrics(
+    time: FloatArray,
+    y: FloatArray,
+    r_final: float,
+    *,
+    band: float = 0.02,
+    steady_fraction: float = 0.1,
+) -> dict[str, float]:
+    """Overshoot (%), settling time (s) and steady-state error (mm) of one step segment.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,), s
+        Sample times; ``time[0]`` is the step time.
+    y : ndarray, shape (n,), mm
+        Response; ``y[0]`` is the value the step starts from.
+    r_final : float
+        Reference after the step (mm).
+    band : float
+        Settling band as a fraction of ``|r_final − y[0]|`` (default 2 %).
+    steady_fraction : float
+        Fraction of the segment, at its end, averaged for the steady-state error.
+
+    Returns
+    -------
+    dict
+        ``overshoot_pct``, ``settling_time_s``, ``steady_state_error_mm`` (NaN when
+        ``n < 3`` or the step size is 0).
+    """
+    nan = {
+        "overshoot_pct": math.nan,
+        "settling_time_s": math.nan,
+        "steady_state_error_mm": math.nan,
+    }
+    t = np.asarray(time, dtype=float)
+    yy = np.asarray(y, dtype=float)
+    if t.size < 3 or t.size != yy.size:
+        return nan
+    delta = float(r_final - yy[0])
+    if delta == 0.0 or not math.isfinite(delta):
+        return nan
+    sgn = math.copysign(1.0, delta)
+    peak = float(np.max(sgn * (yy - yy[0])))
+    overshoot = 100.0 * max(0.0, peak - abs(delta)) / abs(delta)
+    outside = np.nonzero(np.abs(yy - r_final) >= band * abs(delta))[0]
+    settled = 0 if outside.size == 0 else int(outside[-1]) + 1
+    settling = float(t[settled] - t[0]) if settled < t.size else math.nan
+    n_ss = max(1, math.ceil(steady_fraction * t.size))
+    sse = float(np.mean(r_final - yy[-n_ss:]))
+    return {"overshoot_pct": overshoot, "settling_time_s": settling, "steady_state_error_mm": sse}
+
+
+def compute_metrics(
+    result: Any,
+    *,
+    window: tuple[float, float] | None = None,
+    signal: Literal["measured", "position"] = "measured",
+    resistance: float | None = None,
+    i_max: float | None = None,
+    band: float = 0.02,
+    steady_fraction: float = 0.1,
+) -> dict[str, float]:
+    """The metrics of the module docstring for a :class:`smampc.sim.SimResult`.
+
+    Parameters
+    ----------
+    result : SimResult
+        The run.
+    window : (float, float), optional
+        ``(t0, t1)`` in s, inclusive; default ``result.metadata["metric_window"]`` or the
+        whole run.
+    signal : {"measured", "position"}
+        Track the sensor reading (default, what a controller sees) or the true position.
+    resistance : float, optional
+        Ω; if given, energy is ``Σ I² R dt`` instead of the plant's power log.
+    i_max : float, optional
+        Upper current limit (A); default ``result.metadata["i_max"]``.
+    band : float
+        Settling band fraction (default 0.02).
+    steady_fraction : float
+        Fraction of the step segment used for the steady-state error (default 0.1).
+
+    Returns
+    -------
+    dict[str, float]
+        Exactly the keys of :data:`METRIC_KEYS`.
+
+    Raises
+    ------
+    ValueError
+        Empty window, unknown ``signal``, or invalid options.
+    """
+    if signal not in ("measured", "position"):
+        raise ValueError(f"signal={signal!r} is not one of 'measured', 'position'")
+    band = check_range("band", band, 0.0, 1.0, lo_open=True)
+    steady_fraction = check_range("steady_fraction", steady_fraction, 0.0, 1.0, lo_open=True)
+    meta = getattr(result, "metadata", {}) or {}
+    t = np.asarray(result.time, dtype=float)
+    if window is None:
+        w = meta.get("metric_window", (-math.inf, math.inf))
+        t0, t1 = float(w[0]), float(w[1])
+    else:
+        t0, t1 = float(window[0]), float(window[1])
+    if math.isnan(t0) or math.isnan(t1) or t1 < t0:
+        raise ValueError(f"window=({t0!r}, {t1!r}) must be an interval with t0 <= t1")
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(t))) if t.size else 1.0)
+    sel = (t >= t0 - tol) & (t <= t1 + tol)
+    if not np.any(sel):
+        raise ValueError(f"window=({t0:g}, {t1:g}) contains no sample of the run")
+    dt = float(meta.get("dt", t[1] - t[0] if t.size > 1 else 1.0))
+
+    tw = t[sel]
+    r = np.asarray(result.reference, dtype=float)[sel]
+    y = np.asarray(getattr(result, signal), dtype=float)[sel]
+    cur = np.asarray(result.current, dtype=float)[sel]
+    e = r - y
+
+    out: dict[str, float] = {
+        "rmse_mm": float(np.sqrt(np.mean(e * e))),
+        "max_abs_error_mm": float(np.max(np.abs(e))),
+        "iae_mm_s": float(np.sum(np.abs(e)) * dt),
+    }
+
+    # step segment: first run of constant reference from the window start
+    scale = max(1.0, float(np.max(np.abs(r))))
+    change = np.nonzero(np.abs(np.diff(r)) > 1e-12 * scale)[0]
+    end = int(change[0]) + 1 if change.size else r.size
+    out.update(
+        step_segment_metrics(
+            tw[:end], y[:end], float(r[0]), band=band, steady_fraction=steady_fraction
+        )
+    )
+
+    if resistance is not None:
+        res = check_range("resistance", resistance, 0.0)
+        out["energy_J"] = float(np.sum(cur * cur) * res * dt)
+    else:
+        p = np.asarray(getattr(result, "power", np.full(t.size, np.nan)), dtype=float)[sel]
+        out["energy_J"] = float(np.sum(p) * dt) if np.all(np.isfinite(p)) else math.nan
+    temp = np.asarray(getattr(result, "temperature", np.full(t.size, np.nan)), dtype=float)[sel]
+    out["peak_temperature_C"] = float(np.nanmax(temp)) if np.any(np.isfinite(temp)) else math.nan
+    out["max_current_A"] = float(np.max(cur))
+    out["min_current_A"] = float(np.min(cur))
+    lim = meta.get("i_max", math.nan) if i_max is None else check_range("i_max", i_max)
+    lim = float(lim) if lim is not None else math.nan
+    if math.isfinite(lim):
+        out["time_at_limit_s"] = float(np.count_nonzero(cur >= lim - 1e-6) * dt)
+    else:
+        out["time_at_limit_s"] = math.nan
+    return {k: out[k] for k in METRIC_KEYS}
