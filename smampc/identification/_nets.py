@@ -1,0 +1,397 @@
+"""Safety nets for recursive least squares: settings, flags, counters and the gain projection.
+
+The nets follow ``../shared/reliability.md`` ("RLS covariance windup", "bad samples",
+"identified model unusable"). Each one is switchable; :meth:`SafetyNets.sma_default` switches
+them all on with values chosen for the simulated SMA wire (mm, A, Ts = 0.1 s).
+
+Bounded covariance: EFRA, not constant trace
+--------------------------------------------
+The covariance bound is EFRA, the *exponential forgetting and resetting algorithm* of
+Salgado, Goodwin & Middleton (Int. J. Control 48(2), 1988)::
+
+    K(t)   = α P φ / (1 + φᵀ P φ)
+    θ(t+1) = θ + K (y − φᵀθ)
+    P(t+1) = P/λ − α P φ φᵀ P / (1 + φᵀ P φ) + β I − δ P²
+
+It is chosen over a constant-trace rescaling because
+
+* it bounds *every* eigenvalue of P from both sides (``σ_min ≈ β/(α − η)``,
+  ``σ_max ≈ η/δ + β/η`` with ``η = (1 − λ)/λ``): the upper bound stops windup at rest, the lower
+  bound stops the estimator falling asleep — a constant trace only fixes the sum, so under
+  one-directional excitation the whole trace migrates into the unexcited directions;
+* it has an exact closed-form fixed point when φ ≡ 0: ``p⁺ = p/λ + β − δ p²`` converges to
+  ``p* = [(1/λ − 1) + √((1/λ − 1)² + 4βδ)] / (2δ)`` (λ = 0.95, β = δ = 0.005: p* = 10.6205),
+  a test oracle;
+* it is a smooth update with no data-dependent rescaling branch, so the same expression is
+  compiled into the CasADi graph and the generated C.
+
+The price: the ``1 +`` in the gain assumes unit noise variance, so ``β``, ``δ`` carry the data
+scale (P ≈ σ_max I at rest), and the extra terms break the rank-one structure, so the UD
+estimator re-factorises ``P`` after each EFRA step (``O(n³)``, n = 9 for the paper's model).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import IntFlag
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smampc._validation import check_int, check_range
+
+__all__ = [
+    "Efra",
+    "GainProjection",
+    "RlsCounters",
+    "RlsFlag",
+    "SafetyNets",
+    "efra_fixed_point",
+    "project_gain",
+]
+
+
+class RlsFlag(IntFlag):
+    """Bit flags describing what one ``update`` did (``last_flags``; symbolic ``flags``).
+
+    ``NONE`` (0) means a normal update. The numeric values are part of the interface: the
+    CasADi function returns their sum as a float.
+    """
+
+    NONE = 0
+    #: sample rejected (non-finite or out of range): state untouched
+    REJECTED = 1
+    #: ‖φ‖ below ``min_regressor_norm``: state untouched
+    FROZEN = 2
+    #: |e| below ``dead_zone``: state untouched
+    DEAD_ZONE = 4
+    #: θ was projected onto the gain box
+    PROJECTED = 8
+    #: the computed update was non-finite (or lost D > 0): state untouched
+    UNSTABLE = 16
+
+
+@dataclass(frozen=True)
+class Efra:
+    """EFRA settings (Salgado, Goodwin & Middleton 1988), see the module docstring.
+
+    Parameters
+    ----------
+    alpha : float
+        Gain scaling α ∈ (0, 1]; SGM recommend 0.1 … 0.5.
+    beta : float
+        Resetting term β ≥ 0 (adds β I every step; sets the lower eigenvalue bound).
+    delta : float
+        Forgetting term δ > 0 (subtracts δ P²; sets the upper eigenvalue bound).
+    """
+
+    alpha: float = 0.5
+    beta: float = 0.005
+    delta: float = 0.005
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", check_range("alpha", self.alpha, 0.0, 1.0, lo_open=True))
+        object.__setattr__(self, "beta", check_range("beta", self.beta, 0.0))
+        object.__setattr__(self, "delta", check_range("delta", self.delta, 0.0, lo_open=True))
+
+    def bounds(self, forgetting: float) -> tuple[float, float]:
+        """Approximate eigenvalue bounds ``(σ_min, σ_max)`` of P (SGM 1988).
+
+        ``σ_min = β/(α − η)`` (``inf`` if α ≤ η) and ``σ_max = η/δ + β/η`` with
+        ``η = (1 − λ)/λ`` (``σ_max = inf`` for λ = 1).
+        """
+        lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
+        eta = (1.0 - lam) / lam
+        s_min = self.beta / (self.alpha - eta) if self.alpha > eta else math.inf
+        s_max = eta / self.delta + self.beta / eta if eta > 0.0 else math.inf
+        return s_min, s_max
+
+
+def efra_fixed_point(forgetting: float, beta: float, delta: float) -> float:
+    """Closed-form fixed point of ``p⁺ = p/λ + β − δ p²`` (EFRA with φ ≡ 0).
+
+    ``p* = [(1/λ − 1) + √((1/λ − 1)² + 4βδ)] / (2δ)`` (``../shared/reliability.md``).
+
+    Examples
+    --------
+    >>> round(efra_fixed_point(0.95, 0.005, 0.005), 4)
+    10.6205
+    """
+    lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
+    b = check_range("beta", beta, 0.0)
+    d = check_range("delta", delta, 0.0, lo_open=True)
+    eta = 1.0 / lam - 1.0
+    return (eta + math.sqrt(eta * eta + 4.0 * b * d)) / (2.0 * d)
+
+
+@dataclass(frozen=True)
+class GainProjection:
+    """Keep the DC gain's sign and magnitude in a box by projecting θ.
+
+    With ``θ = [a1 … a_na, b0 … b_(nb−1)]``, ``x = A(1) = 1 + Σa`` and ``z = sign · B(1)``,
+    the admissible set is the convex polygon
+
+    ``x ≥ a_sum_min``,  ``z ≥ dc_gain_min · x``,  ``z ≤ dc_gain_max · x``,
+
+    i.e. ``dc_gain_min ≤ sign · B(1)/A(1) ≤ dc_gain_max`` with ``A(1)`` bounded away from 0
+    (an unstable real pole at z > 1 makes ``A(1) < 0``). It only involves ``Σa`` and ``Σb``,
+    so the Euclidean projection of θ moves all a's by the same amount and all b's by the same
+    amount; it is computed exactly in the (x, z) plane with the metric
+    ``Δx²/na + Δz²/nb``.
+
+    Parameters
+    ----------
+    na : int
+        Number of A coefficients at the head of θ (≥ 1).
+    sign : {+1, −1}
+        Required sign of the DC gain.
+    dc_gain_min, dc_gain_max : float
+        Box for ``|DC gain|`` in output units per input unit, ``0 < min < max``.
+    a_sum_min : float
+        Floor on ``A(1)``, > 0.
+    """
+
+    na: int
+    sign: int = 1
+    dc_gain_min: float = 0.1
+    dc_gain_max: float = 1000.0
+    a_sum_min: float = 1e-3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "na", check_int("na", self.na, 1))
+        sign = check_int("sign", self.sign, -1, 1)
+        if sign == 0:
+            raise ValueError("sign=0 is outside the allowed set {-1, +1}")
+        object.__setattr__(self, "sign", sign)
+        lo = check_range("dc_gain_min", self.dc_gain_min, 0.0, lo_open=True)
+        hi = check_range("dc_gain_max", self.dc_gain_max, lo, lo_open=True)
+        object.__setattr__(self, "dc_gain_min", lo)
+        object.__setattr__(self, "dc_gain_max", hi)
+        object.__setattr__(
+            self, "a_sum_min", check_range("a_sum_min", self.a_sum_min, 0.0, lo_open=True)
+        )
+
+    def edges(self) -> list[tuple[float, float, float]]:
+        """The three half-planes ``nx·x + nz·z ≥ h`` as ``(nx, nz, h)``."""
+        return [
+            (1.0, 0.0, self.a_sum_min),
+            (-self.dc_gain_min, 1.0, 0.0),
+            (self.dc_gain_max, -1.0, 0.0),
+        ]
+
+
+def project_gain(
+    theta: NDArray[np.floating], proj: GainProjection
+) -> tuple[NDArray[np.floating], bool]:
+    """Euclidean projection of θ onto the set of :class:`GainProjection`.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (n,)
+        Parameter vector; ``proj.na < n``.
+    proj : GainProjection
+        The box.
+
+    Returns
+    -------
+    theta_p : ndarray, shape (n,)
+        Projected θ (the input itself, unchanged, if it was admissible).
+    projected : bool
+        Whether θ was outside the set.
+
+    Notes
+    -----
+    In the (x, z) plane with inverse metric ``W⁻¹ = diag(na, nb)`` the projection onto the
+    line ``nᵀp = h`` is ``p − W⁻¹n (nᵀp − h)/(nᵀW⁻¹n)``, clipped to the edge's segment
+    between its two vertices; the projection onto the polygon is the closest of these
+    (candidates on edges that are infeasible for the other half-planes are discarded, the
+    polygon's vertices are always feasible). The symbolic version in ``_symbolic`` follows the
+    same steps with ``if_else``.
+    """
+    na = proj.na
+    nb = theta.shape[0] - na
+    s = float(proj.sign)
+    x = 1.0 + float(np.sum(theta[:na]))
+    z = s * float(np.sum(theta[na:]))
+    edges = proj.edges()
+    tol = 1e-12
+
+    def feasible(px: float, pz: float) -> bool:
+        return all(
+            nx * px + nz * pz >= h - tol * (1.0 + abs(h) + abs(px) + abs(pz)) for nx, nz, h in edges
+        )
+
+    if feasible(x, z):
+        return theta, False
+    wx, wz = float(na), float(nb)
+    best = (x, z)
+    best_d = math.inf
+    for nx, nz, h in edges:
+        # projection onto the line nᵀp = h in the metric Δx²/na + Δz²/nb
+        r = (nx * x + nz * z - h) / (nx * nx * wx + nz * nz * wz)
+        px, pz = x - wx * nx * r, z - wz * nz * r
+        d = (px - x) ** 2 / wx + (pz - z) ** 2 / wz
+        if feasible(px, pz) and d < best_d:
+            best, best_d = (px, pz), d
+    for vx, vz in _vertices(proj):
+        d = (vx - x) ** 2 / wx + (vz - z) ** 2 / wz
+        if d < best_d:
+            best, best_d = (vx, vz), d
+    out = np.array(theta, copy=True)
+    out[:na] += (best[0] - x) / na
+    out[na:] += s * (best[1] - z) / nb
+    return out, True
+
+
+def _vertices(proj: GainProjection) -> list[tuple[float, float]]:
+    """The polygon's two vertices (on ``x = a_sum_min``)."""
+    x0 = proj.a_sum_min
+    return [(x0, proj.dc_gain_min * x0), (x0, proj.dc_gain_max * x0)]
+
+
+@dataclass(frozen=True)
+class SafetyNets:
+    """All safety nets of the recursive estimators, each switchable.
+
+    ``SafetyNets()`` switches every net off (the paper's plain RLS, eqs. 13a–c).
+
+    Parameters
+    ----------
+    efra : Efra or None
+        Bounded covariance by EFRA (module docstring); ``None`` = plain forgetting.
+    dead_zone : float
+        No update while ``|e| < dead_zone`` (target units; 0 = off). Use ≈ 2–3 σ of the
+        target's noise.
+    min_regressor_norm : float
+        Freeze (no update) while ``‖φ‖₂ < min_regressor_norm`` (0 = off).
+    projection : GainProjection or None
+        Keep the DC gain's sign and magnitude in a box (``None`` = off).
+    reject_nonfinite : bool
+        Reject samples with a non-finite φ or y, and updates whose result is non-finite
+        (or, UD, lost ``D > 0``); the estimator state stays bit-identical.
+    max_abs_regressor : float
+        Reject samples with ``max|φᵢ| > max_abs_regressor`` (``inf`` = off).
+    max_abs_target : float
+        Reject samples with ``|y| > max_abs_target`` (``inf`` = off).
+    """
+
+    efra: Efra | None = None
+    dead_zone: float = 0.0
+    min_regressor_norm: float = 0.0
+    projection: GainProjection | None = None
+    reject_nonfinite: bool = False
+    max_abs_regressor: float = field(default=math.inf)
+    max_abs_target: float = field(default=math.inf)
+
+    def __post_init__(self) -> None:
+        if self.efra is not None and not isinstance(self.efra, Efra):
+            raise TypeError(f"efra={self.efra!r} must be an Efra or None")
+        if self.projection is not None and not isinstance(self.projection, GainProjection):
+            raise TypeError(f"projection={self.projection!r} must be a GainProjection or None")
+        object.__setattr__(self, "dead_zone", check_range("dead_zone", self.dead_zone, 0.0))
+        object.__setattr__(
+            self,
+            "min_regressor_norm",
+            check_range("min_regressor_norm", self.min_regressor_norm, 0.0),
+        )
+        object.__setattr__(self, "reject_nonfinite", bool(self.reject_nonfinite))
+        for name in ("max_abs_regressor", "max_abs_target"):
+            v = float(getattr(self, name))
+            if not (v > 0.0):  # also catches NaN
+                raise ValueError(f"{name}={v!r} is outside the allowed range (0, inf]")
+            object.__setattr__(self, name, v)
+
+    @property
+    def checks_samples(self) -> bool:
+        """Whether incoming samples are validated."""
+        return (
+            self.reject_nonfinite
+            or math.isfinite(self.max_abs_regressor)
+            or math.isfinite(self.max_abs_target)
+        )
+
+    @classmethod
+    def sma_default(
+        cls,
+        na: int = 5,
+        *,
+        sign: int = 1,
+        dc_gain_min: float = 0.5,
+        dc_gain_max: float = 500.0,
+    ) -> SafetyNets:
+        """All nets on, tuned for the simulated SMA wire (y in mm, u in A, Ts = 0.1 s).
+
+        * EFRA α = 0.5, β = 1e-3, δ = 1e-3: at rest, with λ = 0.98, P settles at
+          ``p* ≈ 20`` instead of growing by 1/λ per step;
+        * dead zone 0.015 mm ≈ 2–3 σ of the increment noise of a 5 µm, 10-bit potentiometer
+          (Δy carries two samples' noise plus ≈ 10 µm quantisation);
+        * freeze below ‖φ‖ = 1e-4 (no information in the sample);
+        * DC gain sign ``sign`` with |gain| in [``dc_gain_min``, ``dc_gain_max``] mm/A;
+        * reject non-finite samples and regressor/target entries beyond 10 (mm or A per
+          sample: the stroke is ≈ 5 mm and the current ≤ 0.85 A).
+
+        Parameters
+        ----------
+        na : int
+            Number of A coefficients (the projection needs it).
+        sign : {+1, −1}
+            Sign of mm per A (+1: the measured contraction grows with current).
+        dc_gain_min, dc_gain_max : float
+            |DC gain| box in mm/A.
+        """
+        return cls(
+            efra=Efra(alpha=0.5, beta=1e-3, delta=1e-3),
+            dead_zone=0.015,
+            min_regressor_norm=1e-4,
+            projection=GainProjection(
+                na=na, sign=sign, dc_gain_min=dc_gain_min, dc_gain_max=dc_gain_max
+            ),
+            reject_nonfinite=True,
+            max_abs_regressor=10.0,
+            max_abs_target=10.0,
+        )
+
+
+@dataclass
+class RlsCounters:
+    """How many updates each net acted on (mutable, owned by an estimator).
+
+    Attributes
+    ----------
+    updates : int
+        Calls to ``update``.
+    applied : int
+        Updates that changed the state.
+    rejected, frozen, dead_zone, projected, unstable : int
+        Counts of the matching :class:`RlsFlag`.
+    """
+
+    updates: int = 0
+    applied: int = 0
+    rejected: int = 0
+    frozen: int = 0
+    dead_zone: int = 0
+    projected: int = 0
+    unstable: int = 0
+
+    def record(self, flags: RlsFlag) -> None:
+        """Count one update with the given flags."""
+        self.updates += 1
+        if flags & RlsFlag.REJECTED:
+            self.rejected += 1
+        if flags & RlsFlag.FROZEN:
+            self.frozen += 1
+        if flags & RlsFlag.DEAD_ZONE:
+            self.dead_zone += 1
+        if flags & RlsFlag.PROJECTED:
+            self.projected += 1
+        if flags & RlsFlag.UNSTABLE:
+            self.unstable += 1
+        if not flags & (RlsFlag.REJECTED | RlsFlag.FROZEN | RlsFlag.DEAD_ZONE | RlsFlag.UNSTABLE):
+            self.applied += 1
+
+    def reset(self) -> None:
+        """Zero all counters."""
+        for name in self.__dataclass_fields__:
+            setattr(self, name, 0)
