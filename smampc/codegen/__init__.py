@@ -1,0 +1,39 @@
+"""C code generation for the adaptive controller: generate, build, load, cross-compile.
+
+The pipeline (see ``codegen/README.md``)::
+
+    step Function + manifest ──generate()──► DIR/ (smampc_core.c from CasADi, smampc.h/.c API,
+                                                  Makefile, CMakeLists.txt, replay.c, firmware/)
+    DIR ──build_host()──► libsmampc.so, replay ──CompiledController──► reset()/step(y, w) in Python
+    DIR ──build_cortex_m4()──► ELF for a Cortex-M4F ──run_qemu()──► semihosting output
+
+Public names
+------------
+:func:`generate`, :class:`GenerationResult`, :class:`Manifest`, :class:`Slice`,
+:func:`build_host`, :class:`BuildResult`, :class:`CompileError`, :class:`CompiledController`,
+:func:`build_cortex_m4`, :func:`run_qemu`, :class:`CrossBuild`, :func:`codegen_main`,
+:func:`reference_step_function` (a small genuine step Function for trying the pipeline).
+"""
+
+from __future__ import annotations
+
+from smampc.codegen._build import STRICT_FLAGS, BuildResult, CompileError, build_host
+from smampc.codegen._generate import GenerationResult, check_step_function, generate
+from smampc.codegen._load import CompiledController, SmampcError
+from smampc.codegen._manifest import Manifest, Slice
+from smampc.codegen._reference import reference_step_function
+
+__all__ = [
+    "STRICT_FLAGS",
+    "BuildResult",
+    "CompileError",
+    "CompiledController",
+    "GenerationResult",
+    "Manifest",
+    "Slice",
+    "SmampcError",
+    "build_host",
+    "check_step_function",
+    "generate",
+    "reference_step_function",
+]

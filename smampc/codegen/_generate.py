@@ -1,0 +1,339 @@
+"""Generate the C controller: CasADi's code generator for the step, templates for the API.
+
+The pipeline (acados style): step Function + manifest → one digest → if the digest in the
+output directory's stamp is unchanged and every file is intact, nothing is written; otherwise
+CasADi emits ``smampc_core.c`` and the templates in the top-level ``codegen/`` directory give
+``smampc.h``, ``smampc.c``, ``smampc_defaults.h``, ``Makefile``, ``CMakeLists.txt`` and the
+examples. Every output is a pure function of its inputs (no timestamps, no paths), so
+generating twice gives identical bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+
+from smampc.codegen._manifest import PRECISIONS, Manifest, c_literal
+
+__all__ = ["CORE_NAME", "GenerationResult", "check_step_function", "generate", "templates_dir"]
+
+#: C name the CasADi step is emitted under (``smampc_step`` is the hand-written API's name).
+CORE_NAME = "smampc_core"
+#: bump when the generator's output format changes without a template change
+_GENERATOR_FORMAT = "1"
+_STAMP = ".smampc_stamp.json"
+_IN_NAMES = ["x", "y", "w", "p"]
+_OUT_NAMES = ["u", "x_next", "diag"]
+_VERBATIM = (
+    "smampc.c",
+    "replay.c",
+    "firmware/hal.h",
+    "firmware/firmware_example.c",
+    "firmware/hal_host.c",
+    "README.md",
+)
+_TEMPLATES = ("smampc.h.in", "Makefile.in", "CMakeLists.txt.in")
+
+
+def templates_dir() -> Path:
+    """The top-level ``codegen/`` directory holding the templates and hand-written C.
+
+    Raises
+    ------
+    RuntimeError
+        If the directory is missing (smampc installed without its ``codegen/`` sources).
+    """
+    env = os.environ.get("SMAMPC_CODEGEN_DIR")
+    path = Path(env) if env else Path(__file__).resolve().parents[2] / "codegen"
+    if not (path / "smampc.h.in").is_file():
+        raise RuntimeError(
+            f"the C templates were not found in {path}; set SMAMPC_CODEGEN_DIR to the "
+            "smampc source tree's codegen/ directory"
+        )
+    return path
+
+
+@dataclass(frozen=True)
+class GenerationResult:
+    """What :func:`generate` produced.
+
+    Attributes
+    ----------
+    out_dir : Path
+        The output directory.
+    files : tuple of Path
+        Every file of the generated project (absolute paths), sorted.
+    skipped : bool
+        True when nothing was written because the digest and all files were unchanged.
+    digest : str
+        SHA-256 over the serialized Function, the canonical manifest, the precision, the
+        templates and the CasADi version.
+    manifest : Manifest
+        The validated manifest (with the build's precision).
+    """
+
+    out_dir: Path
+    files: tuple[Path, ...]
+    skipped: bool
+    digest: str
+    manifest: Manifest
+
+    @property
+    def header(self) -> Path:
+        """Path of ``smampc.h``."""
+        return self.out_dir / "smampc.h"
+
+    @property
+    def source(self) -> Path:
+        """Path of ``smampc.c`` (the one translation unit to compile)."""
+        return self.out_dir / "smampc.c"
+
+
+def check_step_function(step: Any) -> tuple[int, int, int, int]:
+    """Check a step Function against the contract; return ``(NX, NW, NP, ND)``.
+
+    The contract is ``(x[NX], y, w[NW], p[NP]) -> (u, x_next[NX], diag[ND])`` with exactly
+    these names, dense column vectors, scalar ``y`` and ``u``.
+
+    Raises
+    ------
+    TypeError
+        If ``step`` is not a ``casadi.Function``.
+    ValueError
+        If names, shapes or sparsity disagree with the contract.
+    """
+    if not isinstance(step, ca.Function):
+        raise TypeError(f"step must be a casadi.Function, got {type(step).__name__}")
+    if step.name_in() != _IN_NAMES or step.name_out() != _OUT_NAMES:
+        raise ValueError(
+            f"step has inputs {step.name_in()} and outputs {step.name_out()}; the contract is "
+            f"inputs {_IN_NAMES} and outputs {_OUT_NAMES}"
+        )
+    for kind, names, sp in (("input", _IN_NAMES, step.sparsity_in),
+                            ("output", _OUT_NAMES, step.sparsity_out)):
+        for i, name in enumerate(names):
+            s = sp(i)
+            if s.size2() != 1 or not s.is_dense():
+                raise ValueError(f"step {kind} {name!r} must be a dense column vector, got {s}")
+    if step.nnz_in(1) != 1 or step.nnz_out(0) != 1:
+        raise ValueError("step input 'y' and output 'u' must be scalars")
+    nx = step.nnz_in(0)
+    if step.nnz_out(1) != nx:
+        raise ValueError(f"x_next has {step.nnz_out(1)} values; x has {nx}")
+    return nx, step.nnz_in(2), step.nnz_in(3), step.nnz_out(2)
+
+
+def _core_function(step: Any) -> Any:
+    """The step re-created under :data:`CORE_NAME` (SX graphs stay SX; others are wrapped)."""
+    ins = step.sx_in() if step.is_a("SXFunction") else step.mx_in()
+    return ca.Function(CORE_NAME, ins, step.call(ins), step.name_in(), step.name_out())
+
+
+def _casadi_sources(core: Any, precision: str, avoid_stack: bool) -> dict[str, bytes]:
+    opts: dict[str, Any] = {
+        "with_header": True,
+        "casadi_real": precision,
+        "casadi_int": "int",
+        "with_export": False,
+        "verbose": False,
+        "indent": 2,
+        "avoid_stack": avoid_stack,
+    }
+    cg = ca.CodeGenerator(f"{CORE_NAME}.c", opts)
+    cg.add(core)
+    with tempfile.TemporaryDirectory(prefix="smampc_cg_") as tmp:
+        cg.generate(tmp + os.sep)
+        return {name: (Path(tmp) / name).read_bytes() for name in (f"{CORE_NAME}.c",
+                                                                   f"{CORE_NAME}.h")}
+
+
+def _macro(name: str) -> str:
+    return re.sub(r"[^A-Z0-9_]", "_", name.upper())
+
+
+def _slice_defines(m: Manifest) -> str:
+    lines: list[str] = []
+    for vector, slices in (("X", m.x), ("P", m.p), ("DIAG", m.diag)):
+        for s in slices:
+            base = f"SMAMPC_{vector}_{_macro(s.name)}"
+            lines.append(f"#define {base}_OFFSET {s.offset}")
+            lines.append(f"#define {base}_SIZE {s.size}")
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def _array(name: str, values: Any, precision: str) -> str:
+    items = [c_literal(float(v), precision) for v in values] or ["0"]
+    body = ",\n".join("  " + ", ".join(items[i : i + 4]) for i in range(0, len(items), 4))
+    return f"static const smampc_real {name}[{max(len(values), 1)}] = {{\n{body}\n}};\n"
+
+
+def _defaults_header(m: Manifest) -> str:
+    return (
+        "/* smampc_defaults.h -- default parameters p0 and initial state x0 from the manifest.\n"
+        " * Generated by smampc; private to smampc.c (included once). Read-only data. */\n"
+        "#ifndef SMAMPC_DEFAULTS_H\n#define SMAMPC_DEFAULTS_H\n\n"
+        + _array("smampc_default_p", m.p0, m.precision)
+        + "\n"
+        + _array("smampc_default_x0", m.x0, m.precision)
+        + "\n#endif /* SMAMPC_DEFAULTS_H */\n"
+    )
+
+
+def _fill(template: str, values: Mapping[str, str]) -> str:
+    out = template
+    for key, val in values.items():
+        out = out.replace(f"@{key}@", val)
+    left = sorted(set(re.findall(r"@([A-Z_]+)@", out)))
+    if left:
+        raise RuntimeError(f"template placeholders without a value: {left}")
+    return out
+
+
+def _sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _digest(step: Any, manifest: Manifest, tdir: Path, avoid_stack: bool) -> str:
+    h = hashlib.sha256()
+    parts: list[bytes] = [
+        _GENERATOR_FORMAT.encode(),
+        str(ca.CasadiMeta.version()).encode(),
+        manifest.to_json().encode(),
+        str(bool(avoid_stack)).encode(),
+        step.serialize().encode(),
+    ]
+    parts += [(tdir / name).read_bytes() for name in (*_TEMPLATES, *_VERBATIM)]
+    for p in parts:
+        h.update(len(p).to_bytes(8, "little"))
+        h.update(p)
+    return h.hexdigest()
+
+
+def _stamp_ok(out: Path, digest: str) -> tuple[bool, list[str]]:
+    stamp = out / _STAMP
+    try:
+        data = json.loads(stamp.read_text())
+    except (OSError, ValueError):
+        return False, []
+    if not isinstance(data, dict) or data.get("digest") != digest:
+        return False, []
+    files = data.get("files", {})
+    if not isinstance(files, dict):
+        return False, []
+    for name, sha in files.items():
+        try:
+            if _sha((out / name).read_bytes()) != sha:
+                return False, []
+        except OSError:
+            return False, []
+    return True, sorted(files)
+
+
+def _write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def generate(
+    step: Any,
+    manifest: Mapping[str, Any] | Manifest,
+    out_dir: str | os.PathLike[str],
+    *,
+    precision: str = "double",
+    avoid_stack: bool = False,
+    force: bool = False,
+) -> GenerationResult:
+    """Generate the C controller for ``step`` into ``out_dir``.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``smampc_step(x, y, w, p) -> (u, x_next, diag)`` (see :func:`check_step_function`).
+    manifest : mapping or Manifest
+        Slices of ``x``/``p``/``diag``, ``NW``, ``x0``, ``p0`` (see :class:`Manifest`).
+    out_dir : path
+        Output directory (created). Only the files listed in the result and a
+        ``.smampc_stamp.json`` are written.
+    precision : {"double", "float"}
+        C floating type (``casadi_real``) of the build.
+    avoid_stack : bool
+        CasADi's ``avoid_stack``: keep the core's intermediates in the state's work array
+        (``sz_w`` grows) instead of local variables — for targets with a small stack.
+    force : bool
+        Regenerate even when the stamp says nothing changed.
+
+    Returns
+    -------
+    GenerationResult
+        ``skipped`` is True when the digest (Function serialization, manifest, precision,
+        templates, CasADi version) and every file's hash were unchanged.
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r} must be one of {PRECISIONS}")
+    nx, nw, np_, nd = check_step_function(step)
+    if isinstance(manifest, Manifest):
+        if (manifest.nx, manifest.nw, manifest.np_, manifest.nd) != (nx, nw, np_, nd):
+            have = (manifest.nx, manifest.nw, manifest.np_, manifest.nd)
+            raise ValueError(
+                f"manifest sizes (NX, NW, NP, ND) = {have} disagree with the step "
+                f"Function's {(nx, nw, np_, nd)}"
+            )
+        m = manifest.with_precision(precision)
+    else:
+        m = Manifest.from_dict(manifest, nx=nx, np_=np_, nd=nd, nw=nw).with_precision(precision)
+    out = Path(out_dir).resolve()
+    tdir = templates_dir()
+    digest = _digest(step, m, tdir, avoid_stack)
+    if not force:
+        ok, names = _stamp_ok(out, digest)
+        if ok:
+            return GenerationResult(out, tuple(out / n for n in names), True, digest, m)
+
+    core = _core_function(step)
+    contents: dict[str, bytes] = _casadi_sources(core, precision, avoid_stack)
+    from smampc import __version__
+
+    version = m.smampc_version or __version__
+    values = {
+        "SMAMPC_VERSION": version,
+        "FUNCTION_NAME": str(step.name()),
+        "PRECISION": precision,
+        "REAL": precision,
+        "IS_DOUBLE": "1" if precision == "double" else "0",
+        "NX": str(nx),
+        "NW": str(nw),
+        "NP": str(np_),
+        "ND": str(nd),
+        "SZ_ARG": str(core.sz_arg()),
+        "SZ_RES": str(core.sz_res()),
+        "SZ_IW": str(core.sz_iw()),
+        "SZ_W": str(core.sz_w()),
+        "SLICE_DEFINES": _slice_defines(m),
+    }
+    contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()
+    contents["Makefile"] = _fill((tdir / "Makefile.in").read_text(), values).encode()
+    contents["CMakeLists.txt"] = _fill((tdir / "CMakeLists.txt.in").read_text(), values).encode()
+    contents["smampc_defaults.h"] = _defaults_header(m).encode()
+    contents["smampc_manifest.json"] = m.to_json().encode()
+    for name in _VERBATIM:
+        contents[name] = (tdir / name).read_bytes()
+
+    out.mkdir(parents=True, exist_ok=True)
+    for name, data in contents.items():
+        target = out / name
+        if not (target.is_file() and target.read_bytes() == data):
+            _write(target, data)
+    stamp = {"digest": digest, "files": {n: _sha(d) for n, d in sorted(contents.items())}}
+    _write(out / _STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
+    return GenerationResult(out, tuple(sorted(out / n for n in contents)), False, digest, m)

@@ -1,0 +1,228 @@
+"""Load a compiled controller with ctypes and drive it like the Python controller."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from smampc._validation import check_array
+from smampc.codegen._manifest import Manifest
+
+__all__ = ["CompiledController", "SmampcError"]
+
+_STATUS = {
+    0: "SMAMPC_OK",
+    1: "SMAMPC_E_NULL",
+    2: "SMAMPC_E_CONFIG",
+    3: "SMAMPC_E_NONFINITE",
+    4: "SMAMPC_E_CORE",
+}
+
+
+class SmampcError(RuntimeError):
+    """The C library reported an error status."""
+
+
+def _load_manifest(path: Path) -> Manifest:
+    data = json.loads(path.read_text())
+    return Manifest.from_dict(data, nx=int(data["NX"]), np_=int(data["NP"]),
+                              nd=int(data["ND"]), nw=int(data["NW"]))
+
+
+class CompiledController:
+    """The generated C controller, loaded from ``libsmampc.so`` with ctypes.
+
+    It has the ``reset()`` / ``step(y, w_future) -> u`` protocol of the Python controllers, so
+    the closed-loop harness can run it in place of :class:`~smampc.AdaptiveGpc`. The C state
+    lives in a buffer owned by this object; :attr:`x`, :attr:`diag` and :attr:`p` copy it out.
+
+    Parameters
+    ----------
+    library : path
+        The shared library built by :func:`~smampc.codegen.build_host`.
+    manifest : Manifest or path, optional
+        Its manifest (default: ``smampc_manifest.json`` next to the library, else in
+        ``source_dir``).
+    source_dir : path, optional
+        The generated directory (where ``smampc_manifest.json`` is).
+    p : array_like, shape (NP,), optional
+        Run-time parameters (default: the manifest's ``p0``).
+    x0 : array_like, shape (NX,), optional
+        Initial state (default: the manifest's ``x0``).
+
+    Raises
+    ------
+    ValueError
+        If the library's sizes disagree with the manifest, or ``p``/``x0`` are invalid.
+    """
+
+    def __init__(
+        self,
+        library: str | os.PathLike[str],
+        manifest: Manifest | str | os.PathLike[str] | None = None,
+        *,
+        source_dir: str | os.PathLike[str] | None = None,
+        p: ArrayLike | None = None,
+        x0: ArrayLike | None = None,
+    ) -> None:
+        lib_path = Path(library).resolve()
+        if isinstance(manifest, Manifest):
+            m = manifest
+        else:
+            if manifest is None:
+                cands = [lib_path.parent / "smampc_manifest.json"]
+                if source_dir is not None:
+                    cands.insert(0, Path(source_dir) / "smampc_manifest.json")
+                found = [c for c in cands if c.is_file()]
+                if not found:
+                    raise ValueError(f"no smampc_manifest.json in {[str(c) for c in cands]}")
+                manifest = found[0]
+            m = _load_manifest(Path(manifest))
+        self.manifest = m
+        self.library_path = lib_path
+        self._lib = ctypes.CDLL(str(lib_path))
+        self._bind()
+        real_size = self._lib.smampc_real_size()
+        self._real: Any = ctypes.c_double if real_size == 8 else ctypes.c_float
+        self.dtype = np.float64 if real_size == 8 else np.float32
+        expected = 8 if m.precision == "double" else 4
+        if real_size != expected:
+            raise ValueError(
+                f"library has {real_size}-byte reals; the manifest says {m.precision!r}"
+            )
+        sizes = [ctypes.c_int() for _ in range(4)]
+        self._lib.smampc_sizes(*(ctypes.byref(s) for s in sizes))
+        got = tuple(s.value for s in sizes)
+        if got != (m.nx, m.nw, m.np_, m.nd):
+            raise ValueError(f"library sizes (NX, NW, NP, ND) = {got}; manifest has "
+                             f"{(m.nx, m.nw, m.np_, m.nd)}")
+        # 8-byte aligned buffers owned by Python
+        self._state = (ctypes.c_double * (self._lib.smampc_state_size() // 8 + 1))()
+        self._config = (ctypes.c_double * (self._lib.smampc_config_size() // 8 + 1))()
+        self._w = np.zeros(max(m.nw, 1))
+        self._p = m.p0.copy() if p is None else self._checked("p", p, m.np_)
+        self._x0 = m.x0.copy() if x0 is None else self._checked("x0", x0, m.nx)
+        self.reset()
+
+    # ------------------------------------------------------------------ ctypes plumbing
+    def _bind(self) -> None:
+        lib = self._lib
+        vp = ctypes.c_void_p
+        lib.smampc_state_size.restype = ctypes.c_size_t
+        lib.smampc_config_size.restype = ctypes.c_size_t
+        lib.smampc_real_size.restype = ctypes.c_int
+        lib.smampc_sizes.restype = ctypes.c_int
+        lib.smampc_config_default.argtypes = [vp]
+        lib.smampc_config_default.restype = None
+        lib.smampc_init.argtypes = [vp, vp]
+        lib.smampc_init.restype = ctypes.c_int
+        lib.smampc_step.argtypes = [vp, ctypes.c_double, ctypes.POINTER(ctypes.c_double)]
+        lib.smampc_step.restype = ctypes.c_double
+        for name in ("smampc_x", "smampc_diag", "smampc_p"):
+            getattr(lib, name).argtypes = [vp]
+            getattr(lib, name).restype = vp
+        lib.smampc_set_x.argtypes = [vp, vp]
+        lib.smampc_set_x.restype = ctypes.c_int
+        lib.smampc_status.argtypes = [vp]
+        lib.smampc_status.restype = ctypes.c_int
+        self._step_fn = lib.smampc_step
+
+    @staticmethod
+    def _checked(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
+        arr = check_array(name, value)
+        if arr.shape != (n,):
+            raise ValueError(f"{name} has {arr.shape[0]} values; {n} expected")
+        return arr
+
+    def _read(self, fn: Any, n: int) -> NDArray[Any]:
+        ptr = fn(ctypes.addressof(self._state))
+        arr = (self._real * n).from_address(ptr)
+        return np.array(arr, dtype=self.dtype)
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Re-initialise the C state from ``p`` and ``x0`` (``smampc_init``).
+
+        Raises
+        ------
+        SmampcError
+            If ``smampc_init`` rejects the configuration.
+        """
+        m = self.manifest
+        cfg = ctypes.addressof(self._config)
+        real_arr = self._real * (max(m.np_, 1) + m.nx)
+        view = real_arr.from_address(cfg)
+        pad = max(m.np_, 1)
+        for i, v in enumerate(self._p):
+            view[i] = float(v)
+        for i, v in enumerate(self._x0):
+            view[pad + i] = float(v)
+        rc = self._lib.smampc_init(ctypes.addressof(self._state), cfg)
+        if rc != 0:
+            raise SmampcError(f"smampc_init returned {_STATUS.get(rc, rc)}")
+        self._w[:] = 0.0
+
+    def step(self, y: float, w_future: ArrayLike | None = None) -> float:
+        """One sample: measured position ``y`` (mm; any float, NaN included) → command (A).
+
+        Parameters
+        ----------
+        y : float
+            Measurement in mm. Not validated here: rejecting bad samples is the C's job.
+        w_future : array_like, shape (NW,), optional
+            Reference preview w(t+1 .. t+NW) in mm; None reuses the previous preview.
+        """
+        if w_future is not None:
+            w = np.ascontiguousarray(w_future, dtype=np.float64)
+            if w.shape != (self.manifest.nw,):
+                raise ValueError(f"w_future has shape {w.shape}; ({self.manifest.nw},) expected")
+            self._w = w
+            ptr = w.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        else:
+            ptr = None
+        return float(self._step_fn(ctypes.addressof(self._state), float(y), ptr))
+
+    # ------------------------------------------------------------------ state access
+    @property
+    def x(self) -> NDArray[Any]:
+        """Copy of the C state x, shape (NX,), in the build's precision."""
+        return self._read(self._lib.smampc_x, self.manifest.nx)
+
+    def set_x(self, x: ArrayLike) -> None:
+        """Overwrite the C state (``smampc_set_x``); x must be finite, shape (NX,)."""
+        arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
+        rc = self._lib.smampc_set_x(ctypes.addressof(self._state), arr.ctypes.data)
+        if rc != 0:
+            raise SmampcError(f"smampc_set_x returned {_STATUS.get(rc, rc)}")
+
+    @property
+    def diag(self) -> NDArray[Any]:
+        """Copy of the last step's diagnostics, shape (ND,)."""
+        return self._read(self._lib.smampc_diag, self.manifest.nd)
+
+    @property
+    def p(self) -> NDArray[Any]:
+        """Copy of the run-time parameters in use, shape (NP,)."""
+        return self._read(self._lib.smampc_p, self.manifest.np_)
+
+    @property
+    def status(self) -> int:
+        """``smampc_status``: 0 (SMAMPC_OK) or an SMAMPC_E_* code of the last call."""
+        return int(self._lib.smampc_status(ctypes.addressof(self._state)))
+
+    def get(self, vector: str, name: str) -> NDArray[Any]:
+        """A named slice of ``"x"``, ``"p"`` or ``"diag"`` (manifest names)."""
+        sl = self.manifest.slice_of(vector, name)
+        return {"x": self.x, "p": self.p, "diag": self.diag}[vector][sl]
+
+    def __repr__(self) -> str:
+        m = self.manifest
+        return (f"CompiledController({str(self.library_path)!r}, {m.precision}, NX={m.nx}, "
+                f"NW={m.nw}, NP={m.np_}, ND={m.nd})")
+
