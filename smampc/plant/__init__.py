@@ -1,0 +1,38 @@
+"""``smampc.plant`` — the physically grounded SMA wire simulator.
+
+The rig of ``../shared/sma-plant.md``: a Dynalloy Flexinol 0.010" LT wire, 120 mm long, under
+an 8 N dead weight, driven by a 0 … 0.85 A current source with an overheat guard, read by a
+10-bit potentiometer. Imports numpy, scipy and casadi only — never a controller.
+
+Public API
+----------
+SmaParameters
+    Frozen, validated parameters (defaults with sources; ``flexinol(diameter_inch)`` presets,
+    ``lot_variation(seed)``, derived numbers for a safety layer).
+SmaActuator
+    ``reset()``, ``step(current, dt=None) -> measured mm``, ``simulate(current, dt=None) ->
+    PlantTrajectory``, ``last`` (:class:`PlantSample`), ``guard_trips``, ``clamp_count``,
+    ``time``.
+PlantSample, PlantTrajectory
+    One step's diagnostics; a whole zero-order-hold run.
+casadi_model, PlantModel
+    Smooth one-interval dynamics as CasADi functions (for IPOPT).
+validation
+    Module measuring the seven validation targets of the spec (``run_validations``).
+"""
+
+from __future__ import annotations
+
+from smampc.plant._actuator import PlantSample, PlantTrajectory, SmaActuator
+from smampc.plant._integrator import PlantModel, casadi_model
+from smampc.plant._parameters import FLEXINOL_OHM_PER_M, SmaParameters
+
+__all__ = [
+    "FLEXINOL_OHM_PER_M",
+    "PlantModel",
+    "PlantSample",
+    "PlantTrajectory",
+    "SmaActuator",
+    "SmaParameters",
+    "casadi_model",
+]
