@@ -34,6 +34,7 @@ the adaptive GPC starts from — so that the baseline is a fair one.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -598,7 +599,11 @@ class _Loop:
 def _margins(loop_tf: Any) -> tuple[float, float, float, float]:
     import control
 
-    gm, pm, sm, _wpc, wgc, _wms = control.stability_margins(loop_tf)
+    with warnings.catch_warnings():
+        # "best" falls back from the polynomial to the frequency-response method on its own
+        # when the loop order makes the polynomial route inaccurate; that is what we want.
+        warnings.filterwarnings("ignore", message="stability_margins: Falling back")
+        gm, pm, sm, _wpc, wgc, _wms = control.stability_margins(loop_tf)
     gm = float(gm) if gm is not None else math.inf
     ms = 1.0 / float(sm) if sm and float(sm) > 0 else math.inf
     return gm, float(pm), ms, float(wgc)
