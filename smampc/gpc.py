@@ -288,8 +288,11 @@ def gpc_graph(
 
 
 # ---------------------------------------------------------------------------- histories
-def _history(name: str, value: ArrayLike, need: int, what: str) -> FloatArray:
-    arr = check_array(name, value)
+def _history(
+    name: str, value: ArrayLike, need: int, what: str, *, finite: bool = True
+) -> FloatArray:
+    """Validate a newest-first history and keep its first ``need`` values."""
+    arr = check_array(name, value, finite=finite)
     if arr.shape[0] < need:
         raise ValueError(
             f"{name} has {arr.shape[0]} values; at least {need} are needed ({what}, newest first)"
@@ -297,11 +300,15 @@ def _history(name: str, value: ArrayLike, need: int, what: str) -> FloatArray:
     return arr[:need]
 
 
-def _reference(w: ArrayLike, rows: int) -> FloatArray:
-    arr = np.asarray(w, dtype=float)
+def _reference(w: ArrayLike, rows: int, *, finite: bool = True) -> FloatArray:
+    """A scalar (constant reference) or exactly ``rows`` values."""
+    try:
+        arr = np.asarray(w, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"w must be a real number or array-like of them, got {w!r}") from exc
     if arr.ndim == 0:
         arr = np.full(rows, float(arr))
-    arr = check_array("w", arr)
+    arr = check_array("w", arr, finite=finite)
     if arr.shape[0] != rows:
         raise ValueError(
             f"w has {arr.shape[0]} values; a scalar or exactly n2 - n1 + 1 = {rows} values "
