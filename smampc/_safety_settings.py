@@ -183,7 +183,11 @@ class ThermalModel:
 
     * :meth:`from_wire` and :meth:`from_parameters` use the higher (martensite) resistivity and
       the low end of the convection range (h rises with temperature, by natural convection and
-      radiation), so the modelled heating is larger and the cooling smaller than the wire's;
+      radiation), so the modelled heating is larger and the cooling smaller than the wire's.
+      For the default wire the simulated plant's ``h`` (Churchill–Chu plus radiation at
+      ε = 0.3, ambient 25 °C) is 59 W/m²K at 5 K above ambient and 65–77 W/m²K at 50–120 °C,
+      against 60 in the model; by the comparison principle for this scalar ODE (model right-hand
+      side ≥ the wire's at every temperature that matters) the estimate stays above the wire;
     * the latent heat is ignored. Above Af (≈ 78 °C, well below the derating band) the wire is
       austenite and has absorbed ΔH on its way up, so the real wire is cooler than the model
       by up to ΔH/c ≈ 14 K. The model can under-estimate only while the wire cools through
@@ -497,3 +501,21 @@ class SupervisorSettings:
     def sma_default(cls) -> SupervisorSettings:
         """Settings for the paper's rig (Flexinol 0.010" LT, 120 mm, 0–0.85 A, Ts = 0.1 s)."""
         return cls()
+
+    @classmethod
+    def from_parameters(cls, params: Any, **overrides: Any) -> SupervisorSettings:
+        """Settings matched to an ``SmaParameters``-like object (duck-typed).
+
+        The thermal model comes from :meth:`ThermalModel.from_parameters`; ``u_max`` from
+        ``params.i_max`` (A) when present. Other sections keep their defaults unless given as
+        keyword overrides (``sensor=SensorLimits(...)``, ``watchdog=...``, ...).
+        """
+        command = CommandLimits()
+        if hasattr(params, "i_max"):
+            command = CommandLimits(u_max=params.i_max, slew=command.slew)
+        values: dict[str, Any] = {
+            "thermal": ThermalModel.from_parameters(params),
+            "command": command,
+        }
+        values.update(overrides)
+        return cls(**values)
