@@ -125,7 +125,8 @@ class OsqpSettings:
     time_limit : float
         Seconds, ≥ 0 (0 = none).
     polishing : bool
-        OSQP solution polishing.
+        OSQP solution polishing (off by default: OSQP 1.1 prints "Polishing not needed" to
+        stdout whenever no constraint is active, whatever ``verbose`` says).
     rho : float
         Initial ADMM step, > 0 (also restored on every cold start).
     check_termination : int
@@ -140,7 +141,7 @@ class OsqpSettings:
     eps_rel: float = 1e-7
     max_iter: int = 4000
     time_limit: float = 0.0
-    polishing: bool = True
+    polishing: bool = False
     rho: float = 0.1
     check_termination: int = 10
     accept_inaccurate: bool = True
