@@ -11,9 +11,9 @@ Model (``../shared/sma-plant.md``; all SI, temperatures in °C, per unit wire le
 * Joule heating ``P' = I² R'(ξ)``, ``R' = (ρ_A (1−ξ) + ρ_M ξ) / A0``.
 * Heat balance ``ρ A0 c dT/dt = P' − q_loss(T) + ρ A0 ΔH dξ/dt`` with
   ``q_loss = π d (h_scale h_conv(T) + h_rad(T)) (T − T_amb)``; ``h_conv`` from the
-  Churchill–Chu correlation for a horizontal cylinder in still air at 1 atm (air properties at
-  the film temperature), ``h_rad = ε σ_SB (T⁴ − T_amb⁴)/(T − T_amb)`` (radiation written as a
-  conductance, which is exact rather than the 4 ε σ T_m³ linearisation).
+  Churchill–Chu (laminar) correlation for a horizontal cylinder in still air at 1 atm (air
+  properties at the film temperature), ``h_rad = ε σ_SB (T⁴ − T_amb⁴)/(T − T_amb)``
+  (radiation written as a conductance: exact, rather than the 4 ε σ T_m³ linearisation).
 * Stress-shifted transformation temperatures ``X(σ) = X + (σ − σ_ref)/C``: the branches are
   functions of the effective temperatures ``θ_A = T − (σ − σ_ref)/C_A`` and
   ``θ_M = T − (σ − σ_ref)/C_M``.
@@ -88,9 +88,9 @@ R_AIR = 287.05
 P_AIR = 101325.0
 MU0, S_MU = 1.716e-5, 110.4
 K0, S_K = 0.0241, 194.0
-#: Churchill–Chu's Prandtl-number factor [1 + (0.559/Pr)^(9/16)]^(8/27).
-_CC_PR = (1.0 + (0.559 / PR_AIR) ** (9.0 / 16.0)) ** (8.0 / 27.0)
-#: Smoothing of |T − T_amb| inside the Rayleigh number, K (keeps Ra^(1/6) differentiable).
+#: Churchill–Chu's (laminar) Prandtl-number factor [1 + (0.559/Pr)^(9/16)]^(4/9).
+_CC_PR = (1.0 + (0.559 / PR_AIR) ** (9.0 / 16.0)) ** (4.0 / 9.0)
+#: Smoothing of |T − T_amb| inside the Rayleigh number, K (keeps Ra^(1/4) differentiable).
 _DT_SMOOTH = 1e-3
 
 
@@ -175,9 +175,14 @@ def physics_vector(values: Mapping[str, float]) -> list[float]:
 def air_convection_coefficient(ops: Ops, p: Mapping[str, Any], temperature: Any) -> Any:
     """Natural-convection coefficient of a horizontal cylinder, W/(m² K) (before ``h_scale``).
 
-    Churchill & Chu (1975): ``Nu = {0.60 + 0.387 Ra^(1/6) / [1 + (0.559/Pr)^(9/16)]^(8/27)}²``,
-    ``Ra = g β |T − T_amb| d³ Pr / ν²``, air as an ideal gas at 1 atm with Sutherland viscosity
+    Churchill & Chu (1975), their correlation for the laminar range
+    (1e-6 ≤ Ra ≤ 1e9): ``Nu = 0.36 + 0.518 Ra^(1/4) / [1 + (0.559/Pr)^(9/16)]^(4/9)``, with
+    ``Ra = g β |T − T_amb| d³ Pr / ν²``; air as an ideal gas at 1 atm with Sutherland viscosity
     and conductivity, all at the film temperature; ``β = 1/T_film``; ``h = Nu k / d``.
+    The wire's Ra is 1e-4 … 1, where this form is the accurate one (Churchill–Chu's
+    all-range form ``{0.60 + 0.387 Ra^(1/6)/[…]^(8/27)}²`` is 12–15 % higher there and would
+    put the 0.003" wire's cooling time outside Dynalloy's figure). It gives h ≈ 60–66 W/(m² K)
+    (with radiation) for the 0.010" wire at 50–110 °C, as the spec states.
     """
     tk = temperature + T_ZERO
     tak = p["t_amb"] + T_ZERO
@@ -188,7 +193,7 @@ def air_convection_coefficient(ops: Ops, p: Mapping[str, Any], temperature: Any)
     dt_abs = ops.sqrt((temperature - p["t_amb"]) ** 2 + _DT_SMOOTH**2)
     d = p["d"]
     ra = G_ACC * dt_abs * d**3 * PR_AIR / (tf * nu * nu)
-    nusselt = (0.60 + 0.387 * ops.exp(ops.log(ra) / 6.0) / _CC_PR) ** 2
+    nusselt = 0.36 + 0.518 * ops.sqrt(ops.sqrt(ra)) / _CC_PR
     return nusselt * k_air / d
 
 

@@ -1,0 +1,393 @@
+"""Measure the seven validation targets of ``../shared/sma-plant.md`` on the simulator.
+
+Every function runs the simulated rig (:class:`~smampc.plant.SmaActuator`) and returns a list
+of :class:`ValidationResult` rows: the measured value, the target, the acceptance interval and
+whether the measurement falls inside it. :func:`run_validations` runs all of them;
+:func:`format_table` renders the rows as text.
+
+Where the spec gives a target without a tolerance ("about 1 s", "≈ 5 s") the interval chosen
+here is stated in the row's ``note``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smampc.plant import _physics as ph
+from smampc.plant._actuator import SmaActuator
+from smampc.plant._parameters import SmaParameters
+
+__all__ = [
+    "DYNALLOY_COOLING_TIMES",
+    "ValidationResult",
+    "format_table",
+    "run_validations",
+    "validate_cooling_dead_time",
+    "validate_cooling_time_constants",
+    "validate_full_stroke",
+    "validate_heating_times",
+    "validate_lot_variation",
+    "validate_minor_loops",
+    "validate_overheat_and_energy",
+]
+
+#: Dynalloy's published LT cooling (relaxation) times, s, by diameter in inches.
+DYNALLOY_COOLING_TIMES: dict[float, float] = {
+    0.003: 0.8, 0.004: 1.1, 0.005: 1.6, 0.006: 2.0, 0.008: 3.2,
+    0.010: 5.4, 0.012: 8.1, 0.015: 10.5, 0.020: 16.8,
+}
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """One measured validation target.
+
+    Attributes
+    ----------
+    item : int
+        Number of the target in the spec (1–7).
+    name : str
+        What was measured.
+    measured : float
+        The measured value, in ``unit``.
+    target : float
+        The spec's value.
+    lower, upper : float
+        Acceptance interval (inclusive).
+    unit : str
+        Unit of ``measured``/``target``.
+    note : str
+        How it was measured / where the tolerance comes from.
+    """
+
+    item: int
+    name: str
+    measured: float
+    target: float
+    lower: float
+    upper: float
+    unit: str
+    note: str = ""
+
+    @property
+    def passed(self) -> bool:
+        """``lower ≤ measured ≤ upper`` (and finite)."""
+        return bool(math.isfinite(self.measured) and self.lower <= self.measured <= self.upper)
+
+
+def _crossing_time(t: NDArray[np.float64], v: NDArray[np.float64], level: float,
+                   *, rising: bool) -> float:
+    """First time ``v`` crosses ``level`` (linear interpolation), NaN if never."""
+    hit = v >= level if rising else v <= level
+    idx = np.flatnonzero(hit)
+    if idx.size == 0:
+        return math.nan
+    k = int(idx[0])
+    if k == 0:
+        return float(t[0])
+    v0, v1 = v[k - 1], v[k]
+    frac = (level - v0) / (v1 - v0) if v1 != v0 else 0.0
+    return float(t[k - 1] + frac * (t[k] - t[k - 1]))
+
+
+# ----------------------------------------------------------------------------- 1
+def validate_cooling_time_constants(
+    base: SmaParameters | None = None, *, tolerance: float = 0.25
+) -> list[ValidationResult]:
+    """Target 1: thermal time constant vs Dynalloy's cooling times, nine diameters, ±25 %.
+
+    For each Flexinol size the wire starts fully austenitic at ``Af(σ) + 5 K`` with no current;
+    the measured τ is the log-mean cooling time over the stretch the wire cools through
+    before it relaxes, ``τ = (t₂ − t₁) / ln((T₁ − T_a)/(T₂ − T_a))`` between ``T₁ = Af(σ)``
+    and ``T₂ = Ms(σ)`` (sensible heat only there; equals ``ρ c d / (4 h)`` at the effective
+    mean h).
+    """
+    base = SmaParameters() if base is None else base
+    out = []
+    for inch, target in DYNALLOY_COOLING_TIMES.items():
+        p = SmaParameters.flexinol(inch, t_amb=base.t_amb, h_scale=base.h_scale)
+        tt = p.transformation_temperatures()
+        p = dataclasses.replace(p, initial_temperature=tt["a_f"] + 5.0, initial_martensite=0.0)
+        step = max(target / 200.0, 0.002)
+        n = math.ceil(3.0 * target / step)
+        tr = SmaActuator(p, seed=0).simulate(np.zeros(n), dt=min(step, p.dt))
+        t1 = _crossing_time(tr.time, tr.temperature, tt["a_f"], rising=False)
+        t2 = _crossing_time(tr.time, tr.temperature, tt["m_s"], rising=False)
+        tau = (t2 - t1) / math.log((tt["a_f"] - p.t_amb) / (tt["m_s"] - p.t_amb))
+        out.append(ValidationResult(
+            1, f'cooling time constant {inch:.3f}"', tau, target, target * (1 - tolerance),
+            target * (1 + tolerance), "s",
+            f"log-mean cooling Af(σ)→Ms(σ), Dynalloy LT ±{tolerance:.0%}"))
+    return out
+
+
+# ----------------------------------------------------------------------------- 2
+def _heated_and_cooled(params: SmaParameters) -> tuple[float, float]:
+    """Contraction (mm) after holding Af(σ) + 20 K, and after cooling back to ambient."""
+    hot = params.transformation_temperatures()["a_f"] + 20.0
+    act = SmaActuator(params, seed=0)
+    current = params.steady_current(hot, 0.0)
+    act.simulate(np.full(int(20.0 / params.dt), min(current, params.i_max)))
+    x_hot = act.last.position
+    act.simulate(np.zeros(int(60.0 / params.dt)))
+    return x_hot, act.last.position
+
+
+def validate_full_stroke(params: SmaParameters | None = None) -> list[ValidationResult]:
+    """Target 2: full stroke under 8 N, 5.0 ± 0.3 mm (heated to Af(σ)+20 K, then cooled)."""
+    params = SmaParameters() if params is None else params
+    x_hot, x_cold = _heated_and_cooled(params)
+    return [ValidationResult(2, "full stroke under the dead weight", x_hot - x_cold, 5.0,
+                             4.7, 5.3, "mm", "held at Af(σ)+20 K for 20 s, cooled 60 s")]
+
+
+# ----------------------------------------------------------------------------- 3
+def validate_heating_times(params: SmaParameters | None = None) -> list[ValidationResult]:
+    """Target 3: time to 95 % of stroke from ambient at 0.85 A (1–2 s) and 1.05 A (≈1 s)."""
+    params = SmaParameters() if params is None else params
+    stroke = params.full_stroke() * 1e3
+    p = dataclasses.replace(params, i_max=max(params.i_max, 1.05))
+    out = []
+    for current, target, lo, hi, note in (
+        (0.85, 1.5, 1.0, 2.0, "spec: 1–2 s"),
+        (1.05, 1.0, 0.7, 1.3, "spec: about 1 s (Dynalloy's 1 s current); ±0.3 s chosen here"),
+    ):
+        tr = SmaActuator(p, seed=0).simulate(np.full(400, current), dt=0.01)
+        t95 = _crossing_time(tr.time, tr.position, 0.95 * stroke, rising=True)
+        out.append(ValidationResult(3, f"time to 95 % stroke at {current:.2f} A", t95, target,
+                                    lo, hi, "s", note))
+    return out
+
+
+# ----------------------------------------------------------------------------- 4
+def validate_cooling_dead_time(params: SmaParameters | None = None) -> list[ValidationResult]:
+    """Target 4: after a heating→cooling reversal at 87 °C the wire holds until Ms(σ).
+
+    Heated at 0.85 A (10 ms steps) until T ≥ 87 °C, then 0 A. Measured: the time until the
+    contraction has fallen by 2 % of the stroke (target ≈ 5 s; 3.5–6.5 s accepted), and the
+    wire temperature at that moment against Ms(σ) (±2 K).
+    """
+    params = SmaParameters() if params is None else params
+    act = SmaActuator(params, seed=0)
+    while act.last.temperature < 87.0:
+        act.step(min(0.85, params.i_max), 0.01)
+    x0 = act.last.position
+    t_rev = act.time
+    tr = act.simulate(np.zeros(1500), dt=0.01)
+    level = x0 - 0.02 * params.full_stroke() * 1e3
+    t_on = _crossing_time(tr.time, tr.position, level, rising=False)
+    temp_on = float(np.interp(t_on, tr.time, tr.temperature))
+    ms = params.transformation_temperatures()["m_s"]
+    return [
+        ValidationResult(4, "cooling dead time after reversal at 87 °C", t_on - t_rev, 5.0,
+                         3.5, 6.5, "s", "until 2 % of stroke is lost; spec ≈ 5 s, ±1.5 s here"),
+        ValidationResult(4, "temperature when extension starts", temp_on, ms, ms - 2.0,
+                         ms + 2.0, "°C", "target Ms(σ) ± 2 K"),
+    ]
+
+
+# ----------------------------------------------------------------------------- 5
+def major_branches(params: SmaParameters, temperature: NDArray[np.float64],
+                   stress: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+                                                       NDArray[np.float64]]:
+    """Major-loop bounds of ξ at given T (°C) and σ (Pa): ``(f_c(θ_M), f_h(θ_A))``."""
+    pv = params.physics_values()
+    fc = np.empty_like(temperature)
+    fh = np.empty_like(temperature)
+    for i, (t, s) in enumerate(zip(temperature, stress, strict=True)):
+        fh[i] = ph.branch_heating(ph.FLOAT_OPS, pv, 0.0, t - (s - params.sigma_ref) / params.c_a,
+                                  branch=params.branch)[0]
+        fc[i] = ph.branch_cooling(ph.FLOAT_OPS, pv, 0.0, t - (s - params.sigma_ref) / params.c_m,
+                                  branch=params.branch)[0]
+    return fc, fh
+
+
+def minor_loop_current(params: SmaParameters, dt: float) -> NDArray[np.float64]:
+    """A current programme of partial loops: heat into the band, reverse, repeat, re-join.
+
+    Heats to the middle of the austenite band, cools into the martensite band, heats back
+    part way (nested minor loops), then heats through Af(σ) and finally cools through Mf(σ):
+    the path must stay inside the major loop and re-join it at both band ends.
+    """
+    def seg(current: float, seconds: float) -> NDArray[np.float64]:
+        return np.full(round(seconds / dt), current)
+
+    i1 = min(0.85, params.i_max)
+    return np.concatenate([
+        seg(i1, 1.25), seg(0.0, 6.0), seg(0.5, 1.2), seg(0.0, 1.5), seg(0.45, 2.0),
+        seg(0.0, 4.0), seg(0.6, 1.0), seg(0.0, 2.0), seg(i1, 2.0), seg(0.0, 3.0),
+        seg(0.5, 1.5), seg(0.0, 25.0),
+    ])
+
+
+def validate_minor_loops(params: SmaParameters | None = None) -> list[ValidationResult]:
+    """Target 5: minor loops inside the major loop, re-joining it; rate (in)dependence.
+
+    Measured (all on simulator runs):
+
+    * largest excursion of ξ outside ``[f_c(θ_M), f_h(θ_A)]`` along the minor-loop
+      programme (target 0; ≤ 1e-6 accepted);
+    * distance ``|ξ − f_h|`` once heated through Af(σ)+5 K and ``|ξ − f_c|`` once cooled to
+      Mf(σ)−5 K after the minor loops (re-joining; ≤ 2e-3);
+    * position-vs-temperature: heating from ambient at 0.55 A and at 1.0 A traces the same
+      x(T) (max difference over the band, ≤ 1e-3 mm: rate-independent);
+    * position-vs-current: the current at half stroke on the rising leg of a 20 s and of an
+      80 s triangle differ (thermal lag, ≥ 0.01 A: rate-dependent).
+    """
+    params = SmaParameters() if params is None else params
+    tt = params.transformation_temperatures()
+    dt = 0.02
+    act = SmaActuator(params, seed=0)
+    tr = act.simulate(minor_loop_current(params, dt), dt=dt)
+    fc, fh = major_branches(params, tr.temperature, tr.stress)
+    excursion = float(np.max(np.maximum(tr.martensite - fh, fc - tr.martensite)))
+    excursion = max(excursion, 0.0)
+    # re-joining: last time above Af+5 (heating end) and the end of the final cooling
+    hot = np.flatnonzero(tr.temperature >= tt["a_f"] + 5.0)
+    rejoin_h = float(np.max(np.abs(tr.martensite[hot] - fh[hot]))) if hot.size else math.nan
+    cold_idx = np.flatnonzero(tr.temperature <= tt["m_f"] - 5.0)
+    cold_idx = cold_idx[cold_idx > (hot[-1] if hot.size else 0)]
+    rejoin_c = float(np.max(np.abs(tr.martensite[cold_idx] - fc[cold_idx]))) \
+        if cold_idx.size else math.nan
+
+    p_hi = dataclasses.replace(params, i_max=max(params.i_max, 1.0))
+    grid = np.linspace(tt["a_s"] - 2.0, tt["a_f"] + 2.0, 60)
+    curves = []
+    for current in (0.55, 1.0):
+        h = SmaActuator(p_hi, seed=0).simulate(np.full(4000, current), dt=0.002)
+        k = int(np.argmax(h.temperature >= tt["a_f"] + 3.0))
+        curves.append(np.interp(grid, h.temperature[: k + 1], h.position[: k + 1]))
+    xt_diff = float(np.max(np.abs(curves[0] - curves[1])))
+
+    half = 0.5 * params.full_stroke() * 1e3
+    i_half = []
+    for period in (20.0, 80.0):
+        n = int(period / params.dt)
+        tri = np.concatenate([np.linspace(0, 0.6, n // 2), np.linspace(0.6, 0, n - n // 2)])
+        t = SmaActuator(params, seed=0).simulate(tri)
+        k = int(np.argmax(t.position[1:] >= half))
+        i_half.append(float(tri[k]))
+    xi_lag = i_half[0] - i_half[1]
+    return [
+        ValidationResult(5, "excursion outside the major loop", excursion, 0.0, 0.0, 1e-6, "–",
+                         "max of ξ − f_h, f_c − ξ along nested partial loops"),
+        ValidationResult(5, "re-joins heating branch above Af(σ)+5 K", rejoin_h, 0.0, 0.0,
+                         2e-3, "–", "|ξ − f_h(θ_A)|"),
+        ValidationResult(5, "re-joins cooling branch below Mf(σ)−5 K", rejoin_c, 0.0, 0.0,
+                         2e-3, "–", "|ξ − f_c(θ_M)|"),
+        ValidationResult(5, "x(T) at 0.55 A vs 1.0 A heating", xt_diff, 0.0, 0.0, 1e-3, "mm",
+                         "rate-independent material loop"),
+        ValidationResult(5, "I at half stroke: 20 s vs 80 s triangle", xi_lag, 0.05, 0.01,
+                         math.inf, "A", "rate-dependent x(I) loop (thermal lag), > 0.01 A"),
+    ]
+
+
+# ----------------------------------------------------------------------------- 6
+def validate_overheat_and_energy(params: SmaParameters | None = None
+                                 ) -> list[ValidationResult]:
+    """Target 6: continuous 0.85 A trips the guard; the energy balance closes.
+
+    60 s at ``i_max``: guard trips (≥ 1), peak temperature (≤ t_cutoff + 1 K), and the
+    relative closure ``|E_J − E_loss − (C ΔT − Λ Δξ)| / E_J`` (≤ 1e-9), with C the wire's heat
+    capacity and Λ its latent heat of full transformation.
+    """
+    params = SmaParameters() if params is None else params
+    act = SmaActuator(params, seed=0)
+    u = params.i_max if params.drive == "current" else params.v_max
+    tr = act.simulate(np.full(int(60.0 / params.dt), u))
+    d_t = tr.temperature[-1] - tr.temperature[0]
+    d_xi = tr.martensite[-1] - tr.martensite[0]
+    e_store = params.heat_capacity * d_t - params.latent_heat_total * d_xi
+    e_in = tr.energy_joule[-1] - tr.energy_loss[-1]
+    closure = abs(e_in - e_store) / tr.energy_joule[-1]
+    return [
+        ValidationResult(6, "guard trips under continuous i_max (60 s)", tr.guard_trips, 1.0,
+                         1.0, math.inf, "trips", f"cut-off {params.t_cutoff:g} °C"),
+        ValidationResult(6, "peak temperature under the guard", float(tr.temperature.max()),
+                         params.t_cutoff, params.t_amb, params.t_cutoff + 1.0, "°C",
+                         "≤ cut-off + 1 K (guard sampled every RK4 step)"),
+        ValidationResult(6, "energy balance closure", closure, 0.0, 0.0, 1e-9, "–",
+                         "|∫P − ∫Q − (CΔT − ΛΔξ)| / ∫P"),
+    ]
+
+
+# ----------------------------------------------------------------------------- 7
+def validate_lot_variation(params: SmaParameters | None = None, *, n_lots: int = 40,
+                           seed: int = 2024) -> list[ValidationResult]:
+    """Target 7: lot variation randomises temperatures (±5 °C), h_scale, load and ambient.
+
+    Draws ``n_lots`` wires; measures the largest |As shift| (≤ 5 °C), the spread of h_scale,
+    load and ambient actually produced, that the same seed reproduces the same wire, and the
+    spread of the hot contraction of the varied wires heated at 0.6 A for 8 s (all
+    within 4.5–5.6 mm: every lot wire is a working actuator).
+    """
+    params = SmaParameters() if params is None else params
+    rng = np.random.default_rng(seed)
+    seeds = rng.integers(0, 2**31, size=n_lots)
+    lots = [params.lot_variation(int(s)) for s in seeds]
+    shift = np.array([q.a_s - params.a_s for q in lots])
+    hs = np.array([q.h_scale / params.h_scale for q in lots])
+    loads = np.array([q.load / params.load for q in lots])
+    amb = np.array([q.t_amb for q in lots])
+    same = float(params.lot_variation(int(seeds[0])) == lots[0])
+    strokes = []
+    for q in lots[:12]:
+        tr = SmaActuator(q, seed=0).simulate(np.full(80, 0.6))
+        strokes.append(tr.position[-1])
+    s = np.array(strokes)
+    return [
+        ValidationResult(7, "largest |As shift| over lots", float(np.max(np.abs(shift))), 5.0,
+                         2.5, 5.0, "°C", f"{n_lots} lots; used range must approach ±5 °C"),
+        ValidationResult(7, "h_scale spread (max/min)", float(hs.max() / hs.min()), 3.0, 1.5,
+                         3.0, "–", "U(0.5, 1.5)"),
+        ValidationResult(7, "load spread (max/min)", float(loads.max() / loads.min()), 1.22,
+                         1.05, 1.23, "–", "U(0.9, 1.1)"),
+        ValidationResult(7, "ambient range", float(amb.max() - amb.min()), 30.0, 15.0, 30.0,
+                         "K", "U(10, 40) °C"),
+        ValidationResult(7, "same seed → same wire", same, 1.0, 1.0, 1.0, "–", "equality"),
+        ValidationResult(7, "smallest hot contraction of lot wires (0.6 A, 8 s)",
+                         float(s.min()), 5.0, 4.5, 5.6, "mm", "12 lot wires"),
+    ]
+
+
+# ----------------------------------------------------------------------------- all
+VALIDATIONS: tuple[Callable[[SmaParameters], list[ValidationResult]], ...] = (
+    validate_cooling_time_constants,
+    validate_full_stroke,
+    validate_heating_times,
+    validate_cooling_dead_time,
+    validate_minor_loops,
+    validate_overheat_and_energy,
+    validate_lot_variation,
+)
+
+
+def run_validations(params: SmaParameters | None = None, *,
+                    progress: Callable[[str], None] | None = None) -> list[ValidationResult]:
+    """Run all seven validations; ``progress`` (if given) is called with each one's name."""
+    params = SmaParameters() if params is None else params
+    rows: list[ValidationResult] = []
+    for fn in VALIDATIONS:
+        if progress is not None:
+            progress(fn.__name__)
+        rows.extend(fn(params))
+    return rows
+
+
+def format_table(rows: Sequence[ValidationResult]) -> str:
+    """The rows as a fixed-width text table (measured vs acceptance interval, pass/fail)."""
+    lines = [f"{'#':>2} {'quantity':<46} {'measured':>12} {'target':>9} "
+             f"{'accepted':>22} {'unit':<6} result"]
+    for r in rows:
+        acc = f"[{r.lower:.4g}, {r.upper:.4g}]"
+        lines.append(f"{r.item:>2} {r.name:<46} {r.measured:>12.5g} {r.target:>9.4g} "
+                     f"{acc:>22} {r.unit:<6} {'pass' if r.passed else 'FAIL'}")
+    n_pass = sum(r.passed for r in rows)
+    lines.append(f"{n_pass}/{len(rows)} passed")
+    return "\n".join(lines)
