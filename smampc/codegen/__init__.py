@@ -18,22 +18,38 @@ Public names
 from __future__ import annotations
 
 from smampc.codegen._build import STRICT_FLAGS, BuildResult, CompileError, build_host
+from smampc.codegen._cli import codegen_main
+from smampc.codegen._cross import (
+    CORTEX_M4F_FLAGS,
+    CrossBuild,
+    SectionSizes,
+    build_cortex_m4,
+    parse_replay_output,
+    run_qemu,
+)
 from smampc.codegen._generate import GenerationResult, check_step_function, generate
 from smampc.codegen._load import CompiledController, SmampcError
 from smampc.codegen._manifest import Manifest, Slice
 from smampc.codegen._reference import reference_step_function
 
 __all__ = [
+    "CORTEX_M4F_FLAGS",
     "STRICT_FLAGS",
     "BuildResult",
     "CompileError",
     "CompiledController",
+    "CrossBuild",
     "GenerationResult",
     "Manifest",
+    "SectionSizes",
     "Slice",
     "SmampcError",
+    "build_cortex_m4",
     "build_host",
     "check_step_function",
+    "codegen_main",
     "generate",
+    "parse_replay_output",
     "reference_step_function",
+    "run_qemu",
 ]

@@ -176,7 +176,8 @@ class CompiledController:
         y : float
             Measurement in mm. Not validated here: rejecting bad samples is the C's job.
         w_future : array_like, shape (NW,), optional
-            Reference preview w(t+1 .. t+NW) in mm; None reuses the previous preview.
+            Reference preview in mm as the step Function expects it (the harness passes
+            ``r(t) … r(t + NW − 1)``); None reuses the previous preview.
         """
         if w_future is not None:
             w = np.ascontiguousarray(w_future, dtype=np.float64)
@@ -187,6 +188,17 @@ class CompiledController:
         else:
             ptr = None
         return float(self._step_fn(ctypes.addressof(self._state), float(y), ptr))
+
+    @property
+    def horizon(self) -> int:
+        """Preview samples beyond t (``NW − 1``), the harness's ``Controller.horizon``."""
+        return max(self.manifest.nw - 1, 0)
+
+    @property
+    def info(self) -> dict[str, float]:
+        """Scalar diagnostics of the last step by manifest name (the harness logs them)."""
+        d = self.diag
+        return {s.name: float(d[s.offset]) for s in self.manifest.diag if s.size == 1}
 
     # ------------------------------------------------------------------ state access
     @property

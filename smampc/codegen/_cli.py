@@ -1,0 +1,106 @@
+"""Entry function of the ``smampc codegen`` subcommand."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from collections.abc import Mapping
+from typing import Any
+
+from smampc.codegen._generate import generate
+from smampc.codegen._manifest import PRECISIONS, Manifest
+
+__all__ = ["codegen_main", "resolve_step_function"]
+
+
+def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[str, Any]]:
+    """The adaptive controller's step Function and manifest, from ``smampc.adaptive``.
+
+    Calls ``smampc.adaptive.build_step_function(constrained=constrained)``, which must return
+    ``(step, manifest)`` (or an object with ``step``/``function`` and ``manifest``
+    attributes).
+
+    Raises
+    ------
+    RuntimeError
+        If ``smampc.adaptive`` or its ``build_step_function`` does not exist (yet), or it
+        returns something else.
+    """
+    try:
+        adaptive = importlib.import_module("smampc.adaptive")
+    except ImportError as exc:
+        raise RuntimeError(
+            "smampc.adaptive is not available, so there is no adaptive step Function to "
+            "generate; pass step= and manifest= to codegen_main"
+        ) from exc
+    build = getattr(adaptive, "build_step_function", None)
+    if build is None:
+        raise RuntimeError(
+            "smampc.adaptive has no build_step_function(); pass step= and manifest= to "
+            "codegen_main"
+        )
+    built = build(constrained=constrained)
+    if isinstance(built, tuple) and len(built) == 2:
+        return built[0], built[1]
+    step = getattr(built, "step", None) or getattr(built, "function", None)
+    manifest = getattr(built, "manifest", None)
+    if step is None or manifest is None:
+        raise RuntimeError(
+            "smampc.adaptive.build_step_function() must return (step, manifest); got "
+            f"{type(built).__name__}"
+        )
+    return step, manifest
+
+
+def codegen_main(
+    out_dir: str | os.PathLike[str],
+    *,
+    constrained: bool = False,
+    precision: str = "double",
+    step: Any = None,
+    manifest: Mapping[str, Any] | Manifest | None = None,
+    force: bool = False,
+) -> int:
+    """Generate the C controller into ``out_dir``; the ``smampc codegen`` command.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output directory; afterwards ``make -C out_dir`` builds ``libsmampc.a``,
+        ``libsmampc.so`` and ``replay``.
+    constrained : bool
+        Generate the current-limited variant (passed to ``build_step_function``).
+    precision : {"double", "float"}
+        C floating type.
+    step, manifest : optional
+        An explicit step Function and manifest; default: from
+        :func:`resolve_step_function`.
+    force : bool
+        Regenerate even when nothing changed.
+
+    Returns
+    -------
+    int
+        Exit status: 0 on success, 2 on invalid arguments or a missing step Function
+        (the message goes to stderr).
+    """
+    if precision not in PRECISIONS:
+        print(f"smampc codegen: precision={precision!r} must be one of {PRECISIONS}",
+              file=sys.stderr)
+        return 2
+    try:
+        if step is None:
+            step, resolved = resolve_step_function(constrained=constrained)
+            manifest = resolved if manifest is None else manifest
+        if manifest is None:
+            print("smampc codegen: a manifest is needed with an explicit step", file=sys.stderr)
+            return 2
+        result = generate(step, manifest, out_dir, precision=precision, force=force)
+    except (RuntimeError, ValueError, TypeError) as exc:
+        print(f"smampc codegen: {exc}", file=sys.stderr)
+        return 2
+    state = "unchanged, skipped" if result.skipped else f"wrote {len(result.files)} files"
+    print(f"smampc codegen: {result.out_dir} ({precision}): {state}; digest {result.digest[:12]}")
+    print(f"build with: make -C {result.out_dir}")
+    return 0
