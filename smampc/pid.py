@@ -244,6 +244,9 @@ class Pid:
         self._r_last: float | None = None
         self._y_last: float | None = None
         self._p_last = 0.0
+        self._i_used = u0
+        self._e_last = 0.0
+        self._v_last = u0
         self.info = {"p": 0.0, "i": u0, "d": 0.0, "v": u0, "saturated": 0.0, "held": 0.0}
 
     # ------------------------------------------------------------------ one sample
@@ -291,6 +294,7 @@ class Pid:
         self.derivative = d
         self._ed_prev = ed
         self._r_last, self._y_last, self._p_last = r, y, p
+        self._i_used, self._e_last, self._v_last = i_used, r - y, v
         self.u = u
         self.info = {
             "p": p,
@@ -357,21 +361,39 @@ class Pid:
         self.derivative = d_new
         self.settings = new
 
-    def track(self, u_applied: float) -> None:
-        """Bumpless transfer: make the controller consistent with the command really applied.
+    def track(self, u_applied: float, *, instant: bool = False) -> None:
+        """Tell the controller which command was really applied at the last step.
 
-        Call it after :meth:`step` when another controller (or a supervisor, or the drive's
-        overheat guard) decided the current. The integral state is set so that the output of
-        the last step, recomputed with the same ``(r, y)``, equals ``u_applied`` (clipped to the
-        limits): ``I = u_applied − P − D``. A non-finite ``u_applied`` is ignored.
+        Call it after :meth:`step` when the applied current differed from the returned one
+        (a supervisor, the drive's clamp or overheat guard, or another controller in charge).
+
+        * ``instant=False`` (tracking mode, Åström & Hägglund §3.5): the last integral update
+          is redone with ``u_applied`` in the back-calculation term,
+          ``I(k+1) = I(k) + Ki dt e(k) + Kt dt (u_applied − v(k))``; calling it with the
+          command the controller returned changes nothing. Continuous tracking makes the
+          unsaturated output follow ``u_applied`` with time constant ``1/Kt``.
+        * ``instant=True`` (bumpless transfer at a switch): the integral state is set so that
+          the output of the last step, recomputed with the same ``(r, y)``, equals
+          ``u_applied``: ``I = u_applied − P − D``.
+
+        ``u_applied`` is clipped to the limits; a non-finite value is ignored.
         """
         u_a = float(u_applied)
         if not math.isfinite(u_a):
             return
         s = self.settings
         u_a = min(max(u_a, s.u_min), s.u_max)
-        self.integral = u_a - self._p_last - self.derivative
-        self.u = u_a
+        if instant:
+            integral = u_a - self._p_last - self.derivative
+        else:
+            integral = (
+                self._i_used
+                + s.ki * s.dt * self._e_last
+                + s.tracking_gain * s.dt * (u_a - self._v_last)
+            )
+        if math.isfinite(integral):
+            self.integral = integral
+            self.u = u_a
 
 
 def _resolve_filter(

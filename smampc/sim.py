@@ -665,9 +665,11 @@ def simulate_closed_loop(
     supervisor : callable, optional
         ``condition(u, y, t) -> u`` applied to every command before the plant.
     track_applied : bool
-        If the current the plant applied differs from the command and the controller has a
-        ``track(u)`` method (e.g. :class:`smampc.pid.Pid`), call it (bumpless anti-windup
-        against the plant's clamp and overheat guard).
+        If the current the plant applied differs from the controller's command (by more than
+        a relative 1e-9: the plant may report the interval's mean current with rounding) and
+        the controller has a ``track(u)`` method (e.g. :class:`smampc.pid.Pid`), call it, so
+        that its anti-windup also acts against the supervisor, the plant's clamp and the
+        overheat guard.
     reset : bool
         Reset controller and plant first (default True).
     progress : bool
@@ -736,7 +738,11 @@ def simulate_closed_loop(
         applied = float(sample.current)
         sig["current"][k] = applied
         sig["power"][k] = float(getattr(sample, "power", math.nan))
-        if tracker is not None and math.isfinite(applied) and applied != u_ctrl:
+        if (
+            tracker is not None
+            and math.isfinite(applied)
+            and abs(applied - u_ctrl) > 1e-9 * max(1.0, abs(u_ctrl))
+        ):
             tracker(applied)
         if bar is not None:
             bar.update(k)

@@ -221,14 +221,33 @@ def test_track_gives_bumpless_transfer(fopdt: Carima) -> None:
     y = plant.last.measured
     for _ in range(200):
         pid.step(y, np.array([1.0]))
-        pid.track(u_other)
+        pid.track(u_other, instant=True)
         y = plant.step(u_other)
     u_first = pid.step(y, np.array([1.0]))
     # the first PID command continues from the applied one (only this sample's P change)
     assert abs(u_first - u_other) < 0.02
-    # same (r, y) again after track: exactly the applied command
-    pid.track(0.42)
+    # same (r, y) again after an instant track: exactly the applied command
+    pid.track(0.42, instant=True)
     assert pid.step(y, np.array([1.0])) == pytest.approx(0.42, abs=1e-12)
+
+
+def test_tracking_mode_is_back_calculation_with_applied_command() -> None:
+    a, b = Pid(0.5, 0.4, 0.0, dt=DT), Pid(0.5, 0.4, 0.0, dt=DT)
+    for y in (0.0, 0.1, 0.3):
+        u = a.step(y, np.array([1.0]))
+        b.step(y, np.array([1.0]))
+    i_before = a.integral
+    a.track(u)  # the command it returned: nothing changes
+    assert a.integral == i_before
+    a.track(0.1)
+    kt = a.settings.tracking_gain
+    assert a.integral == pytest.approx(i_before + kt * DT * (0.1 - u), abs=1e-15)
+    assert a.u == 0.1
+    # continuous tracking of a constant applied current converges: v → u_a + Ki e / Kt
+    for _ in range(500):
+        a.step(0.3, np.array([1.0]))
+        a.track(0.1)
+    assert a.info["v"] == pytest.approx(0.1 + 0.4 * 0.7 / kt, rel=1e-6)
 
 
 # ------------------------------------------------------------------ non-finite inputs
