@@ -18,7 +18,12 @@ batch_arx, ArxFit, arx_regression, simulate_arx, nrmse_fit
     Batch least squares, free-run validation and the NRMSE fit.
 prbs, multisine
     Excitation in current within [0, I_max].
+ud_update_function, ud_run, ud_soak, jit_function, pack_u, unpack_u, UdChunk, SoakSummary
+    The same UD update as a CasADi ``Function`` (for composition and C generation), and
+    helpers to run it over long records (imported lazily: CasADi loads on first use).
 """
+
+from typing import Any
 
 from smampc.identification._batch import (
     ArxFit,
@@ -41,6 +46,27 @@ from smampc.identification._nets import (
 from smampc.identification._rls import BiermanRLS, RecursiveLeastSquares
 from smampc.identification._ud import bierman_update, udu_compose, udu_factor
 
+_SYMBOLIC = (
+    "SoakSummary",
+    "UdChunk",
+    "jit_function",
+    "pack_u",
+    "ud_run",
+    "ud_soak",
+    "ud_update_function",
+    "unpack_u",
+)
+
+
+def __getattr__(name: str) -> Any:
+    """Import the CasADi-based names on first use (keeps ``import smampc`` light)."""
+    if name in _SYMBOLIC:
+        from smampc.identification import _symbolic
+
+        return getattr(_symbolic, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "ArxFit",
     "ArxIdentifier",
@@ -52,15 +78,23 @@ __all__ = [
     "RlsCounters",
     "RlsFlag",
     "SafetyNets",
+    "SoakSummary",
+    "UdChunk",
     "arx_regression",
     "batch_arx",
     "bierman_update",
     "efra_fixed_point",
+    "jit_function",
     "multisine",
     "nrmse_fit",
+    "pack_u",
     "prbs",
     "project_gain",
     "simulate_arx",
+    "ud_run",
+    "ud_soak",
+    "ud_update_function",
     "udu_compose",
     "udu_factor",
+    "unpack_u",
 ]

@@ -1,0 +1,635 @@
+"""The Bierman UD update with its safety nets as one CasADi ``Function``.
+
+:func:`ud_update_function` builds, for given sizes and options, the SX function
+
+``(theta, U, D, phi, y) -> (theta_next, U_next, D_next, e, flags)``
+
+that computes exactly what :meth:`BiermanRLS.update <smampc.identification.BiermanRLS.update>`
+computes, with every data-dependent decision made by ``if_else`` / comparisons (no Python
+branching on data), so the graph can be composed into the adaptive step and turned into C.
+``U`` is passed either packed (its strictly upper triangle, column by column:
+``U[0,1], U[0,2], U[1,2], U[0,3], …``, length n(n−1)/2) or as the full matrix.
+``flags`` is the sum of the :class:`~smampc.identification.RlsFlag` bits (a float).
+
+:func:`ud_run` evaluates the function over a long record with ``mapaccum`` in chunks
+(optionally JIT-compiled), e.g. for the 10⁶-step soaks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from smampc._validation import check_int, check_range
+from smampc.identification._nets import GainProjection, RlsFlag, SafetyNets
+
+__all__ = [
+    "SoakSummary",
+    "UdChunk",
+    "jit_function",
+    "pack_u",
+    "ud_run",
+    "ud_soak",
+    "ud_update_function",
+    "unpack_u",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def pack_u(U: ArrayLike) -> FloatArray:
+    """Strictly upper triangle of ``U`` column by column, shape (n(n−1)/2,)."""
+    Um = np.asarray(U, dtype=float)
+    n = Um.shape[0]
+    return np.array([Um[i, j] for j in range(n) for i in range(j)], dtype=float)
+
+
+def unpack_u(u: ArrayLike, n: int) -> FloatArray:
+    """Unit upper triangular ``U`` from :func:`pack_u`'s vector."""
+    v = np.asarray(u, dtype=float).ravel()
+    n = check_int("n", n, 1)
+    if v.shape[0] != n * (n - 1) // 2:
+        raise ValueError(f"packed U has {v.shape[0]} values; {n * (n - 1) // 2} expected")
+    U = np.eye(n)
+    k = 0
+    for j in range(n):
+        for i in range(j):
+            U[i, j] = v[k]
+            k += 1
+    return U
+
+
+def _finite(x: Any) -> Any:
+    """1 where x is finite (NaN and ±inf give 0)."""
+    return ca.fabs(x) < ca.inf
+
+
+def _all(xs: list[Any]) -> Any:
+    out: Any = 1
+    for x in xs:
+        out = ca.logic_and(out, x)
+    return out
+
+
+def _bierman(
+    U: list[list[Any]], D: list[Any], phi: list[Any], r: Any
+) -> tuple[list[list[Any]], list[Any], list[Any], Any]:
+    """Bierman's rank-one update on scalar SX lists (same steps as ``bierman_update``)."""
+    n = len(D)
+    # f = Uᵀ φ
+    f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
+    # g = D f
+    g = [D[j] * f[j] for j in range(n)]
+    U = [row[:] for row in U]
+    D = D[:]
+    b: list[Any] = [0.0] * n
+    alpha = r
+    for j in range(n):
+        alpha_prev = alpha
+        # α_j = α_(j−1) + f_j g_j
+        alpha = alpha_prev + f[j] * g[j]
+        # d_j⁺ = d_j α_(j−1) / α_j
+        D[j] = D[j] * alpha_prev / alpha
+        # ν_j = −f_j / α_(j−1)
+        nu = -f[j] / alpha_prev
+        for i in range(j):
+            col = U[i][j]
+            # U_ij⁺ = U_ij + b_i ν_j,   b_i ← b_i + U_ij g_j
+            U[i][j] = col + b[i] * nu
+            b[i] = b[i] + col * g[j]
+        b[j] = g[j]
+    return U, D, b, alpha
+
+
+def _dot(a: list[Any], b: list[Any]) -> Any:
+    out: Any = 0.0
+    for x, y in zip(a, b, strict=True):
+        out = out + x * y
+    return out
+
+
+def _compose_upper(U: list[list[Any]], D: list[Any]) -> list[list[Any]]:
+    """Symmetric ``U diag(D) Uᵀ`` as a full list-of-lists (upper computed, mirrored)."""
+    n = len(D)
+    P: list[list[Any]] = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i, n):
+            P[i][j] = _dot([U[i][k] * D[k] for k in range(j, n)], [U[j][k] for k in range(j, n)])
+            P[j][i] = P[i][j]
+    return P
+
+
+def _factor(P: list[list[Any]]) -> tuple[list[list[Any]], list[Any]]:
+    """UD factorisation reading the upper triangle (same steps as ``udu_factor``)."""
+    n = len(P)
+    W = [row[:] for row in P]
+    U: list[list[Any]] = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    D: list[Any] = [0.0] * n
+    for j in range(n - 1, -1, -1):
+        D[j] = W[j][j]
+        u = [W[i][j] / D[j] for i in range(j)]
+        for i in range(j):
+            U[i][j] = u[i]
+        for i in range(j):
+            for k in range(j):
+                W[i][k] = W[i][k] - D[j] * (u[i] * u[k])
+    return U, D
+
+
+def _project(theta: list[Any], proj: GainProjection) -> tuple[list[Any], Any]:
+    """Symbolic :func:`~smampc.identification.project_gain` (same candidates, same order)."""
+    na = proj.na
+    nb = len(theta) - na
+    s = float(proj.sign)
+    x = 1.0 + _sum(theta[:na])
+    z = s * _sum(theta[na:])
+    edges = proj.edges()
+    tol = 1e-12
+
+    def feasible(px: Any, pz: Any) -> Any:
+        return _all(
+            [
+                nx * px + nz * pz >= h - tol * (1.0 + abs(h) + ca.fabs(px) + ca.fabs(pz))
+                for nx, nz, h in edges
+            ]
+        )
+
+    inside = feasible(x, z)
+    wx, wz = float(na), float(nb)
+    bx: Any = x
+    bz: Any = z
+    bd: Any = ca.inf
+    for nx, nz, h in edges:
+        r = (nx * x + nz * z - h) / (nx * nx * wx + nz * nz * wz)
+        px, pz = x - wx * nx * r, z - wz * nz * r
+        d = (px - x) ** 2 / wx + (pz - z) ** 2 / wz
+        take = ca.logic_and(feasible(px, pz), d < bd)
+        bx, bz, bd = ca.if_else(take, px, bx), ca.if_else(take, pz, bz), ca.if_else(take, d, bd)
+    x0 = proj.a_sum_min
+    for vx, vz in ((x0, proj.dc_gain_min * x0), (x0, proj.dc_gain_max * x0)):
+        d = (vx - x) ** 2 / wx + (vz - z) ** 2 / wz
+        take = d < bd
+        bx, bz, bd = ca.if_else(take, vx, bx), ca.if_else(take, vz, bz), ca.if_else(take, d, bd)
+    projected = ca.logic_not(inside)
+    da = (bx - x) / na
+    db = s * (bz - z) / nb
+    out = [ca.if_else(projected, t + da, t) for t in theta[:na]]
+    out += [ca.if_else(projected, t + db, t) for t in theta[na:]]
+    return out, projected
+
+
+def _sum(xs: list[Any]) -> Any:
+    out: Any = 0.0
+    for x in xs:
+        out = out + x
+    return out
+
+
+def ud_update_function(
+    n_params: int,
+    *,
+    forgetting: float,
+    safety: SafetyNets | None = None,
+    packed: bool = True,
+    name: str = "ud_rls_update",
+) -> ca.Function:
+    """Build the CasADi function of one safety-netted Bierman UD update.
+
+    Parameters
+    ----------
+    n_params : int
+        Number of parameters n.
+    forgetting : float
+        λ ∈ (0, 1].
+    safety : SafetyNets, optional
+        The nets (default all off), as for :class:`~smampc.identification.BiermanRLS`.
+    packed : bool
+        ``U`` as its packed strictly upper triangle (default) or as the full (n, n) matrix
+        (only its strictly upper triangle is read; the output has a unit diagonal and zeros
+        below it).
+    name : str
+        CasADi function name (also the C symbol in generated code).
+
+    Returns
+    -------
+    casadi.Function
+        ``(theta[n], U[n(n−1)/2] or U[n×n], D[n], phi[n], y) ->
+        (theta_next[n], U_next, D_next[n], e, flags)``; ``e`` is NaN for a rejected sample.
+    """
+    n = check_int("n_params", n_params, 1)
+    lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
+    s = SafetyNets() if safety is None else safety
+    if s.projection is not None and s.projection.na >= n:
+        raise ValueError(f"safety.projection.na={s.projection.na} must be < n_params={n}")
+    m = n * (n - 1) // 2
+    th_in = ca.SX.sym("theta", n)
+    U_in = ca.SX.sym("U", m) if packed else ca.SX.sym("U", n, n)
+    D_in = ca.SX.sym("D", n)
+    phi_in = ca.SX.sym("phi", n)
+    y = ca.SX.sym("y")
+    th = [th_in[i] for i in range(n)]
+    D = [D_in[i] for i in range(n)]
+    phi = [phi_in[i] for i in range(n)]
+    U: list[list[Any]] = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    k = 0
+    for j in range(n):
+        for i in range(j):
+            U[i][j] = U_in[k] if packed else U_in[i, j]
+            k += 1
+
+    # 1. sample rejection
+    ok: Any = 1
+    if s.reject_nonfinite:
+        ok = _all([_finite(p) for p in phi] + [_finite(y)])
+    if np.isfinite(s.max_abs_regressor):
+        ok = _all([ok] + [ca.logic_not(ca.fabs(p) > s.max_abs_regressor) for p in phi])
+    if np.isfinite(s.max_abs_target):
+        ok = ca.logic_and(ok, ca.logic_not(ca.fabs(y) > s.max_abs_target))
+
+    # 2. e(t) = y(t) − φᵀ θ(t−1)                                           (eq. 13a)
+    e = y - _dot(phi, th)
+    # 3–4. freeze and dead zone
+    frozen: Any = 0
+    if s.min_regressor_norm > 0.0:
+        frozen = ca.sqrt(_dot(phi, phi)) < s.min_regressor_norm
+    dead: Any = 0
+    if s.dead_zone > 0.0:
+        dead = ca.fabs(e) < s.dead_zone
+
+    # 5. the update
+    if s.efra is None:
+        U1, D1, b, alpha_n = _bierman(U, D, phi, lam)
+        # K = P φ / (λ + φᵀ P φ)                                            (eq. 13b)
+        K = [bi / alpha_n for bi in b]
+        # θ⁺ = θ + K e                                                      (eq. 13a)
+        th1 = [t + ki * e for t, ki in zip(th, K, strict=True)]
+        # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ                                                (eq. 13c)
+        D1 = [di / lam for di in D1]
+    else:
+        alpha = s.efra.alpha
+        P_old = _compose_upper(U, D)
+        f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
+        # s = fᵀ D f
+        sq = _dot(f, [D[j] * f[j] for j in range(n)])
+        r = (1.0 + sq) / (lam * alpha) - sq
+        U1, D1, b, _ = _bierman(U, D, phi, r)
+        # K = α P φ / (1 + φᵀ P φ)                                          (EFRA)
+        K = [alpha * bi / (1.0 + sq) for bi in b]
+        th1 = [t + ki * e for t, ki in zip(th, K, strict=True)]
+        # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ + β I − δ P²                                   (EFRA)
+        Pr = _compose_upper(U1, [di / lam for di in D1])
+        P_new = [
+            [
+                Pr[i][j]
+                + (s.efra.beta if i == j else 0.0)
+                - s.efra.delta * _dot(P_old[i], [P_old[q][j] for q in range(n)])
+                for j in range(n)
+            ]
+            for i in range(n)
+        ]
+        U1, D1 = _factor(P_new)
+    # 6. projection
+    projected: Any = 0
+    if s.projection is not None:
+        th1, projected = _project(th1, s.projection)
+    # 7. result guard
+    valid: Any = 1
+    if s.reject_nonfinite:
+        u_entries = [U1[i][j] for j in range(n) for i in range(j)]
+        valid = _all(
+            [_finite(t) for t in th1]
+            + [_finite(v) for v in u_entries]
+            + [ca.logic_and(_finite(di), di > 0.0) for di in D1]
+        )
+    attempt = ca.logic_and(ok, ca.logic_not(ca.logic_or(frozen, dead)))
+    apply = ca.logic_and(attempt, valid)
+
+    th_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(th1, th, strict=True)])
+    D_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(D1, D, strict=True)])
+    if packed:
+        U_out = ca.vertcat(
+            *[ca.if_else(apply, U1[i][j], U[i][j]) for j in range(n) for i in range(j)]
+        )
+    else:
+        U_out = ca.SX.eye(n)
+        for j in range(n):
+            for i in range(j):
+                U_out[i, j] = ca.if_else(apply, U1[i][j], U[i][j])
+    e_out = ca.if_else(ok, e, np.nan)
+    flags = (
+        float(RlsFlag.REJECTED) * ca.logic_not(ok)
+        + float(RlsFlag.FROZEN) * ca.logic_and(ok, frozen)
+        + float(RlsFlag.DEAD_ZONE) * ca.logic_and(ok, dead)
+        + float(RlsFlag.PROJECTED) * ca.logic_and(attempt, projected)
+        + float(RlsFlag.UNSTABLE) * ca.logic_and(attempt, ca.logic_not(valid))
+    )
+    return ca.Function(
+        name,
+        [th_in, U_in, D_in, phi_in, y],
+        [th_out, U_out, D_out, e_out, flags],
+        ["theta", "U", "D", "phi", "y"],
+        ["theta_next", "U_next", "D_next", "e", "flags"],
+    )
+
+
+def jit_function(fn: ca.Function, *, directory: str | None = None) -> ca.Function:
+    """Compile an SX function with the system C compiler (CasADi ``jit``, ``-O2``).
+
+    Compiled with ``-ffp-contract=off`` (no fused multiply–add), so on x86-64 it gives the
+    same doubles as CasADi's virtual machine.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Function to compile (e.g. from :func:`ud_update_function`).
+    directory : str, optional
+        Where the compiler's temporary files go (default: the system's temporary directory).
+    """
+    jit_opts: dict[str, Any] = {"flags": ["-O2", "-ffp-contract=off"]}
+    if directory is not None:
+        jit_opts["directory"] = directory
+    x = [ca.SX.sym(f"i{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+    return ca.Function(
+        fn.name() + "_jit",
+        x,
+        fn.call(x),
+        fn.name_in(),
+        fn.name_out(),
+        {"jit": True, "compiler": "shell", "jit_options": jit_opts},
+    )
+
+
+@dataclass(frozen=True)
+class UdChunk:
+    """One chunk of :func:`ud_run`: the states after each step of the chunk.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (n, m)
+    U : ndarray, shape (n(n−1)/2, m), packed
+    D : ndarray, shape (n, m)
+    e : ndarray, shape (m,)
+    flags : ndarray, shape (m,)
+    """
+
+    theta: FloatArray
+    U: FloatArray
+    D: FloatArray
+    e: FloatArray
+    flags: FloatArray
+
+    def trace(self) -> FloatArray:
+        """``trace(U D Uᵀ) = Σ_k D_k (1 + Σ_(i<k) U_ik²)`` after each step, shape (m,)."""
+        n = self.D.shape[0]
+        col = np.ones_like(self.D)
+        k = 0
+        for j in range(n):
+            for _ in range(j):
+                col[j] += self.U[k] ** 2
+                k += 1
+        return np.asarray(np.sum(col * self.D, axis=0), dtype=float)
+
+
+def ud_run(
+    fn: ca.Function,
+    theta: ArrayLike,
+    U: ArrayLike,
+    D: ArrayLike,
+    phi: ArrayLike,
+    y: ArrayLike,
+    *,
+    n_steps: int,
+    chunk: int = 10_000,
+) -> Iterator[UdChunk]:
+    """Run a packed :func:`ud_update_function` for ``n_steps`` with ``mapaccum``.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        From :func:`ud_update_function` with ``packed=True``.
+    theta, U, D : array_like
+        Initial state (``U`` packed, or full (n, n)).
+    phi : array_like, shape (n,) or (n, n_steps)
+        Regressors; a single column is held constant.
+    y : array_like, scalar or shape (n_steps,)
+        Targets; a scalar is held constant.
+    n_steps : int
+        Number of updates.
+    chunk : int
+        Steps per ``mapaccum`` call (memory ∝ chunk). Pass a :func:`jit_function` of
+        ``fn`` for speed (≈ 2 µs instead of ≈ 10 µs per step for n = 9).
+
+    Yields
+    ------
+    UdChunk
+        States after each step, chunk by chunk; the last state continues the next chunk.
+    """
+    n_steps = check_int("n_steps", n_steps, 1)
+    chunk = check_int("chunk", chunk, 1)
+    n = fn.size1_in(0)
+    th = np.asarray(theta, dtype=float).reshape(n, 1)
+    Ua = np.asarray(U, dtype=float)
+    u = (pack_u(Ua) if Ua.ndim == 2 else Ua).reshape(-1, 1)
+    d = np.asarray(D, dtype=float).reshape(n, 1)
+    ph = np.asarray(phi, dtype=float)
+    ph = ph.reshape(n, -1)
+    yy = np.atleast_1d(np.asarray(y, dtype=float)).reshape(1, -1)
+    const_phi = ph.shape[1] == 1
+    const_y = yy.shape[1] == 1
+    if not const_phi and ph.shape[1] != n_steps:
+        raise ValueError(f"phi has {ph.shape[1]} columns; 1 or n_steps={n_steps} expected")
+    if not const_y and yy.shape[1] != n_steps:
+        raise ValueError(f"y has {yy.shape[1]} values; 1 or n_steps={n_steps} expected")
+    cache: dict[int, ca.Function] = {}
+    done = 0
+    while done < n_steps:
+        m = min(chunk, n_steps - done)
+        if m not in cache:
+            cache[m] = fn.mapaccum("acc", m, 3)
+        p = ph if const_phi else ph[:, done : done + m]
+        yv = yy if const_y else yy[:, done : done + m]
+        if const_phi and m > 1:
+            p = np.repeat(p, m, axis=1)
+        if const_y and m > 1:
+            yv = np.repeat(yv, m, axis=1)
+        out = cache[m](th, u, d, p, yv)
+        T, Uo, Do, e, fl = (np.asarray(o, dtype=float) for o in out)
+        yield UdChunk(theta=T, U=Uo, D=Do, e=e.ravel(), flags=fl.ravel())
+        th, u, d = T[:, -1:], Uo[:, -1:], Do[:, -1:]
+        done += m
+
+
+@dataclass(frozen=True)
+class SoakSummary:
+    """Result of :func:`ud_soak`: final state and extremes over every step.
+
+    Attributes
+    ----------
+    theta, U, D : ndarray
+        Final state (``U`` full, unit upper triangular).
+    trace_min, trace_max : float
+        Extremes of ``trace(P)`` after each step.
+    d_min, d_max : float
+        Extremes of the entries of ``D`` after each step.
+    theta_drift : float
+        ``max_t ‖θ(t) − θ(0)‖_∞``.
+    nonfinite : int
+        Steps after which some state entry was non-finite.
+    flag_counts : dict of str to int
+        How many steps raised each :class:`~smampc.identification.RlsFlag`.
+    n_steps : int
+    """
+
+    theta: FloatArray
+    U: FloatArray
+    D: FloatArray
+    trace_min: float
+    trace_max: float
+    d_min: float
+    d_max: float
+    theta_drift: float
+    nonfinite: int
+    flag_counts: dict[str, int]
+    n_steps: int
+
+
+_FLAG_BITS = [RlsFlag.REJECTED, RlsFlag.FROZEN, RlsFlag.DEAD_ZONE, RlsFlag.PROJECTED,
+              RlsFlag.UNSTABLE]  # fmt: skip
+
+
+def _soak_step(fn: ca.Function) -> tuple[ca.Function, int]:
+    """One step of ``fn`` on a single accumulator vector with running statistics.
+
+    Layout: ``[theta(n), U(m), D(n), phi(n), y, theta_ref(n), tr_min, tr_max, d_min, d_max,
+    drift, nonfinite, count per flag bit (5)]``.
+    """
+    n = fn.size1_in(0)
+    m = n * (n - 1) // 2
+    size = n + m + n + n + 1 + n + 6 + len(_FLAG_BITS)
+    v = ca.SX.sym("acc", size)
+    o = 0
+
+    def take(k: int) -> Any:
+        nonlocal o
+        out = v[o : o + k]
+        o += k
+        return out
+
+    th, u, d, phi, y, ref = take(n), take(m), take(n), take(n), take(1), take(n)
+    tr_min, tr_max, d_min, d_max, drift, bad = (take(1) for _ in range(6))
+    counts = take(len(_FLAG_BITS))
+    th1, u1, d1, _, flags = fn(th, u, d, phi, y)
+    # trace(U D Uᵀ) = Σ_k D_k (1 + Σ_(i<k) U_ik²)
+    tr: Any = 0.0
+    k = 0
+    for j in range(n):
+        col: Any = 1.0
+        for _ in range(j):
+            col = col + u1[k] ** 2
+            k += 1
+        tr = tr + d1[j] * col
+    state = ca.vertcat(th1, u1, d1)
+    any_bad = ca.logic_not(_all([_finite(state[i]) for i in range(state.shape[0])]))
+    new_counts = []
+    for i, bit in enumerate(_FLAG_BITS):
+        # bit test on the float flag sum: floor(flags / bit) is odd
+        q = ca.floor(flags / float(bit))
+        new_counts.append(counts[i] + (q - 2.0 * ca.floor(q / 2.0)))
+    out = ca.vertcat(
+        th1, u1, d1, phi, y, ref,
+        ca.fmin(tr_min, tr), ca.fmax(tr_max, tr),
+        ca.fmin(d_min, ca.mmin(d1)), ca.fmax(d_max, ca.mmax(d1)),
+        ca.fmax(drift, ca.mmax(ca.fabs(th1 - ref))),
+        bad + any_bad,
+        *new_counts,
+    )  # fmt: skip
+    return ca.Function("soak_step", [v], [out]), size
+
+
+def ud_soak(
+    fn: ca.Function,
+    theta: ArrayLike,
+    U: ArrayLike,
+    D: ArrayLike,
+    phi: ArrayLike,
+    y: float,
+    *,
+    n_steps: int,
+    chunk: int = 10_000,
+    jit: bool = True,
+    directory: str | None = None,
+) -> SoakSummary:
+    """Run ``n_steps`` updates with constant ``phi`` and ``y``; keep only the extremes.
+
+    The step function is wrapped with running statistics (trace, D, θ drift, non-finite
+    count, flag counts), optionally JIT-compiled (:func:`jit_function`), and iterated with
+    CasADi ``fold`` in chunks, so 10⁶ steps of the n = 9 model take a few seconds.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        A packed :func:`ud_update_function`.
+    theta, U, D : array_like
+        Initial state (``U`` packed or full).
+    phi : array_like, shape (n,)
+        Constant regressor.
+    y : float
+        Constant target.
+    n_steps, chunk : int
+        Steps in total and per ``fold`` call.
+    jit : bool
+        Compile the step (needs a C compiler).
+    directory : str, optional
+        Directory for the compiler's temporary files.
+
+    Returns
+    -------
+    SoakSummary
+    """
+    n_steps = check_int("n_steps", n_steps, 1)
+    chunk = check_int("chunk", chunk, 1)
+    n = fn.size1_in(0)
+    step, size = _soak_step(fn)
+    if jit:
+        step = jit_function(step, directory=directory)
+    th = np.asarray(theta, dtype=float).ravel()
+    Ua = np.asarray(U, dtype=float)
+    u = pack_u(Ua) if Ua.ndim == 2 else Ua.ravel()
+    acc = np.concatenate(
+        [
+            th, u, np.asarray(D, dtype=float).ravel(), np.asarray(phi, dtype=float).ravel(),
+            [float(y)], th,
+            [np.inf, -np.inf, np.inf, -np.inf, 0.0, 0.0], np.zeros(len(_FLAG_BITS)),
+        ]
+    )  # fmt: skip
+    if acc.shape[0] != size:
+        raise ValueError("theta, U, D, phi sizes do not match the function")
+    folds: dict[int, ca.Function] = {}
+    done = 0
+    while done < n_steps:
+        k = min(chunk, n_steps - done)
+        if k not in folds:
+            folds[k] = step.fold(k)
+        acc = np.asarray(folds[k](acc), dtype=float).ravel()
+        done += k
+    m = n * (n - 1) // 2
+    o = 3 * n + m + 1 + n
+    stats = acc[o:]
+    return SoakSummary(
+        theta=acc[:n].copy(),
+        U=unpack_u(acc[n : n + m], n),
+        D=acc[n + m : 2 * n + m].copy(),
+        trace_min=float(stats[0]),
+        trace_max=float(stats[1]),
+        d_min=float(stats[2]),
+        d_max=float(stats[3]),
+        theta_drift=float(stats[4]),
+        nonfinite=int(stats[5]),
+        flag_counts={str(bit.name): int(c) for bit, c in zip(_FLAG_BITS, stats[6:], strict=True)},
+        n_steps=n_steps,
+    )
