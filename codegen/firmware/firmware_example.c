@@ -11,7 +11,7 @@
 #include "hal.h"
 #include "smampc.h"
 
-static smampc_state controller; /* owned by the firmware, ~SMAMPC_STATE bytes of RAM */
+static smampc_state controller; /* owned by the firmware: sizeof(smampc_state) bytes of RAM */
 
 int smampc_firmware_loop(void);
 
