@@ -67,6 +67,9 @@ class Controller(Protocol):
         Preview samples beyond ``t`` (0 for PID); ``w_future`` has ``horizon + 1`` entries.
     info : dict[str, float], optional
         Diagnostics of the last step; the harness logs every key.
+
+    A controller may also have ``track(u_applied)``: the harness calls it when the current
+    really applied differs from the command (see :func:`simulate_closed_loop`).
     """
 
     horizon: int
@@ -677,7 +680,8 @@ def simulate_closed_loop(
     metric_window : (float, float), optional
         Metric window stored in the metadata; default ``reference.window()``.
     **metadata
-        Extra entries for ``SimResult.metadata`` (e.g. ``seed=0``, ``experiment="step"``).
+        Extra entries for ``SimResult.metadata`` (e.g. ``experiment="step"``). ``seed`` is
+        taken from ``plant.seed`` when the plant has one; pass ``seed=...`` otherwise.
 
     Returns
     -------

@@ -303,12 +303,51 @@ def test_csv_round_trip(model: Carima, tmp_path: Path) -> None:
 def test_pid_on_the_sma_plant(tmp_path: Path) -> None:
     plant_mod = pytest.importorskip("smampc.plant")
     plant = plant_mod.SmaActuator(seed=0)
+    assert isinstance(plant, Plant)
     ref = step(2.5, time=1.0)
     res = simulate_closed_loop(Pid(0.3, 0.15, dt=plant.params.dt), plant, ref, duration=30.0)
     assert np.all(np.isfinite(res.current))
-    assert np.all((res.current >= 0.0) & (res.current <= plant.params.i_max))
+    assert np.all((res.current >= -1e-12) & (res.current <= plant.params.i_max + 1e-12))
     assert np.all(np.isfinite(res.temperature)) and np.all(np.isfinite(res.martensite))
     assert np.nanmax(res.temperature) < plant.params.t_cutoff
     assert abs(np.mean(res.measured[-50:]) - 2.5) < 0.1
     res.to_json(tmp_path / "sma.json")
     assert SimResult.from_json(tmp_path / "sma.json").metadata["plant"] == "SmaActuator"
+
+
+def test_pi_tracks_slow_sine_on_the_sma_plant() -> None:
+    """An 80 s sine is inside the wire's bandwidth (sma-plant.md: PI RMS ≈ 0.025 mm)."""
+    from smampc.metrics import compute_metrics
+
+    plant_mod = pytest.importorskip("smampc.plant")
+    plant = plant_mod.SmaActuator(seed=0)
+    res = simulate_closed_loop(
+        Pid(2.3, 1.7, dt=plant.params.dt), plant, sine(80.0, 2.0, 2.5), duration=170.0, seed=0
+    )
+    m = compute_metrics(res)  # after the first period
+    assert m["rmse_mm"] < 0.1
+    assert res.metadata["seed"] == 0
+
+
+def test_overheat_guard_and_anti_windup_on_the_sma_plant() -> None:
+    """An unreachable 6 mm (stroke ≈ 5 mm): the PID saturates, the wire's guard trips."""
+    plant_mod = pytest.importorskip("smampc.plant")
+    runs = {}
+    for track in (True, False):
+        plant = plant_mod.SmaActuator(seed=0)
+        runs[track] = simulate_closed_loop(
+            Pid(2.3, 1.7, dt=plant.params.dt),
+            plant,
+            step(6.0),
+            duration=60.0,
+            track_applied=track,
+        )
+        assert plant.guard_trips > 0
+        res = runs[track]
+        assert np.all(np.isfinite(res.command))
+        assert np.all((res.current >= -1e-12) & (res.current <= plant.params.i_max + 1e-12))
+        assert np.nanmax(res.temperature) < plant.params.t_cutoff + 2.0
+        cut = res.current < res.command - 1e-6  # the guard held the drive off
+        assert np.any(cut)
+    # told about the guard, the integrator stays below the one that only sees its own clamp
+    assert np.max(runs[True].diagnostics["i"]) < np.max(runs[False].diagnostics["i"])
