@@ -510,7 +510,11 @@ class SimResult:
     @property
     def dt(self) -> float:
         """Sample time (s)."""
-        return float(self.metadata.get("dt", self.time[1] - self.time[0]))
+        if "dt" in self.metadata:
+            return float(self.metadata["dt"])
+        if self.time.size < 2:
+            raise ValueError("SimResult.dt: no 'dt' in metadata and fewer than 2 samples")
+        return float(self.time[1] - self.time[0])
 
     @property
     def error(self) -> FloatArray:
