@@ -82,32 +82,6 @@ class Controller(Protocol):
         ...
 
 
-class PlantSampleLike(Protocol):
-    """The fields of a plant sample the harness logs (``smampc.plant.PlantSample`` has them)."""
-
-    @property
-    def current(self) -> float: ...  # A, as applied
-    @property
-    def position(self) -> float: ...  # mm, true contraction
-    @property
-    def measured(self) -> float: ...  # mm, sensor
-    @property
-    def temperature(self) -> float: ...  # °C
-    @property
-    def martensite(self) -> float: ...  # –
-    @property
-    def power(self) -> float: ...  # W
-
-
-class PlantParamsLike(Protocol):
-    """Plant parameters the harness reads."""
-
-    @property
-    def dt(self) -> float: ...
-    @property
-    def i_max(self) -> float: ...
-
-
 @runtime_checkable
 class Plant(Protocol):
     """What the harness needs from a plant (``SmaActuator`` and :class:`LinearPlant`).
@@ -117,6 +91,10 @@ class Plant(Protocol):
     ``step(current, dt=None)`` holds ``current`` (A) for ``dt`` (default ``params.dt``) and
     returns the measured position (mm); ``last`` then describes the end of that interval, with
     ``current`` as actually applied.
+
+    Fields of ``last`` the harness reads: ``measured`` (mm), ``position`` (mm), ``current``
+    (A, as applied), and if present ``temperature`` (°C), ``martensite`` (–), ``power`` (W).
+    Fields of ``params``: ``dt`` (s), ``i_max`` (A).
     """
 
     def reset(self) -> None: ...
