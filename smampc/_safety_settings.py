@@ -187,7 +187,9 @@ class ThermalModel:
       For the default wire the simulated plant's ``h`` (Churchill–Chu plus radiation at
       ε = 0.3, ambient 25 °C) is 59 W/m²K at 5 K above ambient and 65–77 W/m²K at 50–120 °C,
       against 60 in the model; by the comparison principle for this scalar ODE (model right-hand
-      side ≥ the wire's at every temperature that matters) the estimate stays above the wire;
+      side ≥ the wire's at every temperature that matters) the estimate stays above the wire.
+      Within 5 K of ambient the plant's ``h`` is lower than 60 and the estimate can lag the
+      wire by a few tenths of a kelvin there, where it does not matter;
     * the latent heat is ignored. Above Af (≈ 78 °C, well below the derating band) the wire is
       austenite and has absorbed ΔH on its way up, so the real wire is cooler than the model
       by up to ΔH/c ≈ 14 K. The model can under-estimate only while the wire cools through
@@ -195,9 +197,16 @@ class ThermalModel:
     * the estimate starts at ambient (or the temperature given to ``reset``) and integrates the
       current actually applied, exactly for piecewise-constant current.
 
+    Measured against the simulated wire (``smampc.plant`` at the time of writing) with a model
+    from :meth:`from_parameters`: one simulated hour at maximum demand keeps the wire at or
+    below 105 °C for ambient 10–40 °C and ``h_scale`` 0.5–1.5; the estimate is above the wire
+    whenever the wire is above 70 °C; the largest under-estimate, 6.6 K, is at 42 °C while
+    cooling through Ms…Mf.
+
     The guarantee is relative to this model: a wire with poorer cooling (draughts off,
     enclosure, ``h_scale < 1``) or a hotter ambient than modelled needs a model built with
-    those numbers.
+    those numbers (the default model on a wire with ``h_scale = 0.5`` at 40 °C lets the
+    plant's own 120 °C guard trip).
     """
 
     heat_capacity: float

@@ -531,6 +531,17 @@ class Supervisor:
             self._t_cmd = tf
         return u
 
+    def __call__(self, u_request: float, y: float, t: float) -> float:
+        """Post-filter form ``supervisor(u, y, t) -> u`` (the hook of ``simulate_closed_loop``).
+
+        Checks ``y`` and conditions ``u_request``; for a rejected sample (or a latched FAULT)
+        the request is replaced by the last applied command (held, then conditioned). The
+        controller has already seen ``y`` here; :func:`wrap` keeps rejected samples away from
+        it and is preferred.
+        """
+        check = self.check_measurement(y, t)
+        return self.condition(u_request if check.usable else self._u, t)
+
     # --------------------------------------------------------------- watchdog
     def expire(self, t: float) -> bool:
         """Zero the held command if it is older than ``max_age`` at time ``t``.
@@ -584,13 +595,14 @@ def _healthy_from_info(controller: Any) -> tuple[bool, str]:
 class Supervised:
     """A controller behind a :class:`Supervisor`, with the same ``reset``/``step`` protocol.
 
-    Every step: validate ``y``; with a usable sample, step the primary controller (and the
-    fallback, if any), report the primary's health (a finite command, an exception-free step,
-    and ``info["healthy"]`` when the controller's ``info`` mapping has that key), and take the
+    Every step: validate ``y``; with a usable sample, step the primary controller and the
+    fallback (if any; stepped every sample so that its state stays warm), report the primary's
+    health (a finite command, a step without ``ArithmeticError``/``ValueError``, and
+    ``info["healthy"]`` when the controller's ``info`` mapping has that key), and take the
     fallback's command while the mode is FALLBACK; with a rejected sample or a latched FAULT,
     call no controller and hold the last command. The request is then conditioned, and the
     applied command is passed to every controller that has a ``track(u)`` method (bumpless
-    transfer both ways).
+    transfer both ways). A latched FAULT stays until ``supervisor.rearm()`` is called.
 
     Parameters
     ----------
@@ -634,17 +646,32 @@ class Supervised:
         return int(getattr(self.controller, "horizon", 1))
 
     @property
-    def info(self) -> dict[str, Any]:
-        """Mode, last measurement check, last request, counters, and the inner ``info``."""
-        return {
-            "mode": self.supervisor.mode,
-            "measurement": self._last_check,
-            "request": self._last_request,
-            "command": self.supervisor.last_command,
-            "temperature": self.supervisor.temperature,
-            "counters": self.supervisor.counters,
-            "inner": getattr(self.controller, "info", None),
-        }
+    def info(self) -> dict[str, float]:
+        """Diagnostics of the last step, all floats (the harness logs every key).
+
+        The primary controller's own ``info`` keys, plus ``safety_mode`` (:class:`Mode` code),
+        ``safety_valid``, ``safety_reason`` (:class:`Reason` code), ``safety_request`` (A),
+        ``safety_command`` (A), ``safety_temperature`` (°C), ``safety_tripped``,
+        ``safety_rejected`` and ``safety_faults`` (counts since reset).
+        """
+        inner = getattr(self.controller, "info", None)
+        out: dict[str, float] = {}
+        if isinstance(inner, Mapping):
+            out.update({str(k): _as_float(v) for k, v in inner.items()})
+        sup = self.supervisor
+        chk = self._last_check
+        out.update(
+            safety_mode=float(sup.mode),
+            safety_valid=math.nan if chk is None else float(chk.valid),
+            safety_reason=math.nan if chk is None else float(chk.reason),
+            safety_request=self._last_request,
+            safety_command=sup.last_command,
+            safety_temperature=sup.temperature,
+            safety_tripped=float(sup.tripped),
+            safety_rejected=float(sup._counters.rejected),
+            safety_faults=float(sup._counters.faults),
+        )
+        return out
 
     def reset(self) -> None:
         """Reset the controllers and the supervisor (zero current since ``t = −dt``)."""
@@ -676,8 +703,10 @@ class Supervised:
             ok = ok and not why
             mode = sup.report_primary_health(ok, why or why_info, t=t)
             request = u_primary
-            if mode is Mode.FALLBACK and self.fallback is not None:
-                request, _ = self._step_inner(self.fallback, y, w_future)
+            if self.fallback is not None:  # stepped every sample, so its state stays warm
+                u_fallback, _ = self._step_inner(self.fallback, y, w_future)
+                if mode is Mode.FALLBACK:
+                    request = u_fallback
         else:
             request = sup.last_command
         self._last_request = request

@@ -577,7 +577,10 @@ def test_wrap_equals_manual_supervision_and_skips_bad_samples():
         assert u == manual.condition(req, t)
     assert inner.calls == len(ys) - 2  # the NaN and the out-of-band sample were skipped
     assert inner.tracked[-1] == wrapped.supervisor.last_command
-    assert wrapped.info["counters"].rejected == 2
+    info = wrapped.info
+    assert info["safety_rejected"] == 2.0 and info["calls"] == inner.calls
+    assert all(isinstance(v, float) for v in info.values())
+    assert info["safety_command"] == wrapped.supervisor.last_command
     wrapped.reset()
     assert inner.calls == 0 and wrapped.supervisor.counters.measurements == 0
 
@@ -623,3 +626,17 @@ def test_wrap_reports_exceptions_and_unhealthy_info_as_failures():
         wrap(object(), Supervisor(), dt=DT)
     with pytest.raises(ValueError, match="dt"):
         wrap(CountingP(), Supervisor(), dt=0.0)
+
+
+def test_call_form_holds_on_rejected_samples():
+    hook, manual = Supervisor(), Supervisor()
+    hook.reset(t=-DT)
+    manual.reset(t=-DT)
+    ys = [2.0, 2.01, math.nan, 2.02, 50.0, 2.03]
+    reqs = [0.4, 0.6, 0.85, 0.2, 0.85, 0.3]
+    for k, (y, r) in enumerate(zip(ys, reqs, strict=True)):
+        t = k * DT
+        chk = manual.check_measurement(y, t)
+        expect = manual.condition(r if chk.valid else manual.last_command, t)
+        assert hook(r, y, t) == expect
+    assert hook.counters.rejected == 2
