@@ -648,7 +648,9 @@ def simulate_closed_loop(
     n_steps : int, optional
         Number of samples.
     supervisor : callable, optional
-        ``condition(u, y, t) -> u`` applied to every command before the plant.
+        ``condition(u, y, t) -> u`` applied to every command before the plant (e.g. a
+        ``smampc.safety.Supervisor``); its ``reset()``, if it has one, is called with the
+        others.
     track_applied : bool
         If the current the plant applied differs from the controller's command (by more than
         a relative 1e-9: the plant may report the interval's mean current with rounding) and
@@ -656,7 +658,7 @@ def simulate_closed_loop(
         that its anti-windup also acts against the supervisor, the plant's clamp and the
         overheat guard.
     reset : bool
-        Reset controller and plant first (default True).
+        Reset controller, plant and supervisor first (default True).
     progress : bool
         Show progress on stderr (tqdm if installed).
     metric_window : (float, float), optional
@@ -682,6 +684,9 @@ def simulate_closed_loop(
     if reset:
         controller.reset()
         plant.reset()
+        sup_reset = getattr(supervisor, "reset", None)
+        if callable(sup_reset):  # e.g. smampc.safety.Supervisor
+            sup_reset()
     sample = plant.last
     if sample is None:  # plant without an initial sample: one zero-current pre-roll interval
         plant.step(0.0)

@@ -351,3 +351,25 @@ def test_overheat_guard_and_anti_windup_on_the_sma_plant() -> None:
         assert np.any(cut)
     # told about the guard, the integrator stays below the one that only sees its own clamp
     assert np.max(runs[True].diagnostics["i"]) < np.max(runs[False].diagnostics["i"])
+
+
+def test_supervisor_with_reset_is_reset(model: Carima) -> None:
+    class Halver:
+        def __init__(self) -> None:
+            self.resets = 0
+            self.calls = 0
+
+        def reset(self) -> None:
+            self.resets += 1
+            self.calls = 0
+
+        def __call__(self, u: float, y: float, t: float) -> float:
+            self.calls += 1
+            return 0.5 * u
+
+    sup = Halver()
+    sup.calls = 99
+    simulate_closed_loop(
+        Pid(0.5, 0.5, dt=DT), LinearPlant(model), step(1.0), n_steps=10, supervisor=sup
+    )
+    assert sup.resets == 1 and sup.calls == 10
