@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -98,7 +99,7 @@ def _programme(rng: np.random.Generator) -> np.ndarray:
         ({"spring_rate": 400.0, "load": 6.0}, 1e-5, 1e-6),
     ],
 )
-def test_rk4_matches_solve_ivp(rng: np.random.Generator, overrides: dict[str, object],
+def test_rk4_matches_solve_ivp(rng: np.random.Generator, overrides: dict[str, Any],
                                tol_t: float, tol_xi: float) -> None:
     params = dataclasses.replace(DEFAULT, **overrides)
     u = _programme(rng)
@@ -414,7 +415,7 @@ def test_parameters_are_frozen_and_keyword_only() -> None:
     with pytest.raises(dataclasses.FrozenInstanceError):
         DEFAULT.diameter = 1e-3  # type: ignore[misc]
     with pytest.raises(TypeError):
-        SmaParameters(0.254e-3)  # type: ignore[misc]
+        SmaParameters(0.254e-3)  # type: ignore[call-arg]
     with pytest.raises(TypeError):
         SmaParameters(sensor_bits=10.5)  # type: ignore[arg-type]
 
