@@ -14,8 +14,8 @@ subject to, over the control horizon i = 0 … nu − 1,
 
 The QP data are CasADi Functions built on the very graph of :func:`smampc.gpc.gpc_graph`
 (``qp_matrices(theta) -> (Px, Ax)`` and ``qp_vectors(theta, y_past, du_past, w, u_prev) ->
-(q, l, u, plan)``); OSQP is set up once, updated every step (``q``, ``l``, ``u``; ``Px``, ``Ax``
-when the model changes) and warm-started.
+(q, l, u)``; the closed-form fallback is the graph's ``law``); OSQP is set up once, updated
+every step (``q``, ``l``, ``u``; ``Px``, ``Ax`` when the model changes) and warm-started.
 
 Failure policy (``../shared/reliability.md``)
 ---------------------------------------------
@@ -296,7 +296,7 @@ class ConstrainedGpc:
         nz = nu + ns
         theta, y_past, du_past, w = sym["theta"], sym["y_past"], sym["du_past"], sym["w"]
         u_prev = ca.SX.sym("u_prev")
-        G, f, plan = sym["G"], sym["f"], sym["plan"]
+        G, f = sym["G"], sym["f"]
         lam = s.move_weight
         inf = math.inf
 
@@ -364,9 +364,9 @@ class ConstrainedGpc:
         qp_vectors = ca.Function(
             "cgpc_qp_vectors",
             [theta, y_past, du_past, w, u_prev],
-            [ca.vertcat(*qv), ca.vertcat(*lo), ca.vertcat(*hi), plan],
+            [ca.vertcat(*qv), ca.vertcat(*lo), ca.vertcat(*hi)],
             ["theta", "y_past", "du_past", "w", "u_prev"],
-            ["q", "l", "u", "plan"],
+            ["q", "l", "u"],
             opts,
         )
         layout = _QpLayout(nz, n, p_rows, p_cols, a_rows.astype(np.int64),
@@ -392,7 +392,7 @@ class ConstrainedGpc:
                                np.full(lay.nc, np.inf), **self.solver_settings.solver_kwargs())
         else:
             self._solver.update(Px=Px, Ax=Ax)
-        self._P_A = (Px, Ax)
+        self._A = self._csc(lay.a_rows, lay.a_cols, Ax, (lay.nc, lay.nz))
 
     # ------------------------------------------------------------------ public API
     @property
@@ -440,9 +440,7 @@ class ConstrainedGpc:
         return u - u_prev
 
     def _violation(self, z: FloatArray, l: FloatArray, u: FloatArray) -> float:
-        lay = self._layout
-        A = self._csc(lay.a_rows, lay.a_cols, self._P_A[1], (lay.nc, lay.nz))
-        Az = A @ z
+        Az = self._A @ z
         with np.errstate(invalid="ignore"):
             v = np.maximum(np.maximum(l - Az, Az - u), 0.0)
         return float(np.max(v)) if v.size else 0.0
@@ -480,7 +478,7 @@ class ConstrainedGpc:
         y = _history("y_past", y_past, s.n_y_past, "y(t), y(t−1), …", finite=False)
         du = _history("du_past", du_past, s.n_du_past, "Δu(t−1), Δu(t−2), …", finite=False)
         w_arr = _reference(w, s.rows, finite=False)
-        q, l, u, plan_cf = (
+        q, l, u = (
             np.array(v, dtype=float).ravel()
             for v in self.qp_vectors(self._theta, y, du, w_arr, u_prev)
         )
@@ -528,8 +526,9 @@ class ConstrainedGpc:
         # ---- fallback chain
         self._cold = True
         self._plan_age += 1
-        if np.isfinite(plan_cf[0]):
-            level, du_out = Fallback.CLIPPED_CLOSED_FORM, self._clip(float(plan_cf[0]), u_prev)
+        du_cf = float(self.graph.law(self._theta, y, du, w_arr)[0])  # closed form, same graph
+        if np.isfinite(du_cf):
+            level, du_out = Fallback.CLIPPED_CLOSED_FORM, self._clip(du_cf, u_prev)
         elif self.last_plan is not None and self._plan_age < s.nu:
             level = Fallback.SHIFTED_PLAN
             du_out = self._clip(float(self.last_plan[self._plan_age]), u_prev)

@@ -165,6 +165,9 @@ class GpcGraph:
         ``free_response(theta, y_past, du_past) -> f``.
     free_matrices : casadi.Function
         ``free_matrices(theta) -> (Fy, Fu)`` with ``f = Fy y_past + Fu du_past``.
+    plan_matrix : casadi.Function
+        ``plan_matrix(theta) -> Kp``, shape (nu, rows): ``plan = Kp (w − f)``, i.e.
+        ``(GᵀG + λI)⁻¹Gᵀ`` (its first row is ``gain``).
     diophantine : casadi.Function
         ``diophantine(theta) -> (E, F)``: ``E`` shape (1, n2) holds ``e_0 … e_(n2−1)``
         (``E_j`` is its first j entries) and ``F`` shape (n2, n_f) row ``j − 1`` = ``F_j``.
@@ -179,6 +182,7 @@ class GpcGraph:
     G: Any
     free_response: Any
     free_matrices: Any
+    plan_matrix: Any
     diophantine: Any
     sym: dict[str, Any]
 
@@ -202,6 +206,7 @@ def _build(s: GpcSettings) -> GpcGraph:
     gain = ca.jacobian(du, w)  # linear in w: depends on θ only
     Fy = ca.jacobian(f, y_past)
     Fu = ca.jacobian(f, du_past)
+    Kp = ca.jacobian(plan, w)
     E = ca.horzcat(*[ca.SX(x) for x in e])
     Fm = ca.vertcat(*[ca.horzcat(*[ca.SX(x) for x in row]) for row in F])
 
@@ -229,6 +234,7 @@ def _build(s: GpcSettings) -> GpcGraph:
         free_matrices=ca.Function(
             "gpc_free_matrices", [theta], [Fy, Fu], ["theta"], ["Fy", "Fu"], opts
         ),
+        plan_matrix=ca.Function("gpc_plan_matrix", [theta], [Kp], ["theta"], ["Kp"], opts),
         diophantine=ca.Function("gpc_diophantine", [theta], [E, Fm], ["theta"], ["E", "F"], opts),
         sym={
             "theta": theta,
@@ -428,9 +434,7 @@ class Gpc:
         self.gain: FloatArray = np.array(out[3], dtype=float).ravel()
         # plan = P (w − f): the full plan map, from the Jacobian of the same graph
         self._plan_map: FloatArray = np.array(
-            ca.Function("pm", [self.graph.sym["theta"]],
-                        [ca.jacobian(self.graph.sym["plan"], self.graph.sym["w"])])(theta),
-            dtype=float,
+            self.graph.plan_matrix(theta), dtype=float
         ).reshape(self.settings.nu, self.settings.rows)
         E, F = self.graph.diophantine(theta)
         e = np.array(E, dtype=float).ravel()

@@ -229,8 +229,8 @@ def test_l_greater_than_u_is_caught_before_solving(rng: np.random.Generator) -> 
     real = c.qp_vectors
 
     def swapped(*args: Any) -> Any:  # fault injection: bounds swapped in the QP data
-        q, lo, hi, plan = real(*args)
-        return q, hi, lo, plan
+        q, lo, hi = real(*args)
+        return q, hi, lo
 
     c.qp_vectors = swapped
     d = c.increment(y, du, 0.5, u_prev=0.3)
