@@ -8,6 +8,8 @@ import math
 import control
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import signal
 
 from smampc.model import Carima
@@ -356,3 +358,29 @@ def test_design_factory_and_errors(fopdt: Carima) -> None:
         design_pid(Carima([1.0, -1.1], [-0.1], dt=DT))
     with pytest.raises(ValueError, match="ms_target"):
         design_pid(fopdt, method="ms", ms_target=0.9)
+
+
+_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=64),
+    st.floats(min_value=-10.0, max_value=10.0),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    gains=st.tuples(*(st.floats(min_value=0.0, max_value=1e6) for _ in range(3))),
+    tf=st.floats(min_value=0.0, max_value=10.0),
+    ys=st.lists(_values, min_size=1, max_size=40),
+    rs=st.lists(_values, min_size=1, max_size=40),
+    tracked=st.lists(_values, min_size=0, max_size=40),
+)
+def test_any_input_gives_finite_command_within_limits(
+    gains: tuple[float, float, float], tf: float, ys: list, rs: list, tracked: list
+) -> None:
+    pid = Pid(*gains, dt=DT, derivative_filter=tf)
+    for k, y in enumerate(ys):
+        u = pid.step(y, np.array([rs[k % len(rs)]]))
+        assert math.isfinite(u) and 0.0 <= u <= 0.85
+        if tracked:
+            pid.track(tracked[k % len(tracked)], instant=k % 2 == 0)
+            assert math.isfinite(pid.u) and 0.0 <= pid.u <= 0.85
