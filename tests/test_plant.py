@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from smampc.plant import (
@@ -213,6 +215,22 @@ def test_position_vs_temperature_is_inside_major_loop_and_vs_current_lags() -> N
     assert rows[0].measured < 1e-9
     # a faster current triangle needs more current to reach half stroke
     assert rows[-1].measured > 0.05
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(st.lists(st.floats(-2.0, 3.0, allow_nan=False), min_size=60, max_size=60))
+def test_any_finite_command_sequence_keeps_invariants(commands: list[float]) -> None:
+    act = SmaActuator(DEFAULT, seed=0)
+    act.simulate(np.full(60, 0.85))  # start hot, near the cut-off
+    tr = act.simulate(commands)
+    assert np.all((tr.current >= 0.0) & (tr.current <= DEFAULT.i_max + 1e-12))
+    assert tr.temperature.max() <= DEFAULT.t_cutoff + 1.0
+    assert np.all((tr.martensite >= -1e-9) & (tr.martensite <= 1 + 1e-9))
+    assert tr.clamp_count == sum(1 for c in commands if c < 0 or c > DEFAULT.i_max)
+    stored = DEFAULT.heat_capacity * (tr.temperature[-1] - tr.temperature[0]) \
+        - DEFAULT.latent_heat_total * (tr.martensite[-1] - tr.martensite[0])
+    assert tr.energy_joule[-1] - tr.energy_loss[-1] == pytest.approx(stored, abs=1e-11)
+    assert np.all(np.isfinite(tr.measured)) and np.all(tr.measured >= 0.0)
 
 
 # ----------------------------------------------------------------------------- determinism
