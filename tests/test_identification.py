@@ -132,8 +132,16 @@ def test_convergence_within_noise_bound(cls: type, seed: int) -> None:
     n_samples, sigma = 3000, 0.05
     u = np.repeat(rng.choice([-1.0, 1.0], size=n_samples // 3), 3)
     y = true.simulate(u, noise=sigma * rng.normal(size=n_samples))
-    ident = ArxIdentifier(2, 2, delay=1, dt=0.1, forgetting=1.0, p0=1e6, safety=None,
-                          method="ud" if cls is BiermanRLS else "classic")  # fmt: skip
+    ident = ArxIdentifier(
+        2,
+        2,
+        delay=1,
+        dt=0.1,
+        forgetting=1.0,
+        p0=1e6,
+        safety=None,
+        method="ud" if cls is BiermanRLS else "classic",
+    )
     for ut, yt in zip(u, y, strict=True):
         ident.update(ut, yt)
     Phi, _, _ = arx_regression(u, y, 2, 2, delay=1)
@@ -200,7 +208,7 @@ def test_efra_classic_and_ud_agree(rng: np.random.Generator) -> None:
     # and it has converged, with P inside the SGM eigenvalue bounds
     assert rel(c.theta, th) < 0.05
     ev = np.linalg.eigvalsh(c.P)
-    s_min, s_max = nets.efra.bounds(0.96)  # type: ignore[union-attr]
+    _, s_max = nets.efra.bounds(0.96)  # type: ignore[union-attr]
     assert ev.max() <= s_max and ev.min() > 0
 
 
@@ -271,8 +279,7 @@ def _dc_ok(theta: np.ndarray, proj: GainProjection, tol: float = 1e-9) -> bool:
     x = 1.0 + theta[: proj.na].sum()
     z = proj.sign * theta[proj.na :].sum()
     return bool(
-        x >= proj.a_sum_min - tol
-        and proj.dc_gain_min * x - tol <= z <= proj.dc_gain_max * x + tol
+        x >= proj.a_sum_min - tol and proj.dc_gain_min * x - tol <= z <= proj.dc_gain_max * x + tol
     )
 
 
@@ -280,10 +287,14 @@ def test_projection_is_the_euclidean_projection(rng: np.random.Generator) -> Non
     """Against SLSQP on the same constraints: feasible, never farther, idempotent."""
     proj = GainProjection(na=3, sign=-1, dc_gain_min=0.5, dc_gain_max=4.0, a_sum_min=0.05)
     cons = [
-        {"type": "ineq", "fun": lambda t, nx=nx, nz=nz, h=h: nx * (1 + t[:3].sum())
-         + nz * proj.sign * t[3:].sum() - h}
+        {
+            "type": "ineq",
+            "fun": lambda t, nx=nx, nz=nz, h=h: (
+                nx * (1 + t[:3].sum()) + nz * proj.sign * t[3:].sum() - h
+            ),
+        }
         for nx, nz, h in proj.edges()
-    ]  # fmt: skip
+    ]
     n_projected = 0
     for _ in range(60):
         th = rng.normal(size=5) * 1.5
@@ -293,12 +304,17 @@ def test_projection_is_the_euclidean_projection(rng: np.random.Generator) -> Non
             assert np.array_equal(tp, th)
             continue
         n_projected += 1
-        ref = optimize.minimize(lambda t, th=th: 0.5 * np.sum((t - th) ** 2), th,
-                                constraints=cons, method="SLSQP", options={"ftol": 1e-14})  # fmt: skip
+        ref = optimize.minimize(
+            lambda t, th=th: 0.5 * np.sum((t - th) ** 2),
+            th,
+            constraints=cons,
+            method="SLSQP",
+            options={"ftol": 1e-14},
+        )
         assert ref.success
         assert np.linalg.norm(tp - th) <= np.linalg.norm(ref.x - th) + 1e-6
         assert np.allclose(tp, ref.x, atol=1e-4)
-        tp2, again = project_gain(tp, proj)
+        tp2, _ = project_gain(tp, proj)
         assert np.allclose(tp2, tp, atol=1e-12)
     assert n_projected > 20
 
@@ -365,8 +381,16 @@ def test_identifier_rejected_measurement_skips_its_windows(rng: np.random.Genera
     true = Carima([1.0, -0.7], [0.4, 0.2], delay=1, dt=0.1)
     u = rng.uniform(0.3, 0.6, size=400)
     y = true.simulate(u)
-    ident = ArxIdentifier(1, 2, delay=1, dt=0.1, safety=SafetyNets(reject_nonfinite=True),
-                          forgetting=1.0, p0=1e4, y_range=(-50.0, 50.0))  # fmt: skip
+    ident = ArxIdentifier(
+        1,
+        2,
+        delay=1,
+        dt=0.1,
+        safety=SafetyNets(reject_nonfinite=True),
+        forgetting=1.0,
+        p0=1e4,
+        y_range=(-50.0, 50.0),
+    )
     for t in range(400):
         yt = np.nan if t == 200 else (1e3 if t == 300 else y[t])
         before = [a.tobytes() for a in ident.estimator.state()]
