@@ -29,7 +29,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from smampc.safety import Mode, SensorLimits, Supervisor, SupervisorSettings
+from smampc.safety import Mode, SensorLimits, Supervisor, SupervisorSettings, wrap
 
 DEFAULT = SupervisorSettings.sma_default()
 U_MAX = DEFAULT.command.u_max
@@ -354,3 +354,52 @@ def test_rearm_succeeds_exactly_when_the_sensor_is_healthy(samples, rearm_sample
         u = sup.condition(0.5, t)
         if sup.mode is Mode.FAULT:
             assert u == 0.0
+
+
+class Scripted:
+    """Inner controller replaying arbitrary outputs (NaN, ±Inf, huge, negative, exceptions)."""
+
+    horizon = 2
+
+    def __init__(self, outputs: list[float | None]) -> None:
+        self.outputs = outputs
+        self.seen: list[float] = []
+
+    def reset(self) -> None:
+        self.seen = []
+
+    def step(self, y: float, w_future: object) -> float:
+        out = self.outputs[len(self.seen) % len(self.outputs)]
+        self.seen.append(y)
+        if out is None:
+            raise FloatingPointError("solver blew up")
+        return out
+
+
+@PROPS
+@given(
+    st.lists(st.one_of(st.floats(0.0, 5.0), disconnect_value, any_float), min_size=1, max_size=120),
+    st.lists(st.one_of(request, st.none()), min_size=1, max_size=20),
+)
+def test_any_wrapped_controller_gives_safe_commands(ys, outputs):
+    inner = Scripted(outputs)
+    fallback = Scripted([0.2, math.nan, 0.9])
+    wrapped = wrap(inner, Supervisor(DEFAULT), dt=0.1, fallback=fallback)
+    sup = wrapped.supervisor
+    u_prev = 0.0
+    STATS["sequences"] += 1
+    STATS["samples"] += len(ys)
+    for y in ys:
+        n_seen = len(inner.seen)
+        u = wrapped.step(y, [1.0, 1.0, 1.0])
+        info = wrapped.info
+        assert math.isfinite(u) and 0.0 <= u <= U_MAX
+        assert u <= u_prev + SLEW * 0.1 + TOL
+        if sup.mode is Mode.FAULT:
+            assert u == 0.0
+        # the inner controller saw only the samples the supervisor accepted
+        assert len(inner.seen) == n_seen + int(
+            info["safety_valid"] == 1.0 and sup.mode is not Mode.FAULT
+        )
+        u_prev = u
+    assert all(math.isfinite(v) and SENSOR.y_min <= v <= SENSOR.y_max for v in inner.seen)
