@@ -240,6 +240,14 @@ class ConstrainedGpc:
 
     Attributes
     ----------
+    qp_matrices : casadi.Function
+        ``qp_matrices(theta) -> (Px, Ax)``: the nonzeros of P (upper triangle) and A in the
+        fixed CSC patterns ``qp_pattern()`` (used when the model changes).
+    qp_vectors : casadi.Function
+        ``qp_vectors(theta, y_past, du_past, w, u_prev) -> (q, l, u)`` (every step).
+    qp_data : casadi.Function
+        ``qp_data(theta, y_past, du_past, w, u_prev) -> (Px, q, Ax, l, u)``: the whole QP in one
+        Function (for the adaptive loop and code generation).
     last_info : SolveInfo or None
         Status and fallback of the latest :meth:`increment`.
     last_plan : ndarray, shape (nu,), or None
@@ -369,8 +377,17 @@ class ConstrainedGpc:
             ["q", "l", "u"],
             opts,
         )
+        qp_data = ca.Function(
+            "cgpc_qp_data",
+            [theta, y_past, du_past, w, u_prev],
+            [Px, ca.vertcat(*qv), Ax, ca.vertcat(*lo), ca.vertcat(*hi)],
+            ["theta", "y_past", "du_past", "w", "u_prev"],
+            ["Px", "q", "Ax", "l", "u"],
+            opts,
+        )
         layout = _QpLayout(nz, n, p_rows, p_cols, a_rows.astype(np.int64),
                            a_cols.astype(np.int64), blocks)
+        self.qp_data = qp_data
         return layout, qp_matrices, qp_vectors
 
     def _csc(self, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: FloatArray,
@@ -395,6 +412,16 @@ class ConstrainedGpc:
         self._A = self._csc(lay.a_rows, lay.a_cols, Ax, (lay.nc, lay.nz))
 
     # ------------------------------------------------------------------ public API
+    def qp_pattern(self) -> tuple[sparse.csc_matrix, sparse.csc_matrix]:
+        """The sparsity patterns of P (upper triangle) and A as CSC matrices of ones.
+
+        ``Px``/``Ax`` from :attr:`qp_data` are the ``.data`` arrays of these patterns.
+        """
+        lay = self._layout
+        P = self._csc(lay.p_rows, lay.p_cols, np.ones(lay.p_rows.size), (lay.nz, lay.nz))
+        A = self._csc(lay.a_rows, lay.a_cols, np.ones(lay.a_rows.size), (lay.nc, lay.nz))
+        return P, A
+
     @property
     def theta(self) -> FloatArray:
         """Parameter vector of the current prediction model."""

@@ -333,3 +333,33 @@ def test_invalid_settings_raise() -> None:
         c.update_model(Carima([1.0, -0.5], [1.0], dt=0.1))
     with pytest.raises(ValueError, match="theta has 3 values"):
         c.update_model([1.0, 2.0, 3.0])
+
+
+def test_qp_data_function_is_the_same_qp(rng: np.random.Generator) -> None:
+    """The one-Function QP (for codegen) solved by a fresh OSQP gives the controller's plan."""
+    import osqp
+
+    c = ConstrainedGpc(paper_model(), **PAPER, du_max=0.05,  # type: ignore[arg-type]
+                       y_soft=SoftOutputBand(upper=2.0, linear_weight=10.0))
+    y, du = histories(rng, c)
+    w = np.full(17, 1.5)
+    c.increment(y, du, w, u_prev=0.2)
+    Px, q, Ax, lo, hi = (np.array(v).ravel() for v in c.qp_data(c.theta, y, du, w, 0.2))
+    Pm, Am = c.qp_matrices(c.theta)
+    np.testing.assert_array_equal(Px, np.array(Pm).ravel())
+    np.testing.assert_array_equal(Ax, np.array(Am).ravel())
+    q2, lo2, hi2 = (np.array(v).ravel() for v in c.qp_vectors(c.theta, y, du, w, 0.2))
+    np.testing.assert_array_equal(q, q2)
+    np.testing.assert_array_equal(lo, lo2)
+    np.testing.assert_array_equal(hi, hi2)
+    P, A = c.qp_pattern()
+    P.data, A.data = Px, Ax
+    # P is 2(GᵀG + λI) in the Δu block
+    g = Gpc(paper_model(), **PAPER)  # type: ignore[arg-type]
+    np.testing.assert_allclose(P.toarray()[:7, :7], np.triu(2 * (g.G.T @ g.G + 0.25 * np.eye(7))),
+                               atol=1e-12)
+    solver = osqp.OSQP()
+    solver.setup(P, q, A, lo, hi, verbose=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000)
+    res = solver.solve(raise_error=False)
+    assert c.last_plan is not None
+    np.testing.assert_allclose(res.x[:7], c.last_plan, atol=1e-4 * I_MAX)

@@ -208,8 +208,9 @@ def test_householder_solve_accurate_at_bad_conditioning(lam: float) -> None:
     plan = np.array(out["plan"]).ravel()
     ref = exact_plan(G, lam, w - f)
     err = np.max(np.abs(plan - ref)) / np.max(np.abs(ref))
-    # QR of the stacked matrix: error ~ cond([G; √λI])·eps, far below the normal equations'
-    assert err < 1e-7
+    # QR of the stacked matrix: error ~ cond([G; √λI])·eps (measured 9e-13 and 4e-11), far
+    # below the normal equations' (3e-8 and 1e-5) and casadi's symbolic solve (wrong: 6, 7e4)
+    assert err < 1e-9
     np_normal = np.linalg.solve(G.T @ G + lam * np.eye(7), G.T @ (w - f))
     err_normal = np.max(np.abs(np_normal - ref)) / np.max(np.abs(ref))
     assert err <= max(err_normal, 1e-12)
