@@ -63,7 +63,7 @@ def main() -> None:
         act.simulate(u)
 
     t0 = time.perf_counter()
-    run_simulate()  # builds the mapaccum function for n = 800 (cached afterwards)
+    run_simulate()  # builds the power-of-two mapaccum chunks (cached afterwards)
     t_first_sim = time.perf_counter() - t0
     run_steps()
 
@@ -79,7 +79,7 @@ def main() -> None:
     print(f"plant benchmark: {N} intervals of {params.dt:g} s = {sim_seconds:g} s of plant, "
           f"RK4 with {integ.n_substeps(params)} substeps per interval")
     print(f"  actuator construction (incl. CasADi build if uncached): {1e3 * t_build:8.1f} ms")
-    print(f"  first simulate (builds mapaccum for n={N}):            {1e3 * t_first_sim:8.1f} ms")
+    print(f"  first simulate (builds mapaccum chunks 512+256+32):   {1e3 * t_first_sim:8.1f} ms")
     rows = [
         ("800 x step (CasADi, FunctionBuffer)", t_step),
         ("1 x simulate (CasADi mapaccum)", t_sim),

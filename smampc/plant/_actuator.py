@@ -333,10 +333,8 @@ class SmaActuator:
         if self._levels:
             u = np.round(u / self._u_max * self._levels) / self._levels * self._u_max
         z0 = self._z.copy()
-        fn = integ.trajectory_function(self.params, n)
-        zs_dm, ys_dm = fn(z0, u.reshape(1, n), h, self._pv)
-        zs = np.hstack([z0.reshape(-1, 1), zs_dm.full()])
-        ys = ys_dm.full()
+        zs_run, ys = integ.run_trajectory(self.params, z0, u, h, self._pv)
+        zs = np.hstack([z0.reshape(-1, 1), zs_run])
         x = np.concatenate([[self.last.position * 1e-3], ys[0]])
         measured = np.concatenate([[self.last.measured], self._measure_many(ys[0])])
         trips_cum = np.round(zs[6])

@@ -35,6 +35,7 @@ __all__ = [
     "n_substeps",
     "parameter_vector",
     "python_interval",
+    "run_trajectory",
     "trajectory_function",
 ]
 
@@ -160,6 +161,37 @@ def _trajectory_function_cached(structure: tuple[str, bool, bool, int], n: int) 
 def trajectory_function(params: SmaParameters, n: int) -> ca.Function:
     """``(z0[8], u[1×n], dt, p) → (z[8×n], y[3×n])``: ``n`` intervals via ``mapaccum``."""
     return _trajectory_function_cached(_structure(params), int(n))
+
+
+_MAX_CHUNK_LOG2 = 12
+
+
+def run_trajectory(
+    params: SmaParameters, z0: NDArray[np.float64], u: NDArray[np.float64], dt: float,
+    pv: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Integrate ``len(u)`` hold intervals from ``z0``; returns ``(z[8×n], y[3×n])``.
+
+    The sequence is cut into power-of-two chunks (at most 4096 intervals), each run by a
+    cached ``mapaccum`` function, so any length costs at most a few CasADi calls and no
+    per-length build. Each interval is the same function as in :func:`interval_function`,
+    so the result equals calling it interval by interval, bit for bit.
+    """
+    structure = _structure(params)
+    n = int(u.shape[0])
+    zs = np.empty((N_STATE, n))
+    ys = np.empty((3, n))
+    z = z0
+    start = 0
+    while start < n:
+        size = 1 << min((n - start).bit_length() - 1, _MAX_CHUNK_LOG2)
+        fn = _trajectory_function_cached(structure, size)
+        zc, yc = fn(z, u[start:start + size].reshape(1, size), dt, pv)
+        zs[:, start:start + size] = zc.full()
+        ys[:, start:start + size] = yc.full()
+        z = zs[:, start + size - 1]
+        start += size
+    return zs, ys
 
 
 def python_interval(params: SmaParameters, z: list[float], u: float, dt: float) -> list[float]:
