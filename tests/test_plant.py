@@ -373,7 +373,7 @@ def test_casadi_model_follows_plant_on_sine() -> None:
         x = model.step(x, uk).full().ravel()
         pos.append(float(model.output(x)))
     err = np.abs(np.array(pos) - tr.position)
-    assert err.max() < 0.05 and tr.position.max() - tr.position.min() > 3.0
+    assert err.max() < 5e-3 and tr.position.max() - tr.position.min() > 3.0
     # it is differentiable: finite, nonzero sensitivity of T to the current
     import casadi as ca
     xs, us = ca.SX.sym("x", 2), ca.SX.sym("u")
