@@ -1,0 +1,355 @@
+"""The adaptive GPC sample as CasADi graphs (private; see :mod:`smampc.adaptive`).
+
+One sample of the adaptive controller (``../shared/architecture.md``)::
+
+    y ─► validate ─► UD RLS update (nets) ─► model check ─► law Δu ─► u = u_prev + Δu
+      ─► slew / clamp / fault ─► u
+
+is built here, once for given settings, as SX expressions of a flat state vector ``x``, the
+measurement ``y``, the reference preview ``w`` (``w[k] = r(t+k)``, k = 0 … n2) and a vector
+of run-time limits ``p``. Three Functions share the graph:
+
+``step(x, y, w, p) -> (u, x_next, diag)``
+    the whole sample with the closed-form law — the function Python calls every sample and
+    code generation turns into C;
+``pre(x, y, p) -> (x_mid, theta_law, y_past, du_past, gate)``
+    everything before the law (for the current-limited variant, whose QP is solved by OSQP
+    between ``pre`` and ``post``);
+``post(x_mid, du, gate, p) -> (u, x_next)``
+    everything after the law.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from smampc.gpc import gpc_graph
+from smampc.identification._nets import RlsFlag, SafetyNets
+from smampc.identification._symbolic import ud_update_function
+
+__all__ = ["AdaptiveGraph", "Layout", "build_adaptive_graph", "schur_cohn_reflections"]
+
+#: names and order of the run-time parameter vector ``p``
+P_NAMES = ("u_min", "u_max", "du_max", "y_min", "y_max")
+#: names and order of the diagnostics vector ``diag``
+DIAG_NAMES = (
+    "du_law",
+    "u_request",
+    "prediction_error",
+    "rls_flags",
+    "rls_updated",
+    "model_ok",
+    "measurement_ok",
+    "fault",
+    "dc_gain",
+    "max_reflection",
+)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Offsets and sizes of the slices of the flat state vector ``x``."""
+
+    slices: tuple[tuple[str, int, int], ...]
+
+    @property
+    def size(self) -> int:
+        """Total length NX of ``x``."""
+        last = self.slices[-1]
+        return last[1] + last[2]
+
+    def __getitem__(self, name: str) -> slice:
+        for n, off, size in self.slices:
+            if n == name:
+                return slice(off, off + size)
+        raise KeyError(name)
+
+    def as_dicts(self) -> list[dict[str, Any]]:
+        """The layout as ``[{"name", "offset", "size"}, …]`` (for the C manifest)."""
+        return [{"name": n, "offset": o, "size": s} for n, o, s in self.slices]
+
+
+def _layout(na: int, nb: int, delay: int) -> Layout:
+    n = na + nb
+    sizes = [
+        ("theta", n),  # RLS estimate θ(t)
+        ("U", n * (n - 1) // 2),  # UD factor U, packed strictly upper, column by column
+        ("D", n),  # UD factor D
+        ("theta_law", n),  # last model that passed the check (used by the law)
+        ("y_hist", na + 1),  # y(t−1) … y(t−na−1), newest first (mm)
+        ("du_hist", nb + delay),  # Δu(t−1) … Δu(t−d−nb), newest first (A)
+        ("u_prev", 1),  # u(t−1) as applied (A)
+        ("primed", 1),  # 1 once a valid measurement has filled y_hist
+        ("clean_run", 1),  # consecutive valid samples (saturates)
+        ("reject_run", 1),  # consecutive invalid samples
+        ("fault", 1),  # latched sensor fault (cleared only by re-arm)
+    ]
+    out = []
+    off = 0
+    for name, size in sizes:
+        out.append((name, off, size))
+        off += size
+    return Layout(tuple(out))
+
+
+def schur_cohn_reflections(a: list[Any]) -> list[Any]:
+    """Reflection coefficients of the monic polynomial ``1 + a1 z⁻¹ + … + a_n z⁻ⁿ``.
+
+    Schur–Cohn (step-down) recursion: ``k_m = a_m^(m)``,
+    ``a_i^(m−1) = (a_i^(m) − k_m a_(m−i)^(m)) / (1 − k_m²)``. All roots lie strictly inside
+    the unit circle iff every ``|k_m| < 1``. Works on floats and on CasADi SX alike; the
+    division is guarded (``1 − k² ≥ 1e-12``) so the expression stays finite — a guarded
+    stage has ``|k| ≥ 1`` anyway, which already marks the polynomial unstable.
+
+    Parameters
+    ----------
+    a : list
+        ``[a1, …, a_n]`` (without the leading 1).
+
+    Returns
+    -------
+    list
+        ``[k_n, k_(n−1), …, k_1]``.
+    """
+    p = [1.0, *a]
+    ks: list[Any] = []
+    for m in range(len(a), 0, -1):
+        k = p[m]
+        ks.append(k)
+        if isinstance(k, ca.SX):
+            den = ca.fmax(1.0 - k * k, 1e-12)
+        elif abs(k) >= 1.0:  # unstable: the remaining coefficients are not needed
+            break
+        else:
+            den = 1.0 - k * k
+        p = [(p[i] - k * p[m - i]) / den for i in range(m)]
+    return ks
+
+
+@dataclass(frozen=True, eq=False)
+class AdaptiveGraph:
+    """The Functions of one adaptive GPC configuration (see the module docstring)."""
+
+    step: Any
+    pre: Any
+    post: Any
+    layout: Layout
+    n_w: int
+    p_names: tuple[str, ...]
+    diag_names: tuple[str, ...]
+
+
+def _fabs_max(xs: list[Any]) -> Any:
+    out: Any = 0.0
+    for x in xs:
+        out = ca.fmax(out, ca.fabs(x))
+    return out
+
+
+def build_adaptive_graph(
+    *,
+    na: int,
+    nb: int,
+    delay: int,
+    n1: int,
+    n2: int,
+    nu: int,
+    move_weight: float,
+    forgetting: float,
+    nets: SafetyNets,
+    dc_gain_box: tuple[float, float, int],
+    max_reflection: float,
+    latch_after: int,
+    a_sum_min: float = 1e-3,
+) -> AdaptiveGraph:
+    """Build the adaptive-GPC sample graph (called by :class:`smampc.adaptive.AdaptiveGpc`).
+
+    Parameters are those of :class:`smampc.adaptive.AdaptiveGpcSettings`; ``dc_gain_box`` is
+    ``(min, max, sign)`` of the model check.
+    """
+    n = na + nb
+    lay = _layout(na, nb, delay)
+    gr = gpc_graph(na, nb, delay, n1, n2, nu, move_weight)
+    ud = ud_update_function(n, forgetting=forgetting, safety=nets, packed=True)
+    n_w = n2 + 1
+    nx = lay.size
+    x = ca.SX.sym("x", nx)
+    y = ca.SX.sym("y")
+    w = ca.SX.sym("w", n_w)
+    p = ca.SX.sym("p", len(P_NAMES))
+    u_min, u_max, du_max, y_min, y_max = (p[i] for i in range(len(P_NAMES)))
+
+    def part(name: str) -> Any:
+        return x[lay[name]]
+
+    theta, U, D, theta_law = part("theta"), part("U"), part("D"), part("theta_law")
+    y_hist, du_hist = part("y_hist"), part("du_hist")
+    u_prev, primed, clean_run = part("u_prev"), part("primed"), part("clean_run")
+    reject_run, fault = part("reject_run"), part("fault")
+
+    # 1. validate the measurement: finite and inside the guard band
+    finite = ca.fabs(y) < ca.inf
+    valid = ca.logic_and(finite, ca.logic_and(y >= y_min, y <= y_max))
+    # an invalid sample is replaced by the last valid one (hold), never used by the estimator
+    y_used = ca.if_else(valid, y, y_hist[0])
+    first = ca.logic_and(valid, ca.logic_not(primed))
+    y_hist = ca.if_else(first, ca.repmat(y, na + 1, 1), y_hist)
+    primed_next = ca.logic_or(primed, valid)
+    reject_next = ca.if_else(valid, 0.0, reject_run + 1.0)
+    fault_next = ca.logic_or(fault, reject_next >= latch_after)
+    clean_next = ca.if_else(valid, ca.fmin(clean_run + 1.0, 1e6), 0.0)
+
+    # 2. UD RLS on increments (eq. 15): φ(t) = [−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]
+    phi = ca.vertcat(
+        *[-(y_hist[i - 1] - y_hist[i]) for i in range(1, na + 1)],
+        *[du_hist[delay + j] for j in range(nb)],
+    )
+    dy = y_used - y_hist[0]
+    # the regressor window y(t) … y(t−na−1) must hold only valid samples
+    window_ok = clean_next >= na + 2
+    do_update = ca.logic_and(valid, window_ok)
+    th_u, U_u, D_u, e_u, fl_u = ud(theta, U, D, phi, dy)
+    theta_next = ca.if_else(do_update, th_u, theta)
+    U_next = ca.if_else(do_update, U_u, U)
+    D_next = ca.if_else(do_update, D_u, D)
+    e_out = ca.if_else(do_update, e_u, np.nan)
+    flags = ca.if_else(do_update, fl_u, float(RlsFlag.REJECTED))
+
+    # 3. model check: finite, stable (Schur–Cohn with margin), DC gain sign and box
+    a = [theta_next[i] for i in range(na)]
+    b = [theta_next[na + i] for i in range(nb)]
+    a_sum = 1.0 + sum(a) if na else ca.SX(1.0)
+    b_sum = sum(b[1:], b[0])
+    th_finite = _fabs_max([theta_next[i] for i in range(n)]) < ca.inf
+    ks = schur_cohn_reflections(a) if na else []
+    kmax = _fabs_max(ks) if ks else ca.SX(0.0)
+    g_lo, g_hi, sign = dc_gain_box
+    dc = sign * b_sum / ca.fmax(a_sum, a_sum_min)
+    model_ok = ca.logic_and(
+        th_finite,
+        ca.logic_and(
+            kmax <= max_reflection,
+            ca.logic_and(a_sum >= a_sum_min, ca.logic_and(dc >= g_lo, dc <= g_hi)),
+        ),
+    )
+    theta_law_next = ca.if_else(model_ok, theta_next, theta_law)
+
+    # 4. the law's histories
+    y_past = ca.vertcat(y_used, y_hist[0:na]) if na else y_used
+    n_dup = gr.settings.n_du_past
+    du_past = du_hist[0:n_dup] if n_dup else ca.SX(0, 1)
+    gate = ca.vertcat(valid, fault_next)
+
+    x_mid = ca.vertcat(
+        theta_next,
+        U_next,
+        D_next,
+        theta_law_next,
+        y_hist,
+        du_hist,
+        u_prev,
+        primed_next,
+        clean_next,
+        reject_next,
+        fault_next,
+    )
+
+    def post_expr(xm: Any, du: Any, gate_: Any, yu: Any) -> tuple[Any, Any]:
+        """Command conditioning and the state shift (step 5–6)."""
+        valid_, fault_ = gate_[0], gate_[1]
+        up = xm[lay["u_prev"]]
+        yh = xm[lay["y_hist"]]
+        dh = xm[lay["du_hist"]]
+        prim = xm[lay["primed"]]
+        # 5. u = u(t−1) + Δu(t)  (the paper's summary has a minus: erratum); hold when the
+        #    measurement was rejected or the law returned a non-finite increment
+        du_ok = ca.logic_and(ca.fabs(du) < ca.inf, valid_)
+        u_req = ca.if_else(du_ok, up + du, up)
+        # slew limit (relative to the applied command), then the drive's limits
+        u_s = ca.fmin(ca.fmax(u_req, up - du_max), up + du_max)
+        u_c = ca.fmin(ca.fmax(u_s, u_min), u_max)
+        # latched fault: zero current from this sample on (protection is not slew-limited)
+        u = ca.if_else(fault_, ca.fmax(u_min, 0.0), u_c)
+        u = ca.fmin(ca.fmax(u, u_min), u_max)
+        # 6. shift the histories with what was actually applied (anti-windup of Δ)
+        du_applied = u - up
+        yh_next = ca.if_else(prim, ca.vertcat(yu, yh[0:na]), yh) if na else yu
+        nd = nb + delay
+        dh_next = ca.vertcat(du_applied, dh[0 : nd - 1]) if nd > 1 else du_applied
+        xn = ca.vertcat(
+            xm[lay["theta"]],
+            xm[lay["U"]],
+            xm[lay["D"]],
+            xm[lay["theta_law"]],
+            yh_next,
+            dh_next,
+            u,
+            xm[lay["primed"]],
+            xm[lay["clean_run"]],
+            xm[lay["reject_run"]],
+            xm[lay["fault"]],
+        )
+        return u, xn
+
+    # the closed-form law on the checked model
+    law = gr.law(theta=theta_law_next, y_past=y_past, du_past=du_past, w=w[n1 : n2 + 1])
+    du_law = law["du"]
+    du_sym = ca.SX.sym("du")
+    gate_sym = ca.SX.sym("gate", 2)
+    xm_sym = ca.SX.sym("x_mid", nx)
+    y_used_sym = ca.SX.sym("y_used")
+    u_post, x_post = post_expr(xm_sym, du_sym, gate_sym, y_used_sym)
+    post = ca.Function(
+        "smampc_post",
+        [xm_sym, du_sym, gate_sym, y_used_sym, p],
+        [u_post, x_post],
+        ["x_mid", "du", "gate", "y_used", "p"],
+        ["u", "x_next"],
+        {"cse": True},
+    )
+    pre = ca.Function(
+        "smampc_pre",
+        [x, y, p],
+        [x_mid, theta_law_next, y_past, du_past, gate, y_used, e_out, flags, model_ok, dc, kmax],
+        ["x", "y", "p"],
+        [
+            "x_mid",
+            "theta_law",
+            "y_past",
+            "du_past",
+            "gate",
+            "y_used",
+            "e",
+            "flags",
+            "model_ok",
+            "dc_gain",
+            "kmax",
+        ],
+        {"cse": True},
+    )
+    u_s, x_s = post(x_mid, du_law, gate, y_used, p)
+    u_req_s = ca.if_else(ca.logic_and(ca.fabs(du_law) < ca.inf, valid), u_prev + du_law, u_prev)
+    diag = ca.vertcat(
+        du_law, u_req_s, e_out, flags, do_update, model_ok, valid, fault_next, dc, kmax
+    )
+    step = ca.Function(
+        "smampc_step",
+        [x, y, w, p],
+        [u_s, x_s, diag],
+        ["x", "y", "w", "p"],
+        ["u", "x_next", "diag"],
+        {"cse": True},
+    )
+    return AdaptiveGraph(
+        step=step,
+        pre=pre,
+        post=post,
+        layout=lay,
+        n_w=n_w,
+        p_names=P_NAMES,
+        diag_names=DIAG_NAMES,
+    )

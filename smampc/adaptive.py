@@ -1,0 +1,515 @@
+"""Adaptive GPC: identification and the predictive law, one sample end to end (paper Fig. 2).
+
+Every sample :meth:`AdaptiveGpc.step` runs the path of ``../shared/architecture.md``:
+
+1. **validate** the measurement (finite, inside the guard band ``[y_min, y_max]``); an invalid
+   sample is replaced by the last valid one for the law, is never given to the estimator, and
+   holds the command; ``latch_after`` consecutive invalid samples latch a fault (zero current
+   from that sample on, until :meth:`AdaptiveGpc.rearm`);
+2. **update θ** with the Bierman UD RLS and its safety nets (:mod:`smampc.identification`) on
+   the incremental regressor of eq. 15 — only when the whole regressor window holds valid
+   samples;
+3. **check the model**: θ finite, A stable with margin (Schur–Cohn reflection coefficients
+   ``|k| ≤ max_reflection``), DC gain sign and magnitude in a box; a model that fails is not
+   used — the law keeps the last model that passed;
+4. **law**: Δu(t) from the closed-form GPC of eq. 41 (:mod:`smampc.gpc`) or from the
+   current-limited QP (:mod:`smampc.constrained`, OSQP);
+5. ``u(t) = u(t−1) + Δu(t)`` (the paper's summary has a minus: erratum), then slew limit and
+   clamp to ``[u_min, u_max]``; the history of Δu records what was *applied* (so the
+   integral action of Δ cannot wind up at the limits).
+
+Steps 1–5 are one CasADi graph (:func:`build_step_function`); Python calls that graph (closed
+form) or its two halves around OSQP (``law="qp"``), and code generation turns the very same
+graph into C.
+
+Defaults are the paper's tuning: N1 = 4, N2 = 20, Nu = 7, na = 5, nb = 4 (d = 3 so that
+N1 = d + 1), λ = 0.25, Ts = 0.1 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from smampc._adaptive_graph import (
+    DIAG_NAMES,
+    P_NAMES,
+    AdaptiveGraph,
+    build_adaptive_graph,
+    schur_cohn_reflections,
+)
+from smampc._validation import check_int, check_range
+from smampc.constrained import ConstrainedGpc, OsqpSettings
+from smampc.identification import SafetyNets, batch_arx
+from smampc.model import Carima
+
+__all__ = [
+    "AdaptiveGpc",
+    "AdaptiveGpcSettings",
+    "build_step_function",
+    "model_check",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AdaptiveGpcSettings:
+    """Settings of :class:`AdaptiveGpc` (frozen, validated). Defaults: the paper's tuning.
+
+    Parameters
+    ----------
+    na, nb, delay : int
+        Model orders and extra dead time (paper: 5, 4, d = 3).
+    n1, n2, nu : int
+        Cost rows and control horizon (paper: 4, 20, 7).
+    move_weight : float
+        GPC's λ (paper: 0.25).
+    dt : float
+        Sample time, s (0.1 s, see paper-notes.md).
+    forgetting : float
+        RLS forgetting factor λ ∈ (0, 1] (eq. 13).
+    p0 : float
+        Initial covariance ``P0 = p0·I`` (> 0).
+    nets : SafetyNets or None
+        Estimator safety nets; ``None`` gives :meth:`SafetyNets.sma_default` for ``na``.
+    u_min, u_max : float
+        Drive limits, A (0 … 0.85 A: the drive can only heat).
+    du_max : float
+        Slew limit per sample, A (``inf`` = off).
+    y_min, y_max : float
+        Guard band of a plausible measurement, mm (the potentiometer spans 0 … 10 mm).
+    latch_after : int
+        Consecutive invalid samples that latch a fault (≥ 1; reliability.md asks ≤ 3).
+    max_reflection : float
+        Model check: largest admissible Schur–Cohn reflection coefficient, in (0, 1).
+    dc_gain_min, dc_gain_max : float
+        Model check: box for ``sign · DC gain`` in mm/A.
+    gain_sign : {+1, −1}
+        Sign of the DC gain (+1: the wire contracts when heated).
+    law : {"closed", "qp"}
+        Closed-form law (eq. 41, then clamp) or the current-limited QP.
+    osqp : OsqpSettings or None
+        Settings of the QP solver (``law="qp"``).
+    """
+
+    na: int = 5
+    nb: int = 4
+    delay: int = 3
+    n1: int = 4
+    n2: int = 20
+    nu: int = 7
+    move_weight: float = 0.25
+    dt: float = 0.1
+    forgetting: float = 0.98
+    p0: float = 10.0
+    nets: SafetyNets | None = None
+    u_min: float = 0.0
+    u_max: float = 0.85
+    du_max: float = math.inf
+    y_min: float = -0.5
+    y_max: float = 10.5
+    latch_after: int = 3
+    max_reflection: float = 0.999
+    dc_gain_min: float = 0.5
+    dc_gain_max: float = 500.0
+    gain_sign: int = 1
+    law: Literal["closed", "qp"] = "closed"
+    osqp: OsqpSettings | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        put("na", check_int("na", self.na, 0))
+        put("nb", check_int("nb", self.nb, 1))
+        put("delay", check_int("delay", self.delay, 0))
+        put("n1", check_int("n1", self.n1, 1))
+        put("n2", check_int("n2", self.n2, self.n1))
+        put("nu", check_int("nu", self.nu, 1, self.n2 - self.n1 + 1))
+        put("move_weight", check_range("move_weight", self.move_weight, 0.0, lo_open=True))
+        put("dt", check_range("dt", self.dt, 0.0, lo_open=True))
+        put("forgetting", check_range("forgetting", self.forgetting, 0.0, 1.0, lo_open=True))
+        put("p0", check_range("p0", self.p0, 0.0, lo_open=True))
+        put("u_min", check_range("u_min", self.u_min))
+        put("u_max", check_range("u_max", self.u_max, self.u_min, lo_open=True))
+        du = float(self.du_max)
+        if not du > 0.0:
+            raise ValueError(f"du_max={du!r} is outside the allowed range (0, inf]")
+        put("du_max", du)
+        put("y_min", check_range("y_min", self.y_min))
+        put("y_max", check_range("y_max", self.y_max, self.y_min, lo_open=True))
+        put("latch_after", check_int("latch_after", self.latch_after, 1))
+        put(
+            "max_reflection",
+            check_range("max_reflection", self.max_reflection, 0.0, 1.0, lo_open=True,
+                        hi_open=True),
+        )
+        put("dc_gain_min", check_range("dc_gain_min", self.dc_gain_min, 0.0, lo_open=True))
+        put(
+            "dc_gain_max",
+            check_range("dc_gain_max", self.dc_gain_max, self.dc_gain_min, lo_open=True),
+        )
+        if self.gain_sign not in (-1, 1):
+            raise ValueError(f"gain_sign={self.gain_sign!r} is outside the allowed set {{-1, +1}}")
+        if self.law not in ("closed", "qp"):
+            raise ValueError(f"law={self.law!r} is outside the allowed set {{'closed', 'qp'}}")
+        if self.nets is None:
+            put(
+                "nets",
+                SafetyNets.sma_default(
+                    max(self.na, 1),
+                    sign=self.gain_sign,
+                    dc_gain_min=self.dc_gain_min,
+                    dc_gain_max=self.dc_gain_max,
+                )
+                if self.na >= 1
+                else SafetyNets(reject_nonfinite=True),
+            )
+        elif not isinstance(self.nets, SafetyNets):
+            raise TypeError(f"nets={self.nets!r} must be a SafetyNets or None")
+
+    @property
+    def n_params(self) -> int:
+        """Length of θ, ``na + nb``."""
+        return self.na + self.nb
+
+    @property
+    def horizon(self) -> int:
+        """Reference preview needed beyond t: ``n2`` samples."""
+        return self.n2
+
+    @property
+    def limits(self) -> FloatArray:
+        """The run-time parameter vector ``p`` of the graph (order of ``P_NAMES``)."""
+        return np.array([self.u_min, self.u_max, self.du_max, self.y_min, self.y_max])
+
+
+def model_check(model: Carima, settings: AdaptiveGpcSettings) -> tuple[bool, str]:
+    """The graph's model check, in plain numpy (for start-up models and for tests).
+
+    Returns
+    -------
+    ok : bool
+    reason : str
+        Empty when ``ok``.
+    """
+    th = model.theta
+    if not np.all(np.isfinite(th)):
+        return False, "non-finite θ"
+    ks = schur_cohn_reflections(list(model.a[1:]))
+    kmax = max((abs(k) for k in ks), default=0.0)
+    if kmax > settings.max_reflection:
+        return False, f"A not stable with margin (max |k| = {kmax:.6g})"
+    a_sum = float(np.sum(model.a))
+    if a_sum < 1e-3:
+        return False, f"A(1)={a_sum:.3g} below 1e-3"
+    dc = settings.gain_sign * float(np.sum(model.b)) / a_sum
+    if not settings.dc_gain_min <= dc <= settings.dc_gain_max:
+        return False, (
+            f"sign·DC gain={dc:.4g} outside [{settings.dc_gain_min:g}, {settings.dc_gain_max:g}]"
+        )
+    return True, ""
+
+
+def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
+    assert s.nets is not None  # set in __post_init__
+    return build_adaptive_graph(
+        na=s.na,
+        nb=s.nb,
+        delay=s.delay,
+        n1=s.n1,
+        n2=s.n2,
+        nu=s.nu,
+        move_weight=s.move_weight,
+        forgetting=s.forgetting,
+        nets=s.nets,
+        dc_gain_box=(s.dc_gain_min, s.dc_gain_max, s.gain_sign),
+        max_reflection=s.max_reflection,
+        latch_after=s.latch_after,
+    )
+
+
+def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima) -> FloatArray:
+    lay = graph.layout
+    x = np.zeros(lay.size)
+    x[lay["theta"]] = model.theta
+    x[lay["D"]] = s.p0
+    x[lay["theta_law"]] = model.theta
+    return x
+
+
+class AdaptiveGpc:
+    """Adaptive GPC for the SMA wire: UD RLS + GPC law, rebuilt every sample (paper Fig. 2).
+
+    Parameters
+    ----------
+    initial_model : Carima
+        Start-up model (e.g. from :meth:`from_experiment` or :func:`smampc.batch_arx`); its
+        sizes must match ``settings`` and it must pass :func:`model_check`.
+    settings : AdaptiveGpcSettings, optional
+        Tuning, limits and nets (paper defaults).
+
+    Attributes
+    ----------
+    horizon : int
+        Reference preview beyond t required by :meth:`step` (``n2``).
+    info : dict of float
+        Diagnostics of the latest step (keys of ``DIAG_NAMES`` plus QP status for ``"qp"``).
+    x : ndarray
+        The flat controller state (θ, U, D, histories, …; see :attr:`layout`).
+
+    Examples
+    --------
+    >>> m = Carima([1.0, -0.9], [0.05], delay=0, dt=0.1)
+    >>> s = AdaptiveGpcSettings(na=1, nb=1, delay=0, n1=1, n2=10, nu=3, dc_gain_max=10)
+    >>> ctrl = AdaptiveGpc(m, s)
+    >>> u = ctrl.step(0.0, np.full(11, 1.0))
+    >>> 0.0 <= u <= 0.85
+    True
+    """
+
+    def __init__(self, initial_model: Carima, settings: AdaptiveGpcSettings | None = None) -> None:
+        s = AdaptiveGpcSettings() if settings is None else settings
+        if not isinstance(s, AdaptiveGpcSettings):
+            raise TypeError(f"settings must be AdaptiveGpcSettings, got {type(s).__name__}")
+        if not isinstance(initial_model, Carima):
+            raise TypeError(f"initial_model must be a Carima, got {type(initial_model).__name__}")
+        if (initial_model.na, initial_model.nb, initial_model.delay) != (s.na, s.nb, s.delay):
+            raise ValueError(
+                f"initial_model has (na, nb, delay)=({initial_model.na}, {initial_model.nb}, "
+                f"{initial_model.delay}); settings ask for ({s.na}, {s.nb}, {s.delay})"
+            )
+        ok, reason = model_check(initial_model, s)
+        if not ok:
+            raise ValueError(f"initial_model fails the model check: {reason}")
+        self.settings = s
+        self.initial_model = initial_model
+        self.graph = _graph(s)
+        self.layout = self.graph.layout
+        self.horizon = s.horizon
+        self._p = s.limits
+        self._qp: ConstrainedGpc | None = None
+        if s.law == "qp":
+            self._qp = ConstrainedGpc(
+                initial_model,
+                n1=s.n1,
+                n2=s.n2,
+                nu=s.nu,
+                move_weight=s.move_weight,
+                u_min=s.u_min,
+                u_max=s.u_max,
+                du_max=None if math.isinf(s.du_max) else s.du_max,
+                solver=s.osqp,
+            )
+        self.x = _initial_state(self.graph, s, initial_model)
+        self.info: dict[str, float] = {}
+        self._log: list[FloatArray] = []
+        self._theta_log: list[FloatArray] = []
+
+    # ------------------------------------------------------------------ construction helpers
+    @classmethod
+    def from_experiment(
+        cls, u: ArrayLike, y: ArrayLike, settings: AdaptiveGpcSettings | None = None
+    ) -> AdaptiveGpc:
+        """Start-up by a short identification phase: batch ARX on (u, y), then adapt.
+
+        Parameters
+        ----------
+        u : array_like, shape (n,)
+            Applied current, A (e.g. :func:`smampc.identification.prbs` around the hold
+            current).
+        y : array_like, shape (n,)
+            Measured position, mm, sample-aligned with ``u``.
+        """
+        s = AdaptiveGpcSettings() if settings is None else settings
+        fit = batch_arx(
+            np.asarray(u, dtype=float), np.asarray(y, dtype=float), s.na, s.nb,
+            delay=s.delay, dt=s.dt,
+        )
+        return cls(fit.model, s)
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Back to the start-up model, empty histories, no fault."""
+        self.x = _initial_state(self.graph, self.settings, self.initial_model)
+        self.info = {}
+        self._log.clear()
+        self._theta_log.clear()
+        if self._qp is not None:
+            self._qp.update_model(self.initial_model)
+            self._qp.reset()
+
+    def rearm(self) -> None:
+        """Clear a latched sensor fault (the only way out of it)."""
+        self.x[self.layout["fault"]] = 0.0
+        self.x[self.layout["reject_run"]] = 0.0
+
+    def _preview(self, w_future: ArrayLike) -> FloatArray:
+        w = np.asarray(w_future, dtype=float).ravel()
+        if w.shape[0] < self.graph.n_w:
+            raise ValueError(
+                f"w_future has {w.shape[0]} values; {self.graph.n_w} are needed "
+                f"(r(t) … r(t+{self.settings.n2}))"
+            )
+        return w[: self.graph.n_w]
+
+    def step(self, y: float, w_future: ArrayLike) -> float:
+        """One sample: measurement ``y`` (mm) and preview ``w_future[k] = r(t+k)`` → u(t) (A).
+
+        The command is always finite and inside ``[u_min, u_max]``, whatever ``y`` is.
+        """
+        w = self._preview(w_future)
+        try:
+            y_in = float(y)
+        except (TypeError, ValueError):
+            y_in = math.nan
+        if self._qp is None:
+            out = self.graph.step(self.x, y_in, w, self._p)
+            u = float(out[0])
+            self.x = np.asarray(out[1], dtype=float).ravel()
+            diag = np.asarray(out[2], dtype=float).ravel()
+            self.info = dict(zip(DIAG_NAMES, diag.tolist(), strict=True))
+        else:
+            u = self._step_qp(y_in, w)
+        self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
+        self._theta_log.append(self.x[self.layout["theta"]].copy())
+        return u
+
+    def _step_qp(self, y: float, w: FloatArray) -> float:
+        assert self._qp is not None
+        s = self.settings
+        pre = self.graph.pre(self.x, y, self._p)
+        x_mid, th_law, y_past, du_past, gate, y_used = (
+            np.asarray(v, dtype=float).ravel() for v in pre[:6]
+        )
+        e, flags, model_ok, dc, kmax = (float(v) for v in pre[6:])
+        if not np.array_equal(th_law, self._qp.theta):
+            self._qp.update_model(th_law)
+        u_prev = float(x_mid[self.layout["u_prev"]][0])
+        if gate[0] > 0.5 and gate[1] < 0.5:
+            du = self._qp.increment(y_past, du_past, w[s.n1 : s.n2 + 1], u_prev=u_prev)
+            qi = self._qp.last_info
+            status = float(qi.status_val) if qi is not None else 0.0
+            fallback = float(qi.fallback) if qi is not None else 0.0
+        else:
+            du, status, fallback = 0.0, 0.0, 0.0
+        u_arr, x_next = self.graph.post(x_mid, du, gate, float(y_used[0]), self._p)
+        u = float(u_arr)
+        self.x = np.asarray(x_next, dtype=float).ravel()
+        u_req = u_prev + du if gate[0] > 0.5 else u_prev
+        self.info = {
+            "du_law": du,
+            "u_request": u_req,
+            "prediction_error": e,
+            "rls_flags": flags,
+            "rls_updated": float(not math.isnan(e)),
+            "model_ok": model_ok,
+            "measurement_ok": float(gate[0]),
+            "fault": float(gate[1]),
+            "dc_gain": dc,
+            "max_reflection": kmax,
+            "qp_status": status,
+            "qp_fallback": fallback,
+        }
+        return u
+
+    # ------------------------------------------------------------------ inspection
+    @property
+    def theta(self) -> FloatArray:
+        """Current RLS estimate θ(t)."""
+        return self.x[self.layout["theta"]].copy()
+
+    @property
+    def model(self) -> Carima:
+        """The model the law currently uses (the last one that passed the check)."""
+        s = self.settings
+        return Carima.from_theta(
+            self.x[self.layout["theta_law"]], s.na, s.nb, delay=s.delay, dt=s.dt
+        )
+
+    @property
+    def fault(self) -> bool:
+        """Whether a sensor fault is latched."""
+        return bool(self.x[self.layout["fault"]][0] > 0.5)
+
+    @property
+    def u_prev(self) -> float:
+        """The last applied command, A."""
+        return float(self.x[self.layout["u_prev"]][0])
+
+    def diagnostics(self) -> dict[str, FloatArray]:
+        """Per-step log since the last reset: each diagnostic as an array, plus ``theta``."""
+        log = np.array(self._log) if self._log else np.zeros((0, len(DIAG_NAMES)))
+        out = {k: log[:, i] for i, k in enumerate(DIAG_NAMES)}
+        out["theta"] = (
+            np.array(self._theta_log) if self._theta_log else np.zeros((0, self.settings.n_params))
+        )
+        return out
+
+    def __repr__(self) -> str:
+        s = self.settings
+        return (
+            f"AdaptiveGpc(law={s.law!r}, na={s.na}, nb={s.nb}, d={s.delay}, n1={s.n1}, "
+            f"n2={s.n2}, nu={s.nu}, λ={s.move_weight:g}, forgetting={s.forgetting:g})"
+        )
+
+
+def build_step_function(
+    settings: AdaptiveGpcSettings | None = None,
+    initial_model: Carima | None = None,
+    *,
+    constrained: bool = False,
+) -> tuple[Any, dict[str, Any]]:
+    """The adaptive step as one CasADi Function and its manifest (for code generation).
+
+    Parameters
+    ----------
+    settings : AdaptiveGpcSettings, optional
+        Tuning (paper defaults).
+    initial_model : Carima, optional
+        Start-up model stored as the initial state ``x0``; default a first-order-plus-delay
+        SMA-like model (pole 0.98, DC gain 10 mm/A) padded to the settings' orders.
+    constrained : bool
+        The current-limited variant in C is not generated from this graph (see issue 6); only
+        ``False`` is accepted here.
+
+    Returns
+    -------
+    step : casadi.Function
+        ``smampc_step(x, y, w, p) -> (u, x_next, diag)``.
+    manifest : dict
+        Slices of x, p and diag, sizes, ``x0``, ``p0``.
+    """
+    if constrained:
+        raise ValueError(
+            "constrained=True: the current-limited variant is solved by OSQP in Python; its C "
+            "version is not generated by this function"
+        )
+    s = AdaptiveGpcSettings() if settings is None else settings
+    if initial_model is None:
+        a = np.zeros(s.na + 1)
+        a[0] = 1.0
+        if s.na:
+            a[1] = -0.98
+        b = np.zeros(s.nb)
+        b[0] = 10.0 * float(np.sum(a))
+        initial_model = Carima(a, b, delay=s.delay, dt=s.dt)
+    ok, reason = model_check(initial_model, s)
+    if not ok:
+        raise ValueError(f"initial_model fails the model check: {reason}")
+    g = _graph(s)
+    x0 = _initial_state(g, s, initial_model)
+    manifest = {
+        "x": g.layout.as_dicts(),
+        "p": [{"name": n, "offset": i, "size": 1} for i, n in enumerate(P_NAMES)],
+        "diag": [{"name": n, "offset": i, "size": 1} for i, n in enumerate(DIAG_NAMES)],
+        "NW": g.n_w,
+        "x0": x0.tolist(),
+        "p0": [v if math.isfinite(v) else 1e300 for v in s.limits.tolist()],
+    }
+    return g.step, manifest

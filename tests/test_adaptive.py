@@ -1,0 +1,220 @@
+"""Tests of smampc.adaptive: the adaptive GPC sample graph against a numpy re-composition."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from smampc._adaptive_graph import schur_cohn_reflections
+from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function, model_check
+from smampc.gpc import Gpc
+from smampc.identification import BiermanRLS
+from smampc.model import Carima
+
+PLANT = Carima([1.0, -1.2, 0.35], [0.3, 0.15], delay=1, dt=0.1)  # DC gain 3 mm/A
+SETTINGS = AdaptiveGpcSettings(
+    na=2, nb=2, delay=1, n1=2, n2=12, nu=4, move_weight=0.5, forgetting=0.99, p0=5.0,
+    dc_gain_min=0.2, dc_gain_max=50.0, u_max=2.0,
+)
+
+
+def _run_linear(
+    ctrl: AdaptiveGpc,
+    plant: Carima,
+    ref: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    noise: float = 0.002,
+    gain_change_at: int | None = None,
+    disturbance: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closed loop of ``ctrl`` with the difference equation of ``plant`` (measured y)."""
+    n = ref.size - ctrl.horizon - 1
+    a, b, nk = plant.a, plant.b, plant.nk
+    y = np.zeros(n + 1)
+    u = np.zeros(n + 1)
+    ym = np.zeros(n + 1)
+    for t in range(n):
+        gain = 2.0 if (gain_change_at is not None and t >= gain_change_at) else 1.0
+        # y(t) = −Σ a_i y(t−i) + Σ b_j u(t−nk−j)
+        acc = -sum(a[i] * y[t - i] for i in range(1, a.size) if t - i >= 0)
+        acc += gain * sum(b[j] * u[t - nk - j] for j in range(b.size) if t - nk - j >= 0)
+        y[t] = acc
+        # measured output: plant output + an output step disturbance half-way + noise
+        ym[t] = y[t] + disturbance * (t > n // 2) + noise * rng.normal()
+        u[t] = ctrl.step(ym[t], ref[t : t + ctrl.horizon + 1])
+    return ym[:n], u[:n]
+
+
+def _reference(n: int) -> np.ndarray:
+    t = np.arange(n)
+    return 1.5 + 0.6 * np.sign(np.sin(2 * np.pi * t / 80.0)) + 0.2 * np.sin(2 * np.pi * t / 23.0)
+
+
+def test_graph_equals_numpy_recomposition(rng: np.random.Generator) -> None:
+    """The CasADi sample graph ≡ BiermanRLS (numpy) + gating + model check + Gpc + clamp."""
+    s = SETTINGS
+    ctrl = AdaptiveGpc(Carima([1.0, -0.9, 0.0], [0.2, 0.1], delay=1, dt=0.1), s)
+    ref = _reference(400 + s.n2 + 1)
+    ym, u_graph = _run_linear(ctrl, PLANT, ref, rng)
+    log = ctrl.diagnostics()
+
+    assert s.nets is not None
+    rls = BiermanRLS(s.n_params, forgetting=s.forgetting, p0=s.p0,
+                     theta0=ctrl.initial_model.theta, safety=s.nets)
+    theta_law = ctrl.initial_model.theta.copy()
+    y_hist = np.zeros(s.na + 1)
+    du_hist = np.zeros(s.nb + s.delay)
+    u_prev = 0.0
+    clean = 0
+    worst_u = 0.0
+    worst_theta = 0.0
+    for t in range(ym.size):
+        y = ym[t]
+        if t == 0:
+            y_hist[:] = y
+        clean += 1
+        if clean >= s.na + 2:
+            phi = np.concatenate([-(y_hist[:-1] - y_hist[1:]), du_hist[s.delay : s.delay + s.nb]])
+            rls.update(phi, y - y_hist[0])
+        cand = Carima.from_theta(rls.theta, s.na, s.nb, delay=s.delay, dt=s.dt)
+        if model_check(cand, s)[0]:
+            theta_law = rls.theta.copy()
+        law = Gpc(Carima.from_theta(theta_law, s.na, s.nb, delay=s.delay, dt=s.dt),
+                  n1=s.n1, n2=s.n2, nu=s.nu, move_weight=s.move_weight)
+        du = law.increment(np.concatenate([[y], y_hist[: s.na]]), du_hist,
+                           ref[t + s.n1 : t + s.n2 + 1])
+        u = min(max(u_prev + du, s.u_min), s.u_max)
+        du_hist = np.concatenate([[u - u_prev], du_hist[:-1]])
+        y_hist = np.concatenate([[y], y_hist[:-1]])
+        u_prev = u
+        worst_u = max(worst_u, abs(u - u_graph[t]))
+        worst_theta = max(worst_theta, float(np.max(np.abs(rls.theta - log["theta"][t]))))
+    assert worst_u <= 1e-9 * s.u_max
+    assert worst_theta <= 1e-9
+    # the loop really adapted and really hit the limits somewhere
+    assert np.max(np.abs(log["theta"][-1] - ctrl.initial_model.theta)) > 0.05
+
+
+def test_tracks_after_gain_change(rng: np.random.Generator) -> None:
+    """The adaptive loop re-identifies a plant whose gain doubles mid-run and keeps tracking."""
+    s = SETTINGS
+    ctrl = AdaptiveGpc(Carima([1.0, -0.9, 0.0], [0.2, 0.1], delay=1, dt=0.1), s)
+    n = 1600
+    ref = _reference(n + s.n2 + 1)
+    ym, u = _run_linear(ctrl, PLANT, ref, rng, gain_change_at=800)
+    err_late = ym[1300:1580] - ref[1300:1580]
+    err_early = ym[500:780] - ref[500:780]
+    dc_final = ctrl.model.dc_gain
+    assert dc_final == pytest.approx(2.0 * PLANT.dc_gain, rel=0.15)
+    assert np.sqrt(np.mean(err_late**2)) < 1.5 * np.sqrt(np.mean(err_early**2)) + 0.01
+    assert np.all(np.isfinite(u)) and u.min() >= 0.0 and u.max() <= s.u_max
+
+
+def test_zero_steady_state_error_with_disturbance(rng: np.random.Generator) -> None:
+    s = SETTINGS
+    ctrl = AdaptiveGpc(PLANT, s)
+    n = 600
+    ref = np.full(n + s.n2 + 1, 1.2)
+    ym, _ = _run_linear(ctrl, PLANT, ref, rng, noise=0.0, disturbance=0.4)
+    assert abs(np.mean(ym[-50:]) - 1.2) < 1e-6
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e9, -50.0])
+def test_bad_measurements_hold_then_latch(bad: float) -> None:
+    s = SETTINGS
+    ctrl = AdaptiveGpc(PLANT, s)
+    w = np.full(s.horizon + 1, 1.0)
+    for _ in range(30):
+        u_good = ctrl.step(0.5, w)
+    theta_before = ctrl.theta
+    u1 = ctrl.step(bad, w)
+    assert u1 == u_good  # held
+    assert np.array_equal(ctrl.theta, theta_before)
+    assert ctrl.info["measurement_ok"] == 0.0
+    u2 = ctrl.step(bad, w)
+    assert u2 == u_good and not ctrl.fault
+    u3 = ctrl.step(bad, w)  # third consecutive rejection latches, current 0 at once
+    assert ctrl.fault and u3 == 0.0
+    assert ctrl.step(0.5, w) == 0.0  # still latched with a good sample
+    ctrl.rearm()
+    assert not ctrl.fault
+    assert 0.0 <= ctrl.step(0.5, w) <= s.u_max
+
+
+def test_garbage_preview_gives_safe_command() -> None:
+    ctrl = AdaptiveGpc(PLANT, SETTINGS)
+    w = np.full(SETTINGS.horizon + 1, np.nan)
+    for y in (0.1, 0.2, 0.3):
+        u = ctrl.step(y, w)
+        assert math.isfinite(u) and 0.0 <= u <= SETTINGS.u_max
+    with pytest.raises(ValueError, match="w_future has 3 values"):
+        ctrl.step(0.1, [1.0, 1.0, 1.0])
+
+
+def test_schur_cohn_matches_roots(rng: np.random.Generator) -> None:
+    for _ in range(300):
+        n = int(rng.integers(1, 7))
+        roots = rng.uniform(0.2, 1.3, n) * np.exp(1j * rng.uniform(0, np.pi, n))
+        half = n // 2
+        roots = np.concatenate([roots[:half], roots[:half].conj(), roots[2 * half :].real])
+        a = np.real(np.poly(roots))
+        radius = float(np.max(np.abs(np.roots(a))))
+        if abs(radius - 1.0) < 1e-6:
+            continue
+        kmax = max(abs(k) for k in schur_cohn_reflections(list(a[1:])))
+        assert (kmax < 1.0) == (radius < 1.0)
+
+
+def test_qp_equals_closed_form_when_unconstrained(rng: np.random.Generator) -> None:
+    s_closed = SETTINGS
+    s_qp = AdaptiveGpcSettings(**{**SETTINGS.__dict__, "law": "qp"})
+    c1 = AdaptiveGpc(PLANT, s_closed)
+    c2 = AdaptiveGpc(PLANT, s_qp)
+    w = 1.0 + 0.1 * np.sin(np.arange(400) / 15.0)
+    y = 0.0
+    worst = 0.0
+    for t in range(300):
+        u1 = c1.step(y, w[t : t + s_closed.horizon + 1])
+        u2 = c2.step(y, w[t : t + s_closed.horizon + 1])
+        worst = max(worst, abs(u1 - u2))
+        y = 0.5 + 0.01 * math.sin(t / 7.0)  # the same (open-loop) data for both
+    assert worst <= 1e-4 * s_closed.u_max
+    assert c2.info["qp_fallback"] == 0.0
+
+
+def test_step_function_and_manifest() -> None:
+    step, manifest = build_step_function()
+    nx = sum(sl["size"] for sl in manifest["x"])
+    assert step.size1_in(0) == nx == len(manifest["x0"])
+    assert manifest["NW"] == AdaptiveGpcSettings().n2 + 1
+    with pytest.raises(ValueError, match="constrained"):
+        build_step_function(constrained=True)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"forgetting": 1.5}, "forgetting=1.5"),
+        ({"u_max": -1.0}, "u_max=-1"),
+        ({"nu": 40}, "nu=40"),
+        ({"latch_after": 0}, "latch_after=0"),
+        ({"law": "magic"}, "law='magic'"),
+        ({"gain_sign": 0}, "gain_sign=0"),
+        ({"du_max": 0.0}, "du_max=0"),
+        ({"max_reflection": 1.0}, "max_reflection=1"),
+    ],
+)
+def test_invalid_settings(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        AdaptiveGpcSettings(**kwargs)
+
+
+def test_initial_model_must_pass_check() -> None:
+    unstable = Carima([1.0, -1.5, 0.0], [0.1, 0.1], delay=1, dt=0.1)
+    with pytest.raises(ValueError, match="model check"):
+        AdaptiveGpc(unstable, SETTINGS)
+    with pytest.raises(ValueError, match="na, nb, delay"):
+        AdaptiveGpc(Carima([1.0, -0.9], [0.1], dt=0.1), SETTINGS)
