@@ -29,7 +29,7 @@ sim, metrics
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 __version__ = "0.1.0"
 
@@ -51,16 +51,37 @@ _PUBLIC: dict[str, str] = {
     "SmaParameters": "plant",
     "SmaActuator": "plant",
     "PlantTrajectory": "plant",
+    "GpcSettings": "gpc",
+    "gpc_graph": "gpc",
+    "OsqpSettings": "constrained",
+    "SoftOutputBand": "constrained",
+    "AdaptiveGpcSettings": "adaptive",
+    "build_step_function": "adaptive",
+    "analyze": "analysis",
+    "rst_from_gpc": "analysis",
+    "frozen_time_margins": "analysis",
+    "PidSettings": "pid",
+    "PidDesign": "pid",
+    "PlantSample": "plant",
+    "casadi_model": "plant",
+    "SafetyNets": "identification",
     "Supervisor": "safety",
+    "SupervisorSettings": "safety",
+    "wrap": "safety",
     "SimResult": "sim",
+    "LinearPlant": "sim",
+    "Reference": "sim",
+    "Step": "sim",
+    "Pulse": "sim",
+    "Sine": "sim",
+    "Staircase": "sim",
     "simulate_closed_loop": "sim",
+    "compute_metrics": "metrics",
+    "CompiledController": "codegen",
+    "generate": "codegen",
 }
 
 __all__ = [*sorted(_PUBLIC), "__version__"]
-
-if TYPE_CHECKING:  # pragma: no cover - for static analysis only
-    from smampc.model import Carima
-
 
 def __getattr__(name: str) -> Any:
     module = _PUBLIC.get(name)

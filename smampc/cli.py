@@ -5,6 +5,13 @@ Subcommands
 plant
     Drive the simulated wire through a current triangle and minor loops, save PNG plots and
     print the validation table of ``../shared/sma-plant.md``.
+reproduce
+    The paper's experiments (pulse, step, 20 s and 80 s sines) with GPC, constrained GPC and
+    PID on the simulated rig: PNG figures, ``metrics.json`` and ``report.md``.
+codegen
+    Generate the adaptive controller's step as a malloc-free C library.
+robustness
+    Monte Carlo study over perturbed wires, in parallel with Dask.
 """
 
 from __future__ import annotations
@@ -27,6 +34,32 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _cmd_codegen(args: argparse.Namespace) -> int:
+    from smampc.codegen import codegen_main
+
+    return int(codegen_main(args.out, constrained=args.constrained, precision=args.precision))
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from smampc.experiments import reproduce_main
+
+    return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed))
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from smampc.robustness import robustness_main
+
+    return int(
+        robustness_main(
+            n=args.n,
+            out=Path(args.out),
+            scheduler=args.scheduler,
+            workers=args.workers,
+            seed=args.seed,
+        )
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``smampc`` command."""
     parser = argparse.ArgumentParser(
@@ -39,6 +72,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/plant", help="output directory for PNGs")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.set_defaults(func=_cmd_plant)
+
+    p = sub.add_parser(
+        "reproduce", help="the paper's experiments: figures, metrics.json, report.md"
+    )
+    p.add_argument("--out", default="results", help="output directory")
+    p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("codegen", help="generate the adaptive controller as a C library")
+    p.add_argument("--out", required=True, help="output directory for the C sources")
+    p.add_argument("--constrained", action="store_true", help="current-limited (QP) variant")
+    p.add_argument("--precision", choices=("double", "float"), default="double")
+    p.set_defaults(func=_cmd_codegen)
+
+    p = sub.add_parser("robustness", help="Monte Carlo over perturbed wires (Dask)")
+    p.add_argument("--n", type=int, default=100, help="number of perturbed wires")
+    p.add_argument("--out", default="results/robustness", help="output directory")
+    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    p.add_argument("--workers", type=int, default=2, help="local workers (no --scheduler)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_robustness)
     return parser
 
 
