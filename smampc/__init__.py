@@ -64,6 +64,7 @@ _PUBLIC: dict[str, str] = {
     "PidDesign": "pid",
     "PlantSample": "plant",
     "casadi_model": "plant",
+    "PlantModel": "plant",
     "SafetyNets": "identification",
     "Supervisor": "safety",
     "SupervisorSettings": "safety",
