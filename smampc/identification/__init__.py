@@ -14,7 +14,7 @@ bierman_update, udu_factor, udu_compose
     UD building blocks.
 ArxIdentifier, IdentifierCounters
     Sample-by-sample CARIMA identification (regressor of eq. 15).
-batch_arx, ArxFit, arx_regression, simulate_arx, nrmse_fit
+batch_arx, ArxFit, arx_regression, simulate_arx, predict_arx, nrmse_fit
     Batch least squares, free-run validation and the NRMSE fit.
 prbs, multisine
     Excitation in current within [0, I_max].
@@ -30,6 +30,7 @@ from smampc.identification._batch import (
     arx_regression,
     batch_arx,
     nrmse_fit,
+    predict_arx,
     simulate_arx,
 )
 from smampc.identification._excitation import multisine, prbs
@@ -89,6 +90,7 @@ __all__ = [
     "nrmse_fit",
     "pack_u",
     "prbs",
+    "predict_arx",
     "project_gain",
     "simulate_arx",
     "ud_run",

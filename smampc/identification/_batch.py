@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from smampc._validation import check_array, check_int, check_range
 from smampc.model import Carima
 
-__all__ = ["ArxFit", "arx_regression", "batch_arx", "nrmse_fit", "simulate_arx"]
+__all__ = ["ArxFit", "arx_regression", "batch_arx", "nrmse_fit", "predict_arx", "simulate_arx"]
 
 FloatArray = NDArray[np.float64]
 
@@ -143,6 +143,67 @@ def simulate_arx(
         dy[t] = dyt
         ys[t] = ys[t - 1] + dyt if increments else dyt
     return ys
+
+
+def predict_arx(
+    model: Carima,
+    u: ArrayLike,
+    y: ArrayLike,
+    *,
+    horizon: int,
+    increments: bool = True,
+) -> FloatArray:
+    """``horizon``-step-ahead prediction ``ŷ(t | t − k)`` of an ARX/CARIMA model.
+
+    Each prediction starts from the measured data up to ``t − k`` and runs the model ``k``
+    steps with the known inputs: what GPC's predictor does over its horizon (``k = N2``
+    for the farthest row of G). ``k = 1`` is the one-step predictor.
+
+    Parameters
+    ----------
+    model : Carima
+        The model.
+    u, y : array_like, shape (N,)
+        Input and measured output.
+    horizon : int
+        k ≥ 1.
+    increments : bool
+        Whether the model is on increments (CARIMA) or on levels.
+
+    Returns
+    -------
+    y_pred : ndarray, shape (N,)
+        ``ŷ(t | t − k)``; NaN where fewer than ``max(na, d + nb) + 1`` samples precede
+        ``t − k``.
+    """
+    u_arr = check_array("u", u)
+    y_arr = check_array("y", y)
+    if u_arr.shape != y_arr.shape:
+        raise ValueError(f"u has shape {u_arr.shape}; y has shape {y_arr.shape}")
+    k = check_int("horizon", horizon, 1)
+    na, nb, d = model.na, model.nb, model.delay
+    a, b = model.a[1:], model.b
+    if increments:
+        du = np.diff(u_arr, prepend=u_arr[0])
+        dy = np.diff(y_arr, prepend=y_arr[0])
+    else:
+        du, dy = u_arr, y_arr
+    n = y_arr.shape[0]
+    out = np.full(n, np.nan)
+    s = np.arange(max(na, d + nb), n - k)  # start sample (last measured)
+    if s.size == 0:
+        return out
+    pred = np.zeros((s.size, k + 1))  # pred[:, j] = Δŷ(s + j)
+    for j in range(1, k + 1):
+        acc = np.zeros(s.size)
+        for i in range(1, na + 1):
+            past = dy[s + j - i] if j - i <= 0 else pred[:, j - i]
+            acc -= a[i - 1] * past
+        for m in range(nb):
+            acc += b[m] * du[s + j - 1 - d - m]
+        pred[:, j] = acc
+    out[s + k] = y_arr[s] + pred[:, 1:].sum(axis=1) if increments else pred[:, k]
+    return out
 
 
 @dataclass(frozen=True, eq=False)
