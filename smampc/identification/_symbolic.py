@@ -502,6 +502,10 @@ _FLAG_BITS = [RlsFlag.REJECTED, RlsFlag.FROZEN, RlsFlag.DEAD_ZONE, RlsFlag.PROJE
               RlsFlag.UNSTABLE]  # fmt: skip
 
 
+# compiled soak steps, keyed by the serialised update function (compile once per process)
+_SOAK_CACHE: dict[tuple[str, bool], tuple[ca.Function, int]] = {}
+
+
 def _soak_step(fn: ca.Function) -> tuple[ca.Function, int]:
     """One step of ``fn`` on a single accumulator vector with running statistics.
 
@@ -583,9 +587,10 @@ def ud_soak(
     n_steps, chunk : int
         Steps in total and per ``fold`` call.
     jit : bool
-        Compile the step (needs a C compiler).
+        Compile the step (needs a C compiler); compiled once per process and update
+        function, then reused.
     directory : str, optional
-        Directory for the compiler's temporary files.
+        Directory for the compiler's temporary files (used on the first compile).
 
     Returns
     -------
@@ -594,9 +599,13 @@ def ud_soak(
     n_steps = check_int("n_steps", n_steps, 1)
     chunk = check_int("chunk", chunk, 1)
     n = fn.size1_in(0)
-    step, size = _soak_step(fn)
-    if jit:
-        step = jit_function(step, directory=directory)
+    key = (fn.serialize(), jit)
+    if key not in _SOAK_CACHE:
+        step, size = _soak_step(fn)
+        if jit:
+            step = jit_function(step, directory=directory)
+        _SOAK_CACHE[key] = (step, size)
+    step, size = _SOAK_CACHE[key]
     th = np.asarray(theta, dtype=float).ravel()
     Ua = np.asarray(U, dtype=float)
     u = pack_u(Ua) if Ua.ndim == 2 else Ua.ravel()
