@@ -1,0 +1,650 @@
+"""The paper's experiments on the simulated rig (issue 5, item 5; paper section 4, Figs. 3–9).
+
+One identification experiment designs every controller
+---------------------------------------------------------
+:func:`identify_rig` runs the open-loop identification on the rig and returns an
+:class:`IdentifiedRig`; the *same* identified :class:`~smampc.model.Carima` (na = 5, nb = 4,
+d = 3, Ts = 0.1 s: the paper's orders) starts the adaptive GPC and cGPC and designs the PID
+(:func:`smampc.pid.design_pid`), so the baseline is a fair one. All three use the drive's
+current limits 0 … 0.85 A and act against them with anti-windup (GPC: the Δu history records
+the applied command; PID: back-calculation).
+
+*Why a PRBS-timed staircase and not a PRBS about the hold current.* The wire only has gain
+inside its transformation band, and it is hysteretic: after a heating move, a lower current
+does not move it until it has cooled to Ms(σ) (≈ 20 K lower, ≈ 0.1 A less current). A PRBS of
+±0.02 … ±0.1 A about the hold current therefore ratchets the wire up and sits in the dead band
+for most of the record; the equation-error fit of eq. 15 on such data gives DC gains of
+0.01 … 1.4 mm/A (measured for eleven bias/amplitude/clock choices), far below the
+≈ 110 mm/A of the heating branch, and most of them fail :func:`smampc.adaptive.model_check`.
+The identification input is instead a monotone staircase in current whose steps are timed by
+the rising edges of a maximum-length PRBS (:func:`smampc.identification.prbs`, 30-sample bits):
+it climbs from the current that holds the wire at ``low_position`` (0.7 mm) to the one that
+holds it at ``high_position`` (4.3 mm), both on the heating branch, so every step produces a
+response and the random step timing excites the dynamics. The fit is plain
+:func:`~smampc.identification.batch_arx` on increments (eq. 15). Its model is still a biased
+low-order description of a non-linear, hysteretic plant (DC gain a few mm/A instead of
+≈ 110 mm/A: equation-error bias from the potentiometer's 10 µm quantisation), which is
+exactly why the paper adapts the model online; the fixed-gain PID designed from it cannot.
+
+Common initial state
+--------------------
+Every run starts from the same wire state: settled (50 s) at the *hold current* that keeps the
+wire at ``hold_position`` = 2.5 mm on the heating branch, reached from ambient (martensite).
+The state ``(T, ξ)`` is exact (the Duhem kinetics keep no other memory) and is put into the
+plant's ``initial_temperature``/``initial_martensite``, so ``reset()`` returns to it. The
+controllers start bumplessly at the hold current (:class:`StartFromHold`).
+
+Experiments (:data:`EXPERIMENTS`) against the paper's figures
+-------------------------------------------------------------
+The paper gives no amplitudes; its wire strokes ≈ 5 mm. All references live inside the band
+where this wire has gain in both directions (≈ 0.4 … 4.6 mm) and start at the hold position:
+
+``pulse`` (Figs. 3–4)
+    2.5 mm → 4.0 mm at t = 2 s for 15 s, back to 2.5 mm (a heating and a cooling move; the
+    control signal is plotted as in Fig. 4); 40 s; metrics from t = 2 s.
+``step`` (Figs. 5–6)
+    2.5 mm → 4.0 mm at t = 2 s; 30 s; metrics from the step time.
+``sine20`` (Fig. 7)
+    2.5 ± 1.5 mm, period 20 s, three periods; metrics after the first period.
+``sine80`` (Figs. 8–9)
+    2.5 ± 1.5 mm, period 80 s, two periods (the input–output plot of Fig. 9 is the second
+    cycle); metrics after the first period.
+
+±1.5 mm (1.0 … 4.0 mm) rather than ±2 mm keeps the bottom of the sine above the slow end of
+the cooling branch (near Mf the wire cools at a few K/s only), where no controller has
+authority. ``quick=True`` shortens every run (for tests).
+
+Controllers (:func:`make_controller`)
+-------------------------------------
+``gpc``
+    :class:`~smampc.adaptive.AdaptiveGpc`, closed-form law (eq. 41), the paper's tuning
+    (N1 = 4, N2 = 20, Nu = 7, na = 5, nb = 4, λ = 0.25), RLS forgetting 0.98, command clamped
+    into 0 … 0.85 A.
+``cgpc``
+    the same with ``law="qp"``: the current limits inside the optimisation (OSQP).
+``pid``
+    :func:`~smampc.pid.design_pid` on the same model, ``method="ms"`` (largest integral gain
+    with maximum sensitivity ≤ 1.5 on the identified model), PI form, same limits,
+    back-calculation anti-windup.
+
+No supervisor is used, for any of the three: the drive's clamp (0 … 0.85 A) and overheat
+guard (120 °C) are the plant's, and the spec limits are checked on the results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smampc._validation import check_int, check_range
+from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, model_check
+from smampc.identification import ArxFit, batch_arx, prbs
+from smampc.metrics import compute_metrics
+from smampc.model import Carima
+from smampc.pid import Pid, PidDesign, design_pid
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.sim import Pulse, Reference, SimResult, Sine, Step, simulate_closed_loop
+
+__all__ = [
+    "CONTROLLERS",
+    "EXPERIMENTS",
+    "ExperimentSpec",
+    "IdentificationError",
+    "IdentificationSettings",
+    "IdentifiedRig",
+    "StartFromHold",
+    "identify_rig",
+    "make_controller",
+    "reproduce_main",
+    "run_experiment",
+    "settle_current",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Controller names, in the order of the report's tables.
+CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid")
+
+
+class IdentificationError(ValueError):
+    """The identified start-up model is unusable (fails :func:`smampc.adaptive.model_check`)."""
+
+
+# ============================================================================ experiments
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """One experiment of the suite.
+
+    Attributes
+    ----------
+    name : str
+        Key in :data:`EXPERIMENTS`.
+    reference : Reference
+        ``r(t)`` in mm (:mod:`smampc.sim`).
+    duration : float
+        Run length, s.
+    quick_duration : float
+        Run length with ``quick=True``, s.
+    figure : str
+        The paper's figure(s) it mirrors.
+    description : str
+        One line for the report.
+    """
+
+    name: str
+    reference: Reference
+    duration: float
+    quick_duration: float
+    figure: str
+    description: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "duration",
+                           check_range("duration", self.duration, 0.0, 1e5, lo_open=True))
+        object.__setattr__(self, "quick_duration",
+                           check_range("quick_duration", self.quick_duration, 0.0,
+                                       self.duration, lo_open=True))
+        if not isinstance(self.reference, Reference):
+            raise TypeError(f"reference={self.reference!r} must be a smampc.sim.Reference")
+
+    @property
+    def window(self) -> tuple[float, float]:
+        """Metric window ``(t0, t1)``, s (the reference's: sines after the first period)."""
+        return self.reference.window()
+
+    def run_duration(self, quick: bool) -> float:
+        """Duration of a run, s."""
+        return self.quick_duration if quick else self.duration
+
+    @property
+    def is_sine(self) -> bool:
+        """Whether the experiment has a tracking bound (the sines)."""
+        return isinstance(self.reference, Sine)
+
+
+#: Hold position (mm) every experiment starts from (see the module docstring).
+HOLD_POSITION = 2.5
+
+EXPERIMENTS: dict[str, ExperimentSpec] = {
+    "pulse": ExperimentSpec(
+        "pulse", Pulse(amplitude=1.5, start=2.0, width=15.0, base=HOLD_POSITION), 40.0, 25.0,
+        "Figs. 3-4", "pulse 2.5 -> 4.0 -> 2.5 mm (15 s wide)",
+    ),
+    "step": ExperimentSpec(
+        "step", Step(final=4.0, time=2.0, initial=HOLD_POSITION), 30.0, 15.0,
+        "Figs. 5-6", "step 2.5 -> 4.0 mm at t = 2 s",
+    ),
+    "sine20": ExperimentSpec(
+        "sine20", Sine(period=20.0, amplitude=1.5, offset=HOLD_POSITION), 60.0, 40.0,
+        "Fig. 7", "sine 2.5 +/- 1.5 mm, period 20 s",
+    ),
+    "sine80": ExperimentSpec(
+        "sine80", Sine(period=80.0, amplitude=1.5, offset=HOLD_POSITION), 160.0, 100.0,
+        "Figs. 8-9", "sine 2.5 +/- 1.5 mm, period 80 s",
+    ),
+}
+
+
+# ============================================================================ identification
+@dataclass(frozen=True)
+class IdentificationSettings:
+    """Settings of the identification experiment (frozen, validated).
+
+    Parameters
+    ----------
+    hold_position : float
+        Position (mm) the hold current keeps the settled wire at (heating branch).
+    low_position, high_position : float
+        Positions (mm) of the staircase's first and last current levels (heating branch),
+        ``low_position < high_position`` inside the stroke.
+    n_samples : int
+        Length of the identification record (samples of Ts).
+    clock : int
+        PRBS bit length in samples; a staircase step happens at each rising edge.
+    prbs_order : int
+        LFSR length of the PRBS (2 … 16).
+    prbs_state : int
+        Initial LFSR state (1 … 2^order − 1): which cyclic shift of the sequence.
+    settle_time : float
+        Settling time at a constant current before the record / the experiments, s.
+    na, nb, delay : int
+        Model orders and extra dead time (paper: 5, 4, d = 3).
+    """
+
+    hold_position: float = HOLD_POSITION
+    low_position: float = 0.7
+    high_position: float = 4.3
+    n_samples: int = 1200
+    clock: int = 30
+    prbs_order: int = 9
+    prbs_state: int = 7
+    settle_time: float = 50.0
+    na: int = 5
+    nb: int = 4
+    delay: int = 3
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        put("low_position", check_range("low_position", self.low_position, 0.0, 10.0,
+                                        lo_open=True))
+        put("high_position", check_range("high_position", self.high_position,
+                                         self.low_position, 10.0, lo_open=True))
+        put("hold_position", check_range("hold_position", self.hold_position, 0.0, 10.0,
+                                         lo_open=True))
+        put("n_samples", check_int("n_samples", self.n_samples, 100, 10**6))
+        put("clock", check_int("clock", self.clock, 1, 10**4))
+        put("prbs_order", check_int("prbs_order", self.prbs_order, 2, 16))
+        put("prbs_state", check_int("prbs_state", self.prbs_state, 1, 2**self.prbs_order - 1))
+        put("settle_time", check_range("settle_time", self.settle_time, 0.0, 3600.0,
+                                       lo_open=True))
+        put("na", check_int("na", self.na, 0, 50))
+        put("nb", check_int("nb", self.nb, 1, 50))
+        put("delay", check_int("delay", self.delay, 0, 100))
+
+
+def settle_current(
+    params: SmaParameters, position: float, *, settle_time: float = 50.0, iterations: int = 15
+) -> tuple[float, FloatArray]:
+    """The constant current that settles the wire at ``position`` from its reset state.
+
+    Bisection on ``[0, i_max]`` of the true contraction after ``settle_time`` at a constant
+    current, starting from ``params``' reset state (ambient, martensite: the heating branch).
+    The contraction is non-decreasing in the current on that path.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The rig.
+    position : float
+        Target contraction, mm, inside the stroke.
+    settle_time : float
+        s.
+    iterations : int
+        Bisection steps (15: ≈ 3e-5 A, ≈ 3 µm on the heating branch).
+
+    Returns
+    -------
+    current : float
+        A.
+    state : ndarray, shape (2,)
+        ``[T (°C), ξ]`` after settling at that current.
+
+    Raises
+    ------
+    ValueError
+        If ``position`` cannot be reached within ``[0, i_max]``.
+    """
+    position = check_range("position", position, 0.0, 10.0, lo_open=True)
+    iterations = check_int("iterations", iterations, 1, 60)
+    n = max(1, round(check_range("settle_time", settle_time, 0.0, 3600.0, lo_open=True)
+                     / params.dt))
+    plant = SmaActuator(params, seed=0)
+
+    def run(i: float) -> tuple[float, FloatArray]:
+        plant.reset()
+        tr = plant.simulate(np.full(n, i))
+        return float(tr.position[-1]), np.array([tr.temperature[-1], tr.martensite[-1]])
+
+    lo, hi = 0.0, params.i_max
+    x_hi, _ = run(hi)
+    if x_hi < position:
+        raise ValueError(
+            f"position={position:g} mm is outside the reachable range: {params.i_max:g} A "
+            f"settles the wire at {x_hi:.3g} mm"
+        )
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if run(mid)[0] < position:
+            lo = mid
+        else:
+            hi = mid
+    current = 0.5 * (lo + hi)
+    return current, run(current)[1]
+
+
+@dataclass(frozen=True, eq=False)
+class IdentifiedRig:
+    """The outcome of :func:`identify_rig`: the model and everything built from it.
+
+    Attributes
+    ----------
+    params : SmaParameters
+        The rig as given.
+    initial_params : SmaParameters
+        The rig with ``initial_temperature``/``initial_martensite`` set to the common initial
+        state (``SmaActuator(initial_params).reset()`` starts there).
+    model : Carima
+        The identified model (na = 5, nb = 4, d = 3, Ts = 0.1 s by default).
+    fit : ArxFit
+        The batch fit (``fit.fit`` one-step NRMSE %, ``fit.fit_simulation`` free-run %).
+    hold_current : float
+        A; settles the wire at ``settings.hold_position``.
+    initial_state : ndarray, shape (2,)
+        ``[T (°C), ξ]`` every experiment starts from.
+    identification_current, identification_measured : ndarray, shape (n,)
+        The record: applied current (A) and measurement (mm), sample-aligned.
+    end_state : ndarray, shape (2,)
+        ``[T (°C), ξ]`` after the identification record.
+    staircase_currents : tuple of float
+        First and last staircase currents, A.
+    pid_design : PidDesign
+        The PID's gains and margins on ``model``.
+    gpc_settings : AdaptiveGpcSettings
+        The adaptive controllers' settings (law ``"closed"``; cGPC uses ``law="qp"``).
+    settings : IdentificationSettings
+    seed : int
+        Sensor-noise seed of the identification run.
+    wall_time_s : float
+        Time the identification and design took, s.
+    """
+
+    params: SmaParameters
+    initial_params: SmaParameters
+    model: Carima
+    fit: ArxFit = field(repr=False)
+    hold_current: float
+    initial_state: FloatArray
+    identification_current: FloatArray = field(repr=False)
+    identification_measured: FloatArray = field(repr=False)
+    end_state: FloatArray
+    staircase_currents: tuple[float, float]
+    pid_design: PidDesign = field(repr=False)
+    gpc_settings: AdaptiveGpcSettings = field(repr=False)
+    settings: IdentificationSettings
+    seed: int
+    wall_time_s: float
+
+    @property
+    def initial_position(self) -> float:
+        """True contraction at the common initial state, mm."""
+        return float(SmaActuator(self.initial_params, seed=0).last.position)
+
+
+def default_gpc_settings(params: SmaParameters, ident: IdentificationSettings
+                         ) -> AdaptiveGpcSettings:
+    """The paper's tuning with the rig's limits and sample time."""
+    return AdaptiveGpcSettings(na=ident.na, nb=ident.nb, delay=ident.delay, dt=params.dt,
+                               u_min=0.0, u_max=params.i_max)
+
+
+def identify_rig(
+    params: SmaParameters | None = None,
+    *,
+    seed: int = 0,
+    settings: IdentificationSettings | None = None,
+    gpc_settings: AdaptiveGpcSettings | None = None,
+) -> IdentifiedRig:
+    """Run the identification experiment on the rig and design every controller from it.
+
+    Steps (see the module docstring): hold current and common initial state by
+    :func:`settle_current`; the PRBS-timed staircase from ``low_position`` to
+    ``high_position`` (wire settled at the first level); :func:`batch_arx` on increments
+    (eq. 15); :func:`smampc.adaptive.model_check`; :func:`smampc.pid.design_pid`.
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The rig (default ``SmaParameters()``).
+    seed : int
+        Sensor-noise seed of the identification run (≥ 0).
+    settings : IdentificationSettings, optional
+    gpc_settings : AdaptiveGpcSettings, optional
+        Settings the model is checked against (default: the paper's tuning with the rig's
+        ``i_max`` and ``dt``).
+
+    Returns
+    -------
+    IdentifiedRig
+
+    Raises
+    ------
+    IdentificationError
+        If the identified model fails the adaptive controller's model check (the message
+        gives the reason, the DC gain, the fit and what to change).
+    """
+    wall0 = time.perf_counter()
+    p = SmaParameters() if params is None else params
+    if not isinstance(p, SmaParameters):
+        raise TypeError(f"params={params!r} must be SmaParameters")
+    s = IdentificationSettings() if settings is None else settings
+    seed = check_int("seed", seed, 0)
+    gs = default_gpc_settings(p, s) if gpc_settings is None else gpc_settings
+    if (gs.na, gs.nb, gs.delay, gs.dt) != (s.na, s.nb, s.delay, p.dt):
+        raise ValueError(
+            f"gpc_settings has (na, nb, delay, dt)=({gs.na}, {gs.nb}, {gs.delay}, {gs.dt:g}); "
+            f"the identification gives ({s.na}, {s.nb}, {s.delay}, {p.dt:g})"
+        )
+    hold, state0 = settle_current(p, s.hold_position, settle_time=s.settle_time)
+    i_lo, state_lo = settle_current(p, s.low_position, settle_time=s.settle_time)
+    i_hi, _ = settle_current(p, s.high_position, settle_time=s.settle_time)
+    # the staircase: one step up at every rising edge of the PRBS
+    bits = prbs(s.n_samples, bias=0.5, amplitude=0.5, i_max=1.0, order=s.prbs_order,
+                seed=s.prbs_state, clock=s.clock)
+    rising = np.cumsum(np.diff(np.concatenate([[0.0], bits])) > 0.5).astype(float)
+    if rising[-1] < 2:
+        raise ValueError(f"n_samples={s.n_samples}, clock={s.clock}: fewer than two steps")
+    current = i_lo + (i_hi - i_lo) * rising / rising[-1]
+    start = dataclasses.replace(p, initial_temperature=float(state_lo[0]),
+                                initial_martensite=float(state_lo[1]))
+    plant = SmaActuator(start, seed=seed)
+    tr = plant.simulate(current)
+    measured = tr.measured[:-1]
+    fit = batch_arx(current, measured, s.na, s.nb, delay=s.delay, dt=p.dt)
+    ok, reason = model_check(fit.model, gs)
+    if not ok:
+        raise IdentificationError(
+            f"the identified model fails the model check ({reason}); DC gain "
+            f"{fit.model.dc_gain:.4g} mm/A, one-step fit {fit.fit:.1f} %, free-run fit "
+            f"{fit.fit_simulation:.1f} %. Change IdentificationSettings (staircase range "
+            f"{s.low_position:g}-{s.high_position:g} mm, {s.n_samples} samples, clock "
+            f"{s.clock}, prbs_state {s.prbs_state}) so that the wire moves through its "
+            "transformation band."
+        )
+    design = design_pid(fit.model, method="ms", ms_target=1.5)
+    initial = dataclasses.replace(p, initial_temperature=float(state0[0]),
+                                  initial_martensite=float(state0[1]))
+    return IdentifiedRig(
+        params=p,
+        initial_params=initial,
+        model=fit.model,
+        fit=fit,
+        hold_current=float(hold),
+        initial_state=state0,
+        identification_current=current,
+        identification_measured=measured,
+        end_state=np.array([tr.temperature[-1], tr.martensite[-1]]),
+        staircase_currents=(float(i_lo), float(i_hi)),
+        pid_design=design,
+        gpc_settings=gs,
+        settings=s,
+        seed=seed,
+        wall_time_s=time.perf_counter() - wall0,
+    )
+
+
+# ============================================================================ controllers
+class StartFromHold:
+    """A controller that starts bumplessly at the hold current.
+
+    ``reset()`` resets the inner controller and then presets its last command to ``u0``
+    (AdaptiveGpc: the applied-command state ``u_prev``; Pid: the integral state via
+    ``reset(u0)``), so the first sample continues the hold current instead of stepping from
+    0 A. Everything else is forwarded (``step``, ``info``, ``horizon``, ``track``).
+
+    Parameters
+    ----------
+    inner : AdaptiveGpc or Pid
+    u0 : float
+        Hold current, A.
+    name : str
+        Label (``"gpc"``, ``"cgpc"``, ``"pid"``).
+    """
+
+    def __init__(self, inner: AdaptiveGpc | Pid, u0: float, *, name: str) -> None:
+        if not isinstance(inner, (AdaptiveGpc, Pid)):
+            raise TypeError(f"inner={inner!r} must be an AdaptiveGpc or a Pid")
+        self.inner = inner
+        self.u0 = check_range("u0", u0, 0.0)
+        self.name = name
+        self.horizon = int(inner.horizon)
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the inner controller, then preset its last command to ``u0``."""
+        if isinstance(self.inner, AdaptiveGpc):
+            self.inner.reset()
+            self.inner.x[self.inner.layout["u_prev"]] = self.u0
+        else:
+            self.inner.reset(self.u0)
+
+    def step(self, y: float, w_future: FloatArray) -> float:
+        """One sample of the inner controller (A)."""
+        return float(self.inner.step(y, w_future))
+
+    @property
+    def info(self) -> dict[str, float]:
+        """The inner controller's diagnostics."""
+        return self.inner.info
+
+    def track(self, u_applied: float) -> None:
+        """Forward the applied current to a PID's anti-windup (no-op for GPC)."""
+        if isinstance(self.inner, Pid):
+            self.inner.track(u_applied)
+
+    def __repr__(self) -> str:
+        return f"StartFromHold({self.name}, u0={self.u0:.5g} A, {self.inner!r})"
+
+
+def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None = None
+                    ) -> StartFromHold:
+    """A fresh controller ``"gpc"``, ``"cgpc"`` or ``"pid"`` built from ``rig``'s model.
+
+    Parameters
+    ----------
+    name : {"gpc", "cgpc", "pid"}
+    rig : IdentifiedRig
+    params : SmaParameters, optional
+        For the current limit ``i_max`` (default ``rig.params``).
+
+    Raises
+    ------
+    ValueError
+        Unknown name.
+    """
+    p = rig.params if params is None else params
+    if name == "gpc":
+        gs = dataclasses.replace(rig.gpc_settings, law="closed", u_max=p.i_max)
+        return StartFromHold(AdaptiveGpc(rig.model, gs), rig.hold_current, name=name)
+    if name == "cgpc":
+        gs = dataclasses.replace(rig.gpc_settings, law="qp", u_max=p.i_max)
+        return StartFromHold(AdaptiveGpc(rig.model, gs), rig.hold_current, name=name)
+    if name == "pid":
+        pid = rig.pid_design.pid(u_min=0.0, u_max=p.i_max)
+        return StartFromHold(pid, rig.hold_current, name=name)
+    raise ValueError(f"name={name!r} is not one of {CONTROLLERS}")
+
+
+def run_experiment(
+    experiment: str,
+    controller_name: str,
+    params: SmaParameters | None = None,
+    *,
+    seed: int = 0,
+    rig: IdentifiedRig | None = None,
+    quick: bool = False,
+    progress: bool = False,
+) -> tuple[SimResult, dict[str, float]]:
+    """Run one experiment with one controller from the common initial state.
+
+    Parameters
+    ----------
+    experiment : str
+        Key of :data:`EXPERIMENTS`.
+    controller_name : {"gpc", "cgpc", "pid"}
+    params : SmaParameters, optional
+        The rig (default ``rig.params`` or ``SmaParameters()``).
+    seed : int
+        Sensor-noise seed of the run (the identification, if run here, uses it too).
+    rig : IdentifiedRig, optional
+        Reuse an identification (default: :func:`identify_rig` on ``params``).
+    quick : bool
+        Shortened run.
+    progress : bool
+        Progress bar on stderr.
+
+    Returns
+    -------
+    result : SimResult
+        With metadata ``experiment``, ``controller_name``, ``seed``, ``hold_current``.
+    metrics : dict[str, float]
+        :func:`smampc.metrics.compute_metrics` over the experiment's window.
+    """
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment={experiment!r} is not one of {tuple(EXPERIMENTS)}")
+    spec = EXPERIMENTS[experiment]
+    seed = check_int("seed", seed, 0)
+    if rig is None:
+        rig = identify_rig(params, seed=seed)
+    p = rig.params if params is None else params
+    ctrl = make_controller(controller_name, rig, p)
+    plant_params = dataclasses.replace(
+        p, initial_temperature=float(rig.initial_state[0]),
+        initial_martensite=float(rig.initial_state[1]),
+    )
+    plant = SmaActuator(plant_params, seed=seed)
+    result = simulate_closed_loop(
+        ctrl, plant, spec.reference, duration=spec.run_duration(quick), progress=progress,
+        experiment=experiment, controller_name=controller_name, seed=seed,
+        hold_current=rig.hold_current, quick=quick,
+    )
+    return result, compute_metrics(result, window=spec.window)
+
+
+# ============================================================================ the suite
+def _stage(msg: str) -> None:
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
+
+
+def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
+    """``smampc reproduce``: the whole suite, figures, ``metrics.json`` and ``report.md``.
+
+    Parameters
+    ----------
+    out : Path
+        Output directory (created).
+    quick : bool
+        Shortened runs (smoke tests).
+    seed : int
+        Sensor-noise seed.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 if the identification failed or a bound optimisation did
+        not converge (the outputs are still written and say so).
+    """
+    from smampc._experiments_suite import run_suite, write_outputs
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        suite = run_suite(seed=seed, quick=quick, progress=_stage)
+    except IdentificationError as exc:
+        _stage(f"identification failed: {exc}")
+        return 1
+    write_outputs(suite, out, progress=_stage)
+    wall = time.perf_counter() - t0
+    print(f"total wall time {wall:.1f} s")
+    ok = all(b.success for b in suite.bounds.values())
+    return 0 if ok else 1
