@@ -384,3 +384,190 @@ def test_checker_catches_an_unsafe_controller() -> None:
         jumpy.run([("track", 3, 0.0)], [0.01, 0.01, 0.01], 1.0)
     for key in [k for k in STATS if k.startswith(("bad:", "jumpy:"))]:
         del STATS[key]
+
+
+# ============================================================================ degenerate models
+#: (name, a, b, passes the adaptive model check)
+DEGENERATE = [
+    ("b0=0", A0, [0.0, 0.0, 0.0, 0.0], False),
+    ("b=+1e-12", A0, [1e-12, 0.0, 0.0, 0.0], False),
+    ("b=-1e-12", A0, [-1e-12, 0.0, 0.0, 0.0], False),
+    ("wrong sign", A0, [-0.2, 0.0, 0.0, 0.0], False),
+    ("non-minimum-phase zero", A0, [-0.1, 0.3, 0.0, 0.0], True),  # zero at z = 3
+    ("unstable pole", [1.0, -1.05, 0.0, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.0], False),
+    ("integrator", [1.0, -1.0, 0.0, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.0], False),
+    ("huge b", A0, [1e150, -1e150, 1e150, 0.0], False),
+    ("huge a", [1.0, 1e150, -1e150, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.0], False),
+]
+DEG_IDS = [c[0] for c in DEGENERATE]
+
+
+def _carima(a: Any, b: Any) -> Carima:
+    return Carima(np.asarray(a, float), np.asarray(b, float), delay=3, dt=DT)
+
+
+def _closed_loop_safe(ctrl: Any, n: int, rng: np.random.Generator) -> None:
+    y = 1.0
+    for k in range(n):
+        r = 3.0 if k >= 5 else 1.0
+        u = ctrl.step(y + 0.003 * rng.standard_normal(), np.full(21, r))
+        assert math.isfinite(u) and 0.0 <= u <= U_MAX, (k, u)
+        y += 0.1 * (8.0 * u - y)
+    STATS["degenerate:samples"] += n
+
+
+@pytest.mark.parametrize(("name", "a", "b", "passes"), DEGENERATE, ids=DEG_IDS)
+def test_degenerate_startup_model_is_refused_or_safe(name: str, a: Any, b: Any,
+                                                     passes: bool,
+                                                     rng: np.random.Generator) -> None:
+    model = _carima(a, b)
+    s = AdaptiveGpcSettings()
+    assert model_check(model, s)[0] is passes
+    if not passes:
+        with pytest.raises(ValueError, match="model check"):
+            AdaptiveGpc(model, s)
+        return
+    ctrl = AdaptiveGpc(model, s)
+    _closed_loop_safe(ctrl, 60, rng)
+
+
+@pytest.mark.parametrize("law", ["closed", "qp"])
+@pytest.mark.parametrize(("name", "a", "b", "passes"), DEGENERATE, ids=DEG_IDS)
+def test_degenerate_online_model_is_flagged_and_the_command_stays_safe(
+    name: str, a: Any, b: Any, passes: bool, law: str, rng: np.random.Generator
+) -> None:
+    """θ(t) turned degenerate (as a diverging RLS would) at rest: model_ok = 0, law kept."""
+    ctrl = _adaptive(law)
+    lay = ctrl.layout
+    w = np.full(21, 1.0)
+    for _ in range(30):  # at rest: φ → 0, the estimator stops moving
+        ctrl.step(1.0, w)
+    good_law = ctrl.x[lay["theta_law"]].copy()
+    bad = _carima(a, b).theta
+    ctrl.x[lay["theta"]] = bad
+    u = ctrl.step(1.0, w)
+    assert math.isfinite(u) and 0.0 <= u <= U_MAX
+    if np.array_equal(ctrl.x[lay["theta"]], bad):
+        assert ctrl.info["model_ok"] == float(passes)
+        if not passes:
+            assert np.array_equal(ctrl.x[lay["theta_law"]], good_law)  # law keeps the last good
+    # worse: the law's own model corrupted too (theta_law) — still a safe command, flagged
+    ctrl.x[lay["theta"]] = bad
+    ctrl.x[lay["theta_law"]] = bad
+    y = 1.0
+    flagged = 0
+    for k in range(40):
+        u = ctrl.step(y, np.full(21, 3.0))
+        assert math.isfinite(u) and 0.0 <= u <= U_MAX, (k, u)
+        flagged += ctrl.info["model_ok"] == 0.0
+        y += 0.1 * (8.0 * u - y)
+    if not passes:
+        assert flagged >= 1
+    STATS["degenerate:samples"] += 71
+
+
+@pytest.mark.parametrize(("name", "a", "b", "passes"), DEGENERATE, ids=DEG_IDS)
+def test_degenerate_model_in_constrained_gpc(name: str, a: Any, b: Any, passes: bool,
+                                             rng: np.random.Generator) -> None:
+    qp = ConstrainedGpc(_carima(a, b), n1=4, n2=20, nu=7, move_weight=0.25)
+    levels = Counter()
+    for _ in range(25):
+        u_prev = float(rng.uniform(0.0, U_MAX))
+        y = rng.uniform(0.0, 6.0, size=6)
+        du = rng.uniform(-0.05, 0.05, size=qp.settings.n_du_past)
+        d = qp.increment(y, du, float(rng.uniform(-2.0, 12.0)), u_prev=u_prev)
+        assert math.isfinite(d) and -TOL <= u_prev + d <= U_MAX + TOL
+        info = qp.last_info
+        assert info is not None
+        levels[info.fallback] += 1
+        STATS[f"osqp status {info.status!r}"] += 1
+    if name.startswith("huge"):  # P overflows or is "non convex" numerically: never accepted
+        assert levels[Fallback.NONE] == 0
+    STATS["degenerate:samples"] += 25
+    # the supervised adapter keeps the closed loop safe whatever the model
+    sup = Supervisor()
+    _closed_loop_safe(wrap(ConstrainedGpcController(_carima(a, b)), sup, dt=DT, fallback=_pid()),
+                      40, rng)
+
+
+@pytest.mark.parametrize(("name", "a", "b", "passes"), DEGENERATE, ids=DEG_IDS)
+def test_degenerate_model_in_gpc(name: str, a: Any, b: Any, passes: bool,
+                                 rng: np.random.Generator) -> None:
+    model = _carima(a, b)
+    try:
+        law = Gpc(model, n1=4, n2=20, nu=7, move_weight=0.25)
+    except ValueError as exc:  # refused: the gain is not finite
+        assert "not finite" in str(exc)
+        assert name.startswith("huge")
+        return
+    assert np.all(np.isfinite(law.gain))
+    sup = Supervisor()
+    _closed_loop_safe(wrap(GpcController(model), sup, dt=DT, fallback=_pid()), 40, rng)
+
+
+# ============================================================================ OSQP statuses
+def _good_problem(qp: ConstrainedGpc) -> tuple[Any, Any, float, float]:
+    s = qp.settings
+    return np.full(s.n_y_past, 2.0), np.zeros(s.n_du_past), 2.05, 0.4
+
+
+def test_raw_osqp_is_poisoned_by_inf_in_q_but_constrained_gpc_is_not() -> None:
+    """Negative control first: OSQP itself, warm-started after an inf in q, fails a good QP."""
+    import osqp
+    from scipy import sparse
+
+    eye = sparse.csc_matrix(np.eye(2))
+    raw = osqp.OSQP()
+    raw.setup(eye, np.array([0.5, 0.0]), eye, -np.ones(2), np.ones(2), verbose=False)
+    assert raw.solve(raise_error=False).info.status == "solved"
+    raw.update(q=np.array([math.inf, 0.0]))
+    res = raw.solve(raise_error=False)
+    assert res.info.status != "solved" and not np.all(np.isfinite(res.x))
+    raw.update(q=np.array([0.5, 0.0]))
+    poisoned = raw.solve(raise_error=False)
+    assert poisoned.info.status != "solved"  # the warm start carries the NaN iterate
+
+    qp = ConstrainedGpc(M0, n1=4, n2=20, nu=7, move_weight=0.25)
+    y, du, w, u_prev = _good_problem(qp)
+    fresh = ConstrainedGpc(M0, n1=4, n2=20, nu=7, move_weight=0.25)
+    ref = fresh.increment(y, du, w, u_prev=u_prev)
+    # the closed form (an independent law) where no constraint is active
+    cf = float(Gpc(M0, n1=4, n2=20, nu=7, move_weight=0.25).increment(y, du, w))
+    assert 0.0 < u_prev + cf < U_MAX
+    assert ref == pytest.approx(cf, abs=1e-4 * U_MAX)
+    bad_calls = [
+        ("inf in q (y)", np.full(6, 1e308), du, w, u_prev),
+        ("inf in w", y, du, math.inf, u_prev),
+        ("nan in y", np.full(6, math.nan), du, w, u_prev),
+        ("infeasible", y, du, w, 2.0),  # u_prev above u_max with a slew limit (below)
+    ]
+    slewed = ConstrainedGpc(M0, n1=4, n2=20, nu=7, move_weight=0.25, du_max=0.01)
+    statuses = Counter()
+    for ctrl in (qp, slewed):
+        ctrl.increment(y, du, w, u_prev=u_prev)  # warm
+        for label, yb, dub, wb, upb in bad_calls:
+            d = ctrl.increment(yb, dub, wb, u_prev=upb)
+            info = ctrl.last_info
+            assert info is not None
+            statuses[info.status] += 1
+            assert math.isfinite(d) and -TOL <= upb + d <= U_MAX + TOL, label
+            if label != "infeasible" or ctrl is slewed:
+                assert info.fallback != Fallback.NONE, (label, info)
+            # a good problem right after: a cold start, the same answer as a fresh solver
+            d_good = ctrl.increment(y, du, w, u_prev=u_prev)
+            assert ctrl.last_info is not None and ctrl.last_info.fallback == Fallback.NONE
+            if ctrl is qp and info.fallback != Fallback.NONE:  # after a failure: cold
+                assert ctrl.last_info.cold_start
+                assert d_good == pytest.approx(ref, abs=1e-12)
+            elif ctrl is qp:
+                assert d_good == pytest.approx(ref, abs=1e-5)
+    assert any(s.startswith("not solved: q not finite") for s in statuses)
+    assert "primal infeasible" in statuses
+    # a capped iteration count: status "maximum iterations reached", closed-form fallback
+    capped = ConstrainedGpc(M0, n1=4, n2=20, nu=7, move_weight=0.25, du_max=0.02,
+                            solver=OsqpSettings(max_iter=1, check_termination=1))
+    d = capped.increment(y, du, 5.0, u_prev=u_prev)
+    assert capped.last_info is not None
+    assert capped.last_info.status == "maximum iterations reached"
+    assert capped.last_info.fallback == Fallback.CLIPPED_CLOSED_FORM
+    assert abs(d) <= 0.02 + TOL and 0.0 <= u_prev + d <= U_MAX
