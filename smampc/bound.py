@@ -1,0 +1,332 @@
+"""The tracking bound: the best open-loop current with full preview (issue 5, item 4).
+
+For a reference ``r(t)`` and a wire starting from a known state, the bound is the RMSE of the
+best current trajectory any controller could apply — full knowledge of the future reference,
+a perfect model, the same drive limits ``0 ≤ I ≤ I_max`` — found offline by IPOPT
+(``casadi.nlpsol("ipopt")``) on :func:`smampc.plant.casadi_model`, the simulator's own RK4
+with the heating/cooling switch smoothed for the gradient solver.
+
+Formulation (multiple shooting over the whole run, ``N`` samples of ``Ts``)::
+
+    min_{u, x}  (1/M) Σ_{k ∈ W} (p(x_k) − r(t_k))²  +  ρ Σ_k (u_(b(k)) − u_(b(k−1)))²
+    s.t.        x_(k+1) = F(x_k, u_(b(k))),   x_0 = the common initial state,
+                0 ≤ u_j ≤ I_max,              40 °C ≤ T_k ≤ t_cutoff − guard_hysteresis,
+                0 ≤ ξ_k ≤ 1
+
+with ``F`` the smoothed one-interval model, ``p`` its contraction (mm), ``W`` the metric
+window (sines: after the first period) and the current piecewise constant over blocks of
+``block`` samples (``b(k) = k // block``). ``ρ`` is a tiny regularisation of the moves that
+only fixes the current where the position does not depend on it (in the dead band).
+Temperature is scaled by 1/100 inside the solver.
+
+The bound reported is **not** the solver's objective: the optimal current is re-simulated on
+the true plant (:class:`smampc.plant.SmaActuator`, unsmoothed switching, guard, sensor) and
+scored with :func:`smampc.metrics.compute_metrics` over the same window as the controllers.
+The solver's own RMSE is kept (``model_rmse_mm``) to show the smoothing error is small. The
+warm start is a given current trajectory (the suite uses the best controller's applied
+current, whose re-simulated RMSE the solution must then beat) propagated through the model.
+A solver failure is reported in :attr:`BoundResult.status` / ``success``, never hidden.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from smampc._validation import check_array, check_int, check_range
+from smampc.metrics import compute_metrics
+from smampc.plant import SmaActuator, SmaParameters, casadi_model
+from smampc.sim import Reference, SimResult
+
+__all__ = ["BoundResult", "BoundSettings", "tracking_bound"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BoundSettings:
+    """Settings of :func:`tracking_bound` (frozen, validated).
+
+    Parameters
+    ----------
+    block : int
+        Samples per piecewise-constant current block (1 = a free current every Ts).
+    smoothing : float
+        Branch-blend width of :func:`smampc.plant.casadi_model`, W/m (> 0).
+    move_weight : float
+        ρ, regularisation of block-to-block current moves, mm²/A² (≥ 0, tiny).
+    max_iter : int
+        IPOPT iteration limit.
+    tol : float
+        IPOPT tolerance.
+    t_min : float
+        Lower temperature bound in the solver, °C (keeps it away from nonsense states).
+    print_level : int
+        IPOPT print level (0 = silent).
+    acceptable_tol : float
+        IPOPT's "acceptable" tolerance and objective-change tolerance (5 iterations).
+    hessian : {"exact", "limited-memory"}
+        IPOPT's Hessian: L-BFGS (default; its solutions re-simulate closely on the true
+        plant) or exact (fewer iterations, but exploits the smoothing more).
+    """
+
+    block: int = 1
+    smoothing: float = 0.05
+    move_weight: float = 1e-4
+    max_iter: int = 200
+    tol: float = 1e-8
+    t_min: float = 20.0
+    print_level: int = 0
+    hessian: str = "limited-memory"
+    acceptable_tol: float = 1e-4
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        put("block", check_int("block", self.block, 1, 10**4))
+        put("smoothing", check_range("smoothing", self.smoothing, 0.0, 1e3, lo_open=True))
+        put("move_weight", check_range("move_weight", self.move_weight, 0.0, 1e3))
+        put("max_iter", check_int("max_iter", self.max_iter, 1, 10**5))
+        put("tol", check_range("tol", self.tol, 0.0, 1.0, lo_open=True))
+        put("t_min", check_range("t_min", self.t_min, -60.0, 300.0))
+        put("acceptable_tol", check_range("acceptable_tol", self.acceptable_tol, 0.0, 1.0,
+                                          lo_open=True))
+        put("print_level", check_int("print_level", self.print_level, 0, 12))
+        if self.hessian not in ("exact", "limited-memory"):
+            raise ValueError(f"hessian={self.hessian!r} is not one of 'exact', 'limited-memory'")
+
+
+@dataclass(frozen=True, eq=False)
+class BoundResult:
+    """Outcome of :func:`tracking_bound`.
+
+    Attributes
+    ----------
+    rmse_mm : float
+        The bound: RMSE of the optimal current re-simulated on the true plant (measured
+        signal, same window and metric as the controllers), mm.
+    rmse_position_mm : float
+        The same on the true (noise-free) position, mm.
+    model_rmse_mm : float
+        The optimiser's own tracking RMSE on the smoothed model, mm.
+    warm_start_rmse_mm : float
+        Re-simulated RMSE of the warm-start current, mm (NaN without one).
+    current : ndarray, shape (n,)
+        Optimal current, A (one value per sample).
+    status : str
+        IPOPT's return status (``"Solve_Succeeded"``, ``"Solved_To_Acceptable_Level"``, …).
+    success : bool
+        IPOPT reports success.
+    iterations : int
+    wall_time_s : float
+    result : SimResult
+        The re-simulated run (``command`` = ``current``).
+    metrics : dict[str, float]
+        :func:`smampc.metrics.compute_metrics` of ``result`` over the window.
+    """
+
+    rmse_mm: float
+    rmse_position_mm: float
+    model_rmse_mm: float
+    warm_start_rmse_mm: float
+    current: FloatArray = field(repr=False)
+    status: str
+    success: bool
+    iterations: int
+    wall_time_s: float
+    result: SimResult = field(repr=False)
+    metrics: dict[str, float] = field(repr=False)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-friendly numbers and status."""
+        return {
+            "rmse_mm": self.rmse_mm,
+            "rmse_position_mm": self.rmse_position_mm,
+            "model_rmse_mm": self.model_rmse_mm,
+            "warm_start_rmse_mm": self.warm_start_rmse_mm,
+            "solver_status": self.status,
+            "success": self.success,
+            "iterations": self.iterations,
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+def _replay(params: SmaParameters, current: FloatArray, reference: Reference,
+            window: tuple[float, float], seed: int) -> tuple[SimResult, dict[str, float]]:
+    """Open-loop replay of ``current`` on the true plant, as a SimResult, and its metrics."""
+    plant = SmaActuator(params, seed=seed)
+    tr = plant.simulate(current)
+    n = current.shape[0]
+    t: FloatArray = params.dt * np.arange(n, dtype=float)
+    res = SimResult(
+        time=t,
+        reference=np.asarray(reference(t), dtype=float),
+        measured=tr.measured[:-1].copy(),
+        position=tr.position[:-1].copy(),
+        command=current.copy(),
+        current=tr.current.copy(),
+        temperature=tr.temperature[:-1].copy(),
+        martensite=tr.martensite[:-1].copy(),
+        power=tr.power.copy(),
+        metadata={"dt": params.dt, "n_steps": n, "controller": "tracking_bound",
+                  "plant": "SmaActuator", "seed": seed, "reference": reference.to_dict(),
+                  "metric_window": [window[0], window[1]], "i_max": params.i_max},
+    )
+    return res, compute_metrics(res, window=window)
+
+
+def tracking_bound(
+    reference: Reference,
+    params: SmaParameters,
+    *,
+    duration: float,
+    window: tuple[float, float] | None = None,
+    warm_start: ArrayLike | None = None,
+    seed: int = 0,
+    settings: BoundSettings | None = None,
+) -> BoundResult:
+    """Best open-loop current for ``reference`` on the rig (see the module docstring).
+
+    Parameters
+    ----------
+    reference : Reference
+        ``r(t)``, mm.
+    params : SmaParameters
+        The rig; its reset state (``initial_temperature``, ``initial_martensite``) is the
+        initial state of the optimisation and of the re-simulation.
+    duration : float
+        Length, s (``n = round(duration / dt)`` samples).
+    window : (float, float), optional
+        Metric window, s (default ``reference.window()``).
+    warm_start : array_like, shape (n,), optional
+        Initial guess of the current, A (default: the constant current that holds the
+        initial state).
+    seed : int
+        Sensor-noise seed of the re-simulation.
+    settings : BoundSettings, optional
+
+    Returns
+    -------
+    BoundResult
+    """
+    wall0 = time.perf_counter()
+    s = BoundSettings() if settings is None else settings
+    if not isinstance(reference, Reference):
+        raise TypeError(f"reference={reference!r} must be a smampc.sim.Reference")
+    dt = params.dt
+    n = round(check_range("duration", duration, 0.0, 1e5, lo_open=True) / dt)
+    n = max(n, 2)
+    win = reference.window() if window is None else (float(window[0]), float(window[1]))
+    t = dt * np.arange(n)
+    r = np.asarray(reference(t), dtype=float)
+    sel = (t >= win[0] - 1e-9) & (t <= win[1] + 1e-9)
+    if not np.any(sel):
+        raise ValueError(f"window={win!r} contains no sample of the {duration:g} s run")
+    seed = check_int("seed", seed, 0)
+    i_max = params.i_max
+    nblk = -(-n // s.block)
+    blk = np.arange(n) // s.block
+
+    # the warm start, propagated through the smoothed model
+    model = casadi_model(params, smoothing=s.smoothing)
+    if warm_start is None:
+        u0 = np.full(n, np.nan)
+    else:
+        u0 = check_array("warm_start", warm_start)
+        if u0.shape != (n,):
+            raise ValueError(f"warm_start has shape {u0.shape}; ({n},) expected")
+    if np.any(np.isnan(u0)):
+        u0 = np.full(n, _hold_guess(params))
+    u0 = np.clip(u0, 0.0, i_max)
+    ub0 = np.array([np.mean(u0[blk == j]) for j in range(nblk)])
+    acc = model.step.mapaccum("acc", n)
+    x0 = np.asarray(model.x0, dtype=float)
+    xs0 = np.asarray(acc(x0, ub0[blk].reshape(1, n)), dtype=float)  # 2 × n: x_1 … x_n
+
+    # decision variables: U (nblk), X (2 × n) = x_1 … x_n (scaled T / 100)
+    scale = np.array([100.0, 1.0])
+    U = ca.MX.sym("U", nblk)
+    Xs = ca.MX.sym("X", 2, n)
+    X = ca.diag(ca.DM(scale)) @ Xs
+    Xprev = ca.horzcat(ca.DM(x0), X[:, : n - 1])
+    if s.block > 1:
+        sel_u = ca.DM(ca.Sparsity.triplet(n, nblk, list(range(n)), blk.tolist()),
+                      np.ones(n))
+        Uk = (sel_u @ U).T
+    else:
+        Uk = U.T
+    F = model.step.map(n, "thread", 2)
+    g = ca.diag(ca.DM(1.0 / scale)) @ (F(Xprev, Uk) - X)
+    pos = model.output.map(n)(Xprev)  # position at t_k is a function of x_k (k = 0 … n−1)
+    e = (pos - ca.DM(r).T)[:, np.nonzero(sel)[0].tolist()]
+    m = int(np.count_nonzero(sel))
+    f = ca.sumsqr(e) / m
+    if s.move_weight > 0.0 and nblk > 1:
+        f = f + s.move_weight * ca.sumsqr(U[1:] - U[:-1])
+    w = ca.vertcat(U, ca.vec(Xs))
+    nlp: dict[str, Any] = {"x": w, "f": f, "g": ca.vec(g)}
+    opts: dict[str, Any] = {
+        "ipopt.print_level": s.print_level,
+        "print_time": False,
+        "ipopt.max_iter": s.max_iter,
+        "ipopt.tol": s.tol,
+        "ipopt.acceptable_tol": s.acceptable_tol,
+        "ipopt.acceptable_obj_change_tol": s.acceptable_tol,
+        "ipopt.acceptable_iter": 5,
+        "ipopt.hessian_approximation": s.hessian,
+        "ipopt.sb": "yes",
+    }
+    solver = cast(Any, ca.nlpsol)("bound", "ipopt", nlp, opts)
+    t_hi = (params.t_cutoff - params.guard_hysteresis) / 100.0
+    lbx = np.concatenate([np.zeros(nblk), np.tile([s.t_min / 100.0, 0.0], n)])
+    ubx = np.concatenate([np.full(nblk, i_max), np.tile([t_hi, 1.0], n)])
+    w0 = np.concatenate([ub0, (xs0 / scale[:, None]).T.ravel()])
+    w0 = np.clip(w0, lbx, ubx)
+    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    success = bool(stats.get("success", False))
+    iters = int(stats.get("iter_count", -1))
+    u_opt = np.clip(np.asarray(sol["x"], dtype=float).ravel()[:nblk], 0.0, i_max)[blk]
+    # the optimiser's own tracking RMSE (without the regulariser), on the smoothed model
+    xs = np.asarray(acc(x0, u_opt.reshape(1, n)), dtype=float)
+    xprev = np.hstack([x0.reshape(2, 1), xs[:, : n - 1]])
+    p_model = np.asarray(model.output.map(n)(xprev), dtype=float).ravel()
+    model_rmse = float(np.sqrt(np.mean((p_model[sel] - r[sel]) ** 2)))
+
+    res, met = _replay(params, u_opt, reference, win, seed)
+    pos_met = compute_metrics(res, window=win, signal="position")
+    warm_rmse = math.nan
+    if warm_start is not None:
+        warm_rmse = _replay(params, u0, reference, win, seed)[1]["rmse_mm"]
+    res.metadata.update({"bound_status": status, "bound_success": success})
+    return BoundResult(
+        rmse_mm=met["rmse_mm"],
+        rmse_position_mm=pos_met["rmse_mm"],
+        model_rmse_mm=model_rmse,
+        warm_start_rmse_mm=warm_rmse,
+        current=u_opt,
+        status=status,
+        success=success,
+        iterations=iters,
+        wall_time_s=time.perf_counter() - wall0,
+        result=res,
+        metrics=met,
+    )
+
+
+def _hold_guess(params: SmaParameters) -> float:
+    """A current near the reset state's steady state (the default warm start), A."""
+    p = dataclasses.replace(params)
+    try:
+        return min(p.steady_current(p.start_temperature, p.initial_martensite), p.i_max)
+    except ValueError:
+        return 0.5 * p.i_max
