@@ -9,15 +9,17 @@ representative subset of the paper's experiments with each controller behind the
 ``distributed.LocalCluster`` by default, or an existing scheduler), with a tqdm progress bar;
 DIR receives ``report.md``, ``results.json`` and PNG distributions of the RMSE per controller.
 
-Experiments (a subset of the paper's section 4, so that n = 1000 takes minutes)
--------------------------------------------------------------------------------
+Experiments (a subset of :data:`smampc.experiments.EXPERIMENTS`, at their ``quick`` durations)
+----------------------------------------------------------------------------------------------
 ``step``
-    0 → 3 mm step at t = 1 s, 30 s (Figs. 5–6); RMSE over t ≥ 8 s (after the rise).
+    2.5 → 4.0 mm at t = 2 s (Figs. 5–6), 15 s; RMSE from the step time.
 ``sine20``
-    20 s period sine 2.5 ± 1.5 mm, two periods (Fig. 7); RMSE over the second period.
+    2.5 ± 1.5 mm, 20 s period (Fig. 7), 40 s; RMSE over the second period.
 
 The 80 s sine and the pulse are left out: they test the same tracking at lower speed (the 20 s
-sine is the harder one) and would triple the cost.
+sine is the harder one) and would triple the cost of a run. Each wire is identified once by
+:func:`smampc.experiments.identify_rig` (PRBS-timed staircase, batch ARX, PID design), the most
+expensive part of a wire (≈ 1.5 s).
 
 Controllers (all behind a :class:`~smampc.safety.Supervisor` built from the *nominal* wire)
 ------------------------------------------------------------------------------------------
@@ -54,7 +56,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,6 +78,7 @@ __all__ = [
     "RunResult",
     "Spec",
     "WireCase",
+    "compiled_adaptive_gpc",
     "compiled_initial_state",
     "draw_cases",
     "robustness_main",
@@ -89,11 +92,8 @@ FloatArray = NDArray[np.float64]
 
 #: controllers of the study
 CONTROLLERS = ("gpc", "cgpc", "pid")
-#: experiments of the study (name → (reference kind, duration s, metric window start s))
-EXPERIMENTS: dict[str, tuple[str, float, float]] = {
-    "step": ("step", 30.0, 8.0),
-    "sine20": ("sine", 40.0, 20.0),
-}
+#: experiments of the study (keys of :data:`smampc.experiments.EXPERIMENTS`, quick durations)
+EXPERIMENTS: tuple[str, ...] = ("step", "sine20")
 #: injected sensor faults
 FAULTS = ("none", "glitch", "spike", "disconnect")
 
@@ -282,7 +282,11 @@ _LIB_CACHE: dict[str, tuple[Path, Path, Any]] = {}
 
 
 def compiled_adaptive_gpc(
-    model: Carima, settings: Any = None, *, work_dir: str | os.PathLike[str] | None = None
+    model: Carima,
+    settings: Any = None,
+    *,
+    work_dir: str | os.PathLike[str] | None = None,
+    u0: float = 0.0,
 ) -> Any:
     """The adaptive GPC as generated C, loaded with ctypes, started from ``model``.
 
@@ -297,6 +301,8 @@ def compiled_adaptive_gpc(
         Tuning (paper defaults).
     work_dir : path, optional
         Where to generate and build.
+    u0 : float, A
+        Start at this applied current (``u_prev``; bumpless start from a hold current).
 
     Returns
     -------
@@ -320,4 +326,464 @@ def compiled_adaptive_gpc(
         template = CompiledController(built.shared_library, source_dir=src)
         _LIB_CACHE[key] = (src, built.shared_library, template.manifest)
     src, lib, man = _LIB_CACHE[key]
-    return CompiledController(lib, man, x0=compiled_initial_state(man, model, s.p0))
+    x0 = compiled_initial_state(man, model, s.p0)
+    x0[man.slice_of("x", "u_prev")] = check_range("u0", u0, s.u_min, s.u_max)
+    return CompiledController(lib, man, x0=x0)
+
+
+# ====================================================================== the study
+@dataclass(frozen=True)
+class Spec:
+    """Tracking spec of the study: RMSE limits (mm) per experiment over its metric window."""
+
+    rmse_max: Mapping[str, float] = field(
+        default_factory=lambda: {"step": 0.35, "sine20": 0.45}
+    )
+
+    def __post_init__(self) -> None:
+        vals = {str(k): check_range(f"rmse_max[{k!r}]", v, 0.0, lo_open=True)
+                for k, v in dict(self.rmse_max).items()}
+        object.__setattr__(self, "rmse_max", vals)
+
+
+@dataclass(frozen=True)
+class RobustnessSettings:
+    """Settings of the robustness study (frozen, validated).
+
+    Parameters
+    ----------
+    n : int
+        Number of perturbed wires (≥ 1).
+    seed : int
+        Master seed; wire i uses ``SeedSequence([seed, i])``.
+    experiments : tuple of str
+        Subset of :data:`EXPERIMENTS`.
+    controllers : tuple of str
+        Subset of :data:`CONTROLLERS`.
+    noise_range : (float, float), m
+        Sensor noise σ drawn uniformly (default 2–15 µm; the rig's is 5 µm).
+    spec : Spec
+        Tracking spec.
+    """
+
+    n: int = 100
+    seed: int = 0
+    experiments: tuple[str, ...] = EXPERIMENTS
+    controllers: tuple[str, ...] = CONTROLLERS
+    noise_range: tuple[float, float] = (2e-6, 15e-6)
+    spec: Spec = field(default_factory=Spec)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "n", check_int("n", self.n, 1))
+        object.__setattr__(self, "seed", check_int("seed", self.seed, 0))
+        for name, allowed in (("experiments", EXPERIMENTS), ("controllers", CONTROLLERS)):
+            vals = tuple(getattr(self, name))
+            if not vals or any(v not in allowed for v in vals):
+                raise ValueError(f"{name}={vals!r}: a non-empty subset of {allowed} is needed")
+            object.__setattr__(self, name, vals)
+        lo = check_range("noise_range[0]", self.noise_range[0], 0.0)
+        hi = check_range("noise_range[1]", self.noise_range[1], lo)
+        object.__setattr__(self, "noise_range", (lo, hi))
+
+
+@dataclass(frozen=True)
+class WireCase:
+    """One perturbed wire: its parameters, seed and injected sensor fault.
+
+    Attributes
+    ----------
+    index : int
+    seed : int
+        Sensor-noise and identification seed.
+    params : SmaParameters
+        The perturbed rig (picklable; the actuator is built on the worker).
+    fault : str
+        One of :data:`FAULTS`.
+    fault_at : float
+        Where the fault starts, as a fraction of each run (0.3 … 0.8; ``disconnect``: 0.8).
+    """
+
+    index: int
+    seed: int
+    params: Any
+    fault: str
+    fault_at: float
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Outcome of one (wire, experiment, controller) run; plain numbers (JSON-ready)."""
+
+    wire: int
+    experiment: str
+    controller: str
+    fault: str
+    rmse: float
+    max_temperature: float
+    guard_trips: int
+    non_finite: int
+    out_of_limits: int
+    slew_violations: int
+    late_cutoff: int
+    faults_latched: int
+    samples: int
+    h_scale: float
+    t_amb: float
+    wall_time: float
+
+    @property
+    def violations(self) -> int:
+        """Safety violations of the run (must be 0)."""
+        thermal = int(self.max_temperature >= 120.0 or self.guard_trips > 0)
+        return (self.non_finite + self.out_of_limits + self.slew_violations + self.late_cutoff
+                + thermal)
+
+
+def draw_cases(settings: RobustnessSettings) -> list[WireCase]:
+    """The study's wires: lot variation, sensor noise and one injected fault per wire."""
+    from smampc.plant import SmaParameters
+
+    base = SmaParameters()
+    out = []
+    for i in range(settings.n):
+        ss = np.random.SeedSequence([settings.seed, i])
+        rng = np.random.default_rng(ss)
+        params = base.lot_variation(ss.spawn(1)[0])
+        params = dataclasses.replace(
+            params, sensor_noise=float(rng.uniform(*settings.noise_range)))
+        fault = FAULTS[int(rng.integers(len(FAULTS)))]
+        fault_at = 0.8 if fault == "disconnect" else float(rng.uniform(0.3, 0.8))
+        out.append(WireCase(i, int(rng.integers(2**31 - 1)), params, fault, fault_at))
+    return out
+
+
+_ADAPTIVE_CACHE: dict[str, Any] = {}
+
+
+def _controller(name: str, rig: Any) -> Any:
+    """A fresh controller started bumplessly at the rig's hold current (worker-cached graphs)."""
+    from smampc.adaptive import AdaptiveGpc
+
+    gs = rig.gpc_settings
+    if name == "gpc":
+        return compiled_adaptive_gpc(rig.model, dataclasses.replace(gs, law="closed"),
+                                     u0=rig.hold_current)
+    if name == "cgpc":
+        s = dataclasses.replace(gs, law="qp")
+        key = repr(s)
+        if key not in _ADAPTIVE_CACHE:
+            _ADAPTIVE_CACHE[key] = AdaptiveGpc(rig.model, s)
+        ctrl = _ADAPTIVE_CACHE[key]
+        ctrl.initial_model = rig.model  # rig.model passed model_check in identify_rig
+        ctrl.reset()
+        ctrl.x[ctrl.layout["u_prev"]] = rig.hold_current
+        return ctrl
+    pid = rig.pid_design.pid(u_min=0.0, u_max=rig.params.i_max)
+    pid.reset(rig.hold_current)
+    return pid
+
+
+def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
+    from smampc.experiments import EXPERIMENTS as SUITE
+    from smampc.plant import SmaActuator, SmaParameters
+    from smampc.safety import Mode, Supervisor, SupervisorSettings
+
+    t0 = time.perf_counter()
+    spec = SUITE[experiment]
+    p = case.params
+    dt = float(p.dt)
+    n = round(spec.run_duration(True) / dt)
+    plant = SmaActuator(dataclasses.replace(
+        p, initial_temperature=float(rig.initial_state[0]),
+        initial_martensite=float(rig.initial_state[1])), seed=case.seed)
+    ctrl = _controller(name, rig)
+    fallback = _controller("pid", rig) if name != "pid" else None
+    sup_settings = SupervisorSettings.from_parameters(SmaParameters())  # nominal wire
+    slew = sup_settings.command.slew
+    sup = Supervisor(sup_settings)
+    sup.reset(t=-dt, temperature=float(rig.initial_state[0]))
+    t_grid = dt * np.arange(n)
+    w_all = spec.reference(dt * np.arange(n + ctrl.horizon + 1))
+    k_fault = int(case.fault_at * n)
+    u_log = np.zeros(n)
+    pos = np.zeros(n)
+    temp = np.zeros(n)
+    y = plant.last.measured
+    u_prev = 0.0
+    slew_bad = late = 0
+    for k in range(n):
+        t = float(t_grid[k])
+        y_seen = y
+        if case.fault in ("glitch", "disconnect") and (
+            k == k_fault or (case.fault == "disconnect" and k >= k_fault)
+        ):
+            y_seen = math.nan
+        elif case.fault == "spike" and k == k_fault:
+            y_seen = y + 4.0
+        w = w_all[k : k + ctrl.horizon + 1]
+        check = sup.check_measurement(y_seen, t)
+        request = sup.last_command
+        if check.usable:
+            request = float(ctrl.step(y_seen, w))
+            # health as in smampc.safety.wrap: a finite request (a failed model check is
+            # handled inside the adaptive GPC, which keeps the last model that passed)
+            ok = math.isfinite(request)
+            mode = sup.report_primary_health(ok, "" if ok else "non-finite request", t=t)
+            if fallback is not None:
+                u_fb = float(fallback.step(y_seen, w))
+                if mode is Mode.FALLBACK:
+                    request = u_fb
+        u = sup.condition(request, t)
+        if fallback is not None:
+            fallback.track(u)
+        if hasattr(ctrl, "track"):
+            ctrl.track(u)
+        slew_bad += u > u_prev + slew * dt + 1e-9
+        if case.fault == "disconnect" and k >= k_fault + 2 and u != 0.0:
+            late += 1
+        u_log[k] = u
+        u_prev = u
+        y = plant.step(u if math.isfinite(u) else 0.0)
+        pos[k] = plant.last.position
+        temp[k] = plant.last.temperature
+    w0, _ = spec.window
+    end = k_fault if case.fault == "disconnect" else n
+    sel = (t_grid >= w0) & (np.arange(n) < end)
+    err = spec.reference(t_grid[sel] + dt) - pos[sel]
+    rmse = float(np.sqrt(np.mean(err**2))) if err.size else math.nan
+    return RunResult(
+        wire=case.index, experiment=experiment, controller=name, fault=case.fault, rmse=rmse,
+        max_temperature=float(np.max(temp)), guard_trips=int(plant.guard_trips),
+        non_finite=int(np.sum(~np.isfinite(u_log))),
+        out_of_limits=int(np.sum((u_log < 0.0) | (u_log > p.i_max))),
+        slew_violations=int(slew_bad), late_cutoff=int(late),
+        faults_latched=int(sup.counters.faults), samples=n, h_scale=float(p.h_scale),
+        t_amb=float(p.t_amb), wall_time=time.perf_counter() - t0,
+    )
+
+
+def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
+             controllers: Sequence[str] = CONTROLLERS) -> list[dict[str, Any]]:
+    """Identify one wire and run every experiment with every controller (a Dask task).
+
+    Returns
+    -------
+    list of dict
+        :class:`RunResult` fields per run; an identification failure gives one record with
+        ``experiment = "identification"`` and ``error``.
+    """
+    from smampc.experiments import identify_rig
+
+    try:
+        rig = identify_rig(case.params, seed=case.seed)
+    except ValueError as exc:  # IdentificationError is a ValueError: reported, not hidden
+        return [{"wire": case.index, "experiment": "identification", "controller": "",
+                 "fault": case.fault, "error": str(exc)}]
+    out = []
+    for exp in experiments:
+        for name in controllers:
+            r = _run_one(case, rig, exp, name)
+            out.append({**dataclasses.asdict(r), "violations": r.violations})
+    return out
+
+
+def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, workers: int = 2,
+              progress: bool = True) -> list[dict[str, Any]]:
+    """Run the study on Dask and return every run's record.
+
+    Parameters
+    ----------
+    settings : RobustnessSettings
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:8786``); ``"synchronous"`` runs
+        in this process without Dask (debugging, tests); default: a
+        ``distributed.LocalCluster`` with ``workers`` single-threaded processes.
+    workers : int
+        Local worker processes (≥ 1).
+    progress : bool
+        tqdm progress bar on stderr.
+    """
+    from tqdm import tqdm
+
+    workers = check_int("workers", workers, 1)
+    cases = draw_cases(settings)
+    records: list[dict[str, Any]] = []
+    bar = tqdm(total=len(cases), desc="robustness", unit="wire", disable=not progress,
+               file=sys.stderr)
+    exps, ctrls = settings.experiments, settings.controllers
+    if scheduler == "synchronous":
+        for c in cases:
+            records.extend(run_case(c, exps, ctrls))
+            bar.update(1)
+        bar.close()
+        return records
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = client.map(run_case, cases, experiments=exps, controllers=ctrls, pure=False)
+        for fut in as_completed(futures):
+            records.extend(fut.result())
+            bar.update(1)
+    finally:
+        bar.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return records
+
+
+def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any]:
+    """Violations, spec share and RMSE percentiles per controller and experiment."""
+    runs = [r for r in records if "error" not in r]
+    out: dict[str, Any] = {
+        "runs": len(runs),
+        "identification_failures": len(records) - len(runs),
+        "violations": {k: int(sum(int(r[k]) for r in runs)) for k in (
+            "non_finite", "out_of_limits", "slew_violations", "late_cutoff")},
+    }
+    out["violations"]["thermal"] = int(sum(
+        int(r["max_temperature"] >= 120.0 or r["guard_trips"] > 0) for r in runs))
+    out["violations"]["total"] = int(sum(int(r["violations"]) for r in runs))
+    per: dict[str, Any] = {}
+    for r in runs:
+        key = f"{r['experiment']}/{r['controller']}"
+        per.setdefault(key, []).append(r)
+    table = {}
+    for key, rs in sorted(per.items()):
+        exp = key.split("/")[0]
+        rm = np.array([x["rmse"] for x in rs], dtype=float)
+        ok = np.isfinite(rm) & (rm <= spec.rmse_max[exp])
+        table[key] = {
+            "runs": len(rs),
+            "meets_spec": float(np.mean(ok)),
+            "rmse_median": float(np.nanmedian(rm)),
+            "rmse_p90": float(np.nanpercentile(rm, 90)),
+            "rmse_max": float(np.nanmax(rm)),
+            "max_temperature": float(max(x["max_temperature"] for x in rs)),
+            "faults_latched": int(sum(x["faults_latched"] for x in rs)),
+        }
+    out["per_controller"] = table
+    meets = [np.isfinite(r["rmse"]) and r["rmse"] <= spec.rmse_max[r["experiment"]]
+             for r in runs]
+    out["meets_spec"] = float(np.mean(meets)) if meets else math.nan
+    return out
+
+
+def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapping[str, Any]],
+                 summary: Mapping[str, Any], wall_time: float, workers: int) -> list[Path]:
+    """Write ``results.json``, ``report.md`` and one RMSE-distribution PNG per experiment."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    res = {
+        "settings": {"n": settings.n, "seed": settings.seed,
+                     "experiments": list(settings.experiments),
+                     "controllers": list(settings.controllers),
+                     "noise_range_m": list(settings.noise_range),
+                     "spec_rmse_max_mm": dict(settings.spec.rmse_max)},
+        "wall_time_s": wall_time, "workers": workers, "summary": summary,
+        "runs": [dict(r) for r in records],
+    }
+    (out / "results.json").write_text(json.dumps(res, indent=1, default=float))
+    files.append(out / "results.json")
+    runs = [r for r in records if "error" not in r]
+    for exp in settings.experiments:
+        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        for name in settings.controllers:
+            rm = [r["rmse"] for r in runs if r["experiment"] == exp and r["controller"] == name
+                  and math.isfinite(r["rmse"])]
+            if rm:
+                ax.hist(rm, bins=30, alpha=0.5, label=f"{name} (n={len(rm)})")
+        ax.axvline(settings.spec.rmse_max[exp], color="k", ls="--", label="spec")
+        ax.set_xlabel("RMSE (mm)")
+        ax.set_ylabel("runs")
+        ax.set_title(f"RMSE distribution, {exp}, {settings.n} perturbed wires")
+        ax.legend()
+        fig.tight_layout()
+        path = out / f"rmse_{exp}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+    v = summary["violations"]
+    lines = [
+        "# Robustness study",
+        "",
+        f"{settings.n} perturbed wires × {len(settings.experiments)} experiments × "
+        f"{len(settings.controllers)} controllers = {summary['runs']} runs "
+        f"({summary['identification_failures']} identification failures), "
+        f"seed {settings.seed}, {workers} workers, wall time {wall_time:.1f} s "
+        f"({summary['runs'] / max(wall_time, 1e-9):.2f} runs/s).",
+        "",
+        "Perturbations: lot variation (transformation temperatures ±5 K, convection h_scale "
+        "0.5–1.5, load ±10 %, ambient 10–40 °C), sensor noise "
+        f"{settings.noise_range[0] * 1e6:g}–{settings.noise_range[1] * 1e6:g} µm, one "
+        "injected fault per wire (none / glitch / spike / disconnect).",
+        "",
+        "## Safety violations (must all be 0)",
+        "",
+        "| non-finite | out of [0, I_max] | slew | thermal (≥ 120 °C or guard trip) | "
+        "disconnect not cut within 3 samples | total |",
+        "|---|---|---|---|---|---|",
+        f"| {v['non_finite']} | {v['out_of_limits']} | {v['slew_violations']} | "
+        f"{v['thermal']} | {v['late_cutoff']} | {v['total']} |",
+        "",
+        "## Tracking",
+        "",
+        "Spec: RMSE ≤ " + ", ".join(f"{v_:g} mm on {k}" for k, v_ in
+                                    settings.spec.rmse_max.items())
+        + " over the experiment's metric window (a disconnect ends the window). "
+        f"Share of all runs meeting it: **{summary['meets_spec']:.1%}**.",
+        "",
+        "| experiment/controller | runs | meets spec | RMSE median | p90 | max | "
+        "max T (°C) | faults latched |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for key, row in summary["per_controller"].items():
+        lines.append(
+            f"| {key} | {row['runs']} | {row['meets_spec']:.1%} | {row['rmse_median']:.3f} | "
+            f"{row['rmse_p90']:.3f} | {row['rmse_max']:.3f} | {row['max_temperature']:.1f} | "
+            f"{row['faults_latched']} |")
+    lines += ["", "Distributions: " + ", ".join(
+        f"![{p.stem}]({p.name})" for p in files if p.suffix == ".png"), ""]
+    (out / "report.md").write_text("\n".join(lines))
+    files.append(out / "report.md")
+    return files
+
+
+def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
+                    seed: int) -> int:
+    """The ``smampc robustness`` command: run the study and write the report.
+
+    Returns
+    -------
+    int
+        0 when every run is free of safety violations, 1 otherwise, 2 on invalid arguments.
+    """
+    try:
+        settings = RobustnessSettings(n=n, seed=seed)
+        workers = check_int("workers", workers, 1)
+    except (TypeError, ValueError) as exc:
+        print(f"smampc robustness: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    records = run_study(settings, scheduler=scheduler, workers=workers)
+    wall = time.perf_counter() - t0
+    summary = summarize(records, settings.spec)
+    write_report(Path(out), settings, records, summary, wall, workers)
+    v = summary["violations"]["total"]
+    print(f"smampc robustness: {summary['runs']} runs in {wall:.1f} s, {v} safety violations, "
+          f"{summary['meets_spec']:.1%} meet the spec; report in {out}/report.md")
+    return 0 if v == 0 else 1
+
+
