@@ -62,6 +62,246 @@ int smampc_init(smampc_state *s, const smampc_config *c) {
   return rc;
 }
 
+/* ------------------------------------------------------------------ box-constrained QP */
+#if SMAMPC_DOUBLE
+#define SMAMPC_EPS 2.220446049250313e-16
+#else
+#define SMAMPC_EPS 1.1920929e-07f
+#endif
+
+/* Solve H_FF v_F = -g_F - H_FW v_W over the free set F (st[i] == 0); the fixed entries of
+ * vnew are copied from v. Returns 0, or -1 when a pivot is not positive and finite. */
+static int solve_free(int n, const smampc_real *H, const smampc_real *g, const smampc_real *v,
+                      const int *st, smampc_real *L, smampc_real *rhs, int *idx,
+                      smampc_real *vnew) {
+  int m = 0, a, b, c, i, j;
+  for (i = 0; i < n; ++i) {
+    vnew[i] = v[i];
+    if (st[i] == 0) idx[m++] = i;
+  }
+  for (a = 0; a < m; ++a) {
+    smampc_real r = -g[idx[a]];
+    for (j = 0; j < n; ++j) {
+      if (st[j] != 0) r -= H[idx[a] + j * n] * v[j];
+    }
+    rhs[a] = r;
+    for (b = 0; b <= a; ++b) L[a + b * m] = H[idx[a] + idx[b] * n];
+  }
+  /* Cholesky L L' of the free block, lower triangle, in place */
+  for (b = 0; b < m; ++b) {
+    smampc_real d = L[b + b * m];
+    for (c = 0; c < b; ++c) d -= L[b + c * m] * L[b + c * m];
+    if (!(d > 0) || !isfinite(d)) return -1;
+    d = (smampc_real)sqrt(d);
+    L[b + b * m] = d;
+    for (a = b + 1; a < m; ++a) {
+      smampc_real t = L[a + b * m];
+      for (c = 0; c < b; ++c) t -= L[a + c * m] * L[b + c * m];
+      L[a + b * m] = t / d;
+    }
+  }
+  for (a = 0; a < m; ++a) { /* forward: L z = rhs */
+    smampc_real t = rhs[a];
+    for (c = 0; c < a; ++c) t -= L[a + c * m] * rhs[c];
+    rhs[a] = t / L[a + a * m];
+  }
+  for (a = m - 1; a >= 0; --a) { /* backward: L' v_F = z */
+    smampc_real t = rhs[a];
+    for (c = a + 1; c < m; ++c) t -= L[c + a * m] * rhs[c];
+    rhs[a] = t / L[a + a * m];
+  }
+  for (a = 0; a < m; ++a) {
+    if (!isfinite(rhs[a])) return -1;
+    vnew[idx[a]] = rhs[a];
+  }
+  return 0;
+}
+
+int smampc_box_qp(int n, const smampc_real *H, const smampc_real *g, const smampc_real *lb,
+                  const smampc_real *ub, int max_iter, smampc_real *v, smampc_real *work,
+                  int *iw, int *iterations) {
+  smampc_real *L = work, *rhs = work + n * n, *vnew = rhs + n, *grad = vnew + n;
+  int *st = iw, *idx = iw + n;
+  int i, j, it = 1;
+  if (iterations != NULL) *iterations = 0;
+  for (i = 0; i < n; ++i) {
+    if (!(lb[i] <= ub[i])) return SMAMPC_QP_BAD_BOUNDS;
+    st[i] = 0;
+    v[i] = (smampc_real)0;
+  }
+  /* iteration 1: the unconstrained minimiser, clipped onto the box (a feasible start); the
+   * clipped variables form the first working set */
+  if (solve_free(n, H, g, v, st, L, rhs, idx, vnew) != 0) return SMAMPC_QP_NOT_PD;
+  for (i = 0; i < n; ++i) {
+    if (vnew[i] < lb[i]) {
+      v[i] = lb[i];
+      st[i] = -1;
+    } else if (vnew[i] > ub[i]) {
+      v[i] = ub[i];
+      st[i] = 1;
+    } else {
+      v[i] = vnew[i];
+    }
+  }
+  for (i = 0; i < n; ++i) {
+    if (st[i] != 0) break;
+  }
+  if (i == n) { /* the unconstrained minimiser is inside the box */
+    if (iterations != NULL) *iterations = it;
+    return SMAMPC_QP_SOLVED;
+  }
+  for (;;) {
+    smampc_real worst = 0, gmax = 0, alpha = 1;
+    int drop = -1, block = -1, side = 0;
+    if (it >= max_iter) {
+      if (iterations != NULL) *iterations = it;
+      return SMAMPC_QP_MAX_ITER_HIT;
+    }
+    ++it;
+    /* minimiser with the working set fixed at its bounds */
+    if (solve_free(n, H, g, v, st, L, rhs, idx, vnew) != 0) return SMAMPC_QP_NOT_PD;
+    /* step toward it; stop at the first bound it crosses (ratio test) */
+    for (i = 0; i < n; ++i) {
+      smampc_real d = vnew[i] - v[i], t;
+      if (st[i] != 0) continue;
+      if (d < 0 && vnew[i] < lb[i]) {
+        t = (lb[i] - v[i]) / d;
+        if (t < alpha) {
+          alpha = t;
+          block = i;
+          side = -1;
+        }
+      } else if (d > 0 && vnew[i] > ub[i]) {
+        t = (ub[i] - v[i]) / d;
+        if (t < alpha) {
+          alpha = t;
+          block = i;
+          side = 1;
+        }
+      }
+    }
+    if (alpha < 0) alpha = 0;
+    for (i = 0; i < n; ++i) {
+      if (st[i] != 0) continue;
+      v[i] = block < 0 ? vnew[i] : v[i] + alpha * (vnew[i] - v[i]);
+      if (v[i] < lb[i]) v[i] = lb[i]; /* rounding never leaves the box */
+      if (v[i] > ub[i]) v[i] = ub[i];
+    }
+    if (block >= 0) { /* a new active bound */
+      v[block] = side < 0 ? lb[block] : ub[block];
+      st[block] = side;
+      continue;
+    }
+    /* stationary on the free set: multipliers of the working set, grad_i >= 0 at a lower
+     * bound and <= 0 at an upper bound; release the most negative one */
+    for (i = 0; i < n; ++i) {
+      smampc_real t = g[i];
+      for (j = 0; j < n; ++j) t += H[i + j * n] * v[j];
+      grad[i] = t;
+      if (fabs(t) > gmax) gmax = (smampc_real)fabs(t);
+    }
+    for (i = 0; i < n; ++i) {
+      smampc_real mu = st[i] < 0 ? grad[i] : -grad[i];
+      if (st[i] != 0 && mu < worst) {
+        worst = mu;
+        drop = i;
+      }
+    }
+    if (drop < 0 || worst >= -(smampc_real)1e3 * SMAMPC_EPS * (1 + gmax)) break;
+    st[drop] = 0;
+  }
+  if (iterations != NULL) *iterations = it;
+  return SMAMPC_QP_SOLVED;
+}
+
+#if SMAMPC_CONSTRAINED
+/* Python's ConstrainedGpc._clip: the increment to +-du_max, then u to [u_min, u_max]. */
+static smampc_real clip_du(const smampc_state *s, smampc_real du, smampc_real up) {
+  smampc_real dmax = s->p[SMAMPC_P_DU_MAX_OFFSET], u;
+  if (du > dmax) du = dmax;
+  if (du < -dmax) du = -dmax;
+  u = up + du;
+  if (u < s->p[SMAMPC_P_U_MIN_OFFSET]) u = s->p[SMAMPC_P_U_MIN_OFFSET];
+  if (u > s->p[SMAMPC_P_U_MAX_OFFSET]) u = s->p[SMAMPC_P_U_MAX_OFFSET];
+  return u - up;
+}
+
+/* pre -> (QP | fallback chain) -> post; the same sequence as AdaptiveGpc._step_qp. */
+static int constrained_core(smampc_state *s, smampc_real *u, int next) {
+  smampc_real du = 0, up, status = 0, fallback = 0, iters = 0;
+  int rc, i, valid, fault;
+  /* smampc_core_pre(x, y, w, p) -> (x_mid, gate, y_used, H, g, du_cf, diag) */
+  s->arg[0] = s->x[s->cur];
+  s->arg[1] = &s->y;
+  s->arg[2] = s->w;
+  s->arg[3] = s->p;
+  s->res[0] = s->x_mid;
+  s->res[1] = s->gate;
+  s->res[2] = &s->y_used;
+  s->res[3] = s->qp_h;
+  s->res[4] = s->qp_g;
+  s->res[5] = &s->du_cf;
+  s->res[6] = s->diag;
+  rc = smampc_core_pre(s->arg, s->res, s->iw, s->work, 0);
+  if (rc != 0) return rc;
+  valid = s->gate[0] > (smampc_real)0.5;
+  fault = s->gate[1] > (smampc_real)0.5;
+  up = s->x_mid[SMAMPC_X_U_PREV_OFFSET];
+  if (valid && !fault) {
+    int st = 0, n_it = 0;
+    int ok = all_finite(s->qp_h, SMAMPC_NU * SMAMPC_NU) && all_finite(s->qp_g, SMAMPC_NU) &&
+             isfinite(up);
+    for (i = 0; i < SMAMPC_NU; ++i) {
+      s->qp_lb[i] = s->p[SMAMPC_P_U_MIN_OFFSET];
+      s->qp_ub[i] = s->p[SMAMPC_P_U_MAX_OFFSET];
+    }
+    if (ok) {
+      st = smampc_box_qp(SMAMPC_NU, s->qp_h, s->qp_g, s->qp_lb, s->qp_ub, SMAMPC_QP_MAX_ITER,
+                         s->qp_v, s->qp_work, s->qp_iw, &n_it);
+      status = (smampc_real)st;
+      iters = (smampc_real)n_it;
+      ok = st == SMAMPC_QP_SOLVED && all_finite(s->qp_v, SMAMPC_NU);
+    }
+    if (ok) {
+      for (i = 0; i < SMAMPC_NU; ++i) s->qp_plan[i] = s->qp_v[i] - (i ? s->qp_v[i - 1] : up);
+      s->qp_plan_age = 0;
+      s->qp_have_plan = 1;
+      du = clip_du(s, s->qp_plan[0], up);
+    } else { /* fallback chain: clipped closed form -> previous plan shifted -> zero current */
+      s->qp_plan_age++;
+      if (isfinite(s->du_cf)) {
+        fallback = 1;
+        du = clip_du(s, s->du_cf, up);
+      } else if (s->qp_have_plan && s->qp_plan_age < SMAMPC_NU) {
+        fallback = 2;
+        du = clip_du(s, s->qp_plan[s->qp_plan_age], up);
+      } else {
+        fallback = 3;
+        du = -up;
+      }
+    }
+  }
+  /* smampc_core_post(x_mid, du, gate, y_used, p) -> (u, x_next) */
+  s->arg[0] = s->x_mid;
+  s->arg[1] = &du;
+  s->arg[2] = s->gate;
+  s->arg[3] = &s->y_used;
+  s->arg[4] = s->p;
+  s->res[0] = u;
+  s->res[1] = s->x[next];
+  rc = smampc_core_post(s->arg, s->res, s->iw, s->work, 0);
+  if (rc != 0) return rc;
+  s->diag[SMAMPC_DIAG_DU_LAW_OFFSET] = du;
+  s->diag[SMAMPC_DIAG_U_REQUEST_OFFSET] = valid ? up + du : up;
+  s->diag[SMAMPC_DIAG_RLS_UPDATED_OFFSET] =
+      isnan(s->diag[SMAMPC_DIAG_PREDICTION_ERROR_OFFSET]) ? (smampc_real)0 : (smampc_real)1;
+  s->diag[SMAMPC_DIAG_QP_STATUS_OFFSET] = status;
+  s->diag[SMAMPC_DIAG_QP_FALLBACK_OFFSET] = fallback;
+  s->diag[SMAMPC_DIAG_QP_ITERATIONS_OFFSET] = iters;
+  return 0;
+}
+#endif
+
 smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real *w_future) {
   smampc_real u;
   int next, rc;
@@ -71,6 +311,10 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   }
   next = 1 - s->cur;
   s->y = y;
+  u = (smampc_real)0;
+#if SMAMPC_CONSTRAINED
+  rc = constrained_core(s, &u, next);
+#else
   /* smampc_core(x, y, w, p) -> (u, x_next, diag) */
   s->arg[0] = s->x[s->cur];
   s->arg[1] = &s->y;
@@ -79,8 +323,8 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   s->res[0] = &u;
   s->res[1] = s->x[next];
   s->res[2] = s->diag;
-  u = (smampc_real)0;
   rc = smampc_core(s->arg, s->res, s->iw, s->work, 0);
+#endif
   if (rc != 0) {
     s->status = SMAMPC_E_CORE;
     s->u = (smampc_real)0;
@@ -117,6 +361,13 @@ int smampc_set_x(smampc_state *s, const smampc_real *x) {
   if (s == NULL || x == NULL) return SMAMPC_E_NULL;
   if (!all_finite(x, SMAMPC_NX)) return SMAMPC_E_CONFIG;
   memcpy(s->x[s->cur], x, SMAMPC_NX * sizeof(smampc_real));
+  return SMAMPC_OK;
+}
+
+int smampc_set_p(smampc_state *s, const smampc_real *p) {
+  if (s == NULL || p == NULL) return SMAMPC_E_NULL;
+  if (!all_finite(p, SMAMPC_NP)) return SMAMPC_E_CONFIG;
+  memcpy(s->p, p, SMAMPC_NP * sizeof(smampc_real));
   return SMAMPC_OK;
 }
 

@@ -12,13 +12,21 @@ Public names
 :func:`generate`, :class:`GenerationResult`, :class:`Manifest`, :class:`Slice`,
 :func:`build_host`, :class:`BuildResult`, :class:`CompileError`, :class:`CompiledController`,
 :func:`build_cortex_m4`, :func:`run_qemu`, :class:`CrossBuild`, :func:`codegen_main`,
-:func:`reference_step_function` (a small genuine step Function for trying the pipeline).
+:func:`reference_step_function` (a small genuine step Function for trying the pipeline),
+:func:`build_constrained_step_function`, :class:`ConstrainedStep` (the current-limited variant:
+the adaptive graph's halves and the QP data, the QP solved in C by an exact active-set method).
 """
 
 from __future__ import annotations
 
 from smampc.codegen._build import STRICT_FLAGS, BuildResult, CompileError, build_host
 from smampc.codegen._cli import codegen_main
+from smampc.codegen._constrained import (
+    CONSTRAINED_DIAG_NAMES,
+    QP_STATUS,
+    ConstrainedStep,
+    build_constrained_step_function,
+)
 from smampc.codegen._cross import (
     CORTEX_M4F_FLAGS,
     CrossBuild,
@@ -33,17 +41,21 @@ from smampc.codegen._manifest import Manifest, Slice
 from smampc.codegen._reference import reference_step_function
 
 __all__ = [
+    "CONSTRAINED_DIAG_NAMES",
     "CORTEX_M4F_FLAGS",
+    "QP_STATUS",
     "STRICT_FLAGS",
     "BuildResult",
     "CompileError",
     "CompiledController",
+    "ConstrainedStep",
     "CrossBuild",
     "GenerationResult",
     "Manifest",
     "SectionSizes",
     "Slice",
     "SmampcError",
+    "build_constrained_step_function",
     "build_cortex_m4",
     "build_host",
     "check_step_function",

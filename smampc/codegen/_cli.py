@@ -17,7 +17,9 @@ __all__ = ["codegen_main", "resolve_step_function"]
 def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[str, Any]]:
     """The adaptive controller's step Function and manifest, from ``smampc.adaptive``.
 
-    Calls ``smampc.adaptive.build_step_function(constrained=constrained)``, which must return
+    With ``constrained=True``: :func:`~smampc.codegen.build_constrained_step_function` (the
+    graph's pre/post halves and the QP data; the QP is solved in C). Otherwise calls
+    ``smampc.adaptive.build_step_function()``, which must return
     ``(step, manifest)`` (or an object with ``step``/``function`` and ``manifest``
     attributes).
 
@@ -27,6 +29,10 @@ def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[st
         If ``smampc.adaptive`` or its ``build_step_function`` does not exist (yet), or it
         returns something else.
     """
+    if constrained:
+        from smampc.codegen._constrained import build_constrained_step_function
+
+        return build_constrained_step_function()
     try:
         adaptive = importlib.import_module("smampc.adaptive")
     except ImportError as exc:

@@ -22,6 +22,7 @@ from typing import Any
 
 import casadi as ca
 
+from smampc.codegen._constrained import ConstrainedStep
 from smampc.codegen._manifest import PRECISIONS, Manifest, c_literal
 
 __all__ = ["CORE_NAME", "GenerationResult", "check_step_function", "generate", "templates_dir"]
@@ -29,7 +30,7 @@ __all__ = ["CORE_NAME", "GenerationResult", "check_step_function", "generate", "
 #: C name the CasADi step is emitted under (``smampc_step`` is the hand-written API's name).
 CORE_NAME = "smampc_core"
 #: bump when the generator's output format changes without a template change
-_GENERATOR_FORMAT = "1"
+_GENERATOR_FORMAT = "2"
 _STAMP = ".smampc_stamp.json"
 _IN_NAMES = ["x", "y", "w", "p"]
 _OUT_NAMES = ["u", "x_next", "diag"]
@@ -132,13 +133,21 @@ def check_step_function(step: Any) -> tuple[int, int, int, int]:
     return nx, step.nnz_in(2), step.nnz_in(3), step.nnz_out(2)
 
 
-def _core_function(step: Any) -> Any:
-    """The step re-created under :data:`CORE_NAME` (SX graphs stay SX; others are wrapped)."""
-    ins = step.sx_in() if step.is_a("SXFunction") else step.mx_in()
-    return ca.Function(CORE_NAME, ins, step.call(ins), step.name_in(), step.name_out())
+def _renamed(fn: Any, name: str) -> Any:
+    """``fn`` re-created under the C name ``name`` (SX graphs stay SX; others are wrapped)."""
+    ins = fn.sx_in() if fn.is_a("SXFunction") else fn.mx_in()
+    return ca.Function(name, ins, fn.call(ins), fn.name_in(), fn.name_out())
 
 
-def _casadi_sources(core: Any, precision: str, avoid_stack: bool) -> dict[str, bytes]:
+def _core_functions(step: Any) -> list[Any]:
+    """The CasADi Functions emitted into ``smampc_core.c``: ``smampc_core`` for a plain step,
+    ``smampc_core_pre`` and ``smampc_core_post`` for a :class:`ConstrainedStep`."""
+    if isinstance(step, ConstrainedStep):
+        return [_renamed(step.pre, CORE_NAME + "_pre"), _renamed(step.post, CORE_NAME + "_post")]
+    return [_renamed(step, CORE_NAME)]
+
+
+def _casadi_sources(cores: list[Any], precision: str, avoid_stack: bool) -> dict[str, bytes]:
     opts: dict[str, Any] = {
         "with_header": True,
         "casadi_real": precision,
@@ -149,7 +158,8 @@ def _casadi_sources(core: Any, precision: str, avoid_stack: bool) -> dict[str, b
         "avoid_stack": avoid_stack,
     }
     cg = ca.CodeGenerator(f"{CORE_NAME}.c", opts)
-    cg.add(core)
+    for core in cores:
+        cg.add(core)
     with tempfile.TemporaryDirectory(prefix="smampc_cg_") as tmp:
         cg.generate(tmp + os.sep)
         return {name: (Path(tmp) / name).read_bytes() for name in (f"{CORE_NAME}.c",
@@ -258,8 +268,9 @@ def generate(
 
     Parameters
     ----------
-    step : casadi.Function
-        ``smampc_step(x, y, w, p) -> (u, x_next, diag)`` (see :func:`check_step_function`).
+    step : casadi.Function or ConstrainedStep
+        ``smampc_step(x, y, w, p) -> (u, x_next, diag)`` (see :func:`check_step_function`),
+        or the current-limited variant's halves (C active-set QP between them).
     manifest : mapping or Manifest
         Slices of ``x``/``p``/``diag``, ``NW``, ``x0``, ``p0`` (see :class:`Manifest`).
     out_dir : path
@@ -281,7 +292,10 @@ def generate(
     """
     if precision not in PRECISIONS:
         raise ValueError(f"precision={precision!r} must be one of {PRECISIONS}")
-    nx, nw, np_, nd = check_step_function(step)
+    if isinstance(step, ConstrainedStep):
+        nx, nw, np_, nd = step.sizes()
+    else:
+        nx, nw, np_, nd = check_step_function(step)
     if isinstance(manifest, Manifest):
         if (manifest.nx, manifest.nw, manifest.np_, manifest.nd) != (nx, nw, np_, nd):
             have = (manifest.nx, manifest.nw, manifest.np_, manifest.nd)
@@ -300,14 +314,18 @@ def generate(
         if ok:
             return GenerationResult(out, tuple(out / n for n in names), True, digest, m)
 
-    core = _core_function(step)
-    contents: dict[str, bytes] = _casadi_sources(core, precision, avoid_stack)
+    cores = _core_functions(step)
+    contents: dict[str, bytes] = _casadi_sources(cores, precision, avoid_stack)
+    constrained = isinstance(step, ConstrainedStep)
     from smampc import __version__
 
     version = m.smampc_version or __version__
     values = {
         "SMAMPC_VERSION": version,
-        "FUNCTION_NAME": str(step.name()),
+        "FUNCTION_NAME": " + ".join(str(c.name()) for c in cores),
+        "CONSTRAINED": "1" if constrained else "0",
+        "NU": str(step.nu if constrained else 1),
+        "QP_MAX_ITER": str(step.max_iter if constrained else 1),
         "PRECISION": precision,
         "REAL": precision,
         "IS_DOUBLE": "1" if precision == "double" else "0",
@@ -315,10 +333,10 @@ def generate(
         "NW": str(nw),
         "NP": str(np_),
         "ND": str(nd),
-        "SZ_ARG": str(core.sz_arg()),
-        "SZ_RES": str(core.sz_res()),
-        "SZ_IW": str(core.sz_iw()),
-        "SZ_W": str(core.sz_w()),
+        "SZ_ARG": str(max(c.sz_arg() for c in cores)),
+        "SZ_RES": str(max(c.sz_res() for c in cores)),
+        "SZ_IW": str(max(c.sz_iw() for c in cores)),
+        "SZ_W": str(max(c.sz_w() for c in cores)),
         "SLICE_DEFINES": _slice_defines(m),
     }
     contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()

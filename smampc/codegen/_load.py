@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -129,6 +130,8 @@ class CompiledController:
             getattr(lib, name).restype = vp
         lib.smampc_set_x.argtypes = [vp, vp]
         lib.smampc_set_x.restype = ctypes.c_int
+        lib.smampc_set_p.argtypes = [vp, vp]
+        lib.smampc_set_p.restype = ctypes.c_int
         lib.smampc_status.argtypes = [vp]
         lib.smampc_status.restype = ctypes.c_int
         self._step_fn = lib.smampc_step
@@ -139,6 +142,15 @@ class CompiledController:
         if arr.shape != (n,):
             raise ValueError(f"{name} has {arr.shape[0]} values; {n} expected")
         return arr
+
+    def _to_real(self, v: float) -> float:
+        """``v`` for the build's type: in a float build a finite value beyond the single range
+        (e.g. 1e300 as "no limit") saturates to ±FLT_MAX instead of overflowing to ±inf."""
+        v = float(v)
+        if self.dtype == np.float32 and math.isfinite(v):
+            big = float(np.finfo(np.float32).max)
+            v = min(max(v, -big), big)
+        return v
 
     def _read(self, fn: Any, n: int) -> NDArray[Any]:
         ptr = fn(ctypes.addressof(self._state))
@@ -160,9 +172,9 @@ class CompiledController:
         view = real_arr.from_address(cfg)
         pad = max(m.np_, 1)
         for i, v in enumerate(self._p):
-            view[i] = float(v)
+            view[i] = self._to_real(v)
         for i, v in enumerate(self._x0):
-            view[pad + i] = float(v)
+            view[pad + i] = self._to_real(v)
         rc = self._lib.smampc_init(ctypes.addressof(self._state), cfg)
         if rc != 0:
             raise SmampcError(f"smampc_init returned {_STATUS.get(rc, rc)}")
@@ -212,6 +224,23 @@ class CompiledController:
         rc = self._lib.smampc_set_x(ctypes.addressof(self._state), arr.ctypes.data)
         if rc != 0:
             raise SmampcError(f"smampc_set_x returned {_STATUS.get(rc, rc)}")
+
+    def set_p(self, p: ArrayLike) -> None:
+        """Replace the run-time parameters now and for later :meth:`reset` calls.
+
+        Raises
+        ------
+        ValueError
+            If ``p`` is not finite or has the wrong length.
+        SmampcError
+            If ``smampc_set_p`` rejects it.
+        """
+        arr = self._checked("p", p, self.manifest.np_)
+        buf = np.ascontiguousarray([self._to_real(v) for v in arr], dtype=self.dtype)
+        rc = self._lib.smampc_set_p(ctypes.addressof(self._state), buf.ctypes.data)
+        if rc != 0:
+            raise SmampcError(f"smampc_set_p returned {_STATUS.get(rc, rc)}")
+        self._p = arr
 
     @property
     def diag(self) -> NDArray[Any]:

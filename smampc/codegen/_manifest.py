@@ -239,9 +239,15 @@ class Manifest:
 
 
 def c_literal(value: float, precision: str) -> str:
-    """A C literal that parses back to exactly ``value`` in the given precision."""
+    """A C literal that parses back to exactly ``value`` in the given precision.
+
+    In a float build, values beyond the single-precision range saturate to ``±FLT_MAX``.
+    """
     if not math.isfinite(value):
         raise ValueError(f"value={value!r} must be finite to be written as a C literal")
     if precision == "float":
-        return f"{float(np.float32(value))!r}f"
+        # a finite double beyond single range (e.g. 1e300 as "no limit") saturates to
+        # ±FLT_MAX, so it stays finite and keeps its meaning in a float build
+        big = float(np.finfo(np.float32).max)
+        return f"{float(np.float32(min(max(value, -big), big)))!r}f"
     return repr(float(value))
