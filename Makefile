@@ -24,9 +24,9 @@ demo: $(STAMP)
 plant: $(STAMP)
 	$(BIN)/smampc plant --out $(OUT)/plant
 
-## test: the whole suite (unit, property, closed-loop regression, notebooks)
+## test: the whole suite (unit, property, closed-loop regression, C, notebooks via nbmake)
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(JOBS) tests
+	$(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
 
 lint: $(STAMP)
 	$(BIN)/ruff check smampc tests benchmarks
