@@ -325,7 +325,9 @@ def test_float_build_closed_loop_safe_and_tracking(real_builds, real_generated):
     print(f"\n[real step] closed-loop RMSE double={rmse['double']:.6f} mm "
           f"float={rmse['float']:.6f} mm")
     u = res["float"].command
-    assert np.all(np.isfinite(u)) and u.min() >= 0.0 and u.max() <= SETTINGS.u_max
+    # the limit is a float parameter in this build: 0.85 is 0.8500000238 in single precision
+    assert np.all(np.isfinite(u)) and u.min() >= 0.0
+    assert u.max() <= float(np.float32(SETTINGS.u_max))
     assert rmse["float"] < 0.5 and rmse["double"] < 0.5
 
 
