@@ -121,7 +121,9 @@ def build_host(
     cc = find_compiler(compiler)
     flags = (*(STRICT_FLAGS if strict else ("-std=c99",)), opt, *extra_flags)
     lib = out / "libsmampc.so"
-    _run([cc, *flags, "-fPIC", "-shared", "-o", str(lib), str(src / "smampc.c"), "-lm"])
+    obj = out / "smampc.o"  # compiled once (the generated core is large), linked everywhere
+    _run([cc, *flags, "-fPIC", "-c", "-o", str(obj), str(src / "smampc.c")])
+    _run([cc, *flags, "-fPIC", "-shared", "-o", str(lib), str(obj), "-lm"])
     programs: dict[str, list[str | os.PathLike[str]]] = {}
     if replay:
         programs["replay"] = [src / "replay.c"]
@@ -130,8 +132,7 @@ def build_host(
     exes: dict[str, Path] = {}
     for name, sources in programs.items():
         exe = out / name
-        cmd = [cc, *flags, f"-I{src}", "-o", str(exe), *map(str, sources),
-               str(src / "smampc.c"), "-lm"]
+        cmd = [cc, *flags, f"-I{src}", "-o", str(exe), *map(str, sources), str(obj), "-lm"]
         _run(cmd)
         exes[name] = exe
     return BuildResult(out, lib, exes, cc, tuple(flags))
