@@ -22,7 +22,9 @@ Temperature is scaled by 1/100 inside the solver.
 The bound reported is **not** the solver's objective: the optimal current is re-simulated on
 the true plant (:class:`smampc.plant.SmaActuator`, unsmoothed switching, guard, sensor) and
 scored with :func:`smampc.metrics.compute_metrics` over the same window as the controllers.
-The solver's own RMSE is kept (``model_rmse_mm``) to show the smoothing error is small. The
+The solver's own RMSE is kept (``model_rmse_mm``) to show the smoothing error is small; if
+the re-simulated warm start is better than the re-simulated optimum (the smoothing error
+exceeded the optimiser's improvement) the warm start is reported, with ``source``. The
 warm start is a given current trajectory (the suite uses the best controller's applied
 current, whose re-simulated RMSE the solution must then beat) propagated through the model.
 A solver failure is reported in :attr:`BoundResult.status` / ``success``, never hidden.
@@ -116,7 +118,8 @@ class BoundResult:
     rmse_position_mm : float
         The same on the true (noise-free) position, mm.
     model_rmse_mm : float
-        The optimiser's own tracking RMSE on the smoothed model, mm.
+        Tracking RMSE of the reported current on the smoothed model (the optimiser's own
+        objective, without the regulariser, when ``source == "ipopt"``), mm.
     warm_start_rmse_mm : float
         Re-simulated RMSE of the warm-start current, mm (NaN without one).
     current : ndarray, shape (n,)
@@ -127,6 +130,10 @@ class BoundResult:
         IPOPT reports success.
     iterations : int
     wall_time_s : float
+    source : {"ipopt", "warm_start"}
+        Which trajectory the bound is: the optimiser's, or — when the smoothing error made
+        the optimised current worse on the true plant than its warm start — the warm start
+        (the bound is the best open-loop current found, both re-simulated the same way).
     result : SimResult
         The re-simulated run (``command`` = ``current``).
     metrics : dict[str, float]
@@ -142,6 +149,7 @@ class BoundResult:
     success: bool
     iterations: int
     wall_time_s: float
+    source: str
     result: SimResult = field(repr=False)
     metrics: dict[str, float] = field(repr=False)
 
@@ -156,6 +164,7 @@ class BoundResult:
             "success": self.success,
             "iterations": self.iterations,
             "wall_time_s": self.wall_time_s,
+            "source": self.source,
         }
 
 
@@ -296,18 +305,25 @@ def tracking_bound(
     success = bool(stats.get("success", False))
     iters = int(stats.get("iter_count", -1))
     u_opt = np.clip(np.asarray(sol["x"], dtype=float).ravel()[:nblk], 0.0, i_max)[blk]
-    # the optimiser's own tracking RMSE (without the regulariser), on the smoothed model
+
+    res, met = _replay(params, u_opt, reference, win, seed)
+    warm_rmse = math.nan
+    source = "ipopt"
+    if warm_start is not None:
+        res_w, met_w = _replay(params, u0, reference, win, seed)
+        warm_rmse = met_w["rmse_mm"]
+        if warm_rmse < met["rmse_mm"]:
+            # the smoothing error exceeded the optimiser's gain: the warm start is better
+            res, met, u_opt, source = res_w, met_w, u0.copy(), "warm_start"
+    pos_met = compute_metrics(res, window=win, signal="position")
+    # the tracking RMSE of the reported current on the smoothed model (the optimiser's own
+    # objective without the regulariser when source == "ipopt")
     xs = np.asarray(acc(x0, u_opt.reshape(1, n)), dtype=float)
     xprev = np.hstack([x0.reshape(2, 1), xs[:, : n - 1]])
     p_model = np.asarray(model.output.map(n)(xprev), dtype=float).ravel()
     model_rmse = float(np.sqrt(np.mean((p_model[sel] - r[sel]) ** 2)))
-
-    res, met = _replay(params, u_opt, reference, win, seed)
-    pos_met = compute_metrics(res, window=win, signal="position")
-    warm_rmse = math.nan
-    if warm_start is not None:
-        warm_rmse = _replay(params, u0, reference, win, seed)[1]["rmse_mm"]
-    res.metadata.update({"bound_status": status, "bound_success": success})
+    res.metadata.update({"bound_status": status, "bound_success": success,
+                         "bound_source": source})
     return BoundResult(
         rmse_mm=met["rmse_mm"],
         rmse_position_mm=pos_met["rmse_mm"],
@@ -318,6 +334,7 @@ def tracking_bound(
         success=success,
         iterations=iters,
         wall_time_s=time.perf_counter() - wall0,
+        source=source,
         result=res,
         metrics=met,
     )

@@ -28,7 +28,7 @@ exactly why the paper adapts the model online; the fixed-gain PID designed from 
 
 Common initial state
 --------------------
-Every run starts from the same wire state: settled (50 s) at the *hold current* that keeps the
+Every run starts from the same wire state: settled (100 s) at the *hold current* that keeps the
 wire at ``hold_position`` = 2.5 mm on the heating branch, reached from ambient (martensite).
 The state ``(T, ξ)`` is exact (the Duhem kinetics keep no other memory) and is put into the
 plant's ``initial_temperature``/``initial_martensite``, so ``reset()`` returns to it. The
@@ -225,7 +225,7 @@ class IdentificationSettings:
     clock: int = 30
     prbs_order: int = 9
     prbs_state: int = 7
-    settle_time: float = 50.0
+    settle_time: float = 100.0
     na: int = 5
     nb: int = 4
     delay: int = 3

@@ -190,12 +190,13 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
     lines += ["", "## Tracking bound (IPOPT on the smoothed model, re-simulated on the plant)",
               ""]
     if suite.bounds:
-        lines += ["| experiment | status | iterations | bound RMSE (mm) | on true position | "
-                  "optimiser's own RMSE | warm start RMSE | wall time (s) |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += ["| experiment | status | iterations | source | bound RMSE (mm) | "
+                  "on true position | on the smoothed model | warm start RMSE | wall time (s) |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for name, b in suite.bounds.items():
-            lines.append(f"| {name} | {b.status} | {b.iterations} | {_fmt(b.rmse_mm)} | "
-                         f"{_fmt(b.rmse_position_mm)} | {_fmt(b.model_rmse_mm)} | "
+            lines.append(f"| {name} | {b.status} | {b.iterations} | {b.source} | "
+                         f"{_fmt(b.rmse_mm)} | {_fmt(b.rmse_position_mm)} | "
+                         f"{_fmt(b.model_rmse_mm)} | "
                          f"{_fmt(b.warm_start_rmse_mm)} | {b.wall_time_s:.1f} |")
         failed = [n for n, b in suite.bounds.items() if not b.success]
         if failed:

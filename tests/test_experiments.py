@@ -1,0 +1,258 @@
+"""The paper's suite on the simulated rig: identification, controllers, outputs, goldens.
+
+The closed-loop regression runs the whole suite once per module in quick mode (seed 0) and
+checks it against ``tests/golden/closed_loop_metrics.json`` (per-metric tolerances) and
+against spec limits encoding the paper's claim. Regenerate the golden only deliberately::
+
+    SMAMPC_REGEN_GOLDEN=1 .venv/bin/python -m pytest -p no:xdist tests/test_experiments.py
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smampc._experiments_suite import Suite, metrics_document, run_suite, write_outputs
+from smampc.adaptive import AdaptiveGpcSettings, model_check
+from smampc.experiments import (
+    CONTROLLERS,
+    EXPERIMENTS,
+    ExperimentSpec,
+    IdentificationError,
+    IdentificationSettings,
+    identify_rig,
+    make_controller,
+    run_experiment,
+    settle_current,
+)
+from smampc.metrics import METRIC_KEYS
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.sim import Step
+
+GOLDEN = Path(__file__).parent / "golden" / "closed_loop_metrics.json"
+REGEN = os.environ.get("SMAMPC_REGEN_GOLDEN", "") == "1"
+SEED = 0
+
+#: per-metric tolerances: |value − golden| ≤ abs + rel·|golden|
+TOLERANCES: dict[str, dict[str, float]] = {
+    "rmse_mm": {"abs": 2e-3, "rel": 0.05},
+    "max_abs_error_mm": {"abs": 0.02, "rel": 0.05},
+    "iae_mm_s": {"abs": 0.05, "rel": 0.05},
+    "overshoot_pct": {"abs": 2.0, "rel": 0.05},
+    "settling_time_s": {"abs": 0.5, "rel": 0.05},
+    "steady_state_error_mm": {"abs": 0.01, "rel": 0.1},
+    "energy_J": {"abs": 0.05, "rel": 0.02},
+    "peak_temperature_C": {"abs": 0.5, "rel": 0.0},
+    "max_current_A": {"abs": 0.01, "rel": 0.0},
+    "min_current_A": {"abs": 0.01, "rel": 0.0},
+    "time_at_limit_s": {"abs": 0.3, "rel": 0.0},
+    "bound_rmse_mm": {"abs": 2e-3, "rel": 0.15},
+}
+
+
+@pytest.fixture(scope="module")
+def suite() -> Suite:
+    """The whole suite, quick mode, seed 0, bounds included (≈ 20 s)."""
+    return run_suite(seed=SEED, quick=True)
+
+
+# ---------------------------------------------------------------------------- identification
+def test_identified_model_is_usable_and_starts_every_controller(suite: Suite) -> None:
+    rig = suite.rig
+    m = rig.model
+    assert (m.na, m.nb, m.delay, m.dt) == (5, 4, 3, 0.1)
+    ok, reason = model_check(m, rig.gpc_settings)
+    assert ok, reason
+    # the same model starts both adaptive controllers and designed the PID
+    for name in ("gpc", "cgpc"):
+        ctrl = make_controller(name, rig)
+        assert ctrl.inner.initial_model == m  # type: ignore[union-attr]
+    assert rig.pid_design.model == m
+    assert rig.pid_design.ms <= 1.5 + 1e-6
+    # the PID has the same current limits as the GPC
+    pid = make_controller("pid", rig).inner
+    assert (pid.settings.u_min, pid.settings.u_max) == (  # type: ignore[union-attr]
+        rig.gpc_settings.u_min, rig.gpc_settings.u_max)
+
+
+def test_common_initial_state_is_the_hold_position(suite: Suite) -> None:
+    rig = suite.rig
+    assert rig.initial_position == pytest.approx(rig.settings.hold_position, abs=0.01)
+    # holding the hold current from that state keeps the wire there (it is settled)
+    plant = SmaActuator(rig.initial_params, seed=1)
+    tr = plant.simulate(np.full(100, rig.hold_current))
+    assert np.max(np.abs(tr.position - rig.settings.hold_position)) < 0.02
+    assert np.max(np.abs(tr.temperature - rig.initial_state[0])) < 0.2
+    # every run starts from that state
+    for per in suite.results.values():
+        for res in per.values():
+            assert res.position[0] == pytest.approx(rig.initial_position, abs=1e-12)
+            assert res.temperature[0] == pytest.approx(rig.initial_state[0], abs=1e-12)
+
+
+def test_settle_current_against_a_step_by_step_run() -> None:
+    p = SmaParameters()
+    cur, state = settle_current(p, 3.0, settle_time=40.0)
+    plant = SmaActuator(p, seed=0)
+    for _ in range(400):  # independent path: step() instead of simulate()
+        plant.step(cur)
+    assert plant.last.position == pytest.approx(3.0, abs=0.01)
+    np.testing.assert_allclose(plant.state, state, rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="position=8"):
+        settle_current(p, 8.0)
+
+
+def test_identification_error_is_explicit() -> None:
+    strict = AdaptiveGpcSettings(dc_gain_min=400.0, dc_gain_max=500.0)
+    with pytest.raises(IdentificationError, match="model check") as info:
+        identify_rig(SmaParameters(), seed=0, gpc_settings=strict)
+    assert "DC gain" in str(info.value)
+    assert isinstance(info.value, ValueError)
+
+
+def test_settings_are_validated() -> None:
+    with pytest.raises(ValueError, match="high_position"):
+        IdentificationSettings(low_position=3.0, high_position=2.0)
+    with pytest.raises(ValueError, match="prbs_state"):
+        IdentificationSettings(prbs_order=4, prbs_state=16)
+    with pytest.raises(ValueError, match="quick_duration"):
+        ExperimentSpec("x", Step(1.0), 10.0, 20.0, "", "")
+    with pytest.raises(ValueError, match="experiment="):
+        run_experiment("nope", "gpc", seed=0, rig=None)
+
+
+def test_controllers_start_bumplessly_at_the_hold_current(suite: Suite) -> None:
+    rig = suite.rig
+    y0 = rig.settings.hold_position
+    w = np.full(21, y0)
+    pid = make_controller("pid", rig)
+    # a PID with zero error returns exactly its preset integral: the hold current
+    assert pid.step(y0, w[:1]) == pytest.approx(rig.hold_current, abs=1e-12)
+    gpc = make_controller("gpc", rig)
+    u = gpc.step(y0, w)
+    assert abs(u - rig.hold_current) < 0.05  # continues the hold current, does not drop to 0
+    with pytest.raises(ValueError, match="name="):
+        make_controller("lqr", rig)
+
+
+# ---------------------------------------------------------------------------- spec limits
+def test_no_controller_exceeds_the_current_or_temperature_limits(suite: Suite) -> None:
+    p = suite.rig.params
+    for name, per in suite.results.items():
+        for ctrl, res in per.items():
+            assert np.all(res.current >= 0.0), (name, ctrl)
+            assert np.all(res.current <= p.i_max + 1e-9), (name, ctrl)
+            assert np.nanmax(res.temperature) < p.t_cutoff, (name, ctrl)
+            m = suite.metrics[name][ctrl]
+            assert 0.0 <= m["min_current_A"] <= m["max_current_A"] <= p.i_max + 1e-9
+
+
+@pytest.mark.parametrize("experiment", ["step", "sine20", "sine80"])
+def test_gpc_beats_pid(suite: Suite, experiment: str) -> None:
+    """The paper's claim: GPC's RMSE below PID's on the step and both sines."""
+    m = suite.metrics[experiment]
+    assert m["gpc"]["rmse_mm"] < m["pid"]["rmse_mm"], (m["gpc"]["rmse_mm"], m["pid"]["rmse_mm"])
+
+
+@pytest.mark.parametrize("experiment", ["sine20", "sine80"])
+def test_bound_is_below_every_controller(suite: Suite, experiment: str) -> None:
+    b = suite.bounds[experiment]
+    assert b.success, b.status
+    for ctrl in CONTROLLERS:
+        assert b.rmse_mm <= suite.metrics[experiment][ctrl]["rmse_mm"], ctrl
+    # the smoothed model is close to the plant along the optimal current
+    assert abs(b.rmse_position_mm - b.model_rmse_mm) < 0.006
+
+
+# ---------------------------------------------------------------------------- outputs
+def test_outputs(suite: Suite, tmp_path: Path) -> None:
+    write_outputs(suite, tmp_path)
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(doc) == set(EXPERIMENTS)
+    for name, per in doc.items():
+        for ctrl in CONTROLLERS:
+            entry = per[ctrl]
+            assert set(METRIC_KEYS) <= set(entry)
+            for k in METRIC_KEYS:
+                v = suite.metrics[name][ctrl][k]
+                assert (entry[k] is None) == (not math.isfinite(v))
+                if entry[k] is not None:
+                    assert entry[k] == v
+        if EXPERIMENTS[name].is_sine:
+            b = per["bound"]
+            assert b["solver_status"] == suite.bounds[name].status
+            for ctrl in CONTROLLERS:
+                assert per[ctrl]["rmse_ratio_to_bound"] == pytest.approx(
+                    per[ctrl]["rmse_mm"] / b["rmse_mm"], rel=1e-12)
+        else:
+            assert "bound" not in per
+    report = (tmp_path / "report.md").read_text()
+    for name in EXPERIMENTS:
+        assert f"| {name} |" in report
+    assert f"{suite.rig.pid_design.kp:.4g}" in report
+    # per-run data round-trips
+    from smampc.sim import SimResult
+
+    back = SimResult.from_json(tmp_path / "runs" / "step_gpc.json")
+    np.testing.assert_array_equal(back.measured, suite.results["step"]["gpc"].measured)
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(tmp_path / "fig9_hysteresis.png")
+    assert img.shape[0] > 200 and img.shape[1] > 400
+    assert float(np.std(img)) > 0.01  # not a blank canvas
+
+
+def test_failed_bound_gives_no_ratio(suite: Suite) -> None:
+    name = "sine20"
+    failed = dataclasses.replace(suite.bounds[name], success=False, status="Maximum_Iterations")
+    s2 = dataclasses.replace(suite, bounds={**suite.bounds, name: failed})
+    doc = metrics_document(s2)
+    assert doc[name]["bound"]["success"] is False
+    assert all(doc[name][c]["rmse_ratio_to_bound"] is None for c in CONTROLLERS)
+
+
+# ---------------------------------------------------------------------------- golden
+def _golden_doc(suite: Suite) -> dict[str, object]:
+    metrics: dict[str, dict[str, dict[str, float | None]]] = {}
+    for name, per in suite.metrics.items():
+        metrics[name] = {c: {k: (v if math.isfinite(v) else None) for k, v in m.items()}
+                         for c, m in per.items()}
+        if name in suite.bounds:
+            metrics[name]["bound"] = {"bound_rmse_mm": suite.bounds[name].rmse_mm}
+    return {
+        "about": "Closed-loop metrics of `run_suite(seed=0, quick=True)`; regenerate with "
+                 "SMAMPC_REGEN_GOLDEN=1. Tolerance: |value - golden| <= abs + rel*|golden|.",
+        "seed": SEED,
+        "quick": True,
+        "tolerances": TOLERANCES,
+        "metrics": metrics,
+    }
+
+
+def test_closed_loop_metrics_match_golden(suite: Suite) -> None:
+    doc = _golden_doc(suite)
+    if REGEN:
+        GOLDEN.parent.mkdir(parents=True, exist_ok=True)
+        GOLDEN.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        pytest.skip("golden regenerated (SMAMPC_REGEN_GOLDEN=1)")
+    gold = json.loads(GOLDEN.read_text())
+    tol = gold["tolerances"]
+    bad = []
+    for name, per in gold["metrics"].items():
+        for ctrl, ms in per.items():
+            for k, g in ms.items():
+                v = doc["metrics"][name][ctrl][k]  # type: ignore[index]
+                if g is None or v is None:
+                    if (g is None) != (v is None):
+                        bad.append(f"{name}/{ctrl}/{k}: {v} vs golden {g}")
+                    continue
+                lim = tol[k]["abs"] + tol[k]["rel"] * abs(g)
+                if abs(v - g) > lim:
+                    bad.append(f"{name}/{ctrl}/{k}: {v:.6g} vs golden {g:.6g} (tol {lim:.3g})")
+    assert not bad, "\n".join(bad)
