@@ -45,7 +45,7 @@ def test_compiled_initial_state_equals_the_python_controller() -> None:
     from smampc.adaptive import build_step_function
     from smampc.codegen import Manifest
 
-    step, man = build_step_function()
+    _step, man = build_step_function()
     m = Manifest.from_dict(man, nx=len(man["x0"]), np_=len(man["p0"]),
                            nd=len(man["diag"]), nw=int(man["NW"]))
     model = Carima([1.0, -0.9, 0.05, 0.0, 0.0, 0.0], [0.1, 0.05, 0.0, 0.0], delay=3, dt=0.1)

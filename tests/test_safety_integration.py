@@ -22,7 +22,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from collections import Counter
@@ -39,7 +38,6 @@ from smampc.constrained import ConstrainedGpc, Fallback, OsqpSettings
 from smampc.gpc import Gpc
 from smampc.model import Carima
 from smampc.pid import Pid
-from smampc.plant import SmaActuator, SmaParameters
 from smampc.robustness import ConstrainedGpcController, GpcController, compiled_adaptive_gpc
 from smampc.safety import Supervisor, SupervisorSettings, wrap
 
