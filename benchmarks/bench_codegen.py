@@ -1,104 +1,414 @@
-"""Benchmark the generated C step: tight C loop, ctypes from Python, CasADi from Python.
+"""Benchmark the generated C of the real adaptive step against the peers a user would pick.
 
-Run: ``.venv/bin/python benchmarks/bench_codegen.py``. Uses ``smampc.adaptive``'s step Function
-when ``build_step_function`` exists, otherwise the pipeline's reference step
-(``smampc.codegen.reference_step_function``). All rows are measured in this run; ratios are
-against the C tight loop.
+Run: ``.venv/bin/python benchmarks/bench_codegen.py [--quick]``. Every row is measured in this
+run on the same recorded closed-loop trace (AdaptiveGpc ↔ simulated SMA wire, paper tuning:
+na = 5, nb = 4, d = 3, N1 = 4, N2 = 20, Nu = 7, λ = 0.25); ratios are against the C tight loop
+of the unconstrained double step.
+
+Rows
+----
+* C tight loop (``codegen/bench_main.c``): unconstrained double/float, -O2 and -O3
+  -march=native (never -ffast-math), and the current-limited step (exact active-set QP in C);
+* the parts of the unconstrained step, each generated and timed alone (where the time goes):
+  ``pre`` (validation, UD RLS with nets, model check) and the GPC law (Diophantine, G, QR);
+* ctypes ``CompiledController.step`` from Python (call overhead = it − the C loop);
+* ``AdaptiveGpc.step`` in Python (closed form; QP with OSQP);
+* a straightforward numpy implementation of the same step (Bierman UD RLS, Schur–Cohn check,
+  Diophantine recursion, G, ``numpy.linalg.solve``; without the estimator's safety nets);
+* OSQP from Python on the same QP (setup once, ``update(Px, q)`` + ``solve`` per step), and
+  OSQP's own C timers (update + solve) for the same calls;
+* do-mpc's linear MPC on the same model and horizon (skipped if do-mpc is not installed).
 """
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import casadi as ca
 import numpy as np
 
+from smampc._adaptive_graph import schur_cohn_reflections
+from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
 from smampc.codegen import (
     CompiledController,
+    build_constrained_step_function,
     build_host,
     generate,
-    reference_step_function,
 )
-from smampc.codegen._cli import resolve_step_function
+from smampc.codegen._build import STRICT_FLAGS
 from smampc.codegen._generate import templates_dir
+from smampc.constrained import ConstrainedGpc
+from smampc.model import Carima
+from smampc.plant import SmaActuator
+from smampc.sim import simulate_closed_loop
+
+S = AdaptiveGpcSettings()
 
 
-def _step_function():
-    try:
-        step, man = resolve_step_function()
-        return step, dict(man), "smampc.adaptive.build_step_function()"
-    except RuntimeError:
-        step, man = reference_step_function()
-        return step, man, "reference_step_function() (smampc.adaptive not available)"
+def initial_model(s: AdaptiveGpcSettings = S) -> Carima:
+    a = np.zeros(s.na + 1)
+    a[0], a[1] = 1.0, -0.98
+    b = np.zeros(s.nb)
+    b[0] = 10.0 * float(np.sum(a))
+    return Carima(a, b, delay=s.delay, dt=s.dt)
 
 
-def _trace(n: int, nw: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    r = np.repeat(rng.uniform(1.0, 6.0, n // 50 + 2), 50)[: n + nw]
-    w = np.stack([r[k : k + nw] for k in range(n)])
-    y = np.empty(n)
-    pos, u = 0.0, 0.0
-    for k in range(n):
-        pos = 0.9 * pos + 1.5 * u + rng.normal(0.0, 0.02)
-        y[k] = pos
-        u = float(np.clip(u + 0.05 * (w[k, 0] - pos), 0.0, 0.85))
-    return y, w
+def reference(t: np.ndarray) -> np.ndarray:
+    t = np.asarray(t, dtype=float)
+    return np.where(t < 15.0, np.where(t < 7.5, 2.0, 4.0),
+                    3.0 + 1.2 * np.sin(2.0 * np.pi * (t - 15.0) / 20.0))
 
 
-def _median_per_call(fn, n_calls: int, repeats: int) -> float:
+def record(n: int) -> dict[str, np.ndarray]:
+    """(y, w, x before) of a closed loop AdaptiveGpc ↔ SmaActuator."""
+    ctrl = AdaptiveGpc(initial_model(), S)
+    ys, ws, xs = [], [], []
+
+    class Rec:
+        horizon = ctrl.horizon
+
+        def reset(self) -> None:
+            ctrl.reset()
+
+        def step(self, y: float, w: np.ndarray) -> float:
+            ys.append(y)
+            ws.append(np.array(w))
+            xs.append(ctrl.x.copy())
+            return ctrl.step(y, w)
+
+    simulate_closed_loop(Rec(), SmaActuator(seed=11), reference, n_steps=n)
+    return {"y": np.array(ys), "w": np.array(ws), "x": np.array(xs)}
+
+
+def per_call_ns(fn: Callable[[int], Any], n: int, repeats: int) -> tuple[float, float]:
+    """(median, min) over ``repeats`` of the mean time per call of ``fn(0 … n−1)``, ns."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter_ns()
-        for k in range(n_calls):
+        for k in range(n):
             fn(k)
-        times.append((time.perf_counter_ns() - t0) / n_calls)
-    return statistics.median(times)
+        times.append((time.perf_counter_ns() - t0) / n)
+    return statistics.median(times), min(times)
+
+
+def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str, ...] = ()
+           ) -> tuple[tuple[float, float], Path]:
+    b = build_host(gen_dir, build, opt=opt, extra_flags=extra, replay=False,
+                   extra_programs={"bench": [templates_dir() / "bench_main.c"]})
+    out = subprocess.run([str(b.executables["bench"]), str(csv), "200"], capture_output=True,
+                         text=True, check=True).stdout
+    med = float(out.split("median_ns=")[1].split()[0])
+    low = float(out.split("min_ns=")[1].split()[0])
+    return (med, low), b.shared_library
+
+
+_DRIVER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "part.h"
+@DATA@
+static int cmp(const void *a, const void *b) {
+  double x = *(const double *)a, y = *(const double *)b;
+  return (x > y) - (x < y);
+}
+int main(void) {
+  static casadi_real w[@SZW@ + 1], res_buf[@NRES@ + 1];
+  static casadi_int iw[@SZIW@ + 1];
+  const casadi_real *arg[@SZARG@ + 1];
+  casadi_real *res[@SZRES@ + 1];
+  static double t[101];
+  volatile double sink = 0;
+  int r, k, i;
+  @ARGS@
+  for (i = 0; i < @SZRES@; ++i) res[i] = res_buf;
+  for (r = 0; r < 101; ++r) {
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (k = 0; k < 2000; ++k) { part(arg, res, iw, w, 0); sink += res_buf[0]; }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    t[r] = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / 2000.0;
+  }
+  qsort(t, 101, sizeof t[0], cmp);
+  printf("median_ns=%.2f min_ns=%.2f sink=%g\n", t[50], t[0], (double)sink);
+  return 0;
+}
+"""
+
+
+def time_part(fn: Any, inputs: list[np.ndarray], root: Path, name: str) -> tuple[float, float]:
+    """A CasADi Function generated alone and timed in a C loop (-O2) on fixed inputs."""
+    f = ca.Function("part", fn.sx_in(), fn.call(fn.sx_in()))
+    cg = ca.CodeGenerator("part.c", {"with_header": True, "casadi_int": "int"})
+    cg.add(f)
+    d = root / name
+    d.mkdir()
+    cg.generate(str(d) + "/")
+    data, args = [], []
+    for i, v in enumerate(inputs):
+        vals = ", ".join(repr(float(x)) for x in np.atleast_1d(v)) or "0"
+        data.append(f"static const casadi_real in{i}[] = {{{vals}}};")
+        args.append(f"arg[{i}] = in{i};")
+    src = (_DRIVER.replace("@DATA@", "\n".join(data)).replace("@ARGS@", " ".join(args))
+           .replace("@SZW@", str(f.sz_w())).replace("@SZIW@", str(f.sz_iw()))
+           .replace("@SZARG@", str(f.sz_arg())).replace("@SZRES@", str(f.sz_res()))
+           .replace("@NRES@", str(max(f.nnz_out(i) for i in range(f.n_out())))))
+    (d / "driver.c").write_text(src)
+    exe = d / "drv"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-w", f"-I{d}", str(d / "driver.c"),
+                    str(d / "part.c"), "-lm", "-o", str(exe)], check=True)
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+    return (float(out.split("median_ns=")[1].split()[0]),
+            float(out.split("min_ns=")[1].split()[0]))
+
+
+# ---------------------------------------------------------------- a straightforward numpy step
+class NumpyAdaptiveGpc:
+    """The same sample in plain numpy: validate, Bierman UD RLS (eq. 13 on increments, eq. 15),
+    Schur–Cohn/DC-gain model check, Diophantine recursion, G and f, eq. 41 by ``solve``, clamp.
+    No estimator safety nets (dead zone, projection, bounded covariance)."""
+
+    def __init__(self, model: Carima, s: AdaptiveGpcSettings) -> None:
+        self.s = s
+        n = s.na + s.nb
+        self.theta = model.theta.copy()
+        self.theta_law = self.theta.copy()
+        self.U = np.eye(n)
+        self.D = np.full(n, s.p0)
+        self.y_hist = np.zeros(s.na + 1)
+        self.du_hist = np.zeros(s.nb + s.delay)
+        self.u_prev = 0.0
+        self.primed = False
+
+    def _ud(self, phi: np.ndarray, dy: float) -> None:
+        lam, U, D = self.s.forgetting, self.U, self.D
+        n = phi.size
+        e = dy - phi @ self.theta
+        f = U.T @ phi
+        g = D * f
+        alpha = lam
+        k = np.zeros(n)
+        for j in range(n):
+            a_prev = alpha
+            alpha = alpha + f[j] * g[j]
+            D[j] = D[j] * a_prev / (alpha * lam)
+            pj = -f[j] / a_prev
+            col = U[:j, j].copy()
+            U[:j, j] = col + pj * k[:j]
+            k[:j] = k[:j] + g[j] * col
+            k[j] = g[j]
+        self.theta = self.theta + k / alpha * e
+
+    def _law(self, theta: np.ndarray, y_past: np.ndarray, w: np.ndarray) -> float:
+        s = self.s
+        a = np.r_[1.0, theta[: s.na]]
+        b = theta[s.na :]
+        at = np.convolve(a, [1.0, -1.0])
+        F = np.zeros((s.n2 + 1, s.na + 1))
+        E = np.zeros((s.n2 + 1, s.n2))
+        F[1] = -at[1:]
+        E[1, 0] = 1.0
+        for j in range(1, s.n2):
+            f0 = F[j, 0]
+            E[j + 1] = E[j]
+            E[j + 1, j] = f0
+            F[j + 1, :-1] = F[j, 1:] - f0 * at[1:-1]
+            F[j + 1, -1] = -f0 * at[-1]
+        rows = range(s.n1, s.n2 + 1)
+        nk = s.delay + 1
+        G = np.zeros((len(rows), s.nu))
+        fr = np.zeros(len(rows))
+        du_past = self.du_hist
+        for r, j in enumerate(rows):
+            eb = np.convolve(E[j, :j], b)
+            for i in range(eb.size):
+                lag = j - nk - i  # Δu(t + lag)
+                if lag >= 0:
+                    if lag < s.nu:
+                        G[r, lag] += eb[i]
+                elif -lag - 1 < du_past.size:
+                    fr[r] += eb[i] * du_past[-lag - 1]
+            fr[r] += F[j] @ y_past
+        H = G.T @ G + s.move_weight * np.eye(s.nu)
+        return float(np.linalg.solve(H, G.T @ (w - fr))[0])
+
+    def step(self, y: float, w_future: np.ndarray) -> float:
+        s = self.s
+        valid = np.isfinite(y) and s.y_min <= y <= s.y_max
+        if valid and not self.primed:
+            self.y_hist[:] = y
+            self.primed = True
+        y_used = y if valid else self.y_hist[0]
+        if valid:
+            phi = np.r_[-(self.y_hist[:-1] - self.y_hist[1:]),
+                        self.du_hist[s.delay : s.delay + s.nb]]
+            self._ud(phi, y_used - self.y_hist[0])
+            ks = schur_cohn_reflections(list(self.theta[: s.na]))
+            a_sum = 1.0 + self.theta[: s.na].sum()
+            dc = s.gain_sign * self.theta[s.na :].sum() / max(a_sum, 1e-3)
+            if (np.all(np.isfinite(self.theta)) and max(abs(k) for k in ks) <= s.max_reflection
+                    and s.dc_gain_min <= dc <= s.dc_gain_max):
+                self.theta_law = self.theta.copy()
+        du = self._law(self.theta_law, np.r_[y_used, self.y_hist[: s.na]],
+                       w_future[s.n1 : s.n2 + 1]) if valid else 0.0
+        u = float(np.clip(self.u_prev + du, s.u_min, s.u_max))
+        self.du_hist = np.r_[u - self.u_prev, self.du_hist[:-1]]
+        if self.primed:
+            self.y_hist = np.r_[y_used, self.y_hist[:-1]]
+        self.u_prev = u
+        return u
+
+
+# ---------------------------------------------------------------- do-mpc (optional)
+def do_mpc_row(model: Carima, s: AdaptiveGpcSettings, n_calls: int
+               ) -> tuple[float, float] | None:
+    """do-mpc's linear MPC on the same ARX model (state-space form) and horizon, or None."""
+    try:
+        import do_mpc
+    except ImportError:
+        return None
+    ss = model.to_ss() if hasattr(model, "to_ss") else None
+    if ss is None:
+        return None
+    A, B, C = (np.asarray(v, dtype=float) for v in ss[:3])
+    nx = A.shape[0]
+    m = do_mpc.model.LinearModel("discrete")
+    x = m.set_variable("_x", "x", (nx, 1))
+    u = m.set_variable("_u", "u", (1, 1))
+    r = m.set_variable("_tvp", "r", (1, 1))
+    m.set_rhs("x", A @ x + B @ u)
+    m.set_expression("y", C @ x)
+    m.setup()
+    mpc = do_mpc.controller.MPC(m)
+    mpc.settings.n_horizon = s.n2
+    mpc.settings.t_step = s.dt
+    mpc.settings.store_full_solution = False
+    mpc.settings.supress_ipopt_output()
+    err = m.aux["y"] - r
+    mpc.set_objective(mterm=err.T @ err, lterm=err.T @ err)
+    mpc.set_rterm(u=s.move_weight)
+    mpc.bounds["lower", "_u", "u"] = s.u_min
+    mpc.bounds["upper", "_u", "u"] = s.u_max
+    tvp = mpc.get_tvp_template()
+    mpc.set_tvp_fun(lambda t: (tvp.master.__setitem__(slice(None), 3.0), tvp)[1])
+    mpc.setup()
+    mpc.x0 = np.zeros((nx, 1))
+    mpc.set_initial_guess()
+    x0 = np.zeros((nx, 1))
+    return per_call_ns(lambda k: mpc.make_step(x0), n_calls, 1)
 
 
 def main() -> int:
-    step, man, source = _step_function()
-    nw = step.nnz_in(2)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer Python calls (CI smoke)")
+    args = ap.parse_args()
     n = 2000
-    y, w = _trace(n, nw)
+    n_py = 200 if args.quick else 1000
+    tr = record(n)
+    y, w, xs = tr["y"], tr["w"], tr["x"]
+    step, man = build_step_function(S, initial_model())
+    cstep, cman = build_constrained_step_function(S, initial_model())
+    rows: list[tuple[str, tuple[float, float]]] = []
+    notes: list[str] = []
     with tempfile.TemporaryDirectory(prefix="smampc_bench_") as tmp:
         root = Path(tmp)
         csv = root / "trace.csv"
         csv.write_text("".join(",".join(repr(float(v)) for v in [y[k], *w[k]]) + "\n"
                                for k in range(n)))
-        rows: list[tuple[str, float]] = []
-        for prec in ("double", "float"):
-            g = generate(step, man, root / f"gen_{prec}", precision=prec)
-            b = build_host(g.out_dir, root / f"build_{prec}", opt="-O2", replay=False,
-                           extra_programs={"bench": [templates_dir() / "bench_main.c"]})
-            out = subprocess.run([str(b.executables["bench"]), str(csv), "200"],
-                                 capture_output=True, text=True, check=True).stdout
-            ns = float(out.split("median_ns=")[1].split()[0])
-            rows.append((f"C tight loop, {prec} (-O2, gcc)", ns))
-            if prec == "double":
-                ctl = CompiledController(b.shared_library, g.manifest)
-                ctl.reset()
-                ns_ct = _median_per_call(lambda k, c=ctl: c.step(y[k], w[k]), n, 5)
-                rows.append(("ctypes CompiledController.step from Python", ns_ct))
-        x0 = np.array(man["x0"], dtype=float)
-        p0 = np.array(man["p0"], dtype=float)
-        state = {"x": x0}
+        gd = generate(step, man, root / "gen_double")
+        gf = generate(step, man, root / "gen_float", precision="float")
+        gc = generate(cstep, cman, root / "gen_con")
+        ns, lib = c_loop(gd.out_dir, root / "b_d", csv, opt="-O2")
+        rows.append(("C loop: unconstrained step, double, gcc -O2", ns))
+        rows.append(("C loop: unconstrained step, double, -O3 -march=native",
+                     c_loop(gd.out_dir, root / "b_d3", csv, opt="-O3",
+                            extra=("-march=native",))[0]))
+        rows.append(("C loop: unconstrained step, float, gcc -O2",
+                     c_loop(gf.out_dir, root / "b_f", csv, opt="-O2")[0]))
+        ns_con, lib_con = c_loop(gc.out_dir, root / "b_c", csv, opt="-O2")
+        rows.append(("C loop: current-limited step (active-set QP), -O2", ns_con))
+        # where the time goes: the halves generated and timed alone
+        graph = AdaptiveGpc(initial_model(), S).graph
+        p0 = np.array(man["p0"])
+        k_mid = n // 2
+        rows.append(("  part: pre (validate, UD RLS + nets, check), C",
+                     time_part(graph.pre, [xs[k_mid], np.array([y[k_mid]]), p0], root, "pre")))
+        pre = graph.pre(xs[k_mid], y[k_mid], p0)
+        from smampc.gpc import gpc_graph
 
-        def casadi_call(k: int) -> None:
-            _, xn, _ = step(state["x"], y[k], w[k], p0)
-            state["x"] = np.array(xn).ravel()
+        law = gpc_graph(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight).law
+        rows.append(("  part: GPC law (Diophantine, G, f, QR), C",
+                     time_part(law, [np.array(pre[1]).ravel(), np.array(pre[2]).ravel(),
+                                     np.array(pre[3]).ravel(), w[k_mid][S.n1 : S.n2 + 1]],
+                               root, "law")))
+        ctl = CompiledController(lib, gd.manifest)
+        rows.append(("ctypes CompiledController.step from Python",
+                     per_call_ns(lambda k: ctl.step(y[k], w[k]), n, 3)))
+        ctl_c = CompiledController(lib_con, gc.manifest)
+        rows.append(("ctypes CompiledController.step, current-limited",
+                     per_call_ns(lambda k: ctl_c.step(y[k], w[k]), n, 3)))
+    py = AdaptiveGpc(initial_model(), S)
+    rows.append(("AdaptiveGpc.step (Python, closed form)",
+                 per_call_ns(lambda k: py.step(y[k], w[k]), n_py, 1)))
+    pyq = AdaptiveGpc(initial_model(), dataclasses.replace(S, law="qp"))
+    rows.append(("AdaptiveGpc.step (Python, QP with OSQP)",
+                 per_call_ns(lambda k: pyq.step(y[k], w[k]), n_py, 1)))
+    npc = NumpyAdaptiveGpc(initial_model(), S)
+    rows.append(("straightforward numpy step", per_call_ns(lambda k: npc.step(y[k], w[k]),
+                                                            n_py, 1)))
+    # OSQP from Python on the same QP: model update (Px) + vectors (q) + solve every step
+    cg = ConstrainedGpc(initial_model(), n1=S.n1, n2=S.n2, nu=S.nu,
+                        move_weight=S.move_weight, u_min=S.u_min, u_max=S.u_max)
+    qp_in = []
+    for k in range(n_py):
+        out = graph.pre(xs[k], y[k], p0)
+        qp_in.append((np.array(out[1]).ravel(), np.array(out[2]).ravel(),
+                       np.array(out[3]).ravel(), w[k][S.n1 : S.n2 + 1],
+                       float(np.array(out[0]).ravel()[graph.layout["u_prev"].start])))
+    data = [tuple(np.array(v).ravel() for v in cg.qp_data(*a)) for a in qp_in]
+    solver = cg._solver
+    c_times: list[float] = []
 
-        rows.append(("casadi.Function called from Python", _median_per_call(casadi_call, n, 3)))
-    base = rows[0][1]
-    print(f"step Function: {source}; trace {n} steps; NX={step.nnz_in(0)} NW={nw}")
-    print(f"{'implementation':48s} {'median ns/step':>15s} {'ratio vs C double':>18s}")
-    for name, ns in rows:
-        print(f"{name:48s} {ns:15.1f} {ns / base:18.1f}")
+    def osqp_call(k: int) -> None:
+        px, q, _ax, lo, hi = data[k]
+        solver.update(Px=px, q=q, l=lo, u=hi)
+        res = solver.solve(raise_error=False)
+        c_times.append(res.info.update_time + res.info.solve_time)
+
+    rows.append(("OSQP from Python on the same QP (update + solve)",
+                 per_call_ns(osqp_call, n_py, 1)))
+    rows.append(("  OSQP's own C timers (update + solve)",
+                 (1e9 * statistics.median(c_times), 1e9 * min(c_times))))
+    dm = do_mpc_row(initial_model(), S, 50)
+    if dm is None:
+        notes.append("do-mpc: skipped (not installed, or the model has no state-space form)")
+    else:
+        rows.append(("do-mpc linear MPC make_step (same horizon)", dm))
+
+    base = rows[0][1][0]
+    print(f"trace: {n} samples of AdaptiveGpc ↔ SmaActuator; paper tuning "
+          f"(na={S.na}, nb={S.nb}, d={S.delay}, N1={S.n1}, N2={S.n2}, Nu={S.nu}); "
+          f"step has {step.n_instructions()} CasADi instructions")
+    print(f"{'implementation':58s} {'median ns/step':>15s} {'min ns/step':>12s} "
+          f"{'× C double':>11s}")
+    for name, (med, low) in rows:
+        print(f"{name:58s} {med:15.1f} {low:12.1f} {med / base:11.1f}")
     ct = dict(rows)["ctypes CompiledController.step from Python"]
-    print(f"ctypes call overhead ≈ {ct - base:.0f} ns per step")
+    print(f"ctypes call overhead ≈ {ct[0] - base:.0f} ns per step (median), "
+          f"{ct[1] - rows[0][1][1]:.0f} ns (min)")
+    for note in notes:
+        print(note)
+    print("flags: " + " ".join(STRICT_FLAGS) + " (no -ffast-math anywhere)")
     return 0
 
 

@@ -9,6 +9,7 @@
  */
 #include "smampc.h"
 
+#include <float.h>
 #include <math.h>
 #include <string.h>
 
@@ -342,6 +343,17 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   return u;
 }
 
+#if !SMAMPC_DOUBLE
+/* double -> float without undefined behaviour: C99 leaves the conversion of a value outside
+ * the float range undefined, so those saturate to +-infinity explicitly (and are then rejected
+ * by the measurement validation like any infinity); NaN stays NaN. */
+static smampc_real to_real(double v) {
+  if (v > FLT_MAX) return (smampc_real)HUGE_VALF;
+  if (v < -FLT_MAX) return (smampc_real)-HUGE_VALF;
+  return (smampc_real)v;
+}
+#endif
+
 double smampc_step(smampc_state *s, double y, const double *w_future) {
 #if SMAMPC_DOUBLE
   return smampc_step_native(s, y, w_future);
@@ -349,9 +361,9 @@ double smampc_step(smampc_state *s, double y, const double *w_future) {
   int i;
   if (s == NULL) return 0.0;
   if (w_future != NULL) {
-    for (i = 0; i < SMAMPC_NW; ++i) s->w[i] = (smampc_real)w_future[i];
+    for (i = 0; i < SMAMPC_NW; ++i) s->w[i] = to_real(w_future[i]);
   }
-  return (double)smampc_step_native(s, (smampc_real)y, NULL);
+  return (double)smampc_step_native(s, to_real(y), NULL);
 #endif
 }
 

@@ -12,6 +12,7 @@ Public names
 :func:`generate`, :class:`GenerationResult`, :class:`Manifest`, :class:`Slice`,
 :func:`build_host`, :class:`BuildResult`, :class:`CompileError`, :class:`CompiledController`,
 :func:`build_cortex_m4`, :func:`run_qemu`, :class:`CrossBuild`, :func:`codegen_main`,
+:func:`build_fuzzer`, :func:`run_fuzzer`, :class:`FuzzResult` (libFuzzer harness),
 :func:`reference_step_function` (a small genuine step Function for trying the pipeline),
 :func:`build_constrained_step_function`, :class:`ConstrainedStep` (the current-limited variant:
 the adaptive graph's halves and the QP data, the QP solved in C by an exact active-set method).
@@ -35,6 +36,7 @@ from smampc.codegen._cross import (
     parse_replay_output,
     run_qemu,
 )
+from smampc.codegen._fuzz import FUZZ_FLAGS, FuzzResult, build_fuzzer, run_fuzzer
 from smampc.codegen._generate import GenerationResult, check_step_function, generate
 from smampc.codegen._load import CompiledController, SmampcError
 from smampc.codegen._manifest import Manifest, Slice
@@ -43,6 +45,7 @@ from smampc.codegen._reference import reference_step_function
 __all__ = [
     "CONSTRAINED_DIAG_NAMES",
     "CORTEX_M4F_FLAGS",
+    "FUZZ_FLAGS",
     "QP_STATUS",
     "STRICT_FLAGS",
     "BuildResult",
@@ -50,6 +53,7 @@ __all__ = [
     "CompiledController",
     "ConstrainedStep",
     "CrossBuild",
+    "FuzzResult",
     "GenerationResult",
     "Manifest",
     "SectionSizes",
@@ -57,11 +61,13 @@ __all__ = [
     "SmampcError",
     "build_constrained_step_function",
     "build_cortex_m4",
+    "build_fuzzer",
     "build_host",
     "check_step_function",
     "codegen_main",
     "generate",
     "parse_replay_output",
     "reference_step_function",
+    "run_fuzzer",
     "run_qemu",
 ]

@@ -40,6 +40,7 @@ _VERBATIM = (
     "firmware/hal.h",
     "firmware/firmware_example.c",
     "firmware/hal_host.c",
+    "fuzz/fuzz_step.c",
     "README.md",
 )
 _TEMPLATES = ("smampc.h.in", "Makefile.in", "CMakeLists.txt.in")
