@@ -270,42 +270,74 @@ class NumpyAdaptiveGpc:
 
 
 # ---------------------------------------------------------------- do-mpc (optional)
+def arx_state_space(model: Carima) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shift-register state space of ``A y = B u(t − nk)``: x = [y(t) … y(t−na+1),
+    u(t−1) … u(t−m)], ``x⁺ = A x + B u``, ``y = C x``."""
+    na, nb, nk = model.na, model.nb, model.nk
+    m = max(nk + nb - 2, 0)
+    n = na + m
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    A[0, :na] = -model.a[1:]
+    for i in range(nb):  # b_i u(t + 1 − nk − i) = b_i u(t − L)
+        lag = nk - 1 + i
+        if lag == 0:
+            B[0, 0] += model.b[i]
+        else:
+            A[0, na + lag - 1] += model.b[i]
+    for i in range(1, na):
+        A[i, i - 1] = 1.0
+    if m:
+        B[na, 0] = 1.0
+        for i in range(1, m):
+            A[na + i, na + i - 1] = 1.0
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    return A, B, C
+
+
 def do_mpc_row(model: Carima, s: AdaptiveGpcSettings, n_calls: int
                ) -> tuple[float, float] | None:
-    """do-mpc's linear MPC on the same ARX model (state-space form) and horizon, or None."""
+    """do-mpc's MPC (IPOPT) on the same ARX model and horizon, or None without do-mpc."""
     try:
         import do_mpc
     except ImportError:
         return None
-    ss = model.to_ss() if hasattr(model, "to_ss") else None
-    if ss is None:
-        return None
-    A, B, C = (np.asarray(v, dtype=float) for v in ss[:3])
+    A, B, C = arx_state_space(model)
     nx = A.shape[0]
-    m = do_mpc.model.LinearModel("discrete")
+    m = do_mpc.model.Model("discrete")
     x = m.set_variable("_x", "x", (nx, 1))
     u = m.set_variable("_u", "u", (1, 1))
-    r = m.set_variable("_tvp", "r", (1, 1))
-    m.set_rhs("x", A @ x + B @ u)
-    m.set_expression("y", C @ x)
+    r = m.set_variable("_tvp", "r")
+    m.set_rhs("x", ca.mtimes(ca.DM(A), x) + ca.mtimes(ca.DM(B), u))
     m.setup()
     mpc = do_mpc.controller.MPC(m)
     mpc.settings.n_horizon = s.n2
     mpc.settings.t_step = s.dt
     mpc.settings.store_full_solution = False
     mpc.settings.supress_ipopt_output()
-    err = m.aux["y"] - r
-    mpc.set_objective(mterm=err.T @ err, lterm=err.T @ err)
+    err = ca.mtimes(ca.DM(C), x) - r
+    mpc.set_objective(mterm=err**2, lterm=err**2)
     mpc.set_rterm(u=s.move_weight)
     mpc.bounds["lower", "_u", "u"] = s.u_min
     mpc.bounds["upper", "_u", "u"] = s.u_max
     tvp = mpc.get_tvp_template()
-    mpc.set_tvp_fun(lambda t: (tvp.master.__setitem__(slice(None), 3.0), tvp)[1])
+
+    def tvp_fun(t_now: float) -> Any:
+        tvp["_tvp", :, "r"] = 3.0
+        return tvp
+
+    mpc.set_tvp_fun(tvp_fun)
     mpc.setup()
     mpc.x0 = np.zeros((nx, 1))
     mpc.set_initial_guess()
-    x0 = np.zeros((nx, 1))
-    return per_call_ns(lambda k: mpc.make_step(x0), n_calls, 1)
+    state = {"x": np.zeros((nx, 1))}
+
+    def call(k: int) -> None:
+        uu = mpc.make_step(state["x"])
+        state["x"] = A @ state["x"] + B @ np.asarray(uu).reshape(1, 1)
+
+    return per_call_ns(call, n_calls, 1)
 
 
 def main() -> int:
@@ -389,11 +421,11 @@ def main() -> int:
                  per_call_ns(osqp_call, n_py, 1)))
     rows.append(("  OSQP's own C timers (update + solve)",
                  (1e9 * statistics.median(c_times), 1e9 * min(c_times))))
-    dm = do_mpc_row(initial_model(), S, 50)
+    dm = do_mpc_row(initial_model(), S, 20 if args.quick else 100)
     if dm is None:
-        notes.append("do-mpc: skipped (not installed, or the model has no state-space form)")
+        notes.append("do-mpc: skipped (not installed; pip install 'smampc[bench]')")
     else:
-        rows.append(("do-mpc linear MPC make_step (same horizon)", dm))
+        rows.append(("do-mpc MPC make_step (IPOPT), same ARX model/horizon", dm))
 
     base = rows[0][1][0]
     print(f"trace: {n} samples of AdaptiveGpc ↔ SmaActuator; paper tuning "
