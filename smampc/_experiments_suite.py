@@ -91,7 +91,7 @@ def run_suite(
     bound_settings : BoundSettings, optional
         Default: :class:`~smampc.bound.BoundSettings` with the current piecewise constant
         over blocks of ``period / 100`` (100 free currents per period: 0.2 s for the 20 s
-        sine, 0.8 s for the 80 s one; at most 100 iterations with ``quick``).
+        sine, 0.8 s for the 80 s one).
     progress : callable, optional
         ``progress(message)`` after each stage (stderr in ``smampc reproduce``).
     """
@@ -124,7 +124,7 @@ def run_suite(
                 continue
             if bound_settings is None:
                 block = max(1, round(spec.reference.period / 100.0 / rig.params.dt))
-                bs = BoundSettings(block=block, max_iter=100 if quick else 200)
+                bs = BoundSettings(block=block)
             else:
                 bs = bound_settings
             t1 = time.perf_counter()

@@ -61,7 +61,10 @@ class BoundSettings:
     block : int
         Samples per piecewise-constant current block (1 = a free current every Ts).
     smoothing : float
-        Branch-blend width of :func:`smampc.plant.casadi_model`, W/m (> 0).
+        Branch-blend width of :func:`smampc.plant.casadi_model`, W/m (> 0). 0.01 W/m
+        (≈ 0.1 % of the heating power at 0.85 A) keeps the smoothed model within a few µm of
+        the plant along the optimum (measured: 3.849 vs 3.856 µm RMSE on the quick 80 s sine;
+        0.05 W/m left 6–7 µm of smoothing error, which IPOPT exploited).
     move_weight : float
         ρ, regularisation of block-to-block current moves, mm²/A² (≥ 0, tiny).
     max_iter : int
@@ -74,19 +77,24 @@ class BoundSettings:
         IPOPT print level (0 = silent).
     acceptable_tol : float
         IPOPT's "acceptable" tolerance and objective-change tolerance (5 iterations).
+    max_substep : float or None
+        RK4 step of the *optimisation* model, s (``None``: the plant's own, 5 ms). 20 ms
+        (5 steps per Ts) makes each IPOPT iteration ≈ 4× cheaper; the re-simulation always
+        uses the true plant, and ``model_rmse_mm`` shows the resulting mismatch.
     hessian : {"exact", "limited-memory"}
         IPOPT's Hessian: L-BFGS (default; its solutions re-simulate closely on the true
         plant) or exact (fewer iterations, but exploits the smoothing more).
     """
 
     block: int = 1
-    smoothing: float = 0.05
+    smoothing: float = 0.01
     move_weight: float = 1e-4
     max_iter: int = 200
     tol: float = 1e-8
     t_min: float = 20.0
     print_level: int = 0
     hessian: str = "limited-memory"
+    max_substep: float | None = 0.02
     acceptable_tol: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -102,6 +110,9 @@ class BoundSettings:
         put("acceptable_tol", check_range("acceptable_tol", self.acceptable_tol, 0.0, 1.0,
                                           lo_open=True))
         put("print_level", check_int("print_level", self.print_level, 0, 12))
+        if self.max_substep is not None:
+            put("max_substep", check_range("max_substep", self.max_substep, 0.0, 60.0,
+                                           lo_open=True))
         if self.hessian not in ("exact", "limited-memory"):
             raise ValueError(f"hessian={self.hessian!r} is not one of 'exact', 'limited-memory'")
 
@@ -245,7 +256,10 @@ def tracking_bound(
     blk = np.arange(n) // s.block
 
     # the warm start, propagated through the smoothed model
-    model = casadi_model(params, smoothing=s.smoothing)
+    opt_params = params
+    if s.max_substep is not None:
+        opt_params = dataclasses.replace(params, max_substep=min(s.max_substep, params.dt))
+    model = casadi_model(opt_params, smoothing=s.smoothing)
     if warm_start is None:
         u0 = np.full(n, np.nan)
     else:

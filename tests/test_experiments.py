@@ -188,8 +188,11 @@ def test_outputs(suite: Suite, tmp_path: Path) -> None:
             b = per["bound"]
             assert b["solver_status"] == suite.bounds[name].status
             for ctrl in CONTROLLERS:
-                assert per[ctrl]["rmse_ratio_to_bound"] == pytest.approx(
-                    per[ctrl]["rmse_mm"] / b["rmse_mm"], rel=1e-12)
+                ratio = per[ctrl]["rmse_ratio_to_bound"]
+                if b["success"]:
+                    assert ratio == pytest.approx(per[ctrl]["rmse_mm"] / b["rmse_mm"], rel=1e-12)
+                else:  # a failed optimisation gives no ratio (tested on its own below)
+                    assert ratio is None
         else:
             assert "bound" not in per
     report = (tmp_path / "report.md").read_text()
