@@ -206,8 +206,9 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
         lines.append("not computed")
     m = rig.model
     lines += ["", "## Identified model (one identification experiment for all controllers)", "",
-              f"- `A = {np.array2string(m.a, precision=5)}`",
-              f"- `B = {np.array2string(m.b, precision=5)}`, d = {m.delay}, Ts = {m.dt:g} s",
+              f"- `A = {np.array2string(m.a, precision=5, max_line_width=200)}`",
+              f"- `B = {np.array2string(m.b, precision=5, max_line_width=200)}`, "
+              f"d = {m.delay}, Ts = {m.dt:g} s",
               f"- DC gain {m.dc_gain:.4g} mm/A; largest pole modulus "
               f"{float(np.max(np.abs(m.poles))):.4f}",
               f"- fit: one-step {rig.fit.fit:.1f} %, free run {rig.fit.fit_simulation:.1f} % "
