@@ -83,6 +83,11 @@ _PUBLIC: dict[str, str] = {
     "Staircase": "sim",
     "simulate_closed_loop": "sim",
     "compute_metrics": "metrics",
+    "EXPERIMENTS": "experiments",
+    "identify_rig": "experiments",
+    "make_controller": "experiments",
+    "run_experiment": "experiments",
+    "tracking_bound": "bound",
     "CompiledController": "codegen",
     "generate": "codegen",
 }
