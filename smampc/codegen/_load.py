@@ -105,6 +105,7 @@ class CompiledController:
                              f"{(m.nx, m.nw, m.np_, m.nd)}")
         # 8-byte aligned buffers owned by Python
         self._state = (ctypes.c_double * (self._lib.smampc_state_size() // 8 + 1))()
+        self._state_addr = ctypes.addressof(self._state)
         self._config = (ctypes.c_double * (self._lib.smampc_config_size() // 8 + 1))()
         self._w = np.zeros(max(m.nw, 1))
         self._p = m.p0.copy() if p is None else self._checked("p", p, m.np_)
@@ -123,7 +124,7 @@ class CompiledController:
         lib.smampc_config_default.restype = None
         lib.smampc_init.argtypes = [vp, vp]
         lib.smampc_init.restype = ctypes.c_int
-        lib.smampc_step.argtypes = [vp, ctypes.c_double, ctypes.POINTER(ctypes.c_double)]
+        lib.smampc_step.argtypes = [vp, ctypes.c_double, vp]
         lib.smampc_step.restype = ctypes.c_double
         for name in ("smampc_x", "smampc_diag", "smampc_p"):
             getattr(lib, name).argtypes = [vp]
@@ -191,15 +192,17 @@ class CompiledController:
             Reference preview in mm as the step Function expects it (the harness passes
             ``r(t) … r(t + NW − 1)``); None reuses the previous preview.
         """
+        ptr: int | None = None
         if w_future is not None:
-            w = np.ascontiguousarray(w_future, dtype=np.float64)
+            w = w_future
+            if not (isinstance(w, np.ndarray) and w.dtype == np.float64
+                    and w.flags.c_contiguous):
+                w = np.ascontiguousarray(w_future, dtype=np.float64)
             if w.shape != (self.manifest.nw,):
                 raise ValueError(f"w_future has shape {w.shape}; ({self.manifest.nw},) expected")
-            self._w = w
-            ptr = w.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-        else:
-            ptr = None
-        return float(self._step_fn(ctypes.addressof(self._state), float(y), ptr))
+            self._w = w  # keeps the buffer alive during the call
+            ptr = w.ctypes.data
+        return float(self._step_fn(self._state_addr, float(y), ptr))
 
     @property
     def horizon(self) -> int:
