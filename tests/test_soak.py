@@ -82,7 +82,7 @@ def test_soak_one_million_steps(compiled: Any) -> None:
             d_min = min(d_min, float(d.min()))
             if not (np.all(d > 0.0) and np.all(np.isfinite(x[sl_th])) and np.all(np.isfinite(x))):
                 bad += 1
-        if k == 50_000:
+        if k == n_total // 2:  # the bounded event log (1000 events) is full long before
             snap0 = tracemalloc.take_snapshot()
             rss.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     snap1 = tracemalloc.take_snapshot()
@@ -91,10 +91,10 @@ def test_soak_one_million_steps(compiled: Any) -> None:
     assert snap0 is not None
     growth = sum(s.size_diff for s in snap1.compare_to(snap0, "filename"))
     print(f"\nsoak: {n_total} steps, {bad} invariant violations, min D {d_min:.3g}, "
-          f"python heap growth {growth} B after step 50000, max RSS {rss[0]} → {rss[-1]} kB, "
+          f"python heap growth {growth} B over the second half, max RSS {rss[0]} → {rss[-1]} kB, "
           f"{sup.counters.faults} faults latched, {sup.counters.rejected} samples rejected")
     assert bad == 0
-    assert growth < 200_000  # the event log is bounded; nothing else grows
+    assert growth < 50_000  # nothing grows once the bounded event log is full
     assert rss[-1] - rss[0] < 20_000
 
 
