@@ -88,15 +88,47 @@ def test_float_on_m4_matches_host_float(cross_real):
     np.testing.assert_allclose(rows[:, 2:], host["x"], rtol=1e-5, atol=1e-6)
 
 
-def test_real_sizes_reported(cross_real, tmp_path, capsys):
-    sizes = {p: r["build"].controller_size for p, r in cross_real.items()}
+@pytest.fixture(scope="module")
+def cross_constrained(tmp_path_factory, recorded):
+    """The current-limited variant cross-compiled (double and float); the double one replays
+    the recorded trace under QEMU."""
+    require_tool("arm-none-eabi-gcc")
+    require_tool("qemu-system-arm")
+    require_tool("gcc")
     step, man = build_constrained_step_function(SETTINGS, initial_model())
-    y = np.full(4, 2.0)
-    w = np.full((4, man["NW"]), 2.0)
+    root = tmp_path_factory.mktemp("cross_con")
+    out = {}
     for prec in ("double", "float"):
-        g = generate(step, man, tmp_path / f"con_{prec}", precision=prec)
-        sizes[f"constrained {prec}"] = build_cortex_m4(g.out_dir, tmp_path / f"arm_{prec}",
-                                                       y, w).controller_size
+        g = generate(step, man, root / f"gen_{prec}", precision=prec)
+        n = N_REAL if prec == "double" else 4
+        cb = build_cortex_m4(g.out_dir, root / f"arm_{prec}", recorded["y"][:n],
+                             recorded["w"][:n])
+        out[prec] = {"gen": g, "build": cb}
+    g = out["double"]["gen"]
+    out["double"]["text"] = run_qemu(out["double"]["build"].elf, timeout=120)
+    out["double"]["rows"] = parse_replay_output(out["double"]["text"])
+    host = build_host(g.out_dir, root / "host", compiler="gcc", replay=False)
+    out["double"]["host"] = c_replay(CompiledController(host.shared_library, g.manifest),
+                                     recorded["y"], recorded["w"])
+    return out
+
+
+def test_constrained_double_on_m4_matches_host(cross_constrained):
+    rows = cross_constrained["double"]["rows"]
+    host = cross_constrained["double"]["host"]
+    assert rows.shape[0] == N_REAL and np.all(rows[:, 1] == 0)
+    assert rel_dev(rows[:, 0], host["u"]) <= 1e-9
+    assert rel_dev(rows[:, 2:], host["x"]) <= 1e-9
+    assert np.any(host["u"] == 0.0) and np.any(host["u"] == SETTINGS.u_max)
+    state = re.search(r"state_bytes=(\d+)", cross_constrained["double"]["text"])
+    assert state is not None
+    print(f"\n[cortex-m4f constrained double] sizeof(smampc_state) = {state.group(1)} B (RAM)")
+
+
+def test_real_sizes_reported(cross_real, cross_constrained, capsys):
+    sizes = {p: r["build"].controller_size for p, r in cross_real.items()}
+    for prec, r in cross_constrained.items():
+        sizes[f"constrained {prec}"] = r["build"].controller_size
     with capsys.disabled():
         for name, s in sizes.items():
             print(f"\n[cortex-m4f {name}] smampc.o text={s.text} data={s.data} bss={s.bss} "
