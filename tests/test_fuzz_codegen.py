@@ -15,7 +15,7 @@ import shutil
 import pytest
 
 from smampc.adaptive import build_step_function
-from smampc.codegen import generate
+from smampc.codegen import build_constrained_step_function, generate
 from smampc.codegen._fuzz import build_fuzzer, run_fuzzer
 from tests.conftest import require_tool
 from tests.test_codegen_real import SETTINGS, initial_model
@@ -41,6 +41,19 @@ def test_fuzz_real_step_1e6_runs(fuzz_gen, tmp_path):
     assert res.runs == FUZZ_RUNS
     assert "invariant failed" not in res.log
     assert not list((tmp_path / "build").glob("crash-*"))
+
+
+def test_fuzz_constrained_step(tmp_path):
+    """The current-limited variant (active-set QP, fallbacks) under the same harness, with
+    the current limit changed at run time: 2·10⁵ runs, 0 crashes."""
+    require_tool("clang")
+    step, man = build_constrained_step_function(SETTINGS, initial_model())
+    g = generate(step, man, tmp_path / "gen")
+    exe = build_fuzzer(g.out_dir, tmp_path / "build")
+    res = run_fuzzer(exe, runs=200_000, max_len=48, seed=2, timeout=300.0)
+    print(f"\n[fuzz constrained] {res.runs} runs in {res.seconds:.1f} s, crashed={res.crashed}")
+    assert not res.crashed, res.log[-4000:]
+    assert res.runs == 200_000
 
 
 def test_fuzz_harness_catches_a_broken_library(fuzz_gen, tmp_path):
