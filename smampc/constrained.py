@@ -135,6 +135,10 @@ class OsqpSettings:
         Accept status *solved inaccurate* (still subject to the independent feasibility check).
     feasibility_tol : float
         Largest constraint violation accepted in a solution (constraint units, A), > 0.
+    adaptive_rho_interval : int
+        Iterations between OSQP's ρ updates (≥ 0). The default 25 makes every solve
+        repeatable; 0 lets OSQP choose the interval from its measured setup time, which makes
+        results depend on machine load (seen: a "solved" answer 0.3 A off between two runs).
     """
 
     eps_abs: float = 1e-7
@@ -146,6 +150,7 @@ class OsqpSettings:
     check_termination: int = 10
     accept_inaccurate: bool = True
     feasibility_tol: float = 1e-4
+    adaptive_rho_interval: int = 25
 
     def __post_init__(self) -> None:
         for name in ("eps_abs", "eps_rel", "rho", "feasibility_tol"):
@@ -154,6 +159,11 @@ class OsqpSettings:
             )
         object.__setattr__(self, "time_limit", check_range("time_limit", self.time_limit, 0.0))
         object.__setattr__(self, "max_iter", check_int("max_iter", self.max_iter, 1))
+        object.__setattr__(
+            self,
+            "adaptive_rho_interval",
+            check_int("adaptive_rho_interval", self.adaptive_rho_interval, 0),
+        )
         object.__setattr__(
             self, "check_termination", check_int("check_termination", self.check_termination, 1)
         )
