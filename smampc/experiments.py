@@ -9,22 +9,44 @@ d = 3, Ts = 0.1 s: the paper's orders) starts the adaptive GPC and cGPC and desi
 current limits 0 … 0.85 A and act against them with anti-windup (GPC: the Δu history records
 the applied command; PID: back-calculation).
 
-*Why a PRBS-timed staircase and not a PRBS about the hold current.* The wire only has gain
-inside its transformation band, and it is hysteretic: after a heating move, a lower current
-does not move it until it has cooled to Ms(σ) (≈ 20 K lower, ≈ 0.1 A less current). A PRBS of
-±0.02 … ±0.1 A about the hold current therefore ratchets the wire up and sits in the dead band
-for most of the record; the equation-error fit of eq. 15 on such data gives DC gains of
-0.01 … 1.4 mm/A (measured for eleven bias/amplitude/clock choices), far below the
-≈ 110 mm/A of the heating branch, and most of them fail :func:`smampc.adaptive.model_check`.
-The identification input is instead a monotone staircase in current whose steps are timed by
-the rising edges of a maximum-length PRBS (:func:`smampc.identification.prbs`, 30-sample bits):
-it climbs from the current that holds the wire at ``low_position`` (0.7 mm) to the one that
-holds it at ``high_position`` (4.3 mm), both on the heating branch, so every step produces a
-response and the random step timing excites the dynamics. The fit is plain
-:func:`~smampc.identification.batch_arx` on increments (eq. 15). Its model is still a biased
-low-order description of a non-linear, hysteretic plant (DC gain a few mm/A instead of
-≈ 110 mm/A: equation-error bias from the potentiometer's 10 µm quantisation), which is
-exactly why the paper adapts the model online; the fixed-gain PID designed from it cannot.
+*The identification experiment: a PRBS in current from the bottom of the transformation
+band.* The wire only has gain inside its transformation band (≈ 0.33 … 0.37 A for
+0.4 … 4.2 mm on the default rig) and it is hysteretic: after a heating move, a lower current
+does not move it until it has cooled to Ms(σ) (≈ 20 K, ≈ 0.1 A less current). The default
+excitation (``excitation="prbs"``) is a maximum-length PRBS (:func:`~smampc.identification.prbs`,
+order 9, LFSR state 7) with
+
+* **bias** = the current that holds the settled wire at ``low_position`` = 1.1 mm (≈ 0.340 A),
+  the bottom of the band: every high bit is a heating move inside the band, every low bit a
+  hold (the wire cannot re-extend through the dead band), so the record *ratchets up* through
+  the band; starting at the bottom gives it the whole band to climb without reaching the end
+  of the transformation (the record stays at 1.1 … 4.3 mm, measured);
+* **amplitude** = ``amplitude_fraction`` × (i(``high_position``) − i(``low_position``)) =
+  0.5 × (0.357 − 0.340) A ≈ 0.017 A: half the current span of the band, large enough that a
+  high bit moves the wire by ≈ 0.1 … 0.5 mm (≫ the 10 µm quantisation), small enough that the
+  120 s record does not saturate;
+* **bit length** ``clock`` = 20 samples (2 s): about the heating time constant of a high bit,
+  so each bit's response is mostly complete and the fit sees both the fast initial slope
+  (what sets the loop's crossover) and the settling.
+
+The fit is plain :func:`~smampc.identification.batch_arx` on increments (eq. 15). Its DC gain
+is far below the wire's in-band heating gain (≈ 0.7 mm/A against ≈ 113 mm/A measured by a
++2 mA step from the hold state; the report prints both): the equation-error fit of a
+hysteretic plant that spends half the record in the dead band. What it gets right is the
+response over the first seconds (the heating slope), which is what the PID's
+maximum-sensitivity design and the GPC's 2 s prediction horizon use. Measured on the default
+rig, the PI designed from it (Ms ≤ 1.5) tracks the 80 s sine to ≈ 0.02 mm and the 20 s one to
+≈ 0.38 mm, the PI anchors of ``/work/shared/sma-plant.md`` (≈ 0.025 / ≈ 0.36 mm); it is robust
+to the sensor-noise seed (seeds 0–2: Kp 2.0–2.2 A/mm, 80 s sine 0.018–0.023 mm).
+
+*Why not the previous staircase* (``excitation="staircase"``, kept for comparison): a
+monotone staircase from ``low_position`` to ``high_position`` timed by the PRBS's rising
+edges gives a model with DC gain ≈ 5 mm/A whose slow poles make the Ms design a very soft PI
+(Kp ≈ 0.10 A/mm, Ki ≈ 0.29 A/(mm s)); on the wire, whose gain over the first seconds is
+far higher than that model's, that PI limit-cycles (±0.5 … 1 mm on the step and both sines).
+That baseline was crippled, not fair. A PI on this hysteretic plant still *hunts* slightly
+around a constant set point (integral action against the cooling dead band: ≈ ±0.1 mm at the
+4 mm step plateau with the default design); the report shows it, it is physics, not tuning.
 
 Common initial state
 --------------------
@@ -74,6 +96,7 @@ guard (120 °C) are the plant's, and the spec limits are checked on the results.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -101,6 +124,7 @@ __all__ = [
     "IdentifiedRig",
     "StartFromHold",
     "identify_rig",
+    "in_band_gain",
     "make_controller",
     "reproduce_main",
     "run_experiment",
@@ -201,13 +225,22 @@ class IdentificationSettings:
     ----------
     hold_position : float
         Position (mm) the hold current keeps the settled wire at (heating branch).
+    excitation : {"prbs", "staircase"}
+        ``"prbs"`` (default): PRBS about the current holding the wire at ``low_position``
+        with amplitude ``amplitude_fraction · (i(high_position) − i(low_position))``;
+        ``"staircase"``: the monotone staircase from i(low_position) to i(high_position)
+        timed by the PRBS's rising edges (the earlier default, kept for comparison; its PID
+        limit-cycles, see the module docstring).
     low_position, high_position : float
-        Positions (mm) of the staircase's first and last current levels (heating branch),
-        ``low_position < high_position`` inside the stroke.
+        Positions (mm, heating branch, ``low_position < high_position`` inside the stroke)
+        whose settling currents define the excitation: the PRBS's bias and its amplitude
+        scale, or the staircase's first and last levels.
+    amplitude_fraction : float
+        PRBS half-swing as a fraction of ``i(high_position) − i(low_position)``, in (0, 2].
     n_samples : int
         Length of the identification record (samples of Ts).
     clock : int
-        PRBS bit length in samples; a staircase step happens at each rising edge.
+        PRBS bit length in samples (staircase: a step at each rising edge).
     prbs_order : int
         LFSR length of the PRBS (2 … 16).
     prbs_state : int
@@ -219,10 +252,12 @@ class IdentificationSettings:
     """
 
     hold_position: float = HOLD_POSITION
-    low_position: float = 0.7
-    high_position: float = 4.3
+    excitation: str = "prbs"
+    low_position: float = 1.1
+    high_position: float = 4.5
+    amplitude_fraction: float = 0.5
     n_samples: int = 1200
-    clock: int = 30
+    clock: int = 20
     prbs_order: int = 9
     prbs_state: int = 7
     settle_time: float = 100.0
@@ -240,6 +275,11 @@ class IdentificationSettings:
                                          self.low_position, 10.0, lo_open=True))
         put("hold_position", check_range("hold_position", self.hold_position, 0.0, 10.0,
                                          lo_open=True))
+        if self.excitation not in ("prbs", "staircase"):
+            raise ValueError(f"excitation={self.excitation!r} is outside the allowed set "
+                             "{'prbs', 'staircase'}")
+        put("amplitude_fraction", check_range("amplitude_fraction", self.amplitude_fraction,
+                                              0.0, 2.0, lo_open=True))
         put("n_samples", check_int("n_samples", self.n_samples, 100, 10**6))
         put("clock", check_int("clock", self.clock, 1, 10**4))
         put("prbs_order", check_int("prbs_order", self.prbs_order, 2, 16))
@@ -335,7 +375,8 @@ class IdentifiedRig:
     end_state : ndarray, shape (2,)
         ``[T (°C), ξ]`` after the identification record.
     staircase_currents : tuple of float
-        First and last staircase currents, A.
+        i(``low_position``) and i(``high_position``), A: the PRBS's bias and the top of its
+        amplitude scale (or the staircase's first and last levels).
     pid_design : PidDesign
         The PID's gains and margins on ``model``.
     gpc_settings : AdaptiveGpcSettings
@@ -345,6 +386,10 @@ class IdentifiedRig:
         Sensor-noise seed of the identification run.
     wall_time_s : float
         Time the identification and design took, s.
+    in_band_gain : float
+        The wire's true in-band heating gain, mm/A, measured on the plant (not the model) by a
+        small step: ``(x(60 s) − x(0)) / Δi`` after ``+GAIN_STEP_A`` on the hold current from
+        the common initial state (noise-free true position).
     """
 
     params: SmaParameters
@@ -362,11 +407,43 @@ class IdentifiedRig:
     settings: IdentificationSettings
     seed: int
     wall_time_s: float
+    in_band_gain: float = math.nan
 
     @property
     def initial_position(self) -> float:
         """True contraction at the common initial state, mm."""
         return float(SmaActuator(self.initial_params, seed=0).last.position)
+
+
+#: Current step (A) of :func:`in_band_gain`.
+GAIN_STEP_A = 0.002
+
+
+def in_band_gain(initial_params: SmaParameters, hold_current: float, *,
+                 step: float = GAIN_STEP_A, duration: float = 60.0) -> float:
+    """The wire's true small-step heating gain at the hold point, mm/A (measured on the plant).
+
+    From the settled state in ``initial_params`` (the common initial state), the current
+    ``hold_current + step`` is applied for ``duration``; the gain is the change of the true
+    (noise-free) contraction divided by ``step``.
+
+    Parameters
+    ----------
+    initial_params : SmaParameters
+        The rig with its initial state set to the settled hold state.
+    hold_current : float
+        A.
+    step : float
+        A, in (0, 0.1].
+    duration : float
+        s, > 0.
+    """
+    step = check_range("step", step, 0.0, 0.1, lo_open=True)
+    duration = check_range("duration", duration, 0.0, 3600.0, lo_open=True)
+    plant = SmaActuator(initial_params, seed=0)
+    n = max(1, round(duration / initial_params.dt))
+    tr = plant.simulate(np.full(n, hold_current + step))
+    return float((tr.position[-1] - tr.position[0]) / step)
 
 
 def default_gpc_settings(params: SmaParameters, ident: IdentificationSettings
@@ -426,13 +503,22 @@ def identify_rig(
     hold, state0 = settle_current(p, s.hold_position, settle_time=s.settle_time)
     i_lo, state_lo = settle_current(p, s.low_position, settle_time=s.settle_time)
     i_hi, _ = settle_current(p, s.high_position, settle_time=s.settle_time)
-    # the staircase: one step up at every rising edge of the PRBS
-    bits = prbs(s.n_samples, bias=0.5, amplitude=0.5, i_max=1.0, order=s.prbs_order,
-                seed=s.prbs_state, clock=s.clock)
-    rising = np.cumsum(np.diff(np.concatenate([[0.0], bits])) > 0.5).astype(float)
-    if rising[-1] < 2:
-        raise ValueError(f"n_samples={s.n_samples}, clock={s.clock}: fewer than two steps")
-    current = i_lo + (i_hi - i_lo) * rising / rising[-1]
+    if s.excitation == "prbs":
+        amplitude = s.amplitude_fraction * (i_hi - i_lo)
+        if not (amplitude > 0.0 and i_lo - amplitude >= 0.0 and i_lo + amplitude <= p.i_max):
+            raise ValueError(
+                f"amplitude_fraction={s.amplitude_fraction:g}: PRBS {i_lo:.4g} ± "
+                f"{amplitude:.4g} A is outside [0, {p.i_max:g}] A"
+            )
+        current = prbs(s.n_samples, bias=i_lo, amplitude=amplitude, i_max=p.i_max,
+                       order=s.prbs_order, seed=s.prbs_state, clock=s.clock)
+    else:  # the staircase: one step up at every rising edge of the PRBS
+        bits = prbs(s.n_samples, bias=0.5, amplitude=0.5, i_max=1.0, order=s.prbs_order,
+                    seed=s.prbs_state, clock=s.clock)
+        rising = np.cumsum(np.diff(np.concatenate([[0.0], bits])) > 0.5).astype(float)
+        if rising[-1] < 2:
+            raise ValueError(f"n_samples={s.n_samples}, clock={s.clock}: fewer than two steps")
+        current = i_lo + (i_hi - i_lo) * rising / rising[-1]
     start = dataclasses.replace(p, initial_temperature=float(state_lo[0]),
                                 initial_martensite=float(state_lo[1]))
     plant = SmaActuator(start, seed=seed)
@@ -444,14 +530,15 @@ def identify_rig(
         raise IdentificationError(
             f"the identified model fails the model check ({reason}); DC gain "
             f"{fit.model.dc_gain:.4g} mm/A, one-step fit {fit.fit:.1f} %, free-run fit "
-            f"{fit.fit_simulation:.1f} %. Change IdentificationSettings (staircase range "
-            f"{s.low_position:g}-{s.high_position:g} mm, {s.n_samples} samples, clock "
-            f"{s.clock}, prbs_state {s.prbs_state}) so that the wire moves through its "
+            f"{fit.fit_simulation:.1f} %. Change IdentificationSettings ({s.excitation}, "
+            f"positions {s.low_position:g}-{s.high_position:g} mm, {s.n_samples} samples, "
+            f"clock {s.clock}, prbs_state {s.prbs_state}) so that the wire moves through its "
             "transformation band."
         )
     design = design_pid(fit.model, method="ms", ms_target=1.5)
     initial = dataclasses.replace(p, initial_temperature=float(state0[0]),
                                   initial_martensite=float(state0[1]))
+    gain = in_band_gain(initial, hold)
     return IdentifiedRig(
         params=p,
         initial_params=initial,
@@ -468,6 +555,7 @@ def identify_rig(
         settings=s,
         seed=seed,
         wall_time_s=time.perf_counter() - wall0,
+        in_band_gain=gain,
     )
 
 
