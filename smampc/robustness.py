@@ -3,7 +3,7 @@
 ``smampc robustness --n N --out DIR`` (:func:`robustness_main`) draws ``N`` perturbed rigs —
 :meth:`smampc.plant.SmaParameters.lot_variation` (transformation temperatures ±5 K, convection
 ``h_scale`` 0.5–1.5, load ±10 %, ambient 10–40 °C) plus a random sensor noise and an injected
-sensor fault — identifies each one like a user would (PRBS, batch ARX, SIMC PID), and runs a
+sensor fault — identifies each one like a user would (PRBS, batch ARX, PID design), and runs a
 representative subset of the paper's experiments with each controller behind the safety
 :class:`~smampc.safety.Supervisor`. The runs are spread over a Dask cluster (a
 ``distributed.LocalCluster`` by default, or an existing scheduler), with a tqdm progress bar;
@@ -17,9 +17,21 @@ Experiments (a subset of :data:`smampc.experiments.EXPERIMENTS`, at their ``quic
     2.5 ± 1.5 mm, 20 s period (Fig. 7), 40 s; RMSE over the second period.
 
 The 80 s sine and the pulse are left out: they test the same tracking at lower speed (the 20 s
-sine is the harder one) and would triple the cost of a run. Each wire is identified once by
-:func:`smampc.experiments.identify_rig` (PRBS-timed staircase, batch ARX, PID design), the most
-expensive part of a wire (≈ 1.5 s).
+sine is the harder one) and would triple the cost of a run.
+
+What each wire runs (and what it costs; measured, one core, machine shared with other jobs)
+------------------------------------------------------------------------------------------
+1. :func:`smampc.experiments.identify_rig` with :func:`quick_identification` (30 s settles,
+   the default PRBS over 800 samples, and if its model fails the check the staircase over
+   600; otherwise the experiments' own pipeline: three settling-current bisections, batch
+   ARX, model check, the Ms-constrained PID design): ≈ 0.9 s (≈ 2 s with the fallback), half
+   of it the PID design, most of the rest the 3 × 17 settling simulations.
+2. 2 experiments × 3 controllers = 6 closed-loop runs, 1 650 samples in all, each sample a
+   Python plant step, the Supervisor and the controller (the adaptive GPCs as compiled C via
+   ctypes): ≈ 0.2 s.
+
+So ≈ 1.1 s per wire, ≈ 5.5 runs/s on one worker; n = 1000 is ≈ 9–15 min on two workers
+(depending on what else the machine runs).
 
 Controllers (all behind a :class:`~smampc.safety.Supervisor` built from the *nominal* wire)
 ------------------------------------------------------------------------------------------
@@ -28,8 +40,12 @@ Controllers (all behind a :class:`~smampc.safety.Supervisor` built from the *nom
     (:class:`~smampc.codegen.CompiledController`, same graph as :class:`~smampc.AdaptiveGpc`),
     PID fallback.
 ``cgpc``
-    Adaptive GPC with the current-limited QP (:class:`~smampc.AdaptiveGpc`, ``law="qp"``),
-    PID fallback.
+    Adaptive GPC with the current-limited QP (the QP of ``AdaptiveGpc(law="qp")``), as the
+    generated C current-limited variant
+    (:func:`smampc.codegen.build_constrained_step_function`: the same graph halves and QP
+    data, the QP solved exactly by a box active-set method in C instead of OSQP; OSQP's
+    statuses and failure policy are tested in ``tests/test_safety_integration.py``), PID
+    fallback.
 ``pid``
     The SIMC PID of the identified model.
 
@@ -72,6 +88,8 @@ __all__ = [
     "CONTROLLERS",
     "EXPERIMENTS",
     "FAULTS",
+    "QUICK_SAMPLES",
+    "QUICK_SETTLE_TIME",
     "ConstrainedGpcController",
     "GpcController",
     "RobustnessSettings",
@@ -81,6 +99,7 @@ __all__ = [
     "compiled_adaptive_gpc",
     "compiled_initial_state",
     "draw_cases",
+    "quick_identification",
     "robustness_main",
     "run_case",
     "run_study",
@@ -285,20 +304,29 @@ def compiled_adaptive_gpc(
     model: Carima,
     settings: Any = None,
     *,
+    constrained: bool = False,
     work_dir: str | os.PathLike[str] | None = None,
     u0: float = 0.0,
 ) -> Any:
     """The adaptive GPC as generated C, loaded with ctypes, started from ``model``.
 
-    The library is generated and built once per process and settings (≈ 2 s), into
-    ``work_dir`` (default: a new temporary directory); later calls only load it.
+    The library is generated and built once per process, settings and variant (≈ 2–5 s),
+    into ``work_dir`` (default: a new temporary directory); later calls only load it and set
+    the initial state, so every call returns an independent controller whose trajectory
+    depends only on ``model``, ``settings`` and ``u0`` (not on what ran before in the process).
 
     Parameters
     ----------
     model : Carima
         Start-up model (must pass :func:`smampc.adaptive.model_check`).
     settings : AdaptiveGpcSettings, optional
-        Tuning (paper defaults).
+        Tuning (paper defaults). ``law`` is ignored: ``constrained`` chooses the variant.
+    constrained : bool
+        False: the closed-form law (eq. 41, :func:`smampc.adaptive.build_step_function`).
+        True: the current-limited variant
+        (:func:`smampc.codegen.build_constrained_step_function`: the same QP as
+        ``AdaptiveGpc(law="qp")``, solved exactly in C by a box active-set method instead of
+        OSQP); ``settings.du_max`` must be infinite.
     work_dir : path, optional
         Where to generate and build.
     u0 : float, A
@@ -310,19 +338,29 @@ def compiled_adaptive_gpc(
         ``reset()``/``step(y, w_future)``, ``horizon = n2``.
     """
     from smampc.adaptive import AdaptiveGpcSettings, build_step_function, model_check
-    from smampc.codegen import CompiledController, build_host, generate
+    from smampc.codegen import (
+        CompiledController,
+        build_constrained_step_function,
+        build_host,
+        generate,
+    )
 
     s = AdaptiveGpcSettings() if settings is None else settings
+    s = dataclasses.replace(s, law="qp" if constrained else "closed")
     ok, reason = model_check(model, s)
     if not ok:
         raise ValueError(f"model fails the model check: {reason}")
     key = repr(s)
     if key not in _LIB_CACHE:
         base = Path(work_dir) if work_dir else Path(tempfile.mkdtemp(prefix="smampc-robust-"))
-        step, manifest = build_step_function(s)
-        src = base / "src"
+        step: Any
+        if constrained:
+            step, manifest = build_constrained_step_function(s)
+        else:
+            step, manifest = build_step_function(s)
+        src = base / ("src_qp" if constrained else "src")
         generate(step, manifest, src)
-        built = build_host(src, base / "build", replay=False)
+        built = build_host(src, base / ("build_qp" if constrained else "build"), replay=False)
         template = CompiledController(built.shared_library, source_dir=src)
         _LIB_CACHE[key] = (src, built.shared_library, template.manifest)
     src, lib, man = _LIB_CACHE[key]
@@ -332,6 +370,45 @@ def compiled_adaptive_gpc(
 
 
 # ====================================================================== the study
+#: settling time (s) and record length (samples) of the study's identification
+QUICK_SETTLE_TIME = 30.0
+QUICK_SAMPLES = 600
+
+
+def quick_identification() -> tuple[Any, ...]:
+    """The study's identification attempts, tried in order until one passes the model check.
+
+    Both are :func:`smampc.experiments.identify_rig` — the experiments' own pipeline (three
+    settling-current bisections, the excitation, batch ARX, model check, the Ms-constrained
+    PID design) — with a 30 s settle (instead of 100 s) and a 600/800-sample record:
+
+    1. the experiments' default PRBS from the bottom of the transformation band
+       (800 samples);
+    2. if that model fails the check (measured: 4 of 16 perturbed wires at 800 samples, 14 of
+       16 at the default 1200 samples and 100 s settles — the PRBS misses the band of a
+       shifted wire), the PRBS-timed staircase through the band (0.7 → 4.3 mm, clock 30,
+       600 samples), what :class:`~smampc.experiments.IdentificationError` advises a user to
+       do.
+
+    The bisections dominate the cost of a wire (3 × 17 settling simulations); at 30 s the
+    settled currents differ by ≈ 1–3 % from the 100 s ones (measured on three perturbed
+    wires: 0.2817 → 0.2906 A at h_scale 0.63), i.e. the wire starts the experiments still
+    drifting slowly — a disturbance the controllers reject.
+
+    Returns
+    -------
+    tuple of IdentificationSettings
+    """
+    from smampc.experiments import IdentificationSettings
+
+    return (
+        IdentificationSettings(settle_time=QUICK_SETTLE_TIME, n_samples=800),
+        IdentificationSettings(excitation="staircase", low_position=0.7, high_position=4.3,
+                               clock=30, settle_time=QUICK_SETTLE_TIME,
+                               n_samples=QUICK_SAMPLES),
+    )
+
+
 @dataclass(frozen=True)
 class Spec:
     """Tracking spec of the study: RMSE limits (mm) per experiment over its metric window."""
@@ -364,6 +441,9 @@ class RobustnessSettings:
         Sensor noise σ drawn uniformly (default 2–15 µm; the rig's is 5 µm).
     spec : Spec
         Tracking spec.
+    identification : tuple of IdentificationSettings, optional
+        Identification attempts of every wire, in order (default
+        :func:`quick_identification`).
     """
 
     n: int = 100
@@ -372,8 +452,17 @@ class RobustnessSettings:
     controllers: tuple[str, ...] = CONTROLLERS
     noise_range: tuple[float, float] = (2e-6, 15e-6)
     spec: Spec = field(default_factory=Spec)
+    identification: Any = None
 
     def __post_init__(self) -> None:
+        from smampc.experiments import IdentificationSettings
+
+        ident = (quick_identification() if self.identification is None
+                 else tuple(self.identification))
+        if not ident or not all(isinstance(i, IdentificationSettings) for i in ident):
+            raise ValueError(f"identification={self.identification!r}: a non-empty tuple of "
+                             "IdentificationSettings (or None) is allowed")
+        object.__setattr__(self, "identification", ident)
         object.__setattr__(self, "n", check_int("n", self.n, 1))
         object.__setattr__(self, "seed", check_int("seed", self.seed, 0))
         for name, allowed in (("experiments", EXPERIMENTS), ("controllers", CONTROLLERS)):
@@ -457,27 +546,16 @@ def draw_cases(settings: RobustnessSettings) -> list[WireCase]:
     return out
 
 
-_ADAPTIVE_CACHE: dict[str, Any] = {}
-
-
 def _controller(name: str, rig: Any) -> Any:
-    """A fresh controller started bumplessly at the rig's hold current (worker-cached graphs)."""
-    from smampc.adaptive import AdaptiveGpc
+    """A fresh controller started bumplessly at the rig's hold current.
 
-    gs = rig.gpc_settings
-    if name == "gpc":
-        return compiled_adaptive_gpc(rig.model, dataclasses.replace(gs, law="closed"),
+    ``gpc`` and ``cgpc`` are new :class:`~smampc.codegen.CompiledController` objects (only the
+    built library is shared within a process), ``pid`` a new :class:`~smampc.pid.Pid`: a run
+    never sees state left by an earlier run on the same worker.
+    """
+    if name in ("gpc", "cgpc"):
+        return compiled_adaptive_gpc(rig.model, rig.gpc_settings, constrained=name == "cgpc",
                                      u0=rig.hold_current)
-    if name == "cgpc":
-        s = dataclasses.replace(gs, law="qp")
-        key = repr(s)
-        if key not in _ADAPTIVE_CACHE:
-            _ADAPTIVE_CACHE[key] = AdaptiveGpc(rig.model, s)
-        ctrl = _ADAPTIVE_CACHE[key]
-        ctrl.initial_model = rig.model  # rig.model passed model_check in identify_rig
-        ctrl.reset()
-        ctrl.x[ctrl.layout["u_prev"]] = rig.hold_current
-        return ctrl
     pid = rig.pid_design.pid(u_min=0.0, u_max=rig.params.i_max)
     pid.reset(rig.hold_current)
     return pid
@@ -563,8 +641,20 @@ def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
 
 
 def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
-             controllers: Sequence[str] = CONTROLLERS) -> list[dict[str, Any]]:
+             controllers: Sequence[str] = CONTROLLERS, *,
+             identification: Any = None) -> list[dict[str, Any]]:
     """Identify one wire and run every experiment with every controller (a Dask task).
+
+    A pure function of its arguments: the records do not depend on the process, on what
+    ran before in it, or on the scheduler.
+
+    Parameters
+    ----------
+    case : WireCase
+    experiments, controllers : sequence of str
+    identification : sequence of smampc.experiments.IdentificationSettings, optional
+        Attempts in order, the first whose model passes the check is used (default
+        :func:`quick_identification`); the record's ``identification`` is its index.
 
     Returns
     -------
@@ -574,16 +664,26 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
     """
     from smampc.experiments import identify_rig
 
-    try:
-        rig = identify_rig(case.params, seed=case.seed)
-    except ValueError as exc:  # IdentificationError is a ValueError: reported, not hidden
+    attempts = quick_identification() if identification is None else tuple(identification)
+    rig = None
+    errors: list[str] = []
+    used = 0
+    for ident in attempts:
+        try:
+            rig = identify_rig(case.params, seed=case.seed, settings=ident)
+            break
+        except ValueError as exc:  # IdentificationError is a ValueError: reported, not hidden
+            errors.append(str(exc))
+            used += 1
+    if rig is None:
         return [{"wire": case.index, "experiment": "identification", "controller": "",
-                 "fault": case.fault, "error": str(exc)}]
+                 "fault": case.fault, "error": " | ".join(errors)}]
     out = []
     for exp in experiments:
         for name in controllers:
             r = _run_one(case, rig, exp, name)
-            out.append({**dataclasses.asdict(r), "violations": r.violations})
+            out.append({**dataclasses.asdict(r), "violations": r.violations,
+                        "identification": used})
     return out
 
 
@@ -611,12 +711,13 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
     bar = tqdm(total=len(cases), desc="robustness", unit="wire", disable=not progress,
                file=sys.stderr)
     exps, ctrls = settings.experiments, settings.controllers
+    ident = settings.identification
     if scheduler == "synchronous":
         for c in cases:
-            records.extend(run_case(c, exps, ctrls))
+            records.extend(run_case(c, exps, ctrls, identification=ident))
             bar.update(1)
         bar.close()
-        return records
+        return _ordered(records, settings)
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -627,7 +728,8 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
     else:
         client = Client(scheduler)
     try:
-        futures = client.map(run_case, cases, experiments=exps, controllers=ctrls, pure=False)
+        futures = client.map(run_case, cases, experiments=exps, controllers=ctrls,
+                             identification=ident, pure=False)
         for fut in as_completed(futures):
             records.extend(fut.result())
             bar.update(1)
@@ -636,7 +738,16 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
         client.close()
         if cluster is not None:
             cluster.close()
-    return records
+    return _ordered(records, settings)
+
+
+def _ordered(records: list[dict[str, Any]], settings: RobustnessSettings
+             ) -> list[dict[str, Any]]:
+    """Records in (wire, experiment, controller) order, whatever the completion order."""
+    e_ix = {e: i for i, e in enumerate(("identification", *settings.experiments))}
+    c_ix = {c: i for i, c in enumerate(("", *settings.controllers))}
+    return sorted(records, key=lambda r: (r["wire"], e_ix[r["experiment"]],
+                                          c_ix[r["controller"]]))
 
 
 def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any]:
@@ -645,6 +756,8 @@ def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any
     out: dict[str, Any] = {
         "runs": len(runs),
         "identification_failures": len(records) - len(runs),
+        "identification_fallbacks": len({r["wire"] for r in runs
+                                         if int(r.get("identification", 0)) > 0}),
         "violations": {k: int(sum(int(r[k]) for r in runs)) for k in (
             "non_finite", "out_of_limits", "slew_violations", "late_cutoff")},
     }
@@ -721,7 +834,8 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
         "",
         f"{settings.n} perturbed wires × {len(settings.experiments)} experiments × "
         f"{len(settings.controllers)} controllers = {summary['runs']} runs "
-        f"({summary['identification_failures']} identification failures), "
+        f"({summary['identification_failures']} identification failures; "
+        f"{summary['identification_fallbacks']} wires identified by the staircase fallback), "
         f"seed {settings.seed}, {workers} workers, wall time {wall_time:.1f} s "
         f"({summary['runs'] / max(wall_time, 1e-9):.2f} runs/s).",
         "",
