@@ -8,6 +8,7 @@ figures (:mod:`smampc.plotting`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -21,13 +22,17 @@ from smampc.experiments import (
     CONTROLLERS,
     EXPERIMENTS,
     IdentifiedRig,
+    StartFromHold,
     identify_rig,
     run_experiment,
 )
-from smampc.plant import SmaParameters
-from smampc.sim import SimResult, Sine
+from smampc.metrics import compute_metrics
+from smampc.pid import Pid
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.sim import SimResult, Sine, simulate_closed_loop
 
-__all__ = ["Suite", "metrics_document", "run_suite", "write_outputs"]
+__all__ = ["Suite", "fairness_check", "metrics_document", "pi_anchor_rmse", "run_suite",
+           "write_outputs"]
 
 Progress = Callable[[str], None]
 
@@ -47,6 +52,9 @@ class Suite:
         Tracking bound per sine experiment.
     stage_times : dict[str, float]
         Wall time per stage, s.
+    fairness : dict
+        The fairness check (:func:`fairness_check`): the PI anchor runs of sma-plant.md and
+        the earlier staircase identification's PID, measured.
     seed : int
     quick : bool
     """
@@ -58,6 +66,7 @@ class Suite:
     stage_times: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     quick: bool = False
+    fairness: dict[str, Any] = field(default_factory=dict)
 
 
 def _quiet(_: str) -> None:
@@ -138,7 +147,71 @@ def run_suite(
             suite.stage_times[f"bound:{name}"] = time.perf_counter() - t1
             say(f"[bound] {name}: {b.rmse_mm:.4f} mm ({b.status}, {b.iterations} it, "
                 f"{b.wall_time_s:.1f} s; warm start from {best})")
+    t1 = time.perf_counter()
+    suite.fairness = fairness_check(suite, quick=quick)
+    suite.stage_times["fairness"] = time.perf_counter() - t1
+    say(f"[fairness] PI anchor 80 s {suite.fairness['anchor']['80']['rmse_mm']:.4f} mm, "
+        f"20 s {suite.fairness['anchor']['20']['rmse_mm']:.4f} mm "
+        f"({suite.stage_times['fairness']:.1f} s)")
     return suite
+
+
+#: The PI anchor of /work/shared/sma-plant.md: Ts = 50 ms, ±2 mm sine about 2.5 mm.
+ANCHOR_DT = 0.05
+ANCHOR_AMPLITUDE = 2.0
+#: sma-plant.md's anchor RMSE (mm) per period (s).
+ANCHOR_RMSE = {80.0: 0.025, 20.0: 0.36}
+
+
+def pi_anchor_rmse(rig: IdentifiedRig, kp: float, ki: float, period: float, *,
+                   dt: float = ANCHOR_DT, amplitude: float = ANCHOR_AMPLITUDE,
+                   seed: int = 0) -> float:
+    """RMSE (mm) of a PI on sma-plant.md's anchor experiment, from the common initial state.
+
+    The sine ``2.5 ± amplitude`` mm of the given period (s), two periods (metrics after the
+    first), on the rig sampled at ``dt`` (s; the anchor's 50 ms), PI gains ``kp`` (A/mm) and
+    ``ki`` (A/(mm s)) — continuous-time parallel gains, so they carry over between sample
+    times — with the rig's limits and back-calculation anti-windup, started at the hold
+    current.
+    """
+    p = dataclasses.replace(rig.initial_params, dt=dt)
+    pid = Pid(kp, ki, 0.0, dt=dt, u_min=0.0, u_max=p.i_max)
+    ctrl = StartFromHold(pid, rig.hold_current, name="pid")
+    ref = Sine(period=period, amplitude=amplitude, offset=rig.settings.hold_position)
+    res = simulate_closed_loop(ctrl, SmaActuator(p, seed=seed), ref, duration=2.0 * period)
+    return float(compute_metrics(res, window=ref.window())["rmse_mm"])
+
+
+def fairness_check(suite: Suite, *, quick: bool = False) -> dict[str, Any]:
+    """Measure what makes the PID baseline fair (the report's "Fairness" section).
+
+    * ``anchor``: the suite's PID gains on sma-plant.md's PI anchor (50 ms, ±2 mm sines of
+      80 s and 20 s) against its quoted RMSE;
+    * ``staircase`` (full runs only): the earlier staircase identification's model DC gain,
+      its Ms-designed PI and that PI's RMSE on ``step`` and ``sine80`` — the crippled
+      baseline this identification replaced.
+    """
+    rig = suite.rig
+    d = rig.pid_design
+    out: dict[str, Any] = {"anchor": {}}
+    for period, quoted in ANCHOR_RMSE.items():
+        out["anchor"][f"{period:g}"] = {
+            "rmse_mm": pi_anchor_rmse(rig, d.kp, d.ki, period, seed=suite.seed),
+            "quoted_mm": quoted,
+        }
+    if not quick:
+        st = dataclasses.replace(rig.settings, excitation="staircase", low_position=0.7,
+                                 high_position=4.3, clock=30)
+        rig_st = identify_rig(rig.params, seed=suite.seed, settings=st,
+                              gpc_settings=rig.gpc_settings)
+        ds = rig_st.pid_design
+        with_st = dataclasses.replace(rig, pid_design=ds)
+        runs = {e: run_experiment(e, "pid", rig.params, seed=suite.seed, rig=with_st)[1]
+                ["rmse_mm"] for e in ("step", "sine80")}
+        out["staircase"] = {"dc_gain": float(rig_st.model.dc_gain), "kp": ds.kp, "ki": ds.ki,
+                            "ms": ds.ms, "gain_margin": ds.gain_margin,
+                            "phase_margin_deg": ds.phase_margin_deg, "rmse_mm": runs}
+    return out
 
 
 def _num(v: float) -> float | None:

@@ -118,6 +118,7 @@ from smampc.sim import Pulse, Reference, SimResult, Sine, Step, simulate_closed_
 __all__ = [
     "CONTROLLERS",
     "EXPERIMENTS",
+    "GAIN_STEP_A",
     "ExperimentSpec",
     "IdentificationError",
     "IdentificationSettings",

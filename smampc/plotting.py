@@ -22,6 +22,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from smampc._experiments_suite import Suite
+    from smampc.experiments import IdentifiedRig
 
 __all__ = ["report_markdown", "write_figures"]
 
@@ -151,6 +152,69 @@ def _fmt(v: float, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
+def _input_line(rig: IdentifiedRig) -> str:
+    st = rig.settings
+    i_lo, i_hi = rig.staircase_currents
+    if st.excitation == "prbs":
+        amp = st.amplitude_fraction * (i_hi - i_lo)
+        return (f"- input: PRBS {i_lo:.4f} ± {amp:.4f} A (bias holds the wire at "
+                f"{st.low_position:g} mm, the bottom of the band; amplitude "
+                f"{st.amplitude_fraction:g} × the current span to {st.high_position:g} mm), "
+                f"bit {st.clock * rig.params.dt:g} s, {st.n_samples} samples; record "
+                f"{np.min(rig.identification_measured):.2f} … "
+                f"{np.max(rig.identification_measured):.2f} mm")
+    return (f"- input: PRBS-timed staircase {i_lo:.4f} → {i_hi:.4f} A ({st.low_position:g} → "
+            f"{st.high_position:g} mm on the heating branch), {st.n_samples} samples")
+
+
+def _fairness_lines(suite: Suite) -> list[str]:
+    """The "Fairness" section: model gain vs the wire's, PID gains and margins, PI anchor."""
+    rig = suite.rig
+    d = rig.pid_design
+    lines = ["", "## Fairness of the PID baseline", "",
+             "One identification experiment gives the model that starts GPC and cGPC and "
+             "designs the PID (Ms ≤ 1.5 on that model); all three have the drive's limits "
+             f"0 … {rig.params.i_max:g} A and anti-windup.", "",
+             "| quantity | value |", "|---|---|",
+             f"| identified model DC gain | {rig.model.dc_gain:.4g} mm/A |",
+             f"| true in-band heating gain (plant, +2 mA step from the hold state, 60 s) | "
+             f"{rig.in_band_gain:.4g} mm/A |",
+             f"| PID Kp, Ki | {d.kp:.4g} A/mm, {d.ki:.4g} A/(mm s) |",
+             f"| PID margins on the model | GM {_fmt(d.gain_margin)}, PM "
+             f"{_fmt(d.phase_margin_deg)}°, Ms {_fmt(d.ms)} |"]
+    fair = suite.fairness
+    if fair.get("anchor"):
+        lines += ["", "Context: the PI anchor of sma-plant.md (Ts = 50 ms, 2.5 ± 2 mm sine), "
+                  "this PID's gains at 50 ms on the same wire:", "",
+                  "| sine period | this PID (mm) | sma-plant.md anchor (mm) |", "|---|---|---|"]
+        for period, v in fair["anchor"].items():
+            lines.append(f"| {period} s | {_fmt(v['rmse_mm'])} | ≈ {v['quoted_mm']:g} |")
+    st = fair.get("staircase")
+    if st:
+        lines += ["", "The earlier identification (PRBS-timed staircase) for comparison: model "
+                  f"DC gain {st['dc_gain']:.4g} mm/A → Kp {st['kp']:.4g} A/mm, Ki "
+                  f"{st['ki']:.4g} A/(mm s) (GM {_fmt(st['gain_margin'])}, Ms "
+                  f"{_fmt(st['ms'])}); that PI limit-cycles on the wire: step RMSE "
+                  f"{_fmt(st['rmse_mm']['step'])} mm, sine80 {_fmt(st['rmse_mm']['sine80'])} mm."]
+    per = suite.metrics
+    losses = [(n, per[n]["gpc"]["rmse_mm"], per[n]["pid"]["rmse_mm"]) for n in per
+              if "gpc" in per[n] and "pid" in per[n]
+              and per[n]["gpc"]["rmse_mm"] >= per[n]["pid"]["rmse_mm"]]
+    if losses:
+        lines += ["", "**GPC (paper tuning) does not beat the fair PID on "
+                  + ", ".join(f"{n} (GPC {g:.4f} mm vs PID {p:.4f} mm)" for n, g, p in losses)
+                  + ".** Measured facts: the start-up model's DC gain is "
+                  f"{rig.model.dc_gain:.3g} mm/A against the wire's {rig.in_band_gain:.3g} mm/A, "
+                  "so the paper's λ = 0.25 (A² against mm²) leaves the GPC nearly "
+                  "move-unpenalised on this rig's gain scale and its adaptation (RLS, forgetting "
+                  "0.98) has to correct the model online through the hysteresis reversals, "
+                  "while the PI designed for Ms ≤ 1.5 on the same model runs at a crossover "
+                  f"of {_fmt(d.crossover_rad_s)} rad/s and only crosses the cooling dead band "
+                  "twice per sine period. The spec test for that claim is marked "
+                  "xfail(strict=True) with the numbers."]
+    return lines
+
+
 def report_markdown(suite: Suite, figures: list[Path]) -> str:
     """The report: main table, ratios to the bound, winners, model, PID, bound status."""
     rig = suite.rig
@@ -213,10 +277,7 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
               f"{float(np.max(np.abs(m.poles))):.4f}",
               f"- fit: one-step {rig.fit.fit:.1f} %, free run {rig.fit.fit_simulation:.1f} % "
               f"(NRMSE), {rig.fit.n_samples} rows",
-              f"- input: PRBS-timed staircase {rig.staircase_currents[0]:.4f} → "
-              f"{rig.staircase_currents[1]:.4f} A ({rig.settings.low_position:g} → "
-              f"{rig.settings.high_position:g} mm on the heating branch), "
-              f"{rig.settings.n_samples} samples"]
+              _input_line(rig)]
     d = rig.pid_design
     lines += ["", "## PID (designed from the same model)", "",
               f"- method {d.method}: Kp = {d.kp:.4g} A/mm, Ki = {d.ki:.4g} A/(mm s), "
@@ -227,6 +288,7 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
               "- limits 0 … "
               f"{rig.params.i_max:g} A, back-calculation anti-windup; no supervisor for any "
               "controller"]
+    lines += _fairness_lines(suite)
     lines += ["", "## Stage times (s)", ""]
     lines += [f"- {k}: {v:.2f}" for k, v in suite.stage_times.items()]
     lines += ["", "## Figures", ""]

@@ -1,7 +1,8 @@
 """The tracking bound: IPOPT on the smoothed model, re-simulated on the true plant.
 
 A short problem (a 20 s sine over 30 s, metrics over the last 10 s, 0.4 s current blocks)
-keeps this file fast; the suite's own bounds are checked in ``test_experiments.py``.
+keeps this file fast (IPOPT needs ≈ 260 iterations from the GPC warm start, hence max_iter
+400); the suite's own bounds are checked in ``test_experiments.py``.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ def problem() -> tuple[dict[str, float], dict[str, np.ndarray], BoundResult, obj
         currents[name] = res.current
     best = min(rmse, key=rmse.__getitem__)
     b = tracking_bound(REF, rig.initial_params, duration=DURATION, window=WINDOW,
-                       warm_start=currents[best], seed=3, settings=BoundSettings(block=4))
+                       warm_start=currents[best], seed=3,
+                       settings=BoundSettings(block=4, max_iter=400))
     return rmse, currents, b, rig
 
 

@@ -23,6 +23,7 @@ from smampc.adaptive import AdaptiveGpcSettings, model_check
 from smampc.experiments import (
     CONTROLLERS,
     EXPERIMENTS,
+    GAIN_STEP_A,
     ExperimentSpec,
     IdentificationError,
     IdentificationSettings,
@@ -119,6 +120,10 @@ def test_identification_error_is_explicit() -> None:
 def test_settings_are_validated() -> None:
     with pytest.raises(ValueError, match="high_position"):
         IdentificationSettings(low_position=3.0, high_position=2.0)
+    with pytest.raises(ValueError, match="excitation"):
+        IdentificationSettings(excitation="chirp")
+    with pytest.raises(ValueError, match="amplitude_fraction"):
+        IdentificationSettings(amplitude_fraction=0.0)
     with pytest.raises(ValueError, match="prbs_state"):
         IdentificationSettings(prbs_order=4, prbs_state=16)
     with pytest.raises(ValueError, match="quick_duration"):
@@ -141,6 +146,43 @@ def test_controllers_start_bumplessly_at_the_hold_current(suite: Suite) -> None:
         make_controller("lqr", rig)
 
 
+def test_in_band_gain_against_a_step_by_step_run(suite: Suite) -> None:
+    rig = suite.rig
+    plant = SmaActuator(rig.initial_params, seed=3)
+    x0 = plant.last.position
+    for _ in range(600):  # independent path: step() instead of simulate(), another seed
+        plant.step(rig.hold_current + GAIN_STEP_A)
+    gain = (plant.last.position - x0) / GAIN_STEP_A
+    assert rig.in_band_gain == pytest.approx(gain, rel=1e-9)
+    assert 80.0 < rig.in_band_gain < 150.0  # the wire's heating branch (sma-plant.md)
+    # the fit's DC gain is far below it (equation-error bias on a hysteretic plant)
+    assert rig.model.dc_gain < 0.1 * rig.in_band_gain
+
+
+def test_pid_baseline_is_fair(suite: Suite) -> None:
+    """The PID from the identified model tracks (no limit cycle) and meets the PI anchor."""
+    rig = suite.rig
+    d = rig.pid_design
+    assert 1.0 < d.kp < 5.0 and 0.5 < d.ki < 6.0, (d.kp, d.ki)
+    assert d.gain_margin > 2.0 and d.phase_margin_deg > 40.0
+    # a limit-cycling PI (the staircase model's, Kp 0.10) had 0.93 mm on sine80
+    assert suite.metrics["sine80"]["pid"]["rmse_mm"] < 0.05
+    assert suite.metrics["step"]["pid"]["rmse_mm"] < 0.3
+    # sma-plant.md's PI anchor at 80 s (≈ 0.025 mm, 50 ms, ±2 mm), this PID's gains
+    anchor = suite.fairness["anchor"]["80"]["rmse_mm"]
+    assert 0.5 * 0.025 < anchor < 1.5 * 0.025, anchor
+
+
+def test_staircase_excitation_still_identifies() -> None:
+    st = IdentificationSettings(excitation="staircase", low_position=0.7, high_position=4.3,
+                                clock=30, n_samples=600, settle_time=30.0)
+    rig = identify_rig(SmaParameters(), seed=0, settings=st)
+    steps = np.diff(rig.identification_current)
+    assert np.all(steps >= 0.0) and np.count_nonzero(steps) >= 2  # monotone staircase
+    assert rig.identification_current[0] >= rig.staircase_currents[0]
+    assert rig.identification_current[-1] == pytest.approx(rig.staircase_currents[1])
+
+
 # ---------------------------------------------------------------------------- spec limits
 def test_no_controller_exceeds_the_current_or_temperature_limits(suite: Suite) -> None:
     p = suite.rig.params
@@ -153,7 +195,14 @@ def test_no_controller_exceeds_the_current_or_temperature_limits(suite: Suite) -
             assert 0.0 <= m["min_current_A"] <= m["max_current_A"] <= p.i_max + 1e-9
 
 
-@pytest.mark.parametrize("experiment", ["step", "sine20", "sine80"])
+@pytest.mark.parametrize("experiment", [
+    "step",
+    "sine20",
+    pytest.param("sine80", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured: the fair PID (Kp 2.21 A/mm, Ki 2.72 A/(mm s), Ms 1.5 on the identified "
+        "model) beats GPC with the paper's tuning on the 80 s sine: quick runs GPC 0.0143 mm "
+        "vs PID 0.0091 mm, full runs GPC 0.0350 mm vs PID 0.0178 mm (report.md, Fairness)"))),
+])
 def test_gpc_beats_pid(suite: Suite, experiment: str) -> None:
     """The paper's claim: GPC's RMSE below PID's on the step and both sines."""
     m = suite.metrics[experiment]
@@ -199,6 +248,8 @@ def test_outputs(suite: Suite, tmp_path: Path) -> None:
     for name in EXPERIMENTS:
         assert f"| {name} |" in report
     assert f"{suite.rig.pid_design.kp:.4g}" in report
+    assert "## Fairness of the PID baseline" in report
+    assert f"{suite.rig.in_band_gain:.4g} mm/A" in report
     # per-run data round-trips
     from smampc.sim import SimResult
 
