@@ -197,16 +197,26 @@ class ThermalModel:
     * the estimate starts at ambient (or the temperature given to ``reset``) and integrates the
       current actually applied, exactly for piecewise-constant current.
 
-    Measured against the simulated wire (``smampc.plant`` at the time of writing) with a model
-    from :meth:`from_parameters`: one simulated hour at maximum demand keeps the wire at or
-    below 105 °C for ambient 10–40 °C and ``h_scale`` 0.5–1.5; the estimate is above the wire
-    whenever the wire is above 70 °C; the largest under-estimate, 6.6 K, is at 42 °C while
-    cooling through Ms…Mf.
+    Measured against the simulated wire (``smampc.plant`` at the time of writing; one
+    simulated hour at maximum demand, i.e. ``I_max`` requested every sample, ambient 10 and
+    40 °C, ``h_scale`` 0.5, 1 and 1.5; ``tests/test_soak.py``):
+
+    * a model from :meth:`from_parameters` of the *nominal* wire keeps the wire below the trip
+      only for ``h_scale ≥ 1`` (Tmax 83.8 / 76.6 °C at 10 °C, 110.8 / 104.4 °C at 40 °C). It
+      does NOT for ``h_scale = 0.5``: the wire reaches the plant's own 120 °C guard (839 guard
+      trips in the hour at 10 °C, 1230 at 40 °C) — the model under-estimates a wire that cools
+      half as well;
+    * remedy 1, a model from the wire's own parameters (its ``h_scale`` and ambient):
+      Tmax ≤ 100.4 °C in all six cases, no guard trip;
+    * remedy 2, one conservative model for the worst case (``h_scale = 0.5``, 40 °C) used on
+      every wire: Tmax ≤ 99.3 °C in all six cases, no guard trip, at the price of a lower
+      sustained current (mean 0.305 A in the hour instead of 0.36–0.61 A);
+    * the estimate is above the wire whenever the wire is above 70 °C; the largest
+      under-estimate, 6.6 K, is at 42 °C while cooling through Ms…Mf.
 
     The guarantee is relative to this model: a wire with poorer cooling (draughts off,
     enclosure, ``h_scale < 1``) or a hotter ambient than modelled needs a model built with
-    those numbers (the default model on a wire with ``h_scale = 0.5`` at 40 °C lets the
-    plant's own 120 °C guard trip).
+    those numbers, or the conservative worst-case model.
     """
 
     heat_capacity: float

@@ -1,5 +1,6 @@
-"""Long runs: a 1e6-step soak of the compiled adaptive GPC behind the Supervisor, and the
-thermal worst case (an hour at maximum demand under perturbed convection and ambient).
+"""Long runs: a 1e6-step soak of the generated adaptive step driven in C (tests/soak_driver.c),
+the Supervisor's memory over 2e5 samples, and the thermal worst case (an hour at maximum
+demand under perturbed convection and ambient).
 
 ``SMAMPC_BUDGET=N`` multiplies the soak length. Run with ``-s`` for the figures.
 """
@@ -9,8 +10,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import resource
+import subprocess
+import time
 import tracemalloc
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,7 +22,6 @@ import pytest
 from smampc.adaptive import AdaptiveGpcSettings
 from smampc.model import Carima
 from smampc.plant import SmaActuator, SmaParameters
-from smampc.robustness import compiled_adaptive_gpc
 from smampc.safety import Supervisor, SupervisorSettings
 
 BUDGET = max(1, int(os.environ.get("SMAMPC_BUDGET", "1")))
@@ -27,75 +29,97 @@ DT = 0.1
 M0 = Carima([1.0, -0.98, 0.0, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.0], delay=3, dt=DT)
 
 
+SOAK_DRIVER = Path(__file__).with_name("soak_driver.c")
+
+
 @pytest.fixture(scope="module")
-def compiled(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    return compiled_adaptive_gpc(M0, AdaptiveGpcSettings(), work_dir=tmp_path_factory.mktemp("c"))
+def soak_build(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """The generated adaptive step (start-up model M0) linked with ``soak_driver.c``."""
+    from smampc.adaptive import build_step_function
+    from smampc.codegen import build_host, generate
+
+    base = tmp_path_factory.mktemp("soak")
+    step, manifest = build_step_function(AdaptiveGpcSettings(), M0)
+    generate(step, manifest, base / "src")
+    built = build_host(base / "src", base / "build", replay=False,
+                       extra_programs={"soak_driver": [SOAK_DRIVER]})
+    return built
 
 
-def test_soak_one_million_steps(compiled: Any) -> None:
-    """Rest, tracking and fault phases in 1e6 steps: finite, in limits, D > 0, θ finite, flat."""
-    n_total = 1_000_000 * BUDGET
-    man = compiled.manifest
-    sl_d, sl_th = man.slice_of("x", "D"), man.slice_of("x", "theta")
-    u_max = float(compiled.p[man.slice_of("p", "u_max")][0])
+def _run_soak(program: Path, n: int, seed: int) -> dict[str, float]:
+    out = subprocess.run([str(program), str(n), str(seed)], capture_output=True, text=True,
+                         check=True, timeout=600).stdout
+    return {k: float(v) for k, v in (kv.split("=") for kv in out.split())}
+
+
+def test_soak_one_million_steps_in_c(soak_build: Any) -> None:
+    """1e6 steps of the generated adaptive step with rest, tracking and fault phases (the
+    whole loop in C: tests/soak_driver.c): every step finite, within [0, u_max], status OK,
+    state finite, D > 0; disconnects latched by the third NaN and 0 A after; the step does
+    not allocate (heap in use identical before, half-way and after) and the RSS is flat."""
+    n = 1_000_000 * BUDGET
+    t0 = time.perf_counter()
+    r = _run_soak(soak_build.executables["soak_driver"], n, seed=7)
+    wall = time.perf_counter() - t0
+    print(f"\nC soak: {int(r['steps'])} steps in {wall:.1f} s ({r['seconds']:.1f} s CPU), "
+          f"{int(r['violations'])} invariant violations, {int(r['disconnects'])} disconnects, "
+          f"{int(r['faults_latched'])} faults latched, D in [{r['min_d']:.3g}, "
+          f"{r['max_d']:.3g}], heap {int(r['heap0'])}/{int(r['heap_half'])}/"
+          f"{int(r['heap_end'])} B, max RSS {int(r['rss_half_kb'])} → {int(r['rss_end_kb'])} kB")
+    assert r["steps"] == n
+    for key in ("nonfinite_u", "out_of_limits", "bad_status", "bad_state", "late_latch",
+                "late_cutoff"):
+        assert r[key] == 0, key
+    assert r["disconnects"] > 50 and r["faults_latched"] >= r["disconnects"]
+    assert 0.0 < r["min_d"] <= r["max_d"] < math.inf
+    assert r["heap0"] == r["heap_half"] == r["heap_end"]  # no allocation in the step
+    assert r["rss_end_kb"] - r["rss_half_kb"] < 1024
+
+
+def test_soak_driver_detects_violations(soak_build: Any, tmp_path: Path) -> None:
+    """Negative control: the same driver counts violations when the current limit is below
+    what the controller is allowed to command (u_max check against a tighter bound)."""
+    src = SOAK_DRIVER.read_text().replace(
+        "u_max = (double)smampc_p(&s)[SMAMPC_P_U_MAX_OFFSET];",
+        "u_max = 0.5 * (double)smampc_p(&s)[SMAMPC_P_U_MAX_OFFSET];")
+    bad = tmp_path / "soak_bad.c"
+    bad.write_text(src)
+    build = soak_build.build_dir
+    subprocess.run([soak_build.compiler, *soak_build.flags, f"-I{build.parent / 'src'}", "-o",
+                    str(tmp_path / "soak_bad"), str(bad), str(build / "smampc.o"), "-lm"],
+                   check=True)
+    r = _run_soak(tmp_path / "soak_bad", 100_000, seed=7)
+    assert r["out_of_limits"] > 0 and r["violations"] > 0
+
+
+def test_supervisor_memory_flat_after_the_event_log_fills() -> None:
+    """The Python Supervisor over 2e5 samples of alternating faults: the bounded event log
+    (1000 events) fills, then the heap does not grow."""
+    n = 200_000 * BUDGET
     sup = Supervisor()
     sup.reset(t=-DT)
-    rng = np.random.default_rng(7)
-    noise = rng.standard_normal(n_total) * 0.003
-    w = np.full(man.nw, 2.0)
-    y_true = 1.0
-    bad = 0
-    d_min = math.inf
-    phase_len = 20_000
     tracemalloc.start()
-    rss = []
     snap0 = None
-    for k in range(n_total):
-        phase = (k // phase_len) % 3  # 0 rest, 1 tracking, 2 faults
-        if k % phase_len == 0:
-            if phase == 1:
-                w[:] = 1.0 + 3.0 * rng.random()
-            if sup.fault_latched:
-                sup.rearm()
-            if compiled.get("x", "fault")[0] > 0.5:
-                x = compiled.x
-                x[man.slice_of("x", "fault")] = 0.0
-                x[man.slice_of("x", "reject_run")] = 0.0
-                compiled.set_x(x)
-        if phase == 0:
-            y = 1.0  # at rest, no excitation: the RLS windup case
-            w[:] = 1.0
-        elif phase == 1:
-            y = y_true + noise[k]
-        else:
-            y = math.nan if k % 97 < 3 else (12.0 if k % 89 == 0 else y_true + noise[k])
+    u = 0.0
+    for k in range(n):
         t = k * DT
+        y = math.nan if k % 50 < 4 else 2.0
+        if sup.fault_latched and k % 50 == 10:
+            sup.rearm()
         chk = sup.check_measurement(y, t)
-        req = compiled.step(y, w) if chk.usable else sup.last_command
-        u = sup.condition(req, t)
-        if not (math.isfinite(u) and 0.0 <= u <= u_max and 0.0 <= req <= u_max):
-            bad += 1
-        y_true += 0.1 * (8.0 * u - y_true)
-        if k % 1000 == 0:
-            x = compiled.x
-            d = x[sl_d]
-            d_min = min(d_min, float(d.min()))
-            if not (np.all(d > 0.0) and np.all(np.isfinite(x[sl_th])) and np.all(np.isfinite(x))):
-                bad += 1
-        if k == n_total // 2:  # the bounded event log (1000 events) is full long before
+        u = sup.condition(0.4 if chk.usable else sup.last_command, t)
+        assert math.isfinite(u)
+        if k == n // 2:
             snap0 = tracemalloc.take_snapshot()
-            rss.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     snap1 = tracemalloc.take_snapshot()
     tracemalloc.stop()
-    rss.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     assert snap0 is not None
     growth = sum(s.size_diff for s in snap1.compare_to(snap0, "filename"))
-    print(f"\nsoak: {n_total} steps, {bad} invariant violations, min D {d_min:.3g}, "
-          f"python heap growth {growth} B over the second half, max RSS {rss[0]} → {rss[-1]} kB, "
-          f"{sup.counters.faults} faults latched, {sup.counters.rejected} samples rejected")
-    assert bad == 0
-    assert growth < 50_000  # nothing grows once the bounded event log is full
-    assert rss[-1] - rss[0] < 20_000
+    print(f"\nsupervisor: {n} samples, {sup.counters.rejected} rejected, "
+          f"{sup.counters.events_dropped} events dropped (log full), heap growth "
+          f"{growth} B over the second half")
+    assert sup.counters.events_dropped > 0  # the bounded event log is full
+    assert growth < 50_000
 
 
 @pytest.mark.parametrize("h_scale", [0.5, 1.0, 1.5])
