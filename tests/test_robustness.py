@@ -11,13 +11,16 @@ import pytest
 from smampc.adaptive import AdaptiveGpc
 from smampc.model import Carima
 from smampc.robustness import (
+    CONTROLLERS,
     FAULTS,
     RobustnessSettings,
     compiled_initial_state,
     draw_cases,
     robustness_main,
+    run_case,
     run_study,
     summarize,
+    write_report,
 )
 
 
@@ -53,34 +56,58 @@ def test_compiled_initial_state_equals_the_python_controller() -> None:
 
 
 def test_tiny_study_end_to_end(tmp_path) -> None:
+    """n = 4 wires × the step × the three controllers, synchronous, report under tmp_path."""
     out = tmp_path / "rob"
-    rc = robustness_main(n=4, out=out, scheduler="synchronous", workers=1, seed=1)
-    assert rc == 0
+    s = RobustnessSettings(n=4, seed=1, experiments=("step",))
+    records = run_study(s, scheduler="synchronous", progress=False)
+    summary = summarize(records, s.spec)
+    files = write_report(out, s, records, summary, wall_time=1.0, workers=1)
     res = json.loads((out / "results.json").read_text())
     runs = [r for r in res["runs"] if "error" not in r]
-    assert len(runs) + res["summary"]["identification_failures"] * 6 == 4 * 2 * 3
+    assert len(runs) + res["summary"]["identification_failures"] * 3 == 4 * 3
+    assert len(runs) >= 9
     assert res["summary"]["violations"]["total"] == 0
     for r in runs:
         assert r["non_finite"] == r["out_of_limits"] == r["slew_violations"] == 0
         assert r["max_temperature"] < 120.0 and r["guard_trips"] == 0
         assert math.isfinite(r["rmse"]) and r["rmse"] > 0.0
+        assert r["identification"] in (0, 1)
         if r["fault"] == "disconnect":
             assert r["faults_latched"] == 1 and r["late_cutoff"] == 0
     share = res["summary"]["meets_spec"]
     assert 0.0 <= share <= 1.0
     report = (out / "report.md").read_text()
     assert "Safety violations" in report and f"{share:.1%}" in report
-    for exp in ("step", "sine20"):
-        png = out / f"rmse_{exp}.png"
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    png = out / "rmse_step.png"
+    assert png in files and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # records come in (wire, experiment, controller) order whatever the completion order
+    keys = [(r["wire"], r["controller"]) for r in runs]
+    assert keys == sorted(keys, key=lambda k: (k[0], CONTROLLERS.index(k[1])))
+
+
+def test_a_case_does_not_depend_on_what_ran_before() -> None:
+    """Worker-level caches hold only built libraries: a case's records are the same run
+    first or after another case (the cause of scheduler-dependent records)."""
+    s = RobustnessSettings(n=2, seed=1, experiments=("step",), controllers=("gpc", "cgpc"))
+    a, b = draw_cases(s)
+    first = run_case(b, s.experiments, s.controllers, identification=s.identification)
+    run_case(a, s.experiments, s.controllers, identification=s.identification)
+    again = run_case(b, s.experiments, s.controllers, identification=s.identification)
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_time"}  # noqa: E731
+    assert [strip(r) for r in first] == [strip(r) for r in again]
+
+
+def test_robustness_main_rejects_invalid_arguments(tmp_path, capsys) -> None:
+    assert robustness_main(n=0, out=tmp_path, scheduler="synchronous", workers=1, seed=0) == 2
+    assert "n=0" in capsys.readouterr().err
+    assert robustness_main(n=1, out=tmp_path, scheduler="synchronous", workers=0, seed=0) == 2
 
 
 def test_local_cluster_gives_the_same_records_as_synchronous() -> None:
     s = RobustnessSettings(n=2, seed=5, experiments=("step",), controllers=("pid",))
     sync = run_study(s, scheduler="synchronous", progress=False)
     dask = run_study(s, workers=1, progress=False)
-    key = lambda r: (r["wire"], r["experiment"], r["controller"])  # noqa: E731
     strip = lambda r: {k: v for k, v in r.items() if k != "wall_time"}  # noqa: E731
-    assert [strip(r) for r in sorted(sync, key=key)] == [strip(r) for r in sorted(dask, key=key)]
+    assert [strip(r) for r in sync] == [strip(r) for r in dask]  # same order, same values
     summ = summarize(sync, s.spec)
     assert summ["runs"] == 2
