@@ -19,13 +19,18 @@ over the window's samples):
 ``overshoot_pct``, ``settling_time_s``, ``steady_state_error_mm``
     On the *step segment*: the first part of the window over which the reference is constant
     (a step: the whole window; a pulse: its on-phase; a staircase: its first level). With
-    ``y0`` the measurement at the segment start, ``r_f`` the reference on it and
-    ``Δ = r_f − y0``: overshoot ``= 100 · max(0, max(sign(Δ)(y − y0)) − |Δ|) / |Δ|``;
-    settling time = time from the segment start to the first sample after which
-    ``|y − r_f| < 0.02 |Δ|`` holds to the segment end (NaN if the last sample is outside);
-    steady-state error = mean of ``e`` over the last 10 % of the segment. These are
-    ``control.step_info``'s definitions applied to ``y − y0`` with final value ``Δ``.
-    All three are NaN when the segment has fewer than 3 samples (a sine) or ``Δ = 0``.
+    ``r_f`` the reference on it, ``r_0`` the reference just before it and ``Δ = r_f − r_0``
+    (the *reference* step; when the window starts at the run's first sample, ``r_0`` is
+    replaced by the measurement ``y0`` there): overshoot
+    ``= 100 · max(0, max(sign(Δ)(y − r_f))) / |Δ|``; settling time = time from the segment
+    start to the first sample after which ``|y − r_f| < 0.02 |Δ|`` holds to the segment end
+    (NaN if the last sample is outside); steady-state error = mean of ``e`` over the last 10 %
+    of the segment. For a loop at rest on ``r_0`` when the step comes (``y0 = r_0``) these are
+    ``control.step_info``'s definitions applied to ``y − y0`` with final value ``Δ``. Using the
+    reference step rather than ``y0`` matters for predictive controllers, which start moving
+    *before* the step from their preview: ``r_f − y0`` is then small and the overshoot
+    relative to it meaningless. All three are NaN when the segment has fewer than 3 samples
+    (a sine) or ``Δ = 0``.
 ``energy_J``
     ``Σ P dt`` with ``P`` the plant's power log (W), or ``Σ I² R dt`` if ``resistance`` is
     given.
@@ -75,6 +80,7 @@ def step_segment_metrics(
     *,
     band: float = 0.02,
     steady_fraction: float = 0.1,
+    r_initial: float | None = None,
 ) -> dict[str, float]:
     """Overshoot (%), settling time (s) and steady-state error (mm) of one step segment.
 
@@ -87,9 +93,12 @@ def step_segment_metrics(
     r_final : float
         Reference after the step (mm).
     band : float
-        Settling band as a fraction of ``|r_final − y[0]|`` (default 2 %).
+        Settling band as a fraction of the step size ``|Δ|`` (default 2 %).
     steady_fraction : float
         Fraction of the segment, at its end, averaged for the steady-state error.
+    r_initial : float, optional
+        Reference before the step (mm); the step size is ``Δ = r_final − r_initial``.
+        Default ``y[0]`` (``Δ = r_final − y[0]``, ``control.step_info``'s convention).
 
     Returns
     -------
@@ -106,12 +115,13 @@ def step_segment_metrics(
     yy = np.asarray(y, dtype=float)
     if t.size < 3 or t.size != yy.size:
         return nan
-    delta = float(r_final - yy[0])
+    delta = float(r_final - (yy[0] if r_initial is None else r_initial))
     if delta == 0.0 or not math.isfinite(delta):
         return nan
     sgn = math.copysign(1.0, delta)
-    peak = float(np.max(sgn * (yy - yy[0])))
-    overshoot = 100.0 * max(0.0, peak - abs(delta)) / abs(delta)
+    # largest excursion beyond the final value, relative to the step
+    peak = float(np.max(sgn * (yy - r_final)))
+    overshoot = 100.0 * max(0.0, peak) / abs(delta)
     outside = np.nonzero(np.abs(yy - r_final) >= band * abs(delta))[0]
     settled = 0 if outside.size == 0 else int(outside[-1]) + 1
     settling = float(t[settled] - t[0]) if settled < t.size else math.nan
@@ -195,9 +205,17 @@ def compute_metrics(
     scale = max(1.0, float(np.max(np.abs(r))))
     change = np.nonzero(np.abs(np.diff(r)) > 1e-12 * scale)[0]
     end = int(change[0]) + 1 if change.size else r.size
+    first = int(np.argmax(sel))
+    r_all = np.asarray(result.reference, dtype=float)
+    r_before = float(r_all[first - 1]) if first > 0 else None
     out.update(
         step_segment_metrics(
-            tw[:end], y[:end], float(r[0]), band=band, steady_fraction=steady_fraction
+            tw[:end],
+            y[:end],
+            float(r[0]),
+            band=band,
+            steady_fraction=steady_fraction,
+            r_initial=r_before,
         )
     )
 

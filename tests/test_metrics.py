@@ -155,3 +155,19 @@ def test_step_segment_metrics_edge_cases() -> None:
     # downward step: overshoot below the final value
     out = step_segment_metrics(t, np.array([2.0, 1.0, 0.8, 1.0, 1.0]), 1.0)
     assert out["overshoot_pct"] == pytest.approx(20.0) and out["settling_time_s"] == 3.0
+
+
+def test_overshoot_is_relative_to_the_reference_step_for_preview_controllers() -> None:
+    """A controller with preview starts moving before the step: overshoot and settling use
+    the reference step r_f − r_0, not r_f − y(step time)."""
+    t = np.arange(0.0, 10.0, 0.1)
+    # the output is already at 3.8 of a 2.5 → 4.0 step when the step comes, peaks at 4.3
+    y = 4.0 + 0.3 * np.exp(-t) * np.cos(2.0 * t) - 0.5 * np.exp(-3.0 * t)
+    got = step_segment_metrics(t, y, 4.0, r_initial=2.5)
+    peak_beyond = float(np.max(y - 4.0))
+    assert got["overshoot_pct"] == pytest.approx(100.0 * peak_beyond / 1.5, rel=1e-12)
+    # the y0-based convention would divide by r_f − y0 = 0.5 + … and report a far larger value
+    old = step_segment_metrics(t, y, 4.0)
+    assert old["overshoot_pct"] > 2.5 * got["overshoot_pct"]
+    outside = np.nonzero(np.abs(y - 4.0) >= 0.02 * 1.5)[0]
+    assert got["settling_time_s"] == pytest.approx(t[outside[-1] + 1], abs=1e-12)
