@@ -58,6 +58,9 @@ FloatArray = NDArray[np.float64]
 
 #: the estimator's DC-gain projection box is the model check's box shrunk by this factor
 _PROJECTION_MARGIN = 1.01
+#: the model check's floor on A(1): half the projection's floor (GainProjection.a_sum_min =
+#: 1e-3), so a θ projected onto that floor is not on the check's edge either
+_A_SUM_MIN = 5e-4
 
 
 @dataclass(frozen=True)
@@ -213,8 +216,8 @@ def model_check(model: Carima, settings: AdaptiveGpcSettings) -> tuple[bool, str
     if kmax > settings.max_reflection:
         return False, f"A not stable with margin (max |k| = {kmax:.6g})"
     a_sum = float(np.sum(model.a))
-    if a_sum < 1e-3:
-        return False, f"A(1)={a_sum:.3g} below 1e-3"
+    if a_sum < _A_SUM_MIN:
+        return False, f"A(1)={a_sum:.3g} below {_A_SUM_MIN:g}"
     dc = settings.gain_sign * float(np.sum(model.b)) / a_sum
     if not settings.dc_gain_min <= dc <= settings.dc_gain_max:
         return False, (
@@ -238,6 +241,7 @@ def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
         dc_gain_box=(s.dc_gain_min, s.dc_gain_max, s.gain_sign),
         max_reflection=s.max_reflection,
         latch_after=s.latch_after,
+        a_sum_min=_A_SUM_MIN,
     )
 
 
