@@ -89,7 +89,7 @@ class BoundSettings:
     block: int = 1
     smoothing: float = 0.01
     move_weight: float = 1e-4
-    max_iter: int = 200
+    max_iter: int = 600
     tol: float = 1e-8
     t_min: float = 20.0
     print_level: int = 0
