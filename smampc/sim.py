@@ -471,6 +471,11 @@ class SimResult:
         ``dt``, ``n_steps``, ``controller``, ``plant``, ``plant_params``, ``seed``,
         ``reference`` (type and fields), ``metric_window`` ([t0, t1] s), ``versions``,
         ``wall_time_s`` and any user metadata.
+    events : list of dict
+        The safety event log of the run (what tripped, when, what was done): one
+        ``{"time", "kind", "detail", "action"}`` per event of the supervisor passed to
+        :func:`simulate_closed_loop`, or of a supervised controller (``controller.supervisor``,
+        e.g. :func:`smampc.safety.wrap`); empty without one.
     """
 
     time: FloatArray
@@ -484,6 +489,7 @@ class SimResult:
     power: FloatArray
     diagnostics: dict[str, FloatArray] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
+    events: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def dt(self) -> float:
@@ -517,6 +523,7 @@ class SimResult:
             "units": dict(_SIGNALS),
             "diagnostics": {k: _encode(v) for k, v in self.diagnostics.items()},
             "metadata": _jsonable(self.metadata),
+            "events": _jsonable(self.events),
         }
         Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False))
 
@@ -526,7 +533,12 @@ class SimResult:
         doc = json.loads(Path(path).read_text())
         sig = {name: _decode(doc["signals"][name]) for name, _ in _SIGNALS}
         diag = {k: _decode(v) for k, v in doc.get("diagnostics", {}).items()}
-        return cls(**sig, diagnostics=diag, metadata=_unjson(doc.get("metadata", {})))
+        return cls(
+            **sig,
+            diagnostics=diag,
+            metadata=_unjson(doc.get("metadata", {})),
+            events=list(_unjson(doc.get("events", []))),
+        )
 
 
 def _encode(a: FloatArray) -> list[float | None]:
@@ -762,4 +774,25 @@ def simulate_closed_loop(
         "wall_time_s": wall,
     }
     meta.update(metadata)
-    return SimResult(**sig, diagnostics=diag, metadata=meta)
+    events = _event_log(supervisor, controller)
+    return SimResult(**sig, diagnostics=diag, metadata=meta, events=events)
+
+
+def _event_log(supervisor: Any, controller: Any) -> list[dict[str, Any]]:
+    """The safety events of the run's supervisor (or supervised controller) as plain dicts."""
+    source = supervisor if supervisor is not None else getattr(controller, "supervisor", None)
+    events = getattr(source, "events", None) if source is not None else None
+    if not events:
+        return []
+    out = []
+    for ev in events:
+        kind = getattr(ev, "kind", "")
+        out.append(
+            {
+                "time": float(getattr(ev, "time", math.nan)),
+                "kind": getattr(kind, "name", str(kind)),
+                "detail": str(getattr(ev, "detail", "")),
+                "action": str(getattr(ev, "action", "")),
+            }
+        )
+    return out

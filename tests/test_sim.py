@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -373,3 +374,44 @@ def test_supervisor_with_reset_is_reset(model: Carima) -> None:
         Pid(0.5, 0.5, dt=DT), LinearPlant(model), step(1.0), n_steps=10, supervisor=sup
     )
     assert sup.resets == 1 and sup.calls == 10
+
+
+def test_safety_events_land_in_the_result(model: Carima, tmp_path: Path) -> None:
+    """The supervisor's event log (issue 8) is part of SimResult and survives JSON."""
+    from smampc.safety import Supervisor, SupervisorSettings
+
+    class Disconnect:
+        """A plant whose sensor reads NaN from sample 30 on (a disconnected potentiometer)."""
+
+        def __init__(self) -> None:
+            self.inner = LinearPlant(model)
+            self.params = self.inner.params
+            self.k = 0
+
+        @property
+        def last(self):  # type: ignore[no-untyped-def]
+            sample = self.inner.last
+            if self.k >= 30 and sample is not None:
+                sample = dataclasses.replace(sample, measured=math.nan)
+            return sample
+
+        def reset(self) -> None:
+            self.inner.reset()
+            self.k = 0
+
+        def step(self, current: float, dt: float | None = None) -> float:
+            self.k += 1
+            y = self.inner.step(current)
+            return math.nan if self.k >= 30 else y
+
+    sup = Supervisor(SupervisorSettings.sma_default())
+    res = simulate_closed_loop(
+        Pid(0.5, 0.5, dt=DT), Disconnect(), step(1.0), n_steps=40, supervisor=sup
+    )
+    assert res.events, "a disconnect must leave events in the result"
+    assert [e["kind"] for e in res.events] == [ev.kind.name for ev in sup.events]
+    assert all(set(e) == {"time", "kind", "detail", "action"} for e in res.events)
+    assert min(e["time"] for e in res.events) >= 2.9
+    path = tmp_path / "run.json"
+    res.to_json(path)
+    assert SimResult.from_json(path).events == res.events
