@@ -60,8 +60,93 @@ int smampc_init(smampc_state *s, const smampc_config *c) {
   memcpy(s->x[0], d.x0, sizeof s->x[0]);
   s->cur = 0;
   s->status = rc;
+  /* the event log is empty (memset above); a fault latched in x0 is not an event */
+#ifdef SMAMPC_X_FAULT_OFFSET
+  s->fault_seen = s->x[0][SMAMPC_X_FAULT_OFFSET] > (smampc_real)0.5;
+#endif
   return rc;
 }
+
+/* ------------------------------------------------------------------ event log */
+static void log_event(smampc_state *s, int kind, smampc_real value) {
+  smampc_event *e = &s->events[s->n_events % (unsigned long)SMAMPC_EVENT_LOG_SIZE];
+  e->step = s->n_steps;
+  e->kind = kind;
+  e->value = value;
+  s->n_events++;
+}
+
+/* The events of a committed step: s->diag is this step's, x_next its next state, u its
+ * command. Called before n_steps is advanced, so the events carry this sample's index. */
+static void log_step_events(smampc_state *s, const smampc_real *x_next, smampc_real u) {
+  int fault = s->fault_seen;
+  (void)x_next;
+  (void)u;
+#ifdef SMAMPC_DIAG_MEASUREMENT_OK_OFFSET
+  if (!(s->diag[SMAMPC_DIAG_MEASUREMENT_OK_OFFSET] > (smampc_real)0.5)) {
+    log_event(s, SMAMPC_EV_MEASUREMENT_REJECTED, s->y);
+  }
+#endif
+#if defined(SMAMPC_DIAG_FAULT_OFFSET)
+  fault = s->diag[SMAMPC_DIAG_FAULT_OFFSET] > (smampc_real)0.5;
+#elif defined(SMAMPC_X_FAULT_OFFSET)
+  fault = x_next[SMAMPC_X_FAULT_OFFSET] > (smampc_real)0.5;
+#endif
+  if (fault && !s->fault_seen) log_event(s, SMAMPC_EV_FAULT_LATCHED, s->y);
+  if (!fault && s->fault_seen) log_event(s, SMAMPC_EV_FAULT_CLEARED, (smampc_real)0);
+  s->fault_seen = fault;
+#ifdef SMAMPC_DIAG_MODEL_OK_OFFSET
+  if (!(s->diag[SMAMPC_DIAG_MODEL_OK_OFFSET] > (smampc_real)0.5)) {
+#ifdef SMAMPC_DIAG_DC_GAIN_OFFSET
+    log_event(s, SMAMPC_EV_MODEL_REJECTED, s->diag[SMAMPC_DIAG_DC_GAIN_OFFSET]);
+#else
+    log_event(s, SMAMPC_EV_MODEL_REJECTED, (smampc_real)0);
+#endif
+  }
+#endif
+#ifdef SMAMPC_DIAG_QP_FALLBACK_OFFSET
+  if (s->diag[SMAMPC_DIAG_QP_FALLBACK_OFFSET] > (smampc_real)0) {
+    log_event(s, SMAMPC_EV_QP_FALLBACK, s->diag[SMAMPC_DIAG_QP_FALLBACK_OFFSET]);
+  }
+#endif
+#ifdef SMAMPC_DIAG_U_REQUEST_OFFSET
+  if (s->diag[SMAMPC_DIAG_U_REQUEST_OFFSET] != u) {
+    log_event(s, SMAMPC_EV_COMMAND_LIMITED, s->diag[SMAMPC_DIAG_U_REQUEST_OFFSET]);
+  }
+#endif
+}
+
+int smampc_rearm(smampc_state *s) {
+  if (s == NULL) return SMAMPC_E_NULL;
+#ifdef SMAMPC_X_FAULT_OFFSET
+  s->x[s->cur][SMAMPC_X_FAULT_OFFSET] = (smampc_real)0;
+#ifdef SMAMPC_X_REJECT_RUN_OFFSET
+  s->x[s->cur][SMAMPC_X_REJECT_RUN_OFFSET] = (smampc_real)0;
+#endif
+  if (s->fault_seen) log_event(s, SMAMPC_EV_FAULT_CLEARED, (smampc_real)0);
+  s->fault_seen = 0;
+  return SMAMPC_OK;
+#else
+  return SMAMPC_E_CONFIG;
+#endif
+}
+
+unsigned long smampc_event_count(const smampc_state *s) { return s == NULL ? 0UL : s->n_events; }
+
+int smampc_event_get(const smampc_state *s, unsigned long i, smampc_event *out) {
+  unsigned long kept, first;
+  if (s == NULL || out == NULL) return SMAMPC_E_NULL;
+  kept = (unsigned long)SMAMPC_EVENT_LOG_SIZE;
+  if (s->n_events < kept) kept = s->n_events;
+  if (i >= kept) return SMAMPC_E_RANGE;
+  first = s->n_events - kept; /* number of the oldest retained event */
+  *out = s->events[(first + i) % (unsigned long)SMAMPC_EVENT_LOG_SIZE];
+  return SMAMPC_OK;
+}
+
+int smampc_event_log_size(void) { return SMAMPC_EVENT_LOG_SIZE; }
+
+size_t smampc_event_size(void) { return sizeof(smampc_event); }
 
 /* ------------------------------------------------------------------ box-constrained QP */
 #if SMAMPC_DOUBLE
@@ -329,13 +414,16 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   if (rc != 0) {
     s->status = SMAMPC_E_CORE;
     s->u = (smampc_real)0;
+    log_event(s, SMAMPC_EV_CORE_ERROR, (smampc_real)rc);
     return s->u;
   }
   if (!isfinite(u) || !all_finite(s->x[next], SMAMPC_NX)) {
     s->status = SMAMPC_E_NONFINITE;
     s->u = (smampc_real)0;
+    log_event(s, SMAMPC_EV_NONFINITE, (smampc_real)0);
     return s->u;
   }
+  log_step_events(s, s->x[next], u);
   s->cur = next;
   s->status = SMAMPC_OK;
   s->n_steps++;

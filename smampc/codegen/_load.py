@@ -15,7 +15,19 @@ from numpy.typing import ArrayLike, NDArray
 from smampc._validation import check_array
 from smampc.codegen._manifest import Manifest
 
-__all__ = ["CompiledController", "SmampcError"]
+__all__ = ["EVENT_KINDS", "CompiledController", "SmampcError"]
+
+#: ``smampc_event_kind`` codes of smampc.h → the names :meth:`CompiledController.events` uses
+EVENT_KINDS = {
+    1: "measurement_rejected",
+    2: "fault_latched",
+    3: "fault_cleared",
+    4: "model_rejected",
+    5: "qp_fallback",
+    6: "command_limited",
+    7: "nonfinite",
+    8: "core_error",
+}
 
 _STATUS = {
     0: "SMAMPC_OK",
@@ -23,6 +35,7 @@ _STATUS = {
     2: "SMAMPC_E_CONFIG",
     3: "SMAMPC_E_NONFINITE",
     4: "SMAMPC_E_CORE",
+    5: "SMAMPC_E_RANGE",
 }
 
 
@@ -97,6 +110,12 @@ class CompiledController:
             raise ValueError(
                 f"library has {real_size}-byte reals; the manifest says {m.precision!r}"
             )
+        self._event_t = type("smampc_event", (ctypes.Structure,), {
+            "_fields_": [("step", ctypes.c_ulong), ("kind", ctypes.c_int),
+                         ("value", self._real)]})
+        if ctypes.sizeof(self._event_t) != self._lib.smampc_event_size():
+            raise ValueError("smampc_event layout differs between the library and ctypes")
+        self.event_log_size = int(self._lib.smampc_event_log_size())
         sizes = [ctypes.c_int() for _ in range(4)]
         self._lib.smampc_sizes(*(ctypes.byref(s) for s in sizes))
         got = tuple(s.value for s in sizes)
@@ -135,6 +154,14 @@ class CompiledController:
         lib.smampc_set_p.restype = ctypes.c_int
         lib.smampc_status.argtypes = [vp]
         lib.smampc_status.restype = ctypes.c_int
+        lib.smampc_rearm.argtypes = [vp]
+        lib.smampc_rearm.restype = ctypes.c_int
+        lib.smampc_event_count.argtypes = [vp]
+        lib.smampc_event_count.restype = ctypes.c_ulong
+        lib.smampc_event_get.argtypes = [vp, ctypes.c_ulong, vp]
+        lib.smampc_event_get.restype = ctypes.c_int
+        lib.smampc_event_log_size.restype = ctypes.c_int
+        lib.smampc_event_size.restype = ctypes.c_size_t
         self._step_fn = lib.smampc_step
 
     @staticmethod
@@ -259,6 +286,47 @@ class CompiledController:
     def status(self) -> int:
         """``smampc_status``: 0 (SMAMPC_OK) or an SMAMPC_E_* code of the last call."""
         return int(self._lib.smampc_status(ctypes.addressof(self._state)))
+
+    # ------------------------------------------------------------------ event log
+    def rearm(self) -> None:
+        """Clear a latched sensor fault (``smampc_rearm``; :meth:`AdaptiveGpc.rearm`).
+
+        Raises
+        ------
+        SmampcError
+            If the build's state has no fault flag.
+        """
+        rc = self._lib.smampc_rearm(self._state_addr)
+        if rc != 0:
+            raise SmampcError(f"smampc_rearm returned {_STATUS.get(rc, rc)}")
+
+    @property
+    def event_count(self) -> int:
+        """Events recorded since the last :meth:`reset` (``smampc_event_count``), including
+        those the ring (:attr:`event_log_size` entries) no longer retains."""
+        return int(self._lib.smampc_event_count(self._state_addr))
+
+    def events(self) -> list[tuple[int, str, float]]:
+        """The retained events of the C log, oldest first (``smampc_event_get``).
+
+        Returns
+        -------
+        list of (step, kind, value)
+            ``step``: 0-based index of the committed sample the event belongs to; ``kind``: a
+            name of :data:`EVENT_KINDS`; ``value``: the kind's value (y in mm for rejections
+            and latches, u_request in A for a limited command, the DC gain in mm/A for a
+            rejected model, the fallback level for ``qp_fallback``; see smampc.h).
+        """
+        kept = min(self.event_count, self.event_log_size)
+        ev = self._event_t()
+        out: list[tuple[int, str, float]] = []
+        for i in range(kept):
+            rc = self._lib.smampc_event_get(self._state_addr, i, ctypes.byref(ev))
+            if rc != 0:
+                raise SmampcError(f"smampc_event_get returned {_STATUS.get(rc, rc)}")
+            out.append((int(ev.step), EVENT_KINDS.get(int(ev.kind), str(ev.kind)),
+                        float(ev.value)))
+        return out
 
     def get(self, vector: str, name: str) -> NDArray[Any]:
         """A named slice of ``"x"``, ``"p"`` or ``"diag"`` (manifest names)."""
