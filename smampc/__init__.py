@@ -90,6 +90,7 @@ _PUBLIC: dict[str, str] = {
     "tracking_bound": "bound",
     "CompiledController": "codegen",
     "generate": "codegen",
+    "EVENT_KINDS": "codegen",
 }
 
 __all__ = [*sorted(_PUBLIC), "__version__"]

@@ -38,13 +38,14 @@ from smampc.codegen._cross import (
 )
 from smampc.codegen._fuzz import FUZZ_FLAGS, FuzzResult, build_fuzzer, run_fuzzer
 from smampc.codegen._generate import GenerationResult, check_step_function, generate
-from smampc.codegen._load import CompiledController, SmampcError
+from smampc.codegen._load import EVENT_KINDS, CompiledController, SmampcError
 from smampc.codegen._manifest import Manifest, Slice
 from smampc.codegen._reference import reference_step_function
 
 __all__ = [
     "CONSTRAINED_DIAG_NAMES",
     "CORTEX_M4F_FLAGS",
+    "EVENT_KINDS",
     "FUZZ_FLAGS",
     "QP_STATUS",
     "STRICT_FLAGS",
