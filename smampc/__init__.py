@@ -24,6 +24,13 @@ safety
     :class:`Supervisor` — sensor validation, command conditioning, thermal protection.
 sim, metrics
     closed-loop harness, references, :class:`SimResult`, tracking metrics.
+experiments, bound
+    the paper's suite (:data:`EXPERIMENTS`, :func:`identify_rig`, :func:`run_experiment`) and
+    the IPOPT tracking bound (:func:`tracking_bound`).
+robustness
+    Monte Carlo over perturbed wires with Dask (:func:`run_study`).
+codegen
+    generated C: :func:`generate`, :class:`CompiledController`.
 """
 
 from __future__ import annotations
@@ -88,6 +95,9 @@ _PUBLIC: dict[str, str] = {
     "make_controller": "experiments",
     "run_experiment": "experiments",
     "tracking_bound": "bound",
+    "RobustnessSettings": "robustness",
+    "run_study": "robustness",
+    "draw_cases": "robustness",
     "CompiledController": "codegen",
     "generate": "codegen",
     "EVENT_KINDS": "codegen",
