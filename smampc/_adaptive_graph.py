@@ -15,8 +15,9 @@ of run-time limits ``p``. Three Functions share the graph:
 ``pre(x, y, p) -> (x_mid, theta_law, y_past, du_past, gate)``
     everything before the law (for the current-limited variant, whose QP is solved by OSQP
     between ``pre`` and ``post``);
-``post(x_mid, du, gate, p) -> (u, x_next)``
-    everything after the law.
+``post(x_mid, du, gate, y_used, p) -> (u, x_next)``
+    everything after the law (``post_thermal``, same inputs, gives the thermal diagnostics:
+    estimate °C, current cap A, trip flag).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 from smampc.gpc import gpc_graph
 from smampc.identification._nets import RlsFlag, SafetyNets
 from smampc.identification._symbolic import ud_update_function
+from smampc.safety import ThermalModel
 
 __all__ = ["AdaptiveGraph", "Layout", "build_adaptive_graph", "schur_cohn_reflections"]
 
@@ -47,6 +49,9 @@ DIAG_NAMES = (
     "fault",
     "dc_gain",
     "max_reflection",
+    "temperature_estimate",
+    "thermal_cap",
+    "thermal_trip",
 )
 
 
@@ -87,6 +92,8 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         ("clean_run", 1),  # consecutive valid samples (saturates)
         ("reject_run", 1),  # consecutive invalid samples
         ("fault", 1),  # latched sensor fault (cleared only by re-arm)
+        ("t_est", 1),  # lumped wire-temperature estimate at the last sample (°C)
+        ("tripped", 1),  # thermal trip latched (cool-down to t_reenable in progress)
     ]
     out = []
     off = 0
@@ -137,6 +144,7 @@ class AdaptiveGraph:
     step: Any
     pre: Any
     post: Any
+    post_thermal: Any
     layout: Layout
     n_w: int
     p_names: tuple[str, ...]
@@ -164,12 +172,18 @@ def build_adaptive_graph(
     dc_gain_box: tuple[float, float, int],
     max_reflection: float,
     latch_after: int,
+    thermal: ThermalModel,
+    dt: float,
+    thermal_hold: float,
     a_sum_min: float = 1e-3,
 ) -> AdaptiveGraph:
     """Build the adaptive-GPC sample graph (called by :class:`smampc.adaptive.AdaptiveGpc`).
 
     Parameters are those of :class:`smampc.adaptive.AdaptiveGpcSettings`; ``dc_gain_box`` is
-    ``(min, max, sign)`` of the model check.
+    ``(min, max, sign)`` of the model check; ``thermal`` the lumped wire model of
+    :class:`smampc.safety.ThermalModel` (the same exact first-order step, derating, look-ahead
+    cap and trip/cool-down latch as :class:`smampc.safety.Supervisor`, sample-synchronous with
+    period ``dt`` and look-ahead ``thermal_hold`` s).
     """
     n = na + nb
     lay = _layout(na, nb, delay)
@@ -256,9 +270,18 @@ def build_adaptive_graph(
         clean_next,
         reject_next,
         fault_next,
+        part("t_est"),
+        part("tripped"),
     )
 
-    def post_expr(xm: Any, du: Any, gate_: Any, yu: Any) -> tuple[Any, Any]:
+    decay_dt = float(np.exp(-dt / thermal.tau))
+    decay_hold = float(np.exp(-thermal_hold / thermal.tau))
+
+    def t_ss(i: Any) -> Any:
+        """Steady-state wire temperature for a held current ``i`` (°C)."""
+        return thermal.t_amb + i * i * thermal.resistance / thermal.conductance
+
+    def post_expr(xm: Any, du: Any, gate_: Any, yu: Any) -> tuple[Any, Any, Any]:
         """Command conditioning and the state shift (step 5–6)."""
         valid_, fault_ = gate_[0], gate_[1]
         up = xm[lay["u_prev"]]
@@ -272,9 +295,24 @@ def build_adaptive_graph(
         # slew limit (relative to the applied command), then the drive's limits
         u_s = ca.fmin(ca.fmax(u_req, up - du_max), up + du_max)
         u_c = ca.fmin(ca.fmax(u_s, u_min), u_max)
+        # thermal protection (smampc.safety.ThermalModel): advance the estimate with the
+        # current applied over the last interval, latch a trip at t_trip until t_reenable,
+        # cap the command by linear derating and by the look-ahead over ``thermal_hold``
+        t_now = t_ss(up) + (xm[lay["t_est"]] - t_ss(up)) * decay_dt
+        tr_prev = xm[lay["tripped"]]
+        tripped = ca.logic_or(
+            t_now >= thermal.t_trip, ca.logic_and(tr_prev, t_now > thermal.t_reenable)
+        )
+        derate = ca.fmin(
+            ca.fmax((thermal.t_trip - t_now) / (thermal.t_trip - thermal.t_derate), 0.0), 1.0
+        )
+        headroom = (thermal.t_trip - t_now * decay_hold) / (1.0 - decay_hold) - thermal.t_amb
+        lookahead = ca.sqrt(ca.fmax(headroom, 0.0) * thermal.conductance / thermal.resistance)
+        cap = ca.if_else(tripped, 0.0, ca.fmin(u_max * derate, lookahead))
+        u_t = ca.fmin(u_c, cap)
         # latched fault: zero current from this sample on (protection is not slew-limited)
-        u = ca.if_else(fault_, ca.fmax(u_min, 0.0), u_c)
-        u = ca.fmin(ca.fmax(u, u_min), u_max)
+        u = ca.if_else(fault_, 0.0, u_t)
+        u = ca.fmin(ca.fmax(u, ca.fmin(u_min, cap)), u_max)
         # 6. shift the histories with what was actually applied (anti-windup of Δ)
         du_applied = u - up
         yh_next = ca.if_else(prim, ca.vertcat(yu, yh[0:na]), yh) if na else yu
@@ -292,8 +330,10 @@ def build_adaptive_graph(
             xm[lay["clean_run"]],
             xm[lay["reject_run"]],
             xm[lay["fault"]],
+            t_now,
+            tripped,
         )
-        return u, xn
+        return u, xn, ca.vertcat(t_now, cap, tripped)
 
     # the closed-form law on the checked model
     law = gr.law(theta=theta_law_next, y_past=y_past, du_past=du_past, w=w[n1 : n2 + 1])
@@ -302,13 +342,21 @@ def build_adaptive_graph(
     gate_sym = ca.SX.sym("gate", 2)
     xm_sym = ca.SX.sym("x_mid", nx)
     y_used_sym = ca.SX.sym("y_used")
-    u_post, x_post = post_expr(xm_sym, du_sym, gate_sym, y_used_sym)
+    u_post, x_post, th_post = post_expr(xm_sym, du_sym, gate_sym, y_used_sym)
     post = ca.Function(
         "smampc_post",
         [xm_sym, du_sym, gate_sym, y_used_sym, p],
         [u_post, x_post],
         ["x_mid", "du", "gate", "y_used", "p"],
         ["u", "x_next"],
+        {"cse": True},
+    )
+    post_thermal = ca.Function(
+        "smampc_post_thermal",
+        [xm_sym, du_sym, gate_sym, y_used_sym, p],
+        [th_post],
+        ["x_mid", "du", "gate", "y_used", "p"],
+        ["thermal"],
         {"cse": True},
     )
     pre = ca.Function(
@@ -332,9 +380,10 @@ def build_adaptive_graph(
         {"cse": True},
     )
     u_s, x_s = post(x_mid, du_law, gate, y_used, p)
+    th_s = post_thermal(x_mid, du_law, gate, y_used, p)
     u_req_s = ca.if_else(ca.logic_and(ca.fabs(du_law) < ca.inf, valid), u_prev + du_law, u_prev)
     diag = ca.vertcat(
-        du_law, u_req_s, e_out, flags, do_update, model_ok, valid, fault_next, dc, kmax
+        du_law, u_req_s, e_out, flags, do_update, model_ok, valid, fault_next, dc, kmax, th_s
     )
     step = ca.Function(
         "smampc_step",
@@ -348,6 +397,7 @@ def build_adaptive_graph(
         step=step,
         pre=pre,
         post=post,
+        post_thermal=post_thermal,
         layout=lay,
         n_w=n_w,
         p_names=P_NAMES,

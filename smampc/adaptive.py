@@ -14,9 +14,12 @@ Every sample :meth:`AdaptiveGpc.step` runs the path of ``../shared/architecture.
    used — the law keeps the last model that passed;
 4. **law**: Δu(t) from the closed-form GPC of eq. 41 (:mod:`smampc.gpc`) or from the
    current-limited QP (:mod:`smampc.constrained`, OSQP);
-5. ``u(t) = u(t−1) + Δu(t)`` (the paper's summary has a minus: erratum), then slew limit and
-   clamp to ``[u_min, u_max]``; the history of Δu records what was *applied* (so the
-   integral action of Δ cannot wind up at the limits).
+5. ``u(t) = u(t−1) + Δu(t)`` (the paper's summary has a minus: erratum), then slew limit,
+   thermal protection (the lumped I²R-vs-convection estimate of
+   :class:`smampc.safety.ThermalModel`: linear derating, a look-ahead cap over
+   ``thermal_hold``, trip with enforced cool-down — decreases for protection are not
+   slew-limited) and clamp to ``[u_min, u_max]``; the history of Δu records what was
+   *applied* (so the integral action of Δ cannot wind up at the limits).
 
 Steps 1–5 are one CasADi graph (:func:`build_step_function`); Python calls that graph (closed
 form) or its two halves around OSQP (``law="qp"``), and code generation turns the very same
@@ -46,6 +49,7 @@ from smampc._validation import check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.identification import SafetyNets, batch_arx
 from smampc.model import Carima
+from smampc.safety import ThermalModel
 
 __all__ = [
     "AdaptiveGpc",
@@ -100,6 +104,15 @@ class AdaptiveGpcSettings:
         Sign of the DC gain (+1: the wire contracts when heated).
     law : {"closed", "qp"}
         Closed-form law (eq. 41, then clamp) or the current-limited QP.
+    thermal : ThermalModel or None
+        Lumped wire model for the in-graph thermal protection (the same estimate, derating,
+        look-ahead cap and trip/cool-down as :class:`smampc.safety.Supervisor`); ``None``
+        gives :meth:`ThermalModel.sma_default` (the paper's wire in still air at 25 °C — build
+        one from the wire's own parameters with :meth:`ThermalModel.from_parameters` for
+        poorer cooling or a hotter ambient, see its notes).
+    thermal_hold : float
+        Look-ahead of the thermal cap, s: the command must keep the estimate below the trip
+        if held this long (default 0.35 s, the Supervisor's watchdog age).
     osqp : OsqpSettings or None
         Settings of the QP solver (``law="qp"``).
     """
@@ -127,6 +140,8 @@ class AdaptiveGpcSettings:
     gain_sign: int = 1
     law: Literal["closed", "qp"] = "closed"
     osqp: OsqpSettings | None = field(default=None)
+    thermal: ThermalModel | None = None
+    thermal_hold: float = 0.35
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -163,6 +178,11 @@ class AdaptiveGpcSettings:
         )
         if self.gain_sign not in (-1, 1):
             raise ValueError(f"gain_sign={self.gain_sign!r} is outside the allowed set {{-1, +1}}")
+        put("thermal_hold", check_range("thermal_hold", self.thermal_hold, 0.0, lo_open=True))
+        if self.thermal is None:
+            put("thermal", ThermalModel.sma_default())
+        elif not isinstance(self.thermal, ThermalModel):
+            raise TypeError(f"thermal={self.thermal!r} must be a ThermalModel or None")
         if self.law not in ("closed", "qp"):
             raise ValueError(f"law={self.law!r} is outside the allowed set {{'closed', 'qp'}}")
         if self.nets is None:
@@ -227,7 +247,7 @@ def model_check(model: Carima, settings: AdaptiveGpcSettings) -> tuple[bool, str
 
 
 def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
-    assert s.nets is not None  # set in __post_init__
+    assert s.nets is not None and s.thermal is not None  # set in __post_init__
     return build_adaptive_graph(
         na=s.na,
         nb=s.nb,
@@ -241,6 +261,9 @@ def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
         dc_gain_box=(s.dc_gain_min, s.dc_gain_max, s.gain_sign),
         max_reflection=s.max_reflection,
         latch_after=s.latch_after,
+        thermal=s.thermal,
+        dt=s.dt,
+        thermal_hold=s.thermal_hold,
         a_sum_min=_A_SUM_MIN,
     )
 
@@ -251,6 +274,8 @@ def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima) 
     x[lay["theta"]] = model.theta
     x[lay["D"]] = s.p0
     x[lay["theta_law"]] = model.theta
+    assert s.thermal is not None
+    x[lay["t_est"]] = s.thermal.t_amb
     return x
 
 
@@ -355,6 +380,20 @@ class AdaptiveGpc:
             self._qp.update_model(self.initial_model)
             self._qp.reset()
 
+    def set_temperature_estimate(self, temperature: float) -> None:
+        """Start the thermal estimate at ``temperature`` (°C), e.g. for a wire that is warm.
+
+        The estimate starts at the thermal model's ambient after :meth:`reset`; a wire that
+        is already hot would otherwise be under-estimated for a few time constants.
+        """
+        t = check_range("temperature", temperature, -273.15, lo_open=True)
+        self.x[self.layout["t_est"]] = t
+
+    @property
+    def temperature_estimate(self) -> float:
+        """The in-graph thermal estimate of the wire at the last sample, °C."""
+        return float(self.x[self.layout["t_est"]][0])
+
     def rearm(self) -> None:
         """Clear a latched sensor fault (the only way out of it)."""
         self.x[self.layout["fault"]] = 0.0
@@ -410,7 +449,9 @@ class AdaptiveGpc:
         else:
             du, status, fallback = 0.0, 0.0, 0.0
         u_arr, x_next = self.graph.post(x_mid, du, gate, float(y_used[0]), self._p)
+        th = self.graph.post_thermal(x_mid, du, gate, float(y_used[0]), self._p)
         u = float(u_arr)
+        t_est, cap, trip = (float(v) for v in np.asarray(th, dtype=float).ravel())
         self.x = np.asarray(x_next, dtype=float).ravel()
         u_req = u_prev + du if gate[0] > 0.5 else u_prev
         self.info = {
@@ -424,6 +465,9 @@ class AdaptiveGpc:
             "fault": float(gate[1]),
             "dc_gain": dc,
             "max_reflection": kmax,
+            "temperature_estimate": t_est,
+            "thermal_cap": cap,
+            "thermal_trip": trip,
             "qp_status": status,
             "qp_fallback": fallback,
         }

@@ -286,7 +286,9 @@ def compiled_initial_state(manifest: Any, model: Carima, p0: float) -> FloatArra
     ndarray, shape (NX,)
         Equal to ``AdaptiveGpc(model, settings).x`` for the same settings.
     """
-    x = np.zeros(manifest.nx)
+    # the generated initial state (empty histories, thermal estimate at ambient, …) with the
+    # start-up model's θ and covariance written over it
+    x = np.array(manifest.x0, dtype=float)
     th = model.theta
     for name, value in (("theta", th), ("D", np.full(th.shape, p0)), ("theta_law", th)):
         sl = manifest.slice_of("x", name)

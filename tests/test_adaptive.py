@@ -69,6 +69,9 @@ def test_graph_equals_numpy_recomposition(rng: np.random.Generator) -> None:
     du_hist = np.zeros(s.nb + s.delay)
     u_prev = 0.0
     clean = 0
+    th = s.thermal
+    assert th is not None
+    t_est, tripped = th.t_amb, False
     worst_u = 0.0
     worst_theta = 0.0
     for t in range(ym.size):
@@ -87,6 +90,12 @@ def test_graph_equals_numpy_recomposition(rng: np.random.Generator) -> None:
         du = law.increment(np.concatenate([[y], y_hist[: s.na]]), du_hist,
                            ref[t + s.n1 : t + s.n2 + 1])
         u = min(max(u_prev + du, s.u_min), s.u_max)
+        # thermal protection with smampc.safety.ThermalModel's own methods
+        t_est = th.step(t_est, u_prev, s.dt)
+        tripped = t_est >= th.t_trip or (tripped and t_est > th.t_reenable)
+        cap = 0.0 if tripped else min(s.u_max * th.derate_factor(t_est),
+                                      th.max_current(t_est, s.thermal_hold))
+        u = min(u, cap)
         du_hist = np.concatenate([[u - u_prev], du_hist[:-1]])
         y_hist = np.concatenate([[y], y_hist[:-1]])
         u_prev = u
@@ -94,6 +103,8 @@ def test_graph_equals_numpy_recomposition(rng: np.random.Generator) -> None:
         worst_theta = max(worst_theta, float(np.max(np.abs(rls.theta - log["theta"][t]))))
     assert worst_u <= 1e-9 * s.u_max
     assert worst_theta <= 1e-9
+    # the 2 A drive of this test heats the (0.85 A-rated) wire model: the cap was active
+    assert np.min(log["thermal_cap"]) < s.u_max
     # the loop really adapted and really hit the limits somewhere
     assert np.max(np.abs(log["theta"][-1] - ctrl.initial_model.theta)) > 0.05
 
@@ -218,3 +229,23 @@ def test_initial_model_must_pass_check() -> None:
         AdaptiveGpc(unstable, SETTINGS)
     with pytest.raises(ValueError, match="na, nb, delay"):
         AdaptiveGpc(Carima([1.0, -0.9], [0.1], dt=0.1), SETTINGS)
+
+
+def test_in_graph_thermal_protection_on_the_wire() -> None:
+    """Maximum demand (a reference beyond the stroke) for 10 simulated minutes: the graph's
+    thermal cap keeps the simulated wire below the trip, the drive's own guard never trips."""
+    from smampc.plant import SmaActuator
+    from smampc.sim import simulate_closed_loop, step
+
+    s = AdaptiveGpcSettings()
+    model = Carima([1.0, -0.98, 0.0, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.0], delay=3, dt=0.1)
+    ctrl = AdaptiveGpc(model, s)
+    wire = SmaActuator(seed=3)
+    res = simulate_closed_loop(ctrl, wire, step(8.0), duration=600.0)
+    assert s.thermal is not None
+    assert np.nanmax(res.temperature) < s.thermal.t_trip
+    assert wire.guard_trips == 0
+    assert np.max(res.command) <= s.u_max  # (the plant logs the mean current, rounded)
+    # the cap really acted: the command sat below the drive's limit for most of the run
+    cap = res.diagnostics["thermal_cap"]
+    assert np.mean(cap[100:] < s.u_max) > 0.5

@@ -158,6 +158,10 @@ class Checker:
                         assert self.adaptive.fault and u == 0.0, (self.name, k)
                     if self.adaptive.fault:
                         assert u == 0.0, (self.name, k, u)
+                    elif u < u_prev - DU_MAX - TOL:
+                        # a protective decrease (the in-graph thermal cap) is not slew-limited
+                        cap = self.adaptive.info["thermal_cap"]
+                        assert u <= cap + TOL, (self.name, k, u_prev, u, cap)
                     else:
                         assert abs(u - u_prev) <= DU_MAX + TOL, (self.name, k, u_prev, u)
                 u_prev = u

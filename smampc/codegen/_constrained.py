@@ -207,7 +207,9 @@ def build_constrained_step_function(
     du_cf = cg.graph.law(th_law, y_past, du_past, w_rows)[0]
     zero = ca.SX(0.0)
     # du_law, u_request and rls_updated are filled in by the C wrapper once Δu is known
-    diag = ca.vertcat(zero, zero, e, flags, zero, model_ok, gate[0], gate[1], dc, kmax)
+    # the thermal estimate, cap and trip depend on the state only (not on Δu)
+    thermal = graph.post_thermal(x_mid, zero, gate, y_used, p)
+    diag = ca.vertcat(zero, zero, e, flags, zero, model_ok, gate[0], gate[1], dc, kmax, thermal)
     pre = ca.Function(
         "smampc_pre_qp", [x, y, w, p],
         [x_mid, gate, y_used, ca.reshape(H, nu * nu, 1), g, du_cf, diag],
