@@ -37,7 +37,12 @@ import casadi as ca
 import numpy as np
 
 from smampc._adaptive_graph import schur_cohn_reflections
-from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
+from smampc.adaptive import (
+    AdaptiveGpc,
+    AdaptiveGpcSettings,
+    build_step_function,
+    default_start_model,
+)
 from smampc.codegen import (
     CompiledController,
     build_constrained_step_function,
@@ -55,11 +60,8 @@ S = AdaptiveGpcSettings()
 
 
 def initial_model(s: AdaptiveGpcSettings = S) -> Carima:
-    a = np.zeros(s.na + 1)
-    a[0], a[1] = 1.0, -0.98
-    b = np.zeros(s.nb)
-    b[0] = 10.0 * float(np.sum(a))
-    return Carima(a, b, delay=s.delay, dt=s.dt)
+    """The default start-up model: pole 0.98, DC gain 10 mm/A."""
+    return default_start_model(s)
 
 
 def reference(t: np.ndarray) -> np.ndarray:

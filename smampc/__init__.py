@@ -64,6 +64,7 @@ _PUBLIC: dict[str, str] = {
     "SoftOutputBand": "constrained",
     "AdaptiveGpcSettings": "adaptive",
     "build_step_function": "adaptive",
+    "default_start_model": "adaptive",
     "analyze": "analysis",
     "rst_from_gpc": "analysis",
     "frozen_time_margins": "analysis",

@@ -55,6 +55,7 @@ __all__ = [
     "AdaptiveGpc",
     "AdaptiveGpcSettings",
     "build_step_function",
+    "default_start_model",
     "model_check",
 ]
 
@@ -514,6 +515,23 @@ class AdaptiveGpc:
         )
 
 
+def default_start_model(settings: AdaptiveGpcSettings | None = None) -> Carima:
+    """A first-order-plus-delay SMA-like start-up model padded to the settings' orders.
+
+    ``A = 1 − 0.98 q⁻¹`` (τ ≈ 5 s at Ts = 0.1 s), ``B = [b0, 0, …]`` with DC gain 10 mm/A,
+    the settings' delay and dt: the default initial state of :func:`build_step_function`
+    (and so of the generated C) when no identified model is given.
+    """
+    s = AdaptiveGpcSettings() if settings is None else settings
+    a = np.zeros(s.na + 1)
+    a[0] = 1.0
+    if s.na:
+        a[1] = -0.98
+    b = np.zeros(s.nb)
+    b[0] = 10.0 * float(np.sum(a))
+    return Carima(a, b, delay=s.delay, dt=s.dt)
+
+
 def build_step_function(
     settings: AdaptiveGpcSettings | None = None,
     initial_model: Carima | None = None,
@@ -527,8 +545,8 @@ def build_step_function(
     settings : AdaptiveGpcSettings, optional
         Tuning (paper defaults).
     initial_model : Carima, optional
-        Start-up model stored as the initial state ``x0``; default a first-order-plus-delay
-        SMA-like model (pole 0.98, DC gain 10 mm/A) padded to the settings' orders.
+        Start-up model stored as the initial state ``x0``; default
+        :func:`default_start_model` (pole 0.98, DC gain 10 mm/A).
     constrained : bool
         The current-limited variant in C is not generated from this graph (see issue 6); only
         ``False`` is accepted here.
@@ -548,13 +566,7 @@ def build_step_function(
         )
     s = AdaptiveGpcSettings() if settings is None else settings
     if initial_model is None:
-        a = np.zeros(s.na + 1)
-        a[0] = 1.0
-        if s.na:
-            a[1] = -0.98
-        b = np.zeros(s.nb)
-        b[0] = 10.0 * float(np.sum(a))
-        initial_model = Carima(a, b, delay=s.delay, dt=s.dt)
+        initial_model = default_start_model(s)
     ok, reason = model_check(initial_model, s)
     if not ok:
         raise ValueError(f"initial_model fails the model check: {reason}")

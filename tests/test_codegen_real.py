@@ -21,7 +21,12 @@ import numpy as np
 import pytest
 
 from smampc._adaptive_graph import DIAG_NAMES
-from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
+from smampc.adaptive import (
+    AdaptiveGpc,
+    AdaptiveGpcSettings,
+    build_step_function,
+    default_start_model,
+)
 from smampc.codegen import CompiledController, build_host, generate, parse_replay_output
 from smampc.metrics import compute_metrics
 from smampc.model import Carima
@@ -45,12 +50,8 @@ SETTINGS = AdaptiveGpcSettings()  # the paper's tuning
 
 
 def initial_model(s: AdaptiveGpcSettings = SETTINGS) -> Carima:
-    """A first-order-plus-delay start-up model: pole 0.98, DC gain 10 mm/A."""
-    a = np.zeros(s.na + 1)
-    a[0], a[1] = 1.0, -0.98
-    b = np.zeros(s.nb)
-    b[0] = 10.0 * float(np.sum(a))
-    return Carima(a, b, delay=s.delay, dt=s.dt)
+    """The default start-up model: pole 0.98, DC gain 10 mm/A."""
+    return default_start_model(s)
 
 
 def reference(t: np.ndarray) -> np.ndarray:

@@ -229,12 +229,6 @@ def _start_model(s: Any, initial_model: Any) -> Any:
     """The start-up model of :func:`smampc.adaptive.build_step_function`'s default."""
     if initial_model is not None:
         return initial_model
-    from smampc.model import Carima
+    from smampc.adaptive import default_start_model
 
-    a = np.zeros(s.na + 1)
-    a[0] = 1.0
-    if s.na:
-        a[1] = -0.98
-    b = np.zeros(s.nb)
-    b[0] = 10.0 * float(np.sum(a))
-    return Carima(a, b, delay=s.delay, dt=s.dt)
+    return default_start_model(s)
