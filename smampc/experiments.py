@@ -567,7 +567,10 @@ class StartFromHold:
     ``reset()`` resets the inner controller and then presets its last command to ``u0``
     (AdaptiveGpc: the applied-command state ``u_prev``; Pid: the integral state via
     ``reset(u0)``), so the first sample continues the hold current instead of stepping from
-    0 A. Everything else is forwarded (``step``, ``info``, ``horizon``, ``track``).
+    0 A. An AdaptiveGpc's thermal estimate starts at its model's steady state for ``u0``
+    (the wire has been held there), not at ambient, so its thermal protection does not
+    under-estimate the warm wire. Everything else is forwarded (``step``, ``info``,
+    ``horizon``, ``track``).
 
     Parameters
     ----------
@@ -592,6 +595,9 @@ class StartFromHold:
         if isinstance(self.inner, AdaptiveGpc):
             self.inner.reset()
             self.inner.x[self.inner.layout["u_prev"]] = self.u0
+            thermal = self.inner.settings.thermal
+            if thermal is not None:
+                self.inner.set_temperature_estimate(thermal.steady_state(self.u0))
         else:
             self.inner.reset(self.u0)
 

@@ -368,6 +368,10 @@ def compiled_adaptive_gpc(
     src, lib, man = _LIB_CACHE[key]
     x0 = compiled_initial_state(man, model, s.p0)
     x0[man.slice_of("x", "u_prev")] = check_range("u0", u0, s.u_min, s.u_max)
+    # the wire has been held at u0: start the thermal estimate at its steady state for u0
+    # (as smampc.experiments.StartFromHold does for the Python controller)
+    if s.thermal is not None:
+        x0[man.slice_of("x", "t_est")] = s.thermal.steady_state(u0)
     return CompiledController(lib, man, x0=x0)
 
 
