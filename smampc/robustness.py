@@ -332,7 +332,8 @@ def compiled_adaptive_gpc(
     work_dir : path, optional
         Where to generate and build.
     u0 : float, A
-        Start at this applied current (``u_prev``; bumpless start from a hold current).
+        Start at this applied current (``u_prev``, and the thermal estimate at its steady state
+        for ``u0``; a bumpless start from a hold current).
 
     Returns
     -------
