@@ -8,7 +8,10 @@ Tests that need an optional tool (a cross compiler, an emulator, clang) call
 from __future__ import annotations
 
 import os
+import re
 import shutil
+import subprocess
+from pathlib import Path
 
 import matplotlib
 import numpy as np
@@ -28,6 +31,21 @@ def require_tool(name: str) -> str:
             pytest.fail(msg + " (SMAMPC_REQUIRE_ALL=1 turns this skip into a failure)")
         pytest.skip(msg)
     return path
+
+
+def run_valgrind(exe: Path, csv: Path) -> tuple[int, int]:
+    """Run ``exe csv`` under valgrind memcheck; return (error count, total heap allocations).
+
+    Shared by the host-verification tests of the generated C (stand-in and real step).
+    """
+    vg = require_tool("valgrind")
+    proc = subprocess.run([vg, "--tool=memcheck", "--error-exitcode=97", "--leak-check=full",
+                           str(exe), str(csv)], capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    errors = re.search(r"ERROR SUMMARY: (\d+) errors", proc.stderr)
+    allocs = re.search(r"total heap usage: ([\d,]+) allocs", proc.stderr)
+    assert errors and allocs, proc.stderr
+    return int(errors.group(1)), int(allocs.group(1).replace(",", ""))
 
 
 @pytest.fixture

@@ -30,7 +30,7 @@ from smampc.codegen import (
     reference_step_function,
 )
 from smampc.codegen._cli import resolve_step_function
-from tests.conftest import require_tool
+from tests.conftest import require_tool, run_valgrind
 
 NW = 5
 N_TRACE = 300
@@ -344,15 +344,6 @@ def test_sanitizers_clean(generated, gcc_builds, bad_trace_csv, tmp_path, compil
                                parse_replay_output(plain.stdout), rtol=1e-12, atol=1e-14)
 
 
-def _valgrind(exe: Path, csv: Path) -> tuple[int, int]:
-    vg = require_tool("valgrind")
-    proc = subprocess.run([vg, "--tool=memcheck", "--error-exitcode=97", "--leak-check=full",
-                           str(exe), str(csv)], capture_output=True, text=True, check=False)
-    assert proc.returncode == 0, proc.stderr
-    errors = re.search(r"ERROR SUMMARY: (\d+) errors", proc.stderr)
-    allocs = re.search(r"total heap usage: ([\d,]+) allocs", proc.stderr)
-    assert errors and allocs, proc.stderr
-    return int(errors.group(1)), int(allocs.group(1).replace(",", ""))
 
 
 def test_valgrind_clean_and_no_heap_in_step(gcc_builds, bad_trace_csv, tmp_path):
@@ -360,8 +351,8 @@ def test_valgrind_clean_and_no_heap_in_step(gcc_builds, bad_trace_csv, tmp_path)
     lines = bad_trace_csv.read_text().splitlines()
     one = tmp_path / "one.csv"
     one.write_text("\n".join(lines[:2]) + "\n")  # header + one sample (stdio buffers in use)
-    err_full, allocs_full = _valgrind(exe, bad_trace_csv)
-    err_one, allocs_one = _valgrind(exe, one)
+    err_full, allocs_full = run_valgrind(exe, bad_trace_csv)
+    err_one, allocs_one = run_valgrind(exe, one)
     assert err_full == 0 and err_one == 0
     # 200 steps allocate exactly as much as one: the step path allocates nothing
     assert allocs_full == allocs_one

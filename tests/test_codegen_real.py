@@ -32,7 +32,7 @@ from smampc.metrics import compute_metrics
 from smampc.model import Carima
 from smampc.plant import SmaActuator
 from smampc.sim import simulate_closed_loop
-from tests.conftest import require_tool
+from tests.conftest import require_tool, run_valgrind
 
 N_REAL = 500
 #: injected measurements: index → value fed to the controller instead of the plant's reading
@@ -287,15 +287,6 @@ def test_real_replay_sanitizers_clean(real_generated, recorded, recorded_csv, tm
     assert rel_dev(rows[:, 0], recorded["u"]) <= 1e-9
 
 
-def _valgrind(exe: Path, csv: Path) -> tuple[int, int]:
-    vg = require_tool("valgrind")
-    proc = subprocess.run([vg, "--tool=memcheck", "--error-exitcode=97", "--leak-check=full",
-                           str(exe), str(csv)], capture_output=True, text=True, check=False)
-    assert proc.returncode == 0, proc.stderr
-    errors = re.search(r"ERROR SUMMARY: (\d+) errors", proc.stderr)
-    allocs = re.search(r"total heap usage: ([\d,]+) allocs", proc.stderr)
-    assert errors and allocs, proc.stderr
-    return int(errors.group(1)), int(allocs.group(1).replace(",", ""))
 
 
 def test_real_replay_valgrind_clean_no_heap_in_step(real_builds, recorded_csv, tmp_path):
@@ -303,8 +294,8 @@ def test_real_replay_valgrind_clean_no_heap_in_step(real_builds, recorded_csv, t
     lines = recorded_csv.read_text().splitlines()
     one = tmp_path / "one.csv"
     one.write_text("\n".join(lines[:2]) + "\n")
-    err_full, allocs_full = _valgrind(exe, recorded_csv)
-    err_one, allocs_one = _valgrind(exe, one)
+    err_full, allocs_full = run_valgrind(exe, recorded_csv)
+    err_one, allocs_one = run_valgrind(exe, one)
     assert err_full == 0 and err_one == 0
     assert allocs_full == allocs_one  # 500 steps allocate exactly what one does
 
