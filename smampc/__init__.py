@@ -75,6 +75,7 @@ _PUBLIC: dict[str, str] = {
     "PlantModel": "plant",
     "SafetyNets": "identification",
     "Efra": "identification",
+    "TraceBound": "identification",
     "GainProjection": "identification",
     "RlsFlag": "identification",
     "nrmse_fit": "identification",

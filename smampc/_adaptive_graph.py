@@ -28,12 +28,19 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from smampc import _gpc_graph as _g
 from smampc.gpc import gpc_graph
 from smampc.identification._nets import RlsFlag, SafetyNets
-from smampc.identification._symbolic import ud_update_function
+from smampc.identification._symbolic import recip, smax, smin, ud_update_function
 from smampc.safety import ThermalModel
 
-__all__ = ["AdaptiveGraph", "Layout", "build_adaptive_graph", "schur_cohn_reflections"]
+__all__ = [
+    "AdaptiveGraph",
+    "Layout",
+    "build_adaptive_graph",
+    "schur_cohn_check",
+    "schur_cohn_reflections",
+]
 
 #: names and order of the run-time parameter vector ``p``
 P_NAMES = ("u_min", "u_max", "du_max", "y_min", "y_max")
@@ -137,6 +144,56 @@ def schur_cohn_reflections(a: list[Any]) -> list[Any]:
     return ks
 
 
+def schur_cohn_check(a: list[Any], max_reflection: float) -> tuple[Any, list[Any]]:
+    """Stability-with-margin test of ``1 + a1 z⁻¹ + … + a_n z⁻ⁿ`` without dividing by k.
+
+    The same step-down recursion as :func:`schur_cohn_reflections`, written on the
+    *unnormalised* stage polynomial ``q``: ``k_m = q_m / q_0`` and
+    ``q_i ← (q_0 q_i − q_m q_(m−i)) / q_0``. The test ``|k_m| ≤ k_max`` is made as
+    ``|q_m| ≤ k_max q_0`` with ``q_0 > 0``, and the products are formed beside the one
+    reciprocal ``1/q_0`` per stage, so a stage costs a multiply, a subtract and a multiply on
+    the dependency chain (the normalised form: two divisions). The leading coefficient shrinks
+    by ``1 − k_m²`` per stage, as in the normalised form (no overflow, also in float). A NaN
+    anywhere makes the test false. Works on floats (stops at the first failed stage) and on
+    CasADi SX.
+
+    Parameters
+    ----------
+    a : list
+        ``[a1, …, a_n]`` (without the leading 1).
+    max_reflection : float
+        ``k_max`` in (0, 1).
+
+    Returns
+    -------
+    ok : bool or casadi.SX
+        All roots inside the circle of radius given by the margin (every ``|k_m| ≤ k_max``).
+    k_abs : list
+        ``[|k_n|, …, |k_1|]`` (for diagnostics; shorter for floats if a stage failed).
+    """
+    q: list[Any] = [1.0, *a]
+    conds: list[Any] = []
+    k_abs: list[Any] = []
+    symbolic = any(isinstance(v, ca.SX) for v in a)
+    for m in range(len(a), 0, -1):
+        q0, qm = q[0], q[m]
+        r = recip(q0) if symbolic else 1.0 / q0
+        k_abs.append(ca.fabs(qm) * r if symbolic else abs(qm) * r)
+        if symbolic:
+            conds.append(ca.logic_and(ca.fabs(qm) <= max_reflection * q0, q0 > 0.0))
+        else:
+            if not (abs(qm) <= max_reflection * q0 and q0 > 0.0):
+                return False, k_abs
+        if m > 1:
+            q = [(q0 * q[i] - qm * q[m - i]) * r for i in range(m)]
+    if not symbolic:
+        return True, k_abs
+    ok: Any = conds[0] if conds else ca.SX(1.0)
+    for c in conds[1:]:
+        ok = ca.logic_and(ok, c)
+    return ok, k_abs
+
+
 @dataclass(frozen=True, eq=False)
 class AdaptiveGraph:
     """The Functions of one adaptive GPC configuration (see the module docstring)."""
@@ -151,11 +208,22 @@ class AdaptiveGraph:
     diag_names: tuple[str, ...]
 
 
-def _fabs_max(xs: list[Any]) -> Any:
-    out: Any = 0.0
-    for x in xs:
-        out = ca.fmax(out, ca.fabs(x))
-    return out
+def _tree(op: Any, xs: list[Any]) -> Any:
+    """Reduce a non-empty list with a binary op as a balanced tree."""
+    while len(xs) > 1:
+        nxt = [op(xs[i], xs[i + 1]) for i in range(0, len(xs) - 1, 2)]
+        if len(xs) % 2:
+            nxt.append(xs[-1])
+        xs = nxt
+    return xs[0]
+
+
+def _tree_sum(xs: list[Any]) -> Any:
+    return _tree(lambda p, q: p + q, list(xs))
+
+
+def _all(xs: list[Any]) -> Any:
+    return _tree(ca.logic_and, list(xs))
 
 
 def build_adaptive_graph(
@@ -176,6 +244,7 @@ def build_adaptive_graph(
     dt: float,
     thermal_hold: float,
     a_sum_min: float = 1e-3,
+    law_solver: str = "normal",
 ) -> AdaptiveGraph:
     """Build the adaptive-GPC sample graph (called by :class:`smampc.adaptive.AdaptiveGpc`).
 
@@ -183,12 +252,16 @@ def build_adaptive_graph(
     ``(min, max, sign)`` of the model check; ``thermal`` the lumped wire model of
     :class:`smampc.safety.ThermalModel` (the same exact first-order step, derating, look-ahead
     cap and trip/cool-down latch as :class:`smampc.safety.Supervisor`, sample-synchronous with
-    period ``dt`` and look-ahead ``thermal_hold`` s).
+    period ``dt`` and look-ahead ``thermal_hold`` s). ``law_solver`` picks the closed-form
+    law's numerics: ``"normal"`` (default) runs the model's difference equations for g and f
+    and solves the normal equations for ``Δu(t)`` only (:func:`smampc._gpc_graph.first_move_normal`);
+    ``"householder"`` uses :func:`smampc.gpc.gpc_graph`'s Diophantine predictor and the
+    Householder QR of ``[G; √λI]`` (more accurate on ill-conditioned G, ≈ 4× the operations).
     """
     n = na + nb
     lay = _layout(na, nb, delay)
     gr = gpc_graph(na, nb, delay, n1, n2, nu, move_weight)
-    ud = ud_update_function(n, forgetting=forgetting, safety=nets, packed=True)
+    ud = ud_update_function(n, forgetting=forgetting, safety=nets, packed=True, with_enable=True)
     n_w = n2 + 1
     nx = lay.size
     x = ca.SX.sym("x", nx)
@@ -215,7 +288,7 @@ def build_adaptive_graph(
     primed_next = ca.logic_or(primed, valid)
     reject_next = ca.if_else(valid, 0.0, reject_run + 1.0)
     fault_next = ca.logic_or(fault, reject_next >= latch_after)
-    clean_next = ca.if_else(valid, ca.fmin(clean_run + 1.0, 1e6), 0.0)
+    clean_next = ca.if_else(valid, smin(clean_run + 1.0, 1e6), 0.0)
 
     # 2. UD RLS on increments (eq. 15): φ(t) = [−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]
     phi = ca.vertcat(
@@ -226,29 +299,29 @@ def build_adaptive_graph(
     # the regressor window y(t) … y(t−na−1) must hold only valid samples
     window_ok = clean_next >= na + 2
     do_update = ca.logic_and(valid, window_ok)
-    th_u, U_u, D_u, e_u, fl_u = ud(theta, U, D, phi, dy)
-    theta_next = ca.if_else(do_update, th_u, theta)
-    U_next = ca.if_else(do_update, U_u, U)
-    D_next = ca.if_else(do_update, D_u, D)
+    # the estimator's own gate holds the state where do_update is 0 (one selection per entry)
+    theta_next, U_next, D_next, e_u, fl_u = ud(theta, U, D, phi, dy, do_update)
     e_out = ca.if_else(do_update, e_u, np.nan)
     flags = ca.if_else(do_update, fl_u, float(RlsFlag.REJECTED))
 
-    # 3. model check: finite, stable (Schur–Cohn with margin), DC gain sign and box
+    # 3. model check: finite, stable (Schur–Cohn with margin), DC gain sign and box — the
+    #    decisions without divisions (they sit on the path to the law); dc and kmax are the
+    #    diagnostics, computed beside it
     a = [theta_next[i] for i in range(na)]
     b = [theta_next[na + i] for i in range(nb)]
-    a_sum = 1.0 + sum(a) if na else ca.SX(1.0)
-    b_sum = sum(b[1:], b[0])
-    th_finite = _fabs_max([theta_next[i] for i in range(n)]) < ca.inf
-    ks = schur_cohn_reflections(a) if na else []
-    kmax = _fabs_max(ks) if ks else ca.SX(0.0)
+    a_sum = 1.0 + _tree_sum(a) if na else ca.SX(1.0)
+    b_sum = _tree_sum(b)
+    th_finite = _all([ca.fabs(theta_next[i]) < ca.inf for i in range(n)])
+    if na:
+        stable, k_abs = schur_cohn_check(a, max_reflection)
+        kmax = _tree(smax, k_abs)
+    else:
+        stable, kmax = ca.SX(1.0), ca.SX(0.0)
     g_lo, g_hi, sign = dc_gain_box
-    dc = sign * b_sum / ca.fmax(a_sum, a_sum_min)
-    model_ok = ca.logic_and(
-        th_finite,
-        ca.logic_and(
-            kmax <= max_reflection,
-            ca.logic_and(a_sum >= a_sum_min, ca.logic_and(dc >= g_lo, dc <= g_hi)),
-        ),
+    z_sum = sign * b_sum
+    dc = z_sum / smax(a_sum, a_sum_min)
+    model_ok = _all(
+        [th_finite, stable, a_sum >= a_sum_min, z_sum >= g_lo * a_sum, z_sum <= g_hi * a_sum]
     )
     theta_law_next = ca.if_else(model_ok, theta_next, theta_law)
 
@@ -293,8 +366,8 @@ def build_adaptive_graph(
         du_ok = ca.logic_and(ca.fabs(du) < ca.inf, valid_)
         u_req = ca.if_else(du_ok, up + du, up)
         # slew limit (relative to the applied command), then the drive's limits
-        u_s = ca.fmin(ca.fmax(u_req, up - du_max), up + du_max)
-        u_c = ca.fmin(ca.fmax(u_s, u_min), u_max)
+        u_s = smin(smax(u_req, up - du_max), up + du_max)
+        u_c = smin(smax(u_s, u_min), u_max)
         # thermal protection (smampc.safety.ThermalModel): advance the estimate with the
         # current applied over the last interval, latch a trip at t_trip until t_reenable,
         # cap the command by linear derating and by the look-ahead over ``thermal_hold``
@@ -303,16 +376,18 @@ def build_adaptive_graph(
         tripped = ca.logic_or(
             t_now >= thermal.t_trip, ca.logic_and(tr_prev, t_now > thermal.t_reenable)
         )
-        derate = ca.fmin(
-            ca.fmax((thermal.t_trip - t_now) / (thermal.t_trip - thermal.t_derate), 0.0), 1.0
+        # (divisions by constants written as multiplications by their reciprocals)
+        derate = smin(
+            smax((thermal.t_trip - t_now) * (1.0 / (thermal.t_trip - thermal.t_derate)), 0.0),
+            1.0,
         )
-        headroom = (thermal.t_trip - t_now * decay_hold) / (1.0 - decay_hold) - thermal.t_amb
-        lookahead = ca.sqrt(ca.fmax(headroom, 0.0) * thermal.conductance / thermal.resistance)
-        cap = ca.if_else(tripped, 0.0, ca.fmin(u_max * derate, lookahead))
-        u_t = ca.fmin(u_c, cap)
+        headroom = (thermal.t_trip - t_now * decay_hold) * (1.0 / (1.0 - decay_hold)) - thermal.t_amb
+        lookahead = ca.sqrt(smax(headroom, 0.0) * (thermal.conductance / thermal.resistance))
+        cap = ca.if_else(tripped, 0.0, smin(u_max * derate, lookahead))
+        u_t = smin(u_c, cap)
         # latched fault: zero current from this sample on (protection is not slew-limited)
         u = ca.if_else(fault_, 0.0, u_t)
-        u = ca.fmin(ca.fmax(u, ca.fmin(u_min, cap)), u_max)
+        u = smin(smax(u, smin(u_min, cap)), u_max)
         # 6. shift the histories with what was actually applied (anti-windup of Δ)
         du_applied = u - up
         yh_next = ca.if_else(prim, ca.vertcat(yu, yh[0:na]), yh) if na else yu
@@ -336,8 +411,20 @@ def build_adaptive_graph(
         return u, xn, ca.vertcat(t_now, cap, tripped)
 
     # the closed-form law on the checked model
-    law = gr.law(theta=theta_law_next, y_past=y_past, du_past=du_past, w=w[n1 : n2 + 1])
-    du_law = law["du"]
+    if law_solver == "householder":
+        law = gr.law(theta=theta_law_next, y_past=y_past, du_past=du_past, w=w[n1 : n2 + 1])
+        du_law = law["du"]
+    elif law_solver == "normal":
+        a_l = [theta_law_next[i] for i in range(na)]
+        b_l = [theta_law_next[na + i] for i in range(nb)]
+        g_l = _g.step_response(a_l, b_l, delay, n2)
+        f_l = _g.free_response_recursive(a_l, b_l, delay, n1, n2, y_past, du_past)
+        rhs = [w[n1 + r] - f_l[r] for r in range(n2 - n1 + 1)]
+        du_law = _g.first_move_normal(g_l, n1, n2, nu, rhs, move_weight, delay=delay)
+    else:
+        raise ValueError(
+            f"law_solver={law_solver!r} is outside the allowed set {{'normal', 'householder'}}"
+        )
     du_sym = ca.SX.sym("du")
     gate_sym = ca.SX.sym("gate", 2)
     xm_sym = ca.SX.sym("x_mid", nx)

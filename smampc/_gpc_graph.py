@@ -10,7 +10,17 @@ Everything here is a function of a symbolic parameter vector ``θ = [a1 … a_na
 * :func:`step_coefficients` — the step response ``g_k`` of ``q⁻ᵈ B/(AΔ)`` (the entries of G);
 * :func:`free_response_expr` — the free response f (eqs. 32–36, future Δu = 0);
 * :func:`householder_lstsq` — the regularised least squares of eq. 41 solved by Householder QR
-  of the stacked matrix ``[G; √λ I]`` (never the normal equations, never ``casadi.solve``).
+  of the stacked matrix ``[G; √λ I]`` (never ``casadi.solve``);
+
+and the lean forms the adaptive step uses by default (same quantities, fewer operations and a
+shorter dependency chain; checked against the ones above in ``tests/test_gpc_lean.py``):
+
+* :func:`step_response` — ``g_k`` by running the model's difference equation on a unit step;
+* :func:`free_response_recursive` — f by running the incremental model ``A Δy = B Δu`` forward
+  with future ``Δu = 0`` (T = 1 only);
+* :func:`first_move_normal` — only ``Δu(t)`` of eq. 41, from the normal equations
+  ``(GᵀG + λI) x = Gᵀ(w − f)``: ``GᵀG`` by the shift structure of the Toeplitz G, then a
+  reverse-order symmetric elimination (UDUᵀ) that leaves ``x_0`` last.
 
 The functions work on plain Python lists of scalars (``casadi.SX`` or ``float``), so the same
 code can be exercised numerically.
@@ -23,12 +33,17 @@ from typing import Any, cast
 
 import casadi as ca
 
+from smampc.identification._symbolic import recip
+
 __all__ = [
     "atilde",
     "diophantine",
     "free_response_expr",
+    "first_move_normal",
+    "free_response_recursive",
     "householder_lstsq",
     "step_coefficients",
+    "step_response",
     "toeplitz_g",
 ]
 
@@ -209,6 +224,153 @@ def householder_lstsq(G: ca.SX, rhs: ca.SX, move_weight: float) -> ca.SX:
         s = c[i] - _sum([R[i, j] * xs[j] for j in range(i + 1, nu)])
         xs[i] = s / R[i, i]
     return cast(ca.SX, ca.vertcat(*xs))
+
+
+def step_response(a: Sequence[Scalar], b: Sequence[Scalar], delay: int, n: int) -> list[Scalar]:
+    """Step-response samples ``g_0 … g_n`` of ``q⁻⁽ᵈ⁺¹⁾ B / A`` by the difference equation.
+
+    ``g_k = Σ_(j ≤ k−1−d) b_j − Σ_i a_i g_(k−i)`` for ``k > d`` and ``g_k = 0`` (a Python
+    ``0.0``, so no graph node) for ``k ≤ d`` — the same numbers as :func:`step_coefficients`
+    from the Diophantine E. The sum adds the input term first and ``a_1 g_(k−1)`` last, so the
+    chain from one sample to the next is one multiply and one add.
+    """
+    bc: list[Scalar] = []
+    acc_b: Scalar = 0.0
+    for bj in b:
+        acc_b = bj if isinstance(acc_b, float) and acc_b == 0.0 else acc_b + bj
+        bc.append(acc_b)
+    g: list[Scalar] = [0.0] * (n + 1)
+    for k in range(delay + 1, n + 1):
+        acc = bc[min(k - 1 - delay, len(b) - 1)]
+        for i in range(len(a), 0, -1):
+            if k - i > delay:
+                acc = acc - a[i - 1] * g[k - i]
+        g[k] = acc
+    return g
+
+
+def free_response_recursive(
+    a: Sequence[Scalar],
+    b: Sequence[Scalar],
+    delay: int,
+    n1: int,
+    n2: int,
+    y_past: Any,
+    du_past: Any,
+) -> list[Scalar]:
+    """Free response ``f_j``, j = n1 … n2, by running ``A Δy = q⁻⁽ᵈ⁺¹⁾B Δu`` forward (T = 1).
+
+    ``Δŷ(t+j) = Σ_k b_k Δu(t+j−1−d−k) − Σ_i a_i Δŷ(t+j−i)`` with ``Δu(t+m) = 0`` for m ≥ 0
+    and ``ŷ(t+j) = ŷ(t+j−1) + Δŷ(t+j)``: the same numbers as :func:`free_response_expr`
+    (``F_j y(t) + H_j Δu_past``, eqs. 32–36) at a fraction of the operations.
+
+    Parameters
+    ----------
+    y_past : sequence or casadi.SX, length ≥ na + 1
+        ``y(t), y(t−1), …`` (newest first).
+    du_past : sequence or casadi.SX, length ≥ nb + d − 1
+        ``Δu(t−1), Δu(t−2), …`` (newest first).
+    """
+    na, nb = len(a), len(b)
+    dy: dict[int, Scalar] = {-i: y_past[i] - y_past[i + 1] for i in range(na)}
+    y: Scalar = y_past[0]
+    out: list[Scalar] = []
+    for j in range(1, n2 + 1):
+        terms: list[Scalar] = []
+        for k in range(nb - 1, -1, -1):
+            m = j - 1 - delay - k
+            if m < 0:
+                terms.append(b[k] * du_past[-m - 1])
+        acc: Scalar = _sum(terms)
+        for i in range(na, 0, -1):
+            term = a[i - 1] * dy[j - i]
+            acc = -term if not terms and i == na else acc - term
+        dy[j] = acc
+        y = y + acc
+        if j >= n1:
+            out.append(y)
+    return out
+
+
+def first_move_normal(
+    g: Sequence[Scalar],
+    n1: int,
+    n2: int,
+    nu: int,
+    rhs: Sequence[Scalar],
+    move_weight: float,
+    *,
+    delay: int,
+) -> Scalar:
+    """``Δu(t)``, the first entry of ``(GᵀG + λI)⁻¹ Gᵀ rhs`` (eq. 41), by the normal equations.
+
+    ``G[r, i] = g_(n1+r−i)`` is Toeplitz, so ``H = GᵀG`` needs only its first row as sums; the
+    rest follows from ``H_(i+1,k+1) = H_(i,k) + g_(n1−1−i) g_(n1−1−k) − g_(n2−i) g_(n2−k)``
+    (the first product vanishes when ``n1 ≤ d + 1``). The variables ``x_(nu−1) … x_1`` are then
+    eliminated in turn (UDUᵀ order: ``l_i = H_ij/H_jj``, ``H_ik −= l_i H_kj``), each pivot inverted once, leaving ``x_0 = c_0 / H'_00``.
+
+    With ``λ > 0`` every pivot is ≥ λ (a Schur complement of the SPD matrix ``GᵀG + λI``), so no
+    division can fail. The price of the normal equations is accuracy: the relative error is of
+    order ``ε · cond(GᵀG + λI) ≤ ε (1 + ‖G‖²/λ)`` instead of Householder's ``ε·√cond``
+    (``householder_lstsq``) — about 1e-13 on the paper's tuning and the identified wire models.
+
+    Parameters
+    ----------
+    g : sequence
+        ``g_0 … g_(n2)`` (:func:`step_response`); ``g_k`` for ``k ≤ delay`` must be 0.
+    rhs : sequence, length n2 − n1 + 1
+        ``w − f``.
+    move_weight : float
+        λ > 0.
+    delay : int
+        The model's d (entries ``g_k``, ``k ≤ d``, are structural zeros).
+    """
+    if not move_weight > 0.0:
+        raise ValueError(f"move_weight={move_weight!r} is outside the allowed range (0, inf)")
+    rows = n2 - n1 + 1
+
+    def gg(k: int) -> Scalar:
+        return 0.0 if k <= delay or k > n2 else g[k]
+
+    def mul(x: Scalar, y: Scalar) -> Scalar:
+        if _is_zero(x) or _is_zero(y):
+            return 0.0
+        return x * y
+
+    # first row of GᵀG (sums ordered by row: g_k enters as the recursion produces it)
+    H: list[list[Scalar]] = [[0.0] * nu for _ in range(nu)]
+    for k in range(nu):
+        H[0][k] = _sum([t for t in (mul(gg(n1 + r), gg(n1 + r - k)) for r in range(rows))
+                        if not _is_zero(t)])
+    for i in range(1, nu):
+        for k in range(i, nu):
+            add = mul(gg(n1 - i), gg(n1 - k))
+            sub = mul(gg(n2 - i + 1), gg(n2 - k + 1))
+            h = H[i - 1][k - 1]
+            if not _is_zero(add):
+                h = h + add
+            if not _is_zero(sub):
+                h = h - sub
+            H[i][k] = h
+    for i in range(nu):
+        H[i][i] = H[i][i] + move_weight
+    c = [
+        _sum([t for t in (mul(gg(n1 + r - i), rhs[r]) for r in range(rows)) if not _is_zero(t)])
+        for i in range(nu)
+    ]
+    # reverse elimination: x_(nu−1) … x_1; the products are formed beside the one reciprocal
+    for j in range(nu - 1, 0, -1):
+        rj = recip(H[j][j])
+        lj = [H[i][j] * rj for i in range(j)]  # column j of the unit factor
+        for i in range(j):
+            for k in range(i, j):
+                H[i][k] = H[i][k] - lj[i] * H[k][j]
+            c[i] = c[i] - lj[i] * c[j]
+    return c[0] / H[0][0]
+
+
+def _is_zero(x: Scalar) -> bool:
+    return isinstance(x, float) and x == 0.0
 
 
 def _sum(terms: Sequence[Scalar]) -> Scalar:

@@ -43,7 +43,7 @@ from smampc._adaptive_graph import (
     P_NAMES,
     AdaptiveGraph,
     build_adaptive_graph,
-    schur_cohn_reflections,
+    schur_cohn_check,
 )
 from smampc._validation import check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
@@ -87,8 +87,10 @@ class AdaptiveGpcSettings:
     p0 : float
         Initial covariance ``P0 = p0·I`` (> 0).
     nets : SafetyNets or None
-        Estimator safety nets; ``None`` gives :meth:`SafetyNets.sma_default` for ``na``, with
-        its DC-gain projection box 1 % inside the model check's box (see ``dc_gain_min``).
+        Estimator safety nets; ``None`` gives :meth:`SafetyNets.sma_default` for ``na`` with
+        ``covariance="trace"`` (the ``O(n²)`` trace bound, not EFRA's ``O(n³)``
+        re-factorisation: the step has a 250 ns budget in C), with its DC-gain projection box
+        1 % inside the model check's box (see ``dc_gain_min``).
     u_min, u_max : float
         Drive limits, A (0 … 0.85 A: the drive can only heat).
     du_max : float
@@ -105,6 +107,12 @@ class AdaptiveGpcSettings:
         Sign of the DC gain (+1: the wire contracts when heated).
     law : {"closed", "qp"}
         Closed-form law (eq. 41, then clamp) or the current-limited QP.
+    law_solver : {"normal", "householder"}
+        Numerics of the closed-form law: ``"normal"`` (default) computes g and f by the
+        model's difference equations and ``Δu(t)`` alone from the normal equations
+        ``(GᵀG + λI) x = Gᵀ(w − f)`` (≈ 4× fewer operations; relative error ≈ ε·cond, ≈ 1e-13
+        on the wire's models); ``"householder"`` uses the Diophantine predictor and the
+        Householder QR of ``[G; √λI]`` (error ≈ ε·√cond, for ill-conditioned designs).
     thermal : ThermalModel or None
         Lumped wire model for the in-graph thermal protection (the same estimate, derating,
         look-ahead cap and trip/cool-down as :class:`smampc.safety.Supervisor`); ``None``
@@ -140,6 +148,7 @@ class AdaptiveGpcSettings:
     dc_gain_max: float = 500.0
     gain_sign: int = 1
     law: Literal["closed", "qp"] = "closed"
+    law_solver: Literal["normal", "householder"] = "normal"
     osqp: OsqpSettings | None = field(default=None)
     thermal: ThermalModel | None = None
     thermal_hold: float = 0.35
@@ -184,6 +193,11 @@ class AdaptiveGpcSettings:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
             raise TypeError(f"thermal={self.thermal!r} must be a ThermalModel or None")
+        if self.law_solver not in ("normal", "householder"):
+            raise ValueError(
+                f"law_solver={self.law_solver!r} is outside the allowed set "
+                "{'normal', 'householder'}"
+            )
         if self.law not in ("closed", "qp"):
             raise ValueError(f"law={self.law!r} is outside the allowed set {{'closed', 'qp'}}")
         if self.nets is None:
@@ -197,6 +211,7 @@ class AdaptiveGpcSettings:
                     sign=self.gain_sign,
                     dc_gain_min=self.dc_gain_min * _PROJECTION_MARGIN,
                     dc_gain_max=self.dc_gain_max / _PROJECTION_MARGIN,
+                    covariance="trace",
                 )
                 if self.na >= 1
                 else SafetyNets(reject_nonfinite=True),
@@ -232,15 +247,17 @@ def model_check(model: Carima, settings: AdaptiveGpcSettings) -> tuple[bool, str
     th = model.theta
     if not np.all(np.isfinite(th)):
         return False, "non-finite θ"
-    ks = schur_cohn_reflections(list(model.a[1:]))
-    kmax = max((abs(k) for k in ks), default=0.0)
-    if kmax > settings.max_reflection:
-        return False, f"A not stable with margin (max |k| = {kmax:.6g})"
+    stable, k_abs = schur_cohn_check([float(v) for v in model.a[1:]], settings.max_reflection)
+    if not stable:
+        kmax = max(k_abs, default=0.0)
+        return False, f"A not stable with margin (max |k| ≥ {kmax:.6g})"
     a_sum = float(np.sum(model.a))
     if a_sum < _A_SUM_MIN:
         return False, f"A(1)={a_sum:.3g} below {_A_SUM_MIN:g}"
-    dc = settings.gain_sign * float(np.sum(model.b)) / a_sum
-    if not settings.dc_gain_min <= dc <= settings.dc_gain_max:
+    z = settings.gain_sign * float(np.sum(model.b))
+    dc = z / a_sum
+    # as in the graph: the box tested by multiplication, sign·B(1) against g·A(1)
+    if not settings.dc_gain_min * a_sum <= z <= settings.dc_gain_max * a_sum:
         return False, (
             f"sign·DC gain={dc:.4g} outside [{settings.dc_gain_min:g}, {settings.dc_gain_max:g}]"
         )
@@ -266,6 +283,7 @@ def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
         dt=s.dt,
         thermal_hold=s.thermal_hold,
         a_sum_min=_A_SUM_MIN,
+        law_solver=s.law_solver,
     )
 
 

@@ -137,9 +137,12 @@ def test_zero_steady_state_error_with_disturbance(rng: np.random.Generator) -> N
 def test_bad_measurements_hold_then_latch(bad: float) -> None:
     s = SETTINGS
     ctrl = AdaptiveGpc(PLANT, s)
-    w = np.full(s.horizon + 1, 1.0)
+    # a small tracking error keeps u off the in-graph thermal cap (a held command is
+    # min(u_prev, cap), and the cap moves with the temperature estimate every sample)
+    w = np.full(s.horizon + 1, 0.55)
     for _ in range(30):
         u_good = ctrl.step(0.5, w)
+    assert ctrl.info["thermal_cap"] > u_good
     theta_before = ctrl.theta
     u1 = ctrl.step(bad, w)
     assert u1 == u_good  # held

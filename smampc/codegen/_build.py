@@ -122,8 +122,11 @@ def build_host(
     flags = (*(STRICT_FLAGS if strict else ("-std=c99",)), opt, *extra_flags)
     lib = out / "libsmampc.so"
     obj = out / "smampc.o"  # compiled once (the generated core is large), linked everywhere
-    _run([cc, *flags, "-fPIC", "-c", "-o", str(obj), str(src / "smampc.c")])
-    _run([cc, *flags, "-fPIC", "-shared", "-o", str(lib), str(obj), "-lm"])
+    # -fno-semantic-interposition: CasADi's helpers (casadi_sq, …) have external linkage; in
+    # PIC code they would stay PLT calls, each spilling every floating-point register
+    pic = ("-fPIC", "-fno-semantic-interposition")
+    _run([cc, *flags, *pic, "-c", "-o", str(obj), str(src / "smampc.c")])
+    _run([cc, *flags, *pic, "-shared", "-o", str(lib), str(obj), "-lm"])
     programs: dict[str, list[str | os.PathLike[str]]] = {}
     if replay:
         programs["replay"] = [src / "replay.c"]

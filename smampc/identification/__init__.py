@@ -6,7 +6,7 @@ RecursiveLeastSquares
     Classic forgetting-factor RLS (paper eqs. 13a–c).
 BiermanRLS
     The same estimator in UD-factorised form (Bierman 1977).
-SafetyNets, Efra, GainProjection, RlsFlag, RlsCounters
+SafetyNets, Efra, TraceBound, GainProjection, RlsFlag, RlsCounters
     Safety nets and their bookkeeping; :meth:`SafetyNets.sma_default` for the SMA wire.
 efra_fixed_point, project_gain
     EFRA's rest covariance ``p*``; the DC-gain projection.
@@ -37,6 +37,7 @@ from smampc.identification._excitation import multisine, prbs
 from smampc.identification._identifier import ArxIdentifier, IdentifierCounters
 from smampc.identification._nets import (
     Efra,
+    TraceBound,
     GainProjection,
     RlsCounters,
     RlsFlag,
@@ -73,6 +74,7 @@ __all__ = [
     "ArxIdentifier",
     "BiermanRLS",
     "Efra",
+    "TraceBound",
     "GainProjection",
     "IdentifierCounters",
     "RecursiveLeastSquares",

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntFlag
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,12 +44,14 @@ from smampc._validation import check_int, check_range
 
 __all__ = [
     "Efra",
+    "TraceBound",
     "GainProjection",
     "RlsCounters",
     "RlsFlag",
     "SafetyNets",
     "efra_fixed_point",
     "project_gain",
+    "project_xz",
 ]
 
 
@@ -106,6 +109,43 @@ class Efra:
         s_min = self.beta / (self.alpha - eta) if self.alpha > eta else math.inf
         s_max = eta / self.delta + self.beta / eta if eta > 0.0 else math.inf
         return s_min, s_max
+
+
+@dataclass(frozen=True)
+class TraceBound:
+    """Bounded covariance by rescaling: keep ``trace P`` in ``[t_min, t_max]``.
+
+    After each accepted update (forgetting included) the covariance is scaled,
+    ``P ← P · clip(tr P, t_min, t_max) / tr P``. In UD form only ``D`` is scaled, and
+    ``tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²)`` costs ``O(n²)``, so the whole update stays
+    ``O(n²)`` (EFRA re-factorises in ``O(n³)``). The upper bound caps every eigenvalue
+    (``σ_max ≤ tr P ≤ t_max``) and so stops windup; the lower bound keeps the estimator alert
+    in the sum of its directions, not in each one (the weakness EFRA does not have, see the
+    module docstring). The rescaling acts on the covariance used from the *next* sample on;
+    the gain of the current update is the plain forgetting-factor gain (eq. 13b).
+
+    Parameters
+    ----------
+    t_min : float
+        Floor on ``trace P`` (≥ 0; 0 = no floor).
+    t_max : float
+        Ceiling on ``trace P`` (> t_min).
+    """
+
+    t_min: float = 0.0
+    t_max: float = 180.0
+
+    def __post_init__(self) -> None:
+        lo = check_range("t_min", self.t_min, 0.0)
+        t_max = float(self.t_max)
+        if not (t_max > lo and math.isfinite(t_max)):
+            raise ValueError(f"t_max={self.t_max!r} is outside the allowed range ({lo!r}, inf)")
+        object.__setattr__(self, "t_min", lo)
+        object.__setattr__(self, "t_max", t_max)
+
+    def scale(self, trace: float) -> float:
+        """The factor ``clip(trace, t_min, t_max) / trace`` applied to P."""
+        return min(max(trace, self.t_min), self.t_max) / trace
 
 
 def efra_fixed_point(forgetting: float, beta: float, delta: float) -> float:
@@ -172,6 +212,25 @@ class GainProjection:
             self, "a_sum_min", check_range("a_sum_min", self.a_sum_min, 0.0, lo_open=True)
         )
 
+    def constants(
+        self, nb: int
+    ) -> list[tuple[float, float, float, float, tuple[float, float]]]:
+        """Per edge ``(nx, nz, h, c, (wx·nx, wz·nz))`` with ``c = 1/(nx² wx + nz² wz)``.
+
+        ``wx = na``, ``wz = nb`` (the metric ``Δx²/na + Δz²/nb``); the projection onto the
+        edge's line is ``p − (wx nx, wz nz)·r`` with ``r = (nᵀp − h)·c``, at distance² ``r²/c``.
+        """
+        wx, wz = float(self.na), float(nb)
+        return [
+            (nx, nz, h, 1.0 / (nx * nx * wx + nz * nz * wz), (wx * nx, wz * nz))
+            for nx, nz, h in self.edges()
+        ]
+
+    def vertices(self) -> list[tuple[float, float]]:
+        """The polygon's two vertices (on ``x = a_sum_min``)."""
+        x0 = self.a_sum_min
+        return [(x0, self.dc_gain_min * x0), (x0, self.dc_gain_max * x0)]
+
     def edges(self) -> list[tuple[float, float, float]]:
         """The three half-planes ``nx·x + nz·z ≥ h`` as ``(nx, nz, h)``."""
         return [
@@ -202,52 +261,114 @@ def project_gain(
 
     Notes
     -----
-    In the (x, z) plane with inverse metric ``W⁻¹ = diag(na, nb)`` the projection onto the
-    line ``nᵀp = h`` is ``p − W⁻¹n (nᵀp − h)/(nᵀW⁻¹n)``, clipped to the edge's segment
-    between its two vertices; the projection onto the polygon is the closest of these
-    (candidates on edges that are infeasible for the other half-planes are discarded, the
-    polygon's vertices are always feasible). The symbolic version in ``_symbolic`` follows the
-    same steps with ``if_else``.
+    The set only involves ``x = A(1)`` and ``z = sign·B(1)``, so the projection of θ (all a's
+    move by the same amount, all b's by the same amount) is the projection of ``(x, z)`` in
+    the metric ``Δx²/na + Δz²/nb`` onto the wedge ``x ≥ x0``, ``g_min x ≤ z ≤ g_max x``
+    (:func:`project_xz`). The symbolic update in ``_symbolic`` calls the same function with
+    CasADi's selections.
     """
     na = proj.na
     nb = theta.shape[0] - na
     s = float(proj.sign)
-    x = 1.0 + float(np.sum(theta[:na]))
-    z = s * float(np.sum(theta[na:]))
-    edges = proj.edges()
-    tol = 1e-12
-
-    def feasible(px: float, pz: float) -> bool:
-        return all(
-            nx * px + nz * pz >= h - tol * (1.0 + abs(h) + abs(px) + abs(pz)) for nx, nz, h in edges
-        )
-
-    if feasible(x, z):
+    x = 1.0 + _tree_sum(theta[:na])
+    z = s * _tree_sum(theta[na:])
+    (bx, bz), inside = project_xz(x, z, proj, nb, _FLOAT_OPS)
+    if inside:
         return theta, False
-    wx, wz = float(na), float(nb)
-    best = (x, z)
-    best_d = math.inf
-    for nx, nz, h in edges:
-        # projection onto the line nᵀp = h in the metric Δx²/na + Δz²/nb
-        r = (nx * x + nz * z - h) / (nx * nx * wx + nz * nz * wz)
-        px, pz = x - wx * nx * r, z - wz * nz * r
-        d = (px - x) ** 2 / wx + (pz - z) ** 2 / wz
-        if feasible(px, pz) and d < best_d:
-            best, best_d = (px, pz), d
-    for vx, vz in _vertices(proj):
-        d = (vx - x) ** 2 / wx + (vz - z) ** 2 / wz
-        if d < best_d:
-            best, best_d = (vx, vz), d
     out = np.array(theta, copy=True)
-    out[:na] += (best[0] - x) / na
-    out[na:] += s * (best[1] - z) / nb
+    out[:na] += (bx - x) * (1.0 / na)
+    out[na:] += s * (bz - z) * (1.0 / nb)
     return out, True
 
 
-def _vertices(proj: GainProjection) -> list[tuple[float, float]]:
-    """The polygon's two vertices (on ``x = a_sum_min``)."""
+class _FloatOps:
+    """Scalar operations of :func:`project_xz` on Python floats."""
+
+    @staticmethod
+    def sel(c: Any, a: Any, b: Any) -> Any:
+        return a if c else b
+
+    @staticmethod
+    def land(a: Any, b: Any) -> Any:
+        return bool(a) and bool(b)
+
+    @staticmethod
+    def lnot(a: Any) -> Any:
+        return not a
+
+    @staticmethod
+    def fabs(a: Any) -> Any:
+        return abs(a)
+
+
+_FLOAT_OPS = _FloatOps()
+
+
+def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple[Any, Any]:
+    """Project ``(x, z)`` onto the wedge of :class:`GainProjection` (metric ``Δx²/na + Δz²/nb``).
+
+    The wedge has three edges — the segment on ``x = x0`` between the vertices
+    ``V1 = (x0, g_min x0)``, ``V2 = (x0, g_max x0)``, and the rays ``z = g_min x``,
+    ``z = g_max x`` (x ≥ x0). For a closed convex polygon, if the point violates an edge and
+    its foot on that edge's line lies on the edge, the foot is the projection; otherwise the
+    projection is the nearer vertex. So: inside → the point; else the first qualifying foot
+    (bottom ray, top ray, segment); else the nearer vertex. Every test has the relative
+    tolerance 1e-12 (a point within it counts as inside). Written once for floats and for
+    CasADi SX (``ops`` supplies selection and logic), so the numeric and the symbolic
+    projection are the same computation.
+
+    Returns
+    -------
+    (bx, bz) : the projected point (``(x, z)`` itself when inside)
+    inside : whether the point satisfied all three half-planes
+    """
+    tol = 1e-12
+    consts = proj.constants(nb)
+    slack = tol * (1.0 + ops.fabs(x) + ops.fabs(z))
+    viol = [nx * x + nz * z < h - (tol * abs(h) + slack) for nx, nz, h, _, _ in consts]
+    inside = ops.land(ops.lnot(viol[0]), ops.land(ops.lnot(viol[1]), ops.lnot(viol[2])))
+    feet = []
+    for nx, nz, h, c, wn in consts:
+        r = (nx * x + nz * z - h) * c
+        feet.append((x - wn[0] * r, z - wn[1] * r))
     x0 = proj.a_sum_min
-    return [(x0, proj.dc_gain_min * x0), (x0, proj.dc_gain_max * x0)]
+    lo, hi = proj.dc_gain_min * x0, proj.dc_gain_max * x0
+    (sx, sz), (bx1, bz1), (tx, tz) = feet  # segment x = x0, bottom ray, top ray
+
+    def ge(a: Any, b: float) -> Any:
+        return a >= b - tol * (1.0 + abs(b) + ops.fabs(a))
+
+    def le(a: Any, b: float) -> Any:
+        return a <= b + tol * (1.0 + abs(b) + ops.fabs(a))
+
+    on_bottom = ops.land(viol[1], ge(bx1, x0))
+    on_top = ops.land(viol[2], ge(tx, x0))
+    on_seg = ops.land(viol[0], ops.land(ge(sz, lo), le(sz, hi)))
+    wxi, wzi = 1.0 / proj.na, 1.0 / nb
+    d1 = (x0 - x) * (x0 - x) * wxi + (lo - z) * (lo - z) * wzi
+    d2 = (x0 - x) * (x0 - x) * wxi + (hi - z) * (hi - z) * wzi
+    near1 = d1 <= d2
+    vx, vz = x0, ops.sel(near1, lo, hi)
+    # innermost first: vertex ← segment ← top ← bottom ← inside
+    px = ops.sel(on_seg, sx, vx)
+    pz = ops.sel(on_seg, sz, vz)
+    px, pz = ops.sel(on_top, tx, px), ops.sel(on_top, tz, pz)
+    px, pz = ops.sel(on_bottom, bx1, px), ops.sel(on_bottom, bz1, pz)
+    px, pz = ops.sel(inside, x, px), ops.sel(inside, z, pz)
+    return (px, pz), inside
+
+
+def _tree_sum(v: NDArray[np.floating]) -> float:
+    """Sum in the balanced-tree order of the symbolic graph (``_symbolic._tree``)."""
+    xs = [float(t) for t in v]
+    if not xs:
+        return 0.0
+    while len(xs) > 1:
+        nxt = [xs[i] + xs[i + 1] for i in range(0, len(xs) - 1, 2)]
+        if len(xs) % 2:
+            nxt.append(xs[-1])
+        xs = nxt
+    return xs[0]
 
 
 @dataclass(frozen=True)
@@ -260,6 +381,8 @@ class SafetyNets:
     ----------
     efra : Efra or None
         Bounded covariance by EFRA (module docstring); ``None`` = plain forgetting.
+    trace_bound : TraceBound or None
+        Bounded covariance by rescaling the trace (``O(n²)``; exclusive with ``efra``).
     dead_zone : float
         No update while ``|e| < dead_zone`` (target units; 0 = off). Use ≈ 2–3 σ of the
         target's noise.
@@ -277,6 +400,7 @@ class SafetyNets:
     """
 
     efra: Efra | None = None
+    trace_bound: TraceBound | None = None
     dead_zone: float = 0.0
     min_regressor_norm: float = 0.0
     projection: GainProjection | None = None
@@ -287,6 +411,12 @@ class SafetyNets:
     def __post_init__(self) -> None:
         if self.efra is not None and not isinstance(self.efra, Efra):
             raise TypeError(f"efra={self.efra!r} must be an Efra or None")
+        if self.trace_bound is not None and not isinstance(self.trace_bound, TraceBound):
+            raise TypeError(f"trace_bound={self.trace_bound!r} must be a TraceBound or None")
+        if self.efra is not None and self.trace_bound is not None:
+            raise ValueError(
+                "efra and trace_bound are both set; choose one bounded-covariance net"
+            )
         if self.projection is not None and not isinstance(self.projection, GainProjection):
             raise TypeError(f"projection={self.projection!r} must be a GainProjection or None")
         object.__setattr__(self, "dead_zone", check_range("dead_zone", self.dead_zone, 0.0))
@@ -319,11 +449,15 @@ class SafetyNets:
         sign: int = 1,
         dc_gain_min: float = 0.5,
         dc_gain_max: float = 500.0,
+        covariance: str = "efra",
     ) -> SafetyNets:
         """All nets on, tuned for the simulated SMA wire (y in mm, u in A, Ts = 0.1 s).
 
-        * EFRA α = 0.5, β = 1e-3, δ = 1e-3: at rest, with λ = 0.98, P settles at
-          ``p* ≈ 20`` instead of growing by 1/λ per step;
+        * bounded covariance, ``covariance="efra"``: EFRA α = 0.5, β = 1e-3, δ = 1e-3: at
+          rest, with λ = 0.98, P settles at ``p* ≈ 20`` instead of growing by 1/λ per step;
+          ``covariance="trace"``: :class:`TraceBound` with ``tr P`` in [0.05, 180] (the same
+          ≈ 20 per direction for the paper's 9 parameters, at ``O(n²)`` instead of ``O(n³)``
+          — the adaptive controller's default, see :mod:`smampc.adaptive`);
         * dead zone 0.015 mm ≈ 2–3 σ of the increment noise of a 5 µm, 10-bit potentiometer
           (Δy carries two samples' noise plus ≈ 10 µm quantisation);
         * freeze below ‖φ‖ = 1e-4 (no information in the sample);
@@ -339,9 +473,16 @@ class SafetyNets:
             Sign of mm per A (+1: the measured contraction grows with current).
         dc_gain_min, dc_gain_max : float
             |DC gain| box in mm/A.
+        covariance : {"efra", "trace"}
+            Which bounded-covariance net.
         """
+        if covariance not in ("efra", "trace"):
+            raise ValueError(
+                f"covariance={covariance!r} is outside the allowed set {{'efra', 'trace'}}"
+            )
         return cls(
-            efra=Efra(alpha=0.5, beta=1e-3, delta=1e-3),
+            efra=Efra(alpha=0.5, beta=1e-3, delta=1e-3) if covariance == "efra" else None,
+            trace_bound=TraceBound(t_min=0.05, t_max=180.0) if covariance == "trace" else None,
             dead_zone=0.015,
             min_regressor_norm=1e-4,
             projection=GainProjection(

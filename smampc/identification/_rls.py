@@ -156,7 +156,8 @@ class _RlsBase(ABC):
         else:
             # e(t) = y(t) − φᵀ(t) θ(t−1)     (eq. 13a)
             e = yv - ph @ self.theta
-            if s.min_regressor_norm > 0.0 and np.linalg.norm(ph) < s.min_regressor_norm:
+            # ‖φ‖ < m tested as φᵀφ < m² (as the symbolic update, no square root)
+            if s.min_regressor_norm > 0.0 and _sumsq(ph) < s.min_regressor_norm**2:
                 flags |= RlsFlag.FROZEN
             if s.dead_zone > 0.0 and abs(e) < s.dead_zone:
                 flags |= RlsFlag.DEAD_ZONE
@@ -243,6 +244,12 @@ class RecursiveLeastSquares(_RlsBase):
             theta = self.theta + K * e
             # P(t) = (P − K φᵀ P) / λ                          (eq. 13c)
             P_new = (P - np.multiply.outer(K, phiP)) / lam
+            tb = self.safety.trace_bound
+            if tb is not None:
+                # bounded covariance: P ← P · clip(tr P, t_min, t_max) / tr P
+                tr = float(np.trace(P_new))
+                if math.isfinite(tr) and tr > 0.0:
+                    P_new = P_new * self.dtype.type(tb.scale(tr))
         else:
             one = self.dtype.type(1.0)
             alpha = self.dtype.type(efra.alpha)
@@ -267,6 +274,36 @@ class RecursiveLeastSquares(_RlsBase):
     def state(self) -> tuple[Array, ...]:
         """Copies of ``(theta, P)``."""
         return self.theta.copy(), self.P.copy()
+
+
+def _sumsq(v: Array) -> float:
+    """``vᵀv`` in the balanced-tree order of the symbolic update."""
+    xs = [float(t) * float(t) for t in v]
+    while len(xs) > 1:
+        nxt = [xs[i] + xs[i + 1] for i in range(0, len(xs) - 1, 2)]
+        if len(xs) % 2:
+            nxt.append(xs[-1])
+        xs = nxt
+    return xs[0] if xs else 0.0
+
+
+def trace_scale_ud(U: Array, D: Array, tb: Any) -> Any:
+    """Scale factor of a :class:`~smampc.identification.TraceBound` for ``P = U diag(D) Uᵀ``.
+
+    ``tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²)``, accumulated column by column in the order of the
+    symbolic update (``_symbolic``); 1 when the trace is not finite and positive (the result
+    guard rejects such an update anyway).
+    """
+    n = D.shape[0]
+    tr = D.dtype.type(0.0)
+    for j in range(n):
+        c = D.dtype.type(1.0)
+        for i in range(j):
+            c = c + U[i, j] * U[i, j]
+        tr = tr + D[j] * c
+    if not (math.isfinite(float(tr)) and tr > 0.0):
+        return D.dtype.type(1.0)
+    return D.dtype.type(min(max(tr, D.dtype.type(tb.t_min)), D.dtype.type(tb.t_max)) / tr)
 
 
 class BiermanRLS(_RlsBase):
@@ -318,6 +355,9 @@ class BiermanRLS(_RlsBase):
             theta = self.theta + K * e
             # P(t) = U⁺ (D⁺/λ) U⁺ᵀ                              (eq. 13c)
             D = D / lam
+            tb = self.safety.trace_bound
+            if tb is not None:
+                D = D * trace_scale_ud(U, D, tb)
             return theta, (U, D), K
         one = self.dtype.type(1.0)
         alpha = self.dtype.type(efra.alpha)

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._validation import check_int, check_range
-from smampc.identification._nets import GainProjection, RlsFlag, SafetyNets
+from smampc.identification._nets import GainProjection, RlsFlag, SafetyNets, project_xz
 
 __all__ = [
     "SoakSummary",
@@ -70,16 +70,59 @@ def _finite(x: Any) -> Any:
 
 
 def _all(xs: list[Any]) -> Any:
-    out: Any = 1
-    for x in xs:
-        out = ca.logic_and(out, x)
-    return out
+    """Logical AND of a list as a balanced tree (depth log₂ n, not n)."""
+    return _tree(ca.logic_and, list(xs), 1)
+
+
+def _tree(op: Any, xs: list[Any], empty: Any) -> Any:
+    """Reduce ``xs`` with the binary ``op`` as a balanced tree (short dependency chains)."""
+    if not xs:
+        return empty
+    while len(xs) > 1:
+        nxt = [op(xs[i], xs[i + 1]) for i in range(0, len(xs) - 1, 2)]
+        if len(xs) % 2:
+            nxt.append(xs[-1])
+        xs = nxt
+    return xs[0]
+
+
+def smax(a: Any, b: Any) -> Any:
+    """``max(a, b)`` as a selection (``a`` if ``a > b`` else ``b``).
+
+    Generated C calls libm for ``fmax``/``fmin`` (no inline expansion without finite-math),
+    and every call makes the compiler spill all floating-point registers; a selection compiles
+    to a compare and a blend. For a NaN in ``a`` it gives ``b``, as ``fmax``; ``b`` must not be
+    NaN (every use passes a bound or a constant there).
+    """
+    return ca.if_else(a > b, a, b)
+
+
+def smin(a: Any, b: Any) -> Any:
+    """``min(a, b)`` as a selection; NaN in ``a`` gives ``b`` (see :func:`smax`)."""
+    return ca.if_else(a < b, a, b)
+
+
+def recip(y: Any) -> Any:
+    """``1/y`` as a node that CasADi keeps as a reciprocal.
+
+    CasADi rewrites ``x * (1/y)`` as ``x / y``, so a reciprocal shared by many products would
+    become as many divisions (each ≈ 4 cycles of the divider's throughput and ≈ 14 of
+    latency). ``0.5 · (2/y)`` is the same number to the last bit (scaling by a power of two
+    commutes with rounding, barring over- and underflow) and stays one division.
+    """
+    if isinstance(y, (int, float)):
+        return 1.0 / y
+    return 0.5 * (2.0 / y)
 
 
 def _bierman(
     U: list[list[Any]], D: list[Any], phi: list[Any], r: Any
-) -> tuple[list[list[Any]], list[Any], list[Any], Any]:
-    """Bierman's rank-one update on scalar SX lists (same steps as ``bierman_update``)."""
+) -> tuple[list[list[Any]], list[Any], list[Any], Any, Any]:
+    """Bierman's rank-one update on scalar SX lists (same steps as ``bierman_update``).
+
+    Returns ``(U⁺, D⁺, b, α_n, 1/α_n)``; one reciprocal per column, the divisions of the
+    textbook form are multiplications by it.
+    """
     n = len(D)
     # f = Uᵀ φ
     f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
@@ -89,21 +132,24 @@ def _bierman(
     D = D[:]
     b: list[Any] = [0.0] * n
     alpha = r
+    r_prev = recip(r)
     for j in range(n):
         alpha_prev = alpha
         # α_j = α_(j−1) + f_j g_j
         alpha = alpha_prev + f[j] * g[j]
+        r_j = recip(alpha)
         # d_j⁺ = d_j α_(j−1) / α_j
-        D[j] = D[j] * alpha_prev / alpha
+        D[j] = D[j] * alpha_prev * r_j
         # ν_j = −f_j / α_(j−1)
-        nu = -f[j] / alpha_prev
+        nu = -f[j] * r_prev
         for i in range(j):
             col = U[i][j]
             # U_ij⁺ = U_ij + b_i ν_j,   b_i ← b_i + U_ij g_j
             U[i][j] = col + b[i] * nu
             b[i] = b[i] + col * g[j]
         b[j] = g[j]
-    return U, D, b, alpha
+        r_prev = r_j
+    return U, D, b, alpha, r_prev
 
 
 def _dot(a: list[Any], b: list[Any]) -> Any:
@@ -141,46 +187,31 @@ def _factor(P: list[list[Any]]) -> tuple[list[list[Any]], list[Any]]:
     return U, D
 
 
+class _SxOps:
+    """Scalar operations of :func:`~smampc.identification._nets.project_xz` on CasADi SX."""
+
+    sel = staticmethod(ca.if_else)
+    land = staticmethod(ca.logic_and)
+    lnot = staticmethod(ca.logic_not)
+    fabs = staticmethod(ca.fabs)
+
+
 def _project(theta: list[Any], proj: GainProjection) -> tuple[list[Any], Any]:
-    """Symbolic :func:`~smampc.identification.project_gain` (same candidates, same order)."""
+    """Symbolic :func:`~smampc.identification.project_gain` (the same :func:`project_xz`).
+
+    θ moves by ``Δa``/``Δb``, which are exactly 0 when θ is admissible (the projected point
+    is then ``(x, z)`` itself), so no per-coefficient selection is needed.
+    """
     na = proj.na
     nb = len(theta) - na
     s = float(proj.sign)
-    x = 1.0 + _sum(theta[:na])
-    z = s * _sum(theta[na:])
-    edges = proj.edges()
-    tol = 1e-12
-
-    def feasible(px: Any, pz: Any) -> Any:
-        return _all(
-            [
-                nx * px + nz * pz >= h - tol * (1.0 + abs(h) + ca.fabs(px) + ca.fabs(pz))
-                for nx, nz, h in edges
-            ]
-        )
-
-    inside = feasible(x, z)
-    wx, wz = float(na), float(nb)
-    bx: Any = x
-    bz: Any = z
-    bd: Any = ca.inf
-    for nx, nz, h in edges:
-        r = (nx * x + nz * z - h) / (nx * nx * wx + nz * nz * wz)
-        px, pz = x - wx * nx * r, z - wz * nz * r
-        d = (px - x) ** 2 / wx + (pz - z) ** 2 / wz
-        take = ca.logic_and(feasible(px, pz), d < bd)
-        bx, bz, bd = ca.if_else(take, px, bx), ca.if_else(take, pz, bz), ca.if_else(take, d, bd)
-    x0 = proj.a_sum_min
-    for vx, vz in ((x0, proj.dc_gain_min * x0), (x0, proj.dc_gain_max * x0)):
-        d = (vx - x) ** 2 / wx + (vz - z) ** 2 / wz
-        take = d < bd
-        bx, bz, bd = ca.if_else(take, vx, bx), ca.if_else(take, vz, bz), ca.if_else(take, d, bd)
-    projected = ca.logic_not(inside)
-    da = (bx - x) / na
-    db = s * (bz - z) / nb
-    out = [ca.if_else(projected, t + da, t) for t in theta[:na]]
-    out += [ca.if_else(projected, t + db, t) for t in theta[na:]]
-    return out, projected
+    x = 1.0 + _tree(lambda p, q: p + q, theta[:na], 0.0)
+    z = s * _tree(lambda p, q: p + q, theta[na:], 0.0)
+    (bx, bz), inside = project_xz(x, z, proj, nb, _SxOps())
+    da = (bx - x) * (1.0 / na)
+    db = s * (bz - z) * (1.0 / nb)
+    out = [t + da for t in theta[:na]] + [t + db for t in theta[na:]]
+    return out, ca.logic_not(inside)
 
 
 def _sum(xs: list[Any]) -> Any:
@@ -197,6 +228,7 @@ def ud_update_function(
     safety: SafetyNets | None = None,
     packed: bool = True,
     name: str = "ud_rls_update",
+    with_enable: bool = False,
 ) -> ca.Function:
     """Build the CasADi function of one safety-netted Bierman UD update.
 
@@ -214,6 +246,10 @@ def ud_update_function(
         below it).
     name : str
         CasADi function name (also the C symbol in generated code).
+    with_enable : bool
+        Add a last input ``enable``: where it is 0 the state is returned unchanged (one
+        selection per state entry, shared with the nets' own gate — the adaptive step uses it
+        instead of selecting the outputs a second time).
 
     Returns
     -------
@@ -232,6 +268,7 @@ def ud_update_function(
     D_in = ca.SX.sym("D", n)
     phi_in = ca.SX.sym("phi", n)
     y = ca.SX.sym("y")
+    enable = ca.SX.sym("enable")
     th = [th_in[i] for i in range(n)]
     D = [D_in[i] for i in range(n)]
     phi = [phi_in[i] for i in range(n)]
@@ -244,32 +281,55 @@ def ud_update_function(
 
     # 1. sample rejection
     ok: Any = 1
-    if s.reject_nonfinite:
-        ok = _all([_finite(p) for p in phi] + [_finite(y)])
-    if np.isfinite(s.max_abs_regressor):
-        ok = _all([ok] + [ca.logic_not(ca.fabs(p) > s.max_abs_regressor) for p in phi])
-    if np.isfinite(s.max_abs_target):
-        ok = ca.logic_and(ok, ca.logic_not(ca.fabs(y) > s.max_abs_target))
+    tests: list[Any] = []
+
+    def entry_ok(v: Any, bound: float) -> Any:
+        # finite and within the bound in one comparison where both nets are on (a NaN
+        # compares false, ±inf exceeds any finite bound)
+        if s.reject_nonfinite and np.isfinite(bound):
+            return ca.fabs(v) <= bound
+        if s.reject_nonfinite:
+            return _finite(v)
+        return ca.logic_not(ca.fabs(v) > bound)  # NaN passes, as in BiermanRLS
+
+    if s.reject_nonfinite or np.isfinite(s.max_abs_regressor):
+        tests += [entry_ok(p, s.max_abs_regressor) for p in phi]
+    if s.reject_nonfinite or np.isfinite(s.max_abs_target):
+        tests.append(entry_ok(y, s.max_abs_target))
+    if tests:
+        ok = _all(tests)
 
     # 2. e(t) = y(t) − φᵀ θ(t−1)                                           (eq. 13a)
     e = y - _dot(phi, th)
     # 3–4. freeze and dead zone
     frozen: Any = 0
     if s.min_regressor_norm > 0.0:
-        frozen = ca.sqrt(_dot(phi, phi)) < s.min_regressor_norm
+        # ‖φ‖ < m as φᵀφ < m² (no square root on the path)
+        frozen = _tree(lambda p, q: p + q, [v * v for v in phi], 0.0) < s.min_regressor_norm**2
     dead: Any = 0
     if s.dead_zone > 0.0:
         dead = ca.fabs(e) < s.dead_zone
 
     # 5. the update
     if s.efra is None:
-        U1, D1, b, alpha_n = _bierman(U, D, phi, lam)
+        U1, D1, b, alpha_n, r_n = _bierman(U, D, phi, lam)
         # K = P φ / (λ + φᵀ P φ)                                            (eq. 13b)
-        K = [bi / alpha_n for bi in b]
+        K = [bi * r_n for bi in b]
         # θ⁺ = θ + K e                                                      (eq. 13a)
         th1 = [t + ki * e for t, ki in zip(th, K, strict=True)]
         # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ                                                (eq. 13c)
-        D1 = [di / lam for di in D1]
+        D1 = [di * (1.0 / lam) for di in D1]
+        if s.trace_bound is not None:
+            # bounded covariance: D ← D · clip(tr P, t_min, t_max) / tr P, with
+            # tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²)  (same order as _rls.trace_scale_ud)
+            tr: Any = 0.0
+            for j in range(n):
+                c: Any = 1.0
+                for i in range(j):
+                    c = c + U1[i][j] * U1[i][j]
+                tr = tr + D1[j] * c
+            scale = smin(smax(tr, s.trace_bound.t_min), s.trace_bound.t_max) / tr
+            D1 = [di * scale for di in D1]
     else:
         alpha = s.efra.alpha
         P_old = _compose_upper(U, D)
@@ -277,7 +337,7 @@ def ud_update_function(
         # s = fᵀ D f
         sq = _dot(f, [D[j] * f[j] for j in range(n)])
         r = (1.0 + sq) / (lam * alpha) - sq
-        U1, D1, b, _ = _bierman(U, D, phi, r)
+        U1, D1, b, _, _ = _bierman(U, D, phi, r)
         # K = α P φ / (1 + φᵀ P φ)                                          (EFRA)
         K = [alpha * bi / (1.0 + sq) for bi in b]
         th1 = [t + ki * e for t, ki in zip(th, K, strict=True)]
@@ -301,13 +361,16 @@ def ud_update_function(
     valid: Any = 1
     if s.reject_nonfinite:
         u_entries = [U1[i][j] for j in range(n) for i in range(j)]
-        valid = _all(
-            [_finite(t) for t in th1]
-            + [_finite(v) for v in u_entries]
-            + [ca.logic_and(_finite(di), di > 0.0) for di in D1]
-        )
+        # finite result and D > 0: NaN and ±inf propagate through a sum, so one finiteness
+        # test of Σθ + ΣU + ΣD (balanced) replaces 2n + n(n−1)/2 tests; it is stricter than
+        # the entry-wise test of BiermanRLS only when finite entries sum beyond the float
+        # range (|entries| ≳ 1e306), where rejecting the update is the safe answer anyway
+        total = _tree(lambda p, q: p + q, list(th1) + u_entries + list(D1), 0.0)
+        valid = ca.logic_and(_finite(total), _all([di > 0.0 for di in D1]))
     attempt = ca.logic_and(ok, ca.logic_not(ca.logic_or(frozen, dead)))
     apply = ca.logic_and(attempt, valid)
+    if with_enable:
+        apply = ca.logic_and(apply, enable)
 
     th_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(th1, th, strict=True)])
     D_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(D1, D, strict=True)])
@@ -328,11 +391,13 @@ def ud_update_function(
         + float(RlsFlag.PROJECTED) * ca.logic_and(attempt, projected)
         + float(RlsFlag.UNSTABLE) * ca.logic_and(attempt, ca.logic_not(valid))
     )
+    ins = [th_in, U_in, D_in, phi_in, y] + ([enable] if with_enable else [])
+    names = ["theta", "U", "D", "phi", "y"] + (["enable"] if with_enable else [])
     return ca.Function(
         name,
-        [th_in, U_in, D_in, phi_in, y],
+        ins,
         [th_out, U_out, D_out, e_out, flags],
-        ["theta", "U", "D", "phi", "y"],
+        names,
         ["theta_next", "U_next", "D_next", "e", "flags"],
     )
 
