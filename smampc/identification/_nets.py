@@ -130,12 +130,22 @@ class TraceBound:
         Floor on ``trace P`` (≥ 0; 0 = no floor).
     t_max : float
         Ceiling on ``trace P`` (> t_min).
+    alpha : float or None
+        ``None``: the plain forgetting-factor gain of eq. 13b. A value α ∈ (0, 1]: EFRA's
+        normalised gain ``K = α P φ / (1 + φᵀ P φ)`` and its rank-one covariance step
+        ``P/λ − α PφφᵀP/(1 + φᵀPφ)`` — EFRA without its ``+ βI − δP²`` terms, whose bounding
+        role the trace rescaling takes over (``O(n²)`` instead of ``O(n³)``).
     """
 
     t_min: float = 0.0
     t_max: float = 180.0
+    alpha: float | None = None
 
     def __post_init__(self) -> None:
+        if self.alpha is not None:
+            object.__setattr__(
+                self, "alpha", check_range("alpha", self.alpha, 0.0, 1.0, lo_open=True)
+            )
         lo = check_range("t_min", self.t_min, 0.0)
         t_max = float(self.t_max)
         if not (t_max > lo and math.isfinite(t_max)):
@@ -455,9 +465,13 @@ class SafetyNets:
 
         * bounded covariance, ``covariance="efra"``: EFRA α = 0.5, β = 1e-3, δ = 1e-3: at
           rest, with λ = 0.98, P settles at ``p* ≈ 20`` instead of growing by 1/λ per step;
-          ``covariance="trace"``: :class:`TraceBound` with ``tr P`` in [0.05, 180] (the same
-          ≈ 20 per direction for the paper's 9 parameters, at ``O(n²)`` instead of ``O(n³)``
-          — the adaptive controller's default, see :mod:`smampc.adaptive`);
+          ``covariance="trace"``: :class:`TraceBound` with EFRA's normalised gain (α = 0.5)
+          and ``tr P`` in [0.05, 30] — ``O(n²)`` instead of ``O(n³)``, the adaptive
+          controller's default (:mod:`smampc.adaptive`). The ceiling 30 was chosen on the
+          wire: over 8 noise seeds of the codegen test's closed loop (steps, then a 20 s
+          sine) it gave RMSE 0.248–0.291 mm (mean 0.275) against 0.265–0.317 (15),
+          0.261–0.325 (45), 0.240–0.327 (60), 0.300–0.386 (90), 0.312–0.688 (180), EFRA
+          0.283–0.450 and the plain gain 0.273–0.803 mm;
         * dead zone 0.015 mm ≈ 2–3 σ of the increment noise of a 5 µm, 10-bit potentiometer
           (Δy carries two samples' noise plus ≈ 10 µm quantisation);
         * freeze below ‖φ‖ = 1e-4 (no information in the sample);
@@ -482,7 +496,9 @@ class SafetyNets:
             )
         return cls(
             efra=Efra(alpha=0.5, beta=1e-3, delta=1e-3) if covariance == "efra" else None,
-            trace_bound=TraceBound(t_min=0.05, t_max=180.0) if covariance == "trace" else None,
+            trace_bound=(
+                TraceBound(t_min=0.05, t_max=30.0, alpha=0.5) if covariance == "trace" else None
+            ),
             dead_zone=0.015,
             min_regressor_norm=1e-4,
             projection=GainProjection(

@@ -237,14 +237,23 @@ class RecursiveLeastSquares(_RlsBase):
         phiP = phi @ P
         s = phi @ Pphi
         efra = self.safety.efra
-        if efra is None:
+        tb = self.safety.trace_bound
+        if efra is None and tb is not None and tb.alpha is not None:
+            one = self.dtype.type(1.0)
+            # K(t) = α P φ / (1 + φᵀ P φ), P(t) = P/λ − K φᵀ P  (EFRA's gain, no βI − δP²)
+            K = self.dtype.type(tb.alpha) * Pphi / (one + s)
+            theta = self.theta + K * e
+            P_new = P / lam - np.multiply.outer(K, phiP)
+            tr = float(np.trace(P_new))
+            if math.isfinite(tr) and tr > 0.0:
+                P_new = P_new * self.dtype.type(tb.scale(tr))
+        elif efra is None:
             # K(t) = P φ / (λ + φᵀ P φ)                       (eq. 13b)
             K = Pphi / (lam + s)
             # θ(t) = θ(t−1) + K e                              (eq. 13a)
             theta = self.theta + K * e
             # P(t) = (P − K φᵀ P) / λ                          (eq. 13c)
             P_new = (P - np.multiply.outer(K, phiP)) / lam
-            tb = self.safety.trace_bound
             if tb is not None:
                 # bounded covariance: P ← P · clip(tr P, t_min, t_max) / tr P
                 tr = float(np.trace(P_new))
@@ -346,6 +355,20 @@ class BiermanRLS(_RlsBase):
     def _propose(self, phi: Array, e: Any) -> tuple[Array, tuple[Array, ...], Array]:
         lam = self._lam
         efra = self.safety.efra
+        tb = self.safety.trace_bound
+        if efra is None and tb is not None and tb.alpha is not None:
+            one = self.dtype.type(1.0)
+            alpha = self.dtype.type(tb.alpha)
+            f = self.U.T @ phi
+            s = f @ (self.D * f)
+            # EFRA's rank-one step: r such that 1/(r + s) = λα/(1 + s)
+            r = (one + s) / (lam * alpha) - s
+            U, D, b, _ = bierman_update(self.U, self.D, phi, r)
+            K = alpha * b / (one + s)
+            theta = self.theta + K * e
+            D = D / lam
+            D = D * trace_scale_ud(U, D, tb)
+            return theta, (U, D), K
         if efra is None:
             # U⁺D⁺U⁺ᵀ = P − P φ φᵀ P / (λ + φᵀ P φ),  b = P φ,  α_n = λ + φᵀPφ
             U, D, b, alpha_n = bierman_update(self.U, self.D, phi, lam)

@@ -311,10 +311,22 @@ def ud_update_function(
         dead = ca.fabs(e) < s.dead_zone
 
     # 5. the update
+    gain_alpha = s.trace_bound.alpha if s.trace_bound is not None else None
+    if s.efra is None and gain_alpha is not None:
+        # EFRA's normalised gain K = α P φ / (1 + φᵀ P φ) with its rank-one covariance step
+        # P/λ − α PφφᵀP/(1 + φᵀPφ) (Bierman with r = (1 + s)/(λα) − s), bounded by the trace
+        # rescaling below instead of EFRA's + βI − δP² (which needs an O(n³) re-factorisation)
+        f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
+        sq = _dot(f, [D[j] * f[j] for j in range(n)])
+        r_g = (1.0 + sq) * (1.0 / (lam * gain_alpha)) - sq
+        U1, D1, b, _, _ = _bierman(U, D, phi, r_g)
+        rn = recip(1.0 + sq)
+        K = [(gain_alpha * bi) * rn for bi in b]
     if s.efra is None:
-        U1, D1, b, alpha_n, r_n = _bierman(U, D, phi, lam)
-        # K = P φ / (λ + φᵀ P φ)                                            (eq. 13b)
-        K = [bi * r_n for bi in b]
+        if gain_alpha is None:
+            U1, D1, b, alpha_n, r_n = _bierman(U, D, phi, lam)
+            # K = P φ / (λ + φᵀ P φ)                                        (eq. 13b)
+            K = [bi * r_n for bi in b]
         # θ⁺ = θ + K e                                                      (eq. 13a)
         th1 = [t + ki * e for t, ki in zip(th, K, strict=True)]
         # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ                                                (eq. 13c)
