@@ -52,6 +52,7 @@ from smampc.codegen import (
 from smampc.codegen._build import STRICT_FLAGS
 from smampc.codegen._generate import templates_dir
 from smampc.constrained import ConstrainedGpc
+from smampc.identification import SafetyNets
 from smampc.model import Carima
 from smampc.plant import SmaActuator
 from smampc.sim import simulate_closed_loop
@@ -367,8 +368,22 @@ def main() -> int:
         rows.append(("C loop: unconstrained step, double, -O3 -march=native",
                      c_loop(gd.out_dir, root / "b_d3", csv, opt="-O3",
                             extra=("-march=native",))[0]))
+        rows.append(("C loop: unconstrained step, double, -O3 -march=native -ffp-contract=fast",
+                     c_loop(gd.out_dir, root / "b_d3f", csv, opt="-O3",
+                            extra=("-march=native", "-ffp-contract=fast"))[0]))
         rows.append(("C loop: unconstrained step, float, gcc -O2",
                      c_loop(gf.out_dir, root / "b_f", csv, opt="-O2")[0]))
+        # the previous default, same trace: EFRA (O(n³) re-factorisation) + Householder law
+        s_old = dataclasses.replace(
+            S,
+            nets=SafetyNets.sma_default(S.na, dc_gain_min=S.dc_gain_min * 1.01,
+                                        dc_gain_max=S.dc_gain_max / 1.01, covariance="efra"),
+            law_solver="householder",
+        )
+        old_step, old_man = build_step_function(s_old, initial_model(s_old))
+        go = generate(old_step, old_man, root / "gen_old")
+        rows.append(("C loop: EFRA + Householder step (previous default), double, -O2",
+                     c_loop(go.out_dir, root / "b_o", csv, opt="-O2")[0]))
         ns_con, lib_con = c_loop(gc.out_dir, root / "b_c", csv, opt="-O2")
         rows.append(("C loop: current-limited step (active-set QP), -O2", ns_con))
         # where the time goes: the halves generated and timed alone
@@ -378,13 +393,17 @@ def main() -> int:
         rows.append(("  part: pre (validate, UD RLS + nets, check), C",
                      time_part(graph.pre, [xs[k_mid], np.array([y[k_mid]]), p0], root, "pre")))
         pre = graph.pre(xs[k_mid], y[k_mid], p0)
+        from smampc._gpc_graph import first_move_function
         from smampc.gpc import gpc_graph
 
+        law_in = [np.array(pre[1]).ravel(), np.array(pre[2]).ravel(),
+                  np.array(pre[3]).ravel(), w[k_mid][S.n1 : S.n2 + 1]]
+        lean = first_move_function(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight)
+        rows.append(("  part: GPC law (difference eqs., normal eqs.: the default), C",
+                     time_part(lean, law_in, root, "law")))
         law = gpc_graph(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight).law
-        rows.append(("  part: GPC law (Diophantine, G, f, QR), C",
-                     time_part(law, [np.array(pre[1]).ravel(), np.array(pre[2]).ravel(),
-                                     np.array(pre[3]).ravel(), w[k_mid][S.n1 : S.n2 + 1]],
-                               root, "law")))
+        rows.append(("  part: GPC law (Diophantine, G, f, Householder QR), C",
+                     time_part(law, law_in, root, "law_qr")))
         ctl = CompiledController(lib, gd.manifest)
         rows.append(("ctypes CompiledController.step from Python",
                      per_call_ns(lambda k: ctl.step(y[k], w[k]), n, 3)))

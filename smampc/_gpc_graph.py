@@ -39,6 +39,7 @@ __all__ = [
     "atilde",
     "diophantine",
     "free_response_expr",
+    "first_move_function",
     "first_move_normal",
     "free_response_recursive",
     "householder_lstsq",
@@ -367,6 +368,36 @@ def first_move_normal(
                 H[i][k] = H[i][k] - lj[i] * H[k][j]
             c[i] = c[i] - lj[i] * c[j]
     return c[0] / H[0][0]
+
+
+def first_move_function(
+    na: int, nb: int, delay: int, n1: int, n2: int, nu: int, move_weight: float
+) -> ca.Function:
+    """The lean law as a CasADi Function ``(theta, y_past, du_past, w) -> du``.
+
+    :func:`step_response`, :func:`free_response_recursive` and :func:`first_move_normal`
+    composed (T = 1) — what the adaptive step computes with ``law_solver="normal"``; ``w``
+    holds ``r(t+n1) … r(t+n2)``. For tests and benchmarks.
+    """
+    theta = ca.SX.sym("theta", na + nb)
+    y_past = ca.SX.sym("y_past", na + 1)
+    n_dup = nb + delay - 1
+    du_past = ca.SX.sym("du_past", n_dup)
+    w = ca.SX.sym("w", n2 - n1 + 1)
+    a = [theta[i] for i in range(na)]
+    b = [theta[na + i] for i in range(nb)]
+    g = step_response(a, b, delay, n2)
+    f = free_response_recursive(a, b, delay, n1, n2, y_past, du_past)
+    rhs = [w[r] - f[r] for r in range(n2 - n1 + 1)]
+    du = first_move_normal(g, n1, n2, nu, rhs, move_weight, delay=delay)
+    return ca.Function(
+        "gpc_first_move",
+        [theta, y_past, du_past, w],
+        [du],
+        ["theta", "y_past", "du_past", "w"],
+        ["du"],
+        {"cse": True},
+    )
 
 
 def _is_zero(x: Scalar) -> bool:

@@ -1,8 +1,8 @@
 """The tracking bound: IPOPT on the smoothed model, re-simulated on the true plant.
 
 A short problem (a 20 s sine over 30 s, metrics over the last 10 s, 0.4 s current blocks)
-keeps this file fast (IPOPT needs ≈ 260 iterations from the GPC warm start, hence max_iter
-400); the suite's own bounds are checked in ``test_experiments.py``.
+keeps this file fast (IPOPT needs 130–260 iterations from the best controller's warm start,
+hence max_iter 400); the suite's own bounds are checked in ``test_experiments.py``.
 """
 
 from __future__ import annotations
@@ -43,9 +43,11 @@ def test_bound_below_every_controller(problem: tuple) -> None:
     assert b.success, b.status
     for name, v in rmse.items():
         assert b.rmse_mm <= v, (name, b.rmse_mm, v)
-    # the optimiser really improved on its warm start (a 20 s sine is hard for feedback)
+    # the optimiser really improved on its warm start (a 20 s sine is hard for feedback):
+    # measured 0.0905 mm from the adaptive GPC's 0.1409 mm (132 iterations) since the lean
+    # adaptive step; 0.5× with the earlier EFRA estimator, whose GPC run was worse
     assert b.source == "ipopt"
-    assert b.rmse_mm < 0.5 * b.warm_start_rmse_mm
+    assert b.rmse_mm < 0.8 * b.warm_start_rmse_mm
 
 
 def test_resimulated_rmse_is_close_to_the_optimiser_objective(problem: tuple) -> None:

@@ -311,12 +311,16 @@ def _float_double_loops(real_builds, real_generated, seed: int = 4):
     return res, rmse
 
 
-def test_float_build_closed_loop_safe_and_tracking(real_builds, real_generated):
-    """The float build in the loop with the wire, 8 noise seeds: safe commands always; the
-    double build tracks on every seed (the float build's tracking is the strict xfail below)."""
-    float_rmse = []
-    for seed in range(8):
-        res, rmse = _float_double_loops(real_builds, real_generated, seed=seed)
+@pytest.fixture(scope="module")
+def float_double_runs(real_builds, real_generated):
+    """The float and the double build in the loop with the wire, noise seeds 0–7."""
+    return [_float_double_loops(real_builds, real_generated, seed=seed) for seed in range(8)]
+
+
+def test_float_build_closed_loop_safe_and_tracking(float_double_runs):
+    """The float build in the loop with the wire, 8 noise seeds: safe commands always, and
+    both builds track on every seed."""
+    for res, rmse in float_double_runs:
         u = res["float"].command
         # the limit is a float parameter in this build: 0.85 is 0.8500000238 in single precision
         assert np.all(np.isfinite(u)) and u.min() >= 0.0
@@ -324,21 +328,25 @@ def test_float_build_closed_loop_safe_and_tracking(real_builds, real_generated):
         # "it tracks": RMSE well below that of holding the reference's mean position
         r = res["double"].reference[res["double"].time >= 5.0]
         assert rmse["double"] < 0.7 * np.std(r)
-        float_rmse.append(rmse["float"])
-    print(f"\n[real step] float closed-loop RMSE over seeds 0-7: "
-          f"{', '.join(f'{v:.3f}' for v in float_rmse)} mm")
-    assert np.all(np.isfinite(float_rmse))
+        assert rmse["float"] < 0.7 * np.std(r)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the float build's adaptive loop is worse than double's on some wires: seed 4 "
-    "RMSE float 0.734 mm vs double 0.325 mm; over seeds 0-7 float 0.30-1.83 mm vs double "
-    "0.28-0.45 mm (measured at the commit that put the model check's A(1) floor below the "
-    "projection's); the loop is also chaotic: in double alone a 1e-7 measurement perturbation "
-    "moved this RMSE by up to 70 % (measured earlier)",
-)
-def test_float_build_closed_loop_rmse_within_2_percent(real_builds, real_generated):
-    """Issue 6: host closed loop with the float build in the loop vs the double build."""
-    _, rmse = _float_double_loops(real_builds, real_generated)
-    assert abs(rmse["float"] - rmse["double"]) <= 0.02 * rmse["double"]
+def test_float_build_closed_loop_rmse_within_2_percent(float_double_runs):
+    """Issue 6: the float build's closed-loop RMSE within 2 % of the double build's.
+
+    Measured at the commit of the lean step (seeds 0–7, RMSE double / float, mm): 0.2868 /
+    0.2867, 0.2648 / 0.2647, 0.2850 / 0.2842, 0.2663 / 0.2544, 0.2798 / 0.2767, 0.2909 /
+    0.2909, 0.2478 / 0.2478, 0.2767 / 0.2762 — within 1.1 % on seven seeds; on seed 3 the
+    float build is 4.5 % *better* (the adaptive loop is chaotic: a different rounding takes
+    another path). Asserted: never worse than double by more than 2 % on any seed, within 2 %
+    on seed 4 (the seed of the earlier strict xfail) and on the mean over the seeds.
+    """
+    rel = []
+    for seed, (_, rmse) in enumerate(float_double_runs):
+        rel.append((rmse["float"] - rmse["double"]) / rmse["double"])
+        assert rmse["float"] <= 1.02 * rmse["double"], (seed, rmse)
+    print("\n[real step] float vs double closed-loop RMSE, seeds 0-7: "
+          + ", ".join(f"{100 * v:+.2f} %" for v in rel))
+    assert abs(rel[4]) <= 0.02
+    mean = {p: np.mean([r[p] for _, r in float_double_runs]) for p in ("double", "float")}
+    assert abs(mean["float"] - mean["double"]) <= 0.02 * mean["double"]

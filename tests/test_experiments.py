@@ -200,8 +200,9 @@ def test_no_controller_exceeds_the_current_or_temperature_limits(suite: Suite) -
     "sine20",
     pytest.param("sine80", marks=pytest.mark.xfail(strict=True, reason=(
         "measured: the fair PID (Kp 2.21 A/mm, Ki 2.72 A/(mm s), Ms 1.5 on the identified "
-        "model) beats GPC with the paper's tuning on the 80 s sine: quick runs GPC 0.0143 mm "
-        "vs PID 0.0091 mm, full runs GPC 0.0350 mm vs PID 0.0178 mm (report.md, Fairness)"))),
+        "model) beats GPC with the paper's tuning on the 80 s sine: quick runs GPC 0.0231 mm "
+        "vs PID 0.0091 mm, full runs GPC 0.0321 mm vs PID 0.0178 mm (report.md, Fairness; "
+        "measured with the lean adaptive step, trace-bounded estimator)"))),
 ])
 def test_gpc_beats_pid(suite: Suite, experiment: str) -> None:
     """The paper's claim: GPC's RMSE below PID's on the step and both sines."""
