@@ -452,10 +452,15 @@ def main() -> int:
     print(f"trace: {n} samples of AdaptiveGpc ↔ SmaActuator; paper tuning "
           f"(na={S.na}, nb={S.nb}, d={S.delay}, N1={S.n1}, N2={S.n2}, Nu={S.nu}); "
           f"step has {step.n_instructions()} CasADi instructions")
-    print(f"{'implementation':58s} {'median ns/step':>15s} {'min ns/step':>12s} "
+    wn = max(len(name) for name, _ in rows)
+    print(f"{'implementation':{wn}s} {'median ns/step':>15s} {'min ns/step':>12s} "
           f"{'× C double':>11s}")
     for name, (med, low) in rows:
-        print(f"{name:58s} {med:15.1f} {low:12.1f} {med / base:11.1f}")
+        print(f"{name:{wn}s} {med:15.1f} {low:12.1f} {med / base:11.1f}")
+    verdict = "met" if base <= 250.0 else "not met"
+    con = dict(rows)["C loop: current-limited step (active-set QP), -O2"][0]
+    print(f"issue 6 target: unconstrained C step ≤ 250 ns median → {base:.0f} ns, {verdict}; "
+          f"current-limited ≤ 5 µs → {con:.0f} ns")
     ct = dict(rows)["ctypes CompiledController.step from Python"]
     print(f"ctypes call overhead ≈ {ct[0] - base:.0f} ns per step (median), "
           f"{ct[1] - rows[0][1][1]:.0f} ns (min)")

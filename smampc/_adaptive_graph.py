@@ -254,7 +254,8 @@ def build_adaptive_graph(
     cap and trip/cool-down latch as :class:`smampc.safety.Supervisor`, sample-synchronous with
     period ``dt`` and look-ahead ``thermal_hold`` s). ``law_solver`` picks the closed-form
     law's numerics: ``"normal"`` (default) runs the model's difference equations for g and f
-    and solves the normal equations for ``Δu(t)`` only (:func:`smampc._gpc_graph.first_move_normal`);
+    and solves the normal equations for ``Δu(t)`` only
+    (:func:`smampc._gpc_graph.first_move_normal`);
     ``"householder"`` uses :func:`smampc.gpc.gpc_graph`'s Diophantine predictor and the
     Householder QR of ``[G; √λI]`` (more accurate on ill-conditioned G, ≈ 4× the operations).
     """
@@ -381,7 +382,9 @@ def build_adaptive_graph(
             smax((thermal.t_trip - t_now) * (1.0 / (thermal.t_trip - thermal.t_derate)), 0.0),
             1.0,
         )
-        headroom = (thermal.t_trip - t_now * decay_hold) * (1.0 / (1.0 - decay_hold)) - thermal.t_amb
+        headroom = (thermal.t_trip - t_now * decay_hold) * (
+            1.0 / (1.0 - decay_hold)
+        ) - thermal.t_amb
         lookahead = ca.sqrt(smax(headroom, 0.0) * (thermal.conductance / thermal.resistance))
         cap = ca.if_else(tripped, 0.0, smin(u_max * derate, lookahead))
         u_t = smin(u_c, cap)

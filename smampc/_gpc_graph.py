@@ -38,9 +38,9 @@ from smampc.identification._symbolic import recip
 __all__ = [
     "atilde",
     "diophantine",
-    "free_response_expr",
     "first_move_function",
     "first_move_normal",
+    "free_response_expr",
     "free_response_recursive",
     "householder_lstsq",
     "step_coefficients",
@@ -308,7 +308,8 @@ def first_move_normal(
     ``G[r, i] = g_(n1+r−i)`` is Toeplitz, so ``H = GᵀG`` needs only its first row as sums; the
     rest follows from ``H_(i+1,k+1) = H_(i,k) + g_(n1−1−i) g_(n1−1−k) − g_(n2−i) g_(n2−k)``
     (the first product vanishes when ``n1 ≤ d + 1``). The variables ``x_(nu−1) … x_1`` are then
-    eliminated in turn (UDUᵀ order: ``l_i = H_ij/H_jj``, ``H_ik −= l_i H_kj``), each pivot inverted once, leaving ``x_0 = c_0 / H'_00``.
+    eliminated in turn (UDUᵀ order: ``l_i = H_ij/H_jj``, ``H_ik −= l_i H_kj``), each pivot
+    inverted once, leaving ``x_0 = c_0 / H'_00``.
 
     With ``λ > 0`` every pivot is ≥ λ (a Schur complement of the SPD matrix ``GᵀG + λI``), so no
     division can fail. The price of the normal equations is accuracy: the relative error is of

@@ -438,3 +438,52 @@ def test_multisine_spectrum_and_range() -> None:
     assert np.all(spec[lines] > 1e3 * np.median(spec))  # whole periods: no leakage
     df = 1.0 / (n * dt)
     assert lines[0] * df == pytest.approx(0.05, abs=df) and lines[-1] * df <= 2.0 + df
+
+
+# ----------------------------------------------------------------------------- trace bound
+@pytest.mark.parametrize("alpha", [None, 0.5])
+def test_trace_bound_classic_ud_and_symbolic_agree(alpha: float | None,
+                                                   rng: np.random.Generator) -> None:
+    """Classic ≡ UD ≡ symbolic UD with the trace bound active (both the floor and the ceiling
+    bind in this run), at every step."""
+    from smampc.identification import TraceBound
+    from smampc.identification._symbolic import pack_u, ud_update_function
+
+    n = 6
+    nets = SafetyNets(trace_bound=TraceBound(t_min=2.0, t_max=8.0, alpha=alpha))
+    c = RecursiveLeastSquares(n, forgetting=0.95, p0=5.0, safety=nets)
+    u = BiermanRLS(n, forgetting=0.95, p0=5.0, safety=nets)
+    fn = ud_update_function(n, forgetting=0.95, safety=nets)
+    th, U, D = u.theta.copy(), pack_u(u.U), u.D.copy()
+    traces = []
+    for k in range(600):
+        # bursts of excitation, then a near-constant regressor (P grows toward the ceiling)
+        burst = (k // 100) % 2 == 0
+        phi = rng.normal(size=n) if burst else np.r_[1.0, 0.01 * rng.normal(size=n - 1)]
+        y = float(phi @ np.arange(1.0, n + 1.0) + 0.01 * rng.normal())
+        c.update(phi, y)
+        u.update(phi, y)
+        th, U, D = (np.asarray(v, dtype=float).ravel() for v in fn(th, U, D, phi, y)[:3])
+        assert rel(u.theta, c.theta) < 1e-10 and rel(u.P, c.P) < 1e-10
+        assert rel(th, u.theta) < 1e-12 and rel(D, u.D) < 1e-12
+        traces.append(np.trace(c.P))
+    assert max(traces) <= 8.0 * (1 + 1e-12) and min(traces) >= 2.0 * (1 - 1e-12)
+    assert max(traces) > 7.99 and min(traces) < 2.01  # both bounds were active
+
+
+def test_trace_bound_validation() -> None:
+    from smampc.identification import Efra, TraceBound
+
+    with pytest.raises(ValueError, match="t_max"):
+        TraceBound(t_min=5.0, t_max=5.0)
+    with pytest.raises(ValueError, match="t_min"):
+        TraceBound(t_min=-1.0)
+    with pytest.raises(ValueError, match="alpha"):
+        TraceBound(alpha=1.5)
+    with pytest.raises(ValueError, match="efra and trace_bound"):
+        SafetyNets(efra=Efra(), trace_bound=TraceBound())
+    with pytest.raises(ValueError, match="covariance"):
+        SafetyNets.sma_default(5, covariance="constant")
+    assert SafetyNets.sma_default(5, covariance="trace").trace_bound == TraceBound(
+        t_min=0.05, t_max=30.0, alpha=0.5
+    )

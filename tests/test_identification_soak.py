@@ -243,3 +243,32 @@ def test_float32_ud_stays_definite_where_classic_does_not() -> None:
     # rounding of y (≈ 1e-7): it is still identifying, not just finite
     assert math.sqrt(err2 / 999) < 3e-3
     print(f"\nfloat32: classic RLS lost definiteness at step {lost}; UD min(D) = {d_min:.3g}")
+
+
+@pytest.mark.parametrize("phi_kind", ["zero", "constant"])
+def test_soak_sma_trace_nets(phi_kind: str, jitdir: str) -> None:
+    """The adaptive controller's default nets (trace bound, EFRA's normalised gain), 10⁶ steps
+    of zero or constant excitation: finite, trace(P) never above its ceiling, θ still at rest."""
+    lam = 0.98
+    nets = SafetyNets.sma_default(5, covariance="trace")
+    assert nets.trace_bound is not None
+    fn = ud_update_function(N, forgetting=lam, safety=nets)
+    est = BiermanRLS(N, forgetting=lam, p0=10.0, safety=nets,
+                     theta0=[-1.5, 0.6, 0.0, 0.0, 0.0, 0.5, 0.3, 0.1, 0.1])
+    if phi_kind == "zero":
+        phi, y = np.zeros(N), 0.0
+    else:
+        phi = np.array([-0.05, 0.02, 0.0, 0.01, 0.0, 0.1, 0.0, -0.1, 0.05])
+        y = 0.3
+    r = ud_soak(fn, est.theta, est.U, est.D, phi, y, n_steps=1_000_000, directory=jitdir)
+    assert r.nonfinite == 0 and r.d_min > 0.0
+    assert r.flag_counts["UNSTABLE"] == 0 and r.flag_counts["REJECTED"] == 0
+    # P0 = 10·I has trace 90 > 30: the first accepted update rescales, none exceeds 30 after
+    assert r.trace_max <= max(90.0, nets.trace_bound.t_max) * (1 + 1e-9)
+    P = r.U @ np.diag(r.D) @ r.U.T
+    if phi_kind == "zero":
+        assert r.flag_counts["FROZEN"] == 1_000_000 and np.array_equal(r.theta, est.theta)
+    else:
+        assert np.trace(P) <= nets.trace_bound.t_max * (1 + 1e-9)
+        assert abs(y - phi @ r.theta) < nets.dead_zone * (1 + 1e-9)
+    print(f"\nSMA trace-net soak ({phi_kind}): trace(P) in [{r.trace_min:.4g}, {r.trace_max:.4g}]")

@@ -37,11 +37,11 @@ from smampc.identification._excitation import multisine, prbs
 from smampc.identification._identifier import ArxIdentifier, IdentifierCounters
 from smampc.identification._nets import (
     Efra,
-    TraceBound,
     GainProjection,
     RlsCounters,
     RlsFlag,
     SafetyNets,
+    TraceBound,
     efra_fixed_point,
     project_gain,
 )
@@ -74,7 +74,6 @@ __all__ = [
     "ArxIdentifier",
     "BiermanRLS",
     "Efra",
-    "TraceBound",
     "GainProjection",
     "IdentifierCounters",
     "RecursiveLeastSquares",
@@ -82,6 +81,7 @@ __all__ = [
     "RlsFlag",
     "SafetyNets",
     "SoakSummary",
+    "TraceBound",
     "UdChunk",
     "arx_regression",
     "batch_arx",

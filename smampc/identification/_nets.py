@@ -44,11 +44,11 @@ from smampc._validation import check_int, check_range
 
 __all__ = [
     "Efra",
-    "TraceBound",
     "GainProjection",
     "RlsCounters",
     "RlsFlag",
     "SafetyNets",
+    "TraceBound",
     "efra_fixed_point",
     "project_gain",
     "project_xz",

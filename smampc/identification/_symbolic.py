@@ -324,7 +324,7 @@ def ud_update_function(
         K = [(gain_alpha * bi) * rn for bi in b]
     if s.efra is None:
         if gain_alpha is None:
-            U1, D1, b, alpha_n, r_n = _bierman(U, D, phi, lam)
+            U1, D1, b, _, r_n = _bierman(U, D, phi, lam)
             # K = P φ / (λ + φᵀ P φ)                                        (eq. 13b)
             K = [bi * r_n for bi in b]
         # θ⁺ = θ + K e                                                      (eq. 13a)
