@@ -4,30 +4,36 @@ The nets follow ``../shared/reliability.md`` ("RLS covariance windup", "bad samp
 "identified model unusable"). Each one is switchable; :meth:`SafetyNets.sma_default` switches
 them all on with values chosen for the simulated SMA wire (mm, A, Ts = 0.1 s).
 
-Bounded covariance: EFRA, not constant trace
---------------------------------------------
-The covariance bound is EFRA, the *exponential forgetting and resetting algorithm* of
-Salgado, Goodwin & Middleton (Int. J. Control 48(2), 1988)::
+Bounded covariance: EFRA, or a trace bound where time is short
+-------------------------------------------------------------
+Two nets bound the covariance. **EFRA**, the *exponential forgetting and resetting algorithm*
+of Salgado, Goodwin & Middleton (Int. J. Control 48(2), 1988)::
 
     K(t)   = α P φ / (1 + φᵀ P φ)
     θ(t+1) = θ + K (y − φᵀθ)
     P(t+1) = P/λ − α P φ φᵀ P / (1 + φᵀ P φ) + β I − δ P²
 
-It is chosen over a constant-trace rescaling because
+is the default of :meth:`SafetyNets.sma_default` because
 
 * it bounds *every* eigenvalue of P from both sides (``σ_min ≈ β/(α − η)``,
   ``σ_max ≈ η/δ + β/η`` with ``η = (1 − λ)/λ``): the upper bound stops windup at rest, the lower
-  bound stops the estimator falling asleep — a constant trace only fixes the sum, so under
-  one-directional excitation the whole trace migrates into the unexcited directions;
+  bound stops the estimator falling asleep — a trace bound only fixes the sum, so under
+  one-directional excitation the trace can migrate into the unexcited directions;
 * it has an exact closed-form fixed point when φ ≡ 0: ``p⁺ = p/λ + β − δ p²`` converges to
   ``p* = [(1/λ − 1) + √((1/λ − 1)² + 4βδ)] / (2δ)`` (λ = 0.95, β = δ = 0.005: p* = 10.6205),
   a test oracle;
-* it is a smooth update with no data-dependent rescaling branch, so the same expression is
-  compiled into the CasADi graph and the generated C.
+* it is a smooth update with no data-dependent rescaling branch.
 
-The price: the ``1 +`` in the gain assumes unit noise variance, so ``β``, ``δ`` carry the data
-scale (P ≈ σ_max I at rest), and the extra terms break the rank-one structure, so the UD
-estimator re-factorises ``P`` after each EFRA step (``O(n³)``, n = 9 for the paper's model).
+Its price: the ``1 +`` in the gain assumes unit noise variance, so ``β``, ``δ`` carry the data
+scale, and the extra terms break the rank-one structure, so the UD estimator re-factorises
+``P`` after each step (``O(n³)``: ≈ 1 700 of the 7 100 operations the adaptive sample had with
+it, n = 9).
+
+**TraceBound** keeps ``tr P`` in ``[t_min, t_max]`` by rescaling D (``O(n²)``), optionally
+with EFRA's normalised gain (``alpha``) and its rank-one step but without ``βI − δP²``. It is
+what the adaptive controller uses by default (``AdaptiveGpcSettings``), whose sample must fit
+a 250 ns budget in C: the upper bound caps every eigenvalue (``σ_max ≤ tr P``), the floor only
+the sum. On the wire it also tracked better than EFRA (see :meth:`SafetyNets.sma_default`).
 """
 
 from __future__ import annotations
