@@ -31,7 +31,14 @@ import numpy as np
 from smampc import _gpc_graph as _g
 from smampc.gpc import gpc_graph
 from smampc.identification._nets import RlsFlag, SafetyNets
-from smampc.identification._symbolic import recip, smax, smin, ud_update_function
+from smampc.identification._symbolic import (
+    _all,
+    _tree,
+    recip,
+    smax,
+    smin,
+    ud_update_function,
+)
 from smampc.safety import ThermalModel
 
 __all__ = [
@@ -208,22 +215,8 @@ class AdaptiveGraph:
     diag_names: tuple[str, ...]
 
 
-def _tree(op: Any, xs: list[Any]) -> Any:
-    """Reduce a non-empty list with a binary op as a balanced tree."""
-    while len(xs) > 1:
-        nxt = [op(xs[i], xs[i + 1]) for i in range(0, len(xs) - 1, 2)]
-        if len(xs) % 2:
-            nxt.append(xs[-1])
-        xs = nxt
-    return xs[0]
-
-
 def _tree_sum(xs: list[Any]) -> Any:
-    return _tree(lambda p, q: p + q, list(xs))
-
-
-def _all(xs: list[Any]) -> Any:
-    return _tree(ca.logic_and, list(xs))
+    return _tree(lambda p, q: p + q, list(xs), 0.0)
 
 
 def build_adaptive_graph(
@@ -315,7 +308,7 @@ def build_adaptive_graph(
     th_finite = _all([ca.fabs(theta_next[i]) < ca.inf for i in range(n)])
     if na:
         stable, k_abs = schur_cohn_check(a, max_reflection)
-        kmax = _tree(smax, k_abs)
+        kmax = _tree(smax, k_abs, 0.0)
     else:
         stable, kmax = ca.SX(1.0), ca.SX(0.0)
     g_lo, g_hi, sign = dc_gain_box

@@ -29,7 +29,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._validation import check_array, check_int, check_range
-from smampc.identification._nets import RlsCounters, RlsFlag, SafetyNets, project_gain
+from smampc.identification._nets import (
+    RlsCounters,
+    RlsFlag,
+    SafetyNets,
+    _tree_sum,
+    project_gain,
+)
 from smampc.identification._ud import bierman_update, udu_compose, udu_factor
 
 __all__ = ["BiermanRLS", "RecursiveLeastSquares"]
@@ -287,13 +293,7 @@ class RecursiveLeastSquares(_RlsBase):
 
 def _sumsq(v: Array) -> float:
     """``vᵀv`` in the balanced-tree order of the symbolic update."""
-    xs = [float(t) * float(t) for t in v]
-    while len(xs) > 1:
-        nxt = [xs[i] + xs[i + 1] for i in range(0, len(xs) - 1, 2)]
-        if len(xs) % 2:
-            nxt.append(xs[-1])
-        xs = nxt
-    return xs[0] if xs else 0.0
+    return _tree_sum(np.asarray(v, dtype=float) * np.asarray(v, dtype=float))
 
 
 def trace_scale_ud(U: Array, D: Array, tb: Any) -> Any:
