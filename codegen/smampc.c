@@ -37,6 +37,24 @@ static int all_finite(const smampc_real *v, int n) {
   return 1;
 }
 
+/* The step's own check of its new state: a NaN or an infinity anywhere makes the sum NaN or
+ * infinite. Four partial sums keep the additions independent (this runs every sample). It
+ * could only misfire if finite entries summed beyond the floating-point range; the state's
+ * entries are estimates, factors, histories in mm and A, counters and a temperature, all far
+ * below that, and a misfire fails safe (zero current, SMAMPC_E_NONFINITE). */
+static int state_finite(const smampc_real *v, int n) {
+  smampc_real a0 = 0, a1 = 0, a2 = 0, a3 = 0;
+  int i;
+  for (i = 0; i + 3 < n; i += 4) {
+    a0 += v[i];
+    a1 += v[i + 1];
+    a2 += v[i + 2];
+    a3 += v[i + 3];
+  }
+  for (; i < n; ++i) a0 += v[i];
+  return isfinite((a0 + a1) + (a2 + a3));
+}
+
 void smampc_config_default(smampc_config *c) {
   if (c == NULL) return;
   memcpy(c->p, smampc_default_p, sizeof c->p);
@@ -409,7 +427,12 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   s->res[0] = &u;
   s->res[1] = s->x[next];
   s->res[2] = s->diag;
+#if defined(SMAMPC_HAVE_FAST_CORE) && !defined(SMAMPC_NO_FAST_CORE)
+  /* the same Function emitted as typed C by smampc.codegen._emit (bit-identical results) */
+  rc = smampc_core_fast(s->arg, s->res);
+#else
   rc = smampc_core(s->arg, s->res, s->iw, s->work, 0);
+#endif
 #endif
   if (rc != 0) {
     s->status = SMAMPC_E_CORE;
@@ -417,7 +440,7 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
     log_event(s, SMAMPC_EV_CORE_ERROR, (smampc_real)rc);
     return s->u;
   }
-  if (!isfinite(u) || !all_finite(s->x[next], SMAMPC_NX)) {
+  if (!isfinite(u) || !state_finite(s->x[next], SMAMPC_NX)) {
     s->status = SMAMPC_E_NONFINITE;
     s->u = (smampc_real)0;
     log_event(s, SMAMPC_EV_NONFINITE, (smampc_real)0);

@@ -187,7 +187,9 @@ def schur_cohn_check(a: list[Any], max_reflection: float) -> tuple[Any, list[Any
         r = recip(q0) if symbolic else 1.0 / q0
         k_abs.append(ca.fabs(qm) * r if symbolic else abs(qm) * r)
         if symbolic:
-            conds.append(ca.logic_and(ca.fabs(qm) <= max_reflection * q0, q0 > 0.0))
+            # (q0 > 0 needs no test: q0 = 1 at the first stage, and a stage that passes has
+            # |k| ≤ k_max < 1, so the next leading coefficient q0(1 − k²) is positive)
+            conds.append(ca.fabs(qm) <= max_reflection * q0)
         else:
             if not (abs(qm) <= max_reflection * q0 and q0 > 0.0):
                 return False, k_abs
@@ -305,7 +307,8 @@ def build_adaptive_graph(
     b = [theta_next[na + i] for i in range(nb)]
     a_sum = 1.0 + _tree_sum(a) if na else ca.SX(1.0)
     b_sum = _tree_sum(b)
-    th_finite = _all([ca.fabs(theta_next[i]) < ca.inf for i in range(n)])
+    # finite θ: NaN and ±inf propagate into the sums already formed for the DC gain
+    th_finite = ca.fabs(a_sum + b_sum) < ca.inf
     if na:
         stable, k_abs = schur_cohn_check(a, max_reflection)
         kmax = _tree(smax, k_abs, 0.0)
@@ -346,7 +349,7 @@ def build_adaptive_graph(
 
     def t_ss(i: Any) -> Any:
         """Steady-state wire temperature for a held current ``i`` (°C)."""
-        return thermal.t_amb + i * i * thermal.resistance / thermal.conductance
+        return thermal.t_amb + i * i * (thermal.resistance / thermal.conductance)
 
     def post_expr(xm: Any, du: Any, gate_: Any, yu: Any) -> tuple[Any, Any, Any]:
         """Command conditioning and the state shift (step 5–6)."""
@@ -354,7 +357,6 @@ def build_adaptive_graph(
         up = xm[lay["u_prev"]]
         yh = xm[lay["y_hist"]]
         dh = xm[lay["du_hist"]]
-        prim = xm[lay["primed"]]
         # 5. u = u(t−1) + Δu(t)  (the paper's summary has a minus: erratum); hold when the
         #    measurement was rejected or the law returned a non-finite increment
         du_ok = ca.logic_and(ca.fabs(du) < ca.inf, valid_)
@@ -386,7 +388,9 @@ def build_adaptive_graph(
         u = smin(smax(u, smin(u_min, cap)), u_max)
         # 6. shift the histories with what was actually applied (anti-windup of Δ)
         du_applied = u - up
-        yh_next = ca.if_else(prim, ca.vertcat(yu, yh[0:na]), yh) if na else yu
+        # (before the first valid sample the history is a placeholder that the first valid
+        # sample overwrites whole, so it is shifted unconditionally)
+        yh_next = ca.vertcat(yu, yh[0:na]) if na else yu
         nd = nb + delay
         dh_next = ca.vertcat(du_applied, dh[0 : nd - 1]) if nd > 1 else du_applied
         xn = ca.vertcat(

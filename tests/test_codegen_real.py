@@ -199,6 +199,24 @@ def test_c_equals_adaptive_gpc_step(real_builds, real_generated, recorded):
     assert np.all(out["x"][:, lay["D"]] > 0.0)
 
 
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_typed_core_equals_casadi_core_to_the_bit(tmp_path, real_builds, real_generated,
+                                                  recorded, precision):
+    """The step as emitted by smampc.codegen._emit (the default) and CasADi's own C
+    (``-DSMAMPC_NO_FAST_CORE``) give identical bits: command, state and diagnostics, over the
+    recorded closed loop with its bad samples."""
+    gen = real_generated[precision]
+    assert "SMAMPC_HAVE_FAST_CORE" in (gen.out_dir / "smampc_core.c").read_text()
+    ref = build_host(gen.out_dir, tmp_path, compiler="gcc", replay=False,
+                     extra_flags=("-DSMAMPC_NO_FAST_CORE",))
+    fast = CompiledController(real_builds[precision].shared_library, gen.manifest)
+    slow = CompiledController(ref.shared_library, gen.manifest)
+    a = c_replay(fast, recorded["y"], recorded["w"])
+    b = c_replay(slow, recorded["y"], recorded["w"])
+    for key in ("u", "x", "diag"):
+        assert np.array_equal(a[key], b[key], equal_nan=True), key
+
+
 def test_clang_strict_build_equals_python(tmp_path, real_generated, recorded):
     require_tool("clang")
     b = build_host(real_generated["double"].out_dir, tmp_path, compiler="clang", replay=False)

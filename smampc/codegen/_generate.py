@@ -22,6 +22,7 @@ from typing import Any
 
 import casadi as ca
 
+from smampc.codegen import _emit
 from smampc.codegen._constrained import ConstrainedStep
 from smampc.codegen._manifest import PRECISIONS, Manifest, c_literal
 
@@ -167,6 +168,22 @@ def _casadi_sources(cores: list[Any], precision: str, avoid_stack: bool) -> dict
                                                                    f"{CORE_NAME}.h")}
 
 
+def _fast_core(core: Any) -> bytes:
+    """The same step as typed, single-assignment C (:mod:`smampc.codegen._emit`), appended to
+    ``smampc_core.c``; the wrapper calls it unless compiled with ``-DSMAMPC_NO_FAST_CORE``
+    (then CasADi's own ``smampc_core``, the same numbers to the bit). Empty when the graph has
+    an operation the emitter does not translate."""
+    try:
+        src = _emit.emit_sx_c(core, CORE_NAME + "_fast")
+    except _emit.UnsupportedOperation:
+        return b""
+    return (
+        "\n/* ---- smampc: the same Function as typed C (smampc/codegen/_emit.py) ---- */\n"
+        "#define SMAMPC_HAVE_FAST_CORE 1\n"
+        "#ifndef SMAMPC_NO_FAST_CORE\n" + src + "#endif\n"
+    ).encode()
+
+
 def _macro(name: str) -> str:
     return re.sub(r"[^A-Z0-9_]", "_", name.upper())
 
@@ -223,6 +240,7 @@ def _digest(step: Any, manifest: Manifest, tdir: Path, avoid_stack: bool) -> str
         step.serialize().encode(),
     ]
     parts += [(tdir / name).read_bytes() for name in (*_TEMPLATES, *_VERBATIM)]
+    parts.append(Path(_emit.__file__).read_bytes())  # the second emitter's own source
     for p in parts:
         h.update(len(p).to_bytes(8, "little"))
         h.update(p)
@@ -318,6 +336,8 @@ def generate(
     cores = _core_functions(step)
     contents: dict[str, bytes] = _casadi_sources(cores, precision, avoid_stack)
     constrained = isinstance(step, ConstrainedStep)
+    if not constrained and not avoid_stack:
+        contents[f"{CORE_NAME}.c"] += _fast_core(cores[0])
     from smampc import __version__
 
     version = m.smampc_version or __version__

@@ -86,6 +86,22 @@ def _tree(op: Any, xs: list[Any], empty: Any) -> Any:
     return xs[0]
 
 
+def _gate(apply: Any, new: Any, old: Any) -> Any:
+    """``new`` where ``apply``, else ``old`` — as ``old ± if_else_zero(apply, δ)`` when ``new``
+    is the node ``old ± δ`` (Bierman's U entries): one conditional instead of a selection's
+    two and an addition, and the same numbers (``old ± δ`` resp. ``old ± 0``; only a −0.0 in
+    ``old`` can come out with the other sign, which compares equal)."""
+    if isinstance(new, ca.SX) and isinstance(old, ca.SX):
+        # if_else(c, δ, 0) is one if_else_zero node in SX
+        if new.is_op(ca.OP_ADD):
+            for i_old, i_delta in ((0, 1), (1, 0)):
+                if ca.is_equal(new.dep(i_old), old):
+                    return old + ca.if_else(apply, new.dep(i_delta), 0.0)
+        if new.is_op(ca.OP_SUB) and ca.is_equal(new.dep(0), old):  # old − δ (CasADi's form)
+            return old - ca.if_else(apply, new.dep(1), 0.0)
+    return ca.if_else(apply, new, old)
+
+
 def smax(a: Any, b: Any) -> Any:
     """``max(a, b)`` as a selection (``a`` if ``a > b`` else ``b``).
 
@@ -387,14 +403,12 @@ def ud_update_function(
     th_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(th1, th, strict=True)])
     D_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(D1, D, strict=True)])
     if packed:
-        U_out = ca.vertcat(
-            *[ca.if_else(apply, U1[i][j], U[i][j]) for j in range(n) for i in range(j)]
-        )
+        U_out = ca.vertcat(*[_gate(apply, U1[i][j], U[i][j]) for j in range(n) for i in range(j)])
     else:
         U_out = ca.SX.eye(n)
         for j in range(n):
             for i in range(j):
-                U_out[i, j] = ca.if_else(apply, U1[i][j], U[i][j])
+                U_out[i, j] = _gate(apply, U1[i][j], U[i][j])
     e_out = ca.if_else(ok, e, np.nan)
     flags = (
         float(RlsFlag.REJECTED) * ca.logic_not(ok)
