@@ -305,9 +305,9 @@ def first_move_normal(
 ) -> Scalar:
     """``Δu(t)``, the first entry of ``(GᵀG + λI)⁻¹ Gᵀ rhs`` (eq. 41), by the normal equations.
 
-    ``G[r, i] = g_(n1+r−i)`` is Toeplitz, so ``H = GᵀG`` needs only its first row as sums; the
-    rest follows from ``H_(i+1,k+1) = H_(i,k) + g_(n1−1−i) g_(n1−1−k) − g_(n2−i) g_(n2−k)``
-    (the first product vanishes when ``n1 ≤ d + 1``). The variables ``x_(nu−1) … x_1`` are then
+    ``G[r, i] = g_(n1+r−i)`` is Toeplitz, so ``H = GᵀG`` needs only its last column as sums;
+    the rest follows from ``H_(i,k) = H_(i+1,k+1) − g_(n1−1−i) g_(n1−1−k) + g_(n2−i) g_(n2−k)``
+    (the subtracted product vanishes when ``n1 ≤ d + 1``: then only positive terms are added). The variables ``x_(nu−1) … x_1`` are then
     eliminated in turn (UDUᵀ order: ``l_i = H_ij/H_jj``, ``H_ik −= l_i H_kj``), each pivot
     inverted once, leaving ``x_0 = c_0 / H'_00``.
 
@@ -339,20 +339,23 @@ def first_move_normal(
             return 0.0
         return x * y
 
-    # first row of GᵀG (sums ordered by row: g_k enters as the recursion produces it)
+    # last column of GᵀG as sums (the shortest: n2 − n1 + 1 − (nu − 1) terms each, ordered by
+    # row so that g_k enters as the recursion produces it), the rest along the diagonals by
+    # H_(i,k) = H_(i+1,k+1) − g_(n1−1−i) g_(n1−1−k) + g_(n2−i) g_(n2−k)
     H: list[list[Scalar]] = [[0.0] * nu for _ in range(nu)]
-    for k in range(nu):
-        H[0][k] = _sum([t for t in (mul(gg(n1 + r), gg(n1 + r - k)) for r in range(rows))
-                        if not _is_zero(t)])
-    for i in range(1, nu):
-        for k in range(i, nu):
-            add = mul(gg(n1 - i), gg(n1 - k))
-            sub = mul(gg(n2 - i + 1), gg(n2 - k + 1))
-            h = H[i - 1][k - 1]
-            if not _is_zero(add):
-                h = h + add
+    last = nu - 1
+    for i in range(nu):
+        H[i][last] = _sum([t for t in (mul(gg(n1 + r - i), gg(n1 + r - last))
+                                       for r in range(rows)) if not _is_zero(t)])
+    for k in range(last - 1, -1, -1):
+        for i in range(k, -1, -1):
+            sub = mul(gg(n1 - 1 - i), gg(n1 - 1 - k))
+            add = mul(gg(n2 - i), gg(n2 - k))
+            h = H[i + 1][k + 1]
             if not _is_zero(sub):
                 h = h - sub
+            if not _is_zero(add):
+                h = h + add
             H[i][k] = h
     for i in range(nu):
         H[i][i] = H[i][i] + move_weight

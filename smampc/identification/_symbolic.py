@@ -327,6 +327,7 @@ def ud_update_function(
         dead = ca.fabs(e) < s.dead_zone
 
     # 5. the update
+    tr_u: Any = None  # tr P of the update (a trace bound computes it)
     gain_alpha = s.trace_bound.alpha if s.trace_bound is not None else None
     if s.efra is None and gain_alpha is not None:
         # EFRA's normalised gain K = α P φ / (1 + φᵀ P φ) with its rank-one covariance step
@@ -356,6 +357,7 @@ def ud_update_function(
                 for i in range(j):
                     c = c + U1[i][j] * U1[i][j]
                 tr = tr + D1[j] * c
+            tr_u = tr
             scale = smin(smax(tr, s.trace_bound.t_min), s.trace_bound.t_max) / tr
             D1 = [di * scale for di in D1]
     else:
@@ -393,7 +395,13 @@ def ud_update_function(
         # test of Σθ + ΣU + ΣD (balanced) replaces 2n + n(n−1)/2 tests; it is stricter than
         # the entry-wise test of BiermanRLS only when finite entries sum beyond the float
         # range (|entries| ≳ 1e306), where rejecting the update is the safe answer anyway
-        total = _tree(lambda p, q: p + q, list(th1) + u_entries + list(D1), 0.0)
+        if tr_u is not None:
+            # the trace already sums every d_j and u_ij² (NaN/inf in any entry makes it
+            # non-finite; so does a square beyond the range), and D ← D·scale stays finite
+            # when it is finite and positive (checked: D > 0 below)
+            total = tr_u + _tree(lambda p, q: p + q, list(th1), 0.0)
+        else:
+            total = _tree(lambda p, q: p + q, list(th1) + u_entries + list(D1), 0.0)
         valid = ca.logic_and(_finite(total), _all([di > 0.0 for di in D1]))
     attempt = ca.logic_and(ok, ca.logic_not(ca.logic_or(frozen, dead)))
     apply = ca.logic_and(attempt, valid)
