@@ -217,6 +217,19 @@ def test_typed_core_equals_casadi_core_to_the_bit(tmp_path, real_builds, real_ge
         assert np.array_equal(a[key], b[key], equal_nan=True), key
 
 
+def test_fma_build_equals_python_within_1e9(tmp_path, real_generated, recorded):
+    """The benchmark's fastest build (-O3 -march=native -ffp-contract=fast: fused multiply-add,
+    no -ffast-math) is no longer bit-identical, but stays within the issue's 1e-9 relative of
+    AdaptiveGpc.step at every sample of the recorded closed loop, state included."""
+    b = build_host(real_generated["double"].out_dir, tmp_path, compiler="gcc", opt="-O3",
+                   extra_flags=("-march=native", "-ffp-contract=fast"), replay=False)
+    ctl = CompiledController(b.shared_library, real_generated["double"].manifest)
+    out = c_replay(ctl, recorded["y"], recorded["w"])
+    devs = {k: rel_dev(out[k], recorded[k]) for k in ("u", "x", "diag")}
+    print(f"\n[real step, -O3 -march=native -ffp-contract=fast] deviation vs Python: {devs}")
+    assert max(devs.values()) <= 1e-9, devs
+
+
 def test_clang_strict_build_equals_python(tmp_path, real_generated, recorded):
     require_tool("clang")
     b = build_host(real_generated["double"].out_dir, tmp_path, compiler="clang", replay=False)
