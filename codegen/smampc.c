@@ -18,6 +18,12 @@
  * warning is silenced for the generated file only, everything else stays -Wall -Wextra. */
 #define casadi_real smampc_real
 #define casadi_int int
+#if SMAMPC_FAST_CORE && !defined(SMAMPC_NO_FAST_CORE)
+#define SMAMPC_USE_FAST_CORE 1
+/* the step as typed single-assignment C (smampc.codegen._emit): only this core is compiled */
+#include "smampc_core_fast.c"
+#else
+#define SMAMPC_USE_FAST_CORE 0
 #if defined(__GNUC__) || defined(__clang__)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
@@ -25,6 +31,7 @@
 #include "smampc_core.c"
 #if defined(__GNUC__) || defined(__clang__)
 #pragma GCC diagnostic pop
+#endif
 #endif
 
 #include "smampc_defaults.h" /* smampc_default_p[], smampc_default_x0[] (read-only) */
@@ -427,7 +434,7 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   s->res[0] = &u;
   s->res[1] = s->x[next];
   s->res[2] = s->diag;
-#if defined(SMAMPC_HAVE_FAST_CORE) && !defined(SMAMPC_NO_FAST_CORE)
+#if SMAMPC_USE_FAST_CORE
   /* the same Function emitted as typed C by smampc.codegen._emit (bit-identical results) */
   rc = smampc_core_fast(s->arg, s->res);
 #else

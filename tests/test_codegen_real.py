@@ -206,7 +206,8 @@ def test_typed_core_equals_casadi_core_to_the_bit(tmp_path, real_builds, real_ge
     (``-DSMAMPC_NO_FAST_CORE``) give identical bits: command, state and diagnostics, over the
     recorded closed loop with its bad samples."""
     gen = real_generated[precision]
-    assert "SMAMPC_HAVE_FAST_CORE" in (gen.out_dir / "smampc_core.c").read_text()
+    assert (gen.out_dir / "smampc_core_fast.c").is_file()
+    assert "#define SMAMPC_FAST_CORE 1" in (gen.out_dir / "smampc.h").read_text()
     ref = build_host(gen.out_dir, tmp_path, compiler="gcc", replay=False,
                      extra_flags=("-DSMAMPC_NO_FAST_CORE",))
     fast = CompiledController(real_builds[precision].shared_library, gen.manifest)
