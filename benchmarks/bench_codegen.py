@@ -7,10 +7,12 @@ of the unconstrained double step.
 
 Rows
 ----
-* C tight loop (``codegen/bench_main.c``): unconstrained double/float, -O2 and -O3
-  -march=native (never -ffast-math), and the current-limited step (exact active-set QP in C);
+* C tight loop (``codegen/bench_main.c``): unconstrained double/float, -O2, -O3 -march=native
+  and -O3 -march=native -ffp-contract=fast (never -ffast-math); the previous default step
+  (EFRA + Householder law) as a named baseline; the current-limited step (active-set QP in C);
 * the parts of the unconstrained step, each generated and timed alone (where the time goes):
-  ``pre`` (validation, UD RLS with nets, model check) and the GPC law (Diophantine, G, QR);
+  ``pre`` (validation, UD RLS with nets, model check), the default law (difference equations,
+  normal equations) and the Diophantine + Householder law;
 * ctypes ``CompiledController.step`` from Python (call overhead = it − the C loop);
 * ``AdaptiveGpc.step`` in Python (closed form; QP with OSQP);
 * a straightforward numpy implementation of the same step (Bierman UD RLS, Schur–Cohn check,
