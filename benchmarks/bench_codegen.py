@@ -459,10 +459,16 @@ def main() -> int:
           f"{'× C double':>11s}")
     for name, (med, low) in rows:
         print(f"{name:{wn}s} {med:15.1f} {low:12.1f} {med / base:11.1f}")
-    verdict = "met" if base <= 250.0 else "not met"
     con = dict(rows)["C loop: current-limited step (active-set QP), -O2"][0]
-    print(f"issue 6 target: unconstrained C step ≤ 250 ns median → {base:.0f} ns, {verdict}; "
-          f"current-limited ≤ 5 µs → {con:.0f} ns")
+    fma = dict(rows)["C loop: unconstrained step, double, -O3 -march=native -ffp-contract=fast"][0]
+
+    def verdict(v: float, limit: float) -> str:
+        return "met" if v <= limit else "not met"
+
+    print(f"issue 6 targets: unconstrained C step ≤ 250 ns median → -O2 {base:.0f} ns "
+          f"({verdict(base, 250.0)}), -O3 -march=native -ffp-contract=fast {fma:.0f} ns "
+          f"({verdict(fma, 250.0)}); current-limited ≤ 5 µs → {con:.0f} ns "
+          f"({verdict(con, 5000.0)})")
     ct = dict(rows)["ctypes CompiledController.step from Python"]
     print(f"ctypes call overhead ≈ {ct[0] - base:.0f} ns per step (median), "
           f"{ct[1] - rows[0][1][1]:.0f} ns (min)")
