@@ -307,9 +307,10 @@ def first_move_normal(
 
     ``G[r, i] = g_(n1+r−i)`` is Toeplitz, so ``H = GᵀG`` needs only its last column as sums;
     the rest follows from ``H_(i,k) = H_(i+1,k+1) − g_(n1−1−i) g_(n1−1−k) + g_(n2−i) g_(n2−k)``
-    (the subtracted product vanishes when ``n1 ≤ d + 1``: then only positive terms are added). The variables ``x_(nu−1) … x_1`` are then
-    eliminated in turn (UDUᵀ order: ``l_i = H_ij/H_jj``, ``H_ik −= l_i H_kj``), each pivot
-    inverted once, leaving ``x_0 = c_0 / H'_00``.
+    (the subtracted product vanishes when ``n1 ≤ d + 1``: then only positive terms are added).
+    The variables ``x_(nu−1) … x_1`` are then eliminated in turn (UDUᵀ order:
+    ``l_i = H_ij/H_jj``, ``H_ik −= l_i H_kj``), each pivot inverted once, leaving
+    ``x_0 = c_0 / H'_00``.
 
     With ``λ > 0`` every pivot is ≥ λ (a Schur complement of the SPD matrix ``GᵀG + λI``), so no
     division can fail. The price of the normal equations is accuracy: the relative error is of

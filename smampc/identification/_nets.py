@@ -360,10 +360,8 @@ def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple
     on_bottom = ops.land(viol[1], ge(bx1, x0))
     on_top = ops.land(viol[2], ge(tx, x0))
     on_seg = ops.land(viol[0], ops.land(ge(sz, lo), le(sz, hi)))
-    wxi, wzi = 1.0 / proj.na, 1.0 / nb
-    d1 = (x0 - x) * (x0 - x) * wxi + (lo - z) * (lo - z) * wzi
-    d2 = (x0 - x) * (x0 - x) * wxi + (hi - z) * (hi - z) * wzi
-    near1 = d1 <= d2
+    # both vertices lie on x = x0: the nearer one is decided by z against their midpoint
+    near1 = z <= 0.5 * (lo + hi)
     vx, vz = x0, ops.sel(near1, lo, hi)
     # innermost first: vertex ← segment ← top ← bottom ← inside
     px = ops.sel(on_seg, sx, vx)

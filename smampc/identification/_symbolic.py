@@ -337,29 +337,33 @@ def ud_update_function(
         sq = _dot(f, [D[j] * f[j] for j in range(n)])
         r_g = (1.0 + sq) * (1.0 / (lam * gain_alpha)) - sq
         U1, D1, b, _, _ = _bierman(U, D, phi, r_g)
-        rn = recip(1.0 + sq)
-        K = [(gain_alpha * bi) * rn for bi in b]
+        # K e = b · (α e / (1 + s)): one product per coefficient
+        gain_e = (gain_alpha * e) * recip(1.0 + sq)
     if s.efra is None:
         if gain_alpha is None:
             U1, D1, b, _, r_n = _bierman(U, D, phi, lam)
-            # K = P φ / (λ + φᵀ P φ)                                        (eq. 13b)
-            K = [bi * r_n for bi in b]
+            # K = P φ / (λ + φᵀ P φ) = b / α_n                             (eq. 13b)
+            gain_e = e * r_n
         # θ⁺ = θ + K e                                                      (eq. 13a)
-        th1 = [t + ki * e for t, ki in zip(th, K, strict=True)]
-        # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ                                                (eq. 13c)
-        D1 = [di * (1.0 / lam) for di in D1]
-        if s.trace_bound is not None:
-            # bounded covariance: D ← D · clip(tr P, t_min, t_max) / tr P, with
-            # tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²)  (same order as _rls.trace_scale_ud)
+        th1 = [t + bi * gain_e for t, bi in zip(th, b, strict=True)]
+        if s.trace_bound is None:
+            # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ                                            (eq. 13c)
+            D1 = [di * (1.0 / lam) for di in D1]
+        else:
+            # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ (eq. 13c), bounded: D ← D · clip(tr P, t_min, t_max) / tr P
+            # with tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²); the 1/λ rides on the trace and on the
+            # one scale factor
             tr: Any = 0.0
             for j in range(n):
                 c: Any = 1.0
                 for i in range(j):
                     c = c + U1[i][j] * U1[i][j]
                 tr = tr + D1[j] * c
+            tr = tr * (1.0 / lam)
             tr_u = tr
             scale = smin(smax(tr, s.trace_bound.t_min), s.trace_bound.t_max) / tr
-            D1 = [di * scale for di in D1]
+            factor = scale * (1.0 / lam)
+            D1 = [di * factor for di in D1]
     else:
         alpha = s.efra.alpha
         P_old = _compose_upper(U, D)
