@@ -49,16 +49,16 @@ static int all_finite(const smampc_real *v, int n) {
  * could only misfire if finite entries summed beyond the floating-point range; the state's
  * entries are estimates, factors, histories in mm and A, counters and a temperature, all far
  * below that, and a misfire fails safe (zero current, SMAMPC_E_NONFINITE). */
-static int state_finite(const smampc_real *v, int n) {
+static int state_finite(const smampc_real *v) {
   smampc_real a0 = 0, a1 = 0, a2 = 0, a3 = 0;
   int i;
-  for (i = 0; i + 3 < n; i += 4) {
+  for (i = 0; i < SMAMPC_NX / 4 * 4; i += 4) {
     a0 += v[i];
     a1 += v[i + 1];
     a2 += v[i + 2];
     a3 += v[i + 3];
   }
-  for (; i < n; ++i) a0 += v[i];
+  for (i = SMAMPC_NX / 4 * 4; i < SMAMPC_NX; ++i) a0 += v[i];
   return isfinite((a0 + a1) + (a2 + a3));
 }
 
@@ -447,7 +447,7 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
     log_event(s, SMAMPC_EV_CORE_ERROR, (smampc_real)rc);
     return s->u;
   }
-  if (!isfinite(u) || !state_finite(s->x[next], SMAMPC_NX)) {
+  if (!isfinite(u) || !state_finite(s->x[next])) {
     s->status = SMAMPC_E_NONFINITE;
     s->u = (smampc_real)0;
     log_event(s, SMAMPC_EV_NONFINITE, (smampc_real)0);

@@ -108,6 +108,7 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         ("fault", 1),  # latched sensor fault (cleared only by re-arm)
         ("t_est", 1),  # lumped wire-temperature estimate at the last sample (°C)
         ("tripped", 1),  # thermal trip latched (cool-down to t_reenable in progress)
+        ("tr_P", 1),  # trace of P = U D Uᵀ, carried for the trace bound (O(n) update)
     ]
     out = []
     off = 0
@@ -257,7 +258,11 @@ def build_adaptive_graph(
     n = na + nb
     lay = _layout(na, nb, delay)
     gr = gpc_graph(na, nb, delay, n1, n2, nu, move_weight)
-    ud = ud_update_function(n, forgetting=forgetting, safety=nets, packed=True, with_enable=True)
+    carry_trace = nets.trace_bound is not None and nets.efra is None
+    ud = ud_update_function(
+        n, forgetting=forgetting, safety=nets, packed=True, with_enable=True,
+        with_trace=carry_trace,
+    )
     n_w = n2 + 1
     nx = lay.size
     x = ca.SX.sym("x", nx)
@@ -296,7 +301,12 @@ def build_adaptive_graph(
     window_ok = clean_next >= na + 2
     do_update = ca.logic_and(valid, window_ok)
     # the estimator's own gate holds the state where do_update is 0 (one selection per entry)
-    theta_next, U_next, D_next, e_u, fl_u = ud(theta, U, D, phi, dy, do_update)
+    tr_p = part("tr_P")
+    if carry_trace:
+        theta_next, U_next, D_next, e_u, fl_u, tr_next = ud(theta, U, D, phi, dy, do_update, tr_p)
+    else:
+        theta_next, U_next, D_next, e_u, fl_u = ud(theta, U, D, phi, dy, do_update)
+        tr_next = tr_p  # carried unchanged (only a trace bound maintains it)
     e_out = ca.if_else(do_update, e_u, np.nan)
     flags = ca.if_else(do_update, fl_u, float(RlsFlag.REJECTED))
 
@@ -342,6 +352,7 @@ def build_adaptive_graph(
         fault_next,
         part("t_est"),
         part("tripped"),
+        tr_next,
     )
 
     decay_dt = float(np.exp(-dt / thermal.tau))
@@ -407,6 +418,7 @@ def build_adaptive_graph(
             xm[lay["fault"]],
             t_now,
             tripped,
+            xm[lay["tr_P"]],
         )
         return u, xn, ca.vertcat(t_now, cap, tripped)
 

@@ -292,6 +292,7 @@ def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima) 
     x = np.zeros(lay.size)
     x[lay["theta"]] = model.theta
     x[lay["D"]] = s.p0
+    x[lay["tr_P"]] = s.p0 * s.n_params  # trace of P0 = p0·I (U = I)
     x[lay["theta_law"]] = model.theta
     assert s.thermal is not None
     x[lay["t_est"]] = s.thermal.t_amb

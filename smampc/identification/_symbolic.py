@@ -245,6 +245,7 @@ def ud_update_function(
     packed: bool = True,
     name: str = "ud_rls_update",
     with_enable: bool = False,
+    with_trace: bool = False,
 ) -> ca.Function:
     """Build the CasADi function of one safety-netted Bierman UD update.
 
@@ -266,6 +267,13 @@ def ud_update_function(
         Add a last input ``enable``: where it is 0 the state is returned unchanged (one
         selection per state entry, shared with the nets' own gate — the adaptive step uses it
         instead of selecting the outputs a second time).
+    with_trace : bool
+        With a :class:`~smampc.identification.TraceBound`: add a last input ``tr`` (the
+        trace of the incoming P, carried by the caller) and a last output ``tr_next``, and
+        update the trace by the rank-one identity ``tr P̃ = tr P − bᵀb/α_n`` (``b = Pφ``)
+        instead of summing the factors (O(n) instead of O(n²); the carried value follows the
+        factors' own trace to rounding). The result guard is unchanged in strength: a finite
+        ``tr P̃`` needs a finite ``b``, and a non-finite ``α_n`` makes D fail ``D > 0``.
 
     Returns
     -------
@@ -285,6 +293,9 @@ def ud_update_function(
     phi_in = ca.SX.sym("phi", n)
     y = ca.SX.sym("y")
     enable = ca.SX.sym("enable")
+    tr_in = ca.SX.sym("tr")
+    if with_trace and (s.trace_bound is None or s.efra is not None):
+        raise ValueError("with_trace=True needs safety.trace_bound (and no efra)")
     th = [th_in[i] for i in range(n)]
     D = [D_in[i] for i in range(n)]
     phi = [phi_in[i] for i in range(n)]
@@ -336,7 +347,7 @@ def ud_update_function(
         f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
         sq = _dot(f, [D[j] * f[j] for j in range(n)])
         r_g = (1.0 + sq) * (1.0 / (lam * gain_alpha)) - sq
-        U1, D1, b, _, _ = _bierman(U, D, phi, r_g)
+        U1, D1, b, _, r_n = _bierman(U, D, phi, r_g)
         # K e = b · (α e / (1 + s)): one product per coefficient
         gain_e = (gain_alpha * e) * recip(1.0 + sq)
     if s.efra is None:
@@ -354,16 +365,21 @@ def ud_update_function(
             # with tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²); the 1/λ rides on the trace and on the
             # one scale factor
             tr: Any = 0.0
-            for j in range(n):
-                c: Any = 1.0
-                for i in range(j):
-                    c = c + U1[i][j] * U1[i][j]
-                tr = tr + D1[j] * c
+            if with_trace:
+                # tr(P − b bᵀ/α_n) = tr P − bᵀb/α_n  (b = Pφ, Bierman's final vector)
+                tr = tr_in - _tree(lambda p, q: p + q, [bi * bi for bi in b], 0.0) * r_n
+            else:
+                for j in range(n):
+                    c: Any = 1.0
+                    for i in range(j):
+                        c = c + U1[i][j] * U1[i][j]
+                    tr = tr + D1[j] * c
             tr = tr * (1.0 / lam)
             tr_u = tr
             scale = smin(smax(tr, s.trace_bound.t_min), s.trace_bound.t_max) / tr
             factor = scale * (1.0 / lam)
             D1 = [di * factor for di in D1]
+            tr_clip = smin(smax(tr, s.trace_bound.t_min), s.trace_bound.t_max)
     else:
         alpha = s.efra.alpha
         P_old = _compose_upper(U, D)
@@ -431,13 +447,14 @@ def ud_update_function(
     )
     ins = [th_in, U_in, D_in, phi_in, y] + ([enable] if with_enable else [])
     names = ["theta", "U", "D", "phi", "y"] + (["enable"] if with_enable else [])
-    return ca.Function(
-        name,
-        ins,
-        [th_out, U_out, D_out, e_out, flags],
-        names,
-        ["theta_next", "U_next", "D_next", "e", "flags"],
-    )
+    outs = [th_out, U_out, D_out, e_out, flags]
+    out_names = ["theta_next", "U_next", "D_next", "e", "flags"]
+    if with_trace:
+        ins.append(tr_in)
+        names.append("tr")
+        outs.append(ca.if_else(apply, tr_clip, tr_in))
+        out_names.append("tr_next")
+    return ca.Function(name, ins, outs, names, out_names)
 
 
 def jit_function(fn: ca.Function, *, directory: str | None = None) -> ca.Function:
