@@ -416,13 +416,18 @@ def ud_update_function(
         # the entry-wise test of BiermanRLS only when finite entries sum beyond the float
         # range (|entries| ≳ 1e306), where rejecting the update is the safe answer anyway
         if tr_u is not None:
-            # the trace already sums every d_j and u_ij² (NaN/inf in any entry makes it
-            # non-finite; so does a square beyond the range), and D ← D·scale stays finite
-            # when it is finite and positive (checked: D > 0 below)
+            # summed from the factors, the trace covers every d_j and u_ij² (NaN/inf in any
+            # entry makes it non-finite; so does a square beyond the range); carried
+            # (with_trace), tr P − bᵀb/α_n is finite only with a finite b, so every U
+            # increment b_i ν_j is finite (ν_j = −f_j/α_(j−1), α_j ≥ r > 0), and a
+            # non-finite α_n makes D non-finite or NaN, which fails D > 0. D ← D·scale stays
+            # finite when the trace is finite and positive (both checked)
             total = tr_u + _tree(lambda p, q: p + q, list(th1), 0.0)
+            checks = [_finite(total), tr_u > 0.0]
         else:
             total = _tree(lambda p, q: p + q, list(th1) + u_entries + list(D1), 0.0)
-        valid = ca.logic_and(_finite(total), _all([di > 0.0 for di in D1]))
+            checks = [_finite(total)]
+        valid = _all(checks + [di > 0.0 for di in D1])
     attempt = ca.logic_and(ok, ca.logic_not(ca.logic_or(frozen, dead)))
     apply = ca.logic_and(attempt, valid)
     if with_enable:
