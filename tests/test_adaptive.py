@@ -252,3 +252,25 @@ def test_in_graph_thermal_protection_on_the_wire() -> None:
     # the cap really acted: the command sat below the drive's limit for most of the run
     cap = res.diagnostics["thermal_cap"]
     assert np.mean(cap[100:] < s.u_max) > 0.5
+
+
+def test_carried_trace_follows_the_factors() -> None:
+    """The state's tr P (rank-one update, O(n)) stays the trace of U D Uᵀ to 1e-10 relative
+    over a closed loop, and never above the trace bound's ceiling."""
+    from smampc.identification._symbolic import ud_update_function, unpack_u
+
+    s = SETTINGS
+    ctrl = AdaptiveGpc(PLANT, s)
+    lay = ctrl.layout
+    assert s.nets is not None and s.nets.trace_bound is not None
+    rng = np.random.default_rng(5)
+    ref = 1.0 + 0.5 * np.sign(np.sin(np.arange(600) / 15.0))
+    _run_linear(ctrl, PLANT, np.r_[ref, np.full(s.n2 + 1, ref[-1])], rng, noise=0.002)
+    n = s.n_params
+    U = unpack_u(ctrl.x[lay["U"]], n)
+    trace = float(np.trace(U @ np.diag(ctrl.x[lay["D"]]) @ U.T))
+    carried = float(ctrl.x[lay["tr_P"]][0])
+    assert abs(carried - trace) <= 1e-10 * trace, (carried, trace)
+    assert carried <= s.nets.trace_bound.t_max * (1 + 1e-12)
+    with pytest.raises(ValueError, match="with_trace"):
+        ud_update_function(n, forgetting=0.99, with_trace=True)
