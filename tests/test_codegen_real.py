@@ -366,12 +366,11 @@ def test_float_build_closed_loop_safe_and_tracking(float_double_runs):
 def test_float_build_closed_loop_rmse_within_2_percent(float_double_runs):
     """Issue 6: the float build's closed-loop RMSE within 2 % of the double build's.
 
-    Measured at the commit of the lean step (seeds 0–7, RMSE double / float, mm): 0.2868 /
-    0.2867, 0.2648 / 0.2647, 0.2850 / 0.2842, 0.2663 / 0.2544, 0.2798 / 0.2767, 0.2909 /
-    0.2909, 0.2478 / 0.2478, 0.2767 / 0.2762 — within 1.1 % on seven seeds; on seed 3 the
-    float build is 4.5 % *better* (the adaptive loop is chaotic: a different rounding takes
-    another path). Asserted: never worse than double by more than 2 % on any seed, within 2 %
-    on seed 4 (the seed of the earlier strict xfail) and on the mean over the seeds.
+    Measured (float − double, relative, seeds 0–7): −0.05, −0.04, −0.39, −4.44, −1.08, 0.00,
+    0.00, −0.55 % — within 1.1 % on seven seeds; on seed 3 the float build is 4.4 % *better*
+    (the adaptive loop is chaotic: a different rounding takes another path). Asserted: never
+    worse than double by more than 2 % on any seed, within 2 % on seed 4 (the seed of the
+    earlier strict xfail) and on the mean over the seeds.
     """
     rel = []
     for seed, (_, rmse) in enumerate(float_double_runs):
