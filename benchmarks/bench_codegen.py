@@ -7,7 +7,8 @@ of the unconstrained double step.
 
 Rows
 ----
-* C tight loop (``codegen/bench_main.c``): unconstrained double/float, -O2, -O3 -march=native
+* C tight loop (``codegen/bench_main.c``, five runs of 200 repeats; median of the run
+  medians, minimum of the minima): unconstrained double/float, -O2, -O3 -march=native
   and -O3 -march=native -ffp-contract=fast (never -ffast-math); the previous default step
   (EFRA + Householder law) as a named baseline; the current-limited step (active-set QP in C);
 * the parts of the unconstrained step, each generated and timed alone (where the time goes):
@@ -109,11 +110,15 @@ def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str,
            ) -> tuple[tuple[float, float], Path]:
     b = build_host(gen_dir, build, opt=opt, extra_flags=extra, replay=False,
                    extra_programs={"bench": [templates_dir() / "bench_main.c"]})
-    out = subprocess.run([str(b.executables["bench"]), str(csv), "200"], capture_output=True,
-                         text=True, check=True).stdout
-    med = float(out.split("median_ns=")[1].split()[0])
-    low = float(out.split("min_ns=")[1].split()[0])
-    return (med, low), b.shared_library
+    # five separate runs of 200 repeats each, a few hundred ms apart: the median of their
+    # medians (this shared VM has bursts of noise that can double one run's median)
+    meds, lows = [], []
+    for _ in range(5):
+        out = subprocess.run([str(b.executables["bench"]), str(csv), "200"],
+                             capture_output=True, text=True, check=True).stdout
+        meds.append(float(out.split("median_ns=")[1].split()[0]))
+        lows.append(float(out.split("min_ns=")[1].split()[0]))
+    return (statistics.median(meds), min(lows)), b.shared_library
 
 
 _DRIVER = r"""
