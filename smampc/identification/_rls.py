@@ -352,49 +352,46 @@ class BiermanRLS(_RlsBase):
         """Covariance ``U diag(D) Uᵀ``, shape (n, n)."""
         return udu_compose(self.U, self.D)
 
-    def _propose(self, phi: Array, e: Any) -> tuple[Array, tuple[Array, ...], Array]:
-        lam = self._lam
-        efra = self.safety.efra
-        tb = self.safety.trace_bound
-        if efra is None and tb is not None and tb.alpha is not None:
-            one = self.dtype.type(1.0)
-            alpha = self.dtype.type(tb.alpha)
-            f = self.U.T @ phi
-            s = f @ (self.D * f)
-            # EFRA's rank-one step: r such that 1/(r + s) = λα/(1 + s)
-            r = (one + s) / (lam * alpha) - s
-            U, D, b, _ = bierman_update(self.U, self.D, phi, r)
-            K = alpha * b / (one + s)
-            theta = self.theta + K * e
-            D = D / lam
-            D = D * trace_scale_ud(U, D, tb)
-            return theta, (U, D), K
-        if efra is None:
-            # U⁺D⁺U⁺ᵀ = P − P φ φᵀ P / (λ + φᵀ P φ),  b = P φ,  α_n = λ + φᵀPφ
-            U, D, b, alpha_n = bierman_update(self.U, self.D, phi, lam)
-            # K(t) = P φ / (λ + φᵀ P φ)                       (eq. 13b)
-            K = b / alpha_n
-            # θ(t) = θ(t−1) + K e                              (eq. 13a)
-            theta = self.theta + K * e
-            # P(t) = U⁺ (D⁺/λ) U⁺ᵀ                              (eq. 13c)
-            D = D / lam
-            tb = self.safety.trace_bound
-            if tb is not None:
-                D = D * trace_scale_ud(U, D, tb)
-            return theta, (U, D), K
+    def _normalised_step(
+        self, phi: Array, e: Any, alpha: float
+    ) -> tuple[Array, Array, Array, Array]:
+        """EFRA's gain and rank-one step, ``K = α P φ/(1 + φᵀPφ)`` and
+        ``P − α PφφᵀP/(1 + φᵀPφ)`` (Bierman with ``r = (1 + s)/(λα) − s``), shared by EFRA and
+        by a :class:`TraceBound` with ``alpha``. Returns ``(θ⁺, U⁺, D⁺, K)`` before ``/λ``."""
         one = self.dtype.type(1.0)
-        alpha = self.dtype.type(efra.alpha)
-        P_old = udu_compose(self.U, self.D)
+        a = self.dtype.type(alpha)
         f = self.U.T @ phi
         # s = φᵀ P φ = fᵀ D f
         s = f @ (self.D * f)
         # r such that 1/(r + s) = λα/(1 + s)
-        r = (one + s) / (lam * alpha) - s
+        r = (one + s) / (self._lam * a) - s
         U, D, b, _ = bierman_update(self.U, self.D, phi, r)
         # K(t) = α P φ / (1 + φᵀ P φ)                          (EFRA)
-        K = alpha * b / (one + s)
+        K = a * b / (one + s)
         # θ(t) = θ(t−1) + K e
-        theta = self.theta + K * e
+        return self.theta + K * e, U, D, K
+
+    def _propose(self, phi: Array, e: Any) -> tuple[Array, tuple[Array, ...], Array]:
+        lam = self._lam
+        efra = self.safety.efra
+        tb = self.safety.trace_bound
+        if efra is None:
+            if tb is not None and tb.alpha is not None:
+                theta, U, D, K = self._normalised_step(phi, e, tb.alpha)
+            else:
+                # U⁺D⁺U⁺ᵀ = P − P φ φᵀ P / (λ + φᵀ P φ),  b = P φ,  α_n = λ + φᵀPφ
+                U, D, b, alpha_n = bierman_update(self.U, self.D, phi, lam)
+                # K(t) = P φ / (λ + φᵀ P φ)                   (eq. 13b)
+                K = b / alpha_n
+                # θ(t) = θ(t−1) + K e                          (eq. 13a)
+                theta = self.theta + K * e
+            # P(t) = U⁺ (D⁺/λ) U⁺ᵀ                              (eq. 13c)
+            D = D / lam
+            if tb is not None:
+                D = D * trace_scale_ud(U, D, tb)
+            return theta, (U, D), K
+        P_old = udu_compose(self.U, self.D)
+        theta, U, D, K = self._normalised_step(phi, e, efra.alpha)
         # P(t) = U⁺ (D⁺/λ) U⁺ᵀ + β I − δ P²                    (EFRA)
         P_new = (
             udu_compose(U, D / lam)
