@@ -7,7 +7,7 @@ of the unconstrained double step.
 
 Rows
 ----
-* C tight loop (``codegen/bench_main.c``, five runs of 200 repeats; median of the run
+* C tight loop (``codegen/bench_main.c``, nine runs of 200 repeats; median of the run
   medians, minimum of the minima): unconstrained double/float, -O2, -O3 -march=native
   and -O3 -march=native -ffp-contract=fast (never -ffast-math); the previous default step
   (EFRA + Householder law) as a named baseline; the current-limited step (active-set QP in C);
@@ -32,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -110,10 +111,10 @@ def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str,
            ) -> tuple[tuple[float, float], Path]:
     b = build_host(gen_dir, build, opt=opt, extra_flags=extra, replay=False,
                    extra_programs={"bench": [templates_dir() / "bench_main.c"]})
-    # five separate runs of 200 repeats each, a few hundred ms apart: the median of their
+    # nine separate runs of 200 repeats each, ≈ 0.1 s apart: the median of their
     # medians (this shared VM has bursts of noise that can double one run's median)
     meds, lows = [], []
-    for _ in range(5):
+    for _ in range(9):
         out = subprocess.run([str(b.executables["bench"]), str(csv), "200"],
                              capture_output=True, text=True, check=True).stdout
         meds.append(float(out.split("median_ns=")[1].split()[0]))
@@ -309,6 +310,16 @@ def arx_state_space(model: Carima) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def do_mpc_row(model: Carima, s: AdaptiveGpcSettings, n_calls: int
                ) -> tuple[float, float] | None:
     """do-mpc's MPC (IPOPT) on the same ARX model and horizon, or None without do-mpc."""
+    with warnings.catch_warnings():
+        # do-mpc warns at import about its optional extras, and its setup() calls numpy on
+        # CasADi values (CasADi ≥ 3.8's FutureWarning): noise in this table, not ours to fix
+        warnings.simplefilter("ignore", UserWarning)
+        warnings.simplefilter("ignore", FutureWarning)
+        return _do_mpc_row(model, s, n_calls)
+
+
+def _do_mpc_row(model: Carima, s: AdaptiveGpcSettings, n_calls: int
+                ) -> tuple[float, float] | None:
     try:
         import do_mpc
     except ImportError:
