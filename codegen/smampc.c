@@ -67,6 +67,36 @@ static int state_finite(const smampc_real *v) {
   return isfinite(((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)));
 }
 
+#if SMAMPC_TRACE_CARRIED && defined(SMAMPC_X_TR_P_OFFSET) && defined(SMAMPC_X_U_OFFSET) && \
+    defined(SMAMPC_X_D_OFFSET)
+#ifndef SMAMPC_TRACE_SYNC_RTOL
+#if SMAMPC_DOUBLE
+#define SMAMPC_TRACE_SYNC_RTOL 1e-9
+#else
+#define SMAMPC_TRACE_SYNC_RTOL 1e-4f
+#endif
+#endif
+/* tr_P is a cache of tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) that the step updates by a
+ * rank-one identity; a state written from outside could leave it stale for good (and the trace
+ * bound would act on a wrong trace). Summed in the order of smampc._adaptive_graph.sync_trace,
+ * so Python and C re-derive the same bits; a value that agrees is kept as it is. */
+static void sync_trace(smampc_real *x) {
+  const smampc_real *u = x + SMAMPC_X_U_OFFSET;
+  const smampc_real *d = x + SMAMPC_X_D_OFFSET;
+  smampc_real t = 0, c, diff;
+  int i, j, k = 0;
+  for (j = 0; j < SMAMPC_X_D_SIZE; ++j) {
+    c = 1;
+    for (i = 0; i < j; ++i, ++k) c += u[k] * u[k];
+    t += d[j] * c;
+  }
+  diff = x[SMAMPC_X_TR_P_OFFSET] - t;
+  if (!(fabs(diff) <= SMAMPC_TRACE_SYNC_RTOL * fabs(t))) x[SMAMPC_X_TR_P_OFFSET] = t;
+}
+#else
+static void sync_trace(smampc_real *x) { (void)x; }
+#endif
+
 void smampc_config_default(smampc_config *c) {
   if (c == NULL) return;
   memcpy(c->p, smampc_default_p, sizeof c->p);
@@ -88,6 +118,7 @@ int smampc_init(smampc_state *s, const smampc_config *c) {
   }
   memcpy(s->p, d.p, sizeof s->p);
   memcpy(s->x[0], d.x0, sizeof s->x[0]);
+  sync_trace(s->x[0]);
   s->cur = 0;
   s->status = rc;
   /* the event log is empty (memset above); a fault latched in x0 is not an event */
@@ -496,6 +527,7 @@ int smampc_set_x(smampc_state *s, const smampc_real *x) {
   if (s == NULL || x == NULL) return SMAMPC_E_NULL;
   if (!all_finite(x, SMAMPC_NX)) return SMAMPC_E_CONFIG;
   memcpy(s->x[s->cur], x, SMAMPC_NX * sizeof(smampc_real));
+  sync_trace(s->x[s->cur]);
   return SMAMPC_OK;
 }
 

@@ -216,6 +216,55 @@ class AdaptiveGraph:
     n_w: int
     p_names: tuple[str, ...]
     diag_names: tuple[str, ...]
+    #: the state's ``tr_P`` is maintained by the step (a trace bound without EFRA); with EFRA
+    #: it is carried unchanged and unused
+    trace_carried: bool = False
+
+
+def factor_trace(x: Any, layout: Layout, n: int) -> float:
+    """tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) from the state's packed U and D.
+
+    Summed in this order (column by column) by :func:`sync_trace` and by the C wrapper's
+    ``sync_trace``, so that both give the same bits.
+    """
+    u = x[layout["U"]]
+    d = x[layout["D"]]
+    t = 0.0
+    k = 0
+    for j in range(n):
+        c = 1.0
+        for _ in range(j):
+            c += float(u[k]) * float(u[k])
+            k += 1
+        t += float(d[j]) * c
+    return t
+
+
+#: relative disagreement between the carried tr P and its factors' trace beyond which the
+#: carried value is replaced (the step keeps them within ≈ 1e-13 over thousands of samples)
+TRACE_SYNC_RTOL = 1e-9
+
+
+def sync_trace(x: Any, layout: Layout, n: int, rtol: float = TRACE_SYNC_RTOL) -> bool:
+    """Make the carried ``tr_P`` of state ``x`` agree with its U and D (in place).
+
+    ``tr_P`` is a cache of the factors' trace that the step updates by a rank-one identity;
+    a state written by hand (a covariance reset, a restored U or D) would otherwise leave it
+    stale for good, and the trace bound would act on a wrong trace. A carried value within
+    ``rtol`` (relative) of the factors' trace is kept to the bit.
+
+    Returns
+    -------
+    bool
+        True if ``tr_P`` was replaced.
+    """
+    t = factor_trace(x, layout, n)
+    sl = layout["tr_P"]
+    carried = float(x[sl][0])
+    if abs(carried - t) <= rtol * abs(t):
+        return False
+    x[sl] = t
+    return True
 
 
 def _tree_sum(xs: list[Any]) -> Any:
@@ -501,4 +550,5 @@ def build_adaptive_graph(
         n_w=n_w,
         p_names=P_NAMES,
         diag_names=DIAG_NAMES,
+        trace_carried=carry_trace,
     )

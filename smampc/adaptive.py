@@ -44,6 +44,7 @@ from smampc._adaptive_graph import (
     AdaptiveGraph,
     build_adaptive_graph,
     schur_cohn_check,
+    sync_trace,
 )
 from smampc._validation import check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
@@ -317,7 +318,12 @@ class AdaptiveGpc:
     info : dict of float
         Diagnostics of the latest step (keys of ``DIAG_NAMES`` plus QP status for ``"qp"``).
     x : ndarray
-        The flat controller state (θ, U, D, histories, …; see :attr:`layout`).
+        The flat controller state (θ, U, D, histories, …; see :attr:`layout`). It may be
+        written between steps (e.g. a covariance reset ``x[layout["U"]] = 0``,
+        ``x[layout["D"]] = p0``): the carried trace ``tr_P`` that the trace bound works on is
+        then re-derived from U and D at the next step if it disagrees with them by more than
+        1e-9 relative (:func:`smampc._adaptive_graph.sync_trace`; the generated C's
+        ``smampc_set_x`` does the same).
 
     Examples
     --------
@@ -363,6 +369,7 @@ class AdaptiveGpc:
                 solver=s.osqp,
             )
         self.x = _initial_state(self.graph, s, initial_model)
+        self._x_seen = self.x.copy()  # the state as the last step left it (edits are detected)
         self.info: dict[str, float] = {}
         self._log: list[FloatArray] = []
         self._theta_log: list[FloatArray] = []
@@ -393,6 +400,7 @@ class AdaptiveGpc:
     def reset(self) -> None:
         """Back to the start-up model, empty histories, no fault."""
         self.x = _initial_state(self.graph, self.settings, self.initial_model)
+        self._x_seen = self.x.copy()
         self.info = {}
         self._log.clear()
         self._theta_log.clear()
@@ -438,6 +446,11 @@ class AdaptiveGpc:
             y_in = float(y)
         except (TypeError, ValueError):
             y_in = math.nan
+        if self.graph.trace_carried and not np.array_equal(self.x, self._x_seen):
+            # the state was written since the last step: keep the carried tr P true to U, D
+            x = np.array(self.x, dtype=float).ravel()
+            sync_trace(x, self.layout, self.settings.n_params)
+            self.x = x
         if self._qp is None:
             out = self.graph.step(self.x, y_in, w, self._p)
             u = float(out[0])
@@ -446,6 +459,7 @@ class AdaptiveGpc:
             self.info = dict(zip(DIAG_NAMES, diag.tolist(), strict=True))
         else:
             u = self._step_qp(y_in, w)
+        self._x_seen = self.x.copy()
         self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
         self._theta_log.append(self.x[self.layout["theta"]].copy())
         return u
@@ -598,5 +612,7 @@ def build_step_function(
         "NW": g.n_w,
         "x0": x0.tolist(),
         "p0": [v if math.isfinite(v) else 1e300 for v in s.limits.tolist()],
+        # the step maintains x's tr_P (trace bound): smampc_set_x re-derives a stale one
+        "trace_carried": g.trace_carried,
     }
     return g.step, manifest

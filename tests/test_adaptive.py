@@ -274,3 +274,55 @@ def test_carried_trace_follows_the_factors() -> None:
     assert carried <= s.nets.trace_bound.t_max * (1 + 1e-12)
     with pytest.raises(ValueError, match="with_trace"):
         ud_update_function(n, forgetting=0.99, with_trace=True)
+
+
+def test_covariance_reset_by_hand_resyncs_the_carried_trace() -> None:
+    """Writing U and D between steps (a covariance reset) leaves tr_P stale; the next step
+    re-derives it, so the trace bound acts on the true trace — without the re-derivation the
+    carried value stays off for good."""
+    from smampc._adaptive_graph import factor_trace, sync_trace
+
+    s = SETTINGS
+    ctrl = AdaptiveGpc(PLANT, s)
+    lay, n = ctrl.layout, s.n_params
+    assert ctrl.graph.trace_carried
+    rng = np.random.default_rng(11)
+    ref = 1.0 + 0.5 * np.sign(np.sin(np.arange(300) / 15.0))
+    ref = np.r_[ref, np.full(s.n2 + 1, ref[-1])]
+    _run_linear(ctrl, PLANT, ref, rng, noise=0.002)
+    p_reset = 2.5
+    ctrl.x[lay["U"]] = 0.0  # in place: P = p_reset · I
+    ctrl.x[lay["D"]] = p_reset
+    stale = ctrl.x.copy()
+    assert abs(float(stale[lay["tr_P"]][0]) - n * p_reset) > 1.0  # it is stale
+    w = ref[:ctrl.horizon + 1]
+    # the counterfactual: the graph on the stale state keeps a wrong trace
+    x_raw = np.asarray(ctrl.graph.step(stale, 1.0, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    raw_err = abs(float(x_raw[lay["tr_P"]][0]) - factor_trace(x_raw, lay, n))
+    assert raw_err > 1e-3 * factor_trace(x_raw, lay, n)
+    ctrl.step(1.0, w)
+    carried = float(ctrl.x[lay["tr_P"]][0])
+    assert abs(carried - factor_trace(ctrl.x, lay, n)) <= 1e-10 * carried
+    # the step ran on exactly the re-derived state
+    synced = stale.copy()
+    assert sync_trace(synced, lay, n)
+    assert synced[lay["tr_P"]][0] == n * p_reset  # U = 0: the sum is exact
+    x_ref = np.asarray(ctrl.graph.step(synced, 1.0, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    np.testing.assert_array_equal(ctrl.x, x_ref)
+
+
+def test_edits_that_keep_the_trace_true_keep_the_bits() -> None:
+    """An edit that leaves U and D alone (here u_prev) does not touch tr_P: the step equals
+    the graph's on the edited state to the bit."""
+    s = SETTINGS
+    ctrl = AdaptiveGpc(PLANT, s)
+    lay = ctrl.layout
+    rng = np.random.default_rng(12)
+    ref = np.r_[np.full(200, 1.2), np.full(s.n2 + 1, 1.2)]
+    _run_linear(ctrl, PLANT, ref, rng, noise=0.002)
+    ctrl.x[lay["u_prev"]] = 0.3
+    edited = ctrl.x.copy()
+    w = ref[: ctrl.horizon + 1]
+    ctrl.step(1.1, w)
+    x_ref = np.asarray(ctrl.graph.step(edited, 1.1, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    np.testing.assert_array_equal(ctrl.x, x_ref)

@@ -289,6 +289,40 @@ def test_set_p_changes_the_current_limit(real_builds, real_generated, recorded):
         ctl.set_p(np.full(p.size, np.nan))
 
 
+def test_set_x_rederives_a_stale_carried_trace(real_builds, real_generated, recorded):
+    """A covariance reset written through smampc_set_x: C re-derives tr_P exactly as Python's
+    AdaptiveGpc does for the same edit, and both then step to the same bits; a consistent
+    state passes smampc_set_x unchanged."""
+    from smampc._adaptive_graph import sync_trace
+
+    ctl = CompiledController(real_builds["double"].shared_library,
+                             real_generated["double"].manifest)
+    assert '#define SMAMPC_TRACE_CARRIED 1' in (
+        real_generated["double"].out_dir / "smampc.h").read_text()
+    py = AdaptiveGpc(initial_model(), SETTINGS)
+    lay, n = py.layout, SETTINGS.n_params
+    k0 = 150
+    for k in range(k0):
+        ctl.step(recorded["y"][k], recorded["w"][k])
+        py.step(recorded["y"][k], recorded["w"][k])
+    consistent = ctl.x.copy()
+    ctl.set_x(consistent)
+    np.testing.assert_array_equal(ctl.x, consistent)  # kept to the bit
+    x = py.x.copy()
+    x[lay["U"]] = 0.0
+    x[lay["D"]] = 4.0
+    stale_tr = float(x[lay["tr_P"]][0])
+    ctl.set_x(x)
+    synced = x.copy()
+    assert sync_trace(synced, lay, n)
+    assert ctl.x[lay["tr_P"]][0] == synced[lay["tr_P"]][0] == n * 4.0 != stale_tr
+    py.x = x  # whole-array assignment: re-derived at the next step
+    for k in range(k0, k0 + 50):
+        assert ctl.step(recorded["y"][k], recorded["w"][k]) == py.step(recorded["y"][k],
+                                                                        recorded["w"][k])
+    np.testing.assert_array_equal(ctl.x, py.x)
+
+
 # ============================================================================ memory safety
 def test_real_library_has_no_writable_globals(tmp_path, real_generated):
     cc = require_tool("gcc")

@@ -361,6 +361,7 @@ def generate(
         "SZ_W": str(max(c.sz_w() for c in cores)),
         "SLICE_DEFINES": _slice_defines(m),
         "FAST_CORE": "1" if fast else "0",
+        "TRACE_CARRIED": "1" if (m.extra or {}).get("trace_carried") else "0",
     }
     contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()
     contents["Makefile"] = _fill((tdir / "Makefile.in").read_text(), values).encode()
