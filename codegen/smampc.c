@@ -70,11 +70,9 @@ static int state_finite(const smampc_real *v) {
 #if SMAMPC_TRACE_CARRIED && defined(SMAMPC_X_TR_P_OFFSET) && defined(SMAMPC_X_U_OFFSET) && \
     defined(SMAMPC_X_D_OFFSET)
 #ifndef SMAMPC_TRACE_SYNC_RTOL
-#if SMAMPC_DOUBLE
-#define SMAMPC_TRACE_SYNC_RTOL 1e-9
-#else
-#define SMAMPC_TRACE_SYNC_RTOL 1e-4f
-#endif
+/* as smampc._adaptive_graph.TRACE_SYNC_RTOL: rounding drift stays far below, a hand-written
+ * state is off by O(1) */
+#define SMAMPC_TRACE_SYNC_RTOL 1e-3
 #endif
 /* tr_P is a cache of tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) that the step updates by a
  * rank-one identity; a state written from outside could leave it stale for good (and the trace
@@ -97,6 +95,25 @@ static void sync_trace(smampc_real *x) {
 static void sync_trace(smampc_real *x) { (void)x; }
 #endif
 
+/* The run-time parameters: finite, and limits that make sense (as AdaptiveGpcSettings
+ * checks them in Python): 0 <= u_min < u_max (the drive can only heat; a negative current
+ * would heat the wire past the thermal cap, which bounds the command from above),
+ * du_max > 0, y_min < y_max. */
+static int params_ok(const smampc_real *p) {
+  if (!all_finite(p, SMAMPC_NP)) return 0;
+#if defined(SMAMPC_P_U_MIN_OFFSET) && defined(SMAMPC_P_U_MAX_OFFSET)
+  if (!(p[SMAMPC_P_U_MIN_OFFSET] >= (smampc_real)0)) return 0;
+  if (!(p[SMAMPC_P_U_MIN_OFFSET] < p[SMAMPC_P_U_MAX_OFFSET])) return 0;
+#endif
+#ifdef SMAMPC_P_DU_MAX_OFFSET
+  if (!(p[SMAMPC_P_DU_MAX_OFFSET] > (smampc_real)0)) return 0;
+#endif
+#if defined(SMAMPC_P_Y_MIN_OFFSET) && defined(SMAMPC_P_Y_MAX_OFFSET)
+  if (!(p[SMAMPC_P_Y_MIN_OFFSET] < p[SMAMPC_P_Y_MAX_OFFSET])) return 0;
+#endif
+  return 1;
+}
+
 void smampc_config_default(smampc_config *c) {
   if (c == NULL) return;
   memcpy(c->p, smampc_default_p, sizeof c->p);
@@ -110,7 +127,7 @@ int smampc_init(smampc_state *s, const smampc_config *c) {
   memset(s, 0, sizeof *s);
   smampc_config_default(&d);
   if (c != NULL) {
-    if (all_finite(c->p, SMAMPC_NP) && all_finite(c->x0, SMAMPC_NX)) {
+    if (params_ok(c->p) && all_finite(c->x0, SMAMPC_NX)) {
       d = *c;
     } else {
       rc = SMAMPC_E_CONFIG;
@@ -533,7 +550,7 @@ int smampc_set_x(smampc_state *s, const smampc_real *x) {
 
 int smampc_set_p(smampc_state *s, const smampc_real *p) {
   if (s == NULL || p == NULL) return SMAMPC_E_NULL;
-  if (!all_finite(p, SMAMPC_NP)) return SMAMPC_E_CONFIG;
+  if (!params_ok(p)) return SMAMPC_E_CONFIG;
   memcpy(s->p, p, SMAMPC_NP * sizeof(smampc_real));
   return SMAMPC_OK;
 }

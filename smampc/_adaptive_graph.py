@@ -241,8 +241,12 @@ def factor_trace(x: Any, layout: Layout, n: int) -> float:
 
 
 #: relative disagreement between the carried tr P and its factors' trace beyond which the
-#: carried value is replaced (the step keeps them within ≈ 1e-13 over thousands of samples)
-TRACE_SYNC_RTOL = 1e-9
+#: carried value is replaced. The rank-one update drifts from the factors by rounding only:
+#: ≈ 1e-13 relative over 2 000 closed-loop samples on the wire, ≈ 3.5e-9 after 2 500
+#: adversarial ones (rejections, faults, the trace floor's large rank-one steps), so a drift
+#: never reaches 0.1 % in practice, while a state written by hand (a covariance reset) is off
+#: by O(1); an error below 0.1 % is immaterial to a bound on [t_min, t_max].
+TRACE_SYNC_RTOL = 1e-3
 
 
 def sync_trace(x: Any, layout: Layout, n: int, rtol: float = TRACE_SYNC_RTOL) -> bool:
@@ -443,9 +447,10 @@ def build_adaptive_graph(
         lookahead = ca.sqrt(smax(headroom, 0.0) * (thermal.conductance / thermal.resistance))
         cap = ca.if_else(tripped, 0.0, smin(u_max * derate, lookahead))
         u_t = smin(u_c, cap)
-        # latched fault: zero current from this sample on (protection is not slew-limited)
+        # latched fault: zero current from this sample on (protection is not slew-limited),
+        # also below a u_min > 0; a trip's cap of 0 likewise overrides u_min
         u = ca.if_else(fault_, 0.0, u_t)
-        u = smin(smax(u, smin(u_min, cap)), u_max)
+        u = smin(smax(u, ca.if_else(fault_, 0.0, smin(u_min, cap))), u_max)
         # 6. shift the histories with what was actually applied (anti-windup of Δ)
         du_applied = u - up
         # (before the first valid sample the history is a placeholder that the first valid

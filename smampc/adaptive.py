@@ -49,6 +49,7 @@ from smampc._adaptive_graph import (
 from smampc._validation import check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.identification import SafetyNets, batch_arx
+from smampc.identification._rls import P0_MAX
 from smampc.model import Carima
 from smampc.safety import ThermalModel
 
@@ -86,14 +87,17 @@ class AdaptiveGpcSettings:
     forgetting : float
         RLS forgetting factor λ ∈ (0, 1] (eq. 13).
     p0 : float
-        Initial covariance ``P0 = p0·I`` (> 0).
+        Initial covariance ``P0 = p0·I``, in (0, 1e12].
     nets : SafetyNets or None
         Estimator safety nets; ``None`` gives :meth:`SafetyNets.sma_default` for ``na`` with
         ``covariance="trace"`` (the ``O(n²)`` trace bound, not EFRA's ``O(n³)``
         re-factorisation: the step has a 250 ns budget in C), with its DC-gain projection box
         1 % inside the model check's box (see ``dc_gain_min``).
     u_min, u_max : float
-        Drive limits, A (0 … 0.85 A: the drive can only heat).
+        Drive limits, A (0 … 0.85 A), 0 ≤ u_min < u_max: the drive can only heat (Joule
+        heating goes as I², so a negative current would heat the wire past the thermal
+        protection, which caps the command from above). A latched sensor fault and a thermal
+        trip cut the current to 0 A even when u_min > 0.
     du_max : float
         Slew limit per sample, A (``inf`` = off).
     y_min, y_max : float
@@ -111,7 +115,8 @@ class AdaptiveGpcSettings:
     law_solver : {"normal", "householder"}
         Numerics of the closed-form law: ``"normal"`` (default) computes g and f by the
         model's difference equations and ``Δu(t)`` alone from the normal equations
-        ``(GᵀG + λI) x = Gᵀ(w − f)`` (≈ 4× fewer operations; relative error ≈ ε·cond, ≈ 1e-13
+        ``(GᵀG + λI) x = Gᵀ(w − f)`` (paper tuning: 1 016 instead of 4 235 CasADi operations,
+        ≈ 5–6× faster in C; relative error ≈ ε·cond, ≈ 1e-13
         on the wire's models); ``"householder"`` uses the Diophantine predictor and the
         Householder QR of ``[G; √λI]`` (error ≈ ε·√cond, for ill-conditioned designs).
     thermal : ThermalModel or None
@@ -167,8 +172,8 @@ class AdaptiveGpcSettings:
         put("move_weight", check_range("move_weight", self.move_weight, 0.0, lo_open=True))
         put("dt", check_range("dt", self.dt, 0.0, lo_open=True))
         put("forgetting", check_range("forgetting", self.forgetting, 0.0, 1.0, lo_open=True))
-        put("p0", check_range("p0", self.p0, 0.0, lo_open=True))
-        put("u_min", check_range("u_min", self.u_min))
+        put("p0", check_range("p0", self.p0, 0.0, P0_MAX, lo_open=True))
+        put("u_min", check_range("u_min", self.u_min, 0.0))
         put("u_max", check_range("u_max", self.u_max, self.u_min, lo_open=True))
         du = float(self.du_max)
         if not du > 0.0:
@@ -219,6 +224,24 @@ class AdaptiveGpcSettings:
             )
         elif not isinstance(self.nets, SafetyNets):
             raise TypeError(f"nets={self.nets!r} must be a SafetyNets or None")
+        elif self.nets.projection is not None:
+            # a projection that disagrees with the model check would hold θ where the check
+            # rejects every model: the law would stay on the start-up model, silently
+            pr = self.nets.projection
+            if pr.na != self.na:
+                raise ValueError(
+                    f"nets.projection.na={pr.na!r} must equal na={self.na!r} (θ = [a, b])"
+                )
+            if pr.sign != self.gain_sign:
+                raise ValueError(
+                    f"nets.projection.sign={pr.sign!r} must equal gain_sign={self.gain_sign!r}"
+                )
+            if not (self.dc_gain_min <= pr.dc_gain_min and pr.dc_gain_max <= self.dc_gain_max):
+                raise ValueError(
+                    f"nets.projection's DC-gain box [{pr.dc_gain_min!r}, {pr.dc_gain_max!r}] "
+                    f"must lie inside the model check's [dc_gain_min, dc_gain_max] = "
+                    f"[{self.dc_gain_min!r}, {self.dc_gain_max!r}] mm/A"
+                )
 
     @property
     def n_params(self) -> int:
@@ -322,8 +345,9 @@ class AdaptiveGpc:
         written between steps (e.g. a covariance reset ``x[layout["U"]] = 0``,
         ``x[layout["D"]] = p0``): the carried trace ``tr_P`` that the trace bound works on is
         then re-derived from U and D at the next step if it disagrees with them by more than
-        1e-9 relative (:func:`smampc._adaptive_graph.sync_trace`; the generated C's
-        ``smampc_set_x`` does the same).
+        0.1 % (:func:`smampc._adaptive_graph.sync_trace`; the generated C's ``smampc_set_x``
+        does the same). A written state must be finite (the next :meth:`step` raises
+        ``ValueError`` otherwise, as ``smampc_set_x`` returns ``SMAMPC_E_CONFIG``).
 
     Examples
     --------
@@ -446,11 +470,8 @@ class AdaptiveGpc:
             y_in = float(y)
         except (TypeError, ValueError):
             y_in = math.nan
-        if self.graph.trace_carried and not np.array_equal(self.x, self._x_seen):
-            # the state was written since the last step: keep the carried tr P true to U, D
-            x = np.array(self.x, dtype=float).ravel()
-            sync_trace(x, self.layout, self.settings.n_params)
-            self.x = x
+        if not np.array_equal(self.x, self._x_seen):
+            self._accept_written_state()
         if self._qp is None:
             out = self.graph.step(self.x, y_in, w, self._p)
             u = float(out[0])
@@ -463,6 +484,26 @@ class AdaptiveGpc:
         self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
         self._theta_log.append(self.x[self.layout["theta"]].copy())
         return u
+
+    def _accept_written_state(self) -> None:
+        """The state was written since the last step: check it, keep tr P true to U and D."""
+        try:
+            x = np.array(self.x, dtype=float).ravel()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"x must be a real vector of length {self.layout.size}") from exc
+        if x.shape != (self.layout.size,):
+            raise ValueError(f"x has shape {np.shape(self.x)}; ({self.layout.size},) expected")
+        bad = [n for n, o, k in self.layout.slices if not np.all(np.isfinite(x[o : o + k]))]
+        if bad:
+            raise ValueError(f"x written by hand is not finite in {bad}: a state must be finite")
+        if self.graph.trace_carried:
+            lay = self.layout
+            # only an edit of U, D or tr_P can make the carried trace stale (re-arming or a
+            # temperature start leaves it, and its bits, alone)
+            if not all(np.array_equal(x[lay[k]], self._x_seen[lay[k]])
+                       for k in ("U", "D", "tr_P")):
+                sync_trace(x, lay, self.settings.n_params)
+        self.x = x
 
     def _step_qp(self, y: float, w: FloatArray) -> float:
         assert self._qp is not None

@@ -219,6 +219,8 @@ def test_step_function_and_manifest() -> None:
         ({"gain_sign": 0}, "gain_sign=0"),
         ({"du_max": 0.0}, "du_max=0"),
         ({"max_reflection": 1.0}, "max_reflection=1"),
+        ({"u_min": -0.85}, "u_min=-0.85"),  # the drive can only heat
+        ({"p0": 1e308}, "p0=1e"),  # p0·n must stay representable
     ],
 )
 def test_invalid_settings(kwargs: dict, match: str) -> None:
@@ -326,3 +328,62 @@ def test_edits_that_keep_the_trace_true_keep_the_bits() -> None:
     ctrl.step(1.1, w)
     x_ref = np.asarray(ctrl.graph.step(edited, 1.1, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
     np.testing.assert_array_equal(ctrl.x, x_ref)
+
+
+def test_nets_must_agree_with_the_model_check() -> None:
+    """A projection that disagrees with the settings' model check (order, sign, box) would
+    freeze the law on the start-up model without a word: it is refused."""
+    from smampc.identification import SafetyNets
+
+    with pytest.raises(ValueError, match=r"nets\.projection\.na=5 must equal na=3"):
+        AdaptiveGpcSettings(na=3, nets=SafetyNets.sma_default(5, covariance="trace"))
+    with pytest.raises(ValueError, match=r"nets\.projection\.sign=1 must equal gain_sign=-1"):
+        AdaptiveGpcSettings(gain_sign=-1, nets=SafetyNets.sma_default(5, covariance="trace"))
+    with pytest.raises(ValueError, match="DC-gain box"):
+        AdaptiveGpcSettings(
+            nets=SafetyNets.sma_default(5, dc_gain_min=0.1, dc_gain_max=1e3, covariance="trace")
+        )
+    AdaptiveGpcSettings(  # inside the box: accepted
+        nets=SafetyNets.sma_default(5, dc_gain_min=1.0, dc_gain_max=100.0, covariance="trace")
+    )
+
+
+def test_fault_cuts_to_zero_even_above_u_min() -> None:
+    """With a bias u_min > 0 a latched sensor fault still cuts the current to 0 A."""
+    s = AdaptiveGpcSettings(
+        na=2, nb=2, delay=1, n1=2, n2=12, nu=4, move_weight=0.5, forgetting=0.99, p0=5.0,
+        dc_gain_min=0.2, dc_gain_max=50.0, u_min=0.2, u_max=2.0,
+    )
+    ctrl = AdaptiveGpc(PLANT, s)
+    w = np.full(ctrl.horizon + 1, 1.0)
+    u = [ctrl.step(0.5, w) for _ in range(30)]
+    assert min(u) >= 0.2 and not ctrl.fault
+    u_bad = [ctrl.step(math.nan, w) for _ in range(s.latch_after + 2)]
+    assert ctrl.fault
+    assert u_bad[-1] == 0.0
+    assert ctrl.step(0.5, w) == 0.0  # latched until re-armed
+    ctrl.rearm()
+    assert ctrl.step(0.5, w) >= 0.2
+
+
+def test_written_state_must_be_finite_and_rearm_keeps_the_bits() -> None:
+    """A non-finite state written by hand is refused at the next step (C's smampc_set_x
+    returns SMAMPC_E_CONFIG); re-arming writes x without touching U, D, tr_P, so the step
+    equals the graph on the re-armed state to the bit (no trace re-derivation)."""
+    s = SETTINGS
+    ctrl = AdaptiveGpc(PLANT, s)
+    lay = ctrl.layout
+    w = np.full(ctrl.horizon + 1, 1.0)
+    for _ in range(40):
+        ctrl.step(0.5, w)
+    for _ in range(s.latch_after + 1):
+        ctrl.step(math.inf, w)
+    assert ctrl.fault
+    ctrl.rearm()
+    rearmed = ctrl.x.copy()
+    ctrl.step(0.6, w)
+    x_ref = np.asarray(ctrl.graph.step(rearmed, 0.6, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    np.testing.assert_array_equal(ctrl.x, x_ref)
+    ctrl.x[lay["t_est"]] = math.nan
+    with pytest.raises(ValueError, match=r"not finite in \['t_est'\]"):
+        ctrl.step(0.6, w)

@@ -289,6 +289,27 @@ def test_set_p_changes_the_current_limit(real_builds, real_generated, recorded):
         ctl.set_p(np.full(p.size, np.nan))
 
 
+def test_set_p_and_init_refuse_inconsistent_limits(real_builds, real_generated, recorded):
+    """smampc_set_p / smampc_init check the limits as AdaptiveGpcSettings does: a negative
+    u_min (a current that heats past the thermal cap), u_min ≥ u_max, du_max ≤ 0 and
+    y_min ≥ y_max are refused and the parameters in use stay as they were."""
+    from smampc.codegen import SmampcError
+
+    ctl = CompiledController(real_builds["double"].shared_library,
+                             real_generated["double"].manifest)
+    good = ctl.p.astype(float)
+    names = [sl.name for sl in real_generated["double"].manifest.p]
+    assert names == ["u_min", "u_max", "du_max", "y_min", "y_max"]
+    for k, v in ((0, -5.0), (0, 0.9), (2, -0.1), (2, 0.0), (3, 11.0)):
+        bad = good.copy()
+        bad[k] = v
+        with pytest.raises(SmampcError, match="0 <= u_min < u_max"):
+            ctl.set_p(bad)
+        np.testing.assert_array_equal(ctl.p, good)
+    u = [ctl.step(recorded["y"][k], recorded["w"][k]) for k in range(100)]
+    assert min(u) >= 0.0 and max(u) <= good[1]
+
+
 def test_set_x_rederives_a_stale_carried_trace(real_builds, real_generated, recorded):
     """A covariance reset written through smampc_set_x: C re-derives tr_P exactly as Python's
     AdaptiveGpc does for the same edit, and both then step to the same bits; a consistent

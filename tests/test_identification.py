@@ -487,3 +487,12 @@ def test_trace_bound_validation() -> None:
     assert SafetyNets.sma_default(5, covariance="trace").trace_bound == TraceBound(
         t_min=0.05, t_max=30.0, alpha=0.5
     )
+
+
+def test_p0_beyond_the_allowed_range_is_refused() -> None:
+    """p0 = 1e39 would be inf in float32 (D = [nan, inf] before): refused, named, with range."""
+    with pytest.raises(ValueError, match=r"p0=1e\+39 is outside the allowed range"):
+        BiermanRLS(2, p0=1e39, dtype=np.float32)
+    with pytest.raises(ValueError, match=r"p0 has an entry 1(e\+13|0000000000000\.0)"):
+        BiermanRLS(2, p0=np.diag([1.0, 1e13]))
+    BiermanRLS(2, p0=1e12, dtype=np.float32)  # the ceiling itself is fine

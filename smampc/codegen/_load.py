@@ -263,13 +263,19 @@ class CompiledController:
         ValueError
             If ``p`` is not finite or has the wrong length.
         SmampcError
-            If ``smampc_set_p`` rejects it.
+            If ``smampc_set_p`` rejects it: inconsistent limits (it needs
+            0 ≤ u_min < u_max, du_max > 0, y_min < y_max where the manifest has them).
         """
         arr = self._checked("p", p, self.manifest.np_)
         buf = np.ascontiguousarray([self._to_real(v) for v in arr], dtype=self.dtype)
         rc = self._lib.smampc_set_p(ctypes.addressof(self._state), buf.ctypes.data)
         if rc != 0:
-            raise SmampcError(f"smampc_set_p returned {_STATUS.get(rc, rc)}")
+            named = ", ".join(f"{sl.name}={float(arr[sl.offset])!r}"
+                              for sl in self.manifest.p if sl.size == 1)
+            raise SmampcError(
+                f"smampc_set_p returned {_STATUS.get(rc, rc)} for {named}: it needs "
+                "0 <= u_min < u_max, du_max > 0 and y_min < y_max"
+            )
         self._p = arr
 
     @property

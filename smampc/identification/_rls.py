@@ -44,14 +44,24 @@ Array = NDArray[np.floating]
 _HOLD = RlsFlag.REJECTED | RlsFlag.FROZEN | RlsFlag.DEAD_ZONE | RlsFlag.UNSTABLE
 
 
+#: largest initial covariance entry: beyond it an initial P says nothing more ("no prior") and
+#: the first update's products (p0 · φ², summed over n) approach float32's range
+P0_MAX = 1e12
+
+
 def _initial_covariance(n: int, p0: ArrayLike | float, dtype: np.dtype[Any]) -> Array:
-    """``p0`` as an (n, n) symmetric positive definite matrix."""
+    """``p0`` as an (n, n) symmetric positive definite matrix, entries ≤ :data:`P0_MAX`."""
     if np.ndim(p0) == 0:
-        p = check_range("p0", p0, 0.0, lo_open=True)
+        p = check_range("p0", p0, 0.0, P0_MAX, lo_open=True)
         return np.eye(n, dtype=dtype) * dtype.type(p)
     P = check_array("p0", p0, ndim=2)
     if P.shape != (n, n):
         raise ValueError(f"p0 has shape {P.shape}; ({n}, {n}) expected")
+    if np.abs(P).max() > P0_MAX:
+        raise ValueError(
+            f"p0 has an entry {float(np.abs(P).max())!r}; entries must be within [-{P0_MAX:g}, "
+            f"{P0_MAX:g}]"
+        )
     if not np.array_equal(P, P.T):
         raise ValueError("p0 must be symmetric")
     if np.linalg.eigvalsh(P).min() <= 0.0:
