@@ -192,8 +192,9 @@ class AdaptiveGpcSettings:
             "dc_gain_max",
             check_range("dc_gain_max", self.dc_gain_max, self.dc_gain_min, lo_open=True),
         )
-        if self.gain_sign not in (-1, 1):
+        if isinstance(self.gain_sign, bool) or self.gain_sign not in (-1, 1):
             raise ValueError(f"gain_sign={self.gain_sign!r} is outside the allowed set {{-1, +1}}")
+        put("gain_sign", int(self.gain_sign))  # 1.0 → 1 (the projection wants an integer)
         put("thermal_hold", check_range("thermal_hold", self.thermal_hold, 0.0, lo_open=True))
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
@@ -206,6 +207,8 @@ class AdaptiveGpcSettings:
             )
         if self.law not in ("closed", "qp"):
             raise ValueError(f"law={self.law!r} is outside the allowed set {{'closed', 'qp'}}")
+        if self.osqp is not None and not isinstance(self.osqp, OsqpSettings):
+            raise TypeError(f"osqp={self.osqp!r} must be an OsqpSettings or None")
         if self.nets is None:
             # the projection's box sits 1 % inside the model check's box: a projected θ lies
             # on the projection's edge, and an edge shared with the check would make

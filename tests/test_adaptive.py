@@ -387,3 +387,11 @@ def test_written_state_must_be_finite_and_rearm_keeps_the_bits() -> None:
     ctrl.x[lay["t_est"]] = math.nan
     with pytest.raises(ValueError, match=r"not finite in \['t_est'\]"):
         ctrl.step(0.6, w)
+
+
+def test_gain_sign_as_float_and_osqp_type() -> None:
+    assert AdaptiveGpcSettings(gain_sign=-1.0).gain_sign == -1
+    with pytest.raises(ValueError, match="gain_sign=True"):
+        AdaptiveGpcSettings(gain_sign=True)
+    with pytest.raises(TypeError, match="osqp='x' must be an OsqpSettings"):
+        AdaptiveGpcSettings(osqp="x")  # type: ignore[arg-type]
