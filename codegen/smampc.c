@@ -1,9 +1,11 @@
 /*
  * smampc.c -- the hand-written C API around the CasADi-generated step (see smampc.h).
  *
- * Copied verbatim by smampc.codegen.generate() next to the generated smampc_core.c, which it
- * #includes: the whole controller is one translation unit, so the compiler can inline the core
- * into smampc_step() and the library exports only smampc_* symbols.
+ * Copied verbatim by smampc.codegen.generate() next to the generated core, which it
+ * #includes: smampc_core_fast.c (the typed C of smampc.codegen._emit) where SMAMPC_FAST_CORE
+ * is 1 and SMAMPC_NO_FAST_CORE is not defined, else CasADi's smampc_core.c. The whole
+ * controller is one translation unit, so the compiler can inline the core into smampc_step()
+ * and the library exports only smampc_* symbols.
  *
  * No dynamic memory, no mutable static data: every byte of run-time state is in smampc_state.
  */
@@ -538,7 +540,7 @@ double smampc_step(smampc_state *s, double y, const double *w_future) {
 #endif
 }
 
-const smampc_real *smampc_x(const smampc_state *s) { return s->x[s->cur]; }
+const smampc_real *smampc_x(const smampc_state *s) { return s == NULL ? NULL : s->x[s->cur]; }
 
 int smampc_set_x(smampc_state *s, const smampc_real *x) {
   if (s == NULL || x == NULL) return SMAMPC_E_NULL;
@@ -555,11 +557,11 @@ int smampc_set_p(smampc_state *s, const smampc_real *p) {
   return SMAMPC_OK;
 }
 
-const smampc_real *smampc_diag(const smampc_state *s) { return s->diag; }
+const smampc_real *smampc_diag(const smampc_state *s) { return s == NULL ? NULL : s->diag; }
 
-const smampc_real *smampc_p(const smampc_state *s) { return s->p; }
+const smampc_real *smampc_p(const smampc_state *s) { return s == NULL ? NULL : s->p; }
 
-int smampc_status(const smampc_state *s) { return s->status; }
+int smampc_status(const smampc_state *s) { return s == NULL ? SMAMPC_E_NULL : s->status; }
 
 size_t smampc_state_size(void) { return sizeof(smampc_state); }
 

@@ -1,12 +1,14 @@
 /*
  * firmware_example.c -- the control loop of a microcontroller running the generated smampc.
  *
- * Build: add smampc.c (which includes smampc_core.c) and this file to the firmware project,
- * implement hal.h for the board, compile with -std=c99 and never -ffast-math.
+ * Build: add smampc.c (which #includes the generated core, smampc_core_fast.c or
+ * smampc_core.c) and this file to the firmware project, implement hal.h for the board, compile
+ * with -std=c99 and never -ffast-math.
  *
  * The controller state is one static object (zero heap, no other state); the loop does one
- * sample per timer tick: read the sensor, step the controller, write the current. The command
- * is written before anything else happens in the tick, so jitter stays in the ADC read.
+ * sample per timer tick: read the sensor, get the reference preview, step the controller and
+ * write the current at once. Nothing else runs in the tick, so the delay from the ADC read to
+ * the PWM write is one step's computation.
  */
 #include "hal.h"
 #include "smampc.h"
@@ -21,7 +23,8 @@ int smampc_firmware_loop(void) {
   double y, u;
 
   smampc_config_default(&cfg);
-  /* Adjust run-time parameters here, e.g. cfg.p[SMAMPC_P_I_MAX_OFFSET] = 0.8; */
+  /* Adjust run-time parameters here, e.g. the current limit u_max (A) of smampc's adaptive
+   * step: cfg.p[SMAMPC_P_U_MAX_OFFSET] = 0.8; (the SMAMPC_P_* names come from the manifest) */
   if (smampc_init(&controller, &cfg) != SMAMPC_OK) {
     hal_pwm_write_current(0.0);
     return 1;
