@@ -48,6 +48,7 @@ from smampc._adaptive_graph import (
 )
 from smampc._validation import check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
+from smampc.gpc import N2_MAX, NU_MAX
 from smampc.identification import SafetyNets, batch_arx
 from smampc.identification._rls import P0_MAX
 from smampc.model import Carima
@@ -79,7 +80,9 @@ class AdaptiveGpcSettings:
     na, nb, delay : int
         Model orders and extra dead time (paper: 5, 4, d = 3).
     n1, n2, nu : int
-        Cost rows and control horizon (paper: 4, 20, 7).
+        Cost rows and control horizon (paper: 4, 20, 7): ``1 ≤ n1 ≤ n2 ≤ 100`` and
+        ``1 ≤ nu ≤ min(n2 − n1 + 1, 15)`` (:data:`smampc.gpc.N2_MAX`, :data:`~smampc.gpc.NU_MAX`:
+        the symbolic build time grows as n2·nu², see :class:`smampc.gpc.GpcSettings`).
     move_weight : float
         GPC's λ (paper: 0.25).
     dt : float
@@ -166,19 +169,17 @@ class AdaptiveGpcSettings:
         put("na", check_int("na", self.na, 0))
         put("nb", check_int("nb", self.nb, 1))
         put("delay", check_int("delay", self.delay, 0))
-        put("n1", check_int("n1", self.n1, 1))
-        put("n2", check_int("n2", self.n2, self.n1))
-        put("nu", check_int("nu", self.nu, 1, self.n2 - self.n1 + 1))
+        # horizons capped as in GpcSettings (the symbolic build time grows as n2·nu²)
+        put("n1", check_int("n1", self.n1, 1, N2_MAX))
+        put("n2", check_int("n2", self.n2, self.n1, N2_MAX))
+        put("nu", check_int("nu", self.nu, 1, min(self.n2 - self.n1 + 1, NU_MAX)))
         put("move_weight", check_range("move_weight", self.move_weight, 0.0, lo_open=True))
         put("dt", check_range("dt", self.dt, 0.0, lo_open=True))
         put("forgetting", check_range("forgetting", self.forgetting, 0.0, 1.0, lo_open=True))
         put("p0", check_range("p0", self.p0, 0.0, P0_MAX, lo_open=True))
         put("u_min", check_range("u_min", self.u_min, 0.0))
         put("u_max", check_range("u_max", self.u_max, self.u_min, lo_open=True))
-        du = float(self.du_max)
-        if not du > 0.0:
-            raise ValueError(f"du_max={du!r} is outside the allowed range (0, inf]")
-        put("du_max", du)
+        put("du_max", check_range("du_max", self.du_max, 0.0, lo_open=True, finite=False))
         put("y_min", check_range("y_min", self.y_min))
         put("y_max", check_range("y_max", self.y_max, self.y_min, lo_open=True))
         put("latch_after", check_int("latch_after", self.latch_after, 1))

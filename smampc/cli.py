@@ -25,11 +25,23 @@ from pathlib import Path
 __all__ = ["main"]
 
 
+def _invalid(command: str, exc: Exception) -> int:
+    """Report an invalid argument in one line on stderr; the exit code 2 (as argparse)."""
+    print(f"smampc {command}: {exc}", file=sys.stderr)
+    return 2
+
+
 def _cmd_plant(args: argparse.Namespace) -> int:
+    from smampc._validation import check_int
+
+    try:
+        seed = check_int("seed", args.seed, 0)
+    except (TypeError, ValueError) as exc:
+        return _invalid("plant", exc)
     from smampc.plant_demo import plant_demo
 
     t0 = time.perf_counter()
-    ok = plant_demo(Path(args.out), seed=args.seed)
+    ok = plant_demo(Path(args.out), seed=seed)
     print(f"total wall time {time.perf_counter() - t0:.1f} s")
     return 0 if ok else 1
 
@@ -49,6 +61,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_robustness(args: argparse.Namespace) -> int:
     from smampc.robustness import robustness_main
 
+    timeout = {} if args.connect_timeout is None else {"connect_timeout": args.connect_timeout}
     return int(
         robustness_main(
             n=args.n,
@@ -56,6 +69,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             workers=args.workers,
             seed=args.seed,
+            **timeout,
         )
     )
 
@@ -91,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=100, help="number of perturbed wires")
     p.add_argument("--out", default="results/robustness", help="output directory")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    p.add_argument("--connect-timeout", type=float, default=None, metavar="SECONDS",
+                   help="how long to wait for --scheduler (default 10 s)")
     p.add_argument("--workers", type=int, default=2, help="local workers (no --scheduler)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_robustness)
@@ -98,7 +114,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``smampc`` command."""
+    """Entry point of the ``smampc`` command.
+
+    Returns
+    -------
+    int
+        The exit code: 0 on success, 1 when a command's checks fail, 2 on invalid arguments
+        (reported in one line on stderr, no traceback).
+    """
     args = build_parser().parse_args(argv)
     result: int = args.func(args)
     return result

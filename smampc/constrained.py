@@ -95,11 +95,8 @@ class SoftOutputBand:
     linear_weight: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("lower", "upper"):
-            v = float(getattr(self, name))
-            if math.isnan(v):
-                raise ValueError(f"{name}=nan must be a number (±inf allowed)")
-            object.__setattr__(self, name, v)
+        for name in ("lower", "upper"):  # ±inf allowed (one-sided band)
+            object.__setattr__(self, name, check_range(name, getattr(self, name), finite=False))
         if self.lower > self.upper:
             raise ValueError(f"lower={self.lower:g} > upper={self.upper:g}: empty output band")
         if math.isinf(self.lower) and math.isinf(self.upper):
@@ -238,7 +235,9 @@ class ConstrainedGpc:
     model : Carima
         Prediction model.
     n1, n2, nu, move_weight, t_filter
-        As for :class:`smampc.gpc.Gpc` (the paper: 4, 20, 7, 0.25, none).
+        As for :class:`smampc.gpc.Gpc` (the paper: 4, 20, 7, 0.25, none), including the caps
+        ``n2 ≤ N2_MAX = 100`` and ``nu ≤ NU_MAX = 15`` (here with the QP on top: ≤ ≈ 4 s to
+        build, see :class:`smampc.gpc.GpcSettings`).
     u_min, u_max : float
         Hard current limits in A, ``u_min < u_max`` (default 0 … 0.85 A).
     du_max : float, optional

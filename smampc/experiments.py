@@ -726,10 +726,16 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
     -------
     int
         Exit code: 0 on success, 1 if the identification failed or a bound optimisation did
-        not converge (the outputs are still written and say so).
+        not converge (the outputs are still written and say so), 2 on an invalid ``seed``
+        (one line on stderr, nothing written).
     """
     from smampc._experiments_suite import run_suite, write_outputs
 
+    try:
+        seed = check_int("seed", seed, 0)
+    except (TypeError, ValueError) as exc:
+        print(f"smampc reproduce: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -44,6 +44,8 @@ from smampc._validation import check_array, check_int, check_range
 from smampc.model import Carima
 
 __all__ = [
+    "N2_MAX",
+    "NU_MAX",
     "Gpc",
     "GpcGraph",
     "GpcSettings",
@@ -55,6 +57,25 @@ FloatArray = NDArray[np.float64]
 
 
 # ---------------------------------------------------------------------------- settings
+#: Largest prediction horizon ``n2`` accepted (see :class:`GpcSettings` for the build times).
+N2_MAX = 100
+#: Largest control horizon ``nu`` accepted (see :class:`GpcSettings` for the build times).
+NU_MAX = 15
+
+
+def _check_horizon(name: str, value: object, lo: int, hi: int, cap: int) -> int:
+    """``check_int(name, value, lo, hi)``; a value above ``cap`` also says why ``cap`` exists."""
+    try:
+        return check_int(name, value, lo, hi)
+    except ValueError as exc:
+        if hi == cap and isinstance(value, (int, np.integer)) and value > cap:
+            raise ValueError(
+                f"{exc} ({name} is capped at {cap}: the symbolic build time grows roughly "
+                "as n2·nu², see GpcSettings)"
+            ) from None
+        raise
+
+
 def _check_t_filter(t_filter: ArrayLike | None) -> tuple[float, ...]:
     """Validate a T polynomial: monic, finite, all roots strictly inside the unit circle."""
     if t_filter is None:
@@ -86,14 +107,34 @@ class GpcSettings:
     delay : int
         Extra dead time d ≥ 0 (total input delay d + 1 samples).
     n1, n2 : int
-        First and last cost rows, ``1 ≤ n1 ≤ n2`` (the paper: N1 = 4, N2 = 20).
+        First and last cost rows, ``1 ≤ n1 ≤ n2 ≤ N2_MAX = 100`` (the paper: N1 = 4, N2 = 20).
     nu : int
-        Control horizon, ``1 ≤ nu ≤ n2 − n1 + 1`` (the paper: Nu = 7).
+        Control horizon, ``1 ≤ nu ≤ min(n2 − n1 + 1, NU_MAX = 15)`` (the paper: Nu = 7).
     move_weight : float
         GPC's λ ≥ 0 (the paper: 0.25). With λ = 0, G must have full column rank, which
         requires at least ``nu ≤ n2 − d``.
     t_filter : tuple of float
         Monic, stable T polynomial in ascending powers of q⁻¹; ``(1.0,)`` (no filter) by default.
+
+    Notes
+    -----
+    The horizons are capped because the graph is built symbolically (the Householder QR of
+    ``[G; √λ I]`` unrolled, then Jacobians): the build time grows roughly as ``n2·nu²``.
+    Measured for ``Gpc`` with the paper's model sizes (na = 5, nb = 4, d = 3, n1 = 1, λ =
+    0.25; one core of a shared 2-core machine, each build in a fresh process)::
+
+        n2 / nu   1       7       10      15      20      30      50
+        20                0.14 s
+        50                0.30 s  0.55 s          3.1 s   5.4 s   13.8 s
+        100       0.29 s  0.64 s  1.3 s   3.4 s   7.1 s   23 s
+        150                       2.3 s   5.2 s
+        200               1.3 s   3.0 s   7.7 s   17 s    48 s
+
+    ``ConstrainedGpc`` (with slew limit and soft output band) takes ≈ 15 % longer (n2 = 100:
+    1.5 s at nu = 10, 3.8–4.1 s at nu = 15, 8.1 s at nu = 20). The caps ``N2_MAX = 100`` and
+    ``NU_MAX = 15`` keep every accepted build under ≈ 4 s and 200 MB (n2 = 100 is 10 s of
+    preview at the rig's Ts = 0.1 s, five times the paper's N2); beyond them a build takes
+    tens of seconds (reported: n2 = nu = 100 runs for minutes).
     """
 
     na: int
@@ -110,9 +151,10 @@ class GpcSettings:
         set_("na", check_int("na", self.na, 0))
         set_("nb", check_int("nb", self.nb, 1))
         set_("delay", check_int("delay", self.delay, 0))
-        set_("n1", check_int("n1", self.n1, 1))
-        set_("n2", check_int("n2", self.n2, self.n1))
-        set_("nu", check_int("nu", self.nu, 1, self.n2 - self.n1 + 1))
+        set_("n1", check_int("n1", self.n1, 1, N2_MAX))
+        set_("n2", _check_horizon("n2", self.n2, self.n1, N2_MAX, N2_MAX))
+        rows = self.n2 - self.n1 + 1
+        set_("nu", _check_horizon("nu", self.nu, 1, min(rows, NU_MAX), NU_MAX))
         set_("move_weight", check_range("move_weight", self.move_weight, 0.0))
         set_("t_filter", _check_t_filter(self.t_filter))
         if self.move_weight == 0.0 and self.nu > self.n2 - self.delay:
@@ -270,7 +312,8 @@ def gpc_graph(
     na, nb, delay : int
         Model sizes (``smampc.model`` conventions; the paper: 5, 4, 3).
     n1, n2, nu : int
-        Cost rows ``n1 … n2`` and control horizon (the paper: 4, 20, 7).
+        Cost rows ``n1 … n2`` and control horizon (the paper: 4, 20, 7); capped at
+        ``n2 ≤ N2_MAX = 100``, ``nu ≤ NU_MAX = 15`` (build time, see :class:`GpcSettings`).
     move_weight : float
         λ of eq. 41 (the paper: 0.25).
     t_filter : array_like, optional
@@ -374,9 +417,11 @@ class Gpc:
     model : Carima
         The prediction model (sizes na, nb, delay are taken from it).
     n1, n2 : int
-        Cost rows ``n1 … n2`` (``1 ≤ n1 ≤ n2``; the paper: 4, 20; ``n1 = d + 1`` is sensible).
+        Cost rows ``n1 … n2`` (``1 ≤ n1 ≤ n2 ≤ N2_MAX = 100``; the paper: 4, 20;
+        ``n1 = d + 1`` is sensible).
     nu : int
-        Control horizon ``1 ≤ nu ≤ n2 − n1 + 1`` (the paper: 7).
+        Control horizon ``1 ≤ nu ≤ min(n2 − n1 + 1, NU_MAX = 15)`` (the paper: 7). The caps
+        bound the build time (≤ ≈ 4 s; measured in :class:`GpcSettings`).
     move_weight : float
         λ ≥ 0 (the paper: 0.25).
     t_filter : array_like, optional

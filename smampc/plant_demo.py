@@ -14,6 +14,7 @@ import time
 import numpy as np
 from matplotlib.figure import Figure
 
+from smampc._validation import check_int
 from smampc.plant import PlantTrajectory, SmaActuator, SmaParameters
 from smampc.plant import validation as V
 
@@ -46,13 +47,19 @@ def plant_demo(out_dir: pathlib.Path, *, seed: int = 0) -> bool:
         ``position_vs_current.png`` (the paper's Fig. 9 kind) and ``time_series.png``; created
         if missing.
     seed : int, optional
-        Sensor-noise seed.
+        Sensor-noise seed (≥ 0).
 
     Returns
     -------
     bool
         True if every validation row passes.
+
+    Raises
+    ------
+    ValueError, TypeError
+        ``seed`` is not an integer ≥ 0 (checked before anything is written).
     """
+    seed = check_int("seed", seed, 0)
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     params = SmaParameters()

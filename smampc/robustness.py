@@ -85,6 +85,7 @@ from smampc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.model import Carima
 
 __all__ = [
+    "CONNECT_TIMEOUT",
     "CONTROLLERS",
     "EXPERIMENTS",
     "FAULTS",
@@ -94,6 +95,7 @@ __all__ = [
     "GpcController",
     "RobustnessSettings",
     "RunResult",
+    "SchedulerUnavailableError",
     "Spec",
     "WireCase",
     "compiled_adaptive_gpc",
@@ -115,6 +117,13 @@ CONTROLLERS = ("gpc", "cgpc", "pid")
 EXPERIMENTS: tuple[str, ...] = ("step", "sine20")
 #: injected sensor faults
 FAULTS = ("none", "glitch", "spike", "disconnect")
+#: seconds to wait for an existing Dask scheduler (``--scheduler``) before giving up
+#: (distributed's own default, ``distributed.comm.timeouts.connect``, is 30 s)
+CONNECT_TIMEOUT = 10.0
+
+
+class SchedulerUnavailableError(ConnectionError):
+    """The Dask scheduler address is malformed, or no scheduler answered there in time."""
 
 
 # ====================================================================== controller adapters
@@ -694,8 +703,26 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
     return out
 
 
+def _connect(scheduler: str, timeout: float) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``scheduler``, or a named error."""
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout=timeout)
+    except ValueError as exc:  # malformed address: no port, unknown scheme, …
+        raise SchedulerUnavailableError(
+            f"scheduler={scheduler!r} is not a Dask scheduler address "
+            f"(tcp://host:port expected): {exc}"
+        ) from exc
+    except OSError as exc:  # refused / unreachable: distributed retries until the timeout
+        raise SchedulerUnavailableError(
+            f"scheduler={scheduler!r}: no Dask scheduler answered within {timeout:g} s ({exc})"
+        ) from exc
+
+
 def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, workers: int = 2,
-              progress: bool = True) -> list[dict[str, Any]]:
+              progress: bool = True,
+              connect_timeout: float = CONNECT_TIMEOUT) -> list[dict[str, Any]]:
     """Run the study on Dask and return every run's record.
 
     Parameters
@@ -709,17 +736,27 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
         Local worker processes (≥ 1).
     progress : bool
         tqdm progress bar on stderr.
+    connect_timeout : float
+        Seconds to wait for the scheduler at ``scheduler`` (> 0; default
+        :data:`CONNECT_TIMEOUT`).
+
+    Raises
+    ------
+    SchedulerUnavailableError
+        ``scheduler`` is not an address, or no scheduler answered there within
+        ``connect_timeout``.
     """
     from tqdm import tqdm
 
     workers = check_int("workers", workers, 1)
+    connect_timeout = check_range("connect_timeout", connect_timeout, 0.0, lo_open=True)
     cases = draw_cases(settings)
     records: list[dict[str, Any]] = []
-    bar = tqdm(total=len(cases), desc="robustness", unit="wire", disable=not progress,
-               file=sys.stderr)
     exps, ctrls = settings.experiments, settings.controllers
     ident = settings.identification
     if scheduler == "synchronous":
+        bar = tqdm(total=len(cases), desc="robustness", unit="wire", disable=not progress,
+                   file=sys.stderr)
         for c in cases:
             records.extend(run_case(c, exps, ctrls, identification=ident))
             bar.update(1)
@@ -733,7 +770,9 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
                                dashboard_address=None)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        client = _connect(scheduler, connect_timeout)
+    bar = tqdm(total=len(cases), desc="robustness", unit="wire", disable=not progress,
+               file=sys.stderr)
     try:
         futures = client.map(run_case, cases, experiments=exps, controllers=ctrls,
                              identification=ident, pure=False)
@@ -883,22 +922,29 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
 
 
 def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
-                    seed: int) -> int:
+                    seed: int, connect_timeout: float = CONNECT_TIMEOUT) -> int:
     """The ``smampc robustness`` command: run the study and write the report.
 
     Returns
     -------
     int
-        0 when every run is free of safety violations, 1 otherwise, 2 on invalid arguments.
+        0 when every run is free of safety violations, 1 otherwise, 2 on invalid arguments
+        or an unreachable ``scheduler`` (one line on stderr, no traceback).
     """
     try:
         settings = RobustnessSettings(n=n, seed=seed)
         workers = check_int("workers", workers, 1)
+        connect_timeout = check_range("connect_timeout", connect_timeout, 0.0, lo_open=True)
     except (TypeError, ValueError) as exc:
         print(f"smampc robustness: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    records = run_study(settings, scheduler=scheduler, workers=workers)
+    try:
+        records = run_study(settings, scheduler=scheduler, workers=workers,
+                            connect_timeout=connect_timeout)
+    except SchedulerUnavailableError as exc:
+        print(f"smampc robustness: {exc}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
     summary = summarize(records, settings.spec)
     write_report(Path(out), settings, records, summary, wall, workers)

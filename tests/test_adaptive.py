@@ -221,6 +221,7 @@ def test_step_function_and_manifest() -> None:
         ({"max_reflection": 1.0}, "max_reflection=1"),
         ({"u_min": -0.85}, "u_min=-0.85"),  # the drive can only heat
         ({"p0": 1e308}, "p0=1e"),  # p0·n must stay representable
+        ({"n2": 150}, r"n2=150 is outside the allowed range \[4, 100\]"),
     ],
 )
 def test_invalid_settings(kwargs: dict, match: str) -> None:
@@ -395,3 +396,9 @@ def test_gain_sign_as_float_and_osqp_type() -> None:
         AdaptiveGpcSettings(gain_sign=True)
     with pytest.raises(TypeError, match="osqp='x' must be an OsqpSettings"):
         AdaptiveGpcSettings(osqp="x")  # type: ignore[arg-type]
+
+
+def test_non_numeric_slew_limit_is_named() -> None:
+    with pytest.raises(TypeError, match=r"du_max='x' must be a real number"):
+        AdaptiveGpcSettings(du_max="x")  # type: ignore[arg-type]
+    assert AdaptiveGpcSettings(du_max=math.inf).du_max == math.inf

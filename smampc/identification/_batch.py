@@ -279,6 +279,13 @@ def batch_arx(
     Returns
     -------
     ArxFit
+
+    Raises
+    ------
+    ValueError
+        Invalid settings, too few samples, or data that are not informative: a
+        rank-deficient regressor matrix (e.g. constant or all-zero ``u``/``y``) or a target
+        that does not vary.
     """
     dt = check_range("dt", dt, 0.0, lo_open=True)
     lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
@@ -297,7 +304,21 @@ def batch_arx(
     else:
         w = lam ** np.arange(m - 1, -1, -1, dtype=float)
     sw = np.sqrt(w)
-    theta = np.asarray(np.linalg.lstsq(Phi * sw[:, None], target * sw, rcond=None)[0], float)
+    sol, _, rank, _ = np.linalg.lstsq(Phi * sw[:, None], target * sw, rcond=None)
+    if rank < n:
+        raise ValueError(
+            f"batch_arx: the data u, y are not informative for na={na}, nb={nb}, "
+            f"delay={delay}: the (weighted) regressor matrix has rank {rank} < {n} parameters "
+            "(e.g. a constant or all-zero input or output, or an input that does not excite "
+            "the system); record with a persistently exciting input (prbs, multisine)"
+        )
+    if np.ptp(target) == 0.0:
+        what = "Δy (y is constant or a ramp)" if increments else "y (constant)"
+        raise ValueError(
+            f"batch_arx: the data u, y are not informative: the target {what} does not vary, "
+            "so the fit is undefined"
+        )
+    theta = np.asarray(sol, dtype=float)
     res = target - Phi @ theta
     n_eff = float(w.sum() ** 2 / np.sum(w * w))
     if n_eff <= n:

@@ -218,10 +218,14 @@ class ArxIdentifier:
 
 
 def _check_interval(name: str, value: tuple[float, float]) -> tuple[float, float]:
+    """``(low, high)`` as floats with ``low < high`` (±inf allowed), else raise naming ``name``."""
     try:
-        lo, hi = (float(v) for v in value)
+        lo_raw, hi_raw = value
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name}={value!r} must be a pair (low, high)") from exc
-    if math.isnan(lo) or math.isnan(hi) or not lo < hi:
-        raise ValueError(f"{name}={value!r} must satisfy low < high")
+        raise TypeError(f"{name}={value!r} must be a pair (low, high) of real numbers") from exc
+    lo = check_range(f"{name}[0]", lo_raw, finite=False)
+    try:
+        hi = check_range(f"{name}[1]", hi_raw, lo, lo_open=True, finite=False)
+    except ValueError as exc:
+        raise ValueError(f"{name}={value!r} must satisfy low < high: {exc}") from exc
     return lo, hi

@@ -153,9 +153,7 @@ class TraceBound:
                 self, "alpha", check_range("alpha", self.alpha, 0.0, 1.0, lo_open=True)
             )
         lo = check_range("t_min", self.t_min, 0.0)
-        t_max = float(self.t_max)
-        if not (t_max > lo and math.isfinite(t_max)):
-            raise ValueError(f"t_max={self.t_max!r} is outside the allowed range ({lo!r}, inf)")
+        t_max = check_range("t_max", self.t_max, lo, lo_open=True, hi_open=True, finite=False)
         object.__setattr__(self, "t_min", lo)
         object.__setattr__(self, "t_max", t_max)
 
@@ -441,10 +439,8 @@ class SafetyNets:
         )
         object.__setattr__(self, "reject_nonfinite", bool(self.reject_nonfinite))
         for name in ("max_abs_regressor", "max_abs_target"):
-            v = float(getattr(self, name))
-            if not (v > 0.0):  # also catches NaN
-                raise ValueError(f"{name}={v!r} is outside the allowed range (0, inf]")
-            object.__setattr__(self, name, v)
+            v = check_range(name, getattr(self, name), 0.0, lo_open=True, finite=False)
+            object.__setattr__(self, name, v)  # (0, inf]: inf = off
 
     @property
     def checks_samples(self) -> bool:

@@ -9,7 +9,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array, check_finite, check_range
+from smampc._validation import check_array, check_finite, check_int, check_range
 from smampc.plant import _integrator as integ
 from smampc.plant._parameters import SmaParameters
 
@@ -134,8 +134,9 @@ class SmaActuator:
     params : SmaParameters, optional
         The rig; defaults to ``SmaParameters()`` (Flexinol 0.010" LT under 8 N).
     seed : int, optional
-        Seed of the sensor-noise generator (``numpy.random.default_rng``). The same seed
-        gives bit-identical runs; :meth:`reset` restarts the noise sequence.
+        Seed of the sensor-noise generator (``numpy.random.default_rng``), an integer ≥ 0
+        or None (fresh entropy). The same seed gives bit-identical runs; :meth:`reset`
+        restarts the noise sequence.
 
     Attributes
     ----------
@@ -171,7 +172,7 @@ class SmaActuator:
         self.params = SmaParameters() if params is None else params
         if not isinstance(self.params, SmaParameters):
             raise TypeError(f"params={params!r} must be SmaParameters")
-        self._seed = seed
+        self._seed = None if seed is None else check_int("seed", seed, 0)
         self._f = integ.interval_function(self.params)
         self._pv = integ.parameter_vector(self.params)
         p = self.params
