@@ -467,7 +467,11 @@ class AdaptiveGpc:
     def step(self, y: float, w_future: ArrayLike) -> float:
         """One sample: measurement ``y`` (mm) and preview ``w_future[k] = r(t+k)`` → u(t) (A).
 
-        The command is always finite and inside ``[u_min, u_max]``, whatever ``y`` is.
+        The command is always finite and inside ``[u_min, u_max]``, whatever ``y`` is (0 A
+        while a sensor fault is latched or the thermal protection has tripped). ``w_future``
+        needs at least ``n2 + 1`` values (``ValueError`` otherwise); it is flattened and
+        values beyond ``r(t+n2)`` are ignored, so a longer reference window can be passed
+        as is.
         """
         w = self._preview(w_future)
         try:
