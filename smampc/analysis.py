@@ -163,9 +163,17 @@ class LinearAnalysis:
     stable : bool
         All poles strictly inside the unit circle.
     gain_margin : float
-        Gain margin (factor, inf when the phase never crosses −180°).
+        Gain margin (factor, inf when the phase never crosses −180°); python-control's
+        convention: with several phase crossovers, the one closest to 1 in log scale (a
+        factor < 1 is a gain-*reduction* margin). All of them: ``gain_margins``.
     phase_margin : float
-        Phase margin in degrees (inf when |L| never crosses 1).
+        Phase margin in degrees (inf when |L| never crosses 1); python-control's convention:
+        with several gain crossovers, the signed margin of smallest magnitude, wrapped to
+        (−180°, 180°] — a negative value can occur at a stable loop (check ``stable``) that
+        crosses |L| = 1 more than once. All of them: ``phase_margins``.
+    gain_margins, phase_margins : tuple of float
+        Every gain margin (at each −180° crossing) and every phase margin (deg, at each
+        |L| = 1 crossing), as ``control.stability_margins(loop, returnall=True)`` gives them.
     modulus_margin : float
         ``1 / max_ω |S_y|`` = distance of L to −1 (from ``control.stability_margins``).
     omega : ndarray
@@ -187,6 +195,8 @@ class LinearAnalysis:
     sensitivity: ComplexArray
     complementary: ComplexArray
     control_sensitivity: ComplexArray
+    gain_margins: tuple[float, ...] = ()
+    phase_margins: tuple[float, ...] = ()
 
     @property
     def max_sensitivity(self) -> float:
@@ -220,10 +230,13 @@ def _analyze_rst(rst: RstController, plant: Carima, omega: FloatArray | None) ->
     T = _eval_qinv(num, om, dt) / Pc
     KS = _eval_qinv(np.convolve(plant.a, rst.S), om, dt) / Pc
     gm, pm, sm, *_ = control.stability_margins(loop)
+    gms, pms, *_ = control.stability_margins(loop, returnall=True)
     return LinearAnalysis(
         rst=rst, plant=plant, loop=loop, char_poly=pc, poles=poles, stable=stable,
         gain_margin=float(gm), phase_margin=float(pm), modulus_margin=float(sm), omega=om,
         sensitivity=S, complementary=T, control_sensitivity=KS,
+        gain_margins=tuple(float(v) for v in np.atleast_1d(gms)),
+        phase_margins=tuple(float(v) for v in np.atleast_1d(pms)),
     )
 
 

@@ -35,9 +35,12 @@ is far below the wire's in-band heating gain (≈ 0.7 mm/A against ≈ 113 mm/A 
 hysteretic plant that spends half the record in the dead band. What it gets right is the
 response over the first seconds (the heating slope), which is what the PID's
 maximum-sensitivity design and the GPC's 2 s prediction horizon use. Measured on the default
-rig, the PI designed from it (Ms ≤ 1.5) tracks the 80 s sine to ≈ 0.02 mm and the 20 s one to
-≈ 0.38 mm, the PI anchors of ``/work/shared/sma-plant.md`` (≈ 0.025 / ≈ 0.36 mm); it is robust
-to the sensor-noise seed (seeds 0–2: Kp 2.0–2.2 A/mm, 80 s sine 0.018–0.023 mm).
+rig, the PI designed from it (Ms ≤ 1.5) tracks the suite's 80 s sine (Ts = 0.1 s, ±1.5 mm) to
+≈ 0.02 mm and its 20 s one to ≈ 0.38 mm; on the PI anchor experiment of
+``/work/shared/sma-plant.md`` itself (Ts = 50 ms, 2.5 ± 2 mm) the same gains give 0.020 mm at
+80 s (anchor ≈ 0.025: met) but 0.68 mm at 20 s (anchor ≈ 0.36: **not** met, 1.9×) — the report's
+Fairness section prints both and flags an anchor outside ±30 %. The design is robust to the
+sensor-noise seed (seeds 0–2: Kp 2.0–2.2 A/mm, 80 s sine 0.018–0.023 mm).
 
 *Why not the previous staircase* (``excitation="staircase"``, kept for comparison): a
 monotone staircase from ``low_position`` to ``high_position`` timed by the PRBS's rising

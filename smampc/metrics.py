@@ -18,7 +18,11 @@ over the window's samples):
     ``Σ |e| dt`` (rectangle rule, consistent with the zero-order hold).
 ``overshoot_pct``, ``settling_time_s``, ``steady_state_error_mm``
     On the *step segment*: the first part of the window over which the reference is constant
-    (a step: the whole window; a pulse: its on-phase; a staircase: its first level). With
+    (a step: the whole window; a pulse: its on-phase; a staircase: its first level), ended
+    ``controller_horizon`` samples (``result.metadata``; 0 for a PID) before the reference's
+    next change — a predictive controller sees that change coming and leaves the level
+    early, so the end of the level is not steady state (on the pulse the C-GPC cuts the current
+    1.6 s before the falling edge). With
     ``r_f`` the reference on it, ``r_0`` the reference just before it and ``Δ = r_f − r_0``
     (the *reference* step; when the window starts at the run's first sample, ``r_0`` is
     replaced by the measurement ``y0`` there): overshoot
@@ -205,6 +209,10 @@ def compute_metrics(
     scale = max(1.0, float(np.max(np.abs(r))))
     change = np.nonzero(np.abs(np.diff(r)) > 1e-12 * scale)[0]
     end = int(change[0]) + 1 if change.size else r.size
+    if change.size:
+        # the preview reaches the next change this many samples early
+        horizon = int(meta.get("controller_horizon", 0) or 0)
+        end = max(min(end, 3), end - horizon)
     first = int(np.argmax(sel))
     r_all = np.asarray(result.reference, dtype=float)
     r_before = float(r_all[first - 1]) if first > 0 else None

@@ -486,9 +486,12 @@ class PidDesign:
         The low-order reduction used: ``gain`` (mm/A), ``tau1``, ``tau2``, ``theta`` (s);
         ``tau2 = 0`` for first order.
     gain_margin : float
-        Gain margin of the discrete loop ``C(z) G(z)`` (factor; inf if none).
+        Gain margin of the discrete loop ``C(z) G(z)`` (factor; inf if none; with several
+        phase crossovers python-control's choice, the one closest to 1 in log scale).
     phase_margin_deg : float
-        Phase margin in degrees.
+        Phase margin in degrees (python-control's convention: with several gain crossovers
+        the signed margin of smallest magnitude, so it can be negative at a stable loop;
+        :class:`smampc.analysis.LinearAnalysis` lists all of them for GPC).
     ms : float
         Maximum sensitivity ``max |1/(1 + L)|`` (= 1/stability margin).
     crossover_rad_s : float

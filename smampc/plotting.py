@@ -138,7 +138,7 @@ def write_figures(suite: Suite, out: Path) -> list[Path]:
         axes[0].set_title("Input-output relation, second 80 s cycle (cf. Fig. 9)")
         axes[1].set_xlabel("current (A)")
         axes[1].set_ylabel("position (mm)")
-        axes[1].set_title("Position vs current: the hysteresis compensated")
+        axes[1].set_title("Position vs current, same cycle: the plant's hysteresis")
         for ax in axes:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
@@ -167,6 +167,10 @@ def _input_line(rig: IdentifiedRig) -> str:
             f"{st.high_position:g} mm on the heating branch), {st.n_samples} samples")
 
 
+#: ratio of this PID's anchor RMSE to sma-plant.md's quoted one that counts as "met" (±30 %)
+ANCHOR_BAND = (0.7, 1.3)
+
+
 def _fairness_lines(suite: Suite) -> list[str]:
     """The "Fairness" section: model gain vs the wire's, PID gains and margins, PI anchor."""
     rig = suite.rig
@@ -186,9 +190,20 @@ def _fairness_lines(suite: Suite) -> list[str]:
     if fair.get("anchor"):
         lines += ["", "Context: the PI anchor of sma-plant.md (Ts = 50 ms, 2.5 ± 2 mm sine), "
                   "this PID's gains at 50 ms on the same wire:", "",
-                  "| sine period | this PID (mm) | sma-plant.md anchor (mm) |", "|---|---|---|"]
+                  "| sine period | this PID (mm) | sma-plant.md anchor (mm) | ratio |",
+                  "|---|---|---|---|"]
+        off = []
         for period, v in fair["anchor"].items():
-            lines.append(f"| {period} s | {_fmt(v['rmse_mm'])} | ≈ {v['quoted_mm']:g} |")
+            ratio = v["rmse_mm"] / v["quoted_mm"]
+            lines.append(f"| {period} s | {_fmt(v['rmse_mm'])} | ≈ {v['quoted_mm']:g} | "
+                         f"{ratio:.2f} |")
+            if not ANCHOR_BAND[0] <= ratio <= ANCHOR_BAND[1]:
+                off.append(f"{period} s ({ratio:.2f}×)")
+        if off:
+            lines += ["", f"**Anchor not met** on the {', '.join(off)} sine (outside "
+                      f"{ANCHOR_BAND[0]:g}–{ANCHOR_BAND[1]:g}× the quoted RMSE): on that "
+                      "period this PI is not the tuning sma-plant.md quotes, so the PID "
+                      "baseline's fairness rests on the other period and on the Ms design."]
     st = fair.get("staircase")
     if st:
         lines += ["", "The earlier identification (PRBS-timed staircase) for comparison: model "

@@ -153,3 +153,24 @@ def test_invalid_inputs_raise() -> None:
         frozen_time_margins(
             np.zeros((2, 9)), na=5, nb=4, delay=3, dt=0.0, **PAPER  # type: ignore[arg-type]
         )
+
+
+def test_several_gain_crossovers_all_margins_reported() -> None:
+    """A stable loop that crosses |L| = 1 three times: ``phase_margin`` follows
+    python-control's convention (smallest magnitude, signed: −44°), and ``phase_margins``
+    lists every crossover's margin, each checked against a brute-force frequency grid."""
+    model = Carima([1.0, -2.0, 1.6, -0.7, 0.2, -0.03], [0.02, 0.03, 0.01, -0.005], delay=3,
+                   dt=0.1)
+    res = analyze(Gpc(model, n1=4, n2=20, nu=7, move_weight=0.25))
+    assert res.stable
+    assert len(res.phase_margins) == 3
+    assert res.phase_margin == min(res.phase_margins, key=abs) < 0.0
+    assert any(pm > 0.0 for pm in res.phase_margins)
+    # brute force: the crossovers of |L| = 1 on a fine grid, their phases + 180°
+    w = np.linspace(1e-4, np.pi / model.dt, 400001)
+    L = res.loop(np.exp(1j * w * model.dt))
+    mag = np.abs(L)
+    idx = np.nonzero(np.diff(np.sign(mag - 1.0)))[0]
+    pm_grid = sorted((np.degrees(np.angle(L[i])) + 180.0 + 180.0) % 360.0 - 180.0 for i in idx)
+    np.testing.assert_allclose(sorted(res.phase_margins), pm_grid, atol=0.05)
+    assert res.gain_margin in res.gain_margins or np.isinf(res.gain_margin)

@@ -171,3 +171,20 @@ def test_overshoot_is_relative_to_the_reference_step_for_preview_controllers() -
     assert old["overshoot_pct"] > 2.5 * got["overshoot_pct"]
     outside = np.nonzero(np.abs(y - 4.0) >= 0.02 * 1.5)[0]
     assert got["settling_time_s"] == pytest.approx(t[outside[-1] + 1], abs=1e-12)
+
+
+def test_step_segment_ends_the_preview_horizon_before_the_next_change() -> None:
+    """A predictive controller leaves a pulse's level ``controller_horizon`` samples before the
+    falling edge: that part is not steady state. r = 1 for 40 samples then 0; y reaches 1 at
+    sample 10 and leaves it at sample 30 (10 samples early)."""
+    r = [1.0] * 40 + [0.0] * 20
+    y = [min(1.0, k / 10) for k in range(30)] + [1.0 - (k + 1) / 10 for k in range(10)] + [0.0] * 20
+    res = synthetic(r, y, [0.5] * 60, window=(0.0, 59.0))
+    plain = compute_metrics(res)
+    assert plain["steady_state_error_mm"] > 0.5  # the early exit counted as "steady"
+    assert math.isnan(plain["settling_time_s"])
+    res.metadata["controller_horizon"] = 10
+    trimmed = compute_metrics(res)
+    assert trimmed["steady_state_error_mm"] == 0.0
+    assert trimmed["settling_time_s"] == pytest.approx(10.0)
+    assert trimmed["rmse_mm"] == plain["rmse_mm"]  # the tracking metrics use the whole window

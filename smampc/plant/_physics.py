@@ -181,8 +181,9 @@ def air_convection_coefficient(ops: Ops, p: Mapping[str, Any], temperature: Any)
     and conductivity, all at the film temperature; ``β = 1/T_film``; ``h = Nu k / d``.
     The wire's Ra is 1e-4 … 1, where this form is the accurate one (Churchill–Chu's
     all-range form ``{0.60 + 0.387 Ra^(1/6)/[…]^(8/27)}²`` is 12–15 % higher there and would
-    put the 0.003" wire's cooling time outside Dynalloy's figure). It gives h ≈ 60–66 W/(m² K)
-    (with radiation) for the 0.010" wire at 50–110 °C, as the spec states.
+    put the 0.003" wire's cooling time outside Dynalloy's figure). It gives h ≈ 58–68 W/(m² K)
+    (with radiation) for the 0.010" wire at 50–110 °C (58.2 / 63.75 / 67.9 at 50 / 80 / 110 °C;
+    the spec states ≈ 60–66).
     """
     tk = temperature + T_ZERO
     tak = p["t_amb"] + T_ZERO
