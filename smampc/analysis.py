@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -229,8 +230,13 @@ def _analyze_rst(rst: RstController, plant: Carima, omega: FloatArray | None) ->
     S = _eval_qinv(den, om, dt) / Pc
     T = _eval_qinv(num, om, dt) / Pc
     KS = _eval_qinv(np.convolve(plant.a, rst.S), om, dt) / Pc
-    gm, pm, sm, *_ = control.stability_margins(loop)
-    gms, pms, *_ = control.stability_margins(loop, returnall=True)
+    with warnings.catch_warnings():
+        # python-control evaluates L at its candidate crossings, z = 1 (Δ's pole) included,
+        # and makes numpy warn about the division by zero there (an infinite gain it discards)
+        warnings.filterwarnings("ignore", message="(divide by zero|invalid value) encountered",
+                                category=RuntimeWarning)
+        gm, pm, sm, *_ = control.stability_margins(loop)
+        gms, pms, *_ = control.stability_margins(loop, returnall=True)
     return LinearAnalysis(
         rst=rst, plant=plant, loop=loop, char_poly=pc, poles=poles, stable=stable,
         gain_margin=float(gm), phase_margin=float(pm), modulus_margin=float(sm), omega=om,

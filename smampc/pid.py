@@ -627,7 +627,12 @@ def _margins(loop_tf: Any) -> tuple[float, float, float, float]:
     with warnings.catch_warnings():
         # "best" falls back from the polynomial to the frequency-response method on its own
         # when the loop order makes the polynomial route inaccurate; that is what we want.
+        # It also evaluates L at its candidate crossings, z = 1 included, where the PI's
+        # integrator pole divides by zero (python-control forces numpy to warn there): an
+        # infinite gain at ω = 0, which it discards.
         warnings.filterwarnings("ignore", message="stability_margins: Falling back")
+        warnings.filterwarnings("ignore", message="(divide by zero|invalid value) encountered",
+                                category=RuntimeWarning)
         gm, pm, sm, _wpc, wgc, _wms = control.stability_margins(loop_tf)
     gm = float(gm) if gm is not None else math.inf
     ms = 1.0 / float(sm) if sm and float(sm) > 0 else math.inf
