@@ -15,7 +15,11 @@ subject to, over the control horizon i = 0 … nu − 1,
 The QP data are CasADi Functions built on the very graph of :func:`smampc.gpc.gpc_graph`
 (``qp_matrices(theta) -> (Px, Ax)`` and ``qp_vectors(theta, y_past, du_past, w, u_prev) ->
 (q, l, u)``; the closed-form fallback is the graph's ``law``); OSQP is set up once, updated
-every step (``q``, ``l``, ``u``; ``Px``, ``Ax`` when the model changes) and warm-started.
+every step (``q``, ``l``, ``u``; ``Px``, ``Ax`` when the model changes) and warm-started
+from the previous solution while the model is unchanged; a new model (``update_model``) and
+any failure make the next solve a cold start, so with an adapting model most solves are cold
+(357 of 600 on the 20 s sine: ≈ 44 ADMM iterations cold, ≈ 37 warm) — a deliberate choice:
+the old iterate belongs to another QP, and the C variant solves exactly anyway.
 
 Failure policy (``../shared/reliability.md``)
 ---------------------------------------------

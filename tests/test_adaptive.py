@@ -402,3 +402,14 @@ def test_non_numeric_slew_limit_is_named() -> None:
     with pytest.raises(TypeError, match=r"du_max='x' must be a real number"):
         AdaptiveGpcSettings(du_max="x")  # type: ignore[arg-type]
     assert AdaptiveGpcSettings(du_max=math.inf).du_max == math.inf
+
+
+def test_efra_nets_bound_p0() -> None:
+    from smampc.identification import SafetyNets
+
+    s = AdaptiveGpcSettings()
+    nets = SafetyNets.sma_default(5, dc_gain_min=s.dc_gain_min, dc_gain_max=s.dc_gain_max,
+                                  covariance="efra")
+    with pytest.raises(ValueError, match=r"p0=10000\.0 must be < 520\.4"):
+        AdaptiveGpcSettings(p0=1e4, nets=nets)
+    assert AdaptiveGpcSettings(p0=10.0, nets=nets).p0 == 10.0

@@ -496,3 +496,25 @@ def test_p0_beyond_the_allowed_range_is_refused() -> None:
     with pytest.raises(ValueError, match=r"p0 has an entry 1(e\+13|0000000000000\.0)"):
         BiermanRLS(2, p0=np.diag([1.0, 1e13]))
     BiermanRLS(2, p0=1e12, dtype=np.float32)  # the ceiling itself is fine
+
+
+def test_efra_refuses_an_initial_covariance_it_cannot_keep_positive() -> None:
+    """Above (1/λ − α)/δ (≈ 520 for the SMA defaults) the first EFRA step makes P indefinite:
+    BiermanRLS would then reject every update (frozen at θ0) and the classic estimator keep a
+    negative covariance — refused up front; just below, both agree and P stays positive."""
+    nets = SafetyNets.sma_default(2)
+    assert nets.efra is not None
+    limit = nets.efra.p0_limit(0.98)
+    assert limit == pytest.approx((1 / 0.98 - 0.5) / 1e-3)
+    for cls in (BiermanRLS, RecursiveLeastSquares):
+        with pytest.raises(ValueError, match=r"p0 \(largest eigenvalue 1000\.0\) must be <"):
+            cls(4, forgetting=0.98, p0=1000.0, safety=nets)
+    ud = BiermanRLS(4, forgetting=0.98, p0=0.9 * limit, safety=nets)
+    cl = RecursiveLeastSquares(4, forgetting=0.98, p0=0.9 * limit, safety=nets)
+    for _ in range(3):
+        for est in (ud, cl):
+            est.update(np.array([0.0, 0.0, 1.0, 0.0]), 1.0)
+        assert ud.last_flags == cl.last_flags
+    np.testing.assert_allclose(ud.theta, cl.theta, rtol=1e-9)
+    assert np.linalg.eigvalsh(cl.P).min() > 0.0 and np.all(ud.D > 0.0)
+    assert ud.theta[2] > 0.4  # it learned

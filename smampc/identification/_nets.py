@@ -75,9 +75,10 @@ class RlsFlag(IntFlag):
     FROZEN = 2
     #: |e| below ``dead_zone``: state untouched
     DEAD_ZONE = 4
-    #: θ was projected onto the gain box
+    #: the proposed θ was projected onto the gain box (also set when the update is then
+    #: discarded as UNSTABLE: PROJECTED | UNSTABLE)
     PROJECTED = 8
-    #: the computed update was non-finite (or lost D > 0): state untouched
+    #: the computed update was non-finite (or lost positive definiteness): state untouched
     UNSTABLE = 16
 
 
@@ -104,6 +105,20 @@ class Efra:
         object.__setattr__(self, "beta", check_range("beta", self.beta, 0.0))
         object.__setattr__(self, "delta", check_range("delta", self.delta, 0.0, lo_open=True))
 
+    def p0_limit(self, forgetting: float) -> float:
+        """Largest initial covariance eigenvalue EFRA keeps positive definite, ``(1/λ − α)/δ``.
+
+        Along an excited direction of P with eigenvalue p, one EFRA step gives
+        ``≈ p/λ − α p + β − δ p²`` (large φᵀPφ), negative for ``p > (1/λ − α)/δ`` (β aside):
+        the re-factorised P is then indefinite. ``BiermanRLS`` rejects such an update
+        (``D ≤ 0``: it stays frozen at θ0), the classic estimator as well (Cholesky); so P0
+        must start below this limit — ≈ 520 for the SMA defaults (λ = 0.98, α = 0.5,
+        δ = 1e-3). EFRA's own invariant range (:meth:`bounds`) is much narrower; a P0 above
+        ``σ_max`` but below this limit is pulled down into it.
+        """
+        lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
+        return (1.0 / lam - self.alpha) / self.delta
+
     def bounds(self, forgetting: float) -> tuple[float, float]:
         """Approximate eigenvalue bounds ``(σ_min, σ_max)`` of P (SGM 1988).
 
@@ -128,7 +143,8 @@ class TraceBound:
     (``σ_max ≤ tr P ≤ t_max``) and so stops windup; the lower bound keeps the estimator alert
     in the sum of its directions, not in each one (the weakness EFRA does not have, see the
     module docstring). The rescaling acts on the covariance used from the *next* sample on;
-    the gain of the current update is the plain forgetting-factor gain (eq. 13b).
+    the gain of the current update is the plain forgetting-factor gain (eq. 13b), or with
+    ``alpha`` set EFRA's normalised gain ``α Pφ/(1 + φᵀPφ)`` with its rank-one step.
 
     Parameters
     ----------
@@ -521,7 +537,8 @@ class RlsCounters:
     applied : int
         Updates that changed the state.
     rejected, frozen, dead_zone, projected, unstable : int
-        Counts of the matching :class:`RlsFlag`.
+        Counts of the matching :class:`RlsFlag` (``projected`` includes proposals that were
+        then discarded as unstable; ``applied`` counts only committed updates).
     """
 
     updates: int = 0

@@ -106,6 +106,16 @@ class _RlsBase(ABC):
                 raise ValueError(f"theta0 has shape {th0.shape}; ({n},) expected")
         self._theta0 = th0.astype(dt)
         self._P0 = _initial_covariance(n, p0, dt)
+        if safety.efra is not None:
+            limit = safety.efra.p0_limit(self.forgetting)
+            top = float(np.linalg.eigvalsh(self._P0.astype(np.float64)).max())
+            if not top < limit:
+                raise ValueError(
+                    f"p0 (largest eigenvalue {top!r}) must be < {limit:.6g} = (1/forgetting − "
+                    f"alpha)/delta with EFRA (forgetting={self.forgetting!r}, "
+                    f"alpha={safety.efra.alpha!r}, delta={safety.efra.delta!r}): above it the "
+                    "first update makes P indefinite"
+                )
         self._lam = dt.type(self.forgetting)
         self.counters = RlsCounters()
         self.reset()
@@ -290,6 +300,17 @@ class RecursiveLeastSquares(_RlsBase):
                 - self.dtype.type(efra.delta) * (P @ P)
             )
         return theta, (P_new,), K
+
+    def _valid(self, theta: Array, cov: tuple[Array, ...]) -> bool:
+        # finite and positive definite (a Cholesky factor exists), as BiermanRLS's D > 0
+        if not super()._valid(theta, cov):
+            return False
+        P = cov[0].astype(np.float64)
+        try:
+            np.linalg.cholesky(0.5 * (P + P.T))
+        except np.linalg.LinAlgError:
+            return False
+        return True
 
     def _commit(self, theta: Array, cov: tuple[Array, ...], K: Array) -> None:
         self.theta = theta
