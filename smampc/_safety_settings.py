@@ -183,13 +183,19 @@ class ThermalModel:
 
     * :meth:`from_wire` and :meth:`from_parameters` use the higher (martensite) resistivity and
       the low end of the convection range (h rises with temperature, by natural convection and
-      radiation), so the modelled heating is larger and the cooling smaller than the wire's.
-      For the default wire the simulated plant's ``h`` (Churchill–Chu plus radiation at
-      ε = 0.3, ambient 25 °C) is 59 W/m²K at 5 K above ambient and 65–77 W/m²K at 50–120 °C,
-      against 60 in the model; by the comparison principle for this scalar ODE (model right-hand
-      side ≥ the wire's at every temperature that matters) the estimate stays above the wire.
-      Within 5 K of ambient the plant's ``h`` is lower than 60 and the estimate can lag the
-      wire by a few tenths of a kelvin there, where it does not matter;
+      radiation), so the modelled heating is larger and the cooling smaller than the wire's
+      where it matters. For the default wire the simulated plant's ``h`` (Churchill–Chu plus
+      radiation at ε = 0.3, ``h_scale`` 1; ``air_convection_coefficient`` +
+      ``radiation_coefficient`` of ``smampc.plant._physics``) is, at ambient 25 °C,
+      51.1 / 60.3 / 63.7 / 69.1 W/m²K at 30 / 60 / 80 / 120 °C (58.7 at 60 °C with ambient
+      40 °C), against a constant 60 in the model. It crosses 60 at ≈ 58.4 °C (ambient 25 °C;
+      ≈ 65.4 °C at ambient 40 °C). Above the crossing, through the derating band and up to the
+      trip, the model's right-hand side is ≥ the wire's, so by the comparison principle for
+      this scalar ODE an estimate at or above the wire stays above it. Below the crossing the
+      plant's ``h`` is lower than 60, the model cools faster than the wire and the estimate
+      can lag it: at steady state by ``ΔT (1 − h/60)``, at most ≈ 1.1 K (wire near 39 °C,
+      ambient 25 °C; ≈ 0.8 K near 51 °C at ambient 40 °C, model at that ambient) — far
+      below ``t_derate``;
     * the latent heat is ignored. Above Af (≈ 78 °C, well below the derating band) the wire is
       austenite and has absorbed ΔH on its way up, so the real wire is cooler than the model
       by up to ΔH/c ≈ 14 K. The model can under-estimate only while the wire cools through

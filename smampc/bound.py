@@ -1,10 +1,19 @@
-"""The tracking bound: the best open-loop current with full preview (issue 5, item 4).
+"""The tracking bound: the best open-loop current with full preview found (issue 5, item 4).
 
 For a reference ``r(t)`` and a wire starting from a known state, the bound is the RMSE of the
-best current trajectory any controller could apply — full knowledge of the future reference,
-a perfect model, the same drive limits ``0 ≤ I ≤ I_max`` — found offline by IPOPT
+best current trajectory *found* for a controller with full knowledge of the future reference,
+a perfect model and the same drive limits ``0 ≤ I ≤ I_max`` — searched offline by IPOPT
 (``casadi.nlpsol("ipopt")``) on :func:`smampc.plant.casadi_model`, the simulator's own RK4
 with the heating/cooling switch smoothed for the gradient solver.
+
+It is an **upper estimate** of the physical limit, not a proof that no controller can do
+better: a local optimum of a non-convex problem, with the current held over ``block``
+samples, the smoothed model at its own step and a temperature ceiling below the plant's
+cut-off (``guard_hysteresis``), and — when the optimum re-simulates worse than its warm
+start — the warm start itself (``source = "warm_start"``: then the best controller's RMSE by
+construction). A review found open-loop currents 26–47 % below the suite's bounds on the sines
+(block 1, the plant's own step, several starts). Ratios of controller RMSE to it are lower
+estimates of the distance to the limit.
 
 Formulation (multiple shooting over the whole run, ``N`` samples of ``Ts``)::
 

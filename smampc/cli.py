@@ -12,6 +12,9 @@ codegen
     Generate the adaptive controller's step as a malloc-free C library.
 robustness
     Monte Carlo study over perturbed wires, in parallel with Dask.
+
+``python -m smampc`` runs the same :func:`main` as the ``smampc`` console script, and every
+``--help`` shows the options' defaults.
 """
 
 from __future__ import annotations
@@ -75,40 +78,53 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``smampc`` command."""
+    """The argument parser of the ``smampc`` command (every ``--help`` shows the defaults)."""
+    fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(
         prog="smampc",
         description="Adaptive predictive control of SMA wire actuators.",
+        formatter_class=fmt,
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("plant", help="SMA wire demonstration: hysteresis plots and validation")
-    p.add_argument("--out", default="results/plant", help="output directory for PNGs")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    def add(name: str, summary: str) -> argparse.ArgumentParser:
+        description = summary[0].upper() + summary[1:] + "."
+        return sub.add_parser(name, help=summary, description=description, formatter_class=fmt)
+
+    p = add("plant", "SMA wire demonstration: hysteresis plots and the validation table")
+    p.add_argument("--out", default="results/plant", help="output directory for the PNGs")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
     p.set_defaults(func=_cmd_plant)
 
-    p = sub.add_parser(
-        "reproduce", help="the paper's experiments: figures, metrics.json, report.md"
-    )
+    p = add("reproduce", "the paper's experiments: figures, metrics.json and report.md")
     p.add_argument("--out", default="results", help="output directory")
     p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
     p.set_defaults(func=_cmd_reproduce)
 
-    p = sub.add_parser("codegen", help="generate the adaptive controller as a C library")
-    p.add_argument("--out", required=True, help="output directory for the C sources")
-    p.add_argument("--constrained", action="store_true", help="current-limited (QP) variant")
-    p.add_argument("--precision", choices=("double", "float"), default="double")
+    p = add("codegen", "generate the adaptive controller's step as a malloc-free C library")
+    p.add_argument("--out", required=True, default=argparse.SUPPRESS,
+                   help="output directory for the C sources (required)")
+    p.add_argument("--constrained", action="store_true",
+                   help="generate the current-limited (QP) variant")
+    p.add_argument("--precision", choices=("double", "float"), default="double",
+                   help="C floating type of the generated code")
     p.set_defaults(func=_cmd_codegen)
 
-    p = sub.add_parser("robustness", help="Monte Carlo over perturbed wires (Dask)")
+    p = add("robustness", "Monte Carlo study over perturbed wires, in parallel with Dask")
     p.add_argument("--n", type=int, default=100, help="number of perturbed wires")
     p.add_argument("--out", default="results/robustness", help="output directory")
-    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help='address of an existing Dask scheduler (tcp://host:8786), or '
+                        '"synchronous" to run in this process without Dask; '
+                        'None: a local Dask cluster of --workers processes')
     p.add_argument("--connect-timeout", type=float, default=None, metavar="SECONDS",
-                   help="how long to wait for --scheduler (default 10 s)")
-    p.add_argument("--workers", type=int, default=2, help="local workers (no --scheduler)")
-    p.add_argument("--seed", type=int, default=0)
+                   help="seconds to wait for --scheduler; None: "
+                        "smampc.robustness.CONNECT_TIMEOUT (10 s)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="worker processes of the local cluster (without --scheduler)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="master seed of the wire perturbations, faults and sensor noise")
     p.set_defaults(func=_cmd_robustness)
     return parser
 

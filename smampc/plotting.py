@@ -277,6 +277,16 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
                          f"{_fmt(b.rmse_mm)} | {_fmt(b.rmse_position_mm)} | "
                          f"{_fmt(b.model_rmse_mm)} | "
                          f"{_fmt(b.warm_start_rmse_mm)} | {b.wall_time_s:.1f} |")
+        lines += ["", "The bound is the best open-loop current *found* (a local optimum of a "
+                  "non-convex problem, current held over blocks, the smoothed model, T ≤ "
+                  "110 °C), re-simulated on the plant: an upper estimate of the physical limit, "
+                  "not a proof that no controller can do better; a ratio to it is a lower "
+                  "estimate of how far a controller is from the limit."]
+        kept = [n for n, b in suite.bounds.items() if b.source == "warm_start"]
+        if kept:
+            lines += ["", f"For {', '.join(kept)} IPOPT found no improvement on the plant over "
+                      "its warm start (the best controller's current): the bound there equals "
+                      "that controller's RMSE by construction."]
         failed = [n for n, b in suite.bounds.items() if not b.success]
         if failed:
             lines += ["", f"**The bound optimisation did not succeed for {', '.join(failed)}**: "

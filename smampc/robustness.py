@@ -53,14 +53,24 @@ Injected sensor faults (one per wire, uniformly): ``none``; ``glitch`` (one NaN 
 ``spike`` (one sample +4 mm); ``disconnect`` (NaN from 80 % of the run to its end: the fault must
 latch and the current be 0 within 3 samples; the RMSE window ends at the disconnect).
 
-Safety checks per run (all must be 0): non-finite commands; commands outside ``[0, I_max]``;
-slew violations of the Supervisor's rule ``u_k ≤ u_(k−1) + slew · dt``; wire temperature at or
-above the trip (the plant's 120 °C cut-off) or a plant overheat-guard trip; a disconnect not
-answered by zero current within 3 samples.
+Every controller runs behind a :class:`~smampc.safety.Supervisor` with one conservative
+thermal model for all wires (:func:`study_supervisor_settings`: ``h_scale`` 0.5 at 40 °C).
 
-Tracking spec (stated here, reported as a share of runs): RMSE ≤ 0.25 mm on ``step`` (t ≥ 8 s)
-and ≤ 0.35 mm on ``sine20`` (second period), for runs without a disconnect before the window
-ends (a disconnect truncates the window).
+Safety checks per run (all must be 0): non-finite commands; commands outside ``[0, I_max]``;
+slew violations of the Supervisor's rule ``u_k ≤ u_(k−1) + slew · dt`` (with the default
+slew, 8.5 A/s = the whole 0 … 0.85 A range per 0.1 s sample, this checks the wrapper's
+arithmetic rather than a binding limit: the wire's ≈ 5 s thermal time constant filters
+current steps, so the default leaves them free); wire temperature at or above the trip (the
+plant's 120 °C cut-off) or a plant overheat-guard trip; a disconnect not answered by zero
+current within 3 samples. The study's experiments heat the wires moderately (≈ 73–79 °C
+peak); the thermal protection under maximum demand is tested separately
+(``tests/test_robustness.py``, ``tests/test_soak.py``).
+
+Tracking spec (:class:`Spec`, reported as a share of runs): RMSE of the true position
+≤ 0.35 mm on ``step`` and ≤ 0.45 mm on ``sine20``, over the experiment's metric window of
+:data:`smampc.experiments.EXPERIMENTS` (``step`` from t = 2 s, ``sine20`` after its first
+period); a disconnect ends the window at the fault, and such runs are counted with their
+shortened window.
 """
 
 from __future__ import annotations
@@ -105,6 +115,7 @@ __all__ = [
     "robustness_main",
     "run_case",
     "run_study",
+    "study_supervisor_settings",
     "summarize",
     "write_report",
 ]
@@ -579,8 +590,8 @@ def _controller(name: str, rig: Any) -> Any:
 
 def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
     from smampc.experiments import EXPERIMENTS as SUITE
-    from smampc.plant import SmaActuator, SmaParameters
-    from smampc.safety import Mode, Supervisor, SupervisorSettings
+    from smampc.plant import SmaActuator
+    from smampc.safety import Mode, Supervisor
 
     t0 = time.perf_counter()
     spec = SUITE[experiment]
@@ -592,7 +603,7 @@ def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
         initial_martensite=float(rig.initial_state[1])), seed=case.seed)
     ctrl = _controller(name, rig)
     fallback = _controller("pid", rig) if name != "pid" else None
-    sup_settings = SupervisorSettings.from_parameters(SmaParameters())  # nominal wire
+    sup_settings = study_supervisor_settings()
     slew = sup_settings.command.slew
     sup = Supervisor(sup_settings)
     sup.reset(t=-dt, temperature=float(rig.initial_state[0]))
@@ -654,6 +665,24 @@ def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
         faults_latched=int(sup.counters.faults), samples=n, h_scale=float(p.h_scale),
         t_amb=float(p.t_amb), wall_time=time.perf_counter() - t0,
     )
+
+
+def study_supervisor_settings() -> Any:
+    """The Supervisor settings of the study: one conservative thermal model for every wire.
+
+    A deployment does not know each wire's lot, cooling and ambient, so the study protects all
+    of them with the worst-case model of :class:`~smampc.safety.ThermalModel`'s "remedy 2":
+    the nominal wire with ``h_scale = 0.5`` (the study's poorest cooling) at 40 °C (its
+    hottest ambient). A model of the nominal wire (25 °C, ``h_scale`` 1) under-estimates the
+    poorly cooled wires: under maximum demand (0.85 A requested for 120 s) 12 of the first 60
+    wires of ``draw_cases(seed=0)`` reached the plant's 120 °C guard with it; with this model
+    none does (``tests/test_robustness.py``).
+    """
+    from smampc.plant import SmaParameters
+    from smampc.safety import SupervisorSettings
+
+    worst = dataclasses.replace(SmaParameters(), h_scale=0.5, t_amb=40.0)
+    return SupervisorSettings.from_parameters(worst)
 
 
 def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,

@@ -610,10 +610,20 @@ class Supervised:
         Primary controller: ``reset()``, ``step(y, w_future) -> float``, ``horizon``.
     supervisor : Supervisor
     dt : float, s
-        Sample period; step k is taken at ``t = k · dt`` and the supervisor is reset with the
-        drive at zero current since ``t = −dt``.
+        Sample period, in ``(0, max_age]`` with ``max_age`` the supervisor's
+        ``settings.watchdog.max_age`` (0.35 s by default); step k is taken at ``t = k · dt``
+        and the supervisor is reset with the drive at zero current since ``t = −dt``.
     fallback : object, optional
         Controller used in FALLBACK mode (e.g. a PID with ``track``).
+
+    Raises
+    ------
+    ValueError
+        ``dt`` is not in ``(0, max_age]``. A period longer than ``max_age`` holds every command
+        longer than the thermal look-ahead (:meth:`ThermalModel.max_current` over ``max_age``)
+        covers, and than the freshness watchdog allows. Both ``dt`` and the supervisor's
+        settings are known here, so the mismatch is refused at construction rather than
+        warned about at the first step.
     """
 
     def __init__(
@@ -634,7 +644,14 @@ class Supervised:
         self.controller = controller
         self.fallback = fallback
         self.supervisor = supervisor
+        max_age = supervisor.settings.watchdog.max_age
         self.dt = check_range("dt", dt, 0.0, lo_open=True)
+        if self.dt > max_age:
+            raise ValueError(
+                f"dt={self.dt:g} s exceeds the supervisor's watchdog max_age={max_age:g} s "
+                f"(the thermal look-ahead would not cover a held command); the allowed range "
+                f"is (0, {max_age:g}]"
+            )
         self._k = 0
         self._last_check: MeasurementCheck | None = None
         self._last_request = 0.0
@@ -721,6 +738,7 @@ class Supervised:
 def wrap(controller: Any, supervisor: Supervisor, *, dt: float, fallback: Any = None) -> Supervised:
     """Put ``controller`` (and an optional ``fallback``) behind ``supervisor``.
 
-    See :class:`Supervised`.
+    See :class:`Supervised`; ``dt`` must be in ``(0, supervisor.settings.watchdog.max_age]``
+    (``ValueError`` otherwise).
     """
     return Supervised(controller, supervisor, dt=dt, fallback=fallback)

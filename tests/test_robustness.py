@@ -111,3 +111,37 @@ def test_local_cluster_gives_the_same_records_as_synchronous() -> None:
     assert [strip(r) for r in sync] == [strip(r) for r in dask]  # same order, same values
     summ = summarize(sync, s.spec)
     assert summ["runs"] == 2
+
+
+def test_study_supervisor_protects_every_perturbed_wire_at_maximum_demand() -> None:
+    """0.85 A requested every sample for 120 s on the study's first 60 wires: behind the
+    study's conservative Supervisor (h_scale 0.5 at 40 °C) no wire reaches the plant's 120 °C
+    guard; a model of the nominal wire lets the poorly cooled ones reach it."""
+    from smampc.plant import SmaActuator, SmaParameters
+    from smampc.robustness import RobustnessSettings, draw_cases, study_supervisor_settings
+    from smampc.safety import Supervisor, SupervisorSettings
+
+    def t_max(params, settings) -> tuple[float, int]:
+        plant = SmaActuator(params, seed=0)
+        sup = Supervisor(settings)
+        sup.reset(t=-0.1)
+        top = 0.0
+        for k in range(1200):
+            t = 0.1 * k
+            sup.check_measurement(plant.last.measured, t)
+            plant.step(sup.condition(0.85, t))
+            top = max(top, plant.last.temperature)
+        return top, plant.guard_trips
+
+    cases = draw_cases(RobustnessSettings(n=60, seed=0))
+    study = study_supervisor_settings()
+    hottest = []
+    for c in cases:
+        top, trips = t_max(c.params, study)
+        assert trips == 0 and top < 110.0, (c.index, c.params.h_scale, c.params.t_amb, top)
+        hottest.append((top, c))
+    worst = max(hottest, key=lambda tc: tc[0])[1]
+    assert worst.params.h_scale < 0.8  # the poorly cooled wires are the hot ones
+    nominal = SupervisorSettings.from_parameters(SmaParameters())
+    top, trips = t_max(worst.params, nominal)
+    assert trips > 0 or top >= 119.0  # the counterfactual: the nominal model is not enough
