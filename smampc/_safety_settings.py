@@ -60,8 +60,10 @@ class SensorLimits:
     * stuck: ``stuck_samples`` consecutive samples within ``stuck_epsilon`` of each other's
       first value while the applied current exceeds ``stuck_current``.
 
-    ``disconnect_limit`` consecutive disconnects or ``reject_limit`` consecutive rejections of
-    any kind latch a FAULT (zero current until :meth:`Supervisor.rearm`). Re-arming needs
+    ``disconnect_limit`` consecutive disconnects, ``reject_limit`` consecutive rejections of
+    any kind, or ``window_rejects`` rejections among the last ``window_samples`` samples (an
+    intermittent sensor: a NaN on every other sample never makes a run of consecutive
+    rejections) latch a FAULT (zero current until :meth:`Supervisor.rearm`). Re-arming needs
     ``rearm_samples`` consecutive accepted samples.
 
     Parameters
@@ -91,6 +93,11 @@ class SensorLimits:
         within 3 samples of a disconnect, ``../shared/reliability.md``).
     rearm_samples : int
         Consecutive accepted samples required before :meth:`Supervisor.rearm` succeeds.
+    window_samples, window_rejects : int
+        The intermittent-sensor rule: ``window_rejects`` rejections among the last
+        ``window_samples`` latch a FAULT (defaults 5 of 10: half of one second's samples at
+        0.1 s; a single glitch or spike never does). ``window_samples = 0`` disables it;
+        ``1 ≤ window_rejects ≤ window_samples``.
     """
 
     y_min: float = -0.5
@@ -105,6 +112,8 @@ class SensorLimits:
     reject_limit: int = 5
     disconnect_limit: int = 2
     rearm_samples: int = 10
+    window_samples: int = 10
+    window_rejects: int = 5
 
     def __post_init__(self) -> None:
         y_min = check_finite("y_min", self.y_min)
@@ -121,6 +130,10 @@ class SensorLimits:
         _set(self, "reject_limit", check_int("reject_limit", self.reject_limit, 1))
         _set(self, "disconnect_limit", check_int("disconnect_limit", self.disconnect_limit, 1, 3))
         _set(self, "rearm_samples", check_int("rearm_samples", self.rearm_samples, 1))
+        _set(self, "window_samples", check_int("window_samples", self.window_samples, 0))
+        if self.window_samples:
+            _set(self, "window_rejects",
+                 check_int("window_rejects", self.window_rejects, 1, self.window_samples))
 
 
 @dataclass(frozen=True)

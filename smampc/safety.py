@@ -151,6 +151,8 @@ class Supervisor:
         self._n_reject = 0
         self._n_disconnect = 0
         self._n_healthy = 0
+        # rejected (True) / accepted of the last window_samples samples (intermittent sensor)
+        self._recent: deque[bool] = deque(maxlen=max(self._settings.sensor.window_samples, 1))
         self._has_stuck_ref = False
         self._stuck_ref = 0.0
         self._stuck_count = 0
@@ -316,9 +318,13 @@ class Supervisor:
         if time_ok:
             self._has_meas = True
             self._t_meas = tf
+        self._recent.append(not valid)
+        intermittent = (sl.window_samples > 0 and len(self._recent) == sl.window_samples
+                        and sum(self._recent) >= sl.window_rejects)
 
         latch = self._mode is not Mode.FAULT and (
             self._n_disconnect >= sl.disconnect_limit or self._n_reject >= sl.reject_limit
+            or intermittent
         )
         if latch:
             self._mode = Mode.FAULT
@@ -327,7 +333,8 @@ class Supervisor:
             self._log(
                 EventKind.FAULT_LATCHED,
                 f"{self._n_reject} consecutive rejected samples "
-                f"({self._n_disconnect} disconnects), last: {reason.name}",
+                f"({self._n_disconnect} disconnects), {sum(self._recent)} of the last "
+                f"{len(self._recent)}, last: {reason.name}",
                 "FAULT latched: zero current until rearm()",
             )
         return MeasurementCheck(valid, reason, self._mode is Mode.FAULT, latch)
@@ -355,6 +362,7 @@ class Supervisor:
         self._mode = Mode.NORMAL
         self._n_reject = 0
         self._n_disconnect = 0
+        self._recent.clear()
         self._n_fail = 0
         self._n_ok = 0
         self._counters.rearms += 1

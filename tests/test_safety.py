@@ -516,7 +516,9 @@ def test_fault_dominates_fallback():
 
 
 def test_event_log_is_bounded_and_counts_drops():
-    sup = make(max_events=3)
+    # every second sample rejected: the intermittent-sensor rule is switched off here so that
+    # only the ten SENSOR_REJECT events are logged
+    sup = make(max_events=3, sensor=SensorLimits(window_samples=0))
     for k in range(10):
         sup.check_measurement(2.0, 2 * k * DT)
         sup.check_measurement(8.0, (2 * k + 1) * DT)  # a new reject run every second sample
@@ -640,3 +642,29 @@ def test_call_form_holds_on_rejected_samples():
         expect = manual.condition(r if chk.valid else manual.last_command, t)
         assert hook(r, y, t) == expect
     assert hook.counters.rejected == 2
+
+
+def test_intermittent_sensor_latches_a_fault():
+    """A NaN on every other sample never makes two consecutive disconnects, but 5 rejections
+    in the last 10 samples latch the FAULT (sample 9, zero current); isolated glitches do not;
+    re-arming clears the window."""
+    sup = make()
+    sup.reset(t=-DT)
+    latched = None
+    for k in range(40):
+        chk = sup.check_measurement(math.nan if k % 2 else 1.0 + 1e-3 * k, k * DT)
+        u = sup.condition(0.5, k * DT)
+        if chk.fault and latched is None:
+            latched = k
+            assert u == 0.0
+    assert latched == 9
+    assert "of the last 10" in next(e for e in sup.events
+                                     if e.kind is EventKind.FAULT_LATCHED).detail
+    ok = make()
+    ok.reset(t=-DT)
+    for k in range(200):
+        chk = ok.check_measurement(math.nan if k % 25 == 0 else 1.0 + 1e-3 * (k % 7), k * DT)
+        ok.condition(0.5, k * DT)
+        assert not chk.fault
+    with pytest.raises(ValueError, match="window_rejects=11"):
+        SensorLimits(window_samples=10, window_rejects=11)
