@@ -71,11 +71,6 @@ static int state_finite(const smampc_real *v) {
 
 #if SMAMPC_TRACE_CARRIED && defined(SMAMPC_X_TR_P_OFFSET) && defined(SMAMPC_X_U_OFFSET) && \
     defined(SMAMPC_X_D_OFFSET)
-#ifndef SMAMPC_TRACE_SYNC_RTOL
-/* as smampc._adaptive_graph.TRACE_SYNC_RTOL: rounding drift stays far below, a hand-written
- * state is off by O(1) */
-#define SMAMPC_TRACE_SYNC_RTOL 1e-3
-#endif
 /* tr_P is a cache of tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) that the step updates by a
  * rank-one identity; a state written from outside could leave it stale for good (and the trace
  * bound would act on a wrong trace). Summed in the order of smampc._adaptive_graph.sync_trace,

@@ -449,8 +449,7 @@ def build_adaptive_graph(
         u_t = smin(u_c, cap)
         # latched fault: zero current from this sample on (protection is not slew-limited),
         # also below a u_min > 0; a trip's cap of 0 likewise overrides u_min
-        u = ca.if_else(fault_, 0.0, u_t)
-        u = smin(smax(u, ca.if_else(fault_, 0.0, smin(u_min, cap))), u_max)
+        u = ca.if_else(fault_, 0.0, smin(smax(u_t, smin(u_min, cap)), u_max))
         # 6. shift the histories with what was actually applied (anti-windup of Δ)
         du_applied = u - up
         # (before the first valid sample the history is a placeholder that the first valid

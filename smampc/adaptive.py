@@ -229,13 +229,7 @@ class AdaptiveGpcSettings:
         elif not isinstance(self.nets, SafetyNets):
             raise TypeError(f"nets={self.nets!r} must be a SafetyNets or None")
         if self.nets is not None and self.nets.efra is not None:
-            limit = self.nets.efra.p0_limit(self.forgetting)
-            if not self.p0 < limit:
-                raise ValueError(
-                    f"p0={self.p0!r} must be < {limit:.6g} = (1/forgetting − alpha)/delta with "
-                    "EFRA nets: above it the first update makes P indefinite and the "
-                    "estimator would reject every update"
-                )
+            self.nets.efra.check_p0(self.p0, self.forgetting, what=f"p0={self.p0!r}")
         if isinstance(self.nets, SafetyNets) and self.nets.projection is not None:
             # a projection that disagrees with the model check would hold θ where the check
             # rejects every model: the law would stay on the start-up model, silently

@@ -279,6 +279,12 @@ def test_carried_trace_follows_the_factors() -> None:
         ud_update_function(n, forgetting=0.99, with_trace=True)
 
 
+def _graph_next_state(ctrl: AdaptiveGpc, x: np.ndarray, y: float, w: np.ndarray) -> np.ndarray:
+    """The step graph's next state from ``x`` (what ``ctrl.step`` must equal)."""
+    out = ctrl.graph.step(x, y, w[: ctrl.graph.n_w], ctrl.settings.limits)
+    return np.asarray(out[1]).ravel()
+
+
 def test_covariance_reset_by_hand_resyncs_the_carried_trace() -> None:
     """Writing U and D between steps (a covariance reset) leaves tr_P stale; the next step
     re-derives it, so the trace bound acts on the true trace — without the re-derivation the
@@ -300,7 +306,7 @@ def test_covariance_reset_by_hand_resyncs_the_carried_trace() -> None:
     assert abs(float(stale[lay["tr_P"]][0]) - n * p_reset) > 1.0  # it is stale
     w = ref[:ctrl.horizon + 1]
     # the counterfactual: the graph on the stale state keeps a wrong trace
-    x_raw = np.asarray(ctrl.graph.step(stale, 1.0, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    x_raw = _graph_next_state(ctrl, stale, 1.0, w)
     raw_err = abs(float(x_raw[lay["tr_P"]][0]) - factor_trace(x_raw, lay, n))
     assert raw_err > 1e-3 * factor_trace(x_raw, lay, n)
     ctrl.step(1.0, w)
@@ -310,7 +316,7 @@ def test_covariance_reset_by_hand_resyncs_the_carried_trace() -> None:
     synced = stale.copy()
     assert sync_trace(synced, lay, n)
     assert synced[lay["tr_P"]][0] == n * p_reset  # U = 0: the sum is exact
-    x_ref = np.asarray(ctrl.graph.step(synced, 1.0, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    x_ref = _graph_next_state(ctrl, synced, 1.0, w)
     np.testing.assert_array_equal(ctrl.x, x_ref)
 
 
@@ -327,7 +333,7 @@ def test_edits_that_keep_the_trace_true_keep_the_bits() -> None:
     edited = ctrl.x.copy()
     w = ref[: ctrl.horizon + 1]
     ctrl.step(1.1, w)
-    x_ref = np.asarray(ctrl.graph.step(edited, 1.1, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    x_ref = _graph_next_state(ctrl, edited, 1.1, w)
     np.testing.assert_array_equal(ctrl.x, x_ref)
 
 
@@ -383,7 +389,7 @@ def test_written_state_must_be_finite_and_rearm_keeps_the_bits() -> None:
     ctrl.rearm()
     rearmed = ctrl.x.copy()
     ctrl.step(0.6, w)
-    x_ref = np.asarray(ctrl.graph.step(rearmed, 0.6, w[: ctrl.graph.n_w], s.limits)[1]).ravel()
+    x_ref = _graph_next_state(ctrl, rearmed, 0.6, w)
     np.testing.assert_array_equal(ctrl.x, x_ref)
     ctrl.x[lay["t_est"]] = math.nan
     with pytest.raises(ValueError, match=r"not finite in \['t_est'\]"):

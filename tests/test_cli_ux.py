@@ -27,27 +27,20 @@ SUBCOMMANDS = ("plant", "reproduce", "codegen", "robustness")
 
 
 # ================================================================== python -m smampc
+def _python_m_smampc(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "smampc", *args], capture_output=True,
+                          text=True, timeout=60, check=False)
+
+
 def test_python_m_smampc_help_lists_subcommands() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "smampc", "--help"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+    proc = _python_m_smampc("--help")
     assert proc.returncode == 0, proc.stderr
     for name in SUBCOMMANDS:
         assert name in proc.stdout
 
 
 def test_python_m_smampc_reports_invalid_arguments_like_the_script() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "smampc", "codegen"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+    proc = _python_m_smampc("codegen")
     assert proc.returncode == 2
     assert "--out" in proc.stderr
 

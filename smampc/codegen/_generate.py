@@ -340,6 +340,7 @@ def generate(
     if fast:
         contents[f"{CORE_NAME}_fast.c"] = fast
     from smampc import __version__
+    from smampc._adaptive_graph import TRACE_SYNC_RTOL
 
     version = m.smampc_version or __version__
     values = {
@@ -362,6 +363,7 @@ def generate(
         "SLICE_DEFINES": _slice_defines(m),
         "FAST_CORE": "1" if fast else "0",
         "TRACE_CARRIED": "1" if (m.extra or {}).get("trace_carried") else "0",
+        "TRACE_SYNC_RTOL": repr(TRACE_SYNC_RTOL),
     }
     contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()
     contents["Makefile"] = _fill((tdir / "Makefile.in").read_text(), values).encode()

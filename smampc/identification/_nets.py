@@ -119,6 +119,18 @@ class Efra:
         lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
         return (1.0 / lam - self.alpha) / self.delta
 
+    def check_p0(self, p0_top: float, forgetting: float, *, what: str) -> None:
+        """Raise ``ValueError`` unless ``p0_top`` (P0's largest eigenvalue) is below
+        :meth:`p0_limit`; ``what`` names the value in the message (``"p0=10.0"``, …)."""
+        limit = self.p0_limit(forgetting)
+        if not p0_top < limit:
+            raise ValueError(
+                f"{what} must be < {limit:.6g} = (1/forgetting − alpha)/delta with EFRA "
+                f"(forgetting={forgetting!r}, alpha={self.alpha!r}, delta={self.delta!r}): "
+                "above it the first update makes P indefinite and the estimator would reject "
+                "every update"
+            )
+
     def bounds(self, forgetting: float) -> tuple[float, float]:
         """Approximate eigenvalue bounds ``(σ_min, σ_max)`` of P (SGM 1988).
 

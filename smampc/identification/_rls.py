@@ -107,15 +107,8 @@ class _RlsBase(ABC):
         self._theta0 = th0.astype(dt)
         self._P0 = _initial_covariance(n, p0, dt)
         if safety.efra is not None:
-            limit = safety.efra.p0_limit(self.forgetting)
             top = float(np.linalg.eigvalsh(self._P0.astype(np.float64)).max())
-            if not top < limit:
-                raise ValueError(
-                    f"p0 (largest eigenvalue {top!r}) must be < {limit:.6g} = (1/forgetting − "
-                    f"alpha)/delta with EFRA (forgetting={self.forgetting!r}, "
-                    f"alpha={safety.efra.alpha!r}, delta={safety.efra.delta!r}): above it the "
-                    "first update makes P indefinite"
-                )
+            safety.efra.check_p0(top, self.forgetting, what=f"p0 (largest eigenvalue {top!r})")
         self._lam = dt.type(self.forgetting)
         self.counters = RlsCounters()
         self.reset()
