@@ -68,7 +68,7 @@ def main() -> None:
     run_steps()
 
     def run_python() -> None:
-        z = [params.start_temperature, params.initial_martensite, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        z = [float(v) for v in integ.initial_state(params)]
         for v in u:
             z = integ.python_interval(params, z, float(v), params.dt)
 

@@ -28,6 +28,10 @@ from smampc.plant import _physics as ph
 from smampc.plant import validation as V
 
 DEFAULT = SmaParameters()
+#: The bare Duhem kinetics: the integrator's accuracy is checked on it against solve_ivp of the
+#: same ODE (the memory model's branches are checked against their closed forms in
+#: test_plant_memory.py).
+DUHEM = SmaParameters(hysteresis="duhem")
 
 
 # ----------------------------------------------------------------------------- validations
@@ -103,7 +107,7 @@ def _programme(rng: np.random.Generator) -> np.ndarray:
 )
 def test_rk4_matches_solve_ivp(rng: np.random.Generator, overrides: dict[str, Any],
                                tol_t: float, tol_xi: float) -> None:
-    params = dataclasses.replace(DEFAULT, **overrides)
+    params = dataclasses.replace(DUHEM, **overrides)
     u = _programme(rng)
     if params.drive == "voltage":
         u = u * 2.0 / 0.85
@@ -117,10 +121,10 @@ def test_rk4_matches_solve_ivp(rng: np.random.Generator, overrides: dict[str, An
 
 def test_substep_refinement_converges_at_fourth_order(rng: np.random.Generator) -> None:
     u = _programme(rng)[:60]
-    ref = _reference(DEFAULT, u, DEFAULT.dt)
+    ref = _reference(DUHEM, u, DUHEM.dt)
     errs = []
     for h in (0.02, 0.01):
-        p = dataclasses.replace(DEFAULT, max_substep=h)
+        p = dataclasses.replace(DUHEM, max_substep=h)
         tr = SmaActuator(p, seed=0).simulate(u)
         errs.append(np.max(np.abs(tr.temperature - ref[:, 0])))
     # halving h cuts the error ≈ 16×; the non-smooth branch switch allows some slack
@@ -212,7 +216,10 @@ def test_energy_balance_closes_on_random_drive(rng: np.random.Generator) -> None
 
 def test_position_vs_temperature_is_inside_major_loop_and_vs_current_lags() -> None:
     rows = V.validate_minor_loops(DEFAULT)
-    assert rows[0].measured < 1e-9
+    # the turning-point branches are scaled copies of the major ones: inside the major loop
+    # up to the logistic tails and the step a loop closes in (spec: 1e-4 of ξ, 0.5 µm)
+    assert rows[0].measured < 1e-4
+    assert V.validate_minor_loops(DUHEM)[0].measured < 1e-9
     # a faster current triangle needs more current to reach half stroke
     assert rows[-1].measured > 0.05
 

@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 from smampc._validation import check_array, check_finite, check_int, check_range
 from smampc.plant import _integrator as integ
 from smampc.plant._parameters import SmaParameters
+from smampc.plant._physics import REVERSAL_FIELDS, ReversalMemory
 
 __all__ = ["PlantSample", "PlantTrajectory", "SmaActuator"]
 
@@ -48,6 +49,10 @@ class PlantSample:
         The overheat guard held the current off during (part of) the step.
     clamped : bool
         The command was outside the drive's range and was clamped.
+    memory : ReversalMemory
+        The hysteresis memory (direction and stored reversal points, newest first, as plain
+        floats; only the first ``int(memory.depth)`` points are in use). Part of the wire's
+        state, with ``temperature`` and ``martensite``.
     """
 
     time: float
@@ -61,6 +66,12 @@ class PlantSample:
     power: float
     guard_tripped: bool
     clamped: bool
+    memory: ReversalMemory
+
+
+def _memory_of(z: FloatArray, depth: int) -> ReversalMemory:
+    """The memory held in integrator state ``z`` (plain floats)."""
+    return ReversalMemory.from_flat([float(v) for v in z[integ.I_MEMORY:]], depth)
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +112,13 @@ class PlantTrajectory:
         Number of guard trips (off-switchings) in the trajectory.
     clamp_count : int
         Number of clamped commands.
+    direction : ndarray, shape (n + 1,)
+        Hysteresis direction (+1 heating branch, −1 cooling branch).
+    memory_depth : ndarray of int, shape (n + 1,)
+        Reversal points stored.
+    reversals : ndarray, shape (n + 1, memory_depth, 4)
+        The stored reversal points (θ_A °C, θ_M °C, ξ, scale of the branch started there),
+        newest first; slots at and beyond ``memory_depth[k]`` are unused (zero).
     """
 
     time: FloatArray
@@ -119,6 +137,9 @@ class PlantTrajectory:
     guard_tripped: BoolArray
     guard_trips: int
     clamp_count: int
+    direction: FloatArray
+    memory_depth: NDArray[np.int_]
+    reversals: FloatArray
 
     @property
     def n(self) -> int:
@@ -182,10 +203,11 @@ class SmaActuator:
         self._code_max = 2**p.sensor_bits - 1
         # zero-copy evaluation of the interval function (CasADi FunctionBuffer): the
         # arrays below are bound once; a step writes the inputs and reads the outputs
-        self._in_z = np.zeros(integ.N_STATE)
+        self._nz = integ.n_state(self.params.memory_depth)
+        self._in_z = np.zeros(self._nz)
         self._in_u = np.zeros(1)
         self._in_dt = np.zeros(1)
-        self._out_z = np.zeros(integ.N_STATE)
+        self._out_z = np.zeros(self._nz)
         self._out_y = np.zeros(3)
         # cast: the bundled stubs ask for a size argument that the binding refuses
         self._buf, self._eval = cast(Any, self._f).buffer()
@@ -197,12 +219,10 @@ class SmaActuator:
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:
-        """Back to the initial state (``initial_temperature``, ``initial_martensite``)."""
-        p = self.params
+        """Back to the initial state (``initial_temperature``, ``initial_martensite``, no
+        stored reversal, on the heating branch)."""
         self._rng = np.random.default_rng(self._seed)
-        self._z = np.zeros(integ.N_STATE)
-        self._z[0] = p.start_temperature
-        self._z[1] = p.initial_martensite
+        self._z = integ.initial_state(self.params)
         self.time = 0.0
         self.guard_trips = 0
         self.clamp_count = 0
@@ -211,6 +231,7 @@ class SmaActuator:
             time=0.0, current=0.0, position=1e3 * x, measured=self._measure(x),
             temperature=float(self._z[0]), martensite=float(self._z[1]), stress=sigma,
             resistance=r, power=0.0, guard_tripped=False, clamped=False,
+            memory=_memory_of(self._z, self.params.memory_depth),
         )
 
     def _outputs_now(self) -> tuple[float, float, float]:
@@ -298,6 +319,7 @@ class SmaActuator:
             power=float((z[3] - z0[3]) / h),
             guard_tripped=bool(trips > 0 or z[7] > z0[7] or z[2] > 0.5),
             clamped=clamped,
+            memory=_memory_of(z, self.params.memory_depth),
         )
         return measured
 
@@ -363,6 +385,10 @@ class SmaActuator:
             guard_tripped=guard,
             guard_trips=int(trips_cum[-1] - trips_cum[0]),
             clamp_count=int(np.count_nonzero(clamped)),
+            direction=zs[integ.I_MEMORY].copy(),
+            memory_depth=np.round(zs[integ.I_MEMORY + 1]).astype(int),
+            reversals=zs[integ.I_MEMORY + 2:].T.reshape(n + 1, self.params.memory_depth,
+                                                        len(REVERSAL_FIELDS)),
         )
         self._z = zs[:, -1].copy()
         self.time = float(times[-1])
@@ -374,6 +400,7 @@ class SmaActuator:
             martensite=float(zs[1, -1]), stress=float(stress[-1]),
             resistance=float(resistance[-1]), power=float(power[-1]),
             guard_tripped=bool(guard[-1]), clamped=bool(clamped[-1]),
+            memory=_memory_of(self._z, self.params.memory_depth),
         )
         return traj
 
@@ -382,6 +409,11 @@ class SmaActuator:
     def state(self) -> FloatArray:
         """Copy of ``[T (°C), ξ]``."""
         return self._z[:2].copy()
+
+    @property
+    def memory(self) -> ReversalMemory:
+        """The hysteresis memory (direction and reversal stack), as plain floats."""
+        return _memory_of(self._z, self.params.memory_depth)
 
     @property
     def energy_joule(self) -> float:

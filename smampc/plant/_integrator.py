@@ -1,11 +1,20 @@
 """Fixed-step RK4 integration of the wire over one hold interval, in CasADi and plain Python.
 
-The integrator state has eight entries (``STATE_NAMES``): temperature T (°C), martensite
-fraction ξ, the overheat-guard latch (0/1), and five running integrals over the interval —
-Joule energy (J), heat lost to the surroundings (J), charge (C), guard trips (count) and the
-time the guard held the current off (s). The interval ``[0, dt]`` is split into
-``n_sub = ceil(Ts / max_substep)`` equal RK4 steps; the guard is sampled at the start of
-every step (``T ≥ t_cutoff`` latches the current off, ``T ≤ t_cutoff − hysteresis`` releases
+The integrator state starts with eight entries (``STATE_NAMES``): temperature T (°C),
+martensite fraction ξ, the overheat-guard latch (0/1), and five running integrals over the
+interval — Joule energy (J), heat lost to the surroundings (J), charge (C), guard trips (count)
+and the time the guard held the current off (s). The hysteresis memory follows
+(:func:`state_names`): the direction (±1), the number of stored reversal points and
+``memory_depth`` slots of (θ_A, θ_M, ξ, branch scale)
+(:class:`~smampc.plant._physics.ReversalMemory`).
+The memory is advanced at the start of every hold interval, from the heat flow's sign there,
+and held over the interval (the drive changes only at interval starts, and under a constant
+drive the heat flow keeps its sign, so reversals happen there; the guard switching inside an
+interval is noticed at the next one). Inside the interval a loop that closes switches to the
+enclosing branch at once (:func:`~smampc.plant._physics.memory_slope`).
+
+The interval ``[0, dt]`` is split into ``n_sub = ceil(Ts / max_substep)`` equal RK4 steps;
+the guard is sampled at the start of every step (``T ≥ t_cutoff`` latches the current off, ``T ≤ t_cutoff − hysteresis`` releases
 it) and holds for that step. The integrals use the same RK4 stages as T and ξ, so
 ``C' L0 ΔT − Λ' L0 Δξ = E_J − E_loss`` holds to rounding (the discrete energy balance):
 no clipping is ever applied to the state after a step.
@@ -31,11 +40,14 @@ __all__ = [
     "STATE_NAMES",
     "PlantModel",
     "casadi_model",
+    "initial_state",
     "interval_function",
+    "n_state",
     "n_substeps",
     "parameter_vector",
     "python_interval",
     "run_trajectory",
+    "state_names",
     "trajectory_function",
 ]
 
@@ -49,7 +61,32 @@ STATE_NAMES: tuple[str, ...] = (
     "trips",
     "time_latched",
 )
-N_STATE = len(STATE_NAMES)
+#: Entries before the memory slots.
+N_CORE = len(STATE_NAMES)
+#: Index of the memory's direction entry (then depth, then the slots).
+I_MEMORY = N_CORE
+
+
+def state_names(memory_depth: int) -> tuple[str, ...]:
+    """Names of every entry of the integrator state for a memory of ``memory_depth`` slots."""
+    slots = tuple(f"reversal{i}_{field}" for i in range(memory_depth)
+                  for field in ph.REVERSAL_FIELDS)
+    return (*STATE_NAMES, "direction", "depth", *slots)
+
+
+def n_state(memory_depth: int) -> int:
+    """Length of the integrator state, ``8 + 2 + 4 · memory_depth``."""
+    return N_CORE + 2 + len(ph.REVERSAL_FIELDS) * memory_depth
+
+
+def initial_state(params: SmaParameters) -> NDArray[np.float64]:
+    """The integrator state at reset: ``start_temperature``, ``initial_martensite``, no
+    reversal stored, on the heating branch."""
+    z = np.zeros(n_state(params.memory_depth))
+    z[0] = params.start_temperature
+    z[1] = params.initial_martensite
+    z[I_MEMORY] = 1.0
+    return z
 #: Extra numbers after the physics vector: guard cut-off (°C), guard hysteresis (K),
 #: hard stops (m).
 _EXTRA = ("t_cutoff", "guard_hysteresis", "stop_min", "stop_max")
@@ -67,9 +104,12 @@ def parameter_vector(params: SmaParameters) -> NDArray[np.float64]:
     return np.array(ph.physics_vector(params.physics_values()) + extra, dtype=float)
 
 
-def _structure(params: SmaParameters) -> tuple[str, bool, bool, int]:
+Structure = tuple[str, bool, bool, int, str, int]
+
+
+def _structure(params: SmaParameters) -> Structure:
     return (params.branch, params.drive == "voltage", params.spring_rate > 0.0,
-            n_substeps(params))
+            n_substeps(params), params.hysteresis, params.memory_depth)
 
 
 def _outputs(ops: ph.Ops, p: Mapping[str, Any], xi: Any, spring: bool) -> list[Any]:
@@ -83,23 +123,36 @@ def _outputs(ops: ph.Ops, p: Mapping[str, Any], xi: Any, spring: bool) -> list[A
 
 def _interval(
     ops: ph.Ops, p: Mapping[str, Any], z: list[Any], u: Any, dt: Any,
-    *, branch: str, voltage: bool, spring: bool, n_sub: int,
+    *, branch: str, voltage: bool, spring: bool, n_sub: int, hysteresis: str = "memory",
+    memory_depth: int = 8,
 ) -> list[Any]:
-    """One hold interval of ``n_sub`` RK4 steps; ``z`` as STATE_NAMES. Returns the new z."""
-    t, xi, latch, e_j, e_l, chg, trips, t_l = z
+    """One hold interval of ``n_sub`` RK4 steps; ``z`` as :func:`state_names`. Returns new z."""
+    t, xi, latch, e_j, e_l, chg, trips, t_l = z[:N_CORE]
+    mem = ph.ReversalMemory.from_flat(z[N_CORE:], memory_depth)
+    with_memory = hysteresis == "memory"
     h = dt / n_sub
     cut, hyst = p["t_cutoff"], p["guard_hysteresis"]
 
-    def f(tt: Any, xx: Any, uu: Any) -> dict[str, Any]:
-        return ph.rhs(ops, p, tt, xx, uu, branch=branch, voltage=voltage, spring=spring)
-
-    for _ in range(n_sub):
+    for k_sub in range(n_sub):
         new_latch = ops.if_else(t >= cut, 1.0, ops.if_else(t <= cut - hyst, 0.0, latch))
         trips = trips + ops.fmax(new_latch - latch, 0.0)
         latch = new_latch
         t_l = t_l + latch * h
         ue = u * (1.0 - latch)
-        k1 = f(t, xi, ue)
+        fl = ph.heat_flows(ops, p, t, xi, ue, voltage=voltage, spring=spring)
+        memo: ph.ReversalMemory | None = None
+        if with_memory and k_sub == 0:
+            mem = ph.memory_update(ops, p, mem, fl["theta_a"], fl["theta_m"], xi, fl["q"],
+                                   branch=branch)
+        if with_memory:
+            memo = mem
+
+        def f(tt: Any, xx: Any, uu: Any, flows: dict[str, Any] | None = None,
+              memo: ph.ReversalMemory | None = memo) -> dict[str, Any]:
+            return ph.rhs(ops, p, tt, xx, uu, branch=branch, voltage=voltage, spring=spring,
+                          memory=memo, flows=flows)
+
+        k1 = f(t, xi, ue, fl)
         k2 = f(t + 0.5 * h * k1["dT"], xi + 0.5 * h * k1["dxi"], ue)
         k3 = f(t + 0.5 * h * k2["dT"], xi + 0.5 * h * k2["dxi"], ue)
         k4 = f(t + h * k3["dT"], xi + h * k3["dxi"], ue)
@@ -113,7 +166,7 @@ def _interval(
         e_j = e_j + comb("power")
         e_l = e_l + comb("loss")
         chg = chg + comb("current")
-    return [t, xi, latch, e_j, e_l, chg, trips, t_l]
+    return [t, xi, latch, e_j, e_l, chg, trips, t_l, *mem.flat()]
 
 
 def _named(pv: Any) -> dict[str, Any]:
@@ -122,34 +175,37 @@ def _named(pv: Any) -> dict[str, Any]:
 
 
 @functools.lru_cache(maxsize=16)
-def _interval_function_cached(branch: str, voltage: bool, spring: bool,
-                              n_sub: int) -> ca.Function:
-    z = ca.SX.sym("z", N_STATE)
+def _interval_function_cached(branch: str, voltage: bool, spring: bool, n_sub: int,
+                              hysteresis: str, memory_depth: int) -> ca.Function:
+    nz = n_state(memory_depth)
+    z = ca.SX.sym("z", nz)
     u = ca.SX.sym("u")
     dt = ca.SX.sym("dt")
     pv = ca.SX.sym("p", N_PARAM)
     p = _named(pv)
-    zn = _interval(ph.CASADI_OPS, p, [z[i] for i in range(N_STATE)], u, dt,
-                   branch=branch, voltage=voltage, spring=spring, n_sub=n_sub)
+    zn = _interval(ph.CASADI_OPS, p, [z[i] for i in range(nz)], u, dt,
+                   branch=branch, voltage=voltage, spring=spring, n_sub=n_sub,
+                   hysteresis=hysteresis, memory_depth=memory_depth)
     out = _outputs(ph.CASADI_OPS, p, zn[1], spring)
     return ca.Function("sma_interval", [z, u, dt, pv], [ca.vertcat(*zn), ca.vertcat(*out)],
                        ["z", "u", "dt", "p"], ["z_next", "y"])
 
 
 def interval_function(params: SmaParameters) -> ca.Function:
-    """CasADi ``(z[8], u, dt, p) → (z_next[8], y[3])`` for one hold interval.
+    """CasADi ``(z[nz], u, dt, p) → (z_next[nz], y[3])`` for one hold interval.
 
-    ``y = [position (m), stress (Pa), resistance (Ω)]`` at the end of the interval. The
-    function is built once per structure (branch, drive, spring, substeps) and cached.
+    ``nz = n_state(params.memory_depth)``; ``y = [position (m), stress (Pa), resistance (Ω)]``
+    at the end of the interval. The function is built once per structure (branch, drive,
+    spring, substeps, hysteresis model, memory depth) and cached.
     """
     return _interval_function_cached(*_structure(params))
 
 
 @functools.lru_cache(maxsize=64)
-def _trajectory_function_cached(structure: tuple[str, bool, bool, int], n: int) -> ca.Function:
+def _trajectory_function_cached(structure: Structure, n: int) -> ca.Function:
     f = _interval_function_cached(*structure)
     acc = f.mapaccum("sma_acc", n)
-    z = ca.MX.sym("z", N_STATE)
+    z = ca.MX.sym("z", n_state(structure[5]))
     u = ca.MX.sym("u", 1, n)
     dt = ca.MX.sym("dt")
     pv = ca.MX.sym("p", N_PARAM)
@@ -159,7 +215,7 @@ def _trajectory_function_cached(structure: tuple[str, bool, bool, int], n: int) 
 
 
 def trajectory_function(params: SmaParameters, n: int) -> ca.Function:
-    """``(z0[8], u[1×n], dt, p) → (z[8×n], y[3×n])``: ``n`` intervals via ``mapaccum``."""
+    """``(z0[nz], u[1×n], dt, p) → (z[nz×n], y[3×n])``: ``n`` intervals via ``mapaccum``."""
     return _trajectory_function_cached(_structure(params), int(n))
 
 
@@ -170,7 +226,7 @@ def run_trajectory(
     params: SmaParameters, z0: NDArray[np.float64], u: NDArray[np.float64], dt: float,
     pv: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Integrate ``len(u)`` hold intervals from ``z0``; returns ``(z[8×n], y[3×n])``.
+    """Integrate ``len(u)`` hold intervals from ``z0``; returns ``(z[nz×n], y[3×n])``.
 
     The sequence is cut into power-of-two chunks (at most 4096 intervals), each run by a
     cached ``mapaccum`` function, so any length costs at most a few CasADi calls and no
@@ -179,7 +235,7 @@ def run_trajectory(
     """
     structure = _structure(params)
     n = int(u.shape[0])
-    zs = np.empty((N_STATE, n))
+    zs = np.empty((n_state(params.memory_depth), n))
     ys = np.empty((3, n))
     z = z0
     start = 0
@@ -197,9 +253,10 @@ def run_trajectory(
 def python_interval(params: SmaParameters, z: list[float], u: float, dt: float) -> list[float]:
     """The same interval in plain Python floats (reference and speed baseline)."""
     p = _named(parameter_vector(params).tolist())
-    branch, voltage, spring, n_sub = _structure(params)
+    branch, voltage, spring, n_sub, hysteresis, depth = _structure(params)
     return [float(v) for v in _interval(ph.FLOAT_OPS, p, list(z), u, dt, branch=branch,
-                                        voltage=voltage, spring=spring, n_sub=n_sub)]
+                                        voltage=voltage, spring=spring, n_sub=n_sub,
+                                        hysteresis=hysteresis, memory_depth=depth)]
 
 
 # ----------------------------------------------------------------------------- for IPOPT
@@ -254,7 +311,7 @@ def casadi_model(params: SmaParameters | None = None, *, smoothing: float = 0.05
     """
     params = SmaParameters() if params is None else params
     smoothing = check_range("smoothing", smoothing, 0.0, 1e3, lo_open=True)
-    branch, voltage, spring, n_sub = _structure(params)
+    branch, voltage, spring, n_sub, _, _ = _structure(params)
     p = params.physics_values()
     ops = ph.CASADI_OPS
     x = ca.SX.sym("x", 2)

@@ -30,6 +30,7 @@ _INCH = 0.0254
 _REF_DIAMETER_INCH = 0.010
 _BRANCHES = ("logistic", "cosine")
 _DRIVES = ("current", "voltage")
+_HYSTERESIS = ("memory", "duhem")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,6 +74,10 @@ class SmaParameters:
     max_substep             5e-3 s          largest RK4 step inside a control period
     branch                  "logistic"      phase-kinetics branch shape ("logistic"/"cosine")
     branch_tolerance        0.025           logistic: f_h(As) = 1 − δ, f_h(Af) = δ (same for M)
+    hysteresis              "memory"        minor loops: "memory" (return-point memory and
+                                            wiping-out, turning-point model) or "duhem"
+                                            (bare Liang–Rogers/Duhem kinetics, which ratchet)
+    memory_depth            8               reversal points the memory keeps (oldest dropped)
     stop_min, stop_max      -0.5e-3, 6e-3 m hard stops on the contraction
     sensor_span             10e-3 m         potentiometer span [typical]
     sensor_bits             10              ADC resolution [typical]
@@ -116,6 +121,8 @@ class SmaParameters:
     max_substep: float = 5e-3
     branch: str = "logistic"
     branch_tolerance: float = 0.025
+    hysteresis: str = "memory"
+    memory_depth: int = 8
     stop_min: float = -0.5e-3
     stop_max: float = 6e-3
     sensor_span: float = 10e-3
@@ -184,6 +191,9 @@ class SmaParameters:
                                                    self.t_cutoff))
         if self.branch not in _BRANCHES:
             raise ValueError(f"branch={self.branch!r} is not one of {_BRANCHES}")
+        if self.hysteresis not in _HYSTERESIS:
+            raise ValueError(f"hysteresis={self.hysteresis!r} is not one of {_HYSTERESIS}")
+        put("memory_depth", check_int("memory_depth", self.memory_depth, 2, 32))
         if self.drive not in _DRIVES:
             raise ValueError(f"drive={self.drive!r} is not one of {_DRIVES}")
 

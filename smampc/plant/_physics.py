@@ -17,13 +17,22 @@ Model (``../shared/sma-plant.md``; all SI, temperatures in °C, per unit wire le
 * Stress-shifted transformation temperatures ``X(σ) = X + (σ − σ_ref)/C``: the branches are
   functions of the effective temperatures ``θ_A = T − (σ − σ_ref)/C_A`` and
   ``θ_M = T − (σ − σ_ref)/C_M``.
-* Liang–Rogers branches in differential (Duhem) form; major heating branch ``f_h`` (1 at As →
-  0 at Af), cooling branch ``f_c`` (0 at Ms → 1 at Mf)::
+* Phase kinetics on the major heating branch ``f_h`` (1 at As → 0 at Af) and cooling branch
+  ``f_c`` (0 at Ms → 1 at Mf), with **return-point memory and wiping-out** (the default,
+  ``SmaParameters(hysteresis="memory")``): a turning-point model that stores the reversal
+  points in a bounded stack and follows, after each reversal, the major branch of the new
+  direction scaled to pass through the reversal and the point where the enclosing branch was
+  left (:class:`ReversalMemory`). Written, like the Duhem form, as ``dξ/dt = g · dθ/dt`` with
+  a slope ``g ≤ 0``. The bare Liang–Rogers/Duhem form (``hysteresis="duhem"``)::
 
       heating:  dξ/dt = (ξ / f_h) · df_h/dθ_A · dθ_A/dt
       cooling:  dξ/dt = ((1 − ξ)/(1 − f_c)) · df_c/dθ_M · dθ_M/dt
 
-  Both branch slopes ``g = dξ/dθ`` are ≤ 0.
+  conserves ξ/f_h on heating, so every cool-then-reheat excursion inside the band transforms
+  more: a constant-mean-power current dither makes that wire creep ("ratchet") through the
+  band, which real NiTi does not do. It is kept selectable so the difference stays measurable,
+  and it is what the memory model falls back to from the current point when fewer than two
+  reversals are stored (there it *is* the major branch).
 
 Direction and the implicit latent heat
 --------------------------------------
@@ -61,12 +70,19 @@ __all__ = [
     "CASADI_OPS",
     "FLOAT_OPS",
     "PHYSICS_NAMES",
+    "REVERSAL_FIELDS",
     "Ops",
+    "ReversalMemory",
     "air_convection_coefficient",
     "branch_cooling",
     "branch_heating",
     "contraction",
+    "heat_flows",
     "loss_per_length",
+    "major_cooling",
+    "major_heating",
+    "memory_slope",
+    "memory_update",
     "physics_vector",
     "radiation_coefficient",
     "rhs",
@@ -261,24 +277,50 @@ def contraction(ops: Ops, p: Mapping[str, Any], xi: Any, sigma: Any) -> Any:
 
 
 # ----------------------------------------------------------------------------- kinetics
-def branch_heating(
-    ops: Ops, p: Mapping[str, Any], xi: Any, theta: Any, *, branch: str
-) -> tuple[Any, Any]:
-    """Heating (M→A) branch: ``(f_h(θ_A), g_h = (ξ/f_h) df_h/dθ_A)``, g_h ≤ 0 (1/K).
+def major_heating(ops: Ops, p: Mapping[str, Any], theta: Any, *, branch: str) -> tuple[Any, Any]:
+    """Major heating (M→A) branch ``(f_h(θ_A), df_h/dθ_A)`` (–, 1/K): 1 at As → 0 at Af.
 
-    logistic: ``f_h = 1/(1 + exp(k_A (θ − (As+Af)/2)))``, so ``g_h = −k_A ξ (1 − f_h)``
-    (no division); cosine (Liang–Rogers): ``f_h = ½(1 + cos(π (θ − As)/(Af − As)))`` inside
-    [As, Af], 1 below, 0 above, with ``ξ/f_h`` limited to [0, 1].
+    logistic: ``f_h = 1/(1 + exp(k_A (θ − (As+Af)/2)))``, ``df_h/dθ = −k_A f_h (1 − f_h)``;
+    cosine (Liang–Rogers): ``f_h = ½(1 + cos(π (θ − As)/(Af − As)))`` inside [As, Af], 1 below,
+    0 above.
     """
     a_s, a_f = p["a_s"], p["a_f"]
     if branch == "logistic":
         z = p["k_log_a"] * (theta - 0.5 * (a_s + a_f))
         f = 1.0 / (1.0 + ops.exp(ops.fmin(z, 700.0)))
-        return f, -p["k_log_a"] * xi * (1.0 - f)
+        return f, -p["k_log_a"] * f * (1.0 - f)
     w = a_f - a_s
     u = ops.fmin(ops.fmax((theta - a_s) / w, 0.0), 1.0)
-    f = 0.5 * (1.0 + ops.cos(math.pi * u))
-    df = -0.5 * math.pi / w * ops.sin(math.pi * u)
+    return 0.5 * (1.0 + ops.cos(math.pi * u)), -0.5 * math.pi / w * ops.sin(math.pi * u)
+
+
+def major_cooling(ops: Ops, p: Mapping[str, Any], theta: Any, *, branch: str) -> tuple[Any, Any]:
+    """Major cooling (A→M) branch ``(f_c(θ_M), df_c/dθ_M)`` (–, 1/K): 0 at Ms → 1 at Mf.
+
+    logistic: ``f_c = 1/(1 + exp(k_M (θ − (Ms+Mf)/2)))``, ``df_c/dθ = −k_M f_c (1 − f_c)``;
+    cosine: ``f_c = ½(1 − cos(π (Ms − θ)/(Ms − Mf)))`` inside [Mf, Ms], 0 above, 1 below.
+    """
+    m_s, m_f = p["m_s"], p["m_f"]
+    if branch == "logistic":
+        z = p["k_log_m"] * (theta - 0.5 * (m_s + m_f))
+        f = 1.0 / (1.0 + ops.exp(ops.fmin(z, 700.0)))
+        return f, -p["k_log_m"] * f * (1.0 - f)
+    w = m_s - m_f
+    u = ops.fmin(ops.fmax((m_s - theta) / w, 0.0), 1.0)
+    return 0.5 * (1.0 - ops.cos(math.pi * u)), -0.5 * math.pi / w * ops.sin(math.pi * u)
+
+
+def branch_heating(
+    ops: Ops, p: Mapping[str, Any], xi: Any, theta: Any, *, branch: str
+) -> tuple[Any, Any]:
+    """Duhem heating slope: ``(f_h(θ_A), g_h = (ξ / f_h) df_h/dθ_A)``, g_h ≤ 0 (1/K).
+
+    The Liang–Rogers differential form, which conserves ξ/f_h while heating. logistic:
+    ``g_h = −k_A ξ (1 − f_h)`` (no division); cosine: ``ξ/f_h`` limited to [0, 1].
+    """
+    f, df = major_heating(ops, p, theta, branch=branch)
+    if branch == "logistic":
+        return f, -p["k_log_a"] * xi * (1.0 - f)
     ratio = ops.fmax(ops.fmin(xi / ops.fmax(f, 1e-12), 1.0), 0.0)
     return f, ratio * df
 
@@ -286,23 +328,209 @@ def branch_heating(
 def branch_cooling(
     ops: Ops, p: Mapping[str, Any], xi: Any, theta: Any, *, branch: str
 ) -> tuple[Any, Any]:
-    """Cooling (A→M) branch: ``(f_c(θ_M), g_c = ((1−ξ)/(1−f_c)) df_c/dθ_M)``, g_c ≤ 0 (1/K).
+    """Duhem cooling slope: ``(f_c(θ_M), g_c = ((1 − ξ)/(1 − f_c)) df_c/dθ_M)``, g_c ≤ 0 (1/K).
 
-    logistic: ``f_c = 1/(1 + exp(k_M (θ − (Ms+Mf)/2)))``, ``g_c = −k_M (1 − ξ) f_c``;
-    cosine: ``f_c = ½(1 − cos(π (Ms − θ)/(Ms − Mf)))`` inside [Mf, Ms], 0 above, 1 below,
-    with ``(1−ξ)/(1−f_c)`` limited to [0, 1].
+    logistic: ``g_c = −k_M (1 − ξ) f_c``; cosine: ``(1−ξ)/(1−f_c)`` limited to [0, 1].
     """
-    m_s, m_f = p["m_s"], p["m_f"]
+    f, df = major_cooling(ops, p, theta, branch=branch)
     if branch == "logistic":
-        z = p["k_log_m"] * (theta - 0.5 * (m_s + m_f))
-        f = 1.0 / (1.0 + ops.exp(ops.fmin(z, 700.0)))
         return f, -p["k_log_m"] * (1.0 - xi) * f
-    w = m_s - m_f
-    u = ops.fmin(ops.fmax((m_s - theta) / w, 0.0), 1.0)
-    f = 0.5 * (1.0 - ops.cos(math.pi * u))
-    df = -0.5 * math.pi / w * ops.sin(math.pi * u)
     ratio = ops.fmax(ops.fmin((1.0 - xi) / ops.fmax(1.0 - f, 1e-12), 1.0), 0.0)
     return f, ratio * df
+
+
+# ----------------------------------------------------------------------------- memory
+#: Entries of one stored reversal point: effective temperatures θ_A, θ_M (°C), ξ (–) and the
+#: scale of the branch that starts there (–; see :class:`ReversalMemory`).
+REVERSAL_FIELDS: tuple[str, ...] = ("theta_a", "theta_m", "xi", "scale")
+_NF = len(REVERSAL_FIELDS)
+#: A reversal closer than this (K, in θ_A) to the one on top of the stack cancels it instead
+#: of being stored: an excursion this small is a loop of zero size (rounding chatter of the
+#: heat flow's sign at equilibrium must not evict real reversal points from the stack).
+REVERSAL_MERGE = 1e-6
+#: Largest scale of a scaled branch (the major branches have 1); guards a branch whose two
+#: end points have nearly equal major-branch values (only reachable after the stack lost
+#: points to its depth limit).
+SCALE_MAX = 50.0
+#: Loops closed per memory update (further ones close at the next update).
+POP_PASSES = 2
+
+Point = tuple[Any, Any, Any, Any]
+_ZERO: Point = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ReversalMemory:
+    """The wire's hysteresis memory: direction and a bounded stack of reversal points.
+
+    Attributes
+    ----------
+    direction : float or SX
+        +1 while the effective temperature rises (heating branch), −1 while it falls.
+    depth : float or SX
+        Number of stored reversal points, 0 … ``len(points)``.
+    points : tuple of (θ_A, θ_M, ξ, s)
+        The stack, newest first (``points[0]`` is the latest reversal). θ in °C, ξ and the
+        branch scale s in –. Entries at and beyond ``depth`` are unused.
+
+    Notes
+    -----
+    Turning-point model (Ikuta, Tsukamoto & Hirose 1991; Madill & Wang 1998): the branch
+    followed since the latest reversal r = ``points[0]`` is the major branch of the current
+    direction scaled affinely to pass through r and the reversal before it, t = ``points[1]``
+    (the point where the enclosing branch was left)::
+
+        heating:  ξ(θ) = ξ_t + s_h (f_h(θ_A) − f_h(θ_A,t)),
+                  s_h = (ξ_r − ξ_t) / (f_h(θ_A,r) − f_h(θ_A,t))
+        cooling:  ξ(θ) = ξ_t + s_c (f_c(θ_M) − f_c(θ_M,t)),
+                  s_c = (ξ_r − ξ_t) / (f_c(θ_M,r) − f_c(θ_M,t))
+
+    (s is computed when r is stored and kept with it), so a minor loop that returns to t's
+    temperature returns to ξ_t (**return-point memory**); there r and t are removed and the
+    trajectory continues on the branch it was on before the excursion (**wiping-out**). With
+    fewer than two points the Duhem form (:func:`branch_heating`, :func:`branch_cooling`) is
+    used from the current point; it is the major branch from the fully martensitic or fully
+    austenitic states. When the stack is full the oldest point is dropped (its loop is then
+    closed by the Duhem form). Congruency (equal loops between equal temperature limits) is
+    not a property of this model, unlike a Preisach model; the validation reports its size.
+    """
+
+    direction: Any
+    depth: Any
+    points: tuple[Point, ...]
+
+    @property
+    def size(self) -> int:
+        """Maximum depth (number of slots)."""
+        return len(self.points)
+
+    def flat(self) -> list[Any]:
+        """``[direction, depth, θ_A0, θ_M0, ξ0, s0, θ_A1, …]`` (the integrator's layout)."""
+        out: list[Any] = [self.direction, self.depth]
+        for pt in self.points:
+            out.extend(pt)
+        return out
+
+    @classmethod
+    def from_flat(cls, values: Any, size: int) -> ReversalMemory:
+        """Inverse of :meth:`flat` for a stack of ``size`` slots."""
+        pts = tuple(tuple(values[2 + _NF * i + k] for k in range(_NF)) for i in range(size))
+        return cls(values[0], values[1], pts)
+
+    @classmethod
+    def empty(cls, size: int, *, direction: float = 1.0) -> ReversalMemory:
+        """No reversal stored yet (``direction`` +1: on the heating branch)."""
+        return cls(direction, 0.0, tuple(_ZERO for _ in range(size)))
+
+
+def _shift(ops: Ops, pts: tuple[Point, ...], cond: Any, by: int,
+           fill: Point) -> tuple[Point, ...]:
+    """``pts`` shifted towards the bottom (``by`` < 0: push ``fill`` on top) or the top
+    (``by`` > 0: pop ``by`` points) where ``cond`` holds, unchanged elsewhere."""
+    n = len(pts)
+    out = []
+    for i in range(n):
+        j = i + by
+        src = fill if j < 0 else (pts[j] if j < n else _ZERO)
+        out.append(tuple(ops.if_else(cond, src[k], pts[i][k]) for k in range(_NF)))
+    return tuple(out)
+
+
+def _scale(ops: Ops, xi_r: Any, xi_t: Any, f_r: Any, f_t: Any) -> Any:
+    """Scale ``(ξ_r − ξ_t)/(f_r − f_t)`` of a branch through r and t, limited to [0, SCALE_MAX]."""
+    num = xi_r - xi_t
+    den = f_r - f_t
+    small = ops.fmax(den, -den) < 1e-12
+    s = num / ops.if_else(small, 1.0, den)
+    return ops.if_else(small, 0.0, ops.fmin(ops.fmax(s, 0.0), SCALE_MAX))
+
+
+def memory_update(ops: Ops, p: Mapping[str, Any], mem: ReversalMemory, theta_a: Any,
+                  theta_m: Any, xi: Any, q: Any, *, branch: str) -> ReversalMemory:
+    """Advance the memory to the state (θ_A, θ_M, ξ) with net non-latent heat flow ``q``.
+
+    The direction follows ``sign(q)`` (which is the sign of the effective temperature rate,
+    see the module docstring; ``q = 0`` keeps it). On a reversal the current point is pushed
+    with the scale of the branch it starts (the oldest point is dropped from a full stack),
+    unless it lies within :data:`REVERSAL_MERGE` of the top point, which it then cancels.
+    Then loops are closed (wiping-out, up to two levels): heating past the target's θ_A, or
+    cooling past its θ_M, pops the latest reversal and its target.
+    """
+    size = mem.size
+    d_new = ops.if_else(q > 0.0, 1.0, ops.if_else(q < 0.0, -1.0, mem.direction))
+    reversal = d_new * mem.direction < 0.0
+    top = mem.points[0]
+    near = ops.fmax(theta_a - top[0], top[0] - theta_a) < REVERSAL_MERGE
+    merge = ops.if_else(mem.depth >= 1.0, near, 0.0)
+    do_pop1 = ops.if_else(reversal, merge, 0.0)
+    do_push = ops.if_else(reversal, 1.0 - merge, 0.0)
+    s_heat = _scale(ops, xi, top[2], major_heating(ops, p, theta_a, branch=branch)[0],
+                    major_heating(ops, p, top[0], branch=branch)[0])
+    s_cool = _scale(ops, xi, top[2], major_cooling(ops, p, theta_m, branch=branch)[0],
+                    major_cooling(ops, p, top[1], branch=branch)[0])
+    new: Point = (theta_a, theta_m, xi, ops.if_else(d_new > 0.0, s_heat, s_cool))
+    pts = _shift(ops, mem.points, do_push, -1, new)
+    pts = _shift(ops, pts, do_pop1, 1, _ZERO)
+    depth = mem.depth + do_push * ops.if_else(mem.depth < size, 1.0, 0.0) - do_pop1
+    for _ in range(POP_PASSES):
+        tgt = pts[1]
+        passed = ops.if_else(d_new > 0.0, theta_a >= tgt[0], theta_m <= tgt[1])
+        close = ops.if_else(depth >= 2.0, passed, 0.0)
+        pts = _shift(ops, pts, close, 2, _ZERO)
+        depth = depth - 2.0 * close
+    return ReversalMemory(d_new, depth, pts)
+
+
+def memory_slope(ops: Ops, p: Mapping[str, Any], mem: ReversalMemory, xi: Any, theta_a: Any,
+                 theta_m: Any, *, branch: str) -> Any:
+    """Slope ``g = dξ/dθ`` (1/K, ≤ 0) of the branch the memory selects at (θ_A, θ_M, ξ).
+
+    The direction is ``mem.direction``, fixed over an integration step (the sign of dT/dt
+    still follows the heat flow, so a step that over-runs a reversal moves back along the same
+    branch). Beyond the target of the latest branch the enclosing branch applies (the loop
+    closes inside the step; :func:`memory_update` pops it at the next step).
+    """
+    pts = mem.points
+    slopes = []
+    for major, theta, idx in ((major_heating, theta_a, 0), (major_cooling, theta_m, 1)):
+        f, df = major(ops, p, theta, branch=branch)
+        if branch == "logistic":
+            k = p["k_log_a"] if idx == 0 else p["k_log_m"]
+            g_duhem = -k * xi * (1.0 - f) if idx == 0 else -k * (1.0 - xi) * f
+        else:
+            num, den = (xi, f) if idx == 0 else (1.0 - xi, 1.0 - f)
+            g_duhem = ops.fmax(ops.fmin(num / ops.fmax(den, 1e-12), 1.0), 0.0) * df
+        g_outer = (ops.if_else(mem.depth >= 4.0, pts[2][3] * df, g_duhem) if len(pts) >= 4
+                   else g_duhem)
+        beyond = theta >= pts[1][idx] if idx == 0 else theta <= pts[1][idx]
+        slopes.append(ops.if_else(mem.depth >= 2.0,
+                                  ops.if_else(beyond, g_outer, pts[0][3] * df), g_duhem))
+    return ops.if_else(mem.direction > 0.0, slopes[0], slopes[1])
+
+
+def heat_flows(
+    ops: Ops, p: Mapping[str, Any], temperature: Any, xi: Any, drive: Any, *,
+    voltage: bool, spring: bool,
+) -> dict[str, Any]:
+    """The non-kinetic part of the right-hand side at (T, ξ, drive).
+
+    Returns
+    -------
+    dict
+        ``rprime`` (Ω/m), ``current`` (A), ``joule`` and ``loss`` (W/m), ``q = joule − loss``
+        (W/m), ``sigma`` (Pa), ``s = dσ/dξ`` (Pa), ``theta_a``, ``theta_m`` (°C).
+    """
+    rprime = (p["rho_a"] * (1.0 - xi) + p["rho_m"] * xi) / p["area"]
+    current = drive / (rprime * p["length"]) if voltage else drive
+    joule = current * current * rprime
+    loss = loss_per_length(ops, p, temperature)
+    sigma, s = stress_of(ops, p, xi, spring=spring)
+    return {
+        "rprime": rprime, "current": current, "joule": joule, "loss": loss,
+        "q": joule - loss, "sigma": sigma, "s": s,
+        "theta_a": temperature - (sigma - p["sigma_ref"]) / p["c_a"],
+        "theta_m": temperature - (sigma - p["sigma_ref"]) / p["c_m"],
+    }
 
 
 def rhs(
@@ -316,6 +544,8 @@ def rhs(
     voltage: bool,
     spring: bool,
     smoothing: float | None = None,
+    memory: ReversalMemory | None = None,
+    flows: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Right-hand side of the thermal–phase system and the flows it implies.
 
@@ -333,8 +563,13 @@ def rhs(
     voltage, spring : bool
         Structural options (voltage drive, bias spring).
     smoothing : float, optional
-        If given (W/m), the branch switch is blended with ``w = ½(1 + tanh(q/smoothing))``
+        If given (W/m), the Duhem branch switch is blended with ``w = ½(1 + tanh(q/smoothing))``
         instead of the exact sign test — for gradient-based optimisation only.
+    memory : ReversalMemory, optional
+        Return-point memory: the slope is the memory's branch (:func:`memory_slope`) instead
+        of the Duhem branch selected by ``sign(q)``.
+    flows : dict, optional
+        :func:`heat_flows` at these arguments, if already computed.
 
     Returns
     -------
@@ -342,30 +577,31 @@ def rhs(
         ``dT`` (K/s), ``dxi`` (1/s), ``power`` (W, whole wire), ``loss`` (W, whole wire),
         ``current`` (A), ``q`` (net non-latent heat flow, W/m).
     """
-    rprime = (p["rho_a"] * (1.0 - xi) + p["rho_m"] * xi) / p["area"]
-    current = drive / (rprime * p["length"]) if voltage else drive
-    joule = current * current * rprime
-    loss = loss_per_length(ops, p, temperature)
-    q = joule - loss
-    sigma, s = stress_of(ops, p, xi, spring=spring)
-    theta_a = temperature - (sigma - p["sigma_ref"]) / p["c_a"]
-    theta_m = temperature - (sigma - p["sigma_ref"]) / p["c_m"]
-    _, g_h = branch_heating(ops, p, xi, theta_a, branch=branch)
-    _, g_c = branch_cooling(ops, p, xi, theta_m, branch=branch)
-    if spring:
-        g_h = g_h / (1.0 + g_h * s / p["c_a"])
-        g_c = g_c / (1.0 + g_c * s / p["c_m"])
-    if smoothing is None:
-        g = ops.if_else(q > 0.0, g_h, g_c)
+    fl = flows if flows is not None else heat_flows(ops, p, temperature, xi, drive,
+                                                    voltage=voltage, spring=spring)
+    q, s = fl["q"], fl["s"]
+    theta_a, theta_m = fl["theta_a"], fl["theta_m"]
+    if memory is not None:
+        g = memory_slope(ops, p, memory, xi, theta_a, theta_m, branch=branch)
+        if spring:
+            g = g / (1.0 + g * s / ops.if_else(memory.direction > 0.0, p["c_a"], p["c_m"]))
     else:
-        w = 0.5 * (1.0 + ops.tanh(q / smoothing))
-        g = w * g_h + (1.0 - w) * g_c
+        _, g_h = branch_heating(ops, p, xi, theta_a, branch=branch)
+        _, g_c = branch_cooling(ops, p, xi, theta_m, branch=branch)
+        if spring:
+            g_h = g_h / (1.0 + g_h * s / p["c_a"])
+            g_c = g_c / (1.0 + g_c * s / p["c_m"])
+        if smoothing is None:
+            g = ops.if_else(q > 0.0, g_h, g_c)
+        else:
+            w = 0.5 * (1.0 + ops.tanh(q / smoothing))
+            g = w * g_h + (1.0 - w) * g_c
     d_t = q / (p["cap"] - p["lat"] * g)
     return {
         "dT": d_t,
         "dxi": g * d_t,
-        "power": joule * p["length"],
-        "loss": loss * p["length"],
-        "current": current,
+        "power": fl["joule"] * p["length"],
+        "loss": fl["loss"] * p["length"],
+        "current": fl["current"],
         "q": q,
     }

@@ -1,4 +1,4 @@
-"""Measure the seven validation targets of ``../shared/sma-plant.md`` on the simulator.
+"""Measure the simulator's validation targets (the SMA rig's specification) on the simulator.
 
 Every function runs the simulated rig (:class:`~smampc.plant.SmaActuator`) and returns a list
 of :class:`ValidationResult` rows: the measured value, the target, the acceptance interval and
@@ -12,6 +12,7 @@ here is stated in the row's ``note``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ __all__ = [
     "validate_lot_variation",
     "validate_minor_loops",
     "validate_overheat_and_energy",
+    "validate_return_point_memory",
 ]
 
 #: Dynalloy's published LT cooling (relaxation) times, s, by diameter in inches.
@@ -289,6 +291,196 @@ def validate_minor_loops(params: SmaParameters | None = None) -> list[Validation
     ]
 
 
+# ----------------------------------------------------------------------------- 5 (memory)
+def hold_state_actuator(params: SmaParameters, position: float = 2.5, *,
+                        settle_time: float = 100.0) -> tuple[SmaActuator, float]:
+    """An actuator settled at ``position`` (mm) on the heating branch from ambient.
+
+    The hold current is found by bisection of the contraction after ``settle_time`` at a
+    constant current from the reset state (monotone on that path); returns the actuator in
+    that state and the current (A).
+    """
+    n = round(settle_time / params.dt)
+    current = _hold_current(params, position, n)
+    act = SmaActuator(params, seed=0)
+    act.simulate(np.full(n, current))
+    return act, current
+
+
+@functools.lru_cache(maxsize=32)
+def _hold_current(params: SmaParameters, position: float, n: int) -> float:
+    act = SmaActuator(params, seed=0)
+    lo, hi = 0.0, params.i_max
+    for _ in range(18):
+        mid = 0.5 * (lo + hi)
+        act.reset()
+        if act.simulate(np.full(n, mid)).position[-1] < position:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def dither_drift(params: SmaParameters, amplitude: float, period: float, *,
+                 duration: float = 40.0, position: float = 2.5) -> tuple[float, float]:
+    """Drift of a constant-mean-power square current dither from the hold state.
+
+    From the hold state at ``position``, the current alternates every half ``period`` between
+    ``I_h + amplitude`` and ``√(2 I_h² − (I_h + amplitude)²)`` (same mean I², hence the same
+    mean Joule power as the hold current I_h) for ``duration`` s. Returns ``(first, drift)``:
+    the position change over the first period, and the position change from the end of the
+    first period to the end (mm).
+    """
+    act, i_hold = hold_state_actuator(params, position)
+    n = max(2, round(period / params.dt))
+    hi = i_hold + amplitude
+    lo = math.sqrt(max(2.0 * i_hold**2 - hi**2, 0.0))
+    cycle = np.concatenate([np.full(n // 2, hi), np.full(n - n // 2, lo)])
+    tr = act.simulate(np.tile(cycle, max(2, round(duration / period))))
+    return float(tr.position[n] - tr.position[0]), float(tr.position[-1] - tr.position[n])
+
+
+def _run_until(act: SmaActuator, current: float, stop: Callable[[SmaActuator], bool],
+               dt: float, limit: float = 120.0) -> list[tuple[float, float, float, float]]:
+    """Hold ``current`` in steps of ``dt`` until ``stop``; returns (T, ξ, x mm, θ_A) rows."""
+    rows = []
+    sigma_shift = None
+    t0 = act.time
+    while not stop(act) and act.time - t0 < limit:
+        act.step(current, dt)
+        last = act.last
+        if sigma_shift is None:
+            sigma_shift = (last.stress - act.params.sigma_ref) / act.params.c_a
+        rows.append((last.temperature, last.martensite, last.position,
+                     last.temperature - sigma_shift))
+    return rows
+
+
+def return_point_excursion(params: SmaParameters, *, t_cool: float | None = None,
+                           dt: float = 0.005) -> dict[str, float]:
+    """Heat from martensite to mid-band T₁, cool to T₂ inside the band, reheat through T₁.
+
+    T₁ is the middle of the heating band, Af(σ)/As(σ) mean; T₂ (default Mf(σ) + 2 K) is low
+    enough that the cooling transforms ξ substantially. Measured, interpolating the reheating
+    leg at the reversal's effective temperature θ_A,1 (stored in the plant's memory):
+
+    * ``return_error``: |ξ(θ_A,1) on reheating − ξ at the reversal|;
+    * ``cooling_dxi``: ξ gained while cooling (the excursion must transform);
+    * ``cooling_dx_mm`` / ``strain_dx_mm``: the position change over the cooling and the change
+      the strain law implies for that ξ change;
+    * ``wipe_error``: after re-passing T₁, max |ξ − ξ_ref| against a wire heated to the same
+      temperatures without the excursion (the branch it was on before);
+    * ``inside_error``: largest excursion of ξ outside the major loop.
+    """
+    tt = params.transformation_temperatures()
+    t1 = 0.5 * (tt["a_s"] + tt["a_f"])
+    t2 = tt["m_f"] + 2.0 if t_cool is None else t_cool
+    i_heat = min(0.6, params.i_max)
+    act = SmaActuator(params, seed=0)
+    rise = _run_until(act, i_heat, lambda a: a.last.temperature >= t1, dt)
+    # the reversal: the last sample of the heating leg (the heat flow turns there)
+    _, xi_r, x_r, theta_r = rise[-1]
+    cool = _run_until(act, 0.0, lambda a: a.last.temperature <= t2, dt)
+    xi_cold, x_cold = cool[-1][1], cool[-1][2]
+    heat = _run_until(act, i_heat, lambda a: a.last.temperature >= tt["a_f"] + 3.0, dt)
+    th = np.array([r[3] for r in heat])
+    xi = np.array([r[1] for r in heat])
+    k = int(np.argmax(th >= theta_r))
+    frac = (theta_r - th[k - 1]) / (th[k] - th[k - 1])
+    xi_back = float(xi[k - 1] + frac * (xi[k] - xi[k - 1]))
+    # reference: straight heating (no excursion), ξ as a function of θ_A after the reversal
+    ref = SmaActuator(params, seed=0)
+    ref_rows = _run_until(ref, i_heat, lambda a: a.last.temperature >= tt["a_f"] + 3.0, dt)
+    th_ref = np.array([r[3] for r in ref_rows])
+    xi_ref = np.array([r[1] for r in ref_rows])
+    after = th > theta_r + 0.05
+    wipe = float(np.max(np.abs(xi[after] - np.interp(th[after], th_ref, xi_ref))))
+    pv = params.physics_values()
+    sigma = params.stress
+
+    def x_of(v: float) -> float:
+        return 1e3 * float(ph.contraction(ph.FLOAT_OPS, pv, v, sigma))
+
+    t_all = np.array([r[0] for r in cool + heat])
+    xi_all = np.array([r[1] for r in cool + heat])
+    fc, fh = major_branches(params, t_all, np.full_like(t_all, sigma))
+    inside = float(max(np.max(np.maximum(xi_all - fh, fc - xi_all)), 0.0))
+    return {
+        "return_error": abs(xi_back - xi_r), "cooling_dxi": xi_cold - xi_r,
+        "cooling_dx_mm": x_cold - x_r, "strain_dx_mm": x_of(xi_cold) - x_of(xi_r),
+        "wipe_error": wipe, "inside_error": inside, "t1": t1, "t2": t2,
+    }
+
+
+def _hotter(act: SmaActuator, *, level: float) -> bool:
+    return act.last.temperature >= level
+
+
+def congruency_deviation(params: SmaParameters, *, dt: float = 0.005) -> float:
+    """Height difference (ξ) of two minor loops between the same temperatures at two histories.
+
+    Both loops cycle between Ms(σ) − 4 K and As(σ) + 4 K; one is entered from full
+    martensite (after heating to the lower end), the other after a partial transformation
+    (heated to mid-band first). A Preisach model would give congruent loops (equal height);
+    the turning-point model need not — this is the deviation it has.
+    """
+    tt = params.transformation_temperatures()
+    lo_t, hi_t = tt["m_s"] - 4.0, tt["a_s"] + 4.0
+    heights = []
+    for first in (lo_t, 0.5 * (tt["a_s"] + tt["a_f"])):
+        act = SmaActuator(params, seed=0)
+        _run_until(act, 0.6, functools.partial(_hotter, level=first), dt)
+        _run_until(act, 0.0, lambda a: a.last.temperature <= lo_t, dt)
+        up = _run_until(act, 0.6, lambda a: a.last.temperature >= hi_t, dt)
+        down = _run_until(act, 0.0, lambda a: a.last.temperature <= lo_t, dt)
+        heights.append(max(r[1] for r in down) - min(r[1] for r in up))
+    return abs(heights[0] - heights[1])
+
+
+def validate_return_point_memory(params: SmaParameters | None = None
+                                 ) -> list[ValidationResult]:
+    """Target 5 (memory): dither drift, return-point memory, wiping-out, inner loops transform.
+
+    * constant-mean-power current dither from the hold state (2.5 mm), ±0.02 and ±0.05 A at
+      periods 0.4, 1 and 2 s for 40 s: position drift after the first period ≤ 0.05 mm;
+    * :func:`return_point_excursion`: ξ back at the reversal within 1e-3, the cooling changes
+      ξ by ≥ 0.2 and moves the wire by the change the strain law implies (±2 %), the reheated
+      trajectory re-joins the branch it was on (≤ 2e-3), inside the major loop (≤ 1e-4);
+    * congruency of minor loops is not required: its deviation is reported (no limit).
+
+    With ``hysteresis="duhem"`` the dither and return-point rows fail: that is the artefact
+    the memory removes.
+    """
+    params = SmaParameters() if params is None else params
+    rows = []
+    for amp in (0.02, 0.05):
+        for period in (0.4, 1.0, 2.0):
+            _, drift = dither_drift(params, amp, period)
+            rows.append(ValidationResult(
+                5, f"dither ±{amp:.2f} A, {period:g} s: drift after 1st period", abs(drift),
+                0.0, 0.0, 0.05, "mm", "constant mean Joule power from the hold state, 40 s"))
+    ex = return_point_excursion(params)
+    rows += [
+        ValidationResult(5, "return point: ξ back at the reversal", ex["return_error"], 0.0,
+                         0.0, 1e-3, "–", f"heat to {ex['t1']:.1f} °C, cool to "
+                         f"{ex['t2']:.1f} °C, reheat"),
+        ValidationResult(5, "return point: ξ change of the excursion", ex["cooling_dxi"], 0.2,
+                         0.2, 1.0, "–", "the minor loop must transform (≥ 0.2)"),
+        ValidationResult(5, "return point: wire moves as ξ implies",
+                         abs(ex["cooling_dx_mm"] / ex["strain_dx_mm"] - 1.0)
+                         if ex["strain_dx_mm"] else math.nan, 0.0, 0.0, 0.02, "–",
+                         "|Δx / Δx(ξ) − 1| over the cooling"),
+        ValidationResult(5, "wiping-out: back on the earlier branch", ex["wipe_error"], 0.0,
+                         0.0, 2e-3, "–", "max |ξ − ξ(no excursion)| after re-passing T₁"),
+        ValidationResult(5, "return point: inside the major loop", ex["inside_error"], 0.0,
+                         0.0, 1e-4, "–", "max of ξ − f_h, f_c − ξ"),
+        ValidationResult(5, "congruency deviation of minor loops (reported)",
+                         congruency_deviation(params), 0.0, 0.0, math.inf, "–",
+                         "not required; two loops Ms−4 K … As+4 K, different histories"),
+    ]
+    return rows
+
+
 # ----------------------------------------------------------------------------- 6
 def validate_overheat_and_energy(params: SmaParameters | None = None
                                  ) -> list[ValidationResult]:
@@ -364,6 +556,7 @@ VALIDATIONS: tuple[Callable[[SmaParameters], list[ValidationResult]], ...] = (
     validate_heating_times,
     validate_cooling_dead_time,
     validate_minor_loops,
+    validate_return_point_memory,
     validate_overheat_and_energy,
     validate_lot_variation,
 )
