@@ -14,10 +14,10 @@ interval is noticed at the next one). Inside the interval a loop that closes swi
 enclosing branch at once (:func:`~smampc.plant._physics.memory_slope`).
 
 The interval ``[0, dt]`` is split into ``n_sub = ceil(Ts / max_substep)`` equal RK4 steps;
-the guard is sampled at the start of every step (``T ≥ t_cutoff`` latches the current off, ``T ≤ t_cutoff − hysteresis`` releases
-it) and holds for that step. The integrals use the same RK4 stages as T and ξ, so
-``C' L0 ΔT − Λ' L0 Δξ = E_J − E_loss`` holds to rounding (the discrete energy balance):
-no clipping is ever applied to the state after a step.
+the guard is sampled at the start of every step (``T ≥ t_cutoff`` latches the current off,
+``T ≤ t_cutoff − hysteresis`` releases it) and holds for that step. The integrals use the
+same RK4 stages as T and ξ, so ``C' L0 ΔT − Λ' L0 Δξ = E_J − E_loss`` holds to rounding
+(the discrete energy balance): no clipping is ever applied to the state after a step.
 """
 
 from __future__ import annotations
