@@ -297,10 +297,15 @@ def casadi_model(params: SmaParameters | None = None, *, smoothing: float = 0.05
 
     The branch switch ``sign(q)`` of the simulator is replaced by the blend
     ``w = ½(1 + tanh(q / smoothing))`` of the heating and cooling slopes (``q`` the net
-    non-latent heat flow, W/m; see :mod:`smampc.plant._physics`). The overheat guard, hard
-    stops, PWM and sensor are not part of it; the integrator is the simulator's RK4 with the
-    same substeps, so as ``smoothing → 0`` the model tends to the simulator away from the
-    cut-off. Use the logistic branches (the default) when differentiating.
+    non-latent heat flow, W/m; see :mod:`smampc.plant._physics`). The kinetics are the bare
+    Duhem form, without the simulator's reversal memory (a fixed-depth stack with discrete
+    pushes and pops has no useful gradient): a planner on this model sees no dead band after a
+    partial reheating and so under-estimates the current an excursion needs; whatever it
+    plans must therefore be re-simulated on the true plant (as :mod:`smampc.bound` does). The
+    overheat guard, hard stops, PWM and sensor are not part of it; the integrator is the
+    simulator's RK4 with the same substeps, so as ``smoothing → 0`` the model tends to the
+    simulator with ``hysteresis="duhem"`` away from the cut-off. Use the logistic branches
+    (the default) when differentiating.
 
     Parameters
     ----------
