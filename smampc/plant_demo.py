@@ -2,7 +2,8 @@
 
 Drives the simulated wire through a slow current triangle (the major loop), a fast one (the
 same loop in current is wider: thermal lag) and a programme of partial (minor) loops, writes
-three PNGs and prints the validation table of ``../shared/sma-plant.md``.
+four PNGs (the fourth compares return-point memory with the bare Duhem kinetics under a
+constant-power dither) and prints the simulator's validation table.
 """
 
 from __future__ import annotations
@@ -37,6 +38,34 @@ def _say(message: str) -> None:
     print(message, flush=True)
 
 
+def _memory_figure(params: SmaParameters, out_dir: pathlib.Path) -> None:
+    """``return_point_memory.png``: dither from the hold state, memory vs Duhem kinetics."""
+    import dataclasses
+
+    fig = Figure(figsize=(8.0, 6.5), layout="constrained")
+    axs = fig.subplots(2, 1)
+    for hyst, color in (("memory", "C0"), ("duhem", "C3")):
+        p = dataclasses.replace(params, hysteresis=hyst)
+        act, i_hold = V.hold_state_actuator(p)
+        hi = i_hold + 0.02
+        lo = float(np.sqrt(max(2.0 * i_hold**2 - hi**2, 0.0)))
+        tr = act.simulate(np.tile([hi, hi, lo, lo], 100))
+        axs[0].plot(tr.time - tr.time[0], tr.position, color=color,
+                    label=f'hysteresis="{hyst}"')
+        ex = V.return_point_excursion(p)
+        axs[1].bar(hyst, ex["return_error"], color=color)
+    axs[0].set_xlabel("time since the hold state (s)")
+    axs[0].set_ylabel("contraction x (mm)")
+    axs[0].set_title("±0.02 A square dither at constant mean power, 0.4 s period")
+    axs[0].legend(loc="center right")
+    axs[1].set_yscale("log")
+    axs[1].axhline(1e-3, color="0.4", ls="--", lw=0.8)
+    axs[1].text(0.5, 1.2e-3, "spec 1e-3", ha="center", fontsize=8)
+    axs[1].set_ylabel("|ξ on return − ξ at reversal|")
+    axs[1].set_title("Return-point error of a minor loop (mid-band → Mf(σ)+2 K → back)")
+    fig.savefig(out_dir / "return_point_memory.png", dpi=120)
+
+
 def plant_demo(out_dir: pathlib.Path, *, seed: int = 0) -> bool:
     """Run the plant demonstration; write PNGs to ``out_dir``; return whether all validations pass.
 
@@ -44,8 +73,8 @@ def plant_demo(out_dir: pathlib.Path, *, seed: int = 0) -> bool:
     ----------
     out_dir : pathlib.Path
         Directory for ``material_loop.png`` (position vs temperature),
-        ``position_vs_current.png`` (the paper's Fig. 9 kind) and ``time_series.png``; created
-        if missing.
+        ``position_vs_current.png`` (the paper's Fig. 9 kind), ``time_series.png`` and
+        ``return_point_memory.png``; created if missing.
     seed : int, optional
         Sensor-noise seed (≥ 0).
 
@@ -74,6 +103,7 @@ def plant_demo(out_dir: pathlib.Path, *, seed: int = 0) -> bool:
     minor = _run(params, V.minor_loop_current(params, dt_minor), seed, dt=dt_minor)
 
     _say("[3/4] plots ...")
+    _memory_figure(params, out_dir)
     # -- material loop: position vs temperature
     fig = Figure(figsize=(7.0, 5.0), layout="constrained")
     ax = fig.add_subplot()

@@ -16,8 +16,9 @@ def test_plant_demo_writes_plots_and_passes(tmp_path: pathlib.Path,
     out = tmp_path / "plant"
     assert plant_demo(out, seed=3) is True
     text = capsys.readouterr().out
-    assert "FAIL" not in text and "28/28 passed" in text
-    for name in ("material_loop.png", "position_vs_current.png", "time_series.png"):
+    assert "FAIL" not in text and "40/40 passed" in text
+    for name in ("material_loop.png", "position_vs_current.png", "time_series.png",
+                 "return_point_memory.png"):
         img = mpimg.imread(out / name)
         assert img.shape[0] >= 500 and img.shape[1] >= 700
         # a drawn plot, not a blank canvas: many distinct colours
