@@ -198,7 +198,7 @@ def test_no_controller_exceeds_the_current_or_temperature_limits(suite: Suite) -
 @pytest.mark.parametrize("experiment", [
     "step",
     "sine20",
-    pytest.param("sine80", marks=pytest.mark.xfail(strict=True, reason=(
+    pytest.param("sine80", marks=pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
         "measured: the fair PID (Kp 2.21 A/mm, Ki 2.72 A/(mm s), Ms 1.5 on the identified "
         "model) beats GPC with the paper's tuning on the 80 s sine: quick runs GPC 0.0231 mm "
         "vs PID 0.0091 mm, full runs GPC 0.0321 mm vs PID 0.0178 mm (report.md, Fairness; "
@@ -297,7 +297,10 @@ def test_closed_loop_metrics_match_golden(suite: Suite) -> None:
         GOLDEN.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
         pytest.skip("golden regenerated (SMAMPC_REGEN_GOLDEN=1)")
     gold = json.loads(GOLDEN.read_text())
-    tol = gold["tolerances"]
+    # the test's own table decides (editing TOLERANCES takes effect at once); the file's copy
+    # only documents what the golden was written with
+    tol = TOLERANCES
+    assert set(gold["tolerances"]) <= set(tol), "golden names a metric without a tolerance"
     bad = []
     for name, per in gold["metrics"].items():
         for ctrl, ms in per.items():
