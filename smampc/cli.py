@@ -52,7 +52,8 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 def _cmd_codegen(args: argparse.Namespace) -> int:
     from smampc.codegen import codegen_main
 
-    return int(codegen_main(args.out, constrained=args.constrained, precision=args.precision))
+    return int(codegen_main(args.out, constrained=args.constrained, precision=args.precision,
+                            config=args.config))
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -109,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="generate the current-limited (QP) variant")
     p.add_argument("--precision", choices=("double", "float"), default="double",
                    help="C floating type of the generated code")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="design file (TOML, smampc.design): generate exactly that controller")
     p.set_defaults(func=_cmd_codegen)
 
     p = add("robustness", "Monte Carlo study over perturbed wires, in parallel with Dask")

@@ -67,6 +67,7 @@ def codegen_main(
     step: Any = None,
     manifest: Mapping[str, Any] | Manifest | None = None,
     force: bool = False,
+    config: str | os.PathLike[str] | None = None,
 ) -> int:
     """Generate the C controller into ``out_dir``; the ``smampc codegen`` command.
 
@@ -84,6 +85,11 @@ def codegen_main(
         :func:`resolve_step_function`.
     force : bool
         Regenerate even when nothing changed.
+    config : path, optional
+        A design file (:func:`smampc.design.load_design`): the step is built from its
+        settings and start-up model, so the C is the controller the design describes
+        (``Design.make_controller()`` in Python). Not combined with ``constrained`` or
+        ``step``.
 
     Returns
     -------
@@ -96,6 +102,15 @@ def codegen_main(
               file=sys.stderr)
         return 2
     try:
+        if config is not None:
+            if constrained or step is not None:
+                print("smampc codegen: --config describes the unconstrained adaptive step; "
+                      "it cannot be combined with --constrained or an explicit step",
+                      file=sys.stderr)
+                return 2
+            from smampc.design import load_design
+
+            step, manifest = load_design(config).step_function()
         if step is None:
             step, resolved = resolve_step_function(constrained=constrained)
             manifest = resolved if manifest is None else manifest
