@@ -71,10 +71,11 @@ static int state_finite(const smampc_real *v) {
 
 #if SMAMPC_TRACE_CARRIED && defined(SMAMPC_X_TR_P_OFFSET) && defined(SMAMPC_X_U_OFFSET) && \
     defined(SMAMPC_X_D_OFFSET)
-/* tr_P is a cache of tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) that the step updates by a
- * rank-one identity; a state written from outside could leave it stale for good (and the trace
- * bound would act on a wrong trace). Summed in the order of smampc._adaptive_graph.sync_trace,
- * so Python and C re-derive the same bits; a value that agrees is kept as it is. */
+/* tr_P is a cache of tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) that every applied update of
+ * the step re-derives from the new U and D; a state written from outside could leave it stale
+ * until then (held samples carry it). Summed in the order of smampc._adaptive_graph.sync_trace
+ * and of the step, so Python, C and the step give the same bits; a value that agrees (within
+ * SMAMPC_TRACE_SYNC_RTOL, 0 by default: exactly) is kept as it is. */
 static void sync_trace(smampc_real *x) {
   const smampc_real *u = x + SMAMPC_X_U_OFFSET;
   const smampc_real *d = x + SMAMPC_X_D_OFFSET;

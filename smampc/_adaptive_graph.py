@@ -108,7 +108,7 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         ("fault", 1),  # latched sensor fault (cleared only by re-arm)
         ("t_est", 1),  # lumped wire-temperature estimate at the last sample (°C)
         ("tripped", 1),  # thermal trip latched (cool-down to t_reenable in progress)
-        ("tr_P", 1),  # trace of P = U D Uᵀ, carried for the trace bound (O(n) update)
+        ("tr_P", 1),  # trace of P = U D Uᵀ, re-derived from U and D by every update
     ]
     out = []
     off = 0
@@ -241,21 +241,21 @@ def factor_trace(x: Any, layout: Layout, n: int) -> float:
 
 
 #: relative disagreement between the carried tr P and its factors' trace beyond which the
-#: carried value is replaced. The rank-one update drifts from the factors by rounding only:
-#: ≈ 1e-13 relative over 2 000 closed-loop samples on the wire, ≈ 3.5e-9 after 2 500
-#: adversarial ones (rejections, faults, the trace floor's large rank-one steps), so a drift
-#: never reaches 0.1 % in practice, while a state written by hand (a covariance reset) is off
-#: by O(1); an error below 0.1 % is immaterial to a bound on [t_min, t_max].
-TRACE_SYNC_RTOL = 1e-3
+#: carried value is replaced: 0, any disagreement. Every applied update re-derives tr P from
+#: the new U and D in :func:`factor_trace`'s order, so a state the step wrote agrees to the bit
+#: (and is kept); only a state written by hand (a covariance reset, a restored U or D) differs.
+#: (An earlier O(n) rank-one update of the trace drifted by cancellation — 1e-6 relative after
+#: 29 minutes of mixed duty, 0.9 after 46 — and a 0.1 % tolerance let such a drift stand.)
+TRACE_SYNC_RTOL = 0.0
 
 
 def sync_trace(x: Any, layout: Layout, n: int, rtol: float = TRACE_SYNC_RTOL) -> bool:
     """Make the carried ``tr_P`` of state ``x`` agree with its U and D (in place).
 
-    ``tr_P`` is a cache of the factors' trace that the step updates by a rank-one identity;
-    a state written by hand (a covariance reset, a restored U or D) would otherwise leave it
-    stale for good, and the trace bound would act on a wrong trace. A carried value within
-    ``rtol`` (relative) of the factors' trace is kept to the bit.
+    ``tr_P`` is a cache of the factors' trace that every applied update re-derives; a state
+    written by hand (a covariance reset, a restored U or D) would leave it stale until the
+    next applied update (held samples carry it unchanged). A carried value within ``rtol``
+    (relative) of the factors' trace is kept to the bit.
 
     Returns
     -------

@@ -305,8 +305,9 @@ def test_covariance_reset_by_hand_resyncs_the_carried_trace() -> None:
     stale = ctrl.x.copy()
     assert abs(float(stale[lay["tr_P"]][0]) - n * p_reset) > 1.0  # it is stale
     w = ref[:ctrl.horizon + 1]
-    # the counterfactual: the graph on the stale state keeps a wrong trace
-    x_raw = _graph_next_state(ctrl, stale, 1.0, w)
+    # the counterfactual: the graph on the stale state keeps a wrong trace over held samples
+    # (an applied update re-derives it from the factors; a rejected sample carries it)
+    x_raw = _graph_next_state(ctrl, stale, math.nan, w)
     raw_err = abs(float(x_raw[lay["tr_P"]][0]) - factor_trace(x_raw, lay, n))
     assert raw_err > 1e-3 * factor_trace(x_raw, lay, n)
     ctrl.step(1.0, w)

@@ -269,11 +269,12 @@ def ud_update_function(
         instead of selecting the outputs a second time).
     with_trace : bool
         With a :class:`~smampc.identification.TraceBound`: add a last input ``tr`` (the
-        trace of the incoming P, carried by the caller) and a last output ``tr_next``, and
-        update the trace by the rank-one identity ``tr P̃ = tr P − bᵀb/α_n`` (``b = Pφ``)
-        instead of summing the factors (O(n) instead of O(n²); the carried value follows the
-        factors' own trace to rounding). The result guard is unchanged in strength: a finite
-        ``tr P̃`` needs a finite ``b``, and a non-finite ``α_n`` makes D fail ``D > 0``.
+        trace of the incoming P, carried by the caller) and a last output ``tr_next``: the
+        trace ``Σ_j d_j (1 + Σ_(i<j) u_ij²)`` of the returned factors, re-derived from them
+        on every applied update (O(n²); summed in the order of
+        :func:`smampc._adaptive_graph.factor_trace`, so it equals that trace to the bit) and
+        ``tr`` unchanged when the update is held. (The rank-one identity
+        ``tr P − bᵀb/α_n`` would be O(n) but cancels: a carried trace drifted by it.)
 
     Returns
     -------
@@ -364,22 +365,26 @@ def ud_update_function(
             # P⁺ = U⁺ (D⁺/λ) U⁺ᵀ (eq. 13c), bounded: D ← D · clip(tr P, t_min, t_max) / tr P
             # with tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²); the 1/λ rides on the trace and on the
             # one scale factor
+            # (re-derived from the factors every update, O(n²): the rank-one identity
+            # tr P − bᵀb/α_n cancels catastrophically once bᵀb/α_n ≈ tr P, and a carried
+            # trace updated by it drifted to O(1) relative error within an hour of mixed duty)
+            cols: list[Any] = []
             tr: Any = 0.0
-            if with_trace:
-                # tr(P − b bᵀ/α_n) = tr P − bᵀb/α_n  (b = Pφ, Bierman's final vector)
-                tr = tr_in - _tree(lambda p, q: p + q, [bi * bi for bi in b], 0.0) * r_n
-            else:
-                for j in range(n):
-                    c: Any = 1.0
-                    for i in range(j):
-                        c = c + U1[i][j] * U1[i][j]
-                    tr = tr + D1[j] * c
+            for j in range(n):
+                c: Any = 1.0
+                for i in range(j):
+                    c = c + U1[i][j] * U1[i][j]
+                cols.append(c)
+                tr = tr + D1[j] * c
             tr = tr * (1.0 / lam)
             tr_u = tr
             scale = smin(smax(tr, s.trace_bound.t_min), s.trace_bound.t_max) / tr
             factor = scale * (1.0 / lam)
             D1 = [di * factor for di in D1]
-            tr_clip = smin(smax(tr, s.trace_bound.t_min), s.trace_bound.t_max)
+            if with_trace:
+                # the trace of the factors the update returns, summed as factor_trace sums
+                # them (column by column): the carried value is that trace to the bit
+                tr_clip = _dot(D1, cols)
     else:
         alpha = s.efra.alpha
         P_old = _compose_upper(U, D)
@@ -417,11 +422,8 @@ def ud_update_function(
         # range (|entries| ≳ 1e306), where rejecting the update is the safe answer anyway
         if tr_u is not None:
             # summed from the factors, the trace covers every d_j and u_ij² (NaN/inf in any
-            # entry makes it non-finite; so does a square beyond the range); carried
-            # (with_trace), tr P − bᵀb/α_n is finite only with a finite b, so every U
-            # increment b_i ν_j is finite (ν_j = −f_j/α_(j−1), α_j ≥ r > 0), and a
-            # non-finite α_n makes D non-finite or NaN, which fails D > 0. D ← D·scale stays
-            # finite when the trace is finite and positive (both checked)
+            # entry makes it non-finite; so does a square beyond the range). D ← D·scale
+            # stays finite when the trace is finite and positive (both checked)
             total = tr_u + _tree(lambda p, q: p + q, list(th1), 0.0)
             checks = [_finite(total), tr_u > 0.0]
         else:
