@@ -93,6 +93,133 @@ static void sync_trace(smampc_real *x) {
 static void sync_trace(smampc_real *x) { (void)x; }
 #endif
 
+/* ------------------------------------------------------------------ state ranges */
+/* Index of the first of v[off .. off+n-1] outside [lo, hi] (lo excluded with lo_open, whole
+ * numbers only with integer), or -1. A NaN fails every comparison, so it is outside. */
+static int range_bad(const smampc_real *v, int off, int n, smampc_real lo, smampc_real hi,
+                     int lo_open, int integer) {
+  int i;
+  for (i = off; i < off + n; ++i) {
+    smampc_real a = v[i];
+    if (!(a >= lo && a <= hi)) return i;
+    if (lo_open && a == lo) return i;
+    if (integer && (double)a != floor((double)a)) return i;
+  }
+  return -1;
+}
+
+#define SMAMPC_RANGE(name, lo, hi, lo_open, integer)                                          \
+  do {                                                                                       \
+    int bad_ = range_bad(x, SMAMPC_X_##name##_OFFSET, SMAMPC_X_##name##_SIZE, (lo), (hi),    \
+                         (lo_open), (integer));                                              \
+    if (bad_ >= 0) return bad_;                                                              \
+  } while (0)
+
+/* Every named field of x inside its physical range (smampc._state_ranges, documented in
+ * smampc.h), with the limits p; -1, or the index of the first entry outside. tr_P is checked
+ * as it stands (smampc_set_x and smampc_init re-derive it first). */
+static int state_bad(const smampc_real *x, const smampc_real *p) {
+  smampc_real zero = 0, one = 1;
+  smampc_real u_max = (smampc_real)SMAMPC_U_DRIVE_MAX, y_lo = -(smampc_real)FLT_MAX,
+              y_hi = (smampc_real)FLT_MAX;
+  (void)p;
+  (void)zero;
+  (void)one;
+#ifdef SMAMPC_P_U_MAX_OFFSET
+  u_max = p[SMAMPC_P_U_MAX_OFFSET];
+#endif
+#if defined(SMAMPC_P_Y_MIN_OFFSET) && defined(SMAMPC_P_Y_MAX_OFFSET)
+  /* (0 mm: the placeholder of a history no valid sample has filled yet) */
+  y_lo = p[SMAMPC_P_Y_MIN_OFFSET] < zero ? p[SMAMPC_P_Y_MIN_OFFSET] : zero;
+  y_hi = p[SMAMPC_P_Y_MAX_OFFSET] > zero ? p[SMAMPC_P_Y_MAX_OFFSET] : zero;
+#endif
+  (void)u_max;
+  (void)y_lo;
+  (void)y_hi;
+#ifdef SMAMPC_X_THETA_OFFSET
+  SMAMPC_RANGE(THETA, -(smampc_real)SMAMPC_THETA_ABS_MAX, (smampc_real)SMAMPC_THETA_ABS_MAX, 0, 0);
+#endif
+#ifdef SMAMPC_X_U_OFFSET
+  SMAMPC_RANGE(U, -(smampc_real)SMAMPC_FACTOR_ABS_MAX, (smampc_real)SMAMPC_FACTOR_ABS_MAX, 0, 0);
+#endif
+#ifdef SMAMPC_X_D_OFFSET
+  SMAMPC_RANGE(D, zero, (smampc_real)SMAMPC_D_MAX, 1, 0);
+#endif
+#ifdef SMAMPC_X_THETA_LAW_OFFSET
+  SMAMPC_RANGE(THETA_LAW, -(smampc_real)SMAMPC_THETA_ABS_MAX, (smampc_real)SMAMPC_THETA_ABS_MAX,
+               0, 0);
+#endif
+#ifdef SMAMPC_X_Y_HIST_OFFSET
+  SMAMPC_RANGE(Y_HIST, y_lo, y_hi, 0, 0);
+#endif
+#ifdef SMAMPC_X_DU_HIST_OFFSET
+  SMAMPC_RANGE(DU_HIST, -u_max, u_max, 0, 0);
+#endif
+#ifdef SMAMPC_X_U_PREV_OFFSET
+  SMAMPC_RANGE(U_PREV, zero, u_max, 0, 0);
+#endif
+#ifdef SMAMPC_X_PRIMED_OFFSET
+  SMAMPC_RANGE(PRIMED, zero, one, 0, 1);
+#endif
+#ifdef SMAMPC_X_CLEAN_RUN_OFFSET
+  SMAMPC_RANGE(CLEAN_RUN, zero, (smampc_real)SMAMPC_COUNT_MAX, 0, 1);
+#endif
+#ifdef SMAMPC_X_REJECT_RUN_OFFSET
+  SMAMPC_RANGE(REJECT_RUN, zero, (smampc_real)SMAMPC_COUNT_MAX, 0, 1);
+#endif
+#ifdef SMAMPC_X_FAULT_OFFSET
+  SMAMPC_RANGE(FAULT, zero, one, 0, 1);
+#endif
+#ifdef SMAMPC_X_T_EST_OFFSET
+  SMAMPC_RANGE(T_EST, (smampc_real)SMAMPC_T_EST_MIN, (smampc_real)SMAMPC_T_EST_MAX, 0, 0);
+#endif
+#ifdef SMAMPC_X_TRIPPED_OFFSET
+  SMAMPC_RANGE(TRIPPED, zero, one, 0, 1);
+#endif
+#ifdef SMAMPC_X_TR_P_OFFSET
+  SMAMPC_RANGE(TR_P, zero, (smampc_real)SMAMPC_TR_P_MAX, 1, 0);
+#endif
+  return -1;
+}
+#undef SMAMPC_RANGE
+
+int smampc_check_x(const smampc_state *s, const smampc_real *x) {
+  if (x == NULL) return 0;
+  if (!all_finite(x, SMAMPC_NX)) {
+    int i;
+    for (i = 0; i < SMAMPC_NX; ++i) {
+      if (!isfinite(x[i])) return i;
+    }
+  }
+  return state_bad(x, s != NULL ? s->p : smampc_default_p);
+}
+
+/* CRC-32 (IEEE 802.3: reflected polynomial 0xEDB88320, initial value and final XOR
+ * 0xFFFFFFFF), bitwise: no table, no static data. */
+static uint32_t crc32_update(uint32_t crc, const unsigned char *b, size_t n) {
+  size_t i;
+  int k;
+  for (i = 0; i < n; ++i) {
+    crc ^= b[i];
+    for (k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+  }
+  return crc;
+}
+
+uint32_t smampc_x_crc32(const smampc_real *x) {
+  unsigned char head[8];
+  uint32_t crc = 0xFFFFFFFFu, nx = (uint32_t)SMAMPC_NX, rs = (uint32_t)sizeof(smampc_real);
+  int i;
+  if (x == NULL) return 0u;
+  for (i = 0; i < 4; ++i) {
+    head[i] = (unsigned char)((nx >> (8 * i)) & 0xFFu);
+    head[4 + i] = (unsigned char)((rs >> (8 * i)) & 0xFFu);
+  }
+  crc = crc32_update(crc, head, sizeof head);
+  crc = crc32_update(crc, (const unsigned char *)x, SMAMPC_NX * sizeof(smampc_real));
+  return crc ^ 0xFFFFFFFFu;
+}
+
 /* The run-time parameters: finite, and limits that make sense (as AdaptiveGpcSettings
  * checks them in Python): 0 <= u_min < u_max (the drive can only heat; a negative current
  * would heat the wire past the thermal cap, which bounds the command from above),
@@ -102,6 +229,7 @@ static int params_ok(const smampc_real *p) {
 #if defined(SMAMPC_P_U_MIN_OFFSET) && defined(SMAMPC_P_U_MAX_OFFSET)
   if (!(p[SMAMPC_P_U_MIN_OFFSET] >= (smampc_real)0)) return 0;
   if (!(p[SMAMPC_P_U_MIN_OFFSET] < p[SMAMPC_P_U_MAX_OFFSET])) return 0;
+  if (!(p[SMAMPC_P_U_MAX_OFFSET] <= (smampc_real)SMAMPC_U_DRIVE_MAX)) return 0;
 #endif
 #ifdef SMAMPC_P_DU_MAX_OFFSET
   if (!(p[SMAMPC_P_DU_MAX_OFFSET] > (smampc_real)0)) return 0;
@@ -126,7 +254,13 @@ int smampc_init(smampc_state *s, const smampc_config *c) {
   smampc_config_default(&d);
   if (c != NULL) {
     if (params_ok(c->p) && all_finite(c->x0, SMAMPC_NX)) {
-      d = *c;
+      memcpy(s->x[0], c->x0, sizeof s->x[0]);
+      sync_trace(s->x[0]);
+      if (state_bad(s->x[0], c->p) < 0) {
+        d = *c;
+      } else {
+        rc = SMAMPC_E_STATE;
+      }
     } else {
       rc = SMAMPC_E_CONFIG;
     }
@@ -539,11 +673,22 @@ double smampc_step(smampc_state *s, double y, const double *w_future) {
 const smampc_real *smampc_x(const smampc_state *s) { return s == NULL ? NULL : s->x[s->cur]; }
 
 int smampc_set_x(smampc_state *s, const smampc_real *x) {
+  int next;
   if (s == NULL || x == NULL) return SMAMPC_E_NULL;
   if (!all_finite(x, SMAMPC_NX)) return SMAMPC_E_CONFIG;
-  memcpy(s->x[s->cur], x, SMAMPC_NX * sizeof(smampc_real));
-  sync_trace(s->x[s->cur]);
+  /* into the idle buffer: a refused state leaves the current one untouched */
+  next = 1 - s->cur;
+  memcpy(s->x[next], x, SMAMPC_NX * sizeof(smampc_real));
+  sync_trace(s->x[next]);
+  if (state_bad(s->x[next], s->p) >= 0) return SMAMPC_E_STATE;
+  s->cur = next;
   return SMAMPC_OK;
+}
+
+int smampc_restore_x(smampc_state *s, const smampc_real *x, uint32_t crc) {
+  if (s == NULL || x == NULL) return SMAMPC_E_NULL;
+  if (smampc_x_crc32(x) != crc) return SMAMPC_E_CHECKSUM;
+  return smampc_set_x(s, x);
 }
 
 int smampc_set_p(smampc_state *s, const smampc_real *p) {

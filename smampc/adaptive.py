@@ -46,7 +46,14 @@ from smampc._adaptive_graph import (
     schur_cohn_check,
     sync_trace,
 )
-from smampc._validation import check_int, check_range
+from smampc._state_ranges import (
+    DRIVE_CURRENT_MAX,
+    StateRangeError,
+    c_range_constants,
+    check_state,
+    state_ranges,
+)
+from smampc._validation import check_finite, check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.gpc import N2_MAX, NU_MAX
 from smampc.identification import SafetyNets, batch_arx
@@ -97,7 +104,8 @@ class AdaptiveGpcSettings:
         re-factorisation: the step has a 250 ns budget in C), with its DC-gain projection box
         1 % inside the model check's box (see ``dc_gain_min``).
     u_min, u_max : float
-        Drive limits, A (0 … 0.85 A), 0 ≤ u_min < u_max: the drive can only heat (Joule
+        Drive limits, A (0 … 0.85 A), 0 ≤ u_min < u_max ≤ 5 A (the drive's range,
+        :data:`smampc._state_ranges.DRIVE_CURRENT_MAX`): the drive can only heat (Joule
         heating goes as I², so a negative current would heat the wire past the thermal
         protection, which caps the command from above). A latched sensor fault and a thermal
         trip cut the current to 0 A even when u_min > 0.
@@ -178,7 +186,8 @@ class AdaptiveGpcSettings:
         put("forgetting", check_range("forgetting", self.forgetting, 0.0, 1.0, lo_open=True))
         put("p0", check_range("p0", self.p0, 0.0, P0_MAX, lo_open=True))
         put("u_min", check_range("u_min", self.u_min, 0.0))
-        put("u_max", check_range("u_max", self.u_max, self.u_min, lo_open=True))
+        put("u_max", check_range("u_max", self.u_max, self.u_min, DRIVE_CURRENT_MAX,
+                                 lo_open=True))
         put("du_max", check_range("du_max", self.du_max, 0.0, lo_open=True, finite=False))
         put("y_min", check_range("y_min", self.y_min))
         put("y_max", check_range("y_max", self.y_max, self.y_min, lo_open=True))
@@ -350,10 +359,15 @@ class AdaptiveGpc:
         The flat controller state (θ, U, D, histories, …; see :attr:`layout`). It may be
         written between steps (e.g. a covariance reset ``x[layout["U"]] = 0``,
         ``x[layout["D"]] = p0``): the carried trace ``tr_P`` that the trace bound works on is
-        then re-derived from U and D at the next step if it disagrees with them by more than
-        0.1 % (:func:`smampc._adaptive_graph.sync_trace`; the generated C's ``smampc_set_x``
+        then re-derived from U and D at the next step if it disagrees with them
+        (:func:`smampc._adaptive_graph.sync_trace`; the generated C's ``smampc_set_x``
         does the same). A written state must be finite (the next :meth:`step` raises
-        ``ValueError`` otherwise, as ``smampc_set_x`` returns ``SMAMPC_E_CONFIG``).
+        ``ValueError`` otherwise, as ``smampc_set_x`` returns ``SMAMPC_E_CONFIG``) and every
+        entry inside its physical range (:func:`smampc._state_ranges.state_ranges`: e.g. a
+        temperature estimate in ``[t_amb, max(t_trip, T_ss(u_max))]``, non-negative whole
+        counters, ``D > 0``); the next :meth:`step` raises
+        :class:`smampc._state_ranges.StateRangeError` (a ``ValueError``) naming the field,
+        the value and the range otherwise, as ``smampc_set_x`` returns ``SMAMPC_E_STATE``.
 
     Examples
     --------
@@ -443,8 +457,22 @@ class AdaptiveGpc:
 
         The estimate starts at the thermal model's ambient after :meth:`reset`; a wire that
         is already hot would otherwise be under-estimated for a few time constants.
+
+        Raises
+        ------
+        StateRangeError
+            (a ``ValueError``) ``temperature`` is outside the physical range
+            ``[t_amb, max(t_trip, T_ss(u_max))]`` of the thermal model: below ambient it would
+            hide a hot wire from the thermal cap.
         """
-        t = check_range("temperature", temperature, -273.15, lo_open=True)
+        t = check_finite("temperature", temperature)
+        # the estimate's physical range: never below ambient, never above the hottest the
+        # wire can get (smampc._state_ranges); a colder start would hide a hot wire
+        r = next(f for f in state_ranges(self.settings) if f.name == "t_est")
+        if not r.admits(t):
+            raise StateRangeError(
+                f"temperature={t!r} is outside the physical range {r.describe()}"
+            )
         self.x[self.layout["t_est"]] = t
 
     @property
@@ -513,6 +541,8 @@ class AdaptiveGpc:
             if not all(np.array_equal(x[lay[k]], self._x_seen[lay[k]])
                        for k in ("U", "D", "tr_P")):
                 sync_trace(x, lay, self.settings.n_params)
+        # every field inside its physical range (StateRangeError names field, value, range)
+        check_state(x, self.layout, self.settings)
         self.x = x
 
     def _step_qp(self, y: float, w: FloatArray) -> float:
@@ -665,5 +695,7 @@ def build_step_function(
         "p0": [v if math.isfinite(v) else 1e300 for v in s.limits.tolist()],
         # the step maintains x's tr_P (trace bound): smampc_set_x re-derives a stale one
         "trace_carried": g.trace_carried,
+        # physical ranges smampc_set_x / smampc_init check (smampc._state_ranges)
+        "state_ranges": c_range_constants(s),
     }
     return g.step, manifest

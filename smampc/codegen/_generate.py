@@ -216,6 +216,18 @@ def _defaults_header(m: Manifest) -> str:
     )
 
 
+def _range_values(m: Manifest) -> dict[str, str]:
+    """The header's physical-range constants: the manifest's ``state_ranges`` (written by
+    :func:`smampc.adaptive.build_step_function`), else those of the default settings."""
+    ranges = (m.extra or {}).get("state_ranges")
+    if ranges is None:
+        from smampc.adaptive import AdaptiveGpcSettings
+        from smampc._state_ranges import c_range_constants
+
+        ranges = c_range_constants(AdaptiveGpcSettings())
+    return {k: repr(float(v)) for k, v in ranges.items()}
+
+
 def _fill(template: str, values: Mapping[str, str]) -> str:
     out = template
     for key, val in values.items():
@@ -365,6 +377,7 @@ def generate(
         "TRACE_CARRIED": "1" if (m.extra or {}).get("trace_carried") else "0",
         "TRACE_SYNC_RTOL": repr(TRACE_SYNC_RTOL),
     }
+    values.update(_range_values(m))
     contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()
     contents["Makefile"] = _fill((tdir / "Makefile.in").read_text(), values).encode()
     contents["CMakeLists.txt"] = _fill((tdir / "CMakeLists.txt.in").read_text(), values).encode()

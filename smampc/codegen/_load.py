@@ -36,6 +36,8 @@ _STATUS = {
     3: "SMAMPC_E_NONFINITE",
     4: "SMAMPC_E_CORE",
     5: "SMAMPC_E_RANGE",
+    6: "SMAMPC_E_STATE",
+    7: "SMAMPC_E_CHECKSUM",
 }
 
 
@@ -150,6 +152,12 @@ class CompiledController:
             getattr(lib, name).restype = vp
         lib.smampc_set_x.argtypes = [vp, vp]
         lib.smampc_set_x.restype = ctypes.c_int
+        lib.smampc_check_x.argtypes = [vp, vp]
+        lib.smampc_check_x.restype = ctypes.c_int
+        lib.smampc_restore_x.argtypes = [vp, vp, ctypes.c_uint32]
+        lib.smampc_restore_x.restype = ctypes.c_int
+        lib.smampc_x_crc32.argtypes = [vp]
+        lib.smampc_x_crc32.restype = ctypes.c_uint32
         lib.smampc_set_p.argtypes = [vp, vp]
         lib.smampc_set_p.restype = ctypes.c_int
         lib.smampc_status.argtypes = [vp]
@@ -249,11 +257,35 @@ class CompiledController:
         return self._read(self._lib.smampc_x, self.manifest.nx)
 
     def set_x(self, x: ArrayLike) -> None:
-        """Overwrite the C state (``smampc_set_x``); x must be finite, shape (NX,)."""
+        """Overwrite the C state (``smampc_set_x``); x must be finite, shape (NX,), and
+        inside the physical ranges (``SMAMPC_E_STATE`` otherwise, naming the entry)."""
         arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
         rc = self._lib.smampc_set_x(ctypes.addressof(self._state), arr.ctypes.data)
         if rc != 0:
-            raise SmampcError(f"smampc_set_x returned {_STATUS.get(rc, rc)}")
+            raise SmampcError(f"smampc_set_x returned {_STATUS.get(rc, rc)}{self._which(arr)}")
+
+    def _which(self, arr: NDArray[Any]) -> str:
+        """``" for x[name][i]=value"`` of the first entry ``smampc_check_x`` refuses."""
+        i = int(self._lib.smampc_check_x(ctypes.addressof(self._state), arr.ctypes.data))
+        for sl in self.manifest.x:
+            if sl.offset <= i < sl.offset + sl.size:
+                return f" for x[{sl.name!r}][{i - sl.offset}]={float(arr[i])!r}"
+        return ""
+
+    def x_crc32(self, x: ArrayLike | None = None) -> int:
+        """``smampc_x_crc32``: the checksum of a state record (default: the current state)."""
+        arr = self.x if x is None else np.ascontiguousarray(
+            self._checked("x", x, self.manifest.nx), dtype=self.dtype)
+        return int(self._lib.smampc_x_crc32(arr.ctypes.data))
+
+    def restore_x(self, x: ArrayLike, crc: int) -> None:
+        """State restored from non-volatile memory (``smampc_restore_x``): the record's
+        CRC-32 must match (``SMAMPC_E_CHECKSUM``), then as :meth:`set_x`."""
+        arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
+        rc = self._lib.smampc_restore_x(ctypes.addressof(self._state), arr.ctypes.data,
+                                        int(crc) & 0xFFFFFFFF)
+        if rc != 0:
+            raise SmampcError(f"smampc_restore_x returned {_STATUS.get(rc, rc)}")
 
     def set_p(self, p: ArrayLike) -> None:
         """Replace the run-time parameters now and for later :meth:`reset` calls.

@@ -1,0 +1,184 @@
+"""Physical ranges of the adaptive controller's state (private; see :mod:`smampc.adaptive`).
+
+A state written from outside — by hand, restored from non-volatile memory, or a restart's
+temperature — must not switch a protection off: a temperature estimate below ambient hides a
+hot wire from the thermal cap, a negative count of rejected samples delays the sensor-fault
+latch, and huge factors make the covariance's trace overflow, after which every step is
+refused and the controller is silently dead. :func:`state_ranges` lists, per named slice of
+the state vector ``x``, the interval its entries may take; :func:`check_state` raises
+:class:`StateRangeError` naming the field, the value and the range. The generated C checks
+the same ranges in ``smampc_set_x`` and ``smampc_init`` (``SMAMPC_E_STATE``).
+
+The ranges, and why:
+
+========== ====================================== =============================================
+field      range                                  reason
+========== ====================================== =============================================
+theta,     ``|θ_i| ≤ 1e6``                        ARX coefficients of a mm/A model; beyond it
+theta_law                                         the law's products leave the float range
+U          ``|u_ij| ≤ 1e6``                       with D below, ``tr P`` stays ≤ 1e26 (finite
+D          ``0 < d_j ≤ 1e12`` (``P0_MAX``)        in float32 too); ``D > 0``: P definite
+y_hist     ``[y_min, y_max]``, mm                 only validated samples enter the history
+du_hist    ``[−u_max, u_max]``, A                 a difference of two applied commands
+u_prev     ``[0, u_max]``, A                      an applied command
+primed,    ``{0, 1}``                             flags
+fault,
+tripped
+clean_run, integers in ``[0, 1e6]``               counters (clean_run saturates at 1e6)
+reject_run
+t_est      ``[t_amb, T_hot]``, °C                 the lumped model cannot cool a Joule-heated
+                                                  wire below ambient, nor heat it beyond
+                                                  ``T_hot = max(t_trip, T_ss(u_max))``, its
+                                                  steady state at the largest command
+tr_P       ``(0, n·1e12·(1 + (n−1)·1e12)]``       re-derived from U and D anyway
+========== ====================================== =============================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["COUNT_MAX", "DRIVE_CURRENT_MAX", "D_MAX", "FACTOR_ABS_MAX", "FieldRange", "StateRangeError", "THETA_ABS_MAX",
+           "check_state", "hottest_wire", "state_ranges"]
+
+#: largest |θ_i| (ARX coefficients) a written state may hold
+THETA_ABS_MAX = 1e6
+#: largest |u_ij| of the UD factor U
+FACTOR_ABS_MAX = 1e6
+#: largest D entry (the estimator's P0_MAX)
+D_MAX = 1e12
+#: largest sample counter
+COUNT_MAX = 1e6
+#: the drive's range, A: the largest current limit ``u_max`` any controller accepts. SMA wires
+#: up to 0.5 mm diameter need at most ≈ 4 A to actuate (the paper's wire: 0.85 A); a finite
+#: but absurd limit (1e308) would otherwise pass and disarm the clamp
+DRIVE_CURRENT_MAX = 5.0
+
+
+class StateRangeError(ValueError):
+    """A written state entry is outside its physical range (names field, value and range)."""
+
+
+@dataclass(frozen=True)
+class FieldRange:
+    """The interval one named slice of ``x`` may take.
+
+    Attributes
+    ----------
+    name : str
+        Slice name (:class:`smampc._adaptive_graph.Layout`).
+    lo, hi : float
+        Bounds (``hi`` may be ``inf``).
+    lo_open : bool
+        ``lo`` excluded.
+    integer : bool
+        Entries must be whole numbers.
+    unit : str
+        For the message.
+    """
+
+    name: str
+    lo: float
+    hi: float
+    lo_open: bool = False
+    integer: bool = False
+    unit: str = ""
+
+    def admits(self, v: float) -> bool:
+        """Whether the finite value ``v`` lies in the range."""
+        if not math.isfinite(v):
+            return False
+        if v > self.hi or v < self.lo or (self.lo_open and v == self.lo):
+            return False
+        return not (self.integer and v != math.floor(v))
+
+    def describe(self) -> str:
+        left = "(" if self.lo_open else "["
+        kind = "integers in " if self.integer else ""
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{kind}{left}{self.lo:g}, {self.hi:g}]{unit}"
+
+
+def hottest_wire(thermal: Any, u_max: float) -> float:
+    """``max(t_trip, T_ss(u_max))``, °C: the hottest temperature the estimate can reach."""
+    t_ss = thermal.t_amb + u_max * u_max * (thermal.resistance / thermal.conductance)
+    return float(max(thermal.t_trip, t_ss))
+
+
+def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
+    """The physical range of every named slice of the adaptive state for ``settings``.
+
+    Parameters
+    ----------
+    settings : AdaptiveGpcSettings
+        Limits (``u_max``, ``y_min``, ``y_max``), orders and the thermal model.
+    """
+    s = settings
+    n = s.n_params
+    th = s.thermal
+    return (
+        FieldRange("theta", -THETA_ABS_MAX, THETA_ABS_MAX),
+        FieldRange("U", -FACTOR_ABS_MAX, FACTOR_ABS_MAX),
+        FieldRange("D", 0.0, D_MAX, lo_open=True),
+        FieldRange("theta_law", -THETA_ABS_MAX, THETA_ABS_MAX),
+        # (0 mm is the placeholder of a history that no valid sample has filled yet)
+        FieldRange("y_hist", min(s.y_min, 0.0), max(s.y_max, 0.0), unit="mm"),
+        FieldRange("du_hist", -s.u_max, s.u_max, unit="A"),
+        FieldRange("u_prev", 0.0, s.u_max, unit="A"),
+        FieldRange("primed", 0.0, 1.0, integer=True),
+        FieldRange("clean_run", 0.0, COUNT_MAX, integer=True),
+        FieldRange("reject_run", 0.0, COUNT_MAX, integer=True),
+        FieldRange("fault", 0.0, 1.0, integer=True),
+        FieldRange("t_est", th.t_amb, hottest_wire(th, s.u_max), unit="°C"),
+        FieldRange("tripped", 0.0, 1.0, integer=True),
+        FieldRange("tr_P", 0.0, n * D_MAX * (1.0 + (n - 1) * FACTOR_ABS_MAX**2), lo_open=True),
+    )
+
+
+def check_state(x: NDArray[np.float64], layout: Any, settings: Any,
+                only: tuple[str, ...] | None = None) -> None:
+    """Raise :class:`StateRangeError` for the first entry of ``x`` outside its range.
+
+    Parameters
+    ----------
+    x : ndarray, shape (NX,)
+        The state.
+    layout : Layout
+        Its slices.
+    settings : AdaptiveGpcSettings
+        For :func:`state_ranges`.
+    only : tuple of str, optional
+        Check these slices only (default: every slice the layout has). Slices of the layout
+        without a listed range are not checked here (only for finiteness by the caller).
+    """
+    names = {nm for nm, _, _ in layout.slices}
+    for r in state_ranges(settings):
+        if r.name not in names or (only is not None and r.name not in only):
+            continue
+        vals = np.asarray(x[layout[r.name]], dtype=float)
+        for i, v in enumerate(vals.tolist()):
+            if not r.admits(v):
+                where = f"x[{r.name!r}]" if vals.size == 1 else f"x[{r.name!r}][{i}]"
+                raise StateRangeError(
+                    f"{where}={v!r} is outside the physical range {r.describe()}"
+                )
+
+
+def c_range_constants(settings: Any) -> dict[str, float]:
+    """The constants of the generated header's physical ranges (``SMAMPC_*``), for ``settings``."""
+    r = {f.name: f for f in state_ranges(settings)}
+    return {
+        "THETA_ABS_MAX": THETA_ABS_MAX,
+        "FACTOR_ABS_MAX": FACTOR_ABS_MAX,
+        "D_MAX": D_MAX,
+        "COUNT_MAX": COUNT_MAX,
+        "T_EST_MIN": r["t_est"].lo,
+        "T_EST_MAX": r["t_est"].hi,
+        "TR_P_MAX": r["tr_P"].hi,
+        "U_DRIVE_MAX": DRIVE_CURRENT_MAX,
+    }
