@@ -43,8 +43,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["COUNT_MAX", "DRIVE_CURRENT_MAX", "D_MAX", "FACTOR_ABS_MAX", "FieldRange", "StateRangeError", "THETA_ABS_MAX",
-           "check_state", "hottest_wire", "state_ranges"]
+__all__ = [
+    "COUNT_MAX",
+    "DRIVE_CURRENT_MAX",
+    "D_MAX",
+    "FACTOR_ABS_MAX",
+    "THETA_ABS_MAX",
+    "FieldRange",
+    "StateRangeError",
+    "c_range_constants",
+    "check_state",
+    "hottest_wire",
+    "state_ranges",
+]
 
 #: largest |θ_i| (ARX coefficients) a written state may hold
 THETA_ABS_MAX = 1e6

@@ -10,7 +10,10 @@ subject to, over the control horizon i = 0 … nu − 1,
 * ``u_min ≤ u(t+i) = u(t−1) + Σ_(k≤i) Δu(t+k) ≤ u_max`` (hard; default 0 … 0.85 A),
 * ``|Δu(t+i)| ≤ du_max`` (hard, optional),
 * ``y_lo − s_j ≤ ŷ(t+j) ≤ y_hi + s_j``, ``s_j ≥ 0`` (soft output band, optional: hard output
-  limits make the QP infeasible in closed loop).
+  limits make the QP infeasible in closed loop). With a quadratic slack weight only (the
+  default), the QP is posed in variables whose constraints are all bounds (the cumulative
+  increments and the band's nearest points, see ``ConstrainedGpc._build_band_qp``): the same
+  minimiser, and OSQP converges in ≈ 60 iterations instead of up to its cap.
 
 The QP data are CasADi Functions built on the very graph of :func:`smampc.gpc.gpc_graph`
 (``qp_matrices(theta) -> (Px, Ax)`` and ``qp_vectors(theta, y_past, du_past, w, u_prev) ->
@@ -229,6 +232,15 @@ class _QpLayout:
     a_rows: NDArray[np.int64]
     a_cols: NDArray[np.int64]
     a_blocks: dict[str, slice] = field(default_factory=dict)
+    #: the first nu variables are the cumulative increments c (Δũ = L⁻¹c), not Δũ
+    cumulative: bool = False
+
+    def plan(self, z: FloatArray, nu: int) -> FloatArray:
+        """The increments Δũ (shape (nu,)) of a solution z."""
+        x = np.array(z[:nu], dtype=float)
+        if self.cumulative:
+            x[1:] = x[1:] - z[: nu - 1]
+        return x
 
 
 class ConstrainedGpc:
@@ -310,6 +322,8 @@ class ConstrainedGpc:
 
     # ------------------------------------------------------------------ QP construction
     def _build_qp(self) -> tuple[_QpLayout, Any, Any]:
+        if self.y_soft is not None and self.y_soft.linear_weight == 0.0:
+            return self._build_band_qp()
         s = self.settings
         sym = self.graph.sym
         nu, rows = s.nu, s.rows
@@ -401,6 +415,89 @@ class ConstrainedGpc:
         layout = _QpLayout(nz, n, p_rows, p_cols, a_rows.astype(np.int64),
                            a_cols.astype(np.int64), blocks)
         self.qp_data = qp_data
+        return layout, qp_matrices, qp_vectors
+
+    def _build_band_qp(self) -> tuple[_QpLayout, Any, Any]:
+        """The QP with a quadratic soft output band, in variables whose constraints are bounds.
+
+        ``z = [c; d]``: ``c_i = Σ_(k≤i) Δu(t+k)`` (the current relative to ``u(t−1)``, so the
+        current limits are bounds on c; ``Δũ = L⁻¹c``) and ``d_j ∈ [y_lo − f_j, y_hi − f_j]``,
+        the nearest point of the band to the prediction, relative to the free response. The
+        slack penalty ``ρ Σ s_j²`` with ``s_j = dist(ŷ_j, band)`` is
+        ``min over d ρ ‖G Δũ − d‖²``, so the cost
+
+        ``‖G L⁻¹c + f − w‖² + λ‖L⁻¹c‖² + ρ‖G L⁻¹c − d‖²``
+
+        over the box is the same QP as the slack form's (same minimiser Δũ), without its
+        ``3·rows`` coupled, degenerate rows: OSQP needed up to its 4 000-iteration cap (and
+        the fallback, up to 0.85 A from the exact answer) on cold solves with a 1 mm band at
+        the default ρ = 1e3; here ≤ ≈ 300 iterations (the test compares with an exact
+        bounded least-squares solution). The slew limit, if any, is the rows ``L⁻¹c``. A
+        linear slack weight needs the slacks themselves: that case keeps the slack form.
+        """
+        s = self.settings
+        sym = self.graph.sym
+        assert self.y_soft is not None
+        nu, rows = s.nu, s.rows
+        nz = nu + rows
+        theta, y_past, du_past, w = sym["theta"], sym["y_past"], sym["du_past"], sym["w"]
+        u_prev = ca.SX.sym("u_prev")
+        G, f = sym["G"], sym["f"]
+        lam, rho = s.move_weight, self.y_soft.weight
+        inf = math.inf
+        Li = ca.SX(np.eye(nu) - np.eye(nu, k=-1))  # L⁻¹: Δũ = L⁻¹ c
+        GL = ca.mtimes(G, Li)
+        # ½ zᵀPz + qᵀz, P = 2[(1+ρ)(GL)ᵀGL + λ L⁻ᵀL⁻¹, −ρ(GL)ᵀ; −ρ GL, ρI], q = [2(GL)ᵀ(f−w); 0]
+        Pm = ca.SX(nz, nz)
+        Pm[:nu, :nu] = 2.0 * ((1.0 + rho) * ca.mtimes(GL.T, GL) + lam * ca.mtimes(Li.T, Li))
+        Pm[:nu, nu:] = -2.0 * rho * GL.T
+        Pm[nu:, nu:] = 2.0 * rho * ca.SX.eye(rows)
+        qv = ca.vertcat(2.0 * ca.mtimes(GL.T, f - w), ca.SX.zeros(rows))
+        blocks: dict[str, slice] = {}
+        a_parts: list[ca.SX] = [ca.horzcat(ca.SX.eye(nu), ca.SX(nu, rows))]
+        lo: list[Any] = [(self.u_min - u_prev) * ca.SX.ones(nu)]
+        hi: list[Any] = [(self.u_max - u_prev) * ca.SX.ones(nu)]
+        blocks["current"] = slice(0, nu)
+        n = nu
+        if self.du_max is not None:
+            a_parts.append(ca.horzcat(Li, ca.SX(nu, rows)))
+            lo.append(-self.du_max * ca.SX.ones(nu))
+            hi.append(self.du_max * ca.SX.ones(nu))
+            blocks["slew"] = slice(n, n + nu)
+            n += nu
+        a_parts.append(ca.horzcat(ca.SX(rows, nu), ca.SX.eye(rows)))
+        ones = ca.SX.ones(rows)
+        lo.append(self.y_soft.lower - f if math.isfinite(self.y_soft.lower) else -inf * ones)
+        hi.append(self.y_soft.upper - f if math.isfinite(self.y_soft.upper) else inf * ones)
+        blocks["band"] = slice(n, n + rows)
+        n += rows
+        Am = ca.vertcat(*a_parts)
+        # fixed patterns: P's dense upper c-block, the dense c–d coupling and d's diagonal
+        pr, pc = _dense_upper_pattern(nu)
+        p_rows = np.concatenate([pr] + [np.r_[np.arange(nu), j] for j in range(nu, nz)])
+        p_cols = np.concatenate([pc] + [np.full(nu + 1, j) for j in range(nu, nz)])
+        mask = np.zeros((n, nz), dtype=bool)
+        mask[blocks["current"], :nu] = np.eye(nu, dtype=bool)
+        if "slew" in blocks:
+            mask[blocks["slew"], :nu] = (np.eye(nu) - np.eye(nu, k=-1)) != 0
+        mask[blocks["band"], nu:] = np.eye(rows, dtype=bool)
+        a_cols, a_rows = np.nonzero(mask.T)  # column-major (CSC) order
+        Px = ca.vertcat(*[Pm[int(i), int(j)] for i, j in zip(p_rows, p_cols, strict=True)])
+        Ax = ca.vertcat(*[Am[int(i), int(j)] for i, j in zip(a_rows, a_cols, strict=True)])
+        opts = {"cse": True}
+        args = [theta, y_past, du_past, w, u_prev]
+        names = ["theta", "y_past", "du_past", "w", "u_prev"]
+        qp_matrices = ca.Function("cgpc_qp_matrices", [theta], [Px, Ax], ["theta"],
+                                  ["Px", "Ax"], opts)
+        qp_vectors = ca.Function("cgpc_qp_vectors", args,
+                                 [qv, ca.vertcat(*lo), ca.vertcat(*hi)], names,
+                                 ["q", "l", "u"], opts)
+        self.qp_data = ca.Function("cgpc_qp_data", args,
+                                   [Px, qv, Ax, ca.vertcat(*lo), ca.vertcat(*hi)], names,
+                                   ["Px", "q", "Ax", "l", "u"], opts)
+        layout = _QpLayout(nz, n, p_rows.astype(np.int64), p_cols.astype(np.int64),
+                           a_rows.astype(np.int64), a_cols.astype(np.int64), blocks,
+                           cumulative=True)
         return layout, qp_matrices, qp_vectors
 
     def _csc(self, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: FloatArray,
@@ -558,11 +655,11 @@ class ConstrainedGpc:
                 if viol > self.solver_settings.feasibility_tol:
                     reason = f"constraint violation {viol:.3g}"
         if not reason:
-            self.last_plan = x[: s.nu].copy()
+            self.last_plan = self._layout.plan(x, s.nu)
             self._plan_age = 0
             self._cold = False
             self.last_info = SolveInfo(status, status_val, Fallback.NONE, cold, iters)
-            return self._clip(float(x[0]), u_prev)
+            return self._clip(float(self.last_plan[0]), u_prev)
         # ---- fallback chain
         self._cold = True
         self._plan_age += 1

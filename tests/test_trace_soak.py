@@ -182,14 +182,13 @@ def test_mixed_duty_soak_keeps_the_carried_trace_true(
     from smampc.adaptive import default_start_model
 
     ctrl = AdaptiveGpc(default_start_model(settings), settings)
-    t0 = time.perf_counter()
     twin = compiled()
     t1 = time.perf_counter()
     r = mixed_duty_soak(ctrl, MINUTES, seed=7, twin=twin)
     tb = settings.nets.trace_bound if settings.nets is not None else None
     assert tb is not None
-    print(f"\ntrace soak: {r.samples} samples ({MINUTES} min) in {time.perf_counter() - t1:.1f} s (C build "
-          f"{t1 - t0:.1f} s), "
+    print(f"\ntrace soak: {r.samples} samples ({MINUTES} min) in "
+          f"{time.perf_counter() - t1:.1f} s, "
           f"worst |carried − true|/true = {r.worst_rel:.3g}, tr P in [{r.trace_min:.6g}, "
           f"{r.trace_max:.6g}] (bound [{tb.t_min:g}, {tb.t_max:g}]), {r.faults} faults re-armed")
     assert r.samples == MINUTES * PER_MINUTE

@@ -221,8 +221,8 @@ def _range_values(m: Manifest) -> dict[str, str]:
     :func:`smampc.adaptive.build_step_function`), else those of the default settings."""
     ranges = (m.extra or {}).get("state_ranges")
     if ranges is None:
-        from smampc.adaptive import AdaptiveGpcSettings
         from smampc._state_ranges import c_range_constants
+        from smampc.adaptive import AdaptiveGpcSettings
 
         ranges = c_range_constants(AdaptiveGpcSettings())
     return {k: repr(float(v)) for k, v in ranges.items()}
