@@ -427,7 +427,10 @@ def build_adaptive_graph(
         u_req = ca.if_else(du_ok, up + du, up)
         # slew limit (relative to the applied command), then the drive's limits
         u_s = smin(smax(u_req, up - du_max), up + du_max)
-        u_c = smin(smax(u_s, u_min), u_max)
+        # a floor u_min > 0 is reached at the slew rate too (after a fault or a trip cut the
+        # current to 0, the command ramps back up to u_min instead of jumping)
+        u_floor = smin(u_min, up + du_max)
+        u_c = smin(smax(u_s, u_floor), u_max)
         # thermal protection (smampc.safety.ThermalModel): advance the estimate with the
         # current applied over the last interval, latch a trip at t_trip until t_reenable,
         # cap the command by linear derating and by the look-ahead over ``thermal_hold``
@@ -449,7 +452,7 @@ def build_adaptive_graph(
         u_t = smin(u_c, cap)
         # latched fault: zero current from this sample on (protection is not slew-limited),
         # also below a u_min > 0; a trip's cap of 0 likewise overrides u_min
-        u = ca.if_else(fault_, 0.0, smin(smax(u_t, smin(u_min, cap)), u_max))
+        u = ca.if_else(fault_, 0.0, smin(smax(u_t, smin(u_floor, cap)), u_max))
         # 6. shift the histories with what was actually applied (anti-windup of Δ)
         du_applied = u - up
         # (before the first valid sample the history is a placeholder that the first valid

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from smampc._state_ranges import DRIVE_CURRENT_MAX as _DRIVE_CURRENT_MAX
 from smampc._validation import check_finite, check_int, check_range
 
 __all__ = [
@@ -143,7 +144,8 @@ class CommandLimits:
     Parameters
     ----------
     u_max : float, A
-        Largest current (the drive's maximum, 0.85 A for the paper's rig).
+        Largest current (the drive's maximum, 0.85 A for the paper's rig), at most 5 A (the
+        drive's range).
     u_min : float, A
         Smallest current a controller may request, in ``[0, u_max)``. Protection (fault,
         thermal trip or derating, watchdog) may still command less, down to 0: the drive can
@@ -158,7 +160,8 @@ class CommandLimits:
     slew: float = 8.5
 
     def __post_init__(self) -> None:
-        u_max = check_range("u_max", self.u_max, 0.0, lo_open=True)
+        # bounded by the drive's range (smampc._state_ranges.DRIVE_CURRENT_MAX, 5 A)
+        u_max = check_range("u_max", self.u_max, 0.0, _DRIVE_CURRENT_MAX, lo_open=True)
         _set(self, "u_max", u_max)
         _set(self, "u_min", check_range("u_min", self.u_min, 0.0, u_max, hi_open=True))
         _set(self, "slew", check_range("slew", self.slew, 0.0, lo_open=True))

@@ -57,6 +57,7 @@ import osqp
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
+from smampc._state_ranges import DRIVE_CURRENT_MAX
 from smampc._validation import check_array, check_int, check_range
 from smampc.gpc import GpcGraph, _history, _reference, gpc_graph
 from smampc.model import Carima
@@ -255,7 +256,8 @@ class ConstrainedGpc:
         ``n2 ≤ N2_MAX = 100`` and ``nu ≤ NU_MAX = 15`` (here with the QP on top: ≤ ≈ 4 s to
         build, see :class:`smampc.gpc.GpcSettings`).
     u_min, u_max : float
-        Hard current limits in A, ``u_min < u_max`` (default 0 … 0.85 A).
+        Hard current limits in A, ``u_min < u_max ≤ 5`` (default 0 … 0.85 A; the bound is the
+        drive's range, :data:`smampc._state_ranges.DRIVE_CURRENT_MAX`).
     du_max : float, optional
         Hard limit on ``|Δu|`` per sample (A), > 0.
     y_soft : SoftOutputBand, optional
@@ -297,7 +299,7 @@ class ConstrainedGpc:
         if not isinstance(model, Carima):
             raise TypeError(f"model must be a smampc.model.Carima, got {type(model).__name__}")
         self.u_min = check_range("u_min", u_min)
-        self.u_max = check_range("u_max", u_max, self.u_min, lo_open=True)
+        self.u_max = check_range("u_max", u_max, self.u_min, DRIVE_CURRENT_MAX, lo_open=True)
         self.du_max = None if du_max is None else check_range("du_max", du_max, 0.0, lo_open=True)
         if y_soft is not None and not isinstance(y_soft, SoftOutputBand):
             raise TypeError(f"y_soft must be a SoftOutputBand, got {type(y_soft).__name__}")

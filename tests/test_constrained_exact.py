@@ -8,9 +8,11 @@ band's nearest points ``v``,
 u_max − u(t−1)]``, ``v ∈ [y_lo, y_hi]``,
 
 which ``scipy.optimize.lsq_linear(method="bvls")`` (an active-set method with finite
-termination) solves exactly. 180 cold solves (60 per band) at the default weight ρ = 1e3 from
-random histories, references and currents: OSQP must solve every one (no iteration cap, no
-fallback) and agree with the exact first move.
+termination) solves exactly. 300 cold solves (180 with a 1 mm band, 60 each with 3 and 4.5 mm)
+at the default weight ρ = 1e3 from random histories, references and currents: OSQP must solve
+every one within 1 000 iterations (no cap, no fallback) and agree with the exact first move.
+Before the bound-constrained form: 3 of the 180 hit the 4 000-iteration cap (fallbacks 0.47 and
+0.85 A from the exact move), median 1 730 iterations.
 """
 
 from __future__ import annotations
@@ -52,15 +54,15 @@ def _exact_first_move(G: np.ndarray, f: np.ndarray, w: np.ndarray, u_prev: float
     return float(sol.x[0])
 
 
-@pytest.mark.parametrize("band", [(2.0, 3.0), (1.0, 4.0), (0.5, 5.0)])
-def test_soft_band_cold_solves_match_the_exact_qp(band: tuple[float, float]) -> None:
+@pytest.mark.parametrize(("band", "n"), [((2.0, 3.0), 180), ((1.0, 4.0), 60), ((0.5, 5.0), 60)])
+def test_soft_band_cold_solves_match_the_exact_qp(band: tuple[float, float], n: int) -> None:
     soft = SoftOutputBand(*band)
     m = default_start_model(S)
     c = ConstrainedGpc(m, n1=S.n1, n2=S.n2, nu=S.nu, move_weight=S.move_weight, u_max=U_MAX,
                        y_soft=soft)
     G = np.asarray(c.graph.G(c.theta), dtype=float)
     worst, capped, fallbacks, iters = 0.0, 0, 0, []
-    for y_past, du_past, w, u_prev in _problems(60, seed=1):
+    for y_past, du_past, w, u_prev in _problems(n, seed=1):
         c.reset()  # every solve cold
         du = c.increment(y_past, du_past, w, u_prev=u_prev)
         info = c.last_info
@@ -73,4 +75,5 @@ def test_soft_band_cold_solves_match_the_exact_qp(band: tuple[float, float]) -> 
     print(f"\nband {band}: {capped} capped, {fallbacks} fallbacks, iterations max {max(iters)} "
           f"median {int(np.median(iters))}, max |Δu − exact| = {worst:.3g} A")
     assert capped == 0 and fallbacks == 0
+    assert max(iters) <= 1000  # a quarter of the cap: the time per step stays bounded
     assert worst <= 1e-5

@@ -42,13 +42,27 @@ static void fail(const char *what, long step, double u) {
   abort();
 }
 
+/* The current limits as the user gave them, in double (the fuzzer's own parameter changes
+ * and the manifest's defaults): the command is compared with these, not with the build's
+ * float copies (a float 0.85 is 0.8500000238, which a float clamp would allow). */
+static double lim_u_min = SMAMPC_P_U_MIN_DEFAULT, lim_u_max = SMAMPC_P_U_MAX_DEFAULT;
+
+/* The largest build real not above v (a float build rounds an upper limit down). */
+static smampc_real real_not_above(double v) {
+  smampc_real r = (smampc_real)v;
+#if SMAMPC_DOUBLE
+  if ((double)r > v) r = nextafter(r, -INFINITY);
+#else
+  if ((double)r > v) r = nextafterf(r, -INFINITY);
+#endif
+  return r;
+}
+
 static void check(const smampc_state *s, double u, long step) {
   const smampc_real *x = smampc_x(s);
-  const smampc_real *p = smampc_p(s);
   int i;
   if (!isfinite(u)) fail("non-finite command", step, u);
-  if (u < (double)p[SMAMPC_P_U_MIN_OFFSET] || u > (double)p[SMAMPC_P_U_MAX_OFFSET])
-    fail("command outside [u_min, u_max]", step, u);
+  if (u < lim_u_min || u > lim_u_max) fail("command outside [u_min, u_max] (double)", step, u);
   if (smampc_status(s) != SMAMPC_OK) fail("status not SMAMPC_OK", step, u);
   for (i = 0; i < SMAMPC_NX; ++i) {
     if (!isfinite(x[i])) fail("non-finite state", step, u);
@@ -100,6 +114,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     smampc_init(&s, NULL);
   }
   memcpy(p, smampc_p(&s), sizeof p);
+  lim_u_min = SMAMPC_P_U_MIN_DEFAULT;
+  lim_u_max = SMAMPC_P_U_MAX_DEFAULT;
   while (k + 3 <= size && step < FUZZ_MAX_STEPS) {
     unsigned op = data[k];
     unsigned v = (unsigned)data[k + 1] | ((unsigned)data[k + 2] << 8);
@@ -128,7 +144,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         break;
       case 7:
         if (v & 1u) {
-          p[SMAMPC_P_U_MAX_OFFSET] = (smampc_real)(0.05 + 1.95 * frac);
+          double want = 0.05 + 1.95 * frac;
+          p[SMAMPC_P_U_MAX_OFFSET] = real_not_above(want);
+          lim_u_max = want;
         } else {
           p[SMAMPC_P_DU_MAX_OFFSET] = (v & 2u) ? (smampc_real)(0.001 + 0.499 * frac)
                                                : (smampc_real)1e30;

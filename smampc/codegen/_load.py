@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._validation import check_array
-from smampc.codegen._manifest import Manifest
+from smampc.codegen._manifest import Manifest, limit_to_real
 
 __all__ = ["EVENT_KINDS", "CompiledController", "SmampcError"]
 
@@ -188,6 +188,15 @@ class CompiledController:
             v = min(max(v, -big), big)
         return v
 
+    def _limit(self, i: int, v: float) -> float:
+        """Parameter ``i`` for the build's type; in a float build the current limits round
+        toward their safe side (u_max down, u_min up: :func:`limit_to_real`), so a command
+        clamped in float never exceeds the limit given in double."""
+        name = next((sl.name for sl in self.manifest.p if sl.offset == i and sl.size == 1), "")
+        if name in ("u_max", "u_min"):
+            return limit_to_real(float(v), self.manifest.precision, -1 if name == "u_max" else 1)
+        return self._to_real(v)
+
     def _read(self, fn: Any, n: int) -> NDArray[Any]:
         ptr = fn(ctypes.addressof(self._state))
         arr = (self._real * n).from_address(ptr)
@@ -208,13 +217,14 @@ class CompiledController:
         view = real_arr.from_address(cfg)
         pad = max(m.np_, 1)
         for i, v in enumerate(self._p):
-            view[i] = self._to_real(v)
+            view[i] = self._limit(i, v)
         for i, v in enumerate(self._x0):
             view[pad + i] = self._to_real(v)
         rc = self._lib.smampc_init(ctypes.addressof(self._state), cfg)
         if rc != 0:
             raise SmampcError(f"smampc_init returned {_STATUS.get(rc, rc)}")
-        self._w[:] = 0.0
+        # a new buffer: the last preview may be the caller's own array (step keeps a reference)
+        self._w = np.zeros(max(m.nw, 1))
 
     def step(self, y: float, w_future: ArrayLike | None = None) -> float:
         """One sample: measured position ``y`` (mm; any float, NaN included) → command (A).
@@ -299,7 +309,8 @@ class CompiledController:
             0 ≤ u_min < u_max, du_max > 0, y_min < y_max where the manifest has them).
         """
         arr = self._checked("p", p, self.manifest.np_)
-        buf = np.ascontiguousarray([self._to_real(v) for v in arr], dtype=self.dtype)
+        buf = np.ascontiguousarray([self._limit(i, v) for i, v in enumerate(arr)],
+                                   dtype=self.dtype)
         rc = self._lib.smampc_set_p(ctypes.addressof(self._state), buf.ctypes.data)
         if rc != 0:
             named = ", ".join(f"{sl.name}={float(arr[sl.offset])!r}"

@@ -251,3 +251,27 @@ def c_literal(value: float, precision: str) -> str:
         big = float(np.finfo(np.float32).max)
         return f"{float(np.float32(min(max(value, -big), big)))!r}f"
     return repr(float(value))
+
+
+def limit_to_real(value: float, precision: str, direction: int) -> float:
+    """``value`` in the build's precision, rounded toward the safe side of a limit.
+
+    ``direction`` −1 gives the largest float ≤ ``value`` (an upper limit such as u_max:
+    0.85 becomes 0.84999996, not 0.8500000238 A), +1 the smallest float ≥ it (a lower limit);
+    a double build keeps ``value``. Values beyond the single range saturate to ±FLT_MAX.
+    """
+    if precision != "float" or not math.isfinite(value):
+        return float(value)
+    big = float(np.finfo(np.float32).max)
+    v = min(max(value, -big), big)
+    f = np.float32(v)
+    if direction < 0 and float(f) > v:
+        f = np.nextafter(f, np.float32(-np.inf))
+    elif direction > 0 and float(f) < v:
+        f = np.nextafter(f, np.float32(np.inf))
+    return float(f)
+
+
+def limit_literal(value: float, precision: str, direction: int) -> str:
+    """:func:`c_literal` of :func:`limit_to_real` (a limit rounded toward its safe side)."""
+    return c_literal(limit_to_real(value, precision, direction), precision)

@@ -433,6 +433,11 @@ class SafetyNets:
     reject_nonfinite : bool
         Reject samples with a non-finite φ or y, and updates whose result is non-finite
         (or, UD, lost ``D > 0``); the estimator state stays bit-identical.
+    reject_nonfinite_input : bool
+        Reject samples with a non-finite φ or y (flag ``REJECTED``, state bit-identical) even
+        when ``reject_nonfinite`` is off — on by default, also in ``SafetyNets()``: one NaN
+        would otherwise make θ and P NaN for good. On finite data it changes nothing (the
+        paper's plain RLS); switch it off only to study the unguarded recursion.
     max_abs_regressor : float
         Reject samples with ``max|φᵢ| > max_abs_regressor`` (``inf`` = off).
     max_abs_target : float
@@ -447,6 +452,7 @@ class SafetyNets:
     reject_nonfinite: bool = False
     max_abs_regressor: float = field(default=math.inf)
     max_abs_target: float = field(default=math.inf)
+    reject_nonfinite_input: bool = True
 
     def __post_init__(self) -> None:
         if self.efra is not None and not isinstance(self.efra, Efra):
@@ -465,16 +471,24 @@ class SafetyNets:
             "min_regressor_norm",
             check_range("min_regressor_norm", self.min_regressor_norm, 0.0),
         )
-        object.__setattr__(self, "reject_nonfinite", bool(self.reject_nonfinite))
+        for name in ("reject_nonfinite", "reject_nonfinite_input"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise TypeError(f"{name}={getattr(self, name)!r} must be a bool")
+            object.__setattr__(self, name, bool(getattr(self, name)))
         for name in ("max_abs_regressor", "max_abs_target"):
             v = check_range(name, getattr(self, name), 0.0, lo_open=True, finite=False)
             object.__setattr__(self, name, v)  # (0, inf]: inf = off
 
     @property
+    def rejects_nonfinite_samples(self) -> bool:
+        """Whether a sample with a non-finite φ or y is rejected."""
+        return self.reject_nonfinite or self.reject_nonfinite_input
+
+    @property
     def checks_samples(self) -> bool:
         """Whether incoming samples are validated."""
         return (
-            self.reject_nonfinite
+            self.rejects_nonfinite_samples
             or math.isfinite(self.max_abs_regressor)
             or math.isfinite(self.max_abs_target)
         )

@@ -140,9 +140,9 @@ class _RlsBase(ABC):
         s = self.safety
         if not s.checks_samples:
             return False
-        if s.reject_nonfinite and not (np.all(np.isfinite(phi)) and math.isfinite(y)):
+        if s.rejects_nonfinite_samples and not (np.all(np.isfinite(phi)) and math.isfinite(y)):
             return True
-        # NaN compares False, so a NaN sample passes these two when reject_nonfinite is off
+        # NaN compares False, so a NaN sample passes these two when its rejection is off
         if np.any(np.abs(phi) > s.max_abs_regressor):
             return True
         return bool(abs(y) > s.max_abs_target)

@@ -314,15 +314,16 @@ def ud_update_function(
     def entry_ok(v: Any, bound: float) -> Any:
         # finite and within the bound in one comparison where both nets are on (a NaN
         # compares false, ±inf exceeds any finite bound)
-        if s.reject_nonfinite and np.isfinite(bound):
+        if rej and np.isfinite(bound):
             return ca.fabs(v) <= bound
-        if s.reject_nonfinite:
+        if rej:
             return _finite(v)
         return ca.logic_not(ca.fabs(v) > bound)  # NaN passes, as in BiermanRLS
 
-    if s.reject_nonfinite or np.isfinite(s.max_abs_regressor):
+    rej = s.rejects_nonfinite_samples
+    if rej or np.isfinite(s.max_abs_regressor):
         tests += [entry_ok(p, s.max_abs_regressor) for p in phi]
-    if s.reject_nonfinite or np.isfinite(s.max_abs_target):
+    if rej or np.isfinite(s.max_abs_target):
         tests.append(entry_ok(y, s.max_abs_target))
     if tests:
         ok = _all(tests)
