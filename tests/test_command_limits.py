@@ -77,15 +77,43 @@ def test_estimators_reject_nonfinite_samples_by_default(cls: type) -> None:
 
 
 @pytest.fixture(scope="module")
-def float_build(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    from smampc.codegen import CompiledController, build_host, generate
+def float_src(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from smampc.codegen import generate
 
     s = AdaptiveGpcSettings()
     base: Path = tmp_path_factory.mktemp("float_limits")
     step, manifest = build_step_function(s, default_start_model(s))
     generate(step, manifest, base / "src", precision="float")
-    built = build_host(base / "src", base / "build", replay=False)
-    return CompiledController(built.shared_library, source_dir=base / "src")
+    return base / "src"
+
+
+@pytest.fixture(scope="module")
+def float_build(float_src: Path) -> Any:
+    from smampc.codegen import CompiledController, build_host
+
+    built = build_host(float_src, float_src.parent / "build", replay=False)
+    return CompiledController(built.shared_library, source_dir=float_src)
+
+
+def test_fuzz_harness_compares_in_double_on_the_float_build(float_src: Path,
+                                                            tmp_path: Path) -> None:
+    """The fuzz harness (codegen/fuzz/fuzz_step.c, driven by tests/fuzz_stub_main.c where no
+    libFuzzer is available) checks the command against the limits in double: 20 000 inputs on
+    the float build, a third changing u_max at run time, pass (they failed at the first
+    saturated sample while the float u_max was 0.8500000238)."""
+    import subprocess
+
+    from smampc.codegen._build import find_compiler
+
+    cc = find_compiler()
+    exe = tmp_path / "fuzz_stub"
+    subprocess.run([cc, "-std=c99", "-O1", "-I", str(float_src),
+                    str(float_src / "fuzz" / "fuzz_step.c"), str(float_src / "smampc.c"),
+                    str(Path(__file__).with_name("fuzz_stub_main.c")), "-lm", "-o", str(exe)],
+                   check=True, capture_output=True, text=True, timeout=300)
+    out = subprocess.run([str(exe), "20000", "7"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "runs=20000" in out.stdout
 
 
 def test_float_build_saturates_at_or_below_the_double_limit(float_build: Any) -> None:
