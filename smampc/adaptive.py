@@ -108,7 +108,8 @@ class AdaptiveGpcSettings:
         :data:`smampc._state_ranges.DRIVE_CURRENT_MAX`): the drive can only heat (Joule
         heating goes as I², so a negative current would heat the wire past the thermal
         protection, which caps the command from above). A latched sensor fault and a thermal
-        trip cut the current to 0 A even when u_min > 0.
+        trip cut the current to 0 A even when u_min > 0; from below (a start at 0 A, after a
+        fault or a trip) the command climbs to u_min no faster than du_max per sample.
     du_max : float
         Slew limit per sample, A (``inf`` = off).
     y_min, y_max : float
