@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._validation import check_array
-from smampc.codegen._manifest import Manifest
+from smampc.codegen._manifest import Manifest, limit_to_real
 
 __all__ = ["EVENT_KINDS", "CompiledController", "SmampcError"]
 
@@ -36,6 +36,8 @@ _STATUS = {
     3: "SMAMPC_E_NONFINITE",
     4: "SMAMPC_E_CORE",
     5: "SMAMPC_E_RANGE",
+    6: "SMAMPC_E_STATE",
+    7: "SMAMPC_E_CHECKSUM",
 }
 
 
@@ -150,6 +152,12 @@ class CompiledController:
             getattr(lib, name).restype = vp
         lib.smampc_set_x.argtypes = [vp, vp]
         lib.smampc_set_x.restype = ctypes.c_int
+        lib.smampc_check_x.argtypes = [vp, vp]
+        lib.smampc_check_x.restype = ctypes.c_int
+        lib.smampc_restore_x.argtypes = [vp, vp, ctypes.c_uint32]
+        lib.smampc_restore_x.restype = ctypes.c_int
+        lib.smampc_x_crc32.argtypes = [vp]
+        lib.smampc_x_crc32.restype = ctypes.c_uint32
         lib.smampc_set_p.argtypes = [vp, vp]
         lib.smampc_set_p.restype = ctypes.c_int
         lib.smampc_status.argtypes = [vp]
@@ -180,6 +188,15 @@ class CompiledController:
             v = min(max(v, -big), big)
         return v
 
+    def _limit(self, i: int, v: float) -> float:
+        """Parameter ``i`` for the build's type; in a float build the current limits round
+        toward their safe side (u_max down, u_min up: :func:`limit_to_real`), so a command
+        clamped in float never exceeds the limit given in double."""
+        name = next((sl.name for sl in self.manifest.p if sl.offset == i and sl.size == 1), "")
+        if name in ("u_max", "u_min"):
+            return limit_to_real(float(v), self.manifest.precision, -1 if name == "u_max" else 1)
+        return self._to_real(v)
+
     def _read(self, fn: Any, n: int) -> NDArray[Any]:
         ptr = fn(ctypes.addressof(self._state))
         arr = (self._real * n).from_address(ptr)
@@ -200,13 +217,14 @@ class CompiledController:
         view = real_arr.from_address(cfg)
         pad = max(m.np_, 1)
         for i, v in enumerate(self._p):
-            view[i] = self._to_real(v)
+            view[i] = self._limit(i, v)
         for i, v in enumerate(self._x0):
             view[pad + i] = self._to_real(v)
         rc = self._lib.smampc_init(ctypes.addressof(self._state), cfg)
         if rc != 0:
             raise SmampcError(f"smampc_init returned {_STATUS.get(rc, rc)}")
-        self._w[:] = 0.0
+        # a new buffer: the last preview may be the caller's own array (step keeps a reference)
+        self._w = np.zeros(max(m.nw, 1))
 
     def step(self, y: float, w_future: ArrayLike | None = None) -> float:
         """One sample: measured position ``y`` (mm; any float, NaN included) → command (A).
@@ -249,11 +267,35 @@ class CompiledController:
         return self._read(self._lib.smampc_x, self.manifest.nx)
 
     def set_x(self, x: ArrayLike) -> None:
-        """Overwrite the C state (``smampc_set_x``); x must be finite, shape (NX,)."""
+        """Overwrite the C state (``smampc_set_x``); x must be finite, shape (NX,), and
+        inside the physical ranges (``SMAMPC_E_STATE`` otherwise, naming the entry)."""
         arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
         rc = self._lib.smampc_set_x(ctypes.addressof(self._state), arr.ctypes.data)
         if rc != 0:
-            raise SmampcError(f"smampc_set_x returned {_STATUS.get(rc, rc)}")
+            raise SmampcError(f"smampc_set_x returned {_STATUS.get(rc, rc)}{self._which(arr)}")
+
+    def _which(self, arr: NDArray[Any]) -> str:
+        """``" for x[name][i]=value"`` of the first entry ``smampc_check_x`` refuses."""
+        i = int(self._lib.smampc_check_x(ctypes.addressof(self._state), arr.ctypes.data))
+        for sl in self.manifest.x:
+            if sl.offset <= i < sl.offset + sl.size:
+                return f" for x[{sl.name!r}][{i - sl.offset}]={float(arr[i])!r}"
+        return ""
+
+    def x_crc32(self, x: ArrayLike | None = None) -> int:
+        """``smampc_x_crc32``: the checksum of a state record (default: the current state)."""
+        arr = self.x if x is None else np.ascontiguousarray(
+            self._checked("x", x, self.manifest.nx), dtype=self.dtype)
+        return int(self._lib.smampc_x_crc32(arr.ctypes.data))
+
+    def restore_x(self, x: ArrayLike, crc: int) -> None:
+        """State restored from non-volatile memory (``smampc_restore_x``): the record's
+        CRC-32 must match (``SMAMPC_E_CHECKSUM``), then as :meth:`set_x`."""
+        arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
+        rc = self._lib.smampc_restore_x(ctypes.addressof(self._state), arr.ctypes.data,
+                                        int(crc) & 0xFFFFFFFF)
+        if rc != 0:
+            raise SmampcError(f"smampc_restore_x returned {_STATUS.get(rc, rc)}")
 
     def set_p(self, p: ArrayLike) -> None:
         """Replace the run-time parameters now and for later :meth:`reset` calls.
@@ -267,7 +309,8 @@ class CompiledController:
             0 ≤ u_min < u_max, du_max > 0, y_min < y_max where the manifest has them).
         """
         arr = self._checked("p", p, self.manifest.np_)
-        buf = np.ascontiguousarray([self._to_real(v) for v in arr], dtype=self.dtype)
+        buf = np.ascontiguousarray([self._limit(i, v) for i, v in enumerate(arr)],
+                                   dtype=self.dtype)
         rc = self._lib.smampc_set_p(ctypes.addressof(self._state), buf.ctypes.data)
         if rc != 0:
             named = ", ".join(f"{sl.name}={float(arr[sl.offset])!r}"
