@@ -240,8 +240,14 @@ def metrics_document(suite: Suite) -> dict[str, Any]:
     return doc
 
 
-def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None) -> None:
-    """Write ``metrics.json``, ``report.md``, ``runs/*.csv|json`` and the PNG figures."""
+def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
+                  run: dict[str, Any] | None = None) -> None:
+    """Write ``metrics.json``, ``report.md``, ``runs/*.csv|json`` and the PNG figures.
+
+    ``run`` (``smampc reproduce`` passes its id, seed, version and times) becomes the
+    ``"run"`` entry of ``metrics.json`` and the last line of ``report.md``; ``metrics.json``
+    is written last.
+    """
     from smampc import plotting
 
     say = _quiet if progress is None else progress
@@ -257,13 +263,16 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None) 
     for name, b in suite.bounds.items():
         b.result.to_csv(runs / f"{name}_bound.csv")
         b.result.to_json(runs / f"{name}_bound.json")
-    (out / "metrics.json").write_text(
-        json.dumps(metrics_document(suite), indent=2, allow_nan=False) + "\n"
-    )
+    doc = metrics_document(suite) if run is None else {"run": run, **metrics_document(suite)}
     suite.stage_times["outputs:data"] = time.perf_counter() - t0
     t1 = time.perf_counter()
     figures = plotting.write_figures(suite, out)
     suite.stage_times["outputs:figures"] = time.perf_counter() - t1
-    (out / "report.md").write_text(plotting.report_markdown(suite, figures))
+    report = plotting.report_markdown(suite, figures)
+    if run is not None:
+        report += (f"\nRun {run['id']}: smampc {run['smampc_version']}, seed {run['seed']}"
+                   f"{', quick' if run.get('quick') else ''}.\n")
+    (out / "report.md").write_text(report)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     say(f"[outputs] {len(figures)} figures, metrics.json, report.md in {out} "
         f"({time.perf_counter() - t0:.1f} s)")

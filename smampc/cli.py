@@ -4,7 +4,7 @@ Subcommands
 -----------
 plant
     Drive the simulated wire through a current triangle and minor loops, save PNG plots and
-    print the validation table of ``../shared/sma-plant.md``.
+    print the plant's validation table.
 reproduce
     The paper's experiments (pulse, step, 20 s and 80 s sines) with GPC, constrained GPC and
     PID on the simulated rig: PNG figures, ``metrics.json`` and ``report.md``.
@@ -20,18 +20,72 @@ robustness
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
-__all__ = ["main"]
+from smampc._extras import MissingExtraError
+
+__all__ = ["build_parser", "check_out_path", "main", "version"]
+
+
+def version() -> str:
+    """The installed smampc's version, from its package metadata (``smampc.__version__``)."""
+    from smampc import __version__
+
+    return __version__
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its errors in one line on stderr (exit 2), no usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _invalid(command: str, exc: Exception) -> int:
     """Report an invalid argument in one line on stderr; the exit code 2 (as argparse)."""
-    print(f"smampc {command}: {exc}", file=sys.stderr)
+    print(f"smampc {command}: {_one_line(exc)}", file=sys.stderr)
     return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception as one line (its message's lines joined)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text
+
+
+def check_out_path(name: str, value: str | os.PathLike[str]) -> Path:
+    """An output directory that can be used: not empty, not a file; created.
+
+    Parameters
+    ----------
+    name : str
+        The option's name for the message (``"--out"``).
+    value : path
+        The directory.
+
+    Raises
+    ------
+    ValueError
+        Empty, an existing non-directory, or not creatable (the OS's reason in the message).
+    """
+    raw = os.fspath(value)
+    if not str(raw).strip():
+        raise ValueError(f"{name}={raw!r} is empty: name the output directory explicitly")
+    path = Path(raw)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{name}={raw!r} is an existing file, not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{name}={raw!r} cannot be created: {exc.strerror or exc}") from exc
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"{name}={raw!r} is not writable")
+    return path
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
@@ -39,6 +93,7 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 
     try:
         seed = check_int("seed", args.seed, 0)
+        check_out_path("--out", args.out)
     except (TypeError, ValueError) as exc:
         return _invalid("plant", exc)
     from smampc.plant_demo import plant_demo
@@ -58,12 +113,21 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from smampc.experiments import reproduce_main
 
+    try:
+        check_out_path("--out", args.out)
+    except ValueError as exc:
+        return _invalid("reproduce", exc)
+
     return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed))
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
     from smampc.robustness import robustness_main
 
+    try:  # the outputs are checked before the study runs, not after it
+        check_out_path("--out", args.out)
+    except ValueError as exc:
+        return _invalid("robustness", exc)
     timeout = {} if args.connect_timeout is None else {"connect_timeout": args.connect_timeout}
     return int(
         robustness_main(
@@ -80,12 +144,15 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``smampc`` command (every ``--help`` shows the defaults)."""
     fmt = argparse.ArgumentDefaultsHelpFormatter
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="smampc",
         description="Adaptive predictive control of SMA wire actuators.",
         formatter_class=fmt,
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"smampc {version()}",
+                        help="print the installed version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
 
     def add(name: str, summary: str) -> argparse.ArgumentParser:
         description = summary[0].upper() + summary[1:] + "."
@@ -135,11 +202,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        The exit code: 0 on success, 1 when a command's checks fail, 2 on invalid arguments
-        (reported in one line on stderr, no traceback).
+        The exit code: 0 on success, 1 when a command's checks fail, 2 on any error —
+        invalid arguments, unusable output paths, a missing optional extra, or an exception
+        the command raised — reported in one line on stderr without a traceback
+        (``SMAMPC_DEBUG=1`` in the environment re-raises it, for a developer), 130 when
+        interrupted (Ctrl-C).
     """
     args = build_parser().parse_args(argv)
-    result: int = args.func(args)
+    try:
+        result: int = args.func(args)
+    except KeyboardInterrupt:
+        print(f"smampc {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except MissingExtraError as exc:
+        print(f"smampc {args.command}: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # the CLI's contract: one line, exit 2, never a traceback
+        if os.environ.get("SMAMPC_DEBUG"):
+            raise
+        print(f"smampc {args.command}: error: {type(exc).__name__}: {_one_line(exc)}",
+              file=sys.stderr)
+        return 2
     return result
 
 

@@ -719,7 +719,11 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
     Parameters
     ----------
     out : Path
-        Output directory (created).
+        Output directory (created). The results are written into a staging directory
+        inside it and moved into place at the end, ``metrics.json`` last: an interrupted
+        run leaves the previous complete results, or no ``metrics.json`` — never one that
+        describes other files. ``metrics.json["run"]`` holds the run's ``id``, ``seed``,
+        ``quick``, ``smampc_version`` and UTC start/finish times.
     quick : bool
         Shortened runs (smoke tests).
     seed : int
@@ -739,15 +743,24 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
     except (TypeError, ValueError) as exc:
         print(f"smampc reproduce: {exc}", file=sys.stderr)
         return 2
+    from smampc import __version__
+    from smampc._outputs import new_run_id, staging, utc_now
+
     t0 = time.perf_counter()
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    run_id = new_run_id()
+    run: dict[str, Any] = {"id": run_id, "seed": seed, "quick": bool(quick),
+           "smampc_version": __version__, "started_utc": utc_now()}
+    _stage(f"[run] {run['id']} (seed {seed}{', quick' if quick else ''}), "
+           f"smampc {__version__}")
     try:
         suite = run_suite(seed=seed, quick=quick, progress=_stage)
     except IdentificationError as exc:
         _stage(f"identification failed: {exc}")
         return 1
-    write_outputs(suite, out, progress=_stage)
+    run["finished_utc"] = utc_now()
+    with staging(out, run_id) as stage:  # published only when everything is written
+        write_outputs(suite, stage, progress=_stage, run=run)
     wall = time.perf_counter() - t0
     print(f"total wall time {wall:.1f} s")
     ok = all(b.success for b in suite.bounds.values())

@@ -732,12 +732,77 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
     return out
 
 
+async def _identity(scheduler: str, timeout: float) -> Any:
+    """The ``identity`` reply of whatever answers at ``scheduler`` (Dask's comm protocol)."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def ask() -> Any:
+        comm = await connect(scheduler, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    return await asyncio.wait_for(ask(), timeout)
+
+
+def _probe(scheduler: str, timeout: float) -> None:
+    """Check within ``timeout`` seconds that a Dask *scheduler* answers at ``scheduler``.
+
+    ``distributed.Client(address, timeout=...)`` bounds only the TCP connection: a server
+    that accepts it but speaks another protocol (an HTTP server, say) hangs the client's
+    handshake indefinitely. This asks for the server's identity under one deadline, in a
+    thread of its own (so it works whether or not the caller runs an event loop).
+
+    Raises
+    ------
+    SchedulerUnavailableError
+        Nothing answered, the answer was late, or it was not a Dask scheduler's.
+    """
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import TimeoutError as FutureTimeout
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="smampc-probe")
+    fut = pool.submit(asyncio.run, _identity(scheduler, timeout))
+    try:
+        reply = fut.result(timeout=timeout + 1.0)
+    except (FutureTimeout, asyncio.TimeoutError, TimeoutError) as exc:
+        raise SchedulerUnavailableError(
+            f"scheduler={scheduler!r}: no Dask scheduler answered within {timeout:g} s "
+            "(the address accepted the connection but did not speak Dask's protocol in time)"
+        ) from exc
+    except ValueError:  # malformed address: reported by the caller's Client
+        return
+    except OSError as exc:
+        raise SchedulerUnavailableError(
+            f"scheduler={scheduler!r}: no Dask scheduler answered within {timeout:g} s ({exc})"
+        ) from exc
+    except Exception as exc:  # a reply that is not Dask's: a protocol or decoding error
+        raise SchedulerUnavailableError(
+            f"scheduler={scheduler!r} answered, but not as a Dask scheduler "
+            f"({type(exc).__name__}: {exc})"
+        ) from exc
+    finally:
+        pool.shutdown(wait=False)
+    if not (isinstance(reply, Mapping) and reply.get("type") == "Scheduler"):
+        kind = reply.get("type") if isinstance(reply, Mapping) else type(reply).__name__
+        raise SchedulerUnavailableError(
+            f"scheduler={scheduler!r} answered as {kind!r}, not as a Dask scheduler")
+
+
 def _connect(scheduler: str, timeout: float) -> Any:
     """A ``distributed.Client`` of the scheduler at ``scheduler``, or a named error."""
     from distributed import Client
 
     try:
+        _probe(scheduler, timeout)
         return Client(scheduler, timeout=timeout)
+    except SchedulerUnavailableError:
+        raise
     except ValueError as exc:  # malformed address: no port, unknown scheme, …
         raise SchedulerUnavailableError(
             f"scheduler={scheduler!r} is not a Dask scheduler address "
@@ -772,9 +837,17 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
     Raises
     ------
     SchedulerUnavailableError
-        ``scheduler`` is not an address, or no scheduler answered there within
-        ``connect_timeout``.
+        ``scheduler`` is not an address, or no Dask scheduler answered there within
+        ``connect_timeout`` (a server that accepts the connection but is not a Dask
+        scheduler included).
+    smampc._extras.MissingExtraError
+        tqdm (or, except with ``"synchronous"``, dask.distributed) is not installed: the
+        ``robustness`` extra.
     """
+    from smampc._extras import require_extra
+
+    require_extra("robustness", ("tqdm",) if scheduler == "synchronous"
+                  else ("tqdm", "distributed"), purpose="the robustness study")
     from tqdm import tqdm
 
     workers = check_int("workers", workers, 1)
@@ -950,6 +1023,23 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
     return files
 
 
+def _usable_out_dir(out: str | os.PathLike[str]) -> Path:
+    """``out`` created and writable (checked before the study runs), or a ``ValueError``."""
+    raw = os.fspath(out)
+    if not str(raw).strip():
+        raise ValueError(f"out={raw!r} is empty: name the output directory explicitly")
+    path = Path(raw)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"out={raw!r} is an existing file, not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=path, prefix=".smampc-write-test-")
+        probe.close()
+    except OSError as exc:
+        raise ValueError(f"out={raw!r} is not a writable directory: {exc}") from exc
+    return path
+
+
 def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
                     seed: int, connect_timeout: float = CONNECT_TIMEOUT) -> int:
     """The ``smampc robustness`` command: run the study and write the report.
@@ -957,13 +1047,17 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
     Returns
     -------
     int
-        0 when every run is free of safety violations, 1 otherwise, 2 on invalid arguments
-        or an unreachable ``scheduler`` (one line on stderr, no traceback).
+        0 when every run is free of safety violations, 1 otherwise, 2 on invalid arguments,
+        an unusable ``out`` (checked before the study runs), a missing ``robustness``
+        extra or an unreachable ``scheduler`` (one line on stderr, no traceback).
     """
+    from smampc._extras import MissingExtraError
+
     try:
         settings = RobustnessSettings(n=n, seed=seed)
         workers = check_int("workers", workers, 1)
         connect_timeout = check_range("connect_timeout", connect_timeout, 0.0, lo_open=True)
+        out = _usable_out_dir(out)
     except (TypeError, ValueError) as exc:
         print(f"smampc robustness: {exc}", file=sys.stderr)
         return 2
@@ -971,7 +1065,7 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
     try:
         records = run_study(settings, scheduler=scheduler, workers=workers,
                             connect_timeout=connect_timeout)
-    except SchedulerUnavailableError as exc:
+    except (SchedulerUnavailableError, MissingExtraError) as exc:
         print(f"smampc robustness: {exc}", file=sys.stderr)
         return 2
     wall = time.perf_counter() - t0

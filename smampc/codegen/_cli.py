@@ -8,7 +8,7 @@ import sys
 from collections.abc import Mapping
 from typing import Any
 
-from smampc.codegen._generate import generate
+from smampc.codegen._generate import check_out_dir, generate
 from smampc.codegen._manifest import PRECISIONS, Manifest
 
 __all__ = ["codegen_main", "resolve_step_function"]
@@ -88,9 +88,15 @@ def codegen_main(
     Returns
     -------
     int
-        Exit status: 0 on success, 2 on invalid arguments or a missing step Function
-        (the message goes to stderr).
+        Exit status: 0 on success, 2 on invalid arguments (an empty ``out_dir`` included), a
+        missing step Function, or files in ``out_dir`` that codegen did not write (the
+        message goes to stderr in one line; nothing is overwritten).
     """
+    try:
+        check_out_dir(out_dir)
+    except (TypeError, ValueError) as exc:
+        print(f"smampc codegen: {exc}", file=sys.stderr)
+        return 2
     if precision not in PRECISIONS:
         print(f"smampc codegen: precision={precision!r} must be one of {PRECISIONS}",
               file=sys.stderr)
@@ -103,7 +109,7 @@ def codegen_main(
             print("smampc codegen: a manifest is needed with an explicit step", file=sys.stderr)
             return 2
         result = generate(step, manifest, out_dir, precision=precision, force=force)
-    except (RuntimeError, ValueError, TypeError) as exc:
+    except (RuntimeError, ValueError, TypeError, OSError) as exc:
         print(f"smampc codegen: {exc}", file=sys.stderr)
         return 2
     state = "unchanged, skipped" if result.skipped else f"wrote {len(result.files)} files"

@@ -10,12 +10,13 @@ generating twice gives identical bytes.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import re
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,13 +27,23 @@ from smampc.codegen import _emit
 from smampc.codegen._constrained import ConstrainedStep
 from smampc.codegen._manifest import PRECISIONS, Manifest, c_literal
 
-__all__ = ["CORE_NAME", "GenerationResult", "check_step_function", "generate", "templates_dir"]
+__all__ = [
+    "CORE_NAME",
+    "GenerationResult",
+    "check_out_dir",
+    "check_step_function",
+    "generate",
+    "templates_dir",
+]
 
 #: C name the CasADi step is emitted under (``smampc_step`` is the hand-written API's name).
 CORE_NAME = "smampc_core"
 #: bump when the generator's output format changes without a template change
 _GENERATOR_FORMAT = "2"
+#: the stamp: digest, hash of every file of the generation, and every name codegen ever wrote
+#: into the directory (the manifest of what it may overwrite)
 _STAMP = ".smampc_stamp.json"
+_LOCK = ".smampc.lock"
 _IN_NAMES = ["x", "y", "w", "p"]
 _OUT_NAMES = ["u", "x_next", "diag"]
 _VERBATIM = (
@@ -268,10 +279,69 @@ def _stamp_ok(out: Path, digest: str) -> tuple[bool, list[str]]:
 
 
 def _write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically through a temporary file of a unique name."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _written_before(out: Path) -> set[str]:
+    """Names of the files an earlier generation wrote into ``out`` (its stamp's record)."""
+    try:
+        data = json.loads((out / _STAMP).read_text())
+    except (OSError, ValueError):
+        return set()
+    if not isinstance(data, dict):
+        return set()
+    names = set(data.get("written", ())) | set(data.get("files", {}))
+    return {n for n in names if isinstance(n, str)}
+
+
+@contextlib.contextmanager
+def _locked(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out/.smampc.lock`` (POSIX ``flock``; a no-op elsewhere).
+
+    Two generations into one directory (two processes, or two threads) run one after the
+    other; the lock file is never deleted (deleting it would let a third process lock a new
+    inode while the second still holds the old one).
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: unique temporaries only
+        yield
+        return
+    with open(out / _LOCK, "a+b") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def check_out_dir(out_dir: str | os.PathLike[str]) -> Path:
+    """``out_dir`` as an absolute path, refusing an empty one and one that is a file.
+
+    Raises
+    ------
+    ValueError
+        If ``out_dir`` is empty (``""`` would mean the current directory) or names an
+        existing file that is not a directory.
+    """
+    raw = os.fspath(out_dir)
+    if not str(raw).strip():
+        raise ValueError(f"out_dir={raw!r} is empty: name the output directory explicitly "
+                         "(e.g. 'build/smampc_c')")
+    out = Path(raw).resolve()
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir={raw!r} is an existing file, not a directory")
+    return out
 
 
 def generate(
@@ -293,8 +363,11 @@ def generate(
     manifest : mapping or Manifest
         Slices of ``x``/``p``/``diag``, ``NW``, ``x0``, ``p0`` (see :class:`Manifest`).
     out_dir : path
-        Output directory (created). Only the files listed in the result and a
-        ``.smampc_stamp.json`` are written.
+        Output directory (created; not empty, not a file). Only the files listed in the
+        result, a ``.smampc_stamp.json`` (the record of every file codegen wrote there) and
+        a ``.smampc.lock`` are written. An existing file that an earlier generation did not
+        write is never overwritten (``FileExistsError``); concurrent generations into one
+        directory take turns on the lock, and every file is replaced atomically.
     precision : {"double", "float"}
         C floating type (``casadi_real``) of the build.
     avoid_stack : bool
@@ -308,6 +381,13 @@ def generate(
     GenerationResult
         ``skipped`` is True when the digest (Function serialization, manifest, precision,
         templates, CasADi version) and every file's hash were unchanged.
+
+    Raises
+    ------
+    ValueError
+        ``out_dir`` is empty or an existing file; invalid step or manifest.
+    FileExistsError
+        ``out_dir`` holds a file of a generated name that smampc did not write there.
     """
     if precision not in PRECISIONS:
         raise ValueError(f"precision={precision!r} must be one of {PRECISIONS}")
@@ -325,9 +405,19 @@ def generate(
         m = manifest.with_precision(precision)
     else:
         m = Manifest.from_dict(manifest, nx=nx, np_=np_, nd=nd, nw=nw).with_precision(precision)
-    out = Path(out_dir).resolve()
+    out = check_out_dir(out_dir)
     tdir = templates_dir()
     digest = _digest(step, m, tdir, avoid_stack)
+    out.mkdir(parents=True, exist_ok=True)
+    with _locked(out):
+        return _generate_locked(step, m, out, tdir, digest, precision=precision,
+                                avoid_stack=avoid_stack, force=force)
+
+
+def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str, *,
+                     precision: str, avoid_stack: bool, force: bool) -> GenerationResult:
+    """The body of :func:`generate`, run while holding the output directory's lock."""
+    nx, nw, np_, nd = m.nx, m.nw, m.np_, m.nd
     if not force:
         ok, names = _stamp_ok(out, digest)
         if ok:
@@ -373,11 +463,20 @@ def generate(
     for name in _VERBATIM:
         contents[name] = (tdir / name).read_bytes()
 
-    out.mkdir(parents=True, exist_ok=True)
+    ours = _written_before(out)
+    foreign = sorted(n for n, data in contents.items()
+                     if n not in ours and (out / n).exists()
+                     and not ((out / n).is_file() and (out / n).read_bytes() == data))
+    if foreign:
+        raise FileExistsError(
+            f"{out} holds {len(foreign)} file(s) smampc codegen did not write: "
+            f"{', '.join(foreign)}; they are left alone (move them away, or choose an empty "
+            "or a new output directory)")
     for name, data in contents.items():
         target = out / name
         if not (target.is_file() and target.read_bytes() == data):
             _write(target, data)
-    stamp = {"digest": digest, "files": {n: _sha(d) for n, d in sorted(contents.items())}}
+    stamp = {"digest": digest, "files": {n: _sha(d) for n, d in sorted(contents.items())},
+             "written": sorted(ours | set(contents))}
     _write(out / _STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
     return GenerationResult(out, tuple(sorted(out / n for n in contents)), False, digest, m)
