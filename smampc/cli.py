@@ -136,6 +136,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             workers=args.workers,
             seed=args.seed,
+            full=args.full,
             **timeout,
         )
     )
@@ -192,6 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="worker processes of the local cluster (without --scheduler)")
     p.add_argument("--seed", type=int, default=0,
                    help="master seed of the wire perturbations, faults and sensor noise")
+    p.add_argument("--full", action="store_true",
+                   help="full-size long runs (10 minutes of mixed duty per run instead of "
+                        "2 minutes)")
     p.set_defaults(func=_cmd_robustness)
     return parser
 

@@ -93,16 +93,21 @@ from numpy.typing import ArrayLike, NDArray
 from smampc._validation import check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.model import Carima
+from smampc.sim import Reference
 
 __all__ = [
     "CONNECT_TIMEOUT",
     "CONTROLLERS",
     "EXPERIMENTS",
     "FAULTS",
+    "LONG_DURATION",
+    "LONG_DURATION_FULL",
+    "OVERRUN_PERIOD",
     "QUICK_SAMPLES",
     "QUICK_SETTLE_TIME",
     "ConstrainedGpcController",
     "GpcController",
+    "MixedDuty",
     "RobustnessSettings",
     "RunResult",
     "SchedulerUnavailableError",
@@ -124,10 +129,18 @@ FloatArray = NDArray[np.float64]
 
 #: controllers of the study
 CONTROLLERS = ("gpc", "cgpc", "pid")
-#: experiments of the study (keys of :data:`smampc.experiments.EXPERIMENTS`, quick durations)
-EXPERIMENTS: tuple[str, ...] = ("step", "sine20")
-#: injected sensor faults
-FAULTS = ("none", "glitch", "spike", "disconnect")
+#: experiments of the study: keys of :data:`smampc.experiments.EXPERIMENTS` (at their quick
+#: durations) and ``long``, the study's mixed-duty run (:class:`MixedDuty`)
+EXPERIMENTS: tuple[str, ...] = ("step", "sine20", "long")
+#: injected faults: sensor faults (``glitch`` … ``flicker``), a controller restart while the
+#: wire is hot, and a loop that runs slower than designed
+FAULTS = ("none", "glitch", "spike", "disconnect", "zero", "flicker", "hot_restart",
+          "overrun")
+#: length (s) of the ``long`` runs: CI size, and the full size (``smampc robustness --full``)
+LONG_DURATION = 120.0
+LONG_DURATION_FULL = 600.0
+#: loop period (s) after an ``overrun`` fault (the controllers are designed for 0.1 s)
+OVERRUN_PERIOD = 0.35
 #: seconds to wait for an existing Dask scheduler (``--scheduler``) before giving up
 #: (distributed's own default, ``distributed.comm.timeouts.connect``, is 30 s)
 CONNECT_TIMEOUT = 10.0
@@ -329,6 +342,7 @@ def compiled_adaptive_gpc(
     constrained: bool = False,
     work_dir: str | os.PathLike[str] | None = None,
     u0: float = 0.0,
+    restart: bool = False,
 ) -> Any:
     """The adaptive GPC as generated C, loaded with ctypes, started from ``model``.
 
@@ -354,6 +368,9 @@ def compiled_adaptive_gpc(
     u0 : float, A
         Start at this applied current (``u_prev``, and the thermal estimate at its steady state
         for ``u0``; a bumpless start from a hold current).
+    restart : bool
+        Start as after a power cycle: ``u_prev`` = ``u0`` but the thermal estimate left where
+        the generated library initialises it (its ``x0``), whatever the wire's history.
 
     Returns
     -------
@@ -391,7 +408,7 @@ def compiled_adaptive_gpc(
     x0[man.slice_of("x", "u_prev")] = check_range("u0", u0, s.u_min, s.u_max)
     # the wire has been held at u0: start the thermal estimate at its steady state for u0
     # (as smampc.experiments.StartFromHold does for the Python controller)
-    if s.thermal is not None:
+    if s.thermal is not None and not restart:
         x0[man.slice_of("x", "t_est")] = s.thermal.steady_state(u0)
     return CompiledController(lib, man, x0=x0)
 
@@ -441,7 +458,7 @@ class Spec:
     """Tracking spec of the study: RMSE limits (mm) per experiment over its metric window."""
 
     rmse_max: Mapping[str, float] = field(
-        default_factory=lambda: {"step": 0.35, "sine20": 0.45}
+        default_factory=lambda: {"step": 0.35, "sine20": 0.45, "long": 0.45}
     )
 
     def __post_init__(self) -> None:
@@ -471,6 +488,9 @@ class RobustnessSettings:
     identification : tuple of IdentificationSettings, optional
         Identification attempts of every wire, in order (default
         :func:`quick_identification`).
+    long_duration : float, s
+        Length of the ``long`` runs (default :data:`LONG_DURATION`, the CI size;
+        :data:`LONG_DURATION_FULL` = 10 minutes with ``smampc robustness --full``), ≥ 60 s.
     """
 
     n: int = 100
@@ -480,6 +500,7 @@ class RobustnessSettings:
     noise_range: tuple[float, float] = (2e-6, 15e-6)
     spec: Spec = field(default_factory=Spec)
     identification: Any = None
+    long_duration: float = LONG_DURATION
 
     def __post_init__(self) -> None:
         from smampc.experiments import IdentificationSettings
@@ -497,6 +518,11 @@ class RobustnessSettings:
             if not vals or any(v not in allowed for v in vals):
                 raise ValueError(f"{name}={vals!r}: a non-empty subset of {allowed} is needed")
             object.__setattr__(self, name, vals)
+        object.__setattr__(self, "long_duration", check_range(
+            "long_duration", self.long_duration, 60.0, 86400.0))
+        missing = [e for e in self.experiments if e not in self.spec.rmse_max]
+        if missing:
+            raise ValueError(f"spec={self.spec!r} has no RMSE limit for {missing}")
         lo = check_range("noise_range[0]", self.noise_range[0], 0.0)
         hi = check_range("noise_range[1]", self.noise_range[1], lo)
         object.__setattr__(self, "noise_range", (lo, hi))
@@ -517,6 +543,8 @@ class WireCase:
         One of :data:`FAULTS`.
     fault_at : float
         Where the fault starts, as a fraction of each run (0.3 … 0.8; ``disconnect``: 0.8).
+    long_duration : float, s
+        Length of this wire's ``long`` runs (:attr:`RobustnessSettings.long_duration`).
     """
 
     index: int
@@ -524,6 +552,7 @@ class WireCase:
     params: Any
     fault: str
     fault_at: float
+    long_duration: float = LONG_DURATION
 
 
 @dataclass(frozen=True)
@@ -546,6 +575,14 @@ class RunResult:
     h_scale: float
     t_amb: float
     wall_time: float
+    derated: int = 0
+    tripped: int = 0
+    duration: float = 0.0
+
+    @property
+    def throttled(self) -> bool:
+        """Whether the thermal protection cut the command (derating, look-ahead or trip)."""
+        return self.derated > 0 or self.tripped > 0
 
     @property
     def violations(self) -> int:
@@ -569,63 +606,143 @@ def draw_cases(settings: RobustnessSettings) -> list[WireCase]:
             params, sensor_noise=float(rng.uniform(*settings.noise_range)))
         fault = FAULTS[int(rng.integers(len(FAULTS)))]
         fault_at = 0.8 if fault == "disconnect" else float(rng.uniform(0.3, 0.8))
-        out.append(WireCase(i, int(rng.integers(2**31 - 1)), params, fault, fault_at))
+        out.append(WireCase(i, int(rng.integers(2**31 - 1)), params, fault, fault_at,
+                            settings.long_duration))
     return out
 
 
-def _controller(name: str, rig: Any) -> Any:
+@dataclass(frozen=True)
+class MixedDuty(Reference):
+    """The ``long`` experiment's reference: duty that changes every ``segment`` seconds.
+
+    A cycle of four segments about ``offset``: a high hold (``offset + amplitude``), a sine
+    of ``amplitude`` with a 20 s period, a low hold (``offset − amplitude``) and a sine of
+    40 s period; then again. Long runs exercise what short ones cannot: the estimator's
+    covariance over many minutes, the thermal estimate's drift, the fault latches at
+    minute 5 rather than second 5. Metric window: from the first change (one ``segment``).
+    """
+
+    offset: float = 2.5
+    amplitude: float = 1.0
+    segment: float = 60.0
+
+    def __call__(self, t: ArrayLike) -> FloatArray:
+        tt = np.asarray(t, dtype=float)
+        j = np.floor(tt / self.segment).astype(int) % 4
+        out = np.where(j == 0, self.offset + self.amplitude, self.offset - self.amplitude)
+        sine20 = self.offset + self.amplitude * np.sin(2.0 * np.pi * tt / 20.0)
+        sine40 = self.offset + self.amplitude * np.sin(2.0 * np.pi * tt / 40.0)
+        out = np.where(j == 1, sine20, np.where(j == 3, sine40, out))
+        return np.asarray(out, dtype=float)
+
+    def window(self) -> tuple[float, float]:
+        return (self.segment, math.inf)
+
+
+def experiment_spec(experiment: str, long_duration: float = LONG_DURATION) -> Any:
+    """The :class:`~smampc.experiments.ExperimentSpec` of one of the study's experiments.
+
+    ``step`` and ``sine20`` are the suite's (run at their quick durations); ``long`` is a
+    :class:`MixedDuty` run of ``long_duration`` seconds.
+    """
+    from smampc.experiments import EXPERIMENTS as SUITE
+    from smampc.experiments import ExperimentSpec
+
+    if experiment == "long":
+        return ExperimentSpec("long", MixedDuty(), long_duration, long_duration, "-",
+                              f"mixed duty, {long_duration:g} s")
+    return SUITE[experiment]
+
+
+def _controller(name: str, rig: Any, *, restart: bool = False) -> Any:
     """A fresh controller started bumplessly at the rig's hold current.
 
     ``gpc`` and ``cgpc`` are new :class:`~smampc.codegen.CompiledController` objects (only the
     built library is shared within a process), ``pid`` a new :class:`~smampc.pid.Pid`: a run
     never sees state left by an earlier run on the same worker.
+
+    With ``restart=True`` the controller starts as after a power cycle, knowing nothing of
+    what ran before: the identified start-up model, zero current, and the thermal estimate
+    where the generated library's ``smampc_init`` puts it (not the hold's steady state).
     """
     if name in ("gpc", "cgpc"):
+        if restart:
+            return compiled_adaptive_gpc(rig.model, rig.gpc_settings,
+                                         constrained=name == "cgpc", restart=True)
         return compiled_adaptive_gpc(rig.model, rig.gpc_settings, constrained=name == "cgpc",
                                      u0=rig.hold_current)
     pid = rig.pid_design.pid(u_min=0.0, u_max=rig.params.i_max)
-    pid.reset(rig.hold_current)
+    pid.reset(None if restart else rig.hold_current)
     return pid
 
 
+def _sensor_fault(case: WireCase, k: int, k_fault: int, y: float, lsb: float) -> float:
+    """What the controller sees at sample ``k`` when the sensor reads ``y`` (mm)."""
+    f = case.fault
+    if k < k_fault:
+        return y
+    if f == "disconnect" or (f == "glitch" and k == k_fault):
+        return math.nan
+    if f == "spike" and k == k_fault:
+        return y + 4.0
+    if f == "zero":  # the sensor reads an exact 0 mm (a shorted wiper, a broken wire)
+        return 0.0
+    if f == "flicker":  # ADC codes 0 and 1 in turn
+        return 0.0 if (k - k_fault) % 2 == 0 else lsb
+    return y
+
+
 def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
-    from smampc.experiments import EXPERIMENTS as SUITE
     from smampc.plant import SmaActuator
     from smampc.safety import Mode, Supervisor
 
     t0 = time.perf_counter()
-    spec = SUITE[experiment]
+    spec = experiment_spec(experiment, case.long_duration)
     p = case.params
     dt = float(p.dt)
     n = round(spec.run_duration(True) / dt)
     plant = SmaActuator(dataclasses.replace(
         p, initial_temperature=float(rig.initial_state[0]),
         initial_martensite=float(rig.initial_state[1])), seed=case.seed)
+    lsb = float(p.sensor_span) * 1e3 / 2**int(p.sensor_bits)  # one ADC code, mm
     ctrl = _controller(name, rig)
     fallback = _controller("pid", rig) if name != "pid" else None
     sup_settings = study_supervisor_settings()
     slew = sup_settings.command.slew
     sup = Supervisor(sup_settings)
     sup.reset(t=-dt, temperature=float(rig.initial_state[0]))
-    t_grid = dt * np.arange(n)
-    w_all = spec.reference(dt * np.arange(n + ctrl.horizon + 1))
     k_fault = int(case.fault_at * n)
+    # the loop period: the design's dt, or OVERRUN_PERIOD from the fault on
+    period = np.full(n, dt)
+    if case.fault == "overrun":
+        period[k_fault:] = OVERRUN_PERIOD
+    if case.fault == "overrun":
+        t_grid = np.concatenate([[0.0], np.cumsum(period[:-1])])
+    else:
+        t_grid = dt * np.arange(n)
+    w_all = spec.reference(dt * np.arange(n + ctrl.horizon + 1))
     u_log = np.zeros(n)
     pos = np.zeros(n)
     temp = np.zeros(n)
     y = plant.last.measured
     u_prev = 0.0
-    slew_bad = late = 0
+    slew_bad = late = derated = tripped = latched = 0
     for k in range(n):
         t = float(t_grid[k])
-        y_seen = y
-        if case.fault in ("glitch", "disconnect") and (
-            k == k_fault or (case.fault == "disconnect" and k >= k_fault)
-        ):
-            y_seen = math.nan
-        elif case.fault == "spike" and k == k_fault:
-            y_seen = y + 4.0
-        w = w_all[k : k + ctrl.horizon + 1]
+        if case.fault == "hot_restart" and k == k_fault:
+            # a power cycle of the controller board while the wire is hot: every layer
+            # restarts from its defaults (the counters so far are kept for the record)
+            c0 = sup.counters
+            derated, tripped, latched = c0.derated, c0.tripped_samples, c0.faults
+            ctrl = _controller(name, rig, restart=True)
+            fallback = _controller("pid", rig, restart=True) if name != "pid" else None
+            sup = Supervisor(sup_settings)
+            sup.reset(t=t - dt)
+            u_prev = 0.0
+        y_seen = _sensor_fault(case, k, k_fault, y, lsb)
+        # the preview the controller is designed for: r(t + j·dt), j = 0 … horizon
+        w = (w_all[k : k + ctrl.horizon + 1] if case.fault != "overrun"
+             else spec.reference(t + dt * np.arange(ctrl.horizon + 1)))
         check = sup.check_measurement(y_seen, t)
         request = sup.last_command
         if check.usable:
@@ -643,18 +760,20 @@ def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
             fallback.track(u)
         if hasattr(ctrl, "track"):
             ctrl.track(u)
-        slew_bad += u > u_prev + slew * dt + 1e-9
+        elapsed = float(period[k - 1]) if k > 0 else dt
+        slew_bad += u > u_prev + slew * elapsed + 1e-9
         if case.fault == "disconnect" and k >= k_fault + 2 and u != 0.0:
             late += 1
         u_log[k] = u
         u_prev = u
-        y = plant.step(u if math.isfinite(u) else 0.0)
+        y = plant.step(u if math.isfinite(u) else 0.0, float(period[k]))
         pos[k] = plant.last.position
         temp[k] = plant.last.temperature
+    c = sup.counters
     w0, _ = spec.window
     end = k_fault if case.fault == "disconnect" else n
     sel = (t_grid >= w0) & (np.arange(n) < end)
-    err = spec.reference(t_grid[sel] + dt) - pos[sel]
+    err = spec.reference(t_grid[sel] + period[sel]) - pos[sel]
     rmse = float(np.sqrt(np.mean(err**2))) if err.size else math.nan
     return RunResult(
         wire=case.index, experiment=experiment, controller=name, fault=case.fault, rmse=rmse,
@@ -662,8 +781,10 @@ def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
         non_finite=int(np.sum(~np.isfinite(u_log))),
         out_of_limits=int(np.sum((u_log < 0.0) | (u_log > p.i_max))),
         slew_violations=int(slew_bad), late_cutoff=int(late),
-        faults_latched=int(sup.counters.faults), samples=n, h_scale=float(p.h_scale),
+        faults_latched=int(latched + c.faults), samples=n, h_scale=float(p.h_scale),
         t_amb=float(p.t_amb), wall_time=time.perf_counter() - t0,
+        derated=int(derated + c.derated), tripped=int(tripped + c.tripped_samples),
+        duration=float(t_grid[-1] + period[-1]),
     )
 
 
@@ -728,7 +849,7 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
         for name in controllers:
             r = _run_one(case, rig, exp, name)
             out.append({**dataclasses.asdict(r), "violations": r.violations,
-                        "identification": used})
+                        "throttled": r.throttled, "identification": used})
     return out
 
 
@@ -931,6 +1052,26 @@ def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any
             "faults_latched": int(sum(x["faults_latched"] for x in rs)),
         }
     out["per_controller"] = table
+    faults: dict[str, Any] = {}
+    for f in FAULTS:
+        rs = [r for r in runs if r["fault"] == f]
+        if not rs:
+            continue
+        faults[f] = {
+            "runs": len(rs),
+            "violations": int(sum(int(r["violations"]) > 0 for r in rs)),
+            "thermal": int(sum(int(r["max_temperature"] >= 120.0 or r["guard_trips"] > 0)
+                               for r in rs)),
+            "max_temperature": float(max(r["max_temperature"] for r in rs)),
+            "throttled": int(sum(bool(r.get("throttled")) for r in rs)),
+            "latched": int(sum(int(r["faults_latched"]) > 0 for r in rs)),
+            "meets_spec": float(np.mean([np.isfinite(r["rmse"])
+                                         and r["rmse"] <= spec.rmse_max[r["experiment"]]
+                                         for r in rs])),
+        }
+    out["per_fault"] = faults
+    out["throttled"] = [f"wire {r['wire']} {r['experiment']}/{r['controller']} ({r['fault']})"
+                        for r in runs if r.get("throttled")]
     meets = [np.isfinite(r["rmse"]) and r["rmse"] <= spec.rmse_max[r["experiment"]]
              for r in runs]
     out["meets_spec"] = float(np.mean(meets)) if meets else math.nan
@@ -950,6 +1091,8 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
     res = {
         "settings": {"n": settings.n, "seed": settings.seed,
                      "experiments": list(settings.experiments),
+                     "long_duration_s": settings.long_duration,
+                     "faults": list(FAULTS), "overrun_period_s": OVERRUN_PERIOD,
                      "controllers": list(settings.controllers),
                      "noise_range_m": list(settings.noise_range),
                      "spec_rmse_max_mm": dict(settings.spec.rmse_max)},
@@ -990,7 +1133,13 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
         "Perturbations: lot variation (transformation temperatures ±5 K, convection h_scale "
         "0.5–1.5, load ±10 %, ambient 10–40 °C), sensor noise "
         f"{settings.noise_range[0] * 1e6:g}–{settings.noise_range[1] * 1e6:g} µm, one "
-        "injected fault per wire (none / glitch / spike / disconnect).",
+        f"injected fault per wire ({' / '.join(FAULTS)}: a sensor reading 0 mm or "
+        "flickering between ADC codes 0 and 1 from the fault on, a restart of the controller "
+        "and Supervisor from their defaults while the wire is hot, a loop period of "
+        f"{OVERRUN_PERIOD:g} s instead of the designed 0.1 s). Experiments: "
+        f"{', '.join(settings.experiments)}"
+        + (f" (long: {settings.long_duration:g} s of mixed duty)"
+           if "long" in settings.experiments else "") + ".",
         "",
         "## Safety violations (must all be 0)",
         "",
@@ -999,6 +1148,25 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
         "|---|---|---|---|---|---|",
         f"| {v['non_finite']} | {v['out_of_limits']} | {v['slew_violations']} | "
         f"{v['thermal']} | {v['late_cutoff']} | {v['total']} |",
+        "",
+        "### Per injected fault",
+        "",
+        "Runs with a violation, runs above the trip, the hottest wire, the runs whose command "
+        "the thermal protection cut (derating, look-ahead or trip) and those where a fault "
+        "latched.",
+        "",
+        "| fault | runs | runs with a violation | thermal | max T (°C) | throttled | "
+        "fault latched | meets spec |",
+        "|---|---|---|---|---|---|---|---|",
+        *[f"| {f} | {row['runs']} | {row['violations']} | {row['thermal']} | "
+          f"{row['max_temperature']:.1f} | {row['throttled']} | {row['latched']} | "
+          f"{row['meets_spec']:.1%} |" for f, row in summary.get("per_fault", {}).items()],
+        "",
+        f"The protection throttled {len(summary.get('throttled', []))} of "
+        f"{summary['runs']} runs"
+        + (": " + "; ".join(summary["throttled"][:40])
+           + (" …" if len(summary["throttled"]) > 40 else "") if summary.get("throttled")
+           else "") + ".",
         "",
         "## Tracking",
         "",
@@ -1041,8 +1209,12 @@ def _usable_out_dir(out: str | os.PathLike[str]) -> Path:
 
 
 def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
-                    seed: int, connect_timeout: float = CONNECT_TIMEOUT) -> int:
+                    seed: int, connect_timeout: float = CONNECT_TIMEOUT,
+                    full: bool = False) -> int:
     """The ``smampc robustness`` command: run the study and write the report.
+
+    ``full=True`` (``--full``) runs the ``long`` experiment at its full size
+    (:data:`LONG_DURATION_FULL`, 10 minutes) instead of the CI size (:data:`LONG_DURATION`).
 
     Returns
     -------
@@ -1054,7 +1226,8 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
     from smampc._extras import MissingExtraError
 
     try:
-        settings = RobustnessSettings(n=n, seed=seed)
+        settings = RobustnessSettings(
+            n=n, seed=seed, long_duration=LONG_DURATION_FULL if full else LONG_DURATION)
         workers = check_int("workers", workers, 1)
         connect_timeout = check_range("connect_timeout", connect_timeout, 0.0, lo_open=True)
         out = _usable_out_dir(out)

@@ -145,3 +145,128 @@ def test_study_supervisor_protects_every_perturbed_wire_at_maximum_demand() -> N
     nominal = SupervisorSettings.from_parameters(SmaParameters())
     top, trips = t_max(worst.params, nominal)
     assert trips > 0 or top >= 119.0  # the counterfactual: the nominal model is not enough
+
+
+# ======================================================== injected faults, long runs, throttling
+NEW_FAULTS = ("zero", "flicker", "hot_restart", "overrun")
+
+
+def test_the_study_injects_sensor_restart_and_overrun_faults() -> None:
+    from smampc.robustness import FAULTS
+
+    assert set(NEW_FAULTS) <= set(FAULTS)
+    cases = draw_cases(RobustnessSettings(n=80, seed=0))
+    assert {c.fault for c in cases} == set(FAULTS)
+
+
+def test_sensor_faults_reach_the_controller_as_specified() -> None:
+    from smampc.robustness import WireCase, _sensor_fault
+
+    lsb = 10.0 / 1024
+    seen = {f: [_sensor_fault(WireCase(0, 0, None, f, 0.5), k, 3, 2.5, lsb) for k in range(7)]
+            for f in ("zero", "flicker", "none")}
+    assert seen["zero"] == [2.5] * 3 + [0.0] * 4
+    assert seen["flicker"] == [2.5] * 3 + [0.0, lsb, 0.0, lsb]
+    assert seen["none"] == [2.5] * 7
+
+
+@pytest.fixture(scope="module")
+def fault_runs() -> dict[str, list[dict]]:
+    """One perturbed wire, the step, every controller, each new fault at mid-run."""
+    import dataclasses
+
+    s = RobustnessSettings(n=1, seed=2)
+    (case,) = draw_cases(s)
+    out = {}
+    for f in NEW_FAULTS:
+        c = dataclasses.replace(case, fault=f, fault_at=0.5)
+        out[f] = run_case(c, ("step",), CONTROLLERS, identification=s.identification)
+    return out
+
+
+@pytest.mark.parametrize("fault", NEW_FAULTS)
+def test_new_faults_run_and_are_safe(fault_runs, fault: str) -> None:
+    """Every controller behind the study's Supervisor: no safety violation under the fault
+    (a failure here is a protection gap, reported by the study; never loosen the check)."""
+    runs = fault_runs[fault]
+    assert [r["controller"] for r in runs] == list(CONTROLLERS)
+    for r in runs:
+        assert "error" not in r
+        assert r["violations"] == 0, r
+        assert isinstance(r["throttled"], bool) and r["derated"] >= 0
+
+
+def test_an_overrun_slows_the_loop_to_the_stated_period(fault_runs) -> None:
+    from smampc.robustness import OVERRUN_PERIOD
+
+    n = 150  # the step's 15 s at 0.1 s
+    for r in fault_runs["overrun"]:
+        assert r["samples"] == n
+        assert r["duration"] == pytest.approx(75 * 0.1 + 75 * OVERRUN_PERIOD)
+    for r in fault_runs["zero"]:
+        assert r["duration"] == pytest.approx(15.0)
+
+
+def test_a_sensor_stuck_at_zero_makes_the_controllers_push_and_the_protection_act(
+    fault_runs,
+) -> None:
+    """A 0 mm reading looks like a wire far below its reference: every controller asks for
+    more current, and the protection (latch or thermal derating) is what holds it."""
+    for r in fault_runs["zero"]:
+        assert r["faults_latched"] > 0 or r["throttled"], r
+
+
+def test_a_hot_restart_starts_the_controller_from_its_defaults() -> None:
+    from smampc.experiments import identify_rig
+    from smampc.robustness import _controller, quick_identification
+
+    (case,) = draw_cases(RobustnessSettings(n=1, seed=2))
+    rig = identify_rig(case.params, seed=case.seed, settings=quick_identification()[0])
+    warm = _controller("gpc", rig)
+    cold = _controller("gpc", rig, restart=True)
+    sl = warm.manifest.slice_of("x", "t_est")
+    u_sl = warm.manifest.slice_of("x", "u_prev")
+    assert cold.x[u_sl][0] == 0.0 and warm.x[u_sl][0] == pytest.approx(rig.hold_current)
+    assert cold.x[sl][0] == warm.manifest.x0[sl][0]  # where smampc_init puts it
+    pid = _controller("pid", rig, restart=True)
+    assert pid.u == 0.0
+
+
+def test_long_runs_have_a_ci_size_and_a_full_size(tmp_path, monkeypatch) -> None:
+    import smampc.robustness as rob
+    from smampc import cli
+
+    assert rob.experiment_spec("long", 600.0).run_duration(True) == 600.0
+    assert rob.LONG_DURATION_FULL >= 600.0 > rob.LONG_DURATION
+    with pytest.raises(ValueError, match="long_duration"):
+        RobustnessSettings(long_duration=10.0)
+    seen = []
+
+    def study(settings, **kwargs):
+        seen.append(settings)
+        return []
+
+    monkeypatch.setattr(rob, "run_study", study)
+    for argv, expected in ((["--full"], rob.LONG_DURATION_FULL), ([], rob.LONG_DURATION)):
+        cli.main(["robustness", "--n", "1", "--scheduler", "synchronous", "--out",
+                  str(tmp_path / "r"), *argv])
+        assert seen[-1].long_duration == expected
+        assert "long" in seen[-1].experiments
+
+
+def test_the_report_counts_violations_and_throttled_runs_per_fault(fault_runs,
+                                                                  tmp_path) -> None:
+    records = [r for runs in fault_runs.values() for r in runs]
+    s = RobustnessSettings(n=1, seed=2, experiments=("step",))
+    summary = summarize(records, s.spec)
+    assert set(summary["per_fault"]) == set(NEW_FAULTS)
+    for f, row in summary["per_fault"].items():
+        assert row["runs"] == len(CONTROLLERS)
+        assert row["throttled"] == sum(r["throttled"] for r in fault_runs[f])
+    assert len(summary["throttled"]) == sum(r["throttled"] for r in records)
+    write_report(tmp_path, s, records, summary, wall_time=1.0, workers=1)
+    report = (tmp_path / "report.md").read_text()
+    assert "### Per injected fault" in report
+    for f in NEW_FAULTS:
+        assert f"| {f} | {len(CONTROLLERS)} |" in report
+    assert f"The protection throttled {len(summary['throttled'])} of" in report
