@@ -21,6 +21,7 @@ from smampc.bound import BoundResult, BoundSettings, tracking_bound
 from smampc.experiments import (
     CONTROLLERS,
     EXPERIMENTS,
+    IdentificationSettings,
     IdentifiedRig,
     StartFromHold,
     identify_rig,
@@ -31,8 +32,8 @@ from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.sim import SimResult, Sine, simulate_closed_loop
 
-__all__ = ["Suite", "fairness_check", "metrics_document", "pi_anchor_rmse", "run_suite",
-           "write_outputs"]
+__all__ = ["QUICK_BOUND_ITERATIONS", "Suite", "fairness_check", "metrics_document",
+           "pi_anchor_rmse", "quick_bound_settings", "run_suite", "write_outputs"]
 
 Progress = Callable[[str], None]
 
@@ -73,6 +74,35 @@ def _quiet(_: str) -> None:
     return None
 
 
+#: IPOPT iteration cap of the quick bound (``smampc reproduce --quick``)
+QUICK_BOUND_ITERATIONS = 30
+
+
+def quick_bound_settings(period: float, dt: float) -> BoundSettings:
+    """The quick bound: 25 current blocks per period (instead of 100), 0.1 s integration
+    substeps (instead of 0.02 s) and at most :data:`QUICK_BOUND_ITERATIONS` iterations.
+
+    The result stays an achievable tracking (the current is re-simulated on the rig), but it
+    is a weaker upper estimate of the best one than the full bound, and IPOPT usually stops
+    at the iteration cap (status ``Maximum_Iterations_Exceeded``).
+    """
+    block = max(1, round(period / 25.0 / dt))
+    return BoundSettings(block=block, max_iter=QUICK_BOUND_ITERATIONS, max_substep=0.1)
+
+
+def _every(say: Progress, label: str, seconds: float) -> Callable[[int, float], None]:
+    """An IPOPT iteration callback that reports at most every ``seconds`` seconds."""
+    last = [time.perf_counter()]
+
+    def report(iteration: int, objective: float) -> None:
+        now = time.perf_counter()
+        if now - last[0] >= seconds:
+            last[0] = now
+            say(f"{label}: iteration {iteration}, objective {objective:.4g}")
+
+    return report
+
+
 def run_suite(
     *,
     seed: int = 0,
@@ -82,6 +112,8 @@ def run_suite(
     bounds: bool = True,
     bound_settings: BoundSettings | None = None,
     progress: Progress | None = None,
+    identification: IdentificationSettings | None = None,
+    quick_bound: bool = False,
 ) -> Suite:
     """Identify, run every experiment × controller, and compute the sines' bounds.
 
@@ -102,12 +134,21 @@ def run_suite(
         over blocks of ``period / 100`` (100 free currents per period: 0.2 s for the 20 s
         sine, 0.8 s for the 80 s one).
     progress : callable, optional
-        ``progress(message)`` after each stage (stderr in ``smampc reproduce``).
+        ``progress(message)`` after each stage, during the identification and every few
+        seconds of each bound's optimisation (stderr in ``smampc reproduce``).
+    identification : IdentificationSettings, optional
+        Default: :class:`~smampc.experiments.IdentificationSettings` (``smampc reproduce
+        --quick`` passes :data:`~smampc.experiments.QUICK_IDENTIFICATION`).
+    quick_bound : bool
+        Without ``bound_settings``: a short bound (:func:`quick_bound_settings`: coarser
+        current blocks and integration, at most :data:`QUICK_BOUND_ITERATIONS` IPOPT
+        iterations) — an upper estimate of the best tracking, weaker than the full one.
     """
     say = _quiet if progress is None else progress
     names = tuple(EXPERIMENTS) if experiments is None else experiments
     t0 = time.perf_counter()
-    rig = identify_rig(params, seed=seed)
+    say("[identification] settling currents, excitation, fit, PID design ...")
+    rig = identify_rig(params, seed=seed, settings=identification, progress=say)
     suite = Suite(rig=rig, seed=seed, quick=quick)
     suite.stage_times["identification"] = time.perf_counter() - t0
     say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
@@ -131,17 +172,22 @@ def run_suite(
             spec = EXPERIMENTS[name]
             if not isinstance(spec.reference, Sine):
                 continue
-            if bound_settings is None:
+            if bound_settings is None and quick_bound:
+                bs = quick_bound_settings(spec.reference.period, rig.params.dt)
+            elif bound_settings is None:
                 block = max(1, round(spec.reference.period / 100.0 / rig.params.dt))
                 bs = BoundSettings(block=block)
             else:
                 bs = bound_settings
             t1 = time.perf_counter()
             best = min(CONTROLLERS, key=lambda c: suite.metrics[name][c]["rmse_mm"])
+            say(f"[bound] {name}: IPOPT, at most {bs.max_iter} iterations, "
+                f"{-(-round(spec.run_duration(quick) / rig.params.dt) // bs.block)} "
+                f"current blocks{' (quick: shortened)' if quick_bound else ''} ...")
             b = tracking_bound(
                 spec.reference, rig.initial_params, duration=spec.run_duration(quick),
                 window=spec.window, warm_start=suite.results[name][best].current,
-                seed=seed, settings=bs,
+                seed=seed, settings=bs, progress=_every(say, f"[bound] {name}", 5.0),
             )
             suite.bounds[name] = b
             suite.stage_times[f"bound:{name}"] = time.perf_counter() - t1

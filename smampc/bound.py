@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -221,6 +222,7 @@ def tracking_bound(
     warm_start: ArrayLike | None = None,
     seed: int = 0,
     settings: BoundSettings | None = None,
+    progress: Callable[[int, float], None] | None = None,
 ) -> BoundResult:
     """Best open-loop current for ``reference`` on the rig (see the module docstring).
 
@@ -241,6 +243,9 @@ def tracking_bound(
     seed : int
         Sensor-noise seed of the re-simulation.
     settings : BoundSettings, optional
+    progress : callable, optional
+        ``progress(iteration, objective)`` after every IPOPT iteration (the objective in
+        mm², regulariser included), e.g. to show that a long optimisation is alive.
 
     Returns
     -------
@@ -316,6 +321,8 @@ def tracking_bound(
         "ipopt.hessian_approximation": s.hessian,
         "ipopt.sb": "yes",
     }
+    if progress is not None:
+        opts["iteration_callback"] = _IterationProgress(w.numel(), g.numel(), progress)
     solver = cast(Any, ca.nlpsol)("bound", "ipopt", nlp, opts)
     t_hi = (params.t_cutoff - params.guard_hysteresis) / 100.0
     lbx = np.concatenate([np.zeros(nblk), np.tile([s.t_min / 100.0, 0.0], n)])
@@ -370,3 +377,40 @@ def _hold_guess(params: SmaParameters) -> float:
         return min(p.steady_current(p.start_temperature, p.initial_martensite), p.i_max)
     except ValueError:
         return 0.5 * p.i_max
+
+
+class _IterationProgress(ca.Callback):
+    """IPOPT's iteration callback as ``progress(iteration, objective)``."""
+
+    def __init__(self, nx: int, ng: int, progress: Callable[[int, float], None]) -> None:
+        ca.Callback.__init__(self)
+        self._nx, self._ng, self._progress = nx, ng, progress
+        self._k = 0
+        self.construct("bound_progress", {})
+
+    def get_n_in(self) -> int:
+        return int(ca.nlpsol_n_out())
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return str(ca.nlpsol_out(i))
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> Any:
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self._nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self._ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg: Any) -> list[Any]:
+        self._progress(self._k, float(arg[1]))
+        self._k += 1
+        return [0]

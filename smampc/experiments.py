@@ -102,6 +102,7 @@ import dataclasses
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -122,6 +123,7 @@ __all__ = [
     "CONTROLLERS",
     "EXPERIMENTS",
     "GAIN_STEP_A",
+    "QUICK_IDENTIFICATION",
     "ExperimentSpec",
     "IdentificationError",
     "IdentificationSettings",
@@ -295,6 +297,11 @@ class IdentificationSettings:
         put("delay", check_int("delay", self.delay, 0, 100))
 
 
+#: ``smampc reproduce --quick``'s identification: 30 s settles instead of 100 s and an
+#: 800-sample PRBS instead of 1200 (a quicker, rougher start-up model)
+QUICK_IDENTIFICATION = IdentificationSettings(settle_time=30.0, n_samples=800)
+
+
 def settle_current(
     params: SmaParameters, position: float, *, settle_time: float = 50.0, iterations: int = 15
 ) -> tuple[float, FloatArray]:
@@ -463,6 +470,7 @@ def identify_rig(
     seed: int = 0,
     settings: IdentificationSettings | None = None,
     gpc_settings: AdaptiveGpcSettings | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> IdentifiedRig:
     """Run the identification experiment on the rig and design every controller from it.
 
@@ -481,6 +489,8 @@ def identify_rig(
     gpc_settings : AdaptiveGpcSettings, optional
         Settings the model is checked against (default: the paper's tuning with the rig's
         ``i_max`` and ``dt``).
+    progress : callable, optional
+        ``progress(message)`` after each stage (settling currents, record, fit, PID design).
 
     Returns
     -------
@@ -504,9 +514,16 @@ def identify_rig(
             f"gpc_settings has (na, nb, delay, dt)=({gs.na}, {gs.nb}, {gs.delay}, {gs.dt:g}); "
             f"the identification gives ({s.na}, {s.nb}, {s.delay}, {p.dt:g})"
         )
+    def say(msg: str) -> None:
+        if progress is not None:
+            progress(f"[identification] {msg} ({time.perf_counter() - wall0:.1f} s)")
+
     hold, state0 = settle_current(p, s.hold_position, settle_time=s.settle_time)
+    say(f"hold current {hold:.4f} A at {s.hold_position:g} mm (1/3 settling currents)")
     i_lo, state_lo = settle_current(p, s.low_position, settle_time=s.settle_time)
+    say(f"{i_lo:.4f} A at {s.low_position:g} mm (2/3)")
     i_hi, _ = settle_current(p, s.high_position, settle_time=s.settle_time)
+    say(f"{i_hi:.4f} A at {s.high_position:g} mm (3/3)")
     if s.excitation == "prbs":
         amplitude = s.amplitude_fraction * (i_hi - i_lo)
         if not (amplitude > 0.0 and i_lo - amplitude >= 0.0 and i_lo + amplitude <= p.i_max):
@@ -529,6 +546,8 @@ def identify_rig(
     tr = plant.simulate(current)
     measured = tr.measured[:-1]
     fit = batch_arx(current, measured, s.na, s.nb, delay=s.delay, dt=p.dt)
+    say(f"{s.excitation} record of {s.n_samples} samples fitted: DC gain "
+        f"{fit.model.dc_gain:.3g} mm/A")
     ok, reason = model_check(fit.model, gs)
     if not ok:
         raise IdentificationError(
@@ -540,6 +559,7 @@ def identify_rig(
             "transformation band."
         )
     design = design_pid(fit.model, method="ms", ms_target=1.5)
+    say(f"PID designed (Ms {design.ms:.2f})")
     initial = dataclasses.replace(p, initial_temperature=float(state0[0]),
                                   initial_martensite=float(state0[1]))
     gain = in_band_gain(initial, hold)
@@ -725,7 +745,10 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
         describes other files. ``metrics.json["run"]`` holds the run's ``id``, ``seed``,
         ``quick``, ``smampc_version`` and UTC start/finish times.
     quick : bool
-        Shortened runs (smoke tests).
+        Shortened runs, a shortened identification
+        (:data:`QUICK_IDENTIFICATION`: 30 s settles, 800 samples) and a shortened bound
+        (:func:`smampc._experiments_suite.quick_bound_settings`; it may stop at its
+        iteration cap, which is not a failure here).
     seed : int
         Sensor-noise seed.
 
@@ -754,7 +777,10 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
     _stage(f"[run] {run['id']} (seed {seed}{', quick' if quick else ''}), "
            f"smampc {__version__}")
     try:
-        suite = run_suite(seed=seed, quick=quick, progress=_stage)
+        # --quick: shortened identification and bound (said in the progress and the README)
+        suite = run_suite(seed=seed, quick=quick, progress=_stage,
+                          identification=QUICK_IDENTIFICATION if quick else None,
+                          quick_bound=quick)
     except IdentificationError as exc:
         _stage(f"identification failed: {exc}")
         return 1
@@ -763,5 +789,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
         write_outputs(suite, stage, progress=_stage, run=run)
     wall = time.perf_counter() - t0
     print(f"total wall time {wall:.1f} s")
-    ok = all(b.success for b in suite.bounds.values())
+    # the quick bound stops at its iteration cap by design: that is not a failure
+    ok = all(b.success or (quick and b.status.startswith("Maximum_Iterations"))
+             for b in suite.bounds.values())
     return 0 if ok else 1
