@@ -12,8 +12,12 @@ $(STAMP): pyproject.toml
 	@# a venv without pip (python3-venv missing when it was made) is made again from scratch
 	test -x $(BIN)/pip || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); } || \
 	  { rm -rf $(VENV); echo "'$(PYTHON) -m venv' failed: on Debian/Ubuntu, apt-get install python3-venv"; exit 1; }
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,robustness]"
+	@echo "== installing into $(VENV): pip, then smampc (editable) with its extras dev and"
+	@echo "   robustness and their dependencies (casadi, numpy, scipy, control, osqp, matplotlib,"
+	@echo "   pytest, dask, tqdm, ...; a few minutes the first time)"
+	$(BIN)/python -m pip install --progress-bar off --upgrade pip
+	$(BIN)/python -m pip install --progress-bar off -e ".[dev,robustness]"
+	@$(BIN)/python -m pip list --format=freeze | grep -i -E '^(smampc|casadi|numpy|scipy|control|osqp|matplotlib)=' | sed 's/^/   installed: /'
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -1,4 +1,4 @@
-"""Robustness study: many perturbed wires × experiments × controllers, in parallel (issue 8.3).
+"""Robustness study: many perturbed wires × experiments × controllers, in parallel.
 
 ``smampc robustness --n N --out DIR`` (:func:`robustness_main`) draws ``N`` perturbed rigs —
 :meth:`smampc.plant.SmaParameters.lot_variation` (transformation temperatures ±5 K, convection
@@ -16,6 +16,12 @@ Experiments (a subset of :data:`smampc.experiments.EXPERIMENTS`, at their ``quic
 ``sine20``
     2.5 ± 1.5 mm, 20 s period (Fig. 7), 40 s; RMSE over the second period.
 
+``long``
+    :class:`MixedDuty` (holds at 3.5 and 1.5 mm and sines of 20 s and 40 s period about
+    2.5 mm, changing every minute), :data:`LONG_DURATION` = 2 minutes at CI size,
+    :data:`LONG_DURATION_FULL` = 10 minutes with ``smampc robustness --full``; RMSE from the
+    first change (60 s).
+
 The 80 s sine and the pulse are left out: they test the same tracking at lower speed (the 20 s
 sine is the harder one) and would triple the cost of a run.
 
@@ -30,8 +36,9 @@ What each wire runs (and what it costs; measured, one core, machine shared with 
    Python plant step, the Supervisor and the controller (the adaptive GPCs as compiled C via
    ctypes): ≈ 0.2 s.
 
-So ≈ 1.1 s per wire, ≈ 5.5 runs/s on one worker; n = 1000 is ≈ 9–15 min on two workers
-(depending on what else the machine runs).
+So ≈ 1.1 s per wire without the ``long`` experiment, ≈ 5.5 runs/s on one worker; the
+``long`` runs (3 × 1 200 samples at CI size, 3 × 6 000 with ``--full``) add ≈ 0.5 s per minute
+of run and controller.
 
 Controllers (all behind a :class:`~smampc.safety.Supervisor` built from the *nominal* wire)
 ------------------------------------------------------------------------------------------
@@ -49,9 +56,18 @@ Controllers (all behind a :class:`~smampc.safety.Supervisor` built from the *nom
 ``pid``
     The SIMC PID of the identified model.
 
-Injected sensor faults (one per wire, uniformly): ``none``; ``glitch`` (one NaN sample);
-``spike`` (one sample +4 mm); ``disconnect`` (NaN from 80 % of the run to its end: the fault must
-latch and the current be 0 within 3 samples; the RMSE window ends at the disconnect).
+Injected faults (one per wire, uniformly, from 30–80 % of each run): ``none``; ``glitch`` (one
+NaN sample); ``spike`` (one sample +4 mm); ``disconnect`` (NaN from 80 % of the run to its end:
+the fault must latch and the current be 0 within 3 samples; the RMSE window ends at the
+disconnect); ``zero`` (the sensor reads exactly 0 mm from then on: a shorted wiper or a broken
+wire, which every controller answers by pushing current); ``flicker`` (ADC codes 0 and 1 in
+turn); ``hot_restart`` (the controller, its fallback and the Supervisor restart from their
+power-on defaults while the wire is warm — the adaptive GPC's thermal estimate where the
+generated ``smampc_init`` puts it, the Supervisor's at its model's ambient); ``overrun`` (the
+loop runs every :data:`OVERRUN_PERIOD` = 0.35 s instead of the designed 0.1 s: the plant is
+held that long, the Supervisor sees the real time, the controllers do not know). Each run
+records how many samples the thermal protection cut the command (``derated``, ``tripped``);
+the report counts, per fault, the runs with a violation, above the trip, throttled and latched.
 
 Every controller runs behind a :class:`~smampc.safety.Supervisor` with one conservative
 thermal model for all wires (:func:`study_supervisor_settings`: ``h_scale`` 0.5 at 40 °C).
