@@ -7,7 +7,7 @@ of the unconstrained double step.
 
 Rows
 ----
-* C tight loop (``codegen/bench_main.c``, nine runs of 200 repeats; median of the run
+* C tight loop (``templates/bench_main.c``, nine runs of 200 repeats; median of the run
   medians, minimum of the minima): unconstrained double/float, -O2, -O3 -march=native
   and -O3 -march=native -ffp-contract=fast (never -ffast-math); the previous default step
   (EFRA + Householder law) as a named baseline; the current-limited step (active-set QP in C);

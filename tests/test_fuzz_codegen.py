@@ -1,6 +1,6 @@
 """libFuzzer on the generated REAL adaptive step (clang ``-fsanitize=fuzzer,address,undefined``).
 
-The harness ``codegen/fuzz/fuzz_step.c`` feeds sequences of measurements (plausible, raw bit
+The harness ``templates/fuzz/fuzz_step.c`` feeds sequences of measurements (plausible, raw bit
 patterns, NaN/±Inf/±1e308, frozen), reference changes and run-time limit changes, from the
 initial or a warmed-up adapted state, and aborts on any invariant failure: command finite and
 within ``[u_min, u_max]``, status OK, every state value finite, ``D > 0``. 10⁶ runs must end

@@ -1,4 +1,4 @@
-"""The ``replay`` example program parses its CSV strictly (codegen/replay.c).
+"""The ``replay`` example program parses its CSV strictly (smampc/codegen/templates/replay.c).
 
 A trace line is exactly ``1 + SMAMPC_NW`` numbers separated by commas, optionally followed
 by white space (CR/LF); anything else — trailing garbage, an extra or a missing column — is a

@@ -1,6 +1,6 @@
 """C code generation for the adaptive controller: generate, build, load, cross-compile.
 
-The pipeline (see ``codegen/README.md``)::
+The pipeline (see ``smampc/codegen/templates/README.md``)::
 
     step Function + manifest ──generate()──► DIR/ (smampc_core.c from CasADi, smampc.h/.c API,
                                                   Makefile, CMakeLists.txt, replay.c, firmware/)

@@ -3,7 +3,7 @@
 Python's current-limited variant (``AdaptiveGpc`` with ``law="qp"``) runs, every sample,
 ``graph.pre`` → OSQP on :class:`smampc.constrained.ConstrainedGpc`'s QP → ``graph.post``.
 The C variant keeps the same two halves and the same QP data and replaces OSQP by an exact
-dense solver written in C (``smampc_box_qp`` in ``codegen/smampc.c``):
+dense solver written in C (``smampc_box_qp`` in ``templates/smampc.c``):
 
 * **pre** ``smampc_core_pre(x, y, w, p) -> (x_mid, gate, y_used, H, g, du_cf, diag)`` is
   ``graph.pre`` followed by the QP data of ``ConstrainedGpc.qp_matrices`` /

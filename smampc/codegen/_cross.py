@@ -3,8 +3,8 @@
 Target flags: ``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16`` (the M4F's FPU is
 single precision: a ``double`` build runs in software floating point and is the one to compare
 closely with the host; a ``float`` build is the one to ship). The test program
-``codegen/cortex_m4/qemu_main.c`` replays a trace embedded as a C array and prints every step
-over semihosting; ``codegen/cortex_m4/startup.c`` and ``mps2_an386.ld`` make it boot on QEMU's
+``templates/cortex_m4/qemu_main.c`` replays a trace embedded as a C array and prints every step
+over semihosting; ``templates/cortex_m4/startup.c`` and ``mps2_an386.ld`` make it boot on QEMU's
 ``mps2-an386`` machine (vector table at 0, FPU enabled in the reset handler).
 """
 

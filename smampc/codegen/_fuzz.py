@@ -1,4 +1,4 @@
-"""Build and run the libFuzzer harness (``codegen/fuzz/fuzz_step.c``) on a generated step.
+"""Build and run the libFuzzer harness (``templates/fuzz/fuzz_step.c``) on a generated step.
 
 The harness (copied into every generated directory as ``fuzz/fuzz_step.c``) drives sequences
 of measurements, reference changes and run-time parameter changes from the fuzzer's bytes and

@@ -2,7 +2,7 @@
 
 The pipeline (acados style): step Function + manifest → one digest → if the digest in the
 output directory's stamp is unchanged and every file is intact, nothing is written; otherwise
-CasADi emits ``smampc_core.c`` and the templates in the top-level ``codegen/`` directory give
+CasADi emits ``smampc_core.c`` and the templates (package data in ``templates/``) give
 ``smampc.h``, ``smampc.c``, ``smampc_defaults.h``, ``Makefile``, ``CMakeLists.txt`` and the
 examples. Every output is a pure function of its inputs (no timestamps, no paths), so
 generating twice gives identical bytes.
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.resources
 import json
 import os
 import re
@@ -59,20 +60,29 @@ _TEMPLATES = ("smampc.h.in", "Makefile.in", "CMakeLists.txt.in")
 
 
 def templates_dir() -> Path:
-    """The top-level ``codegen/`` directory holding the templates and hand-written C.
+    """The package data directory holding the C templates, the hand-written C and examples.
+
+    The templates are package data of :mod:`smampc.codegen` (``templates/``), found with
+    :mod:`importlib.resources`, so an installed wheel generates exactly what a source checkout
+    does. The environment variable ``SMAMPC_CODEGEN_DIR`` overrides the location (a modified
+    copy of the templates).
 
     Raises
     ------
     RuntimeError
-        If the directory is missing (smampc installed without its ``codegen/`` sources).
+        If the directory lacks the templates (a broken installation, or a wrong
+        ``SMAMPC_CODEGEN_DIR``).
     """
     env = os.environ.get("SMAMPC_CODEGEN_DIR")
-    path = Path(env) if env else Path(__file__).resolve().parents[2] / "codegen"
+    if env:
+        path = Path(env)
+    else:
+        res = importlib.resources.files("smampc.codegen") / "templates"
+        path = Path(str(res))  # a directory of an installed package (wheels are not zipped)
     if not (path / "smampc.h.in").is_file():
-        raise RuntimeError(
-            f"the C templates were not found in {path}; set SMAMPC_CODEGEN_DIR to the "
-            "smampc source tree's codegen/ directory"
-        )
+        hint = ("SMAMPC_CODEGEN_DIR must name a copy of smampc/codegen/templates" if env
+                else "the installation is incomplete: reinstall smampc")
+        raise RuntimeError(f"the C templates were not found in {path}; {hint}")
     return path
 
 
