@@ -787,6 +787,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
     run["finished_utc"] = utc_now()
     with staging(out, run_id) as stage:  # published only when everything is written
         write_outputs(suite, stage, progress=_stage, run=run)
+    _stage(f"[outputs] published in {out} (run {run_id})")
     wall = time.perf_counter() - t0
     print(f"total wall time {wall:.1f} s")
     # the quick bound stops at its iteration cap by design: that is not a failure

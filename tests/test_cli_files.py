@@ -177,18 +177,35 @@ def test_connect_timeout_bounds_a_server_that_is_not_a_dask_scheduler(
     http_server: str, tmp_path: Path
 ) -> None:
     pytest.importorskip("distributed")
+    from smampc.robustness import SchedulerUnavailableError, _connect
+
+    outcome: list[BaseException | object] = []
+
+    def connect() -> None:
+        try:
+            outcome.append(_connect(http_server, 2.0))
+        except BaseException as exc:
+            outcome.append(exc)
+
     t0 = time.perf_counter()
+    th = threading.Thread(target=connect, daemon=True)
+    th.start()
+    th.join(timeout=60.0)
+    wall = time.perf_counter() - t0
+    assert not th.is_alive(), "a 2 s connect timeout did not bound an HTTP server (60 s)"
+    (exc,) = outcome
+    assert isinstance(exc, SchedulerUnavailableError), exc
+    assert wall < 30.0  # 2 s + the probe thread's 1 s grace, on a loaded machine
+    # the command: one line, exit 2
     try:
         proc = _run_cli("robustness", "--n", "1", "--scheduler", http_server,
                         "--connect-timeout", "2", "--out", str(tmp_path / "rob"),
-                        timeout=90)
+                        timeout=300)
     except subprocess.TimeoutExpired:
-        pytest.fail("--connect-timeout 2 did not bound an HTTP server: still waiting at 90 s")
-    wall = time.perf_counter() - t0
+        pytest.fail("--connect-timeout 2 did not bound an HTTP server: still waiting at 300 s")
     assert proc.returncode == 2, proc.stderr
     line = _one_error_line(proc.stderr)
     assert "no Dask scheduler" in line and http_server in line
-    assert wall < 60.0  # 2 s timeout + interpreter start-up on a loaded machine
 
 
 def test_probe_accepts_a_real_scheduler() -> None:
