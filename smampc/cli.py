@@ -108,7 +108,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from smampc.codegen import codegen_main
 
     return int(codegen_main(args.out, constrained=args.constrained, precision=args.precision,
-                            config=args.config))
+                            config=getattr(args, "config", None)))
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -178,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="generate the current-limited (QP) variant")
     p.add_argument("--precision", choices=("double", "float"), default="double",
                    help="C floating type of the generated code")
-    p.add_argument("--config", default=None, metavar="FILE",
+    p.add_argument("--config", default=argparse.SUPPRESS, metavar="FILE",
                    help="design file (TOML, smampc.design): generate exactly that controller")
     p.set_defaults(func=_cmd_codegen)
 
