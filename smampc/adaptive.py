@@ -383,6 +383,12 @@ class AdaptiveGpc:
         self.initial_model = initial_model
         self.graph = _graph(s)
         self.layout = self.graph.layout
+        from smampc.codegen._native import StepBackend  # (smampc.codegen imports this module)
+
+        #: evaluates ``graph.step``: compiled C where a compiler is present, else CasADi —
+        #: the same numbers to the bit (``backend`` names the one in use)
+        self._step_fn = StepBackend(self.graph.step)
+        self._theta_slice = self.layout["theta"]
         self.horizon = s.horizon
         self._p = s.limits
         self._qp: ConstrainedGpc | None = None
@@ -480,19 +486,24 @@ class AdaptiveGpc:
             y_in = float(y)
         except (TypeError, ValueError):
             y_in = math.nan
-        if not np.array_equal(self.x, self._x_seen):
+        x = self.x
+        # (the byte comparison first: a few hundred ns instead of array_equal's microseconds;
+        # only when the bytes differ is the value comparison needed)
+        if not (type(x) is np.ndarray and x.dtype == np.float64
+                and x.tobytes() == self._x_seen.tobytes()) and not np.array_equal(x, self._x_seen):
             self._accept_written_state()
         if self._qp is None:
-            out = self.graph.step(self.x, y_in, w, self._p)
+            out = self._step_fn(self.x, y_in, w, self._p)
             u = float(out[0])
             self.x = np.asarray(out[1], dtype=float).ravel()
             diag = np.asarray(out[2], dtype=float).ravel()
             self.info = dict(zip(DIAG_NAMES, diag.tolist(), strict=True))
+            self._log.append(diag)  # a new array every step, the values of ``info``
         else:
             u = self._step_qp(y_in, w)
+            self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
         self._x_seen = self.x.copy()
-        self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
-        self._theta_log.append(self.x[self.layout["theta"]].copy())
+        self._theta_log.append(self.x[self._theta_slice].copy())
         return u
 
     def _accept_written_state(self) -> None:
@@ -576,6 +587,12 @@ class AdaptiveGpc:
     def fault(self) -> bool:
         """Whether a sensor fault is latched."""
         return bool(self.x[self.layout["fault"]][0] > 0.5)
+
+    @property
+    def backend(self) -> str:
+        """``"compiled"`` or ``"casadi"``: what evaluates the closed-form step now
+        (:class:`smampc.codegen._native.StepBackend`; ``SMAMPC_BACKEND`` selects)."""
+        return self._step_fn.name
 
     @property
     def u_prev(self) -> float:

@@ -52,3 +52,16 @@ def run_valgrind(exe: Path, csv: Path) -> tuple[int, int]:
 def rng() -> np.random.Generator:
     """A seeded random generator (each test gets the same stream)."""
     return np.random.default_rng(20261214)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _compiled_step_cache(tmp_path_factory):
+    """AdaptiveGpc's compiled steps (``smampc.codegen._native``) are cached under the session's
+    tmp directory, never in the user's cache: tests write only under tmp paths."""
+    old = os.environ.get("SMAMPC_CACHE_DIR")
+    os.environ["SMAMPC_CACHE_DIR"] = str(tmp_path_factory.mktemp("smampc-cache"))
+    yield
+    if old is None:
+        os.environ.pop("SMAMPC_CACHE_DIR", None)
+    else:
+        os.environ["SMAMPC_CACHE_DIR"] = old
