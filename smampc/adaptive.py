@@ -385,9 +385,13 @@ class AdaptiveGpc:
         self.layout = self.graph.layout
         from smampc.codegen._native import StepBackend  # (smampc.codegen imports this module)
 
-        #: evaluates ``graph.step``: compiled C where a compiler is present, else CasADi —
-        #: the same numbers to the bit (``backend`` names the one in use)
-        self._step_fn = StepBackend(self.graph.step)
+        # the graph's Functions, evaluated as compiled C where a compiler is present, else by
+        # CasADi — the same numbers to the bit (``backend`` names the one in use)
+        if s.law == "closed":
+            self._step_fn = StepBackend(self.graph.step)
+        else:
+            self._pre_fn, self._post_fn, self._post_thermal_fn = (
+                StepBackend(f) for f in (self.graph.pre, self.graph.post, self.graph.post_thermal))
         self._theta_slice = self.layout["theta"]
         self.horizon = s.horizon
         self._p = s.limits
@@ -529,7 +533,7 @@ class AdaptiveGpc:
     def _step_qp(self, y: float, w: FloatArray) -> float:
         assert self._qp is not None
         s = self.settings
-        pre = self.graph.pre(self.x, y, self._p)
+        pre = self._pre_fn(self.x, y, self._p)
         x_mid, th_law, y_past, du_past, gate, y_used = (
             np.asarray(v, dtype=float).ravel() for v in pre[:6]
         )
@@ -544,8 +548,8 @@ class AdaptiveGpc:
             fallback = float(qi.fallback) if qi is not None else 0.0
         else:
             du, status, fallback = 0.0, 0.0, 0.0
-        u_arr, x_next = self.graph.post(x_mid, du, gate, float(y_used[0]), self._p)
-        th = self.graph.post_thermal(x_mid, du, gate, float(y_used[0]), self._p)
+        u_arr, x_next = self._post_fn(x_mid, du, gate, float(y_used[0]), self._p)
+        th = self._post_thermal_fn(x_mid, du, gate, float(y_used[0]), self._p)
         u = float(u_arr)
         t_est, cap, trip = (float(v) for v in np.asarray(th, dtype=float).ravel())
         self.x = np.asarray(x_next, dtype=float).ravel()
@@ -590,9 +594,10 @@ class AdaptiveGpc:
 
     @property
     def backend(self) -> str:
-        """``"compiled"`` or ``"casadi"``: what evaluates the closed-form step now
-        (:class:`smampc.codegen._native.StepBackend`; ``SMAMPC_BACKEND`` selects)."""
-        return self._step_fn.name
+        """``"compiled"`` or ``"casadi"``: what evaluates the graph now (the step, or for
+        ``law="qp"`` the halves around OSQP; :class:`smampc.codegen._native.StepBackend`,
+        ``SMAMPC_BACKEND`` selects)."""
+        return (self._step_fn if self.settings.law == "closed" else self._pre_fn).name
 
     @property
     def u_prev(self) -> float:

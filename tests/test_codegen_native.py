@@ -152,11 +152,11 @@ def test_arguments_are_checked(trace):
     # other dtypes and containers are converted, to the same bits
     u32, *_ = step(list(x), 2.0, tuple(w), p.astype(np.float32).astype(np.float64))
     assert u32 == u
-    with pytest.raises(ValueError, match="x must be"):
+    with pytest.raises(ValueError, match="input 0 must be"):
         step(x[:-1], 2.0, w, p)
-    with pytest.raises(ValueError, match="w must be"):
+    with pytest.raises(ValueError, match="input 2 must be"):
         step(x, 2.0, np.append(w, 0.0), p)
-    with pytest.raises(ValueError, match="p must be"):
+    with pytest.raises(ValueError, match="input 3 must be"):
         step(x, 2.0, w, p[:2])
     with pytest.raises((TypeError, ValueError)):
         step(x, "two", w, p)
@@ -183,3 +183,30 @@ def test_settings_other_than_the_paper_tuning(monkeypatch):
         assert bits([a.step(y, w)]) == bits([b.step(y, w)])
         assert np.array_equal(bits(a.x), bits(b.x))
     assert b.backend == "compiled"
+
+
+def test_qp_law_halves_compiled_equal_casadi(monkeypatch):
+    # law="qp": the halves around OSQP (pre, post, post_thermal) compiled, same bits
+    s = dataclasses.replace(SETTINGS, law="qp")
+    monkeypatch.setenv("SMAMPC_BACKEND", "casadi")
+    a = AdaptiveGpc(initial_model(s), s)
+    monkeypatch.setenv("SMAMPC_BACKEND", "compiled")
+    b = AdaptiveGpc(initial_model(s), s)
+    assert (a.backend, b.backend) == ("casadi", "compiled")
+    ref = np.where(np.arange(120) < 60, 2.0, 4.0)
+    y = 0.0
+    for k in range(120):
+        w = np.full(SETTINGS.n2 + 1, ref[k])
+        y_in = float("nan") if k == 70 else y
+        ua, ub = a.step(y_in, w), b.step(y_in, w)
+        assert bits([ua]) == bits([ub]), k
+        assert np.array_equal(bits(a.x), bits(b.x)), k
+        assert np.array_equal(bits(list(a.info.values())), bits(list(b.info.values()))), k
+        y = 0.9 * y + 2.0 * ua  # a crude first-order wire, the same for both
+    # a multi-output Function alone: the outputs in CasADi's order and sizes
+    pre = compile_step(a.graph.pre)
+    outs = pre(a.x, 2.5, s.limits)
+    want = a.graph.pre(a.x, 2.5, s.limits)
+    assert len(outs) == len(want) == 11
+    for o, r in zip(outs, want, strict=True):
+        assert np.array_equal(bits(o), bits(np.asarray(r, dtype=float).ravel()))

@@ -69,7 +69,7 @@ COMPILE_AFTER_STEPS = 2000
 _CFLAGS = ("-std=c99", "-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math",
            "-fno-semantic-interposition", "-w")
 #: bump when the glue below changes in a way the digest of this file would not show
-_FORMAT = "1"
+_FORMAT = "2"
 
 _GLUE = r"""
 #define PY_SSIZE_T_CLEAN
@@ -80,12 +80,13 @@ typedef double casadi_real;
 
 @CORE@
 
-#define NX @NX@
-#define NW @NW@
-#define NP @NP@
-#define ND @ND@
+#define N_IN @N_IN@
+#define N_OUT @N_OUT@
+static const Py_ssize_t nnz_in[N_IN + 1] = {@NNZ_IN@};
+static const Py_ssize_t nnz_out[N_OUT + 1] = {@NNZ_OUT@};
+static casadi_real zero_buf[1];
 
-static int get_buf(PyObject *o, Py_buffer *b, Py_ssize_t n, int writable, const char *what) {
+static int get_buf(PyObject *o, Py_buffer *b, Py_ssize_t n, int writable, int index) {
   const char *f;
   if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT |
                                    (writable ? PyBUF_WRITABLE : 0)) != 0)
@@ -94,8 +95,9 @@ static int get_buf(PyObject *o, Py_buffer *b, Py_ssize_t n, int writable, const 
   if (f != NULL && (f[0] == '@' || f[0] == '=' || (PY_LITTLE_ENDIAN && f[0] == '<'))) ++f;
   if (b->itemsize != 8 || f == NULL || strcmp(f, "d") != 0 || b->len != n * 8) {
     PyBuffer_Release(b);
-    PyErr_Format(PyExc_ValueError, "%s must be a C-contiguous float64 buffer of %zd values",
-                 what, n);
+    PyErr_Format(PyExc_ValueError,
+                 "%s %d must be a C-contiguous float64 buffer of %zd values",
+                 writable ? "output" : "input", writable ? index - N_IN : index, n);
     return -1;
   }
   return 0;
@@ -106,60 +108,60 @@ static int overlap(const Py_buffer *a, const Py_buffer *b) {
   return a->len > 0 && b->len > 0 && p < q + b->len && q < p + a->len;
 }
 
-/* step(x, y, w, p, x_next, diag) -> u: the graph's (u, x_next, diag) for (x, y, w, p);
- * x_next and diag are written in place and must not overlap the inputs. */
-static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-  Py_buffer bx, bw, bp, bxn, bd;
-  double y, u = 0.0;
-  const casadi_real *arg[4];
-  casadi_real *res[3];
+/* call(in_0 … in_{N_IN-1}, out_0 … out_{N_OUT-1}): the Function's outputs for the inputs,
+ * written into the output buffers (which must not overlap each other or the inputs). A
+ * scalar input may be a float; every other argument is a float64 buffer of its exact size. */
+static PyObject *call(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+  Py_buffer buf[N_IN + N_OUT + 1];
+  int held[N_IN + N_OUT + 1];
+  double scalar[N_IN + 1];
+  const casadi_real *arg[N_IN + 1];
+  casadi_real *res[N_OUT + 1];
+  int i, j, ok = 0;
   (void)self;
-  if (nargs != 6) {
-    PyErr_SetString(PyExc_TypeError, "step(x, y, w, p, x_next, diag) takes 6 arguments");
+  if (nargs != N_IN + N_OUT) {
+    PyErr_Format(PyExc_TypeError, "call takes %d inputs and %d outputs (%zd given)", N_IN,
+                 N_OUT, nargs);
     return NULL;
   }
-  y = PyFloat_AsDouble(args[1]);
-  if (y == -1.0 && PyErr_Occurred()) return NULL;
-  if (get_buf(args[0], &bx, NX, 0, "x") != 0) return NULL;
-  if (get_buf(args[2], &bw, NW, 0, "w") != 0) goto fail_x;
-  if (get_buf(args[3], &bp, NP, 0, "p") != 0) goto fail_w;
-  if (get_buf(args[4], &bxn, NX, 1, "x_next") != 0) goto fail_p;
-  if (get_buf(args[5], &bd, ND, 1, "diag") != 0) goto fail_xn;
-  if (overlap(&bxn, &bd) || overlap(&bxn, &bx) || overlap(&bxn, &bw) || overlap(&bxn, &bp) ||
-      overlap(&bd, &bx) || overlap(&bd, &bw) || overlap(&bd, &bp)) {
-    PyErr_SetString(PyExc_ValueError, "x_next and diag must not overlap each other or the inputs");
-    goto fail_d;
+  for (i = 0; i < N_IN + N_OUT; ++i) held[i] = 0;
+  for (i = 0; i < N_IN; ++i) {
+    PyObject *o = args[i];
+    if (nnz_in[i] == 1 && (PyFloat_Check(o) || PyLong_Check(o))) {
+      scalar[i] = PyFloat_AsDouble(o);
+      if (scalar[i] == -1.0 && PyErr_Occurred()) goto done;
+      arg[i] = &scalar[i];
+      continue;
+    }
+    if (get_buf(o, &buf[i], nnz_in[i], 0, i) != 0) goto done;
+    held[i] = 1;
+    arg[i] = nnz_in[i] ? (const casadi_real *)buf[i].buf : zero_buf;
   }
-  arg[0] = (const casadi_real *)bx.buf;
-  arg[1] = &y;
-  arg[2] = (const casadi_real *)bw.buf;
-  arg[3] = (const casadi_real *)bp.buf;
-  res[0] = &u;
-  res[1] = (casadi_real *)bxn.buf;
-  res[2] = (casadi_real *)bd.buf;
-  core(arg, res);
-  PyBuffer_Release(&bd);
-  PyBuffer_Release(&bxn);
-  PyBuffer_Release(&bp);
-  PyBuffer_Release(&bw);
-  PyBuffer_Release(&bx);
-  return PyFloat_FromDouble(u);
-fail_d:
-  PyBuffer_Release(&bd);
-fail_xn:
-  PyBuffer_Release(&bxn);
-fail_p:
-  PyBuffer_Release(&bp);
-fail_w:
-  PyBuffer_Release(&bw);
-fail_x:
-  PyBuffer_Release(&bx);
-  return NULL;
+  for (j = 0; j < N_OUT; ++j) {
+    i = N_IN + j;
+    if (get_buf(args[i], &buf[i], nnz_out[j], 1, i) != 0) goto done;
+    held[i] = 1;
+    res[j] = nnz_out[j] ? (casadi_real *)buf[i].buf : zero_buf;
+  }
+  for (j = N_IN; j < N_IN + N_OUT; ++j)
+    for (i = 0; i < j; ++i)
+      if (held[i] && overlap(&buf[i], &buf[j])) {
+        PyErr_SetString(PyExc_ValueError,
+                        "output buffers must not overlap each other or the inputs");
+        goto done;
+      }
+  @CORE_NAME@(arg, res);
+  ok = 1;
+done:
+  for (i = 0; i < N_IN + N_OUT; ++i)
+    if (held[i]) PyBuffer_Release(&buf[i]);
+  if (!ok) return NULL;
+  Py_RETURN_NONE;
 }
 
 static PyMethodDef methods[] = {
-  {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL,
-   "step(x, y, w, p, x_next, diag) -> u"},
+  {"call", (PyCFunction)(void (*)(void))call, METH_FASTCALL,
+   "call(inputs..., outputs...) -> None"},
   {NULL, NULL, 0, NULL}
 };
 
@@ -169,8 +171,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "@MODULE@", NULL, -1,
 PyMODINIT_FUNC PyInit_@MODULE@(void) {
   PyObject *m = PyModule_Create(&module);
   if (m == NULL) return NULL;
-  if (PyModule_AddIntConstant(m, "NX", NX) || PyModule_AddIntConstant(m, "NW", NW) ||
-      PyModule_AddIntConstant(m, "NP", NP) || PyModule_AddIntConstant(m, "ND", ND) ||
+  if (PyModule_AddIntConstant(m, "N_IN", N_IN) || PyModule_AddIntConstant(m, "N_OUT", N_OUT) ||
       PyModule_AddStringConstant(m, "DIGEST", "@DIGEST@")) {
     Py_DECREF(m);
     return NULL;
@@ -237,21 +238,19 @@ def native_available(compiler: str | None = None) -> bool:
     return True
 
 
-def _check_signature(fn: Any) -> tuple[int, int, int, int]:
+def _check_signature(fn: Any) -> tuple[list[int], list[int]]:
+    """``(nnz of each input, nnz of each output)``; every one a dense column vector."""
     if not isinstance(fn, ca.Function) or not fn.is_a("SXFunction"):
         raise TypeError(f"fn must be a casadi SX Function, got {type(fn).__name__}")
-    if fn.name_in() != _IN_NAMES or fn.name_out() != _OUT_NAMES:
-        raise ValueError(f"fn has inputs {fn.name_in()} and outputs {fn.name_out()}; a step "
-                         f"has inputs {_IN_NAMES} and outputs {_OUT_NAMES}")
-    for i in range(4):
-        if not fn.sparsity_in(i).is_dense() or fn.size2_in(i) != 1:
-            raise ValueError(f"step input {_IN_NAMES[i]!r} must be a dense column vector")
-    for i in range(3):
-        if not fn.sparsity_out(i).is_dense() or fn.size2_out(i) != 1:
-            raise ValueError(f"step output {_OUT_NAMES[i]!r} must be a dense column vector")
-    if fn.nnz_in(1) != 1 or fn.nnz_out(0) != 1 or fn.nnz_out(1) != fn.nnz_in(0):
-        raise ValueError("step input 'y' and output 'u' must be scalars, x_next the size of x")
-    return fn.nnz_in(0), fn.nnz_in(2), fn.nnz_in(3), fn.nnz_out(2)
+    for kind, n, sp, names in (("input", fn.n_in(), fn.sparsity_in, fn.name_in()),
+                               ("output", fn.n_out(), fn.sparsity_out, fn.name_out())):
+        for i in range(n):
+            s = sp(i)
+            if s.nnz() and (s.size2() != 1 or not s.is_dense()):
+                raise ValueError(f"{fn.name()} {kind} {names[i]!r} must be a dense column "
+                                 f"vector, got {s.size1()}x{s.size2()} with {s.nnz()} nonzeros")
+    return ([fn.nnz_in(i) for i in range(fn.n_in())],
+            [fn.nnz_out(i) for i in range(fn.n_out())])
 
 
 def _digest(fn: Any, cc: str) -> str:
@@ -274,11 +273,13 @@ def _digest(fn: Any, cc: str) -> str:
     return h.hexdigest()
 
 
-class CompiledStep:
-    """A step Function compiled into an extension module; call it like the Function.
+class CompiledFunction:
+    """An SX Function compiled into an extension module; call it like the Function.
 
-    ``step(x, y, w, p) -> (u, x_next, diag)`` with ``u`` a float and ``x_next``, ``diag`` new
-    float64 arrays — the same values, to the bit, as ``fn(x, y, w, p)``.
+    ``f(*inputs) -> [out_0, out_1, …]`` (a single output alone, as CasADi returns it): each a
+    new 1-D float64 array, a scalar one a float, holding the same values, to the bit, as
+    ``fn(*inputs)``. Inputs are float64
+    arrays of their exact sizes (others are converted), a scalar input may be a float.
 
     Attributes
     ----------
@@ -286,42 +287,68 @@ class CompiledStep:
         The shared object.
     digest : str
         Its cache key.
-    sizes : tuple of int
-        ``(NX, NW, NP, ND)``.
+    nnz_in, nnz_out : tuple of int
+        Sizes of the inputs and outputs.
     """
 
-    def __init__(self, module: Any, path: Path, digest: str) -> None:
-        self._step = module.step
+    def __init__(self, module: Any, path: Path, digest: str, nnz_in: list[int],
+                 nnz_out: list[int]) -> None:
+        if (int(module.N_IN), int(module.N_OUT)) != (len(nnz_in), len(nnz_out)):
+            raise ImportError(f"{path}: its numbers of inputs and outputs differ from the "
+                              "Function's")
+        self._call = module.call
         self.path = path
         self.digest = digest
-        self.sizes = (int(module.NX), int(module.NW), int(module.NP), int(module.ND))
-        self._nx, self._nd = self.sizes[0], self.sizes[3]
+        self.nnz_in = tuple(nnz_in)
+        self.nnz_out = tuple(nnz_out)
 
-    def __call__(self, x: Any, y: float, w: Any, p: Any
-                 ) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-        xn = np.empty(self._nx)
-        dg = np.empty(self._nd)
+    def __call__(self, *inputs: Any) -> Any:
+        outs = [np.empty(n) for n in self.nnz_out]
         try:
-            u = self._step(x, y, w, p, xn, dg)
+            self._call(*inputs, *outs)
         except (ValueError, TypeError, BufferError):
-            # not float64 / not contiguous (e.g. a list, a float32 or a strided view): convert
-            # once and retry; a wrong length is still refused by the C
-            u = self._step(_f64(x), float(y), _f64(w), _f64(p), xn, dg)
-        return u, xn, dg
+            # not float64 / not contiguous (e.g. a list, a float32 array or a strided view):
+            # convert and retry once; a wrong size is refused again by the C
+            conv = [v if isinstance(v, float) else _f64(v) for v in inputs]
+            self._call(*conv, *outs)
+        # as CasADi: a scalar output as a scalar (a float), a single output alone
+        res = [float(o[0]) if o.shape == (1,) else o for o in outs]
+        return res[0] if len(res) == 1 else res
+
+
+class CompiledStep(CompiledFunction):
+    """A step Function ``(x, y, w, p) -> (u, x_next, diag)`` compiled; returns ``u`` as a
+    float (the others as new arrays), as :class:`smampc.AdaptiveGpc` uses it."""
+
+    def __call__(self, *inputs: Any) -> Any:
+        x, y, w, p = inputs
+        u = np.empty(1)
+        xn = np.empty(self.nnz_out[1])
+        dg = np.empty(self.nnz_out[2])
+        try:
+            self._call(x, y, w, p, u, xn, dg)
+        except (ValueError, TypeError, BufferError):
+            self._call(_f64(x), float(y), _f64(w), _f64(p), u, xn, dg)
+        return float(u[0]), xn, dg
+
+
+def _is_step(fn: Any) -> bool:
+    return (fn.name_in() == ["x", "y", "w", "p"] and fn.name_out() == ["u", "x_next", "diag"]
+            and fn.nnz_in(1) == 1 and fn.nnz_out(0) == 1)
 
 
 def _f64(v: Any) -> NDArray[np.float64]:
     return np.ascontiguousarray(v, dtype=np.float64).ravel()
 
 
-_LOADED: dict[str, CompiledStep] = {}
+_LOADED: dict[str, CompiledFunction] = {}
 
 
 def _module_name(digest: str) -> str:
-    return f"_smampc_step_{digest[:20]}"
+    return f"_smampc_fn_{digest[:20]}"
 
 
-def _load(path: Path, digest: str) -> CompiledStep:
+def _load(path: Path, digest: str, fn: Any) -> CompiledFunction:
     name = _module_name(digest)
     loader = importlib.machinery.ExtensionFileLoader(name, str(path))
     spec = importlib.util.spec_from_file_location(name, str(path), loader=loader)
@@ -331,7 +358,9 @@ def _load(path: Path, digest: str) -> CompiledStep:
     loader.exec_module(mod)
     if getattr(mod, "DIGEST", None) != digest:
         raise ImportError(f"{path} is not the module of digest {digest}")
-    return CompiledStep(mod, path, digest)
+    nnz_in, nnz_out = _check_signature(fn)
+    cls = CompiledStep if _is_step(fn) else CompiledFunction
+    return cls(mod, path, digest, nnz_in, nnz_out)
 
 
 def _paths(digest: str, cache: Path) -> Path:
@@ -340,13 +369,15 @@ def _paths(digest: str, cache: Path) -> Path:
 
 
 def compile_step(fn: Any, *, cache: str | os.PathLike[str] | None = None,
-                 compiler: str | None = None, load_only: bool = False) -> CompiledStep | None:
-    """The step Function ``fn`` as a :class:`CompiledStep`: loaded, or built and cached.
+                 compiler: str | None = None, load_only: bool = False) -> Any:
+    """The SX Function ``fn`` compiled: loaded from the cache, or built and cached.
 
     Parameters
     ----------
     fn : casadi.Function
-        An SX step ``(x, y, w, p) -> (u, x_next, diag)`` (dense column vectors).
+        An SX Function with dense column-vector inputs and outputs: a step
+        ``(x, y, w, p) -> (u, x_next, diag)`` gives a :class:`CompiledStep`, any other a
+        :class:`CompiledFunction`.
     cache : path, optional
         Cache directory (default :func:`cache_dir`).
     compiler : str, optional
@@ -356,7 +387,7 @@ def compile_step(fn: Any, *, cache: str | os.PathLike[str] | None = None,
 
     Returns
     -------
-    CompiledStep or None
+    CompiledStep, CompiledFunction or None
         None only with ``load_only`` and nothing cached.
 
     Raises
@@ -368,7 +399,7 @@ def compile_step(fn: Any, *, cache: str | os.PathLike[str] | None = None,
     smampc.codegen._emit.UnsupportedOperation
         If the graph has an operation the emitter does not translate.
     """
-    nx, nw, np_, nd = _check_signature(fn)
+    nnz_in, nnz_out = _check_signature(fn)
     cc = find_compiler(compiler)
     digest = _digest(fn, cc)
     hit = _LOADED.get(digest)
@@ -378,7 +409,7 @@ def compile_step(fn: Any, *, cache: str | os.PathLike[str] | None = None,
     target = _paths(digest, cdir)
     if target.is_file():
         try:
-            _LOADED[digest] = _load(target, digest)
+            _LOADED[digest] = _load(target, digest, fn)
             return _LOADED[digest]
         except ImportError:
             if load_only:
@@ -390,14 +421,16 @@ def compile_step(fn: Any, *, cache: str | os.PathLike[str] | None = None,
         raise RuntimeError("no Python.h for this interpreter (install the Python development "
                            "headers, e.g. python3-dev) or not a POSIX platform")
     core = _emit.emit_sx_c(fn, "core")
-    src = (_GLUE.replace("@CORE@", core).replace("@NX@", str(nx)).replace("@NW@", str(nw))
-           .replace("@NP@", str(np_)).replace("@ND@", str(nd))
+    src = (_GLUE.replace("@CORE@", core).replace("@CORE_NAME@", "core")
+           .replace("@N_IN@", str(len(nnz_in))).replace("@N_OUT@", str(len(nnz_out)))
+           .replace("@NNZ_IN@", ", ".join(map(str, nnz_in)) or "0")
+           .replace("@NNZ_OUT@", ", ".join(map(str, nnz_out)) or "0")
            .replace("@MODULE@", _module_name(digest)).replace("@DIGEST@", digest))
     cdir.mkdir(parents=True, exist_ok=True)
     link = ["-shared"] if sys.platform != "darwin" else ["-bundle", "-undefined",
                                                           "dynamic_lookup"]
     with tempfile.TemporaryDirectory(prefix="build-", dir=cdir) as tmp:
-        c_file = Path(tmp) / "step.c"
+        c_file = Path(tmp) / "fn.c"
         c_file.write_text(src)
         so = Path(tmp) / target.name
         cmd = [cc, *_CFLAGS, f"-I{inc}", *link, "-o", str(so), str(c_file), "-lm"]
@@ -405,7 +438,7 @@ def compile_step(fn: Any, *, cache: str | os.PathLike[str] | None = None,
         if proc.returncode != 0:
             raise CompileError(cmd, proc.stderr + proc.stdout)
         os.replace(so, target)  # atomic: a concurrent process sees the old file or this one
-    _LOADED[digest] = _load(target, digest)
+    _LOADED[digest] = _load(target, digest, fn)
     return _LOADED[digest]
 
 
@@ -414,15 +447,17 @@ _STEPS_SEEN: dict[str, int] = {}
 
 
 class StepBackend:
-    """The step Function, evaluated by the compiled module where possible, else by CasADi.
+    """An SX Function, evaluated by its compiled module where possible, else by CasADi.
 
-    ``backend(x, y, w, p) -> (u, x_next, diag)`` (``u`` a float or a 1×1 DM, the others
-    arrays or DMs: pass them through ``np.asarray(·, dtype=float).ravel()``).
+    ``backend(*inputs)`` returns what the Function returns — for a step
+    ``(x, y, w, p) -> (u, x_next, diag)`` — as arrays (``u`` a float for a step) from the
+    compiled module, as DMs from CasADi: pass them through
+    ``np.asarray(·, dtype=float).ravel()`` or ``float``.
 
     Parameters
     ----------
     fn : casadi.Function
-        The step graph as it stands (the compiled module is built from it).
+        The graph as it stands (the compiled module is built from it).
     mode : {"auto", "casadi", "compiled"}, optional
         Default ``$SMAMPC_BACKEND`` or ``"auto"``. ``auto``: a cached module from the first
         step, otherwise CasADi until the graph has run :data:`COMPILE_AFTER_STEPS` steps in
@@ -442,7 +477,7 @@ class StepBackend:
             raise ValueError(f"backend mode={mode!r} is outside the allowed set {BACKENDS}")
         self.fn = fn
         self.mode = mode
-        self._compiled: CompiledStep | None = None
+        self._compiled: Any = None
         self._digest: str | None = None
         self._tried = mode == "casadi"
         if mode == "compiled":
@@ -456,11 +491,13 @@ class StepBackend:
 
     def _try_compiled(self) -> None:
         # auto mode: load a cached module at once, build one after enough CasADi steps
-        if not native_available():
-            self._tried = True
-            return
         try:
             if self._digest is None:
+                # (checked once per backend: a PATH search every step would cost more than
+                # the step)
+                if not native_available():
+                    self._tried = True
+                    return
                 self._digest = _digest(self.fn, find_compiler())
                 self._compiled = compile_step(self.fn, load_only=True)
                 if self._compiled is not None:
@@ -477,9 +514,9 @@ class StepBackend:
             self._tried = True
             self._compiled = None
 
-    def __call__(self, x: Any, y: float, w: Any, p: Any) -> Any:
+    def __call__(self, *inputs: Any) -> Any:
         if self._compiled is None and not self._tried:
             self._try_compiled()
         if self._compiled is not None:
-            return self._compiled(x, y, w, p)
-        return self.fn(x, y, w, p)
+            return self._compiled(*inputs)
+        return self.fn(*inputs)
