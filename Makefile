@@ -34,8 +34,12 @@ lint: $(STAMP)
 	$(BIN)/ruff check smampc tests benchmarks
 	$(BIN)/mypy
 
+## bench: calibrated benchmarks (host, load, latency calibration, floors, ratios); one file
+## with e.g. `make bench BENCH=benchmarks/bench_codegen.py`
+BENCH ?= benchmarks/bench_codegen.py benchmarks/bench_adaptive.py $(filter-out \
+	benchmarks/bench_codegen.py benchmarks/bench_adaptive.py,$(wildcard benchmarks/bench_*.py))
 bench: $(STAMP)
-	@for f in benchmarks/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+	@for f in $(BENCH); do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

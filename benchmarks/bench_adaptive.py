@@ -7,17 +7,27 @@ Baselines measured in the same run:
   the solve), then the clamp;
 * ``CasADi law only``: the GPC law Function alone (``gpc_graph(...).law``).
 
+``AdaptiveGpc.step`` is timed with each backend (:mod:`smampc.codegen._native`: the compiled
+extension module, and the CasADi fallback), both giving the same numbers to the bit. The run is
+pinned to one core and prints the host, its load and the calibration first
+(``benchmarks/_calibrate.py``); the closed-form rows give their ratio to the step's floor.
+
 Run: ``.venv/bin/python benchmarks/bench_adaptive.py``
 """
 
 from __future__ import annotations
 
+import os
 import statistics
+import tempfile
 import time
 
 import numpy as np
+from _calibrate import calibrate, floor_ns, header, load, pin_to_one_core
 
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings
+from smampc.codegen._floor import step_floor
+from smampc.codegen._native import StepBackend
 from smampc.gpc import Gpc, gpc_graph
 from smampc.identification import BiermanRLS
 from smampc.model import Carima
@@ -82,22 +92,43 @@ def _time_law() -> float:
     return statistics.median(runs)
 
 
+def _backend(ctrl: AdaptiveGpc, mode: str) -> AdaptiveGpc:
+    if ctrl.settings.law == "closed":
+        ctrl._step_fn = StepBackend(ctrl.graph.step, mode=mode)
+    else:
+        g = ctrl.graph
+        ctrl._pre_fn, ctrl._post_fn, ctrl._post_thermal_fn = (
+            StepBackend(f, mode=mode) for f in (g.pre, g.post, g.post_thermal))
+    return ctrl
+
+
 def main() -> None:
+    pinned = pin_to_one_core()
+    cal = calibrate()
+    print(header(cal, pinned))
     y, w = _trace()
-    closed = AdaptiveGpc(MODEL, AdaptiveGpcSettings())
-    qp = AdaptiveGpc(MODEL, AdaptiveGpcSettings(law="qp"))
-    rows = [
-        ("numpy recomposition (baseline)", _time_numpy(y, w)),
-        ("CasADi GPC law alone", _time_law()),
-        ("AdaptiveGpc.step, closed form", _time_controller(closed, y, w)),
-        ("AdaptiveGpc.step, QP (OSQP)", _time_controller(qp, y, w)),
-    ]
+    with tempfile.TemporaryDirectory(prefix="smampc_bench_") as tmp:
+        os.environ["SMAMPC_CACHE_DIR"] = tmp  # a fresh cache: the build is not timed below
+        s = AdaptiveGpcSettings()
+        closed_c = _backend(AdaptiveGpc(MODEL, s), "compiled")
+        closed = _backend(AdaptiveGpc(MODEL, s), "casadi")
+        qp_c = _backend(AdaptiveGpc(MODEL, AdaptiveGpcSettings(law="qp")), "compiled")
+        qp = _backend(AdaptiveGpc(MODEL, AdaptiveGpcSettings(law="qp")), "casadi")
+        fl = floor_ns(step_floor(closed.graph.step), cal)
+        rows = [
+            ("numpy recomposition (baseline)", _time_numpy(y, w)),
+            ("CasADi GPC law alone", _time_law()),
+            ("AdaptiveGpc.step, closed form, compiled", _time_controller(closed_c, y, w)),
+            ("AdaptiveGpc.step, closed form, CasADi", _time_controller(closed, y, w)),
+            ("AdaptiveGpc.step, QP (OSQP), compiled halves", _time_controller(qp_c, y, w)),
+            ("AdaptiveGpc.step, QP (OSQP), CasADi halves", _time_controller(qp, y, w)),
+        ]
     base = rows[0][1]
     print(f"AdaptiveGpc per-step time, paper tuning (na=5, nb=4, d=3, N2=20, Nu=7), "
-          f"median of {REPEATS} x {N} steps")
-    print(f"{'implementation':36s} {'µs/step':>10s} {'vs numpy':>9s}")
+          f"median of {REPEATS} x {N} steps; step floor {fl:.0f} ns; load {load()}")
+    print(f"{'implementation':46s} {'µs/step':>10s} {'vs numpy':>9s} {'× floor':>9s}")
     for name, sec in rows:
-        print(f"{name:36s} {sec * 1e6:10.1f} {sec / base:9.2f}")
+        print(f"{name:46s} {sec * 1e6:10.1f} {sec / base:9.2f} {sec * 1e9 / fl:9.0f}")
 
 
 if __name__ == "__main__":

@@ -1,21 +1,37 @@
 """Benchmark the generated C of the real adaptive step against the peers a user would pick.
 
-Run: ``.venv/bin/python benchmarks/bench_codegen.py [--quick]``. Every row is measured in this
-run on the same recorded closed-loop trace (AdaptiveGpc ↔ simulated SMA wire, paper tuning:
-na = 5, nb = 4, d = 3, N1 = 4, N2 = 20, Nu = 7, λ = 0.25); ratios are against the C tight loop
-of the unconstrained double step.
+Run: ``.venv/bin/python benchmarks/bench_codegen.py [--quick]`` (``make bench``). Every row is
+measured in this run on the same recorded closed-loop trace (AdaptiveGpc ↔ simulated SMA wire,
+paper tuning: na = 5, nb = 4, d = 3, N1 = 4, N2 = 20, Nu = 7, λ = 0.25).
+
+Calibrated: the run is pinned to one core and first prints the host, its load and the
+calibration (``benchmarks/_calibrate.py``: dependent multiply–add, divide and sqrt latencies),
+then the floor of every generated step — ``max(critical path, arithmetic instructions / 4)``
+table cycles from the CasADi instruction list of the graph as it stands
+(:mod:`smampc.codegen._floor`), in ns on this host. Every timing row gives its median, min,
+p99 and max and its ratio to the floor of the step it computes (``× floor``); the ratio, not
+the nanoseconds, is what compares across hosts and loads.
 
 Rows
 ----
-* C tight loop (``codegen/bench_main.c``, nine runs of 200 repeats; median of the run
-  medians, minimum of the minima): unconstrained double/float, -O2, -O3 -march=native
-  and -O3 -march=native -ffp-contract=fast (never -ffast-math); the previous default step
-  (EFRA + Householder law) as a named baseline; the current-limited step (active-set QP in C);
+* C (``codegen/bench_main.c``, ``RUNS`` runs of ``REPEATS`` repeats of the 2 000-sample trace;
+  every step timed alone with the cycle counter: the median over the runs of each run's median,
+  the largest p99 and max; "min" is the smallest mean per step of a tight loop over the whole
+  trace (no timer between steps). Single-step medians are what a preemption cannot move (a
+  preempted step is one outlier), where a loop's mean is not; the spread of the run medians is
+  printed, so whether two runs agree within 5 % is visible): unconstrained double/float, -O2,
+  -O3 -march=native and -O3 -march=native -ffp-contract=fast (never -ffast-math); the
+  previous default step (EFRA + Householder law) as a named baseline; the current-limited
+  step (active-set QP in C);
 * the parts of the unconstrained step, each generated and timed alone (where the time goes):
   ``pre`` (validation, UD RLS with nets, model check), the default law (difference equations,
   normal equations) and the Diophantine + Householder law;
 * ctypes ``CompiledController.step`` from Python (call overhead = it − the C loop);
-* ``AdaptiveGpc.step`` in Python (closed form; QP with OSQP);
+* the Python bindings of the same step: the compiled extension module of
+  :mod:`smampc.codegen._native` called directly, CasADi's own ``casadi.external`` of the
+  CasADi-generated C, and the CasADi virtual machine (``graph.step``);
+* ``AdaptiveGpc.step`` in Python (closed form with the compiled backend and with the CasADi
+  fallback; QP with OSQP);
 * a straightforward numpy implementation of the same step (Bierman UD RLS, Schur–Cohn check,
   Diophantine recursion, G, ``numpy.linalg.solve``; without the estimator's safety nets);
 * OSQP from Python on the same QP (setup once, ``update(Px, q)`` + ``solve`` per step), and
@@ -27,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import statistics
 import subprocess
 import sys
@@ -39,6 +56,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from _calibrate import calibrate, floor_line, floor_ns, floors, header, load, pin_to_one_core
 
 from smampc._adaptive_graph import schur_cohn_reflections
 from smampc.adaptive import (
@@ -55,6 +73,7 @@ from smampc.codegen import (
 )
 from smampc.codegen._build import STRICT_FLAGS
 from smampc.codegen._generate import templates_dir
+from smampc.codegen._native import StepBackend, compile_step
 from smampc.constrained import ConstrainedGpc
 from smampc.identification import SafetyNets
 from smampc.model import Carima
@@ -96,30 +115,48 @@ def record(n: int) -> dict[str, np.ndarray]:
     return {"y": np.array(ys), "w": np.array(ws), "x": np.array(xs)}
 
 
-def per_call_ns(fn: Callable[[int], Any], n: int, repeats: int) -> tuple[float, float]:
-    """(median, min) over ``repeats`` of the mean time per call of ``fn(0 … n−1)``, ns."""
+#: C timings: runs of the bench program × repeats of the trace in each run
+RUNS, REPEATS = 5, 60
+
+Stats = tuple[float, float, float, float]  # median, min, p99, max (ns)
+
+
+def per_call_ns(fn: Callable[[int], Any], n: int, repeats: int) -> Stats:
+    """(median, min, p99, max) of the single-call times of ``fn(0 … n−1)``, ``repeats``
+    passes, ns (perf_counter_ns around each call; its own ≈ 0.1 µs included)."""
     times = []
+    clock = time.perf_counter_ns
     for _ in range(repeats):
-        t0 = time.perf_counter_ns()
         for k in range(n):
+            t0 = clock()
             fn(k)
-        times.append((time.perf_counter_ns() - t0) / n)
-    return statistics.median(times), min(times)
+            times.append(clock() - t0)
+    a = np.array(times, dtype=float)
+    return (float(np.median(a)), float(a.min()), float(np.percentile(a, 99)), float(a.max()))
 
 
-def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str, ...] = ()
-           ) -> tuple[tuple[float, float], Path]:
+#: spread of the run medians of each C row, (max − min) / median
+SPREADS: dict[str, float] = {}
+
+
+def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str, ...] = (),
+           runs: int = RUNS, repeats: int = REPEATS) -> tuple[Stats, Path]:
     b = build_host(gen_dir, build, opt=opt, extra_flags=extra, replay=False,
                    extra_programs={"bench": [templates_dir() / "bench_main.c"]})
-    # nine separate runs of 200 repeats each, ≈ 0.1 s apart: the median of their
-    # medians (this shared VM has bursts of noise that can double one run's median)
-    meds, lows = [], []
-    for _ in range(9):
-        out = subprocess.run([str(b.executables["bench"]), str(csv), "200"],
+    # separate runs of the program (this shared VM has bursts that can double one run): the
+    # median of their medians, the min of their minima, the max of their p99 and max
+    meds, lows, p99s, maxs = [], [], [], []
+    for _ in range(runs):
+        out = subprocess.run([str(b.executables["bench"]), str(csv), str(repeats)],
                              capture_output=True, text=True, check=True).stdout
-        meds.append(float(out.split("median_ns=")[1].split()[0]))
-        lows.append(float(out.split("min_ns=")[1].split()[0]))
-    return (statistics.median(meds), min(lows)), b.shared_library
+        kv = dict(item.split("=") for item in out.split())
+        meds.append(float(kv["step_median_ns"]))
+        lows.append(float(kv["min_ns"]))
+        p99s.append(float(kv["step_p99_ns"]))
+        maxs.append(float(kv["step_max_ns"]))
+    med = statistics.median(meds)
+    SPREADS[str(build.name)] = (max(meds) - min(meds)) / med
+    return (med, min(lows), max(p99s), max(maxs)), b.shared_library
 
 
 _DRIVER = r"""
@@ -151,13 +188,14 @@ int main(void) {
     t[r] = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / 2000.0;
   }
   qsort(t, 101, sizeof t[0], cmp);
-  printf("median_ns=%.2f min_ns=%.2f sink=%g\n", t[50], t[0], (double)sink);
+  printf("median_ns=%.2f min_ns=%.2f p99_ns=%.2f max_ns=%.2f sink=%g\n", t[50], t[0], t[99],
+         t[100], (double)sink);
   return 0;
 }
 """
 
 
-def time_part(fn: Any, inputs: list[np.ndarray], root: Path, name: str) -> tuple[float, float]:
+def time_part(fn: Any, inputs: list[np.ndarray], root: Path, name: str) -> Stats:
     """A CasADi Function generated alone and timed in a C loop (-O2) on fixed inputs."""
     f = ca.Function("part", fn.sx_in(), fn.call(fn.sx_in()))
     cg = ca.CodeGenerator("part.c", {"with_header": True, "casadi_int": "int"})
@@ -179,8 +217,9 @@ def time_part(fn: Any, inputs: list[np.ndarray], root: Path, name: str) -> tuple
     subprocess.run(["gcc", "-std=c99", "-O2", "-w", f"-I{d}", str(d / "driver.c"),
                     str(d / "part.c"), "-lm", "-o", str(exe)], check=True)
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
-    return (float(out.split("median_ns=")[1].split()[0]),
-            float(out.split("min_ns=")[1].split()[0]))
+    kv = dict(item.split("=") for item in out.split())
+    return (float(kv["median_ns"]), float(kv["min_ns"]), float(kv["p99_ns"]),
+            float(kv["max_ns"]))
 
 
 # ---------------------------------------------------------------- a straightforward numpy step
@@ -319,7 +358,7 @@ def do_mpc_row(model: Carima, s: AdaptiveGpcSettings, n_calls: int
 
 
 def _do_mpc_row(model: Carima, s: AdaptiveGpcSettings, n_calls: int
-                ) -> tuple[float, float] | None:
+                ) -> Stats | None:
     try:
         import do_mpc
     except ImportError:
@@ -361,17 +400,65 @@ def _do_mpc_row(model: Carima, s: AdaptiveGpcSettings, n_calls: int
     return per_call_ns(call, n_calls, 1)
 
 
+def external_step(step: Any, root: Path) -> Any:
+    """CasADi's own binding of compiled code: the step generated by CasADi, built as a shared
+    library and loaded with ``casadi.external``."""
+    d = root / "external"
+    d.mkdir()
+    cg = ca.CodeGenerator("ext.c", {"with_header": False})
+    cg.add(step)
+    cg.generate(str(d) + os.sep)
+    so = d / "ext.so"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-fPIC", "-shared", "-w", str(d / "ext.c"),
+                    "-lm", "-o", str(so)], check=True)
+    return ca.external(step.name(), str(so))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer Python calls (CI smoke)")
     args = ap.parse_args()
+    pinned = pin_to_one_core()
+    cal = calibrate()
+    print(header(cal, pinned))
     n = 2000
     n_py = 200 if args.quick else 1000
     tr = record(n)
     y, w, xs = tr["y"], tr["w"], tr["x"]
     step, man = build_step_function(S, initial_model())
     cstep, cman = build_constrained_step_function(S, initial_model())
-    rows: list[tuple[str, tuple[float, float]]] = []
+    # the previous default, same trace: EFRA (O(n³) re-factorisation) + Householder law
+    s_old = dataclasses.replace(
+        S,
+        nets=SafetyNets.sma_default(S.na, dc_gain_min=S.dc_gain_min * 1.01,
+                                    dc_gain_max=S.dc_gain_max / 1.01, covariance="efra"),
+        law_solver="householder",
+    )
+    old_step, old_man = build_step_function(s_old, initial_model(s_old))
+    graph = AdaptiveGpc(initial_model(), S).graph
+    from smampc._gpc_graph import first_move_function
+    from smampc.gpc import gpc_graph
+
+    lean = first_move_function(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight)
+    law_qr = gpc_graph(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight).law
+    fl = floors({"step": step, "old": old_step, "pre": graph.pre, "law": lean,
+                 "law_qr": law_qr, "con_pre": cstep.pre, "con_post": cstep.post})
+    print("floors of the generated steps (the graphs as they stand):")
+    for key, label in (("step", "unconstrained step"), ("old", "EFRA + Householder step"),
+                       ("pre", "part: pre"), ("law", "part: law (normal eqs.)"),
+                       ("law_qr", "part: law (Householder)"),
+                       ("con_pre", "current-limited: pre (before QP)"),
+                       ("con_post", "current-limited: post (after QP)")):
+        print(floor_line(label, fl[key], cal))
+    # the current-limited step's floor: pre and post in sequence (the QP solver is not a graph)
+    con_cycles = max(fl["con_pre"].critical_path + fl["con_post"].critical_path,
+                     (fl["con_pre"].n_arithmetic + fl["con_post"].n_arithmetic) / 4)
+    floor_of = {"step": floor_ns(fl["step"], cal), "old": floor_ns(fl["old"], cal),
+                "pre": floor_ns(fl["pre"], cal), "law": floor_ns(fl["law"], cal),
+                "law_qr": floor_ns(fl["law_qr"], cal), "con": con_cycles * cal.cycle_ns}
+    print(f"  current-limited pre + post in sequence (QP excluded): floor {con_cycles:.0f} cy "
+          f"= {floor_of['con']:.1f} ns")
+    rows: list[tuple[str, Stats, str]] = []
     notes: list[str] = []
     with tempfile.TemporaryDirectory(prefix="smampc_bench_") as tmp:
         root = Path(tmp)
@@ -382,61 +469,67 @@ def main() -> int:
         gf = generate(step, man, root / "gen_float", precision="float")
         gc = generate(cstep, cman, root / "gen_con")
         ns, lib = c_loop(gd.out_dir, root / "b_d", csv, opt="-O2")
-        rows.append(("C loop: unconstrained step, double, gcc -O2", ns))
+        rows.append(("C loop: unconstrained step, double, gcc -O2", ns, "step"))
         rows.append(("C loop: unconstrained step, double, -O3 -march=native",
                      c_loop(gd.out_dir, root / "b_d3", csv, opt="-O3",
-                            extra=("-march=native",))[0]))
+                            extra=("-march=native",))[0], "step"))
         rows.append(("C loop: unconstrained step, double, -O3 -march=native -ffp-contract=fast",
                      c_loop(gd.out_dir, root / "b_d3f", csv, opt="-O3",
-                            extra=("-march=native", "-ffp-contract=fast"))[0]))
+                            extra=("-march=native", "-ffp-contract=fast"))[0], "step"))
         rows.append(("C loop: unconstrained step, float, gcc -O2",
-                     c_loop(gf.out_dir, root / "b_f", csv, opt="-O2")[0]))
-        # the previous default, same trace: EFRA (O(n³) re-factorisation) + Householder law
-        s_old = dataclasses.replace(
-            S,
-            nets=SafetyNets.sma_default(S.na, dc_gain_min=S.dc_gain_min * 1.01,
-                                        dc_gain_max=S.dc_gain_max / 1.01, covariance="efra"),
-            law_solver="householder",
-        )
-        old_step, old_man = build_step_function(s_old, initial_model(s_old))
+                     c_loop(gf.out_dir, root / "b_f", csv, opt="-O2")[0], "step"))
         go = generate(old_step, old_man, root / "gen_old")
         rows.append(("C loop: EFRA + Householder step (previous default), double, -O2",
-                     c_loop(go.out_dir, root / "b_o", csv, opt="-O2")[0]))
+                     c_loop(go.out_dir, root / "b_o", csv, opt="-O2")[0], "old"))
         ns_con, lib_con = c_loop(gc.out_dir, root / "b_c", csv, opt="-O2")
-        rows.append(("C loop: current-limited step (active-set QP), -O2", ns_con))
+        rows.append(("C loop: current-limited step (active-set QP), -O2", ns_con, "con"))
         # where the time goes: the halves generated and timed alone
-        graph = AdaptiveGpc(initial_model(), S).graph
         p0 = np.array(man["p0"])
         k_mid = n // 2
         rows.append(("  part: pre (validate, UD RLS + nets, check), C",
-                     time_part(graph.pre, [xs[k_mid], np.array([y[k_mid]]), p0], root, "pre")))
+                     time_part(graph.pre, [xs[k_mid], np.array([y[k_mid]]), p0], root, "pre"),
+                     "pre"))
         pre = graph.pre(xs[k_mid], y[k_mid], p0)
-        from smampc._gpc_graph import first_move_function
-        from smampc.gpc import gpc_graph
-
         law_in = [np.array(pre[1]).ravel(), np.array(pre[2]).ravel(),
                   np.array(pre[3]).ravel(), w[k_mid][S.n1 : S.n2 + 1]]
-        lean = first_move_function(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight)
         rows.append(("  part: GPC law (difference eqs., normal eqs.: the default), C",
-                     time_part(lean, law_in, root, "law")))
-        law = gpc_graph(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight).law
+                     time_part(lean, law_in, root, "law"), "law"))
         rows.append(("  part: GPC law (Diophantine, G, f, Householder QR), C",
-                     time_part(law, law_in, root, "law_qr")))
+                     time_part(law_qr, law_in, root, "law_qr"), "law_qr"))
         ctl = CompiledController(lib, gd.manifest)
         rows.append(("ctypes CompiledController.step from Python",
-                     per_call_ns(lambda k: ctl.step(y[k], w[k]), n, 3)))
+                     per_call_ns(lambda k: ctl.step(y[k], w[k]), n, 3), "step"))
         ctl_c = CompiledController(lib_con, gc.manifest)
         rows.append(("ctypes CompiledController.step, current-limited",
-                     per_call_ns(lambda k: ctl_c.step(y[k], w[k]), n, 3)))
+                     per_call_ns(lambda k: ctl_c.step(y[k], w[k]), n, 3), "con"))
+        # the Python bindings of the same step Function, on the recorded states
+        x_in = [np.ascontiguousarray(v) for v in xs]
+        w_in = [np.ascontiguousarray(v[: graph.n_w]) for v in w]
+        p_in = np.array(man["p0"])
+        native = compile_step(step, cache=root / "native")
+        assert native is not None
+        rows.append(("compiled extension (smampc.codegen._native), one step call",
+                     per_call_ns(lambda k: native(x_in[k], y[k], w_in[k], p_in), n, 3), "step"))
+        ext = external_step(step, root)
+        rows.append(("casadi.external of CasADi's generated C, one call",
+                     per_call_ns(lambda k: ext(x_in[k], y[k], w_in[k], p_in), n_py, 1), "step"))
+        rows.append(("CasADi virtual machine (graph.step), one call",
+                     per_call_ns(lambda k: step(x_in[k], y[k], w_in[k], p_in), n_py, 1), "step"))
+        os.environ["SMAMPC_CACHE_DIR"] = str(root / "native")
+        py_c = AdaptiveGpc(initial_model(), S)
+        py_c._step_fn = StepBackend(py_c.graph.step, mode="compiled")
+        rows.append(("AdaptiveGpc.step (Python, closed form, compiled backend)",
+                     per_call_ns(lambda k: py_c.step(y[k], w[k]), n, 3), "step"))
     py = AdaptiveGpc(initial_model(), S)
-    rows.append(("AdaptiveGpc.step (Python, closed form)",
-                 per_call_ns(lambda k: py.step(y[k], w[k]), n_py, 1)))
+    py._step_fn = StepBackend(py.graph.step, mode="casadi")
+    rows.append(("AdaptiveGpc.step (Python, closed form, CasADi backend)",
+                 per_call_ns(lambda k: py.step(y[k], w[k]), n_py, 1), "step"))
     pyq = AdaptiveGpc(initial_model(), dataclasses.replace(S, law="qp"))
     rows.append(("AdaptiveGpc.step (Python, QP with OSQP)",
-                 per_call_ns(lambda k: pyq.step(y[k], w[k]), n_py, 1)))
+                 per_call_ns(lambda k: pyq.step(y[k], w[k]), n_py, 1), "con"))
     npc = NumpyAdaptiveGpc(initial_model(), S)
     rows.append(("straightforward numpy step", per_call_ns(lambda k: npc.step(y[k], w[k]),
-                                                            n_py, 1)))
+                                                            n_py, 1), "step"))
     # OSQP from Python on the same QP: model update (Px) + vectors (q) + solve every step
     cg = ConstrainedGpc(initial_model(), n1=S.n1, n2=S.n2, nu=S.nu,
                         move_weight=S.move_weight, u_min=S.u_min, u_max=S.u_max)
@@ -457,40 +550,45 @@ def main() -> int:
         c_times.append(res.info.update_time + res.info.solve_time)
 
     rows.append(("OSQP from Python on the same QP (update + solve)",
-                 per_call_ns(osqp_call, n_py, 1)))
+                 per_call_ns(osqp_call, n_py, 1), "con"))
+    ct_ = 1e9 * np.array(c_times)
     rows.append(("  OSQP's own C timers (update + solve)",
-                 (1e9 * statistics.median(c_times), 1e9 * min(c_times))))
+                 (float(np.median(ct_)), float(ct_.min()), float(np.percentile(ct_, 99)),
+                  float(ct_.max())), "con"))
     dm = do_mpc_row(initial_model(), S, 20 if args.quick else 100)
     if dm is None:
         notes.append("do-mpc: skipped (not installed; pip install 'smampc[bench]')")
     else:
-        rows.append(("do-mpc MPC make_step (IPOPT), same ARX model/horizon", dm))
+        rows.append(("do-mpc MPC make_step (IPOPT), same ARX model/horizon", dm, "con"))
 
-    base = rows[0][1][0]
     print(f"trace: {n} samples of AdaptiveGpc ↔ SmaActuator; paper tuning "
           f"(na={S.na}, nb={S.nb}, d={S.delay}, N1={S.n1}, N2={S.n2}, Nu={S.nu}); "
-          f"step has {step.n_instructions()} CasADi instructions")
-    wn = max(len(name) for name, _ in rows)
-    print(f"{'implementation':{wn}s} {'median ns/step':>15s} {'min ns/step':>12s} "
-          f"{'× C double':>11s}")
-    for name, (med, low) in rows:
-        print(f"{name:{wn}s} {med:15.1f} {low:12.1f} {med / base:11.1f}")
-    con = dict(rows)["C loop: current-limited step (active-set QP), -O2"][0]
-    fma = dict(rows)["C loop: unconstrained step, double, -O3 -march=native -ffp-contract=fast"][0]
-
-    def verdict(v: float, limit: float) -> str:
-        return "met" if v <= limit else "not met"
-
-    print(f"issue 6 targets: unconstrained C step ≤ 250 ns median → -O2 {base:.0f} ns "
-          f"({verdict(base, 250.0)}), -O3 -march=native -ffp-contract=fast {fma:.0f} ns "
-          f"({verdict(fma, 250.0)}); current-limited ≤ 5 µs → {con:.0f} ns "
-          f"({verdict(con, 5000.0)})")
-    ct = dict(rows)["ctypes CompiledController.step from Python"]
-    print(f"ctypes call overhead ≈ {ct[0] - base:.0f} ns per step (median), "
-          f"{ct[1] - rows[0][1][1]:.0f} ns (min)")
+          f"load average now {load()}")
+    print(f"C rows: {RUNS} runs × {REPEATS} repeats × {n} steps; median, p99, max of single steps "
+          "(rdtsc), min = fastest tight-loop mean over the trace; Python rows: single calls "
+          "(perf_counter_ns), min = fastest call")
+    wn = max(len(name) for name, _, _ in rows)
+    print(f"{'implementation':{wn}s} {'median ns':>11s} {'min ns':>10s} {'p99 ns':>11s} "
+          f"{'max ns':>12s} {'floor ns':>9s} {'× floor':>8s} {'min×floor':>9s}")
+    for name, (med, low, p99, mx), fkey in rows:
+        f = floor_of[fkey]
+        print(f"{name:{wn}s} {med:11.1f} {low:10.1f} {p99:11.1f} {mx:12.1f} {f:9.1f} "
+              f"{med / f:8.2f} {low / f:9.2f}")
+    spread = ", ".join(f"{k} {100 * v:.1f} %" for k, v in SPREADS.items())
+    print(f"spread of the {RUNS} run medians per C row, (max − min)/median: {spread}")
+    base = rows[0][1]
+    ratio = base[0] / floor_of["step"]
+    print(f"unconstrained C step at -O2: median {base[0]:.0f} ns = {ratio:.2f} × floor "
+          f"({'met' if ratio <= 2.0 else 'not met'}: target ≤ 2 × floor), min "
+          f"{base[1] / floor_of['step']:.2f} × floor, p99 {base[2]:.0f} ns, max {base[3]:.0f} ns")
+    py_med = dict((r[0], r[1]) for r in rows)[
+        "AdaptiveGpc.step (Python, closed form, compiled backend)"][0]
+    print(f"AdaptiveGpc.step with the compiled backend: median {py_med / 1e3:.1f} µs "
+          f"({'met' if py_med <= 20e3 else 'not met'}: target ≤ 20 µs)")
     for note in notes:
         print(note)
-    print("flags: " + " ".join(STRICT_FLAGS) + " (no -ffast-math anywhere)")
+    print("flags: " + " ".join(STRICT_FLAGS) + " (no -ffast-math anywhere); "
+          f"load average at the end {load()}")
     return 0
 
 

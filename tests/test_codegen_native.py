@@ -19,10 +19,18 @@ import pytest
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings
 from smampc.codegen import _native
 from smampc.codegen._native import StepBackend, cache_dir, compile_step, native_available
+from tests.conftest import REQUIRE_ALL
 from tests.test_codegen_real import SETTINGS, initial_model, record_trace
 
-pytestmark = pytest.mark.skipif(not native_available(),
-                                reason="no C compiler or no Python.h for this interpreter")
+
+@pytest.fixture(autouse=True, scope="module")
+def _needs_native():
+    """Skip without a C compiler or Python.h (fail under SMAMPC_REQUIRE_ALL=1, as CI runs)."""
+    if not native_available():
+        msg = "no C compiler or no Python.h for this interpreter (python3-dev)"
+        if REQUIRE_ALL:
+            pytest.fail(msg + " (SMAMPC_REQUIRE_ALL=1 turns this skip into a failure)")
+        pytest.skip(msg)
 
 
 def bits(a: Any) -> np.ndarray:
