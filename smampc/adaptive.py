@@ -398,6 +398,16 @@ class AdaptiveGpc:
         self.initial_model = initial_model
         self.graph = _graph(s)
         self.layout = self.graph.layout
+        from smampc.codegen._native import StepBackend  # (smampc.codegen imports this module)
+
+        # the graph's Functions, evaluated as compiled C where a compiler is present, else by
+        # CasADi — the same numbers to the bit (``backend`` names the one in use)
+        if s.law == "closed":
+            self._step_fn = StepBackend(self.graph.step)
+        else:
+            self._pre_fn, self._post_fn, self._post_thermal_fn = (
+                StepBackend(f) for f in (self.graph.pre, self.graph.post, self.graph.post_thermal))
+        self._theta_slice = self.layout["theta"]
         self.horizon = s.horizon
         self._p = s.limits
         self._qp: ConstrainedGpc | None = None
@@ -509,19 +519,24 @@ class AdaptiveGpc:
             y_in = float(y)
         except (TypeError, ValueError):
             y_in = math.nan
-        if not np.array_equal(self.x, self._x_seen):
+        x = self.x
+        # (the byte comparison first: a few hundred ns instead of array_equal's microseconds;
+        # only when the bytes differ is the value comparison needed)
+        if not (type(x) is np.ndarray and x.dtype == np.float64
+                and x.tobytes() == self._x_seen.tobytes()) and not np.array_equal(x, self._x_seen):
             self._accept_written_state()
         if self._qp is None:
-            out = self.graph.step(self.x, y_in, w, self._p)
+            out = self._step_fn(self.x, y_in, w, self._p)
             u = float(out[0])
             self.x = np.asarray(out[1], dtype=float).ravel()
             diag = np.asarray(out[2], dtype=float).ravel()
             self.info = dict(zip(DIAG_NAMES, diag.tolist(), strict=True))
+            self._log.append(diag)  # a new array every step, the values of ``info``
         else:
             u = self._step_qp(y_in, w)
+            self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
         self._x_seen = self.x.copy()
-        self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
-        self._theta_log.append(self.x[self.layout["theta"]].copy())
+        self._theta_log.append(self.x[self._theta_slice].copy())
         return u
 
     def _accept_written_state(self) -> None:
@@ -549,7 +564,7 @@ class AdaptiveGpc:
     def _step_qp(self, y: float, w: FloatArray) -> float:
         assert self._qp is not None
         s = self.settings
-        pre = self.graph.pre(self.x, y, self._p)
+        pre = self._pre_fn(self.x, y, self._p)
         x_mid, th_law, y_past, du_past, gate, y_used = (
             np.asarray(v, dtype=float).ravel() for v in pre[:6]
         )
@@ -564,8 +579,8 @@ class AdaptiveGpc:
             fallback = float(qi.fallback) if qi is not None else 0.0
         else:
             du, status, fallback = 0.0, 0.0, 0.0
-        u_arr, x_next = self.graph.post(x_mid, du, gate, float(y_used[0]), self._p)
-        th = self.graph.post_thermal(x_mid, du, gate, float(y_used[0]), self._p)
+        u_arr, x_next = self._post_fn(x_mid, du, gate, float(y_used[0]), self._p)
+        th = self._post_thermal_fn(x_mid, du, gate, float(y_used[0]), self._p)
         u = float(u_arr)
         t_est, cap, trip = (float(v) for v in np.asarray(th, dtype=float).ravel())
         self.x = np.asarray(x_next, dtype=float).ravel()
@@ -607,6 +622,13 @@ class AdaptiveGpc:
     def fault(self) -> bool:
         """Whether a sensor fault is latched."""
         return bool(self.x[self.layout["fault"]][0] > 0.5)
+
+    @property
+    def backend(self) -> str:
+        """``"compiled"`` or ``"casadi"``: what evaluates the graph now (the step, or for
+        ``law="qp"`` the halves around OSQP; :class:`smampc.codegen._native.StepBackend`,
+        ``SMAMPC_BACKEND`` selects)."""
+        return (self._step_fn if self.settings.law == "closed" else self._pre_fn).name
 
     @property
     def u_prev(self) -> float:
