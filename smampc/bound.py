@@ -56,7 +56,8 @@ from smampc.metrics import compute_metrics
 from smampc.plant import SmaActuator, SmaParameters, casadi_model
 from smampc.sim import Reference, SimResult
 
-__all__ = ["BoundResult", "BoundSettings", "tracking_bound"]
+__all__ = ["BoundResult", "BoundSettings", "MultiStartBound", "multistart_bound", "noise_floor",
+           "tracking_bound", "warm_starts"]
 
 FloatArray = NDArray[np.float64]
 
@@ -93,6 +94,11 @@ class BoundSettings:
     hessian : {"exact", "limited-memory"}
         IPOPT's Hessian: L-BFGS (default; its solutions re-simulate closely on the true
         plant) or exact (fewer iterations, but exploits the smoothing more).
+    fallback : bool
+        ``True`` (default): when the optimiser's current re-simulates worse on the true plant
+        than its warm start, report the warm start (``source = "warm_start"``, flagged).
+        ``False``: always report the optimiser's own answer (``source = "ipopt"``), however
+        it re-simulates — to see what the optimiser itself found.
     """
 
     block: int = 1
@@ -105,6 +111,7 @@ class BoundSettings:
     hessian: str = "limited-memory"
     max_substep: float | None = 0.02
     acceptable_tol: float = 1e-4
+    fallback: bool = True
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -124,6 +131,8 @@ class BoundSettings:
                                            lo_open=True))
         if self.hessian not in ("exact", "limited-memory"):
             raise ValueError(f"hessian={self.hessian!r} is not one of 'exact', 'limited-memory'")
+        if not isinstance(self.fallback, bool):
+            raise TypeError(f"fallback={self.fallback!r} must be a bool")
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,6 +151,9 @@ class BoundResult:
         objective, without the regulariser, when ``source == "ipopt"``), mm.
     warm_start_rmse_mm : float
         Re-simulated RMSE of the warm-start current, mm (NaN without one).
+    optimiser_rmse_mm : float
+        Re-simulated RMSE of the optimiser's own current, mm (equal to ``rmse_mm`` unless
+        the warm start was kept, ``source == "warm_start"``).
     current : ndarray, shape (n,)
         Optimal current, A (one value per sample).
     status : str
@@ -164,6 +176,7 @@ class BoundResult:
     rmse_position_mm: float
     model_rmse_mm: float
     warm_start_rmse_mm: float
+    optimiser_rmse_mm: float
     current: FloatArray = field(repr=False)
     status: str
     success: bool
@@ -180,6 +193,7 @@ class BoundResult:
             "rmse_position_mm": self.rmse_position_mm,
             "model_rmse_mm": self.model_rmse_mm,
             "warm_start_rmse_mm": self.warm_start_rmse_mm,
+            "optimiser_rmse_mm": self.optimiser_rmse_mm,
             "solver_status": self.status,
             "success": self.success,
             "iterations": self.iterations,
@@ -330,12 +344,13 @@ def tracking_bound(
     u_opt = np.clip(np.asarray(sol["x"], dtype=float).ravel()[:nblk], 0.0, i_max)[blk]
 
     res, met = _replay(params, u_opt, reference, win, seed)
+    opt_rmse = met["rmse_mm"]
     warm_rmse = math.nan
     source = "ipopt"
     if warm_start is not None:
         res_w, met_w = _replay(params, u0, reference, win, seed)
         warm_rmse = met_w["rmse_mm"]
-        if warm_rmse < met["rmse_mm"]:
+        if s.fallback and warm_rmse < met["rmse_mm"]:
             # the smoothing error exceeded the optimiser's gain: the warm start is better
             res, met, u_opt, source = res_w, met_w, u0.copy(), "warm_start"
     pos_met = compute_metrics(res, window=win, signal="position")
@@ -352,6 +367,7 @@ def tracking_bound(
         rmse_position_mm=pos_met["rmse_mm"],
         model_rmse_mm=model_rmse,
         warm_start_rmse_mm=warm_rmse,
+        optimiser_rmse_mm=opt_rmse,
         current=u_opt,
         status=status,
         success=success,
@@ -370,3 +386,259 @@ def _hold_guess(params: SmaParameters) -> float:
         return min(p.steady_current(p.start_temperature, p.initial_martensite), p.i_max)
     except ValueError:
         return 0.5 * p.i_max
+
+
+# ============================================================================ noise floor
+def noise_floor(
+    reference: Reference,
+    params: SmaParameters,
+    *,
+    duration: float,
+    window: tuple[float, float] | None = None,
+) -> float:
+    """The sensor-noise floor of the tracking metric, mm.
+
+    The RMSE the metric would report if the wire were *exactly* on the reference: the
+    potentiometer's reading ``y = q · clip(round((r + n + offset)/q), 0, 2^bits − 1)`` with
+    ``n ~ N(0, σ_n²)`` (the plant's sensor model, ``sensor_noise``, ``sensor_bits``,
+    ``sensor_span``, ``sensor_offset``) compared with ``r`` over the metric window. Computed
+    exactly, not sampled: ``sqrt(mean_t E[(y(t) − r(t))²])`` with the expectation a sum over
+    the ADC codes of their Gaussian probabilities (codes beyond ±8 σ_n + 1 code carry no
+    weight; the end codes take the clipped tails). No controller's RMSE and no bound can be
+    expected below it.
+
+    Parameters
+    ----------
+    reference : Reference
+        ``r(t)``, mm.
+    params : SmaParameters
+        The rig (its sensor fields and ``dt``).
+    duration : float
+        Run length, s.
+    window : (float, float), optional
+        Metric window, s (default ``reference.window()``).
+
+    Returns
+    -------
+    float
+        mm.
+    """
+    from scipy.special import ndtr
+
+    dt = params.dt
+    n = max(round(check_range("duration", duration, 0.0, 1e5, lo_open=True) / dt), 2)
+    win = reference.window() if window is None else (float(window[0]), float(window[1]))
+    t = dt * np.arange(n)
+    sel = (t >= win[0] - 1e-9) & (t <= win[1] + 1e-9)
+    if not np.any(sel):
+        raise ValueError(f"window={win!r} contains no sample of the {duration:g} s run")
+    r = 1e-3 * np.asarray(reference(t[sel]), dtype=float)  # m
+    q = params.sensor_span / 2**params.sensor_bits
+    code_max = 2**params.sensor_bits - 1
+    sigma = params.sensor_noise
+    centre = (r + params.sensor_offset) / q
+    reach = math.ceil(8.0 * sigma / q) + 1
+    k = np.floor(centre)[:, None] + np.arange(-reach, reach + 2)[None, :]  # candidate codes
+    k = np.clip(k, 0, code_max)
+    # P(code = k) = P(k − ½ ≤ (r + n + offset)/q < k + ½), the end codes take the tails
+    lo = np.where(k <= 0, -np.inf, (k - 0.5) * q - r[:, None] - params.sensor_offset)
+    hi = np.where(k >= code_max, np.inf, (k + 0.5) * q - r[:, None] - params.sensor_offset)
+    if sigma > 0.0:
+        prob = ndtr(hi / sigma) - ndtr(lo / sigma)
+    else:
+        prob = ((lo <= 0.0) & (0.0 < hi)).astype(float)
+    # codes repeated by the clip (at the ADC ends) must count once
+    first = np.ones_like(k, dtype=bool)
+    first[:, 1:] = k[:, 1:] != k[:, :-1]
+    prob = np.where(first, prob, 0.0)
+    mse = np.sum(prob * (k * q - r[:, None]) ** 2, axis=1)
+    return float(1e3 * np.sqrt(np.mean(mse)))
+
+
+# ============================================================================ several starts
+def warm_starts(
+    reference: Reference,
+    params: SmaParameters,
+    *,
+    duration: float,
+    hold_current: float,
+    lead: float = 2.0,
+    pulse: float = 0.5,
+    threshold: float = 0.05,
+) -> dict[str, FloatArray]:
+    """Open-loop warm starts that do not come from a controller, A per sample.
+
+    * ``"hold"``: the hold current throughout;
+    * ``"cut"``: the hold current, cut to 0 A wherever the reference will have fallen by
+      more than ``threshold`` (mm) ``lead`` seconds later (free cooling ahead of a falling
+      reference: the only way the wire extends);
+    * ``"pulses"``: ``"cut"`` plus full-heat pulses (``i_max`` for at most ``pulse``
+      seconds) at the start of every stretch where the reference will have risen by more
+      than ``threshold`` ``lead`` seconds later.
+
+    Parameters
+    ----------
+    reference : Reference
+        mm.
+    params : SmaParameters
+        The rig (``dt``, ``i_max``).
+    duration : float
+        s.
+    hold_current : float
+        A, in ``[0, i_max]``.
+    lead : float
+        Look-ahead, s (> 0; default 2 s, about the cooling dead time from the hold state).
+    pulse : float
+        Longest full-heat pulse, s (> 0).
+    threshold : float
+        mm (> 0).
+
+    Returns
+    -------
+    dict[str, ndarray]
+        ``{"hold", "cut", "pulses"}`` → current, shape ``(round(duration / dt),)``.
+    """
+    dt = params.dt
+    n = max(round(check_range("duration", duration, 0.0, 1e5, lo_open=True) / dt), 2)
+    hold = check_range("hold_current", hold_current, 0.0, params.i_max)
+    lead = check_range("lead", lead, 0.0, 1e4, lo_open=True)
+    pulse = check_range("pulse", pulse, 0.0, 1e4, lo_open=True)
+    threshold = check_range("threshold", threshold, 0.0, 1e3, lo_open=True)
+    t = dt * np.arange(n)
+    ahead = np.asarray(reference(t + lead), dtype=float) - np.asarray(reference(t), dtype=float)
+    falling = ahead < -threshold
+    rising = ahead > threshold
+    cut = np.where(falling, 0.0, hold)
+    heat = cut.copy()
+    m = max(1, round(pulse / dt))
+    run = 0
+    for k in range(n):
+        run = run + 1 if rising[k] else 0
+        if 0 < run <= m:
+            heat[k] = params.i_max
+    return {"hold": np.full(n, hold), "cut": cut, "pulses": heat}
+
+
+@dataclass(frozen=True, eq=False)
+class MultiStartBound:
+    """The best open-loop current found from several warm starts (:func:`multistart_bound`).
+
+    Attributes
+    ----------
+    starts : dict[str, BoundResult]
+        One optimisation per named warm start (controllers' names for their applied
+        currents, ``"hold"``, ``"cut"``, ``"pulses"`` for :func:`warm_starts`).
+    window : (float, float)
+        Metric window, s.
+    noise_floor_mm : float
+        :func:`noise_floor` over the same window, mm.
+    wall_time_s : float
+        All starts, s.
+    settings : BoundSettings
+    """
+
+    starts: dict[str, BoundResult]
+    window: tuple[float, float]
+    noise_floor_mm: float
+    wall_time_s: float
+    settings: BoundSettings
+
+    def best(self, exclude: str | tuple[str, ...] = ()) -> tuple[str, BoundResult]:
+        """The start with the lowest re-simulated RMSE, among those not in ``exclude``.
+
+        Raises
+        ------
+        ValueError
+            If every start is excluded.
+        """
+        ex = (exclude,) if isinstance(exclude, str) else tuple(exclude)
+        left = {k: v for k, v in self.starts.items() if k not in ex}
+        if not left:
+            raise ValueError(f"exclude={ex!r} leaves none of the starts {tuple(self.starts)}")
+        name = min(left, key=lambda k: left[k].rmse_mm)
+        return name, left[name]
+
+    @property
+    def rmse_mm(self) -> float:
+        """The best RMSE found over all starts, mm."""
+        return self.best()[1].rmse_mm
+
+    @property
+    def spread_mm(self) -> tuple[float, float]:
+        """(lowest, highest) re-simulated RMSE over the starts, mm."""
+        v = [b.rmse_mm for b in self.starts.values()]
+        return float(min(v)), float(max(v))
+
+    def bound_for(self, controller: str) -> tuple[str, BoundResult]:
+        """The bound a controller's ratio is taken against: the best start that is **not**
+        that controller's own applied current (an optimiser that cannot improve a start
+        would otherwise make the ratio 1 by construction)."""
+        return self.best(exclude=controller)
+
+    def ratio(self, controller: str, rmse_mm: float) -> float:
+        """``rmse_mm`` over :meth:`bound_for` ``(controller)``'s RMSE (NaN if that is 0)."""
+        b = self.bound_for(controller)[1].rmse_mm
+        return rmse_mm / b if b > 0.0 else math.nan
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-friendly: best, spread, noise floor, wall time and every start's numbers."""
+        name, b = self.best()
+        lo, hi = self.spread_mm
+        return {
+            "rmse_mm": b.rmse_mm,
+            "best_start": name,
+            "spread_mm": [lo, hi],
+            "noise_floor_mm": self.noise_floor_mm,
+            "window_s": [self.window[0], self.window[1] if math.isfinite(self.window[1])
+                         else None],
+            "wall_time_s": self.wall_time_s,
+            "settings": dataclasses.asdict(self.settings),
+            "starts": {k: v.summary() for k, v in self.starts.items()},
+        }
+
+
+def multistart_bound(
+    reference: Reference,
+    params: SmaParameters,
+    *,
+    duration: float,
+    starts: dict[str, ArrayLike],
+    window: tuple[float, float] | None = None,
+    seed: int = 0,
+    settings: BoundSettings | None = None,
+    progress: Any = None,
+) -> MultiStartBound:
+    """:func:`tracking_bound` from every warm start in ``starts``; see :class:`MultiStartBound`.
+
+    Parameters
+    ----------
+    reference, params, duration, window, seed, settings
+        As for :func:`tracking_bound` (the same for every start).
+    starts : dict[str, array_like]
+        Name → warm-start current, shape ``(n,)``, A (at least one).
+    progress : callable, optional
+        ``progress(message)`` after each start.
+
+    Returns
+    -------
+    MultiStartBound
+    """
+    if not starts:
+        raise ValueError("starts is empty: at least one warm start is needed")
+    wall0 = time.perf_counter()
+    s = BoundSettings() if settings is None else settings
+    win = reference.window() if window is None else (float(window[0]), float(window[1]))
+    out: dict[str, BoundResult] = {}
+    for name, u in starts.items():
+        b = tracking_bound(reference, params, duration=duration, window=win, warm_start=u,
+                           seed=seed, settings=s)
+        out[name] = b
+        if progress is not None:
+            progress(f"  start {name:7s}: {b.rmse_mm:.4f} mm (optimiser "
+                     f"{b.optimiser_rmse_mm:.4f}, start {b.warm_start_rmse_mm:.4f}; "
+                     f"{b.status}, {b.iterations} it, {b.wall_time_s:.1f} s)")
+    return MultiStartBound(
+        starts=out, window=win,
+        noise_floor_mm=noise_floor(reference, params, duration=duration, window=win),
+        wall_time_s=time.perf_counter() - wall0, settings=s,
+    )

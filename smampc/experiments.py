@@ -111,7 +111,14 @@ from numpy.typing import NDArray
 
 from smampc._validation import check_int, check_range
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, model_check
-from smampc.identification import ArxFit, batch_arx, prbs
+from smampc.identification import (
+    ArxFit,
+    HorizonFit,
+    batch_arx,
+    heat_cool_pulses,
+    horizon_fit,
+    prbs,
+)
 from smampc.metrics import compute_metrics
 from smampc.model import Carima
 from smampc.pid import Pid, PidDesign, design_pid
@@ -120,6 +127,7 @@ from smampc.sim import Pulse, Reference, SimResult, Sine, Step, simulate_closed_
 
 __all__ = [
     "CONTROLLERS",
+    "EXCITATIONS",
     "EXPERIMENTS",
     "GAIN_STEP_A",
     "ExperimentSpec",
@@ -136,6 +144,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: Identification excitations (:class:`IdentificationSettings`).
+EXCITATIONS: tuple[str, ...] = ("pulses", "prbs", "staircase")
 
 #: Controller names, in the order of the report's tables.
 CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid")
@@ -268,6 +279,13 @@ class IdentificationSettings:
     na: int = 5
     nb: int = 4
     delay: int = 3
+    pulse_seed: int = 0
+    validation_seed: int = 1
+    pulse_amplitude: tuple[float, float] = (0.03, 0.12)
+    heat_time: tuple[float, float] = (0.3, 1.5)
+    cool_time: tuple[float, float] = (1.0, 4.0)
+    rest_time: tuple[float, float] = (1.0, 3.0)
+    validation_samples: int = 1200
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -279,9 +297,9 @@ class IdentificationSettings:
                                          self.low_position, 10.0, lo_open=True))
         put("hold_position", check_range("hold_position", self.hold_position, 0.0, 10.0,
                                          lo_open=True))
-        if self.excitation not in ("prbs", "staircase"):
+        if self.excitation not in EXCITATIONS:
             raise ValueError(f"excitation={self.excitation!r} is outside the allowed set "
-                             "{'prbs', 'staircase'}")
+                             f"{set(EXCITATIONS)}")
         put("amplitude_fraction", check_range("amplitude_fraction", self.amplitude_fraction,
                                               0.0, 2.0, lo_open=True))
         put("n_samples", check_int("n_samples", self.n_samples, 100, 10**6))
@@ -293,6 +311,19 @@ class IdentificationSettings:
         put("na", check_int("na", self.na, 0, 50))
         put("nb", check_int("nb", self.nb, 1, 50))
         put("delay", check_int("delay", self.delay, 0, 100))
+        put("pulse_seed", check_int("pulse_seed", self.pulse_seed, 0))
+        put("validation_seed", check_int("validation_seed", self.validation_seed, 0))
+        if self.validation_seed == self.pulse_seed:
+            raise ValueError(f"validation_seed={self.validation_seed} equals pulse_seed: the "
+                             "validation record must not be the identification record")
+        put("validation_samples", check_int("validation_samples", self.validation_samples,
+                                            100, 10**6))
+        for name in ("pulse_amplitude", "heat_time", "cool_time", "rest_time"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != 2 or not 0.0 < v[0] <= v[1]:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be (lo, hi) with "
+                                 "0 < lo <= hi")
+            put(name, v)
 
 
 def settle_current(
@@ -394,6 +425,12 @@ class IdentifiedRig:
         The wire's true in-band heating gain, mm/A, measured on the plant (not the model) by a
         small step: ``(x(60 s) − x(0)) / Δi`` after ``+GAIN_STEP_A`` on the hold current from
         the common initial state (noise-free true position).
+    validation : HorizonFit
+        The model's predictions over GPC's horizon (1 … N2 steps) on the held-out
+        validation record, against persistence (:func:`~smampc.identification.horizon_fit`).
+    validation_current, validation_measured : ndarray, shape (m,)
+        The validation record (heat pulses and free cooling from the hold state, drawn with
+        ``settings.validation_seed``, sensor seed ``seed + 1``): A and mm.
     """
 
     params: SmaParameters
@@ -412,6 +449,9 @@ class IdentifiedRig:
     seed: int
     wall_time_s: float
     in_band_gain: float = math.nan
+    validation: HorizonFit | None = None
+    validation_current: FloatArray | None = field(default=None, repr=False)
+    validation_measured: FloatArray | None = field(default=None, repr=False)
 
     @property
     def initial_position(self) -> float:
@@ -505,8 +545,15 @@ def identify_rig(
             f"the identification gives ({s.na}, {s.nb}, {s.delay}, {p.dt:g})"
         )
     hold, state0 = settle_current(p, s.hold_position, settle_time=s.settle_time)
-    i_lo, state_lo = settle_current(p, s.low_position, settle_time=s.settle_time)
-    i_hi, _ = settle_current(p, s.high_position, settle_time=s.settle_time)
+    initial = dataclasses.replace(p, initial_temperature=float(state0[0]),
+                                  initial_martensite=float(state0[1]))
+    if s.excitation == "pulses":
+        i_lo, i_hi = 0.0, hold + s.pulse_amplitude[1]
+        state_lo = state0
+        current = _pulses(s, hold, p, s.pulse_seed, s.n_samples)
+    else:
+        i_lo, state_lo = settle_current(p, s.low_position, settle_time=s.settle_time)
+        i_hi, _ = settle_current(p, s.high_position, settle_time=s.settle_time)
     if s.excitation == "prbs":
         amplitude = s.amplitude_fraction * (i_hi - i_lo)
         if not (amplitude > 0.0 and i_lo - amplitude >= 0.0 and i_lo + amplitude <= p.i_max):
@@ -516,7 +563,7 @@ def identify_rig(
             )
         current = prbs(s.n_samples, bias=i_lo, amplitude=amplitude, i_max=p.i_max,
                        order=s.prbs_order, seed=s.prbs_state, clock=s.clock)
-    else:  # the staircase: one step up at every rising edge of the PRBS
+    elif s.excitation == "staircase":  # one step up at every rising edge of the PRBS
         bits = prbs(s.n_samples, bias=0.5, amplitude=0.5, i_max=1.0, order=s.prbs_order,
                     seed=s.prbs_state, clock=s.clock)
         rising = np.cumsum(np.diff(np.concatenate([[0.0], bits])) > 0.5).astype(float)
@@ -540,8 +587,11 @@ def identify_rig(
             "transformation band."
         )
     design = design_pid(fit.model, method="ms", ms_target=1.5)
-    initial = dataclasses.replace(p, initial_temperature=float(state0[0]),
-                                  initial_martensite=float(state0[1]))
+    # the held-out validation record: the same kind of record, other draws, from the hold
+    # state, another noise seed; scored over GPC's prediction horizon against persistence
+    u_val = _pulses(s, hold, p, s.validation_seed, s.validation_samples)
+    y_val = SmaActuator(initial, seed=seed + 1).simulate(u_val).measured[:-1]
+    validation = horizon_fit(fit.model, u_val, y_val, horizon=gs.n2)
     gain = in_band_gain(initial, hold)
     return IdentifiedRig(
         params=p,
@@ -560,7 +610,18 @@ def identify_rig(
         seed=seed,
         wall_time_s=time.perf_counter() - wall0,
         in_band_gain=gain,
+        validation=validation,
+        validation_current=u_val,
+        validation_measured=y_val,
     )
+
+
+def _pulses(s: IdentificationSettings, hold: float, p: SmaParameters, seed: int,
+            n: int) -> FloatArray:
+    """The heat-pulse / free-cooling record of ``s`` about ``hold`` (A per sample)."""
+    return heat_cool_pulses(n, hold=hold, dt=p.dt, i_max=p.i_max, seed=seed,
+                            amplitude=s.pulse_amplitude, heat_time=s.heat_time,
+                            cool_time=s.cool_time, rest_time=s.rest_time)
 
 
 # ============================================================================ controllers

@@ -27,13 +27,15 @@ from typing import Any
 
 from smampc.identification._batch import (
     ArxFit,
+    HorizonFit,
     arx_regression,
     batch_arx,
+    horizon_fit,
     nrmse_fit,
     predict_arx,
     simulate_arx,
 )
-from smampc.identification._excitation import multisine, prbs
+from smampc.identification._excitation import heat_cool_pulses, multisine, prbs
 from smampc.identification._identifier import ArxIdentifier, IdentifierCounters
 from smampc.identification._nets import (
     Efra,
@@ -75,6 +77,7 @@ __all__ = [
     "BiermanRLS",
     "Efra",
     "GainProjection",
+    "HorizonFit",
     "IdentifierCounters",
     "RecursiveLeastSquares",
     "RlsCounters",
@@ -87,6 +90,8 @@ __all__ = [
     "batch_arx",
     "bierman_update",
     "efra_fixed_point",
+    "heat_cool_pulses",
+    "horizon_fit",
     "jit_function",
     "multisine",
     "nrmse_fit",

@@ -16,7 +16,8 @@ from numpy.typing import ArrayLike, NDArray
 from smampc._validation import check_array, check_int, check_range
 from smampc.model import Carima
 
-__all__ = ["ArxFit", "arx_regression", "batch_arx", "nrmse_fit", "predict_arx", "simulate_arx"]
+__all__ = ["ArxFit", "HorizonFit", "arx_regression", "batch_arx", "horizon_fit", "nrmse_fit",
+           "predict_arx", "simulate_arx"]
 
 FloatArray = NDArray[np.float64]
 
@@ -341,4 +342,90 @@ def batch_arx(
         fit_simulation=fit_sim,
         n_samples=m,
         residuals=res,
+    )
+
+
+@dataclass(frozen=True)
+class HorizonFit:
+    """Multi-step prediction quality of a model on a record (:func:`horizon_fit`).
+
+    Attributes
+    ----------
+    horizon : int
+        Largest prediction step k (GPC's N2).
+    nrmse : float
+        ``sqrt(mean_(k,t) (y(t) − ŷ(t | t−k))²) / std(y)`` over k = 1 … horizon and the
+        common samples t (dimensionless; 0 is perfect).
+    persistence_nrmse : float
+        The same for the persistence predictor ``ŷ(t | t−k) = y(t−k)`` (the last
+        measurement held): a model is only informative where ``nrmse`` is below it.
+    nrmse_at_horizon : float
+        ``nrmse`` for k = horizon alone.
+    persistence_at_horizon : float
+        ``persistence_nrmse`` for k = horizon alone.
+    n_samples : int
+        Samples t per step k.
+    """
+
+    horizon: int
+    nrmse: float
+    persistence_nrmse: float
+    nrmse_at_horizon: float
+    persistence_at_horizon: float
+    n_samples: int
+
+
+def horizon_fit(
+    model: Carima, u: ArrayLike, y: ArrayLike, *, horizon: int, increments: bool = True
+) -> HorizonFit:
+    """How well ``model`` predicts ``y`` over 1 … ``horizon`` steps, against persistence.
+
+    Each prediction ``ŷ(t | t−k)`` (:func:`predict_arx`) starts from the measured record up
+    to ``t − k`` and runs the model with the known inputs, as GPC's predictor does over
+    its horizon; every t that all k = 1 … ``horizon`` can predict is used. Evaluate it on a
+    record the model was **not** fitted on.
+
+    Parameters
+    ----------
+    model : Carima
+    u, y : array_like, shape (N,)
+        Input and measured output of the validation record.
+    horizon : int
+        ≥ 1 (GPC's N2: 20 with the paper's tuning).
+    increments : bool
+        Whether the model is on increments (CARIMA) or on levels.
+
+    Returns
+    -------
+    HorizonFit
+
+    Raises
+    ------
+    ValueError
+        A record too short for the horizon, or a constant output.
+    """
+    u_arr = check_array("u", u)
+    y_arr = check_array("y", y)
+    k_max = check_int("horizon", horizon, 1)
+    lag = max(model.na, model.delay + model.nb)
+    t = np.arange(lag + k_max, y_arr.shape[0])
+    if t.size < 2:
+        raise ValueError(f"a record of {y_arr.shape[0]} samples is too short for horizon "
+                         f"{k_max} (model lag {lag})")
+    sd = float(np.std(y_arr[t]))
+    if sd == 0.0:
+        raise ValueError("y is constant over the record: the NRMSE is undefined")
+    err = np.empty((k_max, t.size))
+    per = np.empty((k_max, t.size))
+    for k in range(1, k_max + 1):
+        yh = predict_arx(model, u_arr, y_arr, horizon=k, increments=increments)
+        err[k - 1] = y_arr[t] - yh[t]
+        per[k - 1] = y_arr[t] - y_arr[t - k]
+    return HorizonFit(
+        horizon=k_max,
+        nrmse=float(np.sqrt(np.mean(err**2)) / sd),
+        persistence_nrmse=float(np.sqrt(np.mean(per**2)) / sd),
+        nrmse_at_horizon=float(np.sqrt(np.mean(err[-1] ** 2)) / sd),
+        persistence_at_horizon=float(np.sqrt(np.mean(per[-1] ** 2)) / sd),
+        n_samples=int(t.size),
     )

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from smampc._validation import check_array, check_int, check_range
 
-__all__ = ["multisine", "prbs"]
+__all__ = ["heat_cool_pulses", "multisine", "prbs"]
 
 # Feedback taps (1-based bit positions) of maximum-length Fibonacci LFSRs, x^n + … + 1.
 _MLS_TAPS: dict[int, tuple[int, ...]] = {
@@ -164,3 +164,91 @@ def multisine(
     s = np.cos(2 * math.pi * np.outer(t, f) + ph).sum(axis=1)
     peak = float(np.max(np.abs(s)))
     return bias + amplitude * s / peak
+
+
+def heat_cool_pulses(
+    n: int,
+    *,
+    hold: float,
+    dt: float,
+    i_max: float = 0.85,
+    seed: int = 0,
+    amplitude: tuple[float, float] = (0.03, 0.12),
+    heat_time: tuple[float, float] = (0.3, 1.5),
+    cool_time: tuple[float, float] = (1.0, 4.0),
+    rest_time: tuple[float, float] = (1.0, 3.0),
+) -> NDArray[np.float64]:
+    """Heat pulses and free cooling about a hold current: an excitation for a hysteretic wire.
+
+    Repeats, with every level and duration drawn uniformly from its range
+    (``numpy.random.default_rng(seed)``)::
+
+        hold + a  for a heat time   (a in ``amplitude``)  heating branch, a new maximum
+        hold      for a rest time                         the wire stays (cooling dead band)
+        0 A       for a cool time                         free cooling below Ms: it extends
+        hold      for a rest time                         re-heating: part of the way back
+
+    Why this shape: a wire with return-point memory closes a minor loop whenever it returns
+    to a reversal point, so a small signal about one level (a PRBS) moves it once and then
+    leaves it where it was; it only moves again on the heating branch above its last
+    maximum temperature or on the cooling branch below Ms(σ), which at the hold point takes
+    a cut to 0 A (smaller reductions leave it in the cooling dead band). Each cycle here
+    crosses both branches, and the hold level between the moves brings the temperature back
+    to the hold point, so the record stays around the operating point the experiments
+    start from instead of drifting out of the band.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples (≥ 1).
+    hold : float
+        Hold current, A, in ``(0, i_max)``.
+    dt : float
+        Sample time, s (> 0).
+    i_max : float
+        Drive limit, A; ``hold + max(amplitude)`` must not exceed it.
+    seed : int
+        Seed of the level and duration draws (≥ 0).
+    amplitude : (float, float)
+        Range of the heat-pulse height above ``hold``, A (``0 < lo ≤ hi``).
+    heat_time, cool_time, rest_time : (float, float)
+        Ranges of the durations, s (``0 < lo ≤ hi``); each is at least one sample.
+
+    Returns
+    -------
+    current : ndarray, shape (n,), A
+        Values in ``{0} ∪ {hold} ∪ [hold + lo, hold + hi]``.
+
+    Examples
+    --------
+    >>> u = heat_cool_pulses(200, hold=0.35, dt=0.1, seed=0)
+    >>> bool(u.min() == 0.0 and np.any(u == 0.35) and u.max() <= 0.35 + 0.12)
+    True
+    """
+    n = check_int("n", n, 1)
+    dt = check_range("dt", dt, 0.0, lo_open=True)
+    i_max = check_range("i_max", i_max, 0.0, lo_open=True)
+    hold = check_range("hold", hold, 0.0, i_max, lo_open=True, hi_open=True)
+    seed = check_int("seed", seed, 0)
+    ranges = {}
+    for name, rng_ in (("amplitude", amplitude), ("heat_time", heat_time),
+                       ("cool_time", cool_time), ("rest_time", rest_time)):
+        lo_hi = check_array(name, rng_)
+        if lo_hi.shape != (2,) or not 0.0 < lo_hi[0] <= lo_hi[1]:
+            raise ValueError(f"{name}={tuple(rng_)!r} must be (lo, hi) with 0 < lo <= hi")
+        ranges[name] = (float(lo_hi[0]), float(lo_hi[1]))
+    if hold + ranges["amplitude"][1] > i_max:
+        raise ValueError(f"hold={hold:g} + amplitude={ranges['amplitude'][1]:g} exceeds "
+                         f"i_max={i_max:g} A")
+    rng = np.random.default_rng(seed)
+
+    def samples(name: str) -> int:
+        return max(1, round(rng.uniform(*ranges[name]) / dt))
+
+    out: list[float] = []
+    while len(out) < n:
+        out += [hold + rng.uniform(*ranges["amplitude"])] * samples("heat_time")
+        out += [hold] * samples("rest_time")
+        out += [0.0] * samples("cool_time")
+        out += [hold] * samples("rest_time")
+    return np.asarray(out[:n], dtype=float)
