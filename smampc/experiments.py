@@ -114,10 +114,13 @@ from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, model_check
 from smampc.identification import (
     ArxFit,
     HorizonFit,
+    arx_regression,
     batch_arx,
     heat_cool_pulses,
     horizon_fit,
+    nrmse_fit,
     prbs,
+    simulate_arx,
 )
 from smampc.metrics import compute_metrics
 from smampc.model import Carima
@@ -267,7 +270,7 @@ class IdentificationSettings:
     """
 
     hold_position: float = HOLD_POSITION
-    excitation: str = "prbs"
+    excitation: str = "pulses"
     low_position: float = 1.1
     high_position: float = 4.5
     amplitude_fraction: float = 0.5
@@ -282,9 +285,9 @@ class IdentificationSettings:
     pulse_seed: int = 0
     validation_seed: int = 1
     pulse_amplitude: tuple[float, float] = (0.03, 0.12)
-    heat_time: tuple[float, float] = (0.3, 1.5)
-    cool_time: tuple[float, float] = (1.0, 4.0)
-    rest_time: tuple[float, float] = (1.0, 3.0)
+    heat_time: tuple[float, float] = (0.5, 2.0)
+    cool_time: tuple[float, float] = (3.0, 6.0)
+    rest_time: tuple[float, float] = (3.0, 6.0)
     validation_samples: int = 1200
 
     def __post_init__(self) -> None:
@@ -576,6 +579,8 @@ def identify_rig(
     tr = plant.simulate(current)
     measured = tr.measured[:-1]
     fit = batch_arx(current, measured, s.na, s.nb, delay=s.delay, dt=p.dt)
+    if s.excitation == "pulses":
+        fit = _fit_in_gain_box(fit, current, measured, gs)
     ok, reason = model_check(fit.model, gs)
     if not ok:
         raise IdentificationError(
@@ -613,6 +618,46 @@ def identify_rig(
         validation=validation,
         validation_current=u_val,
         validation_measured=y_val,
+    )
+
+
+#: How far inside the model check's DC-gain box a constrained fit is put (relative).
+GAIN_BOX_MARGIN = 0.05
+
+
+def _fit_in_gain_box(fit: ArxFit, u: FloatArray, y: FloatArray, gs: AdaptiveGpcSettings
+                     ) -> ArxFit:
+    """The least-squares fit constrained to the adaptive estimator's DC-gain box.
+
+    On a wire with return-point memory the position at a constant current depends on the
+    history, not on the current, so the unconstrained equation-error fit of a record that
+    crosses both branches has a static gain near zero (measured: −0.015 … 0.04 mm/A on the
+    default record) although its responses over the first seconds are right. If the fit's
+    ``sign·B(1)/A(1)`` is outside ``[dc_gain_min, dc_gain_max]`` (the box the adaptive
+    controller's projection keeps θ in online), the fit is repeated with the linear equality
+    ``sign·B(1) = g·A(1)``, ``g`` the nearer edge moved :data:`GAIN_BOX_MARGIN` inside:
+    ``θ_c = θ − M c (cᵀ M c)⁻¹ (cᵀ θ − g)``, ``M = (ΦᵀΦ)⁻¹`` (∝ the fit's covariance),
+    the least-squares solution under that constraint.
+    """
+    m = fit.model
+    sign = float(gs.gain_sign)
+    a_sum = float(np.sum(m.a))
+    z = sign * float(np.sum(m.b))
+    lo, hi = gs.dc_gain_min * a_sum, gs.dc_gain_max * a_sum
+    if a_sum <= 0.0 or lo <= z <= hi:
+        return fit
+    g = (gs.dc_gain_min * (1.0 + GAIN_BOX_MARGIN) if z < lo
+         else gs.dc_gain_max * (1.0 - GAIN_BOX_MARGIN))
+    na = m.na
+    c = np.concatenate([np.full(na, -g), np.full(m.nb, sign)])
+    cov = fit.covariance
+    theta = fit.theta - cov @ c * ((c @ fit.theta - g) / float(c @ cov @ c))
+    model = Carima.from_theta(theta, na, m.nb, delay=m.delay, dt=m.dt)
+    phi, target, _ = arx_regression(u, y, na, m.nb, delay=m.delay)
+    res = target - phi @ theta
+    return dataclasses.replace(
+        fit, model=model, theta=theta, residuals=res, fit=nrmse_fit(target, phi @ theta),
+        fit_simulation=nrmse_fit(y, simulate_arx(model, u, y)),
     )
 
 

@@ -174,9 +174,9 @@ def heat_cool_pulses(
     i_max: float = 0.85,
     seed: int = 0,
     amplitude: tuple[float, float] = (0.03, 0.12),
-    heat_time: tuple[float, float] = (0.3, 1.5),
-    cool_time: tuple[float, float] = (1.0, 4.0),
-    rest_time: tuple[float, float] = (1.0, 3.0),
+    heat_time: tuple[float, float] = (0.5, 2.0),
+    cool_time: tuple[float, float] = (3.0, 6.0),
+    rest_time: tuple[float, float] = (3.0, 6.0),
 ) -> NDArray[np.float64]:
     """Heat pulses and free cooling about a hold current: an excitation for a hysteretic wire.
 
