@@ -1,7 +1,8 @@
 """The whole suite behind ``smampc reproduce`` (private; see :mod:`smampc.experiments`).
 
 :func:`run_suite` identifies the rig, runs every experiment with every controller, and the
-tracking bound of each sine (warm-started from the best controller's applied current);
+best open-loop current found for each experiment (:func:`suite_bounds`, the fast
+configuration :data:`FAST_BOUND` from the hold current and the best controller's current);
 :func:`write_outputs` writes ``metrics.json``, ``report.md``, per-run CSV/JSON and the
 figures (:mod:`smampc.plotting`).
 """
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from smampc.bound import BoundResult, BoundSettings, tracking_bound
+from smampc.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
 from smampc.experiments import (
     CONTROLLERS,
     EXPERIMENTS,
@@ -29,9 +30,10 @@ from smampc.experiments import (
 from smampc.metrics import compute_metrics
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
-from smampc.sim import SimResult, Sine, simulate_closed_loop
+from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
 
-__all__ = ["Suite", "fairness_check", "metrics_document", "pi_anchor_rmse", "run_suite",
+__all__ = ["FAST_BOUND", "FAST_STARTS", "STEP_FROM_0", "Suite", "bound_problems",
+           "fairness_check", "metrics_document", "pi_anchor_rmse", "run_suite", "suite_bounds",
            "write_outputs"]
 
 Progress = Callable[[str], None]
@@ -48,8 +50,9 @@ class Suite:
         ``results[experiment][controller]``.
     metrics : dict[str, dict[str, dict[str, float]]]
         ``metrics[experiment][controller][metric]``.
-    bounds : dict[str, BoundResult]
-        Tracking bound per sine experiment.
+    bounds : dict[str, MultiStartBound]
+        Best open-loop current found per experiment (:func:`suite_bounds`), plus
+        ``"step_from_0s"``: the step with a metric window from t = 0.
     stage_times : dict[str, float]
         Wall time per stage, s.
     fairness : dict
@@ -62,7 +65,7 @@ class Suite:
     rig: IdentifiedRig
     results: dict[str, dict[str, SimResult]] = field(default_factory=dict)
     metrics: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
-    bounds: dict[str, BoundResult] = field(default_factory=dict)
+    bounds: dict[str, MultiStartBound] = field(default_factory=dict)
     stage_times: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     quick: bool = False
@@ -83,7 +86,7 @@ def run_suite(
     bound_settings: BoundSettings | None = None,
     progress: Progress | None = None,
 ) -> Suite:
-    """Identify, run every experiment × controller, and compute the sines' bounds.
+    """Identify, run every experiment × controller, and compute the bounds.
 
     Parameters
     ----------
@@ -96,11 +99,9 @@ def run_suite(
     experiments : tuple of str, optional
         Subset of :data:`~smampc.experiments.EXPERIMENTS` (default all).
     bounds : bool
-        Compute the tracking bounds of the sines.
+        Compute the best open-loop currents (:func:`suite_bounds`).
     bound_settings : BoundSettings, optional
-        Default: :class:`~smampc.bound.BoundSettings` with the current piecewise constant
-        over blocks of ``period / 100`` (100 free currents per period: 0.2 s for the 20 s
-        sine, 0.8 s for the 80 s one).
+        One configuration for every experiment (default: :data:`FAST_BOUND`).
     progress : callable, optional
         ``progress(message)`` after each stage (stderr in ``smampc reproduce``).
     """
@@ -127,26 +128,9 @@ def run_suite(
                 f"({res.metadata['wall_time_s']:.1f} s)")
         suite.stage_times[f"runs:{name}"] = time.perf_counter() - t1
     if bounds:
-        for name in names:
-            spec = EXPERIMENTS[name]
-            if not isinstance(spec.reference, Sine):
-                continue
-            if bound_settings is None:
-                block = max(1, round(spec.reference.period / 100.0 / rig.params.dt))
-                bs = BoundSettings(block=block)
-            else:
-                bs = bound_settings
-            t1 = time.perf_counter()
-            best = min(CONTROLLERS, key=lambda c: suite.metrics[name][c]["rmse_mm"])
-            b = tracking_bound(
-                spec.reference, rig.initial_params, duration=spec.run_duration(quick),
-                window=spec.window, warm_start=suite.results[name][best].current,
-                seed=seed, settings=bs,
-            )
-            suite.bounds[name] = b
-            suite.stage_times[f"bound:{name}"] = time.perf_counter() - t1
-            say(f"[bound] {name}: {b.rmse_mm:.4f} mm ({b.status}, {b.iterations} it, "
-                f"{b.wall_time_s:.1f} s; warm start from {best})")
+        t1 = time.perf_counter()
+        suite.bounds = suite_bounds(suite, names, settings=bound_settings, progress=say)
+        suite.stage_times["bounds"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     suite.fairness = fairness_check(suite, quick=quick)
     suite.stage_times["fairness"] = time.perf_counter() - t1
@@ -154,6 +138,95 @@ def run_suite(
         f"20 s {suite.fairness['anchor']['20']['rmse_mm']:.4f} mm "
         f"({suite.stage_times['fairness']:.1f} s)")
     return suite
+
+
+#: The fast bound configuration of ``smampc reproduce`` per experiment: current blocks
+#: (samples), IPOPT iterations and the optimisation model's RK4 step (one per sample: the
+#: bound is re-simulated on the true plant anyway). Starts: the hold current and the best
+#: controller's applied current (``smampc bound`` runs the full multi-start study).
+FAST_BOUND: dict[str, BoundSettings] = {
+    "pulse": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "step": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "sine20": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "sine80": BoundSettings(block=20, max_iter=40, max_substep=0.1),
+}
+#: Warm starts of the fast configuration (``"best"``: the best controller's current).
+FAST_STARTS: tuple[str, ...] = ("hold", "best")
+#: Key of the step's second bound, whose window opens at t = 0 (before the step).
+STEP_FROM_0 = "step_from_0s"
+
+
+def bound_problems(names: tuple[str, ...], *, quick: bool
+                   ) -> dict[str, tuple[str, Reference, float, tuple[float, float]]]:
+    """``key → (experiment, reference, duration, window)`` of every bound the suite reports.
+
+    Every experiment with its own metric window, and the step a second time with a window
+    from t = 0: with preview, an open-loop current can heat before the step so that the
+    rise is over when the suite's window opens at the step time — its bound there is the
+    sensor-noise floor and says nothing about the rise; from t = 0 the early heating is
+    paid for and the bound measures how fast the wire can follow the step.
+    """
+    out: dict[str, tuple[str, Reference, float, tuple[float, float]]] = {}
+    for name in names:
+        spec = EXPERIMENTS[name]
+        out[name] = (name, spec.reference, spec.run_duration(quick), spec.window)
+        if isinstance(spec.reference, Step):
+            out[STEP_FROM_0] = (name, spec.reference, spec.run_duration(quick),
+                                (0.0, spec.window[1]))
+    return out
+
+
+def suite_bounds(suite: Suite, names: tuple[str, ...], *,
+                 settings: BoundSettings | None = None,
+                 starts: tuple[str, ...] = FAST_STARTS,
+                 progress: Progress | None = None) -> dict[str, MultiStartBound]:
+    """The best open-loop current found for each experiment of ``suite``.
+
+    Parameters
+    ----------
+    suite : Suite
+        With the controllers' runs (their applied currents are warm starts).
+    names : tuple of str
+        Experiments.
+    settings : BoundSettings, optional
+        For every experiment (default :data:`FAST_BOUND` per experiment).
+    starts : tuple of str
+        Warm starts: names of :func:`smampc.bound.warm_starts` (``"hold"``, ``"cut"``,
+        ``"pulses"``), controller names, ``"controllers"`` (every controller) or ``"best"``
+        (the controller with the lowest RMSE on that experiment).
+    progress : callable, optional
+    """
+    say = _quiet if progress is None else progress
+    rig = suite.rig
+    out: dict[str, MultiStartBound] = {}
+    for key, (name, ref, duration, window) in bound_problems(names, quick=suite.quick).items():
+        bs = FAST_BOUND.get(name, BoundSettings()) if settings is None else settings
+        heur = warm_starts(ref, rig.initial_params, duration=duration,
+                           hold_current=rig.hold_current)
+        per = suite.metrics[name]
+        chosen: dict[str, Any] = {}
+        for st in starts:
+            if st in heur:
+                chosen[st] = heur[st]
+            elif st == "best":
+                best = min(per, key=lambda c: per[c]["rmse_mm"])
+                chosen[best] = suite.results[name][best].current
+            elif st == "controllers":
+                chosen.update({c: suite.results[name][c].current for c in per})
+            elif st in per:
+                chosen[st] = suite.results[name][st].current
+            else:
+                raise ValueError(f"starts contains {st!r}: not one of {tuple(heur)}, "
+                                 f"{tuple(per)}, 'controllers', 'best'")
+        say(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block {bs.block}, "
+            f"max_iter {bs.max_iter}")
+        ms = multistart_bound(ref, rig.initial_params, duration=duration, window=window,
+                              starts=chosen, seed=suite.seed, settings=bs, progress=say)
+        out[key] = ms
+        lo, hi = ms.spread_mm
+        say(f"[bound] {key}: best {ms.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, noise "
+            f"floor {ms.noise_floor_mm:.4f}; {ms.wall_time_s:.1f} s)")
+    return out
 
 
 #: The PI anchor of /work/shared/sma-plant.md: Ts = 50 ms, ±2 mm sine about 2.5 mm.
@@ -219,10 +292,15 @@ def _num(v: float) -> float | None:
 
 
 def metrics_document(suite: Suite) -> dict[str, Any]:
-    """``{experiment: {controller: {metric: value}}}``; sines add ``bound`` and ratios.
+    """``{experiment: {controller: {metric: value}}}`` plus the bounds and ratios.
 
-    Non-finite metrics (e.g. overshoot of a sine) are ``null``. ``rmse_ratio_to_bound`` is
-    ``null`` when the bound's optimisation did not succeed (its status is in ``bound``).
+    Non-finite metrics (e.g. overshoot of a sine) are ``null``. With bounds, each
+    experiment has ``bound`` (:meth:`smampc.bound.MultiStartBound.summary`: best, spread,
+    noise floor, every start) and each controller ``rmse_ratio_to_bound``, taken against the
+    best current found **without** that controller's own current as a warm start
+    (``bound_for_ratio``: that start and its RMSE), and ``below_bound`` (true when the
+    controller beats it: then the bound is no limit); the step also has
+    ``bound_from_0s`` (window from t = 0).
     """
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
@@ -231,13 +309,26 @@ def metrics_document(suite: Suite) -> dict[str, Any]:
         for ctrl, met in per.items():
             entry: dict[str, Any] = {k: _num(v) for k, v in met.items()}
             if b is not None:
-                ratio = met["rmse_mm"] / b.rmse_mm if b.success and b.rmse_mm > 0 else math.nan
-                entry["rmse_ratio_to_bound"] = _num(ratio)
+                start, ref = b.bound_for(ctrl)
+                entry["rmse_ratio_to_bound"] = _num(b.ratio(ctrl, met["rmse_mm"]))
+                entry["bound_for_ratio"] = {"start": start, "rmse_mm": _num(ref.rmse_mm)}
+                entry["below_bound"] = bool(met["rmse_mm"] < ref.rmse_mm)
             doc[name][ctrl] = entry
         if b is not None:
-            doc[name]["bound"] = {k: (_num(v) if isinstance(v, float) else v)
-                                  for k, v in b.summary().items()}
+            doc[name]["bound"] = _jsonable(b.summary())
+        if name == "step" and STEP_FROM_0 in suite.bounds:
+            doc[name]["bound_from_0s"] = _jsonable(suite.bounds[STEP_FROM_0].summary())
     return doc
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float):
+        return _num(v)
+    return v
 
 
 def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None) -> None:
@@ -255,8 +346,9 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None) 
             res.to_csv(runs / f"{name}_{ctrl}.csv")
             res.to_json(runs / f"{name}_{ctrl}.json")
     for name, b in suite.bounds.items():
-        b.result.to_csv(runs / f"{name}_bound.csv")
-        b.result.to_json(runs / f"{name}_bound.json")
+        best = b.best()[1]
+        best.result.to_csv(runs / f"{name}_bound.csv")
+        best.result.to_json(runs / f"{name}_bound.json")
     (out / "metrics.json").write_text(
         json.dumps(metrics_document(suite), indent=2, allow_nan=False) + "\n"
     )

@@ -519,6 +519,11 @@ def warm_starts(
     return {"hold": np.full(n, hold), "cut": cut, "pulses": heat}
 
 
+#: IPOPT return statuses that end a run normally although ``success`` is false.
+_NORMAL_STOPS = ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded",
+                 "Maximum_WallTime_Exceeded")
+
+
 @dataclass(frozen=True, eq=False)
 class MultiStartBound:
     """The best open-loop current found from several warm starts (:func:`multistart_bound`).
@@ -564,6 +569,13 @@ class MultiStartBound:
         return self.best()[1].rmse_mm
 
     @property
+    def success(self) -> bool:
+        """At least one start's optimisation ended normally: converged, acceptable, or
+        stopped at the configuration's iteration limit (every current found is valid — it
+        is re-simulated on the plant — but a solver error is reported, never hidden)."""
+        return any(b.success or b.status in _NORMAL_STOPS for b in self.starts.values())
+
+    @property
     def spread_mm(self) -> tuple[float, float]:
         """(lowest, highest) re-simulated RMSE over the starts, mm."""
         v = [b.rmse_mm for b in self.starts.values()]
@@ -586,6 +598,7 @@ class MultiStartBound:
         lo, hi = self.spread_mm
         return {
             "rmse_mm": b.rmse_mm,
+            "success": self.success,
             "best_start": name,
             "spread_mm": [lo, hi],
             "noise_floor_mm": self.noise_floor_mm,

@@ -8,6 +8,9 @@ plant
 reproduce
     The paper's experiments (pulse, step, 20 s and 80 s sines) with GPC, constrained GPC and
     PID on the simulated rig: PNG figures, ``metrics.json`` and ``report.md``.
+bound
+    The best open-loop current found for each experiment from several warm starts
+    (multi-start study): ``bound.json``, ``bound.md``, wall time.
 codegen
     Generate the adaptive controller's step as a malloc-free C library.
 robustness
@@ -61,6 +64,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed))
 
 
+def _cmd_bound(args: argparse.Namespace) -> int:
+    from smampc._bound_study import bound_study_main
+
+    return int(bound_study_main(Path(args.out), seed=args.seed, quick=args.quick,
+                                block=args.block, max_iter=args.max_iter,
+                                fallback=not args.no_fallback))
+
+
 def _cmd_robustness(args: argparse.Namespace) -> int:
     from smampc.robustness import robustness_main
 
@@ -101,6 +112,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = add("bound", "multi-start study of the best open-loop current for each experiment")
+    p.add_argument("--out", default="results/bound", help="output directory")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
+    p.add_argument("--quick", action="store_true", help="the suite's shorter runs")
+    p.add_argument("--block", type=int, default=None,
+                   help="samples per current block for every experiment (1 = a free "
+                        "current every Ts); None: the study's per-experiment blocks")
+    p.add_argument("--max-iter", type=int, default=None,
+                   help="IPOPT iterations per start; None: the study's (300)")
+    p.add_argument("--no-fallback", action="store_true",
+                   help="report the optimiser's own answer from every start, even where "
+                        "its warm start re-simulates better")
+    p.set_defaults(func=_cmd_bound)
 
     p = add("codegen", "generate the adaptive controller's step as a malloc-free C library")
     p.add_argument("--out", required=True, default=argparse.SUPPRESS,

@@ -28,7 +28,7 @@ __all__ = ["report_markdown", "write_figures"]
 
 _COLORS = {"gpc": "tab:blue", "cgpc": "tab:green", "pid": "tab:red", "bound": "tab:purple"}
 _LABELS = {"gpc": "GPC (adaptive)", "cgpc": "cGPC (adaptive, QP)", "pid": "PID",
-           "bound": "tracking bound (IPOPT)"}
+           "bound": "best open-loop current found (IPOPT)"}
 
 
 def _plt() -> Any:
@@ -47,10 +47,11 @@ def _tracking(ax: Any, suite: Suite, name: str, ctrls: tuple[str, ...], bound: b
     for c in ctrls:
         r = per[c]
         ax.plot(r.time, r.measured, color=_COLORS[c], lw=1.0, label=_LABELS[c])
-    b = suite.bounds.get(name)
-    if bound and b is not None:
+    ms = suite.bounds.get(name)
+    if bound and ms is not None:
+        start, b = ms.best()
         ax.plot(b.result.time, b.result.measured, color=_COLORS["bound"], lw=0.9, alpha=0.8,
-                label=f"{_LABELS['bound']} [{b.status}]")
+                label=f"{_LABELS['bound']} [from {start}]")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("position (mm)")
     ax.grid(alpha=0.3)
@@ -109,8 +110,9 @@ def write_figures(suite: Suite, out: Path) -> list[Path]:
         for c in ctrls:
             r = suite.results[name][c]
             axes[1].plot(r.time, r.error, color=_COLORS[c], lw=0.9, label=_LABELS[c])
-        b = suite.bounds.get(name)
-        if b is not None:
+        ms = suite.bounds.get(name)
+        if ms is not None:
+            b = ms.best()[1]
             axes[1].plot(b.result.time, b.result.error, color=_COLORS["bound"], lw=0.9,
                          label=_LABELS["bound"])
         axes[1].set_xlabel("time (s)")
@@ -230,6 +232,55 @@ def _fairness_lines(suite: Suite) -> list[str]:
     return lines
 
 
+def _bound_lines(suite: Suite) -> list[str]:
+    """The report's section on the best open-loop currents found."""
+    lines = ["", "## Best open-loop current found (IPOPT on a simplified model, re-simulated "
+             "on the plant)", ""]
+    if not suite.bounds:
+        return [*lines, "not computed"]
+    lines += ["| bound | window (s) | best (mm) | from | spread over the starts (mm) | "
+              "noise floor (mm) | starts | block × Ts | max_iter | wall time (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for key, ms in suite.bounds.items():
+        start, _ = ms.best()
+        lo, hi = ms.spread_mm
+        w0, w1 = ms.window
+        s = ms.settings
+        lines.append(f"| {key} | {w0:g} … {w1:g} | {_fmt(ms.rmse_mm)} | {start} | "
+                     f"{_fmt(lo)} … {_fmt(hi)} | {_fmt(ms.noise_floor_mm, 3)} | "
+                     f"{', '.join(ms.starts)} | {s.block} | {s.max_iter} | "
+                     f"{ms.wall_time_s:.1f} |")
+    lines += ["", "| bound | start | RMSE (mm) | optimiser's own (mm) | warm start (mm) | "
+              "reported | IPOPT status | iterations |", "|---|---|---|---|---|---|---|---|"]
+    for key, ms in suite.bounds.items():
+        for st, b in ms.starts.items():
+            lines.append(f"| {key} | {st} | {_fmt(b.rmse_mm)} | {_fmt(b.optimiser_rmse_mm)} | "
+                         f"{_fmt(b.warm_start_rmse_mm)} | {b.source} | {b.status} | "
+                         f"{b.iterations} |")
+    lines += ["", "Each value is the **best open-loop current found** with full preview and "
+              "the drive's limits: IPOPT from each warm start on the plant's physics in CasADi "
+              "(heating/cooling switch smoothed, minor loops by the Duhem kinetics: the "
+              "optimisation model has no return-point memory), every answer re-simulated on "
+              "the true plant and scored like the controllers. It is a local optimum in a "
+              "fast configuration (current blocks, iteration limit), an upper estimate of "
+              "the physical limit and not a proof; `smampc bound --out DIR` runs the "
+              "multi-start study with finer blocks. \"reported = warm_start\": the optimiser's "
+              "answer re-simulated worse than its start, which is then reported (the "
+              "optimiser's own figure is beside it). The noise floor is the metric's RMSE "
+              "with the wire exactly on the reference (sensor noise and quantisation): no "
+              "current can be expected below it.",
+              "", "The step has two bounds: `step` over the suite's window, which opens at "
+              "the step time — with preview an open-loop current heats early, finishes the "
+              "rise before the window opens and reaches the noise floor, so it says nothing "
+              "about the rise — and `step_from_0s` over a window from t = 0, where heating "
+              "early costs error: that one measures how fast the wire can follow the step."]
+    failed = [k for k, ms in suite.bounds.items() if not ms.success]
+    if failed:
+        lines += ["", f"**The optimisation failed for every start of {', '.join(failed)}**: "
+                  "its value is the best warm start's, re-simulated."]
+    return lines
+
+
 def report_markdown(suite: Suite, figures: list[Path]) -> str:
     """The report: main table, ratios to the bound, winners, model, PID, bound status."""
     rig = suite.rig
@@ -240,25 +291,43 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
                  f"{rig.hold_current:.4f} A (position {rig.settings.hold_position:g} mm, "
                  f"T = {rig.initial_state[0]:.2f} °C, ξ = {rig.initial_state[1]:.3f}).")
     lines += ["", "## Main table: tracking RMSE (mm, measured position, metric window)", ""]
-    head = "| experiment | " + " | ".join(ctrls) + " | bound | winner |"
-    lines += [head, "|" + "---|" * (len(ctrls) + 3)]
+    head = ("| experiment | " + " | ".join(ctrls)
+            + " | best open-loop current found | noise floor | winner |")
+    lines += [head, "|" + "---|" * (len(ctrls) + 4)]
     for name, per in suite.metrics.items():
-        b = suite.bounds.get(name)
+        ms = suite.bounds.get(name)
         winner = min(ctrls, key=lambda c: per[c]["rmse_mm"])
-        bcell = "–" if b is None else (_fmt(b.rmse_mm) + ("" if b.success else " (FAILED)"))
+        bcell = "–" if ms is None else (_fmt(ms.rmse_mm) + ("" if ms.success else " (FAILED)"))
+        ncell = "–" if ms is None else _fmt(ms.noise_floor_mm, 3)
         cells = " | ".join(_fmt(per[c]["rmse_mm"]) for c in ctrls)
-        lines.append(f"| {name} | {cells} | {bcell} | {winner} |")
+        lines.append(f"| {name} | {cells} | {bcell} | {ncell} | {winner} |")
     if suite.bounds:
-        lines += ["", "## RMSE as a ratio to the tracking bound", "",
+        lines += ["", "## RMSE as a ratio to the best open-loop current found", "",
+                  "Each controller's ratio is taken against the best current found **without "
+                  "that controller's own applied current as a warm start** (an optimiser that "
+                  "cannot improve a start would otherwise make the ratio 1 by construction); "
+                  "the start it came from is in brackets. A ratio below 1 means the "
+                  "closed-loop controller beat every open-loop current found there.", "",
                   "| experiment | " + " | ".join(ctrls) + " |",
                   "|" + "---|" * (len(ctrls) + 1)]
-        for name, b in suite.bounds.items():
-            per = suite.metrics[name]
-            cells = " | ".join(
-                _fmt(per[c]["rmse_mm"] / b.rmse_mm, 3) if b.success and b.rmse_mm > 0 else "–"
-                for c in ctrls
-            )
-            lines.append(f"| {name} | {cells} |")
+        below: list[str] = []
+        for name, per in suite.metrics.items():
+            ms = suite.bounds.get(name)
+            if ms is None:
+                continue
+            cells = []
+            for c in ctrls:
+                start, ref = ms.bound_for(c)
+                r = ms.ratio(c, per[c]["rmse_mm"])
+                cells.append(f"{_fmt(r, 3)} [{start}]")
+                if per[c]["rmse_mm"] < ref.rmse_mm:
+                    below.append(f"{c} on {name} ({_fmt(per[c]['rmse_mm'])} mm < "
+                                 f"{_fmt(ref.rmse_mm)} mm)")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        if below:
+            lines += ["", "**Closed-loop controllers below the best open-loop current found: "
+                      + "; ".join(below) + ".** There the optimiser's configuration did not "
+                      "find a current as good as the controller's: the bound is no limit."]
     lines += ["", "## All metrics", ""]
     keys = list(next(iter(next(iter(suite.metrics.values())).values())).keys())
     lines += ["| experiment | controller | " + " | ".join(keys) + " |",
@@ -266,33 +335,7 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
     for name, per in suite.metrics.items():
         for c in ctrls:
             lines.append(f"| {name} | {c} | " + " | ".join(_fmt(per[c][k]) for k in keys) + " |")
-    lines += ["", "## Tracking bound (IPOPT on the smoothed model, re-simulated on the plant)",
-              ""]
-    if suite.bounds:
-        lines += ["| experiment | status | iterations | source | bound RMSE (mm) | "
-                  "on true position | on the smoothed model | warm start RMSE | wall time (s) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-        for name, b in suite.bounds.items():
-            lines.append(f"| {name} | {b.status} | {b.iterations} | {b.source} | "
-                         f"{_fmt(b.rmse_mm)} | {_fmt(b.rmse_position_mm)} | "
-                         f"{_fmt(b.model_rmse_mm)} | "
-                         f"{_fmt(b.warm_start_rmse_mm)} | {b.wall_time_s:.1f} |")
-        lines += ["", "The bound is the best open-loop current *found* (a local optimum of a "
-                  "non-convex problem, current held over blocks, the smoothed model, T ≤ "
-                  "110 °C), re-simulated on the plant: an upper estimate of the physical limit, "
-                  "not a proof that no controller can do better; a ratio to it is a lower "
-                  "estimate of how far a controller is from the limit."]
-        kept = [n for n, b in suite.bounds.items() if b.source == "warm_start"]
-        if kept:
-            lines += ["", f"For {', '.join(kept)} IPOPT found no improvement on the plant over "
-                      "its warm start (the best controller's current): the bound there equals "
-                      "that controller's RMSE by construction."]
-        failed = [n for n, b in suite.bounds.items() if not b.success]
-        if failed:
-            lines += ["", f"**The bound optimisation did not succeed for {', '.join(failed)}**: "
-                      "its value is an upper estimate only and no ratio is reported."]
-    else:
-        lines.append("not computed")
+    lines += _bound_lines(suite)
     m = rig.model
     lines += ["", "## Identified model (one identification experiment for all controllers)", "",
               f"- `A = {np.array2string(m.a, precision=5, max_line_width=200)}`",
