@@ -32,14 +32,15 @@ from smampc.experiments import (
 
 __all__ = ["STUDY_BOUND", "bound_study", "bound_study_main"]
 
-#: The study's configuration per experiment: one free current per sample (two on the 80 s
-#: sine, whose 1,600-sample problem is the costliest), the optimisation model's RK4 at
-#: 50 ms, up to 300 IPOPT iterations.
+#: The study's configuration per experiment: two samples per current block (five on the
+#: 80 s sine, whose 1,600-sample problem is the costliest), the optimisation model's RK4 at
+#: 50 ms, up to 150 IPOPT iterations per start. ``--block 1`` gives one free current per
+#: sample (≈ 2× the variables and the time).
 STUDY_BOUND: dict[str, BoundSettings] = {
-    "pulse": BoundSettings(block=1, max_iter=300, max_substep=0.05),
-    "step": BoundSettings(block=1, max_iter=300, max_substep=0.05),
-    "sine20": BoundSettings(block=1, max_iter=300, max_substep=0.05),
-    "sine80": BoundSettings(block=2, max_iter=300, max_substep=0.05),
+    "pulse": BoundSettings(block=2, max_iter=150, max_substep=0.05),
+    "step": BoundSettings(block=2, max_iter=150, max_substep=0.05),
+    "sine20": BoundSettings(block=2, max_iter=150, max_substep=0.05),
+    "sine80": BoundSettings(block=5, max_iter=150, max_substep=0.05),
 }
 
 

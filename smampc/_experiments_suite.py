@@ -142,16 +142,17 @@ def run_suite(
 
 #: The fast bound configuration of ``smampc reproduce`` per experiment: current blocks
 #: (samples), IPOPT iterations and the optimisation model's RK4 step (one per sample: the
-#: bound is re-simulated on the true plant anyway). Starts: the hold current and the best
-#: controller's applied current (``smampc bound`` runs the full multi-start study).
+#: bound is re-simulated on the true plant anyway); ``smampc bound`` runs the full
+#: multi-start study.
 FAST_BOUND: dict[str, BoundSettings] = {
-    "pulse": BoundSettings(block=5, max_iter=60, max_substep=0.1),
-    "step": BoundSettings(block=5, max_iter=60, max_substep=0.1),
-    "sine20": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "pulse": BoundSettings(block=5, max_iter=40, max_substep=0.1),
+    "step": BoundSettings(block=5, max_iter=40, max_substep=0.1),
+    "sine20": BoundSettings(block=5, max_iter=40, max_substep=0.1),
     "sine80": BoundSettings(block=20, max_iter=40, max_substep=0.1),
 }
-#: Warm starts of the fast configuration (``"best"``: the best controller's current).
-FAST_STARTS: tuple[str, ...] = ("hold", "best")
+#: Warm starts of the fast configuration: cut-to-0 A and full-heat pulses
+#: (:func:`smampc.bound.warm_starts`) and ``"best"``, the best controller's applied current.
+FAST_STARTS: tuple[str, ...] = ("pulses", "best")
 #: Key of the step's second bound, whose window opens at t = 0 (before the step).
 STEP_FROM_0 = "step_from_0s"
 

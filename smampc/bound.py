@@ -42,6 +42,7 @@ A solver failure is reported in :attr:`BoundResult.status` / ``success``, never 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -53,7 +54,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from smampc._validation import check_array, check_int, check_range
 from smampc.metrics import compute_metrics
-from smampc.plant import SmaActuator, SmaParameters, casadi_model
+from smampc.plant import PlantModel, SmaActuator, SmaParameters, casadi_model
 from smampc.sim import Reference, SimResult
 
 __all__ = ["BoundResult", "BoundSettings", "MultiStartBound", "multistart_bound", "noise_floor",
@@ -261,122 +262,143 @@ def tracking_bound(
     BoundResult
     """
     wall0 = time.perf_counter()
-    s = BoundSettings() if settings is None else settings
-    if not isinstance(reference, Reference):
-        raise TypeError(f"reference={reference!r} must be a smampc.sim.Reference")
-    dt = params.dt
-    n = round(check_range("duration", duration, 0.0, 1e5, lo_open=True) / dt)
-    n = max(n, 2)
-    win = reference.window() if window is None else (float(window[0]), float(window[1]))
-    t = dt * np.arange(n)
-    r = np.asarray(reference(t), dtype=float)
-    sel = (t >= win[0] - 1e-9) & (t <= win[1] + 1e-9)
-    if not np.any(sel):
-        raise ValueError(f"window={win!r} contains no sample of the {duration:g} s run")
-    seed = check_int("seed", seed, 0)
-    i_max = params.i_max
-    nblk = -(-n // s.block)
-    blk = np.arange(n) // s.block
+    problem = _Problem(reference, params, duration, window, settings)
+    return problem.solve(warm_start, check_int("seed", seed, 0), wall0)
 
-    # the warm start, propagated through the smoothed model
-    opt_params = params
-    if s.max_substep is not None:
-        opt_params = dataclasses.replace(params, max_substep=min(s.max_substep, params.dt))
-    model = casadi_model(opt_params, smoothing=s.smoothing)
-    if warm_start is None:
-        u0 = np.full(n, np.nan)
-    else:
-        u0 = check_array("warm_start", warm_start)
-        if u0.shape != (n,):
-            raise ValueError(f"warm_start has shape {u0.shape}; ({n},) expected")
-    if np.any(np.isnan(u0)):
-        u0 = np.full(n, _hold_guess(params))
-    u0 = np.clip(u0, 0.0, i_max)
-    ub0 = np.array([np.mean(u0[blk == j]) for j in range(nblk)])
-    acc = model.step.mapaccum("acc", n)
-    x0 = np.asarray(model.x0, dtype=float)
-    xs0 = np.asarray(acc(x0, ub0[blk].reshape(1, n)), dtype=float)  # 2 × n: x_1 … x_n
 
-    # decision variables: U (nblk), X (2 × n) = x_1 … x_n (scaled T / 100)
-    scale = np.array([100.0, 1.0])
-    U = ca.MX.sym("U", nblk)
-    Xs = ca.MX.sym("X", 2, n)
-    X = ca.diag(ca.DM(scale)) @ Xs
-    Xprev = ca.horzcat(ca.DM(x0), X[:, : n - 1])
-    if s.block > 1:
-        sel_u = ca.DM(ca.Sparsity.triplet(n, nblk, list(range(n)), blk.tolist()),
-                      np.ones(n))
-        Uk = (sel_u @ U).T
-    else:
-        Uk = U.T
-    F = model.step.map(n, "thread", 2)
-    g = ca.diag(ca.DM(1.0 / scale)) @ (F(Xprev, Uk) - X)
-    pos = model.output.map(n)(Xprev)  # position at t_k is a function of x_k (k = 0 … n−1)
-    e = (pos - ca.DM(r).T)[:, np.nonzero(sel)[0].tolist()]
-    m = int(np.count_nonzero(sel))
-    f = ca.sumsqr(e) / m
-    if s.move_weight > 0.0 and nblk > 1:
-        f = f + s.move_weight * ca.sumsqr(U[1:] - U[:-1])
-    w = ca.vertcat(U, ca.vec(Xs))
-    nlp: dict[str, Any] = {"x": w, "f": f, "g": ca.vec(g)}
-    opts: dict[str, Any] = {
-        "ipopt.print_level": s.print_level,
-        "print_time": False,
-        "ipopt.max_iter": s.max_iter,
-        "ipopt.tol": s.tol,
-        "ipopt.acceptable_tol": s.acceptable_tol,
-        "ipopt.acceptable_obj_change_tol": s.acceptable_tol,
-        "ipopt.acceptable_iter": 5,
-        "ipopt.hessian_approximation": s.hessian,
-        "ipopt.sb": "yes",
-    }
-    solver = cast(Any, ca.nlpsol)("bound", "ipopt", nlp, opts)
-    t_hi = (params.t_cutoff - params.guard_hysteresis) / 100.0
-    lbx = np.concatenate([np.zeros(nblk), np.tile([s.t_min / 100.0, 0.0], n)])
-    ubx = np.concatenate([np.full(nblk, i_max), np.tile([t_hi, 1.0], n)])
-    w0 = np.concatenate([ub0, (xs0 / scale[:, None]).T.ravel()])
-    w0 = np.clip(w0, lbx, ubx)
-    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    success = bool(stats.get("success", False))
-    iters = int(stats.get("iter_count", -1))
-    u_opt = np.clip(np.asarray(sol["x"], dtype=float).ravel()[:nblk], 0.0, i_max)[blk]
+class _Problem:
+    """The NLP of one reference, window and configuration, built once for several starts."""
 
-    res, met = _replay(params, u_opt, reference, win, seed)
-    opt_rmse = met["rmse_mm"]
-    warm_rmse = math.nan
-    source = "ipopt"
-    if warm_start is not None:
-        res_w, met_w = _replay(params, u0, reference, win, seed)
-        warm_rmse = met_w["rmse_mm"]
-        if s.fallback and warm_rmse < met["rmse_mm"]:
-            # the smoothing error exceeded the optimiser's gain: the warm start is better
-            res, met, u_opt, source = res_w, met_w, u0.copy(), "warm_start"
-    pos_met = compute_metrics(res, window=win, signal="position")
-    # the tracking RMSE of the reported current on the smoothed model (the optimiser's own
-    # objective without the regulariser when source == "ipopt")
-    xs = np.asarray(acc(x0, u_opt.reshape(1, n)), dtype=float)
-    xprev = np.hstack([x0.reshape(2, 1), xs[:, : n - 1]])
-    p_model = np.asarray(model.output.map(n)(xprev), dtype=float).ravel()
-    model_rmse = float(np.sqrt(np.mean((p_model[sel] - r[sel]) ** 2)))
-    res.metadata.update({"bound_status": status, "bound_success": success,
-                         "bound_source": source})
-    return BoundResult(
-        rmse_mm=met["rmse_mm"],
-        rmse_position_mm=pos_met["rmse_mm"],
-        model_rmse_mm=model_rmse,
-        warm_start_rmse_mm=warm_rmse,
-        optimiser_rmse_mm=opt_rmse,
-        current=u_opt,
-        status=status,
-        success=success,
-        iterations=iters,
-        wall_time_s=time.perf_counter() - wall0,
-        source=source,
-        result=res,
-        metrics=met,
-    )
+    def __init__(self, reference: Reference, params: SmaParameters, duration: float,
+                 window: tuple[float, float] | None, settings: BoundSettings | None) -> None:
+        s = BoundSettings() if settings is None else settings
+        if not isinstance(reference, Reference):
+            raise TypeError(f"reference={reference!r} must be a smampc.sim.Reference")
+        dt = params.dt
+        n = round(check_range("duration", duration, 0.0, 1e5, lo_open=True) / dt)
+        n = max(n, 2)
+        win = reference.window() if window is None else (float(window[0]), float(window[1]))
+        t = dt * np.arange(n)
+        r = np.asarray(reference(t), dtype=float)
+        sel = (t >= win[0] - 1e-9) & (t <= win[1] + 1e-9)
+        if not np.any(sel):
+            raise ValueError(f"window={win!r} contains no sample of the {duration:g} s run")
+        self.s, self.params, self.reference, self.win = s, params, reference, win
+        self.n, self.r, self.sel = n, r, sel
+        self.nblk = -(-n // s.block)
+        self.blk = np.arange(n) // s.block
+        opt_params = params
+        if s.max_substep is not None:
+            opt_params = dataclasses.replace(params, max_substep=min(s.max_substep, params.dt))
+        self.model = model = _casadi_model(opt_params, s.smoothing)
+        self.acc = model.step.mapaccum("acc", n)
+        self.x0 = np.asarray(model.x0, dtype=float)
+        nblk, blk = self.nblk, self.blk
+
+        # decision variables: U (nblk), X (2 × n) = x_1 … x_n (scaled T / 100)
+        self.scale = scale = np.array([100.0, 1.0])
+        U = ca.MX.sym("U", nblk)
+        Xs = ca.MX.sym("X", 2, n)
+        X = ca.diag(ca.DM(scale)) @ Xs
+        Xprev = ca.horzcat(ca.DM(self.x0), X[:, : n - 1])
+        if s.block > 1:
+            sel_u = ca.DM(ca.Sparsity.triplet(n, nblk, list(range(n)), blk.tolist()),
+                          np.ones(n))
+            Uk = (sel_u @ U).T
+        else:
+            Uk = U.T
+        F = model.step.map(n, "serial")
+        g = ca.diag(ca.DM(1.0 / scale)) @ (F(Xprev, Uk) - X)
+        pos = model.output.map(n)(Xprev)  # position at t_k is a function of x_k
+        e = (pos - ca.DM(r).T)[:, np.nonzero(sel)[0].tolist()]
+        m = int(np.count_nonzero(sel))
+        f = ca.sumsqr(e) / m
+        if s.move_weight > 0.0 and nblk > 1:
+            f = f + s.move_weight * ca.sumsqr(U[1:] - U[:-1])
+        w = ca.vertcat(U, ca.vec(Xs))
+        nlp: dict[str, Any] = {"x": w, "f": f, "g": ca.vec(g)}
+        opts: dict[str, Any] = {
+            "ipopt.print_level": s.print_level,
+            "print_time": False,
+            "ipopt.max_iter": s.max_iter,
+            "ipopt.tol": s.tol,
+            "ipopt.acceptable_tol": s.acceptable_tol,
+            "ipopt.acceptable_obj_change_tol": s.acceptable_tol,
+            "ipopt.acceptable_iter": 5,
+            "ipopt.hessian_approximation": s.hessian,
+            "ipopt.sb": "yes",
+        }
+        self.solver = cast(Any, ca.nlpsol)("bound", "ipopt", nlp, opts)
+        t_hi = (params.t_cutoff - params.guard_hysteresis) / 100.0
+        self.lbx = np.concatenate([np.zeros(nblk), np.tile([s.t_min / 100.0, 0.0], n)])
+        self.ubx = np.concatenate([np.full(nblk, params.i_max), np.tile([t_hi, 1.0], n)])
+
+    def solve(self, warm_start: ArrayLike | None, seed: int, wall0: float) -> BoundResult:
+        """One optimisation from ``warm_start`` (None: the hold guess), re-simulated."""
+        s, params, n, blk, nblk = self.s, self.params, self.n, self.blk, self.nblk
+        i_max = params.i_max
+        if warm_start is None:
+            u0 = np.full(n, np.nan)
+        else:
+            u0 = check_array("warm_start", warm_start)
+            if u0.shape != (n,):
+                raise ValueError(f"warm_start has shape {u0.shape}; ({n},) expected")
+        if np.any(np.isnan(u0)):
+            u0 = np.full(n, _hold_guess(params))
+        u0 = np.clip(u0, 0.0, i_max)
+        ub0 = np.array([np.mean(u0[blk == j]) for j in range(nblk)])
+        # the warm start, propagated through the model
+        xs0 = np.asarray(self.acc(self.x0, ub0[blk].reshape(1, n)), dtype=float)
+        w0 = np.concatenate([ub0, (xs0 / self.scale[:, None]).T.ravel()])
+        w0 = np.clip(w0, self.lbx, self.ubx)
+        sol = self.solver(x0=w0, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+        stats = self.solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        success = bool(stats.get("success", False))
+        iters = int(stats.get("iter_count", -1))
+        u_opt = np.clip(np.asarray(sol["x"], dtype=float).ravel()[:nblk], 0.0, i_max)[blk]
+
+        win, reference = self.win, self.reference
+        res, met = _replay(params, u_opt, reference, win, seed)
+        opt_rmse = met["rmse_mm"]
+        warm_rmse = math.nan
+        source = "ipopt"
+        if warm_start is not None:
+            res_w, met_w = _replay(params, u0, reference, win, seed)
+            warm_rmse = met_w["rmse_mm"]
+            if s.fallback and warm_rmse < met["rmse_mm"]:
+                # the model error exceeded the optimiser's gain: the warm start is better
+                res, met, u_opt, source = res_w, met_w, u0.copy(), "warm_start"
+        pos_met = compute_metrics(res, window=win, signal="position")
+        # the tracking RMSE of the reported current on the optimisation model (the
+        # optimiser's own objective without the regulariser when source == "ipopt")
+        xs = np.asarray(self.acc(self.x0, u_opt.reshape(1, n)), dtype=float)
+        xprev = np.hstack([self.x0.reshape(2, 1), xs[:, : n - 1]])
+        p_model = np.asarray(self.model.output.map(n)(xprev), dtype=float).ravel()
+        model_rmse = float(np.sqrt(np.mean((p_model[self.sel] - self.r[self.sel]) ** 2)))
+        res.metadata.update({"bound_status": status, "bound_success": success,
+                             "bound_source": source})
+        return BoundResult(
+            rmse_mm=met["rmse_mm"],
+            rmse_position_mm=pos_met["rmse_mm"],
+            model_rmse_mm=model_rmse,
+            warm_start_rmse_mm=warm_rmse,
+            optimiser_rmse_mm=opt_rmse,
+            current=u_opt,
+            status=status,
+            success=success,
+            iterations=iters,
+            wall_time_s=time.perf_counter() - wall0,
+            source=source,
+            result=res,
+            metrics=met,
+        )
+
+
+@functools.lru_cache(maxsize=8)
+def _casadi_model(params: SmaParameters, smoothing: float) -> PlantModel:
+    """:func:`smampc.plant.casadi_model`, built once per rig and smoothing (≈ 1 s each)."""
+    return casadi_model(params, smoothing=smoothing)
 
 
 def _hold_guess(params: SmaParameters) -> float:
@@ -641,10 +663,11 @@ def multistart_bound(
     wall0 = time.perf_counter()
     s = BoundSettings() if settings is None else settings
     win = reference.window() if window is None else (float(window[0]), float(window[1]))
+    seed = check_int("seed", seed, 0)
+    problem = _Problem(reference, params, duration, win, s)  # built once for every start
     out: dict[str, BoundResult] = {}
     for name, u in starts.items():
-        b = tracking_bound(reference, params, duration=duration, window=win, warm_start=u,
-                           seed=seed, settings=s)
+        b = problem.solve(u, seed, time.perf_counter())
         out[name] = b
         if progress is not None:
             progress(f"  start {name:7s}: {b.rmse_mm:.4f} mm (optimiser "
