@@ -143,9 +143,9 @@ def _markdown(suite: Suite, bounds: dict[str, MultiStartBound], wall: float) -> 
               "| experiment | " + " | ".join(CONTROLLERS) + " |",
               "|" + "---|" * (len(CONTROLLERS) + 1)]
     for name, per in suite.metrics.items():
-        ms = bounds.get(name)
-        if ms is None:
+        if name not in bounds:
             continue
+        ms = bounds[name]
         cells = [f"{ms.ratio(c, per[c]['rmse_mm']):.3g} ({per[c]['rmse_mm']:.4g} mm)"
                  for c in CONTROLLERS]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")

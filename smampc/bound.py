@@ -1,42 +1,52 @@
-"""The tracking bound: the best open-loop current with full preview found (issue 5, item 4).
+"""The best open-loop current found: what a controller with full preview could reach.
 
-For a reference ``r(t)`` and a wire starting from a known state, the bound is the RMSE of the
-best current trajectory *found* for a controller with full knowledge of the future reference,
-a perfect model and the same drive limits ``0 ≤ I ≤ I_max`` — searched offline by IPOPT
-(``casadi.nlpsol("ipopt")``) on :func:`smampc.plant.casadi_model`, the simulator's own RK4
-with the heating/cooling switch smoothed for the gradient solver.
+For a reference ``r(t)`` and a wire starting from a known state, :func:`tracking_bound` is
+the RMSE of the best current trajectory *found* for a controller with full knowledge of the
+future reference, a perfect model and the same drive limits ``0 ≤ I ≤ I_max`` — searched
+offline by IPOPT (``casadi.nlpsol("ipopt")``) from a warm start, and every answer
+re-simulated on the true plant (:class:`smampc.plant.SmaActuator`: the minor-loop memory,
+the unsmoothed switch, the guard and the sensor) and scored with
+:func:`smampc.metrics.compute_metrics` over the same window as the controllers.
 
-It is an **upper estimate** of the physical limit, not a proof that no controller can do
-better: a local optimum of a non-convex problem, with the current held over ``block``
-samples, the smoothed model at its own step and a temperature ceiling below the plant's
-cut-off (``guard_hysteresis``), and — when the optimum re-simulates worse than its warm
-start — the warm start itself (``source = "warm_start"``: then the best controller's RMSE by
-construction). A review found open-loop currents 26–47 % below the suite's bounds on the sines
-(block 1, the plant's own step, several starts). Ratios of controller RMSE to it are lower
-estimates of the distance to the limit.
+**The optimisation model simplifies the kinetics.** IPOPT works on
+:func:`smampc.plant.casadi_model`: the plant's thermal model and stress-shifted logistic
+branches, with (i) the heating/cooling switch smoothed (``tanh`` of the net heat flow,
+width ``smoothing``), (ii) the minor loops by the bare Duhem (Liang–Rogers) kinetics,
+*without* the reversal stack of the plant's return-point memory — a discrete memory has no
+gradient — and (iii) its own RK4 step (``max_substep``). The Duhem kinetics ratchet inside
+repeated minor loops where the plant returns to its reversal points, so the optimiser can
+believe in currents that the plant does not follow; ``model_rmse_mm`` beside ``rmse_mm``
+shows the gap, and the fallback below keeps a warm start the optimiser made worse.
+
+**It is an upper estimate, not a limit.** A local optimum of a non-convex problem, over
+current blocks, with a simplified model: a closed-loop controller can be below it, and the
+suite's report says so when one is. :func:`multistart_bound` therefore runs IPOPT from
+several warm starts (:func:`warm_starts`: the hold current, cut-to-0 A and full-heat
+pulses; and every controller's applied current) and reports the **spread** of what the
+starts found. A controller's ratio to the bound is taken against the best current found
+**without that controller's own current as a start**
+(:meth:`MultiStartBound.bound_for`): an optimiser that cannot improve a start would
+otherwise make the ratio 1 by construction. :func:`noise_floor` is the metric's value with
+the wire exactly on the reference (sensor noise and quantisation), printed beside it.
 
 Formulation (multiple shooting over the whole run, ``N`` samples of ``Ts``)::
 
     min_{u, x}  (1/M) Σ_{k ∈ W} (p(x_k) − r(t_k))²  +  ρ Σ_k (u_(b(k)) − u_(b(k−1)))²
     s.t.        x_(k+1) = F(x_k, u_(b(k))),   x_0 = the common initial state,
-                0 ≤ u_j ≤ I_max,              40 °C ≤ T_k ≤ t_cutoff − guard_hysteresis,
+                0 ≤ u_j ≤ I_max,              t_min ≤ T_k ≤ t_cutoff − guard_hysteresis,
                 0 ≤ ξ_k ≤ 1
 
-with ``F`` the smoothed one-interval model, ``p`` its contraction (mm), ``W`` the metric
-window (sines: after the first period) and the current piecewise constant over blocks of
-``block`` samples (``b(k) = k // block``). ``ρ`` is a tiny regularisation of the moves that
-only fixes the current where the position does not depend on it (in the dead band).
+with ``F`` the model's one-interval step, ``p`` its contraction (mm), ``W`` the metric
+window, the current piecewise constant over blocks of ``block`` samples
+(``b(k) = k // block``; ``block = 1`` is a free current every sample) and ``ρ`` a tiny
+regularisation that only fixes the current where the position does not depend on it.
 Temperature is scaled by 1/100 inside the solver.
 
-The bound reported is **not** the solver's objective: the optimal current is re-simulated on
-the true plant (:class:`smampc.plant.SmaActuator`, unsmoothed switching, guard, sensor) and
-scored with :func:`smampc.metrics.compute_metrics` over the same window as the controllers.
-The solver's own RMSE is kept (``model_rmse_mm``) to show the smoothing error is small; if
-the re-simulated warm start is better than the re-simulated optimum (the smoothing error
-exceeded the optimiser's improvement) the warm start is reported, with ``source``. The
-warm start is a given current trajectory (the suite uses the best controller's applied
-current, whose re-simulated RMSE the solution must then beat) propagated through the model.
-A solver failure is reported in :attr:`BoundResult.status` / ``success``, never hidden.
+If the re-simulated optimum is worse than its re-simulated warm start, the warm start is
+reported (``source = "warm_start"``, flagged, the optimiser's own figure kept in
+``optimiser_rmse_mm``); ``BoundSettings(fallback=False)`` reports the optimiser's own answer
+instead. A solver failure is reported in :attr:`BoundResult.status` / ``success``, never
+hidden.
 """
 
 from __future__ import annotations
@@ -73,9 +83,9 @@ class BoundSettings:
         Samples per piecewise-constant current block (1 = a free current every Ts).
     smoothing : float
         Branch-blend width of :func:`smampc.plant.casadi_model`, W/m (> 0). 0.01 W/m
-        (≈ 0.1 % of the heating power at 0.85 A) keeps the smoothed model within a few µm of
-        the plant along the optimum (measured: 3.849 vs 3.856 µm RMSE on the quick 80 s sine;
-        0.05 W/m left 6–7 µm of smoothing error, which IPOPT exploited).
+        (≈ 0.1 % of the heating power at 0.85 A) kept the smoothed model within a few µm of
+        the plant with the same (Duhem) kinetics along the optimum (measured: 3.849 vs
+        3.856 µm RMSE on the quick 80 s sine; 0.05 W/m left 6–7 µm, which IPOPT exploited).
     move_weight : float
         ρ, regularisation of block-to-block current moves, mm²/A² (≥ 0, tiny).
     max_iter : int

@@ -315,15 +315,15 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
             ms = suite.bounds.get(name)
             if ms is None:
                 continue
-            cells = []
+            row: list[str] = []
             for c in ctrls:
                 start, ref = ms.bound_for(c)
                 r = ms.ratio(c, per[c]["rmse_mm"])
-                cells.append(f"{_fmt(r, 3)} [{start}]")
+                row.append(f"{_fmt(r, 3)} [{start}]")
                 if per[c]["rmse_mm"] < ref.rmse_mm:
                     below.append(f"{c} on {name} ({_fmt(per[c]['rmse_mm'])} mm < "
                                  f"{_fmt(ref.rmse_mm)} mm)")
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            lines.append(f"| {name} | " + " | ".join(row) + " |")
         if below:
             lines += ["", "**Closed-loop controllers below the best open-loop current found: "
                       + "; ".join(below) + ".** There the optimiser's configuration did not "

@@ -18,8 +18,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smampc._experiments_suite import Suite, metrics_document, run_suite, write_outputs
-from smampc.adaptive import AdaptiveGpcSettings, model_check
+from smampc._experiments_suite import (
+    STEP_FROM_0,
+    Suite,
+    metrics_document,
+    run_suite,
+    write_outputs,
+)
+from smampc.adaptive import model_check
 from smampc.experiments import (
     CONTROLLERS,
     EXPERIMENTS,
@@ -110,9 +116,11 @@ def test_settle_current_against_a_step_by_step_run() -> None:
 
 
 def test_identification_error_is_explicit() -> None:
-    strict = AdaptiveGpcSettings(dc_gain_min=400.0, dc_gain_max=500.0)
+    # a PRBS inside the band: on a wire with return-point memory it closes a minor loop
+    # after its first period and identifies no usable model
+    prbs = IdentificationSettings(excitation="prbs", settle_time=30.0, n_samples=600)
     with pytest.raises(IdentificationError, match="model check") as info:
-        identify_rig(SmaParameters(), seed=0, gpc_settings=strict)
+        identify_rig(SmaParameters(), seed=0, settings=prbs)
     assert "DC gain" in str(info.value)
     assert isinstance(info.value, ValueError)
 
@@ -122,6 +130,10 @@ def test_settings_are_validated() -> None:
         IdentificationSettings(low_position=3.0, high_position=2.0)
     with pytest.raises(ValueError, match="excitation"):
         IdentificationSettings(excitation="chirp")
+    with pytest.raises(ValueError, match="validation_seed"):
+        IdentificationSettings(pulse_seed=3, validation_seed=3)
+    with pytest.raises(ValueError, match="cool_time"):
+        IdentificationSettings(cool_time=(2.0, 1.0))
     with pytest.raises(ValueError, match="amplitude_fraction"):
         IdentificationSettings(amplitude_fraction=0.0)
     with pytest.raises(ValueError, match="prbs_state"):
@@ -210,14 +222,70 @@ def test_gpc_beats_pid(suite: Suite, experiment: str) -> None:
     assert m["gpc"]["rmse_mm"] < m["pid"]["rmse_mm"], (m["gpc"]["rmse_mm"], m["pid"]["rmse_mm"])
 
 
-@pytest.mark.parametrize("experiment", ["sine20", "sine80"])
-def test_bound_is_below_every_controller(suite: Suite, experiment: str) -> None:
-    b = suite.bounds[experiment]
-    assert b.success, b.status
-    for ctrl in CONTROLLERS:
-        assert b.rmse_mm <= suite.metrics[experiment][ctrl]["rmse_mm"], ctrl
-    # the smoothed model is close to the plant along the optimal current
-    assert abs(b.rmse_position_mm - b.model_rmse_mm) < 0.006
+def test_bounds_for_every_experiment_with_spread_floor_and_exclusion(suite: Suite) -> None:
+    assert set(suite.bounds) == set(EXPERIMENTS) | {STEP_FROM_0}
+    for key, ms in suite.bounds.items():
+        assert ms.success, (key, [b.status for b in ms.starts.values()])
+        lo, hi = ms.spread_mm
+        assert lo == ms.rmse_mm <= hi
+        # no current can beat the sensor-noise floor by more than the noise of one run
+        assert ms.rmse_mm > 0.8 * ms.noise_floor_mm, key
+        assert 5.0e-3 < ms.noise_floor_mm < 6.5e-3
+        # the fast configuration's starts: the pulses heuristic and the best controller
+        name = key if key in EXPERIMENTS else "step"
+        per = suite.metrics[name]
+        best = min(per, key=lambda c: per[c]["rmse_mm"])
+        assert set(ms.starts) == {"pulses", best}
+        # the best controller's ratio is never taken against its own current
+        assert ms.bound_for(best)[0] == "pulses"
+    # the step's window from t = 0 pays for the rise: far above the suite's step window
+    assert suite.bounds[STEP_FROM_0].rmse_mm > 3.0 * suite.bounds["step"].rmse_mm
+
+
+# ---------------------------------------------------------------------------- identification
+def test_identification_crosses_both_branches_and_is_validated_on_another_record(
+        suite: Suite) -> None:
+    rig = suite.rig
+    u, y = rig.identification_current, rig.identification_measured
+    assert rig.settings.excitation == "pulses"
+    # heat pulses above the hold current and cuts to 0 A, from the hold state
+    assert np.any(u == 0.0) and np.any(u > rig.hold_current + 0.02)
+    assert rig.initial_position == pytest.approx(rig.settings.hold_position, abs=0.01)
+    assert np.ptp(y) > 1.0  # the wire contracts and extends through the band
+    # the validation record is another record (other draws, another noise seed)
+    uv, yv = rig.validation_current, rig.validation_measured
+    assert uv is not None and yv is not None
+    m = min(u.size, uv.size)
+    assert np.mean(u[:m] != uv[:m]) > 0.5
+    v = rig.validation
+    assert v is not None and v.horizon == rig.gpc_settings.n2 == 20
+    # persistence by hand, on the same samples
+    lag = max(rig.model.na, rig.model.delay + rig.model.nb)
+    t = np.arange(lag + v.horizon, yv.size)
+    per = np.concatenate([yv[t] - yv[t - k] for k in range(1, v.horizon + 1)])
+    assert v.persistence_nrmse == pytest.approx(
+        float(np.sqrt(np.mean(per**2)) / np.std(yv[t])), rel=1e-12)
+    # the model predicts the held-out record over GPC's horizon better than persistence
+    # (measured on the wire with return-point memory: 0.214 against 0.276)
+    assert v.nrmse < 0.9 * v.persistence_nrmse, v
+
+
+def test_horizon_fit_one_step_is_the_regression_residual(suite: Suite) -> None:
+    """k = 1 of horizon_fit against the equation-error residual (an independent route)."""
+    from smampc.identification import arx_regression, horizon_fit
+
+    rig = suite.rig
+    m = rig.model
+    uv, yv = rig.validation_current, rig.validation_measured
+    assert uv is not None and yv is not None
+    hf = horizon_fit(m, uv, yv, horizon=1)
+    phi, target, _ = arx_regression(uv, yv, m.na, m.nb, delay=m.delay)
+    lag = max(m.na, m.delay + m.nb)
+    # regression rows start at sample lag; horizon_fit's samples at lag + 1
+    res = (target - phi @ m.theta)[1:]
+    t = np.arange(lag + 1, yv.size)
+    assert hf.nrmse == pytest.approx(float(np.sqrt(np.mean(res**2)) / np.std(yv[t])),
+                                     rel=1e-9)
 
 
 # ---------------------------------------------------------------------------- outputs
@@ -234,22 +302,30 @@ def test_outputs(suite: Suite, tmp_path: Path) -> None:
                 assert (entry[k] is None) == (not math.isfinite(v))
                 if entry[k] is not None:
                     assert entry[k] == v
-        if EXPERIMENTS[name].is_sine:
-            b = per["bound"]
-            assert b["solver_status"] == suite.bounds[name].status
-            for ctrl in CONTROLLERS:
-                ratio = per[ctrl]["rmse_ratio_to_bound"]
-                if b["success"]:
-                    assert ratio == pytest.approx(per[ctrl]["rmse_mm"] / b["rmse_mm"], rel=1e-12)
-                else:  # a failed optimisation gives no ratio (tested on its own below)
-                    assert ratio is None
-        else:
-            assert "bound" not in per
+        b = per["bound"]
+        ms = suite.bounds[name]
+        assert b["rmse_mm"] == ms.rmse_mm and b["noise_floor_mm"] == ms.noise_floor_mm
+        assert b["spread_mm"] == list(ms.spread_mm)
+        assert set(b["starts"]) == set(ms.starts)
+        for ctrl in CONTROLLERS:
+            # against the best start that is not the controller's own current
+            own = {k: v["rmse_mm"] for k, v in b["starts"].items() if k != ctrl}
+            assert per[ctrl]["bound_for_ratio"]["rmse_mm"] == min(own.values())
+            assert per[ctrl]["rmse_ratio_to_bound"] == pytest.approx(
+                per[ctrl]["rmse_mm"] / min(own.values()), rel=1e-12)
+            assert per[ctrl]["below_bound"] == (per[ctrl]["rmse_mm"] < min(own.values()))
+    assert doc["step"]["bound_from_0s"]["window_s"] == [0.0, None]
     report = (tmp_path / "report.md").read_text()
     for name in EXPERIMENTS:
         assert f"| {name} |" in report
     assert f"{suite.rig.pid_design.kp:.4g}" in report
     assert "## Fairness of the PID baseline" in report
+    assert "best open-loop current found" in report
+    assert "tracking bound" not in report.lower()
+    for key, ms in suite.bounds.items():
+        assert f"| {key} |" in report and f"{ms.noise_floor_mm:.3g}" in report
+    below = [c for n, per in doc.items() for c in CONTROLLERS if per[c]["below_bound"]]
+    assert ("below the best open-loop current found" in report) == bool(below)
     assert f"{suite.rig.in_band_gain:.4g} mm/A" in report
     # per-run data round-trips
     from smampc.sim import SimResult
@@ -263,13 +339,23 @@ def test_outputs(suite: Suite, tmp_path: Path) -> None:
     assert float(np.std(img)) > 0.01  # not a blank canvas
 
 
-def test_failed_bound_gives_no_ratio(suite: Suite) -> None:
+def test_a_bound_whose_every_start_failed_is_reported(suite: Suite, tmp_path: Path) -> None:
     name = "sine20"
-    failed = dataclasses.replace(suite.bounds[name], success=False, status="Maximum_Iterations")
+    ms = suite.bounds[name]
+    bad = {k: dataclasses.replace(b, success=False, status="Restoration_Failed")
+           for k, b in ms.starts.items()}
+    failed = dataclasses.replace(ms, starts=bad)
+    assert not failed.success
     s2 = dataclasses.replace(suite, bounds={**suite.bounds, name: failed})
     doc = metrics_document(s2)
     assert doc[name]["bound"]["success"] is False
-    assert all(doc[name][c]["rmse_ratio_to_bound"] is None for c in CONTROLLERS)
+    from smampc.plotting import report_markdown
+
+    assert f"failed for every start of {name}" in report_markdown(s2, [])
+    # a start stopped by the configuration's iteration limit is a normal end
+    capped = {k: dataclasses.replace(b, success=False, status="Maximum_Iterations_Exceeded")
+              for k, b in ms.starts.items()}
+    assert dataclasses.replace(ms, starts=capped).success
 
 
 # ---------------------------------------------------------------------------- golden
