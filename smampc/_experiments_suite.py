@@ -145,9 +145,9 @@ def run_suite(
 #: bound is re-simulated on the true plant anyway); ``smampc bound`` runs the full
 #: multi-start study.
 FAST_BOUND: dict[str, BoundSettings] = {
-    "pulse": BoundSettings(block=5, max_iter=40, max_substep=0.1),
-    "step": BoundSettings(block=5, max_iter=40, max_substep=0.1),
-    "sine20": BoundSettings(block=5, max_iter=40, max_substep=0.1),
+    "pulse": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "step": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "sine20": BoundSettings(block=5, max_iter=60, max_substep=0.1),
     "sine80": BoundSettings(block=20, max_iter=40, max_substep=0.1),
 }
 #: Warm starts of the fast configuration: cut-to-0 A and full-heat pulses

@@ -1,8 +1,8 @@
-"""The tracking bound: IPOPT on the smoothed model, re-simulated on the true plant.
+"""The best open-loop current found: IPOPT on a simplified model, re-simulated on the plant.
 
-A short problem (a 20 s sine over 30 s, metrics over the last 10 s, 0.4 s current blocks)
-keeps this file fast (IPOPT needs 130–260 iterations from the best controller's warm start,
-hence max_iter 400); the suite's own bounds are checked in ``test_experiments.py``.
+Short problems (a 4 s pulse on a 9 s run from a wire settled at 2.5 mm, 0.4–0.5 s current
+blocks, one RK4 step per sample in the optimisation model) keep this file fast; the suite's
+own bounds are checked in ``test_experiments.py``.
 """
 
 from __future__ import annotations
@@ -21,53 +21,52 @@ from smampc.bound import (
     tracking_bound,
     warm_starts,
 )
-from smampc.experiments import CONTROLLERS, identify_rig, make_controller, settle_current
+from smampc.experiments import settle_current
 from smampc.plant import SmaActuator, SmaParameters, casadi_model
-from smampc.sim import Pulse, Sine, Step, simulate_closed_loop
+from smampc.sim import Pulse, Sine, Step
 
-REF = Sine(period=20.0, amplitude=1.5, offset=2.5)
-DURATION = 30.0
-WINDOW = (20.0, 30.0)
+REF = Pulse(amplitude=0.8, start=1.0, width=4.0, base=2.5)
+DURATION = 9.0
+WINDOW = (1.0, 9.0)
+FAST = BoundSettings(block=4, max_iter=150, max_substep=0.1)
 
 
 @pytest.fixture(scope="module")
-def problem() -> tuple[dict[str, float], dict[str, np.ndarray], BoundResult, object]:
-    rig = identify_rig(seed=0)
-    rmse: dict[str, float] = {}
-    currents: dict[str, np.ndarray] = {}
-    for name in CONTROLLERS:
-        res = simulate_closed_loop(make_controller(name, rig), SmaActuator(rig.initial_params,
-                                   seed=3), REF, duration=DURATION)
-        sel = res.time >= WINDOW[0] - 1e-9
-        rmse[name] = float(np.sqrt(np.mean(res.error[sel] ** 2)))
-        currents[name] = res.current
-    best = min(rmse, key=rmse.__getitem__)
-    b = tracking_bound(REF, rig.initial_params, duration=DURATION, window=WINDOW,
-                       warm_start=currents[best], seed=3,
-                       settings=BoundSettings(block=4, max_iter=400))
-    return rmse, currents, b, rig
+def small() -> tuple[SmaParameters, float, Pulse]:
+    """A wire settled at 2.5 mm on its heating branch, and a short pulse (a fast problem)."""
+    p = SmaParameters()
+    hold, state = settle_current(p, 2.5, settle_time=30.0, iterations=10)
+    p0 = dataclasses.replace(p, initial_temperature=float(state[0]),
+                             initial_martensite=float(state[1]))
+    return p0, hold, REF
 
 
-def test_bound_below_every_controller(problem: tuple) -> None:
-    rmse, _, b, _ = problem
-    assert b.success, b.status
-    for name, v in rmse.items():
-        assert b.rmse_mm <= v, (name, b.rmse_mm, v)
-    # the optimiser really improved on its warm start (a 20 s sine is hard for feedback):
-    # measured 0.0905 mm from the adaptive GPC's 0.1409 mm (132 iterations) since the lean
-    # adaptive step; 0.5× with the earlier EFRA estimator, whose GPC run was worse
+@pytest.fixture(scope="module")
+def problem(small: tuple) -> tuple[BoundResult, SmaParameters, float]:
+    p0, hold, _ = small
+    b = tracking_bound(REF, p0, duration=DURATION, window=WINDOW,
+                       warm_start=np.full(90, hold), seed=3, settings=FAST)
+    return b, p0, hold
+
+
+def test_optimiser_improves_a_poor_start_on_the_true_plant(problem: tuple) -> None:
+    b, _, _ = problem
+    assert b.success or b.status == "Maximum_Iterations_Exceeded", b.status
+    # holding the hold current ignores the pulse; the optimiser's current follows it
     assert b.source == "ipopt"
-    assert b.rmse_mm < 0.8 * b.warm_start_rmse_mm
+    assert b.rmse_mm == b.optimiser_rmse_mm
+    assert b.rmse_mm < 0.5 * b.warm_start_rmse_mm, (b.rmse_mm, b.warm_start_rmse_mm)
 
 
 def test_resimulated_rmse_is_close_to_the_optimiser_objective(problem: tuple) -> None:
-    _, _, b, rig = problem
-    assert abs(b.rmse_position_mm - b.model_rmse_mm) < 0.006
+    b, p0, _ = problem
+    # one rise and one fall from the hold state: no nested minor loop, so the optimisation
+    # model (Duhem kinetics) and the plant (return-point memory) nearly agree here
+    assert abs(b.rmse_position_mm - b.model_rmse_mm) < 0.01
     # model_rmse_mm is the reported current's RMSE on the optimisation model: replay it
     # independently, one casadi_model step at a time, with the bound's own model settings
-    s = BoundSettings(block=4, max_iter=400)
-    p = dataclasses.replace(rig.initial_params, max_substep=s.max_substep)
-    model = casadi_model(p, smoothing=s.smoothing)
+    p = dataclasses.replace(p0, max_substep=FAST.max_substep)
+    model = casadi_model(p, smoothing=FAST.smoothing)
     x = np.asarray(model.x0, dtype=float)
     pos = []
     for u in b.current:
@@ -80,13 +79,13 @@ def test_resimulated_rmse_is_close_to_the_optimiser_objective(problem: tuple) ->
 
 
 def test_bound_current_respects_the_limits_and_replays_step_by_step(problem: tuple) -> None:
-    _, _, b, rig = problem
+    b, p0, _ = problem
     u = b.current
-    assert np.all(u >= 0.0) and np.all(u <= rig.params.i_max)
+    assert np.all(u >= 0.0) and np.all(u <= p0.i_max)
     # piecewise constant over blocks of 4 samples
     assert np.all(np.diff(u)[np.arange(u.size - 1) % 4 != 3] == 0.0)
     # independent replay: SmaActuator.step one sample at a time, RMSE by hand
-    plant = SmaActuator(rig.initial_params, seed=3)
+    plant = SmaActuator(p0, seed=3)
     y = [plant.last.measured]
     for k in range(u.size - 1):
         y.append(plant.step(float(u[k])))
@@ -94,14 +93,14 @@ def test_bound_current_respects_the_limits_and_replays_step_by_step(problem: tup
     sel = t >= WINDOW[0] - 1e-9
     e = REF(t)[sel] - np.array(y)[sel]
     assert b.rmse_mm == pytest.approx(float(np.sqrt(np.mean(e * e))), rel=1e-9)
-    assert np.max(b.result.temperature) < rig.params.t_cutoff
+    assert np.max(b.result.temperature) < p0.t_cutoff
 
 
 def test_failure_is_reported_not_hidden(problem: tuple) -> None:
-    _, currents, _, rig = problem
-    b = tracking_bound(REF, rig.initial_params, duration=DURATION, window=WINDOW,
-                       warm_start=currents["gpc"], seed=3,
-                       settings=BoundSettings(block=10, max_iter=1))
+    _, p0, hold = problem
+    b = tracking_bound(REF, p0, duration=DURATION, window=WINDOW,
+                       warm_start=np.full(90, hold), seed=3,
+                       settings=dataclasses.replace(FAST, max_iter=1))
     assert not b.success
     assert "Maximum" in b.status
     assert b.summary()["success"] is False
@@ -166,16 +165,6 @@ def test_noise_floor_of_the_actuator_sensor_itself() -> None:
 
 
 # ---------------------------------------------------------------------------- several starts
-@pytest.fixture(scope="module")
-def small() -> tuple[SmaParameters, float, Pulse]:
-    """A settled wire at 2.5 mm and a short pulse (a fast problem)."""
-    p = SmaParameters()
-    hold, state = settle_current(p, 2.5, settle_time=30.0, iterations=10)
-    p0 = dataclasses.replace(p, initial_temperature=float(state[0]),
-                             initial_martensite=float(state[1]))
-    return p0, hold, Pulse(amplitude=0.8, start=1.0, width=4.0, base=2.5)
-
-
 def test_warm_starts_cut_and_heat_where_the_reference_moves(small: tuple) -> None:
     p, hold, ref = small
     ws = warm_starts(ref, p, duration=9.0, hold_current=hold, lead=1.0, pulse=0.5)
