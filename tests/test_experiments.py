@@ -281,8 +281,8 @@ def test_horizon_fit_one_step_is_the_regression_residual(suite: Suite) -> None:
     hf = horizon_fit(m, uv, yv, horizon=1)
     phi, target, _ = arx_regression(uv, yv, m.na, m.nb, delay=m.delay)
     lag = max(m.na, m.delay + m.nb)
-    # regression rows start at sample lag; horizon_fit's samples at lag + 1
-    res = (target - phi @ m.theta)[1:]
+    # regression rows (targets Δy(t)) and horizon_fit's samples both run t = lag + 1 … N − 1
+    res = target - phi @ m.theta
     t = np.arange(lag + 1, yv.size)
     assert hf.nrmse == pytest.approx(float(np.sqrt(np.mean(res**2)) / np.std(yv[t])),
                                      rel=1e-9)
