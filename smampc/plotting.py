@@ -157,6 +157,22 @@ def _fmt(v: float, digits: int = 4) -> str:
 def _input_line(rig: IdentifiedRig) -> str:
     st = rig.settings
     i_lo, i_hi = rig.staircase_currents
+    lines = ""
+    v = rig.validation
+    if v is not None:
+        lines = (f"\n- held-out validation record (another draw, another noise seed): NRMSE of "
+                 f"the 1 … {v.horizon}-step predictions {v.nrmse:.3f} against persistence "
+                 f"{v.persistence_nrmse:.3f} (at {v.horizon} steps alone "
+                 f"{v.nrmse_at_horizon:.3f} against {v.persistence_at_horizon:.3f})")
+    if st.excitation == "pulses":
+        a0, a1 = st.pulse_amplitude
+        return (f"- input: heat pulses (hold + {a0:g} … {a1:g} A for {st.heat_time[0]:g} … "
+                f"{st.heat_time[1]:g} s) and free cooling (0 A for {st.cool_time[0]:g} … "
+                f"{st.cool_time[1]:g} s) about the hold current {rig.hold_current:.4f} A, from "
+                f"the hold state, {st.n_samples} samples; record "
+                f"{np.min(rig.identification_measured):.2f} … "
+                f"{np.max(rig.identification_measured):.2f} mm; least squares in the DC-gain "
+                f"box of the model check" + lines)
     if st.excitation == "prbs":
         amp = st.amplitude_fraction * (i_hi - i_lo)
         return (f"- input: PRBS {i_lo:.4f} ± {amp:.4f} A (bias holds the wire at "
@@ -164,9 +180,9 @@ def _input_line(rig: IdentifiedRig) -> str:
                 f"{st.amplitude_fraction:g} × the current span to {st.high_position:g} mm), "
                 f"bit {st.clock * rig.params.dt:g} s, {st.n_samples} samples; record "
                 f"{np.min(rig.identification_measured):.2f} … "
-                f"{np.max(rig.identification_measured):.2f} mm")
+                f"{np.max(rig.identification_measured):.2f} mm" + lines)
     return (f"- input: PRBS-timed staircase {i_lo:.4f} → {i_hi:.4f} A ({st.low_position:g} → "
-            f"{st.high_position:g} mm on the heating branch), {st.n_samples} samples")
+            f"{st.high_position:g} mm on the heating branch), {st.n_samples} samples" + lines)
 
 
 #: ratio of this PID's anchor RMSE to sma-plant.md's quoted one that counts as "met" (±30 %)
@@ -270,8 +286,8 @@ def _bound_lines(suite: Suite) -> list[str]:
               "with the wire exactly on the reference (sensor noise and quantisation): no "
               "current can be expected below it.",
               "", "The step has two bounds: `step` over the suite's window, which opens at "
-              "the step time — with preview an open-loop current heats early, finishes the "
-              "rise before the window opens and reaches the noise floor, so it says nothing "
+              "the step time — with preview an open-loop current heats early and can finish "
+              "the rise before the window opens (down to the noise floor), so it says little "
               "about the rise — and `step_from_0s` over a window from t = 0, where heating "
               "early costs error: that one measures how fast the wire can follow the step."]
     failed = [k for k, ms in suite.bounds.items() if not ms.success]

@@ -321,6 +321,8 @@ def test_outputs(suite: Suite, tmp_path: Path) -> None:
     assert f"{suite.rig.pid_design.kp:.4g}" in report
     assert "## Fairness of the PID baseline" in report
     assert "best open-loop current found" in report
+    v = suite.rig.validation
+    assert v is not None and f"persistence {v.persistence_nrmse:.3f}" in report
     assert "tracking bound" not in report.lower()
     for key, ms in suite.bounds.items():
         assert f"| {key} |" in report and f"{ms.noise_floor_mm:.3g}" in report
