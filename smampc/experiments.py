@@ -38,8 +38,10 @@ over GPC's prediction horizon. :attr:`IdentifiedRig.validation` measures exactly
 with ``validation_seed``, another sensor-noise seed): the NRMSE of the 1 … N2-step
 predictions (:func:`~smampc.identification.horizon_fit`) against persistence (the last
 measurement held). Measured (seed 0): 0.214 against persistence 0.276 (at N2 alone 0.366
-against 0.439); the former PRBS model on the ratcheting kinetics reached 0.193 against
-persistence 0.179 on the same kind of record, i.e. no better than holding the last sample.
+against 0.439). For comparison, on the earlier ratcheting kinetics
+(``SmaParameters(hysteresis="duhem")``) the former PRBS identification gives 0.227 against
+persistence 0.292 on the same kind of record; on the wire with memory it gives no usable
+model at all.
 The PID designed from the model (Ms ≤ 1.5) has Kp ≈ 2.2 A/mm, Ki ≈ 2.4 A/(mm s).
 
 ``excitation="prbs"`` (a PRBS about the current holding the wire at ``low_position``) and
