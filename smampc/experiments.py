@@ -1,4 +1,4 @@
-"""The paper's experiments on the simulated rig (issue 5, item 5; paper section 4, Figs. 3–9).
+"""The paper's experiments on the simulated rig (paper section 4, Figs. 3–9).
 
 One identification experiment designs every controller
 ---------------------------------------------------------
