@@ -1,7 +1,8 @@
 """The whole suite behind ``smampc reproduce`` (private; see :mod:`smampc.experiments`).
 
 :func:`run_suite` identifies the rig, runs every experiment with every controller, and the
-tracking bound of each sine (warm-started from the best controller's applied current);
+best open-loop current found for each experiment (:func:`suite_bounds`, the fast
+configuration :data:`FAST_BOUND` from the hold current and the best controller's current);
 :func:`write_outputs` writes ``metrics.json``, ``report.md``, per-run CSV/JSON and the
 figures (:mod:`smampc.plotting`).
 """
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from smampc.bound import BoundResult, BoundSettings, tracking_bound
+from smampc.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
 from smampc.experiments import (
     CONTROLLERS,
     EXPERIMENTS,
@@ -30,10 +31,11 @@ from smampc.experiments import (
 from smampc.metrics import compute_metrics
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
-from smampc.sim import SimResult, Sine, simulate_closed_loop
+from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
 
-__all__ = ["QUICK_BOUND_ITERATIONS", "Suite", "fairness_check", "metrics_document",
-           "pi_anchor_rmse", "quick_bound_settings", "run_suite", "write_outputs"]
+__all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0", "Suite",
+           "bound_problems", "fairness_check", "metrics_document", "pi_anchor_rmse",
+           "run_suite", "suite_bounds", "write_outputs"]
 
 Progress = Callable[[str], None]
 
@@ -49,8 +51,9 @@ class Suite:
         ``results[experiment][controller]``.
     metrics : dict[str, dict[str, dict[str, float]]]
         ``metrics[experiment][controller][metric]``.
-    bounds : dict[str, BoundResult]
-        Tracking bound per sine experiment.
+    bounds : dict[str, MultiStartBound]
+        Best open-loop current found per experiment (:func:`suite_bounds`), plus
+        ``"step_from_0s"``: the step with a metric window from t = 0.
     stage_times : dict[str, float]
         Wall time per stage, s.
     fairness : dict
@@ -63,7 +66,7 @@ class Suite:
     rig: IdentifiedRig
     results: dict[str, dict[str, SimResult]] = field(default_factory=dict)
     metrics: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
-    bounds: dict[str, BoundResult] = field(default_factory=dict)
+    bounds: dict[str, MultiStartBound] = field(default_factory=dict)
     stage_times: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     quick: bool = False
@@ -72,35 +75,6 @@ class Suite:
 
 def _quiet(_: str) -> None:
     return None
-
-
-#: IPOPT iteration cap of the quick bound (``smampc reproduce --quick``)
-QUICK_BOUND_ITERATIONS = 30
-
-
-def quick_bound_settings(period: float, dt: float) -> BoundSettings:
-    """The quick bound: 25 current blocks per period (instead of 100), 0.1 s integration
-    substeps (instead of 0.02 s) and at most :data:`QUICK_BOUND_ITERATIONS` iterations.
-
-    The result stays an achievable tracking (the current is re-simulated on the rig), but it
-    is a weaker upper estimate of the best one than the full bound, and IPOPT usually stops
-    at the iteration cap (status ``Maximum_Iterations_Exceeded``).
-    """
-    block = max(1, round(period / 25.0 / dt))
-    return BoundSettings(block=block, max_iter=QUICK_BOUND_ITERATIONS, max_substep=0.1)
-
-
-def _every(say: Progress, label: str, seconds: float) -> Callable[[int, float], None]:
-    """An IPOPT iteration callback that reports at most every ``seconds`` seconds."""
-    last = [time.perf_counter()]
-
-    def report(iteration: int, objective: float) -> None:
-        now = time.perf_counter()
-        if now - last[0] >= seconds:
-            last[0] = now
-            say(f"{label}: iteration {iteration}, objective {objective:.4g}")
-
-    return report
 
 
 def run_suite(
@@ -115,7 +89,7 @@ def run_suite(
     identification: IdentificationSettings | None = None,
     quick_bound: bool = False,
 ) -> Suite:
-    """Identify, run every experiment × controller, and compute the sines' bounds.
+    """Identify, run every experiment × controller, and compute the bounds.
 
     Parameters
     ----------
@@ -128,21 +102,19 @@ def run_suite(
     experiments : tuple of str, optional
         Subset of :data:`~smampc.experiments.EXPERIMENTS` (default all).
     bounds : bool
-        Compute the tracking bounds of the sines.
+        Compute the best open-loop currents (:func:`suite_bounds`).
     bound_settings : BoundSettings, optional
-        Default: :class:`~smampc.bound.BoundSettings` with the current piecewise constant
-        over blocks of ``period / 100`` (100 free currents per period: 0.2 s for the 20 s
-        sine, 0.8 s for the 80 s one).
+        One configuration for every experiment (default: :data:`FAST_BOUND`).
     progress : callable, optional
-        ``progress(message)`` after each stage, during the identification and every few
-        seconds of each bound's optimisation (stderr in ``smampc reproduce``).
+        ``progress(message)`` after each stage, during the identification and after each
+        bound's start (stderr in ``smampc reproduce``).
     identification : IdentificationSettings, optional
         Default: :class:`~smampc.experiments.IdentificationSettings` (``smampc reproduce
         --quick`` passes :data:`~smampc.experiments.QUICK_IDENTIFICATION`).
     quick_bound : bool
-        Without ``bound_settings``: a short bound (:func:`quick_bound_settings`: coarser
-        current blocks and integration, at most :data:`QUICK_BOUND_ITERATIONS` IPOPT
-        iterations) — an upper estimate of the best tracking, weaker than the full one.
+        Without ``bound_settings``: the short bound configuration :data:`QUICK_BOUND` from
+        the :data:`QUICK_STARTS` only — an achievable tracking, a weaker upper estimate of the
+        best one than the default configuration.
     """
     say = _quiet if progress is None else progress
     names = tuple(EXPERIMENTS) if experiments is None else experiments
@@ -168,31 +140,13 @@ def run_suite(
                 f"({res.metadata['wall_time_s']:.1f} s)")
         suite.stage_times[f"runs:{name}"] = time.perf_counter() - t1
     if bounds:
-        for name in names:
-            spec = EXPERIMENTS[name]
-            if not isinstance(spec.reference, Sine):
-                continue
-            if bound_settings is None and quick_bound:
-                bs = quick_bound_settings(spec.reference.period, rig.params.dt)
-            elif bound_settings is None:
-                block = max(1, round(spec.reference.period / 100.0 / rig.params.dt))
-                bs = BoundSettings(block=block)
-            else:
-                bs = bound_settings
-            t1 = time.perf_counter()
-            best = min(CONTROLLERS, key=lambda c: suite.metrics[name][c]["rmse_mm"])
-            say(f"[bound] {name}: IPOPT, at most {bs.max_iter} iterations, "
-                f"{-(-round(spec.run_duration(quick) / rig.params.dt) // bs.block)} "
-                f"current blocks{' (quick: shortened)' if quick_bound else ''} ...")
-            b = tracking_bound(
-                spec.reference, rig.initial_params, duration=spec.run_duration(quick),
-                window=spec.window, warm_start=suite.results[name][best].current,
-                seed=seed, settings=bs, progress=_every(say, f"[bound] {name}", 5.0),
-            )
-            suite.bounds[name] = b
-            suite.stage_times[f"bound:{name}"] = time.perf_counter() - t1
-            say(f"[bound] {name}: {b.rmse_mm:.4f} mm ({b.status}, {b.iterations} it, "
-                f"{b.wall_time_s:.1f} s; warm start from {best})")
+        t1 = time.perf_counter()
+        if quick_bound and bound_settings is None:
+            suite.bounds = suite_bounds(suite, names, configuration=QUICK_BOUND,
+                                        starts=QUICK_STARTS, progress=say)
+        else:
+            suite.bounds = suite_bounds(suite, names, settings=bound_settings, progress=say)
+        suite.stage_times["bounds"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     suite.fairness = fairness_check(suite, quick=quick)
     suite.stage_times["fairness"] = time.perf_counter() - t1
@@ -200,6 +154,111 @@ def run_suite(
         f"20 s {suite.fairness['anchor']['20']['rmse_mm']:.4f} mm "
         f"({suite.stage_times['fairness']:.1f} s)")
     return suite
+
+
+#: The fast bound configuration of ``smampc reproduce`` per experiment: current blocks
+#: (samples), IPOPT iterations and the optimisation model's RK4 step (one per sample: the
+#: bound is re-simulated on the true plant anyway); ``smampc bound`` runs the full
+#: multi-start study.
+FAST_BOUND: dict[str, BoundSettings] = {
+    "pulse": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "step": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "sine20": BoundSettings(block=5, max_iter=60, max_substep=0.1),
+    "sine80": BoundSettings(block=20, max_iter=40, max_substep=0.1),
+}
+#: Warm starts of the fast configuration: cut-to-0 A and full-heat pulses
+#: (:func:`smampc.bound.warm_starts`) and ``"best"``, the best controller's applied current.
+FAST_STARTS: tuple[str, ...] = ("pulses", "best")
+#: The quick configuration of ``smampc reproduce --quick``: coarser current blocks, at most 20
+#: IPOPT iterations, from :data:`QUICK_STARTS` only (an achievable tracking, a weaker estimate
+#: of the best one; IPOPT usually stops at its iteration cap).
+QUICK_BOUND: dict[str, BoundSettings] = {
+    "pulse": BoundSettings(block=10, max_iter=20, max_substep=0.1),
+    "step": BoundSettings(block=10, max_iter=20, max_substep=0.1),
+    "sine20": BoundSettings(block=10, max_iter=20, max_substep=0.1),
+    "sine80": BoundSettings(block=40, max_iter=20, max_substep=0.1),
+}
+#: Warm start of the quick configuration: the best controller's applied current.
+QUICK_STARTS: tuple[str, ...] = ("best",)
+#: Key of the step's second bound, whose window opens at t = 0 (before the step).
+STEP_FROM_0 = "step_from_0s"
+
+
+def bound_problems(names: tuple[str, ...], *, quick: bool
+                   ) -> dict[str, tuple[str, Reference, float, tuple[float, float]]]:
+    """``key → (experiment, reference, duration, window)`` of every bound the suite reports.
+
+    Every experiment with its own metric window, and the step a second time with a window
+    from t = 0: with preview, an open-loop current can heat before the step so that the
+    rise is over when the suite's window opens at the step time — its bound there is the
+    sensor-noise floor and says nothing about the rise; from t = 0 the early heating is
+    paid for and the bound measures how fast the wire can follow the step.
+    """
+    out: dict[str, tuple[str, Reference, float, tuple[float, float]]] = {}
+    for name in names:
+        spec = EXPERIMENTS[name]
+        out[name] = (name, spec.reference, spec.run_duration(quick), spec.window)
+        if isinstance(spec.reference, Step):
+            out[STEP_FROM_0] = (name, spec.reference, spec.run_duration(quick),
+                                (0.0, spec.window[1]))
+    return out
+
+
+def suite_bounds(suite: Suite, names: tuple[str, ...], *,
+                 settings: BoundSettings | None = None,
+                 configuration: dict[str, BoundSettings] | None = None,
+                 starts: tuple[str, ...] = FAST_STARTS,
+                 progress: Progress | None = None) -> dict[str, MultiStartBound]:
+    """The best open-loop current found for each experiment of ``suite``.
+
+    Parameters
+    ----------
+    suite : Suite
+        With the controllers' runs (their applied currents are warm starts).
+    names : tuple of str
+        Experiments.
+    settings : BoundSettings, optional
+        For every experiment (default: ``configuration`` per experiment).
+    configuration : dict, optional
+        Settings per experiment (default :data:`FAST_BOUND`).
+    starts : tuple of str
+        Warm starts: names of :func:`smampc.bound.warm_starts` (``"hold"``, ``"cut"``,
+        ``"pulses"``), controller names, ``"controllers"`` (every controller) or ``"best"``
+        (the controller with the lowest RMSE on that experiment).
+    progress : callable, optional
+    """
+    say = _quiet if progress is None else progress
+    rig = suite.rig
+    out: dict[str, MultiStartBound] = {}
+    for key, (name, ref, duration, window) in bound_problems(names, quick=suite.quick).items():
+        table = FAST_BOUND if configuration is None else configuration
+        bs = table.get(name, BoundSettings()) if settings is None else settings
+        heur = warm_starts(ref, rig.initial_params, duration=duration,
+                           hold_current=rig.hold_current)
+        per = suite.metrics[name]
+        chosen: dict[str, Any] = {}
+        for st in starts:
+            if st in heur:
+                chosen[st] = heur[st]
+            elif st == "best":
+                best = min(per, key=lambda c: per[c]["rmse_mm"])
+                chosen[best] = suite.results[name][best].current
+            elif st == "controllers":
+                chosen.update({c: suite.results[name][c].current for c in per})
+            elif st in per:
+                chosen[st] = suite.results[name][st].current
+            else:
+                raise ValueError(f"starts contains {st!r}: not one of {tuple(heur)}, "
+                                 f"{tuple(per)}, 'controllers', 'best'")
+        say(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block {bs.block}, "
+            f"max_iter {bs.max_iter}")
+        ms = multistart_bound(ref, rig.initial_params, duration=duration, window=window,
+                              starts=chosen, seed=suite.seed, settings=bs, progress=say)
+        out[key] = ms
+        lo, hi = ms.spread_mm
+        say(f"[bound] {key}: best {ms.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, noise "
+            f"floor {ms.noise_floor_mm:.4f}; {ms.wall_time_s:.1f} s)")
+    return out
 
 
 #: The PI anchor of /work/shared/sma-plant.md: Ts = 50 ms, ±2 mm sine about 2.5 mm.
@@ -265,10 +324,15 @@ def _num(v: float) -> float | None:
 
 
 def metrics_document(suite: Suite) -> dict[str, Any]:
-    """``{experiment: {controller: {metric: value}}}``; sines add ``bound`` and ratios.
+    """``{experiment: {controller: {metric: value}}}`` plus the bounds and ratios.
 
-    Non-finite metrics (e.g. overshoot of a sine) are ``null``. ``rmse_ratio_to_bound`` is
-    ``null`` when the bound's optimisation did not succeed (its status is in ``bound``).
+    Non-finite metrics (e.g. overshoot of a sine) are ``null``. With bounds, each
+    experiment has ``bound`` (:meth:`smampc.bound.MultiStartBound.summary`: best, spread,
+    noise floor, every start) and each controller ``rmse_ratio_to_bound``, taken against the
+    best current found **without** that controller's own current as a warm start
+    (``bound_for_ratio``: that start and its RMSE), and ``below_bound`` (true when the
+    controller beats it: then the bound is no limit); the step also has
+    ``bound_from_0s`` (window from t = 0).
     """
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
@@ -277,13 +341,26 @@ def metrics_document(suite: Suite) -> dict[str, Any]:
         for ctrl, met in per.items():
             entry: dict[str, Any] = {k: _num(v) for k, v in met.items()}
             if b is not None:
-                ratio = met["rmse_mm"] / b.rmse_mm if b.success and b.rmse_mm > 0 else math.nan
-                entry["rmse_ratio_to_bound"] = _num(ratio)
+                start, ref = b.bound_for(ctrl)
+                entry["rmse_ratio_to_bound"] = _num(b.ratio(ctrl, met["rmse_mm"]))
+                entry["bound_for_ratio"] = {"start": start, "rmse_mm": _num(ref.rmse_mm)}
+                entry["below_bound"] = bool(met["rmse_mm"] < ref.rmse_mm)
             doc[name][ctrl] = entry
         if b is not None:
-            doc[name]["bound"] = {k: (_num(v) if isinstance(v, float) else v)
-                                  for k, v in b.summary().items()}
+            doc[name]["bound"] = _jsonable(b.summary())
+        if name == "step" and STEP_FROM_0 in suite.bounds:
+            doc[name]["bound_from_0s"] = _jsonable(suite.bounds[STEP_FROM_0].summary())
     return doc
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float):
+        return _num(v)
+    return v
 
 
 def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
@@ -307,8 +384,9 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
             res.to_csv(runs / f"{name}_{ctrl}.csv")
             res.to_json(runs / f"{name}_{ctrl}.json")
     for name, b in suite.bounds.items():
-        b.result.to_csv(runs / f"{name}_bound.csv")
-        b.result.to_json(runs / f"{name}_bound.json")
+        best = b.best()[1]
+        best.result.to_csv(runs / f"{name}_bound.csv")
+        best.result.to_json(runs / f"{name}_bound.json")
     doc = metrics_document(suite) if run is None else {"run": run, **metrics_document(suite)}
     suite.stage_times["outputs:data"] = time.perf_counter() - t0
     t1 = time.perf_counter()
@@ -319,6 +397,7 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
         report += (f"\nRun {run['id']}: smampc {run['smampc_version']}, seed {run['seed']}"
                    f"{', quick' if run.get('quick') else ''}.\n")
     (out / "report.md").write_text(report)
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    (out / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2, allow_nan=False)
+                                      + "\n")
     say(f"[outputs] {len(figures)} figures, metrics.json, report.md in {out} "
         f"({time.perf_counter() - t0:.1f} s)")
