@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from smampc._validation import check_array, check_int, check_range
-from smampc.gpc import GpcGraph, _history, _reference, gpc_graph
+from smampc.gpc import GpcGraph, _history, _reference, _SampleHistory, gpc_graph
 from smampc.model import Carima
 
 __all__ = [
@@ -265,6 +265,18 @@ class ConstrainedGpc:
         Status and fallback of the latest :meth:`increment`.
     last_plan : ndarray, shape (nu,), or None
         The accepted QP plan of the latest successful solve.
+    horizon : int
+        Reference preview the sample protocol needs beyond t: ``n2`` samples.
+    info : dict[str, float]
+        Diagnostics of the last :meth:`step`: ``du_law`` (A), ``qp_status`` (OSQP's status
+        value), ``qp_fallback`` (:class:`Fallback` level), ``measurement_ok``.
+
+    Notes
+    -----
+    Like :class:`smampc.gpc.Gpc`, a :class:`ConstrainedGpc` follows the sample protocol of
+    :func:`smampc.sim.simulate_closed_loop` (``reset()``, ``step(y, w_future) -> u``,
+    ``horizon``, ``track(u_applied)``): :meth:`step` keeps the histories and ``u_prev``
+    and applies ``u(t) = u(t−1) + Δu(t)`` with Δu(t) from :meth:`increment`.
     """
 
     def __init__(
@@ -307,6 +319,8 @@ class ConstrainedGpc:
         self._plan_age = 0
         self._cold = True
         self._set_matrices(self._theta)
+        self._sample = _SampleHistory(self.settings, self.u_min, self.u_max)
+        self.info: dict[str, float] = {}
 
     # ------------------------------------------------------------------ QP construction
     def _build_qp(self) -> tuple[_QpLayout, Any, Any]:
@@ -466,12 +480,63 @@ class ConstrainedGpc:
         self._set_matrices(self._theta)
         self._cold = True
 
-    def reset(self) -> None:
-        """Forget the stored plan and the last status; the next solve is a cold start."""
+    def reset(self, u0: float | None = None) -> None:
+        """Forget the stored plan and the last status; the next solve is a cold start.
+
+        For the sample protocol (:meth:`step`) also empty the histories and set the last
+        command to ``u0`` (A, default ``u_min``), as :meth:`smampc.gpc.Gpc.reset`.
+        """
         self.last_info = None
         self.last_plan = None
         self._plan_age = 0
         self._cold = True
+        self._sample.reset(self.u_min if u0 is None else u0)
+        self.info = {}
+
+    @property
+    def horizon(self) -> int:
+        """Reference preview needed beyond t by :meth:`step`: ``n2`` samples."""
+        return self.settings.n2
+
+    @property
+    def u_prev(self) -> float:
+        """The last command applied through :meth:`step`, A."""
+        return self._sample.u_prev
+
+    def step(self, y: float, w_future: ArrayLike) -> float:
+        """One sample: measurement ``y`` (mm) and preview ``w_future[k] = r(t+k)`` → u(t) (A).
+
+        ``u(t) = u(t−1) + Δu(t)`` with Δu(t) from :meth:`increment` (QP or fallback chain)
+        on the kept histories and ``w_future[n1 : n2 + 1]``; the command is finite and inside
+        ``[u_min, u_max]``. ``w_future`` needs at least ``n2 + 1`` values. A non-finite ``y``
+        changes no state and the last command is held.
+        """
+        w = self._sample.preview(w_future)
+        try:
+            y_in = float(y)
+        except (TypeError, ValueError):
+            y_in = math.nan
+        if not math.isfinite(y_in):
+            self.info = {"du_law": 0.0, "qp_status": 0.0, "qp_fallback": 0.0,
+                         "measurement_ok": 0.0}
+            return self._sample.u_prev
+        y_past = self._sample.candidate(y_in)
+        u_prev = self._sample.u_prev
+        du = self.increment(y_past, self._sample.du_past, w, u_prev=u_prev)
+        u = self._sample.clip(u_prev + du if math.isfinite(du) else 0.0)
+        self._sample.commit(y_past, u)
+        qi = self.last_info
+        self.info = {
+            "du_law": du,
+            "qp_status": float(qi.status_val) if qi is not None else 0.0,
+            "qp_fallback": float(qi.fallback) if qi is not None else 0.0,
+            "measurement_ok": 1.0,
+        }
+        return u
+
+    def track(self, u_applied: float) -> None:
+        """The plant applied ``u_applied`` (A) instead of the last command: record that."""
+        self._sample.track(u_applied)
 
     def _clip(self, du: float, u_prev: float) -> float:
         if self.du_max is not None:

@@ -32,6 +32,7 @@ the *filtered* signals ``y_f = y/T`` and ``Δu_f = Δu/T`` and need ``max(na + 1
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -400,12 +401,79 @@ def t_filter_history(
     n_y = check_int("n_y", n_y, 0)
     n_du = check_int("n_du", n_du, 0)
     y0 = float(y_arr[0]) / float(np.sum(t))
-    zi = signal.lfilter_zi([1.0], t) * y0 if t.size > 1 else np.zeros(0)
+    # the filter's state at rest with the input held at y(0): its output is then y0
+    zi = signal.lfilter_zi([1.0], t) * float(y_arr[0]) if t.size > 1 else np.zeros(0)
     yf = signal.lfilter([1.0], t, y_arr, zi=zi)[0] if t.size > 1 else y_arr.copy()
     duf = signal.lfilter([1.0], t, du_arr) if du_arr.size else du_arr
     y_hist = np.concatenate([yf[::-1], np.full(max(0, n_y - yf.size), y0)])[:n_y]
     du_hist = np.concatenate([np.asarray(duf)[::-1], np.zeros(max(0, n_du - duf.size))])[:n_du]
     return np.asarray(y_hist, dtype=float), np.asarray(du_hist, dtype=float)
+
+
+# ---------------------------------------------------------------------------- sample protocol
+class _SampleHistory:
+    """The state of the sample protocol (``reset``/``step``) of :class:`Gpc` and ConstrainedGpc.
+
+    Keeps ``y_past`` and ``du_past`` (T-filtered when a T filter is set: ``y_f(t) = y(t) −
+    Σ t_i y_f(t−i)``, the same recursion :func:`t_filter_history` computes in one go) and the
+    last applied command ``u_prev``. Before the first sample the y history is the steady state
+    of the first measurement (``y_f = y(0)/T(1)``) and the Δu history is at rest.
+    """
+
+    def __init__(self, settings: GpcSettings, u_min: float, u_max: float) -> None:
+        self.settings = settings
+        self.u_min = u_min
+        self.u_max = u_max
+        self._t = np.asarray(settings.t_filter[1:], dtype=float)
+        self.reset(u_min)
+
+    def reset(self, u0: float) -> None:
+        self.u_prev = check_range("u0", u0, self.u_min, self.u_max)
+        self.y_past: FloatArray | None = None
+        self.du_past: FloatArray = np.zeros(self.settings.n_du_past)
+
+    def preview(self, w_future: ArrayLike) -> FloatArray:
+        """``w_future[k] = r(t+k)`` → the reference over the cost rows ``t+n1 … t+n2``."""
+        s = self.settings
+        w = np.asarray(w_future, dtype=float).ravel()
+        if w.shape[0] < s.n2 + 1:
+            raise ValueError(
+                f"w_future has {w.shape[0]} values; {s.n2 + 1} are needed (r(t) … r(t+{s.n2}))"
+            )
+        return w[s.n1 : s.n2 + 1]
+
+    def candidate(self, y: float) -> FloatArray:
+        """``y_past`` with the new measurement ``y`` (not yet committed)."""
+        nt = self._t.size
+        if self.y_past is None:
+            y0 = y / (1.0 + float(np.sum(self._t)))
+            hist = np.full(self.settings.n_y_past, y0)
+        else:
+            hist = self.y_past
+        y_new = y - float(self._t @ hist[:nt]) if nt else y
+        return np.concatenate([[y_new], hist[:-1]])
+
+    def clip(self, u: float) -> float:
+        return min(max(u, self.u_min), self.u_max)
+
+    def commit(self, y_past: FloatArray, u: float) -> None:
+        """Accept the sample: the new ``y_past`` and the applied command ``u`` (A)."""
+        du = u - self.u_prev
+        nt = self._t.size
+        if self.du_past.size:
+            du_new = du - float(self._t @ self.du_past[:nt]) if nt else du
+            self.du_past = np.concatenate([[du_new], self.du_past[:-1]])
+        self.y_past = y_past
+        self.u_prev = u
+
+    def track(self, u_applied: float) -> None:
+        """The plant applied ``u_applied`` instead of the last command: correct Δu(t−1)."""
+        u = check_range("u_applied", u_applied)
+        delta = u - self.u_prev
+        if self.du_past.size:  # the filter is linear with a leading 1: Δu_f(t−1) moves by δ
+            self.du_past = self.du_past.copy()
+            self.du_past[0] += delta
+        self.u_prev = u
 
 
 # ---------------------------------------------------------------------------- Gpc
@@ -427,9 +495,18 @@ class Gpc:
     t_filter : array_like, optional
         Monic, stable T polynomial; then ``y_past``/``du_past`` must be the T-filtered
         histories (see :func:`t_filter_history`). Off by default.
+    u_min, u_max : float
+        Command limits of the sample protocol (:meth:`step`), A, ``u_min < u_max`` (default
+        0 … 0.85 A, the rig's drive). The law itself (:meth:`increment`, :meth:`plan`, and
+        the linear analysis) is the unconstrained eq. 41.
 
     Attributes
     ----------
+    horizon : int
+        Reference preview the sample protocol needs beyond t: ``n2`` samples.
+    info : dict[str, float]
+        Diagnostics of the last :meth:`step` (``du_law``: the law's Δu(t), A;
+        ``measurement_ok``: 1, or 0 when a non-finite y was ignored).
     G : ndarray, shape (n2 − n1 + 1, nu)
         Step-response (dynamic) matrix.
     gain : ndarray, shape (n2 − n1 + 1,)
@@ -443,12 +520,28 @@ class Gpc:
     law : casadi.Function
         The symbolic law (see :class:`GpcGraph`); evaluate with ``theta=model.theta``.
 
+    Notes
+    -----
+    A :class:`Gpc` follows the sample protocol of :func:`smampc.sim.simulate_closed_loop`
+    (``reset()``, ``step(y, w_future) -> u``, ``horizon``, ``track(u_applied)``), so a law
+    designed for a fixed model can be simulated as it is: :meth:`step` keeps the y and Δu
+    histories (T-filtered when ``t_filter`` is set), applies ``u(t) = u(t−1) + Δu(t)`` and
+    clips it to ``[u_min, u_max]``; the Δu history records the applied command (anti-windup).
+
     Examples
     --------
     >>> m = Carima([1.0, -0.8], [0.4, 0.6], dt=1.0)
     >>> c = Gpc(m, n1=1, n2=3, nu=3, move_weight=0.8)
     >>> np.round(c.gain, 4).tolist()
     [0.1334, 0.2859, 0.1471]
+
+    The same law in closed loop on the model itself, following a step to 1 (output units):
+
+    >>> from smampc.sim import LinearPlant, Step, simulate_closed_loop
+    >>> c = Gpc(m, n1=1, n2=3, nu=3, move_weight=0.8, u_min=-10.0, u_max=10.0)
+    >>> res = simulate_closed_loop(c, LinearPlant(m), Step(1.0, time=1.0), n_steps=30)
+    >>> round(float(res.measured[-1]), 6)
+    1.0
     """
 
     def __init__(
@@ -460,9 +553,13 @@ class Gpc:
         nu: int,
         move_weight: float,
         t_filter: ArrayLike | None = None,
+        u_min: float = 0.0,
+        u_max: float = 0.85,
     ) -> None:
         if not isinstance(model, Carima):
             raise TypeError(f"model must be a smampc.model.Carima, got {type(model).__name__}")
+        u_min = check_range("u_min", u_min)
+        u_max = check_range("u_max", u_max, u_min, lo_open=True)
         self.model = model
         self.graph = gpc_graph(
             model.na, model.nb, model.delay, n1, n2, nu, move_weight, t_filter=t_filter
@@ -490,6 +587,8 @@ class Gpc:
                 "the GPC gain is not finite for this model (G rank-deficient with "
                 f"move_weight={self.settings.move_weight:g}); use move_weight > 0"
             )
+        self._sample = _SampleHistory(self.settings, u_min, u_max)
+        self.info: dict[str, float] = {}
 
     @property
     def law(self) -> Any:
@@ -547,6 +646,65 @@ class Gpc:
         """
         f = self.free_response(y_past, du_past)
         return float(self.gain @ (_reference(w, self.settings.rows) - f))
+
+    # ------------------------------------------------------------------ sample protocol
+    @property
+    def horizon(self) -> int:
+        """Reference preview needed beyond t by :meth:`step`: ``n2`` samples."""
+        return self.settings.n2
+
+    @property
+    def u_min(self) -> float:
+        """Lower command limit of :meth:`step`, A."""
+        return self._sample.u_min
+
+    @property
+    def u_max(self) -> float:
+        """Upper command limit of :meth:`step`, A."""
+        return self._sample.u_max
+
+    @property
+    def u_prev(self) -> float:
+        """The last applied command, A."""
+        return self._sample.u_prev
+
+    def reset(self, u0: float | None = None) -> None:
+        """Empty histories; the last command is ``u0`` (A, default ``u_min``).
+
+        The first measurement after a reset is taken as the steady state before it (the
+        y history is filled with it) and the Δu history is at rest, so a plant settled at
+        ``u0`` starts bumplessly.
+        """
+        self._sample.reset(self.u_min if u0 is None else u0)
+        self.info = {}
+
+    def step(self, y: float, w_future: ArrayLike) -> float:
+        """One sample: measurement ``y`` and preview ``w_future[k] = r(t+k)`` → u(t) (A).
+
+        ``u(t) = clip(u(t−1) + Δu(t), u_min, u_max)`` with Δu(t) from :meth:`increment` on
+        the kept histories and ``w_future[n1 : n2 + 1]``. ``w_future`` needs at least
+        ``n2 + 1`` values (``ValueError`` otherwise; values beyond are ignored). A non-finite
+        ``y`` changes no state and the last command is held.
+        """
+        w = self._sample.preview(w_future)
+        try:
+            y_in = float(y)
+        except (TypeError, ValueError):
+            y_in = math.nan
+        if not math.isfinite(y_in):
+            self.info = {"du_law": 0.0, "measurement_ok": 0.0}
+            return self._sample.u_prev
+        y_past = self._sample.candidate(y_in)
+        du = self.increment(y_past, self._sample.du_past, w)
+        u = self._sample.u_prev if not math.isfinite(du) else self._sample.u_prev + du
+        u = self._sample.clip(u)
+        self._sample.commit(y_past, u)
+        self.info = {"du_law": du, "measurement_ok": 1.0}
+        return u
+
+    def track(self, u_applied: float) -> None:
+        """The plant applied ``u_applied`` (A) instead of the last command: record that."""
+        self._sample.track(u_applied)
 
     def __repr__(self) -> str:
         s = self.settings
