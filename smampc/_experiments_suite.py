@@ -32,7 +32,7 @@ from smampc.plant import SmaActuator, SmaParameters
 from smampc.sim import SimResult, Sine, simulate_closed_loop
 
 __all__ = ["Suite", "fairness_check", "metrics_document", "pi_anchor_rmse", "run_suite",
-           "write_outputs"]
+           "suite_metadata", "write_outputs"]
 
 Progress = Callable[[str], None]
 
@@ -214,34 +214,59 @@ def fairness_check(suite: Suite, *, quick: bool = False) -> dict[str, Any]:
     return out
 
 
-def _num(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
+def suite_metadata(suite: Suite) -> dict[str, Any]:
+    """:func:`smampc._provenance.run_metadata` of the suite: seed, quick, tuning, run id.
+
+    The tuning records the adaptive controllers' settings, the PID's gains, the
+    identification settings and each controller's reference preview (s).
+    """
+    from smampc._provenance import run_metadata
+
+    rig = suite.rig
+    d = rig.pid_design
+    per = next(iter(suite.results.values())) if suite.results else {}
+    preview = {c: float(r.metadata.get("controller_horizon", 0)) * r.dt for c, r in per.items()}
+    tuning = {"gpc": rig.gpc_settings, "cgpc": {"law": "qp"},
+              "pid": {"kp": d.kp, "ki": d.ki, "kd": d.kd, "method": d.method},
+              "identification": rig.settings, "preview_s": preview}
+    return run_metadata(seed=suite.seed, tuning=tuning, quick=suite.quick)
 
 
-def metrics_document(suite: Suite) -> dict[str, Any]:
+def metrics_document(suite: Suite, run: dict[str, Any] | None = None) -> dict[str, Any]:
     """``{experiment: {controller: {metric: value}}}``; sines add ``bound`` and ratios.
 
-    Non-finite metrics (e.g. overshoot of a sine) are ``null``. ``rmse_ratio_to_bound`` is
-    ``null`` when the bound's optimisation did not succeed (its status is in ``bound``).
+    ``run`` (default :func:`suite_metadata`) is stored under the key ``"run"``. Non-finite
+    numbers follow the toolbox's JSON rule (``smampc._provenance``): ``null`` (NaN, e.g.
+    the overshoot of a sine) and for ±∞ a sibling ``<metric>_nonfinite``. A
+    ``rmse_ratio_to_bound`` of ``null`` means the bound's optimisation did not succeed (its
+    status is in ``bound``).
     """
+    from smampc._provenance import to_json_safe
+
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
         doc[name] = {}
         b = suite.bounds.get(name)
         for ctrl, met in per.items():
-            entry: dict[str, Any] = {k: _num(v) for k, v in met.items()}
+            entry: dict[str, Any] = dict(met)
             if b is not None:
                 ratio = met["rmse_mm"] / b.rmse_mm if b.success and b.rmse_mm > 0 else math.nan
-                entry["rmse_ratio_to_bound"] = _num(ratio)
+                entry["rmse_ratio_to_bound"] = ratio
             doc[name][ctrl] = entry
         if b is not None:
-            doc[name]["bound"] = {k: (_num(v) if isinstance(v, float) else v)
-                                  for k, v in b.summary().items()}
-    return doc
+            doc[name]["bound"] = dict(b.summary())
+    doc["run"] = suite_metadata(suite) if run is None else run
+    return dict(to_json_safe(doc))
 
 
-def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None) -> None:
-    """Write ``metrics.json``, ``report.md``, ``runs/*.csv|json`` and the PNG figures."""
+def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
+                  formats: tuple[str, ...] = ("png",)) -> None:
+    """Write ``metrics.json``, ``report.md``, ``runs/*.csv|json`` and the figures.
+
+    ``formats``: figure formats (``"png"``, ``"svg"``, ``"pdf"``). Every file carries the
+    same run id (:func:`suite_metadata`): ``metrics.json`` and ``report.md`` the whole run
+    record, each per-run JSON its ``run_id`` in the metadata.
+    """
     from smampc import plotting
 
     say = _quiet if progress is None else progress
@@ -250,20 +275,23 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None) 
     out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs"
     runs.mkdir(exist_ok=True)
+    run = suite_metadata(suite)
     for name, per in suite.results.items():
         for ctrl, res in per.items():
+            res.metadata["run_id"] = run["run_id"]
             res.to_csv(runs / f"{name}_{ctrl}.csv")
             res.to_json(runs / f"{name}_{ctrl}.json")
     for name, b in suite.bounds.items():
+        b.result.metadata["run_id"] = run["run_id"]
         b.result.to_csv(runs / f"{name}_bound.csv")
         b.result.to_json(runs / f"{name}_bound.json")
     (out / "metrics.json").write_text(
-        json.dumps(metrics_document(suite), indent=2, allow_nan=False) + "\n"
+        json.dumps(metrics_document(suite, run), indent=2, allow_nan=False) + "\n"
     )
     suite.stage_times["outputs:data"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    figures = plotting.write_figures(suite, out)
+    figures = plotting.write_figures(suite, out, formats=formats)
     suite.stage_times["outputs:figures"] = time.perf_counter() - t1
-    (out / "report.md").write_text(plotting.report_markdown(suite, figures))
+    (out / "report.md").write_text(plotting.report_markdown(suite, figures, run=run))
     say(f"[outputs] {len(figures)} figures, metrics.json, report.md in {out} "
         f"({time.perf_counter() - t0:.1f} s)")

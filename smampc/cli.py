@@ -58,7 +58,8 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from smampc.experiments import reproduce_main
 
-    return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed))
+    formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
+    return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed, formats=formats))
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
@@ -100,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output directory")
     p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
+    p.add_argument("--formats", default="png", metavar="LIST",
+                   help="figure formats, comma-separated, from png, svg, pdf")
     p.set_defaults(func=_cmd_reproduce)
 
     p = add("codegen", "generate the adaptive controller's step as a malloc-free C library")

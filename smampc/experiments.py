@@ -111,6 +111,8 @@ from numpy.typing import NDArray
 
 from smampc._validation import check_int, check_range
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, model_check
+from smampc.constrained import ConstrainedGpc
+from smampc.gpc import Gpc
 from smampc.identification import ArxFit, batch_arx, prbs
 from smampc.metrics import compute_metrics
 from smampc.model import Carima
@@ -584,9 +586,11 @@ class StartFromHold:
         Label (``"gpc"``, ``"cgpc"``, ``"pid"``).
     """
 
-    def __init__(self, inner: AdaptiveGpc | Pid, u0: float, *, name: str) -> None:
-        if not isinstance(inner, (AdaptiveGpc, Pid)):
-            raise TypeError(f"inner={inner!r} must be an AdaptiveGpc or a Pid")
+    def __init__(self, inner: AdaptiveGpc | Pid | Gpc | ConstrainedGpc, u0: float, *,
+                 name: str) -> None:
+        if not isinstance(inner, (AdaptiveGpc, Pid, Gpc, ConstrainedGpc)):
+            raise TypeError(f"inner={inner!r} must be an AdaptiveGpc, Gpc, ConstrainedGpc "
+                            "or a Pid")
         self.inner = inner
         self.u0 = check_range("u0", u0, 0.0)
         self.name = name
@@ -613,9 +617,19 @@ class StartFromHold:
         """The inner controller's diagnostics."""
         return self.inner.info
 
+    @property
+    def theta(self) -> FloatArray | None:
+        """The inner GPC's θ (the adaptive estimate, or the fixed model's), None for a PID."""
+        return None if isinstance(self.inner, Pid) else self.inner.theta
+
+    @property
+    def model(self) -> Carima | None:
+        """The inner GPC's model, None for a PID."""
+        return None if isinstance(self.inner, Pid) else self.inner.model
+
     def track(self, u_applied: float) -> None:
-        """Forward the applied current to a PID's anti-windup (no-op for GPC)."""
-        if isinstance(self.inner, Pid):
+        """Forward the applied current to the anti-windup (no-op for the adaptive GPC)."""
+        if not isinstance(self.inner, AdaptiveGpc):
             self.inner.track(u_applied)
 
     def __repr__(self) -> str:
@@ -713,7 +727,8 @@ def _stage(msg: str) -> None:
     sys.stderr.flush()
 
 
-def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
+def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
+                   formats: tuple[str, ...] = ("png",)) -> int:
     """``smampc reproduce``: the whole suite, figures, ``metrics.json`` and ``report.md``.
 
     Parameters
@@ -724,6 +739,8 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
         Shortened runs (smoke tests).
     seed : int
         Sensor-noise seed.
+    formats : tuple of {"png", "svg", "pdf"}
+        Figure formats.
 
     Returns
     -------
@@ -734,8 +751,13 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
     """
     from smampc._experiments_suite import run_suite, write_outputs
 
+    from smampc.plotting import FIGURE_FORMATS
+
     try:
         seed = check_int("seed", seed, 0)
+        bad = [f for f in formats if f not in FIGURE_FORMATS]
+        if bad or not formats:
+            raise ValueError(f"formats={list(formats)!r}: each must be one of {FIGURE_FORMATS}")
     except (TypeError, ValueError) as exc:
         print(f"smampc reproduce: {exc}", file=sys.stderr)
         return 2
@@ -747,7 +769,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0) -> int:
     except IdentificationError as exc:
         _stage(f"identification failed: {exc}")
         return 1
-    write_outputs(suite, out, progress=_stage)
+    write_outputs(suite, out, progress=_stage, formats=formats)
     wall = time.perf_counter() - t0
     print(f"total wall time {wall:.1f} s")
     ok = all(b.success for b in suite.bounds.values())

@@ -1,20 +1,43 @@
-"""Figures and the report of ``smampc reproduce`` (mirroring the paper's Figs. 3–9).
+"""Figures: the public plot API and the figures and report of ``smampc reproduce``.
 
-Only the CLI / :func:`smampc.experiments.reproduce_main` import this module. Figures (PNG,
-matplotlib's Agg backend, axes labelled with units):
+The plot API (matplotlib; every function returns the ``Figure`` and draws nothing on screen
+by itself, so notebooks, scripts and the CLI share it):
 
-``fig3_pulse_response.png``    pulse reference and the three responses (Fig. 3);
-``fig4_pulse_control.png``     the currents of the pulse run (Fig. 4);
-``fig5_6_step.png``            step response, GPC vs PID (and cGPC) (Figs. 5–6);
-``fig7_sine20.png``            20 s sine with the tracking bound (Fig. 7);
-``fig8_sine80.png``            80 s sine with the tracking bound (Fig. 8);
-``fig9_hysteresis.png``        measured vs desired position over the second 80 s cycle, and
-                               position vs current of the same cycle (Fig. 9).
+:func:`plot_result`
+    One run (:class:`~smampc.sim.SimResult`, also as :meth:`SimResult.plot`): tracking,
+    error, current, temperature (true and the controller's estimate) and θ, one signal group
+    per panel, the metric window shaded.
+:func:`plot_comparison`
+    Several controllers on one experiment: tracking (with an optional tracking bound, drawn
+    only inside the metric window it was optimised over), error, and **one current panel per
+    controller** (their currents chatter and would hide each other). Legends name each
+    controller's reference preview and sit outside the axes, so they never cover data.
+:func:`plot_theta`
+    θ(t) of an adaptive run, one panel per parameter.
+:func:`plot_temperature`
+    True wire temperature and the controller's in-graph estimate, one panel per run.
+
+``smampc reproduce`` (:func:`write_figures`) writes, in each of the requested formats
+(PNG by default; SVG and PDF on request):
+
+``fig3_pulse_response``  pulse reference: responses and error (cf. the paper's Fig. 3);
+``fig4_pulse_control``   the currents of the pulse run, one panel per controller (Fig. 4);
+``fig5_6_step``          step response, GPC vs PID (and cGPC), currents (Figs. 5–6);
+``fig7_sine20``          20 s sine with the tracking bound (Fig. 7);
+``fig8_sine80``          80 s sine with the tracking bound (Fig. 8);
+``fig9_hysteresis``      measured vs desired position over the second 80 s cycle, and
+                         position vs current of the same cycle (Fig. 9);
+``fig10_theta``          θ(t) of the adaptive GPC on the 80 s sine;
+``fig11_temperature``    true vs estimated wire temperature on the 20 s sine.
+
+:func:`figure_captions` gives the caption of each (the report prints them).
 """
 
 from __future__ import annotations
 
 import math
+import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,127 +46,490 @@ import numpy as np
 if TYPE_CHECKING:
     from smampc._experiments_suite import Suite
     from smampc.experiments import IdentifiedRig
+    from smampc.sim import SimResult
 
-__all__ = ["report_markdown", "write_figures"]
+__all__ = [
+    "FIGURE_FORMATS",
+    "figure_captions",
+    "plot_comparison",
+    "plot_result",
+    "plot_temperature",
+    "plot_theta",
+    "preview_seconds",
+    "report_markdown",
+    "write_figures",
+]
+
+#: File formats :func:`write_figures` can write.
+FIGURE_FORMATS = ("png", "svg", "pdf")
 
 _COLORS = {"gpc": "tab:blue", "cgpc": "tab:green", "pid": "tab:red", "bound": "tab:purple"}
 _LABELS = {"gpc": "GPC (adaptive)", "cgpc": "cGPC (adaptive, QP)", "pid": "PID",
            "bound": "tracking bound (IPOPT)"}
+_WINDOW_COLOR = "0.9"
+_LEGEND = {"fontsize": 8, "loc": "upper left", "bbox_to_anchor": (1.01, 1.0),
+           "borderaxespad": 0.0, "frameon": False}
 
 
-def _plt() -> Any:
-    import matplotlib
+def _figure(figsize: tuple[float, float]) -> Any:
+    """A new figure: through pyplot where it is in use (notebooks), else a bare Figure.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    A bare ``matplotlib.figure.Figure`` needs no GUI backend (the CLI writes files only).
+    """
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        return plt.figure(figsize=figsize, layout="constrained")
+    from matplotlib.figure import Figure
 
-    return plt
+    return Figure(figsize=figsize, layout="constrained")
 
 
-def _tracking(ax: Any, suite: Suite, name: str, ctrls: tuple[str, ...], bound: bool) -> None:
-    per = suite.results[name]
-    first = per[ctrls[0]]
-    ax.plot(first.time, first.reference, "k--", lw=1.2, label="reference")
-    for c in ctrls:
-        r = per[c]
-        ax.plot(r.time, r.measured, color=_COLORS[c], lw=1.0, label=_LABELS[c])
-    b = suite.bounds.get(name)
-    if bound and b is not None:
-        ax.plot(b.result.time, b.result.measured, color=_COLORS["bound"], lw=0.9, alpha=0.8,
-                label=f"{_LABELS['bound']} [{b.status}]")
-    ax.set_xlabel("time (s)")
+def _close(fig: Any) -> None:
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close(fig)
+
+
+def preview_seconds(result: SimResult) -> float:
+    """The reference preview the run's controller saw beyond t, s (``horizon · dt``)."""
+    return float(result.metadata.get("controller_horizon", 0)) * result.dt
+
+
+def _preview_text(result: SimResult) -> str:
+    pv = preview_seconds(result)
+    return "no preview" if pv == 0 else f"preview {pv:g} s"
+
+
+def _window(result: SimResult) -> tuple[float, float]:
+    w = result.metadata.get("metric_window", [0.0, math.inf])
+    t_end = float(result.time[-1]) + result.dt if result.time.size else 0.0
+    lo = 0.0 if w[0] is None else float(w[0])
+    hi = t_end if w[1] is None or not math.isfinite(float(w[1])) else min(float(w[1]), t_end)
+    return lo, hi
+
+
+def _shade(ax: Any, result: SimResult, *, label: bool) -> None:
+    lo, hi = _window(result)
+    if hi > lo:
+        ax.axvspan(lo, hi, color=_WINDOW_COLOR, zorder=0,
+                   label="metric window" if label else None)
+
+
+def _label(name: str, result: SimResult | None) -> str:
+    base = _LABELS.get(name, name)
+    return base if result is None else f"{base}, {_preview_text(result)}"
+
+
+def _color(name: str, k: int) -> str:
+    return _COLORS.get(name, f"C{k}")
+
+
+def _new_figure(fig: Any, n_rows: int, height: float, width: float = 9.0) -> tuple[Any, Any]:
+    if fig is None:
+        fig = _figure((width, height))
+    else:
+        fig.clear()
+    axes = fig.subplots(n_rows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, axes
+
+
+_DEFAULT_SIGNALS = ("tracking", "error", "current", "temperature", "theta")
+
+
+def plot_result(result: SimResult, *, signals: Sequence[str] | None = None,
+                title: str | None = None, fig: Any = None) -> Any:
+    """Plot one closed-loop run, one signal group per panel, the metric window shaded.
+
+    Parameters
+    ----------
+    result : SimResult
+    signals : sequence of str, optional
+        Panels, from ``"tracking"`` (reference, measured and true position, mm), ``"error"``
+        (r − y, mm), ``"current"`` (applied current, A; the command too where it differs),
+        ``"temperature"`` (true wire temperature and the controller's estimate, °C),
+        ``"theta"`` (θ(t), one panel per parameter). Default: all that the run has data for.
+    title : str, optional
+    fig : matplotlib.figure.Figure, optional
+        Draw into this figure (cleared first).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> from smampc.model import Carima
+    >>> from smampc.pid import Pid
+    >>> from smampc.sim import LinearPlant, Step, simulate_closed_loop
+    >>> m = Carima([1.0, -0.9], [0.1], dt=0.1)
+    >>> res = simulate_closed_loop(Pid(1.0, 1.0, dt=0.1), LinearPlant(m), Step(1.0, time=1.0),
+    ...                            duration=10.0)
+    >>> fig = plot_result(res)
+    >>> [ax.get_ylabel() for ax in fig.axes]
+    ['position (mm)', 'error r − y (mm)', 'current (A)']
+    """
+    names, theta = result.theta()
+    has_temp = bool(np.any(np.isfinite(result.temperature))) or bool(
+        np.any(np.isfinite(result.diagnostics.get("temperature_estimate", np.nan))))
+    if signals is None:
+        signals = [s for s in _DEFAULT_SIGNALS
+                   if (s != "temperature" or has_temp) and (s != "theta" or names)]
+    unknown = [s for s in signals if s not in _DEFAULT_SIGNALS]
+    if unknown:
+        raise ValueError(f"signals={list(signals)!r}: {unknown} not in {_DEFAULT_SIGNALS}")
+    rows: list[tuple[str, int]] = []
+    for s in signals:
+        rows += [(s, j) for j in range(len(names))] if s == "theta" else [(s, -1)]
+    n = len(rows)
+    fig, axes = _new_figure(fig, n, max(2.0, 1.6 * n + 0.6))
+    t = result.time
+    for ax, (what, j) in zip(axes, rows, strict=True):
+        _shade(ax, result, label=ax is axes[0])
+        if what == "tracking":
+            ax.plot(t, result.reference, "k--", lw=1.0, label="reference")
+            ax.plot(t, result.measured, color="C0", lw=0.9, label="measured")
+            ax.plot(t, result.position, color="C1", lw=0.8, alpha=0.8, label="true position")
+            ax.set_ylabel("position (mm)")
+        elif what == "error":
+            ax.plot(t, result.error, color="C0", lw=0.9)
+            ax.axhline(0.0, color="k", lw=0.6)
+            ax.set_ylabel("error r − y (mm)")
+        elif what == "current":
+            ax.step(t, result.current, where="post", color="C0", lw=0.9, label="applied")
+            if not np.allclose(result.command, result.current, equal_nan=True, atol=1e-9):
+                ax.step(t, result.command, where="post", color="C3", lw=0.6, alpha=0.7,
+                        label="command")
+            ax.set_ylabel("current (A)")
+        elif what == "temperature":
+            ax.plot(t, result.temperature, color="C3", lw=1.0, label="true (plant)")
+            est = result.diagnostics.get("temperature_estimate")
+            if est is not None and np.any(np.isfinite(est)):
+                ax.plot(t, est, color="C0", lw=1.0, ls="--", label="controller's estimate")
+            ax.set_ylabel("temperature (°C)")
+        else:
+            ax.plot(t, theta[:, j], color=f"C{j % 10}", lw=0.9)
+            ax.set_ylabel(f"θ: {names[j]}")
+        ax.grid(alpha=0.3)
+        handles, _ = ax.get_legend_handles_labels()
+        if handles:
+            ax.legend(**_LEGEND)
+    axes[-1].set_xlabel("time (s)")
+    ctrl = result.metadata.get("controller_name", result.metadata.get("controller", ""))
+    exp = result.metadata.get("experiment", "")
+    head = title if title is not None else " — ".join(str(x) for x in (exp, ctrl) if x)
+    head = f"{head} ({_preview_text(result)}; metric window shaded)".strip()
+    fig.suptitle(head, fontsize=10)
+    return fig
+
+
+def plot_comparison(results: Mapping[str, SimResult], *, bound: SimResult | None = None,
+                    bound_label: str | None = None, title: str | None = None,
+                    error: bool = True, currents: bool = True, i_max: float | None = None,
+                    fig: Any = None) -> Any:
+    """Several controllers on the same experiment.
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Runs by controller name (``"gpc"``, ``"cgpc"``, ``"pid"`` get the report's colours).
+    bound : SimResult, optional
+        The tracking bound's run; drawn only inside the metric window (the only part its
+        optimisation is about) in the tracking and error panels.
+    bound_label : str, optional
+        Legend entry of the bound (default "tracking bound (IPOPT)").
+    title : str, optional
+    error : bool
+        Add the error panel.
+    currents : bool
+        Add one current panel per controller.
+    i_max : float, optional
+        Drive limit drawn in the current panels (A).
+    fig : matplotlib.figure.Figure, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not results:
+        raise ValueError("results is empty: give at least one SimResult")
+    names = list(results)
+    first = results[names[0]]
+    n = 1 + int(error) + (len(names) if currents else 0)
+    heights = [3.0] + ([2.0] if error else []) + ([1.3] * len(names) if currents else [])
+    if fig is None:
+        fig = _figure((9.5, 1.0 + sum(heights)))
+    else:
+        fig.clear()
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False,
+                        gridspec_kw={"height_ratios": heights})[:, 0]
+    ax = axes[0]
+    for a in axes:
+        _shade(a, first, label=a is ax)
+    ax.plot(first.time, first.reference, "k--", lw=1.1, label="reference")
+    for k, c in enumerate(names):
+        r = results[c]
+        ax.plot(r.time, r.measured, color=_color(c, k), lw=0.9, label=_label(c, r))
+    sel = None
+    if bound is not None:
+        lo, hi = _window(bound)
+        sel = (bound.time >= lo) & (bound.time <= hi)
+        lab = bound_label or _LABELS["bound"]
+        ax.plot(bound.time[sel], bound.measured[sel], color=_COLORS["bound"], lw=0.9,
+                alpha=0.85, label=f"{lab} (in the window)")
     ax.set_ylabel("position (mm)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(**_LEGEND)
+    row = 1
+    if error:
+        ea = axes[row]
+        for k, c in enumerate(names):
+            r = results[c]
+            ea.plot(r.time, r.error, color=_color(c, k), lw=0.8, label=_LABELS.get(c, c))
+        if bound is not None and sel is not None:
+            ea.plot(bound.time[sel], bound.error[sel], color=_COLORS["bound"], lw=0.8,
+                    label=bound_label or _LABELS["bound"])
+        ea.axhline(0.0, color="k", lw=0.6)
+        ea.set_ylabel("error r − y (mm)")
+        ea.legend(**_LEGEND)
+        row += 1
+    if currents:
+        top = max(float(np.nanmax(results[c].current)) for c in names)
+        lim = top if i_max is None else max(top, i_max)
+        for k, c in enumerate(names):
+            ca = axes[row]
+            r = results[c]
+            ca.step(r.time, r.current, where="post", color=_color(c, k), lw=0.8,
+                    label=_LABELS.get(c, c))
+            if i_max is not None:
+                ca.axhline(i_max, color="k", lw=0.7, ls=":", label="drive limit")
+            ca.set_ylim(-0.03 * lim, 1.08 * lim)
+            ca.set_ylabel("I (A)")
+            ca.legend(**_LEGEND)
+            row += 1
+    for a in axes:
+        a.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    if title is not None:
+        fig.suptitle(title, fontsize=10)
+    return fig
 
 
-def write_figures(suite: Suite, out: Path) -> list[Path]:
-    """Write the PNG figures of the module docstring into ``out``; returns their paths."""
-    plt = _plt()
+def plot_theta(result: SimResult, *, title: str | None = None, fig: Any = None) -> Any:
+    """θ(t) of a run, one panel per parameter (3 columns), metric window shaded.
+
+    Raises
+    ------
+    ValueError
+        If the run logged no θ (e.g. a PID).
+    """
+    names, theta = result.theta()
+    if not names:
+        raise ValueError("this SimResult has no theta_* diagnostics (the controller has no θ)")
+    ncol = 3
+    nrow = math.ceil(len(names) / ncol)
+    if fig is None:
+        fig = _figure((10.0, 1.0 + 1.7 * nrow))
+    else:
+        fig.clear()
+    axes = fig.subplots(nrow, ncol, sharex=True, squeeze=False).ravel()
+    for j, ax in enumerate(axes):
+        if j >= len(names):
+            ax.set_visible(False)
+            continue
+        _shade(ax, result, label=False)
+        ax.plot(result.time, theta[:, j], color=f"C{j % 10}", lw=0.9)
+        ax.set_title(names[j], fontsize=9)
+        ax.grid(alpha=0.3)
+        if j >= len(names) - ncol:
+            ax.set_xlabel("time (s)")
+    fig.suptitle(title or "θ(t), the RLS estimate (metric window shaded)", fontsize=10)
+    return fig
+
+
+def plot_temperature(results: Mapping[str, SimResult], *, t_limit: float | None = None,
+                     title: str | None = None, fig: Any = None) -> Any:
+    """True wire temperature and the controller's estimate, one panel per run.
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+    t_limit : float, optional
+        A temperature limit drawn in every panel (°C), e.g. the plant's overheat guard.
+    """
+    if not results:
+        raise ValueError("results is empty: give at least one SimResult")
+    names = list(results)
+    fig, axes = _new_figure(fig, len(names), 1.0 + 2.0 * len(names))
+    for k, (ax, c) in enumerate(zip(axes, names, strict=True)):
+        r = results[c]
+        _shade(ax, r, label=k == 0)
+        ax.plot(r.time, r.temperature, color=_color(c, k), lw=1.0, label="true (plant)")
+        est = r.diagnostics.get("temperature_estimate")
+        if est is not None and np.any(np.isfinite(est)):
+            ax.plot(r.time, est, color="k", lw=0.9, ls="--", label="controller's estimate")
+        if t_limit is not None:
+            ax.axhline(t_limit, color="k", lw=0.7, ls=":", label=f"limit {t_limit:g} °C")
+        ax.set_ylabel("T (°C)")
+        ax.set_title(_LABELS.get(c, c), fontsize=9, loc="left")
+        ax.grid(alpha=0.3)
+        ax.legend(**_LEGEND)
+    axes[-1].set_xlabel("time (s)")
+    if title is not None:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+# ============================================================================ reproduce
+def _preview_sentence(suite: Suite) -> str:
+    per = next(iter(suite.results.values())) if suite.results else {}
+    parts = [f"{_LABELS.get(c, c)}: {_preview_text(r)}" for c, r in per.items()]
+    return ("Reference preview (how far ahead each controller sees the reference): "
+            + "; ".join(parts) + ".") if parts else ""
+
+
+def figure_captions(suite: Suite) -> dict[str, str]:
+    """Caption of each figure of :func:`write_figures`, by file stem."""
+    pv = _preview_sentence(suite)
+    win = "The shaded band is the metric window (where the RMSE is computed)."
+    return {
+        "fig3_pulse_response": f"Pulse reference: measured position and error. {win} {pv}",
+        "fig4_pulse_control": "Pulse reference: the applied current, one panel per "
+                              "controller; the dotted line is the drive limit.",
+        "fig5_6_step": f"Step reference: GPC vs PID (and cGPC), then each controller's "
+                       f"current. {win} {pv}",
+        "fig7_sine20": f"20 s sine: responses, error and currents. The tracking bound is the "
+                       "best open-loop current found for the metric window, re-simulated on "
+                       f"the plant; it is drawn only inside that window. {win} {pv}",
+        "fig8_sine80": f"80 s sine, as Fig. 7: the bound is drawn inside the metric window "
+                       f"only. {win} {pv}",
+        "fig9_hysteresis": "Left: measured vs desired position over the second 80 s cycle "
+                           "(the diagonal is perfect tracking). Right: position vs current "
+                           "of the same cycle, the wire's hysteresis as each controller "
+                           "drives it.",
+        "fig10_theta": "θ(t) of the adaptive GPC on the 80 s sine: the RLS estimate "
+                       "(forgetting 0.98) of a1 … a5, b0 … b3, starting from the "
+                       "identified model. The shaded band is the metric window.",
+        "fig11_temperature": "20 s sine: the wire's true temperature (plant) and the "
+                             "adaptive controllers' in-graph estimate (dashed; the PID has "
+                             "none), one panel per controller; the dotted line is the "
+                             "plant's overheat guard.",
+    }
+
+
+def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",)) -> list[Path]:
+    """Write the figures of the module docstring into ``out``.
+
+    Parameters
+    ----------
+    suite : Suite
+    out : Path
+    formats : sequence of {"png", "svg", "pdf"}
+        File formats; every figure is written in each.
+
+    Returns
+    -------
+    list of Path
+        Every file written, figure by figure in the order of the module docstring (formats
+        in the order given).
+    """
+    fmts = tuple(formats)
+    bad = [f for f in fmts if f not in FIGURE_FORMATS]
+    if bad or not fmts:
+        raise ValueError(f"formats={list(fmts)!r}: each must be one of {FIGURE_FORMATS}")
     out = Path(out)
     paths: list[Path] = []
-    ctrls = tuple(next(iter(suite.results.values())).keys()) if suite.results else ()
+    i_max = float(suite.rig.params.i_max)
 
-    def save(fig: Any, fname: str) -> None:
-        p = out / fname
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+    def save(fig: Any, stem: str) -> None:
+        for f in fmts:
+            p = out / f"{stem}.{f}"
+            fig.savefig(p, dpi=110, metadata=_file_metadata(f))
+            paths.append(p)
+        _close(fig)
 
-    if "pulse" in suite.results:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        _tracking(ax, suite, "pulse", ctrls, bound=False)
-        ax.set_title("Pulse reference: system response (cf. paper Fig. 3)")
-        save(fig, "fig3_pulse_response.png")
-        fig, ax = plt.subplots(figsize=(8, 3.5))
-        for c in ctrls:
-            r = suite.results["pulse"][c]
-            ax.step(r.time, r.current, where="post", color=_COLORS[c], lw=1.0, label=_LABELS[c])
-        ax.axhline(suite.rig.params.i_max, color="k", lw=0.8, ls=":", label="drive limit")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("current (A)")
-        ax.set_title("Pulse reference: control signal (cf. paper Fig. 4)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        save(fig, "fig4_pulse_control.png")
-    if "step" in suite.results:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        _tracking(axes[0], suite, "step", ctrls, bound=False)
-        axes[0].set_title("Step reference: GPC vs PID (cf. paper Figs. 5-6)")
-        for c in ctrls:
-            r = suite.results["step"][c]
-            axes[1].step(r.time, r.current, where="post", color=_COLORS[c], lw=1.0,
-                         label=_LABELS[c])
-        axes[1].set_xlabel("time (s)")
-        axes[1].set_ylabel("current (A)")
-        axes[1].grid(alpha=0.3)
-        save(fig, "fig5_6_step.png")
-    for name, fname, fig_no in (("sine20", "fig7_sine20.png", "7"),
-                                ("sine80", "fig8_sine80.png", "8")):
-        if name not in suite.results:
-            continue
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        _tracking(axes[0], suite, name, ctrls, bound=True)
-        axes[0].set_title(f"Sine reference, period {name[4:]} s (cf. paper Fig. {fig_no})")
-        for c in ctrls:
-            r = suite.results[name][c]
-            axes[1].plot(r.time, r.error, color=_COLORS[c], lw=0.9, label=_LABELS[c])
-        b = suite.bounds.get(name)
-        if b is not None:
-            axes[1].plot(b.result.time, b.result.error, color=_COLORS["bound"], lw=0.9,
-                         label=_LABELS["bound"])
-        axes[1].set_xlabel("time (s)")
-        axes[1].set_ylabel("error r - y (mm)")
-        axes[1].grid(alpha=0.3)
-        save(fig, fname)
-    if "sine80" in suite.results:
-        ref = suite.results["sine80"][ctrls[0]]
-        period = float(ref.metadata["reference"]["period"])
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
-        for c in ctrls:
-            r = suite.results["sine80"][c]
-            sel = (r.time >= period) & (r.time < 2 * period)
-            if not np.any(sel):  # quick runs: the part of the second cycle there is
-                sel = r.time >= min(period, float(r.time[-1]))
-            axes[0].plot(r.reference[sel], r.measured[sel], color=_COLORS[c], lw=1.0,
-                         label=_LABELS[c])
-            axes[1].plot(r.current[sel], r.position[sel], color=_COLORS[c], lw=1.0,
-                         label=_LABELS[c])
-        lo = float(np.min(ref.reference))
-        hi = float(np.max(ref.reference))
-        axes[0].plot([lo, hi], [lo, hi], "k:", lw=0.8, label="ideal")
-        axes[0].set_xlabel("desired position (mm)")
-        axes[0].set_ylabel("measured position (mm)")
-        axes[0].set_title("Input-output relation, second 80 s cycle (cf. Fig. 9)")
-        axes[1].set_xlabel("current (A)")
-        axes[1].set_ylabel("position (mm)")
-        axes[1].set_title("Position vs current, same cycle: the plant's hysteresis")
-        for ax in axes:
+    res = suite.results
+    if "pulse" in res:
+        save(plot_comparison(res["pulse"], currents=False,
+                             title="Pulse reference: system response (cf. paper Fig. 3)"),
+             "fig3_pulse_response")
+        fig, axes = _new_figure(None, len(res["pulse"]), 1.0 + 1.5 * len(res["pulse"]))
+        for k, (ax, (c, r)) in enumerate(zip(axes, res["pulse"].items(), strict=True)):
+            ax.step(r.time, r.current, where="post", color=_color(c, k), lw=0.9,
+                    label=_label(c, r))
+            ax.axhline(i_max, color="k", lw=0.7, ls=":", label="drive limit")
+            ax.set_ylabel("current (A)")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-        save(fig, "fig9_hysteresis.png")
+            ax.legend(**_LEGEND)
+        axes[-1].set_xlabel("time (s)")
+        fig.suptitle("Pulse reference: control signal (cf. paper Fig. 4)", fontsize=10)
+        save(fig, "fig4_pulse_control")
+    if "step" in res:
+        save(plot_comparison(res["step"], error=False, i_max=i_max,
+                             title="Step reference: GPC vs PID (cf. paper Figs. 5-6)"),
+             "fig5_6_step")
+    for name, stem, fig_no in (("sine20", "fig7_sine20", "7"), ("sine80", "fig8_sine80", "8")):
+        if name not in res:
+            continue
+        b = suite.bounds.get(name)
+        save(plot_comparison(res[name], bound=None if b is None else b.result,
+                             bound_label=None if b is None else
+                             f"{_LABELS['bound']} [{b.status}]", i_max=i_max,
+                             title=f"Sine reference, period {name[4:]} s (cf. paper Fig. "
+                                   f"{fig_no}); metric window shaded"),
+             stem)
+    if "sine80" in res:
+        save(_hysteresis_figure(suite), "fig9_hysteresis")
+        gpc = res["sine80"].get("gpc")
+        if gpc is not None and gpc.theta()[0]:
+            save(plot_theta(gpc, title="Adaptive GPC on the 80 s sine: θ(t) (metric window "
+                                       "shaded)"), "fig10_theta")
+    if "sine20" in res:
+        t_guard = getattr(suite.rig.params, "t_cutoff", None)
+        save(plot_temperature(res["sine20"], t_limit=None if t_guard is None else
+                              float(t_guard),
+                              title="20 s sine: true vs estimated wire temperature"),
+             "fig11_temperature")
     return paths
+
+
+def _file_metadata(fmt: str) -> dict[str, Any]:
+    """No creation dates in the files, so the same run gives the same bytes."""
+    if fmt == "svg":
+        return {"Date": None}
+    if fmt == "pdf":
+        return {"CreationDate": None}
+    return {}
+
+
+def _hysteresis_figure(suite: Suite) -> Any:
+    per = suite.results["sine80"]
+    ctrls = tuple(per)
+    ref = per[ctrls[0]]
+    period = float(ref.metadata["reference"]["period"])
+    fig = _figure((11.0, 4.8))
+    axes = fig.subplots(1, 2)
+    for k, c in enumerate(ctrls):
+        r = per[c]
+        sel = (r.time >= period) & (r.time < 2 * period)
+        if not np.any(sel):  # quick runs: the part of the second cycle there is
+            sel = r.time >= min(period, float(r.time[-1]))
+        axes[0].plot(r.reference[sel], r.measured[sel], color=_color(c, k), lw=1.0,
+                     label=_LABELS.get(c, c))
+        axes[1].plot(r.current[sel], r.position[sel], color=_color(c, k), lw=1.0,
+                     label=_LABELS.get(c, c))
+    lo = float(np.min(ref.reference))
+    hi = float(np.max(ref.reference))
+    axes[0].plot([lo, hi], [lo, hi], "k:", lw=0.8, label="ideal")
+    axes[0].set_xlabel("desired position (mm)")
+    axes[0].set_ylabel("measured position (mm)")
+    axes[0].set_title("Input-output relation, second 80 s cycle (cf. Fig. 9)", fontsize=10)
+    axes[1].set_xlabel("current (A)")
+    axes[1].set_ylabel("true position (mm)")
+    axes[1].set_title("Position vs current, same cycle: the plant's hysteresis", fontsize=10)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper left")
+    axes[1].legend(fontsize=8, loc="lower right")
+    return fig
 
 
 def _fmt(v: float, digits: int = 4) -> str:
@@ -178,7 +564,10 @@ def _fairness_lines(suite: Suite) -> list[str]:
     lines = ["", "## Fairness of the PID baseline", "",
              "One identification experiment gives the model that starts GPC and cGPC and "
              "designs the PID (Ms ≤ 1.5 on that model); all three have the drive's limits "
-             f"0 … {rig.params.i_max:g} A and anti-windup.", "",
+             f"0 … {rig.params.i_max:g} A and anti-windup. "
+             + (_preview_sentence(suite) + " GPC's preview is part of the method (its "
+                "cost looks N2 samples ahead); the PID, a feedback law, uses r(t) only."
+                if suite.results else ""), "",
              "| quantity | value |", "|---|---|",
              f"| identified model DC gain | {rig.model.dc_gain:.4g} mm/A |",
              f"| true in-band heating gain (plant, +2 mA step from the hold state, 60 s) | "
@@ -230,8 +619,65 @@ def _fairness_lines(suite: Suite) -> list[str]:
     return lines
 
 
-def report_markdown(suite: Suite, figures: list[Path]) -> str:
-    """The report: main table, ratios to the bound, winners, model, PID, bound status."""
+def _run_lines(run: dict[str, Any] | None) -> list[str]:
+    if not run:
+        return []
+    v = run.get("versions", {})
+    git = run.get("git")
+    commit = ("not a git checkout" if not git else
+              f"`{git['commit'][:12]}`" + (" (with uncommitted changes)" if git.get("dirty")
+                                           else ""))
+    lines = ["", "## Run", "",
+             "| | |", "|---|---|",
+             f"| run id | `{run.get('run_id')}` |",
+             f"| created (UTC) | {run.get('created_utc')} |",
+             f"| seed | {run.get('seed')} |",
+             f"| source commit | {commit} |",
+             "| versions | " + ", ".join(f"{k} {val}" for k, val in v.items()) + " |"]
+    tuning = run.get("tuning") or {}
+    g = tuning.get("gpc") or {}
+    if g:
+        keys = ("na", "nb", "delay", "n1", "n2", "nu", "move_weight", "forgetting", "dt",
+                "u_min", "u_max")
+        lines.append("| GPC tuning | " + ", ".join(f"{k} = {g[k]}" for k in keys if k in g)
+                     + " |")
+    pid = tuning.get("pid") or {}
+    if pid:
+        lines.append(f"| PID | Kp = {pid['kp']:.4g} A/mm, Ki = {pid['ki']:.4g} A/(mm s), "
+                     f"Kd = {pid['kd']:.4g} A s/mm ({pid['method']}) |")
+    lines += ["", "The same run id is in `metrics.json` (key `run`, with the full tuning) "
+              "and in the metadata of every file under `runs/`."]
+    return lines
+
+
+def _fit_lines(rig: IdentifiedRig) -> list[str]:
+    return [
+        f"- fit on the identification record (NRMSE, 100 % = perfect, 0 % = no better than "
+        f"the record's mean, negative = worse than the mean): one-step "
+        f"{rig.fit.fit:.1f} % — the one-sample-ahead prediction of Δy(t) from measured "
+        f"data (eq. 15's regression), {rig.fit.n_samples} rows; free run "
+        f"{rig.fit.fit_simulation:.1f} % — the model simulated from the current alone, "
+        "never corrected by a measurement. A linear model cannot free-run a hysteretic wire "
+        "(in the cooling dead band the current changes and the wire does not move), so a "
+        "poor or negative free-run fit is expected; what GPC uses is the prediction over "
+        "its 2 s horizon restarted from the measured output at every sample, and the RLS "
+        "keeps correcting θ online.",
+    ]
+
+
+def report_markdown(suite: Suite, figures: list[Path], *,
+                    run: dict[str, Any] | None = None) -> str:
+    """The report: run record, main table, ratios to the bound, model, PID, figures.
+
+    Parameters
+    ----------
+    suite : Suite
+    figures : list of Path
+        As returned by :func:`write_figures`; the PNGs (else the first format) are linked,
+        each with its caption (:func:`figure_captions`).
+    run : dict, optional
+        The run record (``smampc._experiments_suite.suite_metadata``).
+    """
     rig = suite.rig
     ctrls = tuple(next(iter(suite.metrics.values())).keys()) if suite.metrics else ()
     lines = ["# smampc reproduce — the paper's experiments on the simulated rig", ""]
@@ -239,6 +685,10 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
                  "every run starts from the wire settled at the hold current "
                  f"{rig.hold_current:.4f} A (position {rig.settings.hold_position:g} mm, "
                  f"T = {rig.initial_state[0]:.2f} °C, ξ = {rig.initial_state[1]:.3f}).")
+    pv = _preview_sentence(suite)
+    if pv:
+        lines += ["", pv]
+    lines += _run_lines(run)
     lines += ["", "## Main table: tracking RMSE (mm, measured position, metric window)", ""]
     head = "| experiment | " + " | ".join(ctrls) + " | bound | winner |"
     lines += [head, "|" + "---|" * (len(ctrls) + 3)]
@@ -300,8 +750,7 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
               f"d = {m.delay}, Ts = {m.dt:g} s",
               f"- DC gain {m.dc_gain:.4g} mm/A; largest pole modulus "
               f"{float(np.max(np.abs(m.poles))):.4f}",
-              f"- fit: one-step {rig.fit.fit:.1f} %, free run {rig.fit.fit_simulation:.1f} % "
-              f"(NRMSE), {rig.fit.n_samples} rows",
+              *_fit_lines(rig),
               _input_line(rig)]
     d = rig.pid_design
     lines += ["", "## PID (designed from the same model)", "",
@@ -317,5 +766,13 @@ def report_markdown(suite: Suite, figures: list[Path]) -> str:
     lines += ["", "## Stage times (s)", ""]
     lines += [f"- {k}: {v:.2f}" for k, v in suite.stage_times.items()]
     lines += ["", "## Figures", ""]
-    lines += [f"![{p.stem}]({p.name})" for p in figures]
+    captions = figure_captions(suite)
+    by_stem: dict[str, list[Path]] = {}
+    for p in figures:
+        by_stem.setdefault(p.stem, []).append(p)
+    for stem, files in by_stem.items():
+        shown = next((p for p in files if p.suffix == ".png"), files[0])
+        others = [p.name for p in files if p is not shown]
+        lines += [f"![{stem}]({shown.name})", "", f"*{captions.get(stem, stem)}*"
+                  + (f" (also: {', '.join(others)})" if others else ""), ""]
     return "\n".join(lines) + "\n"

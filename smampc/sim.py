@@ -31,6 +31,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from smampc._provenance import from_json_safe, to_json_safe, versions
 from smampc._validation import check_array, check_finite, check_int, check_range
 from smampc.model import Carima
 
@@ -466,7 +467,10 @@ class SimResult:
     power : ndarray, shape (n,), W
         Electrical power reported by the plant for the interval starting at ``t_k``.
     diagnostics : dict[str, ndarray]
-        One array of shape (n,) per key of ``controller.info`` (NaN where a key was missing).
+        One array of shape (n,) per key of ``controller.info`` (NaN where a key was missing),
+        and, for a controller with a ``theta`` (GPC: its model's θ, the adaptive one's
+        estimate after the sample's update), one ``theta_<name>`` array per parameter
+        (``theta_a1 …``, ``theta_b0 …``; see :meth:`theta`).
     metadata : dict
         ``dt``, ``n_steps``, ``controller``, ``plant``, ``plant_params``, ``seed``,
         ``reference`` (type and fields), ``metric_window`` ([t0, t1] s), ``versions``,
@@ -517,81 +521,161 @@ class SimResult:
                 w.writerow([repr(float(x)) for x in row])
 
     def to_json(self, path: str | Path) -> None:
-        """Write everything as strict JSON (non-finite numbers as ``null``)."""
+        """Write everything as strict JSON.
+
+        Non-finite numbers follow the toolbox's one rule (``smampc._provenance``): ``null``,
+        which alone means NaN, and for ±∞ a sibling ``<key>_nonfinite`` entry (``"inf"``,
+        ``"-inf"``, or ``{"inf": [indices], "-inf": [indices]}`` for an array).
+        """
         doc = {
-            "signals": {name: _encode(getattr(self, name)) for name, _ in _SIGNALS},
+            "signals": {name: getattr(self, name) for name, _ in _SIGNALS},
             "units": dict(_SIGNALS),
-            "diagnostics": {k: _encode(v) for k, v in self.diagnostics.items()},
-            "metadata": _jsonable(self.metadata),
-            "events": _jsonable(self.events),
+            "diagnostics": dict(self.diagnostics),
+            "metadata": self.metadata,
+            "events": self.events,
         }
-        Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False))
+        Path(path).write_text(json.dumps(to_json_safe(doc), indent=1, allow_nan=False))
 
     @classmethod
     def from_json(cls, path: str | Path) -> SimResult:
-        """Read a file written by :meth:`to_json`."""
-        doc = json.loads(Path(path).read_text())
+        """Read a file written by :meth:`to_json` (signals: ``null`` → NaN; ±∞ restored).
+
+        In ``metadata`` a NaN comes back as None (``null``); ±∞ are restored.
+        """
+        doc = from_json_safe(json.loads(Path(path).read_text()))
         sig = {name: _decode(doc["signals"][name]) for name, _ in _SIGNALS}
         diag = {k: _decode(v) for k, v in doc.get("diagnostics", {}).items()}
         return cls(
             **sig,
             diagnostics=diag,
-            metadata=_unjson(doc.get("metadata", {})),
-            events=list(_unjson(doc.get("events", []))),
+            metadata=doc.get("metadata", {}),
+            events=list(doc.get("events", [])),
         )
 
+    # ------------------------------------------------------------------ data frames & files
+    def theta(self) -> tuple[list[str], FloatArray]:
+        """The controller's parameter estimate θ(t) logged by the harness.
 
-def _encode(a: FloatArray) -> list[float | None]:
-    return [float(x) if math.isfinite(x) else None for x in np.asarray(a, dtype=float)]
+        Returns
+        -------
+        names : list of str
+            ``a1 … a_na, b0 … b_(nb−1)`` (or ``theta_0 …`` for a controller without a model).
+        values : ndarray, shape (n, len(names))
+            θ at every sample (empty second axis when the controller exposes no ``theta``).
+        """
+        keys = [k for k in self.diagnostics if k.startswith(THETA_PREFIX)]
+        vals = (np.column_stack([self.diagnostics[k] for k in keys]) if keys
+                else np.zeros((self.time.size, 0)))
+        return [k[len(THETA_PREFIX):] for k in keys], vals
+
+    def columns(self) -> dict[str, FloatArray]:
+        """Every per-sample array by column name (``name_unit`` and ``diag_<key>``).
+
+        The columns of :meth:`to_csv`, :meth:`to_pandas`, :meth:`to_mat` and
+        :meth:`to_hdf5`; θ is in the ``diag_theta_<name>`` columns.
+        """
+        cols = {f"{name}_{unit}": np.asarray(getattr(self, name), dtype=float)
+                for name, unit in _SIGNALS}
+        cols.update({f"diag_{k}": np.asarray(v, dtype=float) for k, v in self.diagnostics.items()})
+        return cols
+
+    def to_pandas(self) -> Any:
+        """The signals and diagnostics as a ``pandas.DataFrame`` indexed by time (s).
+
+        Needs pandas (``pip install 'smampc[data]'``); the frame's ``attrs`` holds the
+        metadata.
+
+        Raises
+        ------
+        ImportError
+            Without pandas, with a one-line message naming the extra.
+        """
+        pd = _optional("pandas", "data")
+        cols = self.columns()
+        index = pd.Index(cols.pop("time_s"), name="time_s")
+        frame = pd.DataFrame(cols, index=index)
+        frame.attrs.update(to_json_safe({"metadata": self.metadata}))
+        return frame
+
+    def to_mat(self, path: str | Path) -> None:
+        """Write a MATLAB ``.mat`` file (``scipy.io.savemat``, format 5).
+
+        One column vector per entry of :meth:`columns` (diagnostic keys are made valid
+        MATLAB names), ``theta`` as an (n, na + nb) matrix with ``theta_names``, and
+        ``metadata_json``: the metadata as JSON text (the module's non-finite rule).
+        """
+        from scipy.io import savemat
+
+        data: dict[str, Any] = {_mat_name(k): v.reshape(-1, 1) for k, v in self.columns().items()}
+        names, theta = self.theta()
+        data["theta"] = theta
+        data["theta_names"] = np.array(names, dtype=object)
+        data["metadata_json"] = json.dumps(to_json_safe(self.metadata), allow_nan=False)
+        savemat(str(path), data, do_compression=True)
+
+    def to_hdf5(self, path: str | Path) -> None:
+        """Write an HDF5 file: one dataset per entry of :meth:`columns`, units as attributes.
+
+        Needs h5py (``pip install 'smampc[data]'``). The file's ``metadata`` attribute holds
+        the metadata as JSON text (the module's non-finite rule); ``events`` likewise.
+
+        Raises
+        ------
+        ImportError
+            Without h5py, with a one-line message naming the extra.
+        """
+        h5py = _optional("h5py", "data")
+        units = dict(_SIGNALS)
+        with h5py.File(str(path), "w") as fh:
+            for key, values in self.columns().items():
+                ds = fh.create_dataset(key, data=values)
+                name = key.rsplit("_", 1)[0]
+                if name in units:
+                    ds.attrs["unit"] = units[name]
+            fh.attrs["metadata"] = json.dumps(to_json_safe(self.metadata), allow_nan=False)
+            fh.attrs["events"] = json.dumps(to_json_safe(self.events), allow_nan=False)
+
+    def plot(self, *, signals: Sequence[str] | None = None, title: str | None = None,
+             fig: Any = None) -> Any:
+        """Plot the run: one panel per signal, metric window shaded.
+
+        See :func:`smampc.plotting.plot_result` (this method calls it).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from smampc.plotting import plot_result
+
+        return plot_result(self, signals=signals, title=title, fig=fig)
+
+
+#: Prefix of the diagnostics that hold θ (see :meth:`SimResult.theta`).
+THETA_PREFIX = "theta_"
+
+
+def _optional(module: str, extra: str) -> Any:
+    """Import an optional dependency or raise ImportError naming the extra."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise ImportError(
+            f"{module} is needed for this; install it with: pip install 'smampc[{extra}]'"
+        ) from None
+
+
+def _mat_name(key: str) -> str:
+    out = "".join(ch if ch.isalnum() or ch == "_" else "_" for ch in key)
+    return out if out[:1].isalpha() else "x" + out
 
 
 def _decode(v: list[float | None]) -> FloatArray:
     return np.array([math.nan if x is None else x for x in v], dtype=float)
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [_jsonable(v) for v in obj.tolist()]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else {"nonfinite": repr(f)}
-    if obj is None or isinstance(obj, str):
-        return obj
-    return repr(obj)
-
-
-def _unjson(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        if set(obj) == {"nonfinite"}:
-            return float(obj["nonfinite"])
-        return {k: _unjson(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_unjson(v) for v in obj]
-    return obj
-
-
 # ============================================================================ harness
-def _versions() -> dict[str, str]:
-    import importlib
-
-    out: dict[str, str] = {}
-    for mod in ("numpy", "scipy", "casadi", "control", "osqp", "smampc"):
-        try:
-            m = importlib.import_module(mod)
-            out[mod] = str(getattr(m, "__version__", "unknown"))
-        except ImportError:
-            out[mod] = "not installed"
-    return out
-
-
 def _params_dict(params: Any) -> dict[str, Any]:
     if dataclasses.is_dataclass(params) and not isinstance(params, type):
         return {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
@@ -704,6 +788,7 @@ def simulate_closed_loop(
         plant.step(0.0)
         sample = plant.last
     tracker = getattr(controller, "track", None) if track_applied else None
+    theta_names = _theta_names(controller)
 
     sig = {name: np.full(n, np.nan) for name, _ in _SIGNALS}
     diag: dict[str, FloatArray] = {}
@@ -711,6 +796,7 @@ def simulate_closed_loop(
     sig["time"] = t
     sig["reference"] = np.asarray(reference(t), dtype=float)
     offsets = dt * np.arange(horizon + 1)
+    theta_log = np.full((n, len(theta_names)), np.nan)
     bar = _Progress(n, type(controller).__name__) if progress else None
     wall0 = _time.perf_counter()
     for k in range(n):
@@ -736,6 +822,10 @@ def simulate_closed_loop(
                 if arr is None:
                     arr = diag[key] = np.full(n, np.nan)
                 arr[k] = float(val)
+        if theta_names:
+            th = np.asarray(getattr(controller, "theta", ()), dtype=float).ravel()
+            m = min(th.size, len(theta_names))
+            theta_log[k, :m] = th[:m]
         plant.step(u)
         sample = plant.last
         applied = float(sample.current)
@@ -752,6 +842,8 @@ def simulate_closed_loop(
     wall = _time.perf_counter() - wall0
     if bar is not None:
         bar.close()
+    for j, name in enumerate(theta_names):
+        diag[THETA_PREFIX + name] = theta_log[:, j]
 
     if metric_window is None:
         win = reference.window() if isinstance(reference, Reference) else (0.0, math.inf)
@@ -770,12 +862,30 @@ def simulate_closed_loop(
         else {"type": getattr(reference, "__name__", type(reference).__name__)},
         "metric_window": [win[0], win[1]],
         "i_max": float(plant.params.i_max),
-        "versions": _versions(),
+        "versions": versions(),
         "wall_time_s": wall,
     }
     meta.update(metadata)
     events = _event_log(supervisor, controller)
     return SimResult(**sig, diagnostics=diag, metadata=meta, events=events)
+
+
+def _theta_names(controller: Any) -> list[str]:
+    """Names of the controller's θ (``a1 …, b0 …`` from its model), empty if it has none."""
+    try:
+        theta = getattr(controller, "theta", None)
+    except (AttributeError, ValueError):
+        return []
+    if theta is None:
+        return []
+    try:
+        n = int(np.asarray(theta, dtype=float).size)
+    except (TypeError, ValueError):
+        return []
+    model = getattr(controller, "model", None)
+    if isinstance(model, Carima) and model.na + model.nb == n:
+        return [f"a{i + 1}" for i in range(model.na)] + [f"b{i}" for i in range(model.nb)]
+    return [str(i) for i in range(n)]
 
 
 def _event_log(supervisor: Any, controller: Any) -> list[dict[str, Any]]:
