@@ -74,7 +74,7 @@ def prbs(
     Examples
     --------
     >>> u = prbs(62, bias=0.45, amplitude=0.1, order=5, clock=2)
-    >>> sorted(set(np.round(u, 6)))
+    >>> sorted(set(np.round(u, 6).tolist()))
     [0.35, 0.55]
     """
     n = check_int("n", n, 1)
