@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= results
 JOBS   ?= 2
 
-.PHONY: demo test lint bench plant clean venv
+.PHONY: demo test lint bench plant clean venv docs
 
 $(STAMP): pyproject.toml
 	@# a venv without pip (python3-venv missing when it was made) is made again from scratch
@@ -30,6 +30,15 @@ plant: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
 
+## docs: the documentation site into docs/_build/html (warnings are errors; runs the notebooks)
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/python -m sphinx -W --keep-going -b html docs docs/_build/html
+
 lint: $(STAMP)
 	$(BIN)/ruff check smampc tests benchmarks
 	$(BIN)/mypy
@@ -38,4 +47,4 @@ bench: $(STAMP)
 	@for f in benchmarks/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache docs/_build docs/generated docs/gallery

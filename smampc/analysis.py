@@ -168,13 +168,13 @@ class LinearAnalysis:
         convention: with several phase crossovers, the one closest to 1 in log scale (a
         factor < 1 is a gain-*reduction* margin). All of them: ``gain_margins``.
     phase_margin : float
-        Phase margin in degrees (inf when |L| never crosses 1); python-control's convention:
+        Phase margin in degrees (inf when ``|L|`` never crosses 1); python-control's convention:
         with several gain crossovers, the signed margin of smallest magnitude, wrapped to
         (−180°, 180°] — a negative value can occur at a stable loop (check ``stable``) that
-        crosses |L| = 1 more than once. All of them: ``phase_margins``.
+        crosses ``|L| = 1`` more than once. All of them: ``phase_margins``.
     gain_margins, phase_margins : tuple of float
         Every gain margin (at each −180° crossing) and every phase margin (deg, at each
-        |L| = 1 crossing), as ``control.stability_margins(loop, returnall=True)`` gives them.
+        ``|L| = 1`` crossing), as ``control.stability_margins(loop, returnall=True)`` gives them.
     modulus_margin : float
         ``1 / max_ω |S_y|`` = distance of L to −1 (from ``control.stability_margins``).
     omega : ndarray

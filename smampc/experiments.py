@@ -750,7 +750,6 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         (one line on stderr, nothing written).
     """
     from smampc._experiments_suite import run_suite, write_outputs
-
     from smampc.plotting import FIGURE_FORMATS
 
     try:

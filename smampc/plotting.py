@@ -20,15 +20,23 @@ by itself, so notebooks, scripts and the CLI share it):
 ``smampc reproduce`` (:func:`write_figures`) writes, in each of the requested formats
 (PNG by default; SVG and PDF on request):
 
-``fig3_pulse_response``  pulse reference: responses and error (cf. the paper's Fig. 3);
-``fig4_pulse_control``   the currents of the pulse run, one panel per controller (Fig. 4);
-``fig5_6_step``          step response, GPC vs PID (and cGPC), currents (Figs. 5–6);
-``fig7_sine20``          20 s sine with the tracking bound (Fig. 7);
-``fig8_sine80``          80 s sine with the tracking bound (Fig. 8);
-``fig9_hysteresis``      measured vs desired position over the second 80 s cycle, and
-                         position vs current of the same cycle (Fig. 9);
-``fig10_theta``          θ(t) of the adaptive GPC on the 80 s sine;
-``fig11_temperature``    true vs estimated wire temperature on the 20 s sine.
+``fig3_pulse_response``
+    pulse reference: responses and error (cf. the paper's Fig. 3);
+``fig4_pulse_control``
+    the currents of the pulse run, one panel per controller (Fig. 4);
+``fig5_6_step``
+    step response, GPC vs PID (and cGPC), currents (Figs. 5–6);
+``fig7_sine20``
+    20 s sine with the tracking bound (Fig. 7);
+``fig8_sine80``
+    80 s sine with the tracking bound (Fig. 8);
+``fig9_hysteresis``
+    measured vs desired position over the second 80 s cycle, and position vs current of the
+    same cycle (Fig. 9);
+``fig10_theta``
+    θ(t) of the adaptive GPC on the 80 s sine;
+``fig11_temperature``
+    true vs estimated wire temperature on the 20 s sine.
 
 :func:`figure_captions` gives the caption of each (the report prints them).
 """
@@ -471,8 +479,8 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",))
             continue
         b = suite.bounds.get(name)
         save(plot_comparison(res[name], bound=None if b is None else b.result,
-                             bound_label=None if b is None else
-                             f"{_LABELS['bound']} [{b.status}]", i_max=i_max,
+                             bound_label=None if b is None or b.success else
+                             f"{_LABELS['bound']} [FAILED: {b.status}]", i_max=i_max,
                              title=f"Sine reference, period {name[4:]} s (cf. paper Fig. "
                                    f"{fig_no}); metric window shaded"),
              stem)
@@ -527,8 +535,9 @@ def _hysteresis_figure(suite: Suite) -> Any:
     axes[1].set_title("Position vs current, same cycle: the plant's hysteresis", fontsize=10)
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper left")
-    axes[1].legend(fontsize=8, loc="lower right")
+    for ax in axes:  # below the axes: the loops fill their panels
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=4,
+                  frameon=False)
     return fig
 
 

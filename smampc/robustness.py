@@ -20,7 +20,7 @@ The 80 s sine and the pulse are left out: they test the same tracking at lower s
 sine is the harder one) and would triple the cost of a run.
 
 What each wire runs (and what it costs; measured, one core, machine shared with other jobs)
-------------------------------------------------------------------------------------------
+-------------------------------------------------------------------------------------------
 1. :func:`smampc.experiments.identify_rig` with :func:`quick_identification` (30 s settles,
    the default PRBS over 800 samples, and if its model fails the check the staircase over
    600; otherwise the experiments' own pipeline: three settling-current bisections, batch
@@ -34,7 +34,7 @@ So ≈ 1.1 s per wire, ≈ 5.5 runs/s on one worker; n = 1000 is ≈ 9–15 min 
 (depending on what else the machine runs).
 
 Controllers (all behind a :class:`~smampc.safety.Supervisor` built from the *nominal* wire)
-------------------------------------------------------------------------------------------
+--------------------------------------------------------------------------------------------
 ``gpc``
     Adaptive GPC, closed-form law (eq. 41), as the generated C library
     (:class:`~smampc.codegen.CompiledController`, same graph as :class:`~smampc.AdaptiveGpc`),

@@ -224,7 +224,11 @@ def test_bound_is_below_every_controller(suite: Suite, experiment: str) -> None:
 def test_outputs(suite: Suite, tmp_path: Path) -> None:
     write_outputs(suite, tmp_path)
     doc = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(doc) == set(EXPERIMENTS)
+    assert set(doc) == {*EXPERIMENTS, "run"}
+    run = doc.pop("run")
+    assert run["seed"] == suite.seed and run["run_id"]
+    assert {"smampc", "numpy", "casadi", "osqp"} <= set(run["versions"])
+    assert run["tuning"]["gpc"]["n2"] == 20 and run["tuning"]["preview_s"]["pid"] == 0.0
     for name, per in doc.items():
         for ctrl in CONTROLLERS:
             entry = per[ctrl]
@@ -251,6 +255,10 @@ def test_outputs(suite: Suite, tmp_path: Path) -> None:
     assert f"{suite.rig.pid_design.kp:.4g}" in report
     assert "## Fairness of the PID baseline" in report
     assert f"{suite.rig.in_band_gain:.4g} mm/A" in report
+    assert f"`{run['run_id']}`" in report and "preview 2 s" in report and "no preview" in report
+    assert "free run" in report and "never corrected by a measurement" in report
+    for stem in ("fig7_sine20", "fig10_theta", "fig11_temperature"):
+        assert f"![{stem}]({stem}.png)" in report
     # per-run data round-trips
     from smampc.sim import SimResult
 

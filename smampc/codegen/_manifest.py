@@ -105,13 +105,13 @@ class Manifest:
 
     Parameters
     ----------
-    nx, nw, np_, nd : int
+    nx, nw, np\\_, nd : int
         Sizes of ``x``, ``w``, ``p`` and ``diag`` (``np_`` avoids shadowing numpy's ``np``).
     x, p, diag : tuple of Slice
         Named, disjoint slices of those vectors (they need not cover every element).
     x0 : ndarray, shape (nx,)
         Initial controller state written by ``smampc_init``.
-    p0 : ndarray, shape (np_,)
+    p0 : ndarray, shape ``(np_,)``
         Default run-time parameters (``smampc_config_default``).
     precision : {"double", "float"}
         C floating type of the generated code.

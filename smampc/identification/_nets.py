@@ -73,7 +73,7 @@ class RlsFlag(IntFlag):
     REJECTED = 1
     #: ‖φ‖ below ``min_regressor_norm``: state untouched
     FROZEN = 2
-    #: |e| below ``dead_zone``: state untouched
+    #: ``|e|`` below ``dead_zone``: state untouched
     DEAD_ZONE = 4
     #: the proposed θ was projected onto the gain box (also set when the update is then
     #: discarded as UNSTABLE: PROJECTED | UNSTABLE)
@@ -503,7 +503,7 @@ class SafetyNets:
         * dead zone 0.015 mm ≈ 2–3 σ of the increment noise of a 5 µm, 10-bit potentiometer
           (Δy carries two samples' noise plus ≈ 10 µm quantisation);
         * freeze below ‖φ‖ = 1e-4 (no information in the sample);
-        * DC gain sign ``sign`` with |gain| in [``dc_gain_min``, ``dc_gain_max``] mm/A;
+        * DC gain sign ``sign`` with ``|gain|`` in [``dc_gain_min``, ``dc_gain_max``] mm/A;
         * reject non-finite samples and regressor/target entries beyond 10 (mm or A per
           sample: the stroke is ≈ 5 mm and the current ≤ 0.85 A).
 
@@ -514,7 +514,7 @@ class SafetyNets:
         sign : {+1, −1}
             Sign of mm per A (+1: the measured contraction grows with current).
         dc_gain_min, dc_gain_max : float
-            |DC gain| box in mm/A.
+            ``|DC gain|`` box in mm/A.
         covariance : {"efra", "trace"}
             Which bounded-covariance net.
         """

@@ -78,7 +78,7 @@ class SmaParameters:
                                             wiping-out, turning-point model) or "duhem"
                                             (bare Liang–Rogers/Duhem kinetics, which ratchet)
     memory_depth            8               reversal points the memory keeps (oldest dropped)
-    stop_min, stop_max      -0.5e-3, 6e-3 m hard stops on the contraction
+    stop_min, stop_max      -5e-4, 6e-3 m   hard stops on the contraction
     sensor_span             10e-3 m         potentiometer span [typical]
     sensor_bits             10              ADC resolution [typical]
     sensor_noise            5e-6 m          σ_n, white Gaussian [typical]
