@@ -18,8 +18,8 @@ The QP data are CasADi Functions built on the very graph of :func:`smampc.gpc.gp
 every step (``q``, ``l``, ``u``; ``Px``, ``Ax`` when the model changes) and warm-started
 from the previous solution while the model is unchanged; a new model (``update_model``) and
 any failure make the next solve a cold start, so with an adapting model most solves are cold
-(357 of 600 on the 20 s sine: ≈ 44 ADMM iterations cold, ≈ 37 warm) — a deliberate choice:
-the old iterate belongs to another QP, and the C variant solves exactly anyway.
+(the counts are in the README) — a deliberate choice: the old iterate belongs to another QP,
+and the C variant solves exactly anyway.
 
 Failure policy (``../shared/reliability.md``)
 ---------------------------------------------
@@ -240,8 +240,8 @@ class ConstrainedGpc:
         Prediction model.
     n1, n2, nu, move_weight, t_filter
         As for :class:`smampc.gpc.Gpc` (the paper: 4, 20, 7, 0.25, none), including the caps
-        ``n2 ≤ N2_MAX = 100`` and ``nu ≤ NU_MAX = 15`` (here with the QP on top: ≤ ≈ 4 s to
-        build, see :class:`smampc.gpc.GpcSettings`).
+        ``n2 ≤ N2_MAX = 100`` and ``nu ≤ NU_MAX = 15`` (here with the QP on top; build times: see
+        :class:`smampc.gpc.GpcSettings`).
     u_min, u_max : float
         Hard current limits in A, ``u_min < u_max`` (default 0 … 0.85 A).
     du_max : float, optional

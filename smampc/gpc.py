@@ -121,21 +121,9 @@ class GpcSettings:
     -----
     The horizons are capped because the graph is built symbolically (the Householder QR of
     ``[G; √λ I]`` unrolled, then Jacobians): the build time grows roughly as ``n2·nu²``.
-    Measured for ``Gpc`` with the paper's model sizes (na = 5, nb = 4, d = 3, n1 = 1, λ =
-    0.25; one core of a shared 2-core machine, each build in a fresh process)::
-
-        n2 / nu   1       7       10      15      20      30      50
-        20                0.14 s
-        50                0.30 s  0.55 s          3.1 s   5.4 s   13.8 s
-        100       0.29 s  0.64 s  1.3 s   3.4 s   7.1 s   23 s
-        150                       2.3 s   5.2 s
-        200               1.3 s   3.0 s   7.7 s   17 s    48 s
-
-    ``ConstrainedGpc`` (with slew limit and soft output band) takes ≈ 15 % longer (n2 = 100:
-    1.5 s at nu = 10, 3.8–4.1 s at nu = 15, 8.1 s at nu = 20). The caps ``N2_MAX = 100`` and
-    ``NU_MAX = 15`` keep every accepted build under ≈ 4 s and 200 MB (n2 = 100 is 10 s of
-    preview at the rig's Ts = 0.1 s, five times the paper's N2); beyond them a build takes
-    tens of seconds (reported: n2 = nu = 100 runs for minutes).
+    The caps ``N2_MAX = 100`` and ``NU_MAX = 15`` keep every accepted build to a few seconds
+    (n2 = 100 is 10 s of preview at the rig's Ts = 0.1 s, five times the paper's N2); the
+    measured build times are in the README.
     """
 
     na: int
@@ -489,7 +477,7 @@ class Gpc:
         ``n1 = d + 1`` is sensible).
     nu : int
         Control horizon ``1 ≤ nu ≤ min(n2 − n1 + 1, NU_MAX = 15)`` (the paper: 7). The caps
-        bound the build time (≤ ≈ 4 s; measured in :class:`GpcSettings`).
+        bound the build time (see :class:`GpcSettings`).
     move_weight : float
         λ ≥ 0 (the paper: 0.25).
     t_filter : array_like, optional
