@@ -116,7 +116,8 @@ def test_to_hdf5(gpc_run: SimResult, tmp_path: Path) -> None:
     assert meta["metric_window"] == [1.0, math.inf]
 
 
-def test_optional_extra_message(gpc_run: SimResult, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_optional_extra_message(gpc_run: SimResult, monkeypatch: pytest.MonkeyPatch,
+                                tmp_path: Path) -> None:
     import sys
 
     for mod in ("pandas", "h5py"):
@@ -125,7 +126,8 @@ def test_optional_extra_message(gpc_run: SimResult, monkeypatch: pytest.MonkeyPa
         gpc_run.to_pandas()
     assert "\n" not in str(info.value)
     with pytest.raises(ImportError, match=r"h5py is needed"):
-        gpc_run.to_hdf5("unused.h5")
+        gpc_run.to_hdf5(tmp_path / "unused.h5")
+    assert not (tmp_path / "unused.h5").exists()
 
 
 # ---------------------------------------------------------------------------- provenance
