@@ -33,11 +33,17 @@ extensions = [
 # ---------------------------------------------------------------- the notebooks (gallery)
 # The notebooks live in notebooks/ (committed without outputs); they are copied next to
 # the gallery page and executed at build time by myst-nb, with their short runs.
+# SMAMPC_DOCS_NOTEBOOKS (a glob, default all) builds a part of the gallery, for a quick look.
 os.environ.setdefault("SMAMPC_NB_QUICK", "1")
-os.environ.setdefault("MPLBACKEND", "Agg")
+# the kernels inherit this: figures are captured inline even where MPLBACKEND=Agg is set
+os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
 _GALLERY = HERE / "gallery"
 _GALLERY.mkdir(exist_ok=True)
-for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
+_PATTERN = os.environ.get("SMAMPC_DOCS_NOTEBOOKS", "*.ipynb")
+for stale in _GALLERY.glob("*.ipynb"):
+    if not stale.match(_PATTERN):
+        stale.unlink()
+for nb in sorted((ROOT / "notebooks").glob(_PATTERN)):
     target = _GALLERY / nb.name
     if not target.exists() or target.read_bytes() != nb.read_bytes():
         shutil.copyfile(nb, target)
@@ -65,3 +71,21 @@ html_title = f"smampc {release}"
 html_static_path: list[str] = []
 
 suppress_warnings = ["mystnb.unknown_mime_type"]
+
+
+def _check_gallery_figures(app: object, exc: BaseException | None) -> None:
+    """Every executed notebook page shows at least one figure (else a warning: -W fails)."""
+    if exc is not None or nb_execution_mode == "off":
+        return
+    from sphinx.util import logging
+
+    log = logging.getLogger("smampc.docs")
+    outdir = Path(app.outdir)  # type: ignore[attr-defined]
+    for nb in sorted(_GALLERY.glob("*.ipynb")):
+        page = outdir / "gallery" / f"{nb.stem}.html"
+        if page.exists() and "<img" not in page.read_text(encoding="utf-8"):
+            log.warning(f"gallery page {page.name} shows no figure: were the figures captured?")
+
+
+def setup(app: object) -> None:
+    app.connect("build-finished", _check_gallery_figures)  # type: ignore[attr-defined]
