@@ -12,8 +12,12 @@ $(STAMP): pyproject.toml
 	@# a venv without pip (python3-venv missing when it was made) is made again from scratch
 	test -x $(BIN)/pip || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); } || \
 	  { rm -rf $(VENV); echo "'$(PYTHON) -m venv' failed: on Debian/Ubuntu, apt-get install python3-venv"; exit 1; }
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,robustness,data]"
+	@echo "== installing into $(VENV): pip, then smampc (editable) with its extras dev,"
+	@echo "   robustness and data and their dependencies (casadi, numpy, scipy, control, osqp, matplotlib,"
+	@echo "   pytest, dask, tqdm, ...; a few minutes the first time)"
+	$(BIN)/python -m pip install --progress-bar off --upgrade pip
+	$(BIN)/python -m pip install --progress-bar off -e ".[dev,robustness,data]"
+	@$(BIN)/python -m pip list --format=freeze | grep -i -E '^(smampc|casadi|numpy|scipy|control|osqp|matplotlib)=' | sed 's/^/   installed: /'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -43,8 +47,12 @@ lint: $(STAMP)
 	$(BIN)/ruff check smampc tests benchmarks
 	$(BIN)/mypy
 
+## bench: calibrated benchmarks (host, load, latency calibration, floors, ratios); one file
+## with e.g. `make bench BENCH=benchmarks/bench_codegen.py`
+BENCH ?= benchmarks/bench_codegen.py benchmarks/bench_adaptive.py $(filter-out \
+	benchmarks/bench_codegen.py benchmarks/bench_adaptive.py,$(wildcard benchmarks/bench_*.py))
 bench: $(STAMP)
-	@for f in benchmarks/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+	@for f in $(BENCH); do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache docs/_build docs/generated docs/gallery

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Mapping
 from typing import Any
 
-from smampc.codegen._generate import generate
+from smampc.codegen._generate import check_out_dir, generate
 from smampc.codegen._manifest import PRECISIONS, Manifest
 
 __all__ = ["codegen_main", "resolve_step_function"]
@@ -67,6 +67,7 @@ def codegen_main(
     step: Any = None,
     manifest: Mapping[str, Any] | Manifest | None = None,
     force: bool = False,
+    config: str | os.PathLike[str] | None = None,
 ) -> int:
     """Generate the C controller into ``out_dir``; the ``smampc codegen`` command.
 
@@ -84,18 +85,38 @@ def codegen_main(
         :func:`resolve_step_function`.
     force : bool
         Regenerate even when nothing changed.
+    config : path, optional
+        A design file (:func:`smampc.design.load_design`): the step is built from its
+        settings and start-up model, so the C is the controller the design describes
+        (``Design.make_controller()`` in Python). Not combined with ``constrained`` or
+        ``step``.
 
     Returns
     -------
     int
-        Exit status: 0 on success, 2 on invalid arguments or a missing step Function
-        (the message goes to stderr).
+        Exit status: 0 on success, 2 on invalid arguments (an empty ``out_dir`` included), a
+        missing step Function, or files in ``out_dir`` that codegen did not write (the
+        message goes to stderr in one line; nothing is overwritten).
     """
+    try:
+        check_out_dir(out_dir)
+    except (TypeError, ValueError) as exc:
+        print(f"smampc codegen: {exc}", file=sys.stderr)
+        return 2
     if precision not in PRECISIONS:
         print(f"smampc codegen: precision={precision!r} must be one of {PRECISIONS}",
               file=sys.stderr)
         return 2
     try:
+        if config is not None:
+            if constrained or step is not None:
+                print("smampc codegen: --config describes the unconstrained adaptive step; "
+                      "it cannot be combined with --constrained or an explicit step",
+                      file=sys.stderr)
+                return 2
+            from smampc.design import load_design
+
+            step, manifest = load_design(config).step_function()
         if step is None:
             step, resolved = resolve_step_function(constrained=constrained)
             manifest = resolved if manifest is None else manifest
@@ -103,7 +124,7 @@ def codegen_main(
             print("smampc codegen: a manifest is needed with an explicit step", file=sys.stderr)
             return 2
         result = generate(step, manifest, out_dir, precision=precision, force=force)
-    except (RuntimeError, ValueError, TypeError) as exc:
+    except (RuntimeError, ValueError, TypeError, OSError) as exc:
         print(f"smampc codegen: {exc}", file=sys.stderr)
         return 2
     state = "unchanged, skipped" if result.skipped else f"wrote {len(result.files)} files"
