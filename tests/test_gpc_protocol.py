@@ -110,15 +110,15 @@ def test_track_records_the_applied_current() -> None:
 
 
 def test_constrained_matches_gpc_without_active_constraints_and_keeps_limits() -> None:
-    gpc = Gpc(MODEL, **TUNING, u_min=-100.0, u_max=100.0)
-    qp = ConstrainedGpc(MODEL, **TUNING, u_min=-100.0, u_max=100.0)
+    gpc = Gpc(MODEL, **TUNING, u_min=-5.0, u_max=5.0)
+    qp = ConstrainedGpc(MODEL, **TUNING, u_min=-5.0, u_max=5.0)
     assert isinstance(qp, Controller) and qp.horizon == TUNING["n2"]
     ref = Sine(period=8.0, amplitude=0.3, offset=0.5)
-    r1 = simulate_closed_loop(gpc, LinearPlant(MODEL, i_min=-100.0, i_max=100.0), ref,
+    r1 = simulate_closed_loop(gpc, LinearPlant(MODEL, i_min=-5.0, i_max=5.0), ref,
                               duration=10.0)
-    r2 = simulate_closed_loop(qp, LinearPlant(MODEL, i_min=-100.0, i_max=100.0), ref,
+    r2 = simulate_closed_loop(qp, LinearPlant(MODEL, i_min=-5.0, i_max=5.0), ref,
                               duration=10.0)
-    np.testing.assert_allclose(r2.current, r1.current, rtol=0, atol=1e-4 * 100.0)
+    np.testing.assert_allclose(r2.current, r1.current, rtol=0, atol=1e-4 * 5.0)
     assert np.all(r2.diagnostics["qp_fallback"] == 0.0)
     # tight limits: the QP plan respects them and the command stays inside
     tight = ConstrainedGpc(MODEL, **TUNING, u_min=0.0, u_max=0.3)
