@@ -6,17 +6,17 @@ STAMP  := $(VENV)/.installed
 OUT    ?= results
 JOBS   ?= 2
 
-.PHONY: demo test lint bench plant clean venv
+.PHONY: demo test lint bench plant clean venv docs
 
 $(STAMP): pyproject.toml
 	@# a venv without pip (python3-venv missing when it was made) is made again from scratch
 	test -x $(BIN)/pip || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); } || \
 	  { rm -rf $(VENV); echo "'$(PYTHON) -m venv' failed: on Debian/Ubuntu, apt-get install python3-venv"; exit 1; }
-	@echo "== installing into $(VENV): pip, then smampc (editable) with its extras dev and"
-	@echo "   robustness and their dependencies (casadi, numpy, scipy, control, osqp, matplotlib,"
+	@echo "== installing into $(VENV): pip, then smampc (editable) with its extras dev,"
+	@echo "   robustness and data and their dependencies (casadi, numpy, scipy, control, osqp, matplotlib,"
 	@echo "   pytest, dask, tqdm, ...; a few minutes the first time)"
 	$(BIN)/python -m pip install --progress-bar off --upgrade pip
-	$(BIN)/python -m pip install --progress-bar off -e ".[dev,robustness]"
+	$(BIN)/python -m pip install --progress-bar off -e ".[dev,robustness,data]"
 	@$(BIN)/python -m pip list --format=freeze | grep -i -E '^(smampc|casadi|numpy|scipy|control|osqp|matplotlib)=' | sed 's/^/   installed: /'
 	touch $(STAMP)
 
@@ -34,6 +34,15 @@ plant: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
 
+## docs: the documentation site into docs/_build/html (warnings are errors; runs the notebooks)
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/python -m sphinx -W --keep-going -b html docs docs/_build/html
+
 lint: $(STAMP)
 	$(BIN)/ruff check smampc tests benchmarks
 	$(BIN)/mypy
@@ -46,4 +55,4 @@ bench: $(STAMP)
 	@for f in $(BENCH); do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache docs/_build docs/generated docs/gallery

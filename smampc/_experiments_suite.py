@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,7 +34,7 @@ from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
 
 __all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0", "Suite",
            "bound_problems", "fairness_check", "metrics_document", "pi_anchor_rmse",
-           "run_suite", "suite_bounds", "write_outputs"]
+           "run_suite", "suite_bounds", "suite_metadata", "write_outputs"]
 
 Progress = Callable[[str], None]
 
@@ -319,14 +318,30 @@ def fairness_check(suite: Suite, *, quick: bool = False) -> dict[str, Any]:
     return out
 
 
-def _num(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
+def suite_metadata(suite: Suite) -> dict[str, Any]:
+    """:func:`smampc._provenance.run_metadata` of the suite: seed, quick, tuning, run id.
+
+    The tuning records the adaptive controllers' settings, the PID's gains, the
+    identification settings and each controller's reference preview (s).
+    """
+    from smampc._provenance import run_metadata
+
+    rig = suite.rig
+    d = rig.pid_design
+    per = next(iter(suite.results.values())) if suite.results else {}
+    preview = {c: float(r.metadata.get("controller_horizon", 0)) * r.dt for c, r in per.items()}
+    tuning = {"gpc": rig.gpc_settings, "cgpc": {"law": "qp"},
+              "pid": {"kp": d.kp, "ki": d.ki, "kd": d.kd, "method": d.method},
+              "identification": rig.settings, "preview_s": preview}
+    return run_metadata(seed=suite.seed, tuning=tuning, quick=suite.quick)
 
 
-def metrics_document(suite: Suite) -> dict[str, Any]:
+def metrics_document(suite: Suite, run: dict[str, Any] | None = None) -> dict[str, Any]:
     """``{experiment: {controller: {metric: value}}}`` plus the bounds and ratios.
 
-    Non-finite metrics (e.g. overshoot of a sine) are ``null``. With bounds, each
+    ``run`` (default :func:`suite_metadata`) is stored under the key ``"run"``. Non-finite
+    numbers follow the toolbox's JSON rule (``smampc._provenance``): ``null`` (NaN, e.g.
+    the overshoot of a sine) and for ±∞ a sibling ``<metric>_nonfinite``. With bounds, each
     experiment has ``bound`` (:meth:`smampc.bound.MultiStartBound.summary`: best, spread,
     noise floor, every start) and each controller ``rmse_ratio_to_bound``, taken against the
     best current found **without** that controller's own current as a warm start
@@ -334,42 +349,39 @@ def metrics_document(suite: Suite) -> dict[str, Any]:
     controller beats it: then the bound is no limit); the step also has
     ``bound_from_0s`` (window from t = 0).
     """
+    from smampc._provenance import to_json_safe
+
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
         doc[name] = {}
         b = suite.bounds.get(name)
         for ctrl, met in per.items():
-            entry: dict[str, Any] = {k: _num(v) for k, v in met.items()}
+            entry: dict[str, Any] = dict(met)
             if b is not None:
                 start, ref = b.bound_for(ctrl)
-                entry["rmse_ratio_to_bound"] = _num(b.ratio(ctrl, met["rmse_mm"]))
-                entry["bound_for_ratio"] = {"start": start, "rmse_mm": _num(ref.rmse_mm)}
+                entry["rmse_ratio_to_bound"] = b.ratio(ctrl, met["rmse_mm"])
+                entry["bound_for_ratio"] = {"start": start, "rmse_mm": ref.rmse_mm}
                 entry["below_bound"] = bool(met["rmse_mm"] < ref.rmse_mm)
             doc[name][ctrl] = entry
         if b is not None:
-            doc[name]["bound"] = _jsonable(b.summary())
+            doc[name]["bound"] = dict(b.summary())
         if name == "step" and STEP_FROM_0 in suite.bounds:
-            doc[name]["bound_from_0s"] = _jsonable(suite.bounds[STEP_FROM_0].summary())
-    return doc
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, float):
-        return _num(v)
-    return v
+            doc[name]["bound_from_0s"] = dict(suite.bounds[STEP_FROM_0].summary())
+    doc["run"] = suite_metadata(suite) if run is None else run
+    return dict(to_json_safe(doc))
 
 
 def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
-                  run: dict[str, Any] | None = None) -> None:
-    """Write ``metrics.json``, ``report.md``, ``runs/*.csv|json`` and the PNG figures.
+                  run: dict[str, Any] | None = None,
+                  formats: tuple[str, ...] = ("png",)) -> None:
+    """Write ``metrics.json``, ``report.md``, ``runs/*.csv|json`` and the figures.
 
-    ``run`` (``smampc reproduce`` passes its id, seed, version and times) becomes the
-    ``"run"`` entry of ``metrics.json`` and the last line of ``report.md``; ``metrics.json``
-    is written last.
+    The run record (:func:`suite_metadata`: run id, versions, git commit, seed, tuning),
+    updated with ``run`` (``smampc reproduce`` passes its id, seed, version and times; its
+    ``id`` is the run id), becomes the ``"run"`` entry of ``metrics.json``, the "Run" section
+    and the last line of ``report.md``, and ``run_id`` in the metadata of every per-run
+    JSON. ``formats``: figure formats (``"png"``, ``"svg"``, ``"pdf"``). ``metrics.json`` is
+    written last.
     """
     from smampc import plotting
 
@@ -379,25 +391,31 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs"
     runs.mkdir(exist_ok=True)
+    record = suite_metadata(suite)
+    if run is not None:
+        record.update(run)
+        if "id" in run:
+            record["run_id"] = run["id"]
     for name, per in suite.results.items():
         for ctrl, res in per.items():
+            res.metadata["run_id"] = record["run_id"]
             res.to_csv(runs / f"{name}_{ctrl}.csv")
             res.to_json(runs / f"{name}_{ctrl}.json")
     for name, b in suite.bounds.items():
         best = b.best()[1]
+        best.result.metadata["run_id"] = record["run_id"]
         best.result.to_csv(runs / f"{name}_bound.csv")
         best.result.to_json(runs / f"{name}_bound.json")
-    doc = metrics_document(suite) if run is None else {"run": run, **metrics_document(suite)}
+    doc = metrics_document(suite, record)
     suite.stage_times["outputs:data"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    figures = plotting.write_figures(suite, out)
+    figures = plotting.write_figures(suite, out, formats=formats)
     suite.stage_times["outputs:figures"] = time.perf_counter() - t1
-    report = plotting.report_markdown(suite, figures)
+    report = plotting.report_markdown(suite, figures, run=record)
     if run is not None:
         report += (f"\nRun {run['id']}: smampc {run['smampc_version']}, seed {run['seed']}"
                    f"{', quick' if run.get('quick') else ''}.\n")
     (out / "report.md").write_text(report)
-    (out / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2, allow_nan=False)
-                                      + "\n")
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     say(f"[outputs] {len(figures)} figures, metrics.json, report.md in {out} "
         f"({time.perf_counter() - t0:.1f} s)")

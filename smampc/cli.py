@@ -122,7 +122,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _invalid("reproduce", exc)
 
-    return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed))
+    formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
+    return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed,
+                              formats=formats))
 
 
 def _cmd_bound(args: argparse.Namespace) -> int:
@@ -180,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output directory")
     p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
+    p.add_argument("--formats", default="png", metavar="LIST",
+                   help="figure formats, comma-separated, from png, svg, pdf")
     p.set_defaults(func=_cmd_reproduce)
 
     p = add("bound", "multi-start study of the best open-loop current for each experiment")
