@@ -178,7 +178,7 @@ def test_plot_comparison_currents_one_per_panel_and_bound_clipped(gpc_run: SimRe
     labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
     assert any("GPC" in t and "preview 1.2 s" in t for t in labels)
     assert any("PID" in t and "no preview" in t for t in labels)
-    bound_line = next(ln for ln in axes[0].lines if "bound" in str(ln.get_label()))
+    bound_line = next(ln for ln in axes[0].lines if "open-loop current" in str(ln.get_label()))
     assert float(np.min(bound_line.get_xdata())) >= 1.0  # only inside the metric window
     # legends sit outside the axes: anchored right of the plotting area
     for ax in axes:

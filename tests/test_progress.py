@@ -28,22 +28,26 @@ def test_the_identification_reports_its_stages() -> None:
     rig = identify_rig(None, seed=0, settings=QUICK_IDENTIFICATION, progress=msgs.append)
     text = "\n".join(msgs)
     assert all(m.startswith("[identification]") for m in msgs)
-    for stage in ("1/3 settling", "(2/3)", "(3/3)", "record of 800 samples", "PID designed"):
+    for stage in ("hold current", "pulses record of 800 samples", "PID designed"):
         assert stage in text, text
     assert f"{rig.hold_current:.4f} A" in text
 
 
 def test_quick_identification_and_bound_are_shorter() -> None:
-    from smampc._experiments_suite import QUICK_BOUND_ITERATIONS, quick_bound_settings
+    from smampc._experiments_suite import FAST_BOUND, FAST_STARTS, QUICK_BOUND, QUICK_STARTS
 
     full = IdentificationSettings()
     assert QUICK_IDENTIFICATION.settle_time < full.settle_time
     assert QUICK_IDENTIFICATION.n_samples < full.n_samples
+    assert QUICK_IDENTIFICATION.validation_samples < full.validation_samples
     assert dataclasses.replace(QUICK_IDENTIFICATION, settle_time=full.settle_time,
-                               n_samples=full.n_samples) == full  # nothing else differs
-    q = quick_bound_settings(20.0, 0.1)
-    assert q.max_iter == QUICK_BOUND_ITERATIONS < BoundSettings().max_iter
-    assert q.block == 8 and q.max_substep == pytest.approx(0.1)
+                               n_samples=full.n_samples,
+                               validation_samples=full.validation_samples) == full
+    assert set(QUICK_BOUND) == set(FAST_BOUND)
+    for name, q in QUICK_BOUND.items():  # fewer iterations, no finer blocks, fewer starts
+        assert q.max_iter < FAST_BOUND[name].max_iter
+        assert q.block >= FAST_BOUND[name].block
+    assert len(QUICK_STARTS) < len(FAST_STARTS)
 
 
 def test_reproduce_quick_uses_the_quick_configuration(tmp_path, monkeypatch) -> None:
