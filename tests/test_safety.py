@@ -46,7 +46,7 @@ def kinds(sup: Supervisor) -> list[EventKind]:
         (lambda v: SensorLimits(stuck_epsilon=v), "stuck_epsilon", -1e-3, "[0, inf]"),
         (lambda v: SensorLimits(disconnect_limit=v), "disconnect_limit", 4, "[1, 3]"),
         (lambda v: SensorLimits(reject_limit=v), "reject_limit", 0, "[1, inf]"),
-        (lambda v: CommandLimits(u_max=v), "u_max", -0.1, "(0, inf]"),
+        (lambda v: CommandLimits(u_max=v), "u_max", -0.1, "(0, 5]"),
         (lambda v: CommandLimits(u_min=v), "u_min", 0.85, "[0, 0.85)"),
         (lambda v: CommandLimits(slew=v), "slew", 0.0, "(0, inf]"),
         (lambda v: WatchdogSettings(max_age=v), "max_age", 0.0, "(0, inf]"),
