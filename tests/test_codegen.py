@@ -267,7 +267,7 @@ def test_nonfinite_core_output_never_commits(gcc_builds, generated, step_and_man
     x[5] = 1e200
     _, x_next, _ = step(x, 1.0, np.full(NW, 2.0), m.p0)
     assert not np.all(np.isfinite(np.array(x_next)))  # the premise: the core overflows
-    ctl.set_x(x)
+    _poke_x(ctl, x)  # set_x refuses it (outside the physical ranges)
     assert ctl.step(1.0, np.full(NW, 2.0)) == 0.0
     assert ctl.status == 3  # SMAMPC_E_NONFINITE
     np.testing.assert_array_equal(ctl.x, x)
@@ -480,3 +480,13 @@ def test_codegen_main_without_adaptive_step(monkeypatch, tmp_path, capsys):
     assert codegen_main(tmp_path / "o") == 2
     assert "build_step_function" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def _poke_x(ctl, x) -> None:
+    """Write ``x`` straight into the C state's memory, bypassing smampc_set_x's range check:
+    a corrupted RAM image (what SMAMPC_E_NONFINITE guards against), which no API write can
+    produce since states are range-checked."""
+    ptr = ctl._lib.smampc_x(ctl._state_addr)  # the current buffer (test-only access)
+    buf = (ctl._real * ctl.manifest.nx).from_address(ptr)
+    for i, v in enumerate(np.asarray(x, dtype=float)):
+        buf[i] = v

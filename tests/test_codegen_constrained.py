@@ -246,10 +246,11 @@ def test_fallback_chain_matches_python(con_ctl, qp_recorded):
         # poison the output history before every step: finite, but f and q overflow
         xc = con_ctl.x.astype(float)
         xc[lay["y_hist"]] = 1e308
-        con_ctl.set_x(xc)
+        _poke_x(con_ctl, xc)  # (a corrupted state: set_x range-checks)
         xp = py.x.copy()
         xp[lay["y_hist"]] = 1e308
         py.x = xp
+        py._x_seen = xp.copy()  # the same corruption, unseen by the written-state check
         u_c = con_ctl.step(y, w)
         u_py = py.step(y, w)
         levels_c.append(float(con_ctl.diag[COL["qp_fallback"]]))
@@ -273,3 +274,13 @@ def test_codegen_main_constrained_builds(tmp_path, capsys):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     with pytest.raises(ValueError, match="du_max"):
         build_constrained_step_function(dataclasses.replace(SETTINGS, du_max=0.05))
+
+
+def _poke_x(ctl, x) -> None:
+    """Write ``x`` straight into the C state's memory, bypassing smampc_set_x's range check:
+    a corrupted RAM image (what SMAMPC_E_NONFINITE guards against), which no API write can
+    produce since states are range-checked."""
+    ptr = ctl._lib.smampc_x(ctl._state_addr)  # the current buffer (test-only access)
+    buf = (ctl._real * ctl.manifest.nx).from_address(ptr)
+    for i, v in enumerate(np.asarray(x, dtype=float)):
+        buf[i] = v

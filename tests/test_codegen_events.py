@@ -214,7 +214,7 @@ def test_nonfinite_core_output_is_logged_stand_in_step(tmp_path):
     x = g.manifest.x0.copy()
     x[2] = x[4] = 1e308  # a covariance on the edge of overflow (as in test_codegen.py)
     x[5] = 1e200
-    ctl.set_x(x)
+    _poke_x(ctl, x)  # set_x refuses it (outside the physical ranges)
     assert ctl.step(1.0, w) == 0.0 and ctl.status == 3  # SMAMPC_E_NONFINITE
     assert ctl.events() == [(0, "nonfinite", 0.0)]
 
@@ -235,3 +235,13 @@ def test_constrained_qp_fallback_logged(tmp_path, recorded):
     fb = of_kind(ctl.events(), "qp_fallback")
     want = [(k, lv) for k, lv in enumerate(levels) if lv > 0]
     assert fb == want and len(want) >= 20
+
+
+def _poke_x(ctl, x) -> None:
+    """Write ``x`` straight into the C state's memory, bypassing smampc_set_x's range check:
+    a corrupted RAM image (what SMAMPC_E_NONFINITE guards against), which no API write can
+    produce since states are range-checked."""
+    ptr = ctl._lib.smampc_x(ctl._state_addr)  # the current buffer (test-only access)
+    buf = (ctl._real * ctl.manifest.nx).from_address(ptr)
+    for i, v in enumerate(np.asarray(x, dtype=float)):
+        buf[i] = v
