@@ -108,6 +108,9 @@ static int params_ok(const smampc_real *p) {
 #if defined(SMAMPC_P_Y_MIN_OFFSET) && defined(SMAMPC_P_Y_MAX_OFFSET)
   if (!(p[SMAMPC_P_Y_MIN_OFFSET] < p[SMAMPC_P_Y_MAX_OFFSET])) return 0;
 #endif
+#ifdef SMAMPC_P_DT_OFFSET
+  if (!(p[SMAMPC_P_DT_OFFSET] > (smampc_real)0)) return 0; /* the nominal period */
+#endif
   return 1;
 }
 
@@ -395,7 +398,7 @@ static int constrained_core(smampc_state *s, smampc_real *u, int next) {
   s->arg[0] = s->x[s->cur];
   s->arg[1] = &s->y;
   s->arg[2] = s->w;
-  s->arg[3] = s->p;
+  s->arg[3] = s->p_run;
   s->res[0] = s->x_mid;
   s->res[1] = s->gate;
   s->res[2] = &s->y_used;
@@ -447,7 +450,7 @@ static int constrained_core(smampc_state *s, smampc_real *u, int next) {
   s->arg[1] = &du;
   s->arg[2] = s->gate;
   s->arg[3] = &s->y_used;
-  s->arg[4] = s->p;
+  s->arg[4] = s->p_run;
   s->res[0] = u;
   s->res[1] = s->x[next];
   rc = smampc_core_post(s->arg, s->res, s->iw, s->work, 0);
@@ -463,10 +466,10 @@ static int constrained_core(smampc_state *s, smampc_real *u, int next) {
 }
 #endif
 
-smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real *w_future) {
+/* One sample with s->p_run (the parameters of this step, measured elapsed time included). */
+static smampc_real step_run(smampc_state *s, smampc_real y, const smampc_real *w_future) {
   smampc_real u;
   int next, rc;
-  if (s == NULL) return (smampc_real)0;
   if (w_future != NULL && SMAMPC_NW > 0) {
     memcpy(s->w, w_future, SMAMPC_NW * sizeof(smampc_real));
   }
@@ -480,7 +483,7 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   s->arg[0] = s->x[s->cur];
   s->arg[1] = &s->y;
   s->arg[2] = s->w;
-  s->arg[3] = s->p;
+  s->arg[3] = s->p_run;
   s->res[0] = &u;
   s->res[1] = s->x[next];
   s->res[2] = s->diag;
@@ -511,6 +514,146 @@ smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real
   return u;
 }
 
+smampc_real smampc_step_native(smampc_state *s, smampc_real y, const smampc_real *w_future) {
+  if (s == NULL) return (smampc_real)0;
+  memcpy(s->p_run, s->p, sizeof s->p_run); /* the nominal period as the elapsed time */
+  return step_run(s, y, w_future);
+}
+
+smampc_real smampc_step_native_dt(smampc_state *s, smampc_real y, const smampc_real *w_future,
+                                  smampc_real dt_s) {
+  if (s == NULL) return (smampc_real)0;
+  memcpy(s->p_run, s->p, sizeof s->p_run);
+#ifdef SMAMPC_P_DT_OFFSET
+  s->p_run[SMAMPC_P_DT_OFFSET] = dt_s; /* any value: the step latches a fault on a bad one */
+#else
+  (void)dt_s;
+#endif
+  return step_run(s, y, w_future);
+}
+
+/* ------------------------------------------------------------------ restart (thermal) */
+#if SMAMPC_THERMAL && defined(SMAMPC_X_T_EST_OFFSET)
+/* e^(-x) from + and * only, as smampc._protection.exp_neg: x clipped to [0, 40] (NaN -> 0),
+ * scaled by 2^-8, degree-12 Taylor polynomial (Horner), squared 8 times; coefficients
+ * (-1)^k / k! correctly rounded as Python's (-1.0)**k / math.factorial(k). */
+static double exp_neg(double x) {
+  double c[13], f = 1, y, acc;
+  int k;
+  c[0] = 1.0;
+  for (k = 1; k <= 12; ++k) {
+    f *= (double)k; /* k! is exact in double for k <= 18 */
+    c[k] = (k % 2 ? -1.0 : 1.0) / f;
+  }
+  x = x > 0.0 ? x : 0.0;
+  x = x < 40.0 ? x : 40.0;
+  y = x * (1.0 / 256);
+  acc = c[12];
+  for (k = 11; k >= 0; --k) acc = c[k] + y * acc;
+  for (k = 0; k < 8; ++k) acc = acc * acc;
+  return acc;
+}
+
+int smampc_set_temperature(smampc_state *s, double t, double age_s) {
+  smampc_real *x;
+  double temp;
+  if (s == NULL) return SMAMPC_E_NULL;
+  if (!(t > -273.15 && t < 1000.0) || !(age_s >= 0.0)) return SMAMPC_E_CONFIG;
+  /* smampc._protection.start_temperature: cooled at zero current over the age */
+  temp = SMAMPC_THERMAL_T_AMB + (t - SMAMPC_THERMAL_T_AMB) * exp_neg(age_s * SMAMPC_THERMAL_INV_TAU);
+  x = s->x[s->cur];
+  x[SMAMPC_X_T_EST_OFFSET] = (smampc_real)temp;
+#ifdef SMAMPC_X_TRIPPED_OFFSET
+  x[SMAMPC_X_TRIPPED_OFFSET] = (smampc_real)(temp >= SMAMPC_THERMAL_T_TRIP ? 1 : 0);
+#endif
+#ifdef SMAMPC_X_FROZEN_T0_OFFSET
+  x[SMAMPC_X_FROZEN_T0_OFFSET] = (smampc_real)temp;
+#endif
+#ifdef SMAMPC_X_HOT_TIME_OFFSET
+  x[SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
+#endif
+  return SMAMPC_OK;
+}
+
+static unsigned long crc32_ieee(const unsigned char *p, int n) {
+  unsigned long c = 0xFFFFFFFFUL;
+  int i, k;
+  for (i = 0; i < n; ++i) {
+    c ^= (unsigned long)p[i];
+    for (k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320UL & (0UL - (c & 1UL)));
+  }
+  return (c ^ 0xFFFFFFFFUL) & 0xFFFFFFFFUL;
+}
+
+/* little-endian bytes of a double / u32, whatever the host's byte order */
+static void put_f64(unsigned char *b, double v) {
+  const unsigned int one = 1;
+  unsigned char t[8];
+  int i, le = *(const unsigned char *)&one == 1;
+  memcpy(t, &v, 8);
+  for (i = 0; i < 8; ++i) b[i] = le ? t[i] : t[7 - i];
+}
+
+static double get_f64(const unsigned char *b) {
+  const unsigned int one = 1;
+  unsigned char t[8];
+  double v;
+  int i, le = *(const unsigned char *)&one == 1;
+  for (i = 0; i < 8; ++i) t[i] = le ? b[i] : b[7 - i];
+  memcpy(&v, t, 8);
+  return v;
+}
+
+int smampc_thermal_save(const smampc_state *s, double now_s, unsigned char *out) {
+  unsigned long crc;
+  int i;
+  if (s == NULL || out == NULL) return SMAMPC_E_NULL;
+  if (!isfinite(now_s)) return SMAMPC_E_CONFIG;
+  memcpy(out, "SMAT", 4);
+  out[4] = 1; /* version, u16 little endian */
+  out[5] = 0;
+  out[6] = 0; /* reserved */
+  out[7] = 0;
+  put_f64(out + 8, (double)s->x[s->cur][SMAMPC_X_T_EST_OFFSET]);
+  put_f64(out + 16, now_s);
+  crc = crc32_ieee(out, 24);
+  for (i = 0; i < 4; ++i) out[24 + i] = (unsigned char)((crc >> (8 * i)) & 0xFFUL);
+  return SMAMPC_OK;
+}
+
+int smampc_thermal_restore(smampc_state *s, const unsigned char *rec, double now_s,
+                           double max_age_s) {
+  unsigned long crc = 0;
+  double temp, age;
+  int i;
+  if (s == NULL || rec == NULL) return SMAMPC_E_NULL;
+  for (i = 0; i < 4; ++i) crc |= (unsigned long)rec[24 + i] << (8 * i);
+  if (crc != crc32_ieee(rec, 24) || memcmp(rec, "SMAT", 4) != 0 || rec[4] != 1 || rec[5] != 0)
+    return SMAMPC_E_RANGE;
+  temp = get_f64(rec + 8);
+  age = now_s - get_f64(rec + 16);
+  if (!(temp > -273.15 && temp < 1000.0) || !(age >= 0.0 && age <= max_age_s))
+    return SMAMPC_E_RANGE;
+  return smampc_set_temperature(s, temp, age) == SMAMPC_OK ? SMAMPC_OK : SMAMPC_E_RANGE;
+}
+#else
+int smampc_set_temperature(smampc_state *s, double t, double age_s) {
+  (void)t;
+  (void)age_s;
+  return s == NULL ? SMAMPC_E_NULL : SMAMPC_E_CONFIG;
+}
+int smampc_thermal_save(const smampc_state *s, double now_s, unsigned char *out) {
+  (void)now_s;
+  return (s == NULL || out == NULL) ? SMAMPC_E_NULL : SMAMPC_E_CONFIG;
+}
+int smampc_thermal_restore(smampc_state *s, const unsigned char *rec, double now_s,
+                           double max_age_s) {
+  (void)now_s;
+  (void)max_age_s;
+  return (s == NULL || rec == NULL) ? SMAMPC_E_NULL : SMAMPC_E_RANGE;
+}
+#endif
+
 #if !SMAMPC_DOUBLE
 /* double -> float without undefined behaviour: C99 leaves the conversion of a value outside
  * the float range undefined, so those saturate to +-infinity explicitly (and are then rejected
@@ -532,6 +675,19 @@ double smampc_step(smampc_state *s, double y, const double *w_future) {
     for (i = 0; i < SMAMPC_NW; ++i) s->w[i] = to_real(w_future[i]);
   }
   return (double)smampc_step_native(s, to_real(y), NULL);
+#endif
+}
+
+double smampc_step_dt(smampc_state *s, double y, const double *w_future, double dt_s) {
+#if SMAMPC_DOUBLE
+  return smampc_step_native_dt(s, y, w_future, dt_s);
+#else
+  int i;
+  if (s == NULL) return 0.0;
+  if (w_future != NULL) {
+    for (i = 0; i < SMAMPC_NW; ++i) s->w[i] = to_real(w_future[i]);
+  }
+  return (double)smampc_step_native_dt(s, to_real(y), NULL, to_real(dt_s));
 #endif
 }
 

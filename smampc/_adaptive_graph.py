@@ -39,6 +39,14 @@ from smampc.identification._symbolic import (
     smin,
     ud_update_function,
 )
+from smampc._protection import (
+    PlausibilityLimits,
+    elapsed,
+    plausibility_step,
+    thermal_advance,
+    thermal_cap,
+    trip_next,
+)
 from smampc.safety import ThermalModel
 
 __all__ = [
@@ -49,8 +57,9 @@ __all__ = [
     "schur_cohn_reflections",
 ]
 
-#: names and order of the run-time parameter vector ``p``
-P_NAMES = ("u_min", "u_max", "du_max", "y_min", "y_max")
+#: names and order of the run-time parameter vector ``p`` (``dt``: the measured elapsed time
+#: since the previous sample, s — the nominal period unless the caller measures it)
+P_NAMES = ("u_min", "u_max", "du_max", "y_min", "y_max", "dt")
 #: names and order of the diagnostics vector ``diag``
 DIAG_NAMES = (
     "du_law",
@@ -66,6 +75,7 @@ DIAG_NAMES = (
     "temperature_estimate",
     "thermal_cap",
     "thermal_trip",
+    "protection_rule",
 )
 
 
@@ -109,6 +119,12 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         ("t_est", 1),  # lumped wire-temperature estimate at the last sample (°C)
         ("tripped", 1),  # thermal trip latched (cool-down to t_reenable in progress)
         ("tr_P", 1),  # trace of P = U D Uᵀ, carried for the trace bound (O(n) update)
+        # plausibility rules (smampc._protection.plausibility_step)
+        ("hot_time", 1),  # s the estimate has been above t_contracted with y near the bottom
+        ("frozen_time", 1),  # s y has stayed unchanged while current flowed
+        ("frozen_y", 1),  # y of the current unchanged run (mm)
+        ("frozen_t0", 1),  # estimate when that run began (°C)
+        ("rule", 1),  # protection rule of the last sample (smampc._protection.Rule; 0 none)
     ]
     out = []
     off = 0
@@ -275,6 +291,26 @@ def _tree_sum(xs: list[Any]) -> Any:
     return _tree(lambda p, q: p + q, list(xs), 0.0)
 
 
+class _SxOps:
+    """The operations of :mod:`smampc._protection`'s rules on CasADi SX (selections)."""
+
+    fmin = staticmethod(smin)
+    fmax = staticmethod(smax)
+    where = staticmethod(ca.if_else)
+    and_ = staticmethod(ca.logic_and)
+    or_ = staticmethod(ca.logic_or)
+    not_ = staticmethod(ca.logic_not)
+    sqrt = staticmethod(ca.sqrt)
+    fabs = staticmethod(ca.fabs)
+
+    @staticmethod
+    def flag(c: Any) -> Any:
+        return c
+
+
+SX_OPS = _SxOps()
+
+
 def build_adaptive_graph(
     *,
     na: int,
@@ -294,6 +330,7 @@ def build_adaptive_graph(
     thermal_hold: float,
     a_sum_min: float = 1e-3,
     law_solver: str = "normal",
+    plausibility: PlausibilityLimits | None = None,
 ) -> AdaptiveGraph:
     """Build the adaptive-GPC sample graph (called by :class:`smampc.adaptive.AdaptiveGpc`).
 
@@ -301,7 +338,10 @@ def build_adaptive_graph(
     ``(min, max, sign)`` of the model check; ``thermal`` the lumped wire model of
     :class:`smampc.safety.ThermalModel` (the same exact first-order step, derating, look-ahead
     cap and trip/cool-down latch as :class:`smampc.safety.Supervisor`, sample-synchronous with
-    period ``dt`` and look-ahead ``thermal_hold`` s). ``law_solver`` picks the closed-form
+    nominal period ``dt``, the measured elapsed time ``p["dt"]``, look-ahead and overrun bound
+    ``thermal_hold`` s; :mod:`smampc._protection`'s rules, the same functions as the
+    Supervisor's). ``plausibility`` holds the limits of the plausibility rules (default
+    :class:`~smampc._protection.PlausibilityLimits`). ``law_solver`` picks the closed-form
     law's numerics: ``"normal"`` (default) runs the model's difference equations for g and f
     and solves the normal equations for ``Δu(t)`` only
     (:func:`smampc._gpc_graph.first_move_normal`);
@@ -322,7 +362,8 @@ def build_adaptive_graph(
     y = ca.SX.sym("y")
     w = ca.SX.sym("w", n_w)
     p = ca.SX.sym("p", len(P_NAMES))
-    u_min, u_max, du_max, y_min, y_max = (p[i] for i in range(len(P_NAMES)))
+    u_min, u_max, du_max, y_min, y_max, dt_meas = (p[i] for i in range(len(P_NAMES)))
+    plaus = PlausibilityLimits() if plausibility is None else plausibility
 
     def part(name: str) -> Any:
         return x[lay[name]]
@@ -341,7 +382,17 @@ def build_adaptive_graph(
     y_hist = ca.if_else(first, ca.repmat(y, na + 1, 1), y_hist)
     primed_next = ca.logic_or(primed, valid)
     reject_next = ca.if_else(valid, 0.0, reject_run + 1.0)
-    fault_next = ca.logic_or(fault, reject_next >= latch_after)
+    # protection in seconds (smampc._protection): the thermal estimate advanced by the
+    # measured elapsed time with the current applied over it, the trip latch, an overrun
+    # of the elapsed time and the plausibility rules latch the fault as invalid samples do
+    dt_th, _, overrun = elapsed(dt_meas, dt, thermal_hold, SX_OPS)
+    t_now = thermal_advance(thermal, part("t_est"), u_prev, dt_th, SX_OPS)
+    tripped_now = trip_next(thermal, t_now, part("tripped"), SX_OPS)
+    plaus_next, rule = plausibility_step(
+        plaus, (part("hot_time"), part("frozen_time"), part("frozen_y"), part("frozen_t0")),
+        y, valid, t_now, u_prev, dt_th, SX_OPS)
+    rule = ca.if_else(overrun, 4.0, rule)  # Rule.OVERRUN
+    fault_next = ca.logic_or(fault, ca.logic_or(reject_next >= latch_after, rule > 0.5))
     clean_next = ca.if_else(valid, smin(clean_run + 1.0, 1e6), 0.0)
 
     # 2. UD RLS on increments (eq. 15): φ(t) = [−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]
@@ -352,7 +403,7 @@ def build_adaptive_graph(
     dy = y_used - y_hist[0]
     # the regressor window y(t) … y(t−na−1) must hold only valid samples
     window_ok = clean_next >= na + 2
-    do_update = ca.logic_and(valid, window_ok)
+    do_update = ca.logic_and(valid, ca.logic_and(window_ok, rule < 0.5))
     # the estimator's own gate holds the state where do_update is 0 (one selection per entry)
     tr_p = part("tr_P")
     if carry_trace:
@@ -403,17 +454,12 @@ def build_adaptive_graph(
         clean_next,
         reject_next,
         fault_next,
-        part("t_est"),
-        part("tripped"),
+        t_now,
+        tripped_now,
         tr_next,
+        *plaus_next,
+        rule,
     )
-
-    decay_dt = float(np.exp(-dt / thermal.tau))
-    decay_hold = float(np.exp(-thermal_hold / thermal.tau))
-
-    def t_ss(i: Any) -> Any:
-        """Steady-state wire temperature for a held current ``i`` (°C)."""
-        return thermal.t_amb + i * i * (thermal.resistance / thermal.conductance)
 
     def post_expr(xm: Any, du: Any, gate_: Any, yu: Any) -> tuple[Any, Any, Any]:
         """Command conditioning and the state shift (step 5–6)."""
@@ -425,27 +471,18 @@ def build_adaptive_graph(
         #    measurement was rejected or the law returned a non-finite increment
         du_ok = ca.logic_and(ca.fabs(du) < ca.inf, valid_)
         u_req = ca.if_else(du_ok, up + du, up)
-        # slew limit (relative to the applied command), then the drive's limits
-        u_s = smin(smax(u_req, up - du_max), up + du_max)
+        # slew limit (relative to the applied command, per nominal period scaled by the
+        # measured elapsed time; none without a valid clock), then the drive's limits
+        _, slew_ratio, _ = elapsed(dt_meas, dt, thermal_hold, SX_OPS)
+        budget = smin(du_max, 1e300) * slew_ratio
+        u_s = smin(smax(u_req, up - budget), up + budget)
         u_c = smin(smax(u_s, u_min), u_max)
-        # thermal protection (smampc.safety.ThermalModel): advance the estimate with the
-        # current applied over the last interval, latch a trip at t_trip until t_reenable,
-        # cap the command by linear derating and by the look-ahead over ``thermal_hold``
-        t_now = t_ss(up) + (xm[lay["t_est"]] - t_ss(up)) * decay_dt
-        tr_prev = xm[lay["tripped"]]
-        tripped = ca.logic_or(
-            t_now >= thermal.t_trip, ca.logic_and(tr_prev, t_now > thermal.t_reenable)
-        )
-        # (divisions by constants written as multiplications by their reciprocals)
-        derate = smin(
-            smax((thermal.t_trip - t_now) * (1.0 / (thermal.t_trip - thermal.t_derate)), 0.0),
-            1.0,
-        )
-        headroom = (thermal.t_trip - t_now * decay_hold) * (
-            1.0 / (1.0 - decay_hold)
-        ) - thermal.t_amb
-        lookahead = ca.sqrt(smax(headroom, 0.0) * (thermal.conductance / thermal.resistance))
-        cap = ca.if_else(tripped, 0.0, smin(u_max * derate, lookahead))
+        # thermal protection (smampc._protection, as smampc.safety.Supervisor): the estimate
+        # at this sample and the trip latch come from the first half (x_mid); cap the command
+        # by linear derating and by the look-ahead over ``thermal_hold``
+        t_now = xm[lay["t_est"]]
+        tripped = xm[lay["tripped"]]
+        cap = ca.if_else(tripped, 0.0, thermal_cap(thermal, t_now, u_max, thermal_hold, SX_OPS))
         u_t = smin(u_c, cap)
         # latched fault: zero current from this sample on (protection is not slew-limited),
         # also below a u_min > 0; a trip's cap of 0 likewise overrides u_min
@@ -472,8 +509,13 @@ def build_adaptive_graph(
             t_now,
             tripped,
             xm[lay["tr_P"]],
+            xm[lay["hot_time"]],
+            xm[lay["frozen_time"]],
+            xm[lay["frozen_y"]],
+            xm[lay["frozen_t0"]],
+            xm[lay["rule"]],
         )
-        return u, xn, ca.vertcat(t_now, cap, tripped)
+        return u, xn, ca.vertcat(t_now, cap, tripped, xm[lay["rule"]])
 
     # the closed-form law on the checked model
     if law_solver == "householder":

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from smampc._protection import PlausibilityLimits, thermal_advance, thermal_cap
 from smampc._validation import check_finite, check_int, check_range
 
 __all__ = [
@@ -269,6 +270,16 @@ class ThermalModel:
         """Thermal time constant ``τ = C' / G'`` (s); ≈ 5.7 s for the default wire."""
         return self.heat_capacity / self.conductance
 
+    @property
+    def inv_tau(self) -> float:
+        """``1/τ = G' / C'`` (1/s)."""
+        return self.conductance / self.heat_capacity
+
+    @property
+    def heating_gain(self) -> float:
+        """``R' / G'`` (K/A²): the steady-state temperature rise per squared ampere."""
+        return self.resistance / self.conductance
+
     # ----------------------------------------------------------------- builders
     @classmethod
     def from_wire(
@@ -430,10 +441,11 @@ class ThermalModel:
         """Temperature (°C) after holding ``current`` (A) for ``dt`` (s) from ``temperature``.
 
         Exact solution of the linear heat balance for constant current:
-        ``T_ss + (T − T_ss) exp(−dt/τ)``.
+        ``T_ss + (T − T_ss) exp(−dt/τ)``, with the exponential built from basic operations
+        (:func:`smampc._protection.thermal_advance`, the rule shared with the adaptive step
+        graph and its generated C; relative error ≤ 1e-13 against ``math.exp``).
         """
-        t_ss = self.steady_state(current)
-        return t_ss + (temperature - t_ss) * math.exp(-dt / self.tau)
+        return float(thermal_advance(self, temperature, current, dt))
 
     def max_current(self, temperature: float, dt: float) -> float:
         """Largest current (A) that, held for ``dt`` (s), keeps the estimate ≤ ``t_trip``.
@@ -442,12 +454,17 @@ class ThermalModel:
         ``I² ≤ (G'/R') · ((t_trip − T e^(−dt/τ)) / (1 − e^(−dt/τ)) − T_amb)``; 0 when the
         right-hand side is negative (the wire is already above the trip).
         """
-        decay = math.exp(-dt / self.tau)
-        one_minus = -math.expm1(-dt / self.tau)
-        if one_minus <= 0.0:  # dt == 0: no heating possible within the hold
+        if dt <= 0.0:  # no heating possible within the hold
             return math.inf
-        headroom = (self.t_trip - temperature * decay) / one_minus - self.t_amb
-        return math.sqrt(max(headroom, 0.0) * self.conductance / self.resistance)
+        return float(thermal_cap(self, temperature, math.inf, dt))
+
+    def current_cap(self, temperature: float, u_max: float, hold: float) -> float:
+        """The thermal current cap (A): ``min(u_max · derate_factor(T), max_current(T, hold))``.
+
+        The rule shared by every controller, the Supervisor and the generated C
+        (:func:`smampc._protection.thermal_cap`); a trip is applied separately.
+        """
+        return float(thermal_cap(self, temperature, u_max, hold))
 
     def derate_factor(self, temperature: float) -> float:
         """Linear derating factor in [0, 1]: 1 below ``t_derate``, 0 at and above ``t_trip``."""
@@ -509,6 +526,11 @@ class SupervisorSettings:
     command : CommandLimits
     watchdog : WatchdogSettings
     fallback : FallbackSettings
+    plausibility : PlausibilityLimits
+        The plausibility rules of the measurement against the heat put in (shared with the
+        adaptive step graph). The default disables their no-variance rule
+        (``frozen_time = 0``): here the sensor's stuck check (``SensorLimits.stuck_samples``)
+        is that rule; the hot-at-bottom and energy rules are on.
     max_events : int
         Length of the event log (oldest events are dropped first, counted in
         ``counters.events_dropped``), so that memory stays flat in long runs.
@@ -519,6 +541,8 @@ class SupervisorSettings:
     command: CommandLimits = field(default_factory=CommandLimits)
     watchdog: WatchdogSettings = field(default_factory=WatchdogSettings)
     fallback: FallbackSettings = field(default_factory=FallbackSettings)
+    plausibility: PlausibilityLimits = field(
+        default_factory=lambda: PlausibilityLimits(frozen_time=0.0))
     max_events: int = 1000
 
     def __post_init__(self) -> None:
@@ -528,6 +552,7 @@ class SupervisorSettings:
             ("command", CommandLimits),
             ("watchdog", WatchdogSettings),
             ("fallback", FallbackSettings),
+            ("plausibility", PlausibilityLimits),
         ):
             if not isinstance(getattr(self, name), kind):
                 raise TypeError(

@@ -38,6 +38,9 @@ class Reason(enum.IntEnum):
     GUARD_BAND = 4  #: outside [y_min, y_max]
     RATE = 5  #: implausible change since the last accepted sample
     STUCK = 6  #: unchanged for stuck_samples samples while current flows
+    HOT_AT_BOTTOM = 7  #: estimate above t_contracted while y stays near the bottom
+    NO_VARIANCE = 8  #: y unchanged for frozen_time s while current flows
+    ENERGY = 9  #: y unchanged while the estimate rose by energy_rise K
 
 
 class EventKind(enum.IntEnum):
@@ -117,6 +120,7 @@ class SafetyCounters:
     guard_band: int = 0
     rate: int = 0
     stuck: int = 0
+    implausible: int = 0
     faults: int = 0
     rearms: int = 0
     rearms_refused: int = 0
@@ -142,6 +146,9 @@ _REASON_COUNTER = {
     Reason.GUARD_BAND: "guard_band",
     Reason.RATE: "rate",
     Reason.STUCK: "stuck",
+    Reason.HOT_AT_BOTTOM: "implausible",
+    Reason.NO_VARIANCE: "implausible",
+    Reason.ENERGY: "implausible",
 }
 
 

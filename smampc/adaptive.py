@@ -46,6 +46,11 @@ from smampc._adaptive_graph import (
     schur_cohn_check,
     sync_trace,
 )
+from smampc._protection import (
+    PlausibilityLimits,
+    encode_temperature_record,
+    start_temperature,
+)
 from smampc._validation import check_int, check_range
 from smampc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.gpc import N2_MAX, NU_MAX
@@ -130,7 +135,12 @@ class AdaptiveGpcSettings:
         poorer cooling or a hotter ambient, see its notes).
     thermal_hold : float
         Look-ahead of the thermal cap, s: the command must keep the estimate below the trip
-        if held this long (default 0.35 s, the Supervisor's watchdog age).
+        if held this long (default 0.35 s, the Supervisor's watchdog age). Also the overrun
+        bound: a measured elapsed time (``step(..., dt=)``) beyond it, not finite or not
+        positive latches a fault (``thermal_hold ≥ dt``).
+    plausibility : PlausibilityLimits or None
+        Limits of the plausibility rules of the measurement against the heat put in
+        (:class:`smampc.safety.PlausibilityLimits`; ``None``: its defaults).
     osqp : OsqpSettings or None
         Settings of the QP solver (``law="qp"``).
     """
@@ -161,6 +171,7 @@ class AdaptiveGpcSettings:
     osqp: OsqpSettings | None = field(default=None)
     thermal: ThermalModel | None = None
     thermal_hold: float = 0.35
+    plausibility: PlausibilityLimits | None = None
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -196,7 +207,11 @@ class AdaptiveGpcSettings:
         if isinstance(self.gain_sign, bool) or self.gain_sign not in (-1, 1):
             raise ValueError(f"gain_sign={self.gain_sign!r} is outside the allowed set {{-1, +1}}")
         put("gain_sign", int(self.gain_sign))  # 1.0 → 1 (the projection wants an integer)
-        put("thermal_hold", check_range("thermal_hold", self.thermal_hold, 0.0, lo_open=True))
+        put("thermal_hold", check_range("thermal_hold", self.thermal_hold, self.dt))
+        if self.plausibility is None:
+            put("plausibility", PlausibilityLimits())
+        elif not isinstance(self.plausibility, PlausibilityLimits):
+            raise TypeError(f"plausibility={self.plausibility!r} must be a PlausibilityLimits")
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
@@ -261,8 +276,9 @@ class AdaptiveGpcSettings:
 
     @property
     def limits(self) -> FloatArray:
-        """The run-time parameter vector ``p`` of the graph (order of ``P_NAMES``)."""
-        return np.array([self.u_min, self.u_max, self.du_max, self.y_min, self.y_max])
+        """The run-time parameter vector ``p`` of the graph (order of ``P_NAMES``; ``dt`` is
+        the nominal period, replaced by the measured elapsed time in ``step(..., dt=)``)."""
+        return np.array([self.u_min, self.u_max, self.du_max, self.y_min, self.y_max, self.dt])
 
 
 def model_check(model: Carima, settings: AdaptiveGpcSettings) -> tuple[bool, str]:
@@ -314,10 +330,24 @@ def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
         thermal_hold=s.thermal_hold,
         a_sum_min=_A_SUM_MIN,
         law_solver=s.law_solver,
+        plausibility=s.plausibility,
     )
 
 
-def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima) -> FloatArray:
+#: ``frozen_y`` of a state without an unchanged run yet (no position is this far off)
+_NO_RUN_Y = -1e3
+
+
+def _set_temperature(x: FloatArray, lay: Any, thermal: ThermalModel, temp: float) -> None:
+    """Start the state's estimate at ``temp`` (°C): trip latch as the estimate says."""
+    x[lay["t_est"]] = temp
+    x[lay["tripped"]] = float(temp >= thermal.t_trip)
+    x[lay["frozen_t0"]] = temp
+    x[lay["hot_time"]] = 0.0
+
+
+def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima,
+                   temperature: float | None = None) -> FloatArray:
     lay = graph.layout
     x = np.zeros(lay.size)
     x[lay["theta"]] = model.theta
@@ -325,7 +355,11 @@ def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima) 
     x[lay["tr_P"]] = s.p0 * s.n_params  # trace of P0 = p0·I (U = I)
     x[lay["theta_law"]] = model.theta
     assert s.thermal is not None
-    x[lay["t_est"]] = s.thermal.t_amb
+    # the worst case unless told (smampc.safety.start_temperature): a restart may follow a
+    # run at maximum demand, so the trip holds the current at 0 until the estimate cooled
+    _set_temperature(x, lay, s.thermal,
+                     s.thermal.t_trip if temperature is None else temperature)
+    x[lay["frozen_y"]] = _NO_RUN_Y
     return x
 
 
@@ -427,9 +461,44 @@ class AdaptiveGpc:
         return cls(fit.model, s)
 
     # ------------------------------------------------------------------ protocol
-    def reset(self) -> None:
-        """Back to the start-up model, empty histories, no fault."""
-        self.x = _initial_state(self.graph, self.settings, self.initial_model)
+    def reset(
+        self,
+        *,
+        temperature: float | None = None,
+        age: float = 0.0,
+        history: tuple[float, float] | None = None,
+    ) -> None:
+        """Back to the start-up model, empty histories, no fault; the estimate as told.
+
+        Parameters
+        ----------
+        temperature : float, °C, optional
+            A measured or persisted wire temperature (e.g. from
+            :func:`smampc.safety.decode_temperature_record`), ``age`` s old.
+        age : float, s
+            Age of ``temperature``; the estimate is cooled over it at zero current.
+        history : (current A, duration s), optional
+            The command the drive has applied up to now (e.g. a hold current for
+            ``duration = inf``): the estimate is the worst case advanced over it, and the
+            last applied command ``u_prev`` is that current.
+
+        Notes
+        -----
+        Without ``temperature`` or ``history`` the estimate starts at the worst case, the
+        trip temperature (:func:`smampc.safety.start_temperature`): a restart right after a
+        run at maximum demand finds the wire as hot as the protection allowed, so the trip
+        holds the current at 0 until the estimate has cooled to ``t_reenable`` (≈ 1.4 s for
+        the default model), then the derating and look-ahead caps apply. The generated C
+        starts the same way (``smampc_init``; ``smampc_thermal_restore``,
+        ``smampc_set_temperature``).
+        """
+        th = self.settings.thermal
+        assert th is not None
+        temp = start_temperature(th, temperature=temperature, age=age, history=history)
+        self.x = _initial_state(self.graph, self.settings, self.initial_model, temp)
+        if history is not None:
+            self.x[self.layout["u_prev"]] = min(max(float(history[0]), self.settings.u_min),
+                                                self.settings.u_max)
         self._x_seen = self.x.copy()
         self.info = {}
         self._log.clear()
@@ -439,13 +508,25 @@ class AdaptiveGpc:
             self._qp.reset()
 
     def set_temperature_estimate(self, temperature: float) -> None:
-        """Start the thermal estimate at ``temperature`` (°C), e.g. for a wire that is warm.
+        """Set the thermal estimate to ``temperature`` (°C), e.g. a measured one.
 
-        The estimate starts at the thermal model's ambient after :meth:`reset`; a wire that
-        is already hot would otherwise be under-estimated for a few time constants.
+        The trip latch follows the new estimate (set at or above ``t_trip``). After
+        :meth:`reset` the estimate is the worst case (``t_trip``); a measured temperature
+        lets current flow at once.
         """
         t = check_range("temperature", temperature, -273.15, lo_open=True)
-        self.x[self.layout["t_est"]] = t
+        assert self.settings.thermal is not None
+        _set_temperature(self.x, self.layout, self.settings.thermal, t)
+
+    def temperature_record(self, now: float) -> bytes:
+        """The estimate as a persisted record valid at time ``now`` (s), for a restart.
+
+        See :func:`smampc.safety.encode_temperature_record` (28 bytes, CRC-32); read it back
+        with :func:`smampc.safety.decode_temperature_record` and pass the result to
+        :meth:`reset` (``temperature=``, ``age=``). The generated C writes the same bytes
+        (``smampc_thermal_save``).
+        """
+        return encode_temperature_record(self.temperature_estimate, now)
 
     @property
     def temperature_estimate(self) -> float:
@@ -453,9 +534,12 @@ class AdaptiveGpc:
         return float(self.x[self.layout["t_est"]][0])
 
     def rearm(self) -> None:
-        """Clear a latched sensor fault (the only way out of it)."""
+        """Clear a latched sensor fault (the only way out of it); plausibility timers restart."""
         self.x[self.layout["fault"]] = 0.0
         self.x[self.layout["reject_run"]] = 0.0
+        self.x[self.layout["hot_time"]] = 0.0
+        self.x[self.layout["frozen_time"]] = 0.0
+        self.x[self.layout["frozen_y"]] = _NO_RUN_Y
 
     def _preview(self, w_future: ArrayLike) -> FloatArray:
         w = np.asarray(w_future, dtype=float).ravel()
@@ -466,8 +550,14 @@ class AdaptiveGpc:
             )
         return w[: self.graph.n_w]
 
-    def step(self, y: float, w_future: ArrayLike) -> float:
+    def step(self, y: float, w_future: ArrayLike, dt: float | None = None) -> float:
         """One sample: measurement ``y`` (mm) and preview ``w_future[k] = r(t+k)`` → u(t) (A).
+
+        ``dt`` is the measured time since the previous sample (s; default the nominal
+        ``settings.dt``): the thermal estimate advances by it and the slew limit scales with
+        it; one that is not finite, not positive or beyond ``settings.thermal_hold`` latches
+        a fault (an overrun). The generated C takes it as an argument
+        (``smampc_step_dt``).
 
         The command is always finite and inside ``[u_min, u_max]``, whatever ``y`` is (0 A
         while a sensor fault is latched or the thermal protection has tripped). ``w_future``
@@ -482,14 +572,21 @@ class AdaptiveGpc:
             y_in = math.nan
         if not np.array_equal(self.x, self._x_seen):
             self._accept_written_state()
+        p = self._p
+        if dt is not None:
+            p = p.copy()
+            try:
+                p[-1] = float(dt)
+            except (TypeError, ValueError):
+                p[-1] = math.nan
         if self._qp is None:
-            out = self.graph.step(self.x, y_in, w, self._p)
+            out = self.graph.step(self.x, y_in, w, p)
             u = float(out[0])
             self.x = np.asarray(out[1], dtype=float).ravel()
             diag = np.asarray(out[2], dtype=float).ravel()
             self.info = dict(zip(DIAG_NAMES, diag.tolist(), strict=True))
         else:
-            u = self._step_qp(y_in, w)
+            u = self._step_qp(y_in, w, p)
         self._x_seen = self.x.copy()
         self._log.append(np.array([self.info[k] for k in DIAG_NAMES]))
         self._theta_log.append(self.x[self.layout["theta"]].copy())
@@ -515,10 +612,10 @@ class AdaptiveGpc:
                 sync_trace(x, lay, self.settings.n_params)
         self.x = x
 
-    def _step_qp(self, y: float, w: FloatArray) -> float:
+    def _step_qp(self, y: float, w: FloatArray, p: FloatArray) -> float:
         assert self._qp is not None
         s = self.settings
-        pre = self.graph.pre(self.x, y, self._p)
+        pre = self.graph.pre(self.x, y, p)
         x_mid, th_law, y_past, du_past, gate, y_used = (
             np.asarray(v, dtype=float).ravel() for v in pre[:6]
         )
@@ -533,10 +630,10 @@ class AdaptiveGpc:
             fallback = float(qi.fallback) if qi is not None else 0.0
         else:
             du, status, fallback = 0.0, 0.0, 0.0
-        u_arr, x_next = self.graph.post(x_mid, du, gate, float(y_used[0]), self._p)
-        th = self.graph.post_thermal(x_mid, du, gate, float(y_used[0]), self._p)
+        u_arr, x_next = self.graph.post(x_mid, du, gate, float(y_used[0]), p)
+        th = self.graph.post_thermal(x_mid, du, gate, float(y_used[0]), p)
         u = float(u_arr)
-        t_est, cap, trip = (float(v) for v in np.asarray(th, dtype=float).ravel())
+        t_est, cap, trip, rule = (float(v) for v in np.asarray(th, dtype=float).ravel())
         self.x = np.asarray(x_next, dtype=float).ravel()
         u_req = u_prev + du if gate[0] > 0.5 else u_prev
         self.info = {
@@ -553,6 +650,7 @@ class AdaptiveGpc:
             "temperature_estimate": t_est,
             "thermal_cap": cap,
             "thermal_trip": trip,
+            "protection_rule": rule,
             "qp_status": status,
             "qp_fallback": fallback,
         }
@@ -665,5 +763,8 @@ def build_step_function(
         "p0": [v if math.isfinite(v) else 1e300 for v in s.limits.tolist()],
         # the step maintains x's tr_P (trace bound): smampc_set_x re-derives a stale one
         "trace_carried": g.trace_carried,
+        # the thermal model's numbers the C needs to start an estimate (restart API)
+        "thermal": {"t_amb": s.thermal.t_amb, "t_trip": s.thermal.t_trip,
+                    "inv_tau": s.thermal.inv_tau},
     }
     return g.step, manifest

@@ -598,11 +598,17 @@ class StartFromHold:
         if isinstance(self.inner, AdaptiveGpc):
             self.inner.reset()
             self.inner.x[self.inner.layout["u_prev"]] = self.u0
-            thermal = self.inner.settings.thermal
-            if thermal is not None:
-                self.inner.set_temperature_estimate(thermal.steady_state(self.u0))
+            # the hold current is the command history: the estimate starts at the worst case
+            # advanced over an unlimited hold (the model's steady state for u0)
+            self.inner.reset(history=self.start_history)
+            self.inner.x[self.inner.layout["u_prev"]] = self.u0
         else:
             self.inner.reset(self.u0)
+
+    @property
+    def start_history(self) -> tuple[float, float]:
+        """The command history the wire starts from: ``(u0 A, inf s)`` (the hold)."""
+        return (self.u0, math.inf)
 
     def step(self, y: float, w_future: FloatArray) -> float:
         """One sample of the inner controller (A)."""

@@ -45,6 +45,16 @@ from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
+from smampc._protection import (
+    RECORD_SIZE,
+    PlausibilityLimits,
+    Rule,
+    decode_temperature_record,
+    encode_temperature_record,
+    plausibility_step,
+    start_temperature,
+    trip_next,
+)
 from smampc._safety_settings import (
     CommandLimits,
     FallbackSettings,
@@ -66,12 +76,15 @@ from smampc._safety_types import (
 from smampc._validation import check_range
 
 __all__ = [
+    "RECORD_SIZE",
     "CommandLimits",
     "EventKind",
     "FallbackSettings",
     "MeasurementCheck",
     "Mode",
+    "PlausibilityLimits",
     "Reason",
+    "Rule",
     "SafetyCounters",
     "SafetyEvent",
     "SensorLimits",
@@ -80,6 +93,9 @@ __all__ = [
     "SupervisorSettings",
     "ThermalModel",
     "WatchdogSettings",
+    "decode_temperature_record",
+    "encode_temperature_record",
+    "start_temperature",
     "wrap",
 ]
 
@@ -121,8 +137,15 @@ class Supervisor:
         self.reset()
 
     # ------------------------------------------------------------------ state
-    def reset(self, *, t: float | None = None, temperature: float | None = None) -> None:
-        """Forget everything: NORMAL mode, zero current, wire at ``temperature``.
+    def reset(
+        self,
+        *,
+        t: float | None = None,
+        temperature: float | None = None,
+        age: float = 0.0,
+        history: tuple[float, float] | None = None,
+    ) -> None:
+        """Forget everything: NORMAL mode, wire estimate from the worst case unless told.
 
         Parameters
         ----------
@@ -131,15 +154,26 @@ class Supervisor:
             first :meth:`condition` after it has a slew budget ``slew · (t1 − t)``. Without it
             the first command is 0 (no elapsed time to ramp over).
         temperature : float, °C, optional
-            Initial wire temperature estimate (default: the model's ambient). Start hot if the
-            wire may still be warm.
+            A measured or persisted wire temperature (e.g. from
+            :func:`smampc.safety.decode_temperature_record`), ``age`` s old: the estimate
+            starts there, cooled over the age at zero current.
+        age : float, s
+            Age of ``temperature`` (default 0).
+        history : (current A, duration s), optional
+            The command the drive has applied up to ``t`` (e.g. a known hold current,
+            ``duration = inf``): the estimate starts at the worst case advanced over it, and
+            the last command is that current (slew from there).
+
+        Notes
+        -----
+        Without ``temperature`` or ``history`` the estimate starts at the worst case, the trip
+        temperature (:func:`smampc.safety.start_temperature`): the wire may be as hot as the
+        protection ever allowed (a restart right after a run at maximum demand), so the trip
+        latch holds the current at 0 until the estimate has cooled to ``t_reenable``
+        (≈ 1.4 s for the default model).
         """
         th = self._settings.thermal
-        temp = (
-            th.t_amb
-            if temperature is None
-            else check_range("temperature", temperature, -273.15, lo_open=True)
-        )
+        temp = start_temperature(th, temperature=temperature, age=age, history=history)
         self._mode = Mode.NORMAL
         self._fault_reason = Reason.OK
         # measurement checker
@@ -156,8 +190,12 @@ class Supervisor:
         self._has_stuck_ref = False
         self._stuck_ref = 0.0
         self._stuck_count = 0
+        # plausibility rules (seconds, shared with the adaptive step graph)
+        self._plaus: tuple[Any, Any, Any, Any] = (0.0, 0.0, math.nan, temp)
+        self._t_plaus = math.nan
         # command conditioning
-        self._u = 0.0
+        self._u = 0.0 if history is None else min(
+            max(float(history[0]), 0.0), self._settings.command.u_max)
         self._has_t_cmd = t is not None
         self._t_cmd = 0.0 if t is None else check_range("t", t)
         self._has_req = False
@@ -167,7 +205,7 @@ class Supervisor:
         # thermal
         self._temp = temp
         self._t_thermal = self._t_cmd
-        self._tripped = False
+        self._tripped = bool(trip_next(th, temp, False))
         self._derating = False
         # fallback
         self._n_fail = 0
@@ -278,6 +316,20 @@ class Supervisor:
                 self._stuck_count = 1
             stuck = sl.stuck_samples > 0 and self._stuck_count >= sl.stuck_samples
 
+        # plausibility of y against the heat put in (smampc._protection.plausibility_step):
+        # the estimate at this sample, the current applied since the last command
+        if time_ok:
+            dt_p = tf - self._t_plaus if math.isfinite(self._t_plaus) else 0.0
+            temp_now = self._settings.thermal.step(
+                self._temp, self._u, max(tf - self._t_thermal, 0.0))
+            self._plaus, rule = plausibility_step(
+                self._settings.plausibility, self._plaus, yf,
+                finite and not (rail or band or rate), temp_now, self._u, dt_p)
+            self._t_plaus = tf
+        else:
+            rule = Rule.OK
+        implausible = rule != Rule.OK
+
         if not finite:
             reason = Reason.NON_FINITE
         elif rail:
@@ -290,6 +342,8 @@ class Supervisor:
             reason = Reason.RATE
         elif stuck:
             reason = Reason.STUCK
+        elif implausible:
+            reason = Reason(int(Reason.HOT_AT_BOTTOM) + int(rule) - int(Rule.HOT_AT_BOTTOM))
         else:
             reason = Reason.OK
         valid = reason is Reason.OK
@@ -324,7 +378,7 @@ class Supervisor:
 
         latch = self._mode is not Mode.FAULT and (
             self._n_disconnect >= sl.disconnect_limit or self._n_reject >= sl.reject_limit
-            or intermittent
+            or intermittent or implausible
         )
         if latch:
             self._mode = Mode.FAULT
@@ -473,7 +527,8 @@ class Supervisor:
             self._clock_run = True
 
         # 2. thermal latch: trip at t_trip, enforced cool-down to t_reenable
-        if not self._tripped and self._temp >= th.t_trip:
+        tripped = bool(trip_next(th, self._temp, self._tripped))
+        if tripped and not self._tripped:
             self._tripped = True
             c.trips += 1
             self._log(
@@ -481,7 +536,7 @@ class Supervisor:
                 f"wire estimate {self._temp:.2f} °C >= t_trip {th.t_trip:g} °C",
                 f"zero current until the estimate is <= {th.t_reenable:g} °C",
             )
-        elif self._tripped and self._temp <= th.t_reenable:
+        elif self._tripped and not tripped:
             self._tripped = False
             self._log(
                 EventKind.THERMAL_REENABLE,
@@ -521,8 +576,7 @@ class Supervisor:
 
         # 4. limits: slew on increases, thermal derating and look-ahead, trip, fault
         slew_cap = self._u + cmd.slew * dt
-        derate_cap = cmd.u_max * th.derate_factor(self._temp)
-        thermal_cap = min(derate_cap, th.max_current(self._temp, max_age))
+        thermal_cap = th.current_cap(self._temp, cmd.u_max, max_age)
         enabled = not self._tripped and self._mode is not Mode.FAULT
         u = min(r_clip, slew_cap, thermal_cap)
         u = max(u, 0.0) if enabled else 0.0
@@ -703,7 +757,10 @@ class Supervised:
         self.controller.reset()
         if self.fallback is not None:
             self.fallback.reset()
-        self.supervisor.reset(t=-self.dt)
+        # the controller's known start (e.g. StartFromHold's hold current) is a command
+        # history; without one the supervisor starts from the worst case
+        history = getattr(self.controller, "start_history", None)
+        self.supervisor.reset(t=-self.dt, history=history)
         self._k = 0
         self._last_check = None
         self._last_request = 0.0

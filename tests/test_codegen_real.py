@@ -292,15 +292,16 @@ def test_set_p_changes_the_current_limit(real_builds, real_generated, recorded):
 def test_set_p_and_init_refuse_inconsistent_limits(real_builds, real_generated, recorded):
     """smampc_set_p / smampc_init check the limits as AdaptiveGpcSettings does: a negative
     u_min (a current that heats past the thermal cap), u_min ≥ u_max, du_max ≤ 0 and
-    y_min ≥ y_max are refused and the parameters in use stay as they were."""
+    y_min ≥ y_max and a nominal period dt ≤ 0 are refused and the parameters in use stay as
+    they were."""
     from smampc.codegen import SmampcError
 
     ctl = CompiledController(real_builds["double"].shared_library,
                              real_generated["double"].manifest)
     good = ctl.p.astype(float)
     names = [sl.name for sl in real_generated["double"].manifest.p]
-    assert names == ["u_min", "u_max", "du_max", "y_min", "y_max"]
-    for k, v in ((0, -5.0), (0, 0.9), (2, -0.1), (2, 0.0), (3, 11.0)):
+    assert names == ["u_min", "u_max", "du_max", "y_min", "y_max", "dt"]
+    for k, v in ((0, -5.0), (0, 0.9), (2, -0.1), (2, 0.0), (3, 11.0), (5, 0.0), (5, -0.1)):
         bad = good.copy()
         bad[k] = v
         with pytest.raises(SmampcError, match="0 <= u_min < u_max"):

@@ -342,6 +342,16 @@ def generate(
     from smampc import __version__
     from smampc._adaptive_graph import TRACE_SYNC_RTOL
 
+    def _thermal_defines(th: Any) -> str:
+        if not th:
+            return "#define SMAMPC_THERMAL 0"
+        return "\n".join([
+            "#define SMAMPC_THERMAL 1",
+            f"#define SMAMPC_THERMAL_T_AMB {float(th['t_amb'])!r}  /**< model ambient, °C */",
+            f"#define SMAMPC_THERMAL_T_TRIP {float(th['t_trip'])!r}  /**< trip, °C */",
+            f"#define SMAMPC_THERMAL_INV_TAU {float(th['inv_tau'])!r}  /**< 1/tau, 1/s */",
+        ])
+
     version = m.smampc_version or __version__
     values = {
         "SMAMPC_VERSION": version,
@@ -364,6 +374,7 @@ def generate(
         "FAST_CORE": "1" if fast else "0",
         "TRACE_CARRIED": "1" if (m.extra or {}).get("trace_carried") else "0",
         "TRACE_SYNC_RTOL": repr(TRACE_SYNC_RTOL),
+        "THERMAL_DEFINES": _thermal_defines((m.extra or {}).get("thermal")),
     }
     contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()
     contents["Makefile"] = _fill((tdir / "Makefile.in").read_text(), values).encode()

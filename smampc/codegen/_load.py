@@ -145,6 +145,14 @@ class CompiledController:
         lib.smampc_init.restype = ctypes.c_int
         lib.smampc_step.argtypes = [vp, ctypes.c_double, vp]
         lib.smampc_step.restype = ctypes.c_double
+        lib.smampc_step_dt.argtypes = [vp, ctypes.c_double, vp, ctypes.c_double]
+        lib.smampc_step_dt.restype = ctypes.c_double
+        lib.smampc_set_temperature.argtypes = [vp, ctypes.c_double, ctypes.c_double]
+        lib.smampc_set_temperature.restype = ctypes.c_int
+        lib.smampc_thermal_save.argtypes = [vp, ctypes.c_double, vp]
+        lib.smampc_thermal_save.restype = ctypes.c_int
+        lib.smampc_thermal_restore.argtypes = [vp, vp, ctypes.c_double, ctypes.c_double]
+        lib.smampc_thermal_restore.restype = ctypes.c_int
         for name in ("smampc_x", "smampc_diag", "smampc_p"):
             getattr(lib, name).argtypes = [vp]
             getattr(lib, name).restype = vp
@@ -208,8 +216,12 @@ class CompiledController:
             raise SmampcError(f"smampc_init returned {_STATUS.get(rc, rc)}")
         self._w[:] = 0.0
 
-    def step(self, y: float, w_future: ArrayLike | None = None) -> float:
+    def step(self, y: float, w_future: ArrayLike | None = None, dt: float | None = None
+             ) -> float:
         """One sample: measured position ``y`` (mm; any float, NaN included) → command (A).
+
+        ``dt`` (s), the measured elapsed time since the previous sample, calls
+        ``smampc_step_dt``; ``None`` calls ``smampc_step`` (the nominal period).
 
         Parameters
         ----------
@@ -229,7 +241,32 @@ class CompiledController:
                 raise ValueError(f"w_future has shape {w.shape}; ({self.manifest.nw},) expected")
             self._w = w  # keeps the buffer alive during the call
             ptr = w.ctypes.data
+        if dt is not None:
+            return float(self._lib.smampc_step_dt(self._state_addr, float(y), ptr, float(dt)))
         return float(self._step_fn(self._state_addr, float(y), ptr))
+
+    def set_temperature(self, temperature: float, age: float = 0.0) -> None:
+        """``smampc_set_temperature``: the estimate from a known temperature (°C), age s old."""
+        rc = self._lib.smampc_set_temperature(self._state_addr, float(temperature), float(age))
+        if rc != 0:
+            raise SmampcError(f"smampc_set_temperature returned {_STATUS.get(rc, rc)}")
+
+    def thermal_save(self, now: float) -> bytes:
+        """``smampc_thermal_save``: the persisted 28-byte record valid at ``now`` (s)."""
+        buf = (ctypes.c_ubyte * 28)()
+        rc = self._lib.smampc_thermal_save(self._state_addr, float(now), ctypes.addressof(buf))
+        if rc != 0:
+            raise SmampcError(f"smampc_thermal_save returned {_STATUS.get(rc, rc)}")
+        return bytes(buf)
+
+    def thermal_restore(self, record: bytes, now: float, max_age: float) -> bool:
+        """``smampc_thermal_restore``; False when the record is refused (estimate unchanged)."""
+        if len(record) != 28:
+            return False
+        buf = (ctypes.c_ubyte * 28).from_buffer_copy(record)
+        rc = self._lib.smampc_thermal_restore(self._state_addr, ctypes.addressof(buf),
+                                              float(now), float(max_age))
+        return rc == 0
 
     @property
     def horizon(self) -> int:
@@ -274,7 +311,7 @@ class CompiledController:
                               for sl in self.manifest.p if sl.size == 1)
             raise SmampcError(
                 f"smampc_set_p returned {_STATUS.get(rc, rc)} for {named}: it needs "
-                "0 <= u_min < u_max, du_max > 0 and y_min < y_max"
+                "0 <= u_min < u_max, du_max > 0, y_min < y_max and dt > 0"
             )
         self._p = arr
 

@@ -1,0 +1,521 @@
+"""Protection rules written once, for every controller, the Supervisor and the generated C.
+
+The rules of the safety layer that act on the wire's temperature and on the measurement's
+plausibility are written here a single time, as functions of scalars that work on Python
+floats and on CasADi ``SX`` expressions alike. The operations they need beyond ``+ − × /``
+and comparisons come in through an *ops* object: :data:`FLOAT_OPS` (plain ``math``, used by
+:class:`~smampc.safety.ThermalModel`, the :class:`~smampc.safety.Supervisor` and
+:class:`Protection`) or the CasADi ops of the adaptive step graph (so the generated C holds
+the very same rules). This module imports ``math`` only.
+
+Rules
+-----
+* thermal estimate (:func:`thermal_advance`): the lumped heat balance of
+  :class:`~smampc.safety.ThermalModel` advanced by the *measured* elapsed time with the current
+  actually applied: ``T ← T_ss(u) + (T − T_ss(u)) e^(−dt/τ)``. ``e^(−x)`` is
+  :func:`exp_neg`, built from additions and multiplications only (scaling by 2⁻⁸, a
+  degree-12 Taylor polynomial, eight squarings), so Python, the host C and a Cortex-M4 build
+  give the same bits wherever the compiler does not fuse multiply–adds (relative error
+  against ``math.exp`` ≤ 1e-13 in double);
+* trip latch with enforced cool-down (:func:`trip_next`) and the current cap
+  (:func:`thermal_cap`): linear derating and the look-ahead bound over the hold time;
+* loop overrun (:func:`elapsed`): an elapsed time that is not finite, not positive or beyond
+  the bound latches a fault (the thermal look-ahead covers a command held at most that long);
+* plausibility of the measurement against the heat put in (:func:`plausibility_step`):
+  a wire whose estimate is above the temperature where it must be contracted while the
+  position stays near the bottom (an exact 0 mm, a 0/1-code flicker, a broken wire);
+  a position without variance while current flows (a stuck wiper); a position that does not
+  move while the estimate rises by a stated amount (energy in without position change).
+
+Restart
+-------
+:func:`start_temperature` gives the estimate a controller starts from: the worst case (the
+trip temperature, so that a restart after a hot run cools down before current flows) unless
+a measured or persisted temperature, or the command history applied, is given.
+:func:`encode_temperature_record` / :func:`decode_temperature_record` define the persisted
+format (:data:`RECORD_SIZE` bytes, little-endian: magic ``b"SMAT"``, version, temperature °C,
+time stamp s, CRC-32 of the preceding bytes); the generated C reads and writes the same
+bytes (``smampc_thermal_save`` / ``smampc_thermal_restore``).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass
+from typing import Any
+
+from smampc._validation import check_range
+
+__all__ = [
+    "FLOAT_OPS",
+    "RECORD_SIZE",
+    "FloatOps",
+    "PlausibilityLimits",
+    "Protection",
+    "Rule",
+    "decode_temperature_record",
+    "elapsed",
+    "encode_temperature_record",
+    "exp_neg",
+    "plausibility_step",
+    "start_temperature",
+    "thermal_advance",
+    "thermal_cap",
+    "trip_next",
+]
+
+
+# ============================================================================ ops
+class FloatOps:
+    """The operations of the rules on Python floats (the C semantics of ``fmin``/``fmax``).
+
+    ``fmin(a, b)`` / ``fmax(a, b)`` are selections ``a if a < b else b`` (``a if a > b else
+    b``): a NaN in ``a`` gives ``b``, as the step graph's selections do (``b`` is always a
+    bound or a constant).
+    """
+
+    @staticmethod
+    def fmin(a: Any, b: Any) -> Any:
+        return a if a < b else b
+
+    @staticmethod
+    def fmax(a: Any, b: Any) -> Any:
+        return a if a > b else b
+
+    @staticmethod
+    def where(c: Any, a: Any, b: Any) -> Any:
+        return a if c else b
+
+    @staticmethod
+    def and_(a: Any, b: Any) -> Any:
+        return bool(a) and bool(b)
+
+    @staticmethod
+    def or_(a: Any, b: Any) -> Any:
+        return bool(a) or bool(b)
+
+    @staticmethod
+    def not_(a: Any) -> Any:
+        return not a
+
+    @staticmethod
+    def sqrt(a: Any) -> Any:
+        return math.sqrt(a)
+
+    @staticmethod
+    def fabs(a: Any) -> Any:
+        return abs(a)
+
+    @staticmethod
+    def flag(c: Any) -> Any:
+        """A condition as 0.0 / 1.0."""
+        return 1.0 if c else 0.0
+
+
+#: the float ops (module singleton)
+FLOAT_OPS = FloatOps()
+
+# ============================================================================ exp(−x)
+#: e^(−x) is evaluated on x clipped to [0, EXP_X_MAX]: e^(−40) ≈ 4e-18 is 0 for every use
+EXP_X_MAX = 40.0
+#: scaling by 2^−EXP_SQUARINGS (exact), then as many squarings
+EXP_SQUARINGS = 8
+#: Taylor degree of e^(−y) for y ≤ 40/256: truncation ≤ y¹³/13! ≈ 5e-21
+EXP_DEGREE = 12
+_EXP_COEFFS = tuple((-1.0) ** k / math.factorial(k) for k in range(EXP_DEGREE + 1))
+
+
+def exp_neg(x: Any, ops: Any = FLOAT_OPS) -> Any:
+    """``e^(−x)`` for ``x ≥ 0`` from additions and multiplications only.
+
+    ``x`` is clipped to ``[0, 40]`` (a NaN gives ``e^0 = 1``), scaled by ``2⁻⁸``, the
+    exponential of the small argument is a degree-12 Taylor polynomial in Horner form and is
+    squared eight times. Relative error against ``math.exp`` ≤ 1e-13 in double (≈ 2e-5 in
+    float: 256 roundings compound); the same operations in the same order in Python and C,
+    so the results agree to the bit on any IEEE-754 target that does not contract
+    multiply–adds (the generated C is compiled without ``-ffp-contract=fast`` on the
+    double build; on a single-precision FPU with FMA contraction, the float build differs
+    from Python by that float tolerance).
+    """
+    xc = ops.fmin(ops.fmax(x, 0.0), EXP_X_MAX)
+    y = xc * (1.0 / (1 << EXP_SQUARINGS))
+    acc: Any = _EXP_COEFFS[EXP_DEGREE]
+    for k in range(EXP_DEGREE - 1, -1, -1):
+        acc = _EXP_COEFFS[k] + y * acc
+    for _ in range(EXP_SQUARINGS):
+        acc = acc * acc
+    return acc
+
+
+# ============================================================================ thermal
+def thermal_advance(model: Any, temperature: Any, current: Any, dt: Any,
+                    ops: Any = FLOAT_OPS) -> Any:
+    """Temperature estimate (°C) after ``current`` (A) held for ``dt`` (s) from ``temperature``.
+
+    ``T_ss + (T − T_ss) e^(−dt/τ)`` with ``T_ss = T_amb + I² R'/G'`` — the exact solution of
+    :class:`~smampc.safety.ThermalModel`'s heat balance for a constant current, with
+    :func:`exp_neg`. ``model`` is a ThermalModel (its ``t_amb``, ``heating_gain = R'/G'`` and
+    ``inv_tau = 1/τ``).
+    """
+    t_ss = model.t_amb + current * current * model.heating_gain
+    return t_ss + (temperature - t_ss) * exp_neg(dt * model.inv_tau, ops)
+
+
+def hold_constants(model: Any, hold: float) -> tuple[float, float]:
+    """``(e^(−hold/τ), 1/(1 − e^(−hold/τ)))`` for the look-ahead cap (floats)."""
+    decay = exp_neg(hold * model.inv_tau)
+    one_minus = 1.0 - decay
+    return decay, (1.0 / one_minus if one_minus > 0.0 else math.inf)
+
+
+def thermal_cap(model: Any, temperature: Any, u_max: Any, hold: float,
+                ops: Any = FLOAT_OPS) -> Any:
+    """Largest current (A) the thermal rules allow at estimate ``temperature`` (°C).
+
+    The smaller of the linear derating ``u_max · clip((t_trip − T)/(t_trip − t_derate), 0, 1)``
+    and the look-ahead bound: the current that, held for ``hold`` s, keeps the estimate
+    ≤ ``t_trip``, ``I² ≤ (G'/R') ((t_trip − T e^(−hold/τ)) / (1 − e^(−hold/τ)) − T_amb)``.
+    A trip is applied separately (:func:`trip_next`).
+    """
+    decay, inv_one_minus = hold_constants(model, hold)
+    derate = ops.fmin(
+        ops.fmax((model.t_trip - temperature) * (1.0 / (model.t_trip - model.t_derate)), 0.0),
+        1.0,
+    )
+    headroom = (model.t_trip - temperature * decay) * inv_one_minus - model.t_amb
+    lookahead = ops.sqrt(ops.fmax(headroom, 0.0) * (1.0 / model.heating_gain))
+    return ops.fmin(u_max * derate, lookahead)
+
+
+def trip_next(model: Any, temperature: Any, tripped: Any, ops: Any = FLOAT_OPS) -> Any:
+    """Trip latch: set at ``T ≥ t_trip``, held until ``T ≤ t_reenable`` (enforced cool-down)."""
+    return ops.or_(temperature >= model.t_trip,
+                   ops.and_(tripped, temperature > model.t_reenable))
+
+
+def elapsed(dt: Any, nominal: float, overrun: float, ops: Any = FLOAT_OPS) -> tuple[Any, Any, Any]:
+    """Check a measured elapsed time (s) since the previous sample.
+
+    Returns
+    -------
+    dt_thermal : s
+        The time the thermal estimate advances by: ``dt`` when it is finite and positive,
+        else ``overrun`` (a broken clock cannot prove a short hold: the longest allowed).
+    slew_ratio :
+        ``dt / nominal`` for a valid ``dt``, else 0 (no slew budget without a clock).
+    overrun_fault :
+        True when ``dt`` is not finite, not positive or beyond ``overrun``: latches a fault.
+    """
+    ok = ops.and_(dt > 0.0, dt <= overrun)  # False for NaN
+    dt_ok = ops.and_(dt > 0.0, ops.fabs(dt) < math.inf)
+    dt_th = ops.where(dt_ok, dt, overrun)
+    ratio = ops.where(ok, dt, 0.0) * (1.0 / nominal)
+    return dt_th, ratio, ops.not_(ok)
+
+
+# ============================================================================ plausibility
+class Rule:
+    """Codes of the plausibility rules (``diag`` / :attr:`Protection.reason`)."""
+
+    OK = 0
+    HOT_AT_BOTTOM = 1  #: estimate above t_contracted while y ≤ y_bottom, current flowing
+    NO_VARIANCE = 2  #: y unchanged for frozen_time while the current exceeds frozen_current
+    ENERGY = 3  #: y unchanged while the estimate rose by energy_rise
+    OVERRUN = 4  #: elapsed time beyond the overrun bound (or not finite / not positive)
+    INVALID = 5  #: latch_after consecutive invalid samples (non-finite, outside the band)
+
+
+@dataclass(frozen=True)
+class PlausibilityLimits:
+    """Limits of the plausibility rules (what the heat put in must do to the position).
+
+    Parameters
+    ----------
+    t_contracted : float, °C
+        Above this protection estimate the wire must be contracted: the highest Af(σ) over lot
+        variation and stress plus margin (Flexinol LT: Af 78 °C at 172 MPa, ±5 °C lot;
+        default 90 °C). The estimate over-estimates the wire near the trip
+        (:class:`~smampc.safety.ThermalModel`), so a real wire can be cooler: the rule is
+        distrustful by design — it latches a fault rather than heat a wire it cannot see.
+    y_bottom : float, mm
+        "Near the bottom": a position at or below it is the extended (martensite) wire.
+    hot_time : float, s
+        Time the estimate may stay above ``t_contracted`` with ``y ≤ y_bottom`` and current
+        flowing before a fault latches (a cold wire heated from the bottom lifts off within
+        ≈ 1–2 s at the currents the cap allows).
+    frozen_epsilon : float, mm
+        "Unchanged" tolerance of the position.
+    frozen_time : float, s
+        Time a position may stay unchanged while the current exceeds ``frozen_current``
+        (0 disables the rule: a noise-free simulated sensor at rest).
+    frozen_current : float, A
+    energy_rise : float, K
+        Rise of the estimate over a run of unchanged positions that latches a fault (the heat
+        put in must have moved the wire); ``inf`` disables the rule.
+    """
+
+    t_contracted: float = 90.0
+    y_bottom: float = 0.3
+    hot_time: float = 3.0
+    frozen_epsilon: float = 1e-9
+    frozen_time: float = 5.0
+    frozen_current: float = 0.3
+    energy_rise: float = 25.0
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "t_contracted", check_range("t_contracted", self.t_contracted, -273.15,
+                                              lo_open=True))
+        put(self, "y_bottom", check_range("y_bottom", self.y_bottom))
+        put(self, "hot_time", check_range("hot_time", self.hot_time, 0.0, lo_open=True))
+        put(self, "frozen_epsilon", check_range("frozen_epsilon", self.frozen_epsilon, 0.0))
+        put(self, "frozen_time", check_range("frozen_time", self.frozen_time, 0.0))
+        put(self, "frozen_current", check_range("frozen_current", self.frozen_current, 0.0))
+        put(self, "energy_rise", check_range("energy_rise", self.energy_rise, 0.0, lo_open=True,
+                                             finite=False))
+
+
+def plausibility_step(
+    limits: PlausibilityLimits,
+    state: tuple[Any, Any, Any, Any],
+    y: Any,
+    valid: Any,
+    temperature: Any,
+    current: Any,
+    dt: Any,
+    ops: Any = FLOAT_OPS,
+) -> tuple[tuple[Any, Any, Any, Any], Any]:
+    """One sample of the plausibility rules.
+
+    Parameters
+    ----------
+    limits : PlausibilityLimits
+    state : (hot_time, frozen_time, frozen_y, frozen_t0)
+        Time (s) the hot-at-bottom condition has held; time (s) the position has stayed
+        within ``frozen_epsilon`` of ``frozen_y`` (mm); the estimate (°C) when that run began.
+    y : mm
+        The measurement (only used when ``valid``).
+    valid :
+        The sample passed validation (finite, inside the guard band).
+    temperature : °C
+        The protection estimate at this sample.
+    current : A
+        The current applied over the last interval.
+    dt : s
+        Elapsed time since the previous sample (as used by the thermal estimate).
+
+    Returns
+    -------
+    state_next : tuple
+    rule : Rule code of the first rule that fires (``Rule.OK`` = 0 if none), as a number.
+    """
+    hot_t, frz_t, frz_y, frz_t0 = state
+    flowing = current > 0.0
+    hot = ops.and_(valid, ops.and_(flowing, ops.and_(
+        y <= limits.y_bottom, temperature >= limits.t_contracted)))
+    hot_next = ops.where(hot, hot_t + dt, 0.0)
+    same = ops.and_(valid, ops.fabs(y - frz_y) <= limits.frozen_epsilon)
+    frz_next = ops.where(same, frz_t + ops.where(current > limits.frozen_current, dt, 0.0),
+                         0.0)
+    frz_y_next = ops.where(ops.and_(valid, ops.not_(same)), y, frz_y)
+    frz_t0_next = ops.where(same, frz_t0, temperature)
+    r_hot = hot_next >= limits.hot_time
+    # (frozen_time = 0 disables the rule: frz_next ≥ 0 is never below −1)
+    r_frozen = frz_next >= limits.frozen_time if limits.frozen_time > 0.0 else frz_next < -1.0
+    r_energy = ops.and_(same, temperature - frz_t0 >= limits.energy_rise)
+    rule = ops.where(r_hot, float(Rule.HOT_AT_BOTTOM),
+                     ops.where(r_frozen, float(Rule.NO_VARIANCE),
+                               ops.where(r_energy, float(Rule.ENERGY), 0.0)))
+    return (hot_next, frz_next, frz_y_next, frz_t0_next), rule
+
+
+# ============================================================================ restart
+#: bytes of a persisted temperature record
+RECORD_SIZE = 28
+_RECORD_MAGIC = b"SMAT"
+_RECORD_VERSION = 1
+_RECORD_HEAD = struct.Struct("<4sHHdd")  # magic, version, reserved, temperature, time
+
+
+def encode_temperature_record(temperature: float, time_s: float) -> bytes:
+    """The persisted form of a temperature estimate (for non-volatile memory).
+
+    Layout (little-endian, :data:`RECORD_SIZE` = 28 bytes): ``b"SMAT"``, version ``u16`` (1),
+    reserved ``u16`` (0), temperature ``f64`` (°C), time stamp ``f64`` (s, on the clock the
+    restart will read), CRC-32 ``u32`` (IEEE 802.3, ``zlib.crc32``) of the first 24 bytes.
+
+    Parameters
+    ----------
+    temperature : float, °C
+        The estimate to save (finite, above −273.15 °C).
+    time_s : float, s
+        When it was valid (finite).
+    """
+    t = check_range("temperature", temperature, -273.15, lo_open=True)
+    ts = check_range("time_s", time_s)
+    head = _RECORD_HEAD.pack(_RECORD_MAGIC, _RECORD_VERSION, 0, t, ts)
+    return head + struct.pack("<I", zlib.crc32(head) & 0xFFFFFFFF)
+
+
+def decode_temperature_record(record: bytes, now: float, max_age: float
+                              ) -> tuple[float, float] | None:
+    """Read a persisted record; ``None`` if it is not to be trusted.
+
+    ``None`` for a wrong size, magic, version or checksum, a non-finite or implausible
+    temperature (not in (−273.15, 1000) °C), a time stamp in the future, or one older than
+    ``max_age`` s at ``now`` — the caller then starts from the worst case.
+
+    Returns
+    -------
+    (temperature °C, age s) or None
+    """
+    if not isinstance(record, (bytes, bytearray)) or len(record) != RECORD_SIZE:
+        return None
+    head = bytes(record[:24])
+    (crc,) = struct.unpack("<I", bytes(record[24:]))
+    if zlib.crc32(head) & 0xFFFFFFFF != crc:
+        return None
+    magic, version, _, temp, ts = _RECORD_HEAD.unpack(head)
+    if magic != _RECORD_MAGIC or version != _RECORD_VERSION:
+        return None
+    age = float(now) - ts
+    if not (-273.15 < temp < 1000.0) or not (0.0 <= age <= max_age):
+        return None
+    return temp, age
+
+
+def start_temperature(
+    model: Any,
+    *,
+    temperature: float | None = None,
+    age: float = 0.0,
+    history: tuple[float, float] | None = None,
+) -> float:
+    """The temperature estimate a controller starts from (°C).
+
+    * a measured or persisted ``temperature`` (°C), ``age`` s old: cooled at zero current over
+      the age by the model (whose low convection cools slowly: an upper estimate);
+    * else a command ``history`` ``(current A, duration s)`` the drive applied up to now:
+      the worst case ``t_trip`` advanced over it (``duration = inf``: the model's steady
+      state for that current);
+    * else the worst case, ``t_trip``: the wire may be as hot as the protection ever allowed
+      (a restart right after a run at maximum demand), so current waits for the cool-down.
+    """
+    if temperature is not None:
+        t0 = check_range("temperature", temperature, -273.15, lo_open=True)
+        a = check_range("age", age, 0.0, finite=False)
+        return float(thermal_advance(model, t0, 0.0, a))
+    if history is not None:
+        current, duration = history
+        i = check_range("history current", current, 0.0)
+        d = check_range("history duration", duration, 0.0, finite=False)
+        return float(thermal_advance(model, model.t_trip, i, d))
+    return float(model.t_trip)
+
+
+# ============================================================================ Protection
+class Protection:
+    """The protection of one controller in Python: latch, plausibility, thermal, clamp.
+
+    The same rules, in the same order, as the adaptive step graph (and so its generated C):
+    validate the measurement (finite, inside ``[y_min, y_max]``); ``latch_after`` consecutive
+    invalid samples, an overrun of the elapsed time or a plausibility rule latch a fault
+    (zero current until :meth:`rearm`); the thermal estimate advances by the measured elapsed
+    time with the current applied; the command is clamped to ``[u_min, u_max]``, capped by
+    the thermal rules, and 0 while tripped or faulted. Used by :class:`smampc.pid.Pid`.
+
+    Parameters
+    ----------
+    thermal : ThermalModel
+    dt : float, s
+        Nominal sample period.
+    u_min, u_max : float, A
+    y_min, y_max : float, mm
+        Guard band of a plausible measurement.
+    latch_after : int
+        Consecutive invalid samples that latch a fault.
+    hold : float, s
+        Look-ahead of the thermal cap and overrun bound (≥ ``dt``).
+    plausibility : PlausibilityLimits or None
+        ``None``: the defaults.
+    """
+
+    def __init__(self, thermal: Any, *, dt: float, u_min: float = 0.0, u_max: float = 0.85,
+                 y_min: float = -0.5, y_max: float = 10.5, latch_after: int = 3,
+                 hold: float = 0.35, plausibility: PlausibilityLimits | None = None) -> None:
+        self.thermal = thermal
+        self.dt = check_range("dt", dt, 0.0, lo_open=True)
+        self.hold = check_range("hold", hold, self.dt)
+        self.u_min = check_range("u_min", u_min, 0.0)
+        self.u_max = check_range("u_max", u_max, self.u_min, lo_open=True)
+        self.y_min = check_range("y_min", y_min)
+        self.y_max = check_range("y_max", y_max, self.y_min, lo_open=True)
+        if isinstance(latch_after, bool) or not isinstance(latch_after, int) or latch_after < 1:
+            raise ValueError(f"latch_after={latch_after!r} is outside the allowed range [1, inf)")
+        self.latch_after = latch_after
+        self.plausibility = PlausibilityLimits() if plausibility is None else plausibility
+        self.reset()
+
+    def reset(self, *, temperature: float | None = None, age: float = 0.0,
+              history: tuple[float, float] | None = None) -> None:
+        """No fault, zero current, estimate from :func:`start_temperature`."""
+        self.temperature = start_temperature(self.thermal, temperature=temperature, age=age,
+                                             history=history)
+        self.tripped = bool(trip_next(self.thermal, self.temperature, False))
+        self.u = 0.0 if history is None else min(max(history[0], 0.0), self.u_max)
+        self.fault = False
+        self.reason = Rule.OK
+        self.reject_run = 0
+        self.valid = True
+        self._plaus: tuple[Any, Any, Any, Any] = (0.0, 0.0, math.nan, self.temperature)
+
+    def rearm(self) -> None:
+        """Clear a latched fault."""
+        self.fault = False
+        self.reject_run = 0
+        self.reason = Rule.OK
+        self._plaus = (0.0, 0.0, math.nan, self.temperature)
+
+    def check(self, y: float, dt: float | None = None) -> bool:
+        """Validate ``y`` (mm) ``dt`` s after the previous sample; True if usable.
+
+        Advances the thermal estimate with the current applied since the previous sample,
+        runs the overrun and plausibility rules and the reject-run latch. False for a rejected
+        sample or while a fault is latched (the controller must hold its state).
+        """
+        d = self.dt if dt is None else float(dt)
+        dt_th, _, over = elapsed(d, self.dt, self.hold)
+        self.temperature = float(thermal_advance(self.thermal, self.temperature, self.u, dt_th))
+        self.tripped = bool(trip_next(self.thermal, self.temperature, self.tripped))
+        try:
+            yf = float(y)
+        except (TypeError, ValueError):
+            yf = math.nan
+        valid = math.isfinite(yf) and self.y_min <= yf <= self.y_max
+        self.reject_run = 0 if valid else self.reject_run + 1
+        self._plaus, rule = plausibility_step(self.plausibility, self._plaus, yf, valid,
+                                              self.temperature, self.u, dt_th)
+        why = Rule.OVERRUN if over else int(rule)
+        if not why and self.reject_run >= self.latch_after:
+            why = Rule.INVALID
+        if why and not self.fault:
+            self.fault = True
+            self.reason = why
+        self.valid = valid
+        return valid and not self.fault
+
+    def condition(self, u_request: float) -> float:
+        """The command to apply (A): finite, clamped, thermally capped, 0 on trip or fault."""
+        r = float(u_request)
+        if not math.isfinite(r):
+            r = self.u if self.valid else 0.0
+        u = min(max(r, self.u_min), self.u_max)
+        cap = 0.0 if self.tripped else float(thermal_cap(self.thermal, self.temperature,
+                                                         self.u_max, self.hold))
+        u = min(u, cap)
+        if self.fault:
+            u = 0.0
+        self.u = max(u, 0.0)
+        return self.u
