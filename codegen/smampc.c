@@ -201,6 +201,12 @@ int smampc_rearm(smampc_state *s) {
 #ifdef SMAMPC_X_REJECT_RUN_OFFSET
   s->x[s->cur][SMAMPC_X_REJECT_RUN_OFFSET] = (smampc_real)0;
 #endif
+#ifdef SMAMPC_X_RULE_OFFSET /* the plausibility timers restart, as AdaptiveGpc.rearm */
+  s->x[s->cur][SMAMPC_X_RULE_OFFSET] = (smampc_real)0;
+  s->x[s->cur][SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
+  s->x[s->cur][SMAMPC_X_FROZEN_TIME_OFFSET] = (smampc_real)0;
+  s->x[s->cur][SMAMPC_X_FROZEN_Y_OFFSET] = (smampc_real)-1e3;
+#endif
   if (s->fault_seen) log_event(s, SMAMPC_EV_FAULT_CLEARED, (smampc_real)0);
   s->fault_seen = 0;
   return SMAMPC_OK;

@@ -75,7 +75,7 @@ DIAG_NAMES = (
     "temperature_estimate",
     "thermal_cap",
     "thermal_trip",
-    "protection_rule",
+    "protection_rule",  # reason of the latched fault (Rule code)
 )
 
 
@@ -124,7 +124,7 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         ("frozen_time", 1),  # s y has stayed unchanged while current flowed
         ("frozen_y", 1),  # y of the current unchanged run (mm)
         ("frozen_t0", 1),  # estimate when that run began (°C)
-        ("rule", 1),  # protection rule of the last sample (smampc._protection.Rule; 0 none)
+        ("rule", 1),  # reason of the latched fault (smampc._protection.Rule; 0 none)
     ]
     out = []
     off = 0
@@ -393,6 +393,9 @@ def build_adaptive_graph(
         y, valid, t_now, u_prev, dt_th, SX_OPS)
     rule = ca.if_else(overrun, 4.0, rule)  # Rule.OVERRUN
     fault_next = ca.logic_or(fault, ca.logic_or(reject_next >= latch_after, rule > 0.5))
+    # the reason of the latched fault (Rule code; 5 = INVALID samples), kept until re-armed
+    reason_next = ca.if_else(fault, part("rule"),
+                             ca.if_else(fault_next, ca.if_else(rule > 0.5, rule, 5.0), 0.0))
     clean_next = ca.if_else(valid, smin(clean_run + 1.0, 1e6), 0.0)
 
     # 2. UD RLS on increments (eq. 15): φ(t) = [−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]
@@ -458,7 +461,7 @@ def build_adaptive_graph(
         tripped_now,
         tr_next,
         *plaus_next,
-        rule,
+        reason_next,
     )
 
     def post_expr(xm: Any, du: Any, gate_: Any, yu: Any) -> tuple[Any, Any, Any]:

@@ -540,6 +540,7 @@ class AdaptiveGpc:
         self.x[self.layout["hot_time"]] = 0.0
         self.x[self.layout["frozen_time"]] = 0.0
         self.x[self.layout["frozen_y"]] = _NO_RUN_Y
+        self.x[self.layout["rule"]] = 0.0
 
     def _preview(self, w_future: ArrayLike) -> FloatArray:
         w = np.asarray(w_future, dtype=float).ravel()

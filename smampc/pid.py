@@ -10,7 +10,13 @@ The controller is the textbook parallel PID of Åström & Hägglund (*Advanced P
 * bumpless gain changes (:meth:`Pid.set_gains`) and bumpless transfer (:meth:`Pid.track`);
 * guards: ``dt ≤ 0`` or a non-finite setting raises at construction; at run time a non-finite
   measurement or reference holds the last command (never NaN); ``Ki = 0`` is a plain PD with a
-  constant bias and nothing is divided by ``Ki``.
+  constant bias and nothing is divided by ``Ki``;
+* optional **protection** (:class:`smampc._protection.Protection`, the rules every controller
+  and the Supervisor share): validation with a latched fault after ``latch_after`` invalid
+  samples, the plausibility rules, a thermal estimate advanced by the measured elapsed time,
+  the thermal cap and trip, an overrun fault. :meth:`PidDesign.pid` (the rig's baseline)
+  enables it by default for a heating-only drive; the bare law (``Pid(...)``) has none unless
+  given, so its linear tests stay linear.
 
 Discretisation (sample time ``dt``, ``e = r − y``)::
 
@@ -42,6 +48,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
 
+from smampc._protection import Protection
+from smampc._safety_settings import ThermalModel
 from smampc._validation import check_finite, check_range
 from smampc.model import Carima
 
@@ -150,6 +158,9 @@ class Pid:
         Output limits in A (defaults 0 and 0.85, the paper's drive).
     tracking_gain : float, optional
         Back-calculation gain ``Kt`` (1/s); default :func:`default_tracking_gain`.
+    protection : Protection, optional
+        The shared protection (latch, plausibility, thermal estimate and cap, clamp); its
+        ``dt`` must equal ``dt``. ``None`` (default): the bare law.
 
     Attributes
     ----------
@@ -190,8 +201,14 @@ class Pid:
         u_min: float = 0.0,
         u_max: float = 0.85,
         tracking_gain: float | None = None,
+        protection: Protection | None = None,
     ) -> None:
         dt_v = check_range("dt", dt, 0.0, lo_open=True)
+        if protection is not None and not isinstance(protection, Protection):
+            raise TypeError(f"protection={protection!r} must be a Protection or None")
+        if protection is not None and protection.dt != dt_v:
+            raise ValueError(f"protection.dt={protection.dt!r} must equal dt={dt_v!r}")
+        self.protection = protection
         tf = _resolve_filter(kp, kd, derivative_filter, derivative_filter_n)
         if tracking_gain is None:
             kp_v = check_range("kp", kp, 0.0)
@@ -231,9 +248,19 @@ class Pid:
         )
 
     # ------------------------------------------------------------------ state
-    def reset(self, u0: float | None = None) -> None:
-        """Return to rest: integral state ``u0`` (default ``u_min`` clipped at 0), D = 0."""
+    def reset(self, u0: float | None = None, *, temperature: float | None = None,
+              age: float = 0.0) -> None:
+        """Return to rest: integral state ``u0`` (default ``u_min`` clipped at 0), D = 0.
+
+        With protection, ``u0`` is also the command history (the drive has held ``u0``: the
+        thermal estimate starts at the model's steady state for it); without ``u0`` the
+        estimate starts at the worst case (the trip temperature: current waits for the
+        cool-down), unless a measured ``temperature`` (°C, ``age`` s old) is given.
+        """
         s = self.settings
+        if self.protection is not None:
+            history = None if (u0 is None or temperature is not None) else (u0, math.inf)
+            self.protection.reset(temperature=temperature, age=age, history=history)
         if u0 is None:
             u0 = min(max(0.0, s.u_min), s.u_max)
         u0 = check_range("u0", u0, s.u_min, s.u_max)
@@ -250,7 +277,7 @@ class Pid:
         self.info = {"p": 0.0, "i": u0, "d": 0.0, "v": u0, "saturated": 0.0, "held": 0.0}
 
     # ------------------------------------------------------------------ one sample
-    def step(self, y: float, w_future: ArrayLike) -> float:
+    def step(self, y: float, w_future: ArrayLike, dt: float | None = None) -> float:
         """One sample of the law in the module docstring.
 
         Parameters
@@ -259,13 +286,38 @@ class Pid:
             Measurement y(t) in mm.
         w_future : array_like, shape (≥ 1,)
             Reference; only ``w_future[0] = r(t)`` (mm) is used.
+        dt : float, s, optional
+            Measured time since the previous sample (protection only: the thermal estimate
+            advances by it; beyond the overrun bound it latches a fault). The law itself
+            keeps the nominal ``dt``.
 
         Returns
         -------
         u : float
             Command in A, always finite and within ``[u_min, u_max]``. A non-finite ``y`` or
-            ``r`` changes no state and returns the previous command.
+            ``r`` changes no state and returns the previous command. With protection: a
+            rejected sample holds the law's state, a latched fault gives 0 A until
+            ``protection.rearm()``, and the command is capped by the thermal rules (the law's
+            integrator then tracks the applied command).
         """
+        prot = self.protection
+        if prot is None:
+            return self._law(y, w_future)
+        if not prot.check(y, dt):
+            self.u = prot.condition(self.u if not prot.fault else 0.0)
+            self.info = {**self.info, "held": 1.0, "fault": float(prot.fault),
+                         "temperature_estimate": prot.temperature}
+            return self.u
+        u_law = self._law(y, w_future)
+        u = prot.condition(u_law)
+        if u != u_law:
+            self.track(u)
+        self.u = u
+        self.info = {**self.info, "fault": float(prot.fault),
+                     "temperature_estimate": prot.temperature}
+        return u
+
+    def _law(self, y: float, w_future: ArrayLike) -> float:
         s = self.settings
         w = np.asarray(w_future, dtype=float).reshape(-1)
         r = float(w[0]) if w.size else math.nan
@@ -394,6 +446,8 @@ class Pid:
         if math.isfinite(integral):
             self.integral = integral
             self.u = u_a
+        if self.protection is not None:  # the estimate integrates what was really applied
+            self.protection.u = min(max(u_a, 0.0), self.protection.u_max)
 
 
 def _resolve_filter(
@@ -521,8 +575,20 @@ class PidDesign:
         b: float = 1.0,
         c: float = 1.0,
         tracking_gain: float | None = None,
+        protection: Protection | Literal["sma"] | None = "sma",
     ) -> Pid:
-        """A fresh :class:`Pid` with these gains and the given limits."""
+        """A fresh :class:`Pid` with these gains and the given limits.
+
+        ``protection="sma"`` (default) gives it the shared protection with the default wire's
+        thermal model (:meth:`smampc.safety.ThermalModel.sma_default`) when the drive is
+        heating-only (``u_min ≥ 0``); a bipolar output (``u_min < 0``, not an SMA drive) gets
+        none. ``None``: the bare law; or pass a :class:`~smampc._protection.Protection`.
+        """
+        if protection == "sma":
+            protection = (
+                Protection(ThermalModel.sma_default(), dt=self.dt, u_min=u_min, u_max=u_max)
+                if u_min >= 0.0 else None
+            )
         return Pid(
             self.kp,
             self.ki,
@@ -534,6 +600,7 @@ class PidDesign:
             u_min=u_min,
             u_max=u_max,
             tracking_gain=tracking_gain,
+            protection=protection,
         )
 
     def controller_tf(self) -> Any:

@@ -389,10 +389,16 @@ def compiled_adaptive_gpc(
     src, lib, man = _LIB_CACHE[key]
     x0 = compiled_initial_state(man, model, s.p0)
     x0[man.slice_of("x", "u_prev")] = check_range("u0", u0, s.u_min, s.u_max)
-    # the wire has been held at u0: start the thermal estimate at its steady state for u0
-    # (as smampc.experiments.StartFromHold does for the Python controller)
+    # the wire has been held at u0 (a command history): the thermal estimate starts at the
+    # worst case advanced over that hold, its steady state for u0 (as
+    # smampc.experiments.StartFromHold does for the Python controller)
     if s.thermal is not None:
-        x0[man.slice_of("x", "t_est")] = s.thermal.steady_state(u0)
+        from smampc.safety import start_temperature
+
+        t0 = start_temperature(s.thermal, history=(u0, math.inf))
+        x0[man.slice_of("x", "t_est")] = t0
+        x0[man.slice_of("x", "tripped")] = float(t0 >= s.thermal.t_trip)
+        x0[man.slice_of("x", "frozen_t0")] = t0
     return CompiledController(lib, man, x0=x0)
 
 

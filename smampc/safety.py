@@ -205,7 +205,7 @@ class Supervisor:
         # thermal
         self._temp = temp
         self._t_thermal = self._t_cmd
-        self._tripped = bool(trip_next(th, temp, False))
+        self._tripped = False  # a hot start trips (and logs it) at the first condition()
         self._derating = False
         # fallback
         self._n_fail = 0

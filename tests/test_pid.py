@@ -288,7 +288,9 @@ def test_rejected_sample_leaves_state_identical() -> None:
 # ------------------------------------------------------------------ closed loop
 def test_zero_steady_state_error_on_linear_plant(second_order: Carima) -> None:
     design = design_pid(second_order, method="simc", derivative=True)
-    res = simulate_closed_loop(design.pid(), LinearPlant(second_order), step(1.5), duration=80.0)
+    # the law on a linear plant: without the SMA wire's protection (a linear plant is no wire)
+    res = simulate_closed_loop(design.pid(protection=None), LinearPlant(second_order), step(1.5),
+                               duration=80.0)
     assert np.max(res.current) <= 0.85
     assert abs(res.measured[-1] - 1.5) < 1e-6
 

@@ -25,6 +25,9 @@ from smampc.safety import (
 )
 
 DT = 0.1
+#: a wire known to be at the default model's ambient (a measured start: the default start is
+#: the worst case, the trip temperature)
+COLD = 25.0
 
 
 def make(**sections: object) -> Supervisor:
@@ -207,7 +210,7 @@ def test_max_current_reaches_the_trip_exactly_after_the_hold():
 def test_estimate_matches_closed_form_for_constant_current():
     sup = Supervisor()
     th = sup.settings.thermal
-    sup.reset(t=-DT)
+    sup.reset(t=-DT, temperature=COLD)
     current = 0.3  # steady state ≈ 62 °C: below the derating band, so the command is constant
     t0 = 0.0
     for k in range(300):
@@ -225,7 +228,7 @@ def test_estimate_matches_closed_form_for_constant_current():
 def test_holding_u_max_with_fresh_commands_never_exceeds_the_trip(dt):
     sup = Supervisor()
     th = sup.settings.thermal
-    sup.reset(t=-dt)
+    sup.reset(t=-dt, temperature=COLD)
     temps = []
     for k in range(int(600 / dt)):
         sup.condition(0.85, k * dt)
@@ -240,7 +243,7 @@ def test_holding_u_max_with_fresh_commands_never_exceeds_the_trip(dt):
 def test_holding_u_max_longer_than_max_age_exceeds_trip_by_at_most_one_sample_rise(dt):
     sup = Supervisor()
     th = sup.settings.thermal
-    sup.reset(t=-dt)
+    sup.reset(t=-dt, temperature=COLD)
     prev = sup.temperature
     exceeded = 0
     for k in range(int(1200 / dt)):
@@ -295,7 +298,7 @@ def test_derating_caps_the_command_linearly():
 # =================================================================== supervisor: command
 def test_slew_limits_increases_only():
     sup = make(command=CommandLimits(slew=2.0))
-    sup.reset(t=0.0)
+    sup.reset(t=0.0, temperature=COLD)
     dt = 0.01
     for k in range(1, 60):
         u = sup.condition(0.85, k * dt)
@@ -307,8 +310,27 @@ def test_slew_limits_increases_only():
 
 def test_first_command_after_plain_reset_is_zero():
     sup = Supervisor()
+    sup.reset(temperature=COLD)
     assert sup.condition(0.5, 0.0) == 0.0  # no time elapsed to ramp over
     assert sup.condition(0.5, 0.05) == pytest.approx(0.425)
+
+
+def test_plain_reset_starts_at_the_worst_case_and_cools_down_first():
+    """A restart may follow a run at maximum demand: without a measured temperature or a
+    command history the estimate starts at the trip temperature, the trip latches and the
+    current stays 0 until the model has cooled the estimate to t_reenable (τ ln(95/75))."""
+    sup = Supervisor()
+    th = sup.settings.thermal
+    assert sup.temperature == th.t_trip
+    us = [sup.condition(0.5, k * DT) for k in range(40)]
+    n_zero = next(k for k, u in enumerate(us) if u > 0.0)
+    t_cool = th.tau * math.log((th.t_trip - th.t_amb) / (th.t_reenable - th.t_amb))
+    assert (n_zero - 1) * DT <= t_cool <= (n_zero + 1) * DT
+    assert EventKind.THERMAL_TRIP in kinds(sup)
+    # a command history (a hold current for ever) starts at the model's steady state
+    sup.reset(t=-DT, history=(0.3, math.inf))
+    assert sup.temperature == pytest.approx(th.steady_state(0.3), abs=1e-12)
+    assert sup.condition(0.3, 0.0) == pytest.approx(0.3)
 
 
 @pytest.mark.parametrize(
@@ -316,14 +338,14 @@ def test_first_command_after_plain_reset_is_zero():
 )
 def test_requests_are_clipped_or_held(request_, expect):
     sup = Supervisor()
-    sup.reset(t=-1.0)
+    sup.reset(t=-1.0, temperature=COLD)
     assert sup.condition(0.4, 0.0) == 0.4
     assert sup.condition(request_, 0.1) == expect
 
 
 def test_non_finite_request_holds_while_fresh_then_zero():
     sup = Supervisor()  # max_age 0.35 s
-    sup.reset(t=-DT)
+    sup.reset(t=-DT, temperature=COLD)
     assert sup.condition(0.3, 0.0) == 0.3
     held = [sup.condition(math.nan, k * DT) for k in range(1, 6)]
     # the last finite request is 0.1, 0.2, 0.3 s old: held; 0.4 s and older: zero
@@ -338,7 +360,7 @@ def test_non_finite_request_holds_while_fresh_then_zero():
 def test_clock_faults_give_no_increase_and_raise_the_estimate():
     sup = Supervisor()
     th = sup.settings.thermal
-    sup.reset(t=-DT)
+    sup.reset(t=-DT, temperature=COLD)
     assert sup.condition(0.5, 0.0) == 0.5
     temp = sup.temperature
     for bad_t in (math.nan, 0.0, -5.0, math.inf):
@@ -352,7 +374,7 @@ def test_clock_faults_give_no_increase_and_raise_the_estimate():
 def test_watchdog_expires_stale_commands_and_accounts_the_heat_exactly():
     sup = Supervisor()
     th = sup.settings.thermal
-    sup.reset(t=-1.0)
+    sup.reset(t=-1.0, temperature=COLD)
     assert sup.condition(0.5, 0.0) == 0.5
     assert sup.command_at(0.2) == 0.5
     assert sup.command_at(0.35) == 0.5
@@ -374,7 +396,7 @@ def test_watchdog_expires_stale_commands_and_accounts_the_heat_exactly():
 def test_without_expire_the_whole_interval_is_accounted_with_the_held_current():
     sup = Supervisor()
     th = sup.settings.thermal
-    sup.reset(t=-1.0)
+    sup.reset(t=-1.0, temperature=COLD)
     sup.condition(0.5, 0.0)
     sup.condition(0.0, 1.0)  # the drive held 0.5 A for a whole second: conservative
     assert sup.temperature == pytest.approx(th.step(th.t_amb, 0.5, 1.0), rel=1e-13)
@@ -425,7 +447,7 @@ def test_a_spike_does_not_move_the_rate_reference():
 
 def test_stuck_sensor_while_current_flows():
     sup = make(sensor=SensorLimits(stuck_samples=5, reject_limit=3))
-    sup.reset(t=-DT)
+    sup.reset(t=-DT, temperature=COLD)
     reasons = []
     for k in range(10):
         reasons.append(sup.check_measurement(3.0, k * DT).reason)
@@ -441,7 +463,7 @@ def test_stuck_sensor_while_current_flows():
 
 def test_disconnect_latches_within_disconnect_limit_and_cuts_current():
     sup = Supervisor()  # disconnect_limit 2
-    sup.reset(t=-DT)
+    sup.reset(t=-DT, temperature=COLD)
     sup.check_measurement(2.0, 0.0)
     assert sup.condition(0.5, 0.0) == 0.5
     c1 = sup.check_measurement(math.nan, 0.1)
@@ -458,7 +480,7 @@ def test_disconnect_latches_within_disconnect_limit_and_cuts_current():
 
 def test_reject_limit_latches_and_rearm_needs_a_healthy_sensor():
     sup = make(sensor=SensorLimits(reject_limit=3, rearm_samples=4))
-    sup.reset(t=-DT)
+    sup.reset(t=-DT, temperature=COLD)
     t = 0.0
     for y in (2.0, 8.0, 8.0):
         assert not sup.check_measurement(y, t).fault
@@ -525,7 +547,7 @@ def test_event_log_is_bounded_and_counts_drops():
     assert len(sup.events) == 3
     assert sup.counters.events_dropped == 7
     assert sup.events[-1].time == pytest.approx(1.9)
-    sup.reset()
+    sup.reset(temperature=COLD)
     assert sup.events == [] and sup.counters.measurements == 0
 
 
@@ -534,6 +556,8 @@ class CountingP:
     """A proportional controller that counts its calls and records what it was tracked to."""
 
     horizon = 3
+    #: the command history before reset: at rest for ever (a cold wire)
+    start_history = (0.0, math.inf)
 
     def __init__(self, gain: float = 0.2, output: float | None = None) -> None:
         self.gain = gain
@@ -570,7 +594,7 @@ def test_wrap_equals_manual_supervision_and_skips_bad_samples():
     assert wrapped.horizon == 3
     manual_inner = CountingP()
     manual = Supervisor()
-    manual.reset(t=-DT)
+    manual.reset(t=-DT, temperature=COLD)
     for k, y in enumerate(ys):
         u = wrapped.step(y, w)
         t = k * DT
@@ -632,8 +656,8 @@ def test_wrap_reports_exceptions_and_unhealthy_info_as_failures():
 
 def test_call_form_holds_on_rejected_samples():
     hook, manual = Supervisor(), Supervisor()
-    hook.reset(t=-DT)
-    manual.reset(t=-DT)
+    hook.reset(t=-DT, temperature=COLD)
+    manual.reset(t=-DT, temperature=COLD)
     ys = [2.0, 2.01, math.nan, 2.02, 50.0, 2.03]
     reqs = [0.4, 0.6, 0.85, 0.2, 0.85, 0.3]
     for k, (y, r) in enumerate(zip(ys, reqs, strict=True)):
@@ -649,7 +673,7 @@ def test_intermittent_sensor_latches_a_fault():
     in the last 10 samples latch the FAULT (sample 9, zero current); isolated glitches do not;
     re-arming clears the window."""
     sup = make()
-    sup.reset(t=-DT)
+    sup.reset(t=-DT, temperature=COLD)
     latched = None
     for k in range(40):
         chk = sup.check_measurement(math.nan if k % 2 else 1.0 + 1e-3 * k, k * DT)
@@ -661,7 +685,7 @@ def test_intermittent_sensor_latches_a_fault():
     assert "of the last 10" in next(e for e in sup.events
                                      if e.kind is EventKind.FAULT_LATCHED).detail
     ok = make()
-    ok.reset(t=-DT)
+    ok.reset(t=-DT, temperature=COLD)
     for k in range(200):
         chk = ok.check_measurement(math.nan if k % 25 == 0 else 1.0 + 1e-3 * (k % 7), k * DT)
         ok.condition(0.5, k * DT)

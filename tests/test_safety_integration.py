@@ -322,6 +322,7 @@ def compiled(tmp_path_factory: pytest.TempPathFactory) -> Any:
 def test_compiled_controller_is_the_python_graph(compiled: Any, rng: np.random.Generator) -> None:
     """The bulk runs use the C library: same state start and same commands as AdaptiveGpc."""
     py = _adaptive("closed")
+    py.reset(history=(0.0, math.inf))  # the compiled one starts from u0 = 0 held (its default)
     assert np.array_equal(compiled.x, py.x)
     compiled.reset()
     for _ in range(300):
