@@ -24,8 +24,10 @@ Rules
 * plausibility of the measurement against the heat put in (:func:`plausibility_step`):
   a wire whose estimate is above the temperature where it must be contracted while the
   position stays near the bottom (an exact 0 mm, a 0/1-code flicker, a broken wire);
-  a position without variance while current flows (a stuck wiper); a position that does not
-  move while the estimate rises by a stated amount (energy in without position change).
+  a position that does not move while the estimate rises by a stated amount into the range
+  where the wire must be contracted (energy in without position change: a stuck wiper while
+  the command heats); optionally, a position without any variance while current flows (off
+  by default: a noise-free simulated sensor at rest has none).
 
 Restart
 -------
@@ -222,7 +224,7 @@ class Rule:
     OK = 0
     HOT_AT_BOTTOM = 1  #: estimate above t_contracted while y ≤ y_bottom, current flowing
     NO_VARIANCE = 2  #: y unchanged for frozen_time while the current exceeds frozen_current
-    ENERGY = 3  #: y unchanged while the estimate rose by energy_rise
+    ENERGY = 3  #: y unchanged while the estimate rose by energy_rise to ≥ t_contracted
     OVERRUN = 4  #: elapsed time beyond the overrun bound (or not finite / not positive)
     INVALID = 5  #: latch_after consecutive invalid samples (non-finite, outside the band)
 
@@ -249,18 +251,22 @@ class PlausibilityLimits:
         "Unchanged" tolerance of the position.
     frozen_time : float, s
         Time a position may stay unchanged while the current exceeds ``frozen_current``
-        (0 disables the rule: a noise-free simulated sensor at rest).
+        before a fault latches (the no-variance rule; default 0: off, since a noise-free
+        simulated sensor at rest has no variance; a real potentiometer with ≈ 5 µm noise on
+        ≈ 10 µm codes changes code within a few samples, so 5 s is a sound value there).
     frozen_current : float, A
     energy_rise : float, K
-        Rise of the estimate over a run of unchanged positions that latches a fault (the heat
-        put in must have moved the wire); ``inf`` disables the rule.
+        The energy rule: a run of unchanged positions during which the estimate rose by at
+        least this and reached ``t_contracted`` latches a fault (the heat put in must have
+        moved the wire: a wire heated from below the band starts moving long before the
+        estimate is 25 K higher and above the contraction temperature); ``inf`` disables it.
     """
 
     t_contracted: float = 90.0
     y_bottom: float = 0.3
     hot_time: float = 3.0
     frozen_epsilon: float = 1e-9
-    frozen_time: float = 5.0
+    frozen_time: float = 0.0
     frozen_current: float = 0.3
     energy_rise: float = 25.0
 
@@ -324,7 +330,8 @@ def plausibility_step(
     r_hot = hot_next >= limits.hot_time
     # (frozen_time = 0 disables the rule: frz_next ≥ 0 is never below −1)
     r_frozen = frz_next >= limits.frozen_time if limits.frozen_time > 0.0 else frz_next < -1.0
-    r_energy = ops.and_(same, temperature - frz_t0 >= limits.energy_rise)
+    r_energy = ops.and_(same, ops.and_(temperature - frz_t0 >= limits.energy_rise,
+                                       temperature >= limits.t_contracted))
     rule = ops.where(r_hot, float(Rule.HOT_AT_BOTTOM),
                      ops.where(r_frozen, float(Rule.NO_VARIANCE),
                                ops.where(r_energy, float(Rule.ENERGY), 0.0)))

@@ -71,7 +71,7 @@ def test_graph_equals_numpy_recomposition(rng: np.random.Generator) -> None:
     clean = 0
     th = s.thermal
     assert th is not None
-    t_est, tripped = th.t_amb, False
+    t_est, tripped = th.t_trip, True  # the worst-case start (smampc.safety.start_temperature)
     worst_u = 0.0
     worst_theta = 0.0
     for t in range(ym.size):
@@ -362,8 +362,12 @@ def test_fault_cuts_to_zero_even_above_u_min() -> None:
         dc_gain_min=0.2, dc_gain_max=50.0, u_min=0.2, u_max=2.0,
     )
     ctrl = AdaptiveGpc(PLANT, s)
+    assert s.thermal is not None
+    ctrl.reset(temperature=s.thermal.t_amb)  # a known cold wire (the default start is hot)
     w = np.full(ctrl.horizon + 1, 1.0)
-    u = [ctrl.step(0.5, w) for _ in range(30)]
+    # (a live sensor: a constant reading while the estimate heats by 25 K would latch the
+    # energy-in plausibility rule)
+    u = [ctrl.step(0.5 + 0.01 * (k % 2), w) for k in range(30)]
     assert min(u) >= 0.2 and not ctrl.fault
     u_bad = [ctrl.step(math.nan, w) for _ in range(s.latch_after + 2)]
     assert ctrl.fault
