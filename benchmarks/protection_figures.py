@@ -61,7 +61,7 @@ def run(
     """Closed loop; returns (peak wire temperature °C, first latch time s or nan)."""
     if reset:
         ctrl.reset()
-    n = int(round(duration / period))
+    n = round(duration / period)
     horizon = int(getattr(ctrl, "horizon", 0))
     y = plant.last.measured
     peak = plant.last.temperature
@@ -117,7 +117,7 @@ def main() -> None:
     # --- item 4: sensor faults at half cooling (fault from t = 10 s, reference 2.5 mm)
     faults: dict[str, Callable[[float, float], float]] = {
         "zero": lambda t, y: 0.0,
-        "flicker01": lambda t, y: Q * (int(round(t / 0.1)) % 2),
+        "flicker01": lambda t, y: Q * (round(t / 0.1) % 2),
         "stuck2.5": lambda t, y: 2.5,
     }
     if only("fault"):

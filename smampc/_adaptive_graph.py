@@ -29,6 +29,14 @@ import casadi as ca
 import numpy as np
 
 from smampc import _gpc_graph as _g
+from smampc._protection import (
+    PlausibilityLimits,
+    elapsed,
+    plausibility_step,
+    thermal_advance,
+    thermal_cap,
+    trip_next,
+)
 from smampc.gpc import gpc_graph
 from smampc.identification._nets import RlsFlag, SafetyNets
 from smampc.identification._symbolic import (
@@ -38,14 +46,6 @@ from smampc.identification._symbolic import (
     smax,
     smin,
     ud_update_function,
-)
-from smampc._protection import (
-    PlausibilityLimits,
-    elapsed,
-    plausibility_step,
-    thermal_advance,
-    thermal_cap,
-    trip_next,
 )
 from smampc.safety import ThermalModel
 

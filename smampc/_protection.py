@@ -165,11 +165,18 @@ def thermal_advance(model: Any, temperature: Any, current: Any, dt: Any,
     return t_ss + (temperature - t_ss) * exp_neg(dt * model.inv_tau, ops)
 
 
-def hold_constants(model: Any, hold: float) -> tuple[float, float]:
-    """``(e^(−hold/τ), 1/(1 − e^(−hold/τ)))`` for the look-ahead cap (floats)."""
-    decay = exp_neg(hold * model.inv_tau)
-    one_minus = 1.0 - decay
-    return decay, (1.0 / one_minus if one_minus > 0.0 else math.inf)
+def hold_constants(model: Any, hold: float, ops: Any = FLOAT_OPS) -> tuple[Any, Any]:
+    """``(e^(−hold/τ), 1/(1 − e^(−hold/τ)))`` for the look-ahead cap.
+
+    Floats when the model's ``inv_tau`` is a number (a fixed model: the graph gets
+    constants); expressions in ``ops`` when it is one (a learned model).
+    """
+    if isinstance(model.inv_tau, (int, float)):
+        decay = exp_neg(hold * model.inv_tau)
+        one_minus = 1.0 - decay
+        return decay, (1.0 / one_minus if one_minus > 0.0 else math.inf)
+    decay = exp_neg(hold * model.inv_tau, ops)
+    return decay, 1.0 / (1.0 - decay)
 
 
 def thermal_cap(model: Any, temperature: Any, u_max: Any, hold: float,
@@ -181,7 +188,7 @@ def thermal_cap(model: Any, temperature: Any, u_max: Any, hold: float,
     ≤ ``t_trip``, ``I² ≤ (G'/R') ((t_trip − T e^(−hold/τ)) / (1 − e^(−hold/τ)) − T_amb)``.
     A trip is applied separately (:func:`trip_next`).
     """
-    decay, inv_one_minus = hold_constants(model, hold)
+    decay, inv_one_minus = hold_constants(model, hold, ops)
     derate = ops.fmin(
         ops.fmax((model.t_trip - temperature) * (1.0 / (model.t_trip - model.t_derate)), 0.0),
         1.0,
@@ -447,12 +454,19 @@ class Protection:
         Look-ahead of the thermal cap and overrun bound (≥ ``dt``).
     plausibility : PlausibilityLimits or None
         ``None``: the defaults.
+    cooling : CoolingEstimator or None
+        Learn the wire's cooling online (:class:`smampc.safety.CoolingEstimator`): the
+        thermal rules then use its worst-case model consistent with the data (the
+        conservative prior until enough in-band data) instead of ``thermal``; learning is
+        frozen on a rejected sample, a fault or a plausibility rule in doubt.
     """
 
     def __init__(self, thermal: Any, *, dt: float, u_min: float = 0.0, u_max: float = 0.85,
                  y_min: float = -0.5, y_max: float = 10.5, latch_after: int = 3,
-                 hold: float = 0.35, plausibility: PlausibilityLimits | None = None) -> None:
+                 hold: float = 0.35, plausibility: PlausibilityLimits | None = None,
+                 cooling: Any = None) -> None:
         self.thermal = thermal
+        self.cooling = cooling
         self.dt = check_range("dt", dt, 0.0, lo_open=True)
         self.hold = check_range("hold", hold, self.dt)
         self.u_min = check_range("u_min", u_min, 0.0)
@@ -468,7 +482,9 @@ class Protection:
     def reset(self, *, temperature: float | None = None, age: float = 0.0,
               history: tuple[float, float] | None = None) -> None:
         """No fault, zero current, estimate from :func:`start_temperature`."""
-        self.temperature = start_temperature(self.thermal, temperature=temperature, age=age,
+        if self.cooling is not None:
+            self.cooling.reset()
+        self.temperature = start_temperature(self.model, temperature=temperature, age=age,
                                              history=history)
         self.tripped = bool(trip_next(self.thermal, self.temperature, False))
         self.u = 0.0 if history is None else min(max(history[0], 0.0), self.u_max)
@@ -477,6 +493,11 @@ class Protection:
         self.reject_run = 0
         self.valid = True
         self._plaus: tuple[Any, Any, Any, Any] = (0.0, 0.0, math.nan, self.temperature)
+
+    @property
+    def model(self) -> Any:
+        """The thermal model in use: the cooling estimate's, else ``thermal``."""
+        return self.thermal if self.cooling is None else self.cooling.model()
 
     def rearm(self) -> None:
         """Clear a latched fault."""
@@ -494,8 +515,9 @@ class Protection:
         """
         d = self.dt if dt is None else float(dt)
         dt_th, _, over = elapsed(d, self.dt, self.hold)
-        self.temperature = float(thermal_advance(self.thermal, self.temperature, self.u, dt_th))
-        self.tripped = bool(trip_next(self.thermal, self.temperature, self.tripped))
+        model = self.model
+        self.temperature = float(thermal_advance(model, self.temperature, self.u, dt_th))
+        self.tripped = bool(trip_next(model, self.temperature, self.tripped))
         try:
             yf = float(y)
         except (TypeError, ValueError):
@@ -510,6 +532,8 @@ class Protection:
         if why and not self.fault:
             self.fault = True
             self.reason = why
+        if self.cooling is not None:  # frozen whenever a rule or the validation doubts y
+            self.cooling.update(self.u, yf, dt_th, trusted=valid and not self.fault)
         self.valid = valid
         return valid and not self.fault
 
@@ -519,7 +543,7 @@ class Protection:
         if not math.isfinite(r):
             r = self.u if self.valid else 0.0
         u = min(max(r, self.u_min), self.u_max)
-        cap = 0.0 if self.tripped else float(thermal_cap(self.thermal, self.temperature,
+        cap = 0.0 if self.tripped else float(thermal_cap(self.model, self.temperature,
                                                          self.u_max, self.hold))
         u = min(u, cap)
         if self.fault:

@@ -755,6 +755,8 @@ def build_step_function(
         raise ValueError(f"initial_model fails the model check: {reason}")
     g = _graph(s)
     x0 = _initial_state(g, s, initial_model)
+    g_th = s.thermal
+    assert g_th is not None  # set in __post_init__
     manifest = {
         "x": g.layout.as_dicts(),
         "p": [{"name": n, "offset": i, "size": 1} for i, n in enumerate(P_NAMES)],
@@ -765,7 +767,6 @@ def build_step_function(
         # the step maintains x's tr_P (trace bound): smampc_set_x re-derives a stale one
         "trace_carried": g.trace_carried,
         # the thermal model's numbers the C needs to start an estimate (restart API)
-        "thermal": {"t_amb": s.thermal.t_amb, "t_trip": s.thermal.t_trip,
-                    "inv_tau": s.thermal.inv_tau},
+        "thermal": {"t_amb": g_th.t_amb, "t_trip": g_th.t_trip, "inv_tau": g_th.inv_tau},
     }
     return g.step, manifest

@@ -45,9 +45,11 @@ from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
+from smampc._cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
 from smampc._protection import (
     RECORD_SIZE,
     PlausibilityLimits,
+    Protection,
     Rule,
     decode_temperature_record,
     encode_temperature_record,
@@ -78,11 +80,15 @@ from smampc._validation import check_range
 __all__ = [
     "RECORD_SIZE",
     "CommandLimits",
+    "CoolingBounds",
+    "CoolingEstimator",
+    "CoolingLimits",
     "EventKind",
     "FallbackSettings",
     "MeasurementCheck",
     "Mode",
     "PlausibilityLimits",
+    "Protection",
     "Reason",
     "Rule",
     "SafetyCounters",
@@ -93,6 +99,7 @@ __all__ = [
     "SupervisorSettings",
     "ThermalModel",
     "WatchdogSettings",
+    "cooling_update",
     "decode_temperature_record",
     "encode_temperature_record",
     "start_temperature",

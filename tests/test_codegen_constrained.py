@@ -188,6 +188,9 @@ def test_c_step_equals_exact_qp_and_osqp_per_step(con_ctl, con_step, qp_recorded
         v = exact_box_qp(H, np.array(pre[4]).ravel(), SETTINGS.u_min, SETTINGS.u_max)
         up = float(np.array(pre[0]).ravel()[up_i])
         u_exact = float(np.clip(v[0], SETTINGS.u_min, SETTINGS.u_max))
+        if d_c[COL["thermal_trip"]] > 0.5 or d_c[COL["thermal_cap"]] < u_exact:
+            assert u_c <= d_c[COL["thermal_cap"]] + 1e-15  # the thermal protection acts here
+            continue
         active += bool(np.any((v <= SETTINGS.u_min + 1e-12) | (v >= SETTINGS.u_max - 1e-12)))
         dev_exact.append(abs(u_c - u_exact))
         dev_osqp.append(abs(u_c - u_py))
@@ -235,7 +238,9 @@ def test_fallback_chain_matches_python(con_ctl, qp_recorded):
     """Non-finite QP data (a poisoned output history): previous plan shifted, then zero current
     — the same levels, in the same order, as Python's ConstrainedGpc."""
     py = AdaptiveGpc(initial_model(), SETTINGS_QP)
+    py.reset(temperature=25.0)  # a known cold wire: the thermal protection stays out of it
     con_ctl.reset()
+    con_ctl.set_temperature(25.0)
     for y, w, *_ in qp_recorded[:150]:
         con_ctl.step(y, w)
         py.step(y, w)

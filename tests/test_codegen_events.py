@@ -116,9 +116,10 @@ def test_log_matches_python_diagnostics_on_bad_sample_trace(builds, gen, recorde
     assert [k for k, _ in rejected] == bad and len(bad) == 7
     for k, v in rejected:
         assert v == y[k] or (math.isnan(v) and math.isnan(y[k]))
-    # limited commands exactly where Python's request leaves the drive's range
+    # limited commands exactly where Python's applied command is not its request (the drive's
+    # range, and the thermal trip of the worst-case start and the thermal cap)
     ureq = recorded["diag"][:, COL["u_request"]]
-    outside = np.flatnonzero((ureq < SETTINGS.u_min) | (ureq > SETTINGS.u_max))
+    outside = np.flatnonzero(recorded["u"] != ureq)
     limited = of_kind(ev, "command_limited")
     assert [k for k, _ in limited] == outside.tolist() and len(outside) > 20
     np.testing.assert_allclose([v for _, v in limited], ureq[outside], rtol=1e-9)

@@ -392,7 +392,12 @@ def test_real_replay_valgrind_clean_no_heap_in_step(real_builds, recorded_csv, t
 def _float_double_loops(real_builds, real_generated, seed: int = 4):
     res = {}
     for prec in ("double", "float"):
-        ctl = CompiledController(real_builds[prec].shared_library, real_generated[prec].manifest)
+        man = real_generated[prec].manifest
+        # the wire starts at ambient, a known (measured) temperature: not the worst-case start
+        x0 = man.x0.copy()
+        for name, v in (("t_est", 25.0), ("tripped", 0.0), ("frozen_t0", 25.0)):
+            x0[man.slice_of("x", name)] = v
+        ctl = CompiledController(real_builds[prec].shared_library, man, x0=x0)
         res[prec] = simulate_closed_loop(ctl, SmaActuator(seed=seed), reference, n_steps=N_REAL)
     window = (5.0, N_REAL * SETTINGS.dt)
     rmse = {p: compute_metrics(r, window=window)["rmse_mm"] for p, r in res.items()}

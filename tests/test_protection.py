@@ -158,7 +158,7 @@ def test_persisted_temperature_record() -> None:
 # ====================================================================== item: plausibility
 FAULTS: dict[str, Callable[[float, float], float]] = {
     "zero": lambda t, y: 0.0 if t >= 10.0 else y,
-    "flicker01": lambda t, y: (Q * (int(round(t / 0.1)) % 2)) if t >= 10.0 else y,
+    "flicker01": lambda t, y: (Q * (round(t / 0.1) % 2)) if t >= 10.0 else y,
 }
 
 

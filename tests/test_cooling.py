@@ -1,0 +1,96 @@
+"""The online cooling estimate: one-sided, frozen when in doubt, and the envelope it protects."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from smampc._protection import thermal_advance
+from smampc.adaptive import AdaptiveGpcSettings, default_start_model
+from smampc.pid import design_pid
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.safety import CoolingEstimator, CoolingLimits, Protection, ThermalModel
+
+TRIP = 120.0
+
+
+def _pid(cooling: CoolingEstimator | None) -> tuple[object, Protection]:
+    design = design_pid(default_start_model(AdaptiveGpcSettings()), method="ms", ms_target=1.5)
+    prot = Protection(ThermalModel.sma_default(), dt=0.1, cooling=cooling)
+    pid = design.pid(protection=prot)
+    pid.reset(0.0)
+    return pid, prot
+
+
+def _run(pid: object, plant: SmaActuator, n: int, r: float,
+         sensor: object = None) -> tuple[float, float]:
+    y = plant.last.measured
+    peak, us = 0.0, []
+    for _ in range(n):
+        u = pid.step(sensor(y) if callable(sensor) else y, np.array([r]))  # type: ignore[attr-defined]
+        y = plant.step(u)
+        peak = max(peak, plant.last.temperature)
+        us.append(u)
+    return peak, float(np.mean(us[-100:]))
+
+
+def test_prior_is_the_worst_case_and_limits_are_validated() -> None:
+    est = CoolingEstimator()
+    b = est.bounds
+    assert not b.learned and b.h_scale_low == pytest.approx(0.5) and b.ambient_high == 40.0
+    with pytest.raises(ValueError, match="t_band_high"):
+        CoolingLimits(t_band_high=30.0)
+    # untrusted or non-finite samples never teach it anything
+    for _ in range(600):
+        est.update(0.6, 2.5 + 0.01 * (_ % 2), 0.1, trusted=False)
+        est.update(math.nan, 2.5, 0.1)
+    assert not est.bounds.learned
+
+
+@pytest.mark.parametrize(("h_scale", "ambient"), [(0.5, 40.0), (1.0, 25.0), (1.5, 10.0)])
+def test_learned_model_is_hotter_than_the_wire_at_its_hold(h_scale: float, ambient: float) -> None:
+    """One-sided: after learning in band, the estimate's model at the hold current is at or
+    above the wire's temperature (it never allows more than proven). The loop holds the band
+    with the nominal model (the worst-case prior alone keeps a wire that needs more than
+    ≈ 0.30 A out of the band); the estimate observes the same samples."""
+    est = CoolingEstimator()
+    pid, prot = _pid(None)
+    plant = SmaActuator(SmaParameters(h_scale=h_scale, t_amb=ambient, t_cutoff=400.0), seed=4)
+    y = plant.last.measured
+    us = []
+    for _ in range(900):
+        u_prev = prot.u
+        u = pid.step(y, np.array([2.5]))  # type: ignore[attr-defined]
+        y = plant.step(u)
+        est.update(u_prev, y, 0.1)
+        us.append(u)
+    u_hold = float(np.mean(us[-100:]))
+    assert est.bounds.learned
+    model = est.model()
+    t_model = thermal_advance(model, model.t_amb, u_hold, math.inf)
+    assert t_model >= plant.last.temperature
+    # and the learned convection bound is below the wire's (h 60–67 at the band × h_scale)
+    assert est.bounds.h_scale_low <= h_scale * 67.0 / 60.0
+
+
+def test_stuck_sensor_mid_band_teaches_nothing() -> None:
+    """A wiper stuck at 2.5 mm must not prove 'strong cooling': the learning is frozen."""
+    est = CoolingEstimator()
+    for _ in range(900):
+        est.update(0.6, 2.5, 0.1)
+    assert not est.bounds.learned
+
+
+@pytest.mark.parametrize(("h_scale", "ambient"), [(0.5, 40.0), (1.5, 10.0)])
+def test_envelope_corners_stay_below_the_trip_at_maximum_demand(h_scale: float,
+                                                                 ambient: float) -> None:
+    """The README's envelope: 90 s of in-band holding, then 240 s of maximum demand; the wire
+    stays below the trip at the corners of h_scale 0.5–1.5 × ambient 10–40 °C. (The nominal
+    model lets the half-cooled wire reach 150.9 °C.)"""
+    pid, prot = _pid(CoolingEstimator())
+    plant = SmaActuator(SmaParameters(h_scale=h_scale, t_amb=ambient, t_cutoff=400.0), seed=2)
+    _run(pid, plant, 900, 2.5)
+    peak, _ = _run(pid, plant, 2400, 7.0)
+    assert peak < TRIP
