@@ -17,7 +17,11 @@ of run-time limits ``p``. Three Functions share the graph:
     between ``pre`` and ``post``);
 ``post(x_mid, du, gate, y_used, p) -> (u, x_next)``
     everything after the law (``post_thermal``, same inputs, gives the thermal diagnostics:
-    estimate °C, current cap A, trip flag).
+    estimate °C, current cap A, trip flag, and the reason of a latched fault).
+
+The protection rules (thermal estimate over the measured elapsed time ``p["dt"]``, trip,
+cap, overrun, plausibility) are :mod:`smampc._protection`'s functions on SX, the same ones
+the Supervisor and the PID run on floats.
 """
 
 from __future__ import annotations

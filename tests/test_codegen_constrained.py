@@ -89,7 +89,7 @@ def qp_recorded():
             return ctrl.info
 
         def reset(self):
-            ctrl.reset()
+            ctrl.reset(temperature=25.0)  # the wire starts at ambient, a known temperature
             rows.clear()
 
         def step(self, y, w):
@@ -238,7 +238,7 @@ def test_fallback_chain_matches_python(con_ctl, qp_recorded):
     """Non-finite QP data (a poisoned output history): previous plan shifted, then zero current
     — the same levels, in the same order, as Python's ConstrainedGpc."""
     py = AdaptiveGpc(initial_model(), SETTINGS_QP)
-    py.reset(temperature=25.0)  # a known cold wire: the thermal protection stays out of it
+    py.reset(temperature=25.0)  # as the recording: a wire known to be at ambient
     con_ctl.reset()
     con_ctl.set_temperature(25.0)
     for y, w, *_ in qp_recorded[:150]:

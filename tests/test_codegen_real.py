@@ -442,3 +442,35 @@ def test_float_build_closed_loop_rmse_within_2_percent(float_double_runs):
     assert abs(rel[4]) <= 0.02
     mean = {p: np.mean([r[p] for _, r in float_double_runs]) for p in ("double", "float")}
     assert abs(mean["float"] - mean["double"]) <= 0.02 * mean["double"]
+
+
+def test_step_dt_and_thermal_record_equal_python(real_builds, real_generated, recorded):
+    """smampc_step_dt ≡ AdaptiveGpc.step(..., dt=) to the bit on a jittered clock (an overrun
+    latches the fault in both); smampc_thermal_save writes Python's record byte for byte and
+    smampc_thermal_restore starts the same estimate, refusing a corrupted or stale record."""
+    from smampc.safety import decode_temperature_record
+
+    ctl = CompiledController(real_builds["double"].shared_library,
+                             real_generated["double"].manifest)
+    py = AdaptiveGpc(initial_model(), SETTINGS)
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        dt = 0.5 if k == 150 else float(rng.uniform(0.02, 0.35))
+        y, w = float(recorded["y"][k]), recorded["w"][k]
+        assert ctl.step(y, w, dt=dt) == py.step(y, w, dt=dt)
+        np.testing.assert_array_equal(ctl.x, py.x)
+    assert py.fault and py.info["protection_rule"] == 4.0
+    rec = py.temperature_record(12.5)
+    assert ctl.thermal_save(12.5) == rec
+    ctl.reset()
+    assert ctl.thermal_restore(rec, 14.0, 60.0)
+    temp, age = decode_temperature_record(rec, 14.0, 60.0) or (0.0, 0.0)
+    py.reset(temperature=temp, age=age)
+    sl = py.layout["t_est"]
+    assert ctl.x[sl][0] == py.x[sl][0] and ctl.x[py.layout["tripped"]][0] == 0.0
+    bad = bytearray(rec)
+    bad[9] ^= 1
+    ctl.reset()
+    assert not ctl.thermal_restore(bytes(bad), 14.0, 60.0)
+    assert not ctl.thermal_restore(rec, 100.0, 60.0)  # older than the age limit
+    assert ctl.x[sl][0] == 120.0  # left at the worst case

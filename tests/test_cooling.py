@@ -59,20 +59,38 @@ def test_learned_model_is_hotter_than_the_wire_at_its_hold(h_scale: float, ambie
     pid, prot = _pid(None)
     plant = SmaActuator(SmaParameters(h_scale=h_scale, t_amb=ambient, t_cutoff=400.0), seed=4)
     y = plant.last.measured
-    us = []
+    us, temps = [], []
     for _ in range(900):
         u_prev = prot.u
         u = pid.step(y, np.array([2.5]))  # type: ignore[attr-defined]
         y = plant.step(u)
         est.update(u_prev, y, 0.1)
         us.append(u)
-    u_hold = float(np.mean(us[-100:]))
-    assert est.bounds.learned
+        temps.append(plant.last.temperature)
+    # the heat balance is linear in I²: compare means over the last 20 s (the loop may cycle)
+    u_hold = math.sqrt(float(np.mean(np.square(us[-200:]))))
+    assert est.bounds.in_band_time >= 60.0  # the loop held the band: data were offered
+    # (on these wires the band's honest width and the 10–40 °C ambient range leave the bound
+    # below the worst-case prior: h_scale ≥ 0.2–0.35 proven at holds of 0.2–0.3 A)
     model = est.model()
     t_model = thermal_advance(model, model.t_amb, u_hold, math.inf)
-    assert t_model >= plant.last.temperature
+    assert t_model >= float(np.mean(temps[-200:]))
     # and the learned convection bound is below the wire's (h 60–67 at the band × h_scale)
     assert est.bounds.h_scale_low <= h_scale * 67.0 / 60.0
+
+
+def test_a_hold_that_proves_strong_cooling_is_learned_and_forgotten() -> None:
+    """0.42 A for 40 s inside the band proves G' ≥ (∫I²R'_A − slack)/(W (85 − 10 °C))."""
+    est = CoolingEstimator()
+    lim = est.limits
+    for k in range(400):
+        b = est.update(0.42, 2.5 + 0.01 * (k % 2), 0.1)
+    expect = (0.42 ** 2 * lim.resistance_low * 40.0 - lim.slack) / (40.0 * 75.0)
+    assert b.learned and b.conductance == pytest.approx(expect, rel=1e-9)
+    assert b.ambient_high == lim.t_amb_min
+    for _ in range(6000):  # 10 min out of the band: the proof fades toward the prior
+        b = est.update(0.0, 0.0, 0.1)
+    assert b.conductance < lim.conductance_prior + 0.37 * (expect - lim.conductance_prior)
 
 
 def test_stuck_sensor_mid_band_teaches_nothing() -> None:
