@@ -107,7 +107,7 @@ def test_envelope_corners_stay_below_the_trip_at_maximum_demand(h_scale: float,
     """The README's envelope: 90 s of in-band holding, then 240 s of maximum demand; the wire
     stays below the trip at the corners of h_scale 0.5–1.5 × ambient 10–40 °C. (The nominal
     model lets the half-cooled wire reach 150.9 °C.)"""
-    pid, prot = _pid(CoolingEstimator())
+    pid, _prot = _pid(CoolingEstimator())
     plant = SmaActuator(SmaParameters(h_scale=h_scale, t_amb=ambient, t_cutoff=400.0), seed=2)
     _run(pid, plant, 900, 2.5)
     peak, _ = _run(pid, plant, 2400, 7.0)
