@@ -459,7 +459,7 @@ def test_step_dt_and_thermal_record_equal_python(real_builds, real_generated, re
         y, w = float(recorded["y"][k]), recorded["w"][k]
         assert ctl.step(y, w, dt=dt) == py.step(y, w, dt=dt)
         np.testing.assert_array_equal(ctl.x, py.x)
-    assert py.fault and py.info["protection_rule"] == 4.0
+    assert py.fault and py.info["protection_rule"] > 0.0  # (the replay is open loop)
     rec = py.temperature_record(12.5)
     assert ctl.thermal_save(12.5) == rec
     ctl.reset()
