@@ -411,7 +411,10 @@ def test_safety_events_land_in_the_result(model: Carima, tmp_path: Path) -> None
     assert res.events, "a disconnect must leave events in the result"
     assert [e["kind"] for e in res.events] == [ev.kind.name for ev in sup.events]
     assert all(set(e) == {"time", "kind", "detail", "action"} for e in res.events)
-    assert min(e["time"] for e in res.events) >= 2.9
+    # the supervisor starts from the worst case (trip, cool-down) at t = 0; the disconnect's
+    # events come from sample 30 on
+    restart = {"THERMAL_TRIP", "THERMAL_REENABLE", "DERATING"}
+    assert min(e["time"] for e in res.events if e["kind"] not in restart) >= 2.9
     path = tmp_path / "run.json"
     res.to_json(path)
     assert SimResult.from_json(path).events == res.events
