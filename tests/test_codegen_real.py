@@ -292,15 +292,16 @@ def test_set_p_changes_the_current_limit(real_builds, real_generated, recorded):
 def test_set_p_and_init_refuse_inconsistent_limits(real_builds, real_generated, recorded):
     """smampc_set_p / smampc_init check the limits as AdaptiveGpcSettings does: a negative
     u_min (a current that heats past the thermal cap), u_min ≥ u_max, du_max ≤ 0 and
-    y_min ≥ y_max are refused and the parameters in use stay as they were."""
+    y_min ≥ y_max and a nominal period dt ≤ 0 are refused and the parameters in use stay as
+    they were."""
     from smampc.codegen import SmampcError
 
     ctl = CompiledController(real_builds["double"].shared_library,
                              real_generated["double"].manifest)
     good = ctl.p.astype(float)
     names = [sl.name for sl in real_generated["double"].manifest.p]
-    assert names == ["u_min", "u_max", "du_max", "y_min", "y_max"]
-    for k, v in ((0, -5.0), (0, 0.9), (2, -0.1), (2, 0.0), (3, 11.0)):
+    assert names == ["u_min", "u_max", "du_max", "y_min", "y_max", "dt"]
+    for k, v in ((0, -5.0), (0, 0.9), (2, -0.1), (2, 0.0), (3, 11.0), (5, 0.0), (5, -0.1)):
         bad = good.copy()
         bad[k] = v
         with pytest.raises(SmampcError, match="0 <= u_min < u_max"):
@@ -391,7 +392,12 @@ def test_real_replay_valgrind_clean_no_heap_in_step(real_builds, recorded_csv, t
 def _float_double_loops(real_builds, real_generated, seed: int = 4):
     res = {}
     for prec in ("double", "float"):
-        ctl = CompiledController(real_builds[prec].shared_library, real_generated[prec].manifest)
+        man = real_generated[prec].manifest
+        # the wire starts at ambient, a known (measured) temperature: not the worst-case start
+        x0 = man.x0.copy()
+        for name, v in (("t_est", 25.0), ("tripped", 0.0), ("frozen_t0", 25.0)):
+            x0[man.slice_of("x", name)] = v
+        ctl = CompiledController(real_builds[prec].shared_library, man, x0=x0)
         res[prec] = simulate_closed_loop(ctl, SmaActuator(seed=seed), reference, n_steps=N_REAL)
     window = (5.0, N_REAL * SETTINGS.dt)
     rmse = {p: compute_metrics(r, window=window)["rmse_mm"] for p, r in res.items()}
@@ -436,3 +442,35 @@ def test_float_build_closed_loop_rmse_within_2_percent(float_double_runs):
     assert abs(rel[4]) <= 0.02
     mean = {p: np.mean([r[p] for _, r in float_double_runs]) for p in ("double", "float")}
     assert abs(mean["float"] - mean["double"]) <= 0.02 * mean["double"]
+
+
+def test_step_dt_and_thermal_record_equal_python(real_builds, real_generated, recorded):
+    """smampc_step_dt ≡ AdaptiveGpc.step(..., dt=) to the bit on a jittered clock (an overrun
+    latches the fault in both); smampc_thermal_save writes Python's record byte for byte and
+    smampc_thermal_restore starts the same estimate, refusing a corrupted or stale record."""
+    from smampc.safety import decode_temperature_record
+
+    ctl = CompiledController(real_builds["double"].shared_library,
+                             real_generated["double"].manifest)
+    py = AdaptiveGpc(initial_model(), SETTINGS)
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        dt = 0.5 if k == 150 else float(rng.uniform(0.02, 0.35))
+        y, w = float(recorded["y"][k]), recorded["w"][k]
+        assert ctl.step(y, w, dt=dt) == py.step(y, w, dt=dt)
+        np.testing.assert_array_equal(ctl.x, py.x)
+    assert py.fault and py.info["protection_rule"] > 0.0  # (the replay is open loop)
+    rec = py.temperature_record(12.5)
+    assert ctl.thermal_save(12.5) == rec
+    ctl.reset()
+    assert ctl.thermal_restore(rec, 14.0, 60.0)
+    temp, age = decode_temperature_record(rec, 14.0, 60.0) or (0.0, 0.0)
+    py.reset(temperature=temp, age=age)
+    sl = py.layout["t_est"]
+    assert ctl.x[sl][0] == py.x[sl][0] and ctl.x[py.layout["tripped"]][0] == 0.0
+    bad = bytearray(rec)
+    bad[9] ^= 1
+    ctl.reset()
+    assert not ctl.thermal_restore(bytes(bad), 14.0, 60.0)
+    assert not ctl.thermal_restore(rec, 100.0, 60.0)  # older than the age limit
+    assert ctl.x[sl][0] == 120.0  # left at the worst case

@@ -475,6 +475,16 @@ def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str,
     from smampc import __version__
     from smampc._adaptive_graph import TRACE_SYNC_RTOL
 
+    def _thermal_defines(th: Any) -> str:
+        if not th:
+            return "#define SMAMPC_THERMAL 0"
+        return "\n".join([
+            "#define SMAMPC_THERMAL 1",
+            f"#define SMAMPC_THERMAL_T_AMB {float(th['t_amb'])!r}  /**< model ambient, °C */",
+            f"#define SMAMPC_THERMAL_T_TRIP {float(th['t_trip'])!r}  /**< trip, °C */",
+            f"#define SMAMPC_THERMAL_INV_TAU {float(th['inv_tau'])!r}  /**< 1/tau, 1/s */",
+        ])
+
     version = m.smampc_version or __version__
     values = {
         "SMAMPC_VERSION": version,
@@ -497,6 +507,7 @@ def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str,
         "FAST_CORE": "1" if fast else "0",
         "TRACE_CARRIED": "1" if (m.extra or {}).get("trace_carried") else "0",
         "TRACE_SYNC_RTOL": repr(TRACE_SYNC_RTOL),
+        "THERMAL_DEFINES": _thermal_defines((m.extra or {}).get("thermal")),
     }
     values.update(_range_values(m))
     contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()
