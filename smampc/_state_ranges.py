@@ -121,6 +121,10 @@ def hottest_wire(thermal: Any, u_max: float) -> float:
     return float(max(thermal.t_trip, t_ss))
 
 
+#: Largest code of a protection rule (``smampc._protection.Rule``).
+RULE_MAX = 5.0
+
+
 def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
     """The physical range of every named slice of the adaptive state for ``settings``.
 
@@ -148,6 +152,12 @@ def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
         FieldRange("t_est", th.t_amb, hottest_wire(th, s.u_max), unit="°C"),
         FieldRange("tripped", 0.0, 1.0, integer=True),
         FieldRange("tr_P", 0.0, n * D_MAX * (1.0 + (n - 1) * FACTOR_ABS_MAX**2), lo_open=True),
+        # the plausibility rules' timers and references (smampc._protection)
+        FieldRange("hot_time", 0.0, COUNT_MAX, unit="s"),
+        FieldRange("frozen_time", 0.0, COUNT_MAX, unit="s"),
+        FieldRange("frozen_y", min(s.y_min, 0.0), max(s.y_max, 0.0), unit="mm"),
+        FieldRange("frozen_t0", th.t_amb, hottest_wire(th, s.u_max), unit="°C"),
+        FieldRange("rule", 0.0, RULE_MAX, integer=True),
     )
 
 
@@ -192,4 +202,5 @@ def c_range_constants(settings: Any) -> dict[str, float]:
         "T_EST_MAX": r["t_est"].hi,
         "TR_P_MAX": r["tr_P"].hi,
         "U_DRIVE_MAX": DRIVE_CURRENT_MAX,
+        "RULE_MAX": RULE_MAX,
     }

@@ -179,6 +179,21 @@ static int state_bad(const smampc_real *x, const smampc_real *p) {
 #ifdef SMAMPC_X_TR_P_OFFSET
   SMAMPC_RANGE(TR_P, zero, (smampc_real)SMAMPC_TR_P_MAX, 1, 0);
 #endif
+#ifdef SMAMPC_X_HOT_TIME_OFFSET
+  SMAMPC_RANGE(HOT_TIME, zero, (smampc_real)SMAMPC_COUNT_MAX, 0, 0);
+#endif
+#ifdef SMAMPC_X_FROZEN_TIME_OFFSET
+  SMAMPC_RANGE(FROZEN_TIME, zero, (smampc_real)SMAMPC_COUNT_MAX, 0, 0);
+#endif
+#ifdef SMAMPC_X_FROZEN_Y_OFFSET
+  SMAMPC_RANGE(FROZEN_Y, y_lo, y_hi, 0, 0);
+#endif
+#ifdef SMAMPC_X_FROZEN_T0_OFFSET
+  SMAMPC_RANGE(FROZEN_T0, (smampc_real)SMAMPC_T_EST_MIN, (smampc_real)SMAMPC_T_EST_MAX, 0, 0);
+#endif
+#ifdef SMAMPC_X_RULE_OFFSET
+  SMAMPC_RANGE(RULE, zero, (smampc_real)SMAMPC_RULE_MAX, 0, 1);
+#endif
   return -1;
 }
 #undef SMAMPC_RANGE
