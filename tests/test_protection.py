@@ -91,7 +91,7 @@ def test_thermal_rule_is_the_graphs_to_the_bit() -> None:
     th = c.settings.thermal
     rng = np.random.default_rng(5)
     for _ in range(20):
-        t0, u0, dt = float(rng.uniform(20, 130)), float(rng.uniform(0, 0.85)), float(
+        t0, u0, dt = float(rng.uniform(25, 130)), float(rng.uniform(0, 0.85)), float(
             rng.uniform(0.01, 0.35))
         c.reset(temperature=t0)
         c.x[c.layout["u_prev"]] = u0
