@@ -205,7 +205,7 @@ int smampc_rearm(smampc_state *s) {
   s->x[s->cur][SMAMPC_X_RULE_OFFSET] = (smampc_real)0;
   s->x[s->cur][SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
   s->x[s->cur][SMAMPC_X_FROZEN_TIME_OFFSET] = (smampc_real)0;
-  s->x[s->cur][SMAMPC_X_FROZEN_Y_OFFSET] = (smampc_real)-1e3;
+  s->x[s->cur][SMAMPC_X_FROZEN_Y_OFFSET] = (smampc_real)0; /* adaptive._NO_RUN_Y */
 #endif
   if (s->fault_seen) log_event(s, SMAMPC_EV_FAULT_CLEARED, (smampc_real)0);
   s->fault_seen = 0;

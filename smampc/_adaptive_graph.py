@@ -126,7 +126,7 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         # plausibility rules (smampc._protection.plausibility_step)
         ("hot_time", 1),  # s the estimate has been above t_contracted with y near the bottom
         ("frozen_time", 1),  # s y has stayed unchanged while current flowed
-        ("frozen_y", 1),  # y of the current unchanged run (mm)
+        ("frozen_y", 1),  # y of the current unchanged run (mm; 0 before the first sample)
         ("frozen_t0", 1),  # estimate when that run began (°C)
         ("rule", 1),  # reason of the latched fault (smampc._protection.Rule; 0 none)
     ]

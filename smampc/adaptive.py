@@ -334,8 +334,10 @@ def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
     )
 
 
-#: ``frozen_y`` of a state without an unchanged run yet (no position is this far off)
-_NO_RUN_Y = -1e3
+#: ``frozen_y`` of a state without an unchanged run yet: 0 mm, inside every state range (a
+#: first sample at exactly 0 mm then continues a run that began at the start estimate; the
+#: energy rule needs 25 K above it, above the trip for the worst-case start: harmless)
+_NO_RUN_Y = 0.0
 
 
 def _set_temperature(x: FloatArray, lay: Any, thermal: ThermalModel, temp: float) -> None:
