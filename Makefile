@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/pip || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); } || \
 	  { rm -rf $(VENV); echo "'$(PYTHON) -m venv' failed: on Debian/Ubuntu, apt-get install python3-venv"; exit 1; }
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,robustness]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,robustness,rig]"
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -1,0 +1,153 @@
+"""The rig protocol: a measurement with a timestamp, a command, a clock; errors."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+from smampc._validation import check_range
+
+__all__ = [
+    "Clock",
+    "MonotonicClock",
+    "Rig",
+    "RigError",
+    "RigSample",
+    "RigTimeout",
+    "VirtualClock",
+]
+
+
+class RigError(RuntimeError):
+    """The rig cannot be used: missing or wrong device, protocol violation, closed link."""
+
+
+class RigTimeout(RigError, TimeoutError):
+    """The rig did not answer within its timeout (the current has been cut)."""
+
+
+@dataclass(frozen=True)
+class RigSample:
+    """One measurement read from a rig.
+
+    Attributes
+    ----------
+    time : float
+        When it was taken, s, on the rig's :class:`Clock`.
+    measured : float
+        Position, mm (any float: NaN for a conversion error; the controller validates it).
+    adc_code : int or None
+        The raw ADC code when the rig reports it.
+    resistance : float
+        Wire resistance, Ω (NaN when the rig does not measure it).
+    current : float
+        Current the drive applied over the interval that ended at this sample, A (NaN if not
+        reported).
+    truth : mapping of str to float
+        The simulator's true state (``position`` mm, ``temperature`` °C, ``martensite``,
+        ``power`` W) for the log only; empty for a real rig. The loop logs it; it never
+        reaches a controller.
+    """
+
+    time: float
+    measured: float
+    adc_code: int | None = None
+    resistance: float = math.nan
+    current: float = math.nan
+    truth: Mapping[str, float] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """A monotonic time source the loop schedules on (s)."""
+
+    def now(self) -> float:
+        """Current time, s (monotonic)."""
+        ...
+
+    def sleep_until(self, t: float) -> None:
+        """Return at (or just after) time ``t``; at once if ``t`` has passed."""
+        ...
+
+
+class MonotonicClock:
+    """Wall-clock time: ``time.perf_counter`` (CLOCK_MONOTONIC on Linux) and ``time.sleep``.
+
+    :meth:`sleep_until` sleeps for the remaining time to an *absolute* deadline (re-measured
+    after every wake-up, so an early wake-up sleeps again); it never spins.
+    """
+
+    name = "monotonic"
+
+    def now(self) -> float:
+        """``time.perf_counter()``, s."""
+        return time.perf_counter()
+
+    def sleep_until(self, t: float) -> None:
+        """Sleep until ``t`` (s, on :meth:`now`'s scale)."""
+        while True:
+            remaining = t - time.perf_counter()
+            if remaining <= 0.0:
+                return
+            time.sleep(remaining)
+
+
+class VirtualClock:
+    """Simulated time for lock-step runs: ``sleep_until`` jumps, :meth:`advance` lets a test
+    spend time (e.g. an injected slow controller step).
+
+    Parameters
+    ----------
+    start : float
+        Initial time, s.
+    """
+
+    name = "virtual"
+
+    def __init__(self, start: float = 0.0) -> None:
+        self._t = check_range("start", start)
+
+    def now(self) -> float:
+        """The virtual time, s."""
+        return self._t
+
+    def sleep_until(self, t: float) -> None:
+        """Jump to ``t`` if it is in the future."""
+        if t > self._t:
+            self._t = float(t)
+
+    def advance(self, seconds: float) -> None:
+        """Spend ``seconds`` (≥ 0) of virtual time."""
+        self._t += check_range("seconds", seconds, 0.0)
+
+
+@runtime_checkable
+class Rig(Protocol):
+    """What the real-time loop needs from a rig (simulated, serial, …).
+
+    Attributes
+    ----------
+    clock : Clock
+        The time base of :attr:`RigSample.time` and of the loop's deadlines.
+    i_max : float
+        Largest current the drive accepts, A.
+
+    ``start()`` begins a run (serial: handshake; simulator: the plant starts now);
+    ``read()`` returns the latest measurement; ``write(current)`` sets the drive's current
+    (A; the rig clamps it into ``[0, i_max]``) and returns the time it was written (s);
+    ``close()`` cuts the current and releases the device (idempotent).
+    """
+
+    clock: Clock
+    i_max: float
+
+    def start(self) -> None: ...
+
+    def read(self) -> RigSample: ...
+
+    def write(self, current: float) -> float: ...
+
+    def close(self) -> None: ...

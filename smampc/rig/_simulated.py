@@ -1,0 +1,152 @@
+"""``SimulatedRig``: the SMA wire simulator as a rig, advanced in wall-clock (or virtual) time."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from smampc._validation import check_int, check_range
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.rig._base import Clock, MonotonicClock, RigError, RigSample, VirtualClock
+
+__all__ = ["SimulatedRig"]
+
+
+class SimulatedRig:
+    """The simulated wire (:class:`smampc.plant.SmaActuator`) behind the :class:`Rig` protocol.
+
+    The plant is integrated over the time that really elapsed between calls, with the current
+    that was really applied over it: a command written late has been held late, and a loop
+    that wakes up late reads a wire that moved on. With the default :class:`MonotonicClock`
+    that is wall-clock time (a real-time stand-in for a rig); with a :class:`VirtualClock`
+    (``lockstep=True``) the same code runs in simulated time: deterministic, as fast as the
+    computer allows, and an injected delay (``clock.advance``) still acts on the plant.
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire (default ``SmaParameters()``); its initial state is where :meth:`start`
+        begins.
+    seed : int
+        Sensor-noise seed (≥ 0).
+    lockstep : bool
+        Use a :class:`VirtualClock` (unless ``clock`` is given).
+    clock : Clock, optional
+        Time base (default: wall clock, or virtual with ``lockstep``).
+    initial_current : float
+        Current the drive holds from :meth:`start` until the first :meth:`write`, A (e.g.
+        the hold current the wire was settled at).
+
+    Attributes
+    ----------
+    plant : SmaActuator
+        The simulator (for the log's true values; a controller must not read it).
+    sim_cpu_s : float
+        Thread CPU time spent integrating the plant, s (so the loop can report its own CPU
+        use without the simulator's).
+    """
+
+    def __init__(
+        self,
+        params: SmaParameters | None = None,
+        *,
+        seed: int = 0,
+        lockstep: bool = False,
+        clock: Clock | None = None,
+        initial_current: float = 0.0,
+    ) -> None:
+        self.params = SmaParameters() if params is None else params
+        self.seed = check_int("seed", seed, 0)
+        self.plant = SmaActuator(self.params, seed=self.seed)
+        self.i_max = float(self.params.i_max)
+        self.initial_current = check_range("initial_current", initial_current, 0.0, self.i_max)
+        if clock is None:
+            clock = VirtualClock() if lockstep else MonotonicClock()
+        self.clock: Clock = clock
+        self.lockstep = isinstance(clock, VirtualClock)
+        self._q = 1e3 * self.params.sensor_span / 2**self.params.sensor_bits  # mm per code
+        self._current = 0.0
+        self._t_plant = math.nan
+        self._started = False
+        self._closed = False
+        self.sim_cpu_s = 0.0
+        self.writes = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _advance(self, t: float) -> None:
+        """Integrate the plant from its time to ``t`` with the current applied since then."""
+        h = t - self._t_plant
+        if h > 1e-9:
+            c0 = time.thread_time()
+            # an interval equal to params.dt up to the rounding of k·dt is integrated as
+            # exactly params.dt: lock-step runs then equal smampc.sim.simulate_closed_loop
+            exact = abs(h - self.params.dt) <= 1e-9 * self.params.dt
+            self.plant.step(self._current, dt=None if exact else h)
+            self.sim_cpu_s += time.thread_time() - c0
+        self._t_plant = max(self._t_plant, t)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RigError("SimulatedRig: the rig is closed")
+        if not self._started:
+            raise RigError("SimulatedRig: call start() before read() or write()")
+
+    # ------------------------------------------------------------------ protocol
+    def start(self) -> None:
+        """Reset the wire to its initial state; the drive holds ``initial_current`` from now."""
+        if self._closed:
+            raise RigError("SimulatedRig: the rig is closed")
+        self.plant.reset()
+        self._current = self.initial_current
+        self._t_plant = self.clock.now()
+        self._started = True
+        self.sim_cpu_s = 0.0
+        self.writes = 0
+
+    def read(self) -> RigSample:
+        """The measurement now (the plant integrated up to now first)."""
+        self._check_open()
+        t = self.clock.now()
+        self._advance(t)
+        s = self.plant.last
+        code = round(s.measured / self._q)
+        return RigSample(
+            time=t, measured=float(s.measured), adc_code=int(code),
+            resistance=float(s.resistance), current=float(s.current),
+            truth={"position": float(s.position), "temperature": float(s.temperature),
+                   "martensite": float(s.martensite), "power": float(s.power)},
+        )
+
+    def write(self, current: float) -> float:
+        """Apply ``current`` (A, clamped into ``[0, i_max]``; non-finite → 0) from now on."""
+        self._check_open()
+        t = self.clock.now()
+        self._advance(t)
+        u = float(current)
+        self._current = min(max(u, 0.0), self.i_max) if math.isfinite(u) else 0.0
+        self.writes += 1
+        return t
+
+    @property
+    def current(self) -> float:
+        """The current the drive applies now, A."""
+        return self._current
+
+    def close(self) -> None:
+        """Cut the current (the plant is integrated up to now) and close."""
+        if self._closed:
+            return
+        if self._started:
+            self._advance(self.clock.now())
+        self._current = 0.0
+        self._closed = True
+
+    def describe(self) -> dict[str, Any]:
+        """Metadata for the log."""
+        return {"rig": "sim", "lockstep": self.lockstep, "seed": self.seed,
+                "clock": getattr(self.clock, "name", type(self.clock).__name__)}
+
+    def __repr__(self) -> str:
+        mode = "lockstep" if self.lockstep else "wall-clock"
+        return f"SimulatedRig({mode}, seed={self.seed}, i_max={self.i_max:g} A)"
