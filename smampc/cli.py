@@ -12,6 +12,11 @@ codegen
     Generate the adaptive controller's step as a malloc-free C library.
 robustness
     Monte Carlo study over perturbed wires, in parallel with Dask.
+run
+    A controller on a rig (simulated wire or serial link) in real time: logs, figures and
+    ``timing.json``.
+identify
+    A CARIMA model from a rig (PRBS experiment in real time) or from a rig's CSV log.
 
 ``python -m smampc`` runs the same :func:`main` as the ``smampc`` console script, and every
 ``--help`` shows the options' defaults.
@@ -24,6 +29,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main"]
 
@@ -77,6 +83,77 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     )
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from smampc.rig._cli import run_main
+
+    return run_main(rig=args.rig, controller=args.controller, reference=args.reference,
+                    duration=args.duration, out=Path(args.out), model_file=args.model,
+                    ts=args.ts, seed=args.seed, lockstep=args.lockstep,
+                    hold_current=args.hold_current, figures=not args.no_figures,
+                    realtime_priority=args.realtime_priority)
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from smampc.rig._cli import identify_log_main, identify_rig_main
+
+    if (args.log is None) == (args.rig is None):
+        return _invalid("identify", ValueError("give exactly one of --log FILE.csv and --rig"))
+    if args.log is not None:
+        return identify_log_main(Path(args.log), Path(args.out), na=args.na, nb=args.nb,
+                                 delay=args.delay)
+    return identify_rig_main(args.rig, Path(args.out), bias=args.bias, amplitude=args.amplitude,
+                             n_samples=args.samples, clock=args.clock, ts=args.ts,
+                             seed=args.seed, lockstep=args.lockstep, na=args.na, nb=args.nb,
+                             delay=args.delay)
+
+
+def _add_rig_commands(add: Any) -> None:
+    """The ``run`` and ``identify`` subcommands (smampc.rig)."""
+    from smampc.rig._cli import CONTROLLER_CHOICES, REFERENCE_CHOICES
+
+    p = add("run", "a controller on a rig in real time: log (CSV, .mat), figures, timing.json")
+    p.add_argument("--rig", default="sim", help="'sim' (the simulated wire in wall-clock time) "
+                   "or 'serial:PORT' (a microcontroller running the rig firmware)")
+    p.add_argument("--controller", default="gpc", choices=CONTROLLER_CHOICES,
+                   help="gpc-c: the adaptive GPC as generated C through ctypes")
+    p.add_argument("--reference", default="sine80",
+                   help=f"one of {', '.join(REFERENCE_CHOICES)} or a CSV file 't_s, r_mm'")
+    p.add_argument("--duration", type=float, default=None,
+                   help="s; None: the experiment's (or the CSV's last time)")
+    p.add_argument("--out", default="results/run", help="output directory")
+    p.add_argument("--model", default=None, help="model file from 'smampc identify'; None "
+                   "(sim only): identify the simulated wire first")
+    p.add_argument("--ts", type=float, default=None,
+                   help="sample time of the identification on the sim rig, s; None: 0.1")
+    p.add_argument("--hold-current", type=float, default=None,
+                   help="A, the controllers' starting command; None: the model file's")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (sim rig)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="sim rig in simulated time (deterministic, not real time)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
+    p.add_argument("--realtime-priority", type=int, default=None, metavar="1-99",
+                   help="run the loop under SCHED_FIFO at this priority (Linux; root or "
+                        "CAP_SYS_NICE); None: normal scheduling")
+    p.set_defaults(func=_cmd_run)
+
+    p = add("identify", "a CARIMA model from a rig (PRBS in real time) or a rig's CSV log")
+    p.add_argument("--log", default=None, help="CSV log (time_s, current_A, measured_mm)")
+    p.add_argument("--rig", default=None, help="'sim' or 'serial:PORT': run the PRBS on it")
+    p.add_argument("--out", default="results/identify", help="output directory (model.json)")
+    p.add_argument("--bias", type=float, default=None, help="PRBS mean current, A (serial: "
+                   "required; sim: the current settling the wire at 1.1 mm)")
+    p.add_argument("--amplitude", type=float, default=None, help="PRBS half-swing, A")
+    p.add_argument("--samples", type=int, default=1200, help="record length, samples")
+    p.add_argument("--clock", type=int, default=20, help="PRBS bit length, samples")
+    p.add_argument("--ts", type=float, default=0.1, help="sample time, s")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (sim rig)")
+    p.add_argument("--lockstep", action="store_true", help="sim rig in simulated time")
+    p.add_argument("--na", type=int, default=5, help="CARIMA order of A")
+    p.add_argument("--nb", type=int, default=4, help="CARIMA order of B (coefficients)")
+    p.add_argument("--delay", type=int, default=3, help="dead time d, samples")
+    p.set_defaults(func=_cmd_identify)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``smampc`` command (every ``--help`` shows the defaults)."""
     fmt = argparse.ArgumentDefaultsHelpFormatter
@@ -126,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0,
                    help="master seed of the wire perturbations, faults and sensor noise")
     p.set_defaults(func=_cmd_robustness)
+    _add_rig_commands(add)
     return parser
 
 

@@ -34,6 +34,7 @@ written command; other exceptions are re-raised after the cut.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import sys
@@ -171,6 +172,30 @@ def _supervisor_events(source: Any) -> list[dict[str, Any]]:
     return out
 
 
+def _enter_realtime(priority: int | None) -> dict[str, Any]:
+    """Switch this process to SCHED_FIFO at ``priority`` if asked and allowed."""
+    if priority is None:
+        return {"report": "normal (SCHED_OTHER)", "restore": None}
+    prio = check_int("realtime_priority", priority, 1, 99)
+    if not hasattr(os, "sched_setscheduler"):
+        return {"report": "normal: SCHED_FIFO is not available on this system", "restore": None}
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except OSError as exc:
+        return {"report": f"normal: SCHED_FIFO refused ({exc.strerror})", "restore": None}
+    return {"report": f"SCHED_FIFO priority {prio}", "restore": old}
+
+
+def _leave_realtime(sched: dict[str, Any]) -> None:
+    old = sched.get("restore")
+    if old is not None:
+        try:
+            os.sched_setscheduler(0, old[0], old[1])
+        except OSError:  # pragma: no cover - restoring a lower priority is always allowed
+            pass
+
+
 def run_realtime(
     controller: Any,
     rig: Rig,
@@ -184,6 +209,7 @@ def run_realtime(
     reset: bool = True,
     progress: Callable[[dict[str, float]], None] | None = None,
     progress_interval: float = 1.0,
+    realtime_priority: int | None = None,
     **metadata: Any,
 ) -> RigRun:
     """Run ``controller`` on ``rig`` in real time at ``dt`` (see the module docstring).
@@ -210,6 +236,11 @@ def run_realtime(
     progress : callable, optional
         Called about every ``progress_interval`` s of run time with ``elapsed`` (s), ``k``,
         ``rmse`` (mm, so far), ``period`` and ``compute`` (s, last sample), ``overruns``.
+    realtime_priority : int, optional
+        Run the loop under ``SCHED_FIFO`` at this priority (1–99; Linux, needs root or
+        CAP_SYS_NICE) and restore the policy after; if refused, the run goes on at the normal
+        priority and ``timing.json`` says so. The garbage collector is paused during every
+        run (collected before), so no collection lands inside a sample.
     **metadata
         Added to ``result.metadata``.
 
@@ -257,6 +288,10 @@ def run_realtime(
     sim_cpu0 = float(getattr(rig, "sim_cpu_s", 0.0))
     load0 = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
 
+    sched = _enter_realtime(realtime_priority)
+    gc.collect()
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
     rig.start()
     t_start = clock.now()
     next_report = progress_interval
@@ -339,6 +374,9 @@ def run_realtime(
         interrupted = True
     finally:
         rig.write(0.0)  # the current is cut first, whatever happened
+        if gc_was_enabled:
+            gc.enable()
+        _leave_realtime(sched)
     wall = clock.now() - t_start
     cpu = time.process_time() - cpu0
     sim_cpu = float(getattr(rig, "sim_cpu_s", 0.0)) - sim_cpu0
@@ -358,6 +396,7 @@ def run_realtime(
         "note": "fractions of one core; loop = process minus the simulated wire's integration",
     }
     stats["interrupted"] = interrupted
+    stats["scheduling"] = sched["report"]
     stats["clock"] = getattr(clock, "name", type(clock).__name__)
     stats["machine"] = {"cpus": os.cpu_count(), "loadavg_start": list(load0),
                         "loadavg_end": list(load1), "python": sys.version.split()[0]}

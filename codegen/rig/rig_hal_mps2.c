@@ -1,0 +1,83 @@
+/*
+ * rig_hal_mps2.c -- rig_hal.h on QEMU's mps2-an386 (Cortex-M4F): the link is the CMSDK APB
+ * UART0 at 0x40004000 (connect it with qemu-system-arm -serial ...), the clock is SysTick on
+ * the 25 MHz processor clock (24-bit counter read by polling, no interrupt). There is no wire
+ * on the emulated board: the drive records the command and the sensor reads NaN (the
+ * hardware-in-the-loop build gets its measurements in SAMPLE frames).
+ */
+#include <math.h>
+
+#include "rig_hal.h"
+#include "rig_protocol.h"
+
+#define UART0_BASE 0x40004000u
+#define UART_DATA (*(volatile uint32_t *)(UART0_BASE + 0x00u))
+#define UART_STATE (*(volatile uint32_t *)(UART0_BASE + 0x04u))
+#define UART_CTRL (*(volatile uint32_t *)(UART0_BASE + 0x08u))
+#define UART_BAUDDIV (*(volatile uint32_t *)(UART0_BASE + 0x10u))
+#define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
+#define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
+#define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
+#define CPU_HZ 25000000u
+
+#ifndef RIG_I_MAX
+#define RIG_I_MAX 0.85
+#endif
+
+static struct {
+  uint32_t last;       /* last SysTick value read */
+  uint64_t ticks;      /* accumulated ticks */
+  double applied;
+} hal;
+
+int rig_hal_init(int argc, char **argv) {
+  (void)argc;
+  (void)argv;
+  UART_BAUDDIV = CPU_HZ / 115200u;
+  UART_CTRL = 0x3u; /* TX and RX enabled */
+  SYST_RVR = 0x00FFFFFFu;
+  SYST_CVR = 0u;
+  SYST_CSR = 0x5u; /* enable, processor clock, no interrupt */
+  hal.last = SYST_CVR;
+  return 0;
+}
+
+uint32_t rig_hal_time_us(void) {
+  uint32_t now = SYST_CVR & 0x00FFFFFFu;
+  hal.ticks += (hal.last - now) & 0x00FFFFFFu; /* counts down */
+  hal.last = now;
+  return (uint32_t)(hal.ticks / (CPU_HZ / 1000000u));
+}
+
+int rig_hal_read_byte(uint8_t *b) {
+  (void)rig_hal_time_us(); /* keep the 24-bit counter from wrapping unseen */
+  if (UART_STATE & 0x2u) {
+    *b = (uint8_t)(UART_DATA & 0xFFu);
+    return 1;
+  }
+  return 0;
+}
+
+void rig_hal_write(const uint8_t *data, unsigned n) {
+  unsigned i;
+  for (i = 0; i < n; ++i) {
+    while (UART_STATE & 0x1u) {
+    }
+    UART_DATA = data[i];
+  }
+}
+
+double rig_hal_drive(int mode, double value) {
+  hal.applied = (mode == 1) ? value * RIG_I_MAX : value;
+  return hal.applied;
+}
+
+unsigned rig_hal_sense(uint16_t *adc, double *mm, double *ohm, double *applied) {
+  *adc = 0;
+  *mm = NAN;
+  *ohm = NAN;
+  *applied = hal.applied;
+  return 0u;
+}
+
+double rig_hal_i_max(void) { return RIG_I_MAX; }
