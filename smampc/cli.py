@@ -17,6 +17,9 @@ run
     ``timing.json``.
 identify
     A CARIMA model from a rig (PRBS experiment in real time) or from a rig's CSV log.
+hil
+    Hardware in the loop: the generated controller in the rig firmware (QEMU Cortex-M4F or
+    the host build) against the simulated wire over the serial protocol, vs Python.
 
 ``python -m smampc`` runs the same :func:`main` as the ``smampc`` console script, and every
 ``--help`` shows the options' defaults.
@@ -107,6 +110,13 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                              delay=args.delay)
 
 
+def _cmd_hil(args: argparse.Namespace) -> int:
+    from smampc.rig._hil import hil_main
+
+    return hil_main(duration=args.duration, out=Path(args.out), precision=args.precision,
+                    target=args.target, reference=args.reference, seed=args.seed)
+
+
 def _add_rig_commands(add: Any) -> None:
     """The ``run`` and ``identify`` subcommands (smampc.rig)."""
     from smampc.rig._cli import CONTROLLER_CHOICES, REFERENCE_CHOICES
@@ -152,6 +162,18 @@ def _add_rig_commands(add: Any) -> None:
     p.add_argument("--nb", type=int, default=4, help="CARIMA order of B (coefficients)")
     p.add_argument("--delay", type=int, default=3, help="dead time d, samples")
     p.set_defaults(func=_cmd_identify)
+
+    p = add("hil", "the generated controller in the rig firmware against the simulated wire")
+    p.add_argument("--duration", type=float, default=160.0, help="s")
+    p.add_argument("--out", default="results/hil", help="output directory")
+    p.add_argument("--precision", choices=("double", "float"), default="double",
+                   help="C floating type of the firmware's controller")
+    p.add_argument("--target", choices=("qemu", "host"), default="qemu",
+                   help="qemu: Cortex-M4F on qemu-system-arm mps2-an386; host: this computer")
+    p.add_argument("--reference", default="sine80",
+                   help=f"one of {', '.join(REFERENCE_CHOICES)} or a CSV file 't_s, r_mm'")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    p.set_defaults(func=_cmd_hil)
 
 
 def build_parser() -> argparse.ArgumentParser:

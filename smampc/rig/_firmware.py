@@ -242,7 +242,7 @@ class QemuFirmware:
         self.url = f"socket://127.0.0.1:{self.port}"
         cmd = [_tool("qemu-system-arm"), "-M", "mps2-an386", "-nographic", "-monitor", "none",
                "-semihosting-config", "enable=on,target=native",
-               "-serial", f"tcp:127.0.0.1:{self.port},server=on,wait=off",
+               "-serial", f"tcp:127.0.0.1:{self.port},server=on,wait=off,nodelay=on",
                "-kernel", str(elf)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
