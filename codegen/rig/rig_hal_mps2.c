@@ -1,7 +1,9 @@
 /*
  * rig_hal_mps2.c -- rig_hal.h on QEMU's mps2-an386 (Cortex-M4F): the link is the CMSDK APB
  * UART0 at 0x40004000 (connect it with qemu-system-arm -serial ...), the clock is SysTick on
- * the 25 MHz processor clock (24-bit counter read by polling, no interrupt). There is no wire
+ * the 25 MHz processor clock (24-bit counter read by polling). Between bytes the core sleeps
+ * in WFI with interrupts masked (PRIMASK): the UART's RX interrupt and SysTick's wrap only wake
+ * it, no handler runs, so an idle firmware does not spin (and QEMU idles). There is no wire
  * on the emulated board: the drive records the command and the sensor reads NaN (the
  * hardware-in-the-loop build gets its measurements in SAMPLE frames).
  */
@@ -15,6 +17,11 @@
 #define UART_STATE (*(volatile uint32_t *)(UART0_BASE + 0x04u))
 #define UART_CTRL (*(volatile uint32_t *)(UART0_BASE + 0x08u))
 #define UART_BAUDDIV (*(volatile uint32_t *)(UART0_BASE + 0x10u))
+#define UART_INTCLEAR (*(volatile uint32_t *)(UART0_BASE + 0x0Cu))
+#define NVIC_ISER0 (*(volatile uint32_t *)0xE000E100u)
+#define NVIC_ICPR0 (*(volatile uint32_t *)0xE000E280u)
+#define SCB_ICSR (*(volatile uint32_t *)0xE000ED04u)
+#define UART0_RX_IRQ 0u
 #define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
 #define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
 #define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
@@ -33,11 +40,13 @@ static struct {
 int rig_hal_init(int argc, char **argv) {
   (void)argc;
   (void)argv;
+  __asm volatile("cpsid i" ::: "memory"); /* wake-ups only: no handler is ever entered */
   UART_BAUDDIV = CPU_HZ / 115200u;
-  UART_CTRL = 0x3u; /* TX and RX enabled */
+  UART_CTRL = 0x3u | 0x8u; /* TX and RX enabled, RX interrupt (a wake-up source) */
+  NVIC_ISER0 = 1u << UART0_RX_IRQ;
   SYST_RVR = 0x00FFFFFFu;
   SYST_CVR = 0u;
-  SYST_CSR = 0x5u; /* enable, processor clock, no interrupt */
+  SYST_CSR = 0x7u; /* enable, processor clock, wrap pends SysTick (a wake-up source) */
   hal.last = SYST_CVR;
   return 0;
 }
@@ -55,6 +64,15 @@ int rig_hal_read_byte(uint8_t *b) {
     *b = (uint8_t)(UART_DATA & 0xFFu);
     return 1;
   }
+  /* idle: clear the wake-up sources, look once more, then sleep until one fires */
+  UART_INTCLEAR = 0xFu;
+  NVIC_ICPR0 = 1u << UART0_RX_IRQ;
+  SCB_ICSR = 1u << 25; /* PENDSTCLR */
+  if (UART_STATE & 0x2u) {
+    *b = (uint8_t)(UART_DATA & 0xFFu);
+    return 1;
+  }
+  __asm volatile("wfi" ::: "memory");
   return 0;
 }
 
