@@ -1,0 +1,121 @@
+"""``smampc identify`` (rig and log), ``smampc run`` (outputs, errors, Ctrl-C) end to end."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from smampc.cli import main
+from smampc.rig._output import load_model_file
+
+
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ident")
+    rc = main(["identify", "--rig", "sim", "--lockstep", "--out", str(out)])
+    assert rc == 0
+    return out
+
+
+def _csv(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array([[float(v) for v in r] for r in rows[1:]])
+
+
+def test_identify_on_the_rig_writes_a_model_and_the_fit(identified):
+    mf = load_model_file(identified / "model.json")
+    assert mf["model"].na == 5 and mf["model"].nb == 4 and mf["model"].delay == 3
+    assert mf["model"].dt == pytest.approx(0.1)
+    assert 0.3 < mf["hold_current"] < 0.4
+    assert (identified / "fit.png").stat().st_size > 10_000
+    header, data = _csv(identified / "identification" / "log.csv")
+    assert data.shape[0] == 1200 and "current_A" in header
+
+
+def test_identify_from_the_log_gives_the_same_model(identified, tmp_path):
+    rc = main(["identify", "--log", str(identified / "identification" / "log.csv"),
+               "--out", str(tmp_path)])
+    assert rc == 0
+    a = load_model_file(identified / "model.json")["model"]
+    b = load_model_file(tmp_path / "model.json")["model"]
+    np.testing.assert_array_equal(a.a, b.a)
+    np.testing.assert_array_equal(a.b, b.b)
+    assert (tmp_path / "fit.png").is_file()
+
+
+def test_identify_log_errors(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,foo\n0,1\n0.1,2\n0.2,3\n")
+    assert main(["identify", "--log", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "no column named one of" in capsys.readouterr().err
+    assert main(["identify", "--out", str(tmp_path)]) == 2
+
+
+def test_run_lockstep_writes_csv_mat_timing_and_figures(identified, tmp_path):
+    from scipy.io import loadmat
+
+    out = tmp_path / "run"
+    rc = main(["run", "--rig", "sim", "--model", str(identified / "model.json"),
+               "--controller", "pid", "--reference", "step", "--duration", "6",
+               "--lockstep", "--out", str(out)])
+    assert rc == 0
+    header, data = _csv(out / "log.csv")
+    assert data.shape[0] == 60
+    mat = loadmat(out / "log.mat")
+    for name in ("measured_mm", "current_A", "t_write_s", "t_compute_s", "diag_overrun"):
+        np.testing.assert_array_equal(mat[name].ravel(), data[:, header.index(name)])
+    meta = json.loads(str(mat["metadata_json"][0]))
+    assert meta["metadata"]["controller_name"] == "pid"
+    timing = json.loads((out / "timing.json").read_text())
+    for key in ("period_s", "jitter_s", "compute_s", "overruns", "cpu", "latency_s"):
+        assert key in timing
+    assert timing["overruns"]["count"] == 0 and timing["n_samples"] == 60
+    assert (out / "tracking.png").is_file() and (out / "timing.png").is_file()
+
+
+def test_run_argument_errors(identified, tmp_path, capsys):
+    assert main(["run", "--reference", "nonsense", "--out", str(tmp_path)]) == 2
+    assert "neither one of" in capsys.readouterr().err
+    assert main(["run", "--rig", "serial:/dev/null-x", "--out", str(tmp_path)]) == 2
+    assert "needs --model" in capsys.readouterr().err
+    pytest.importorskip("serial")
+    assert main(["run", "--rig", "serial:" + str(tmp_path / "no_tty"), "--model",
+                 str(identified / "model.json"), "--out", str(tmp_path)]) == 2
+    assert "cannot open serial port" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_the_run_with_a_complete_log(identified, tmp_path):
+    out = tmp_path / "int"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "smampc", "run", "--rig", "sim", "--model",
+         str(identified / "model.json"), "--controller", "pid", "--reference", "sine20",
+         "--duration", "60", "--no-figures", "--out", str(out)],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    assert proc.stderr is not None
+    t_end = time.monotonic() + 60
+    seen = ""
+    while time.monotonic() < t_end:  # wait for the loop's progress line
+        ch = proc.stderr.read(1)
+        seen += ch
+        if "RMSE" in seen or not ch:
+            break
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out_text, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "(interrupted)" in out_text
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["interrupted"] is True
+    _, data = _csv(out / "log.csv")
+    assert data.shape[0] == timing["n_samples"] >= 10
+    assert np.all(np.isfinite(data[:, :3]))
