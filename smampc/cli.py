@@ -131,10 +131,12 @@ def _add_rig_commands(add: Any) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help="s; None: the experiment's (or the CSV's last time)")
     p.add_argument("--out", default="results/run", help="output directory")
-    p.add_argument("--model", default=None, help="model file from 'smampc identify'; None "
-                   "(sim only): identify the simulated wire first")
+    p.add_argument("--model", default=None, help="model file from 'smampc identify'; 'start': "
+                   "the adaptive GPC's default start-up model at --ts (sim only, no "
+                   "identification); None (sim only): identify the simulated wire first")
     p.add_argument("--ts", type=float, default=None,
-                   help="sample time of the identification on the sim rig, s; None: 0.1")
+                   help="sample time on the sim rig (identification or --model start), s; "
+                        "None: 0.1")
     p.add_argument("--hold-current", type=float, default=None,
                    help="A, the controllers' starting command; None: the model file's")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (sim rig)")

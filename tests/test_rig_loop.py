@@ -150,14 +150,16 @@ def test_wall_clock_run_sleeps_on_absolute_deadlines():
     rig = SimulatedRig(seed=1, clock=clock)
     ctrl = Slow(clock, {20: 0.03})  # a real 30 ms stall (150 % of Ts)
     run = run_realtime(ctrl, rig, REF, dt=dt, n_steps=n)
-    rig.close()
     assert bool(run.result.diagnostics["overrun"][20])
     assert run.stats["overruns"]["longest_s"] >= 0.03
     # no drift: the last wake-up is on its grid point, not n · (late) behind
     assert 0.0 <= run.timing["wake"][-1] - (n - 1) * dt < 0.01
     assert np.all(run.timing["wake"] - run.timing["deadline"] >= 0.0)
-    # the simulator integrated the wall-clock time that elapsed
-    assert rig.plant.time == pytest.approx(run.result.metadata["wall_time_s"], abs=0.02)
+    # the simulator integrated the wall-clock time that elapsed (up to the final 0 A write)
+    wall = run.result.metadata["wall_time_s"]
+    assert wall - 0.005 <= rig.plant.time <= wall
+    rig.close()
+    assert rig.current == 0.0
     # sleeping, not spinning: well under one core
     assert run.stats["cpu"]["process_fraction"] < 0.6
     assert math.isfinite(run.stats["period_s"]["p99"])

@@ -213,7 +213,7 @@ def _summary_line(run: RigRun) -> str:
 
 
 def run_main(*, rig: str, controller: str, reference: str, duration: float | None,
-             out: Path, model_file: Path | None = None, ts: float | None = None,
+             out: Path, model_file: str | Path | None = None, ts: float | None = None,
              seed: int = 0, lockstep: bool = False, hold_current: float | None = None,
              figures: bool = True, quiet: bool = False,
              realtime_priority: int | None = None) -> int:
@@ -231,15 +231,25 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
         if rig != "sim" and model_file is None:
             raise ValueError("a serial rig needs --model FILE (write one with 'smampc identify "
                              "--rig ...' or 'smampc identify --log ...')")
+        if rig != "sim" and str(model_file) == "start":
+            raise ValueError("--model start is for the simulated rig only")
     except ValueError as exc:
         print(f"smampc run: {exc}", file=sys.stderr)
         return 2
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     params = None
-    if model_file is not None:
+    if model_file is not None and str(model_file) == "start":
+        # no identification: the adaptive controller's default start-up model at Ts
+        from smampc.adaptive import AdaptiveGpcSettings, default_start_model
+        from smampc.plant import SmaParameters
+
+        p = SmaParameters() if ts is None else SmaParameters(dt=ts)
+        model = default_start_model(AdaptiveGpcSettings(dt=p.dt, u_max=p.i_max))
+        hold, i_max, params = 0.0, p.i_max, p
+    elif model_file is not None:
         try:
-            mf = load_model_file(model_file)
+            mf = load_model_file(Path(model_file))
         except (OSError, ValueError, KeyError) as exc:
             print(f"smampc run: --model {model_file}: {exc}", file=sys.stderr)
             return 2
@@ -257,7 +267,13 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
         ident = IdentificationSettings(n_samples=1200 * scale, clock=20 * scale)
         if not quiet:
             print(f"identifying the simulated wire (Ts = {p.dt:g} s) ...", file=sys.stderr)
-        ir = identify_rig(p, seed=seed, settings=ident)
+        try:
+            ir = identify_rig(p, seed=seed, settings=ident)
+        except ValueError as exc:  # IdentificationError included
+            print(f"smampc run: identification of the simulated wire failed: {exc} (use "
+                  "--model FILE, or --model start for the default start-up model)",
+                  file=sys.stderr)
+            return 1
         model, hold, i_max, params = ir.model, ir.hold_current, p.i_max, ir.initial_params
         write_model_file(out / "model.json", model, hold_current=hold, i_max=i_max,
                          source=f"identify_rig on the simulated wire (seed {seed})",

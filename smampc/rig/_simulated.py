@@ -67,6 +67,7 @@ class SimulatedRig:
         self.lockstep = isinstance(clock, VirtualClock)
         self._q = 1e3 * self.params.sensor_span / 2**self.params.sensor_bits  # mm per code
         self._current = 0.0
+        self._pending: tuple[float, float] | None = None
         self._t_plant = math.nan
         self._started = False
         self._closed = False
@@ -74,8 +75,7 @@ class SimulatedRig:
         self.writes = 0
 
     # ------------------------------------------------------------------ helpers
-    def _advance(self, t: float) -> None:
-        """Integrate the plant from its time to ``t`` with the current applied since then."""
+    def _integrate(self, t: float) -> None:
         h = t - self._t_plant
         if h > 1e-9:
             c0 = time.thread_time()
@@ -85,6 +85,19 @@ class SimulatedRig:
             self.plant.step(self._current, dt=None if exact else h)
             self.sim_cpu_s += time.thread_time() - c0
         self._t_plant = max(self._t_plant, t)
+
+    def _advance(self, t: float) -> None:
+        """Integrate the plant from its time to ``t`` with the current applied since then.
+
+        A command written since the last integration (:meth:`write` only records it, so the
+        write returns at once) takes effect at its write time.
+        """
+        if self._pending is not None:
+            t_w, u_w = self._pending
+            self._pending = None
+            self._integrate(t_w)
+            self._current = u_w
+        self._integrate(t)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -99,6 +112,7 @@ class SimulatedRig:
             raise RigError("SimulatedRig: the rig is closed")
         self.plant.reset()
         self._current = self.initial_current
+        self._pending = None
         self._t_plant = self.clock.now()
         self._started = True
         self.sim_cpu_s = 0.0
@@ -122,16 +136,17 @@ class SimulatedRig:
         """Apply ``current`` (A, clamped into ``[0, i_max]``; non-finite → 0) from now on."""
         self._check_open()
         t = self.clock.now()
-        self._advance(t)
+        if self._pending is not None:
+            self._advance(t)
         u = float(current)
-        self._current = min(max(u, 0.0), self.i_max) if math.isfinite(u) else 0.0
+        self._pending = (t, min(max(u, 0.0), self.i_max) if math.isfinite(u) else 0.0)
         self.writes += 1
         return t
 
     @property
     def current(self) -> float:
-        """The current the drive applies now, A."""
-        return self._current
+        """The current the drive applies now (the last one written), A."""
+        return self._current if self._pending is None else self._pending[1]
 
     def close(self) -> None:
         """Cut the current (the plant is integrated up to now) and close."""
@@ -140,6 +155,7 @@ class SimulatedRig:
         if self._started:
             self._advance(self.clock.now())
         self._current = 0.0
+        self._pending = None
         self._closed = True
 
     def describe(self) -> dict[str, Any]:
