@@ -119,3 +119,28 @@ def test_ctrl_c_stops_the_run_with_a_complete_log(identified, tmp_path):
     _, data = _csv(out / "log.csv")
     assert data.shape[0] == timing["n_samples"] >= 10
     assert np.all(np.isfinite(data[:, :3]))
+
+
+def test_run_over_the_serial_link_to_the_host_firmware(identified, tmp_path):
+    """`smampc run --rig serial:PTY`: the CLI, pyserial, the C I/O firmware, the wire."""
+    pytest.importorskip("serial")
+    from smampc.rig import SimulatedRig
+    from smampc.rig._firmware import HostFirmware, build_host_firmware
+    from tests.conftest import require_tool
+
+    require_tool("gcc")
+    exe = build_host_firmware(tmp_path / "fw")
+    wire = SimulatedRig(seed=0, initial_current=0.3)
+    with HostFirmware(exe, wire=wire) as fw:
+        rc = main(["run", "--rig", f"serial:{fw.port}", "--model",
+                   str(identified / "model.json"), "--controller", "pid", "--reference",
+                   "step", "--duration", "3", "--no-figures", "--out", str(tmp_path / "run")])
+        assert wire.current == 0.0  # closed at 0 A
+        drive = [a for _, a in fw.drive_log]
+    assert rc == 0
+    header, data = _csv(tmp_path / "run" / "log.csv")
+    assert data.shape[0] == 30
+    written = data[:, header.index("current_A")]
+    assert set(np.round(written[written > 0], 12)) <= set(np.round(drive, 12))
+    codes = data[:, header.index("diag_adc_code")]
+    assert np.all(codes >= 0) and codes[-1] > 0  # codes from the wire, which has moved
