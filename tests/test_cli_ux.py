@@ -23,7 +23,7 @@ from smampc.safety import (
     wrap,
 )
 
-SUBCOMMANDS = ("plant", "reproduce", "codegen", "robustness")
+SUBCOMMANDS = ("plant", "reproduce", "codegen", "robustness", "run", "identify", "hil")
 
 
 # ================================================================== python -m smampc

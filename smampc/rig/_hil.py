@@ -150,7 +150,17 @@ def run_hil(model: Carima, hold_current: float, params: Any, reference: Referenc
     n = min(u_fw.size, u_py.size)
     dev = np.abs(u_fw[:n] - u_py[:n])
     rel = dev / np.maximum(np.abs(u_py[:n]), 1e-3)
+    t_win = reference.window()
+
+    def rmse(run: RigRun) -> float:
+        r = run.result
+        m = (r.time >= t_win[0]) & (r.time <= t_win[1])
+        return float(np.sqrt(np.mean((r.reference[m] - r.measured[m]) ** 2))) if np.any(m) \
+            else math.nan
+
     summary = {
+        "rmse_firmware_mm": rmse(fw_run), "rmse_python_mm": rmse(py_run),
+        "metric_window_s": [t_win[0], t_win[1]],
         "target": target, "precision": precision, "n": int(n), "ts_s": dt,
         "duration_s": float(duration),
         "max_abs_deviation_A": float(np.max(dev)) if n else math.nan,
@@ -233,7 +243,8 @@ def hil_main(*, duration: float, out: Path, precision: str = "double", target: s
           f"frames lost {s['frames_lost']}; round trip p50 {1e3 * s['round_trip_s']['p50']:.2f}"
           f" ms, p99 {1e3 * s['round_trip_s']['p99']:.2f} ms, max "
           f"{1e3 * s['round_trip_s']['max']:.2f} ms; device step p50 "
-          f"{s['device_compute_us']['p50']:.0f} µs")
+          f"{s['device_compute_us']['p50']:.0f} µs; RMSE firmware {s['rmse_firmware_mm']:.4f} "
+          f"mm, Python {s['rmse_python_mm']:.4f} mm")
     print(f"wrote {out}/hil.json, hil.png, firmware_loop/, python_loop/")
     ok = s["frames_lost"] == 0 and (precision == "float" or s["max_abs_deviation_A"] == 0.0)
     return 0 if ok else 1
