@@ -6,7 +6,17 @@
   elapsed (wall clock), or lock-step on a :class:`VirtualClock` for deterministic runs;
 * :func:`run_realtime` — the loop on absolute deadlines with overrun accounting, the
   :class:`OverrunPolicy` current cut, Ctrl-C → 0 A first, and timing statistics
-  (:class:`RigRun`, ``timing.json``).
+  (:class:`RigRun`, ``timing.json``);
+* :class:`SerialRig` — a microcontroller running the rig firmware (``codegen/rig``) over a
+  serial port (pyserial), protocol version :data:`PROTOCOL_VERSION` (framing, CRC-16,
+  sequence numbers, heartbeat, timeouts that cut the current); :class:`FirmwareController` —
+  the generated controller running in that firmware, as a controller;
+* :func:`build_host_firmware`, :class:`HostFirmware` (the firmware on this computer over a
+  pty, its drive and sensor served by a simulated wire), :func:`build_qemu_firmware`,
+  :class:`QemuFirmware` (the Cortex-M4F firmware under QEMU) and :func:`run_hil` (the
+  firmware loop against the Python loop).
+
+The commands ``smampc run``, ``smampc identify`` and ``smampc hil`` are built on these.
 """
 
 from __future__ import annotations
@@ -20,20 +30,39 @@ from smampc.rig._base import (
     RigTimeout,
     VirtualClock,
 )
+from smampc.rig._firmware import (
+    HostFirmware,
+    QemuFirmware,
+    build_host_firmware,
+    build_qemu_firmware,
+)
+from smampc.rig._hil import HilReport, run_hil
 from smampc.rig._loop import OverrunPolicy, RigRun, run_realtime, timing_stats
+from smampc.rig._protocol import PROTOCOL_VERSION
+from smampc.rig._serial import FirmwareController, Link, SerialRig
 from smampc.rig._simulated import SimulatedRig
 
 __all__ = [
+    "PROTOCOL_VERSION",
     "Clock",
+    "FirmwareController",
+    "HilReport",
+    "HostFirmware",
+    "Link",
     "MonotonicClock",
     "OverrunPolicy",
+    "QemuFirmware",
     "Rig",
     "RigError",
     "RigRun",
     "RigSample",
     "RigTimeout",
+    "SerialRig",
     "SimulatedRig",
     "VirtualClock",
+    "build_host_firmware",
+    "build_qemu_firmware",
+    "run_hil",
     "run_realtime",
     "timing_stats",
 ]
