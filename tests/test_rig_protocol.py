@@ -217,3 +217,31 @@ def test_host_timeout_cuts_and_raises_when_the_firmware_dies(io_firmware):
         with pytest.raises(RigError):
             rig.read()
         rig.close()
+
+
+def _hello_ack(seq, role=P.ROLE_IO, version=1):
+    payload = P.struct.pack("<BBHIHBBd16sI", version, role, 0, 250, 12, 3, 0, 0.85,
+                            b"scripted", 100000)
+    return P.encode_frame(P.Msg.HELLO_ACK, seq, payload)
+
+
+def test_serial_rig_timeout_sends_zero_current_and_raises():
+    dev = ScriptedDevice([_hello_ack(0), b""])  # HELLO answered, READ lost
+    rig = SerialRig(dev, timeout=0.2)
+    assert rig.i_max == 0.85
+    with pytest.raises(RigTimeout):
+        rig.read()
+    last = P.FrameParser().feed(dev.sent[-1])[0]
+    assert last.type == P.Msg.COMMAND
+    mode, value = P.struct.unpack("<Bd", last.payload)
+    assert (mode, value) == (P.MODE_CURRENT, 0.0)
+
+
+def test_wrong_firmware_or_version_is_refused():
+    with pytest.raises(RigError, match="the I/O firmware is needed"):
+        SerialRig(ScriptedDevice([_hello_ack(0, role=P.ROLE_CONTROLLER)]), timeout=0.2)
+    # a reply frame of another protocol version never parses: the device looks silent
+    frame = bytearray(_hello_ack(0))
+    frame[2] = 2
+    with pytest.raises(RigError, match="no smampc rig firmware answered"):
+        SerialRig(ScriptedDevice([bytes(frame)]), timeout=0.2)
