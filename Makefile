@@ -13,10 +13,10 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/pip || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); } || \
 	  { rm -rf $(VENV); echo "'$(PYTHON) -m venv' failed: on Debian/Ubuntu, apt-get install python3-venv"; exit 1; }
 	@echo "== installing into $(VENV): pip, then smampc (editable) with its extras dev,"
-	@echo "   robustness and data and their dependencies (casadi, numpy, scipy, control, osqp, matplotlib,"
+	@echo "   robustness, data and rig and their dependencies (casadi, numpy, scipy, control, osqp, matplotlib,"
 	@echo "   pytest, dask, tqdm, ...; a few minutes the first time)"
 	$(BIN)/python -m pip install --progress-bar off --upgrade pip
-	$(BIN)/python -m pip install --progress-bar off -e ".[dev,robustness,data]"
+	$(BIN)/python -m pip install --progress-bar off -e ".[dev,robustness,data,rig]"
 	@$(BIN)/python -m pip list --format=freeze | grep -i -E '^(smampc|casadi|numpy|scipy|control|osqp|matplotlib)=' | sed 's/^/   installed: /'
 	touch $(STAMP)
 

@@ -23,7 +23,7 @@ from smampc.safety import (
     wrap,
 )
 
-SUBCOMMANDS = ("plant", "reproduce", "bound", "codegen", "robustness")
+SUBCOMMANDS = ("plant", "reproduce", "bound", "codegen", "robustness", "run", "identify", "hil")
 
 
 # ================================================================== python -m smampc
