@@ -1,0 +1,22 @@
+"""``smampc.estimation`` — the wire's state and lot parameters from measurements.
+
+Built on the plant's physics description (:mod:`smampc.plant._physics`, the one right-hand
+side for floats and CasADi symbols), never on the simulator's state or parameters.
+
+Public API
+----------
+ExtendedKalmanFilter, EkfSettings
+    EKF on ``x = [T, ξ]`` from the potentiometer, with an innovation gate and divergence
+    detection by innovation statistics; start-up from the known hold current.
+WireModel, wire_model, LOT_NAMES, NOMINAL_LOT
+    The discrete-time predictor (CasADi functions, compiled to C when a compiler is present)
+    with the lot parameters ``θ = [h_scale, shift, T_amb]`` symbolic.
+"""
+
+from __future__ import annotations
+
+from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
+from smampc.estimation._model import LOT_NAMES, NOMINAL_LOT, WireModel, wire_model
+
+__all__ = ["LOT_NAMES", "NOMINAL_LOT", "EkfSettings", "ExtendedKalmanFilter", "WireModel",
+           "wire_model"]

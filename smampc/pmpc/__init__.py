@@ -1,0 +1,17 @@
+"""``smampc.pmpc`` — physics-model predictive control of the SMA wire.
+
+Public API
+----------
+PhysicsMpc, PhysicsMpcSettings
+    The controller (``reset()``, ``step(y, w_future) -> u``, ``horizon``, ``info``) and its
+    frozen, validated settings.
+box_qp, BoxQpResult
+    The dense box-constrained QP (primal active set) of each Gauss–Newton step.
+"""
+
+from __future__ import annotations
+
+from smampc.pmpc._boxqp import BoxQpResult, box_qp
+from smampc.pmpc._controller import PhysicsMpc, PhysicsMpcSettings
+
+__all__ = ["BoxQpResult", "PhysicsMpc", "PhysicsMpcSettings", "box_qp"]

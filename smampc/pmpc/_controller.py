@@ -1,0 +1,446 @@
+"""Physics-model predictive control of the SMA wire (``PhysicsMpc``).
+
+The receding-horizon structure of GPC — preview of the reference, a move weight, the current
+box — with the CARIMA predictor replaced by the wire's own physics (a NEPSAC/EPSAC-style
+nonlinear GPC): the thermal–phase model of :mod:`smampc.estimation` predicts the position
+over ``N`` samples from the EKF's state estimate. Each sample:
+
+1. **validate** the measurement (finite, inside ``[y_min, y_max]``); an invalid sample is
+   not given to the estimator and holds the command; ``latch_after`` consecutive invalid
+   samples latch a fault (0 A until :meth:`PhysicsMpc.rearm`);
+2. **estimate**: EKF predict with the current applied over the last period, update with the
+   valid measurement (innovation gate); a diverged filter (innovation statistics) is
+   restarted from the measurement and the command held for that sample (``info["healthy"]
+   = 0``, so a :class:`smampc.safety.Supervised` wrapper can switch to its fallback);
+3. **plan**: minimise over the current plan ``u(t) … u(t+N−1)``::
+
+       J = Σ_{j=1..N} (pos(t+j) − r(t+j))² + ρ Σ_{j=0..N−1} (u(t+j) − u(t+j−1))²
+           + w_c Σ_{j=1..N} max(0, T(t+j) − T_ceil)²,    u_min ≤ u ≤ u_max
+
+   by Gauss–Newton: each iteration linearises the N-step rollout (the stage Jacobians
+   ``∂F/∂x``, ``∂F/∂u`` and ``∂pos/∂x`` in one call, the N × N sensitivity by forward
+   recursion), solves the box-constrained least-squares step with the dense active-set QP
+   (:func:`smampc.pmpc._boxqp.box_qp`) and backtracks (α = 1, ½, ¼); a fixed iteration
+   cap. The cost is flat inside the wire's dead band (a small current change moves nothing
+   for seconds), so Gauss–Newton from "hold" finds no gradient: every sample also evaluates
+   **candidate plans** — the shifted previous plan, the previous current, the current that
+   holds the present estimate, and "0 A (or u_max) for m samples, then hold" for
+   ``m ∈ candidate_lengths`` — in one batched rollout, and runs Gauss–Newton from the
+   ``n_starts`` cheapest (a candidate must beat the shifted plan by ``candidate_margin``);
+4. **condition** the first move as :class:`smampc.adaptive.AdaptiveGpc` does: slew limit,
+   clamp, thermal protection (linear derating, look-ahead cap over ``thermal_hold``, trip
+   with enforced cool-down; :class:`smampc.safety.ThermalModel`'s rules) — fed by the
+   **estimated** temperature, not a lumped model.
+
+The command is always finite and inside ``[u_min, u_max]`` (0 A on a latched fault or a
+thermal trip).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from smampc._validation import check_int, check_range
+from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
+from smampc.estimation._model import NOMINAL_LOT, WireModel, compiler_available, lot_vector, \
+    wire_model
+from smampc.pmpc._boxqp import box_qp
+from smampc.safety import ThermalModel
+
+__all__ = ["PhysicsMpc", "PhysicsMpcSettings"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PhysicsMpcSettings:
+    """Settings of :class:`PhysicsMpc` (frozen, validated).
+
+    Parameters
+    ----------
+    horizon : int
+        Prediction length N, samples (50 = 5 s at Ts = 0.1 s: longer than the ≈ 3 s of
+        passive cooling a cut to 0 A needs before the wire moves).
+    move_weight : float
+        ρ, mm²/A² (1e-3: a 0.1 A move costs as much as a 3 µm error over one sample).
+    t_ceiling : float
+        Soft temperature ceiling T_ceil, °C.
+    ceiling_weight : float
+        w_c, mm²/K².
+    gn_iterations : int
+        Gauss–Newton iterations per start (fixed cap).
+    n_starts : int
+        Starts of Gauss–Newton (the cheapest candidates).
+    candidate_lengths : tuple of int
+        m of the "0 A / u_max for m samples, then hold" candidates (each < N).
+    candidate_margin : float
+        A candidate must beat the shifted plan by this much (mm²) to displace it.
+    u_min, u_max : float
+        Drive limits, A.
+    du_max : float
+        Slew limit per sample, A (inf = off).
+    y_min, y_max : float
+        Guard band of a plausible measurement, mm.
+    latch_after : int
+        Consecutive invalid samples that latch a fault.
+    thermal : ThermalModel or None
+        Thresholds and conductance of the thermal protection (default
+        :meth:`ThermalModel.sma_default`); the temperature it acts on is the EKF's.
+    thermal_hold : float
+        Look-ahead of the thermal cap, s.
+    dt : float
+        Sample time, s.
+    ekf : EkfSettings or None
+        Estimator settings (default :class:`EkfSettings`).
+    compiled : bool or None
+        Compile the predictor to C (None: when a compiler is present).
+    """
+
+    horizon: int = 50
+    move_weight: float = 1e-3
+    t_ceiling: float = 105.0
+    ceiling_weight: float = 1e-2
+    gn_iterations: int = 2
+    n_starts: int = 2
+    candidate_lengths: tuple[int, ...] = (3, 6, 10, 15, 20, 30, 40)
+    candidate_margin: float = 1e-3
+    u_min: float = 0.0
+    u_max: float = 0.85
+    du_max: float = math.inf
+    y_min: float = -0.5
+    y_max: float = 10.5
+    latch_after: int = 3
+    thermal: ThermalModel | None = None
+    thermal_hold: float = 0.35
+    dt: float = 0.1
+    ekf: EkfSettings | None = field(default=None)
+    compiled: bool | None = None
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        put("horizon", check_int("horizon", self.horizon, 2, 200))
+        put("move_weight", check_range("move_weight", self.move_weight, 0.0, lo_open=True))
+        put("t_ceiling", check_range("t_ceiling", self.t_ceiling, 0.0, 500.0))
+        put("ceiling_weight", check_range("ceiling_weight", self.ceiling_weight, 0.0))
+        put("gn_iterations", check_int("gn_iterations", self.gn_iterations, 0, 50))
+        put("n_starts", check_int("n_starts", self.n_starts, 1, 20))
+        lengths = tuple(int(check_int("candidate_lengths", m, 1, self.horizon - 1))
+                        for m in self.candidate_lengths)
+        put("candidate_lengths", lengths)
+        put("candidate_margin", check_range("candidate_margin", self.candidate_margin, 0.0))
+        put("u_min", check_range("u_min", self.u_min, 0.0))
+        put("u_max", check_range("u_max", self.u_max, self.u_min, lo_open=True))
+        put("du_max", check_range("du_max", self.du_max, 0.0, lo_open=True, finite=False))
+        put("y_min", check_range("y_min", self.y_min))
+        put("y_max", check_range("y_max", self.y_max, self.y_min, lo_open=True))
+        put("latch_after", check_int("latch_after", self.latch_after, 1))
+        put("thermal_hold", check_range("thermal_hold", self.thermal_hold, 0.0, lo_open=True))
+        put("dt", check_range("dt", self.dt, 0.0, 60.0, lo_open=True))
+        if self.thermal is None:
+            put("thermal", ThermalModel.sma_default())
+        elif not isinstance(self.thermal, ThermalModel):
+            raise TypeError(f"thermal={self.thermal!r} must be a ThermalModel or None")
+        if self.ekf is None:
+            put("ekf", EkfSettings())
+        elif not isinstance(self.ekf, EkfSettings):
+            raise TypeError(f"ekf={self.ekf!r} must be an EkfSettings or None")
+
+
+class PhysicsMpc:
+    """Physics-model predictive controller of the SMA wire (see the module docstring).
+
+    Parameters
+    ----------
+    hold_current : float
+        The current the wire is held at when the controller starts (A): the EKF starts at the
+        state it holds, and the first command continues it (bumpless start).
+    theta : array_like, shape (3,)
+        Lot parameters ``[h_scale, shift (K), T_amb (°C)]`` of the predictor: nominal, or a
+        grey-box fit's (:meth:`from_fit`).
+    settings : PhysicsMpcSettings, optional
+
+    Attributes
+    ----------
+    horizon : int
+        Reference preview beyond t required by :meth:`step` (N).
+    info : dict of float
+        Diagnostics of the latest step.
+    ekf : ExtendedKalmanFilter
+    plan : ndarray, shape (N,)
+        The current plan after the last step (first entry: the applied command).
+    """
+
+    def __init__(self, hold_current: float, theta: ArrayLike = NOMINAL_LOT,
+                 settings: PhysicsMpcSettings | None = None) -> None:
+        s = PhysicsMpcSettings() if settings is None else settings
+        if not isinstance(s, PhysicsMpcSettings):
+            raise TypeError(f"settings must be PhysicsMpcSettings, got {type(s).__name__}")
+        self.settings = s
+        self.hold_current = check_range("hold_current", hold_current, s.u_min, s.u_max)
+        self.theta = lot_vector(theta)
+        use_c = compiler_available() if s.compiled is None else bool(s.compiled)
+        self.model: WireModel = wire_model(s.horizon, dt=s.dt, compile_c=use_c)
+        self.compiled = use_c
+        self.horizon = s.horizon
+        n = s.horizon
+        # the move matrix: (Du)_j = u_j − u_{j−1}, u_{−1} = u_prev (enters the residual)
+        self._diff = np.eye(n) - np.eye(n, k=-1)
+        self._sqrt_rho = math.sqrt(s.move_weight)
+        self._sqrt_wc = math.sqrt(s.ceiling_weight)
+        assert s.thermal is not None
+        th = s.thermal
+        self._decay_hold = math.exp(-s.thermal_hold / th.tau)
+        self._n_cand = 3 + 2 * len(s.candidate_lengths)
+        self._rollout_many = self.model.rollout.map(self._n_cand)
+        self._rollout_3 = self.model.rollout.map(3)
+        self.ekf = ExtendedKalmanFilter(self.theta, s.ekf, self.model)
+        self.info: dict[str, float] = {}
+        self.step_times: list[float] = []
+        self.reset()
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Back to the start: estimator un-started, plan = hold current, no fault."""
+        s = self.settings
+        self.ekf.reset()
+        self.u_prev = self.hold_current
+        self.plan = np.full(s.horizon, self.hold_current)
+        self.fault = False
+        self.tripped = False
+        self._reject_run = 0
+        self.info = {}
+        self.step_times = []
+
+    def rearm(self) -> None:
+        """Clear a latched sensor fault (the only way out of it)."""
+        self.fault = False
+        self._reject_run = 0
+
+    def track(self, u_applied: float) -> None:
+        """The current actually applied (when the drive changed the command), A."""
+        try:
+            u = float(u_applied)
+        except (TypeError, ValueError):
+            return
+        if math.isfinite(u):
+            self.u_prev = min(max(u, 0.0), self.settings.u_max)
+
+    def step(self, y: float, w_future: ArrayLike) -> float:
+        """One sample: measurement ``y`` (mm), preview ``w_future[k] = r(t+k)`` → u(t) (A).
+
+        ``w_future`` needs at least ``horizon + 1`` values (``ValueError`` otherwise). The
+        command is always finite and inside ``[u_min, u_max]`` whatever ``y`` and the
+        preview's values are (a non-finite preview value is replaced by the last finite one,
+        or by the measurement).
+        """
+        t0 = time.perf_counter()
+        s = self.settings
+        w = np.asarray(w_future, dtype=float).ravel()
+        if w.shape[0] < s.horizon + 1:
+            raise ValueError(
+                f"w_future has {w.shape[0]} values; {s.horizon + 1} are needed "
+                f"(r(t) … r(t+{s.horizon}))"
+            )
+        try:
+            y_in = float(y)
+        except (TypeError, ValueError):
+            y_in = math.nan
+        valid = math.isfinite(y_in) and s.y_min <= y_in <= s.y_max
+        self._reject_run = 0 if valid else self._reject_run + 1
+        if self._reject_run >= s.latch_after:
+            self.fault = True
+        healthy = 1.0
+        used = 0.0
+        # ---------------------------------------------------------------- estimate
+        if not self.ekf.started:
+            if valid:
+                self.ekf.start(y_in, self.u_prev)
+                used = 1.0
+        else:
+            self.ekf.predict(self.u_prev)
+            if valid:
+                used = float(self.ekf.update(y_in))
+            if self.ekf.diverged:
+                healthy = 0.0
+                if valid:
+                    self.ekf.start(y_in, self.u_prev)
+        # ---------------------------------------------------------------- plan
+        cost = math.nan
+        chosen = -1.0
+        u_req = self.u_prev
+        if self.ekf.started and valid and healthy > 0.5 and not self.fault:
+            ref = _finite_preview(w[1 : s.horizon + 1], y_in)
+            try:
+                plan, cost, chosen = self._optimise(ref)
+            except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+                plan = None
+                healthy = 0.0
+            if plan is not None and np.all(np.isfinite(plan)):
+                self.plan = plan
+                u_req = float(plan[0])
+        # ---------------------------------------------------------------- condition
+        u = self._condition(u_req)
+        self.plan = np.concatenate(([u], self.plan[1:]))
+        self.u_prev = u
+        elapsed = time.perf_counter() - t0
+        self.step_times.append(elapsed)
+        self.info = {
+            "u_request": float(u_req),
+            "cost": float(cost),
+            "candidate": float(chosen),
+            "measurement_ok": float(valid),
+            "measurement_used": used,
+            "fault": float(self.fault),
+            "healthy": healthy,
+            "temperature_estimate": float(self.ekf.x[0]),
+            "temperature_std": self.ekf.temperature_std if self.ekf.started else math.nan,
+            "martensite_estimate": float(self.ekf.x[1]),
+            "innovation": float(self.ekf.innovation),
+            "nis": self.ekf.nis,
+            "thermal_cap": self._cap,
+            "thermal_trip": float(self.tripped),
+            "step_time": elapsed,
+        }
+        return u
+
+    # ------------------------------------------------------------------ internals
+    def _costs(self, pos: FloatArray, temp: FloatArray, plans: FloatArray,
+               ref: FloatArray) -> FloatArray:
+        """Cost of each plan (columns), mm²."""
+        s = self.settings
+        e = pos - ref[:, None]
+        du = np.diff(np.vstack((np.full((1, plans.shape[1]), self.u_prev), plans)), axis=0)
+        over = np.maximum(temp - s.t_ceiling, 0.0)
+        return (np.sum(e * e, axis=0) + s.move_weight * np.sum(du * du, axis=0)
+                + s.ceiling_weight * np.sum(over * over, axis=0))
+
+    def _candidates(self, x0: FloatArray) -> FloatArray:
+        s = self.settings
+        n = s.horizon
+        u_hold = float(self.model.hold(x0, self.theta))
+        u_hold = min(max(u_hold if math.isfinite(u_hold) else self.u_prev, s.u_min), s.u_max)
+        cols = [np.concatenate((self.plan[1:], self.plan[-1:])),
+                np.full(n, self.u_prev), np.full(n, u_hold)]
+        for level in (s.u_min, s.u_max):
+            for m in s.candidate_lengths:
+                c = np.full(n, u_hold)
+                c[:m] = level
+                cols.append(c)
+        return np.clip(np.array(cols).T, s.u_min, s.u_max)
+
+    def _optimise(self, ref: FloatArray) -> tuple[FloatArray, float, float]:
+        """Candidates, then Gauss–Newton from the best ``n_starts``: (plan, cost, index)."""
+        s = self.settings
+        x0 = self.ekf.x.copy()
+        plans = self._candidates(x0)
+        k = plans.shape[1]
+        pos, temp = (np.asarray(v, dtype=float).reshape(s.horizon, k, order="F")
+                     for v in self._rollout_many(x0, plans.T.reshape(1, -1), self.theta))
+        costs = self._costs(pos, temp, plans, ref)
+        costs = np.where(np.isfinite(costs), costs, np.inf)
+        rank = costs.copy()
+        rank[0] -= s.candidate_margin  # the shifted plan is kept unless clearly beaten
+        order = np.argsort(rank, kind="stable")[: s.n_starts]
+        best: tuple[float, float, FloatArray, int] | None = None
+        for ix in order:
+            if not math.isfinite(costs[ix]):
+                continue
+            plan, c = self._gauss_newton(x0, plans[:, ix].copy(), float(costs[ix]), ref)
+            key = c - (s.candidate_margin if ix == 0 else 0.0)
+            if best is None or key < best[0]:
+                best = (key, c, plan, int(ix))
+        if best is None:
+            raise ArithmeticError("no candidate plan has a finite cost")
+        return best[2], best[1], float(best[3])
+
+    def _gauss_newton(self, x0: FloatArray, u: FloatArray, cost: float,
+                      ref: FloatArray) -> tuple[FloatArray, float]:
+        s = self.settings
+        n = s.horizon
+        for _ in range(s.gn_iterations):
+            xs, am, bm, pm, cm = (np.asarray(v, dtype=float)
+                                  for v in self.model.rollout_jac(x0, u.reshape(1, n),
+                                                                  self.theta))
+            temp = xs[0]
+            pos = pm.ravel()
+            # sensitivities: S_j = ∂x_{j+1}/∂u (2 × N), J_pos[j] = C_j S_j, J_T[j] = S_j[0]
+            sens = np.zeros((2, n))
+            j_pos = np.zeros((n, n))
+            j_t = np.zeros((n, n))
+            for j in range(n):
+                a = am[:, j].reshape(2, 2, order="F")
+                sens = a @ sens
+                sens[:, j] = bm[:, j]
+                j_pos[j] = cm[:, j] @ sens
+                j_t[j] = sens[0]
+            over = temp - s.t_ceiling
+            on = over > 0.0
+            r = np.concatenate((pos - ref,
+                                self._sqrt_rho * (self._diff @ u - np.r_[self.u_prev,
+                                                                         np.zeros(n - 1)]),
+                                self._sqrt_wc * np.where(on, over, 0.0)))
+            jac = np.vstack((j_pos, self._sqrt_rho * self._diff,
+                             self._sqrt_wc * j_t * on[:, None]))
+            h = jac.T @ jac + 1e-9 * np.eye(n)
+            g = jac.T @ r
+            step = box_qp(h, g, s.u_min - u, s.u_max - u).d
+            trial = np.clip(u[:, None] + step[:, None] * np.array([[1.0, 0.5, 0.25]]),
+                            s.u_min, s.u_max)
+            p3, t3 = (np.asarray(v, dtype=float).reshape(n, 3, order="F")
+                      for v in self._rollout_3(x0, trial.T.reshape(1, -1), self.theta))
+            c3 = self._costs(p3, t3, trial, ref)
+            c3 = np.where(np.isfinite(c3), c3, np.inf)
+            b = int(np.argmin(c3))
+            if not c3[b] < cost:
+                break
+            u, cost = trial[:, b], float(c3[b])
+        return u, cost
+
+    def _condition(self, u_req: float) -> float:
+        """Slew, clamp, thermal protection on the estimated temperature, fault."""
+        s = self.settings
+        th = s.thermal
+        assert th is not None
+        up = self.u_prev
+        if not math.isfinite(u_req):
+            u_req = up
+        u_s = min(max(u_req, up - s.du_max), up + s.du_max)
+        u_c = min(max(u_s, s.u_min), s.u_max)
+        t_now = float(self.ekf.x[0]) if self.ekf.started else math.nan
+        if not math.isfinite(t_now):
+            t_now = th.t_trip  # no estimate: the protection assumes the worst
+        self.tripped = t_now >= th.t_trip or (self.tripped and t_now > th.t_reenable)
+        derate = min(max((th.t_trip - t_now) / (th.t_trip - th.t_derate), 0.0), 1.0)
+        headroom = (th.t_trip - t_now * self._decay_hold) / (1.0 - self._decay_hold) - th.t_amb
+        lookahead = math.sqrt(max(headroom, 0.0) * th.conductance / th.resistance)
+        cap = 0.0 if self.tripped else min(s.u_max * derate, lookahead)
+        self._cap = cap
+        u = min(u_c, cap)
+        u = max(u, min(s.u_min, cap))
+        if self.fault:
+            u = 0.0
+        return float(min(max(u, 0.0), s.u_max))
+
+    _cap: float = math.nan
+
+
+def _finite_preview(r: FloatArray, y: float) -> FloatArray:
+    """The preview with non-finite entries replaced by the last finite one (or y)."""
+    if np.all(np.isfinite(r)):
+        return r
+    out = r.copy()
+    last = y
+    for i, v in enumerate(out):
+        if math.isfinite(v):
+            last = v
+        else:
+            out[i] = last
+    return out
