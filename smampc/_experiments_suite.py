@@ -137,7 +137,10 @@ def run_suite(
             else:
                 bs = bound_settings
             t1 = time.perf_counter()
-            best = min(CONTROLLERS, key=lambda c: suite.metrics[name][c]["rmse_mm"])
+            # the warm start comes from the CARIMA-model and PID controllers only, so that
+            # the bound the physics MPC is judged against is not seeded by its own current
+            best = min((c for c in CONTROLLERS if c != "pmpc"),
+                       key=lambda c: suite.metrics[name][c]["rmse_mm"])
             b = tracking_bound(
                 spec.reference, rig.initial_params, duration=spec.run_duration(quick),
                 window=spec.window, warm_start=suite.results[name][best].current,

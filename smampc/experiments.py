@@ -91,6 +91,12 @@ Controllers (:func:`make_controller`)
     :func:`~smampc.pid.design_pid` on the same model, ``method="ms"`` (largest integral gain
     with maximum sensitivity ≤ 1.5 on the identified model), PI form, same limits,
     back-calculation anti-windup.
+``pmpc``
+    :class:`~smampc.pmpc.PhysicsMpc`: the wire's physics as the predictor (nominal datasheet
+    parameters corrected by a grey-box fit of [h_scale, shift, ambient] to a 60-s record of
+    heat pulses and free cooling taken on the rig from the hold state,
+    :func:`smampc.estimation.fit_lot`), EKF state estimate, 5-s horizon, Gauss–Newton with
+    candidate plans, same limits. It does not use the CARIMA model.
 
 No supervisor is used, for any of the three: the drive's clamp (0 … 0.85 A) and overheat
 guard (120 °C) are the plant's, and the spec limits are checked on the results.
@@ -102,6 +108,7 @@ import dataclasses
 import math
 import sys
 import time
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,6 +137,7 @@ __all__ = [
     "identify_rig",
     "in_band_gain",
     "make_controller",
+    "pmpc_fit",
     "reproduce_main",
     "run_experiment",
     "settle_current",
@@ -138,7 +146,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: Controller names, in the order of the report's tables.
-CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid")
+CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid", "pmpc")
 
 
 class IdentificationError(ValueError):
@@ -623,12 +631,16 @@ class StartFromHold:
 
 
 def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None = None
-                    ) -> StartFromHold:
-    """A fresh controller ``"gpc"``, ``"cgpc"`` or ``"pid"`` built from ``rig``'s model.
+                    ) -> Any:
+    """A fresh controller ``"gpc"``, ``"cgpc"``, ``"pid"`` or ``"pmpc"`` built from ``rig``.
+
+    ``gpc``, ``cgpc`` and ``pid`` come from ``rig``'s model (a :class:`StartFromHold`);
+    ``pmpc`` is a :class:`~smampc.pmpc.PhysicsMpc` on the lot parameters fitted to its own
+    identification record (:func:`pmpc_fit`, taken once per rig), started at the hold current.
 
     Parameters
     ----------
-    name : {"gpc", "cgpc", "pid"}
+    name : {"gpc", "cgpc", "pid", "pmpc"}
     rig : IdentifiedRig
     params : SmaParameters, optional
         For the current limit ``i_max`` (default ``rig.params``).
@@ -648,7 +660,36 @@ def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None 
     if name == "pid":
         pid = rig.pid_design.pid(u_min=0.0, u_max=p.i_max)
         return StartFromHold(pid, rig.hold_current, name=name)
+    if name == "pmpc":
+        from smampc.pmpc import PhysicsMpc, PhysicsMpcSettings
+
+        fit = pmpc_fit(rig, i_max=p.i_max)
+        return PhysicsMpc(rig.hold_current, fit.theta,
+                          PhysicsMpcSettings(u_max=p.i_max, dt=p.dt))
     raise ValueError(f"name={name!r} is not one of {CONTROLLERS}")
+
+
+_PMPC_FITS: weakref.WeakKeyDictionary[IdentifiedRig, Any] = weakref.WeakKeyDictionary()
+
+
+def pmpc_fit(rig: IdentifiedRig, *, i_max: float | None = None) -> Any:
+    """The grey-box fit of the physics MPC for ``rig`` (run once per rig, then cached).
+
+    The identification record (:func:`smampc.estimation.run_identification`: heat pulses and
+    free cooling, 60 s) is taken on the rig's wire from the common initial state, with the
+    rig's noise seed; only its (current, measurement) pairs reach the fit. A fit worse than
+    :data:`smampc.estimation.MAX_FIT_RMSE` raises :class:`smampc.estimation.PoorFitError`.
+    """
+    from smampc.estimation import fit_lot, run_identification
+
+    if rig in _PMPC_FITS:
+        return _PMPC_FITS[rig]
+    i_top = rig.params.i_max if i_max is None else i_max
+    plant = SmaActuator(rig.initial_params, seed=rig.seed)
+    u, y = run_identification(plant.step, rig.hold_current, i_max=i_top, dt=rig.params.dt)
+    fit = fit_lot(u, y, rig.hold_current, dt=rig.params.dt).require()
+    _PMPC_FITS[rig] = fit
+    return fit
 
 
 def run_experiment(
@@ -667,7 +708,7 @@ def run_experiment(
     ----------
     experiment : str
         Key of :data:`EXPERIMENTS`.
-    controller_name : {"gpc", "cgpc", "pid"}
+    controller_name : {"gpc", "cgpc", "pid", "pmpc"}
     params : SmaParameters, optional
         The rig (default ``rig.params`` or ``SmaParameters()``).
     seed : int

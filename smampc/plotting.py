@@ -26,9 +26,10 @@ if TYPE_CHECKING:
 
 __all__ = ["report_markdown", "write_figures"]
 
-_COLORS = {"gpc": "tab:blue", "cgpc": "tab:green", "pid": "tab:red", "bound": "tab:purple"}
+_COLORS = {"gpc": "tab:blue", "cgpc": "tab:green", "pid": "tab:red", "pmpc": "tab:orange",
+           "bound": "tab:purple"}
 _LABELS = {"gpc": "GPC (adaptive)", "cgpc": "cGPC (adaptive, QP)", "pid": "PID",
-           "bound": "tracking bound (IPOPT)"}
+           "pmpc": "physics MPC", "bound": "tracking bound (IPOPT)"}
 
 
 def _plt() -> Any:

@@ -123,7 +123,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: controllers of the study
-CONTROLLERS = ("gpc", "cgpc", "pid")
+CONTROLLERS = ("gpc", "cgpc", "pid", "pmpc")
 #: experiments of the study (keys of :data:`smampc.experiments.EXPERIMENTS`, quick durations)
 EXPERIMENTS: tuple[str, ...] = ("step", "sine20")
 #: injected sensor faults
@@ -583,6 +583,12 @@ def _controller(name: str, rig: Any) -> Any:
     if name in ("gpc", "cgpc"):
         return compiled_adaptive_gpc(rig.model, rig.gpc_settings, constrained=name == "cgpc",
                                      u0=rig.hold_current)
+    if name == "pmpc":
+        # the physics MPC on the lot parameters fitted to its own identification record on
+        # this wire (smampc.experiments.pmpc_fit; a refused fit raises PoorFitError)
+        from smampc.experiments import make_controller
+
+        return make_controller("pmpc", rig)
     pid = rig.pid_design.pid(u_min=0.0, u_max=rig.params.i_max)
     pid.reset(rig.hold_current)
     return pid
@@ -707,6 +713,7 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
         :class:`RunResult` fields per run; an identification failure gives one record with
         ``experiment = "identification"`` and ``error``.
     """
+    from smampc.estimation import PoorFitError
     from smampc.experiments import identify_rig
 
     attempts = quick_identification() if identification is None else tuple(identification)
@@ -726,9 +733,22 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
     out = []
     for exp in experiments:
         for name in controllers:
-            r = _run_one(case, rig, exp, name)
+            extra: dict[str, Any] = {}
+            try:
+                r = _run_one(case, rig, exp, name)
+            except PoorFitError as exc:
+                # pmpc refuses a wire whose grey-box fit is poor: counted as a run that does
+                # not meet the spec (RMSE nan), with the reason
+                r = RunResult(wire=case.index, experiment=exp, controller=name,
+                              fault=case.fault, rmse=math.nan,
+                              max_temperature=float(rig.initial_state[0]), guard_trips=0,
+                              non_finite=0, out_of_limits=0, slew_violations=0,
+                              late_cutoff=0, faults_latched=0, samples=0,
+                              h_scale=float(case.params.h_scale),
+                              t_amb=float(case.params.t_amb), wall_time=0.0)
+                extra = {"refused": str(exc)}
             out.append({**dataclasses.asdict(r), "violations": r.violations,
-                        "identification": used})
+                        "identification": used, **extra})
     return out
 
 

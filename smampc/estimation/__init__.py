@@ -8,6 +8,10 @@ Public API
 ExtendedKalmanFilter, EkfSettings
     EKF on ``x = [T, ξ]`` from the potentiometer, with an innovation gate and divergence
     detection by innovation statistics; start-up from the known hold current.
+fit_lot, LotFit, PoorFitError, identification_current, run_identification, MAX_FIT_RMSE
+    Grey-box (output-error) fit of the lot parameters to a purpose-designed record (heat
+    pulses and free cooling from the hold state), its residual and uncertainty, and the
+    refusal of a poor fit.
 WireModel, wire_model, LOT_NAMES, NOMINAL_LOT
     The discrete-time predictor (CasADi functions, compiled to C when a compiler is present)
     with the lot parameters ``θ = [h_scale, shift, T_amb]`` symbolic.
@@ -16,7 +20,16 @@ WireModel, wire_model, LOT_NAMES, NOMINAL_LOT
 from __future__ import annotations
 
 from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
+from smampc.estimation._greybox import (
+    MAX_FIT_RMSE,
+    LotFit,
+    PoorFitError,
+    fit_lot,
+    identification_current,
+    run_identification,
+)
 from smampc.estimation._model import LOT_NAMES, NOMINAL_LOT, WireModel, wire_model
 
-__all__ = ["LOT_NAMES", "NOMINAL_LOT", "EkfSettings", "ExtendedKalmanFilter", "WireModel",
-           "wire_model"]
+__all__ = ["LOT_NAMES", "MAX_FIT_RMSE", "NOMINAL_LOT", "EkfSettings", "ExtendedKalmanFilter",
+           "LotFit", "PoorFitError", "WireModel", "fit_lot", "identification_current",
+           "run_identification", "wire_model"]

@@ -177,7 +177,7 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     x0m = ca.MX.sym("x0", 2)
     um = ca.MX.sym("u", 1, horizon)
     thm = ca.MX.sym("theta", 3)
-    xs, ps, ts = acc(x0m, um, ca.repmat(thm, 1, horizon))
+    _, ps, ts = acc(x0m, um, ca.repmat(thm, 1, horizon))
     rollout = ca.Function("wire_rollout", [x0m, um, thm], [ps, ts],
                           ["x0", "u", "theta"], ["pos", "T"])
     jac_acc = step_jac.mapaccum("wire_jac_acc", horizon, [0], [0])

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,8 +49,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from smampc._validation import check_int, check_range
 from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
-from smampc.estimation._model import NOMINAL_LOT, WireModel, compiler_available, lot_vector, \
-    wire_model
+from smampc.estimation._greybox import MAX_FIT_RMSE, LotFit, fit_lot, run_identification
+from smampc.estimation._model import (
+    NOMINAL_LOT,
+    WireModel,
+    compiler_available,
+    lot_vector,
+    wire_model,
+)
 from smampc.pmpc._boxqp import box_qp
 from smampc.safety import ThermalModel
 
@@ -205,6 +212,28 @@ class PhysicsMpc:
         self.info: dict[str, float] = {}
         self.step_times: list[float] = []
         self.reset()
+
+    @classmethod
+    def from_identification(
+        cls, step: Callable[[float], float], hold_current: float, *,
+        settings: PhysicsMpcSettings | None = None, max_rmse: float = MAX_FIT_RMSE,
+    ) -> PhysicsMpc:
+        """Identify the wire's lot parameters on the rig, then build the controller on them.
+
+        Runs :func:`smampc.estimation.run_identification` through ``step(current) ->
+        measured mm`` (a wire settled at ``hold_current``; it ends back at the hold current),
+        fits :func:`smampc.estimation.fit_lot` and refuses a poor fit
+        (:class:`smampc.estimation.PoorFitError`, threshold ``max_rmse`` mm). The fit is kept
+        as :attr:`fit`.
+        """
+        s = PhysicsMpcSettings() if settings is None else settings
+        u, y = run_identification(step, hold_current, i_max=s.u_max, dt=s.dt)
+        fit = fit_lot(u, y, hold_current, dt=s.dt).require(max_rmse)
+        ctrl = cls(hold_current, fit.theta, s)
+        ctrl.fit = fit
+        return ctrl
+
+    fit: LotFit | None = None
 
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:

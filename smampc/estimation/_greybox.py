@@ -1,0 +1,306 @@
+"""Grey-box identification of the wire's lot parameters from one purpose-designed run.
+
+The lot parameters ``θ = [h_scale (–), shift (K), T_amb (°C)]`` of the physics predictor
+(:mod:`smampc.estimation._model`) are fitted to a measured record by **output error**: the
+model is simulated over the whole record from the state the known hold current keeps (ξ from
+the first readings, T from the zero-heat-flow balance), and
+
+    min_θ  Σ_k ((y_k − pos_k(θ)) / σ_y)² + Σ_i ((θ_i − θ_prior,i) / σ_prior,i)²
+
+is solved by bounded least squares (``scipy.optimize.least_squares``, trust-region
+reflective, the Jacobian ∂pos/∂θ by CasADi's forward mode). The weak prior (σ 0.5, 5 K,
+10 K about the nominal 1, 0 K, 25 °C) only settles the directions the record does not
+excite.
+
+Why a purpose-designed record (:func:`identification_current`): a PRBS about a hold current
+climbs only the heating branch — the shift then runs to its box edge. The record here crosses
+both branches: heat pulses to austenite and free cooling (0 A) back into the band, at two
+held power levels, because ``h_scale`` and ``T_amb`` are nearly collinear at one operating
+point (both set the loss there) while the cooling rate and a second level separate them.
+
+The parameter uncertainty is the Gauss–Newton covariance ``s² (JᵀJ)⁻¹`` of the weighted
+problem with ``s² = max(1, RSS_data / (n − 3) / σ_y²)`` (inflated when the residual exceeds
+the noise model, i.e. under model mismatch). A fit whose residual RMS exceeds
+:data:`MAX_FIT_RMSE` or whose parameters sit on their bounds is refused
+(:class:`PoorFitError`, raised by :meth:`LotFit.require`): a controller built on it would
+predict the wrong wire.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import least_squares
+
+from smampc._validation import check_range
+from smampc.estimation._model import (
+    LOT_NAMES,
+    NOMINAL_LOT,
+    compiled,
+    compiler_available,
+    wire_model,
+)
+
+__all__ = [
+    "LOT_BOUNDS",
+    "LOT_PRIOR_STD",
+    "MAX_FIT_RMSE",
+    "LotFit",
+    "PoorFitError",
+    "fit_lot",
+    "identification_current",
+    "run_identification",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Refusal threshold on the fit's residual RMS, mm. The nominal wire's residual is the
+#: sensor's (≈ 6 µm); 0.05 mm is ≈ 1 % of the stroke, the size of a tracking error the
+#: controller is meant to remove.
+MAX_FIT_RMSE = 0.05
+#: Box of the fit: h_scale, shift (K), T_amb (°C).
+LOT_BOUNDS: tuple[tuple[float, float], ...] = ((0.2, 3.0), (-15.0, 15.0), (-10.0, 60.0))
+#: Standard deviations of the weak prior about :data:`NOMINAL_LOT`.
+LOT_PRIOR_STD: tuple[float, float, float] = (0.5, 5.0, 10.0)
+#: Samples at the hold current at the start of the record (ξ0 from their mean).
+N_LEAD = 10
+#: Model-error floor of h_scale's reported standard deviation, relative. Measured on three
+#: lot-varied wires (h_scale 0.7 … 1.3, ±4 K shift, 20 … 30 °C): h_scale errors 0.5–2.7 %
+#: against statistical standard deviations of 0.7–0.9 % — the film temperature of the
+#: convection correlation couples h_scale to the common offset of shift and ambient, which
+#: a position record hardly determines (see ``shift``/``t_amb``'s standard deviations).
+H_SCALE_FLOOR = 0.02
+
+
+class PoorFitError(ValueError):
+    """A grey-box fit is too poor to run a controller on (see :meth:`LotFit.require`)."""
+
+
+@dataclass(frozen=True)
+class LotFit:
+    """Outcome of :func:`fit_lot`.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (3,)
+        ``[h_scale, shift (K), T_amb (°C)]``.
+    std : ndarray, shape (3,)
+        Their standard deviations: the Gauss–Newton covariance's (see the module docstring),
+        h_scale's combined with the model-error floor :data:`H_SCALE_FLOOR`.
+    covariance : ndarray, shape (3, 3)
+        The Gauss–Newton covariance (statistical part only).
+    rmse : float
+        Residual RMS of the measurement, mm.
+    n : int
+        Samples fitted.
+    at_bound : tuple of str
+        Names of the parameters on their box edge.
+    success : bool
+        The optimiser's verdict.
+    message : str
+    predicted : ndarray, shape (n,)
+        The fitted model's position, mm.
+    """
+
+    theta: FloatArray
+    std: FloatArray
+    covariance: FloatArray
+    rmse: float
+    n: int
+    at_bound: tuple[str, ...]
+    success: bool
+    message: str
+    predicted: FloatArray
+
+    def require(self, max_rmse: float = MAX_FIT_RMSE) -> LotFit:
+        """Return ``self`` if the fit is usable, else raise :class:`PoorFitError`.
+
+        Usable: the optimiser converged, the residual RMS is at most ``max_rmse`` (mm) and no
+        parameter sits on its bound.
+        """
+        max_rmse = check_range("max_rmse", max_rmse, 0.0, lo_open=True)
+        problems = []
+        if not self.success:
+            problems.append(f"the optimiser failed ({self.message})")
+        if not self.rmse <= max_rmse:
+            problems.append(f"residual RMS {self.rmse:.4g} mm > {max_rmse:g} mm")
+        if self.at_bound:
+            problems.append(f"{', '.join(self.at_bound)} on the bound of the fit")
+        if problems:
+            raise PoorFitError("grey-box fit refused: " + "; ".join(problems)
+                               + f" (theta = {np.round(self.theta, 4).tolist()})")
+        return self
+
+    def summary(self) -> dict[str, float]:
+        """Plain numbers: each parameter and its std, the residual RMS (mm)."""
+        out = {name: float(v) for name, v in zip(LOT_NAMES, self.theta, strict=True)}
+        out.update({f"{name}_std": float(v) for name, v in zip(LOT_NAMES, self.std,
+                                                               strict=True)})
+        out["rmse_mm"] = self.rmse
+        return out
+
+
+def identification_current(hold_current: float, *, i_max: float = 0.85,
+                           dt: float = 0.1) -> FloatArray:
+    """The identification record's current, A (60 s at ``dt``; see the module docstring).
+
+    From the hold state: 1 s hold, a 2-s pulse at ``0.7 i_max``, 10 s free cooling, 10 s
+    at the hold current, a 3-s pulse at ``0.6 i_max``, 8 s cooling, 10 s at 1.15 × the hold
+    current (the second power level), 7 s cooling, 9 s at the hold current.
+    """
+    i0 = check_range("hold_current", hold_current, 0.0, i_max)
+    dt = check_range("dt", dt, 0.0, 10.0, lo_open=True)
+    segments = [(1.0, i0), (2.0, 0.7 * i_max), (10.0, 0.0), (10.0, i0), (3.0, 0.6 * i_max),
+                (8.0, 0.0), (10.0, min(1.15 * i0, i_max)), (7.0, 0.0), (9.0, i0)]
+    return np.concatenate([np.full(round(t / dt), v) for t, v in segments])
+
+
+def run_identification(step: Callable[[float], float], hold_current: float, *,
+                       i_max: float = 0.85, dt: float = 0.1) -> tuple[FloatArray, FloatArray]:
+    """Apply :func:`identification_current` through ``step(current) -> measured mm``.
+
+    ``step`` is the rig (e.g. ``SmaActuator.step`` of a wire settled at the hold current):
+    only its measurements are used. Returns ``(current, measured)``, sample-aligned (the
+    reading taken at the end of each held interval).
+    """
+    u = identification_current(hold_current, i_max=i_max, dt=dt)
+    y = np.array([float(step(float(v))) for v in u])
+    return u, y
+
+
+@functools.lru_cache(maxsize=8)
+def _record_functions(n: int, dt: float) -> tuple[ca.Function, ca.Function]:
+    """``(x0, u[1×n], θ) → (pos[1×n], A[4×n], Bθ[6×n], C[2×n])`` and ``(ξ0, i0, θ) → (T0, ∂T0/∂θ)``.
+
+    One SX stage (a period and its derivatives in x and θ) accumulated over the record by
+    ``mapaccum``; the sensitivity ``∂pos/∂θ`` is then a 2 × 3 forward recursion
+    (:func:`_simulate`). Compiled to C when a compiler is present.
+    """
+    m = wire_model(2, dt=dt)
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u")
+    th = ca.SX.sym("theta", 3)
+    x_next = m.step(x, u, th)
+    pos, c = m.output(x_next, th)
+    stage = ca.Function("id_stage", [x, u, th],
+                        [x_next, pos, ca.reshape(ca.jacobian(x_next, x), 4, 1),
+                         ca.reshape(ca.jacobian(x_next, th), 6, 1), ca.reshape(c, 2, 1)])
+    acc = stage.mapaccum("id_acc", n, [0], [0])
+    x0m = ca.MX.sym("x0", 2)
+    um = ca.MX.sym("u", 1, n)
+    thm = ca.MX.sym("theta", 3)
+    outs = acc(x0m, um, ca.repmat(thm, 1, n))
+    record = ca.Function("id_record", [x0m, um, thm], list(outs[1:]))
+    xi0 = ca.SX.sym("xi0")
+    i0 = ca.SX.sym("i0")
+    t0 = m.steady(xi0, i0, th)
+    start = ca.Function("id_start", [xi0, i0, th], [t0, ca.jacobian(t0, th)])
+    if compiler_available():
+        record = compiled(record)
+    return record, start
+
+
+def _simulate(record: ca.Function, start: ca.Function, xi0: float, i0: float,
+              u_row: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Model positions (mm) over the record and their sensitivity to θ, shape (n, 3)."""
+    t0, dt0 = start(xi0, i0, th)
+    pos, am, bm, cm = (np.asarray(v, dtype=float) for v in record(
+        np.array([float(t0), xi0]), u_row, th))
+    n = u_row.shape[1]
+    sens = np.zeros((2, 3))
+    sens[0] = np.asarray(dt0, dtype=float).ravel()
+    jac = np.empty((n, 3))
+    for k in range(n):
+        # S_{k+1} = A_k S_k + ∂F/∂θ,  ∂pos_k/∂θ = C_k S_{k+1}
+        sens = am[:, k].reshape(2, 2, order="F") @ sens + bm[:, k].reshape(2, 3, order="F")
+        jac[k] = cm[:, k] @ sens
+    return pos.ravel(), jac
+
+
+def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
+            dt: float = 0.1, sigma_y: float = 6e-3,
+            prior: ArrayLike = NOMINAL_LOT, prior_std: ArrayLike = LOT_PRIOR_STD) -> LotFit:
+    """Output-error fit of the lot parameters to a record from the hold state.
+
+    Parameters
+    ----------
+    current : array_like, shape (n,)
+        Applied current, A; the first :data:`N_LEAD` samples at the hold current.
+    measured : array_like, shape (n,)
+        Readings at the end of each interval, mm.
+    hold_current : float
+        The current the wire was settled at before the record, A.
+    dt : float
+        Sample time, s.
+    sigma_y : float
+        Measurement standard deviation, mm.
+    prior, prior_std : array_like, shape (3,)
+        Weak prior (mean and standard deviation).
+    """
+    u = np.asarray(current, dtype=float).ravel()
+    y = np.asarray(measured, dtype=float).ravel()
+    if u.shape != y.shape or u.shape[0] < 2 * N_LEAD:
+        raise ValueError(f"current and measured must have the same length ≥ {2 * N_LEAD}; "
+                         f"got {u.shape[0]} and {y.shape[0]}")
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        raise ValueError("current and measured must be finite")
+    i0 = check_range("hold_current", hold_current, 0.0, 100.0)
+    sigma_y = check_range("sigma_y", sigma_y, 0.0, 1.0, lo_open=True)
+    th_p = np.asarray(prior, dtype=float).ravel()
+    sd_p = np.asarray(prior_std, dtype=float).ravel()
+    n = u.shape[0]
+    record, start = _record_functions(n, float(dt))
+    y0 = float(np.mean(y[: N_LEAD // 2]))
+    xi0 = min(max(float(wire_model(2, dt=float(dt)).xi_of_position(y0, th_p)), 0.0), 1.0)
+    u_row = u.reshape(1, n)
+    lo = np.array([b[0] for b in LOT_BOUNDS])
+    hi = np.array([b[1] for b in LOT_BOUNDS])
+
+    cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+
+    def evaluate(th: FloatArray) -> tuple[FloatArray, FloatArray]:
+        key = th.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = _simulate(record, start, xi0, i0, u_row, th)
+        return cache[key]
+
+    def residual(th: FloatArray) -> FloatArray:
+        pos, _ = evaluate(th)
+        r = np.concatenate(((y - pos) / sigma_y, (th - th_p) / sd_p))
+        return np.where(np.isfinite(r), r, 1e6)
+
+    def jacobian(th: FloatArray) -> FloatArray:
+        _, jac = evaluate(th)
+        j = np.vstack((-jac / sigma_y, np.diag(1.0 / sd_p)))
+        return np.where(np.isfinite(j), j, 0.0)
+
+    x0 = np.clip(th_p, lo + 1e-6, hi - 1e-6)
+    sol: Any = least_squares(residual, x0, jac=jacobian, bounds=(lo, hi), method="trf",
+                             x_scale=sd_p, max_nfev=100, xtol=1e-10, ftol=1e-12)
+    th = np.asarray(sol.x, dtype=float)
+    pos, _ = evaluate(th)
+    res = y - pos
+    rss = float(res @ res)
+    rmse = math.sqrt(rss / n)
+    j = jacobian(th)
+    s2 = max(1.0, rss / max(n - 3, 1) / sigma_y**2)
+    try:
+        cov = s2 * np.linalg.inv(j.T @ j)
+    except np.linalg.LinAlgError:
+        cov = np.full((3, 3), math.inf)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    std[0] = math.hypot(std[0], H_SCALE_FLOOR * th[0])
+    span = hi - lo
+    edge = tuple(name for name, v, a, b, w in zip(LOT_NAMES, th, lo, hi, span, strict=True)
+                 if v <= a + 1e-3 * w or v >= b - 1e-3 * w)
+    return LotFit(theta=th, std=std, covariance=cov,
+                  rmse=rmse, n=n, at_bound=edge, success=bool(sol.success),
+                  message=str(sol.message), predicted=pos)
