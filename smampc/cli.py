@@ -65,6 +65,8 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     from smampc.robustness import robustness_main
 
     timeout = {} if args.connect_timeout is None else {"connect_timeout": args.connect_timeout}
+    if args.controllers is not None:
+        timeout["controllers"] = tuple(c.strip() for c in args.controllers.split(","))
     return int(
         robustness_main(
             n=args.n,
@@ -125,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="worker processes of the local cluster (without --scheduler)")
     p.add_argument("--seed", type=int, default=0,
                    help="master seed of the wire perturbations, faults and sensor noise")
+    p.add_argument("--controllers", default=None, metavar="LIST",
+                   help="comma-separated subset of gpc,cgpc,pid,pmpc; None: gpc,cgpc,pid")
     p.set_defaults(func=_cmd_robustness)
     return parser
 

@@ -123,7 +123,10 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: controllers of the study
-CONTROLLERS = ("gpc", "cgpc", "pid", "pmpc")
+CONTROLLERS = ("gpc", "cgpc", "pid")
+#: every controller the study can run (``pmpc``, the physics MPC, on request: it identifies
+#: each wire's lot parameters and costs ≈ 100× a GPC sample in Python)
+AVAILABLE_CONTROLLERS = (*CONTROLLERS, "pmpc")
 #: experiments of the study (keys of :data:`smampc.experiments.EXPERIMENTS`, quick durations)
 EXPERIMENTS: tuple[str, ...] = ("step", "sine20")
 #: injected sensor faults
@@ -463,7 +466,7 @@ class RobustnessSettings:
     experiments : tuple of str
         Subset of :data:`EXPERIMENTS`.
     controllers : tuple of str
-        Subset of :data:`CONTROLLERS`.
+        Subset of :data:`AVAILABLE_CONTROLLERS` (default :data:`CONTROLLERS`).
     noise_range : (float, float), m
         Sensor noise σ drawn uniformly (default 2–15 µm; the rig's is 5 µm).
     spec : Spec
@@ -492,7 +495,8 @@ class RobustnessSettings:
         object.__setattr__(self, "identification", ident)
         object.__setattr__(self, "n", check_int("n", self.n, 1))
         object.__setattr__(self, "seed", check_int("seed", self.seed, 0))
-        for name, allowed in (("experiments", EXPERIMENTS), ("controllers", CONTROLLERS)):
+        for name, allowed in (("experiments", EXPERIMENTS),
+                              ("controllers", AVAILABLE_CONTROLLERS)):
             vals = tuple(getattr(self, name))
             if not vals or any(v not in allowed for v in vals):
                 raise ValueError(f"{name}={vals!r}: a non-empty subset of {allowed} is needed")
@@ -971,7 +975,8 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
 
 
 def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
-                    seed: int, connect_timeout: float = CONNECT_TIMEOUT) -> int:
+                    seed: int, connect_timeout: float = CONNECT_TIMEOUT,
+                    controllers: Sequence[str] = CONTROLLERS) -> int:
     """The ``smampc robustness`` command: run the study and write the report.
 
     Returns
@@ -981,7 +986,7 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
         or an unreachable ``scheduler`` (one line on stderr, no traceback).
     """
     try:
-        settings = RobustnessSettings(n=n, seed=seed)
+        settings = RobustnessSettings(n=n, seed=seed, controllers=tuple(controllers))
         workers = check_int("workers", workers, 1)
         connect_timeout = check_range("connect_timeout", connect_timeout, 0.0, lo_open=True)
     except (TypeError, ValueError) as exc:

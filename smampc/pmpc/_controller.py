@@ -64,6 +64,9 @@ __all__ = ["PhysicsMpc", "PhysicsMpcSettings"]
 
 FloatArray = NDArray[np.float64]
 
+#: Backtracking step lengths of each Gauss–Newton step (evaluated in one batched rollout).
+_ALPHAS = np.array([1.0, 0.5, 0.25, 0.1])
+
 
 @dataclass(frozen=True)
 class PhysicsMpcSettings:
@@ -115,7 +118,7 @@ class PhysicsMpcSettings:
     ceiling_weight: float = 1e-2
     gn_iterations: int = 2
     n_starts: int = 2
-    candidate_lengths: tuple[int, ...] = (3, 6, 10, 15, 20, 30, 40)
+    candidate_lengths: tuple[int, ...] = (1, 2, 3, 6, 10, 15, 20, 30, 40)
     candidate_margin: float = 1e-3
     u_min: float = 0.0
     u_max: float = 0.85
@@ -207,7 +210,7 @@ class PhysicsMpc:
         self._decay_hold = math.exp(-s.thermal_hold / th.tau)
         self._n_cand = 3 + 2 * len(s.candidate_lengths)
         self._rollout_many = self.model.rollout.map(self._n_cand)
-        self._rollout_3 = self.model.rollout.map(3)
+        self._rollout_alpha = self.model.rollout.map(_ALPHAS.size)
         self.ekf = ExtendedKalmanFilter(self.theta, s.ekf, self.model)
         self.info: dict[str, float] = {}
         self.step_times: list[float] = []
@@ -418,19 +421,28 @@ class PhysicsMpc:
                                 self._sqrt_wc * np.where(on, over, 0.0)))
             jac = np.vstack((j_pos, self._sqrt_rho * self._diff,
                              self._sqrt_wc * j_t * on[:, None]))
-            h = jac.T @ jac + 1e-9 * np.eye(n)
+            h = jac.T @ jac
             g = jac.T @ r
-            step = box_qp(h, g, s.u_min - u, s.u_max - u).d
-            trial = np.clip(u[:, None] + step[:, None] * np.array([[1.0, 0.5, 0.25]]),
-                            s.u_min, s.u_max)
-            p3, t3 = (np.asarray(v, dtype=float).reshape(n, 3, order="F")
-                      for v in self._rollout_3(x0, trial.T.reshape(1, -1), self.theta))
-            c3 = self._costs(p3, t3, trial, ref)
-            c3 = np.where(np.isfinite(c3), c3, np.inf)
-            b = int(np.argmin(c3))
-            if not c3[b] < cost:
+            # Levenberg–Marquardt damping on failure: the dead band and the branch switch
+            # make the linearisation poor far from the current plan
+            improved = False
+            for damping in (1e-9, 1e-3, 1e-1):
+                hd = h + damping * (np.diag(np.diag(h)) + np.eye(n))
+                step = box_qp(hd, g, s.u_min - u, s.u_max - u).d
+                trial = np.clip(u[:, None] + step[:, None] * _ALPHAS[None, :],
+                                s.u_min, s.u_max)
+                pk, tk = (np.asarray(v, dtype=float).reshape(n, _ALPHAS.size, order="F")
+                          for v in self._rollout_alpha(x0, trial.T.reshape(1, -1),
+                                                       self.theta))
+                ck = self._costs(pk, tk, trial, ref)
+                ck = np.where(np.isfinite(ck), ck, np.inf)
+                b = int(np.argmin(ck))
+                if ck[b] < cost:
+                    u, cost = trial[:, b], float(ck[b])
+                    improved = True
+                    break
+            if not improved:
                 break
-            u, cost = trial[:, b], float(c3[b])
         return u, cost
 
     def _condition(self, u_req: float) -> float:

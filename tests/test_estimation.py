@@ -1,0 +1,184 @@
+"""The wire's state estimator (EKF) and the grey-box fit of its lot parameters.
+
+The estimator is compared with the simulated wire's true state (which only the test reads),
+the fit with a lot-varied wire whose parameters are known, and the refusal with a record the
+model cannot explain.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from smampc.estimation import (
+    LOT_NAMES,
+    MAX_FIT_RMSE,
+    EkfSettings,
+    ExtendedKalmanFilter,
+    PoorFitError,
+    fit_lot,
+    identification_current,
+    run_identification,
+)
+from smampc.estimation._model import wire_model
+from smampc.experiments import settle_current
+from smampc.plant import SmaActuator, SmaParameters
+
+
+def _held_wire(params: SmaParameters, seed: int) -> tuple[SmaActuator, float]:
+    """A plant settled at the current that holds it at 2.5 mm, and that current."""
+    i0, state = settle_current(params, 2.5)
+    p = dataclasses.replace(params, initial_temperature=float(state[0]),
+                            initial_martensite=float(state[1]))
+    return SmaActuator(p, seed=seed), i0
+
+
+@pytest.fixture(scope="module")
+def nominal_record() -> dict[str, object]:
+    plant, i0 = _held_wire(SmaParameters(), seed=3)
+    u = identification_current(i0)
+    y, temp, xi = [], [], []
+    for v in u:
+        y.append(plant.step(float(v)))
+        temp.append(plant.last.temperature)
+        xi.append(plant.last.martensite)
+    return {"u": u, "y": np.array(y), "T": np.array(temp), "xi": np.array(xi), "i0": i0,
+            "y0": float(plant.last.measured)}
+
+
+def test_ekf_tracks_the_true_state(nominal_record):
+    """Heat pulses and free cooling from the hold state: the estimate follows T and ξ."""
+    rec = nominal_record
+    u, y = rec["u"], rec["y"]
+    ekf = ExtendedKalmanFilter()
+    # the wire is at the hold current before the record: start from the first reading
+    ekf.start(float(y[0]), rec["i0"])
+    est = [ekf.x.copy()]
+    for k in range(1, len(u)):
+        ekf.predict(float(u[k]))
+        ekf.update(float(y[k]))
+        est.append(ekf.x.copy())
+    est = np.array(est)
+    err_t = est[:, 0] - rec["T"]
+    err_xi = est[:, 1] - rec["xi"]
+    assert np.sqrt(np.mean(err_xi**2)) < 0.01
+    # T is observable through ξ inside the band only; outside it the model propagates it
+    assert np.sqrt(np.mean(err_t**2)) < 3.0
+    assert np.max(np.abs(err_t)) < 8.0
+    assert not ekf.diverged
+    assert 0.1 < ekf.nis < 10.0
+
+
+def test_ekf_start_from_hold_current():
+    """Start-up: ξ from the reading, T the temperature the hold current keeps."""
+    plant, i0 = _held_wire(SmaParameters(), seed=0)
+    ekf = ExtendedKalmanFilter()
+    ekf.start(plant.last.measured, i0)
+    assert ekf.x[0] == pytest.approx(plant.last.temperature, abs=1.5)
+    assert ekf.x[1] == pytest.approx(plant.last.martensite, abs=0.01)
+    with pytest.raises(ValueError, match="hold_current"):
+        ekf.start(2.5, -1.0)
+    with pytest.raises(ValueError, match="y="):
+        ekf.start(math.nan, i0)
+
+
+def test_ekf_gate_and_divergence():
+    """A spike is gated (the estimate does not move); a run of them flags divergence."""
+    plant, i0 = _held_wire(SmaParameters(), seed=0)
+    s = EkfSettings(gate_limit=3)
+    ekf = ExtendedKalmanFilter(settings=s)
+    y = plant.last.measured
+    ekf.start(y, i0)
+    for _ in range(5):
+        ekf.predict(i0)
+        assert ekf.update(plant.step(i0))
+    x_before = ekf.x.copy()
+    ekf.predict(i0)
+    assert not ekf.update(plant.step(i0) + 4.0)
+    assert abs(ekf.x[1] - x_before[1]) < 1e-3
+    assert not ekf.diverged
+    for _ in range(2):
+        ekf.predict(i0)
+        ekf.update(plant.step(i0) + 4.0)
+    assert ekf.diverged
+    # a consistent filter's NIS (mean ≈ 1) against a wrongly small R: divergence by NIS
+    ekf2 = ExtendedKalmanFilter(settings=EkfSettings(r=1e-9, q_temperature=1e-3,
+                                                     q_martensite=1e-6, window=10))
+    plant2, _ = _held_wire(SmaParameters(), seed=1)
+    ekf2.start(plant2.last.measured, i0)
+    for _ in range(30):
+        ekf2.predict(i0)
+        ekf2.update(plant2.step(i0))
+    assert ekf2.nis > ekf2.settings.nis_limit
+    assert ekf2.diverged
+
+
+def test_ekf_settings_are_validated():
+    with pytest.raises(ValueError, match="gate"):
+        EkfSettings(gate=0.0)
+    with pytest.raises(ValueError, match="nis_limit"):
+        EkfSettings(nis_limit=0.5)
+    with pytest.raises(ValueError, match="theta"):
+        ExtendedKalmanFilter(theta=[1.0, 0.0])
+
+
+def test_compiled_predictor_equals_the_vm():
+    """The C-compiled rollout gives the CasADi VM's numbers (same operations)."""
+    from smampc.estimation._model import compiled, compiler_available
+
+    if not compiler_available():
+        pytest.skip("no C compiler")
+    m = wire_model(10)
+    c = compiled(m.rollout)
+    x0 = np.array([71.6, 0.5])
+    u = np.linspace(0.0, 0.85, 10).reshape(1, 10)
+    th = np.array([1.0, 0.0, 25.0])
+    a = np.asarray(m.rollout(x0, u, th)[0])
+    b = np.asarray(c(x0, u, th)[0])
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------- grey box
+LOT_WIRE = {"h_scale": 0.75, "a_s": 71.0, "a_f": 81.0, "m_s": 55.0, "m_f": 45.0,
+            "t_amb": 28.0}
+
+
+def test_greybox_recovers_a_lot_varied_wire():
+    """Known parameters of a perturbed wire lie within 3 reported standard deviations."""
+    params = SmaParameters(**LOT_WIRE)
+    plant, i0 = _held_wire(params, seed=5)
+    u, y = run_identification(plant.step, i0)
+    fit = fit_lot(u, y, i0).require()
+    truth = np.array([LOT_WIRE["h_scale"], LOT_WIRE["a_s"] - 68.0, LOT_WIRE["t_amb"]])
+    z = np.abs(fit.theta - truth) / fit.std
+    assert np.all(z < 3.0), dict(zip(LOT_NAMES, z, strict=True))
+    # the residual is the sensor's (≈ 6 µm), far below the refusal threshold
+    assert fit.rmse < 0.012
+    assert fit.rmse < MAX_FIT_RMSE
+    # h_scale is determined to a few per cent; it moved far from the nominal 1
+    assert fit.std[0] < 0.05
+    assert abs(fit.theta[0] - 1.0) > 5 * fit.std[0]
+    # shift and ambient are nearly collinear in a position record; their difference (the
+    # band's distance above ambient) is well determined
+    d = np.array([0.0, 1.0, -1.0])
+    assert math.sqrt(d @ fit.covariance @ d) < 1.5
+    assert abs(d @ (fit.theta - truth)) < 3 * math.sqrt(d @ fit.covariance @ d) + 0.5
+
+
+def test_greybox_refuses_a_poor_fit(nominal_record):
+    """A record the model cannot explain (a drifting sensor) raises PoorFitError."""
+    rec = nominal_record
+    u, y = rec["u"], rec["y"]
+    t = 0.1 * np.arange(len(y))
+    y_bad = y + 0.15 * np.sin(2 * np.pi * t / 7.0)
+    fit = fit_lot(u, y_bad, rec["i0"])
+    assert fit.rmse > MAX_FIT_RMSE
+    with pytest.raises(PoorFitError, match="residual RMS"):
+        fit.require()
+    # the clean record of the same wire passes
+    assert fit_lot(u, y, rec["i0"]).require().rmse < 0.012
+    with pytest.raises(ValueError, match="same length"):
+        fit_lot(u[:5], y[:5], rec["i0"])

@@ -1,0 +1,201 @@
+"""The physics-model predictive controller: its QP, its law against IPOPT, its safety rules
+and a closed loop on the simulated wire."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from smampc.experiments import settle_current
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.pmpc import PhysicsMpc, PhysicsMpcSettings, box_qp
+from smampc.sim import Step, simulate_closed_loop
+
+SMALL = PhysicsMpcSettings(horizon=20, candidate_lengths=(1, 2, 3, 6, 10, 15), compiled=False)
+
+
+@pytest.fixture(scope="module")
+def held() -> tuple[SmaParameters, float]:
+    p = SmaParameters()
+    i0, state = settle_current(p, 2.5)
+    return dataclasses.replace(p, initial_temperature=float(state[0]),
+                               initial_martensite=float(state[1])), i0
+
+
+# ---------------------------------------------------------------------------- box QP
+def test_box_qp_equals_bvls_on_random_problems(rng):
+    for _ in range(100):
+        n = int(rng.integers(1, 30))
+        m = n + int(rng.integers(0, 15))
+        a = rng.normal(size=(m, n))
+        b = 3.0 * rng.normal(size=m)
+        lo = -rng.uniform(0.0, 1.0, n)
+        hi = rng.uniform(0.0, 1.0, n)
+        res = box_qp(a.T @ a + 1e-10 * np.eye(n), -a.T @ b, lo, hi)
+        ref = lsq_linear(a, b, bounds=(lo, hi), method="bvls", tol=1e-14)
+        assert res.converged
+        assert np.all(res.d >= lo) and np.all(res.d <= hi)
+        c, c_ref = np.sum((a @ res.d - b) ** 2), np.sum((a @ ref.x - b) ** 2)
+        assert c <= c_ref + 1e-9 * max(1.0, c_ref)
+
+
+def test_box_qp_iteration_cap_returns_a_feasible_point(rng):
+    n = 20
+    a = rng.normal(size=(30, n))
+    b = 10.0 * rng.normal(size=30)
+    res = box_qp(a.T @ a, -a.T @ b, -0.1 * np.ones(n), 0.1 * np.ones(n), max_iter=2)
+    assert not res.converged
+    assert np.all(np.abs(res.d) <= 0.1)
+    with pytest.raises(ValueError, match="lo ≤ hi"):
+        box_qp(np.eye(2), np.zeros(2), np.ones(2), np.zeros(2))
+
+
+# ---------------------------------------------------------------------------- the law
+def _ipopt_refine(ctrl: PhysicsMpc, x0: np.ndarray, ref: np.ndarray,
+                  start: np.ndarray) -> float:
+    """The same horizon problem solved by IPOPT (limited-memory Hessian) from ``start``."""
+    s = ctrl.settings
+    n = s.horizon
+    u = ca.SX.sym("u", n)
+    x = ca.SX(x0)
+    cost = 0
+    for j in range(n):
+        x = ctrl.model.step(x, u[j], ctrl.theta)
+        pos, _ = ctrl.model.output(x, ctrl.theta)
+        prev = ctrl.u_prev if j == 0 else u[j - 1]
+        cost += ((pos - ref[j]) ** 2 + s.move_weight * (u[j] - prev) ** 2
+                 + s.ceiling_weight * ca.fmax(x[0] - s.t_ceiling, 0.0) ** 2)
+    solver = ca.nlpsol("ref", "ipopt", {"x": u, "f": cost},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-12,
+                        "ipopt.max_iter": 200,
+                        "ipopt.hessian_approximation": "limited-memory"})
+    return float(solver(x0=start, lbx=s.u_min, ubx=s.u_max)["f"])
+
+
+@pytest.mark.parametrize("target", [2.8, 1.5])
+def test_law_against_ipopt_on_the_same_horizon_problem(held, target):
+    """A step up (heating branch) and a step down inside the dead band: Gauss–Newton with
+    the box QP, run to convergence, reaches IPOPT's optimum of the same problem (IPOPT
+    started from the law's plan, so it can only improve on it) within 10 %."""
+    params, i0 = held
+    settings = dataclasses.replace(SMALL, horizon=10, candidate_lengths=(1, 2, 3, 6),
+                                   gn_iterations=15)
+    ctrl = PhysicsMpc(i0, settings=settings)
+    ctrl.step(SmaActuator(params, seed=0).last.measured, np.full(11, 2.5))
+    ref = np.r_[np.full(2, 2.5), np.full(8, target)]
+    x0 = ctrl.ekf.x.copy()
+    plan, cost, _ = ctrl._optimise(ref)
+    best = _ipopt_refine(ctrl, x0, ref, plan)
+    assert best <= cost * (1.0 + 1e-9) + 1e-12
+    assert cost <= 1.1 * best + 2e-5, (cost, best)
+    assert np.all(plan >= 0.0) and np.all(plan <= 0.85)
+
+
+def test_candidates_escape_the_dead_band(held):
+    """Gauss–Newton from 'hold' alone has no gradient in the dead band; the candidates find
+    the 0 A cut that a step down needs."""
+    params, i0 = held
+    full = PhysicsMpcSettings(compiled=False)  # N = 50: 5 s, longer than the cooling delay
+    ctrl = PhysicsMpc(i0, settings=full)
+    ctrl_nc = PhysicsMpc(i0, settings=dataclasses.replace(full, candidate_lengths=(),
+                                                          n_starts=1))
+    plant = SmaActuator(params, seed=0)
+    w = np.full(full.horizon + 1, 2.5)
+    y = plant.last.measured
+    for c in (ctrl, ctrl_nc):
+        c.step(y, w)
+    ref = np.full(full.horizon, 1.5)
+    plan, cost, _ = ctrl._optimise(ref)
+    plan_nc, cost_nc, _ = ctrl_nc._optimise(ref)
+    assert plan[0] < 0.05  # cuts the current
+    assert plan_nc[0] > 0.1, plan_nc[:5]  # Gauss–Newton from hold alone does not
+    assert cost < 0.9 * cost_nc
+
+
+# ---------------------------------------------------------------------------- safety
+def test_nonfinite_and_absurd_inputs_give_finite_in_range_commands(held):
+    _, i0 = held
+    ctrl = PhysicsMpc(i0, settings=SMALL)
+    w = np.full(SMALL.horizon + 1, 3.0)
+    bad_w = w.copy()
+    bad_w[5] = math.inf
+    bad_w[7] = math.nan
+    u = ctrl.step(2.5, bad_w)
+    assert math.isfinite(u) and 0.0 <= u <= 0.85
+    for y in (math.nan, 2.5, math.inf, 2.5, -math.inf, 2.5, None, 2.5, "x", 2.5, 1e9, 2.5):
+        u = ctrl.step(y, w)  # type: ignore[arg-type]
+        assert math.isfinite(u) and 0.0 <= u <= 0.85
+    assert not ctrl.fault
+    with pytest.raises(ValueError, match="w_future"):
+        ctrl.step(2.5, w[:5])
+
+
+def test_latch_after_consecutive_invalid_samples_and_rearm(held):
+    _, i0 = held
+    ctrl = PhysicsMpc(i0, settings=SMALL)
+    w = np.full(SMALL.horizon + 1, 2.5)
+    ctrl.step(2.5, w)
+    assert ctrl.step(math.nan, w) == pytest.approx(ctrl.u_prev)  # holds
+    ctrl.step(math.nan, w)
+    assert ctrl.step(math.nan, w) == 0.0
+    assert ctrl.fault and ctrl.info["fault"] == 1.0
+    assert ctrl.step(2.5, w) == 0.0  # stays latched on valid data
+    ctrl.rearm()
+    assert ctrl.step(2.5, np.full(SMALL.horizon + 1, 4.0)) > 0.0  # heats again
+
+
+def test_thermal_protection_acts_on_the_estimated_temperature(held):
+    _, i0 = held
+    ctrl = PhysicsMpc(i0, settings=SMALL)
+    w = np.full(SMALL.horizon + 1, 6.0)  # asks for full contraction: heat
+    ctrl.step(2.5, w)
+    ctrl.ekf.x[0] = 121.0  # the estimate says the wire is past the trip
+    assert ctrl.step(2.5, w) == 0.0
+    assert ctrl.info["thermal_trip"] == 1.0
+    ctrl.ekf.x[0] = 112.0  # cooling, still above the re-enable temperature: stays off
+    assert ctrl.step(2.5, w) == 0.0
+    ctrl.ekf.x[0] = 80.0
+    assert ctrl.step(2.5, w) > 0.0
+
+
+def test_slew_limit(held):
+    _, i0 = held
+    ctrl = PhysicsMpc(i0, settings=dataclasses.replace(SMALL, du_max=0.01))
+    w = np.full(SMALL.horizon + 1, 4.5)
+    u_prev = i0
+    for _ in range(5):
+        u = ctrl.step(2.5, w)
+        assert abs(u - u_prev) <= 0.01 + 1e-12
+        u_prev = u
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError, match="horizon"):
+        PhysicsMpcSettings(horizon=1)
+    with pytest.raises(ValueError, match="candidate_lengths"):
+        PhysicsMpcSettings(horizon=10, candidate_lengths=(3, 12))
+    with pytest.raises(ValueError, match="move_weight"):
+        PhysicsMpcSettings(move_weight=0.0)
+    with pytest.raises(ValueError, match="hold_current"):
+        PhysicsMpc(2.0, settings=SMALL)
+
+
+# ---------------------------------------------------------------------------- closed loop
+def test_closed_loop_step_and_return(held):
+    """A step up and back down: tracked on both branches, current inside the box."""
+    params, i0 = held
+    ctrl = PhysicsMpc(i0, settings=dataclasses.replace(SMALL, horizon=30,
+                                                       candidate_lengths=(3, 6, 10, 20)))
+    plant = SmaActuator(params, seed=2)
+    ref = Step(final=3.5, time=1.0, initial=2.5)
+    res = simulate_closed_loop(ctrl, plant, ref, duration=12.0)
+    sel = res.time >= 5.0
+    err = res.reference[sel] - res.position[sel]
+    assert np.sqrt(np.mean(err**2)) < 0.03
+    assert np.all(np.isfinite(res.current))
+    assert res.current.min() >= 0.0 and res.current.max() <= 0.85 + 1e-9
