@@ -29,8 +29,12 @@ from smampc.plant import SmaActuator, SmaParameters
 
 
 def _held_wire(params: SmaParameters, seed: int) -> tuple[SmaActuator, float]:
-    """A plant settled at the current that holds it at 2.5 mm, and that current."""
-    i0, state = settle_current(params, 2.5)
+    """A plant settled (150 s) at the current that holds it at 2.5 mm, and that current.
+
+    Settled: a wire still creeping at the start of the record biases the output-error fit
+    along the direction it hardly determines (a common offset of shift and ambient).
+    """
+    i0, state = settle_current(params, 2.5, settle_time=150.0)
     p = dataclasses.replace(params, initial_temperature=float(state[0]),
                             initial_martensite=float(state[1]))
     return SmaActuator(p, seed=seed), i0
