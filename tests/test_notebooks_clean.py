@@ -23,6 +23,7 @@ EXPECTED = (
     "04_paper_reproduction",
     "05_current_limits",
     "06_deployment",
+    "07_physics_mpc",
 )
 PRIVATE_IMPORT = re.compile(r"(from\s+smampc(\.\w+)*\._\w+|import\s+smampc(\.\w+)*\._\w+"
                             r"|from\s+smampc(\.\w+)*\s+import\s+[^\n]*\b_\w+)")
