@@ -199,3 +199,16 @@ def test_closed_loop_step_and_return(held):
     assert np.sqrt(np.mean(err**2)) < 0.03
     assert np.all(np.isfinite(res.current))
     assert res.current.min() >= 0.0 and res.current.max() <= 0.85 + 1e-9
+
+
+def test_pmpc_is_selectable_in_the_suite_and_the_study():
+    from smampc import experiments, robustness
+    from smampc.cli import build_parser
+
+    assert "pmpc" in experiments.CONTROLLERS
+    assert robustness.RobustnessSettings(n=1, controllers=("pmpc",)).controllers == ("pmpc",)
+    assert "pmpc" not in robustness.CONTROLLERS  # on request only (cost per sample)
+    args = build_parser().parse_args(["robustness", "--controllers", "pid,pmpc"])
+    assert args.controllers == "pid,pmpc"
+    with pytest.raises(ValueError, match="controllers="):
+        robustness.RobustnessSettings(n=1, controllers=("mpc",))
