@@ -139,8 +139,8 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     dt : float
         Control period, s.
     n_substeps : int
-        RK4 steps per period (5 × 20 ms by default: the simulator takes 5 ms steps; the
-        difference in one period is below 1e-3 K at the hold state).
+        RK4 steps per period (5 × 20 ms by default; the simulator takes 5-ms steps: a
+        grey-box fit with 20 steps per period gave the same parameters to four digits).
     smoothing : float
         Width of the heating/cooling blend, W/m (heating at 0.85 A is ≈ 14 W/m).
     compile_c : bool
