@@ -151,6 +151,8 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _invalid("robustness", exc)
     timeout = {} if args.connect_timeout is None else {"connect_timeout": args.connect_timeout}
+    if args.controllers is not None:
+        timeout["controllers"] = tuple(c.strip() for c in args.controllers.split(","))
     return int(
         robustness_main(
             n=args.n,
@@ -328,6 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--full", action="store_true",
                    help="full-size long runs (10 minutes of mixed duty per run instead of "
                         "2 minutes)")
+    p.add_argument("--controllers", default=None, metavar="LIST",
+                   help="comma-separated subset of gpc,cgpc,pid,pmpc; None: gpc,cgpc,pid")
     p.set_defaults(func=_cmd_robustness)
     _add_rig_commands(add)
     return parser

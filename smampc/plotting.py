@@ -71,9 +71,10 @@ __all__ = [
 #: File formats :func:`write_figures` can write.
 FIGURE_FORMATS = ("png", "svg", "pdf")
 
-_COLORS = {"gpc": "tab:blue", "cgpc": "tab:green", "pid": "tab:red", "bound": "tab:purple"}
+_COLORS = {"gpc": "tab:blue", "cgpc": "tab:green", "pid": "tab:red", "pmpc": "tab:orange",
+           "bound": "tab:purple"}
 _LABELS = {"gpc": "GPC (adaptive)", "cgpc": "cGPC (adaptive, QP)", "pid": "PID",
-           "bound": "best open-loop current found (IPOPT)"}
+           "pmpc": "physics MPC", "bound": "best open-loop current found (IPOPT)"}
 _WINDOW_COLOR = "0.9"
 _LEGEND = {"fontsize": 8, "loc": "upper left", "bbox_to_anchor": (1.01, 1.0),
            "borderaxespad": 0.0, "frameon": False}
