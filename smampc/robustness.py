@@ -145,6 +145,9 @@ FloatArray = NDArray[np.float64]
 
 #: controllers of the study
 CONTROLLERS = ("gpc", "cgpc", "pid")
+#: every controller the study can run (``pmpc``, the physics MPC, on request: it identifies
+#: each wire's lot parameters and costs ≈ 100× a GPC sample in Python)
+AVAILABLE_CONTROLLERS = (*CONTROLLERS, "pmpc")
 #: experiments of the study: keys of :data:`smampc.experiments.EXPERIMENTS` (at their quick
 #: durations) and ``long``, the study's mixed-duty run (:class:`MixedDuty`)
 EXPERIMENTS: tuple[str, ...] = ("step", "sine20", "long")
@@ -502,7 +505,7 @@ class RobustnessSettings:
     experiments : tuple of str
         Subset of :data:`EXPERIMENTS`.
     controllers : tuple of str
-        Subset of :data:`CONTROLLERS`.
+        Subset of :data:`AVAILABLE_CONTROLLERS` (default :data:`CONTROLLERS`).
     noise_range : (float, float), m
         Sensor noise σ drawn uniformly (default 2–15 µm; the rig's is 5 µm).
     spec : Spec
@@ -535,7 +538,8 @@ class RobustnessSettings:
         object.__setattr__(self, "identification", ident)
         object.__setattr__(self, "n", check_int("n", self.n, 1))
         object.__setattr__(self, "seed", check_int("seed", self.seed, 0))
-        for name, allowed in (("experiments", EXPERIMENTS), ("controllers", CONTROLLERS)):
+        for name, allowed in (("experiments", EXPERIMENTS),
+                              ("controllers", AVAILABLE_CONTROLLERS)):
             vals = tuple(getattr(self, name))
             if not vals or any(v not in allowed for v in vals):
                 raise ValueError(f"{name}={vals!r}: a non-empty subset of {allowed} is needed")
@@ -693,6 +697,12 @@ def _controller(name: str, rig: Any, *, restart: bool = False) -> Any:
                                          constrained=name == "cgpc", restart=True)
         return compiled_adaptive_gpc(rig.model, rig.gpc_settings, constrained=name == "cgpc",
                                      u0=rig.hold_current)
+    if name == "pmpc":
+        # the physics MPC on the lot parameters fitted to its own identification record on
+        # this wire (smampc.experiments.pmpc_fit; a refused fit raises PoorFitError)
+        from smampc.experiments import make_controller
+
+        return make_controller("pmpc", rig)
     pid = rig.pid_design.pid(u_min=0.0, u_max=rig.params.i_max)
     pid.reset(None if restart else rig.hold_current)
     return pid
@@ -850,6 +860,7 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
         :class:`RunResult` fields per run; an identification failure gives one record with
         ``experiment = "identification"`` and ``error``.
     """
+    from smampc.estimation import PoorFitError
     from smampc.experiments import identify_rig
 
     attempts = quick_identification() if identification is None else tuple(identification)
@@ -869,9 +880,22 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
     out = []
     for exp in experiments:
         for name in controllers:
-            r = _run_one(case, rig, exp, name)
+            extra: dict[str, Any] = {}
+            try:
+                r = _run_one(case, rig, exp, name)
+            except PoorFitError as exc:
+                # pmpc refuses a wire whose grey-box fit is poor: counted as a run that does
+                # not meet the spec (RMSE nan), with the reason
+                r = RunResult(wire=case.index, experiment=exp, controller=name,
+                              fault=case.fault, rmse=math.nan,
+                              max_temperature=float(rig.initial_state[0]), guard_trips=0,
+                              non_finite=0, out_of_limits=0, slew_violations=0,
+                              late_cutoff=0, faults_latched=0, samples=0,
+                              h_scale=float(case.params.h_scale),
+                              t_amb=float(case.params.t_amb), wall_time=0.0)
+                extra = {"refused": str(exc)}
             out.append({**dataclasses.asdict(r), "violations": r.violations,
-                        "throttled": r.throttled, "identification": used})
+                        "throttled": r.throttled, "identification": used, **extra})
     return out
 
 
@@ -1232,7 +1256,8 @@ def _usable_out_dir(out: str | os.PathLike[str]) -> Path:
 
 def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
                     seed: int, connect_timeout: float = CONNECT_TIMEOUT,
-                    full: bool = False) -> int:
+                    full: bool = False,
+                    controllers: Sequence[str] = CONTROLLERS) -> int:
     """The ``smampc robustness`` command: run the study and write the report.
 
     ``full=True`` (``--full``) runs the ``long`` experiment at its full size
@@ -1249,7 +1274,8 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
 
     try:
         settings = RobustnessSettings(
-            n=n, seed=seed, long_duration=LONG_DURATION_FULL if full else LONG_DURATION)
+            n=n, seed=seed, long_duration=LONG_DURATION_FULL if full else LONG_DURATION,
+            controllers=tuple(controllers))
         workers = check_int("workers", workers, 1)
         connect_timeout = check_range("connect_timeout", connect_timeout, 0.0, lo_open=True)
         out = _usable_out_dir(out)
