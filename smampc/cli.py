@@ -70,7 +70,7 @@ def _one_line(exc: BaseException) -> str:
 
 
 def check_out_path(name: str, value: str | os.PathLike[str]) -> Path:
-    """An output directory that can be used: not empty, not a file; created.
+    """An output directory that can be used: not empty, not a file, creatable (not created).
 
     Parameters
     ----------
@@ -82,7 +82,7 @@ def check_out_path(name: str, value: str | os.PathLike[str]) -> Path:
     Raises
     ------
     ValueError
-        Empty, an existing non-directory, or not creatable (the OS's reason in the message).
+        Empty, an existing non-directory, or not creatable (under a file or not writable).
     """
     raw = os.fspath(value)
     if not str(raw).strip():
@@ -90,11 +90,14 @@ def check_out_path(name: str, value: str | os.PathLike[str]) -> Path:
     path = Path(raw)
     if path.exists() and not path.is_dir():
         raise ValueError(f"{name}={raw!r} is an existing file, not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"{name}={raw!r} cannot be created: {exc.strerror or exc}") from exc
-    if not os.access(path, os.W_OK | os.X_OK):
+    # nothing is created here (an invalid argument checked later must leave no trace): the
+    # nearest existing ancestor must be a writable directory, so the command can create it
+    probe = path.absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{name}={raw!r} cannot be created: {str(probe)!r} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
         raise ValueError(f"{name}={raw!r} is not writable")
     return path
 

@@ -136,6 +136,7 @@ from smampc.plant import SmaActuator, SmaParameters
 from smampc.sim import Pulse, Reference, SimResult, Sine, Step, simulate_closed_loop
 
 __all__ = [
+    "AVAILABLE_CONTROLLERS",
     "CONTROLLERS",
     "EXCITATIONS",
     "EXPERIMENTS",
@@ -146,6 +147,7 @@ __all__ = [
     "IdentificationSettings",
     "IdentifiedRig",
     "StartFromHold",
+    "fit_in_gain_box",
     "identify_rig",
     "in_band_gain",
     "make_controller",
@@ -160,8 +162,12 @@ FloatArray = NDArray[np.float64]
 #: Identification excitations (:class:`IdentificationSettings`).
 EXCITATIONS: tuple[str, ...] = ("pulses", "prbs", "staircase")
 
-#: Controller names, in the order of the report's tables.
-CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid", "pmpc")
+#: Controller names of the suite, in the order of the report's tables.
+CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid")
+#: Every controller :func:`make_controller` builds: the suite's and ``pmpc``, the physics-model
+#: MPC, on request only (its predictor and grey-box fit assume the bare Duhem kinetics; on the
+#: default wire with return-point memory the lot fit is refused, see the README).
+AVAILABLE_CONTROLLERS: tuple[str, ...] = (*CONTROLLERS, "pmpc")
 
 
 class IdentificationError(ValueError):
@@ -616,7 +622,7 @@ def identify_rig(
     measured = tr.measured[:-1]
     fit = batch_arx(current, measured, s.na, s.nb, delay=s.delay, dt=p.dt)
     if s.excitation == "pulses":
-        fit = _fit_in_gain_box(fit, current, measured, gs)
+        fit = fit_in_gain_box(fit, current, measured, gs)
     say(f"{s.excitation} record of {s.n_samples} samples fitted: DC gain "
         f"{fit.model.dc_gain:.3g} mm/A")
     ok, reason = model_check(fit.model, gs)
@@ -664,7 +670,7 @@ def identify_rig(
 GAIN_BOX_MARGIN = 0.05
 
 
-def _fit_in_gain_box(fit: ArxFit, u: FloatArray, y: FloatArray, gs: AdaptiveGpcSettings
+def fit_in_gain_box(fit: ArxFit, u: FloatArray, y: FloatArray, gs: AdaptiveGpcSettings
                      ) -> ArxFit:
     """The least-squares fit constrained to the adaptive estimator's DC-gain box.
 
@@ -821,7 +827,7 @@ def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None 
         fit = pmpc_fit(rig, i_max=p.i_max)
         return PhysicsMpc(rig.hold_current, fit.theta,
                           PhysicsMpcSettings(u_max=p.i_max, dt=p.dt))
-    raise ValueError(f"name={name!r} is not one of {CONTROLLERS}")
+    raise ValueError(f"name={name!r} is not one of {AVAILABLE_CONTROLLERS}")
 
 
 _PMPC_FITS: weakref.WeakKeyDictionary[IdentifiedRig, Any] = weakref.WeakKeyDictionary()

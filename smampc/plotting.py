@@ -27,9 +27,9 @@ by itself, so notebooks, scripts and the CLI share it):
 ``fig5_6_step``
     step response, GPC vs PID (and cGPC), currents (Figs. 5–6);
 ``fig7_sine20``
-    20 s sine with the tracking bound (Fig. 7);
+    20 s sine with the best open-loop current found (Fig. 7);
 ``fig8_sine80``
-    80 s sine with the tracking bound (Fig. 8);
+    80 s sine with the best open-loop current found (Fig. 8);
 ``fig9_hysteresis``
     measured vs desired position over the second 80 s cycle, and position vs current of the
     same cycle (Fig. 9);
@@ -245,7 +245,7 @@ def plot_comparison(results: Mapping[str, SimResult], *, bound: SimResult | None
         The tracking bound's run; drawn only inside the metric window (the only part its
         optimisation is about) in the tracking and error panels.
     bound_label : str, optional
-        Legend entry of the bound (default "tracking bound (IPOPT)").
+        Legend entry of the bound (default "best open-loop current found (IPOPT)").
     title : str, optional
     error : bool
         Add the error panel.
@@ -405,7 +405,7 @@ def figure_captions(suite: Suite) -> dict[str, str]:
                               "controller; the dotted line is the drive limit.",
         "fig5_6_step": f"Step reference: GPC vs PID (and cGPC), then each controller's "
                        f"current. {win} {pv}",
-        "fig7_sine20": f"20 s sine: responses, error and currents. The tracking bound is the "
+        "fig7_sine20": f"20 s sine: responses, error and currents. The bound trace is the "
                        "best open-loop current found for the metric window, re-simulated on "
                        f"the plant; it is drawn only inside that window. {win} {pv}",
         "fig8_sine80": f"80 s sine, as Fig. 7: the bound is drawn inside the metric window "

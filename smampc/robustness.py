@@ -1238,16 +1238,25 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
 
 
 def _usable_out_dir(out: str | os.PathLike[str]) -> Path:
-    """``out`` created and writable (checked before the study runs), or a ``ValueError``."""
+    """``out`` usable (checked before the study runs), or a ``ValueError``.
+
+    Nothing is created (an argument refused later, e.g. an unreachable scheduler, leaves no
+    trace): an existing ``out`` must be a writable directory, a new one must have a writable
+    directory as its nearest existing ancestor (:func:`write_report` creates it).
+    """
     raw = os.fspath(out)
     if not str(raw).strip():
         raise ValueError(f"out={raw!r} is empty: name the output directory explicitly")
     path = Path(raw)
     if path.exists() and not path.is_dir():
         raise ValueError(f"out={raw!r} is an existing file, not a directory")
+    probe_dir = path.absolute()
+    while not probe_dir.exists():
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise ValueError(f"out={raw!r} is not a writable directory: {str(probe_dir)!r} is a file")
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=path, prefix=".smampc-write-test-")
+        probe = tempfile.NamedTemporaryFile(dir=probe_dir, prefix=".smampc-write-test-")
         probe.close()
     except OSError as exc:
         raise ValueError(f"out={raw!r} is not a writable directory: {exc}") from exc

@@ -30,7 +30,9 @@ def test_u_min_floor_is_reached_at_the_slew_rate() -> None:
     w = np.full(s.n2 + 1, 5.0)
     u_prev, rises = 0.0, []
     for k in range(120):
-        y = math.nan if 40 <= k < 43 else 1.0  # three NaNs latch a fault (0 A)
+        # a sensor that moves with the current (a constant reading while current flows is
+        # what the plausibility rules call a stuck sensor); three NaNs latch a fault (0 A)
+        y = math.nan if 40 <= k < 43 else 1.0 + 0.5 * u_prev + 0.002 * math.sin(k)
         if k == 60:
             ctrl.rearm()
         u = ctrl.step(y, w)

@@ -43,8 +43,8 @@ def histories(rng: np.random.Generator, c: Gpc | ConstrainedGpc) -> tuple[np.nda
 
 # ----------------------------------------------------------------------------- equivalence
 def test_qp_equals_closed_form_when_no_constraint_active(rng: np.random.Generator) -> None:
-    worst = 0.0
-    for k in range(25):
+    worst, checked = 0.0, 0
+    for k in range(60):
         model = random_model(rng)
         n1 = model.delay + 1
         kw: dict[str, Any] = dict(n1=n1, n2=n1 + int(rng.integers(3, 15)), move_weight=0.3)
@@ -55,21 +55,27 @@ def test_qp_equals_closed_form_when_no_constraint_active(rng: np.random.Generato
             extra["du_max"] = 1e3
         if k % 3 == 2:
             extra["y_soft"] = SoftOutputBand(lower=-1e3, upper=1e3)
-        c = ConstrainedGpc(model, **kw, u_min=-1e3, u_max=1e3, **extra)
+        c = ConstrainedGpc(model, **kw, u_min=-5.0, u_max=5.0, **extra)
         y, du = histories(rng, c)
         w = rng.normal(size=c.settings.rows)
+        # the premise: no bound active — draws whose unconstrained plan leaves the drive's
+        # ±5 A box (the widest the settings accept) are not this test's case
+        if np.max(np.abs(0.2 + np.cumsum(g.plan(y, du, w)))) > 4.9:
+            continue
+        checked += 1
         du_qp = c.increment(y, du, w, u_prev=0.2)
         assert c.last_info is not None and c.last_info.fallback == Fallback.NONE
         worst = max(worst, abs(du_qp - g.increment(y, du, w)))
         assert c.last_plan is not None
         np.testing.assert_allclose(c.last_plan, g.plan(y, du, w), atol=1e-4 * I_MAX)
+    assert checked >= 15
     assert worst <= 1e-4 * I_MAX
 
 
 def test_update_model_updates_P(rng: np.random.Generator) -> None:
     m1 = paper_model()
     m2 = Carima(m1.a, 2.5 * m1.b, delay=3, dt=0.1)
-    c = ConstrainedGpc(m1, **PAPER, u_min=-1e3, u_max=1e3)  # type: ignore[arg-type]
+    c = ConstrainedGpc(m1, **PAPER, u_min=-5.0, u_max=5.0)  # type: ignore[arg-type]
     y, du = histories(rng, c)
     c.increment(y, du, 0.4, u_prev=0.0)
     c.update_model(m2)
@@ -118,8 +124,8 @@ def test_limits_hold_and_qp_beats_clipping(rng: np.random.Generator) -> None:
 
 def test_soft_output_band_reduces_overshoot_and_stays_feasible(rng: np.random.Generator) -> None:
     model = paper_model()
-    hard = ConstrainedGpc(model, **PAPER, u_min=-10, u_max=10)  # type: ignore[arg-type]
-    soft = ConstrainedGpc(model, **PAPER, u_min=-10, u_max=10,  # type: ignore[arg-type]
+    hard = ConstrainedGpc(model, **PAPER, u_min=-5, u_max=5)  # type: ignore[arg-type]
+    soft = ConstrainedGpc(model, **PAPER, u_min=-5, u_max=5,  # type: ignore[arg-type]
                           y_soft=SoftOutputBand(upper=0.5, weight=1e4))
     y, du = np.zeros(6), np.zeros(6)
     w = np.full(17, 1.0)  # asks for more than the band allows: slacks must absorb it

@@ -42,7 +42,7 @@ def _held_wire(params: SmaParameters, seed: int) -> tuple[SmaActuator, float]:
 
 @pytest.fixture(scope="module")
 def nominal_record() -> dict[str, object]:
-    plant, i0 = _held_wire(SmaParameters(), seed=3)
+    plant, i0 = _held_wire(SmaParameters(hysteresis="duhem"), seed=3)
     u = identification_current(i0)
     y, temp, xi = [], [], []
     for v in u:
@@ -78,7 +78,7 @@ def test_ekf_tracks_the_true_state(nominal_record):
 
 def test_ekf_start_from_hold_current():
     """Start-up: ξ from the reading, T the temperature the hold current keeps."""
-    plant, i0 = _held_wire(SmaParameters(), seed=0)
+    plant, i0 = _held_wire(SmaParameters(hysteresis="duhem"), seed=0)
     ekf = ExtendedKalmanFilter()
     ekf.start(plant.last.measured, i0)
     assert ekf.x[0] == pytest.approx(plant.last.temperature, abs=1.5)
@@ -91,7 +91,7 @@ def test_ekf_start_from_hold_current():
 
 def test_ekf_gate_and_divergence():
     """A spike is gated (the estimate does not move); a run of them flags divergence."""
-    plant, i0 = _held_wire(SmaParameters(), seed=0)
+    plant, i0 = _held_wire(SmaParameters(hysteresis="duhem"), seed=0)
     s = EkfSettings(gate_limit=3)
     ekf = ExtendedKalmanFilter(settings=s)
     y = plant.last.measured
@@ -111,7 +111,7 @@ def test_ekf_gate_and_divergence():
     # a consistent filter's NIS (mean ≈ 1) against a wrongly small R: divergence by NIS
     ekf2 = ExtendedKalmanFilter(settings=EkfSettings(r=1e-9, q_temperature=1e-3,
                                                      q_martensite=1e-6, window=10))
-    plant2, _ = _held_wire(SmaParameters(), seed=1)
+    plant2, _ = _held_wire(SmaParameters(hysteresis="duhem"), seed=1)
     ekf2.start(plant2.last.measured, i0)
     for _ in range(30):
         ekf2.predict(i0)
@@ -152,7 +152,7 @@ LOT_WIRE = {"h_scale": 0.75, "a_s": 71.0, "a_f": 81.0, "m_s": 55.0, "m_f": 45.0,
 
 def test_greybox_recovers_a_lot_varied_wire():
     """Known parameters of a perturbed wire lie within 3 reported standard deviations."""
-    params = SmaParameters(**LOT_WIRE)
+    params = SmaParameters(hysteresis="duhem", **LOT_WIRE)
     plant, i0 = _held_wire(params, seed=5)
     u, y = run_identification(plant.step, i0)
     fit = fit_lot(u, y, i0).require()

@@ -177,8 +177,10 @@ def test_pid_baseline_is_fair(suite: Suite) -> None:
     d = rig.pid_design
     assert 1.0 < d.kp < 5.0 and 0.5 < d.ki < 6.0, (d.kp, d.ki)
     assert d.gain_margin > 2.0 and d.phase_margin_deg > 40.0
-    # a limit-cycling PI (the staircase model's, Kp 0.10) had 0.93 mm on sine80
-    assert suite.metrics["sine80"]["pid"]["rmse_mm"] < 0.05
+    # a limit-cycling PI (the staircase model's, Kp 0.10) had 0.93 mm on sine80; this one
+    # 0.20 mm in the quick run on the wire with return-point memory (0.009 mm on the bare
+    # Duhem kinetics, whose ratcheting let small corrections move the wire)
+    assert suite.metrics["sine80"]["pid"]["rmse_mm"] < 0.3
     assert suite.metrics["step"]["pid"]["rmse_mm"] < 0.3
     # sma-plant.md's PI anchor at 80 s (≈ 0.025 mm, 50 ms, ±2 mm), this PID's gains
     anchor = suite.fairness["anchor"]["80"]["rmse_mm"]
@@ -211,10 +213,10 @@ def test_no_controller_exceeds_the_current_or_temperature_limits(suite: Suite) -
     "step",
     "sine20",
     pytest.param("sine80", marks=pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-        "measured: the fair PID (Kp 2.21 A/mm, Ki 2.72 A/(mm s), Ms 1.5 on the identified "
-        "model) beats GPC with the paper's tuning on the 80 s sine: quick runs GPC 0.0231 mm "
-        "vs PID 0.0091 mm, full runs GPC 0.0321 mm vs PID 0.0178 mm (report.md, Fairness; "
-        "measured with the lean adaptive step, trace-bounded estimator)"))),
+        "measured on the wire with return-point memory: the fair PID (Kp 2.2 A/mm, Ki 2.44 "
+        "A/(mm s), Ms 1.5 on the identified model) beats GPC with the paper's tuning on the 80 s "
+        "sine: quick runs GPC 0.222 mm vs PID 0.202 mm, full runs GPC 0.157 mm vs PID 0.107 mm "
+        "(full runs: PID also wins the 20 s sine, 0.309 vs 0.421 mm; report.md, Fairness)"))),
 ])
 def test_gpc_beats_pid(suite: Suite, experiment: str) -> None:
     """The paper's claim: GPC's RMSE below PID's on the step and both sines."""

@@ -21,7 +21,7 @@ SMALL = PhysicsMpcSettings(horizon=20, candidate_lengths=(1, 2, 3, 6, 10, 15), c
 
 @pytest.fixture(scope="module")
 def held() -> tuple[SmaParameters, float]:
-    p = SmaParameters()
+    p = SmaParameters(hysteresis="duhem")
     i0, state = settle_current(p, 2.5)
     return dataclasses.replace(p, initial_temperature=float(state[0]),
                                initial_martensite=float(state[1])), i0
@@ -205,7 +205,8 @@ def test_pmpc_is_selectable_in_the_suite_and_the_study():
     from smampc import experiments, robustness
     from smampc.cli import build_parser
 
-    assert "pmpc" in experiments.CONTROLLERS
+    assert "pmpc" in experiments.AVAILABLE_CONTROLLERS
+    assert "pmpc" not in experiments.CONTROLLERS  # not in the default suite (see README)
     assert robustness.RobustnessSettings(n=1, controllers=("pmpc",)).controllers == ("pmpc",)
     assert "pmpc" not in robustness.CONTROLLERS  # on request only (cost per sample)
     args = build_parser().parse_args(["robustness", "--controllers", "pid,pmpc"])

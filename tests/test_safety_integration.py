@@ -446,7 +446,8 @@ def test_degenerate_online_model_is_flagged_and_the_command_stays_safe(
     for _ in range(30):  # at rest: φ → 0, the estimator stops moving
         ctrl.step(1.0, w)
     good_law = ctrl.x[lay["theta_law"]].copy()
-    bad = _carima(a, b).theta
+    # (a written state must lie inside its physical range, |θ| ≤ 1e6: "huge" is 1e5 here)
+    bad = np.clip(_carima(a, b).theta, -1e5, 1e5)
     ctrl.x[lay["theta"]] = bad
     u = ctrl.step(1.0, w)
     assert math.isfinite(u) and 0.0 <= u <= U_MAX

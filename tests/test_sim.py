@@ -317,7 +317,9 @@ def test_pid_on_the_sma_plant(tmp_path: Path) -> None:
 
 
 def test_pi_tracks_slow_sine_on_the_sma_plant() -> None:
-    """An 80 s sine is inside the wire's bandwidth (sma-plant.md: PI RMS ≈ 0.025 mm)."""
+    """An 80 s sine is tracked by a plain PI (RMSE 0.13 mm on the wire with return-point
+    memory, where small corrective reversals inside the band move nothing; 0.03 mm on the
+    bare Duhem kinetics)."""
     from smampc.metrics import compute_metrics
 
     plant_mod = pytest.importorskip("smampc.plant")
@@ -326,7 +328,7 @@ def test_pi_tracks_slow_sine_on_the_sma_plant() -> None:
         Pid(2.3, 1.7, dt=plant.params.dt), plant, sine(80.0, 2.0, 2.5), duration=170.0, seed=0
     )
     m = compute_metrics(res)  # after the first period
-    assert m["rmse_mm"] < 0.1
+    assert m["rmse_mm"] < 0.2
     assert res.metadata["seed"] == 0
 
 

@@ -352,7 +352,16 @@ def _identify(u: FloatArray, y: FloatArray, dt: float, *, na: int, nb: int, dela
             raise ValueError(f"non-finite sample at row {first_bad}: fewer than 100 usable rows")
         u, y = u[:first_bad], y[:first_bad]
     fit = batch_arx(u, y, na, nb, delay=delay, dt=dt)
-    good, reason = model_check(fit.model, AdaptiveGpcSettings(na=na, nb=nb, delay=delay, dt=dt))
+    gs = AdaptiveGpcSettings(na=na, nb=nb, delay=delay, dt=dt)
+    good, reason = model_check(fit.model, gs)
+    if not good:
+        # a hysteretic wire's static gain is ill-defined (its position at a constant current
+        # depends on the history): the fit constrained to the estimator's DC-gain box, as the
+        # suite's identification does (smampc.experiments.fit_in_gain_box)
+        from smampc.experiments import fit_in_gain_box
+
+        fit = fit_in_gain_box(fit, u, y, gs)
+        good, reason = model_check(fit.model, gs)
     return fit, good, reason, u, y
 
 
@@ -413,22 +422,25 @@ def identify_log_main(log: Path, out: Path, *, na: int = 5, nb: int = 4, delay: 
 def identify_rig_main(rig: str, out: Path, *, bias: float | None, amplitude: float | None,
                       n_samples: int = 1200, clock: int = 20, ts: float = 0.1, seed: int = 0,
                       lockstep: bool = False, na: int = 5, nb: int = 4, delay: int = 3) -> int:
-    """``smampc identify --rig …``: the PRBS experiment through the rig in real time.
+    """``smampc identify --rig …``: the identification experiment through the rig in real time.
 
     A maximum-length PRBS ``bias ± amplitude`` (A; bit length ``clock`` samples) is played
     open loop at Ts; the log is written (``identification/``) and identified like
-    :func:`identify_log_main`. On the simulated wire ``bias``/``amplitude`` default to the
-    suite's (the current settling the wire at 1.1 mm, half the band's current span).
+    :func:`identify_log_main`. On the simulated wire without ``bias``/``amplitude``: heat
+    pulses and free cooling about the hold current at 2.5 mm (the suite's excitation; the wire
+    has return-point memory, see :func:`smampc.identification.heat_cool_pulses`).
     """
-    from smampc.identification import prbs
+    from smampc.identification import heat_cool_pulses, prbs
 
+    pulses = False
     try:
         if rig == "sim":
             from smampc.experiments import settle_current
             from smampc.plant import SmaParameters
 
             p = SmaParameters(dt=ts)
-            i_lo, state = settle_current(p, 1.1)
+            pulses = bias is None and amplitude is None
+            i_lo, state = settle_current(p, 2.5 if pulses else 1.1)
             if bias is None or amplitude is None:
                 i_hi, _ = settle_current(p, 4.5)
                 bias = i_lo if bias is None else bias
@@ -442,8 +454,14 @@ def identify_rig_main(rig: str, out: Path, *, bias: float | None, amplitude: flo
             params = None
         the_rig = open_rig(rig, params=params, seed=seed, lockstep=lockstep,
                            initial_current=float(bias))
-        current = prbs(n_samples, bias=float(bias), amplitude=float(amplitude),
-                       i_max=the_rig.i_max, order=9, seed=7, clock=clock)
+        if rig == "sim" and pulses:
+            # the simulated wire has return-point memory: heat pulses and free cooling about
+            # the hold current cross both branches (a PRBS closes a minor loop and stops)
+            current = heat_cool_pulses(n_samples, hold=float(bias), dt=ts,
+                                       i_max=the_rig.i_max, seed=7)
+        else:
+            current = prbs(n_samples, bias=float(bias), amplitude=float(amplitude),
+                           i_max=the_rig.i_max, order=9, seed=7, clock=clock)
     except (RigError, ValueError, OSError) as exc:
         print(f"smampc identify: {exc}", file=sys.stderr)
         return 2
@@ -463,8 +481,9 @@ def identify_rig_main(rig: str, out: Path, *, bias: float | None, amplitude: flo
     except ValueError as exc:
         print(f"smampc identify: {exc}", file=sys.stderr)
         return 1
+    kind = "heat-pulse" if pulses else "PRBS"
     write_model_file(out / "model.json", fit.model, hold_current=float(bias),
-                     i_max=the_rig.i_max, source=f"PRBS identification on rig {rig}",
+                     i_max=the_rig.i_max, source=f"{kind} identification on rig {rig}",
                      fit={"one_step_percent": fit.fit, "free_run_percent": fit.fit_simulation,
                           "dc_gain_mm_per_A": fit.model.dc_gain, "n_samples": int(u.size)})
     _fit_figure(out / "fit.png", run.result.time[: u.size], u, y, fit)
