@@ -1,6 +1,6 @@
 """The adaptive GPC sample as CasADi graphs (private; see :mod:`smampc.adaptive`).
 
-One sample of the adaptive controller (``../shared/architecture.md``)::
+One sample of the adaptive controller::
 
     y ─► validate ─► UD RLS update (nets) ─► model check ─► law Δu ─► u = u_prev + Δu
       ─► slew / clamp / fault ─► u

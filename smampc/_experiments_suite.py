@@ -260,7 +260,7 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
     return out
 
 
-#: The PI anchor of /work/shared/sma-plant.md: Ts = 50 ms, ±2 mm sine about 2.5 mm.
+#: The PI anchor of the simulated rig's specification: Ts = 50 ms, ±2 mm sine about 2.5 mm.
 ANCHOR_DT = 0.05
 ANCHOR_AMPLITUDE = 2.0
 #: sma-plant.md's anchor RMSE (mm) per period (s).

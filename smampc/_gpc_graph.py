@@ -5,7 +5,7 @@ Everything here is a function of a symbolic parameter vector ``θ = [a1 … a_na
 (a fresh θ every sample) and C code generation. The public entry point is
 :func:`smampc.gpc.gpc_graph`; this module holds the pieces:
 
-* :func:`diophantine` — the corrected recursion of paper eqs. 29–31 (``../shared/paper-notes.md``),
+* :func:`diophantine` — the corrected recursion of paper eqs. 29–31,
   generalised to a T polynomial (Clarke & Mohtadi): ``T = E_j Ã + q⁻ʲ F_j``, ``Ã = AΔ``;
 * :func:`step_coefficients` — the step response ``g_k`` of ``q⁻ᵈ B/(AΔ)`` (the entries of G);
 * :func:`free_response_expr` — the free response f (eqs. 32–36, future Δu = 0);
@@ -66,7 +66,7 @@ def diophantine(
     """E_j, F_j of ``T = E_j Ã + q⁻ʲ F_j`` for j = 1 … n (corrected paper eqs. 29–31).
 
     This is long division of T by Ã. With ``T = 1`` it is exactly the recursion of
-    ``../shared/paper-notes.md``: ``E_1 = 1``, ``F_1 = q(1 − Ã)``,
+    the conventions (docs: Concepts): ``E_1 = 1``, ``F_1 = q(1 − Ã)``,
     ``E_(j+1) = E_j + f_(j,0) q⁻ʲ``, ``f_(j+1,i) = f_(j,i+1) − f_(j,0) ã_(i+1)``.
     (The paper's own eqs. 29–31 are garbled; this is the form that satisfies the identity.)
 

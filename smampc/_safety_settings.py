@@ -2,10 +2,10 @@
 
 Every class here is a frozen dataclass validated on construction: an invalid value raises
 :class:`ValueError` (or :class:`TypeError` for a wrong type) naming the parameter, the value
-and the allowed range. Limits are plain numbers (``../shared/architecture.md``: the safety
-layer imports no other part of smampc), so the same numbers can be written into the C state.
+and the allowed range. Limits are plain numbers, so the same numbers can be written into the C
+state.
 
-The thermal model is the lumped heat balance of ``../shared/sma-plant.md`` without the latent
+The thermal model is the lumped heat balance of the simulated rig's specification without the latent
 term, per unit length of wire::
 
     C' dT/dt = I² R' − G' (T − T_amb),   C' = ρ A0 c,  G' = h π d,  R' = R / L0
@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 #: Lower end of the convection coefficient range for the default wire (W/m²K),
-#: ``../shared/sma-plant.md`` (60–67 W/m²K at 50–110 °C): the low end over-estimates T.
+#: the simulated rig's specification (60–67 W/m²K at 50–110 °C): the low end over-estimates T.
 H_LOW_DEFAULT = 60.0
 #: Martensite resistivity of Flexinol (Ω m): the larger of the two phases, over-estimates I²R.
 RESISTIVITY_MARTENSITE_DEFAULT = 1.00e-6
@@ -78,7 +78,7 @@ class SensorLimits:
         from a real position; leave it outside and rely on the stuck detector.
     max_rate : float, mm/s
         Largest plausible speed of the wire (heating at 0.85 A covers the 5 mm stroke in
-        1–2 s, ``../shared/sma-plant.md``).
+        1–2 s, the simulated rig's specification).
     rate_allowance : float, mm
         Noise and quantisation allowance added to the rate bound.
     stuck_samples : int
@@ -92,7 +92,7 @@ class SensorLimits:
         Consecutive rejections of any kind that latch a FAULT.
     disconnect_limit : int
         Consecutive disconnects that latch a FAULT, in ``[1, 3]`` (the fault must be latched
-        within 3 samples of a disconnect, ``../shared/reliability.md``).
+        within 3 samples of a disconnect, the project's reliability targets).
     rearm_samples : int
         Consecutive accepted samples required before :meth:`Supervisor.rearm` succeeds.
     window_samples, window_rejects : int
@@ -172,9 +172,8 @@ class CommandLimits:
 class ThermalModel:
     """Lumped thermal model of the wire used to estimate its temperature.
 
-    Per unit length, ``C' dT/dt = I² R' − G' (T − T_amb)`` (``../shared/sma-plant.md``,
-    heat balance without the latent term). Build it from wire data with :meth:`from_wire` or
-    from an ``SmaParameters``-like object with :meth:`from_parameters`.
+    Per unit length, ``C' dT/dt = I² R' − G' (T − T_amb)``. Build it from wire data with
+    :meth:`from_wire` or from an ``SmaParameters``-like object with :meth:`from_parameters`.
 
     Parameters
     ----------

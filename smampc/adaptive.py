@@ -1,6 +1,6 @@
 """Adaptive GPC: identification and the predictive law, one sample end to end (paper Fig. 2).
 
-Every sample :meth:`AdaptiveGpc.step` runs the path of ``../shared/architecture.md``:
+Every sample :meth:`AdaptiveGpc.step` runs the path of the project's architecture (CONTRIBUTING.md):
 
 1. **validate** the measurement (finite, inside the guard band ``[y_min, y_max]``); an invalid
    sample is replaced by the last valid one for the law, is never given to the estimator, and
@@ -786,7 +786,7 @@ def build_step_function(
         Start-up model stored as the initial state ``x0``; default
         :func:`default_start_model` (pole 0.98, DC gain 10 mm/A).
     constrained : bool
-        The current-limited variant in C is not generated from this graph (see issue 6); only
+        The current-limited variant in C is not generated from this graph; only
         ``False`` is accepted here.
 
     Returns

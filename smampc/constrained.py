@@ -24,7 +24,7 @@ any failure make the next solve a cold start, so with an adapting model most sol
 (the counts are in the README) — a deliberate choice: the old iterate belongs to another QP,
 and the C variant solves exactly anyway.
 
-Failure policy (``../shared/reliability.md``)
+Failure policy
 ---------------------------------------------
 1. Before solving: ``Px``, ``Ax``, ``q`` must be finite, ``l`` and ``u`` free of NaN and
    ``l ≤ u``; otherwise the solver is not called.

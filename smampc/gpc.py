@@ -5,7 +5,7 @@ The predictor and the law are CasADi SX expressions of the model parameters
 graph serves a fixed model (:class:`Gpc`), the adaptive loop (a fresh θ every sample) and
 C code generation.
 
-Paper equations and where this module departs from the paper (``../shared/paper-notes.md``):
+Paper equations and where this module departs from the paper:
 
 * CARIMA model, eqs. 14–15: ``A y(t) = B u(t−1−d) + T ξ(t)/Δ`` (the paper has T = C = 1;
   T is offered here as the optional filter of Clarke & Mohtadi).

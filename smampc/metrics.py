@@ -1,4 +1,4 @@
-"""Tracking, step-response, energy and thermal metrics of a closed-loop run (issue 5, item 3).
+"""Tracking, step-response, energy and thermal metrics of a closed-loop run.
 
 All metrics are computed over a *window* ``[t0, t1]`` of the run (s). The default is the one
 the reference documents and :func:`smampc.sim.simulate_closed_loop` stores in

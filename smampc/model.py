@@ -1,6 +1,6 @@
 """CARIMA / ARX models in the project's polynomial convention.
 
-Conventions (``../shared/paper-notes.md``, MATLAB ``arx`` style):
+Conventions:
 
 * polynomials are numpy arrays in ascending powers of q⁻¹ (scipy.signal style);
 * ``A(q⁻¹) = 1 + a1 q⁻¹ + … + a_na q⁻na`` (monic, ``na`` coefficients after the 1);

@@ -1,4 +1,4 @@
-"""Discrete PID baseline and its model-based tuning (issue 5, item 1).
+"""Discrete PID baseline and its model-based tuning.
 
 The controller is the textbook parallel PID of Åström & Hägglund (*Advanced PID Control*,
 2006, ch. 3) in discrete time, with the pieces a real drive needs:

@@ -1,7 +1,7 @@
-"""Safety supervisor between any controller and the drive (issue 8, item 1).
+"""Safety supervisor between any controller and the drive.
 
 One :class:`Supervisor` sits between a controller and the current drive of the SMA wire and
-holds a few guarantees whatever the numerics upstream return (``../shared/reliability.md``):
+holds a few guarantees whatever the numerics upstream return:
 
 * **sensor validation** (:meth:`Supervisor.check_measurement`): non-finite samples, ADC rails,
   readings outside a guard band, implausible rates, a stuck wiper while current flows, and a

@@ -1,4 +1,4 @@
-"""Closed-loop harness, references with preview, and :class:`SimResult` (issue 5, item 2).
+"""Closed-loop harness, references with preview, and :class:`SimResult`.
 
 One sample ``k`` at ``t_k = k dt`` (the order of :func:`simulate_closed_loop`):
 

@@ -1,6 +1,6 @@
 """Batch (offline) least-squares identification of ARX/CARIMA models.
 
-Regressors follow ``../shared/paper-notes.md`` (eq. 15): on increments,
+Regressors follow the conventions (docs: Concepts) (eq. 15): on increments,
 ``φ(t) = [−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]`` with target ``Δy(t)``; on levels
 (``increments=False``) the same with ``y``, ``u`` (no offset term: use increments when the
 data have an offset).

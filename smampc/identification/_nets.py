@@ -1,6 +1,6 @@
 """Safety nets for recursive least squares: settings, flags, counters and the gain projection.
 
-The nets follow ``../shared/reliability.md`` ("RLS covariance windup", "bad samples",
+The nets follow the project's reliability targets ("RLS covariance windup", "bad samples",
 "identified model unusable"). Each one is switchable; :meth:`SafetyNets.sma_default` switches
 them all on with values chosen for the simulated SMA wire (mm, A, Ts = 0.1 s).
 
@@ -193,7 +193,7 @@ class TraceBound:
 def efra_fixed_point(forgetting: float, beta: float, delta: float) -> float:
     """Closed-form fixed point of ``p⁺ = p/λ + β − δ p²`` (EFRA with φ ≡ 0).
 
-    ``p* = [(1/λ − 1) + √((1/λ − 1)² + 4βδ)] / (2δ)`` (``../shared/reliability.md``).
+    ``p* = [(1/λ − 1) + √((1/λ − 1)² + 4βδ)] / (2δ)``.
 
     Examples
     --------

@@ -16,7 +16,7 @@ attributes ``theta``, ``P``, ``K``, ``reset()``, and the safety nets of
 
 Departures from the paper: the paper's eq. 11 has ``I +`` in the denominator, which for a
 scalar output is ``1 +`` and with forgetting becomes ``λ +`` (eq. 13b;
-``../shared/paper-notes.md``).
+the conventions (docs: Concepts)).
 """
 
 from __future__ import annotations

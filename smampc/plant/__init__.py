@@ -1,6 +1,6 @@
 """``smampc.plant`` — the physically grounded SMA wire simulator.
 
-The rig of ``../shared/sma-plant.md``: a Dynalloy Flexinol 0.010" LT wire, 120 mm long, under
+The rig of the simulated rig's specification: a Dynalloy Flexinol 0.010" LT wire, 120 mm long, under
 an 8 N dead weight, driven by a 0 … 0.85 A current source with an overheat guard, read by a
 10-bit potentiometer. Imports numpy, scipy and casadi only — never a controller.
 

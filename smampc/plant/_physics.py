@@ -6,7 +6,7 @@ or symbols (built by :func:`physics_vector`). The same code therefore drives the
 integrator, the plain-Python reference integrator and the validation measurements, so they
 cannot drift apart.
 
-Model (``../shared/sma-plant.md``; all SI, temperatures in °C, per unit wire length):
+Model:
 
 * Joule heating ``P' = I² R'(ξ)``, ``R' = (ρ_A (1−ξ) + ρ_M ξ) / A0``.
 * Heat balance ``ρ A0 c dT/dt = P' − q_loss(T) + ρ A0 ΔH dξ/dt`` with
