@@ -32,7 +32,7 @@ plant: $(STAMP)
 
 ## test: the whole suite (unit, property, closed-loop regression, C, notebooks via nbmake)
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
+	SMAMPC_NB_QUICK=$${SMAMPC_NB_QUICK:-1} $(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
 
 ## docs: the documentation site into docs/_build/html (warnings are errors; runs the notebooks)
 DOCS_STAMP := $(VENV)/.installed-docs

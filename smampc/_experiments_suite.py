@@ -177,8 +177,9 @@ QUICK_BOUND: dict[str, BoundSettings] = {
     "sine20": BoundSettings(block=10, max_iter=20, max_substep=0.1),
     "sine80": BoundSettings(block=40, max_iter=20, max_substep=0.1),
 }
-#: Warm start of the quick configuration: the best controller's applied current.
-QUICK_STARTS: tuple[str, ...] = ("best",)
+#: Warm start of the quick configuration: the full-heat / cut-to-0 A pulses (no controller's
+#: current, so every controller's ratio has a bound that is not its own).
+QUICK_STARTS: tuple[str, ...] = ("pulses",)
 #: Key of the step's second bound, whose window opens at t = 0 (before the step).
 STEP_FROM_0 = "step_from_0s"
 
