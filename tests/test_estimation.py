@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 import pytest
@@ -134,6 +135,8 @@ def test_compiled_predictor_equals_the_vm():
     from smampc.estimation._model import compiled, compiler_available
 
     if not compiler_available():
+        if os.environ.get("SMAMPC_REQUIRE_ALL") == "1":
+            pytest.fail("no C compiler (SMAMPC_REQUIRE_ALL=1 turns this skip into a failure)")
         pytest.skip("no C compiler")
     m = wire_model(10)
     c = compiled(m.rollout)
