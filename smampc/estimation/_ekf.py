@@ -2,9 +2,24 @@
 
 State ``x = [T (°C), ξ (–)]``, measurement the potentiometer ``y`` (mm) = contraction(ξ) +
 noise. Prediction by the physics predictor of :mod:`smampc.estimation._model` (the plant's
-own right-hand side with the lot parameters θ, never the simulator's state):
+own right-hand side with the lot parameters θ, never the simulator's state).
 
-* predict: ``x⁻ = F(x, u, θ)``, ``P⁻ = A P Aᵀ + Q`` with ``A = ∂F/∂x``;
+The wire's reversal memory ``m`` (the stack of turning points of its minor loops) is carried
+as a **discrete state beside the Gaussian one**: each prediction advances it once from the
+*estimated* state and the applied current — the direction from the sign of the estimated
+net heat flow, a reversal pushed with the estimated (θ_A, θ_M, ξ), a loop closed when the
+estimated temperature passes its reversal point — as the simulator does at the start of each
+hold interval; it is not corrected by the measurement and has no covariance. Why not more:
+the memory changes the model's *branch* (its slope), which a Gaussian cannot represent; the
+measurement corrects ξ directly every sample, and a wrong branch choice shows as an
+innovation that the filter absorbs within a few samples. The alternatives — a bank of
+filters over branch hypotheses, or a moving-horizon estimate over the memory's decisions —
+cost a multiple of the controller's budget. Only ``y`` (mm), the applied ``u`` (A) and the
+known hold current at the start are used; the start assumes the wire was brought to the
+hold point by heating from martensite (no reversal stored), as the rig's start-up does.
+
+* predict: ``m ← update(m, x, u)``, ``x⁻ = F(x, m, u, θ)``, ``P⁻ = A P Aᵀ + Q`` with
+  ``A = ∂F/∂x`` (``m`` held);
 * update: innovation ``ν = y − h(x⁻)``, ``S = C P⁻ Cᵀ + R``, ``K = P⁻ Cᵀ / S``,
   ``x = x⁻ + K ν``, ``P = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ`` (Joseph form);
 * innovation gate: a sample with ``|ν| > gate`` is not used (predict only), counted;
@@ -98,6 +113,8 @@ class ExtendedKalmanFilter:
     ----------
     x : ndarray, shape (2,)
         Estimate ``[T (°C), ξ]``.
+    memory : ndarray, shape (model.memory_size,)
+        The reversal memory (flat layout of :class:`smampc.plant._physics.ReversalMemory`).
     P : ndarray, shape (2, 2)
         Its covariance (K², –).
     y_pred, innovation, s : float
@@ -115,6 +132,7 @@ class ExtendedKalmanFilter:
         self.Q = np.diag([s.q_temperature**2, s.q_martensite**2])
         self._nis: deque[float] = deque(maxlen=s.window)
         self.x = np.array([math.nan, math.nan])
+        self.memory = self.model.empty_memory()
         self.P = np.zeros((2, 2))
         self.y_pred = math.nan
         self.innovation = math.nan
@@ -127,7 +145,8 @@ class ExtendedKalmanFilter:
         """Start at a wire held by ``hold_current`` (A) that reads ``y`` (mm).
 
         ξ from the reading (the contraction is affine in ξ), T the temperature at which the
-        current holds that phase (zero net heat flow) — the state the wire settles to.
+        current holds that phase (zero net heat flow) — the state the wire settles to; the
+        memory empty (reached by heating from martensite).
         """
         y = float(y)
         if not math.isfinite(y):
@@ -140,6 +159,7 @@ class ExtendedKalmanFilter:
             t = float(self.theta[2])
         s = self.settings
         self.x = np.array([t, xi])
+        self.memory = self.model.empty_memory()
         self.P = np.diag([s.p0_temperature**2, s.p0_martensite**2])
         self._nis.clear()
         self.gated = 0
@@ -148,6 +168,7 @@ class ExtendedKalmanFilter:
     def reset(self) -> None:
         """Forget the estimate (the next :meth:`start` begins again)."""
         self.x = np.array([math.nan, math.nan])
+        self.memory = self.model.empty_memory()
         self.P = np.zeros((2, 2))
         self._nis.clear()
         self.gated = 0
@@ -157,14 +178,17 @@ class ExtendedKalmanFilter:
     # ------------------------------------------------------------------ recursion
     def predict(self, u: float) -> None:
         """Propagate over one period with current ``u`` (A) held."""
-        out = self.model.step_jac(self.x, float(u), self.theta)
+        out = self.model.step_jac(self.x, self.memory, float(u), self.theta)
         x_next = np.asarray(out[0], dtype=float).ravel()
-        a = np.asarray(out[1], dtype=float).reshape(2, 2, order="F")
-        if not np.all(np.isfinite(x_next)) or not np.all(np.isfinite(a)):
+        m_next = np.asarray(out[1], dtype=float).ravel()
+        a = np.asarray(out[2], dtype=float).reshape(2, 2, order="F")
+        if not (np.all(np.isfinite(x_next)) and np.all(np.isfinite(a))
+                and np.all(np.isfinite(m_next))):
             # a model blow-up is not propagated: keep the estimate, inflate P
             self.P = self.P + 100.0 * self.Q
             return
         self.x = x_next
+        self.memory = m_next
         self.x[1] = min(max(self.x[1], 0.0), 1.0)
         # P⁻ = A P Aᵀ + Q
         self.P = a @ self.P @ a.T + self.Q
@@ -186,12 +210,32 @@ class ExtendedKalmanFilter:
         self._nis.append(nu * nu / big_s)
         # K = P⁻ Cᵀ / S
         k = (self.P @ c) / big_s
+        x_old = self.x.copy()
         self.x = self.x + k * nu
         self.x[1] = min(max(self.x[1], 0.0), 1.0)
+        self._translate_memory(self.x - x_old)
         # Joseph form: P = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ
         ikc = np.eye(2) - np.outer(k, c)
         self.P = ikc @ self.P @ ikc.T + s.r * np.outer(k, k)
         return True
+
+    def _translate_memory(self, dx: FloatArray) -> None:
+        """Move the stored reversal points with a correction ``dx = [ΔT, Δξ]``.
+
+        The correction re-anchors the state; the memory's points move with it, so the loops
+        keep the shape the model gave them: the differences between the present state and
+        each stored point (which set a new branch's scale and where a loop closes) contain
+        the model's own motion only, not the measurement noise the corrections carry. (Left
+        uncorrected, two reversals a few corrections apart give a branch scale that is the
+        ratio of two noises.)
+        """
+        depth = int(round(float(self.memory[1])))
+        nf = 4
+        for i in range(min(depth, (self.memory.size - 2) // nf)):
+            j = 2 + nf * i
+            self.memory[j] += dx[0]  # θ_A
+            self.memory[j + 1] += dx[0]  # θ_M
+            self.memory[j + 2] += dx[1]  # ξ
 
     # ------------------------------------------------------------------ health
     @property

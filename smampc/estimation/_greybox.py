@@ -41,6 +41,7 @@ from scipy.optimize import least_squares
 
 from smampc._validation import check_range
 from smampc.estimation._model import (
+    HYSTERESIS,
     LOT_NAMES,
     NOMINAL_LOT,
     compiled,
@@ -77,6 +78,8 @@ N_LEAD = 10
 #: convection correlation couples h_scale to the common offset of shift and ambient, which
 #: a position record hardly determines (see ``shift``/``t_amb``'s standard deviations).
 H_SCALE_FLOOR = 0.02
+#: Evaluation cap of the optimiser.
+MAX_NFEV = 400
 
 
 class PoorFitError(ValueError):
@@ -176,28 +179,39 @@ def run_identification(step: Callable[[float], float], hold_current: float, *,
 
 
 @functools.lru_cache(maxsize=8)
-def _record_functions(n: int, dt: float) -> tuple[ca.Function, ca.Function]:
-    """``(x0, u[1×n], θ) → (pos[1×n], A[4×n], Bθ[6×n], C[2×n])`` and ``(ξ0, i0, θ) → (T0, ∂T0/∂θ)``.
+def _record_functions(n: int, dt: float, hysteresis: str = "memory"
+                      ) -> tuple[ca.Function, ca.Function]:
+    """``(x0, m0, u[1×n], θ) → (pos[1×n], A[4×n], Bθ[6×n], C[2×n])`` and
+    ``(ξ0, i0, θ) → (T0, ∂T0/∂θ)``.
 
-    One SX stage (a period and its derivatives in x and θ) accumulated over the record by
-    ``mapaccum``; the sensitivity ``∂pos/∂θ`` is then a 2 × 3 forward recursion
-    (:func:`_simulate`). Compiled to C when a compiler is present.
+    One SX stage (a period and its derivatives in x and θ, the period's memory held fixed as
+    in :mod:`smampc.estimation._model`) accumulated over the record by ``mapaccum`` with the
+    state and the memory carried; the sensitivity ``∂pos/∂θ`` is then a 2 × 3 forward
+    recursion (:func:`_simulate`). Compiled to C when a compiler is present.
     """
-    m = wire_model(2, dt=dt)
+    m = wire_model(2, dt=dt, hysteresis=hysteresis)
+    nm = m.memory_size
     x = ca.SX.sym("x", 2)
+    mem = ca.SX.sym("m", nm)
+    m_fix = ca.SX.sym("m_fix", nm)
     u = ca.SX.sym("u")
     th = ca.SX.sym("theta", 3)
-    x_next = m.step(x, u, th)
+    x_fix = m.period(x, m_fix, u, th)
+    held = ca.Function("id_period", [x, m_fix, u, th],
+                       [x_fix, ca.reshape(ca.jacobian(x_fix, x), 4, 1),
+                        ca.reshape(ca.jacobian(x_fix, th), 6, 1)])
+    m_next = m.advance(x, mem, u, th)
+    x_next, a_k, b_k = held(x, m_next, u, th)
     pos, c = m.output(x_next, th)
-    stage = ca.Function("id_stage", [x, u, th],
-                        [x_next, pos, ca.reshape(ca.jacobian(x_next, x), 4, 1),
-                         ca.reshape(ca.jacobian(x_next, th), 6, 1), ca.reshape(c, 2, 1)])
-    acc = stage.mapaccum("id_acc", n, [0], [0])
+    stage = ca.Function("id_stage", [x, mem, u, th],
+                        [x_next, m_next, pos, a_k, b_k, ca.reshape(c, 2, 1)])
+    acc = stage.mapaccum("id_acc", n, [0, 1], [0, 1])
     x0m = ca.MX.sym("x0", 2)
+    m0m = ca.MX.sym("m0", nm)
     um = ca.MX.sym("u", 1, n)
     thm = ca.MX.sym("theta", 3)
-    outs = acc(x0m, um, ca.repmat(thm, 1, n))
-    record = ca.Function("id_record", [x0m, um, thm], list(outs[1:]))
+    outs = acc(x0m, m0m, um, ca.repmat(thm, 1, n))
+    record = ca.Function("id_record", [x0m, m0m, um, thm], list(outs[2:]))
     xi0 = ca.SX.sym("xi0")
     i0 = ca.SX.sym("i0")
     t0 = m.steady(xi0, i0, th)
@@ -208,11 +222,12 @@ def _record_functions(n: int, dt: float) -> tuple[ca.Function, ca.Function]:
 
 
 def _simulate(record: ca.Function, start: ca.Function, xi0: float, i0: float,
-              u_row: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]:
+              u_row: FloatArray, th: FloatArray, m0: FloatArray
+              ) -> tuple[FloatArray, FloatArray]:
     """Model positions (mm) over the record and their sensitivity to θ, shape (n, 3)."""
     t0, dt0 = start(xi0, i0, th)
     pos, am, bm, cm = (np.asarray(v, dtype=float) for v in record(
-        np.array([float(t0), xi0]), u_row, th))
+        np.array([float(t0), xi0]), m0, u_row, th))
     n = u_row.shape[1]
     sens = np.zeros((2, 3))
     sens[0] = np.asarray(dt0, dtype=float).ravel()
@@ -226,7 +241,8 @@ def _simulate(record: ca.Function, start: ca.Function, xi0: float, i0: float,
 
 def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
             dt: float = 0.1, sigma_y: float = 6e-3,
-            prior: ArrayLike = NOMINAL_LOT, prior_std: ArrayLike = LOT_PRIOR_STD) -> LotFit:
+            prior: ArrayLike = NOMINAL_LOT, prior_std: ArrayLike = LOT_PRIOR_STD,
+            hysteresis: str = "memory") -> LotFit:
     """Output-error fit of the lot parameters to a record from the hold state.
 
     Parameters
@@ -243,6 +259,11 @@ def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
         Measurement standard deviation, mm.
     prior, prior_std : array_like, shape (3,)
         Weak prior (mean and standard deviation).
+    hysteresis : {"memory", "duhem"}
+        The model's kinetics (:func:`smampc.estimation.wire_model`): the turning-point model
+        with return-point memory (default; the record starts with no reversal stored, the
+        wire having been brought to the hold point by heating from martensite), or the bare
+        Duhem form.
     """
     u = np.asarray(current, dtype=float).ravel()
     y = np.asarray(measured, dtype=float).ravel()
@@ -256,9 +277,13 @@ def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
     th_p = np.asarray(prior, dtype=float).ravel()
     sd_p = np.asarray(prior_std, dtype=float).ravel()
     n = u.shape[0]
-    record, start = _record_functions(n, float(dt))
+    if hysteresis not in HYSTERESIS:
+        raise ValueError(f"hysteresis={hysteresis!r} is not one of {HYSTERESIS}")
+    record, start = _record_functions(n, float(dt), hysteresis)
+    model = wire_model(2, dt=float(dt), hysteresis=hysteresis)
+    m0 = model.empty_memory()
     y0 = float(np.mean(y[: N_LEAD // 2]))
-    xi0 = min(max(float(wire_model(2, dt=float(dt)).xi_of_position(y0, th_p)), 0.0), 1.0)
+    xi0 = min(max(float(model.xi_of_position(y0, th_p)), 0.0), 1.0)
     u_row = u.reshape(1, n)
     lo = np.array([b[0] for b in LOT_BOUNDS])
     hi = np.array([b[1] for b in LOT_BOUNDS])
@@ -269,7 +294,7 @@ def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
         key = th.tobytes()
         if key not in cache:
             cache.clear()
-            cache[key] = _simulate(record, start, xi0, i0, u_row, th)
+            cache[key] = _simulate(record, start, xi0, i0, u_row, th, m0)
         return cache[key]
 
     def residual(th: FloatArray) -> FloatArray:
@@ -284,7 +309,7 @@ def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
 
     x0 = np.clip(th_p, lo + 1e-6, hi - 1e-6)
     sol: Any = least_squares(residual, x0, jac=jacobian, bounds=(lo, hi), method="trf",
-                             x_scale=sd_p, max_nfev=100, xtol=1e-10, ftol=1e-12)
+                             x_scale=sd_p, max_nfev=MAX_NFEV, xtol=1e-10, ftol=1e-12)
     th = np.asarray(sol.x, dtype=float)
     pos, _ = evaluate(th)
     res = y - pos

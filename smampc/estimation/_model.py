@@ -1,24 +1,36 @@
 """The wire's physics as a discrete-time predictor with symbolic lot parameters.
 
 One control period of the thermal–phase system of :mod:`smampc.plant._physics` (the same
-right-hand side the simulator integrates — never a second copy of the physics), written in
-CasADi symbols with
+right-hand side, heat flows and reversal memory the simulator integrates — never a second
+copy of the physics), written in CasADi symbols with
 
-* state ``x = [T (°C), ξ (–)]``, input ``u`` (current, A) held over the period;
+* continuous state ``x = [T (°C), ξ (–)]``, input ``u`` (current, A) held over the period;
+* the wire's **reversal memory** ``m`` (:class:`~smampc.plant._physics.ReversalMemory` in
+  its flat layout ``[direction, depth, θ_A0, θ_M0, ξ0, s0, θ_A1, …]``, ``2 + 4 ·
+  memory_depth`` numbers) as a *discrete* state: at the start of each period it is advanced
+  once from the sign of the net non-latent heat flow at ``(x, u)``
+  (:func:`~smampc.plant._physics.memory_update`), then held while the period is integrated
+  with the branch it selects (:func:`~smampc.plant._physics.memory_slope`) — exactly the
+  simulator's hold-interval rule, so a predicted minor loop closes at its reversal point and
+  the dead band after a reversal (a small cut of the current does not extend the wire) is in
+  the prediction;
 * lot parameters ``θ = [h_scale (–), shift (K), T_amb (°C)]`` left symbolic: ``h_scale``
   multiplies the convection, ``shift`` moves all four transformation temperatures
   (As, Af, Ms, Mf) together, ``T_amb`` is the ambient. Every other number is the *nominal*
-  wire's (``SmaParameters()`` defaults, the datasheet values), never the simulator's;
-* the heating/cooling branch chosen smoothly, ``w = ½(1 + tanh(q / smoothing))`` of the net
-  non-latent heat flow ``q`` (W/m), so that the map is differentiable;
-* the memoryless (Duhem) kinetics of the physics module: the predictor carries no
-  reversal-point stack. Over a 5-s prediction the estimator re-anchors ξ on the measurement
-  every sample, so the branch scaling of a turning-point model changes the prediction only
-  inside a minor loop that the horizon itself closes.
+  wire's (``SmaParameters()`` defaults, the datasheet values), never the simulator's.
 
-The functions are built once per (substeps, smoothing) and cached; :func:`compiled` turns a
-function into C (CasADi's code generator, the system C compiler, ``casadi.external``) when a
-compiler is present and keeps the CasADi virtual machine otherwise.
+Why the memory is a discrete state and not smoothed: its pushes and pops are decisions
+(which branch, which loop closes), not smooth functions. The linearisations ``A = ∂F/∂x``,
+``B = ∂F/∂u`` (EKF, Gauss–Newton) and ``∂F/∂θ`` (grey-box fit) are taken with the period's
+updated memory held fixed — the derivative of the branch the trajectory is on; a change of
+branch that a different current would cause is found by evaluating that current (the
+controller's candidate plans, the fit's residual), not by the derivative. The Duhem form
+(``hysteresis="duhem"``: the branch blended by ``½(1 + tanh(q / smoothing))``, the memory
+carried unchanged) is kept to measure what the memory changes.
+
+The functions are built once per argument set and cached; :func:`compiled` turns a function
+into C (CasADi's code generator, the system C compiler, ``casadi.external``) when a compiler
+is present and keeps the CasADi virtual machine otherwise.
 """
 
 from __future__ import annotations
@@ -39,12 +51,15 @@ from smampc.plant import _physics as ph
 from smampc.plant._parameters import SmaParameters
 
 __all__ = [
+    "HYSTERESIS",
     "LOT_NAMES",
     "NOMINAL_LOT",
     "WireModel",
     "compiled",
     "compiler_available",
+    "empty_memory",
     "lot_vector",
+    "memory_size",
     "wire_model",
 ]
 
@@ -54,6 +69,8 @@ FloatArray = NDArray[np.float64]
 LOT_NAMES: tuple[str, ...] = ("h_scale", "shift", "t_amb")
 #: The nominal lot: datasheet wire in still air at 25 °C.
 NOMINAL_LOT: tuple[float, float, float] = (1.0, 0.0, 25.0)
+#: Kinetics the predictor can use.
+HYSTERESIS: tuple[str, ...] = ("memory", "duhem")
 
 
 def _named(theta: Any) -> dict[str, Any]:
@@ -66,9 +83,11 @@ def _named(theta: Any) -> dict[str, Any]:
     return p
 
 
-def _ode(p: dict[str, Any], x: Any, u: Any, smoothing: float) -> Any:
+def _ode(p: dict[str, Any], x: Any, u: Any, smoothing: float,
+         memory: ph.ReversalMemory | None) -> Any:
     r = ph.rhs(ph.CASADI_OPS, p, x[0], x[1], u, branch="logistic", voltage=False,
-               spring=False, smoothing=smoothing)
+               spring=False, smoothing=None if memory is not None else smoothing,
+               memory=memory)
     return ca.vertcat(r["dT"], r["dxi"])
 
 
@@ -77,25 +96,44 @@ def _position_mm(p: dict[str, Any], xi: Any) -> Any:
     return 1e3 * ph.contraction(ph.CASADI_OPS, p, xi, sigma)
 
 
+def memory_size(memory_depth: int) -> int:
+    """Length of the flat memory vector, ``2 + 4 · memory_depth``."""
+    return 2 + len(ph.REVERSAL_FIELDS) * int(memory_depth)
+
+
+def empty_memory(memory_depth: int) -> FloatArray:
+    """The memory of a wire brought to its state by heating from martensite: no reversal
+    stored, on the heating branch (the simulator's reset memory)."""
+    return np.asarray(ph.ReversalMemory.empty(int(memory_depth)).flat(), dtype=float)
+
+
 @dataclass(frozen=True)
 class WireModel:
     """CasADi functions of the discrete-time wire model (see the module docstring).
 
+    ``m`` is the flat reversal memory (``memory_size`` numbers); every function that
+    advances a period returns the advanced memory, and derivatives hold it fixed.
+
     Attributes
     ----------
     step : casadi.Function
-        ``(x[2], u, θ[3]) → x_next[2]``.
+        ``(x[2], m, u, θ[3]) → (x_next[2], m_next)``.
+    advance : casadi.Function
+        ``(x, m, u, θ) → m_next``: the memory advanced at the period's start.
+    period : casadi.Function
+        ``(x, m_next, u, θ) → x_next``: the period integrated with the advanced memory
+        held (differentiate this one to hold the memory fixed).
     step_jac : casadi.Function
-        ``(x, u, θ) → (x_next[2], A[2×2] = ∂F/∂x, B[2] = ∂F/∂u, pos_next (mm),
+        ``(x, m, u, θ) → (x_next[2], m_next, A[2×2] = ∂F/∂x, B[2] = ∂F/∂u, pos_next (mm),
         C_next[1×2] = ∂pos/∂x at x_next)``: one EKF prediction or one sensitivity stage.
     output : casadi.Function
         ``(x, θ) → (pos (mm), C[1×2])``.
     rollout : casadi.Function
-        ``(x0[2], u[1×N], θ) → (pos[1×N], T[1×N])``: N periods (positions and temperatures
-        after each).
+        ``(x0[2], m0, u[1×N], θ) → (pos[1×N], T[1×N])``: N periods (positions and
+        temperatures after each).
     rollout_jac : casadi.Function
-        ``(x0, u[1×N], θ) → (x[2×N], A[4×N], B[2×N], pos[1×N], C[2×N])``: the trajectory
-        and every stage's linearisation (A column-major).
+        ``(x0, m0, u[1×N], θ) → (x[2×N], A[4×N], B[2×N], pos[1×N], C[2×N])``: the
+        trajectory and every stage's linearisation (A column-major).
     steady : casadi.Function
         ``(ξ, u, θ) → T`` with zero net heat flow (Newton, 30 iterations): the temperature
         the held current ``u`` keeps at phase ``ξ``.
@@ -110,10 +148,15 @@ class WireModel:
     n_substeps : int
         RK4 steps per period.
     smoothing : float
-        Branch blend width, W/m.
+        Branch blend width of the Duhem form, W/m.
+    hysteresis : {"memory", "duhem"}
+    memory_depth : int
+        Reversal points the memory keeps.
     """
 
     step: ca.Function
+    advance: ca.Function
+    period: ca.Function
     step_jac: ca.Function
     output: ca.Function
     rollout: ca.Function
@@ -125,11 +168,23 @@ class WireModel:
     dt: float
     n_substeps: int
     smoothing: float
+    hysteresis: str
+    memory_depth: int
+
+    @property
+    def memory_size(self) -> int:
+        """Length of the flat memory vector."""
+        return memory_size(self.memory_depth)
+
+    def empty_memory(self) -> FloatArray:
+        """See :func:`empty_memory`."""
+        return empty_memory(self.memory_depth)
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=16)
 def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
-               smoothing: float = 0.01, compile_c: bool = False) -> WireModel:
+               smoothing: float = 0.01, compile_c: bool = False,
+               hysteresis: str = "memory", memory_depth: int = 8) -> WireModel:
     """The predictor's CasADi functions (cached per argument set).
 
     Parameters
@@ -142,62 +197,100 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
         RK4 steps per period (5 × 20 ms by default; the simulator takes 5-ms steps: a
         grey-box fit with 20 steps per period gave the same parameters to four digits).
     smoothing : float
-        Width of the heating/cooling blend, W/m (heating at 0.85 A is ≈ 14 W/m).
+        Width of the heating/cooling blend of the Duhem form, W/m (heating at 0.85 A is
+        ≈ 14 W/m); unused with the memory.
     compile_c : bool
         Compile the per-sample functions to C (:func:`compiled`) when a compiler exists.
+    hysteresis : {"memory", "duhem"}
+        Kinetics: the turning-point model with return-point memory (default, as the
+        simulator's default wire) or the bare Duhem form.
+    memory_depth : int
+        Reversal points kept (the nominal wire's 8), 2 … 64.
     """
+    if hysteresis not in HYSTERESIS:
+        raise ValueError(f"hysteresis={hysteresis!r} is not one of {HYSTERESIS}")
+    if not 2 <= int(memory_depth) <= 64:
+        raise ValueError(f"memory_depth={memory_depth!r} is outside the allowed range [2, 64]")
+    depth = int(memory_depth)
+    nm = memory_size(depth)
+    ops = ph.CASADI_OPS
     x = ca.SX.sym("x", 2)
+    m = ca.SX.sym("m", nm)
+    m_fix = ca.SX.sym("m_fix", nm)
     u = ca.SX.sym("u")
     th = ca.SX.sym("theta", 3)
     p = _named([th[0], th[1], th[2]])
+    with_memory = hysteresis == "memory"
+    # the memory advanced once at the period's start, from the heat flow's sign (the
+    # simulator's rule), then held: the period is integrated with m_fix
+    if with_memory:
+        fl = ph.heat_flows(ops, p, x[0], x[1], u, voltage=False, spring=False)
+        mem_next = ph.memory_update(ops, p, ph.ReversalMemory.from_flat(m, depth),
+                                    fl["theta_a"], fl["theta_m"], x[1], fl["q"],
+                                    branch="logistic")
+        m_next = ca.vertcat(*mem_next.flat())
+        memo: ph.ReversalMemory | None = ph.ReversalMemory.from_flat(m_fix, depth)
+    else:
+        m_next = m
+        memo = None
     h = dt / n_substeps
     xk = x
     for _ in range(n_substeps):
-        k1 = _ode(p, xk, u, smoothing)
-        k2 = _ode(p, xk + 0.5 * h * k1, u, smoothing)
-        k3 = _ode(p, xk + 0.5 * h * k2, u, smoothing)
-        k4 = _ode(p, xk + h * k3, u, smoothing)
+        k1 = _ode(p, xk, u, smoothing, memo)
+        k2 = _ode(p, xk + 0.5 * h * k1, u, smoothing, memo)
+        k3 = _ode(p, xk + 0.5 * h * k2, u, smoothing, memo)
+        k4 = _ode(p, xk + h * k3, u, smoothing, memo)
         xk = xk + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     pos = _position_mm(p, x[1])
     output = ca.Function("wire_output", [x, th], [pos, ca.jacobian(pos, x)],
                          ["x", "theta"], ["pos", "C"])
     pos_next, c_next = output(xk, th)  # ∂pos/∂x evaluated at x_next
-    step = ca.Function("wire_step", [x, u, th], [xk], ["x", "u", "theta"], ["x_next"])
     a_mat = ca.jacobian(xk, x)
     b_vec = ca.jacobian(xk, u)
+    # the period with its memory given (derivatives hold it fixed), then the memory put in
+    period = ca.Function(
+        "wire_period", [x, m_fix, u, th],
+        [xk, ca.reshape(a_mat, 4, 1), b_vec, pos_next, ca.reshape(c_next, 2, 1)])
+    xn, an, bn, pn, cn = period(x, m_next, u, th)
+    step = ca.Function("wire_step", [x, m, u, th], [xn, m_next],
+                       ["x", "m", "u", "theta"], ["x_next", "m_next"])
+    advance = ca.Function("wire_advance", [x, m, u, th], [m_next],
+                          ["x", "m", "u", "theta"], ["m_next"])
+    period_x = ca.Function("wire_period_x", [x, m_fix, u, th], [xk],
+                           ["x", "m_next", "u", "theta"], ["x_next"])
     step_jac = ca.Function(
-        "wire_step_jac", [x, u, th],
-        [xk, ca.reshape(a_mat, 4, 1), b_vec, pos_next, ca.reshape(c_next, 2, 1)],
-        ["x", "u", "theta"], ["x_next", "A", "B", "pos_next", "C_next"],
+        "wire_step_jac", [x, m, u, th], [xn, m_next, an, bn, pn, cn],
+        ["x", "m", "u", "theta"], ["x_next", "m_next", "A", "B", "pos_next", "C_next"],
     )
 
-    # rollouts: mapaccum over N periods, the state carried
-    stage = ca.Function("wire_stage", [x, u, th], [xk, pos_next, xk[0]])
-    acc = stage.mapaccum("wire_acc", horizon, [0], [0])
+    # rollouts: mapaccum over N periods, the state and the memory carried
+    stage = ca.Function("wire_stage", [x, m, u, th], [xn, m_next, pn, xn[0]])
+    acc = stage.mapaccum("wire_acc", horizon, [0, 1], [0, 1])
     x0m = ca.MX.sym("x0", 2)
+    m0m = ca.MX.sym("m0", nm)
     um = ca.MX.sym("u", 1, horizon)
     thm = ca.MX.sym("theta", 3)
-    _, ps, ts = acc(x0m, um, ca.repmat(thm, 1, horizon))
-    rollout = ca.Function("wire_rollout", [x0m, um, thm], [ps, ts],
-                          ["x0", "u", "theta"], ["pos", "T"])
-    jac_acc = step_jac.mapaccum("wire_jac_acc", horizon, [0], [0])
-    xs2, am, bm, pm, cm = jac_acc(x0m, um, ca.repmat(thm, 1, horizon))
-    rollout_jac = ca.Function("wire_rollout_jac", [x0m, um, thm], [xs2, am, bm, pm, cm],
-                              ["x0", "u", "theta"], ["x", "A", "B", "pos", "C"])
+    _, _, ps, ts = acc(x0m, m0m, um, ca.repmat(thm, 1, horizon))
+    rollout = ca.Function("wire_rollout", [x0m, m0m, um, thm], [ps, ts],
+                          ["x0", "m0", "u", "theta"], ["pos", "T"])
+    jac_acc = step_jac.mapaccum("wire_jac_acc", horizon, [0, 1], [0, 1])
+    xs2, _, am, bm, pm, cm = jac_acc(x0m, m0m, um, ca.repmat(thm, 1, horizon))
+    rollout_jac = ca.Function("wire_rollout_jac", [x0m, m0m, um, thm], [xs2, am, bm, pm, cm],
+                              ["x0", "m0", "u", "theta"], ["x", "A", "B", "pos", "C"])
 
     # steady temperature at (ξ, u): Newton on q(T) = I² R'(ξ) − loss(T) from a warm guess
     xi_s = ca.SX.sym("xi")
     t_s = ca.SX.sym("T")
     rprime = (p["rho_a"] * (1.0 - xi_s) + p["rho_m"] * xi_s) / p["area"]
     qf = ca.Function("q", [t_s, xi_s, u, th],
-                     [u * u * rprime - ph.loss_per_length(ph.CASADI_OPS, p, t_s)])
+                     [u * u * rprime - ph.loss_per_length(ops, p, t_s)])
     dqf = ca.Function("dq", [t_s, xi_s, u, th], [ca.jacobian(qf(t_s, xi_s, u, th), t_s)])
     tt = th[2] + 20.0
     for _ in range(30):
         tt = tt - qf(tt, xi_s, u, th) / dqf(tt, xi_s, u, th)
     steady = ca.Function("wire_steady", [xi_s, u, th], [tt], ["xi", "u", "theta"], ["T"])
     rp_x = (p["rho_a"] * (1.0 - x[1]) + p["rho_m"] * x[1]) / p["area"]
-    loss_x = ph.loss_per_length(ph.CASADI_OPS, p, x[0])
+    loss_x = ph.loss_per_length(ops, p, x[0])
     hold = ca.Function("wire_hold", [x, th], [ca.sqrt(ca.fmax(loss_x, 0.0) / rp_x)],
                        ["x", "theta"], ["current"])
     pos_s = ca.SX.sym("pos")
@@ -209,11 +302,12 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
         step_jac = compiled(step_jac)
         rollout = compiled(rollout)
         rollout_jac = compiled(rollout_jac)
-    return WireModel(step=step, step_jac=step_jac, output=output, rollout=rollout,
+    return WireModel(step=step, advance=advance, period=period_x, step_jac=step_jac, output=output, rollout=rollout,
                      rollout_jac=rollout_jac, steady=steady, hold=hold,
                      xi_of_position=xi_of_position,
                      horizon=int(horizon), dt=float(dt), n_substeps=int(n_substeps),
-                     smoothing=float(smoothing))
+                     smoothing=float(smoothing), hysteresis=hysteresis,
+                     memory_depth=depth)
 
 
 def compiler_available() -> bool:

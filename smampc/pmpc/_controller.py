@@ -3,7 +3,12 @@
 The receding-horizon structure of GPC — preview of the reference, a move weight, the current
 box — with the CARIMA predictor replaced by the wire's own physics (a NEPSAC/EPSAC-style
 nonlinear GPC): the thermal–phase model of :mod:`smampc.estimation` predicts the position
-over ``N`` samples from the EKF's state estimate. Each sample:
+over ``N`` samples from the EKF's state estimate. The predictor carries the wire's reversal
+memory (return-point memory and wiping-out, the simulator's turning-point model): every
+prediction over the horizon starts from the EKF's current memory and advances it once per
+sample exactly as the EKF (and the simulator) does, so a plan that cuts the current after a
+heating move sees the dead band it enters, and a plan that re-heats after a cooling move sees
+the loop close at its reversal point. Each sample:
 
 1. **validate** the measurement (finite, inside ``[y_min, y_max]``); an invalid sample is
    not given to the estimator and holds the command; ``latch_after`` consecutive invalid
@@ -51,6 +56,7 @@ from smampc._validation import check_int, check_range
 from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
 from smampc.estimation._greybox import MAX_FIT_RMSE, LotFit, fit_lot, run_identification
 from smampc.estimation._model import (
+    HYSTERESIS,
     NOMINAL_LOT,
     WireModel,
     compiler_available,
@@ -110,6 +116,11 @@ class PhysicsMpcSettings:
         Estimator settings (default :class:`EkfSettings`).
     compiled : bool or None
         Compile the predictor to C (None: when a compiler is present).
+    hysteresis : {"memory", "duhem"}
+        The predictor's kinetics (:func:`smampc.estimation.wire_model`): with return-point
+        memory (default) or the bare Duhem form.
+    memory_depth : int
+        Reversal points the predictor's memory keeps (2 … 64).
     """
 
     horizon: int = 50
@@ -131,6 +142,8 @@ class PhysicsMpcSettings:
     dt: float = 0.1
     ekf: EkfSettings | None = field(default=None)
     compiled: bool | None = None
+    hysteresis: str = "memory"
+    memory_depth: int = 8
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -154,6 +167,9 @@ class PhysicsMpcSettings:
         put("latch_after", check_int("latch_after", self.latch_after, 1))
         put("thermal_hold", check_range("thermal_hold", self.thermal_hold, 0.0, lo_open=True))
         put("dt", check_range("dt", self.dt, 0.0, 60.0, lo_open=True))
+        if self.hysteresis not in HYSTERESIS:
+            raise ValueError(f"hysteresis={self.hysteresis!r} is not one of {HYSTERESIS}")
+        put("memory_depth", check_int("memory_depth", self.memory_depth, 2, 64))
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
@@ -197,7 +213,9 @@ class PhysicsMpc:
         self.hold_current = check_range("hold_current", hold_current, s.u_min, s.u_max)
         self.theta = lot_vector(theta)
         use_c = compiler_available() if s.compiled is None else bool(s.compiled)
-        self.model: WireModel = wire_model(s.horizon, dt=s.dt, compile_c=use_c)
+        self.model: WireModel = wire_model(s.horizon, dt=s.dt, compile_c=use_c,
+                                           hysteresis=s.hysteresis,
+                                           memory_depth=s.memory_depth)
         self.compiled = use_c
         self.horizon = s.horizon
         n = s.horizon
@@ -231,7 +249,7 @@ class PhysicsMpc:
         """
         s = PhysicsMpcSettings() if settings is None else settings
         u, y = run_identification(step, hold_current, i_max=s.u_max, dt=s.dt)
-        fit = fit_lot(u, y, hold_current, dt=s.dt).require(max_rmse)
+        fit = fit_lot(u, y, hold_current, dt=s.dt, hysteresis=s.hysteresis).require(max_rmse)
         ctrl = cls(hold_current, fit.theta, s)
         ctrl.fit = fit
         return ctrl
@@ -335,6 +353,7 @@ class PhysicsMpc:
             "temperature_estimate": float(self.ekf.x[0]),
             "temperature_std": self.ekf.temperature_std if self.ekf.started else math.nan,
             "martensite_estimate": float(self.ekf.x[1]),
+            "reversals": float(self.ekf.memory[1]),
             "innovation": float(self.ekf.innovation),
             "nis": self.ekf.nis,
             "thermal_cap": self._cap,
@@ -372,10 +391,11 @@ class PhysicsMpc:
         """Candidates, then Gauss–Newton from the best ``n_starts``: (plan, cost, index)."""
         s = self.settings
         x0 = self.ekf.x.copy()
+        m0 = self.ekf.memory.copy()
         plans = self._candidates(x0)
         k = plans.shape[1]
         pos, temp = (np.asarray(v, dtype=float).reshape(s.horizon, k, order="F")
-                     for v in self._rollout_many(x0, plans.T.reshape(1, -1), self.theta))
+                     for v in self._rollout_many(x0, m0, plans.T.reshape(1, -1), self.theta))
         costs = self._costs(pos, temp, plans, ref)
         costs = np.where(np.isfinite(costs), costs, np.inf)
         rank = costs.copy()
@@ -385,7 +405,7 @@ class PhysicsMpc:
         for ix in order:
             if not math.isfinite(costs[ix]):
                 continue
-            plan, c = self._gauss_newton(x0, plans[:, ix].copy(), float(costs[ix]), ref)
+            plan, c = self._gauss_newton(x0, m0, plans[:, ix].copy(), float(costs[ix]), ref)
             key = c - (s.candidate_margin if ix == 0 else 0.0)
             if best is None or key < best[0]:
                 best = (key, c, plan, int(ix))
@@ -393,13 +413,13 @@ class PhysicsMpc:
             raise ArithmeticError("no candidate plan has a finite cost")
         return best[2], best[1], float(best[3])
 
-    def _gauss_newton(self, x0: FloatArray, u: FloatArray, cost: float,
+    def _gauss_newton(self, x0: FloatArray, m0: FloatArray, u: FloatArray, cost: float,
                       ref: FloatArray) -> tuple[FloatArray, float]:
         s = self.settings
         n = s.horizon
         for _ in range(s.gn_iterations):
             xs, am, bm, pm, cm = (np.asarray(v, dtype=float)
-                                  for v in self.model.rollout_jac(x0, u.reshape(1, n),
+                                  for v in self.model.rollout_jac(x0, m0, u.reshape(1, n),
                                                                   self.theta))
             temp = xs[0]
             pos = pm.ravel()
@@ -432,7 +452,7 @@ class PhysicsMpc:
                 trial = np.clip(u[:, None] + step[:, None] * _ALPHAS[None, :],
                                 s.u_min, s.u_max)
                 pk, tk = (np.asarray(v, dtype=float).reshape(n, _ALPHAS.size, order="F")
-                          for v in self._rollout_alpha(x0, trial.T.reshape(1, -1),
+                          for v in self._rollout_alpha(x0, m0, trial.T.reshape(1, -1),
                                                        self.theta))
                 ck = self._costs(pk, tk, trial, ref)
                 ck = np.where(np.isfinite(ck), ck, np.inf)
