@@ -2,12 +2,14 @@
 
 The estimator is compared with the simulated wire's true state (which only the test reads),
 the fit with a lot-varied wire whose parameters are known, and the refusal with a record the
-model cannot explain.
+model cannot explain. Every wire has the simulator's default kinetics (return-point memory)
+unless a test says otherwise (the Duhem wire: model mismatch).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 
@@ -24,7 +26,7 @@ from smampc.estimation import (
     identification_current,
     run_identification,
 )
-from smampc.estimation._model import wire_model
+from smampc.estimation._model import empty_memory, wire_model
 from smampc.experiments import settle_current
 from smampc.plant import SmaActuator, SmaParameters
 
@@ -35,15 +37,20 @@ def _held_wire(params: SmaParameters, seed: int) -> tuple[SmaActuator, float]:
     Settled: a wire still creeping at the start of the record biases the output-error fit
     along the direction it hardly determines (a common offset of shift and ambient).
     """
-    i0, state = settle_current(params, 2.5, settle_time=150.0)
-    p = dataclasses.replace(params, initial_temperature=float(state[0]),
-                            initial_martensite=float(state[1]))
+    p, i0 = _settled(params)
     return SmaActuator(p, seed=seed), i0
+
+
+@functools.lru_cache(maxsize=8)
+def _settled(params: SmaParameters) -> tuple[SmaParameters, float]:
+    i0, state = settle_current(params, 2.5, settle_time=150.0)
+    return dataclasses.replace(params, initial_temperature=float(state[0]),
+                               initial_martensite=float(state[1])), i0
 
 
 @pytest.fixture(scope="module")
 def nominal_record() -> dict[str, object]:
-    plant, i0 = _held_wire(SmaParameters(hysteresis="duhem"), seed=3)
+    plant, i0 = _held_wire(SmaParameters(), seed=3)
     u = identification_current(i0)
     y, temp, xi = [], [], []
     for v in u:
@@ -77,9 +84,52 @@ def test_ekf_tracks_the_true_state(nominal_record):
     assert 0.1 < ekf.nis < 10.0
 
 
+def test_predictor_has_the_wires_return_point_memory():
+    """Open loop from the hold state, nominal parameters: the predictor with memory follows
+    the simulated wire (heat pulse, dead band after the reversal, cooling, minor loops of a
+    dither) to the sensor's size; the memoryless (Duhem) predictor ratchets away from it."""
+    plant, i0 = _held_wire(SmaParameters(), seed=0)
+    u = np.r_[np.full(10, 0.5), np.full(40, 0.0), np.full(60, i0),
+              np.tile(np.r_[np.full(5, i0 + 0.03), np.full(5, i0 - 0.03)], 8)]
+    true_pos = []
+    for v in u:
+        plant.step(float(v))
+        true_pos.append(plant.last.position)
+    true_pos = np.array(true_pos)
+    x0 = np.array([plant.params.initial_temperature, plant.params.initial_martensite])
+    errors = {}
+    for kinetics in ("memory", "duhem"):
+        m = wire_model(len(u), hysteresis=kinetics)
+        pos, _ = m.rollout(x0, empty_memory(8), u.reshape(1, -1), [1.0, 0.0, 25.0])
+        errors[kinetics] = np.abs(np.asarray(pos).ravel() - true_pos)
+    assert errors["memory"].max() < 0.01, errors["memory"].max()
+    assert errors["duhem"].max() > 0.1, errors["duhem"].max()
+
+
+def test_ekf_memory_follows_the_wire_through_minor_loops():
+    """A dither about the hold current: the EKF's stack records the reversals and closes the
+    loops (its depth stays bounded), and the estimate stays on the wire."""
+    plant, i0 = _held_wire(SmaParameters(), seed=4)
+    ekf = ExtendedKalmanFilter()
+    ekf.start(plant.last.measured, i0)
+    u = np.r_[np.full(10, i0 + 0.1), np.full(30, 0.0), np.full(20, i0),
+              np.tile(np.r_[np.full(4, i0 + 0.04), np.full(4, i0 - 0.04)], 10)]
+    depths, err = [], []
+    for v in u:
+        y = plant.step(float(v))
+        ekf.predict(float(v))
+        ekf.update(y)
+        depths.append(ekf.memory[1])
+        err.append(ekf.x[1] - plant.last.martensite)
+    assert max(depths) >= 2  # reversals were stored
+    assert max(depths) <= 8
+    assert np.sqrt(np.mean(np.square(err))) < 0.01
+    assert not ekf.diverged
+
+
 def test_ekf_start_from_hold_current():
     """Start-up: ξ from the reading, T the temperature the hold current keeps."""
-    plant, i0 = _held_wire(SmaParameters(hysteresis="duhem"), seed=0)
+    plant, i0 = _held_wire(SmaParameters(), seed=0)
     ekf = ExtendedKalmanFilter()
     ekf.start(plant.last.measured, i0)
     assert ekf.x[0] == pytest.approx(plant.last.temperature, abs=1.5)
@@ -92,7 +142,7 @@ def test_ekf_start_from_hold_current():
 
 def test_ekf_gate_and_divergence():
     """A spike is gated (the estimate does not move); a run of them flags divergence."""
-    plant, i0 = _held_wire(SmaParameters(hysteresis="duhem"), seed=0)
+    plant, i0 = _held_wire(SmaParameters(), seed=0)
     s = EkfSettings(gate_limit=3)
     ekf = ExtendedKalmanFilter(settings=s)
     y = plant.last.measured
@@ -112,7 +162,7 @@ def test_ekf_gate_and_divergence():
     # a consistent filter's NIS (mean ≈ 1) against a wrongly small R: divergence by NIS
     ekf2 = ExtendedKalmanFilter(settings=EkfSettings(r=1e-9, q_temperature=1e-3,
                                                      q_martensite=1e-6, window=10))
-    plant2, _ = _held_wire(SmaParameters(hysteresis="duhem"), seed=1)
+    plant2, _ = _held_wire(SmaParameters(), seed=1)
     ekf2.start(plant2.last.measured, i0)
     for _ in range(30):
         ekf2.predict(i0)
@@ -143,8 +193,9 @@ def test_compiled_predictor_equals_the_vm():
     x0 = np.array([71.6, 0.5])
     u = np.linspace(0.0, 0.85, 10).reshape(1, 10)
     th = np.array([1.0, 0.0, 25.0])
-    a = np.asarray(m.rollout(x0, u, th)[0])
-    b = np.asarray(c(x0, u, th)[0])
+    m0 = m.empty_memory()
+    a = np.asarray(m.rollout(x0, m0, u, th)[0])
+    b = np.asarray(c(x0, m0, u, th)[0])
     np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
 
 
@@ -153,26 +204,42 @@ LOT_WIRE = {"h_scale": 0.75, "a_s": 71.0, "a_f": 81.0, "m_s": 55.0, "m_f": 45.0,
             "t_amb": 28.0}
 
 
-def test_greybox_recovers_a_lot_varied_wire():
-    """Known parameters of a perturbed wire lie within 3 reported standard deviations."""
-    params = SmaParameters(hysteresis="duhem", **LOT_WIRE)
-    plant, i0 = _held_wire(params, seed=5)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("lot", ["nominal", "varied"])
+def test_greybox_recovers_the_wire(lot, seed):
+    """Known parameters of a nominal and a lot-varied wire (both with return-point memory)
+    lie within 3 reported standard deviations, for three noise seeds."""
+    params = SmaParameters(**LOT_WIRE) if lot == "varied" else SmaParameters()
+    plant, i0 = _held_wire(params, seed=seed)
     u, y = run_identification(plant.step, i0)
     fit = fit_lot(u, y, i0).require()
-    truth = np.array([LOT_WIRE["h_scale"], LOT_WIRE["a_s"] - 68.0, LOT_WIRE["t_amb"]])
+    truth = np.array([params.h_scale, params.a_s - 68.0, params.t_amb])
     z = np.abs(fit.theta - truth) / fit.std
     assert np.all(z < 3.0), dict(zip(LOT_NAMES, z, strict=True))
     # the residual is the sensor's (≈ 6 µm), far below the refusal threshold
-    assert fit.rmse < 0.012
+    assert fit.rmse < 0.008
     assert fit.rmse < MAX_FIT_RMSE
-    # h_scale is determined to a few per cent; it moved far from the nominal 1
+    # h_scale is determined to a few per cent
     assert fit.std[0] < 0.05
-    assert abs(fit.theta[0] - 1.0) > 5 * fit.std[0]
+    if lot == "varied":
+        assert abs(fit.theta[0] - 1.0) > 5 * fit.std[0]  # it moved far from the nominal 1
     # shift and ambient are nearly collinear in a position record; their difference (the
     # band's distance above ambient) is well determined
     d = np.array([0.0, 1.0, -1.0])
     assert math.sqrt(d @ fit.covariance @ d) < 1.5
     assert abs(d @ (fit.theta - truth)) < 3 * math.sqrt(d @ fit.covariance @ d) + 0.5
+
+
+def test_greybox_under_model_mismatch_duhem_wire():
+    """A wire with the other kinetics (bare Duhem, which ratchets): the memory model still
+    fits it below the refusal threshold, with a residual above the sensor's (the mismatch
+    shows) and an uncertainty, inflated by that residual, that covers the truth."""
+    plant, i0 = _held_wire(SmaParameters(hysteresis="duhem"), seed=0)
+    u, y = run_identification(plant.step, i0)
+    fit = fit_lot(u, y, i0).require()
+    assert 0.008 < fit.rmse < MAX_FIT_RMSE
+    truth = np.array([1.0, 0.0, 25.0])
+    assert np.all(np.abs(fit.theta - truth) < 3.0 * fit.std)
 
 
 def test_greybox_refuses_a_poor_fit(nominal_record):

@@ -21,7 +21,7 @@ SMALL = PhysicsMpcSettings(horizon=20, candidate_lengths=(1, 2, 3, 6, 10, 15), c
 
 @pytest.fixture(scope="module")
 def held() -> tuple[SmaParameters, float]:
-    p = SmaParameters(hysteresis="duhem")
+    p = SmaParameters()
     i0, state = settle_current(p, 2.5)
     return dataclasses.replace(p, initial_temperature=float(state[0]),
                                initial_martensite=float(state[1])), i0
@@ -56,32 +56,45 @@ def test_box_qp_iteration_cap_returns_a_feasible_point(rng):
 
 
 # ---------------------------------------------------------------------------- the law
-def _ipopt_refine(ctrl: PhysicsMpc, x0: np.ndarray, ref: np.ndarray,
-                  start: np.ndarray) -> float:
-    """The same horizon problem solved by IPOPT (limited-memory Hessian) from ``start``."""
+def _ipopt_reference(ctrl: PhysicsMpc, x0: np.ndarray, ref: np.ndarray,
+                     starts: list[np.ndarray]) -> tuple[ca.Function, float]:
+    """The same horizon problem written independently as one CasADi expression, and the best
+    cost IPOPT (limited-memory Hessian) reaches from ``starts`` (each start's own cost
+    included: IPOPT on a piecewise-smooth problem need not end below its start).
+
+    The reversal memory is advanced symbolically as in the predictor (its decisions are
+    piecewise constant in u: IPOPT sees the branch the trajectory is on)."""
     s = ctrl.settings
     n = s.horizon
     u = ca.SX.sym("u", n)
     x = ca.SX(x0)
+    mem = ca.SX(ctrl.ekf.memory)
     cost = 0
     for j in range(n):
-        x = ctrl.model.step(x, u[j], ctrl.theta)
+        x, mem = ctrl.model.step(x, mem, u[j], ctrl.theta)
         pos, _ = ctrl.model.output(x, ctrl.theta)
         prev = ctrl.u_prev if j == 0 else u[j - 1]
         cost += ((pos - ref[j]) ** 2 + s.move_weight * (u[j] - prev) ** 2
                  + s.ceiling_weight * ca.fmax(x[0] - s.t_ceiling, 0.0) ** 2)
+    f = ca.Function("f", [u], [cost])
     solver = ca.nlpsol("ref", "ipopt", {"x": u, "f": cost},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-12,
                         "ipopt.max_iter": 200,
                         "ipopt.hessian_approximation": "limited-memory"})
-    return float(solver(x0=start, lbx=s.u_min, ubx=s.u_max)["f"])
+    best = math.inf
+    for start in starts:
+        sol = solver(x0=start, lbx=s.u_min, ubx=s.u_max)
+        u_opt = np.clip(np.asarray(sol["x"]).ravel(), s.u_min, s.u_max)
+        best = min(best, float(f(start)), float(f(u_opt)))
+    return f, best
 
 
 @pytest.mark.parametrize("target", [2.8, 1.5])
 def test_law_against_ipopt_on_the_same_horizon_problem(held, target):
     """A step up (heating branch) and a step down inside the dead band: Gauss–Newton with
-    the box QP, run to convergence, reaches IPOPT's optimum of the same problem (IPOPT
-    started from the law's plan, so it can only improve on it) within 10 %."""
+    the box QP, run to convergence, reaches the best of IPOPT's solutions of the same
+    problem (from the law's plan, 0 A, the hold current and 0.85 A) within 10 %, and the
+    law's cost is that problem's cost of its plan."""
     params, i0 = held
     settings = dataclasses.replace(SMALL, horizon=10, candidate_lengths=(1, 2, 3, 6),
                                    gn_iterations=15)
@@ -90,8 +103,10 @@ def test_law_against_ipopt_on_the_same_horizon_problem(held, target):
     ref = np.r_[np.full(2, 2.5), np.full(8, target)]
     x0 = ctrl.ekf.x.copy()
     plan, cost, _ = ctrl._optimise(ref)
-    best = _ipopt_refine(ctrl, x0, ref, plan)
-    assert best <= cost * (1.0 + 1e-9) + 1e-12
+    n = settings.horizon
+    f, best = _ipopt_reference(ctrl, x0, ref, [plan, np.zeros(n), np.full(n, i0),
+                                               np.full(n, 0.85)])
+    assert float(f(plan)) == pytest.approx(cost, rel=1e-9, abs=1e-12)
     assert cost <= 1.1 * best + 2e-5, (cost, best)
     assert np.all(plan >= 0.0) and np.all(plan <= 0.85)
 
