@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import cho_factor, cho_solve
 
 __all__ = ["BoxQpResult", "box_qp"]
 
@@ -90,10 +91,14 @@ def box_qp(h: FloatArray, g: FloatArray, lo: FloatArray, hi: FloatArray, *,
         free = active == 0
         target = d.copy()
         if np.any(free):
-            fixed = ~free
-            rhs = -(g[free] + h[np.ix_(free, fixed)] @ d[fixed])
-            c = np.linalg.cholesky(h[np.ix_(free, free)])
-            target[free] = np.linalg.solve(c.T, np.linalg.solve(c, rhs))
+            fi = np.flatnonzero(free)
+            fx = np.flatnonzero(~free)
+            h_f = h.take(fi, axis=0)
+            rhs = -(g[fi] + h_f.take(fx, axis=1) @ d[fx])
+            # one Cholesky of the free block (LAPACK potrf/potrs)
+            target[fi] = cho_solve(cho_factor(h_f.take(fi, axis=1), lower=True,
+                                              check_finite=False),
+                                   rhs, check_finite=False)
         p = target - d
         bound_tol = tol * (1.0 + np.abs(d))
         below = free & (target < lo - bound_tol)
