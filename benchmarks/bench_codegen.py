@@ -58,13 +58,13 @@ import casadi as ca
 import numpy as np
 from _calibrate import calibrate, floor_line, floor_ns, floors, header, load, pin_to_one_core
 
-from smampc._adaptive_graph import schur_cohn_reflections
 from smampc.adaptive import (
     AdaptiveGpc,
     AdaptiveGpcSettings,
     build_step_function,
     default_start_model,
 )
+from smampc.adaptive.graph import schur_cohn_reflections
 from smampc.codegen import (
     CompiledController,
     build_constrained_step_function,
@@ -74,7 +74,7 @@ from smampc.codegen import (
 from smampc.codegen._build import STRICT_FLAGS
 from smampc.codegen._generate import templates_dir
 from smampc.codegen._native import StepBackend, compile_step
-from smampc.constrained import ConstrainedGpc
+from smampc.gpc.constrained import ConstrainedGpc
 from smampc.identification import SafetyNets
 from smampc.model import Carima
 from smampc.plant import SmaActuator
@@ -436,8 +436,8 @@ def main() -> int:
     )
     old_step, old_man = build_step_function(s_old, initial_model(s_old))
     graph = AdaptiveGpc(initial_model(), S).graph
-    from smampc._gpc_graph import first_move_function
     from smampc.gpc import gpc_graph
+    from smampc.gpc.graph import first_move_function
 
     lean = first_move_function(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight)
     law_qr = gpc_graph(S.na, S.nb, S.delay, S.n1, S.n2, S.nu, S.move_weight).law

@@ -16,8 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from smampc.constrained import ConstrainedGpc
 from smampc.gpc import Gpc, gpc_graph
+from smampc.gpc.constrained import ConstrainedGpc
 from smampc.model import Carima
 
 NA, NB, D, N1, N2, NU, LAM = 5, 4, 3, 4, 20, 7, 0.25

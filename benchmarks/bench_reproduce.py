@@ -14,9 +14,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from smampc._experiments_suite import run_suite, write_outputs
-from smampc.bound import BoundSettings, tracking_bound
 from smampc.experiments import EXPERIMENTS
+from smampc.experiments.bound import BoundSettings, tracking_bound
+from smampc.experiments.reproduce import run_suite, write_outputs
 
 
 def main() -> int:

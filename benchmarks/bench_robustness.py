@@ -11,7 +11,7 @@ import statistics
 import sys
 import time
 
-from smampc.robustness import RobustnessSettings, run_study
+from smampc.experiments.robustness import RobustnessSettings, run_study
 
 
 def _time(settings: RobustnessSettings, scheduler: str | None, workers: int, repeat: int

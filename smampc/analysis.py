@@ -33,8 +33,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array, check_int, check_range
-from smampc.gpc import Gpc, GpcSettings, gpc_graph
+from smampc._lib.validation import check_array, check_int, check_range
+from smampc.gpc.controller import Gpc, GpcSettings, gpc_graph
 from smampc.model import Carima
 
 __all__ = [

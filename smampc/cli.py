@@ -38,7 +38,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from smampc._extras import MissingExtraError
+from smampc._lib.extras import MissingExtraError
 
 __all__ = ["build_parser", "check_out_path", "main", "version"]
 
@@ -103,14 +103,14 @@ def check_out_path(name: str, value: str | os.PathLike[str]) -> Path:
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
-    from smampc._validation import check_int
+    from smampc._lib.validation import check_int
 
     try:
         seed = check_int("seed", args.seed, 0)
         check_out_path("--out", args.out)
     except (TypeError, ValueError) as exc:
         return _invalid("plant", exc)
-    from smampc.plant_demo import plant_demo
+    from smampc.plant.demo import plant_demo
 
     t0 = time.perf_counter()
     ok = plant_demo(Path(args.out), seed=seed)
@@ -126,7 +126,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from smampc.experiments import reproduce_main
+    from smampc.experiments.suite import reproduce_main
 
     try:
         check_out_path("--out", args.out)
@@ -139,7 +139,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_bound(args: argparse.Namespace) -> int:
-    from smampc._bound_study import bound_study_main
+    from smampc.experiments.bound_study import bound_study_main
 
     return int(bound_study_main(Path(args.out), seed=args.seed, quick=args.quick,
                                 block=args.block, max_iter=args.max_iter,
@@ -147,7 +147,7 @@ def _cmd_bound(args: argparse.Namespace) -> int:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
-    from smampc.robustness import robustness_main
+    from smampc.experiments.robustness import robustness_main
 
     try:  # the outputs are checked before the study runs, not after it
         check_out_path("--out", args.out)
@@ -325,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
                         'None: a local Dask cluster of --workers processes')
     p.add_argument("--connect-timeout", type=float, default=None, metavar="SECONDS",
                    help="seconds to wait for --scheduler; None: "
-                        "smampc.robustness.CONNECT_TIMEOUT (10 s)")
+                        "smampc.experiments.robustness.CONNECT_TIMEOUT (10 s)")
     p.add_argument("--workers", type=int, default=2,
                    help="worker processes of the local cluster (without --scheduler)")
     p.add_argument("--seed", type=int, default=0,

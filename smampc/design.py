@@ -50,16 +50,18 @@ from typing import Any
 
 import numpy as np
 
-from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, default_start_model, model_check
+from smampc.adaptive.controller import (
+    AdaptiveGpc,
+    AdaptiveGpcSettings,
+    default_start_model,
+    model_check,
+)
+from smampc.exceptions import DesignError
 from smampc.model import Carima
 
 __all__ = ["Design", "DesignError", "load_design", "save_design"]
 
 _NONE = "none"
-
-
-class DesignError(ValueError):
-    """A design file that cannot be read: bad TOML, an unknown key, or an invalid value."""
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,7 @@ class Design:
 
     def step_function(self) -> tuple[Any, dict[str, Any]]:
         """The design's step as a CasADi Function and manifest (what ``codegen`` compiles)."""
-        from smampc.adaptive import build_step_function
+        from smampc.adaptive.controller import build_step_function
 
         return build_step_function(self.controller, self.start_model)
 

@@ -56,7 +56,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._validation import check_range
+from smampc._lib.validation import check_range
 
 __all__ = ["METRIC_KEYS", "compute_metrics", "step_segment_metrics"]
 

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
-from smampc._validation import check_array, check_int, check_range
+from smampc._lib.validation import check_array, check_int, check_range
 
 __all__ = ["Carima"]
 

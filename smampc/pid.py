@@ -11,7 +11,7 @@ The controller is the textbook parallel PID of Åström & Hägglund (*Advanced P
 * guards: ``dt ≤ 0`` or a non-finite setting raises at construction; at run time a non-finite
   measurement or reference holds the last command (never NaN); ``Ki = 0`` is a plain PD with a
   constant bias and nothing is divided by ``Ki``;
-* optional **protection** (:class:`smampc._protection.Protection`, the rules every controller
+* optional **protection** (:class:`smampc.safety.protection.Protection`, the rules every controller
   and the Supervisor share): validation with a latched fault after ``latch_after`` invalid
   samples, the plausibility rules, a thermal estimate advanced by the measured elapsed time,
   the thermal cap and trip, an overrun fault. :meth:`PidDesign.pid` (the rig's baseline)
@@ -48,10 +48,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
 
-from smampc._protection import Protection
-from smampc._safety_settings import ThermalModel
-from smampc._validation import check_finite, check_range
+from smampc._lib.validation import check_finite, check_range
 from smampc.model import Carima
+from smampc.safety.protection import Protection
+from smampc.safety.settings import ThermalModel
 
 __all__ = [
     "Pid",
@@ -582,7 +582,7 @@ class PidDesign:
         ``protection="sma"`` (default) gives it the shared protection with the default wire's
         thermal model (:meth:`smampc.safety.ThermalModel.sma_default`) when the drive is
         heating-only (``u_min ≥ 0``); a bipolar output (``u_min < 0``, not an SMA drive) gets
-        none. ``None``: the bare law; or pass a :class:`~smampc._protection.Protection`.
+        none. ``None``: the bare law; or pass a :class:`~smampc.safety.protection.Protection`.
         """
         if protection == "sma":
             protection = (

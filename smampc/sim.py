@@ -31,8 +31,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._provenance import from_json_safe, to_json_safe, versions
-from smampc._validation import check_array, check_finite, check_int, check_range
+from smampc._lib.provenance import from_json_safe, to_json_safe, versions
+from smampc._lib.validation import check_array, check_finite, check_int, check_range
 from smampc.model import Carima
 
 __all__ = [
@@ -523,7 +523,7 @@ class SimResult:
     def to_json(self, path: str | Path) -> None:
         """Write everything as strict JSON.
 
-        Non-finite numbers follow the toolbox's one rule (``smampc._provenance``): ``null``,
+        Non-finite numbers follow the toolbox's one rule (``smampc._lib.provenance``): ``null``,
         which alone means NaN, and for ±∞ a sibling ``<key>_nonfinite`` entry (``"inf"``,
         ``"-inf"``, or ``{"inf": [indices], "-inf": [indices]}`` for an array).
         """
@@ -639,13 +639,13 @@ class SimResult:
              fig: Any = None) -> Any:
         """Plot the run: one panel per signal, metric window shaded.
 
-        See :func:`smampc.plotting.plot_result` (this method calls it).
+        See :func:`smampc.experiments.plotting.plot_result` (this method calls it).
 
         Returns
         -------
         matplotlib.figure.Figure
         """
-        from smampc.plotting import plot_result
+        from smampc.experiments.plotting import plot_result
 
         return plot_result(self, signals=signals, title=title, fig=fig)
 

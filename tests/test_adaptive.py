@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from smampc._adaptive_graph import schur_cohn_reflections
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function, model_check
+from smampc.adaptive.graph import schur_cohn_reflections
 from smampc.gpc import Gpc
 from smampc.identification import BiermanRLS
 from smampc.model import Carima
@@ -289,7 +289,7 @@ def test_covariance_reset_by_hand_resyncs_the_carried_trace() -> None:
     """Writing U and D between steps (a covariance reset) leaves tr_P stale; the next step
     re-derives it, so the trace bound acts on the true trace — without the re-derivation the
     carried value stays off for good."""
-    from smampc._adaptive_graph import factor_trace, sync_trace
+    from smampc.adaptive.graph import factor_trace, sync_trace
 
     s = SETTINGS
     ctrl = AdaptiveGpc(PLANT, s)

@@ -13,7 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from smampc.bound import (
+from smampc.experiments import settle_current
+from smampc.experiments.bound import (
     BoundResult,
     BoundSettings,
     multistart_bound,
@@ -21,7 +22,6 @@ from smampc.bound import (
     tracking_bound,
     warm_starts,
 )
-from smampc.experiments import settle_current
 from smampc.plant import SmaActuator, SmaParameters, casadi_model
 from smampc.sim import Pulse, Sine, Step
 

@@ -134,7 +134,7 @@ def test_concurrent_codegens_into_one_directory_do_not_race(
 def test_robustness_out_that_is_a_file_fails_before_the_study(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import smampc.robustness as rob
+    import smampc.experiments.robustness as rob
 
     ran: list[int] = []
 
@@ -177,7 +177,7 @@ def test_connect_timeout_bounds_a_server_that_is_not_a_dask_scheduler(
     http_server: str, tmp_path: Path
 ) -> None:
     pytest.importorskip("distributed")
-    from smampc.robustness import SchedulerUnavailableError, _connect
+    from smampc.experiments.robustness import SchedulerUnavailableError, _connect
 
     outcome: list[BaseException | object] = []
 
@@ -212,7 +212,7 @@ def test_probe_accepts_a_real_scheduler() -> None:
     pytest.importorskip("distributed")
     from distributed import LocalCluster
 
-    from smampc.robustness import _probe
+    from smampc.experiments.robustness import _probe
 
     with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
         _probe(cluster.scheduler_address, 10.0)  # no exception
@@ -258,7 +258,7 @@ def test_every_cli_error_is_one_line_with_exit_2(tmp_path: Path,
 def test_an_unexpected_exception_is_one_line_with_exit_2(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    import smampc.plant_demo as demo
+    import smampc.plant.demo as demo
 
     def broken(*args: object, **kwargs: object) -> bool:
         raise OSError(28, "No space left on device")
@@ -299,7 +299,7 @@ def test_a_missing_extra_is_named_in_one_line(monkeypatch: pytest.MonkeyPatch,
 def _small_suite(monkeypatch: pytest.MonkeyPatch) -> None:
     """``reproduce`` on one experiment without bounds and with the quick identification
     (the real pipeline, shortened; the whole suite is tested in test_experiments.py)."""
-    import smampc._experiments_suite as suite_mod
+    import smampc.experiments.reproduce as suite_mod
 
     real = suite_mod.run_suite
 

@@ -13,7 +13,7 @@ import pytest
 
 from smampc.cli import build_parser, main
 from smampc.plant import SmaParameters
-from smampc.plant._physics import FLOAT_OPS, air_convection_coefficient, radiation_coefficient
+from smampc.plant.physics import FLOAT_OPS, air_convection_coefficient, radiation_coefficient
 from smampc.safety import (
     Supervised,
     Supervisor,
@@ -71,7 +71,7 @@ def test_every_subcommand_and_option_is_documented() -> None:
 def test_robustness_help_mentions_synchronous_and_timeout(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from smampc.robustness import CONNECT_TIMEOUT
+    from smampc.experiments.robustness import CONNECT_TIMEOUT
 
     with pytest.raises(SystemExit):
         main(["robustness", "--help"])

@@ -276,14 +276,14 @@ def test_nonfinite_core_output_never_commits(gcc_builds, generated, step_and_man
 
 
 def test_invalid_config_rejected(gcc_builds, generated):
-    from smampc.codegen import SmampcError
+    from smampc.codegen import ControllerStatusError
 
     m = generated["double"].manifest
     with pytest.raises(ValueError, match="p has 2 values"):
         CompiledController(gcc_builds["double"].shared_library, m, p=[1.0, 2.0])
     ctl = CompiledController(gcc_builds["double"].shared_library, m, p=m.p0 * 1.0)
     ctl._p = np.full(m.np_, np.inf)  # bypass Python validation: C must still refuse
-    with pytest.raises(SmampcError, match="SMAMPC_E_CONFIG"):
+    with pytest.raises(ControllerStatusError, match="SMAMPC_E_CONFIG"):
         ctl.reset()
     np.testing.assert_array_equal(ctl.p, m.p0)  # fell back to the defaults
 

@@ -1,7 +1,7 @@
 """The current-limited adaptive step in C (``smampc codegen --constrained``) vs Python.
 
 The C variant is the adaptive graph's ``pre`` half, the QP data of
-:class:`smampc.constrained.ConstrainedGpc` rewritten in the absolute currents (a box QP), the
+:class:`smampc.gpc.constrained.ConstrainedGpc` rewritten in the absolute currents (a box QP), the
 exact active-set solver ``smampc_box_qp`` in C, the fallback chain and the ``post`` half.
 It is checked (1) solver alone against an independent exact method (bounded-variable least
 squares, scipy's BVLS, on the Cholesky factor) on random box QPs; (2) every step of a recorded

@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from smampc._adaptive_graph import DIAG_NAMES
 from smampc.adaptive import build_step_function
+from smampc.adaptive.graph import DIAG_NAMES
 from smampc.codegen import CompiledController, build_host, generate
 from smampc.codegen._constrained import build_constrained_step_function
 from smampc.codegen._load import EVENT_KINDS

@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smampc._adaptive_graph import DIAG_NAMES
 from smampc.adaptive import (
     AdaptiveGpc,
     AdaptiveGpcSettings,
     build_step_function,
     default_start_model,
 )
+from smampc.adaptive.graph import DIAG_NAMES
 from smampc.codegen import CompiledController, build_host, generate, parse_replay_output
 from smampc.metrics import compute_metrics
 from smampc.model import Carima
@@ -294,7 +294,7 @@ def test_set_p_and_init_refuse_inconsistent_limits(real_builds, real_generated, 
     u_min (a current that heats past the thermal cap), u_min ≥ u_max, du_max ≤ 0 and
     y_min ≥ y_max and a nominal period dt ≤ 0 are refused and the parameters in use stay as
     they were."""
-    from smampc.codegen import SmampcError
+    from smampc.codegen import ControllerStatusError
 
     ctl = CompiledController(real_builds["double"].shared_library,
                              real_generated["double"].manifest)
@@ -304,7 +304,7 @@ def test_set_p_and_init_refuse_inconsistent_limits(real_builds, real_generated, 
     for k, v in ((0, -5.0), (0, 0.9), (2, -0.1), (2, 0.0), (3, 11.0), (5, 0.0), (5, -0.1)):
         bad = good.copy()
         bad[k] = v
-        with pytest.raises(SmampcError, match="0 <= u_min < u_max"):
+        with pytest.raises(ControllerStatusError, match="0 <= u_min < u_max"):
             ctl.set_p(bad)
         np.testing.assert_array_equal(ctl.p, good)
     u = [ctl.step(recorded["y"][k], recorded["w"][k]) for k in range(100)]
@@ -315,7 +315,7 @@ def test_set_x_rederives_a_stale_carried_trace(real_builds, real_generated, reco
     """A covariance reset written through smampc_set_x: C re-derives tr_P exactly as Python's
     AdaptiveGpc does for the same edit, and both then step to the same bits; a consistent
     state passes smampc_set_x unchanged."""
-    from smampc._adaptive_graph import sync_trace
+    from smampc.adaptive.graph import sync_trace
 
     ctl = CompiledController(real_builds["double"].shared_library,
                              real_generated["double"].manifest)

@@ -17,7 +17,7 @@ from smampc.adaptive import (
     build_step_function,
     default_start_model,
 )
-from smampc.constrained import ConstrainedGpc
+from smampc.gpc.constrained import ConstrainedGpc
 from smampc.identification import BiermanRLS, RecursiveLeastSquares, RlsFlag, SafetyNets
 from smampc.safety import CommandLimits
 

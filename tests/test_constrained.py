@@ -1,4 +1,4 @@
-"""Tests of smampc.constrained: QP ≡ closed form when inactive, constraints, failure policy."""
+"""Tests of smampc.gpc.constrained: QP ≡ closed form when inactive, constraints, failure policy."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from smampc.constrained import (
+from smampc.gpc import Gpc
+from smampc.gpc.constrained import (
     ConstrainedGpc,
     Fallback,
     OsqpSettings,
     SoftOutputBand,
 )
-from smampc.gpc import Gpc
 from smampc.model import Carima
 
 I_MAX = 0.85

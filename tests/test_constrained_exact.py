@@ -22,7 +22,7 @@ import pytest
 from scipy.optimize import lsq_linear
 
 from smampc.adaptive import AdaptiveGpcSettings, default_start_model
-from smampc.constrained import ConstrainedGpc, Fallback, SoftOutputBand
+from smampc.gpc.constrained import ConstrainedGpc, Fallback, SoftOutputBand
 
 S = AdaptiveGpcSettings()  # the paper's horizons and λ, the wire's start-up model
 U_MAX = 0.85

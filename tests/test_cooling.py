@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from smampc._protection import thermal_advance
 from smampc.adaptive import AdaptiveGpcSettings, default_start_model
 from smampc.pid import design_pid
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.safety import CoolingEstimator, CoolingLimits, Protection, ThermalModel
+from smampc.safety.protection import thermal_advance
 
 TRIP = 120.0
 

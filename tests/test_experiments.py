@@ -18,13 +18,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smampc._experiments_suite import (
-    STEP_FROM_0,
-    Suite,
-    metrics_document,
-    run_suite,
-    write_outputs,
-)
 from smampc.adaptive import model_check
 from smampc.experiments import (
     CONTROLLERS,
@@ -37,6 +30,13 @@ from smampc.experiments import (
     make_controller,
     run_experiment,
     settle_current,
+)
+from smampc.experiments.reproduce import (
+    STEP_FROM_0,
+    Suite,
+    metrics_document,
+    run_suite,
+    write_outputs,
 )
 from smampc.metrics import METRIC_KEYS
 from smampc.plant import SmaActuator, SmaParameters
@@ -361,7 +361,7 @@ def test_a_bound_whose_every_start_failed_is_reported(suite: Suite, tmp_path: Pa
     s2 = dataclasses.replace(suite, bounds={**suite.bounds, name: failed})
     doc = metrics_document(s2)
     assert doc[name]["bound"]["success"] is False
-    from smampc.plotting import report_markdown
+    from smampc.experiments.plotting import report_markdown
 
     assert f"failed for every start of {name}" in report_markdown(s2, [])
     # a start stopped by the configuration's iteration limit is a normal end

@@ -15,10 +15,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from smampc import _gpc_graph as g
-from smampc._adaptive_graph import schur_cohn_check, schur_cohn_reflections
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings
+from smampc.adaptive.graph import schur_cohn_check, schur_cohn_reflections
 from smampc.gpc import gpc_graph
+from smampc.gpc import graph as g
 from smampc.model import Carima
 from tests.test_gpc import exact_plan, random_case, random_model, simulate_free
 

@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from smampc.constrained import ConstrainedGpc
 from smampc.gpc import Gpc, t_filter_history
+from smampc.gpc.constrained import ConstrainedGpc
 from smampc.model import Carima
 from smampc.sim import Controller, LinearPlant, Sine, Step, simulate_closed_loop
 

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smampc._validation import check_finite, check_int, check_range
+from smampc._lib.validation import check_finite, check_int, check_range
 from smampc.adaptive import AdaptiveGpcSettings
 from smampc.cli import main
-from smampc.constrained import ConstrainedGpc, SoftOutputBand
 from smampc.gpc import N2_MAX, NU_MAX, Gpc, GpcSettings, gpc_graph
+from smampc.gpc.constrained import ConstrainedGpc, SoftOutputBand
 from smampc.identification import ArxIdentifier, SafetyNets, TraceBound, batch_arx
 from smampc.model import Carima
 from smampc.plant import SmaActuator

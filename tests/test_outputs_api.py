@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smampc._provenance import from_json_safe, git_commit, run_metadata, to_json_safe
+from smampc._lib.provenance import from_json_safe, git_commit, run_metadata, to_json_safe
 from smampc.gpc import Gpc
 from smampc.model import Carima
 from smampc.pid import Pid
@@ -167,7 +167,7 @@ def test_plot_result_panels_and_window(gpc_run: SimResult) -> None:
 
 
 def test_plot_comparison_currents_one_per_panel_and_bound_clipped(gpc_run: SimResult) -> None:
-    from smampc.plotting import plot_comparison
+    from smampc.experiments.plotting import plot_comparison
 
     pid = simulate_closed_loop(Pid(1.0, 1.0, dt=0.1), LinearPlant(MODEL, i_max=5.0),
                                Step(1.0, time=1.0), duration=8.0)

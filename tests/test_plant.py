@@ -24,7 +24,7 @@ from smampc.plant import (
     SmaParameters,
     casadi_model,
 )
-from smampc.plant import _physics as ph
+from smampc.plant import physics as ph
 from smampc.plant import validation as V
 
 DEFAULT = SmaParameters()

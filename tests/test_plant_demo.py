@@ -8,7 +8,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from smampc.plant_demo import plant_demo
+from smampc.plant.demo import plant_demo
 
 
 def test_plant_demo_writes_plots_and_passes(tmp_path: pathlib.Path,

@@ -13,7 +13,7 @@ import pytest
 
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.plant import _integrator as integ
-from smampc.plant import _physics as ph
+from smampc.plant import physics as ph
 from smampc.plant import validation as V
 
 MEMORY = SmaParameters()

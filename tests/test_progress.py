@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
-from smampc.bound import BoundSettings, tracking_bound
 from smampc.experiments import QUICK_IDENTIFICATION, IdentificationSettings, identify_rig
+from smampc.experiments.bound import BoundSettings, tracking_bound
 from smampc.plant import SmaParameters
 from smampc.sim import Sine
 
@@ -34,7 +34,7 @@ def test_the_identification_reports_its_stages() -> None:
 
 
 def test_quick_identification_and_bound_are_shorter() -> None:
-    from smampc._experiments_suite import FAST_BOUND, FAST_STARTS, QUICK_BOUND, QUICK_STARTS
+    from smampc.experiments.reproduce import FAST_BOUND, FAST_STARTS, QUICK_BOUND, QUICK_STARTS
 
     full = IdentificationSettings()
     assert QUICK_IDENTIFICATION.settle_time < full.settle_time
@@ -51,7 +51,7 @@ def test_quick_identification_and_bound_are_shorter() -> None:
 
 
 def test_reproduce_quick_uses_the_quick_configuration(tmp_path, monkeypatch) -> None:
-    import smampc._experiments_suite as suite_mod
+    import smampc.experiments.reproduce as suite_mod
     from smampc.experiments import reproduce_main
 
     seen: dict[str, object] = {}

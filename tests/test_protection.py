@@ -74,7 +74,7 @@ def _fault(ctrl: Any) -> bool:
 
 # ====================================================================== the rules
 def test_exp_neg_from_basic_operations_is_accurate() -> None:
-    from smampc._protection import exp_neg
+    from smampc.safety.protection import exp_neg
 
     xs = np.concatenate([np.linspace(0.0, 40.0, 20001), [1e-300, 1e-9, 0.0175, 0.0614]])
     rel = max(abs(exp_neg(float(x)) / math.exp(-float(x)) - 1.0) for x in xs)
@@ -85,7 +85,7 @@ def test_exp_neg_from_basic_operations_is_accurate() -> None:
 
 def test_thermal_rule_is_the_graphs_to_the_bit() -> None:
     """Written once: the graph's estimate after one sample is the float rule's, bit for bit."""
-    from smampc._protection import thermal_advance
+    from smampc.safety.protection import thermal_advance
 
     c = _gpc()
     th = c.settings.thermal
@@ -279,7 +279,7 @@ def test_pid_under_faults_stays_below_the_trip(case: str) -> None:
 
 def test_thermal_model_shares_the_rule() -> None:
     th = ThermalModel.sma_default()
-    from smampc._protection import thermal_advance, thermal_cap
+    from smampc.safety.protection import thermal_advance, thermal_cap
 
     assert th.step(80.0, 0.5, 0.1) == thermal_advance(th, 80.0, 0.5, 0.1)
     assert th.current_cap(112.0, 0.85, 0.35) == thermal_cap(th, 112.0, 0.85, 0.35)

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from smampc.adaptive import AdaptiveGpc
-from smampc.model import Carima
-from smampc.robustness import (
+from smampc.experiments.robustness import (
     CONTROLLERS,
     FAULTS,
     RobustnessSettings,
@@ -22,6 +21,7 @@ from smampc.robustness import (
     summarize,
     write_report,
 )
+from smampc.model import Carima
 
 
 def test_cases_are_seeded_perturbed_and_within_the_stated_ranges() -> None:
@@ -117,8 +117,12 @@ def test_study_supervisor_protects_every_perturbed_wire_at_maximum_demand() -> N
     """0.85 A requested every sample for 120 s on the study's first 60 wires: behind the
     study's conservative Supervisor (h_scale 0.5 at 40 °C) no wire reaches the plant's 120 °C
     guard; a model of the nominal wire lets the poorly cooled ones reach it."""
+    from smampc.experiments.robustness import (
+        RobustnessSettings,
+        draw_cases,
+        study_supervisor_settings,
+    )
     from smampc.plant import SmaActuator, SmaParameters
-    from smampc.robustness import RobustnessSettings, draw_cases, study_supervisor_settings
     from smampc.safety import Supervisor, SupervisorSettings
 
     def t_max(params, settings) -> tuple[float, int]:
@@ -152,7 +156,7 @@ NEW_FAULTS = ("zero", "flicker", "hot_restart", "overrun")
 
 
 def test_the_study_injects_sensor_restart_and_overrun_faults() -> None:
-    from smampc.robustness import FAULTS
+    from smampc.experiments.robustness import FAULTS
 
     assert set(NEW_FAULTS) <= set(FAULTS)
     cases = draw_cases(RobustnessSettings(n=80, seed=0))
@@ -160,7 +164,7 @@ def test_the_study_injects_sensor_restart_and_overrun_faults() -> None:
 
 
 def test_sensor_faults_reach_the_controller_as_specified() -> None:
-    from smampc.robustness import WireCase, _sensor_fault
+    from smampc.experiments.robustness import WireCase, _sensor_fault
 
     lsb = 10.0 / 1024
     seen = {f: [_sensor_fault(WireCase(0, 0, None, f, 0.5), k, 3, 2.5, lsb) for k in range(7)]
@@ -197,7 +201,7 @@ def test_new_faults_run_and_are_safe(fault_runs, fault: str) -> None:
 
 
 def test_an_overrun_slows_the_loop_to_the_stated_period(fault_runs) -> None:
-    from smampc.robustness import OVERRUN_PERIOD
+    from smampc.experiments.robustness import OVERRUN_PERIOD
 
     n = 150  # the step's 15 s at 0.1 s
     for r in fault_runs["overrun"]:
@@ -218,7 +222,7 @@ def test_a_sensor_stuck_at_zero_makes_the_controllers_push_and_the_protection_ac
 
 def test_a_hot_restart_starts_the_controller_from_its_defaults() -> None:
     from smampc.experiments import identify_rig
-    from smampc.robustness import _controller, quick_identification
+    from smampc.experiments.robustness import _controller, quick_identification
 
     (case,) = draw_cases(RobustnessSettings(n=1, seed=2))
     rig = identify_rig(case.params, seed=case.seed, settings=quick_identification()[0])
@@ -233,7 +237,7 @@ def test_a_hot_restart_starts_the_controller_from_its_defaults() -> None:
 
 
 def test_long_runs_have_a_ci_size_and_a_full_size(tmp_path, monkeypatch) -> None:
-    import smampc.robustness as rob
+    import smampc.experiments.robustness as rob
     from smampc import cli
 
     assert rob.experiment_spec("long", 600.0).run_duration(True) == 600.0

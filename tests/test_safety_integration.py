@@ -34,11 +34,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, model_check
-from smampc.constrained import ConstrainedGpc, Fallback, OsqpSettings
+from smampc.experiments.robustness import (
+    ConstrainedGpcController,
+    GpcController,
+    compiled_adaptive_gpc,
+)
 from smampc.gpc import Gpc
+from smampc.gpc.constrained import ConstrainedGpc, Fallback, OsqpSettings
 from smampc.model import Carima
 from smampc.pid import Pid
-from smampc.robustness import ConstrainedGpcController, GpcController, compiled_adaptive_gpc
 from smampc.safety import Supervisor, SupervisorSettings, wrap
 
 BUDGET = max(1, int(os.environ.get("SMAMPC_BUDGET", "1")))

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from smampc._state_ranges import StateRangeError, state_ranges
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, default_start_model
+from smampc.safety.state_ranges import StateRangeError, state_ranges
 
 SETTINGS = AdaptiveGpcSettings()
 W = np.full(SETTINGS.n2 + 1, 2.0)
@@ -94,7 +94,7 @@ def test_c_refuses_or_survives_3000_absurd_states(compiled: Any) -> None:
     probability 0.3, replaced by values such
     as ±1e30, −1e6, −273, 1e300, −1, 0.5): each is refused by smampc_set_x (SMAMPC_E_STATE,
     state unchanged) or leaves a controller that steps with status OK and a valid command."""
-    from smampc.codegen import SmampcError
+    from smampc.codegen import ControllerStatusError
 
     ctl = compiled()
     _running(ctl)
@@ -111,7 +111,7 @@ def test_c_refuses_or_survives_3000_absurd_states(compiled: Any) -> None:
         ctl.set_x(x_ok)
         try:
             ctl.set_x(x)
-        except SmampcError as exc:
+        except ControllerStatusError as exc:
             assert "SMAMPC_E_STATE" in str(exc)
             np.testing.assert_array_equal(ctl.x, x_ok)  # refused: state unchanged
             refused += 1
@@ -125,13 +125,13 @@ def test_c_refuses_or_survives_3000_absurd_states(compiled: Any) -> None:
 
 
 def test_c_init_refuses_an_unphysical_x0(compiled: Any) -> None:
-    from smampc.codegen import SmampcError
+    from smampc.codegen import ControllerStatusError
 
     ctl = compiled()
     lay = {s.name: s for s in ctl.manifest.x}
     x0 = ctl.manifest.x0.copy()
     x0[lay["t_est"].offset] = -1e30
-    with pytest.raises(SmampcError, match="SMAMPC_E_STATE"):
+    with pytest.raises(ControllerStatusError, match="SMAMPC_E_STATE"):
         compiled(x0=x0)
 
 
@@ -139,7 +139,7 @@ def test_c_state_record_checksum(compiled: Any) -> None:
     """A state record from non-volatile memory is taken only with its CRC-32 (zlib's, over
     NX and sizeof(real) as 4-byte little-endian integers, then the reals); a flipped bit is
     refused with SMAMPC_E_CHECKSUM and the state kept."""
-    from smampc.codegen import SmampcError
+    from smampc.codegen import ControllerStatusError
 
     ctl = compiled()
     _running(ctl, 60)
@@ -151,7 +151,7 @@ def test_c_state_record_checksum(compiled: Any) -> None:
     later = ctl.x.copy()
     bad = saved.copy()
     bad.view(np.uint64)[3] ^= np.uint64(1 << 40)
-    with pytest.raises(SmampcError, match="SMAMPC_E_CHECKSUM"):
+    with pytest.raises(ControllerStatusError, match="SMAMPC_E_CHECKSUM"):
         ctl.restore_x(bad, crc)
     np.testing.assert_array_equal(ctl.x, later)
     ctl.restore_x(saved, crc)

@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from smampc._adaptive_graph import factor_trace
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
+from smampc.adaptive.graph import factor_trace
 from smampc.identification import RlsFlag
 from smampc.plant import SmaActuator
 

@@ -38,7 +38,7 @@ from smampc.codegen._cross import (
 )
 from smampc.codegen._fuzz import FUZZ_FLAGS, FuzzResult, build_fuzzer, run_fuzzer
 from smampc.codegen._generate import GenerationResult, check_step_function, generate
-from smampc.codegen._load import EVENT_KINDS, CompiledController, SmampcError
+from smampc.codegen._load import EVENT_KINDS, CompiledController, ControllerStatusError
 from smampc.codegen._manifest import Manifest, Slice
 from smampc.codegen._reference import reference_step_function
 
@@ -53,13 +53,13 @@ __all__ = [
     "CompileError",
     "CompiledController",
     "ConstrainedStep",
+    "ControllerStatusError",
     "CrossBuild",
     "FuzzResult",
     "GenerationResult",
     "Manifest",
     "SectionSizes",
     "Slice",
-    "SmampcError",
     "build_constrained_step_function",
     "build_cortex_m4",
     "build_fuzzer",

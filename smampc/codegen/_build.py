@@ -14,19 +14,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from smampc.exceptions import CompileError
+
 __all__ = ["STRICT_FLAGS", "BuildResult", "CompileError", "build_host", "find_compiler"]
 
 #: The warning set every generated file must pass.
 STRICT_FLAGS: tuple[str, ...] = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
-
-
-class CompileError(RuntimeError):
-    """A compiler or linker call failed; ``stderr`` holds its diagnostics."""
-
-    def __init__(self, cmd: Sequence[str], stderr: str) -> None:
-        super().__init__(f"command failed: {' '.join(cmd)}\n{stderr}")
-        self.cmd = list(cmd)
-        self.stderr = stderr
 
 
 def find_compiler(name: str | None = None) -> str:

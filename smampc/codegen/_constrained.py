@@ -1,7 +1,7 @@
 """The current-limited adaptive step for C: the graph's two halves and the QP data as CasADi.
 
 Python's current-limited variant (``AdaptiveGpc`` with ``law="qp"``) runs, every sample,
-``graph.pre`` → OSQP on :class:`smampc.constrained.ConstrainedGpc`'s QP → ``graph.post``.
+``graph.pre`` → OSQP on :class:`smampc.gpc.constrained.ConstrainedGpc`'s QP → ``graph.post``.
 The C variant keeps the same two halves and the same QP data and replaces OSQP by an exact
 dense solver written in C (``smampc_box_qp`` in ``templates/smampc.c``):
 
@@ -38,8 +38,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from smampc._adaptive_graph import DIAG_NAMES, P_NAMES
-from smampc._validation import check_int
+from smampc._lib.validation import check_int
+from smampc.adaptive.graph import DIAG_NAMES, P_NAMES
 
 __all__ = [
     "CONSTRAINED_DIAG_NAMES",
@@ -168,8 +168,8 @@ def build_constrained_step_function(
     ValueError
         If ``settings.du_max`` is finite, or the model fails the check.
     """
-    from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
-    from smampc.constrained import ConstrainedGpc
+    from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
+    from smampc.gpc.constrained import ConstrainedGpc
 
     s = AdaptiveGpcSettings() if settings is None else settings
     if not math.isinf(s.du_max):
@@ -229,6 +229,6 @@ def _start_model(s: Any, initial_model: Any) -> Any:
     """The start-up model of :func:`smampc.adaptive.build_step_function`'s default."""
     if initial_model is not None:
         return initial_model
-    from smampc.adaptive import default_start_model
+    from smampc.adaptive.controller import default_start_model
 
     return default_start_model(s)

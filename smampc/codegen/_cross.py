@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from smampc._validation import check_array, check_range
+from smampc._lib.validation import check_array, check_range
 from smampc.codegen._build import STRICT_FLAGS, CompileError
 from smampc.codegen._generate import templates_dir
 

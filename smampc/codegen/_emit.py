@@ -30,11 +30,9 @@ from typing import Any
 
 import casadi as ca
 
+from smampc.exceptions import UnsupportedOperation
+
 __all__ = ["UnsupportedOperation", "emit_sx_c"]
-
-
-class UnsupportedOperation(ValueError):
-    """The SX Function uses an operation :func:`emit_sx_c` does not translate."""
 
 
 _BIN = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 from smampc.codegen._build import STRICT_FLAGS, CompileError, find_compiler
 
 __all__ = ["FUZZ_FLAGS", "FuzzResult", "build_fuzzer", "run_fuzzer"]

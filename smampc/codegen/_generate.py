@@ -263,8 +263,8 @@ def _range_values(m: Manifest) -> dict[str, str]:
     :func:`smampc.adaptive.build_step_function`), else those of the default settings."""
     ranges = (m.extra or {}).get("state_ranges")
     if ranges is None:
-        from smampc._state_ranges import c_range_constants
-        from smampc.adaptive import AdaptiveGpcSettings
+        from smampc.adaptive.controller import AdaptiveGpcSettings
+        from smampc.safety.state_ranges import c_range_constants
 
         ranges = c_range_constants(AdaptiveGpcSettings())
     return {k: repr(float(v)) for k, v in ranges.items()}
@@ -473,7 +473,7 @@ def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str,
     if fast:
         contents[f"{CORE_NAME}_fast.c"] = fast
     from smampc import __version__
-    from smampc._adaptive_graph import TRACE_SYNC_RTOL
+    from smampc.adaptive.graph import TRACE_SYNC_RTOL
 
     def _thermal_defines(th: Any) -> str:
         if not th:

@@ -12,10 +12,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array
+from smampc._lib.validation import check_array
 from smampc.codegen._manifest import Manifest, limit_to_real
+from smampc.exceptions import ControllerStatusError
 
-__all__ = ["EVENT_KINDS", "CompiledController", "SmampcError"]
+__all__ = ["EVENT_KINDS", "CompiledController", "ControllerStatusError"]
 
 #: ``smampc_event_kind`` codes of smampc.h → the names :meth:`CompiledController.events` uses
 EVENT_KINDS = {
@@ -39,10 +40,6 @@ _STATUS = {
     6: "SMAMPC_E_STATE",
     7: "SMAMPC_E_CHECKSUM",
 }
-
-
-class SmampcError(RuntimeError):
-    """The C library reported an error status."""
 
 
 def _load_manifest(path: Path) -> Manifest:
@@ -216,7 +213,7 @@ class CompiledController:
 
         Raises
         ------
-        SmampcError
+        ControllerStatusError
             If ``smampc_init`` rejects the configuration.
         """
         m = self.manifest
@@ -230,7 +227,7 @@ class CompiledController:
             view[pad + i] = self._to_real(v)
         rc = self._lib.smampc_init(ctypes.addressof(self._state), cfg)
         if rc != 0:
-            raise SmampcError(f"smampc_init returned {_STATUS.get(rc, rc)}")
+            raise ControllerStatusError(f"smampc_init returned {_STATUS.get(rc, rc)}")
         # a new buffer: the last preview may be the caller's own array (step keeps a reference)
         self._w = np.zeros(max(m.nw, 1))
 
@@ -267,14 +264,14 @@ class CompiledController:
         """``smampc_set_temperature``: the estimate from a known temperature (°C), age s old."""
         rc = self._lib.smampc_set_temperature(self._state_addr, float(temperature), float(age))
         if rc != 0:
-            raise SmampcError(f"smampc_set_temperature returned {_STATUS.get(rc, rc)}")
+            raise ControllerStatusError(f"smampc_set_temperature returned {_STATUS.get(rc, rc)}")
 
     def thermal_save(self, now: float) -> bytes:
         """``smampc_thermal_save``: the persisted 28-byte record valid at ``now`` (s)."""
         buf = (ctypes.c_ubyte * 28)()
         rc = self._lib.smampc_thermal_save(self._state_addr, float(now), ctypes.addressof(buf))
         if rc != 0:
-            raise SmampcError(f"smampc_thermal_save returned {_STATUS.get(rc, rc)}")
+            raise ControllerStatusError(f"smampc_thermal_save returned {_STATUS.get(rc, rc)}")
         return bytes(buf)
 
     def thermal_restore(self, record: bytes, now: float, max_age: float) -> bool:
@@ -309,7 +306,8 @@ class CompiledController:
         arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
         rc = self._lib.smampc_set_x(ctypes.addressof(self._state), arr.ctypes.data)
         if rc != 0:
-            raise SmampcError(f"smampc_set_x returned {_STATUS.get(rc, rc)}{self._which(arr)}")
+            raise ControllerStatusError(
+                f"smampc_set_x returned {_STATUS.get(rc, rc)}{self._which(arr)}")
 
     def _which(self, arr: NDArray[Any]) -> str:
         """``" for x[name][i]=value"`` of the first entry ``smampc_check_x`` refuses."""
@@ -332,7 +330,7 @@ class CompiledController:
         rc = self._lib.smampc_restore_x(ctypes.addressof(self._state), arr.ctypes.data,
                                         int(crc) & 0xFFFFFFFF)
         if rc != 0:
-            raise SmampcError(f"smampc_restore_x returned {_STATUS.get(rc, rc)}")
+            raise ControllerStatusError(f"smampc_restore_x returned {_STATUS.get(rc, rc)}")
 
     def set_p(self, p: ArrayLike) -> None:
         """Replace the run-time parameters now and for later :meth:`reset` calls.
@@ -341,7 +339,7 @@ class CompiledController:
         ------
         ValueError
             If ``p`` is not finite or has the wrong length.
-        SmampcError
+        ControllerStatusError
             If ``smampc_set_p`` rejects it: inconsistent limits (it needs
             0 ≤ u_min < u_max, du_max > 0, y_min < y_max where the manifest has them).
         """
@@ -352,7 +350,7 @@ class CompiledController:
         if rc != 0:
             named = ", ".join(f"{sl.name}={float(arr[sl.offset])!r}"
                               for sl in self.manifest.p if sl.size == 1)
-            raise SmampcError(
+            raise ControllerStatusError(
                 f"smampc_set_p returned {_STATUS.get(rc, rc)} for {named}: it needs "
                 "0 <= u_min < u_max, du_max > 0, y_min < y_max and dt > 0"
             )
@@ -379,12 +377,12 @@ class CompiledController:
 
         Raises
         ------
-        SmampcError
+        ControllerStatusError
             If the build's state has no fault flag.
         """
         rc = self._lib.smampc_rearm(self._state_addr)
         if rc != 0:
-            raise SmampcError(f"smampc_rearm returned {_STATUS.get(rc, rc)}")
+            raise ControllerStatusError(f"smampc_rearm returned {_STATUS.get(rc, rc)}")
 
     @property
     def event_count(self) -> int:
@@ -409,7 +407,7 @@ class CompiledController:
         for i in range(kept):
             rc = self._lib.smampc_event_get(self._state_addr, i, ctypes.byref(ev))
             if rc != 0:
-                raise SmampcError(f"smampc_event_get returned {_STATUS.get(rc, rc)}")
+                raise ControllerStatusError(f"smampc_event_get returned {_STATUS.get(rc, rc)}")
             out.append((int(ev.step), EVENT_KINDS.get(int(ev.kind), str(ev.kind)),
                         float(ev.value)))
         return out

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from smampc._validation import check_array, check_int
+from smampc._lib.validation import check_array, check_int
 
 __all__ = ["Manifest", "Slice"]
 

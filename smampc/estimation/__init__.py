@@ -1,6 +1,6 @@
 """``smampc.estimation`` — the wire's state and lot parameters from measurements.
 
-Built on the plant's physics description (:mod:`smampc.plant._physics`, the one right-hand
+Built on the plant's physics description (:mod:`smampc.plant.physics`, the one right-hand
 side for floats and CasADi symbols), never on the simulator's state or parameters.
 
 Public API

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 from smampc.estimation._model import NOMINAL_LOT, WireModel, lot_vector, wire_model
 
 __all__ = ["EkfSettings", "ExtendedKalmanFilter"]

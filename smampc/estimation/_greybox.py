@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
-from smampc._validation import check_range
+from smampc._lib.validation import check_range
 from smampc.estimation._model import (
     LOT_NAMES,
     NOMINAL_LOT,
@@ -47,6 +47,7 @@ from smampc.estimation._model import (
     compiler_available,
     wire_model,
 )
+from smampc.exceptions import PoorFitError
 
 __all__ = [
     "LOT_BOUNDS",
@@ -77,10 +78,6 @@ N_LEAD = 10
 #: convection correlation couples h_scale to the common offset of shift and ambient, which
 #: a position record hardly determines (see ``shift``/``t_amb``'s standard deviations).
 H_SCALE_FLOOR = 0.02
-
-
-class PoorFitError(ValueError):
-    """A grey-box fit is too poor to run a controller on (see :meth:`LotFit.require`)."""
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The wire's physics as a discrete-time predictor with symbolic lot parameters.
 
-One control period of the thermal–phase system of :mod:`smampc.plant._physics` (the same
+One control period of the thermal–phase system of :mod:`smampc.plant.physics` (the same
 right-hand side the simulator integrates — never a second copy of the physics), written in
 CasADi symbols with
 
@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc.plant import _physics as ph
+from smampc.plant import physics as ph
 from smampc.plant._parameters import SmaParameters
 
 __all__ = [

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array, check_int, check_range
+from smampc._lib.validation import check_array, check_int, check_range
 from smampc.model import Carima
 
 __all__ = ["ArxFit", "HorizonFit", "arx_regression", "batch_arx", "horizon_fit", "nrmse_fit",

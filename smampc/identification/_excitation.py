@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array, check_int, check_range
+from smampc._lib.validation import check_array, check_int, check_range
 
 __all__ = ["heat_cool_pulses", "multisine", "prbs"]
 

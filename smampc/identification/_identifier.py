@@ -10,7 +10,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 from smampc.identification._nets import RlsCounters, RlsFlag, SafetyNets
 from smampc.identification._rls import BiermanRLS, RecursiveLeastSquares
 from smampc.model import Carima

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 
 __all__ = [
     "Efra",
@@ -399,7 +399,7 @@ def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple
 
 
 def _tree_sum(v: NDArray[np.floating]) -> float:
-    """Sum in the balanced-tree order of the symbolic graph (``_symbolic._tree``)."""
+    """Sum in the balanced-tree order of the symbolic graph (``smampc._lib.ops.tree_reduce``)."""
     xs = [float(t) for t in v]
     if not xs:
         return 0.0
@@ -509,7 +509,7 @@ class SafetyNets:
           rest, with λ = 0.98, P settles at ``p* ≈ 20`` instead of growing by 1/λ per step;
           ``covariance="trace"``: :class:`TraceBound` with EFRA's normalised gain (α = 0.5)
           and ``tr P`` in [0.05, 30] — ``O(n²)`` instead of ``O(n³)``, the adaptive
-          controller's default (:mod:`smampc.adaptive`). The ceiling 30 was chosen on the
+          controller's default (:mod:`smampc.adaptive.controller`). The ceiling 30 was chosen on the
           wire: over 8 noise seeds of the codegen test's closed loop (steps, then a 20 s
           sine) it gave RMSE 0.248–0.291 mm (mean 0.275) against 0.265–0.317 (15),
           0.261–0.325 (45), 0.240–0.327 (60), 0.300–0.386 (90), 0.312–0.688 (180), EFRA

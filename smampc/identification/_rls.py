@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array, check_int, check_range
+from smampc._lib.validation import check_array, check_int, check_range
 from smampc.identification._nets import (
     RlsCounters,
     RlsFlag,

@@ -25,7 +25,18 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_int, check_range
+from smampc._lib.ops import (
+    SxOps,
+    all_of,
+    dot,
+    finite,
+    gate,
+    recip,
+    smax,
+    smin,
+    tree_reduce,
+)
+from smampc._lib.validation import check_int, check_range
 from smampc.identification._nets import GainProjection, RlsFlag, SafetyNets, project_xz
 
 __all__ = [
@@ -64,73 +75,6 @@ def unpack_u(u: ArrayLike, n: int) -> FloatArray:
     return U
 
 
-def _finite(x: Any) -> Any:
-    """1 where x is finite (NaN and ±inf give 0)."""
-    return ca.fabs(x) < ca.inf
-
-
-def _all(xs: list[Any]) -> Any:
-    """Logical AND of a list as a balanced tree (depth log₂ n, not n)."""
-    return _tree(ca.logic_and, list(xs), 1)
-
-
-def _tree(op: Any, xs: list[Any], empty: Any) -> Any:
-    """Reduce ``xs`` with the binary ``op`` as a balanced tree (short dependency chains)."""
-    if not xs:
-        return empty
-    while len(xs) > 1:
-        nxt = [op(xs[i], xs[i + 1]) for i in range(0, len(xs) - 1, 2)]
-        if len(xs) % 2:
-            nxt.append(xs[-1])
-        xs = nxt
-    return xs[0]
-
-
-def _gate(apply: Any, new: Any, old: Any) -> Any:
-    """``new`` where ``apply``, else ``old`` — as ``old ± if_else_zero(apply, δ)`` when ``new``
-    is the node ``old ± δ`` (Bierman's U entries): one conditional instead of a selection's
-    two and an addition, and the same numbers (``old ± δ`` resp. ``old ± 0``; only a −0.0 in
-    ``old`` can come out with the other sign, which compares equal)."""
-    if isinstance(new, ca.SX) and isinstance(old, ca.SX):
-        # if_else(c, δ, 0) is one if_else_zero node in SX
-        if new.is_op(ca.OP_ADD):
-            for i_old, i_delta in ((0, 1), (1, 0)):
-                if ca.is_equal(new.dep(i_old), old):
-                    return old + ca.if_else(apply, new.dep(i_delta), 0.0)
-        if new.is_op(ca.OP_SUB) and ca.is_equal(new.dep(0), old):  # old − δ (CasADi's form)
-            return old - ca.if_else(apply, new.dep(1), 0.0)
-    return ca.if_else(apply, new, old)
-
-
-def smax(a: Any, b: Any) -> Any:
-    """``max(a, b)`` as a selection (``a`` if ``a > b`` else ``b``).
-
-    Generated C calls libm for ``fmax``/``fmin`` (no inline expansion without finite-math),
-    and every call makes the compiler spill all floating-point registers; a selection compiles
-    to a compare and a blend. For a NaN in ``a`` it gives ``b``, as ``fmax``; ``b`` must not be
-    NaN (every use passes a bound or a constant there).
-    """
-    return ca.if_else(a > b, a, b)
-
-
-def smin(a: Any, b: Any) -> Any:
-    """``min(a, b)`` as a selection; NaN in ``a`` gives ``b`` (see :func:`smax`)."""
-    return ca.if_else(a < b, a, b)
-
-
-def recip(y: Any) -> Any:
-    """``1/y`` as a node that CasADi keeps as a reciprocal.
-
-    CasADi rewrites ``x * (1/y)`` as ``x / y``, so a reciprocal shared by many products would
-    become as many divisions (each ≈ 4 cycles of the divider's throughput and ≈ 14 of
-    latency). ``0.5 · (2/y)`` is the same number to the last bit (scaling by a power of two
-    commutes with rounding, barring over- and underflow) and stays one division.
-    """
-    if isinstance(y, (int, float)):
-        return 1.0 / y
-    return 0.5 * (2.0 / y)
-
-
 def _bierman(
     U: list[list[Any]], D: list[Any], phi: list[Any], r: Any
 ) -> tuple[list[list[Any]], list[Any], list[Any], Any, Any]:
@@ -141,7 +85,7 @@ def _bierman(
     """
     n = len(D)
     # f = Uᵀ φ
-    f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
+    f = [dot([U[i][j] for i in range(n)], phi) for j in range(n)]
     # g = D f
     g = [D[j] * f[j] for j in range(n)]
     U = [row[:] for row in U]
@@ -168,20 +112,13 @@ def _bierman(
     return U, D, b, alpha, r_prev
 
 
-def _dot(a: list[Any], b: list[Any]) -> Any:
-    out: Any = 0.0
-    for x, y in zip(a, b, strict=True):
-        out = out + x * y
-    return out
-
-
 def _compose_upper(U: list[list[Any]], D: list[Any]) -> list[list[Any]]:
     """Symmetric ``U diag(D) Uᵀ`` as a full list-of-lists (upper computed, mirrored)."""
     n = len(D)
     P: list[list[Any]] = [[0.0] * n for _ in range(n)]
     for i in range(n):
         for j in range(i, n):
-            P[i][j] = _dot([U[i][k] * D[k] for k in range(j, n)], [U[j][k] for k in range(j, n)])
+            P[i][j] = dot([U[i][k] * D[k] for k in range(j, n)], [U[j][k] for k in range(j, n)])
             P[j][i] = P[i][j]
     return P
 
@@ -203,15 +140,6 @@ def _factor(P: list[list[Any]]) -> tuple[list[list[Any]], list[Any]]:
     return U, D
 
 
-class _SxOps:
-    """Scalar operations of :func:`~smampc.identification._nets.project_xz` on CasADi SX."""
-
-    sel = staticmethod(ca.if_else)
-    land = staticmethod(ca.logic_and)
-    lnot = staticmethod(ca.logic_not)
-    fabs = staticmethod(ca.fabs)
-
-
 def _project(theta: list[Any], proj: GainProjection) -> tuple[list[Any], Any]:
     """Symbolic :func:`~smampc.identification.project_gain` (the same :func:`project_xz`).
 
@@ -221,20 +149,13 @@ def _project(theta: list[Any], proj: GainProjection) -> tuple[list[Any], Any]:
     na = proj.na
     nb = len(theta) - na
     s = float(proj.sign)
-    x = 1.0 + _tree(lambda p, q: p + q, theta[:na], 0.0)
-    z = s * _tree(lambda p, q: p + q, theta[na:], 0.0)
-    (bx, bz), inside = project_xz(x, z, proj, nb, _SxOps())
+    x = 1.0 + tree_reduce(lambda p, q: p + q, theta[:na], 0.0)
+    z = s * tree_reduce(lambda p, q: p + q, theta[na:], 0.0)
+    (bx, bz), inside = project_xz(x, z, proj, nb, SxOps())
     da = (bx - x) * (1.0 / na)
     db = s * (bz - z) * (1.0 / nb)
     out = [t + da for t in theta[:na]] + [t + db for t in theta[na:]]
     return out, ca.logic_not(inside)
-
-
-def _sum(xs: list[Any]) -> Any:
-    out: Any = 0.0
-    for x in xs:
-        out = out + x
-    return out
 
 
 def ud_update_function(
@@ -272,7 +193,7 @@ def ud_update_function(
         trace of the incoming P, carried by the caller) and a last output ``tr_next``: the
         trace ``Σ_j d_j (1 + Σ_(i<j) u_ij²)`` of the returned factors, re-derived from them
         on every applied update (O(n²); summed in the order of
-        :func:`smampc._adaptive_graph.factor_trace`, so it equals that trace to the bit) and
+        :func:`smampc.adaptive.graph.factor_trace`, so it equals that trace to the bit) and
         ``tr`` unchanged when the update is held. (The rank-one identity
         ``tr P − bᵀb/α_n`` would be O(n) but cancels: a carried trace drifted by it.)
 
@@ -317,7 +238,7 @@ def ud_update_function(
         if rej and np.isfinite(bound):
             return ca.fabs(v) <= bound
         if rej:
-            return _finite(v)
+            return finite(v)
         return ca.logic_not(ca.fabs(v) > bound)  # NaN passes, as in BiermanRLS
 
     rej = s.rejects_nonfinite_samples
@@ -326,15 +247,16 @@ def ud_update_function(
     if rej or np.isfinite(s.max_abs_target):
         tests.append(entry_ok(y, s.max_abs_target))
     if tests:
-        ok = _all(tests)
+        ok = all_of(tests)
 
     # 2. e(t) = y(t) − φᵀ θ(t−1)                                           (eq. 13a)
-    e = y - _dot(phi, th)
+    e = y - dot(phi, th)
     # 3–4. freeze and dead zone
     frozen: Any = 0
     if s.min_regressor_norm > 0.0:
         # ‖φ‖ < m as φᵀφ < m² (no square root on the path)
-        frozen = _tree(lambda p, q: p + q, [v * v for v in phi], 0.0) < s.min_regressor_norm**2
+        phi_sq = tree_reduce(lambda p, q: p + q, [v * v for v in phi], 0.0)
+        frozen = phi_sq < s.min_regressor_norm**2
     dead: Any = 0
     if s.dead_zone > 0.0:
         dead = ca.fabs(e) < s.dead_zone
@@ -346,8 +268,8 @@ def ud_update_function(
         # EFRA's normalised gain K = α P φ / (1 + φᵀ P φ) with its rank-one covariance step
         # P/λ − α PφφᵀP/(1 + φᵀPφ) (Bierman with r = (1 + s)/(λα) − s), bounded by the trace
         # rescaling below instead of EFRA's + βI − δP² (which needs an O(n³) re-factorisation)
-        f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
-        sq = _dot(f, [D[j] * f[j] for j in range(n)])
+        f = [dot([U[i][j] for i in range(n)], phi) for j in range(n)]
+        sq = dot(f, [D[j] * f[j] for j in range(n)])
         r_g = (1.0 + sq) * (1.0 / (lam * gain_alpha)) - sq
         U1, D1, b, _, r_n = _bierman(U, D, phi, r_g)
         # K e = b · (α e / (1 + s)): one product per coefficient
@@ -385,13 +307,13 @@ def ud_update_function(
             if with_trace:
                 # the trace of the factors the update returns, summed as factor_trace sums
                 # them (column by column): the carried value is that trace to the bit
-                tr_clip = _dot(D1, cols)
+                tr_clip = dot(D1, cols)
     else:
         alpha = s.efra.alpha
         P_old = _compose_upper(U, D)
-        f = [_dot([U[i][j] for i in range(n)], phi) for j in range(n)]
+        f = [dot([U[i][j] for i in range(n)], phi) for j in range(n)]
         # s = fᵀ D f
-        sq = _dot(f, [D[j] * f[j] for j in range(n)])
+        sq = dot(f, [D[j] * f[j] for j in range(n)])
         r = (1.0 + sq) / (lam * alpha) - sq
         U1, D1, b, _, _ = _bierman(U, D, phi, r)
         # K = α P φ / (1 + φᵀ P φ)                                          (EFRA)
@@ -403,7 +325,7 @@ def ud_update_function(
             [
                 Pr[i][j]
                 + (s.efra.beta if i == j else 0.0)
-                - s.efra.delta * _dot(P_old[i], [P_old[q][j] for q in range(n)])
+                - s.efra.delta * dot(P_old[i], [P_old[q][j] for q in range(n)])
                 for j in range(n)
             ]
             for i in range(n)
@@ -425,12 +347,12 @@ def ud_update_function(
             # summed from the factors, the trace covers every d_j and u_ij² (NaN/inf in any
             # entry makes it non-finite; so does a square beyond the range). D ← D·scale
             # stays finite when the trace is finite and positive (both checked)
-            total = tr_u + _tree(lambda p, q: p + q, list(th1), 0.0)
-            checks = [_finite(total), tr_u > 0.0]
+            total = tr_u + tree_reduce(lambda p, q: p + q, list(th1), 0.0)
+            checks = [finite(total), tr_u > 0.0]
         else:
-            total = _tree(lambda p, q: p + q, list(th1) + u_entries + list(D1), 0.0)
-            checks = [_finite(total)]
-        valid = _all(checks + [di > 0.0 for di in D1])
+            total = tree_reduce(lambda p, q: p + q, list(th1) + u_entries + list(D1), 0.0)
+            checks = [finite(total)]
+        valid = all_of(checks + [di > 0.0 for di in D1])
     attempt = ca.logic_and(ok, ca.logic_not(ca.logic_or(frozen, dead)))
     apply = ca.logic_and(attempt, valid)
     if with_enable:
@@ -439,12 +361,12 @@ def ud_update_function(
     th_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(th1, th, strict=True)])
     D_out = ca.vertcat(*[ca.if_else(apply, a, b_) for a, b_ in zip(D1, D, strict=True)])
     if packed:
-        U_out = ca.vertcat(*[_gate(apply, U1[i][j], U[i][j]) for j in range(n) for i in range(j)])
+        U_out = ca.vertcat(*[gate(apply, U1[i][j], U[i][j]) for j in range(n) for i in range(j)])
     else:
         U_out = ca.SX.eye(n)
         for j in range(n):
             for i in range(j):
-                U_out[i, j] = _gate(apply, U1[i][j], U[i][j])
+                U_out[i, j] = gate(apply, U1[i][j], U[i][j])
     e_out = ca.if_else(ok, e, np.nan)
     flags = (
         float(RlsFlag.REJECTED) * ca.logic_not(ok)
@@ -666,7 +588,7 @@ def _soak_step(fn: ca.Function) -> tuple[ca.Function, int]:
             k += 1
         tr = tr + d1[j] * col
     state = ca.vertcat(th1, u1, d1)
-    any_bad = ca.logic_not(_all([_finite(state[i]) for i in range(state.shape[0])]))
+    any_bad = ca.logic_not(all_of([finite(state[i]) for i in range(state.shape[0])]))
     new_counts = []
     for i, bit in enumerate(_FLAG_BITS):
         # bit test on the float flag sum: floor(flags / bit) is odd

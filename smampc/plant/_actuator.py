@@ -9,10 +9,10 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array, check_finite, check_int, check_range
+from smampc._lib.validation import check_array, check_finite, check_int, check_range
 from smampc.plant import _integrator as integ
 from smampc.plant._parameters import SmaParameters
-from smampc.plant._physics import REVERSAL_FIELDS, ReversalMemory
+from smampc.plant.physics import REVERSAL_FIELDS, ReversalMemory
 
 __all__ = ["PlantSample", "PlantTrajectory", "SmaActuator"]
 

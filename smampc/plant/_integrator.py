@@ -6,12 +6,12 @@ interval — Joule energy (J), heat lost to the surroundings (J), charge (C), gu
 and the time the guard held the current off (s). The hysteresis memory follows
 (:func:`state_names`): the direction (±1), the number of stored reversal points and
 ``memory_depth`` slots of (θ_A, θ_M, ξ, branch scale)
-(:class:`~smampc.plant._physics.ReversalMemory`).
+(:class:`~smampc.plant.physics.ReversalMemory`).
 The memory is advanced at the start of every hold interval, from the heat flow's sign there,
 and held over the interval (the drive changes only at interval starts, and under a constant
 drive the heat flow keeps its sign, so reversals happen there; the guard switching inside an
 interval is noticed at the next one). Inside the interval a loop that closes switches to the
-enclosing branch at once (:func:`~smampc.plant._physics.memory_slope`).
+enclosing branch at once (:func:`~smampc.plant.physics.memory_slope`).
 
 The interval ``[0, dt]`` is split into ``n_sub = ceil(Ts / max_substep)`` equal RK4 steps;
 the guard is sampled at the start of every step (``T ≥ t_cutoff`` latches the current off,
@@ -32,8 +32,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._validation import check_range
-from smampc.plant import _physics as ph
+from smampc._lib.validation import check_range
+from smampc.plant import physics as ph
 from smampc.plant._parameters import SmaParameters
 
 __all__ = [
@@ -297,11 +297,11 @@ def casadi_model(params: SmaParameters | None = None, *, smoothing: float = 0.05
 
     The branch switch ``sign(q)`` of the simulator is replaced by the blend
     ``w = ½(1 + tanh(q / smoothing))`` of the heating and cooling slopes (``q`` the net
-    non-latent heat flow, W/m; see :mod:`smampc.plant._physics`). The kinetics are the bare
+    non-latent heat flow, W/m; see :mod:`smampc.plant.physics`). The kinetics are the bare
     Duhem form, without the simulator's reversal memory (a fixed-depth stack with discrete
     pushes and pops has no useful gradient): a planner on this model sees no dead band after a
     partial reheating and so under-estimates the current an excursion needs; whatever it
-    plans must therefore be re-simulated on the true plant (as :mod:`smampc.bound` does). The
+    plans must therefore be re-simulated on the true plant (as the bound does). The
     overheat guard, hard stops, PWM and sensor are not part of it; the integrator is the
     simulator's RK4 with the same substeps, so as ``smoothing → 0`` the model tends to the
     simulator with ``hysteresis="duhem"`` away from the cut-off. Use the logistic branches

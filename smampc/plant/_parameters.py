@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from smampc._validation import check_finite, check_int, check_range
-from smampc.plant import _physics as ph
+from smampc._lib.validation import check_finite, check_int, check_range
+from smampc.plant import physics as ph
 
 __all__ = ["FLEXINOL_OHM_PER_M", "SmaParameters"]
 
@@ -339,7 +339,7 @@ class SmaParameters:
 
     # ------------------------------------------------------------------ for the physics
     def physics_values(self) -> dict[str, float]:
-        """The numbers :mod:`smampc.plant._physics` uses, by name (see ``PHYSICS_NAMES``)."""
+        """The numbers :mod:`smampc.plant.physics` uses, by name (see ``PHYSICS_NAMES``)."""
         k_log = 2.0 * math.log((1.0 - self.branch_tolerance) / self.branch_tolerance)
         return {
             "d": self.diameter,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc.plant import _physics as ph
+from smampc.plant import physics as ph
 from smampc.plant._actuator import SmaActuator
 from smampc.plant._parameters import SmaParameters
 

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
 from smampc.estimation._greybox import MAX_FIT_RMSE, LotFit, fit_lot, run_identification
 from smampc.estimation._model import (
@@ -58,7 +58,7 @@ from smampc.estimation._model import (
     wire_model,
 )
 from smampc.pmpc._boxqp import box_qp
-from smampc.safety import ThermalModel
+from smampc.safety.supervisor import ThermalModel
 
 __all__ = ["PhysicsMpc", "PhysicsMpcSettings"]
 

@@ -8,7 +8,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-from smampc._validation import check_range
+from smampc._lib.validation import check_range
+from smampc.exceptions import RigError, RigTimeout
 
 __all__ = [
     "Clock",
@@ -19,14 +20,6 @@ __all__ = [
     "RigTimeout",
     "VirtualClock",
 ]
-
-
-class RigError(RuntimeError):
-    """The rig cannot be used: missing or wrong device, protocol violation, closed link."""
-
-
-class RigTimeout(RigError, TimeoutError):
-    """The rig did not answer within its timeout (the current has been cut)."""
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ def load_reference(name: str) -> tuple[Reference, float]:
     reference (mm).
     """
     if name in REFERENCE_CHOICES:
-        from smampc.experiments import EXPERIMENTS
+        from smampc.experiments.suite import EXPERIMENTS
 
         spec = EXPERIMENTS[name]
         return spec.reference, spec.duration
@@ -125,8 +125,8 @@ def build_controller(name: str, model: Carima, hold_current: float, i_max: float
     model), compiled with the host's C compiler into ``build_dir`` and started from the
     Python controller's reset state (``set_x``), so both begin identically.
     """
-    from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings
-    from smampc.experiments import StartFromHold
+    from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings
+    from smampc.experiments.suite import StartFromHold
     from smampc.pid import design_pid
 
     if name not in CONTROLLER_CHOICES:
@@ -168,7 +168,7 @@ class _CompiledStart:
 def compiled_like(py: Any, settings: Any, model: Carima, build_dir: Path | None,
                   *, precision: str = "double") -> Any:
     """The generated C of ``py`` (a StartFromHold AdaptiveGpc), built and loaded (ctypes)."""
-    from smampc.adaptive import build_step_function
+    from smampc.adaptive.controller import build_step_function
     from smampc.codegen import CompiledController, build_host, generate
 
     root = Path(tempfile.mkdtemp(prefix="smampc_rig_")) if build_dir is None else build_dir
@@ -241,7 +241,7 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
     params = None
     if model_file is not None and str(model_file) == "start":
         # no identification: the adaptive controller's default start-up model at Ts
-        from smampc.adaptive import AdaptiveGpcSettings, default_start_model
+        from smampc.adaptive.controller import AdaptiveGpcSettings, default_start_model
         from smampc.plant import SmaParameters
 
         p = SmaParameters() if ts is None else SmaParameters(dt=ts)
@@ -258,8 +258,8 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
             from smampc.plant import SmaParameters
 
             params = SmaParameters(dt=model.dt)
-    else:  # the simulated wire: the identification experiment first (smampc.experiments)
-        from smampc.experiments import IdentificationSettings, identify_rig
+    else:  # the simulated wire: the identification experiment first (smampc.experiments.suite)
+        from smampc.experiments.suite import IdentificationSettings, identify_rig
         from smampc.plant import SmaParameters
 
         p = SmaParameters() if ts is None else SmaParameters(dt=ts)
@@ -342,7 +342,7 @@ def _fit_figure(path: Path, t: FloatArray, u: FloatArray, y: FloatArray, fit: An
 
 def _identify(u: FloatArray, y: FloatArray, dt: float, *, na: int, nb: int, delay: int
               ) -> Any:
-    from smampc.adaptive import AdaptiveGpcSettings, model_check
+    from smampc.adaptive.controller import AdaptiveGpcSettings, model_check
     from smampc.identification import batch_arx
 
     ok = np.isfinite(u) & np.isfinite(y)
@@ -358,7 +358,7 @@ def _identify(u: FloatArray, y: FloatArray, dt: float, *, na: int, nb: int, dela
         # a hysteretic wire's static gain is ill-defined (its position at a constant current
         # depends on the history): the fit constrained to the estimator's DC-gain box, as the
         # suite's identification does (smampc.experiments.fit_in_gain_box)
-        from smampc.experiments import fit_in_gain_box
+        from smampc.experiments.suite import fit_in_gain_box
 
         fit = fit_in_gain_box(fit, u, y, gs)
         good, reason = model_check(fit.model, gs)
@@ -435,7 +435,7 @@ def identify_rig_main(rig: str, out: Path, *, bias: float | None, amplitude: flo
     pulses = False
     try:
         if rig == "sim":
-            from smampc.experiments import settle_current
+            from smampc.experiments.suite import settle_current
             from smampc.plant import SmaParameters
 
             p = SmaParameters(dt=ts)

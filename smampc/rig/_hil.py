@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._provenance import to_json_safe as _jsonable
+from smampc._lib.provenance import to_json_safe as _jsonable
 from smampc.model import Carima
 from smampc.rig._base import RigError
 from smampc.rig._loop import RigRun, run_realtime
@@ -88,9 +88,9 @@ def run_hil(model: Carima, hold_current: float, params: Any, reference: Referenc
     seed : int
         Sensor-noise seed of the wire.
     """
-    from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
+    from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
     from smampc.codegen import generate
-    from smampc.experiments import StartFromHold
+    from smampc.experiments.suite import StartFromHold
     from smampc.rig._firmware import (
         HostFirmware,
         QemuFirmware,
@@ -212,7 +212,7 @@ def hil_main(*, duration: float, out: Path, precision: str = "double", target: s
     """``smampc hil``: exit 0 when the double build matches Python exactly (float: always 0
     unless the loop failed) and no frame was lost; 1 otherwise; 2 on bad arguments or a
     missing tool."""
-    from smampc.experiments import identify_rig
+    from smampc.experiments.suite import identify_rig
     from smampc.rig._cli import load_reference
     from smampc.rig._output import write_run
 

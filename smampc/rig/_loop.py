@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 from smampc.rig._base import Rig
 from smampc.sim import Reference, SimResult
 

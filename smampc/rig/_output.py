@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._provenance import to_json_safe as _jsonable
+from smampc._lib.provenance import to_json_safe as _jsonable
 from smampc.model import Carima
 from smampc.rig._loop import RigRun
 from smampc.sim import _SIGNALS

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from smampc._validation import check_range
+from smampc._lib.validation import check_range
 from smampc.rig import _protocol as P
 from smampc.rig._base import Clock, MonotonicClock, RigError, RigSample, RigTimeout
 

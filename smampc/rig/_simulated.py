@@ -6,7 +6,7 @@ import math
 import time
 from typing import Any
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.rig._base import Clock, MonotonicClock, RigError, RigSample, VirtualClock
 

@@ -15,7 +15,7 @@ import time
 import numpy as np
 from matplotlib.figure import Figure
 
-from smampc._validation import check_int
+from smampc._lib.validation import check_int
 from smampc.plant import PlantTrajectory, SmaActuator, SmaParameters
 from smampc.plant import validation as V
 

@@ -45,8 +45,9 @@ from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
-from smampc._cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
-from smampc._protection import (
+from smampc._lib.validation import check_range
+from smampc.safety.cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
+from smampc.safety.protection import (
     RECORD_SIZE,
     PlausibilityLimits,
     Protection,
@@ -57,7 +58,7 @@ from smampc._protection import (
     start_temperature,
     trip_next,
 )
-from smampc._safety_settings import (
+from smampc.safety.settings import (
     CommandLimits,
     FallbackSettings,
     SensorLimits,
@@ -65,7 +66,7 @@ from smampc._safety_settings import (
     ThermalModel,
     WatchdogSettings,
 )
-from smampc._safety_types import (
+from smampc.safety.types import (
     _REASON_COUNTER,
     EventKind,
     MeasurementCheck,
@@ -75,7 +76,6 @@ from smampc._safety_types import (
     SafetyEvent,
     _as_float,
 )
-from smampc._validation import check_range
 
 __all__ = [
     "RECORD_SIZE",
@@ -323,7 +323,7 @@ class Supervisor:
                 self._stuck_count = 1
             stuck = sl.stuck_samples > 0 and self._stuck_count >= sl.stuck_samples
 
-        # plausibility of y against the heat put in (smampc._protection.plausibility_step):
+        # plausibility of y against the heat put in (smampc.safety.protection.plausibility_step):
         # the estimate at this sample, the current applied since the last command
         if time_ok:
             dt_p = tf - self._t_plaus if math.isfinite(self._t_plaus) else 0.0

@@ -5,11 +5,9 @@ from __future__ import annotations
 import importlib
 from collections.abc import Sequence
 
+from smampc.exceptions import MissingExtraError
+
 __all__ = ["MissingExtraError", "require_extra"]
-
-
-class MissingExtraError(ImportError):
-    """An optional dependency of smampc is not installed; the message names the extra."""
 
 
 def require_extra(extra: str, modules: Sequence[str], *, purpose: str) -> None:

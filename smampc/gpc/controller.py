@@ -40,8 +40,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc import _gpc_graph as _g
-from smampc._validation import check_array, check_int, check_range
+from smampc._lib.validation import check_array, check_int, check_range
+from smampc.gpc import graph as _g
 from smampc.model import Carima
 
 __all__ = [
@@ -205,7 +205,7 @@ class GpcGraph:
     sym : dict
         The SX symbols (``theta``, ``y_past``, ``du_past``, ``w``) and expressions (``G``,
         ``f``, ``plan``, ``du``, ``gain``, ``Fy``, ``Fu``) for building further functions on
-        the same graph (the QP data of :mod:`smampc.constrained`, code generation).
+        the same graph (the QP data of :mod:`smampc.gpc.constrained`, code generation).
     """
 
     settings: GpcSettings

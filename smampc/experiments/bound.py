@@ -63,7 +63,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_array, check_int, check_range
+from smampc._lib.validation import check_array, check_int, check_range
 from smampc.metrics import compute_metrics
 from smampc.plant import PlantModel, SmaActuator, SmaParameters, casadi_model
 from smampc.sim import Reference, SimResult

@@ -1,7 +1,8 @@
 """Validation helpers shared by every settings object in smampc.
 
-Every invalid setting raises a :class:`ValueError` (or :class:`TypeError` for a wrong
-type) whose message names the parameter, the value received and the allowed range, e.g.::
+Every invalid setting raises a :class:`~smampc.exceptions.SettingsError` (a ``ValueError``),
+or :class:`~smampc.exceptions.SettingsTypeError` (also a ``TypeError``) for a wrong type, whose
+message names the parameter, the value received and the allowed range, e.g.::
 
     ValueError: forgetting=1.5 is outside the allowed range (0, 1]
     TypeError: du_max='x' must be a real number in the allowed range (0, inf]
@@ -16,6 +17,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from smampc.exceptions import SettingsError, SettingsTypeError
 
 __all__ = [
     "check_array",
@@ -41,11 +44,12 @@ def _as_real(name: str, value: Any, allowed: str) -> float:
     if isinstance(value, (str, bytes, bool, np.bool_, complex, np.complexfloating)) or (
         value is None
     ):
-        raise TypeError(f"{name}={value!r} must be a real number in the allowed range {allowed}")
+        raise SettingsTypeError(
+            f"{name}={value!r} must be a real number in the allowed range {allowed}")
     try:
         return float(value)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise TypeError(
+        raise SettingsTypeError(
             f"{name}={value!r} must be a real number in the allowed range {allowed}"
         ) from exc
 
@@ -63,7 +67,7 @@ def check_finite(name: str, value: Any) -> float:
     allowed = "(-inf, inf)"
     v = _as_real(name, value, allowed)
     if not math.isfinite(v):
-        raise ValueError(f"{name}={v!r} must be finite; the allowed range is {allowed}")
+        raise SettingsError(f"{name}={v!r} must be finite; the allowed range is {allowed}")
     return v
 
 
@@ -107,13 +111,13 @@ def check_range(
     allowed = _fmt_interval(lo, hi, lo_open, hi_open)
     v = _as_real(name, value, allowed)
     if math.isnan(v):
-        raise ValueError(f"{name}=nan is not a number; the allowed range is {allowed}")
+        raise SettingsError(f"{name}=nan is not a number; the allowed range is {allowed}")
     if finite and math.isinf(v):
-        raise ValueError(f"{name}={v!r} must be finite; the allowed range is {allowed}")
+        raise SettingsError(f"{name}={v!r} must be finite; the allowed range is {allowed}")
     bad_lo = v <= lo if lo_open else v < lo
     bad_hi = v >= hi if hi_open else v > hi
     if bad_lo or bad_hi:
-        raise ValueError(f"{name}={v:g} is outside the allowed range {allowed}")
+        raise SettingsError(f"{name}={v:g} is outside the allowed range {allowed}")
     return v
 
 
@@ -131,10 +135,11 @@ def check_int(name: str, value: Any, minimum: int = 0, maximum: int | None = Non
     hi = "inf" if maximum is None else str(maximum)
     allowed = f"[{minimum}, {hi}]"
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name}={value!r} must be an integer in the allowed range {allowed}")
+        raise SettingsTypeError(
+            f"{name}={value!r} must be an integer in the allowed range {allowed}")
     v = int(value)
     if v < minimum or (maximum is not None and v > maximum):
-        raise ValueError(f"{name}={v} is outside the allowed range {allowed}")
+        raise SettingsError(f"{name}={v} is outside the allowed range {allowed}")
     return v
 
 
@@ -150,11 +155,12 @@ def check_array(
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be array-like of real numbers, got {value!r}") from exc
+        raise SettingsTypeError(
+            f"{name} must be array-like of real numbers, got {value!r}") from exc
     if arr.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
+        raise SettingsError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
     if ndim == 1 and arr.shape[0] < min_len:
-        raise ValueError(f"{name} needs at least {min_len} values, got {arr.shape[0]}")
+        raise SettingsError(f"{name} needs at least {min_len} values, got {arr.shape[0]}")
     if finite and not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must contain only finite values, got {arr!r}")
+        raise SettingsError(f"{name} must contain only finite values, got {arr!r}")
     return arr

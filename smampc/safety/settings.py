@@ -23,9 +23,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from smampc._protection import PlausibilityLimits, thermal_advance, thermal_cap
-from smampc._state_ranges import DRIVE_CURRENT_MAX as _DRIVE_CURRENT_MAX
-from smampc._validation import check_finite, check_int, check_range
+from smampc._lib.validation import check_finite, check_int, check_range
+from smampc.safety.protection import PlausibilityLimits, thermal_advance, thermal_cap
+from smampc.safety.state_ranges import DRIVE_CURRENT_MAX as _DRIVE_CURRENT_MAX
 
 __all__ = [
     "CommandLimits",
@@ -161,7 +161,7 @@ class CommandLimits:
     slew: float = 8.5
 
     def __post_init__(self) -> None:
-        # bounded by the drive's range (smampc._state_ranges.DRIVE_CURRENT_MAX, 5 A)
+        # bounded by the drive's range (smampc.safety.state_ranges.DRIVE_CURRENT_MAX, 5 A)
         u_max = check_range("u_max", self.u_max, 0.0, _DRIVE_CURRENT_MAX, lo_open=True)
         _set(self, "u_max", u_max)
         _set(self, "u_min", check_range("u_min", self.u_min, 0.0, u_max, hi_open=True))
@@ -202,7 +202,7 @@ class ThermalModel:
       radiation), so the modelled heating is larger and the cooling smaller than the wire's
       where it matters. For the default wire the simulated plant's ``h`` (Churchill–Chu plus
       radiation at ε = 0.3, ``h_scale`` 1; ``air_convection_coefficient`` +
-      ``radiation_coefficient`` of ``smampc.plant._physics``) is, at ambient 25 °C,
+      ``radiation_coefficient`` of ``smampc.plant.physics``) is, at ambient 25 °C,
       51.1 / 60.3 / 63.7 / 69.1 W/m²K at 30 / 60 / 80 / 120 °C (58.7 at 60 °C with ambient
       40 °C), against a constant 60 in the model. It crosses 60 at ≈ 58.4 °C (ambient 25 °C;
       ≈ 65.4 °C at ambient 40 °C). Above the crossing, through the derating band and up to the
@@ -444,7 +444,7 @@ class ThermalModel:
 
         Exact solution of the linear heat balance for constant current:
         ``T_ss + (T − T_ss) exp(−dt/τ)``, with the exponential built from basic operations
-        (:func:`smampc._protection.thermal_advance`, the rule shared with the adaptive step
+        (:func:`smampc.safety.protection.thermal_advance`, the rule shared with the adaptive step
         graph and its generated C; relative error ≤ 1e-13 against ``math.exp``).
         """
         return float(thermal_advance(self, temperature, current, dt))
@@ -464,7 +464,7 @@ class ThermalModel:
         """The thermal current cap (A): ``min(u_max · derate_factor(T), max_current(T, hold))``.
 
         The rule shared by every controller, the Supervisor and the generated C
-        (:func:`smampc._protection.thermal_cap`); a trip is applied separately.
+        (:func:`smampc.safety.protection.thermal_cap`); a trip is applied separately.
         """
         return float(thermal_cap(self, temperature, u_max, hold))
 

@@ -48,7 +48,7 @@ import zlib
 from dataclasses import dataclass
 from typing import Any
 
-from smampc._validation import check_range
+from smampc._lib.validation import check_range
 
 __all__ = [
     "FLOAT_OPS",

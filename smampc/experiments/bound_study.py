@@ -1,9 +1,9 @@
 """``smampc bound``: the multi-start study of the best open-loop current (private).
 
-For every bound the suite reports (:func:`smampc._experiments_suite.bound_problems`: the
+For every bound the suite reports (:func:`smampc.experiments.reproduce.bound_problems`: the
 four experiments, and the step a second time with its window from t = 0) IPOPT runs from
 every warm start — the hold current, cut-to-0 A and full-heat pulses
-(:func:`smampc.bound.warm_starts`) and each controller's applied current — in the study
+(:func:`smampc.experiments.bound.warm_starts`) and each controller's applied current — in the study
 configuration :data:`STUDY_BOUND` (finer current blocks, more iterations than the suite's
 fast one). It prints a line per start, writes ``bound.json`` and ``bound.md`` and reports
 the wall time. Each controller's ratio is taken against the best current found without
@@ -19,10 +19,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from smampc._experiments_suite import STEP_FROM_0, Suite, bound_problems, metrics_document
-from smampc._validation import check_int
-from smampc.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments import (
+from smampc._lib.validation import check_int
+from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
+from smampc.experiments.reproduce import STEP_FROM_0, Suite, bound_problems, metrics_document
+from smampc.experiments.suite import (
     CONTROLLERS,
     EXPERIMENTS,
     IdentificationError,
@@ -72,8 +72,8 @@ def bound_study(
     block, max_iter : int, optional
         Override :data:`STUDY_BOUND` for every experiment.
     fallback : bool
-        :attr:`smampc.bound.BoundSettings.fallback`: ``False`` reports the optimiser's own
-        answer from every start.
+        :attr:`~smampc.experiments.bound.BoundSettings.fallback`: ``False`` reports the
+        optimiser's own answer from every start.
     progress : callable, optional
         ``progress(message)`` per stage and per start.
 

@@ -1,4 +1,4 @@
-"""The adaptive GPC sample as CasADi graphs (private; see :mod:`smampc.adaptive`).
+"""The adaptive GPC sample as CasADi graphs (private; see :mod:`smampc.adaptive.controller`).
 
 One sample of the adaptive controller::
 
@@ -20,7 +20,7 @@ of run-time limits ``p``. Three Functions share the graph:
     estimate °C, current cap A, trip flag, and the reason of a latched fault).
 
 The protection rules (thermal estimate over the measured elapsed time ``p["dt"]``, trip,
-cap, overrun, plausibility) are :mod:`smampc._protection`'s functions on SX, the same ones
+cap, overrun, plausibility) are :mod:`smampc.safety.protection`'s functions on SX, the same ones
 the Supervisor and the PID run on floats.
 """
 
@@ -32,8 +32,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from smampc import _gpc_graph as _g
-from smampc._protection import (
+from smampc._lib.ops import all_of, recip, smax, smin, tree_reduce
+from smampc.gpc import graph as _g
+from smampc.gpc.controller import gpc_graph
+from smampc.identification._nets import RlsFlag, SafetyNets
+from smampc.identification._symbolic import ud_update_function
+from smampc.safety.protection import (
     PlausibilityLimits,
     elapsed,
     plausibility_step,
@@ -41,17 +45,7 @@ from smampc._protection import (
     thermal_cap,
     trip_next,
 )
-from smampc.gpc import gpc_graph
-from smampc.identification._nets import RlsFlag, SafetyNets
-from smampc.identification._symbolic import (
-    _all,
-    _tree,
-    recip,
-    smax,
-    smin,
-    ud_update_function,
-)
-from smampc.safety import ThermalModel
+from smampc.safety.supervisor import ThermalModel
 
 __all__ = [
     "AdaptiveGraph",
@@ -123,12 +117,12 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         ("t_est", 1),  # lumped wire-temperature estimate at the last sample (°C)
         ("tripped", 1),  # thermal trip latched (cool-down to t_reenable in progress)
         ("tr_P", 1),  # trace of P = U D Uᵀ, re-derived from U and D by every update
-        # plausibility rules (smampc._protection.plausibility_step)
+        # plausibility rules (smampc.safety.protection.plausibility_step)
         ("hot_time", 1),  # s the estimate has been above t_contracted with y near the bottom
         ("frozen_time", 1),  # s y has stayed unchanged while current flowed
         ("frozen_y", 1),  # y of the current unchanged run (mm; 0 before the first sample)
         ("frozen_t0", 1),  # estimate when that run began (°C)
-        ("rule", 1),  # reason of the latched fault (smampc._protection.Rule; 0 none)
+        ("rule", 1),  # reason of the latched fault (smampc.safety.protection.Rule; 0 none)
     ]
     out = []
     off = 0
@@ -292,11 +286,11 @@ def sync_trace(x: Any, layout: Layout, n: int, rtol: float = TRACE_SYNC_RTOL) ->
 
 
 def _tree_sum(xs: list[Any]) -> Any:
-    return _tree(lambda p, q: p + q, list(xs), 0.0)
+    return tree_reduce(lambda p, q: p + q, list(xs), 0.0)
 
 
 class _SxOps:
-    """The operations of :mod:`smampc._protection`'s rules on CasADi SX (selections)."""
+    """The operations of :mod:`smampc.safety.protection`'s rules on CasADi SX (selections)."""
 
     fmin = staticmethod(smin)
     fmax = staticmethod(smax)
@@ -343,12 +337,12 @@ def build_adaptive_graph(
     :class:`smampc.safety.ThermalModel` (the same exact first-order step, derating, look-ahead
     cap and trip/cool-down latch as :class:`smampc.safety.Supervisor`, sample-synchronous with
     nominal period ``dt``, the measured elapsed time ``p["dt"]``, look-ahead and overrun bound
-    ``thermal_hold`` s; :mod:`smampc._protection`'s rules, the same functions as the
+    ``thermal_hold`` s; :mod:`smampc.safety.protection`'s rules, the same functions as the
     Supervisor's). ``plausibility`` holds the limits of the plausibility rules (default
-    :class:`~smampc._protection.PlausibilityLimits`). ``law_solver`` picks the closed-form
+    :class:`~smampc.safety.protection.PlausibilityLimits`). ``law_solver`` picks the closed-form
     law's numerics: ``"normal"`` (default) runs the model's difference equations for g and f
     and solves the normal equations for ``Δu(t)`` only
-    (:func:`smampc._gpc_graph.first_move_normal`);
+    (:func:`smampc.gpc.graph.first_move_normal`);
     ``"householder"`` uses :func:`smampc.gpc.gpc_graph`'s Diophantine predictor and the
     Householder QR of ``[G; √λI]`` (more accurate on ill-conditioned G, ≈ 4× the operations).
     """
@@ -386,7 +380,7 @@ def build_adaptive_graph(
     y_hist = ca.if_else(first, ca.repmat(y, na + 1, 1), y_hist)
     primed_next = ca.logic_or(primed, valid)
     reject_next = ca.if_else(valid, 0.0, reject_run + 1.0)
-    # protection in seconds (smampc._protection): the thermal estimate advanced by the
+    # protection in seconds (smampc.safety.protection): the thermal estimate advanced by the
     # measured elapsed time with the current applied over it, the trip latch, an overrun
     # of the elapsed time and the plausibility rules latch the fault as invalid samples do
     dt_th, _, overrun = elapsed(dt_meas, dt, thermal_hold, SX_OPS)
@@ -432,13 +426,13 @@ def build_adaptive_graph(
     th_finite = ca.fabs(a_sum + b_sum) < ca.inf
     if na:
         stable, k_abs = schur_cohn_check(a, max_reflection)
-        kmax = _tree(smax, k_abs, 0.0)
+        kmax = tree_reduce(smax, k_abs, 0.0)
     else:
         stable, kmax = ca.SX(1.0), ca.SX(0.0)
     g_lo, g_hi, sign = dc_gain_box
     z_sum = sign * b_sum
     dc = z_sum / smax(a_sum, a_sum_min)
-    model_ok = _all(
+    model_ok = all_of(
         [th_finite, stable, a_sum >= a_sum_min, z_sum >= g_lo * a_sum, z_sum <= g_hi * a_sum]
     )
     theta_law_next = ca.if_else(model_ok, theta_next, theta_law)
@@ -487,7 +481,7 @@ def build_adaptive_graph(
         # current to 0, the command ramps back up to u_min instead of jumping)
         u_floor = smin(u_min, up + budget)
         u_c = smin(smax(u_s, u_floor), u_max)
-        # thermal protection (smampc._protection, as smampc.safety.Supervisor): the estimate
+        # thermal protection (smampc.safety.protection, as smampc.safety.Supervisor): the estimate
         # at this sample and the trip latch come from the first half (x_mid); cap the command
         # by linear derating and by the look-ahead over ``thermal_hold``
         t_now = xm[lay["t_est"]]

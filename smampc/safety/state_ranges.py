@@ -1,4 +1,4 @@
-"""Physical ranges of the adaptive controller's state (private; see :mod:`smampc.adaptive`).
+"""Physical ranges of the adaptive controller's state (see :mod:`smampc.adaptive`).
 
 A state written from outside — by hand, restored from non-volatile memory, or a restart's
 temperature — must not switch a protection off: a temperature estimate below ambient hides a
@@ -43,6 +43,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from smampc.exceptions import StateRangeError
+
 __all__ = [
     "COUNT_MAX",
     "DRIVE_CURRENT_MAX",
@@ -71,10 +73,6 @@ COUNT_MAX = 1e6
 DRIVE_CURRENT_MAX = 5.0
 
 
-class StateRangeError(ValueError):
-    """A written state entry is outside its physical range (names field, value and range)."""
-
-
 @dataclass(frozen=True)
 class FieldRange:
     """The interval one named slice of ``x`` may take.
@@ -82,7 +80,7 @@ class FieldRange:
     Attributes
     ----------
     name : str
-        Slice name (:class:`smampc._adaptive_graph.Layout`).
+        Slice name (:class:`smampc.adaptive.graph.Layout`).
     lo, hi : float
         Bounds (``hi`` may be ``inf``).
     lo_open : bool
@@ -121,7 +119,7 @@ def hottest_wire(thermal: Any, u_max: float) -> float:
     return float(max(thermal.t_trip, t_ss))
 
 
-#: Largest code of a protection rule (``smampc._protection.Rule``).
+#: Largest code of a protection rule (``smampc.safety.protection.Rule``).
 RULE_MAX = 5.0
 
 
@@ -152,7 +150,7 @@ def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
         FieldRange("t_est", th.t_amb, hottest_wire(th, s.u_max), unit="°C"),
         FieldRange("tripped", 0.0, 1.0, integer=True),
         FieldRange("tr_P", 0.0, n * D_MAX * (1.0 + (n - 1) * FACTOR_ABS_MAX**2), lo_open=True),
-        # the plausibility rules' timers and references (smampc._protection)
+        # the plausibility rules' timers and references (smampc.safety.protection)
         FieldRange("hot_time", 0.0, COUNT_MAX, unit="s"),
         FieldRange("frozen_time", 0.0, COUNT_MAX, unit="s"),
         FieldRange("frozen_y", min(s.y_min, 0.0), max(s.y_max, 0.0), unit="mm"),

@@ -12,8 +12,8 @@ Every sample :meth:`AdaptiveGpc.step` runs the path of the project's architectur
 3. **check the model**: θ finite, A stable with margin (Schur–Cohn reflection coefficients
    ``|k| ≤ max_reflection``), DC gain sign and magnitude in a box; a model that fails is not
    used — the law keeps the last model that passed;
-4. **law**: Δu(t) from the closed-form GPC of eq. 41 (:mod:`smampc.gpc`) or from the
-   current-limited QP (:mod:`smampc.constrained`, OSQP);
+4. **law**: Δu(t) from the closed-form GPC of eq. 41 (:mod:`smampc.gpc.controller`) or from the
+   current-limited QP (:mod:`smampc.gpc.constrained`, OSQP);
 5. ``u(t) = u(t−1) + Δu(t)`` (the paper's summary has a minus: erratum), then slew limit,
    thermal protection (the lumped I²R-vs-convection estimate of
    :class:`smampc.safety.ThermalModel`: linear derating, a look-ahead cap over
@@ -38,7 +38,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._adaptive_graph import (
+from smampc._lib.validation import check_finite, check_int, check_range
+from smampc.adaptive.graph import (
     DIAG_NAMES,
     P_NAMES,
     AdaptiveGraph,
@@ -46,25 +47,24 @@ from smampc._adaptive_graph import (
     schur_cohn_check,
     sync_trace,
 )
-from smampc._protection import (
+from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
+from smampc.gpc.controller import N2_MAX, NU_MAX
+from smampc.identification import SafetyNets, batch_arx
+from smampc.identification._rls import P0_MAX
+from smampc.model import Carima
+from smampc.safety.protection import (
     PlausibilityLimits,
     encode_temperature_record,
     start_temperature,
 )
-from smampc._state_ranges import (
+from smampc.safety.state_ranges import (
     DRIVE_CURRENT_MAX,
     StateRangeError,
     c_range_constants,
     check_state,
     state_ranges,
 )
-from smampc._validation import check_finite, check_int, check_range
-from smampc.constrained import ConstrainedGpc, OsqpSettings
-from smampc.gpc import N2_MAX, NU_MAX
-from smampc.identification import SafetyNets, batch_arx
-from smampc.identification._rls import P0_MAX
-from smampc.model import Carima
-from smampc.safety import ThermalModel
+from smampc.safety.supervisor import ThermalModel
 
 __all__ = [
     "AdaptiveGpc",
@@ -110,7 +110,7 @@ class AdaptiveGpcSettings:
         1 % inside the model check's box (see ``dc_gain_min``).
     u_min, u_max : float
         Drive limits, A (0 … 0.85 A), 0 ≤ u_min < u_max ≤ 5 A (the drive's range,
-        :data:`smampc._state_ranges.DRIVE_CURRENT_MAX`): the drive can only heat (Joule
+        :data:`smampc.safety.state_ranges.DRIVE_CURRENT_MAX`): the drive can only heat (Joule
         heating goes as I², so a negative current would heat the wire past the thermal
         protection, which caps the command from above). A latched sensor fault and a thermal
         trip cut the current to 0 A even when u_min > 0; from below (a start at 0 A, after a
@@ -397,13 +397,13 @@ class AdaptiveGpc:
         written between steps (e.g. a covariance reset ``x[layout["U"]] = 0``,
         ``x[layout["D"]] = p0``): the carried trace ``tr_P`` that the trace bound works on is
         then re-derived from U and D at the next step if it disagrees with them
-        (:func:`smampc._adaptive_graph.sync_trace`; the generated C's ``smampc_set_x``
+        (:func:`smampc.adaptive.graph.sync_trace`; the generated C's ``smampc_set_x``
         does the same). A written state must be finite (the next :meth:`step` raises
         ``ValueError`` otherwise, as ``smampc_set_x`` returns ``SMAMPC_E_CONFIG``) and every
-        entry inside its physical range (:func:`smampc._state_ranges.state_ranges`: e.g. a
+        entry inside its physical range (:func:`smampc.safety.state_ranges.state_ranges`: e.g. a
         temperature estimate in ``[t_amb, max(t_trip, T_ss(u_max))]``, non-negative whole
         counters, ``D > 0``); the next :meth:`step` raises
-        :class:`smampc._state_ranges.StateRangeError` (a ``ValueError``) naming the field,
+        :class:`smampc.safety.state_ranges.StateRangeError` (a ``ValueError``) naming the field,
         the value and the range otherwise, as ``smampc_set_x`` returns ``SMAMPC_E_STATE``.
 
     Examples
@@ -550,7 +550,7 @@ class AdaptiveGpc:
         """
         t = check_finite("temperature", temperature)
         # the estimate's physical range: never below ambient, never above the hottest the
-        # wire can get (smampc._state_ranges); a colder start would hide a hot wire
+        # wire can get (smampc.safety.state_ranges); a colder start would hide a hot wire
         r = next(f for f in state_ranges(self.settings) if f.name == "t_est")
         if not r.admits(t):
             raise StateRangeError(
@@ -821,7 +821,7 @@ def build_step_function(
         "p0": [v if math.isfinite(v) else 1e300 for v in s.limits.tolist()],
         # the step maintains x's tr_P (trace bound): smampc_set_x re-derives a stale one
         "trace_carried": g.trace_carried,
-        # physical ranges smampc_set_x / smampc_init check (smampc._state_ranges)
+        # physical ranges smampc_set_x / smampc_init check (smampc.safety.state_ranges)
         "state_ranges": c_range_constants(s),
         # the thermal model's numbers the C needs to start an estimate (restart API)
         "thermal": {"t_amb": g_th.t_amb, "t_trip": g_th.t_trip, "inv_tau": g_th.inv_tau},

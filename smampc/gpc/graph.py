@@ -33,7 +33,7 @@ from typing import Any, cast
 
 import casadi as ca
 
-from smampc.identification._symbolic import recip
+from smampc._lib.ops import recip
 
 __all__ = [
     "atilde",

@@ -52,8 +52,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from smampc._experiments_suite import Suite
-    from smampc.experiments import IdentifiedRig
+    from smampc.experiments.reproduce import Suite
+    from smampc.experiments.suite import IdentifiedRig
     from smampc.sim import SimResult
 
 __all__ = [
@@ -753,7 +753,7 @@ def report_markdown(suite: Suite, figures: list[Path], *,
         As returned by :func:`write_figures`; the PNGs (else the first format) are linked,
         each with its caption (:func:`figure_captions`).
     run : dict, optional
-        The run record (``smampc._experiments_suite.suite_metadata``).
+        The run record (``smampc.experiments.reproduce.suite_metadata``).
     """
     rig = suite.rig
     ctrls = tuple(next(iter(suite.metrics.values())).keys()) if suite.metrics else ()

@@ -106,8 +106,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_int, check_range
-from smampc.constrained import ConstrainedGpc, OsqpSettings
+from smampc._lib.validation import check_int, check_range
+from smampc.exceptions import SchedulerUnavailableError
+from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.model import Carima
 from smampc.sim import Reference
 
@@ -163,10 +164,6 @@ OVERRUN_PERIOD = 0.35
 #: seconds to wait for an existing Dask scheduler (``--scheduler``) before giving up
 #: (distributed's own default, ``distributed.comm.timeouts.connect``, is 30 s)
 CONNECT_TIMEOUT = 10.0
-
-
-class SchedulerUnavailableError(ConnectionError):
-    """The Dask scheduler address is malformed, or no scheduler answered there in time."""
 
 
 # ====================================================================== controller adapters
@@ -234,7 +231,7 @@ class ConstrainedGpcController(_HistoryLaw):
     Attributes
     ----------
     info : dict of float
-        ``qp_status`` (OSQP status value), ``qp_fallback`` (:class:`~smampc.constrained.
+        ``qp_status`` (OSQP status value), ``qp_fallback`` (:class:`~smampc.gpc.constrained.
         Fallback` code) and ``healthy`` (1 when the QP solution was applied), for
         :func:`smampc.safety.wrap`'s fallback switch.
     """
@@ -298,7 +295,7 @@ class GpcController(_HistoryLaw):
         u_min: float = 0.0,
         u_max: float = 0.85,
     ) -> None:
-        from smampc.gpc import Gpc
+        from smampc.gpc.controller import Gpc
 
         self.gpc = Gpc(model, n1=n1, n2=n2, nu=nu, move_weight=move_weight)
         s = self.gpc.settings
@@ -396,7 +393,7 @@ def compiled_adaptive_gpc(
     smampc.codegen.CompiledController
         ``reset()``/``step(y, w_future)``, ``horizon = n2``.
     """
-    from smampc.adaptive import AdaptiveGpcSettings, build_step_function, model_check
+    from smampc.adaptive.controller import AdaptiveGpcSettings, build_step_function, model_check
     from smampc.codegen import (
         CompiledController,
         build_constrained_step_function,
@@ -429,7 +426,7 @@ def compiled_adaptive_gpc(
     # worst case advanced over that hold, its steady state for u0 (as
     # smampc.experiments.StartFromHold does for the Python controller)
     if s.thermal is not None and not restart:
-        from smampc.safety import start_temperature
+        from smampc.safety.supervisor import start_temperature
 
         t0 = start_temperature(s.thermal, history=(u0, math.inf))
         x0[man.slice_of("x", "t_est")] = t0
@@ -468,7 +465,7 @@ def quick_identification() -> tuple[Any, ...]:
     -------
     tuple of IdentificationSettings
     """
-    from smampc.experiments import IdentificationSettings
+    from smampc.experiments.suite import IdentificationSettings
 
     return (
         IdentificationSettings(settle_time=QUICK_SETTLE_TIME, n_samples=800),
@@ -528,7 +525,7 @@ class RobustnessSettings:
     long_duration: float = LONG_DURATION
 
     def __post_init__(self) -> None:
-        from smampc.experiments import IdentificationSettings
+        from smampc.experiments.suite import IdentificationSettings
 
         ident = (quick_identification() if self.identification is None
                  else tuple(self.identification))
@@ -671,8 +668,8 @@ def experiment_spec(experiment: str, long_duration: float = LONG_DURATION) -> An
     ``step`` and ``sine20`` are the suite's (run at their quick durations); ``long`` is a
     :class:`MixedDuty` run of ``long_duration`` seconds.
     """
-    from smampc.experiments import EXPERIMENTS as SUITE
-    from smampc.experiments import ExperimentSpec
+    from smampc.experiments.suite import EXPERIMENTS as SUITE
+    from smampc.experiments.suite import ExperimentSpec
 
     if experiment == "long":
         return ExperimentSpec("long", MixedDuty(), long_duration, long_duration, "-",
@@ -700,7 +697,7 @@ def _controller(name: str, rig: Any, *, restart: bool = False) -> Any:
     if name == "pmpc":
         # the physics MPC on the lot parameters fitted to its own identification record on
         # this wire (smampc.experiments.pmpc_fit; a refused fit raises PoorFitError)
-        from smampc.experiments import make_controller
+        from smampc.experiments.suite import make_controller
 
         return make_controller("pmpc", rig)
     pid = rig.pid_design.pid(u_min=0.0, u_max=rig.params.i_max)
@@ -726,7 +723,7 @@ def _sensor_fault(case: WireCase, k: int, k_fault: int, y: float, lsb: float) ->
 
 def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
     from smampc.plant import SmaActuator
-    from smampc.safety import Mode, Supervisor
+    from smampc.safety.supervisor import Mode, Supervisor
 
     t0 = time.perf_counter()
     spec = experiment_spec(experiment, case.long_duration)
@@ -832,7 +829,7 @@ def study_supervisor_settings() -> Any:
     none does (``tests/test_robustness.py``).
     """
     from smampc.plant import SmaParameters
-    from smampc.safety import SupervisorSettings
+    from smampc.safety.supervisor import SupervisorSettings
 
     worst = dataclasses.replace(SmaParameters(), h_scale=0.5, t_amb=40.0)
     return SupervisorSettings.from_parameters(worst)
@@ -861,7 +858,7 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
         ``experiment = "identification"`` and ``error``.
     """
     from smampc.estimation import PoorFitError
-    from smampc.experiments import identify_rig
+    from smampc.experiments.suite import identify_rig
 
     attempts = quick_identification() if identification is None else tuple(identification)
     rig = None
@@ -1007,11 +1004,11 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
         ``scheduler`` is not an address, or no Dask scheduler answered there within
         ``connect_timeout`` (a server that accepts the connection but is not a Dask
         scheduler included).
-    smampc._extras.MissingExtraError
+    smampc._lib.extras.MissingExtraError
         tqdm (or, except with ``"synchronous"``, dask.distributed) is not installed: the
         ``robustness`` extra.
     """
-    from smampc._extras import require_extra
+    from smampc._lib.extras import require_extra
 
     require_extra("robustness", ("tqdm",) if scheduler == "synchronous"
                   else ("tqdm", "distributed"), purpose="the robustness study")
@@ -1279,7 +1276,7 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
         an unusable ``out`` (checked before the study runs), a missing ``robustness``
         extra or an unreachable ``scheduler`` (one line on stderr, no traceback).
     """
-    from smampc._extras import MissingExtraError
+    from smampc._lib.extras import MissingExtraError
 
     try:
         settings = RobustnessSettings(

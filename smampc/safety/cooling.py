@@ -33,7 +33,7 @@ Distrust, in code:
   constant ``keep`` (the wire's surroundings may change), so an old proof fades.
 
 Everything is a function of scalars on floats or CasADi SX through the ops of
-:mod:`smampc._protection` (:func:`cooling_update`), so the same estimate can sit in a step
+:mod:`smampc.safety.protection` (:func:`cooling_update`), so the same estimate can sit in a step
 graph and its generated C; :class:`CoolingEstimator` is the Python object.
 """
 
@@ -43,8 +43,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from smampc._protection import FLOAT_OPS, exp_neg
-from smampc._validation import check_range
+from smampc._lib.validation import check_range
+from smampc.safety.protection import FLOAT_OPS, exp_neg
 
 __all__ = ["CoolingBounds", "CoolingEstimator", "CoolingLimits", "LearnedThermal",
            "cooling_update"]
@@ -165,7 +165,7 @@ class CoolingBounds:
 
 
 class LearnedThermal:
-    """A thermal model for :mod:`smampc._protection`'s rules from a conductance and ambient.
+    """A thermal model for :mod:`smampc.safety.protection`'s rules from a conductance and ambient.
 
     Has the attributes the rules read (``t_amb``, ``heating_gain``, ``inv_tau``, ``t_trip``,
     ``t_derate``, ``t_reenable``); works with float or SX values.

@@ -57,10 +57,10 @@ import osqp
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
-from smampc._state_ranges import DRIVE_CURRENT_MAX
-from smampc._validation import check_array, check_int, check_range
-from smampc.gpc import GpcGraph, _history, _reference, _SampleHistory, gpc_graph
+from smampc._lib.validation import check_array, check_int, check_range
+from smampc.gpc.controller import GpcGraph, _history, _reference, _SampleHistory, gpc_graph
 from smampc.model import Carima
+from smampc.safety.state_ranges import DRIVE_CURRENT_MAX
 
 __all__ = [
     "ConstrainedGpc",
@@ -257,7 +257,7 @@ class ConstrainedGpc:
         :class:`smampc.gpc.GpcSettings`).
     u_min, u_max : float
         Hard current limits in A, ``u_min < u_max ≤ 5`` (default 0 … 0.85 A; the bound is the
-        drive's range, :data:`smampc._state_ranges.DRIVE_CURRENT_MAX`).
+        drive's range, :data:`smampc.safety.state_ranges.DRIVE_CURRENT_MAX`).
     du_max : float, optional
         Hard limit on ``|Δu|`` per sample (A), > 0.
     y_soft : SoftOutputBand, optional

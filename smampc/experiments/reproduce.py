@@ -1,10 +1,10 @@
-"""The whole suite behind ``smampc reproduce`` (private; see :mod:`smampc.experiments`).
+"""The whole suite behind ``smampc reproduce`` (private; see :mod:`smampc.experiments.suite`).
 
 :func:`run_suite` identifies the rig, runs every experiment with every controller, and the
 best open-loop current found for each experiment (:func:`suite_bounds`, the fast
 configuration :data:`FAST_BOUND` from the hold current and the best controller's current);
 :func:`write_outputs` writes ``metrics.json``, ``report.md``, per-run CSV/JSON and the
-figures (:mod:`smampc.plotting`).
+figures (:mod:`smampc.experiments.plotting`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from smampc.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments import (
+from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
+from smampc.experiments.suite import (
     CONTROLLERS,
     EXPERIMENTS,
     IdentificationSettings,
@@ -166,7 +166,8 @@ FAST_BOUND: dict[str, BoundSettings] = {
     "sine80": BoundSettings(block=20, max_iter=40, max_substep=0.1),
 }
 #: Warm starts of the fast configuration: cut-to-0 A and full-heat pulses
-#: (:func:`smampc.bound.warm_starts`) and ``"best"``, the best controller's applied current.
+#: (:func:`~smampc.experiments.bound.warm_starts`) and ``"best"``, the best controller's
+#: applied current.
 FAST_STARTS: tuple[str, ...] = ("pulses", "best")
 #: The quick configuration of ``smampc reproduce --quick``: coarser current blocks, at most 20
 #: IPOPT iterations, from :data:`QUICK_STARTS` only (an achievable tracking, a weaker estimate
@@ -222,7 +223,7 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
     configuration : dict, optional
         Settings per experiment (default :data:`FAST_BOUND`).
     starts : tuple of str
-        Warm starts: names of :func:`smampc.bound.warm_starts` (``"hold"``, ``"cut"``,
+        Warm starts: names of :func:`smampc.experiments.bound.warm_starts` (``"hold"``, ``"cut"``,
         ``"pulses"``), controller names, ``"controllers"`` (every controller) or ``"best"``
         (the controller with the lowest RMSE on that experiment).
     progress : callable, optional
@@ -320,12 +321,12 @@ def fairness_check(suite: Suite, *, quick: bool = False) -> dict[str, Any]:
 
 
 def suite_metadata(suite: Suite) -> dict[str, Any]:
-    """:func:`smampc._provenance.run_metadata` of the suite: seed, quick, tuning, run id.
+    """:func:`smampc._lib.provenance.run_metadata` of the suite: seed, quick, tuning, run id.
 
     The tuning records the adaptive controllers' settings, the PID's gains, the
     identification settings and each controller's reference preview (s).
     """
-    from smampc._provenance import run_metadata
+    from smampc._lib.provenance import run_metadata
 
     rig = suite.rig
     d = rig.pid_design
@@ -341,16 +342,17 @@ def metrics_document(suite: Suite, run: dict[str, Any] | None = None) -> dict[st
     """``{experiment: {controller: {metric: value}}}`` plus the bounds and ratios.
 
     ``run`` (default :func:`suite_metadata`) is stored under the key ``"run"``. Non-finite
-    numbers follow the toolbox's JSON rule (``smampc._provenance``): ``null`` (NaN, e.g.
+    numbers follow the toolbox's JSON rule (``smampc._lib.provenance``): ``null`` (NaN, e.g.
     the overshoot of a sine) and for ±∞ a sibling ``<metric>_nonfinite``. With bounds, each
-    experiment has ``bound`` (:meth:`smampc.bound.MultiStartBound.summary`: best, spread,
-    noise floor, every start) and each controller ``rmse_ratio_to_bound``, taken against the
-    best current found **without** that controller's own current as a warm start
+    experiment has ``bound``
+    (:meth:`~smampc.experiments.bound.MultiStartBound.summary`: best, spread, noise floor,
+    every start) and each controller ``rmse_ratio_to_bound``, taken against the best current
+    found **without** that controller's own current as a warm start
     (``bound_for_ratio``: that start and its RMSE), and ``below_bound`` (true when the
     controller beats it: then the bound is no limit); the step also has
     ``bound_from_0s`` (window from t = 0).
     """
-    from smampc._provenance import to_json_safe
+    from smampc._lib.provenance import to_json_safe
 
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
@@ -384,7 +386,7 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     JSON. ``formats``: figure formats (``"png"``, ``"svg"``, ``"pdf"``). ``metrics.json`` is
     written last.
     """
-    from smampc import plotting
+    from smampc.experiments import plotting
 
     say = _quiet if progress is None else progress
     t0 = time.perf_counter()

@@ -114,10 +114,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._validation import check_int, check_range
-from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, model_check
-from smampc.constrained import ConstrainedGpc
-from smampc.gpc import Gpc
+from smampc._lib.validation import check_int, check_range
+from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings, model_check
+from smampc.exceptions import IdentificationError
+from smampc.gpc.constrained import ConstrainedGpc
+from smampc.gpc.controller import Gpc
 from smampc.identification import (
     ArxFit,
     HorizonFit,
@@ -168,10 +169,6 @@ CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid")
 #: MPC, on request only (its predictor and grey-box fit assume the bare Duhem kinetics; on the
 #: default wire with return-point memory the lot fit is refused, see the README).
 AVAILABLE_CONTROLLERS: tuple[str, ...] = (*CONTROLLERS, "pmpc")
-
-
-class IdentificationError(ValueError):
-    """The identified start-up model is unusable (fails :func:`smampc.adaptive.model_check`)."""
 
 
 # ============================================================================ experiments
@@ -930,7 +927,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
     quick : bool
         Shortened runs, a shortened identification
         (:data:`QUICK_IDENTIFICATION`: 30 s settles, 800 samples) and a shortened bound
-        (:func:`smampc._experiments_suite.quick_bound_settings`; it may stop at its
+        (:func:`smampc.experiments.reproduce.quick_bound_settings`; it may stop at its
         iteration cap, which is not a failure here).
     seed : int
         Sensor-noise seed.
@@ -944,8 +941,8 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         not converge (the outputs are still written and say so), 2 on an invalid ``seed``
         (one line on stderr, nothing written).
     """
-    from smampc._experiments_suite import run_suite, write_outputs
-    from smampc.plotting import FIGURE_FORMATS
+    from smampc.experiments.plotting import FIGURE_FORMATS
+    from smampc.experiments.reproduce import run_suite, write_outputs
 
     try:
         seed = check_int("seed", seed, 0)
@@ -956,7 +953,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         print(f"smampc reproduce: {exc}", file=sys.stderr)
         return 2
     from smampc import __version__
-    from smampc._outputs import new_run_id, staging, utc_now
+    from smampc._lib.outputs import new_run_id, staging, utc_now
 
     t0 = time.perf_counter()
     out = Path(out)

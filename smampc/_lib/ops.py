@@ -1,0 +1,106 @@
+"""Scalar operations shared by the float and CasADi-symbol formulations.
+
+Every function here takes Python floats or CasADi ``SX`` scalars, so one description of an
+equation serves the numeric path and the graph that becomes C. The order of every reduction
+is fixed (:func:`tree_reduce`, :func:`sequential_sum`): the generated C and the Python step
+agree to the bit only because both sum in the same order.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+
+__all__ = ["SxOps", "all_of", "dot", "finite", "gate", "recip", "sequential_sum", "smax", "smin",
+           "tree_reduce"]
+
+
+def finite(x: Any) -> Any:
+    """1 where x is finite (NaN and ±inf give 0)."""
+    return ca.fabs(x) < ca.inf
+
+
+def all_of(xs: list[Any]) -> Any:
+    """Logical AND of a list as a balanced tree (depth log₂ n, not n)."""
+    return tree_reduce(ca.logic_and, list(xs), 1)
+
+
+def tree_reduce(op: Any, xs: list[Any], empty: Any) -> Any:
+    """Reduce ``xs`` with the binary ``op`` as a balanced tree (short dependency chains)."""
+    if not xs:
+        return empty
+    while len(xs) > 1:
+        nxt = [op(xs[i], xs[i + 1]) for i in range(0, len(xs) - 1, 2)]
+        if len(xs) % 2:
+            nxt.append(xs[-1])
+        xs = nxt
+    return xs[0]
+
+
+def sequential_sum(xs: list[Any]) -> Any:
+    out: Any = 0.0
+    for x in xs:
+        out = out + x
+    return out
+
+
+def dot(a: list[Any], b: list[Any]) -> Any:
+    out: Any = 0.0
+    for x, y in zip(a, b, strict=True):
+        out = out + x * y
+    return out
+
+
+def gate(apply: Any, new: Any, old: Any) -> Any:
+    """``new`` where ``apply``, else ``old`` — as ``old ± if_else_zero(apply, δ)`` when ``new``
+    is the node ``old ± δ`` (Bierman's U entries): one conditional instead of a selection's
+    two and an addition, and the same numbers (``old ± δ`` resp. ``old ± 0``; only a −0.0 in
+    ``old`` can come out with the other sign, which compares equal)."""
+    if isinstance(new, ca.SX) and isinstance(old, ca.SX):
+        # if_else(c, δ, 0) is one if_else_zero node in SX
+        if new.is_op(ca.OP_ADD):
+            for i_old, i_delta in ((0, 1), (1, 0)):
+                if ca.is_equal(new.dep(i_old), old):
+                    return old + ca.if_else(apply, new.dep(i_delta), 0.0)
+        if new.is_op(ca.OP_SUB) and ca.is_equal(new.dep(0), old):  # old − δ (CasADi's form)
+            return old - ca.if_else(apply, new.dep(1), 0.0)
+    return ca.if_else(apply, new, old)
+
+
+def smax(a: Any, b: Any) -> Any:
+    """``max(a, b)`` as a selection (``a`` if ``a > b`` else ``b``).
+
+    Generated C calls libm for ``fmax``/``fmin`` (no inline expansion without finite-math),
+    and every call makes the compiler spill all floating-point registers; a selection compiles
+    to a compare and a blend. For a NaN in ``a`` it gives ``b``, as ``fmax``; ``b`` must not be
+    NaN (every use passes a bound or a constant there).
+    """
+    return ca.if_else(a > b, a, b)
+
+
+def smin(a: Any, b: Any) -> Any:
+    """``min(a, b)`` as a selection; NaN in ``a`` gives ``b`` (see :func:`smax`)."""
+    return ca.if_else(a < b, a, b)
+
+
+def recip(y: Any) -> Any:
+    """``1/y`` as a node that CasADi keeps as a reciprocal.
+
+    CasADi rewrites ``x * (1/y)`` as ``x / y``, so a reciprocal shared by many products would
+    become as many divisions (each ≈ 4 cycles of the divider's throughput and ≈ 14 of
+    latency). ``0.5 · (2/y)`` is the same number to the last bit (scaling by a power of two
+    commutes with rounding, barring over- and underflow) and stays one division.
+    """
+    if isinstance(y, (int, float)):
+        return 1.0 / y
+    return 0.5 * (2.0 / y)
+
+
+class SxOps:
+    """Scalar operations of :func:`~smampc.identification._nets.project_xz` on CasADi SX."""
+
+    sel = staticmethod(ca.if_else)
+    land = staticmethod(ca.logic_and)
+    lnot = staticmethod(ca.logic_not)
+    fabs = staticmethod(ca.fabs)
