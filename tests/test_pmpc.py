@@ -202,8 +202,9 @@ def test_closed_loop_step_and_return(held):
 
 
 def test_pmpc_is_selectable_in_the_suite_and_the_study():
-    from smampc import experiments, robustness
+    from smampc import experiments
     from smampc.cli import build_parser
+    from smampc.experiments import robustness
 
     assert "pmpc" in experiments.AVAILABLE_CONTROLLERS
     assert "pmpc" not in experiments.CONTROLLERS  # not in the default suite (see README)
