@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._validation import check_int, check_range
+from smampc._lib.validation import check_int, check_range
 from smampc.estimation._model import NOMINAL_LOT, WireModel, lot_vector, wire_model
 
 __all__ = ["EkfSettings", "ExtendedKalmanFilter"]
@@ -114,7 +114,7 @@ class ExtendedKalmanFilter:
     x : ndarray, shape (2,)
         Estimate ``[T (°C), ξ]``.
     memory : ndarray, shape (model.memory_size,)
-        The reversal memory (flat layout of :class:`smampc.plant._physics.ReversalMemory`).
+        The reversal memory (flat layout of :class:`smampc.plant.physics.ReversalMemory`).
     P : ndarray, shape (2, 2)
         Its covariance (K², –).
     y_pred, innovation, s : float

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
-from smampc._validation import check_range
+from smampc._lib.validation import check_range
 from smampc.estimation._model import (
     HYSTERESIS,
     LOT_NAMES,
@@ -48,6 +48,7 @@ from smampc.estimation._model import (
     compiler_available,
     wire_model,
 )
+from smampc.exceptions import PoorFitError
 
 __all__ = [
     "LOT_BOUNDS",
@@ -80,10 +81,6 @@ N_LEAD = 10
 H_SCALE_FLOOR = 0.02
 #: Evaluation cap of the optimiser.
 MAX_NFEV = 400
-
-
-class PoorFitError(ValueError):
-    """A grey-box fit is too poor to run a controller on (see :meth:`LotFit.require`)."""
 
 
 @dataclass(frozen=True)

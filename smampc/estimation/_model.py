@@ -1,16 +1,16 @@
 """The wire's physics as a discrete-time predictor with symbolic lot parameters.
 
-One control period of the thermal–phase system of :mod:`smampc.plant._physics` (the same
+One control period of the thermal–phase system of :mod:`smampc.plant.physics` (the same
 right-hand side, heat flows and reversal memory the simulator integrates — never a second
 copy of the physics), written in CasADi symbols with
 
 * continuous state ``x = [T (°C), ξ (–)]``, input ``u`` (current, A) held over the period;
-* the wire's **reversal memory** ``m`` (:class:`~smampc.plant._physics.ReversalMemory` in
+* the wire's **reversal memory** ``m`` (:class:`~smampc.plant.physics.ReversalMemory` in
   its flat layout ``[direction, depth, θ_A0, θ_M0, ξ0, s0, θ_A1, …]``, ``2 + 4 ·
   memory_depth`` numbers) as a *discrete* state: at the start of each period it is advanced
   once from the sign of the net non-latent heat flow at ``(x, u)``
-  (:func:`~smampc.plant._physics.memory_update`), then held while the period is integrated
-  with the branch it selects (:func:`~smampc.plant._physics.memory_slope`) — exactly the
+  (:func:`~smampc.plant.physics.memory_update`), then held while the period is integrated
+  with the branch it selects (:func:`~smampc.plant.physics.memory_slope`) — exactly the
   simulator's hold-interval rule, so a predicted minor loop closes at its reversal point and
   the dead band after a reversal (a small cut of the current does not extend the wire) is in
   the prediction;
@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc.plant import _physics as ph
+from smampc.plant import physics as ph
 from smampc.plant._parameters import SmaParameters
 
 __all__ = [
