@@ -230,6 +230,24 @@ def test_greybox_recovers_the_wire(lot, seed):
     assert abs(d @ (fit.theta - truth)) < 3 * math.sqrt(d @ fit.covariance @ d) + 0.5
 
 
+def test_greybox_on_a_wire_not_yet_settled():
+    """Held 30 s instead of 150 s before the record (as ``smampc reproduce --quick`` does):
+    the wire still creeps at the start; the fitted start-temperature offset explains it and
+    the lot parameters stay within their uncertainty (a fit from the hold balance alone put
+    the shift on its bound and was refused)."""
+    params = SmaParameters()
+    i0, state = settle_current(params, 2.5, settle_time=30.0)
+    p = dataclasses.replace(params, initial_temperature=float(state[0]),
+                            initial_martensite=float(state[1]))
+    plant = SmaActuator(p, seed=0)
+    u, y = run_identification(plant.step, i0)
+    fit = fit_lot(u, y, i0).require()
+    truth = np.array([1.0, 0.0, 25.0])
+    assert np.all(np.abs(fit.theta - truth) < 3.0 * fit.std)
+    assert fit.rmse < 0.008
+    assert fit.start_offset < 0.0  # below the balance: still heating up
+
+
 def test_greybox_under_model_mismatch_duhem_wire():
     """A wire with the other kinetics (bare Duhem, which ratchets): the memory model still
     fits it below the refusal threshold, with a residual above the sensor's (the mismatch

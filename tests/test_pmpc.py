@@ -222,7 +222,7 @@ def test_pmpc_is_selectable_in_the_suite_and_the_study():
     from smampc.experiments import robustness
 
     assert "pmpc" in experiments.AVAILABLE_CONTROLLERS
-    assert "pmpc" not in experiments.CONTROLLERS  # not in the default suite (see README)
+    assert "pmpc" in experiments.CONTROLLERS  # in the default suite (smampc reproduce)
     assert robustness.RobustnessSettings(n=1, controllers=("pmpc",)).controllers == ("pmpc",)
     assert "pmpc" not in robustness.CONTROLLERS  # on request only (cost per sample)
     args = build_parser().parse_args(["robustness", "--controllers", "pid,pmpc"])

@@ -18,9 +18,14 @@ both branches: heat pulses to austenite and free cooling (0 A) back into the ban
 held power levels, because ``h_scale`` and ``T_amb`` are nearly collinear at one operating
 point (both set the loss there) while the cooling rate and a second level separate them.
 
-The parameter uncertainty is the Gauss–Newton covariance ``s² (JᵀJ)⁻¹`` of the weighted
-problem with ``s² = max(1, RSS_data / (n − 3) / σ_y²)`` (inflated when the residual exceeds
-the noise model, i.e. under model mismatch). A fit whose residual RMS exceeds
+The model is the predictor with the wire's reversal memory (or, on request, the bare Duhem
+form), started with no reversal stored. The start temperature's offset from the hold balance,
+``δT0`` (K, weak prior 2 K), is fitted with θ as a nuisance parameter: a wire that has not
+quite settled at the hold current is still creeping when the record starts.
+
+The parameter uncertainty is the θ block of the Gauss–Newton covariance ``s² (JᵀJ)⁻¹`` of
+the weighted problem in ``[θ, δT0]`` with ``s² = max(1, RSS_data / (n − 4) / σ_y²)``
+(inflated when the residual exceeds the noise model, i.e. under model mismatch). A fit whose residual RMS exceeds
 :data:`MAX_FIT_RMSE` or whose parameters sit on their bounds is refused
 (:class:`PoorFitError`, raised by :meth:`LotFit.require`): a controller built on it would
 predict the wrong wire.
@@ -79,6 +84,12 @@ N_LEAD = 10
 #: convection correlation couples h_scale to the common offset of shift and ambient, which
 #: a position record hardly determines (see ``shift``/``t_amb``'s standard deviations).
 H_SCALE_FLOOR = 0.02
+#: Weak prior (standard deviation, K) and box of the start temperature's offset from the
+#: hold balance, fitted with θ: a wire held for 30 s instead of 100 s before the record is
+#: still ≈ 0.2 K below it and creeping, which a fit from the balance explains by moving the
+#: shift to its bound.
+START_OFFSET_STD = 2.0
+START_OFFSET_BOUNDS = (-10.0, 10.0)
 #: Evaluation cap of the optimiser.
 MAX_NFEV = 400
 
@@ -107,6 +118,9 @@ class LotFit:
     message : str
     predicted : ndarray, shape (n,)
         The fitted model's position, mm.
+    start_offset : float
+        Fitted offset of the record's start temperature from the hold balance, K (a
+        nuisance parameter: the wire need not have settled completely).
     """
 
     theta: FloatArray
@@ -118,6 +132,7 @@ class LotFit:
     success: bool
     message: str
     predicted: FloatArray
+    start_offset: float = 0.0
 
     def require(self, max_rmse: float = MAX_FIT_RMSE) -> LotFit:
         """Return ``self`` if the fit is usable, else raise :class:`PoorFitError`.
@@ -222,16 +237,21 @@ def _simulate(record: ca.Function, start: ca.Function, xi0: float, i0: float,
               u_row: FloatArray, th: FloatArray, m0: FloatArray
               ) -> tuple[FloatArray, FloatArray]:
     """Model positions (mm) over the record and their sensitivity to θ, shape (n, 3)."""
-    t0, dt0 = start(xi0, i0, th)
+    """Model positions (mm) over the record and their sensitivity to ``φ = [θ, δT0]``, shape
+    (n, 4); ``δT0`` (K) is the start temperature's offset from the hold balance."""
+    t0, dt0 = start(xi0, i0, th[:3])
     pos, am, bm, cm = (np.asarray(v, dtype=float) for v in record(
-        np.array([float(t0), xi0]), m0, u_row, th))
+        np.array([float(t0) + th[3], xi0]), m0, u_row, th[:3]))
     n = u_row.shape[1]
-    sens = np.zeros((2, 3))
-    sens[0] = np.asarray(dt0, dtype=float).ravel()
-    jac = np.empty((n, 3))
+    sens = np.zeros((2, 4))
+    sens[0, :3] = np.asarray(dt0, dtype=float).ravel()
+    sens[0, 3] = 1.0
+    b_theta = np.zeros((2, 4))
+    jac = np.empty((n, 4))
     for k in range(n):
-        # S_{k+1} = A_k S_k + ∂F/∂θ,  ∂pos_k/∂θ = C_k S_{k+1}
-        sens = am[:, k].reshape(2, 2, order="F") @ sens + bm[:, k].reshape(2, 3, order="F")
+        # S_{k+1} = A_k S_k + ∂F/∂φ,  ∂pos_k/∂φ = C_k S_{k+1}
+        b_theta[:, :3] = bm[:, k].reshape(2, 3, order="F")
+        sens = am[:, k].reshape(2, 2, order="F") @ sens + b_theta
         jac[k] = cm[:, k] @ sens
     return pos.ravel(), jac
 
@@ -271,8 +291,10 @@ def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
         raise ValueError("current and measured must be finite")
     i0 = check_range("hold_current", hold_current, 0.0, 100.0)
     sigma_y = check_range("sigma_y", sigma_y, 0.0, 1.0, lo_open=True)
-    th_p = np.asarray(prior, dtype=float).ravel()
-    sd_p = np.asarray(prior_std, dtype=float).ravel()
+    # fitted: φ = [θ, δT0]; δT0 the start temperature's offset from the hold balance (a wire
+    # not yet settled when the record starts), a nuisance parameter with its own weak prior
+    th_p = np.r_[np.asarray(prior, dtype=float).ravel(), 0.0]
+    sd_p = np.r_[np.asarray(prior_std, dtype=float).ravel(), START_OFFSET_STD]
     n = u.shape[0]
     if hysteresis not in HYSTERESIS:
         raise ValueError(f"hysteresis={hysteresis!r} is not one of {HYSTERESIS}")
@@ -280,10 +302,10 @@ def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
     model = wire_model(2, dt=float(dt), hysteresis=hysteresis)
     m0 = model.empty_memory()
     y0 = float(np.mean(y[: N_LEAD // 2]))
-    xi0 = min(max(float(model.xi_of_position(y0, th_p)), 0.0), 1.0)
+    xi0 = min(max(float(model.xi_of_position(y0, th_p[:3])), 0.0), 1.0)
     u_row = u.reshape(1, n)
-    lo = np.array([b[0] for b in LOT_BOUNDS])
-    hi = np.array([b[1] for b in LOT_BOUNDS])
+    lo = np.array([b[0] for b in (*LOT_BOUNDS, START_OFFSET_BOUNDS)])
+    hi = np.array([b[1] for b in (*LOT_BOUNDS, START_OFFSET_BOUNDS)])
 
     cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
 
@@ -307,22 +329,25 @@ def fit_lot(current: ArrayLike, measured: ArrayLike, hold_current: float, *,
     x0 = np.clip(th_p, lo + 1e-6, hi - 1e-6)
     sol: Any = least_squares(residual, x0, jac=jacobian, bounds=(lo, hi), method="trf",
                              x_scale=sd_p, max_nfev=MAX_NFEV, xtol=1e-10, ftol=1e-12)
-    th = np.asarray(sol.x, dtype=float)
-    pos, _ = evaluate(th)
+    phi = np.asarray(sol.x, dtype=float)
+    pos, _ = evaluate(phi)
     res = y - pos
     rss = float(res @ res)
     rmse = math.sqrt(rss / n)
-    j = jacobian(th)
-    s2 = max(1.0, rss / max(n - 3, 1) / sigma_y**2)
+    j = jacobian(phi)
+    s2 = max(1.0, rss / max(n - phi.size, 1) / sigma_y**2)
     try:
-        cov = s2 * np.linalg.inv(j.T @ j)
+        # the marginal covariance of θ (δT0's uncertainty included)
+        cov = (s2 * np.linalg.inv(j.T @ j))[:3, :3]
     except np.linalg.LinAlgError:
         cov = np.full((3, 3), math.inf)
+    th = phi[:3]
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     std[0] = math.hypot(std[0], H_SCALE_FLOOR * th[0])
     span = hi - lo
-    edge = tuple(name for name, v, a, b, w in zip(LOT_NAMES, th, lo, hi, span, strict=True)
+    edge = tuple(name for name, v, a, b, w in zip((*LOT_NAMES, "start_offset"), phi, lo, hi,
+                                                   span, strict=True)
                  if v <= a + 1e-3 * w or v >= b - 1e-3 * w)
     return LotFit(theta=th, std=std, covariance=cov,
                   rmse=rmse, n=n, at_bound=edge, success=bool(sol.success),
-                  message=str(sol.message), predicted=pos)
+                  message=str(sol.message), predicted=pos, start_offset=float(phi[3]))

@@ -164,11 +164,10 @@ FloatArray = NDArray[np.float64]
 EXCITATIONS: tuple[str, ...] = ("pulses", "prbs", "staircase")
 
 #: Controller names of the suite, in the order of the report's tables.
-CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid")
-#: Every controller :func:`make_controller` builds: the suite's and ``pmpc``, the physics-model
-#: MPC, on request only (its predictor and grey-box fit assume the bare Duhem kinetics; on the
-#: default wire with return-point memory the lot fit is refused, see the README).
-AVAILABLE_CONTROLLERS: tuple[str, ...] = (*CONTROLLERS, "pmpc")
+CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid", "pmpc")
+#: Every controller :func:`make_controller` builds (the suite's: ``pmpc``, the physics-model
+#: MPC, carries the wire's reversal memory in its predictor and grey-box fit).
+AVAILABLE_CONTROLLERS: tuple[str, ...] = CONTROLLERS
 
 
 # ============================================================================ experiments
