@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 __all__ = ["BoxQpResult", "box_qp"]
 
@@ -95,10 +95,14 @@ def box_qp(h: FloatArray, g: FloatArray, lo: FloatArray, hi: FloatArray, *,
             fx = np.flatnonzero(~free)
             h_f = h.take(fi, axis=0)
             rhs = -(g[fi] + h_f.take(fx, axis=1) @ d[fx])
-            # one Cholesky of the free block (LAPACK potrf/potrs)
-            target[fi] = cho_solve(cho_factor(h_f.take(fi, axis=1), lower=True,
-                                              check_finite=False),
-                                   rhs, check_finite=False)
+            # one Cholesky of the free block (LAPACK potrf/potrs, called directly)
+            c, info = dpotrf(h_f.take(fi, axis=1), lower=1, clean=0)
+            if info != 0:
+                raise np.linalg.LinAlgError(
+                    f"h restricted to the free variables is not positive definite "
+                    f"(potrf info {info})")
+            sol, info = dpotrs(c, rhs, lower=1)
+            target[fi] = sol
         p = target - d
         bound_tol = tol * (1.0 + np.abs(d))
         below = free & (target < lo - bound_tol)
