@@ -229,7 +229,7 @@ class ExtendedKalmanFilter:
         uncorrected, two reversals a few corrections apart give a branch scale that is the
         ratio of two noises.)
         """
-        depth = int(round(float(self.memory[1])))
+        depth = round(float(self.memory[1]))
         nf = 4
         for i in range(min(depth, (self.memory.size - 2) // nf)):
             j = 2 + nf * i

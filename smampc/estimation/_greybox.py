@@ -25,8 +25,8 @@ quite settled at the hold current is still creeping when the record starts.
 
 The parameter uncertainty is the θ block of the Gauss–Newton covariance ``s² (JᵀJ)⁻¹`` of
 the weighted problem in ``[θ, δT0]`` with ``s² = max(1, RSS_data / (n − 4) / σ_y²)``
-(inflated when the residual exceeds the noise model, i.e. under model mismatch). A fit whose residual RMS exceeds
-:data:`MAX_FIT_RMSE` or whose parameters sit on their bounds is refused
+(inflated when the residual exceeds the noise model, i.e. under model mismatch). A fit whose
+residual RMS exceeds :data:`MAX_FIT_RMSE` or whose parameters sit on their bounds is refused
 (:class:`PoorFitError`, raised by :meth:`LotFit.require`): a controller built on it would
 predict the wrong wire.
 """

@@ -302,8 +302,9 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
         step_jac = compiled(step_jac)
         rollout = compiled(rollout)
         rollout_jac = compiled(rollout_jac)
-    return WireModel(step=step, advance=advance, period=period_x, step_jac=step_jac, output=output, rollout=rollout,
-                     rollout_jac=rollout_jac, steady=steady, hold=hold,
+    return WireModel(step=step, advance=advance, period=period_x, step_jac=step_jac,
+                     output=output, rollout=rollout, rollout_jac=rollout_jac,
+                     steady=steady, hold=hold,
                      xi_of_position=xi_of_position,
                      horizon=int(horizon), dt=float(dt), n_substeps=int(n_substeps),
                      smoothing=float(smoothing), hysteresis=hysteresis,
