@@ -274,3 +274,37 @@ def test_greybox_refuses_a_poor_fit(nominal_record):
     assert fit_lot(u, y, rec["i0"]).require().rmse < 0.012
     with pytest.raises(ValueError, match="same length"):
         fit_lot(u[:5], y[:5], rec["i0"])
+
+
+def test_rollout_sensitivities_equal_the_recursion_and_finite_differences():
+    """``rollout_sens`` (one CasADi call) gives the forward recursion over ``rollout_jac``'s
+    stage linearisations, and the finite differences of the rollout where no reversal is
+    near (a heating plan from the hold state)."""
+    n = 12
+    m = wire_model(n)
+    x0 = np.array([71.6, 0.5])
+    m0 = m.empty_memory()
+    th = np.array([1.0, 0.0, 25.0])
+    u = np.linspace(0.40, 0.55, n)
+    temp, pos, j_pos, j_t = (np.asarray(v)
+                             for v in m.rollout_sens(x0, m0, u.reshape(1, n), th))
+    xs, am, bm, pm, cm = (np.asarray(v) for v in m.rollout_jac(x0, m0, u.reshape(1, n), th))
+    np.testing.assert_allclose(temp.ravel(), xs[0], rtol=0, atol=1e-12)
+    sens = np.zeros((2, n))
+    ref_pos, ref_t = np.zeros((n, n)), np.zeros((n, n))
+    for j in range(n):
+        sens = am[:, j].reshape(2, 2, order="F") @ sens
+        sens[:, j] = bm[:, j]
+        ref_pos[j] = cm[:, j] @ sens
+        ref_t[j] = sens[0]
+    np.testing.assert_allclose(j_pos, ref_pos, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(j_t, ref_t, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(pos.ravel(), pm.ravel(), rtol=0, atol=1e-12)
+    h = 1e-6
+    for i in (0, 5):
+        du = np.zeros(n)
+        du[i] = h
+        p_hi, t_hi = (np.asarray(v).ravel() for v in m.rollout(x0, m0, (u + du).reshape(1, n), th))
+        p_lo, t_lo = (np.asarray(v).ravel() for v in m.rollout(x0, m0, (u - du).reshape(1, n), th))
+        np.testing.assert_allclose((p_hi - p_lo) / (2 * h), j_pos[:, i], rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose((t_hi - t_lo) / (2 * h), j_t[:, i], rtol=1e-4, atol=1e-4)

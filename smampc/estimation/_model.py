@@ -134,6 +134,10 @@ class WireModel:
     rollout_jac : casadi.Function
         ``(x0, m0, u[1×N], θ) → (x[2×N], A[4×N], B[2×N], pos[1×N], C[2×N])``: the
         trajectory and every stage's linearisation (A column-major).
+    rollout_sens : casadi.Function
+        ``(x0, m0, u[1×N], θ) → (T[1×N], pos[1×N], J_pos[N×N], J_T[N×N])``: the
+        trajectory and its sensitivities ``∂pos(t+j+1)/∂u(t+i)``, ``∂T(t+j+1)/∂u(t+i)``
+        (lower triangular) by forward recursion over the stage linearisations.
     steady : casadi.Function
         ``(ξ, u, θ) → T`` with zero net heat flow (Newton, 30 iterations): the temperature
         the held current ``u`` keeps at phase ``ξ``.
@@ -161,6 +165,7 @@ class WireModel:
     output: ca.Function
     rollout: ca.Function
     rollout_jac: ca.Function
+    rollout_sens: ca.Function
     steady: ca.Function
     hold: ca.Function
     xi_of_position: ca.Function
@@ -277,6 +282,25 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     xs2, _, am, bm, pm, cm = jac_acc(x0m, m0m, um, ca.repmat(thm, 1, horizon))
     rollout_jac = ca.Function("wire_rollout_jac", [x0m, m0m, um, thm], [xs2, am, bm, pm, cm],
                               ["x0", "m0", "u", "theta"], ["x", "A", "B", "pos", "C"])
+    # the N × N sensitivities by forward recursion over the stage linearisations:
+    # S_j = ∂x_{j+1}/∂u (2 × N): S_j = A_j S_{j−1}, then column j = B_j;
+    # J_pos[j] = C_j S_j, J_T[j] = S_j[0]
+    a_s = ca.SX.sym("A", 4, horizon)
+    b_s = ca.SX.sym("B", 2, horizon)
+    c_s = ca.SX.sym("C", 2, horizon)
+    sens = ca.SX(2, horizon)
+    rows_p, rows_t = [], []
+    for j in range(horizon):
+        sens = ca.mtimes(ca.reshape(a_s[:, j], 2, 2), sens)
+        sens[:, j] = b_s[:, j]
+        rows_p.append(ca.mtimes(c_s[:, j].T, sens))
+        rows_t.append(sens[0, :])
+    sens_fn = ca.Function("wire_sens", [a_s, b_s, c_s],
+                          [ca.densify(ca.vertcat(*rows_p)), ca.densify(ca.vertcat(*rows_t))])
+    j_pos, j_t = sens_fn(am, bm, cm)
+    rollout_sens = ca.Function("wire_rollout_sens", [x0m, m0m, um, thm],
+                               [xs2[0, :], pm, j_pos, j_t],
+                               ["x0", "m0", "u", "theta"], ["T", "pos", "J_pos", "J_T"])
 
     # steady temperature at (ξ, u): Newton on q(T) = I² R'(ξ) − loss(T) from a warm guess
     xi_s = ca.SX.sym("xi")
@@ -302,8 +326,10 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
         step_jac = compiled(step_jac)
         rollout = compiled(rollout)
         rollout_jac = compiled(rollout_jac)
+        rollout_sens = compiled(rollout_sens)
     return WireModel(step=step, advance=advance, period=period_x, step_jac=step_jac,
                      output=output, rollout=rollout, rollout_jac=rollout_jac,
+                     rollout_sens=rollout_sens,
                      steady=steady, hold=hold,
                      xi_of_position=xi_of_position,
                      horizon=int(horizon), dt=float(dt), n_substeps=int(n_substeps),

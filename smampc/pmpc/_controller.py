@@ -418,21 +418,13 @@ class PhysicsMpc:
         s = self.settings
         n = s.horizon
         for _ in range(s.gn_iterations):
-            xs, am, bm, pm, cm = (np.asarray(v, dtype=float)
-                                  for v in self.model.rollout_jac(x0, m0, u.reshape(1, n),
-                                                                  self.theta))
-            temp = xs[0]
-            pos = pm.ravel()
-            # sensitivities: S_j = ∂x_{j+1}/∂u (2 × N), J_pos[j] = C_j S_j, J_T[j] = S_j[0]
-            sens = np.zeros((2, n))
-            j_pos = np.zeros((n, n))
-            j_t = np.zeros((n, n))
-            for j in range(n):
-                a = am[:, j].reshape(2, 2, order="F")
-                sens = a @ sens
-                sens[:, j] = bm[:, j]
-                j_pos[j] = cm[:, j] @ sens
-                j_t[j] = sens[0]
+            # the rollout and its sensitivities in one call: J_pos[j, i] = ∂pos(t+j+1)/∂u_i,
+            # J_T likewise (forward recursion over the stage linearisations)
+            temp, pos, j_pos, j_t = (np.asarray(v, dtype=float) for v in
+                                     self.model.rollout_sens(x0, m0, u.reshape(1, n),
+                                                             self.theta))
+            temp = temp.ravel()
+            pos = pos.ravel()
             over = temp - s.t_ceiling
             on = over > 0.0
             r = np.concatenate((pos - ref,
