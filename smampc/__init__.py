@@ -1,36 +1,32 @@
 """smampc — adaptive predictive control for shape memory alloy (SMA) wire actuators.
 
-The public API, by module (each is importable on its own; names below are also available
-directly from ``smampc`` and are imported lazily, on first use):
+An implementation of "Predictive control for shape memory alloy actuators" and beyond. The
+names a user needs are importable from ``smampc`` directly (lazily, on first use); everything
+else lives in its package.
 
-model
-    :class:`Carima` — CARIMA/ARX model, polynomial conventions, python-control conversion.
-identification
-    :func:`batch_arx`, :class:`RecursiveLeastSquares`, :class:`BiermanRLS`,
-    :class:`ArxIdentifier`, :func:`prbs`, :func:`multisine`.
-gpc
-    :class:`Gpc` — Generalized Predictive Control built symbolically in CasADi.
-constrained
-    :class:`ConstrainedGpc` — the current-limited GPC solved as a QP with OSQP.
-adaptive
-    :class:`AdaptiveGpc` — identification + GPC, one sample end to end.
-analysis
-    GPC as an equivalent linear (RST) controller; margins and sensitivities.
-pid
-    :class:`Pid`, :func:`design_pid` — the baseline.
-plant
-    :class:`SmaParameters`, :class:`SmaActuator`, :class:`PlantTrajectory` — the wire.
-safety
-    :class:`Supervisor` — sensor validation, command conditioning, thermal protection.
-sim, metrics
-    closed-loop harness, references, :class:`SimResult`, tracking metrics.
-experiments, bound
-    the paper's suite (:data:`EXPERIMENTS`, :func:`identify_rig`, :func:`run_experiment`) and
-    the IPOPT tracking bound (:func:`tracking_bound`).
-robustness
-    Monte Carlo over perturbed wires with Dask (:func:`run_study`).
-codegen
-    generated C: :func:`generate`, :class:`CompiledController`.
+Models and identification (:mod:`smampc.model`, :mod:`smampc.identification`)
+    :class:`Carima`, :func:`batch_arx`, :class:`RecursiveLeastSquares`, :class:`BiermanRLS`,
+    :class:`ArxIdentifier`, :func:`prbs`, :func:`multisine`
+Controllers (:mod:`smampc.gpc`, :mod:`smampc.adaptive`, :mod:`smampc.pid`, :mod:`smampc.pmpc`)
+    :class:`Gpc`, :class:`GpcSettings`, :class:`ConstrainedGpc`, :class:`OsqpSettings`,
+    :class:`AdaptiveGpc`, :class:`AdaptiveGpcSettings`, :class:`Pid`, :class:`PidSettings`,
+    :func:`design_pid`, :class:`PhysicsMpc`, :class:`PhysicsMpcSettings`
+Analysis (:mod:`smampc.analysis`)
+    :func:`analyze`, :func:`rst_from_gpc`, :func:`frozen_time_margins`
+Safety (:mod:`smampc.safety`)
+    :class:`Supervisor`, :class:`SupervisorSettings`
+The wire and the closed loop (:mod:`smampc.plant`, :mod:`smampc.sim`, :mod:`smampc.metrics`)
+    :class:`SmaParameters`, :class:`SmaActuator`, :class:`PlantTrajectory`,
+    :class:`LinearPlant`, :func:`simulate_closed_loop`, :class:`SimResult`, :class:`Step`,
+    :class:`Pulse`, :class:`Sine`, :class:`Staircase`, :func:`compute_metrics`
+Experiments (:mod:`smampc.experiments`)
+    :data:`EXPERIMENTS`, :func:`identify_rig`, :func:`run_experiment`,
+    :func:`tracking_bound`, :class:`RobustnessSettings`, :func:`run_study`
+Generated C (:mod:`smampc.codegen`) and the rig (:mod:`smampc.rig`)
+    :class:`CompiledController`, :class:`SimulatedRig`, :class:`SerialRig`
+Errors (:mod:`smampc.exceptions`)
+    :class:`SmampcError`, :class:`SettingsError`, :class:`InputError`,
+    :class:`ControllerStatusError`
 """
 
 from __future__ import annotations
@@ -53,67 +49,61 @@ __version__: str = _installed_version()
 
 # public name -> submodule that defines it
 _PUBLIC: dict[str, str] = {
+    # models and identification
     "Carima": "model",
     "batch_arx": "identification",
-    "ArxFit": "identification",
     "RecursiveLeastSquares": "identification",
     "BiermanRLS": "identification",
     "ArxIdentifier": "identification",
     "prbs": "identification",
     "multisine": "identification",
+    # controllers
     "Gpc": "gpc",
-    "ConstrainedGpc": "gpc",
-    "AdaptiveGpc": "adaptive",
-    "Pid": "pid",
-    "design_pid": "pid",
-    "SmaParameters": "plant",
-    "SmaActuator": "plant",
-    "PlantTrajectory": "plant",
     "GpcSettings": "gpc",
-    "gpc_graph": "gpc",
+    "ConstrainedGpc": "gpc",
     "OsqpSettings": "gpc",
-    "SoftOutputBand": "gpc",
+    "AdaptiveGpc": "adaptive",
     "AdaptiveGpcSettings": "adaptive",
-    "build_step_function": "adaptive",
-    "default_start_model": "adaptive",
+    "Pid": "pid",
+    "PidSettings": "pid",
+    "design_pid": "pid",
+    "PhysicsMpc": "pmpc",
+    "PhysicsMpcSettings": "pmpc",
+    # analysis
     "analyze": "analysis",
     "rst_from_gpc": "analysis",
     "frozen_time_margins": "analysis",
-    "PidSettings": "pid",
-    "PidDesign": "pid",
-    "PlantSample": "plant",
-    "casadi_model": "plant",
-    "PlantModel": "plant",
-    "SafetyNets": "identification",
-    "Efra": "identification",
-    "TraceBound": "identification",
-    "GainProjection": "identification",
-    "RlsFlag": "identification",
-    "nrmse_fit": "identification",
-    "ud_update_function": "identification",
+    # safety
     "Supervisor": "safety",
     "SupervisorSettings": "safety",
-    "wrap": "safety",
-    "SimResult": "sim",
+    # the wire and the closed loop
+    "SmaParameters": "plant",
+    "SmaActuator": "plant",
+    "PlantTrajectory": "plant",
     "LinearPlant": "sim",
-    "Reference": "sim",
+    "simulate_closed_loop": "sim",
+    "SimResult": "sim",
     "Step": "sim",
     "Pulse": "sim",
     "Sine": "sim",
     "Staircase": "sim",
-    "simulate_closed_loop": "sim",
     "compute_metrics": "metrics",
+    # experiments
     "EXPERIMENTS": "experiments",
     "identify_rig": "experiments",
-    "make_controller": "experiments",
     "run_experiment": "experiments",
     "tracking_bound": "experiments.bound",
     "RobustnessSettings": "experiments.robustness",
     "run_study": "experiments.robustness",
-    "draw_cases": "experiments.robustness",
+    # generated C and the rig
     "CompiledController": "codegen",
-    "generate": "codegen",
-    "EVENT_KINDS": "codegen",
+    "SimulatedRig": "rig",
+    "SerialRig": "rig",
+    # errors
+    "SmampcError": "exceptions",
+    "SettingsError": "exceptions",
+    "InputError": "exceptions",
+    "ControllerStatusError": "exceptions",
 }
 
 __all__ = [*sorted(_PUBLIC), "__version__"]

@@ -26,7 +26,7 @@ def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[st
     Raises
     ------
     RuntimeError
-        If ``smampc.adaptive.controller`` or its ``build_step_function`` does not exist (yet), or it
+        If ``smampc.adaptive`` or its ``build_step_function`` does not exist (yet), or it
         returns something else.
     """
     if constrained:
@@ -34,16 +34,16 @@ def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[st
 
         return build_constrained_step_function()
     try:
-        adaptive = importlib.import_module("smampc.adaptive.controller")
+        adaptive = importlib.import_module("smampc.adaptive")
     except ImportError as exc:
         raise RuntimeError(
-            "smampc.adaptive.controller is not available, so there is no adaptive step Function to "
+            "smampc.adaptive is not available, so there is no adaptive step Function to "
             "generate; pass step= and manifest= to codegen_main"
         ) from exc
     build = getattr(adaptive, "build_step_function", None)
     if build is None:
         raise RuntimeError(
-            "smampc.adaptive.controller has no build_step_function(); pass step= and manifest= to "
+            "smampc.adaptive has no build_step_function(); pass step= and manifest= to "
             "codegen_main"
         )
     built = build(constrained=constrained)
