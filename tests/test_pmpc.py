@@ -198,6 +198,10 @@ def test_settings_are_validated():
         PhysicsMpcSettings(move_weight=0.0)
     with pytest.raises(ValueError, match="hold_current"):
         PhysicsMpc(2.0, settings=SMALL)
+    with pytest.raises(ValueError, match="reversal_heat_flow"):
+        PhysicsMpcSettings(reversal_heat_flow=-0.1)
+    with pytest.raises(ValueError, match="hysteresis"):
+        PhysicsMpcSettings(hysteresis="preisach")
 
 
 # ---------------------------------------------------------------------------- closed loop

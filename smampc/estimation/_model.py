@@ -189,7 +189,8 @@ class WireModel:
 @functools.lru_cache(maxsize=16)
 def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
                smoothing: float = 0.01, compile_c: bool = False,
-               hysteresis: str = "memory", memory_depth: int = 8) -> WireModel:
+               hysteresis: str = "memory", memory_depth: int = 8,
+               reversal_heat_flow: float = 0.0) -> WireModel:
     """The predictor's CasADi functions (cached per argument set).
 
     Parameters
@@ -211,12 +212,23 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
         simulator's default wire) or the bare Duhem form.
     memory_depth : int
         Reversal points kept (the nominal wire's 8), 2 … 64.
+    reversal_heat_flow : float
+        Dead zone of the direction, W/m (≥ 0): a heat flow ``|q|`` at or below it keeps the
+        memory's direction (0: the simulator's rule, the sign of q). For a model driven by an
+        *estimate*: the EKF's temperature jitters about the hold balance (q ≈ 0), and each
+        sign change would store a spurious reversal pair whose scaled branch is a dead band
+        the wire does not have (measured: the model then lagged the wire's first heating
+        move). 0.05 W/m is ≈ 1 K of temperature error or ≈ 4 mA at the hold current.
     """
     if hysteresis not in HYSTERESIS:
         raise ValueError(f"hysteresis={hysteresis!r} is not one of {HYSTERESIS}")
     if not 2 <= int(memory_depth) <= 64:
         raise ValueError(f"memory_depth={memory_depth!r} is outside the allowed range [2, 64]")
     depth = int(memory_depth)
+    q_tol = float(reversal_heat_flow)
+    if not (q_tol >= 0.0 and np.isfinite(q_tol)):
+        raise ValueError(f"reversal_heat_flow={reversal_heat_flow!r} is outside the allowed "
+                         "range [0, inf)")
     nm = memory_size(depth)
     ops = ph.CASADI_OPS
     x = ca.SX.sym("x", 2)
@@ -231,7 +243,8 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     if with_memory:
         fl = ph.heat_flows(ops, p, x[0], x[1], u, voltage=False, spring=False)
         mem_next = ph.memory_update(ops, p, ph.ReversalMemory.from_flat(m, depth),
-                                    fl["theta_a"], fl["theta_m"], x[1], fl["q"],
+                                    fl["theta_a"], fl["theta_m"], x[1],
+                                    ca.if_else(ca.fabs(fl["q"]) > q_tol, fl["q"], 0.0),
                                     branch="logistic")
         m_next = ca.vertcat(*mem_next.flat())
         memo: ph.ReversalMemory | None = ph.ReversalMemory.from_flat(m_fix, depth)

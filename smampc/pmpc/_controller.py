@@ -121,6 +121,12 @@ class PhysicsMpcSettings:
         memory (default) or the bare Duhem form.
     memory_depth : int
         Reversal points the predictor's memory keeps (2 … 64).
+    reversal_heat_flow : float
+        Dead zone of the memory's direction in the EKF and the predictor, W/m
+        (:func:`smampc.estimation.wire_model`; 0 = the simulator's rule). 0.05 W/m (≈ 1 K of
+        estimate error at the hold balance, ≈ 4 mA) keeps the estimate's jitter about the
+        hold balance from storing spurious reversals; measured on three runs only, not yet
+        the default.
     """
 
     horizon: int = 50
@@ -144,6 +150,7 @@ class PhysicsMpcSettings:
     compiled: bool | None = None
     hysteresis: str = "memory"
     memory_depth: int = 8
+    reversal_heat_flow: float = 0.0
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -170,6 +177,8 @@ class PhysicsMpcSettings:
         if self.hysteresis not in HYSTERESIS:
             raise ValueError(f"hysteresis={self.hysteresis!r} is not one of {HYSTERESIS}")
         put("memory_depth", check_int("memory_depth", self.memory_depth, 2, 64))
+        put("reversal_heat_flow", check_range("reversal_heat_flow", self.reversal_heat_flow,
+                                              0.0, 10.0))
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
@@ -215,7 +224,8 @@ class PhysicsMpc:
         use_c = compiler_available() if s.compiled is None else bool(s.compiled)
         self.model: WireModel = wire_model(s.horizon, dt=s.dt, compile_c=use_c,
                                            hysteresis=s.hysteresis,
-                                           memory_depth=s.memory_depth)
+                                           memory_depth=s.memory_depth,
+                                           reversal_heat_flow=s.reversal_heat_flow)
         self.compiled = use_c
         self.horizon = s.horizon
         n = s.horizon
