@@ -104,3 +104,83 @@ class SxOps:
     land = staticmethod(ca.logic_and)
     lnot = staticmethod(ca.logic_not)
     fabs = staticmethod(ca.fabs)
+
+
+def tree_sum(xs: Any) -> Any:
+    """``Σ xs`` as a balanced tree (:func:`tree_reduce` with ``+``; 0.0 for no terms).
+
+    The one pairwise order of every sum that the step graph and its float twins must share
+    (e.g. ``A(1) = 1 + Σa``, ``φᵀφ``): for floats, pass Python floats (or float64 scalars).
+
+    Parameters
+    ----------
+    xs : iterable of float or casadi.SX
+        The terms, summed pairwise in their order: ``((x0 + x1) + (x2 + x3)) + …``.
+
+    Returns
+    -------
+    float or casadi.SX
+        The sum.
+    """
+    return tree_reduce(_add, list(xs), 0.0)
+
+
+def _add(a: Any, b: Any) -> Any:
+    return a + b
+
+
+class FloatScalarOps:
+    """The operations of :class:`SxOps` on Python floats (its float twin).
+
+    Used by the float DC-gain projection, so that the numeric and the symbolic projection
+    are one computation (``sel`` is a selection, ``land``/``lnot`` are Python logic).
+    """
+
+    @staticmethod
+    def sel(c: Any, a: Any, b: Any) -> Any:
+        """``a`` where ``c`` else ``b``."""
+        return a if c else b
+
+    @staticmethod
+    def land(a: Any, b: Any) -> Any:
+        """Logical and."""
+        return bool(a) and bool(b)
+
+    @staticmethod
+    def lnot(a: Any) -> Any:
+        """Logical not."""
+        return not a
+
+    @staticmethod
+    def fabs(a: Any) -> Any:
+        """``|a|``."""
+        return abs(a)
+
+
+class SxProtectionOps:
+    """The operations of :mod:`smampc.safety.protection`'s rules on CasADi SX.
+
+    The symbolic twin of :class:`smampc.safety.protection.FloatOps`: ``fmin``/``fmax`` are
+    the selections :func:`smin`/:func:`smax` (a compare and a blend in C, not a libm call),
+    ``where`` is ``if_else``, the logic is CasADi's, ``flag`` leaves a condition as it is.
+    """
+
+    fmin = staticmethod(smin)
+    fmax = staticmethod(smax)
+    where = staticmethod(ca.if_else)
+    and_ = staticmethod(ca.logic_and)
+    or_ = staticmethod(ca.logic_or)
+    not_ = staticmethod(ca.logic_not)
+    sqrt = staticmethod(ca.sqrt)
+    fabs = staticmethod(ca.fabs)
+
+    @staticmethod
+    def flag(c: Any) -> Any:
+        """A condition as a number (an SX comparison already is 0/1)."""
+        return c
+
+
+#: the SX protection ops (module singleton)
+SX_PROTECTION_OPS = SxProtectionOps()
+
+__all__ += ["FloatScalarOps", "SX_PROTECTION_OPS", "SxProtectionOps", "tree_sum"]

@@ -12,6 +12,10 @@ efra_fixed_point, project_gain
     EFRA's rest covariance ``p*``; the DC-gain projection.
 bierman_update, udu_factor, udu_compose
     UD building blocks.
+ud_trace, ud_trace_columns, ud_weighted_trace
+    The covariance trace ``tr(U D Uᵀ)`` from the factors (floats and CasADi symbols).
+P0_MAX
+    Largest admissible initial covariance entry.
 ArxIdentifier, IdentifierCounters
     Sample-by-sample CARIMA identification (regressor of eq. 15).
 batch_arx, ArxFit, arx_regression, simulate_arx, predict_arx, nrmse_fit
@@ -23,7 +27,7 @@ ud_update_function, ud_run, ud_soak, jit_function, pack_u, unpack_u, UdChunk, So
     helpers to run it over long records (imported lazily: CasADi loads on first use).
 """
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from smampc.identification._batch import (
     ArxFit,
@@ -47,8 +51,27 @@ from smampc.identification._nets import (
     efra_fixed_point,
     project_gain,
 )
-from smampc.identification._rls import BiermanRLS, RecursiveLeastSquares
-from smampc.identification._ud import bierman_update, udu_compose, udu_factor
+from smampc.identification._rls import P0_MAX, BiermanRLS, RecursiveLeastSquares
+from smampc.identification._ud import (
+    bierman_update,
+    ud_trace,
+    ud_trace_columns,
+    ud_weighted_trace,
+    udu_compose,
+    udu_factor,
+)
+
+if TYPE_CHECKING:  # (imported lazily at run time, see __getattr__)
+    from smampc.identification._symbolic import (
+        SoakSummary,
+        UdChunk,
+        jit_function,
+        pack_u,
+        ud_run,
+        ud_soak,
+        ud_update_function,
+        unpack_u,
+    )
 
 _SYMBOLIC = (
     "SoakSummary",
@@ -75,6 +98,7 @@ __all__ = [
     "ArxFit",
     "ArxIdentifier",
     "BiermanRLS",
+    "P0_MAX",
     "Efra",
     "GainProjection",
     "HorizonFit",
@@ -102,7 +126,10 @@ __all__ = [
     "simulate_arx",
     "ud_run",
     "ud_soak",
+    "ud_trace",
+    "ud_trace_columns",
     "ud_update_function",
+    "ud_weighted_trace",
     "udu_compose",
     "udu_factor",
     "unpack_u",

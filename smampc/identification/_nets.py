@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from smampc._lib.ops import FloatScalarOps, tree_sum
 from smampc._lib.validation import check_int, check_range
 
 __all__ = [
@@ -312,8 +313,8 @@ def project_gain(
     na = proj.na
     nb = theta.shape[0] - na
     s = float(proj.sign)
-    x = 1.0 + _tree_sum(theta[:na])
-    z = s * _tree_sum(theta[na:])
+    x = 1.0 + tree_sum([float(t) for t in theta[:na]])
+    z = s * tree_sum([float(t) for t in theta[na:]])
     (bx, bz), inside = project_xz(x, z, proj, nb, _FLOAT_OPS)
     if inside:
         return theta, False
@@ -323,27 +324,8 @@ def project_gain(
     return out, True
 
 
-class _FloatOps:
-    """Scalar operations of :func:`project_xz` on Python floats."""
-
-    @staticmethod
-    def sel(c: Any, a: Any, b: Any) -> Any:
-        return a if c else b
-
-    @staticmethod
-    def land(a: Any, b: Any) -> Any:
-        return bool(a) and bool(b)
-
-    @staticmethod
-    def lnot(a: Any) -> Any:
-        return not a
-
-    @staticmethod
-    def fabs(a: Any) -> Any:
-        return abs(a)
-
-
-_FLOAT_OPS = _FloatOps()
+#: the float ops of :func:`project_xz` (the float twin of :class:`smampc._lib.ops.SxOps`)
+_FLOAT_OPS = FloatScalarOps()
 
 
 def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple[Any, Any]:
@@ -396,19 +378,6 @@ def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple
     px, pz = ops.sel(on_bottom, bx1, px), ops.sel(on_bottom, bz1, pz)
     px, pz = ops.sel(inside, x, px), ops.sel(inside, z, pz)
     return (px, pz), inside
-
-
-def _tree_sum(v: NDArray[np.floating]) -> float:
-    """Sum in the balanced-tree order of the symbolic graph (``smampc._lib.ops.tree_reduce``)."""
-    xs = [float(t) for t in v]
-    if not xs:
-        return 0.0
-    while len(xs) > 1:
-        nxt = [xs[i] + xs[i + 1] for i in range(0, len(xs) - 1, 2)]
-        if len(xs) % 2:
-            nxt.append(xs[-1])
-        xs = nxt
-    return xs[0]
 
 
 @dataclass(frozen=True)

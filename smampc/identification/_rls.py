@@ -29,14 +29,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_array, check_int, check_range
-from smampc.identification._nets import (
-    RlsCounters,
-    RlsFlag,
-    SafetyNets,
-    _tree_sum,
-    project_gain,
-)
-from smampc.identification._ud import bierman_update, udu_compose, udu_factor
+from smampc._lib.ops import tree_sum
+from smampc.identification._nets import RlsCounters, RlsFlag, SafetyNets, project_gain
+from smampc.identification._ud import bierman_update, udu_compose, udu_factor, ud_trace
 
 __all__ = ["BiermanRLS", "RecursiveLeastSquares"]
 
@@ -317,23 +312,34 @@ class RecursiveLeastSquares(_RlsBase):
 
 def _sumsq(v: Array) -> float:
     """``vᵀv`` in the balanced-tree order of the symbolic update."""
-    return _tree_sum(np.asarray(v, dtype=float) * np.asarray(v, dtype=float))
+    sq = np.asarray(v, dtype=float) * np.asarray(v, dtype=float)
+    return float(tree_sum([float(t) for t in sq]))
 
 
 def trace_scale_ud(U: Array, D: Array, tb: Any) -> Any:
     """Scale factor of a :class:`~smampc.identification.TraceBound` for ``P = U diag(D) Uᵀ``.
 
-    ``tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²)``, accumulated column by column in the order of the
-    symbolic update (``_symbolic``); 1 when the trace is not finite and positive (the result
-    guard rejects such an update anyway).
+    ``tr P`` is :func:`~smampc.identification.ud_trace` of the factors, in the arithmetic of
+    ``D``'s dtype (float64 or float32) and the order of the symbolic update.
+
+    Parameters
+    ----------
+    U : ndarray, shape (n, n)
+        Unit upper triangular factor (only its strictly upper triangle is read).
+    D : ndarray, shape (n,)
+        Diagonal factor.
+    tb : TraceBound
+        The bound ``[t_min, t_max]``.
+
+    Returns
+    -------
+    numpy scalar of D's dtype
+        ``clip(tr P, t_min, t_max) / tr P``; 1 when the trace is not finite and positive
+        (the result guard rejects such an update anyway).
     """
     n = D.shape[0]
-    tr = D.dtype.type(0.0)
-    for j in range(n):
-        c = D.dtype.type(1.0)
-        for i in range(j):
-            c = c + U[i, j] * U[i, j]
-        tr = tr + D[j] * c
+    one, zero = D.dtype.type(1.0), D.dtype.type(0.0)
+    tr = ud_trace([U[i, j] for j in range(n) for i in range(j)], list(D), one=one, zero=zero)
     if not (math.isfinite(float(tr)) and tr > 0.0):
         return D.dtype.type(1.0)
     return D.dtype.type(min(max(tr, D.dtype.type(tb.t_min)), D.dtype.type(tb.t_max)) / tr)

@@ -3,14 +3,22 @@
 ``U`` is unit upper triangular, ``D`` a positive diagonal stored as a vector (Bierman,
 *Factorization Methods for Discrete Sequential Estimation*, 1977, ch. V). The routines keep the
 dtype of their inputs (float64 or float32) so the same code runs both precisions.
+
+:func:`ud_trace` (with :func:`ud_trace_columns`) is the one definition of the covariance trace
+``tr(U D Uᵀ)`` from the factors; it takes floats, numpy scalars or arrays, and CasADi symbols
+alike, and sums in one fixed order, so the estimators, the step graph (and so the generated C)
+and the state checks agree to the bit.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["bierman_update", "udu_compose", "udu_factor"]
+__all__ = ["bierman_update", "ud_trace", "ud_trace_columns", "udu_compose", "udu_factor"]
 
 Array = NDArray[np.floating]
 
@@ -103,3 +111,84 @@ def bierman_update(U: Array, D: Array, phi: Array, r: float) -> tuple[Array, Arr
         b[:j] = b[:j] + col * g[j]
         b[j] = g[j]
     return U, D, b, alpha
+
+
+def ud_trace_columns(u_upper: Sequence[Any], n: int, *, one: Any = 1.0) -> list[Any]:
+    """Column weights ``c_j = 1 + Σ_(i<j) u_ij²`` of ``tr(U D Uᵀ) = Σ_j d_j c_j``.
+
+    Parameters
+    ----------
+    u_upper : sequence
+        The strictly upper triangle of the unit upper triangular ``U``, column by column
+        (``u_01, u_02, u_12, u_03, …``; length n(n−1)/2) — floats, numpy scalars or arrays
+        (one column per time step), or CasADi SX.
+    n : int
+        Size of ``U``.
+    one : float or numpy scalar
+        The 1 to start each column from (``D.dtype.type(1.0)`` for float32 arithmetic).
+
+    Returns
+    -------
+    list
+        ``[c_0, …, c_(n−1)]``, each summed as ``((1 + u_0j²) + u_1j²) + …``.
+    """
+    cols: list[Any] = []
+    k = 0
+    for j in range(n):
+        c: Any = one
+        for _ in range(j):
+            c = c + u_upper[k] * u_upper[k]
+            k += 1
+        cols.append(c)
+    return cols
+
+
+def ud_weighted_trace(d: Sequence[Any], cols: Sequence[Any], *, zero: Any = 0.0) -> Any:
+    """``Σ_j d_j c_j`` summed in column order (the second half of :func:`ud_trace`).
+
+    Parameters
+    ----------
+    d : sequence
+        Diagonal factor ``D`` (floats, numpy scalars or arrays, or CasADi SX).
+    cols : sequence
+        :func:`ud_trace_columns` of ``U``.
+    zero : float or numpy scalar
+        The 0 the sum starts from.
+
+    Returns
+    -------
+    float, numpy scalar or array, or casadi.SX
+        ``((0 + d_0 c_0) + d_1 c_1) + …``.
+    """
+    t: Any = zero
+    for dj, cj in zip(d, cols, strict=True):
+        t = t + dj * cj
+    return t
+
+
+def ud_trace(u_upper: Sequence[Any], d: Sequence[Any], *, one: Any = 1.0,
+             zero: Any = 0.0) -> Any:
+    """Trace of ``P = U diag(D) Uᵀ`` from its factors: ``Σ_j d_j (1 + Σ_(i<j) u_ij²)``.
+
+    ``O(n²)``; the trace bound of :class:`~smampc.identification.TraceBound` works on it.
+    Written once for floats, numpy (scalars of either precision, or arrays with one column
+    per step) and CasADi SX, and summed in one order — column by column,
+    :func:`ud_trace_columns` then :func:`ud_weighted_trace` — by the estimators, the
+    symbolic update, the adaptive step's carried ``tr_P`` and its re-derivation, so they agree
+    to the bit.
+
+    Parameters
+    ----------
+    u_upper : sequence
+        Strictly upper triangle of ``U`` column by column (length n(n−1)/2).
+    d : sequence
+        Diagonal factor ``D`` (length n).
+    one, zero : float or numpy scalar
+        The 1 and 0 of the arithmetic (pass ``D.dtype.type(…)`` for float32).
+
+    Returns
+    -------
+    float, numpy scalar or array, or casadi.SX
+        ``tr P``.
+    """
+    return ud_weighted_trace(d, ud_trace_columns(u_upper, len(d), one=one), zero=zero)
