@@ -183,4 +183,4 @@ class SxProtectionOps:
 #: the SX protection ops (module singleton)
 SX_PROTECTION_OPS = SxProtectionOps()
 
-__all__ += ["FloatScalarOps", "SX_PROTECTION_OPS", "SxProtectionOps", "tree_sum"]
+__all__ += ["SX_PROTECTION_OPS", "FloatScalarOps", "SxProtectionOps", "tree_sum"]

@@ -95,10 +95,10 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "P0_MAX",
     "ArxFit",
     "ArxIdentifier",
     "BiermanRLS",
-    "P0_MAX",
     "Efra",
     "GainProjection",
     "HorizonFit",

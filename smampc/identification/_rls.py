@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smampc._lib.validation import check_array, check_int, check_range
 from smampc._lib.ops import tree_sum
+from smampc._lib.validation import check_array, check_int, check_range
 from smampc.identification._nets import RlsCounters, RlsFlag, SafetyNets, project_gain
-from smampc.identification._ud import bierman_update, udu_compose, udu_factor, ud_trace
+from smampc.identification._ud import bierman_update, ud_trace, udu_compose, udu_factor
 
 __all__ = ["BiermanRLS", "RecursiveLeastSquares"]
 
