@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_finite, check_int, check_range
 from smampc.adaptive.graph import (
+    A_SUM_MIN,
     DIAG_NAMES,
     P_NAMES,
     AdaptiveGraph,
@@ -49,8 +50,7 @@ from smampc.adaptive.graph import (
 )
 from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.gpc.controller import N2_MAX, NU_MAX
-from smampc.identification import SafetyNets, batch_arx
-from smampc.identification._rls import P0_MAX
+from smampc.identification import P0_MAX, SafetyNets, batch_arx
 from smampc.model import Carima
 from smampc.safety.protection import (
     PlausibilityLimits,
@@ -78,9 +78,8 @@ FloatArray = NDArray[np.float64]
 
 #: the estimator's DC-gain projection box is the model check's box shrunk by this factor
 _PROJECTION_MARGIN = 1.01
-#: the model check's floor on A(1): half the projection's floor (GainProjection.a_sum_min =
-#: 1e-3), so a θ projected onto that floor is not on the check's edge either
-_A_SUM_MIN = 5e-4
+#: the model check's floor on A(1) (:data:`smampc.adaptive.graph.A_SUM_MIN`)
+_A_SUM_MIN = A_SUM_MIN
 
 
 @dataclass(frozen=True)
@@ -322,26 +321,7 @@ def model_check(model: Carima, settings: AdaptiveGpcSettings) -> tuple[bool, str
 
 def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
     assert s.nets is not None and s.thermal is not None  # set in __post_init__
-    return build_adaptive_graph(
-        na=s.na,
-        nb=s.nb,
-        delay=s.delay,
-        n1=s.n1,
-        n2=s.n2,
-        nu=s.nu,
-        move_weight=s.move_weight,
-        forgetting=s.forgetting,
-        nets=s.nets,
-        dc_gain_box=(s.dc_gain_min, s.dc_gain_max, s.gain_sign),
-        max_reflection=s.max_reflection,
-        latch_after=s.latch_after,
-        thermal=s.thermal,
-        dt=s.dt,
-        thermal_hold=s.thermal_hold,
-        a_sum_min=_A_SUM_MIN,
-        law_solver=s.law_solver,
-        plausibility=s.plausibility,
-    )
+    return build_adaptive_graph(s)
 
 
 #: ``frozen_y`` of a state without an unchanged run yet: 0 mm, inside every state range (a

@@ -27,33 +27,65 @@ the Supervisor and the PID run on floats.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
-from smampc._lib.ops import all_of, recip, smax, smin, tree_reduce
+from smampc._lib.ops import SX_PROTECTION_OPS, all_of, recip, smax, smin, tree_reduce, tree_sum
+from smampc.exceptions import SettingsError
 from smampc.gpc import graph as _g
 from smampc.gpc.controller import gpc_graph
-from smampc.identification._nets import RlsFlag, SafetyNets
-from smampc.identification._symbolic import ud_update_function
+from smampc.identification import RlsFlag, ud_trace, ud_update_function
 from smampc.safety.protection import (
-    PlausibilityLimits,
+    Rule,
     elapsed,
     plausibility_step,
     thermal_advance,
     thermal_cap,
     trip_next,
 )
-from smampc.safety.supervisor import ThermalModel
+
+if TYPE_CHECKING:  # (the settings module imports this one)
+    from smampc.adaptive.controller import AdaptiveGpcSettings
 
 __all__ = [
+    "A_SUM_MIN",
+    "DIAG_NAMES",
+    "P_NAMES",
+    "TRACE_SYNC_RTOL",
     "AdaptiveGraph",
     "Layout",
+    "Limits",
+    "Measurement",
+    "PreSample",
+    "assemble_state",
     "build_adaptive_graph",
+    "carries_trace",
+    "condition_command",
+    "estimator_update",
+    "factor_trace",
+    "fault_latch",
+    "increment_command",
+    "law_histories",
+    "law_increment",
+    "model_check_expr",
+    "post_sample",
+    "pre_sample",
+    "regressor",
     "schur_cohn_check",
     "schur_cohn_reflections",
+    "shift_histories",
+    "state_fields",
+    "sync_trace",
+    "thermal_estimate",
+    "validate_measurement",
 ]
+
+#: the model check's floor on A(1) = 1 + Σa: half the estimator projection's floor
+#: (``GainProjection.a_sum_min`` = 1e-3), so a θ projected onto that floor is not on the
+#: check's edge either
+A_SUM_MIN = 5e-4
 
 #: names and order of the run-time parameter vector ``p`` (``dt``: the measured elapsed time
 #: since the previous sample, s — the nominal period unless the caller measures it)
@@ -238,20 +270,27 @@ class AdaptiveGraph:
 def factor_trace(x: Any, layout: Layout, n: int) -> float:
     """tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) from the state's packed U and D.
 
-    Summed in this order (column by column) by :func:`sync_trace` and by the C wrapper's
-    ``sync_trace``, so that both give the same bits.
+    :func:`smampc.identification.ud_trace` on the state's slices, in its order (column by
+    column): the order of the step's carried ``tr_P``, of :func:`sync_trace` and of the C
+    wrapper's ``sync_trace``, so that all give the same bits.
+
+    Parameters
+    ----------
+    x : ndarray
+        The flat state.
+    layout : Layout
+        Its slices.
+    n : int
+        Number of parameters ``na + nb``.
+
+    Returns
+    -------
+    float
+        ``tr P``.
     """
-    u = x[layout["U"]]
-    d = x[layout["D"]]
-    t = 0.0
-    k = 0
-    for j in range(n):
-        c = 1.0
-        for _ in range(j):
-            c += float(u[k]) * float(u[k])
-            k += 1
-        t += float(d[j]) * c
-    return t
+    u = [float(v) for v in x[layout["U"]]]
+    d = [float(v) for v in x[layout["D"]][:n]]
+    return float(ud_trace(u, d))
 
 
 #: relative disagreement between the carried tr P and its factors' trace beyond which the
@@ -285,320 +324,700 @@ def sync_trace(x: Any, layout: Layout, n: int, rtol: float = TRACE_SYNC_RTOL) ->
     return True
 
 
-def _tree_sum(xs: list[Any]) -> Any:
-    return tree_reduce(lambda p, q: p + q, list(xs), 0.0)
+# ============================================================================ the sample's stages
+# One sample (:func:`build_adaptive_graph` composes them):
+#   validate_measurement → thermal_estimate → fault_latch → regressor (eq. 15) →
+#   estimator_update (the UD update of smampc.identification) → model_check_expr →
+#   law_histories → law_increment (eq. 41, smampc.gpc) ║ increment_command
+#   (u = u(t−1) + Δu(t)) → condition_command (slew, floor, clamp; thermal cap; fault) →
+#   shift_histories.
+# ``pre`` is everything up to the law's inputs, ``post`` everything after the law; the step
+# is ``post(pre, law(pre))``. Each stage takes the settings and SX expressions and returns SX
+# expressions: building the same expressions in any order gives the same graph (CasADi sorts
+# the algorithm from the outputs), so the generated C follows from the stages alone.
+
+State = dict[str, Any]
 
 
-class _SxOps:
-    """The operations of :mod:`smampc.safety.protection`'s rules on CasADi SX (selections)."""
+def state_fields(x: Any, layout: Layout) -> State:
+    """The slices of the flat state ``x`` by name (``{"theta": x[…], …}``).
 
-    fmin = staticmethod(smin)
-    fmax = staticmethod(smax)
-    where = staticmethod(ca.if_else)
-    and_ = staticmethod(ca.logic_and)
-    or_ = staticmethod(ca.logic_or)
-    not_ = staticmethod(ca.logic_not)
-    sqrt = staticmethod(ca.sqrt)
-    fabs = staticmethod(ca.fabs)
+    Parameters
+    ----------
+    x : casadi.SX
+        The flat state vector (length ``layout.size``).
+    layout : Layout
+        Its slices.
 
-    @staticmethod
-    def flag(c: Any) -> Any:
-        return c
-
-
-SX_OPS = _SxOps()
-
-
-def build_adaptive_graph(
-    *,
-    na: int,
-    nb: int,
-    delay: int,
-    n1: int,
-    n2: int,
-    nu: int,
-    move_weight: float,
-    forgetting: float,
-    nets: SafetyNets,
-    dc_gain_box: tuple[float, float, int],
-    max_reflection: float,
-    latch_after: int,
-    thermal: ThermalModel,
-    dt: float,
-    thermal_hold: float,
-    a_sum_min: float = 1e-3,
-    law_solver: str = "normal",
-    plausibility: PlausibilityLimits | None = None,
-) -> AdaptiveGraph:
-    """Build the adaptive-GPC sample graph (called by :class:`smampc.adaptive.AdaptiveGpc`).
-
-    Parameters are those of :class:`smampc.adaptive.AdaptiveGpcSettings`; ``dc_gain_box`` is
-    ``(min, max, sign)`` of the model check; ``thermal`` the lumped wire model of
-    :class:`smampc.safety.ThermalModel` (the same exact first-order step, derating, look-ahead
-    cap and trip/cool-down latch as :class:`smampc.safety.Supervisor`, sample-synchronous with
-    nominal period ``dt``, the measured elapsed time ``p["dt"]``, look-ahead and overrun bound
-    ``thermal_hold`` s; :mod:`smampc.safety.protection`'s rules, the same functions as the
-    Supervisor's). ``plausibility`` holds the limits of the plausibility rules (default
-    :class:`~smampc.safety.protection.PlausibilityLimits`). ``law_solver`` picks the closed-form
-    law's numerics: ``"normal"`` (default) runs the model's difference equations for g and f
-    and solves the normal equations for ``Δu(t)`` only
-    (:func:`smampc.gpc.graph.first_move_normal`);
-    ``"householder"`` uses :func:`smampc.gpc.gpc_graph`'s Diophantine predictor and the
-    Householder QR of ``[G; √λI]`` (more accurate on ill-conditioned G, ≈ 4× the operations).
+    Returns
+    -------
+    dict of str to casadi.SX
+        One entry per slice, in layout order.
     """
-    n = na + nb
-    lay = _layout(na, nb, delay)
-    gr = gpc_graph(na, nb, delay, n1, n2, nu, move_weight)
-    carry_trace = nets.trace_bound is not None and nets.efra is None
-    ud = ud_update_function(
-        n, forgetting=forgetting, safety=nets, packed=True, with_enable=True,
-        with_trace=carry_trace,
-    )
-    n_w = n2 + 1
-    nx = lay.size
-    x = ca.SX.sym("x", nx)
-    y = ca.SX.sym("y")
-    w = ca.SX.sym("w", n_w)
-    p = ca.SX.sym("p", len(P_NAMES))
-    u_min, u_max, du_max, y_min, y_max, dt_meas = (p[i] for i in range(len(P_NAMES)))
-    plaus = PlausibilityLimits() if plausibility is None else plausibility
+    return {name: x[layout[name]] for name, _, _ in layout.slices}
 
-    def part(name: str) -> Any:
-        return x[lay[name]]
 
-    theta, U, D, theta_law = part("theta"), part("U"), part("D"), part("theta_law")
-    y_hist, du_hist = part("y_hist"), part("du_hist")
-    u_prev, primed, clean_run = part("u_prev"), part("primed"), part("clean_run")
-    reject_run, fault = part("reject_run"), part("fault")
+def assemble_state(fields: State, layout: Layout) -> Any:
+    """The flat state vector from its fields, in layout order (the inverse of
+    :func:`state_fields`).
 
-    # 1. validate the measurement: finite and inside the guard band
-    finite = ca.fabs(y) < ca.inf
-    valid = ca.logic_and(finite, ca.logic_and(y >= y_min, y <= y_max))
-    # an invalid sample is replaced by the last valid one (hold), never used by the estimator
+    Parameters
+    ----------
+    fields : dict of str to casadi.SX
+        One expression per slice name (vectors or scalars of the slice's size).
+    layout : Layout
+        The slices.
+
+    Returns
+    -------
+    casadi.SX
+        ``vertcat`` of the fields.
+    """
+    return ca.vertcat(*[fields[name] for name, _, _ in layout.slices])
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The run-time parameter vector ``p`` by name (:data:`P_NAMES`); SX scalars."""
+
+    u_min: Any
+    u_max: Any
+    du_max: Any
+    y_min: Any
+    y_max: Any
+    dt: Any  # measured elapsed time since the previous sample, s
+
+    @classmethod
+    def of(cls, p: Any) -> Limits:
+        """The entries of ``p`` (order of :data:`P_NAMES`).
+
+        Parameters
+        ----------
+        p : casadi.SX
+            The parameter vector.
+
+        Returns
+        -------
+        Limits
+        """
+        return cls(*(p[i] for i in range(len(P_NAMES))))
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Stage 1's result (:func:`validate_measurement`); SX expressions."""
+
+    valid: Any  # finite and inside the guard band
+    y_used: Any  # y, or the last valid y when invalid (mm)
+    y_hist: Any  # y(t−1) … y(t−na−1), filled with y at the first valid sample
+    primed: Any
+    reject_run: Any
+    clean_run: Any
+
+
+def validate_measurement(s: AdaptiveGpcSettings, x: State, y: Any, lim: Limits) -> Measurement:
+    """Stage 1, validate: ``y`` finite and inside the guard band ``[y_min, y_max]``.
+
+    An invalid sample is replaced by the last valid one (hold) and never reaches the
+    estimator; the first valid sample fills the whole y history; the runs of consecutive
+    valid and invalid samples are counted (the valid run saturates at 1e6).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``na``).
+    x : dict of str to casadi.SX
+        The state's fields (:func:`state_fields`).
+    y : casadi.SX
+        Measurement, mm.
+    lim : Limits
+        Run-time limits (``y_min``, ``y_max``).
+
+    Returns
+    -------
+    Measurement
+    """
+    y_hist = x["y_hist"]
+    finite_y = ca.fabs(y) < ca.inf
+    valid = ca.logic_and(finite_y, ca.logic_and(y >= lim.y_min, y <= lim.y_max))
     y_used = ca.if_else(valid, y, y_hist[0])
-    first = ca.logic_and(valid, ca.logic_not(primed))
-    y_hist = ca.if_else(first, ca.repmat(y, na + 1, 1), y_hist)
-    primed_next = ca.logic_or(primed, valid)
-    reject_next = ca.if_else(valid, 0.0, reject_run + 1.0)
-    # protection in seconds (smampc.safety.protection): the thermal estimate advanced by the
-    # measured elapsed time with the current applied over it, the trip latch, an overrun
-    # of the elapsed time and the plausibility rules latch the fault as invalid samples do
-    dt_th, _, overrun = elapsed(dt_meas, dt, thermal_hold, SX_OPS)
-    t_now = thermal_advance(thermal, part("t_est"), u_prev, dt_th, SX_OPS)
-    tripped_now = trip_next(thermal, t_now, part("tripped"), SX_OPS)
-    plaus_next, rule = plausibility_step(
-        plaus, (part("hot_time"), part("frozen_time"), part("frozen_y"), part("frozen_t0")),
-        y, valid, t_now, u_prev, dt_th, SX_OPS)
-    rule = ca.if_else(overrun, 4.0, rule)  # Rule.OVERRUN
-    fault_next = ca.logic_or(fault, ca.logic_or(reject_next >= latch_after, rule > 0.5))
-    # the reason of the latched fault (Rule code; 5 = INVALID samples), kept until re-armed
-    reason_next = ca.if_else(fault, part("rule"),
-                             ca.if_else(fault_next, ca.if_else(rule > 0.5, rule, 5.0), 0.0))
-    clean_next = ca.if_else(valid, smin(clean_run + 1.0, 1e6), 0.0)
-
-    # 2. UD RLS on increments (eq. 15): φ(t) = [−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]
-    phi = ca.vertcat(
-        *[-(y_hist[i - 1] - y_hist[i]) for i in range(1, na + 1)],
-        *[du_hist[delay + j] for j in range(nb)],
+    first = ca.logic_and(valid, ca.logic_not(x["primed"]))
+    return Measurement(
+        valid=valid,
+        y_used=y_used,
+        y_hist=ca.if_else(first, ca.repmat(y, s.na + 1, 1), y_hist),
+        primed=ca.logic_or(x["primed"], valid),
+        reject_run=ca.if_else(valid, 0.0, x["reject_run"] + 1.0),
+        clean_run=ca.if_else(valid, smin(x["clean_run"] + 1.0, 1e6), 0.0),
     )
-    dy = y_used - y_hist[0]
-    # the regressor window y(t) … y(t−na−1) must hold only valid samples
-    window_ok = clean_next >= na + 2
-    do_update = ca.logic_and(valid, ca.logic_and(window_ok, rule < 0.5))
-    # the estimator's own gate holds the state where do_update is 0 (one selection per entry)
-    tr_p = part("tr_P")
-    if carry_trace:
-        theta_next, U_next, D_next, e_u, fl_u, tr_next = ud(theta, U, D, phi, dy, do_update, tr_p)
-    else:
-        theta_next, U_next, D_next, e_u, fl_u = ud(theta, U, D, phi, dy, do_update)
-        tr_next = tr_p  # carried unchanged (only a trace bound maintains it)
-    e_out = ca.if_else(do_update, e_u, np.nan)
-    flags = ca.if_else(do_update, fl_u, float(RlsFlag.REJECTED))
 
-    # 3. model check: finite, stable (Schur–Cohn with margin), DC gain sign and box — the
-    #    decisions without divisions (they sit on the path to the law); dc and kmax are the
-    #    diagnostics, computed beside it
-    a = [theta_next[i] for i in range(na)]
-    b = [theta_next[na + i] for i in range(nb)]
-    a_sum = 1.0 + _tree_sum(a) if na else ca.SX(1.0)
-    b_sum = _tree_sum(b)
-    # finite θ: NaN and ±inf propagate into the sums already formed for the DC gain
+
+def thermal_estimate(s: AdaptiveGpcSettings, x: State, dt_th: Any) -> tuple[Any, Any]:
+    """Stage 1b, protection in seconds: the wire's temperature estimate at this sample.
+
+    :mod:`smampc.safety.protection` on SX, the same rules as the Supervisor's on floats: the
+    estimate advanced over the measured elapsed time with the current applied over it, and
+    the trip latch.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``thermal``).
+    x : dict of str to casadi.SX
+        The state's fields (``t_est``, ``u_prev``, ``tripped``).
+    dt_th : casadi.SX
+        The elapsed time to advance by, s (:func:`smampc.safety.protection.elapsed`: an
+        invalid clock counts as ``thermal_hold``).
+
+    Returns
+    -------
+    t_now : casadi.SX
+        Estimate, °C.
+    tripped : casadi.SX
+        The trip latch.
+    """
+    assert s.thermal is not None  # set in AdaptiveGpcSettings.__post_init__
+    t_now = thermal_advance(s.thermal, x["t_est"], x["u_prev"], dt_th, SX_PROTECTION_OPS)
+    return t_now, trip_next(s.thermal, t_now, x["tripped"], SX_PROTECTION_OPS)
+
+
+def fault_latch(
+    s: AdaptiveGpcSettings, x: State, y: Any, meas: Measurement, t_now: Any, dt_th: Any,
+    overrun: Any,
+) -> tuple[list[Any], Any, Any, Any]:
+    """Stage 1c: the plausibility rules, an overrun, and the latched sensor fault.
+
+    ``latch_after`` consecutive invalid samples, a plausibility rule
+    (:func:`smampc.safety.protection.plausibility_step`) or an overrun of the elapsed time
+    latch the fault; its reason (a :class:`~smampc.safety.protection.Rule` code,
+    ``INVALID`` for invalid samples) is kept until re-armed.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``plausibility``, ``latch_after``).
+    x : dict of str to casadi.SX
+        The state's fields.
+    y : casadi.SX
+        The raw measurement, mm.
+    meas : Measurement
+        Stage 1.
+    t_now : casadi.SX
+        The temperature estimate, °C.
+    dt_th : casadi.SX
+        The elapsed time of the estimate, s.
+    overrun : casadi.SX
+        The elapsed time was beyond ``thermal_hold``, not finite or not positive.
+
+    Returns
+    -------
+    plaus : list of casadi.SX
+        ``hot_time, frozen_time, frozen_y, frozen_t0`` next.
+    rule : casadi.SX
+        The rule that fired at this sample (0: none).
+    fault : casadi.SX
+        The latch, next.
+    reason : casadi.SX
+        The latched fault's reason, next.
+    """
+    assert s.plausibility is not None  # set in AdaptiveGpcSettings.__post_init__
+    timers = (x["hot_time"], x["frozen_time"], x["frozen_y"], x["frozen_t0"])
+    plaus, rule = plausibility_step(s.plausibility, timers, y, meas.valid, t_now, x["u_prev"],
+                                    dt_th, SX_PROTECTION_OPS)
+    rule = ca.if_else(overrun, float(Rule.OVERRUN), rule)
+    fault = x["fault"]
+    fault_next = ca.logic_or(fault, ca.logic_or(meas.reject_run >= s.latch_after, rule > 0.5))
+    reason = ca.if_else(fault, x["rule"], ca.if_else(
+        fault_next, ca.if_else(rule > 0.5, rule, float(Rule.INVALID)), 0.0))
+    return list(plaus), rule, fault_next, reason
+
+
+def regressor(s: AdaptiveGpcSettings, y_hist: Any, du_hist: Any) -> Any:
+    """The identification regressor on increments (eq. 15).
+
+    ``φ(t) = [−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]`` with
+    ``Δy(t−i) = y(t−i) − y(t−i−1)``; the target is ``Δy(t) = y(t) − y(t−1)``.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``na``, ``nb``, ``delay``).
+    y_hist : casadi.SX
+        ``y(t−1) … y(t−na−1)``, mm.
+    du_hist : casadi.SX
+        ``Δu(t−1) … Δu(t−d−nb)``, A.
+
+    Returns
+    -------
+    casadi.SX
+        φ(t), length ``na + nb``.
+    """
+    return ca.vertcat(
+        *[-(y_hist[i - 1] - y_hist[i]) for i in range(1, s.na + 1)],
+        *[du_hist[s.delay + j] for j in range(s.nb)],
+    )
+
+
+def estimator_update(
+    s: AdaptiveGpcSettings, ud: Any, x: State, phi: Any, dy: Any, do_update: Any,
+) -> tuple[State, Any, Any]:
+    """Stage 2: the UD RLS update of θ with its safety nets (eq. 13 in UD form).
+
+    ``ud`` is :func:`smampc.identification.ud_update_function` for the settings' nets (the
+    covariance law — plain forgetting, trace bound or EFRA — is chosen there); its own gate
+    holds the state where ``do_update`` is 0 (one selection per entry). A trace bound without
+    EFRA carries ``tr P`` in the state.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``nets``).
+    ud : casadi.Function
+        The update (with ``enable``, and ``tr`` when the trace is carried).
+    x : dict of str to casadi.SX
+        The state's fields (``theta``, ``U``, ``D``, ``tr_P``).
+    phi : casadi.SX
+        Regressor (eq. 15).
+    dy : casadi.SX
+        Target Δy(t).
+    do_update : casadi.SX
+        1 where the sample may update θ (valid, a clean regressor window, no rule fired).
+
+    Returns
+    -------
+    fields : dict of str to casadi.SX
+        ``theta``, ``U``, ``D``, ``tr_P`` next.
+    e : casadi.SX
+        Prediction error (NaN where not updated).
+    flags : casadi.SX
+        :class:`~smampc.identification.RlsFlag` bits (``REJECTED`` where not updated).
+    """
+    theta, U, D, tr_p = x["theta"], x["U"], x["D"], x["tr_P"]
+    if carries_trace(s):
+        theta_n, U_n, D_n, e_u, fl_u, tr_n = ud(theta, U, D, phi, dy, do_update, tr_p)
+    else:
+        theta_n, U_n, D_n, e_u, fl_u = ud(theta, U, D, phi, dy, do_update)
+        tr_n = tr_p  # carried unchanged (only a trace bound maintains it)
+    e = ca.if_else(do_update, e_u, np.nan)
+    flags = ca.if_else(do_update, fl_u, float(RlsFlag.REJECTED))
+    return {"theta": theta_n, "U": U_n, "D": D_n, "tr_P": tr_n}, e, flags
+
+
+def model_check_expr(s: AdaptiveGpcSettings, theta: Any) -> tuple[Any, Any, Any]:
+    """Stage 3, the model check: θ finite, A stable with margin, DC gain sign and box.
+
+    The decisions are made without divisions (they sit on the path to the law):
+    Schur–Cohn with margin (:func:`schur_cohn_check`), ``A(1) ≥ a_sum_min``,
+    ``g_min A(1) ≤ sign·B(1) ≤ g_max A(1)``; a NaN or ±inf propagates into the sums.
+    The DC gain and the largest reflection coefficient are diagnostics beside it.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``na``, ``nb``, ``max_reflection``, ``dc_gain_min``, ``dc_gain_max``,
+        ``gain_sign``).
+    theta : casadi.SX
+        ``[a1 … a_na, b0 … b_(nb−1)]``.
+
+    Returns
+    -------
+    ok : casadi.SX
+        1 where the model may be used by the law.
+    dc : casadi.SX
+        ``sign·B(1)/max(A(1), a_sum_min)``, mm/A.
+    kmax : casadi.SX
+        Largest ``|k_m|``.
+    """
+    na, nb = s.na, s.nb
+    a = [theta[i] for i in range(na)]
+    b = [theta[na + i] for i in range(nb)]
+    a_sum = 1.0 + tree_sum(a) if na else ca.SX(1.0)
+    b_sum = tree_sum(b)
     th_finite = ca.fabs(a_sum + b_sum) < ca.inf
     if na:
-        stable, k_abs = schur_cohn_check(a, max_reflection)
+        stable, k_abs = schur_cohn_check(a, s.max_reflection)
         kmax = tree_reduce(smax, k_abs, 0.0)
     else:
         stable, kmax = ca.SX(1.0), ca.SX(0.0)
-    g_lo, g_hi, sign = dc_gain_box
-    z_sum = sign * b_sum
-    dc = z_sum / smax(a_sum, a_sum_min)
-    model_ok = all_of(
-        [th_finite, stable, a_sum >= a_sum_min, z_sum >= g_lo * a_sum, z_sum <= g_hi * a_sum]
-    )
-    theta_law_next = ca.if_else(model_ok, theta_next, theta_law)
+    z_sum = s.gain_sign * b_sum
+    dc = z_sum / smax(a_sum, A_SUM_MIN)
+    ok = all_of([th_finite, stable, a_sum >= A_SUM_MIN, z_sum >= s.dc_gain_min * a_sum,
+                 z_sum <= s.dc_gain_max * a_sum])
+    return ok, dc, kmax
 
-    # 4. the law's histories
-    y_past = ca.vertcat(y_used, y_hist[0:na]) if na else y_used
-    n_dup = gr.settings.n_du_past
+
+def law_histories(s: AdaptiveGpcSettings, y_used: Any, y_hist: Any,
+                  du_hist: Any) -> tuple[Any, Any]:
+    """The law's histories: ``y(t) … y(t−na)`` and the past increments it needs.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``na``, ``nb``, ``delay``).
+    y_used : casadi.SX
+        y(t) (the last valid one when invalid), mm.
+    y_hist, du_hist : casadi.SX
+        The state's histories.
+
+    Returns
+    -------
+    y_past : casadi.SX
+        ``y(t), y(t−1) … y(t−na)``, mm.
+    du_past : casadi.SX
+        ``Δu(t−1) … Δu(t−n_du_past)``, A (:attr:`smampc.gpc.GpcSettings.n_du_past`).
+    """
+    y_past = ca.vertcat(y_used, y_hist[0:s.na]) if s.na else y_used
+    n_dup = _gpc_graph(s).settings.n_du_past
     du_past = du_hist[0:n_dup] if n_dup else ca.SX(0, 1)
-    gate = ca.vertcat(valid, fault_next)
+    return y_past, du_past
 
-    x_mid = ca.vertcat(
-        theta_next,
-        U_next,
-        D_next,
-        theta_law_next,
-        y_hist,
-        du_hist,
-        u_prev,
-        primed_next,
-        clean_next,
-        reject_next,
-        fault_next,
-        t_now,
-        tripped_now,
-        tr_next,
-        *plaus_next,
-        reason_next,
-    )
 
-    def post_expr(xm: Any, du: Any, gate_: Any, yu: Any) -> tuple[Any, Any, Any]:
-        """Command conditioning and the state shift (step 5–6)."""
-        valid_, fault_ = gate_[0], gate_[1]
-        up = xm[lay["u_prev"]]
-        yh = xm[lay["y_hist"]]
-        dh = xm[lay["du_hist"]]
-        # 5. u = u(t−1) + Δu(t)  (the paper's summary has a minus: erratum); hold when the
-        #    measurement was rejected or the law returned a non-finite increment
-        du_ok = ca.logic_and(ca.fabs(du) < ca.inf, valid_)
-        u_req = ca.if_else(du_ok, up + du, up)
-        # slew limit (relative to the applied command, per nominal period scaled by the
-        # measured elapsed time; none without a valid clock), then the drive's limits
-        _, slew_ratio, _ = elapsed(dt_meas, dt, thermal_hold, SX_OPS)
-        budget = smin(du_max, 1e300) * slew_ratio
-        u_s = smin(smax(u_req, up - budget), up + budget)
-        # a floor u_min > 0 is reached at the slew rate too (after a fault or a trip cut the
-        # current to 0, the command ramps back up to u_min instead of jumping)
-        u_floor = smin(u_min, up + budget)
-        u_c = smin(smax(u_s, u_floor), u_max)
-        # thermal protection (smampc.safety.protection, as smampc.safety.Supervisor): the estimate
-        # at this sample and the trip latch come from the first half (x_mid); cap the command
-        # by linear derating and by the look-ahead over ``thermal_hold``
-        t_now = xm[lay["t_est"]]
-        tripped = xm[lay["tripped"]]
-        cap = ca.if_else(tripped, 0.0, thermal_cap(thermal, t_now, u_max, thermal_hold, SX_OPS))
-        u_t = smin(u_c, cap)
-        # latched fault: zero current from this sample on (protection is not slew-limited),
-        # also below a u_min > 0; a trip's cap of 0 likewise overrides u_min
-        u = ca.if_else(fault_, 0.0, smin(smax(u_t, smin(u_floor, cap)), u_max))
-        # 6. shift the histories with what was actually applied (anti-windup of Δ)
-        du_applied = u - up
-        # (before the first valid sample the history is a placeholder that the first valid
-        # sample overwrites whole, so it is shifted unconditionally)
-        yh_next = ca.vertcat(yu, yh[0:na]) if na else yu
-        nd = nb + delay
-        dh_next = ca.vertcat(du_applied, dh[0 : nd - 1]) if nd > 1 else du_applied
-        xn = ca.vertcat(
-            xm[lay["theta"]],
-            xm[lay["U"]],
-            xm[lay["D"]],
-            xm[lay["theta_law"]],
-            yh_next,
-            dh_next,
-            u,
-            xm[lay["primed"]],
-            xm[lay["clean_run"]],
-            xm[lay["reject_run"]],
-            xm[lay["fault"]],
-            t_now,
-            tripped,
-            xm[lay["tr_P"]],
-            xm[lay["hot_time"]],
-            xm[lay["frozen_time"]],
-            xm[lay["frozen_y"]],
-            xm[lay["frozen_t0"]],
-            xm[lay["rule"]],
-        )
-        return u, xn, ca.vertcat(t_now, cap, tripped, xm[lay["rule"]])
+def law_increment(s: AdaptiveGpcSettings, theta: Any, y_past: Any, du_past: Any,
+                  w: Any) -> Any:
+    """Stage 4, the law: Δu(t), the first move of the closed-form GPC (eq. 41).
 
-    # the closed-form law on the checked model
-    if law_solver == "householder":
-        law = gr.law(theta=theta_law_next, y_past=y_past, du_past=du_past, w=w[n1 : n2 + 1])
-        du_law = law["du"]
-    elif law_solver == "normal":
-        a_l = [theta_law_next[i] for i in range(na)]
-        b_l = [theta_law_next[na + i] for i in range(nb)]
+    ``law_solver="normal"`` runs the model's difference equations for the step response g
+    and the free response f (eqs. 32–36) and solves the normal equations
+    ``(GᵀG + λI) x = Gᵀ(w − f)`` for Δu(t) only (:func:`smampc.gpc.graph.first_move_normal`);
+    ``"householder"`` uses :func:`smampc.gpc.gpc_graph`'s Diophantine predictor (eqs.
+    29–31) and the Householder QR of ``[G; √λI]`` (for ill-conditioned G).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (orders, horizons, ``move_weight``, ``law_solver``).
+    theta : casadi.SX
+        The checked model θ.
+    y_past, du_past : casadi.SX
+        From :func:`law_histories`.
+    w : casadi.SX
+        Reference preview ``r(t) … r(t+n2)``, mm.
+
+    Returns
+    -------
+    casadi.SX
+        Δu(t), A.
+
+    Raises
+    ------
+    SettingsError
+        ``law_solver`` outside ``{"normal", "householder"}``.
+    """
+    na, nb, delay, n1, n2 = s.na, s.nb, s.delay, s.n1, s.n2
+    if s.law_solver == "householder":
+        law = _gpc_graph(s).law(theta=theta, y_past=y_past, du_past=du_past, w=w[n1 : n2 + 1])
+        return law["du"]
+    if s.law_solver == "normal":
+        a_l = [theta[i] for i in range(na)]
+        b_l = [theta[na + i] for i in range(nb)]
         g_l = _g.step_response(a_l, b_l, delay, n2)
         f_l = _g.free_response_recursive(a_l, b_l, delay, n1, n2, y_past, du_past)
         rhs = [w[n1 + r] - f_l[r] for r in range(n2 - n1 + 1)]
-        du_law = _g.first_move_normal(g_l, n1, n2, nu, rhs, move_weight, delay=delay)
-    else:
-        raise ValueError(
-            f"law_solver={law_solver!r} is outside the allowed set {{'normal', 'householder'}}"
-        )
-    du_sym = ca.SX.sym("du")
-    gate_sym = ca.SX.sym("gate", 2)
-    xm_sym = ca.SX.sym("x_mid", nx)
-    y_used_sym = ca.SX.sym("y_used")
-    u_post, x_post, th_post = post_expr(xm_sym, du_sym, gate_sym, y_used_sym)
-    post = ca.Function(
-        "smampc_post",
-        [xm_sym, du_sym, gate_sym, y_used_sym, p],
-        [u_post, x_post],
-        ["x_mid", "du", "gate", "y_used", "p"],
-        ["u", "x_next"],
-        {"cse": True},
+        return _g.first_move_normal(g_l, n1, n2, s.nu, rhs, s.move_weight, delay=delay)
+    raise SettingsError(
+        f"law_solver={s.law_solver!r} is outside the allowed set {{'normal', 'householder'}}"
     )
-    post_thermal = ca.Function(
-        "smampc_post_thermal",
-        [xm_sym, du_sym, gate_sym, y_used_sym, p],
-        [th_post],
-        ["x_mid", "du", "gate", "y_used", "p"],
-        ["thermal"],
-        {"cse": True},
+
+
+def increment_command(du: Any, u_prev: Any, valid: Any) -> Any:
+    """Stage 5, the applied control ``u(t) = u(t−1) + Δu(t)`` (the requested command).
+
+    The paper's summary has ``u_i = u_(i−1) − Δu_i``: an erratum, the increment is added.
+    The command is held (``u(t−1)``) when the measurement was rejected or the law returned a
+    non-finite increment. (:mod:`smampc.gpc` may hold the same increment for the plain
+    controller; this is the adaptive step's.)
+
+    Parameters
+    ----------
+    du : casadi.SX
+        Δu(t) from the law, A.
+    u_prev : casadi.SX
+        u(t−1) as applied, A.
+    valid : casadi.SX
+        The measurement was valid.
+
+    Returns
+    -------
+    casadi.SX
+        The requested u(t), A (before slew, limits and protection).
+    """
+    du_ok = ca.logic_and(ca.fabs(du) < ca.inf, valid)
+    return ca.if_else(du_ok, u_prev + du, u_prev)
+
+
+def condition_command(
+    s: AdaptiveGpcSettings, u_req: Any, u_prev: Any, x: State, fault: Any, lim: Limits,
+) -> tuple[Any, Any]:
+    """Stage 6, conditioning and protection of the requested command.
+
+    Slew limit relative to the applied command (``du_max`` per nominal period, scaled by the
+    measured elapsed time; no slew without a valid clock), a floor ``u_min > 0`` reached at
+    the slew rate, the drive's limits, the thermal cap (:func:`smampc.safety.protection
+    .thermal_cap`: linear derating and the look-ahead over ``thermal_hold``; 0 while
+    tripped), and a latched fault: zero current (protection is not slew-limited and
+    overrides ``u_min``, as does a trip's cap of 0).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``thermal``, ``dt``, ``thermal_hold``).
+    u_req : casadi.SX
+        From :func:`increment_command`, A.
+    u_prev : casadi.SX
+        u(t−1), A.
+    x : dict of str to casadi.SX
+        Fields of the mid-sample state (``t_est``, ``tripped`` at this sample).
+    fault : casadi.SX
+        The latched fault at this sample.
+    lim : Limits
+        Run-time limits (``u_min``, ``u_max``, ``du_max``, ``dt``).
+
+    Returns
+    -------
+    u : casadi.SX
+        The applied command u(t), A, in ``[0, u_max]``.
+    cap : casadi.SX
+        The thermal cap, A.
+    """
+    assert s.thermal is not None  # set in AdaptiveGpcSettings.__post_init__
+    _, slew_ratio, _ = elapsed(lim.dt, s.dt, s.thermal_hold, SX_PROTECTION_OPS)
+    budget = smin(lim.du_max, 1e300) * slew_ratio
+    u_s = smin(smax(u_req, u_prev - budget), u_prev + budget)
+    u_floor = smin(lim.u_min, u_prev + budget)
+    u_c = smin(smax(u_s, u_floor), lim.u_max)
+    cap = ca.if_else(x["tripped"], 0.0, thermal_cap(s.thermal, x["t_est"], lim.u_max,
+                                                     s.thermal_hold, SX_PROTECTION_OPS))
+    u_t = smin(u_c, cap)
+    u = ca.if_else(fault, 0.0, smin(smax(u_t, smin(u_floor, cap)), lim.u_max))
+    return u, cap
+
+
+def shift_histories(s: AdaptiveGpcSettings, y_used: Any, x: State, u: Any) -> State:
+    """Stage 7: shift the histories with what was actually applied (anti-windup of Δ).
+
+    The Δu history records ``u(t) − u(t−1)`` as applied, so the integral action of Δ cannot
+    wind up at the limits. (Before the first valid sample the y history is a placeholder
+    that the first valid sample overwrites whole, so it is shifted unconditionally.)
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``na``, ``nb``, ``delay``).
+    y_used : casadi.SX
+        y(t) used, mm.
+    x : dict of str to casadi.SX
+        Fields of the mid-sample state.
+    u : casadi.SX
+        The applied command, A.
+
+    Returns
+    -------
+    dict of str to casadi.SX
+        ``y_hist``, ``du_hist``, ``u_prev`` next.
+    """
+    yh, dh = x["y_hist"], x["du_hist"]
+    du_applied = u - x["u_prev"]
+    nd = s.nb + s.delay
+    return {
+        "y_hist": ca.vertcat(y_used, yh[0 : s.na]) if s.na else y_used,
+        "du_hist": ca.vertcat(du_applied, dh[0 : nd - 1]) if nd > 1 else du_applied,
+        "u_prev": u,
+    }
+
+
+def carries_trace(s: AdaptiveGpcSettings) -> bool:
+    """Whether the state's ``tr_P`` is maintained by the step (a trace bound without EFRA).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``nets``).
+
+    Returns
+    -------
+    bool
+    """
+    assert s.nets is not None  # set in AdaptiveGpcSettings.__post_init__
+    return s.nets.trace_bound is not None and s.nets.efra is None
+
+
+def _gpc_graph(s: AdaptiveGpcSettings) -> Any:
+    """:func:`smampc.gpc.gpc_graph` of the settings' orders and horizons (cached there)."""
+    return gpc_graph(s.na, s.nb, s.delay, s.n1, s.n2, s.nu, s.move_weight)
+
+
+# ============================================================================ composition
+@dataclass(frozen=True)
+class PreSample:
+    """Everything before the law (the outputs of ``pre``); SX expressions."""
+
+    x_mid: Any
+    theta_law: Any
+    y_past: Any
+    du_past: Any
+    gate: Any  # [valid, fault]
+    valid: Any
+    fault: Any
+    y_used: Any
+    e: Any
+    flags: Any
+    model_ok: Any
+    dc: Any
+    kmax: Any
+    do_update: Any
+
+
+def pre_sample(s: AdaptiveGpcSettings, ud: Any, x: Any, y: Any, p: Any) -> PreSample:
+    """Stages 1–3 and the law's inputs: validate, protection estimate, θ update, model check.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings.
+    ud : casadi.Function
+        The UD update (:func:`smampc.identification.ud_update_function`).
+    x, y, p : casadi.SX
+        State, measurement (mm), run-time limits.
+
+    Returns
+    -------
+    PreSample
+    """
+    lay = _layout(s.na, s.nb, s.delay)
+    f = state_fields(x, lay)
+    lim = Limits.of(p)
+    meas = validate_measurement(s, f, y, lim)
+    dt_th, _, overrun = elapsed(lim.dt, s.dt, s.thermal_hold, SX_PROTECTION_OPS)
+    t_now, tripped = thermal_estimate(s, f, dt_th)
+    plaus, rule, fault, reason = fault_latch(s, f, y, meas, t_now, dt_th, overrun)
+    phi = regressor(s, meas.y_hist, f["du_hist"])
+    dy = meas.y_used - meas.y_hist[0]
+    # the regressor window y(t) … y(t−na−1) must hold only valid samples
+    do_update = ca.logic_and(meas.valid, ca.logic_and(meas.clean_run >= s.na + 2, rule < 0.5))
+    est, e, flags = estimator_update(s, ud, f, phi, dy, do_update)
+    model_ok, dc, kmax = model_check_expr(s, est["theta"])
+    theta_law = ca.if_else(model_ok, est["theta"], f["theta_law"])
+    y_past, du_past = law_histories(s, meas.y_used, meas.y_hist, f["du_hist"])
+    mid = {
+        **f, **est, "theta_law": theta_law, "y_hist": meas.y_hist, "primed": meas.primed,
+        "clean_run": meas.clean_run, "reject_run": meas.reject_run, "fault": fault,
+        "t_est": t_now, "tripped": tripped, "hot_time": plaus[0], "frozen_time": plaus[1],
+        "frozen_y": plaus[2], "frozen_t0": plaus[3], "rule": reason,
+    }
+    return PreSample(
+        x_mid=assemble_state(mid, lay), theta_law=theta_law, y_past=y_past, du_past=du_past,
+        gate=ca.vertcat(meas.valid, fault), valid=meas.valid, fault=fault, y_used=meas.y_used,
+        e=e, flags=flags, model_ok=model_ok, dc=dc, kmax=kmax, do_update=do_update,
     )
-    pre = ca.Function(
-        "smampc_pre",
-        [x, y, p],
-        [x_mid, theta_law_next, y_past, du_past, gate, y_used, e_out, flags, model_ok, dc, kmax],
-        ["x", "y", "p"],
-        [
-            "x_mid",
-            "theta_law",
-            "y_past",
-            "du_past",
-            "gate",
-            "y_used",
-            "e",
-            "flags",
-            "model_ok",
-            "dc_gain",
-            "kmax",
-        ],
-        {"cse": True},
-    )
-    u_s, x_s = post(x_mid, du_law, gate, y_used, p)
-    th_s = post_thermal(x_mid, du_law, gate, y_used, p)
-    u_req_s = ca.if_else(ca.logic_and(ca.fabs(du_law) < ca.inf, valid), u_prev + du_law, u_prev)
-    diag = ca.vertcat(
-        du_law, u_req_s, e_out, flags, do_update, model_ok, valid, fault_next, dc, kmax, th_s
-    )
-    step = ca.Function(
-        "smampc_step",
-        [x, y, w, p],
-        [u_s, x_s, diag],
-        ["x", "y", "w", "p"],
-        ["u", "x_next", "diag"],
-        {"cse": True},
-    )
+
+
+def post_sample(s: AdaptiveGpcSettings, x_mid: Any, du: Any, gate_: Any, y_used: Any,
+                p: Any) -> tuple[Any, Any, Any]:
+    """Stages 5–7 after the law: ``u = u(t−1) + Δu``, conditioning and protection, shift.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings.
+    x_mid : casadi.SX
+        The mid-sample state (``pre``'s ``x_mid``).
+    du : casadi.SX
+        Δu(t) from the law, A.
+    gate_ : casadi.SX
+        ``[valid, fault]``.
+    y_used : casadi.SX
+        y(t) used, mm.
+    p : casadi.SX
+        Run-time limits.
+
+    Returns
+    -------
+    u : casadi.SX
+        The applied command, A.
+    x_next : casadi.SX
+        The next state.
+    thermal : casadi.SX
+        ``[estimate °C, cap A, trip flag, reason of a latched fault]``.
+    """
+    lay = _layout(s.na, s.nb, s.delay)
+    f = state_fields(x_mid, lay)
+    lim = Limits.of(p)
+    u_req = increment_command(du, f["u_prev"], gate_[0])
+    u, cap = condition_command(s, u_req, f["u_prev"], f, gate_[1], lim)
+    x_next = assemble_state({**f, **shift_histories(s, y_used, f, u)}, lay)
+    return u, x_next, ca.vertcat(f["t_est"], cap, f["tripped"], f["rule"])
+
+
+def build_adaptive_graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
+    """Build the adaptive-GPC sample graph (called by :class:`smampc.adaptive.AdaptiveGpc`).
+
+    :func:`pre_sample` (validate, protection estimate, UD update, model check), the law
+    (:func:`law_increment`, eq. 41) and :func:`post_sample` (``u = u(t−1) + Δu``,
+    conditioning, protection, shift), as the Functions ``pre``, ``post``, ``post_thermal``
+    and the whole ``step`` (see the module docstring).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Validated settings (the nets, the thermal model and the plausibility limits set).
+
+    Returns
+    -------
+    AdaptiveGraph
+
+    Raises
+    ------
+    SettingsError
+        ``s.law_solver`` outside ``{"normal", "householder"}``.
+    """
+    assert s.nets is not None
+    lay = _layout(s.na, s.nb, s.delay)
+    ud = ud_update_function(s.n_params, forgetting=s.forgetting, safety=s.nets, packed=True,
+                            with_enable=True, with_trace=carries_trace(s))
+    n_w = s.n2 + 1
+    x = ca.SX.sym("x", lay.size)
+    y = ca.SX.sym("y")
+    w = ca.SX.sym("w", n_w)
+    p = ca.SX.sym("p", len(P_NAMES))
+    pre = pre_sample(s, ud, x, y, p)
+    du_law = law_increment(s, pre.theta_law, pre.y_past, pre.du_past, w)
+    post_fn, post_thermal_fn = _post_functions(s, lay.size, p)
+    u_s, x_s = post_fn(pre.x_mid, du_law, pre.gate, pre.y_used, p)
+    th_s = post_thermal_fn(pre.x_mid, du_law, pre.gate, pre.y_used, p)
+    u_req = increment_command(du_law, x[lay["u_prev"]], pre.valid)
+    diag = ca.vertcat(du_law, u_req, pre.e, pre.flags, pre.do_update, pre.model_ok,
+                      pre.valid, pre.fault, pre.dc, pre.kmax, th_s)
+    step = ca.Function("smampc_step", [x, y, w, p], [u_s, x_s, diag], ["x", "y", "w", "p"],
+                       ["u", "x_next", "diag"], {"cse": True})
     return AdaptiveGraph(
-        step=step,
-        pre=pre,
-        post=post,
-        post_thermal=post_thermal,
-        layout=lay,
-        n_w=n_w,
-        p_names=P_NAMES,
-        diag_names=DIAG_NAMES,
-        trace_carried=carry_trace,
+        step=step, pre=_pre_function(pre, x, y, p), post=post_fn, post_thermal=post_thermal_fn,
+        layout=lay, n_w=n_w, p_names=P_NAMES, diag_names=DIAG_NAMES,
+        trace_carried=carries_trace(s),
     )
+
+
+_PRE_OUT = ("x_mid", "theta_law", "y_past", "du_past", "gate", "y_used", "e", "flags",
+            "model_ok", "dc_gain", "kmax")
+
+
+def _pre_function(pre: PreSample, x: Any, y: Any, p: Any) -> ca.Function:
+    """``smampc_pre(x, y, p) -> (x_mid, theta_law, …)`` from :func:`pre_sample`'s result."""
+    outs = [pre.x_mid, pre.theta_law, pre.y_past, pre.du_past, pre.gate, pre.y_used, pre.e,
+            pre.flags, pre.model_ok, pre.dc, pre.kmax]
+    return ca.Function("smampc_pre", [x, y, p], outs, ["x", "y", "p"], list(_PRE_OUT),
+                       {"cse": True})
+
+
+def _post_functions(s: AdaptiveGpcSettings, nx: int, p: Any) -> tuple[ca.Function, ca.Function]:
+    """``smampc_post`` and ``smampc_post_thermal`` on fresh symbols (the halves' second)."""
+    xm = ca.SX.sym("x_mid", nx)
+    du = ca.SX.sym("du")
+    gate_ = ca.SX.sym("gate", 2)
+    y_used = ca.SX.sym("y_used")
+    u, x_next, thermal = post_sample(s, xm, du, gate_, y_used, p)
+    ins = [xm, du, gate_, y_used, p]
+    names = ["x_mid", "du", "gate", "y_used", "p"]
+    post = ca.Function("smampc_post", ins, [u, x_next], names, ["u", "x_next"], {"cse": True})
+    post_thermal = ca.Function("smampc_post_thermal", ins, [thermal], names, ["thermal"],
+                               {"cse": True})
+    return post, post_thermal
