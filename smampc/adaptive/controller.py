@@ -48,9 +48,10 @@ from smampc.adaptive.graph import (
     schur_cohn_check,
     sync_trace,
 )
+from smampc.exceptions import InputError, SettingsError, SettingsTypeError
 from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.gpc.controller import N2_MAX, NU_MAX
-from smampc.identification import P0_MAX, SafetyNets, batch_arx
+from smampc.identification import P0_MAX, GainProjection, SafetyNets, batch_arx
 from smampc.model import Carima
 from smampc.safety.protection import (
     PlausibilityLimits,
@@ -182,20 +183,40 @@ class AdaptiveGpcSettings:
     plausibility: PlausibilityLimits | None = None
 
     def __post_init__(self) -> None:
-        def put(name: str, value: Any) -> None:
-            object.__setattr__(self, name, value)
+        # the checks in the order of the fields; each names the parameter, value and range
+        self._check_model_and_horizons()
+        self._check_estimator()
+        self._check_drive_and_band()
+        self._check_model_check()
+        self._check_protection()
+        self._check_law()
+        self._check_nets()
 
+    def _put(self, name: str, value: Any) -> None:
+        object.__setattr__(self, name, value)
+
+    def _check_model_and_horizons(self) -> None:
+        """Orders, delay, horizons (capped as in GpcSettings: the symbolic build time grows
+        as n2·nu²), GPC's λ and the sample time."""
+        put = self._put
         put("na", check_int("na", self.na, 0))
         put("nb", check_int("nb", self.nb, 1))
         put("delay", check_int("delay", self.delay, 0))
-        # horizons capped as in GpcSettings (the symbolic build time grows as n2·nu²)
         put("n1", check_int("n1", self.n1, 1, N2_MAX))
         put("n2", check_int("n2", self.n2, self.n1, N2_MAX))
         put("nu", check_int("nu", self.nu, 1, min(self.n2 - self.n1 + 1, NU_MAX)))
         put("move_weight", check_range("move_weight", self.move_weight, 0.0, lo_open=True))
         put("dt", check_range("dt", self.dt, 0.0, lo_open=True))
-        put("forgetting", check_range("forgetting", self.forgetting, 0.0, 1.0, lo_open=True))
-        put("p0", check_range("p0", self.p0, 0.0, P0_MAX, lo_open=True))
+
+    def _check_estimator(self) -> None:
+        """RLS forgetting factor (eq. 13) and initial covariance."""
+        self._put("forgetting",
+                  check_range("forgetting", self.forgetting, 0.0, 1.0, lo_open=True))
+        self._put("p0", check_range("p0", self.p0, 0.0, P0_MAX, lo_open=True))
+
+    def _check_drive_and_band(self) -> None:
+        """Drive limits and slew, the measurement's guard band, the fault latch."""
+        put = self._put
         put("u_min", check_range("u_min", self.u_min, 0.0))
         put("u_max", check_range("u_max", self.u_max, self.u_min, DRIVE_CURRENT_MAX,
                                  lo_open=True))
@@ -203,75 +224,59 @@ class AdaptiveGpcSettings:
         put("y_min", check_range("y_min", self.y_min))
         put("y_max", check_range("y_max", self.y_max, self.y_min, lo_open=True))
         put("latch_after", check_int("latch_after", self.latch_after, 1))
-        put(
-            "max_reflection",
-            check_range("max_reflection", self.max_reflection, 0.0, 1.0, lo_open=True,
-                        hi_open=True),
-        )
+
+    def _check_model_check(self) -> None:
+        """The model check: stability margin, DC-gain box and sign."""
+        put = self._put
+        put("max_reflection", check_range("max_reflection", self.max_reflection, 0.0, 1.0,
+                                          lo_open=True, hi_open=True))
         put("dc_gain_min", check_range("dc_gain_min", self.dc_gain_min, 0.0, lo_open=True))
-        put(
-            "dc_gain_max",
-            check_range("dc_gain_max", self.dc_gain_max, self.dc_gain_min, lo_open=True),
-        )
+        put("dc_gain_max",
+            check_range("dc_gain_max", self.dc_gain_max, self.dc_gain_min, lo_open=True))
         if isinstance(self.gain_sign, bool) or self.gain_sign not in (-1, 1):
-            raise ValueError(f"gain_sign={self.gain_sign!r} is outside the allowed set {{-1, +1}}")
+            raise SettingsError(
+                f"gain_sign={self.gain_sign!r} is outside the allowed set {{-1, +1}}")
         put("gain_sign", int(self.gain_sign))  # 1.0 → 1 (the projection wants an integer)
+
+    def _check_protection(self) -> None:
+        """Thermal look-ahead/overrun bound, plausibility limits, thermal model (defaults)."""
+        put = self._put
         put("thermal_hold", check_range("thermal_hold", self.thermal_hold, self.dt))
         if self.plausibility is None:
             put("plausibility", PlausibilityLimits())
         elif not isinstance(self.plausibility, PlausibilityLimits):
-            raise TypeError(f"plausibility={self.plausibility!r} must be a PlausibilityLimits")
+            raise SettingsTypeError(
+                f"plausibility={self.plausibility!r} must be a PlausibilityLimits")
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
-            raise TypeError(f"thermal={self.thermal!r} must be a ThermalModel or None")
+            raise SettingsTypeError(f"thermal={self.thermal!r} must be a ThermalModel or None")
+
+    def _check_law(self) -> None:
+        """The law, its closed-form numerics and the QP solver's settings."""
         if self.law_solver not in ("normal", "householder"):
-            raise ValueError(
+            raise SettingsError(
                 f"law_solver={self.law_solver!r} is outside the allowed set "
                 "{'normal', 'householder'}"
             )
         if self.law not in ("closed", "qp"):
-            raise ValueError(f"law={self.law!r} is outside the allowed set {{'closed', 'qp'}}")
+            raise SettingsError(
+                f"law={self.law!r} is outside the allowed set {{'closed', 'qp'}}")
         if self.osqp is not None and not isinstance(self.osqp, OsqpSettings):
-            raise TypeError(f"osqp={self.osqp!r} must be an OsqpSettings or None")
+            raise SettingsTypeError(f"osqp={self.osqp!r} must be an OsqpSettings or None")
+
+    def _check_nets(self) -> None:
+        """The estimator's nets: the default, EFRA's bound on p0, and a DC-gain projection
+        that agrees with the model check."""
         if self.nets is None:
-            # the projection's box sits 1 % inside the model check's box: a projected θ lies
-            # on the projection's edge, and an edge shared with the check would make
-            # ``model_ok`` flip on 1e-16 differences (seen between the float and double C)
-            put(
-                "nets",
-                SafetyNets.sma_default(
-                    max(self.na, 1),
-                    sign=self.gain_sign,
-                    dc_gain_min=self.dc_gain_min * _PROJECTION_MARGIN,
-                    dc_gain_max=self.dc_gain_max / _PROJECTION_MARGIN,
-                    covariance="trace",
-                )
-                if self.na >= 1
-                else SafetyNets(reject_nonfinite=True),
-            )
+            self._put("nets", _default_nets(self))
         elif not isinstance(self.nets, SafetyNets):
-            raise TypeError(f"nets={self.nets!r} must be a SafetyNets or None")
-        if self.nets is not None and self.nets.efra is not None:
+            raise SettingsTypeError(f"nets={self.nets!r} must be a SafetyNets or None")
+        assert self.nets is not None
+        if self.nets.efra is not None:
             self.nets.efra.check_p0(self.p0, self.forgetting, what=f"p0={self.p0!r}")
-        if isinstance(self.nets, SafetyNets) and self.nets.projection is not None:
-            # a projection that disagrees with the model check would hold θ where the check
-            # rejects every model: the law would stay on the start-up model, silently
-            pr = self.nets.projection
-            if pr.na != self.na:
-                raise ValueError(
-                    f"nets.projection.na={pr.na!r} must equal na={self.na!r} (θ = [a, b])"
-                )
-            if pr.sign != self.gain_sign:
-                raise ValueError(
-                    f"nets.projection.sign={pr.sign!r} must equal gain_sign={self.gain_sign!r}"
-                )
-            if not (self.dc_gain_min <= pr.dc_gain_min and pr.dc_gain_max <= self.dc_gain_max):
-                raise ValueError(
-                    f"nets.projection's DC-gain box [{pr.dc_gain_min!r}, {pr.dc_gain_max!r}] "
-                    f"must lie inside the model check's [dc_gain_min, dc_gain_max] = "
-                    f"[{self.dc_gain_min!r}, {self.dc_gain_max!r}] mm/A"
-                )
+        if self.nets.projection is not None:
+            _check_projection_agrees(self.nets.projection, self)
 
     @property
     def n_params(self) -> int:
@@ -290,8 +295,56 @@ class AdaptiveGpcSettings:
         return np.array([self.u_min, self.u_max, self.du_max, self.y_min, self.y_max, self.dt])
 
 
+def _default_nets(s: AdaptiveGpcSettings) -> SafetyNets:
+    """:meth:`SafetyNets.sma_default` with the trace bound, its projection box 1 % inside
+    the model check's box.
+
+    A projected θ lies on the projection's edge, and an edge shared with the check would make
+    ``model_ok`` flip on 1e-16 differences (seen between the float and double C).
+    """
+    if s.na < 1:
+        return SafetyNets(reject_nonfinite=True)
+    return SafetyNets.sma_default(
+        s.na,
+        sign=s.gain_sign,
+        dc_gain_min=s.dc_gain_min * _PROJECTION_MARGIN,
+        dc_gain_max=s.dc_gain_max / _PROJECTION_MARGIN,
+        covariance="trace",
+    )
+
+
+def _check_projection_agrees(pr: GainProjection, s: AdaptiveGpcSettings) -> None:
+    """Raise unless the nets' DC-gain projection agrees with the model check.
+
+    A projection that disagrees with the check would hold θ where the check rejects every
+    model: the law would stay on the start-up model, silently.
+    """
+    if pr.na != s.na:
+        raise SettingsError(f"nets.projection.na={pr.na!r} must equal na={s.na!r} (θ = [a, b])")
+    if pr.sign != s.gain_sign:
+        raise SettingsError(
+            f"nets.projection.sign={pr.sign!r} must equal gain_sign={s.gain_sign!r}")
+    if not (s.dc_gain_min <= pr.dc_gain_min and pr.dc_gain_max <= s.dc_gain_max):
+        raise SettingsError(
+            f"nets.projection's DC-gain box [{pr.dc_gain_min!r}, {pr.dc_gain_max!r}] "
+            f"must lie inside the model check's [dc_gain_min, dc_gain_max] = "
+            f"[{s.dc_gain_min!r}, {s.dc_gain_max!r}] mm/A"
+        )
+
+
 def model_check(model: Carima, settings: AdaptiveGpcSettings) -> tuple[bool, str]:
     """The graph's model check, in plain numpy (for start-up models and for tests).
+
+    The same decisions as :func:`smampc.adaptive.graph.model_check_expr`: θ finite, A stable
+    with margin (Schur–Cohn, ``|k| ≤ max_reflection``), ``A(1) ≥`` :data:`A_SUM_MIN`, and
+    ``dc_gain_min ≤ sign·B(1)/A(1) ≤ dc_gain_max`` (tested by multiplication).
+
+    Parameters
+    ----------
+    model : Carima
+        The model to check.
+    settings : AdaptiveGpcSettings
+        ``max_reflection``, ``dc_gain_min``, ``dc_gain_max`` (mm/A), ``gain_sign``.
 
     Returns
     -------
@@ -399,17 +452,19 @@ class AdaptiveGpc:
     def __init__(self, initial_model: Carima, settings: AdaptiveGpcSettings | None = None) -> None:
         s = AdaptiveGpcSettings() if settings is None else settings
         if not isinstance(s, AdaptiveGpcSettings):
-            raise TypeError(f"settings must be AdaptiveGpcSettings, got {type(s).__name__}")
+            raise SettingsTypeError(
+                f"settings must be AdaptiveGpcSettings, got {type(s).__name__}")
         if not isinstance(initial_model, Carima):
-            raise TypeError(f"initial_model must be a Carima, got {type(initial_model).__name__}")
+            raise SettingsTypeError(
+                f"initial_model must be a Carima, got {type(initial_model).__name__}")
         if (initial_model.na, initial_model.nb, initial_model.delay) != (s.na, s.nb, s.delay):
-            raise ValueError(
+            raise SettingsError(
                 f"initial_model has (na, nb, delay)=({initial_model.na}, {initial_model.nb}, "
                 f"{initial_model.delay}); settings ask for ({s.na}, {s.nb}, {s.delay})"
             )
         ok, reason = model_check(initial_model, s)
         if not ok:
-            raise ValueError(f"initial_model fails the model check: {reason}")
+            raise SettingsError(f"initial_model fails the model check: {reason}")
         self.settings = s
         self.initial_model = initial_model
         self.graph = _graph(s)
@@ -459,6 +514,13 @@ class AdaptiveGpc:
             current).
         y : array_like, shape (n,)
             Measured position, mm, sample-aligned with ``u``.
+        settings : AdaptiveGpcSettings, optional
+            Tuning (paper defaults); its orders and delay are those of the fit.
+
+        Returns
+        -------
+        AdaptiveGpc
+            Started on the batch ARX model (:func:`smampc.identification.batch_arx`).
         """
         s = AdaptiveGpcSettings() if settings is None else settings
         fit = batch_arx(
@@ -521,6 +583,11 @@ class AdaptiveGpc:
         :meth:`reset` the estimate is the worst case (``t_trip``); a measured temperature
         lets current flow at once.
 
+        Parameters
+        ----------
+        temperature : float
+            Wire temperature, °C.
+
         Raises
         ------
         StateRangeError
@@ -546,6 +613,16 @@ class AdaptiveGpc:
         with :func:`smampc.safety.decode_temperature_record` and pass the result to
         :meth:`reset` (``temperature=``, ``age=``). The generated C writes the same bytes
         (``smampc_thermal_save``).
+
+        Parameters
+        ----------
+        now : float
+            Time the record is valid at, s (the caller's clock).
+
+        Returns
+        -------
+        bytes
+            The record.
         """
         return encode_temperature_record(self.temperature_estimate, now)
 
@@ -566,7 +643,7 @@ class AdaptiveGpc:
     def _preview(self, w_future: ArrayLike) -> FloatArray:
         w = np.asarray(w_future, dtype=float).ravel()
         if w.shape[0] < self.graph.n_w:
-            raise ValueError(
+            raise InputError(
                 f"w_future has {w.shape[0]} values; {self.graph.n_w} are needed "
                 f"(r(t) … r(t+{self.settings.n2}))"
             )
@@ -586,6 +663,26 @@ class AdaptiveGpc:
         needs at least ``n2 + 1`` values (``ValueError`` otherwise); it is flattened and
         values beyond ``r(t+n2)`` are ignored, so a longer reference window can be passed
         as is.
+
+        Parameters
+        ----------
+        y : float
+            Measured position, mm (any value: a non-finite or out-of-band one is rejected).
+        w_future : array_like
+            Reference preview ``r(t) … r(t+n2)``, mm (at least ``n2 + 1`` values).
+        dt : float, optional
+            Measured time since the previous sample, s.
+
+        Returns
+        -------
+        float
+            The command u(t), A, in ``[0, u_max]``.
+
+        Raises
+        ------
+        InputError
+            ``w_future`` is too short, or a state written by hand is not finite (a
+            :class:`~smampc.exceptions.StateRangeError` if outside its physical range).
         """
         w = self._preview(w_future)
         try:
@@ -624,12 +721,12 @@ class AdaptiveGpc:
         try:
             x = np.array(self.x, dtype=float).ravel()
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"x must be a real vector of length {self.layout.size}") from exc
+            raise InputError(f"x must be a real vector of length {self.layout.size}") from exc
         if x.shape != (self.layout.size,):
-            raise ValueError(f"x has shape {np.shape(self.x)}; ({self.layout.size},) expected")
+            raise InputError(f"x has shape {np.shape(self.x)}; ({self.layout.size},) expected")
         bad = [n for n, o, k in self.layout.slices if not np.all(np.isfinite(x[o : o + k]))]
         if bad:
-            raise ValueError(f"x written by hand is not finite in {bad}: a state must be finite")
+            raise InputError(f"x written by hand is not finite in {bad}: a state must be finite")
         if self.graph.trace_carried:
             lay = self.layout
             # only an edit of U, D or tr_P can make the carried trace stale (re-arming or a
@@ -717,7 +814,14 @@ class AdaptiveGpc:
         return float(self.x[self.layout["u_prev"]][0])
 
     def diagnostics(self) -> dict[str, FloatArray]:
-        """Per-step log since the last reset: each diagnostic as an array, plus ``theta``."""
+        """Per-step log since the last reset: each diagnostic as an array, plus ``theta``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            One array (length: steps since reset) per name of ``DIAG_NAMES``, and
+            ``"theta"``, shape (steps, na + nb).
+        """
         log = np.array(self._log) if self._log else np.zeros((0, len(DIAG_NAMES)))
         out = {k: log[:, i] for i, k in enumerate(DIAG_NAMES)}
         out["theta"] = (
@@ -739,6 +843,16 @@ def default_start_model(settings: AdaptiveGpcSettings | None = None) -> Carima:
     ``A = 1 − 0.98 q⁻¹`` (τ ≈ 5 s at Ts = 0.1 s), ``B = [b0, 0, …]`` with DC gain 10 mm/A,
     the settings' delay and dt: the default initial state of :func:`build_step_function`
     (and so of the generated C) when no identified model is given.
+
+    Parameters
+    ----------
+    settings : AdaptiveGpcSettings, optional
+        Orders, delay and sample time (paper defaults).
+
+    Returns
+    -------
+    Carima
+        The start-up model.
     """
     s = AdaptiveGpcSettings() if settings is None else settings
     a = np.zeros(s.na + 1)
@@ -777,7 +891,7 @@ def build_step_function(
         Slices of x, p and diag, sizes, ``x0``, ``p0``.
     """
     if constrained:
-        raise ValueError(
+        raise SettingsError(
             "constrained=True: the current-limited variant's C step is built by "
             "smampc.codegen.build_constrained_step_function (pre/post halves of this graph "
             "around a dense active-set QP), not by this function"
@@ -787,7 +901,7 @@ def build_step_function(
         initial_model = default_start_model(s)
     ok, reason = model_check(initial_model, s)
     if not ok:
-        raise ValueError(f"initial_model fails the model check: {reason}")
+        raise SettingsError(f"initial_model fails the model check: {reason}")
     g = _graph(s)
     x0 = _initial_state(g, s, initial_model)
     g_th = s.thermal

@@ -111,7 +111,13 @@ DIAG_NAMES = (
 
 @dataclass(frozen=True)
 class Layout:
-    """Offsets and sizes of the slices of the flat state vector ``x``."""
+    """Offsets and sizes of the slices of the flat state vector ``x``.
+
+    Attributes
+    ----------
+    slices : tuple of (str, int, int)
+        ``(name, offset, size)`` per slice, in the order of ``x``.
+    """
 
     slices: tuple[tuple[str, int, int], ...]
 
@@ -128,7 +134,13 @@ class Layout:
         raise KeyError(name)
 
     def as_dicts(self) -> list[dict[str, Any]]:
-        """The layout as ``[{"name", "offset", "size"}, …]`` (for the C manifest)."""
+        """The layout as ``[{"name", "offset", "size"}, …]`` (for the C manifest).
+
+        Returns
+        -------
+        list of dict
+            One ``{"name": str, "offset": int, "size": int}`` per slice.
+        """
         return [{"name": n, "offset": o, "size": s} for n, o, s in self.slices]
 
 
@@ -252,7 +264,22 @@ def schur_cohn_check(a: list[Any], max_reflection: float) -> tuple[Any, list[Any
 
 @dataclass(frozen=True, eq=False)
 class AdaptiveGraph:
-    """The Functions of one adaptive GPC configuration (see the module docstring)."""
+    """The Functions of one adaptive GPC configuration (see the module docstring).
+
+    Attributes
+    ----------
+    step, pre, post, post_thermal : casadi.Function
+        The whole sample, its two halves around the law, and the thermal diagnostics.
+    layout : Layout
+        Slices of the state ``x``.
+    n_w : int
+        Length of the reference preview ``w`` (``n2 + 1``).
+    p_names, diag_names : tuple of str
+        :data:`P_NAMES`, :data:`DIAG_NAMES`.
+    trace_carried : bool
+        The state's ``tr_P`` is maintained by the step (a trace bound without EFRA); with
+        EFRA it is carried unchanged and unused.
+    """
 
     step: Any
     pre: Any
@@ -262,8 +289,6 @@ class AdaptiveGraph:
     n_w: int
     p_names: tuple[str, ...]
     diag_names: tuple[str, ...]
-    #: the state's ``tr_P`` is maintained by the step (a trace bound without EFRA); with EFRA
-    #: it is carried unchanged and unused
     trace_carried: bool = False
 
 
@@ -309,6 +334,17 @@ def sync_trace(x: Any, layout: Layout, n: int, rtol: float = TRACE_SYNC_RTOL) ->
     written by hand (a covariance reset, a restored U or D) would leave it stale until the
     next applied update (held samples carry it unchanged). A carried value within ``rtol``
     (relative) of the factors' trace is kept to the bit.
+
+    Parameters
+    ----------
+    x : ndarray
+        The flat state (changed in place).
+    layout : Layout
+        Its slices.
+    n : int
+        Number of parameters ``na + nb``.
+    rtol : float
+        Relative tolerance (:data:`TRACE_SYNC_RTOL`: any disagreement).
 
     Returns
     -------
@@ -378,14 +414,26 @@ def assemble_state(fields: State, layout: Layout) -> Any:
 
 @dataclass(frozen=True)
 class Limits:
-    """The run-time parameter vector ``p`` by name (:data:`P_NAMES`); SX scalars."""
+    """The run-time parameter vector ``p`` by name (:data:`P_NAMES`); SX scalars.
+
+    Attributes
+    ----------
+    u_min, u_max : casadi.SX
+        Drive limits, A.
+    du_max : casadi.SX
+        Slew limit per nominal period, A.
+    y_min, y_max : casadi.SX
+        Guard band of a plausible measurement, mm.
+    dt : casadi.SX
+        Measured elapsed time since the previous sample, s.
+    """
 
     u_min: Any
     u_max: Any
     du_max: Any
     y_min: Any
     y_max: Any
-    dt: Any  # measured elapsed time since the previous sample, s
+    dt: Any
 
     @classmethod
     def of(cls, p: Any) -> Limits:
@@ -405,11 +453,23 @@ class Limits:
 
 @dataclass(frozen=True)
 class Measurement:
-    """Stage 1's result (:func:`validate_measurement`); SX expressions."""
+    """Stage 1's result (:func:`validate_measurement`); SX expressions.
 
-    valid: Any  # finite and inside the guard band
-    y_used: Any  # y, or the last valid y when invalid (mm)
-    y_hist: Any  # y(t−1) … y(t−na−1), filled with y at the first valid sample
+    Attributes
+    ----------
+    valid : casadi.SX
+        y finite and inside the guard band.
+    y_used : casadi.SX
+        y, or the last valid y when invalid, mm.
+    y_hist : casadi.SX
+        ``y(t−1) … y(t−na−1)``, filled with y at the first valid sample, mm.
+    primed, reject_run, clean_run : casadi.SX
+        The state's ``primed``, ``reject_run``, ``clean_run`` next.
+    """
+
+    valid: Any
+    y_used: Any
+    y_hist: Any
     primed: Any
     reject_run: Any
     clean_run: Any
@@ -849,13 +909,33 @@ def _gpc_graph(s: AdaptiveGpcSettings) -> Any:
 # ============================================================================ composition
 @dataclass(frozen=True)
 class PreSample:
-    """Everything before the law (the outputs of ``pre``); SX expressions."""
+    """Everything before the law (the outputs of ``pre``); SX expressions.
+
+    Attributes
+    ----------
+    x_mid : casadi.SX
+        The mid-sample state (θ updated, protection estimate and latches advanced).
+    theta_law : casadi.SX
+        The model the law uses (the last one that passed the check).
+    y_past, du_past : casadi.SX
+        The law's histories (:func:`law_histories`).
+    gate : casadi.SX
+        ``[valid, fault]`` (``post``'s input); ``valid`` and ``fault`` also apart.
+    y_used : casadi.SX
+        y(t) used, mm.
+    e, flags : casadi.SX
+        Prediction error and RLS flags (:func:`estimator_update`).
+    model_ok, dc, kmax : casadi.SX
+        The model check and its diagnostics (:func:`model_check_expr`).
+    do_update : casadi.SX
+        1 where θ was updated.
+    """
 
     x_mid: Any
     theta_law: Any
     y_past: Any
     du_past: Any
-    gate: Any  # [valid, fault]
+    gate: Any
     valid: Any
     fault: Any
     y_used: Any

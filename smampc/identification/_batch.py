@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_array, check_int, check_range
+from smampc.exceptions import InputError, SettingsError
 from smampc.model import Carima
 
 __all__ = ["ArxFit", "HorizonFit", "arx_regression", "batch_arx", "horizon_fit", "nrmse_fit",
@@ -59,7 +60,7 @@ def arx_regression(
     u_arr = check_array("u", u)
     y_arr = check_array("y", y)
     if u_arr.shape != y_arr.shape:
-        raise ValueError(f"u has shape {u_arr.shape}; y has shape {y_arr.shape}")
+        raise InputError(f"u has shape {u_arr.shape}; y has shape {y_arr.shape}")
     if increments:
         yy = np.diff(y_arr)  # yy[k] = Δy(k + 1)
         uu = np.diff(u_arr)
@@ -69,7 +70,7 @@ def arx_regression(
     t0 = max(na, d + nb) + off
     n = y_arr.shape[0]
     if n - t0 < 1:
-        raise ValueError(f"need more than {t0} samples for na={na}, nb={nb}, delay={d}")
+        raise InputError(f"need more than {t0} samples for na={na}, nb={nb}, delay={d}")
     t = np.arange(t0, n)
     cols = [-yy[t - i - off] for i in range(1, na + 1)]
     cols += [uu[t - 1 - d - j - off] for j in range(nb)]
@@ -81,14 +82,31 @@ def nrmse_fit(measured: ArrayLike, predicted: ArrayLike) -> float:
     """NRMSE fit in percent, ``100 (1 − ‖y − ŷ‖ / ‖y − mean(y)‖)`` (MATLAB ``compare``).
 
     100 is a perfect fit, 0 is no better than the mean, negative is worse.
+
+    Parameters
+    ----------
+    measured : array_like, shape (n,)
+        Measured output y.
+    predicted : array_like, shape (n,)
+        Predicted or simulated output ŷ.
+
+    Returns
+    -------
+    float
+        The fit, %.
+
+    Raises
+    ------
+    InputError
+        Shapes differ, or ``measured`` is constant.
     """
     y = check_array("measured", measured)
     yh = check_array("predicted", predicted)
     if y.shape != yh.shape:
-        raise ValueError(f"measured has shape {y.shape}; predicted has shape {yh.shape}")
+        raise InputError(f"measured has shape {y.shape}; predicted has shape {yh.shape}")
     den = float(np.linalg.norm(y - y.mean()))
     if den == 0.0:
-        raise ValueError("measured is constant: the NRMSE fit is undefined")
+        raise InputError("measured is constant: the NRMSE fit is undefined")
     return 100.0 * (1.0 - float(np.linalg.norm(y - yh)) / den)
 
 
@@ -126,7 +144,7 @@ def simulate_arx(
     u_arr = check_array("u", u)
     y_arr = check_array("y", y)
     if u_arr.shape != y_arr.shape:
-        raise ValueError(f"u has shape {u_arr.shape}; y has shape {y_arr.shape}")
+        raise InputError(f"u has shape {u_arr.shape}; y has shape {y_arr.shape}")
     na, nb, d = model.na, model.nb, model.delay
     lag = max(na, d + nb) + 1
     k0 = lag if n_init is None else check_int("n_init", n_init, lag, y_arr.shape[0])
@@ -180,7 +198,7 @@ def predict_arx(
     u_arr = check_array("u", u)
     y_arr = check_array("y", y)
     if u_arr.shape != y_arr.shape:
-        raise ValueError(f"u has shape {u_arr.shape}; y has shape {y_arr.shape}")
+        raise InputError(f"u has shape {u_arr.shape}; y has shape {y_arr.shape}")
     k = check_int("horizon", horizon, 1)
     na, nb, d = model.na, model.nb, model.delay
     a, b = model.a[1:], model.b
@@ -293,21 +311,21 @@ def batch_arx(
     Phi, target, _ = arx_regression(u, y, na, nb, delay=delay, increments=increments)
     m, n = Phi.shape
     if m <= n:
-        raise ValueError(f"{m} regression rows for {n} parameters: more data needed")
+        raise InputError(f"{m} regression rows for {n} parameters: more data needed")
     if weights is not None:
         if lam != 1.0:
-            raise ValueError("give either forgetting or weights, not both")
+            raise SettingsError("give either forgetting or weights, not both")
         w = check_array("weights", weights)
         if w.shape != (m,):
-            raise ValueError(f"weights has shape {w.shape}; ({m},) expected")
+            raise InputError(f"weights has shape {w.shape}; ({m},) expected")
         if np.any(w < 0.0) or not np.any(w > 0.0):
-            raise ValueError("weights must be non-negative and not all zero")
+            raise InputError("weights must be non-negative and not all zero")
     else:
         w = lam ** np.arange(m - 1, -1, -1, dtype=float)
     sw = np.sqrt(w)
     sol, _, rank, _ = np.linalg.lstsq(Phi * sw[:, None], target * sw, rcond=None)
     if rank < n:
-        raise ValueError(
+        raise InputError(
             f"batch_arx: the data u, y are not informative for na={na}, nb={nb}, "
             f"delay={delay}: the (weighted) regressor matrix has rank {rank} < {n} parameters "
             "(e.g. a constant or all-zero input or output, or an input that does not excite "
@@ -315,7 +333,7 @@ def batch_arx(
         )
     if np.ptp(target) == 0.0:
         what = "Δy (y is constant or a ramp)" if increments else "y (constant)"
-        raise ValueError(
+        raise InputError(
             f"batch_arx: the data u, y are not informative: the target {what} does not vary, "
             "so the fit is undefined"
         )
@@ -323,7 +341,7 @@ def batch_arx(
     res = target - Phi @ theta
     n_eff = float(w.sum() ** 2 / np.sum(w * w))
     if n_eff <= n:
-        raise ValueError(f"effective sample count {n_eff:.1f} <= {n} parameters")
+        raise InputError(f"effective sample count {n_eff:.1f} <= {n} parameters")
     sigma2 = float(np.sum(w * res * res) / w.sum() * n_eff / (n_eff - n))
     Minv = np.linalg.inv((Phi * w[:, None]).T @ Phi)
     meat = (Phi * (w * w)[:, None]).T @ Phi
@@ -410,11 +428,11 @@ def horizon_fit(
     lag = max(model.na, model.delay + model.nb)
     t = np.arange(lag + k_max, y_arr.shape[0])
     if t.size < 2:
-        raise ValueError(f"a record of {y_arr.shape[0]} samples is too short for horizon "
+        raise InputError(f"a record of {y_arr.shape[0]} samples is too short for horizon "
                          f"{k_max} (model lag {lag})")
     sd = float(np.std(y_arr[t]))
     if sd == 0.0:
-        raise ValueError("y is constant over the record: the NRMSE is undefined")
+        raise InputError("y is constant over the record: the NRMSE is undefined")
     err = np.empty((k_max, t.size))
     per = np.empty((k_max, t.size))
     for k in range(1, k_max + 1):

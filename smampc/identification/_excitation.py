@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_array, check_int, check_range
+from smampc.exceptions import SettingsError
 
 __all__ = ["heat_cool_pulses", "multisine", "prbs"]
 
@@ -29,7 +30,7 @@ def _check_swing(bias: float, amplitude: float, i_max: float) -> tuple[float, fl
     bias = check_range("bias", bias, 0.0, i_max)
     amplitude = check_range("amplitude", amplitude, 0.0, lo_open=True)
     if bias - amplitude < 0.0 or bias + amplitude > i_max:
-        raise ValueError(
+        raise SettingsError(
             f"bias={bias:g} ± amplitude={amplitude:g} leaves [0, i_max={i_max:g}] A: "
             f"amplitude must be <= {min(bias, i_max - bias):g}"
         )
@@ -152,9 +153,9 @@ def multisine(
     else:
         f = check_array("frequencies", frequencies, min_len=1)
         if np.any(f <= 0.0) or np.any(f >= nyq):
-            raise ValueError(f"frequencies must lie in (0, {nyq:g}) Hz, got {f!r}")
+            raise SettingsError(f"frequencies must lie in (0, {nyq:g}) Hz, got {f!r}")
     if f.size == 0:
-        raise ValueError("no tone below the Nyquist frequency")
+        raise SettingsError("no tone below the Nyquist frequency")
     kk = np.arange(1, f.size + 1)
     if seed is None:
         ph = -math.pi * kk * (kk - 1) / f.size
@@ -235,10 +236,10 @@ def heat_cool_pulses(
                        ("cool_time", cool_time), ("rest_time", rest_time)):
         lo_hi = check_array(name, rng_)
         if lo_hi.shape != (2,) or not 0.0 < lo_hi[0] <= lo_hi[1]:
-            raise ValueError(f"{name}={tuple(rng_)!r} must be (lo, hi) with 0 < lo <= hi")
+            raise SettingsError(f"{name}={tuple(rng_)!r} must be (lo, hi) with 0 < lo <= hi")
         ranges[name] = (float(lo_hi[0]), float(lo_hi[1]))
     if hold + ranges["amplitude"][1] > i_max:
-        raise ValueError(f"hold={hold:g} + amplitude={ranges['amplitude'][1]:g} exceeds "
+        raise SettingsError(f"hold={hold:g} + amplitude={ranges['amplitude'][1]:g} exceeds "
                          f"i_max={i_max:g} A")
     rng = np.random.default_rng(seed)
 

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_int, check_range
+from smampc.exceptions import SettingsError, SettingsTypeError
 from smampc.identification._nets import RlsCounters, RlsFlag, SafetyNets
 from smampc.identification._rls import BiermanRLS, RecursiveLeastSquares
 from smampc.model import Carima
@@ -100,20 +101,20 @@ class ArxIdentifier:
         self.delay = check_int("delay", delay, 0)
         self.dt = check_range("dt", dt, 0.0, lo_open=True)
         if method not in ("ud", "classic"):
-            raise ValueError(f"method={method!r} is outside the allowed set {{'ud', 'classic'}}")
+            raise SettingsError(f"method={method!r} is outside the allowed set {{'ud', 'classic'}}")
         self.method = method
         self.y_range = _check_interval("y_range", y_range)
         self.u_range = _check_interval("u_range", u_range)
         if isinstance(safety, str):
             if safety != "sma":
-                raise ValueError(f"safety={safety!r}: use 'sma', a SafetyNets or None")
+                raise SettingsError(f"safety={safety!r}: use 'sma', a SafetyNets or None")
             safety = SafetyNets.sma_default(self.na) if self.na >= 1 else SafetyNets()
         theta0 = None
         if initial is not None:
             if not isinstance(initial, Carima):
-                raise TypeError(f"initial={initial!r} must be a Carima")
+                raise SettingsTypeError(f"initial={initial!r} must be a Carima")
             if (initial.na, initial.nb, initial.delay) != (self.na, self.nb, self.delay):
-                raise ValueError(
+                raise SettingsError(
                     f"initial has na={initial.na}, nb={initial.nb}, delay={initial.delay}; "
                     f"the identifier has na={self.na}, nb={self.nb}, delay={self.delay}"
                 )
@@ -145,7 +146,13 @@ class ArxIdentifier:
 
     # ------------------------------------------------------------------ data
     def regressor(self) -> NDArray[np.float64]:
-        """``φ(t)`` for the next measurement (eq. 15); NaN entries where data are missing."""
+        """``φ(t)`` for the next measurement (eq. 15); NaN entries where data are missing.
+
+        Returns
+        -------
+        ndarray, shape (na + nb,)
+            ``[−Δy(t−1) … −Δy(t−na), Δu(t−1−d) … Δu(t−d−nb)]`` (mm, A).
+        """
         y = np.fromiter(self._y, float, len(self._y))
         u = np.fromiter(self._u, float, len(self._u))
         dy = y[:-1] - y[1:]  # Δy(t−1) … Δy(t−na)
@@ -155,8 +162,17 @@ class ArxIdentifier:
     def observe(self, y: float) -> float:
         """Take the measurement y(t) (mm) and update θ; return the prediction error of Δy.
 
-        Returns NaN when no update was attempted (rejected measurement or incomplete
-        regressor) — see :attr:`counters` and :attr:`last_flags`.
+        Parameters
+        ----------
+        y : float
+            Measurement y(t), mm (rejected when non-finite or outside ``y_range``).
+
+        Returns
+        -------
+        float
+            The prediction error of Δy(t) (eq. 13a), mm; NaN when no update was attempted
+            (rejected measurement or incomplete regressor) — see :attr:`counters` and
+            :attr:`last_flags`.
         """
         self.counters.samples += 1
         yv = float(y)
@@ -178,7 +194,13 @@ class ArxIdentifier:
         return e
 
     def apply_input(self, u: float) -> None:
-        """Record the input u(t) (A) applied from sample t on (enters φ from t + 1 + d)."""
+        """Record the input u(t) (A) applied from sample t on (enters φ from t + 1 + d).
+
+        Parameters
+        ----------
+        u : float
+            Applied input, A (recorded as missing when non-finite or outside ``u_range``).
+        """
         uv = float(u)
         if not (math.isfinite(uv) and self.u_range[0] <= uv <= self.u_range[1]):
             self.counters.rejected += 1
@@ -190,6 +212,18 @@ class ArxIdentifier:
 
         Same indexing as :func:`batch_arx`'s arrays: ``u`` is u(t), applied from t on, so the
         estimate after ``update(u[t], y[t])`` does not depend on ``u[t]`` yet.
+
+        Parameters
+        ----------
+        u : float
+            Input u(t), A.
+        y : float
+            Measurement y(t), mm.
+
+        Returns
+        -------
+        float
+            :meth:`observe`'s prediction error, mm.
         """
         e = self.observe(y)
         self.apply_input(u)
@@ -222,10 +256,11 @@ def _check_interval(name: str, value: tuple[float, float]) -> tuple[float, float
     try:
         lo_raw, hi_raw = value
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name}={value!r} must be a pair (low, high) of real numbers") from exc
+        raise SettingsTypeError(
+            f"{name}={value!r} must be a pair (low, high) of real numbers") from exc
     lo = check_range(f"{name}[0]", lo_raw, finite=False)
     try:
         hi = check_range(f"{name}[1]", hi_raw, lo, lo_open=True, finite=False)
     except ValueError as exc:
-        raise ValueError(f"{name}={value!r} must satisfy low < high: {exc}") from exc
+        raise SettingsError(f"{name}={value!r} must satisfy low < high: {exc}") from exc
     return lo, hi

@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 
 from smampc._lib.ops import FloatScalarOps, tree_sum
 from smampc._lib.validation import check_int, check_range
+from smampc.exceptions import SettingsError, SettingsTypeError
 
 __all__ = [
     "Efra",
@@ -67,6 +68,11 @@ class RlsFlag(IntFlag):
 
     ``NONE`` (0) means a normal update. The numeric values are part of the interface: the
     CasADi function returns their sum as a float.
+
+    Attributes
+    ----------
+    NONE, REJECTED, FROZEN, DEAD_ZONE, PROJECTED, UNSTABLE : int
+        0, 1, 2, 4, 8, 16 (see each member).
     """
 
     NONE = 0
@@ -116,16 +122,40 @@ class Efra:
         must start below this limit — ≈ 520 for the SMA defaults (λ = 0.98, α = 0.5,
         δ = 1e-3). EFRA's own invariant range (:meth:`bounds`) is much narrower; a P0 above
         ``σ_max`` but below this limit is pulled down into it.
+
+        Parameters
+        ----------
+        forgetting : float
+            λ ∈ (0, 1].
+
+        Returns
+        -------
+        float
+            ``(1/λ − α)/δ``.
         """
         lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
         return (1.0 / lam - self.alpha) / self.delta
 
     def check_p0(self, p0_top: float, forgetting: float, *, what: str) -> None:
-        """Raise ``ValueError`` unless ``p0_top`` (P0's largest eigenvalue) is below
-        :meth:`p0_limit`; ``what`` names the value in the message (``"p0=10.0"``, …)."""
+        """Raise unless ``p0_top`` (P0's largest eigenvalue) is below :meth:`p0_limit`.
+
+        Parameters
+        ----------
+        p0_top : float
+            Largest eigenvalue of the initial covariance.
+        forgetting : float
+            λ ∈ (0, 1].
+        what : str
+            Names the value in the message (``"p0=10.0"``, …).
+
+        Raises
+        ------
+        SettingsError
+            ``p0_top`` is not below the limit.
+        """
         limit = self.p0_limit(forgetting)
         if not p0_top < limit:
-            raise ValueError(
+            raise SettingsError(
                 f"{what} must be < {limit:.6g} = (1/forgetting − alpha)/delta with EFRA "
                 f"(forgetting={forgetting!r}, alpha={self.alpha!r}, delta={self.delta!r}): "
                 "above it the first update makes P indefinite and the estimator would reject "
@@ -137,6 +167,16 @@ class Efra:
 
         ``σ_min = β/(α − η)`` (``inf`` if α ≤ η) and ``σ_max = η/δ + β/η`` with
         ``η = (1 − λ)/λ`` (``σ_max = inf`` for λ = 1).
+
+        Parameters
+        ----------
+        forgetting : float
+            λ ∈ (0, 1].
+
+        Returns
+        -------
+        (float, float)
+            ``(σ_min, σ_max)``.
         """
         lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
         eta = (1.0 - lam) / lam
@@ -187,7 +227,18 @@ class TraceBound:
         object.__setattr__(self, "t_max", t_max)
 
     def scale(self, trace: float) -> float:
-        """The factor ``clip(trace, t_min, t_max) / trace`` applied to P."""
+        """The factor ``clip(trace, t_min, t_max) / trace`` applied to P.
+
+        Parameters
+        ----------
+        trace : float
+            ``tr P`` (finite, > 0).
+
+        Returns
+        -------
+        float
+            The scale factor.
+        """
         return min(max(trace, self.t_min), self.t_max) / trace
 
 
@@ -195,6 +246,18 @@ def efra_fixed_point(forgetting: float, beta: float, delta: float) -> float:
     """Closed-form fixed point of ``p⁺ = p/λ + β − δ p²`` (EFRA with φ ≡ 0).
 
     ``p* = [(1/λ − 1) + √((1/λ − 1)² + 4βδ)] / (2δ)``.
+
+    Parameters
+    ----------
+    forgetting : float
+        λ ∈ (0, 1].
+    beta, delta : float
+        EFRA's β ≥ 0 and δ > 0.
+
+    Returns
+    -------
+    float
+        ``p*``.
 
     Examples
     --------
@@ -245,7 +308,7 @@ class GainProjection:
         object.__setattr__(self, "na", check_int("na", self.na, 1))
         sign = check_int("sign", self.sign, -1, 1)
         if sign == 0:
-            raise ValueError("sign=0 is outside the allowed set {-1, +1}")
+            raise SettingsError("sign=0 is outside the allowed set {-1, +1}")
         object.__setattr__(self, "sign", sign)
         lo = check_range("dc_gain_min", self.dc_gain_min, 0.0, lo_open=True)
         hi = check_range("dc_gain_max", self.dc_gain_max, lo, lo_open=True)
@@ -262,6 +325,16 @@ class GainProjection:
 
         ``wx = na``, ``wz = nb`` (the metric ``Δx²/na + Δz²/nb``); the projection onto the
         edge's line is ``p − (wx nx, wz nz)·r`` with ``r = (nᵀp − h)·c``, at distance² ``r²/c``.
+
+        Parameters
+        ----------
+        nb : int
+            Number of B coefficients.
+
+        Returns
+        -------
+        list of tuple
+            One ``(nx, nz, h, c, (wx·nx, wz·nz))`` per edge of :meth:`edges`.
         """
         wx, wz = float(self.na), float(nb)
         return [
@@ -270,12 +343,24 @@ class GainProjection:
         ]
 
     def vertices(self) -> list[tuple[float, float]]:
-        """The polygon's two vertices (on ``x = a_sum_min``)."""
+        """The polygon's two vertices (on ``x = a_sum_min``).
+
+        Returns
+        -------
+        list of (float, float)
+            ``[(x0, g_min x0), (x0, g_max x0)]``.
+        """
         x0 = self.a_sum_min
         return [(x0, self.dc_gain_min * x0), (x0, self.dc_gain_max * x0)]
 
     def edges(self) -> list[tuple[float, float, float]]:
-        """The three half-planes ``nx·x + nz·z ≥ h`` as ``(nx, nz, h)``."""
+        """The three half-planes ``nx·x + nz·z ≥ h`` as ``(nx, nz, h)``.
+
+        Returns
+        -------
+        list of (float, float, float)
+            ``x ≥ a_sum_min``, ``z ≥ g_min x``, ``z ≤ g_max x``.
+        """
         return [
             (1.0, 0.0, self.a_sum_min),
             (-self.dc_gain_min, 1.0, 0.0),
@@ -341,10 +426,25 @@ def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple
     CasADi SX (``ops`` supplies selection and logic), so the numeric and the symbolic
     projection are the same computation.
 
+    Parameters
+    ----------
+    x : float or casadi.SX
+        ``A(1) = 1 + Σa``.
+    z : float or casadi.SX
+        ``sign · B(1)``.
+    proj : GainProjection
+        The wedge.
+    nb : int
+        Number of B coefficients (the metric's weight).
+    ops : FloatScalarOps or SxOps
+        Selection and logic (:mod:`smampc._lib.ops`).
+
     Returns
     -------
-    (bx, bz) : the projected point (``(x, z)`` itself when inside)
-    inside : whether the point satisfied all three half-planes
+    (bx, bz) : tuple
+        The projected point (``(x, z)`` itself when inside).
+    inside : bool or casadi.SX
+        Whether the point satisfied all three half-planes.
     """
     tol = 1e-12
     consts = proj.constants(nb)
@@ -425,15 +525,17 @@ class SafetyNets:
 
     def __post_init__(self) -> None:
         if self.efra is not None and not isinstance(self.efra, Efra):
-            raise TypeError(f"efra={self.efra!r} must be an Efra or None")
+            raise SettingsTypeError(f"efra={self.efra!r} must be an Efra or None")
         if self.trace_bound is not None and not isinstance(self.trace_bound, TraceBound):
-            raise TypeError(f"trace_bound={self.trace_bound!r} must be a TraceBound or None")
+            raise SettingsTypeError(
+                f"trace_bound={self.trace_bound!r} must be a TraceBound or None")
         if self.efra is not None and self.trace_bound is not None:
-            raise ValueError(
+            raise SettingsError(
                 "efra and trace_bound are both set; choose one bounded-covariance net"
             )
         if self.projection is not None and not isinstance(self.projection, GainProjection):
-            raise TypeError(f"projection={self.projection!r} must be a GainProjection or None")
+            raise SettingsTypeError(
+                f"projection={self.projection!r} must be a GainProjection or None")
         object.__setattr__(self, "dead_zone", check_range("dead_zone", self.dead_zone, 0.0))
         object.__setattr__(
             self,
@@ -442,7 +544,7 @@ class SafetyNets:
         )
         for name in ("reject_nonfinite", "reject_nonfinite_input"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise TypeError(f"{name}={getattr(self, name)!r} must be a bool")
+                raise SettingsTypeError(f"{name}={getattr(self, name)!r} must be a bool")
             object.__setattr__(self, name, bool(getattr(self, name)))
         for name in ("max_abs_regressor", "max_abs_target"):
             v = check_range(name, getattr(self, name), 0.0, lo_open=True, finite=False)
@@ -500,9 +602,13 @@ class SafetyNets:
             ``|DC gain|`` box in mm/A.
         covariance : {"efra", "trace"}
             Which bounded-covariance net.
+
+        Returns
+        -------
+        SafetyNets
         """
         if covariance not in ("efra", "trace"):
-            raise ValueError(
+            raise SettingsError(
                 f"covariance={covariance!r} is outside the allowed set {{'efra', 'trace'}}"
             )
         return cls(
@@ -545,7 +651,13 @@ class RlsCounters:
     unstable: int = 0
 
     def record(self, flags: RlsFlag) -> None:
-        """Count one update with the given flags."""
+        """Count one update with the given flags.
+
+        Parameters
+        ----------
+        flags : RlsFlag
+            What the update did.
+        """
         self.updates += 1
         if flags & RlsFlag.REJECTED:
             self.rejected += 1

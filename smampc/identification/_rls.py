@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.ops import tree_sum
 from smampc._lib.validation import check_array, check_int, check_range
+from smampc.exceptions import InputError, SettingsError, SettingsTypeError
 from smampc.identification._nets import RlsCounters, RlsFlag, SafetyNets, project_gain
 from smampc.identification._ud import bierman_update, ud_trace, udu_compose, udu_factor
 
@@ -51,16 +52,16 @@ def _initial_covariance(n: int, p0: ArrayLike | float, dtype: np.dtype[Any]) -> 
         return np.eye(n, dtype=dtype) * dtype.type(p)
     P = check_array("p0", p0, ndim=2)
     if P.shape != (n, n):
-        raise ValueError(f"p0 has shape {P.shape}; ({n}, {n}) expected")
+        raise SettingsError(f"p0 has shape {P.shape}; ({n}, {n}) expected")
     if np.abs(P).max() > P0_MAX:
-        raise ValueError(
+        raise SettingsError(
             f"p0 has an entry {float(np.abs(P).max())!r}; entries must be within [-{P0_MAX:g}, "
             f"{P0_MAX:g}]"
         )
     if not np.array_equal(P, P.T):
-        raise ValueError("p0 must be symmetric")
+        raise SettingsError("p0 must be symmetric")
     if np.linalg.eigvalsh(P).min() <= 0.0:
-        raise ValueError("p0 must be positive definite")
+        raise SettingsError("p0 must be positive definite")
     return P.astype(dtype)
 
 
@@ -81,14 +82,14 @@ class _RlsBase(ABC):
         self.forgetting = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
         dt = np.dtype(dtype)
         if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
-            raise ValueError(f"dtype={dt} is outside the allowed set {{float64, float32}}")
+            raise SettingsError(f"dtype={dt} is outside the allowed set {{float64, float32}}")
         self.dtype: np.dtype[Any] = dt
         if safety is None:
             safety = SafetyNets()
         if not isinstance(safety, SafetyNets):
-            raise TypeError(f"safety={safety!r} must be a SafetyNets or None")
+            raise SettingsTypeError(f"safety={safety!r} must be a SafetyNets or None")
         if safety.projection is not None and safety.projection.na >= self.n_params:
-            raise ValueError(
+            raise SettingsError(
                 f"safety.projection.na={safety.projection.na} must be < n_params={self.n_params}"
             )
         self.safety = safety
@@ -98,7 +99,7 @@ class _RlsBase(ABC):
         else:
             th0 = check_array("theta0", theta0)
             if th0.shape != (n,):
-                raise ValueError(f"theta0 has shape {th0.shape}; ({n},) expected")
+                raise SettingsError(f"theta0 has shape {th0.shape}; ({n},) expected")
         self._theta0 = th0.astype(dt)
         self._P0 = _initial_covariance(n, p0, dt)
         if safety.efra is not None:
@@ -160,7 +161,7 @@ class _RlsBase(ABC):
         """
         ph = np.asarray(phi, dtype=self.dtype)
         if ph.shape != (self.n_params,):
-            raise ValueError(f"phi has shape {ph.shape}; ({self.n_params},) expected")
+            raise InputError(f"phi has shape {ph.shape}; ({self.n_params},) expected")
         yv = self.dtype.type(y)
         flags = RlsFlag.NONE
         e: Any = math.nan
@@ -306,7 +307,13 @@ class RecursiveLeastSquares(_RlsBase):
         self.K = K
 
     def state(self) -> tuple[Array, ...]:
-        """Copies of ``(theta, P)``."""
+        """Copies of ``(theta, P)``.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(theta, P)``.
+        """
         return self.theta.copy(), self.P.copy()
 
 
@@ -440,5 +447,11 @@ class BiermanRLS(_RlsBase):
         self.K = K
 
     def state(self) -> tuple[Array, ...]:
-        """Copies of ``(theta, U, D)``."""
+        """Copies of ``(theta, U, D)``.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(theta, U, D)``.
+        """
         return self.theta.copy(), self.U.copy(), self.D.copy()

@@ -53,14 +53,43 @@ FloatArray = NDArray[np.float64]
 
 
 def pack_u(U: ArrayLike) -> FloatArray:
-    """Strictly upper triangle of ``U`` column by column, shape (n(n−1)/2,)."""
+    """Strictly upper triangle of ``U`` column by column, shape (n(n−1)/2,).
+
+    Parameters
+    ----------
+    U : array_like, shape (n, n)
+        Unit upper triangular factor.
+
+    Returns
+    -------
+    ndarray, shape (n(n−1)/2,)
+        ``U[0,1], U[0,2], U[1,2], U[0,3], …``.
+    """
     Um = np.asarray(U, dtype=float)
     n = Um.shape[0]
     return np.array([Um[i, j] for j in range(n) for i in range(j)], dtype=float)
 
 
 def unpack_u(u: ArrayLike, n: int) -> FloatArray:
-    """Unit upper triangular ``U`` from :func:`pack_u`'s vector."""
+    """Unit upper triangular ``U`` from :func:`pack_u`'s vector.
+
+    Parameters
+    ----------
+    u : array_like, shape (n(n−1)/2,)
+        The packed strictly upper triangle.
+    n : int
+        Size of ``U``.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        ``U``.
+
+    Raises
+    ------
+    InputError
+        ``u`` has the wrong length.
+    """
     v = np.asarray(u, dtype=float).ravel()
     n = check_int("n", n, 1)
     if v.shape[0] != n * (n - 1) // 2:
@@ -828,6 +857,11 @@ def jit_function(fn: ca.Function, *, directory: str | None = None) -> ca.Functio
         Function to compile (e.g. from :func:`ud_update_function`).
     directory : str, optional
         Where the compiler's temporary files go (default: the system's temporary directory).
+
+    Returns
+    -------
+    casadi.Function
+        The same inputs and outputs, evaluated by the compiled code.
     """
     jit_opts: dict[str, Any] = {"flags": ["-O2", "-ffp-contract=off"]}
     if directory is not None:
@@ -863,7 +897,13 @@ class UdChunk:
     flags: FloatArray
 
     def trace(self) -> FloatArray:
-        """``trace(U D Uᵀ) = Σ_k D_k (1 + Σ_(i<k) U_ik²)`` after each step, shape (m,)."""
+        """``trace(U D Uᵀ)`` after each step (:func:`~smampc.identification.ud_trace`).
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            The trace per step.
+        """
         return np.asarray(ud_trace(list(self.U), list(self.D)), dtype=float)
 
 

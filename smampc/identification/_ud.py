@@ -57,7 +57,20 @@ def udu_factor(P: Array) -> tuple[Array, Array]:
 
 
 def udu_compose(U: Array, D: Array) -> Array:
-    """Return ``P = U diag(D) Uᵀ``, exactly symmetric (upper triangle mirrored)."""
+    """Return ``P = U diag(D) Uᵀ``, exactly symmetric (upper triangle mirrored).
+
+    Parameters
+    ----------
+    U : ndarray, shape (n, n)
+        Unit upper triangular factor.
+    D : ndarray, shape (n,)
+        Diagonal factor.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        P.
+    """
     P = (U * D) @ U.T
     iu = np.triu_indices(P.shape[0], 1)
     P.T[iu] = P[iu]
