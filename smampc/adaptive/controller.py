@@ -1,6 +1,7 @@
 """Adaptive GPC: identification and the predictive law, one sample end to end (paper Fig. 2).
 
-Every sample :meth:`AdaptiveGpc.step` runs the path of the project's architecture (CONTRIBUTING.md):
+Every sample :meth:`AdaptiveGpc.step` runs the path of the project's architecture (the
+developer guide), in the named stages of :mod:`smampc.adaptive.graph`:
 
 1. **validate** the measurement (finite, inside the guard band ``[y_min, y_max]``); an invalid
    sample is replaced by the last valid one for the law, is never given to the estimator, and
@@ -98,7 +99,8 @@ class AdaptiveGpcSettings:
     move_weight : float
         GPC's λ (paper: 0.25).
     dt : float
-        Sample time, s (0.1 s, see paper-notes.md).
+        Sample time, s (0.1 s: the paper does not state it; N2 = 20 then spans the wire's
+        2–5 s response).
     forgetting : float
         RLS forgetting factor λ ∈ (0, 1] (eq. 13).
     p0 : float
@@ -120,7 +122,7 @@ class AdaptiveGpcSettings:
     y_min, y_max : float
         Guard band of a plausible measurement, mm (the potentiometer spans 0 … 10 mm).
     latch_after : int
-        Consecutive invalid samples that latch a fault (≥ 1; reliability.md asks ≤ 3).
+        Consecutive invalid samples that latch a fault (≥ 1; at most 3 for a prompt latch).
     max_reflection : float
         Model check: largest admissible Schur–Cohn reflection coefficient, in (0, 1).
     dc_gain_min, dc_gain_max : float
@@ -132,9 +134,8 @@ class AdaptiveGpcSettings:
     law_solver : {"normal", "householder"}
         Numerics of the closed-form law: ``"normal"`` (default) computes g and f by the
         model's difference equations and ``Δu(t)`` alone from the normal equations
-        ``(GᵀG + λI) x = Gᵀ(w − f)`` (paper tuning: 1 016 instead of 4 235 CasADi operations,
-        ≈ 5–6× faster in C; relative error ≈ ε·cond, ≈ 1e-13
-        on the wire's models); ``"householder"`` uses the Diophantine predictor and the
+        ``(GᵀG + λI) x = Gᵀ(w − f)`` (a fraction of the operations; relative error
+        ≈ ε·cond); ``"householder"`` uses the Diophantine predictor and the
         Householder QR of ``[G; √λI]`` (error ≈ ε·√cond, for ill-conditioned designs).
     thermal : ThermalModel or None
         Lumped wire model for the in-graph thermal protection (the same estimate, derating,

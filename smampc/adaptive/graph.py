@@ -1,9 +1,32 @@
-"""The adaptive GPC sample as CasADi graphs (private; see :mod:`smampc.adaptive.controller`).
+"""The adaptive GPC sample as CasADi graphs, in named stages (:mod:`smampc.adaptive.controller`).
 
 One sample of the adaptive controller::
 
     y ─► validate ─► UD RLS update (nets) ─► model check ─► law Δu ─► u = u_prev + Δu
       ─► slew / clamp / fault ─► u
+
+Each stage is a function of the settings (:class:`~smampc.adaptive.AdaptiveGpcSettings`) and
+SX expressions:
+
+=====================================  ==========================================================
+stage                                  function
+=====================================  ==========================================================
+validate the measurement               :func:`validate_measurement`
+thermal estimate, trip (protection)    :func:`thermal_estimate`
+plausibility, overrun, fault latch     :func:`fault_latch`
+regressor on increments (eq. 15)       :func:`regressor`
+UD RLS update with nets (eq. 13)       :func:`estimator_update` (the update itself:
+                                       :func:`smampc.identification.ud_update_function`)
+model check                            :func:`model_check_expr` (:func:`schur_cohn_check`)
+the law's histories                    :func:`law_histories`
+law Δu(t) (eq. 41)                     :func:`law_increment` (:mod:`smampc.gpc`)
+``u(t) = u(t−1) + Δu(t)`` (erratum)    :func:`increment_command`
+slew, limits, thermal cap, fault       :func:`condition_command`
+shift the histories (applied Δu)       :func:`shift_histories`
+=====================================  ==========================================================
+
+:func:`pre_sample` and :func:`post_sample` compose them around the law, and
+:func:`build_adaptive_graph` makes the Functions.
 
 is built here, once for given settings, as SX expressions of a flat state vector ``x``, the
 measurement ``y``, the reference preview ``w`` (``w[k] = r(t+k)``, k = 0 … n2) and a vector
@@ -322,8 +345,8 @@ def factor_trace(x: Any, layout: Layout, n: int) -> float:
 #: carried value is replaced: 0, any disagreement. Every applied update re-derives tr P from
 #: the new U and D in :func:`factor_trace`'s order, so a state the step wrote agrees to the bit
 #: (and is kept); only a state written by hand (a covariance reset, a restored U or D) differs.
-#: (An earlier O(n) rank-one update of the trace drifted by cancellation — 1e-6 relative after
-#: 29 minutes of mixed duty, 0.9 after 46 — and a 0.1 % tolerance let such a drift stand.)
+#: (An earlier O(n) rank-one update of the trace drifted by cancellation over long mixed duty,
+#: and a small relative tolerance let such a drift stand.)
 TRACE_SYNC_RTOL = 0.0
 
 

@@ -26,14 +26,13 @@ is the default of :meth:`SafetyNets.sma_default` because
 
 Its price: the ``1 +`` in the gain assumes unit noise variance, so ``β``, ``δ`` carry the data
 scale, and the extra terms break the rank-one structure, so the UD estimator re-factorises
-``P`` after each step (``O(n³)``: ≈ 1 700 of the 7 100 operations the adaptive sample had with
-it, n = 9).
+``P`` after each step (``O(n³)``, a large share of the adaptive sample's operations).
 
 **TraceBound** keeps ``tr P`` in ``[t_min, t_max]`` by rescaling D (``O(n²)``), optionally
 with EFRA's normalised gain (``alpha``) and its rank-one step but without ``βI − δP²``. It is
 what the adaptive controller uses by default (``AdaptiveGpcSettings``), whose sample must fit
 a 250 ns budget in C: the upper bound caps every eigenvalue (``σ_max ≤ tr P``), the floor only
-the sum. On the wire it also tracked better than EFRA (see :meth:`SafetyNets.sma_default`).
+the sum.
 """
 
 from __future__ import annotations
@@ -580,11 +579,9 @@ class SafetyNets:
           rest, with λ = 0.98, P settles at ``p* ≈ 20`` instead of growing by 1/λ per step;
           ``covariance="trace"``: :class:`TraceBound` with EFRA's normalised gain (α = 0.5)
           and ``tr P`` in [0.05, 30] — ``O(n²)`` instead of ``O(n³)``, the adaptive
-          controller's default (:mod:`smampc.adaptive.controller`). The ceiling 30 was chosen on the
-          wire: over 8 noise seeds of the codegen test's closed loop (steps, then a 20 s
-          sine) it gave RMSE 0.248–0.291 mm (mean 0.275) against 0.265–0.317 (15),
-          0.261–0.325 (45), 0.240–0.327 (60), 0.300–0.386 (90), 0.312–0.688 (180), EFRA
-          0.283–0.450 and the plain gain 0.273–0.803 mm;
+          controller's default (:mod:`smampc.adaptive.controller`); the ceiling 30 was
+          chosen on the wire's closed loop against other ceilings, EFRA and the plain gain
+          (the comparison is in the README);
         * dead zone 0.015 mm ≈ 2–3 σ of the increment noise of a 5 µm, 10-bit potentiometer
           (Δy carries two samples' noise plus ≈ 10 µm quantisation);
         * freeze below ‖φ‖ = 1e-4 (no information in the sample);

@@ -934,7 +934,7 @@ def ud_run(
         Number of updates.
     chunk : int
         Steps per ``mapaccum`` call (memory ∝ chunk). Pass a :func:`jit_function` of
-        ``fn`` for speed (≈ 2 µs instead of ≈ 10 µs per step for n = 9).
+        ``fn`` for speed.
 
     Yields
     ------
@@ -1076,7 +1076,7 @@ def ud_soak(
 
     The step function is wrapped with running statistics (trace, D, θ drift, non-finite
     count, flag counts), optionally JIT-compiled (:func:`jit_function`), and iterated with
-    CasADi ``fold`` in chunks, so 10⁶ steps of the n = 9 model take a few seconds.
+    CasADi ``fold`` in chunks (10⁶ steps are practical).
 
     Parameters
     ----------
