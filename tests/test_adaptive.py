@@ -260,7 +260,7 @@ def test_in_graph_thermal_protection_on_the_wire() -> None:
 def test_carried_trace_follows_the_factors() -> None:
     """The state's tr P (rank-one update, O(n)) stays the trace of U D Uᵀ to 1e-10 relative
     over a closed loop, and never above the trace bound's ceiling."""
-    from smampc.identification._symbolic import ud_update_function, unpack_u
+    from smampc.identification import ud_update_function, unpack_u
 
     s = SETTINGS
     ctrl = AdaptiveGpc(PLANT, s)
@@ -424,3 +424,44 @@ def test_efra_nets_bound_p0() -> None:
     with pytest.raises(ValueError, match=r"p0=10000\.0 must be < 520\.4"):
         AdaptiveGpcSettings(p0=1e4, nets=nets)
     assert AdaptiveGpcSettings(p0=10.0, nets=nets).p0 == 10.0
+
+
+def test_increment_stage_adds_the_increment_and_holds_otherwise() -> None:
+    """u(t) = u(t−1) + Δu(t) (the paper's minus is an erratum); hold on a rejected sample or
+    a non-finite increment."""
+    import casadi as ca
+
+    from smampc.adaptive.graph import increment_command
+
+    du, up, valid = ca.SX.sym("du"), ca.SX.sym("up"), ca.SX.sym("valid")
+    f = ca.Function("inc", [du, up, valid], [increment_command(du, up, valid)])
+    assert float(f(0.125, 0.5, 1.0)) == 0.625
+    assert float(f(-0.25, 0.5, 1.0)) == 0.25
+    assert float(f(0.125, 0.5, 0.0)) == 0.5
+    assert float(f(math.nan, 0.5, 1.0)) == 0.5
+    assert float(f(math.inf, 0.5, 1.0)) == 0.5
+
+
+def test_regressor_stage_is_eq15_as_the_identifier_builds_it() -> None:
+    """The graph's regressor (eq. 15) equals ArxIdentifier's on the same data."""
+    import casadi as ca
+
+    from smampc.adaptive.graph import regressor
+    from smampc.identification import ArxIdentifier
+
+    s = AdaptiveGpcSettings()
+    rng = np.random.default_rng(3)
+    n = 40
+    u = rng.uniform(0.0, 0.8, n)
+    y = np.cumsum(rng.normal(0.0, 0.05, n)) + 3.0
+    ident = ArxIdentifier(s.na, s.nb, delay=s.delay, dt=s.dt)
+    for k in range(n):
+        ident.update(u[k], y[k])
+    # the state's histories after sample n−1: y(t−1) … y(t−na−1), Δu(t−1) … Δu(t−d−nb)
+    y_hist = y[::-1][: s.na + 1]
+    du = np.diff(u)[::-1]
+    du_hist = du[: s.nb + s.delay]
+    yh, dh = ca.SX.sym("yh", s.na + 1), ca.SX.sym("dh", s.nb + s.delay)
+    f = ca.Function("phi", [yh, dh], [regressor(s, yh, dh)])
+    phi = np.asarray(f(y_hist, du_hist), dtype=float).ravel()
+    np.testing.assert_array_equal(phi, ident.regressor())

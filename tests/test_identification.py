@@ -446,8 +446,7 @@ def test_trace_bound_classic_ud_and_symbolic_agree(alpha: float | None,
                                                    rng: np.random.Generator) -> None:
     """Classic ≡ UD ≡ symbolic UD with the trace bound active (both the floor and the ceiling
     bind in this run), at every step."""
-    from smampc.identification import TraceBound
-    from smampc.identification._symbolic import pack_u, ud_update_function
+    from smampc.identification import TraceBound, pack_u, ud_update_function
 
     n = 6
     nets = SafetyNets(trace_bound=TraceBound(t_min=2.0, t_max=8.0, alpha=alpha))
@@ -518,3 +517,37 @@ def test_efra_refuses_an_initial_covariance_it_cannot_keep_positive() -> None:
     np.testing.assert_allclose(ud.theta, cl.theta, rtol=1e-9)
     assert np.linalg.eigvalsh(cl.P).min() > 0.0 and np.all(ud.D > 0.0)
     assert ud.theta[2] > 0.4  # it learned
+
+
+def test_ud_trace_is_one_definition_for_floats_float32_arrays_and_symbols() -> None:
+    """tr(U D Uᵀ) from the factors: the trace of P, and the same bits in every arithmetic."""
+    import casadi as ca
+
+    from smampc.identification import ud_trace, ud_trace_columns, ud_weighted_trace, udu_compose
+
+    rng = np.random.default_rng(7)
+    n = 6
+    U = np.triu(rng.normal(size=(n, n)), 1) + np.eye(n)
+    D = rng.uniform(0.1, 3.0, size=n)
+    u = [float(U[i, j]) for j in range(n) for i in range(j)]
+    d = [float(v) for v in D]
+    t = ud_trace(u, d)
+    assert t == pytest.approx(float(np.trace(udu_compose(U, D))), rel=1e-13)
+    # the two halves compose to the whole, in the same order
+    assert ud_weighted_trace(d, ud_trace_columns(u, n)) == t
+    # symbols: the CasADi expression evaluates to the float's bits
+    us, ds = ca.SX.sym("u", len(u)), ca.SX.sym("d", n)
+    f = ca.Function("tr", [us, ds], [ud_trace([us[k] for k in range(len(u))],
+                                              [ds[j] for j in range(n)])])
+    assert float(f(u, d)) == t
+    # float32 stays float32 when told its 1 and 0
+    u32, d32 = [np.float32(v) for v in u], [np.float32(v) for v in d]
+    t32 = ud_trace(u32, d32, one=np.float32(1.0), zero=np.float32(0.0))
+    assert isinstance(t32, np.float32)
+    assert t32 == pytest.approx(t, rel=1e-5)
+    # arrays with one column per step give each column's scalar trace
+    U_steps = np.stack([np.array(u), 2.0 * np.array(u)], axis=1)
+    D_steps = np.stack([D, 0.5 * D], axis=1)
+    tt = ud_trace(list(U_steps), list(D_steps))
+    assert tt[0] == t
+    assert tt[1] == ud_trace(list(U_steps[:, 1]), list(D_steps[:, 1]))
