@@ -28,15 +28,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from smampc._lib.ops import tree_sum
 from smampc._lib.validation import check_array, check_int, check_range
-from smampc.identification._nets import (
-    RlsCounters,
-    RlsFlag,
-    SafetyNets,
-    _tree_sum,
-    project_gain,
-)
-from smampc.identification._ud import bierman_update, udu_compose, udu_factor
+from smampc.exceptions import InputError, SettingsError, SettingsTypeError
+from smampc.identification._nets import RlsCounters, RlsFlag, SafetyNets, project_gain
+from smampc.identification._ud import bierman_update, ud_trace, udu_compose, udu_factor
 
 __all__ = ["BiermanRLS", "RecursiveLeastSquares"]
 
@@ -56,16 +52,16 @@ def _initial_covariance(n: int, p0: ArrayLike | float, dtype: np.dtype[Any]) -> 
         return np.eye(n, dtype=dtype) * dtype.type(p)
     P = check_array("p0", p0, ndim=2)
     if P.shape != (n, n):
-        raise ValueError(f"p0 has shape {P.shape}; ({n}, {n}) expected")
+        raise SettingsError(f"p0 has shape {P.shape}; ({n}, {n}) expected")
     if np.abs(P).max() > P0_MAX:
-        raise ValueError(
+        raise SettingsError(
             f"p0 has an entry {float(np.abs(P).max())!r}; entries must be within [-{P0_MAX:g}, "
             f"{P0_MAX:g}]"
         )
     if not np.array_equal(P, P.T):
-        raise ValueError("p0 must be symmetric")
+        raise SettingsError("p0 must be symmetric")
     if np.linalg.eigvalsh(P).min() <= 0.0:
-        raise ValueError("p0 must be positive definite")
+        raise SettingsError("p0 must be positive definite")
     return P.astype(dtype)
 
 
@@ -86,14 +82,14 @@ class _RlsBase(ABC):
         self.forgetting = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
         dt = np.dtype(dtype)
         if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
-            raise ValueError(f"dtype={dt} is outside the allowed set {{float64, float32}}")
+            raise SettingsError(f"dtype={dt} is outside the allowed set {{float64, float32}}")
         self.dtype: np.dtype[Any] = dt
         if safety is None:
             safety = SafetyNets()
         if not isinstance(safety, SafetyNets):
-            raise TypeError(f"safety={safety!r} must be a SafetyNets or None")
+            raise SettingsTypeError(f"safety={safety!r} must be a SafetyNets or None")
         if safety.projection is not None and safety.projection.na >= self.n_params:
-            raise ValueError(
+            raise SettingsError(
                 f"safety.projection.na={safety.projection.na} must be < n_params={self.n_params}"
             )
         self.safety = safety
@@ -103,7 +99,7 @@ class _RlsBase(ABC):
         else:
             th0 = check_array("theta0", theta0)
             if th0.shape != (n,):
-                raise ValueError(f"theta0 has shape {th0.shape}; ({n},) expected")
+                raise SettingsError(f"theta0 has shape {th0.shape}; ({n},) expected")
         self._theta0 = th0.astype(dt)
         self._P0 = _initial_covariance(n, p0, dt)
         if safety.efra is not None:
@@ -165,7 +161,7 @@ class _RlsBase(ABC):
         """
         ph = np.asarray(phi, dtype=self.dtype)
         if ph.shape != (self.n_params,):
-            raise ValueError(f"phi has shape {ph.shape}; ({self.n_params},) expected")
+            raise InputError(f"phi has shape {ph.shape}; ({self.n_params},) expected")
         yv = self.dtype.type(y)
         flags = RlsFlag.NONE
         e: Any = math.nan
@@ -311,29 +307,46 @@ class RecursiveLeastSquares(_RlsBase):
         self.K = K
 
     def state(self) -> tuple[Array, ...]:
-        """Copies of ``(theta, P)``."""
+        """Copies of ``(theta, P)``.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(theta, P)``.
+        """
         return self.theta.copy(), self.P.copy()
 
 
 def _sumsq(v: Array) -> float:
     """``vᵀv`` in the balanced-tree order of the symbolic update."""
-    return _tree_sum(np.asarray(v, dtype=float) * np.asarray(v, dtype=float))
+    sq = np.asarray(v, dtype=float) * np.asarray(v, dtype=float)
+    return float(tree_sum([float(t) for t in sq]))
 
 
 def trace_scale_ud(U: Array, D: Array, tb: Any) -> Any:
     """Scale factor of a :class:`~smampc.identification.TraceBound` for ``P = U diag(D) Uᵀ``.
 
-    ``tr P = Σ_j d_j (1 + Σ_(i<j) u_ij²)``, accumulated column by column in the order of the
-    symbolic update (``_symbolic``); 1 when the trace is not finite and positive (the result
-    guard rejects such an update anyway).
+    ``tr P`` is :func:`~smampc.identification.ud_trace` of the factors, in the arithmetic of
+    ``D``'s dtype (float64 or float32) and the order of the symbolic update.
+
+    Parameters
+    ----------
+    U : ndarray, shape (n, n)
+        Unit upper triangular factor (only its strictly upper triangle is read).
+    D : ndarray, shape (n,)
+        Diagonal factor.
+    tb : TraceBound
+        The bound ``[t_min, t_max]``.
+
+    Returns
+    -------
+    numpy scalar of D's dtype
+        ``clip(tr P, t_min, t_max) / tr P``; 1 when the trace is not finite and positive
+        (the result guard rejects such an update anyway).
     """
     n = D.shape[0]
-    tr = D.dtype.type(0.0)
-    for j in range(n):
-        c = D.dtype.type(1.0)
-        for i in range(j):
-            c = c + U[i, j] * U[i, j]
-        tr = tr + D[j] * c
+    one, zero = D.dtype.type(1.0), D.dtype.type(0.0)
+    tr = ud_trace([U[i, j] for j in range(n) for i in range(j)], list(D), one=one, zero=zero)
     if not (math.isfinite(float(tr)) and tr > 0.0):
         return D.dtype.type(1.0)
     return D.dtype.type(min(max(tr, D.dtype.type(tb.t_min)), D.dtype.type(tb.t_max)) / tr)
@@ -434,5 +447,11 @@ class BiermanRLS(_RlsBase):
         self.K = K
 
     def state(self) -> tuple[Array, ...]:
-        """Copies of ``(theta, U, D)``."""
+        """Copies of ``(theta, U, D)``.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(theta, U, D)``.
+        """
         return self.theta.copy(), self.U.copy(), self.D.copy()
