@@ -26,6 +26,7 @@ the generator falls back to CasADi's own C.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -39,14 +40,121 @@ _BIN = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 _CMP = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!="}
 _BOOL_OPS = {*_CMP, ca.OP_NOT, ca.OP_AND, ca.OP_OR}
 
+#: CasADi operation code → C expression of its operands: ``{v0}``/``{v1}`` an operand as a
+#: ``casadi_real``, ``{c0}``/``{c1}`` as a 0/1 ``int`` (filled by :func:`_expression`). A
+#: table, so it is the one place to read which IEEE operation each instruction becomes.
+_TEMPLATES: dict[int, str] = {
+    **{op: "{v0} " + sym + " {v1}" for op, sym in _BIN.items()},
+    **{op: "{v0} " + sym + " {v1}" for op, sym in _CMP.items()},
+    ca.OP_NOT: "!{c0}",
+    ca.OP_AND: "{c0} & {c1}",
+    ca.OP_OR: "{c0} | {c1}",
+    ca.OP_IF_ELSE_ZERO: "{c0} ? {v1} : (casadi_real)0.0",
+    ca.OP_NEG: "-{v0}",
+    ca.OP_SQ: "{v0} * {v0}",
+    ca.OP_TWICE: "(casadi_real)2.0 * {v0}",
+    ca.OP_INV: "(casadi_real)1.0 / {v0}",
+    ca.OP_FABS: "fabs({v0})",
+    ca.OP_SQRT: "sqrt({v0})",
+    ca.OP_FMIN: "fmin({v0}, {v1})",
+    ca.OP_FMAX: "fmax({v0}, {v1})",
+    ca.OP_ASSIGN: "{v0}",
+}
+#: the fused selection ``(c ? a : b) + 0.0`` (operands: condition, then-value, else-value)
+_SELECT_TEMPLATE = "({c0} ? {v1} : {v2}) + (casadi_real)0.0"
+#: declarations per line in the emitted function
+_NAMES_PER_LINE = 12
+
 
 def _literal(v: float) -> str:
+    """A constant as C: ``NAN``/``INFINITY`` by name, else Python's shortest round-trip repr
+    (the same double), cast to ``casadi_real``."""
     if math.isnan(v):
         return "NAN"
     if math.isinf(v):
         return "INFINITY" if v > 0 else "(-INFINITY)"
     text = repr(float(v))
     return f"((casadi_real){text})"
+
+
+@dataclass(frozen=True)
+class _Algorithm:
+    """An SX Function's instruction list, with each operand resolved to the instruction that
+    computed it.
+
+    Attributes
+    ----------
+    ops : list of int
+        CasADi operation code of instruction ``k``.
+    ins, outs : list of list of int
+        ``Function.instruction_input``/``instruction_output`` of ``k`` (work slots; for an
+        input ``[argument, nonzero]``, for an output ``[result, nonzero]``).
+    deps : list of list of int
+        The instructions whose values ``k`` reads, in operand order.
+    """
+
+    ops: list[int]
+    ins: list[list[int]]
+    outs: list[list[int]]
+    deps: list[list[int]]
+
+
+def _read_algorithm(fn: Any) -> _Algorithm:
+    """The instructions of ``fn`` with their operands as instruction indices.
+
+    CasADi's virtual machine reuses work slots, so an operand's slot is resolved to the last
+    instruction that wrote it before ``k`` (reading the list in order).
+    """
+    n = fn.n_instructions()
+    ops = [fn.instruction_id(k) for k in range(n)]
+    ins = [list(fn.instruction_input(k)) for k in range(n)]
+    outs = [list(fn.instruction_output(k)) for k in range(n)]
+    slot: dict[int, int] = {}
+    deps: list[list[int]] = [[] for _ in range(n)]
+    for k in range(n):
+        op = ops[k]
+        if op == ca.OP_INPUT or op == ca.OP_CONST:
+            pass
+        elif op == ca.OP_OUTPUT:
+            deps[k] = [slot[ins[k][0]]]
+        else:
+            deps[k] = [slot[i] for i in ins[k]]
+        if op != ca.OP_OUTPUT:
+            slot[outs[k][0]] = k
+    return _Algorithm(ops, ins, outs, deps)
+
+
+def _fuse_selections(alg: _Algorithm) -> dict[int, tuple[int, int, int]]:
+    """The selections: ``ADD(IFZ(c, a), IFZ(NOT(c), b))`` at ``k`` → ``{k: (c, a, b)}``.
+
+    SX stores ``if_else(c, a, b)`` as that sum; it is emitted as ``(c ? a : b) + 0.0``.
+    """
+    ops, deps = alg.ops, alg.deps
+    select: dict[int, tuple[int, int, int]] = {}
+    for k in range(len(ops)):
+        if ops[k] != ca.OP_ADD:
+            continue
+        p, q = deps[k]
+        if ops[p] == ca.OP_IF_ELSE_ZERO and ops[q] == ca.OP_IF_ELSE_ZERO:
+            cp, cq = deps[p][0], deps[q][0]
+            if ops[cq] == ca.OP_NOT and deps[cq][0] == cp:
+                select[k] = (cp, deps[p][1], deps[q][1])
+            elif ops[cp] == ca.OP_NOT and deps[cp][0] == cq:
+                select[k] = (cq, deps[q][1], deps[p][1])
+    return select
+
+
+def _live(ops: list[int], operands: list[list[int]]) -> list[bool]:
+    """Which instructions an output depends on (through the fused operands), backwards."""
+    n = len(ops)
+    live = [False] * n
+    for k in range(n - 1, -1, -1):
+        if ops[k] == ca.OP_OUTPUT:
+            live[k] = True
+        if live[k]:
+            for dep in operands[k]:
+                live[dep] = True
+    return live
 
 
 def _schedule(ops: list[int], deps: list[list[int]], live: list[bool]) -> list[int]:
@@ -91,8 +199,49 @@ def _schedule(ops: list[int], deps: list[list[int]], live: list[bool]) -> list[i
     return order
 
 
+def _as_real(k: int, is_bool: list[bool]) -> str:
+    """The value of instruction ``k`` as a ``casadi_real`` operand."""
+    return f"((casadi_real)t{k})" if is_bool[k] else f"t{k}"
+
+
+def _as_int(k: int, is_bool: list[bool]) -> str:
+    """The value of instruction ``k`` as a 0/1 ``int`` operand (a condition)."""
+    return f"t{k}" if is_bool[k] else f"(t{k} != 0)"
+
+
+def _expression(fn: Any, k: int, alg: _Algorithm, operands: list[int], fused: bool,
+                is_bool: list[bool]) -> str:
+    """The C expression instruction ``k`` assigns: an input, a constant, or a template of
+    :data:`_TEMPLATES` (:data:`_SELECT_TEMPLATE` for a fused selection) filled with its
+    operands."""
+    op = alg.ops[k]
+    if op == ca.OP_INPUT:
+        return f"arg[{alg.ins[k][0]}][{alg.ins[k][1]}]"
+    if op == ca.OP_CONST:
+        return _literal(float(fn.instruction_constant(k)))
+    template = _SELECT_TEMPLATE if fused else _TEMPLATES.get(op)
+    if template is None:
+        raise UnsupportedOperation(f"operation {op} in {fn.name()} is not translated")
+    fill: dict[str, str] = {}
+    for i, d in enumerate(operands):
+        fill[f"v{i}"] = _as_real(d, is_bool)
+        fill[f"c{i}"] = _as_int(d, is_bool)
+    return template.format(**fill)
+
+
+def _declarations(kind: str, names: list[str]) -> list[str]:
+    """``kind t3, t7, …;`` lines, :data:`_NAMES_PER_LINE` names a line."""
+    return [f"  {kind} {', '.join(names[i : i + _NAMES_PER_LINE])};"
+            for i in range(0, len(names), _NAMES_PER_LINE)]
+
+
 def emit_sx_c(fn: Any, name: str) -> str:
     """C99 source of ``static int name(const casadi_real **arg, casadi_real **res)``.
+
+    The stages: read the instruction list (:func:`_read_algorithm`), fuse the selections
+    (:func:`_fuse_selections`), keep the instructions an output depends on (:func:`_live`),
+    order them (:func:`_schedule`), and write one assignment per instruction
+    (:func:`_expression`), the declarations first.
 
     Parameters
     ----------
@@ -105,112 +254,40 @@ def emit_sx_c(fn: Any, name: str) -> str:
     -------
     str
         The function definition (``casadi_real`` must be defined, ``<math.h>`` included).
+
+    Raises
+    ------
+    UnsupportedOperation
+        If ``fn`` is not an SX Function, or an instruction an output depends on has an
+        operation outside :data:`_TEMPLATES`.
     """
     if not fn.is_a("SXFunction"):
         raise UnsupportedOperation(f"{fn.name()} is not an SX Function")
-    n = fn.n_instructions()
-    ops = [fn.instruction_id(k) for k in range(n)]
-    ins = [list(fn.instruction_input(k)) for k in range(n)]
-    outs = [list(fn.instruction_output(k)) for k in range(n)]
-    # dependencies as instruction indices (work slots are reused, so resolve them in order)
-    slot: dict[int, int] = {}
-    deps: list[list[int]] = [[] for _ in range(n)]
-    for k in range(n):
-        op = ops[k]
-        if op == ca.OP_INPUT or op == ca.OP_CONST:
-            pass
-        elif op == ca.OP_OUTPUT:
-            deps[k] = [slot[ins[k][0]]]
-        else:
-            deps[k] = [slot[i] for i in ins[k]]
-        if op != ca.OP_OUTPUT:
-            slot[outs[k][0]] = k
-    # the selection idiom: ADD(IFZ(c, a), IFZ(NOT(c), b)) → (c ? a : b) + 0.0
-    select: dict[int, tuple[int, int, int]] = {}
-    for k in range(n):
-        if ops[k] != ca.OP_ADD:
-            continue
-        p, q = deps[k]
-        if ops[p] == ca.OP_IF_ELSE_ZERO and ops[q] == ca.OP_IF_ELSE_ZERO:
-            cp, cq = deps[p][0], deps[q][0]
-            if ops[cq] == ca.OP_NOT and deps[cq][0] == cp:
-                select[k] = (cp, deps[p][1], deps[q][1])
-            elif ops[cp] == ca.OP_NOT and deps[cp][0] == cq:
-                select[k] = (cq, deps[q][1], deps[p][1])
-    eff = [list(select[k]) if k in select else deps[k] for k in range(n)]
-    live = [False] * n
-    for k in range(n - 1, -1, -1):
-        if ops[k] == ca.OP_OUTPUT:
-            live[k] = True
-        if live[k]:
-            for dep in eff[k]:
-                live[dep] = True
-    is_bool = [ops[k] in _BOOL_OPS for k in range(n)]
-
-    def val(k: int) -> str:  # as a real
-        return f"((casadi_real)t{k})" if is_bool[k] else f"t{k}"
-
-    def cond(k: int) -> str:  # as a 0/1 int
-        return f"t{k}" if is_bool[k] else f"(t{k} != 0)"
-
+    alg = _read_algorithm(fn)
+    n = len(alg.ops)
+    select = _fuse_selections(alg)
+    operands = [list(select[k]) if k in select else alg.deps[k] for k in range(n)]
+    live = _live(alg.ops, operands)
+    is_bool = [alg.ops[k] in _BOOL_OPS for k in range(n)]
     decl_r: list[str] = []
     decl_i: list[str] = []
     body: list[str] = []
-    for k in _schedule(ops, eff, live):
-        op = ops[k]
-        d = eff[k]
-        if op == ca.OP_OUTPUT:
-            o_idx, o_nz = outs[k]
-            body.append(f"  res[{o_idx}][{o_nz}] = {val(d[0])};")
+    for k in _schedule(alg.ops, operands, live):
+        if alg.ops[k] == ca.OP_OUTPUT:
+            o_idx, o_nz = alg.outs[k]
+            body.append(f"  res[{o_idx}][{o_nz}] = {_as_real(operands[k][0], is_bool)};")
             continue
         (decl_i if is_bool[k] else decl_r).append(f"t{k}")
-        if op == ca.OP_INPUT:
-            expr = f"arg[{ins[k][0]}][{ins[k][1]}]"
-        elif op == ca.OP_CONST:
-            expr = _literal(float(fn.instruction_constant(k)))
-        elif k in select:
-            c, a, b = d
-            expr = f"({cond(c)} ? {val(a)} : {val(b)}) + (casadi_real)0.0"
-        elif op in _BIN:
-            expr = f"{val(d[0])} {_BIN[op]} {val(d[1])}"
-        elif op in _CMP:
-            expr = f"{val(d[0])} {_CMP[op]} {val(d[1])}"
-        elif op == ca.OP_NOT:
-            expr = f"!{cond(d[0])}"
-        elif op == ca.OP_AND:
-            expr = f"{cond(d[0])} & {cond(d[1])}"
-        elif op == ca.OP_OR:
-            expr = f"{cond(d[0])} | {cond(d[1])}"
-        elif op == ca.OP_IF_ELSE_ZERO:
-            expr = f"{cond(d[0])} ? {val(d[1])} : (casadi_real)0.0"
-        elif op == ca.OP_NEG:
-            expr = f"-{val(d[0])}"
-        elif op == ca.OP_SQ:
-            expr = f"{val(d[0])} * {val(d[0])}"
-        elif op == ca.OP_TWICE:
-            expr = f"(casadi_real)2.0 * {val(d[0])}"
-        elif op == ca.OP_INV:
-            expr = f"(casadi_real)1.0 / {val(d[0])}"
-        elif op == ca.OP_FABS:
-            expr = f"fabs({val(d[0])})"
-        elif op == ca.OP_SQRT:
-            expr = f"sqrt({val(d[0])})"
-        elif op == ca.OP_FMIN:
-            expr = f"fmin({val(d[0])}, {val(d[1])})"
-        elif op == ca.OP_FMAX:
-            expr = f"fmax({val(d[0])}, {val(d[1])})"
-        elif op == ca.OP_ASSIGN:
-            expr = val(d[0])
-        else:
-            raise UnsupportedOperation(f"operation {op} in {fn.name()} is not translated")
+        expr = _expression(fn, k, alg, operands[k], k in select, is_bool)
         body.append(f"  t{k} = {expr};")
     lines = [
         f"/* {name}: {fn.name()} as typed, single-assignment C (smampc.codegen._emit). */",
         f"static int {name}(const casadi_real **arg, casadi_real **res) {{",
+        *_declarations("casadi_real", decl_r),
+        *_declarations("int", decl_i),
+        *body,
+        "  return 0;",
+        "}",
+        "",
     ]
-    for kind, names in (("casadi_real", decl_r), ("int", decl_i)):
-        for i in range(0, len(names), 12):
-            lines.append(f"  {kind} {', '.join(names[i : i + 12])};")
-    lines += body
-    lines += ["  return 0;", "}", ""]
     return "\n".join(lines)
