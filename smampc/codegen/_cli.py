@@ -15,7 +15,7 @@ __all__ = ["codegen_main", "resolve_step_function"]
 
 
 def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[str, Any]]:
-    """The adaptive controller's step Function and manifest, from ``smampc.adaptive.controller``.
+    """The adaptive controller's step Function and manifest, from :mod:`smampc.adaptive`.
 
     With ``constrained=True``: :func:`~smampc.codegen.build_constrained_step_function` (the
     graph's pre/post halves and the QP data; the QP is solved in C). Otherwise calls
@@ -26,7 +26,7 @@ def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[st
     Raises
     ------
     RuntimeError
-        If ``smampc.adaptive.controller`` or its ``build_step_function`` does not exist (yet), or it
+        If :mod:`smampc.adaptive` or its ``build_step_function`` does not exist (yet), or it
         returns something else.
     """
     if constrained:
@@ -34,16 +34,16 @@ def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[st
 
         return build_constrained_step_function()
     try:
-        adaptive = importlib.import_module("smampc.adaptive.controller")
+        adaptive = importlib.import_module("smampc.adaptive")
     except ImportError as exc:
         raise RuntimeError(
-            "smampc.adaptive.controller is not available, so there is no adaptive step Function to "
+            "smampc.adaptive is not available, so there is no adaptive step Function to "
             "generate; pass step= and manifest= to codegen_main"
         ) from exc
     build = getattr(adaptive, "build_step_function", None)
     if build is None:
         raise RuntimeError(
-            "smampc.adaptive.controller has no build_step_function(); pass step= and manifest= to "
+            "smampc.adaptive has no build_step_function(); pass step= and manifest= to "
             "codegen_main"
         )
     built = build(constrained=constrained)

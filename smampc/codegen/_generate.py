@@ -457,37 +457,42 @@ def generate(
                                 avoid_stack=avoid_stack, force=force)
 
 
-def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str, *,
-                     precision: str, avoid_stack: bool, force: bool) -> GenerationResult:
-    """The body of :func:`generate`, run while holding the output directory's lock."""
-    nx, nw, np_, nd = m.nx, m.nw, m.np_, m.nd
-    if not force:
-        ok, names = _stamp_ok(out, digest)
-        if ok:
-            return GenerationResult(out, tuple(out / n for n in names), True, digest, m)
+def _thermal_defines(th: Any) -> str:
+    """The header's thermal-protection constants (``SMAMPC_THERMAL`` 0 when the manifest's
+    ``extra`` has no ``thermal`` entry)."""
+    if not th:
+        return "#define SMAMPC_THERMAL 0"
+    return "\n".join([
+        "#define SMAMPC_THERMAL 1",
+        f"#define SMAMPC_THERMAL_T_AMB {float(th['t_amb'])!r}  /**< model ambient, °C */",
+        f"#define SMAMPC_THERMAL_T_TRIP {float(th['t_trip'])!r}  /**< trip, °C */",
+        f"#define SMAMPC_THERMAL_INV_TAU {float(th['inv_tau'])!r}  /**< 1/tau, 1/s */",
+    ])
 
-    cores = _core_functions(step)
-    contents: dict[str, bytes] = _casadi_sources(cores, precision, avoid_stack)
-    constrained = isinstance(step, ConstrainedStep)
-    fast = _fast_core(cores[0]) if not constrained and not avoid_stack else b""
-    if fast:
-        contents[f"{CORE_NAME}_fast.c"] = fast
+
+def _core_sources(step: Any, cores: list[Any], precision: str,
+                  avoid_stack: bool) -> dict[str, bytes]:
+    """Stage 1: the step's C — CasADi's ``smampc_core.c``/``.h`` and, for a plain step without
+    ``avoid_stack``, the typed ``smampc_core_fast.c`` (omitted when the emitter declines)."""
+    contents = _casadi_sources(cores, precision, avoid_stack)
+    if not isinstance(step, ConstrainedStep) and not avoid_stack:
+        fast = _fast_core(cores[0])
+        if fast:
+            contents[f"{CORE_NAME}_fast.c"] = fast
+    return contents
+
+
+def _template_values(step: Any, m: Manifest, cores: list[Any], *, precision: str,
+                     fast: bool) -> dict[str, str]:
+    """Stage 2: the ``@NAME@`` placeholders of the templates — sizes, precision, slices, the
+    variant (plain or current-limited), the trace and thermal constants, the state ranges."""
     from smampc import __version__
     from smampc.adaptive.graph import TRACE_SYNC_RTOL
 
-    def _thermal_defines(th: Any) -> str:
-        if not th:
-            return "#define SMAMPC_THERMAL 0"
-        return "\n".join([
-            "#define SMAMPC_THERMAL 1",
-            f"#define SMAMPC_THERMAL_T_AMB {float(th['t_amb'])!r}  /**< model ambient, °C */",
-            f"#define SMAMPC_THERMAL_T_TRIP {float(th['t_trip'])!r}  /**< trip, °C */",
-            f"#define SMAMPC_THERMAL_INV_TAU {float(th['inv_tau'])!r}  /**< 1/tau, 1/s */",
-        ])
-
-    version = m.smampc_version or __version__
+    constrained = isinstance(step, ConstrainedStep)
+    extra = m.extra or {}
     values = {
-        "SMAMPC_VERSION": version,
+        "SMAMPC_VERSION": m.smampc_version or __version__,
         "FUNCTION_NAME": " + ".join(str(c.name()) for c in cores),
         "CONSTRAINED": "1" if constrained else "0",
         "NU": str(step.nu if constrained else 1),
@@ -495,30 +500,42 @@ def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str,
         "PRECISION": precision,
         "REAL": precision,
         "IS_DOUBLE": "1" if precision == "double" else "0",
-        "NX": str(nx),
-        "NW": str(nw),
-        "NP": str(np_),
-        "ND": str(nd),
+        "NX": str(m.nx),
+        "NW": str(m.nw),
+        "NP": str(m.np_),
+        "ND": str(m.nd),
         "SZ_ARG": str(max(c.sz_arg() for c in cores)),
         "SZ_RES": str(max(c.sz_res() for c in cores)),
         "SZ_IW": str(max(c.sz_iw() for c in cores)),
         "SZ_W": str(max(c.sz_w() for c in cores)),
         "SLICE_DEFINES": _slice_defines(m),
         "FAST_CORE": "1" if fast else "0",
-        "TRACE_CARRIED": "1" if (m.extra or {}).get("trace_carried") else "0",
+        "TRACE_CARRIED": "1" if extra.get("trace_carried") else "0",
         "TRACE_SYNC_RTOL": repr(TRACE_SYNC_RTOL),
-        "THERMAL_DEFINES": _thermal_defines((m.extra or {}).get("thermal")),
+        "THERMAL_DEFINES": _thermal_defines(extra.get("thermal")),
     }
     values.update(_range_values(m))
-    contents["smampc.h"] = _fill((tdir / "smampc.h.in").read_text(), values).encode()
-    contents["Makefile"] = _fill((tdir / "Makefile.in").read_text(), values).encode()
-    contents["CMakeLists.txt"] = _fill((tdir / "CMakeLists.txt.in").read_text(), values).encode()
-    contents["smampc_defaults.h"] = _defaults_header(m).encode()
-    contents["smampc_manifest.json"] = m.to_json().encode()
+    return values
+
+
+def _project_files(tdir: Path, values: Mapping[str, str], m: Manifest) -> dict[str, bytes]:
+    """Stage 3: the filled templates, the defaults header, the manifest and the verbatim
+    files (hand-written C, examples, README)."""
+    contents = {
+        "smampc.h": _fill((tdir / "smampc.h.in").read_text(), values).encode(),
+        "Makefile": _fill((tdir / "Makefile.in").read_text(), values).encode(),
+        "CMakeLists.txt": _fill((tdir / "CMakeLists.txt.in").read_text(), values).encode(),
+        "smampc_defaults.h": _defaults_header(m).encode(),
+        "smampc_manifest.json": m.to_json().encode(),
+    }
     for name in _VERBATIM:
         contents[name] = (tdir / name).read_bytes()
+    return contents
 
-    ours = _written_before(out)
+
+def _refuse_foreign(out: Path, contents: Mapping[str, bytes], ours: set[str]) -> None:
+    """Stage 4: refuse to overwrite a file an earlier generation did not write (unless it
+    already holds the very bytes)."""
     foreign = sorted(n for n, data in contents.items()
                      if n not in ours and (out / n).exists()
                      and not ((out / n).is_file() and (out / n).read_bytes() == data))
@@ -527,6 +544,12 @@ def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str,
             f"{out} holds {len(foreign)} file(s) smampc codegen did not write: "
             f"{', '.join(foreign)}; they are left alone (move them away, or choose an empty "
             "or a new output directory)")
+
+
+def _write_project(out: Path, contents: Mapping[str, bytes], ours: set[str],
+                   digest: str) -> None:
+    """Stage 5: write every changed file atomically, then the stamp (digest, each file's
+    hash, every name codegen ever wrote here)."""
     for name, data in contents.items():
         target = out / name
         if not (target.is_file() and target.read_bytes() == data):
@@ -534,4 +557,22 @@ def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str,
     stamp = {"digest": digest, "files": {n: _sha(d) for n, d in sorted(contents.items())},
              "written": sorted(ours | set(contents))}
     _write(out / _STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
+
+
+def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str, *,
+                     precision: str, avoid_stack: bool, force: bool) -> GenerationResult:
+    """The body of :func:`generate`, run while holding the output directory's lock: skip
+    when the stamp matches, else the stages above in order."""
+    if not force:
+        ok, names = _stamp_ok(out, digest)
+        if ok:
+            return GenerationResult(out, tuple(out / n for n in names), True, digest, m)
+    cores = _core_functions(step)
+    contents = _core_sources(step, cores, precision, avoid_stack)
+    values = _template_values(step, m, cores, precision=precision,
+                              fast=f"{CORE_NAME}_fast.c" in contents)
+    contents.update(_project_files(tdir, values, m))
+    ours = _written_before(out)
+    _refuse_foreign(out, contents, ours)
+    _write_project(out, contents, ours, digest)
     return GenerationResult(out, tuple(sorted(out / n for n in contents)), False, digest, m)
