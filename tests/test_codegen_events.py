@@ -16,10 +16,14 @@ import pytest
 
 from smampc.adaptive import build_step_function
 from smampc.adaptive.graph import DIAG_NAMES
-from smampc.codegen import CompiledController, build_host, generate
-from smampc.codegen._constrained import build_constrained_step_function
-from smampc.codegen._load import EVENT_KINDS
-from smampc.codegen._reference import reference_step_function
+from smampc.codegen import (
+    EVENT_KINDS,
+    CompiledController,
+    build_constrained_step_function,
+    build_host,
+    generate,
+    reference_step_function,
+)
 from tests.conftest import require_tool
 from tests.test_codegen_real import SETTINGS, initial_model, record_trace
 

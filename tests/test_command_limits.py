@@ -105,7 +105,7 @@ def test_fuzz_harness_compares_in_double_on_the_float_build(float_src: Path,
     saturated sample while the float u_max was 0.8500000238)."""
     import subprocess
 
-    from smampc.codegen._build import find_compiler
+    from smampc.codegen import find_compiler
 
     cc = find_compiler()
     exe = tmp_path / "fuzz_stub"

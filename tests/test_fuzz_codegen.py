@@ -15,8 +15,7 @@ import shutil
 import pytest
 
 from smampc.adaptive import build_step_function
-from smampc.codegen import build_constrained_step_function, generate
-from smampc.codegen._fuzz import build_fuzzer, run_fuzzer
+from smampc.codegen import build_constrained_step_function, build_fuzzer, generate, run_fuzzer
 from tests.conftest import require_tool
 from tests.test_codegen_real import SETTINGS, initial_model
 

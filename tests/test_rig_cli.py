@@ -124,8 +124,7 @@ def test_ctrl_c_stops_the_run_with_a_complete_log(identified, tmp_path):
 def test_run_over_the_serial_link_to_the_host_firmware(identified, tmp_path):
     """`smampc run --rig serial:PTY`: the CLI, pyserial, the C I/O firmware, the wire."""
     pytest.importorskip("serial")
-    from smampc.rig import SimulatedRig
-    from smampc.rig._firmware import HostFirmware, build_host_firmware
+    from smampc.rig import HostFirmware, SimulatedRig, build_host_firmware
     from tests.conftest import require_tool
 
     require_tool("gcc")

@@ -18,7 +18,7 @@ REF = Sine(period=20.0, amplitude=1.0, offset=2.0)
 
 
 def _hil(tmp_path, target, precision, duration):
-    from smampc.rig._hil import run_hil
+    from smampc.rig import run_hil
 
     model = default_start_model(AdaptiveGpcSettings())
     return run_hil(model, 0.3, SmaParameters(), REF, duration=duration,

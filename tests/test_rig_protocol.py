@@ -13,9 +13,8 @@ import tty
 import numpy as np
 import pytest
 
-from smampc.rig import RigError, RigTimeout, SimulatedRig, run_realtime
+from smampc.rig import Link, RigError, RigTimeout, SerialRig, SimulatedRig, run_realtime
 from smampc.rig import _protocol as P
-from smampc.rig._serial import Link, SerialRig
 from smampc.sim import Step
 from tests.conftest import require_tool
 
@@ -128,13 +127,13 @@ def test_missing_port_and_silent_device_give_clean_errors(tmp_path):
 @pytest.fixture(scope="module")
 def io_firmware(tmp_path_factory):
     require_tool("gcc")
-    from smampc.rig._firmware import build_host_firmware
+    from smampc.rig import build_host_firmware
 
     return build_host_firmware(tmp_path_factory.mktemp("rig_fw"), link_timeout_ms=200)
 
 
 def test_c_and_python_framing_agree(io_firmware):
-    from smampc.rig._firmware import HostFirmware
+    from smampc.rig import HostFirmware
 
     with HostFirmware(io_firmware) as fw:
         rig = SerialRig(fw.port, timeout=2.0)
@@ -157,7 +156,7 @@ def test_c_and_python_framing_agree(io_firmware):
 
 def test_pty_loop_with_the_io_firmware_and_the_simulated_wire(io_firmware):
     from smampc.experiments import StartFromHold  # noqa: F401  (controllers in the CLI test)
-    from smampc.rig._firmware import HostFirmware
+    from smampc.rig import HostFirmware
     from tests.test_rig_loop import PController
 
     wire = SimulatedRig(seed=2, initial_current=0.0)
@@ -181,7 +180,7 @@ def test_pty_loop_with_the_io_firmware_and_the_simulated_wire(io_firmware):
 
 
 def test_silent_link_cuts_the_current_in_the_firmware(io_firmware):
-    from smampc.rig._firmware import HostFirmware
+    from smampc.rig import HostFirmware
 
     wire = SimulatedRig(seed=0)
     with HostFirmware(io_firmware, wire=wire) as fw:
@@ -205,7 +204,7 @@ def test_silent_link_cuts_the_current_in_the_firmware(io_firmware):
 
 
 def test_host_timeout_cuts_and_raises_when_the_firmware_dies(io_firmware):
-    from smampc.rig._firmware import HostFirmware
+    from smampc.rig import HostFirmware
 
     wire = SimulatedRig(seed=0)
     with HostFirmware(io_firmware, wire=wire) as fw:

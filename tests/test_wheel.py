@@ -98,7 +98,7 @@ def test_an_installed_wheel_works_outside_the_checkout(venv: Path, tmp_path: Pat
     require_tool("gcc")
     env = _env(venv)
     py, smampc = str(venv / "bin" / "python"), str(venv / "bin" / "smampc")
-    where = _run([py, "-c", "import smampc, smampc.codegen._generate as g; "
+    where = _run([py, "-c", "import smampc, smampc.codegen as g; "
                             "print(smampc.__file__); print(g.templates_dir())"],
                  cwd=tmp_path, env=env).stdout.split()
     assert all(Path(p).resolve().is_relative_to(venv.resolve()) for p in where), where

@@ -14,13 +14,16 @@ Public names
 :func:`build_cortex_m4`, :func:`run_qemu`, :class:`CrossBuild`, :func:`codegen_main`,
 :func:`build_fuzzer`, :func:`run_fuzzer`, :class:`FuzzResult` (libFuzzer harness),
 :func:`reference_step_function` (a small genuine step Function for trying the pipeline),
+:func:`find_compiler` (the host C compiler), :func:`templates_dir` (the C templates and
+hand-written sources), :class:`StepBackend` (the step graph evaluated as a compiled CPython
+extension, or by CasADi),
 :func:`build_constrained_step_function`, :class:`ConstrainedStep` (the current-limited variant:
 the adaptive graph's halves and the QP data, the QP solved in C by an exact active-set method).
 """
 
 from __future__ import annotations
 
-from smampc.codegen._build import STRICT_FLAGS, BuildResult, CompileError, build_host
+from smampc.codegen._build import STRICT_FLAGS, BuildResult, CompileError, build_host, find_compiler
 from smampc.codegen._cli import codegen_main
 from smampc.codegen._constrained import (
     CONSTRAINED_DIAG_NAMES,
@@ -37,9 +40,15 @@ from smampc.codegen._cross import (
     run_qemu,
 )
 from smampc.codegen._fuzz import FUZZ_FLAGS, FuzzResult, build_fuzzer, run_fuzzer
-from smampc.codegen._generate import GenerationResult, check_step_function, generate
+from smampc.codegen._generate import (
+    GenerationResult,
+    check_step_function,
+    generate,
+    templates_dir,
+)
 from smampc.codegen._load import EVENT_KINDS, CompiledController, ControllerStatusError
 from smampc.codegen._manifest import Manifest, Slice
+from smampc.codegen._native import StepBackend
 from smampc.codegen._reference import reference_step_function
 
 __all__ = [
@@ -60,15 +69,18 @@ __all__ = [
     "Manifest",
     "SectionSizes",
     "Slice",
+    "StepBackend",
     "build_constrained_step_function",
     "build_cortex_m4",
     "build_fuzzer",
     "build_host",
     "check_step_function",
     "codegen_main",
+    "find_compiler",
     "generate",
     "parse_replay_output",
     "reference_step_function",
     "run_fuzzer",
     "run_qemu",
+    "templates_dir",
 ]

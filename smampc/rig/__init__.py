@@ -16,7 +16,10 @@
   :class:`QemuFirmware` (the Cortex-M4F firmware under QEMU) and :func:`run_hil` (the
   firmware loop against the Python loop).
 
-The commands ``smampc run``, ``smampc identify`` and ``smampc hil`` are built on these.
+The commands ``smampc run``, ``smampc identify`` and ``smampc hil`` are built on these:
+:func:`run_main`, :func:`identify_log_main`, :func:`identify_rig_main` and :func:`hil_main`
+are their entry functions (they return the exit code), :data:`CONTROLLER_CHOICES` and
+:data:`REFERENCE_CHOICES` the values ``--controller`` and ``--reference`` name.
 """
 
 from __future__ import annotations
@@ -30,20 +33,29 @@ from smampc.rig._base import (
     RigTimeout,
     VirtualClock,
 )
+from smampc.rig._cli import (
+    CONTROLLER_CHOICES,
+    REFERENCE_CHOICES,
+    identify_log_main,
+    identify_rig_main,
+    run_main,
+)
 from smampc.rig._firmware import (
     HostFirmware,
     QemuFirmware,
     build_host_firmware,
     build_qemu_firmware,
 )
-from smampc.rig._hil import HilReport, run_hil
+from smampc.rig._hil import HilReport, hil_main, run_hil
 from smampc.rig._loop import OverrunPolicy, RigRun, run_realtime, timing_stats
 from smampc.rig._protocol import PROTOCOL_VERSION
 from smampc.rig._serial import FirmwareController, Link, SerialRig
 from smampc.rig._simulated import SimulatedRig
 
 __all__ = [
+    "CONTROLLER_CHOICES",
     "PROTOCOL_VERSION",
+    "REFERENCE_CHOICES",
     "Clock",
     "FirmwareController",
     "HilReport",
@@ -62,7 +74,11 @@ __all__ = [
     "VirtualClock",
     "build_host_firmware",
     "build_qemu_firmware",
+    "hil_main",
+    "identify_log_main",
+    "identify_rig_main",
     "run_hil",
+    "run_main",
     "run_realtime",
     "timing_stats",
 ]

@@ -22,8 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from smampc.codegen._build import STRICT_FLAGS, CompileError, find_compiler
-from smampc.codegen._generate import templates_dir
+from smampc.codegen import STRICT_FLAGS, CompileError, find_compiler, templates_dir
 from smampc.rig._base import RigError
 
 __all__ = [
