@@ -196,6 +196,258 @@ def _leave_realtime(sched: dict[str, Any]) -> None:
             pass
 
 
+def _sample_count(dt: float, duration: float | None, n_steps: int | None) -> int:
+    """The run's length in samples from exactly one of ``duration`` (s) and ``n_steps``."""
+    if (duration is None) == (n_steps is None):
+        raise ValueError(f"duration={duration!r}, n_steps={n_steps!r}: give exactly one")
+    if n_steps is None:
+        return max(1, round(check_range("duration", duration, 0.0, lo_open=True) / dt))
+    return check_int("n_steps", n_steps, 1)
+
+
+def _max_lateness(policy: OverrunPolicy, supervisor: Any, dt: float) -> float:
+    """The lateness (s) past which one late command latches the cut: the policy's, else the
+    supervisor's watchdog ``max_age``, else ``3.5 Ts``."""
+    if policy.max_lateness is not None:
+        return policy.max_lateness
+    wd = getattr(getattr(getattr(supervisor, "settings", None), "watchdog", None),
+                 "max_age", None)
+    return float(wd) if wd is not None else 3.5 * dt
+
+
+def _reset(controller: Any, supervisor: Any) -> None:
+    """Reset the controller, and the supervisor when it has a ``reset``."""
+    controller.reset()
+    sup_reset = getattr(supervisor, "reset", None)
+    if callable(sup_reset):
+        sup_reset()
+
+
+def _allowed(u: float, i_max: float, latched: bool) -> float:
+    """What the drive may be given: a non-finite command → 0 A, then clamped to
+    ``[0, i_max]``; 0 A while the overrun cut is latched."""
+    if not math.isfinite(u):
+        u = 0.0
+    u = min(max(u, 0.0), i_max)
+    return 0.0 if latched else u
+
+
+@dataclass
+class _OverrunLatch:
+    """The overrun policy's state over a run (see the module docstring).
+
+    Attributes
+    ----------
+    policy : OverrunPolicy
+    threshold : float
+        s; a command written later than this after its deadline is an overrun.
+    max_late : float
+        s; one command this late latches the cut at once.
+    consecutive : int
+        Overruns in a row up to the last sample.
+    latched : bool
+        The current cut is latched (until the end of the run).
+    events : list of dict
+        ``OVERRUN`` and ``OVERRUN_LATCHED`` events.
+    """
+
+    policy: OverrunPolicy
+    threshold: float
+    max_late: float
+    consecutive: int = 0
+    latched: bool = False
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    def judge(self, t: float, late: float) -> tuple[bool, bool]:
+        """Account a command written ``late`` s after its deadline (nominal time ``t``, s).
+
+        Returns
+        -------
+        is_over : bool
+            The sample overran.
+        cut_now : bool
+            This sample latched the cut (the caller writes 0 A at once).
+        """
+        is_over = late > self.threshold
+        self.consecutive = self.consecutive + 1 if is_over else 0
+        if is_over:
+            self.events.append({"time": t, "kind": "OVERRUN",
+                                "detail": f"command written {1e3 * late:.2f} ms after the "
+                                          f"deadline (limit {1e3 * self.threshold:.2f} ms)",
+                                "action": "command written; counted"})
+        cut_now = (not self.latched and is_over
+                   and (self.consecutive >= self.policy.latch_after or late > self.max_late))
+        if cut_now:
+            self.latched = True
+            self.events.append({
+                "time": t, "kind": "OVERRUN_LATCHED",
+                "detail": f"{self.consecutive} consecutive overrun(s), last {1e3 * late:.2f} ms "
+                          f"late (latch after {self.policy.latch_after} or > "
+                          f"{1e3 * self.max_late:.1f} ms)",
+                "action": "current cut to 0 A for the rest of the run"})
+        return is_over, cut_now
+
+
+class _RunLog:
+    """The per-sample log of a run: signals, diagnostics, timing (relative to ``t_start``)
+    and the running squared tracking error."""
+
+    def __init__(self, n: int, reference: FloatArray) -> None:
+        self.n = n
+        self.reference = reference
+        self.cols = {c: np.full(n, np.nan) for c in ("measured", "command", "current",
+                                                       "position", "temperature",
+                                                       "martensite", "power")}
+        self.diag: dict[str, FloatArray] = {c: np.full(n, np.nan) for c in (
+            "overrun", "cut", "adc_code", "resistance", "rig_current")}
+        self.tim = {c: np.full(n, np.nan) for c in TIMING_COLUMNS}
+        self.n_done = 0
+        self.sq_err = 0.0
+
+    def record(self, k: int, s: Any, u_ctrl: float, u: float, *, is_over: bool,
+               latched: bool, info: Any, times: tuple[float, ...]) -> None:
+        """Log sample ``k``: measurement ``s``, the controller's command ``u_ctrl`` and the
+        current written ``u`` (A), the overrun flags, the controller's ``info``, and
+        ``times`` (s) in the order of :data:`TIMING_COLUMNS`."""
+        y = float(s.measured)
+        self.cols["measured"][k] = y
+        self.cols["command"][k] = u_ctrl
+        self.cols["current"][k] = u
+        for key in ("position", "temperature", "martensite", "power"):
+            self.cols[key][k] = float(s.truth.get(key, math.nan))
+        diag = self.diag
+        diag["overrun"][k] = float(is_over)
+        diag["cut"][k] = float(latched)
+        diag["adc_code"][k] = math.nan if s.adc_code is None else float(s.adc_code)
+        diag["resistance"][k] = s.resistance
+        diag["rig_current"][k] = s.current
+        if info:
+            for key, val in info.items():
+                arr = diag.get(key)
+                if arr is None:
+                    arr = diag[key] = np.full(self.n, np.nan)
+                arr[k] = float(val)
+        for col, value in zip(TIMING_COLUMNS, times, strict=True):
+            self.tim[col][k] = value
+        self.n_done = k + 1
+        e = self.reference[k] - y
+        if math.isfinite(e):
+            self.sq_err += e * e
+
+    def progress(self, k: int, elapsed: float, compute: float) -> dict[str, float]:
+        """The ``progress`` callback's figures after sample ``k``."""
+        wake = self.tim["wake"]
+        return {"elapsed": elapsed, "k": float(k), "n": float(self.n),
+                "rmse": math.sqrt(self.sq_err / self.n_done),
+                "period": (wake[k] - wake[k - 1]) if k else math.nan,
+                "compute": compute, "overruns": float(np.nansum(self.diag["overrun"]))}
+class _Loop:
+    """One run's sample, in the order of the module docstring: sleep to the deadline, read,
+    step the controller (and the supervisor), condition the command, write, judge the
+    lateness (:class:`_OverrunLatch`), tell the controller the applied current, log."""
+
+    def __init__(self, controller: Any, rig: Rig, reference: Any, supervisor: Any, *,
+                 dt: float, t_nom: FloatArray, horizon: int, latch: _OverrunLatch,
+                 log: _RunLog) -> None:
+        self.controller, self.rig, self.reference = controller, rig, reference
+        self.supervisor, self.dt, self.t_nom = supervisor, dt, t_nom
+        self.latch, self.log = latch, log
+        self.offsets = dt * np.arange(horizon + 1)
+        self.tracker = getattr(controller, "track", None)
+        self.clock = rig.clock
+        self.i_max = float(rig.i_max)
+
+    def sample(self, k: int, t_start: float) -> tuple[float, float]:
+        """Run sample ``k`` of a run started at ``t_start`` (rig clock, s); return its wake-up
+        time (rig clock, s) and compute time (controller + supervisor, s)."""
+        deadline = t_start + k * self.dt
+        self.clock.sleep_until(deadline)
+        t_wake = self.clock.now()
+        s = self.rig.read()
+        y = float(s.measured)
+        w = np.asarray(self.reference(self.t_nom[k] + self.offsets), dtype=float)
+        c0 = time.perf_counter()
+        u_ctrl = float(self.controller.step(y, w))
+        u = u_ctrl
+        if self.supervisor is not None:
+            u = float(self.supervisor(u_ctrl, y, float(s.time - t_start)))
+        compute = time.perf_counter() - c0
+        # what the latch and the drive allow; the lateness is judged at the write
+        u = _allowed(u, self.i_max, self.latch.latched)
+        t_write = self.rig.write(u)
+        late = t_write - deadline
+        is_over, cut_now = self.latch.judge(float(self.t_nom[k]), late)
+        if cut_now:
+            self.rig.write(0.0)
+            u = 0.0
+        if self.tracker is not None and abs(u - u_ctrl) > 1e-9 * max(1.0, abs(u_ctrl)):
+            self.tracker(u)
+        self.log.record(k, s, u_ctrl, u, is_over=is_over, latched=self.latch.latched,
+                        info=getattr(self.controller, "info", None),
+                        times=(deadline - t_start, t_wake - t_start, s.time - t_start,
+                               t_write - t_start, compute, late))
+        return t_wake, compute
+
+
+def _usage(rig: Rig) -> tuple[float, float, tuple[float, ...]]:
+    """Process CPU time (s), the simulated wire's own CPU time (s) and the load averages."""
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    return time.process_time(), float(getattr(rig, "sim_cpu_s", 0.0)), load
+
+
+def _run_stats(log: _RunLog, *, dt: float, latch: _OverrunLatch, usage0: tuple[Any, ...],
+               usage1: tuple[Any, ...], wall: float, interrupted: bool, sched: dict[str, Any],
+               clock: Any) -> tuple[dict[str, FloatArray], dict[str, Any]]:
+    """The completed samples' timing columns and ``timing.json``: :func:`timing_stats`, the
+    latch and policy, CPU use, scheduling, clock, machine and the tracking RMSE (mm)."""
+    m = log.n_done
+    tim = {c: v[:m] for c, v in log.tim.items()}
+    over = log.diag["overrun"][:m].astype(bool)
+    policy = latch.policy
+    stats = timing_stats(tim, dt, over, threshold=policy.threshold)
+    stats["overruns"]["latched"] = bool(latch.latched)
+    stats["overruns"]["policy"] = {"threshold": policy.threshold,
+                                   "latch_after": policy.latch_after,
+                                   "max_lateness_s": latch.max_late}
+    cpu = usage1[0] - usage0[0]
+    sim_cpu = usage1[1] - usage0[1]
+    stats["cpu"] = {
+        "process_s": cpu, "simulator_s": sim_cpu, "wall_s": wall,
+        "process_fraction": cpu / wall if wall > 0 else math.nan,
+        "loop_fraction": (cpu - sim_cpu) / wall if wall > 0 else math.nan,
+        "note": "fractions of one core; loop = process minus the simulated wire's integration",
+    }
+    stats["interrupted"] = interrupted
+    stats["scheduling"] = sched["report"]
+    stats["clock"] = getattr(clock, "name", type(clock).__name__)
+    stats["machine"] = {"cpus": os.cpu_count(), "loadavg_start": list(usage0[2]),
+                        "loadavg_end": list(usage1[2]), "python": sys.version.split()[0]}
+    stats["rmse_mm"] = math.sqrt(log.sq_err / m) if m else math.nan
+    return tim, stats
+
+
+def _sim_result(log: _RunLog, t_nom: FloatArray, *, controller: Any, rig: Rig,
+                reference: Any, dt: float, horizon: int, i_max: float, wall: float,
+                interrupted: bool, metadata: dict[str, Any]) -> SimResult:
+    """The completed samples as a :class:`~smampc.sim.SimResult` on the nominal grid."""
+    m = log.n_done
+    is_ref = isinstance(reference, Reference)
+    return SimResult(
+        time=t_nom[:m], reference=log.reference[:m],
+        **{c: v[:m] for c, v in log.cols.items()},
+        diagnostics={c: v[:m] for c, v in log.diag.items()},
+        metadata={"dt": dt, "n_steps": m, "n_planned": log.n,
+                  "controller": type(controller).__name__,
+                  "controller_horizon": horizon, "plant": type(rig).__name__,
+                  "reference": reference.to_dict() if is_ref
+                  else {"type": getattr(reference, "__name__", type(reference).__name__)},
+                  "metric_window": list(reference.window()) if is_ref else [0.0, math.inf],
+                  "i_max": i_max, "interrupted": interrupted, "wall_time_s": wall,
+                  **(rig.describe() if hasattr(rig, "describe") else {}), **metadata},
+        events=[],
+    )
+
+
 def run_realtime(
     controller: Any,
     rig: Rig,
@@ -249,44 +501,19 @@ def run_realtime(
     RigRun
     """
     dt = check_range("dt", dt, 0.0, 3600.0, lo_open=True)
-    if (duration is None) == (n_steps is None):
-        raise ValueError(f"duration={duration!r}, n_steps={n_steps!r}: give exactly one")
-    n = (max(1, round(check_range("duration", duration, 0.0, lo_open=True) / dt))
-         if n_steps is None else check_int("n_steps", n_steps, 1))
+    n = _sample_count(dt, duration, n_steps)
     policy = OverrunPolicy() if overrun is None else overrun
-    max_late = policy.max_lateness
-    if max_late is None:
-        wd = getattr(getattr(getattr(supervisor, "settings", None), "watchdog", None),
-                     "max_age", None)
-        max_late = float(wd) if wd is not None else 3.5 * dt
-    threshold = policy.threshold * dt
+    latch = _OverrunLatch(policy, policy.threshold * dt, _max_lateness(policy, supervisor, dt))
     horizon = check_int("controller.horizon", getattr(controller, "horizon", 0), 0)
     if reset:
-        controller.reset()
-        sup_reset = getattr(supervisor, "reset", None)
-        if callable(sup_reset):
-            sup_reset()
-    tracker = getattr(controller, "track", None)
-    clock = rig.clock
-    i_max = float(rig.i_max)
-
+        _reset(controller, supervisor)
     t_nom: FloatArray = dt * np.arange(n, dtype=float)
-    ref_all = np.asarray(reference(t_nom), dtype=float)
-    offsets = dt * np.arange(horizon + 1)
-    cols = {c: np.full(n, np.nan) for c in ("measured", "command", "current", "position",
-                                             "temperature", "martensite", "power")}
-    diag: dict[str, FloatArray] = {c: np.full(n, np.nan) for c in (
-        "overrun", "cut", "adc_code", "resistance", "rig_current")}
-    tim = {c: np.full(n, np.nan) for c in TIMING_COLUMNS}
-    events: list[dict[str, Any]] = []
-    n_done = 0
+    log = _RunLog(n, np.asarray(reference(t_nom), dtype=float))
+    loop = _Loop(controller, rig, reference, supervisor, dt=dt, t_nom=t_nom, horizon=horizon,
+                 latch=latch, log=log)
+    clock = rig.clock
     interrupted = False
-    latched = False
-    consecutive = 0
-    sq_err = 0.0
-    cpu0 = time.process_time()
-    sim_cpu0 = float(getattr(rig, "sim_cpu_s", 0.0))
-    load0 = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    usage0 = _usage(rig)
 
     sched = _enter_realtime(realtime_priority)
     gc.collect()
@@ -297,79 +524,10 @@ def run_realtime(
     next_report = progress_interval
     try:
         for k in range(n):
-            deadline = t_start + k * dt
-            clock.sleep_until(deadline)
-            t_wake = clock.now()
-            s = rig.read()
-            y = float(s.measured)
-            w = np.asarray(reference(t_nom[k] + offsets), dtype=float)
-            c0 = time.perf_counter()
-            u_ctrl = float(controller.step(y, w))
-            u = u_ctrl
-            if supervisor is not None:
-                u = float(supervisor(u_ctrl, y, float(s.time - t_start)))
-            compute = time.perf_counter() - c0
-            # what the latch and the drive allow; the lateness is judged at the write
-            if not math.isfinite(u):
-                u = 0.0
-            u = min(max(u, 0.0), i_max)
-            if latched:
-                u = 0.0
-            t_write = rig.write(u)
-            late = t_write - deadline
-            is_over = late > threshold
-            consecutive = consecutive + 1 if is_over else 0
-            if is_over:
-                events.append({"time": float(t_nom[k]), "kind": "OVERRUN",
-                               "detail": f"command written {1e3 * late:.2f} ms after the "
-                                         f"deadline (limit {1e3 * threshold:.2f} ms)",
-                               "action": "command written; counted"})
-            if not latched and is_over and (consecutive >= policy.latch_after
-                                            or late > max_late):
-                latched = True
-                rig.write(0.0)
-                u = 0.0
-                events.append({"time": float(t_nom[k]), "kind": "OVERRUN_LATCHED",
-                               "detail": f"{consecutive} consecutive overrun(s), last "
-                                         f"{1e3 * late:.2f} ms late (latch after "
-                                         f"{policy.latch_after} or > {1e3 * max_late:.1f} ms)",
-                               "action": "current cut to 0 A for the rest of the run"})
-            if tracker is not None and abs(u - u_ctrl) > 1e-9 * max(1.0, abs(u_ctrl)):
-                tracker(u)
-            # log
-            cols["measured"][k] = y
-            cols["command"][k] = u_ctrl
-            cols["current"][k] = u
-            for key in ("position", "temperature", "martensite", "power"):
-                cols[key][k] = float(s.truth.get(key, math.nan))
-            diag["overrun"][k] = float(is_over)
-            diag["cut"][k] = float(latched)
-            diag["adc_code"][k] = math.nan if s.adc_code is None else float(s.adc_code)
-            diag["resistance"][k] = s.resistance
-            diag["rig_current"][k] = s.current
-            info = getattr(controller, "info", None)
-            if info:
-                for key, val in info.items():
-                    arr = diag.get(key)
-                    if arr is None:
-                        arr = diag[key] = np.full(n, np.nan)
-                    arr[k] = float(val)
-            tim["deadline"][k] = deadline - t_start
-            tim["wake"][k] = t_wake - t_start
-            tim["read"][k] = s.time - t_start
-            tim["write"][k] = t_write - t_start
-            tim["compute"][k] = compute
-            tim["lateness"][k] = late
-            n_done = k + 1
-            e = ref_all[k] - y
-            if math.isfinite(e):
-                sq_err += e * e
+            t_wake, compute = loop.sample(k, t_start)
             if progress is not None and t_wake - t_start >= next_report:
                 next_report += progress_interval
-                progress({"elapsed": t_wake - t_start, "k": float(k), "n": float(n),
-                          "rmse": math.sqrt(sq_err / n_done),
-                          "period": (tim["wake"][k] - tim["wake"][k - 1]) if k else math.nan,
-                          "compute": compute, "overruns": float(np.nansum(diag["overrun"]))})
+                progress(log.progress(k, t_wake - t_start, compute))
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -378,46 +536,13 @@ def run_realtime(
             gc.enable()
         _leave_realtime(sched)
     wall = clock.now() - t_start
-    cpu = time.process_time() - cpu0
-    sim_cpu = float(getattr(rig, "sim_cpu_s", 0.0)) - sim_cpu0
-    load1 = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
-
-    m = n_done
-    tim = {c: v[:m] for c, v in tim.items()}
-    over = diag["overrun"][:m].astype(bool)
-    stats = timing_stats(tim, dt, over, threshold=policy.threshold)
-    stats["overruns"]["latched"] = bool(latched)
-    stats["overruns"]["policy"] = {"threshold": policy.threshold,
-                                   "latch_after": policy.latch_after, "max_lateness_s": max_late}
-    stats["cpu"] = {
-        "process_s": cpu, "simulator_s": sim_cpu, "wall_s": wall,
-        "process_fraction": cpu / wall if wall > 0 else math.nan,
-        "loop_fraction": (cpu - sim_cpu) / wall if wall > 0 else math.nan,
-        "note": "fractions of one core; loop = process minus the simulated wire's integration",
-    }
-    stats["interrupted"] = interrupted
-    stats["scheduling"] = sched["report"]
-    stats["clock"] = getattr(clock, "name", type(clock).__name__)
-    stats["machine"] = {"cpus": os.cpu_count(), "loadavg_start": list(load0),
-                        "loadavg_end": list(load1), "python": sys.version.split()[0]}
-    stats["rmse_mm"] = math.sqrt(sq_err / m) if m else math.nan
-
-    result = SimResult(
-        time=t_nom[:m], reference=ref_all[:m],
-        **{c: v[:m] for c, v in cols.items()},
-        diagnostics={c: v[:m] for c, v in diag.items()},
-        metadata={"dt": dt, "n_steps": m, "n_planned": n, "controller": type(controller).__name__,
-                  "controller_horizon": horizon, "plant": type(rig).__name__,
-                  "reference": reference.to_dict() if isinstance(reference, Reference)
-                  else {"type": getattr(reference, "__name__", type(reference).__name__)},
-                  "metric_window": list(reference.window()) if isinstance(reference, Reference)
-                  else [0.0, math.inf],
-                  "i_max": i_max, "interrupted": interrupted, "wall_time_s": wall,
-                  **(rig.describe() if hasattr(rig, "describe") else {}), **metadata},
-        events=[],
-    )
+    tim, stats = _run_stats(log, dt=dt, latch=latch, usage0=usage0, usage1=_usage(rig),
+                            wall=wall, interrupted=interrupted, sched=sched, clock=clock)
+    result = _sim_result(log, t_nom, controller=controller, rig=rig, reference=reference,
+                         dt=dt, horizon=horizon, i_max=loop.i_max, wall=wall,
+                         interrupted=interrupted, metadata=metadata)
     source = supervisor if supervisor is not None else getattr(controller, "supervisor", None)
-    all_events = events + _supervisor_events(source)
+    all_events = latch.events + _supervisor_events(source)
     result.events = all_events
     return RigRun(result=result, timing=tim, stats=stats, interrupted=interrupted,
                   events=all_events)
