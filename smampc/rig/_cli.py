@@ -212,83 +212,207 @@ def _summary_line(run: RigRun) -> str:
             f"{100 * s['cpu']['loop_fraction']:.1f} % of a core; {s['scheduling']}")
 
 
+class _Exit(Exception):
+    """Leave a command with ``code`` after writing ``message`` to stderr."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+@dataclass(frozen=True)
+class _RunModel:
+    """The model a run's controller starts from, its hold current and limit (A), and the
+    simulated wire's parameters (None for a serial rig)."""
+
+    model: Carima
+    hold: float
+    i_max: float
+    params: Any
+
+
+def _check_run_arguments(*, rig: str, controller: str, reference: str,
+                         duration: float | None, model_file: str | Path | None
+                         ) -> tuple[Reference, float]:
+    """Stage 1 of ``smampc run``: the reference and the run's duration (s); every argument
+    checked before anything is written.
+
+    Raises
+    ------
+    ValueError
+        An unknown reference or controller, a duration that is not > 0, or a serial rig
+        without a model file (or with ``--model start``).
+    """
+    ref, ref_duration = load_reference(reference)
+    dur = ref_duration if duration is None else float(duration)
+    if not (math.isfinite(dur) and dur > 0):
+        raise ValueError(f"duration={duration!r} must be > 0 s")
+    if controller not in CONTROLLER_CHOICES:
+        raise ValueError(f"controller={controller!r} is not one of {CONTROLLER_CHOICES}")
+    if rig != "sim" and model_file is None:
+        raise ValueError("a serial rig needs --model FILE (write one with 'smampc identify "
+                         "--rig ...' or 'smampc identify --log ...')")
+    if rig != "sim" and str(model_file) == "start":
+        raise ValueError("--model start is for the simulated rig only")
+    return ref, dur
+
+
+def _start_model(ts: float | None) -> _RunModel:
+    """``--model start``: no identification, the adaptive controller's default start-up model
+    at Ts (s), from 0 A."""
+    from smampc.adaptive.controller import AdaptiveGpcSettings, default_start_model
+    from smampc.plant import SmaParameters
+
+    p = SmaParameters() if ts is None else SmaParameters(dt=ts)
+    model = default_start_model(AdaptiveGpcSettings(dt=p.dt, u_max=p.i_max))
+    return _RunModel(model, 0.0, p.i_max, p)
+
+
+def _file_model(model_file: str | Path, rig: str) -> _RunModel:
+    """``--model FILE``: the model, hold current and limit a model file holds (the simulated
+    wire, if that is the rig, at the model's Ts)."""
+    try:
+        mf = load_model_file(Path(model_file))
+    except (OSError, ValueError, KeyError) as exc:
+        raise _Exit(2, f"smampc run: --model {model_file}: {exc}") from exc
+    params = None
+    if rig == "sim":
+        from smampc.plant import SmaParameters
+
+        params = SmaParameters(dt=mf["model"].dt)
+    return _RunModel(mf["model"], mf["hold_current"], mf["i_max"], params)
+
+
+def _identified_model(out: Path, *, ts: float | None, seed: int, quiet: bool) -> _RunModel:
+    """No model given, the simulated wire: the identification experiment first
+    (:func:`smampc.experiments.suite.identify_rig`), its model written to ``model.json``."""
+    from smampc.experiments.suite import IdentificationSettings, identify_rig
+    from smampc.plant import SmaParameters
+
+    p = SmaParameters() if ts is None else SmaParameters(dt=ts)
+    scale = max(1, round(0.1 / p.dt))
+    ident = IdentificationSettings(n_samples=1200 * scale, clock=20 * scale)
+    if not quiet:
+        print(f"identifying the simulated wire (Ts = {p.dt:g} s) ...", file=sys.stderr)
+    try:
+        ir = identify_rig(p, seed=seed, settings=ident)
+    except ValueError as exc:  # IdentificationError included
+        raise _Exit(1, f"smampc run: identification of the simulated wire failed: {exc} (use "
+                       "--model FILE, or --model start for the default start-up model)"
+                    ) from exc
+    write_model_file(out / "model.json", ir.model, hold_current=ir.hold_current, i_max=p.i_max,
+                     source=f"identify_rig on the simulated wire (seed {seed})",
+                     fit={"one_step_percent": ir.fit.fit,
+                          "free_run_percent": ir.fit.fit_simulation})
+    return _RunModel(ir.model, ir.hold_current, p.i_max, ir.initial_params)
+
+
+def _run_model(out: Path, *, rig: str, model_file: str | Path | None, ts: float | None,
+               seed: int, quiet: bool) -> _RunModel:
+    """Stage 2 of ``smampc run``: the start model from ``--model start``, a model file, or
+    (no ``--model``) the identification of the simulated wire."""
+    if model_file is not None and str(model_file) == "start":
+        return _start_model(ts)
+    if model_file is not None:
+        return _file_model(model_file, rig)
+    return _identified_model(out, ts=ts, seed=seed, quiet=quiet)
+
+
+def _report_run(run: RigRun, out: Path, *, figures: bool) -> None:
+    """Stage 4 of ``smampc run``: the metrics, the log and figures in ``out``, the summary."""
+    from smampc.metrics import compute_metrics
+
+    try:
+        metrics = compute_metrics(run.result)
+    except (ValueError, ZeroDivisionError):
+        metrics = {}
+    write_run(run, out, metrics=metrics, figures=figures)
+    print(_summary_line(run))
+    print(f"wrote {out}/log.csv, log.mat, timing.json, events.json"
+          f"{', tracking.png, timing.png' if figures else ''}")
+
+
 def run_main(*, rig: str, controller: str, reference: str, duration: float | None,
              out: Path, model_file: str | Path | None = None, ts: float | None = None,
              seed: int = 0, lockstep: bool = False, hold_current: float | None = None,
              figures: bool = True, quiet: bool = False,
              realtime_priority: int | None = None) -> int:
-    """``smampc run``: returns the exit code (0 done, 1 stopped by an overrun latch, 2 bad
-    arguments or an unusable rig)."""
-    from smampc.metrics import compute_metrics
+    """``smampc run``: a controller on a rig in real time, logged to ``out``.
 
+    The stages: check the arguments, get the start model (``--model start``, a model file,
+    or the identification of the simulated wire), build the controller and open the rig,
+    run :func:`~smampc.rig.run_realtime`, write the log, figures and ``timing.json``.
+
+    Parameters
+    ----------
+    rig : str
+        ``"sim"`` (the simulated wire in wall-clock time) or ``"serial:PORT"``.
+    controller : str
+        One of :data:`CONTROLLER_CHOICES`.
+    reference : str
+        One of :data:`REFERENCE_CHOICES` or a CSV file ``t_s, r_mm``.
+    duration : float or None
+        s; None: the experiment's (or the CSV's last time).
+    out : Path
+        Output directory (created).
+    model_file : str or Path, optional
+        A model file (``smampc identify``), or ``"start"`` (simulated rig only): the
+        adaptive controller's default start-up model. Required for a serial rig; without
+        it the simulated wire is identified first.
+    ts : float, optional
+        Sample time of the simulated wire, s (with ``--model start`` or identification).
+    seed : int
+        Seed of the simulated wire (and its identification).
+    lockstep : bool
+        Simulated rig on a virtual clock (deterministic, not wall-clock).
+    hold_current : float, optional
+        A; the bumpless start current (default: the model's hold current).
+    figures : bool
+        Write ``tracking.png`` and ``timing.png``.
+    quiet : bool
+        No progress line or messages on stderr (errors still are).
+    realtime_priority : int, optional
+        ``SCHED_FIFO`` priority of the loop (see :func:`~smampc.rig.run_realtime`).
+
+    Returns
+    -------
+    int
+        Exit code: 0 done, 1 stopped by an overrun latch (or the simulated wire's
+        identification failed), 2 bad arguments or an unusable rig.
+    """
     try:
-        ref, ref_duration = load_reference(reference)
-        dur = ref_duration if duration is None else float(duration)
-        if not (math.isfinite(dur) and dur > 0):
-            raise ValueError(f"duration={duration!r} must be > 0 s")
-        if controller not in CONTROLLER_CHOICES:
-            raise ValueError(f"controller={controller!r} is not one of {CONTROLLER_CHOICES}")
-        if rig != "sim" and model_file is None:
-            raise ValueError("a serial rig needs --model FILE (write one with 'smampc identify "
-                             "--rig ...' or 'smampc identify --log ...')")
-        if rig != "sim" and str(model_file) == "start":
-            raise ValueError("--model start is for the simulated rig only")
+        ref, dur = _check_run_arguments(rig=rig, controller=controller, reference=reference,
+                                        duration=duration, model_file=model_file)
     except ValueError as exc:
         print(f"smampc run: {exc}", file=sys.stderr)
         return 2
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    params = None
-    if model_file is not None and str(model_file) == "start":
-        # no identification: the adaptive controller's default start-up model at Ts
-        from smampc.adaptive.controller import AdaptiveGpcSettings, default_start_model
-        from smampc.plant import SmaParameters
-
-        p = SmaParameters() if ts is None else SmaParameters(dt=ts)
-        model = default_start_model(AdaptiveGpcSettings(dt=p.dt, u_max=p.i_max))
-        hold, i_max, params = 0.0, p.i_max, p
-    elif model_file is not None:
-        try:
-            mf = load_model_file(Path(model_file))
-        except (OSError, ValueError, KeyError) as exc:
-            print(f"smampc run: --model {model_file}: {exc}", file=sys.stderr)
-            return 2
-        model, hold, i_max = mf["model"], mf["hold_current"], mf["i_max"]
-        if rig == "sim":
-            from smampc.plant import SmaParameters
-
-            params = SmaParameters(dt=model.dt)
-    else:  # the simulated wire: the identification experiment first (smampc.experiments.suite)
-        from smampc.experiments.suite import IdentificationSettings, identify_rig
-        from smampc.plant import SmaParameters
-
-        p = SmaParameters() if ts is None else SmaParameters(dt=ts)
-        scale = max(1, round(0.1 / p.dt))
-        ident = IdentificationSettings(n_samples=1200 * scale, clock=20 * scale)
-        if not quiet:
-            print(f"identifying the simulated wire (Ts = {p.dt:g} s) ...", file=sys.stderr)
-        try:
-            ir = identify_rig(p, seed=seed, settings=ident)
-        except ValueError as exc:  # IdentificationError included
-            print(f"smampc run: identification of the simulated wire failed: {exc} (use "
-                  "--model FILE, or --model start for the default start-up model)",
-                  file=sys.stderr)
-            return 1
-        model, hold, i_max, params = ir.model, ir.hold_current, p.i_max, ir.initial_params
-        write_model_file(out / "model.json", model, hold_current=hold, i_max=i_max,
-                         source=f"identify_rig on the simulated wire (seed {seed})",
-                         fit={"one_step_percent": ir.fit.fit,
-                              "free_run_percent": ir.fit.fit_simulation})
-    if hold_current is not None:
-        hold = float(hold_current)
-    dt = model.dt
     try:
-        ctrl = build_controller(controller, model, hold, i_max, build_dir=out / "c_build")
-        the_rig = open_rig(rig, params=params, seed=seed, lockstep=lockstep,
+        start = _run_model(out, rig=rig, model_file=model_file, ts=ts, seed=seed, quiet=quiet)
+        return _run_on_rig(start, out, rig=rig, controller=controller, ref=ref, dur=dur,
+                           seed=seed, lockstep=lockstep, hold_current=hold_current,
+                           figures=figures, quiet=quiet, realtime_priority=realtime_priority)
+    except _Exit as stop:
+        print(stop.message, file=sys.stderr)
+        return stop.code
+
+
+def _run_on_rig(start: _RunModel, out: Path, *, rig: str, controller: str, ref: Reference,
+                dur: float, seed: int, lockstep: bool, hold_current: float | None,
+                figures: bool, quiet: bool, realtime_priority: int | None) -> int:
+    """Stage 3 of ``smampc run``: build the controller, open the rig, run it, report; the
+    exit code (1 when the overrun latch stopped the run)."""
+    hold = start.hold if hold_current is None else float(hold_current)
+    try:
+        ctrl = build_controller(controller, start.model, hold, start.i_max,
+                                build_dir=out / "c_build")
+        the_rig = open_rig(rig, params=start.params, seed=seed, lockstep=lockstep,
                            initial_current=hold)
     except (RigError, ValueError, RuntimeError, OSError) as exc:
-        print(f"smampc run: {exc}", file=sys.stderr)
-        return 2
+        raise _Exit(2, f"smampc run: {exc}") from exc
+    dt = start.model.dt
     if not quiet:
         print(f"running {controller} on {rig} at Ts = {dt:g} s for {dur:g} s "
               "(Ctrl-C stops: current cut first, log kept)", file=sys.stderr)
@@ -298,20 +422,12 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
                            realtime_priority=realtime_priority,
                            controller_name=controller, seed=seed, hold_current=hold)
     except RigError as exc:
-        print(f"\nsmampc run: {exc} (current cut)", file=sys.stderr)
-        return 2
+        raise _Exit(2, f"\nsmampc run: {exc} (current cut)") from exc
     finally:
         the_rig.close()
     if not quiet:
         sys.stderr.write("\n")
-    try:
-        metrics = compute_metrics(run.result)
-    except (ValueError, ZeroDivisionError):
-        metrics = {}
-    write_run(run, out, metrics=metrics, figures=figures)
-    print(_summary_line(run))
-    print(f"wrote {out}/log.csv, log.mat, timing.json, events.json"
-          f"{', tracking.png, timing.png' if figures else ''}")
+    _report_run(run, out, figures=figures)
     return 1 if run.stats["overruns"]["latched"] else 0
 
 
