@@ -25,6 +25,16 @@ STRICT_FLAGS: tuple[str, ...] = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pe
 def find_compiler(name: str | None = None) -> str:
     """Path of a C compiler: ``name``, else ``$CC``, else ``cc``/``gcc``/``clang``.
 
+    Parameters
+    ----------
+    name : str, optional
+        A compiler name or path to look up (``shutil.which``); default: the search order.
+
+    Returns
+    -------
+    str
+        The compiler's absolute path.
+
     Raises
     ------
     RuntimeError
@@ -103,10 +113,17 @@ def build_host(
         ``name → [source files]`` of further programs linked with the controller (the
         generated directory is on the include path).
 
+    Returns
+    -------
+    BuildResult
+        The shared library, the programs, the compiler and the flags used.
+
     Raises
     ------
     CompileError
         When a compiler call fails (e.g. under ``-ffast-math``).
+    RuntimeError
+        If no C compiler is found.
     """
     src = Path(source_dir).resolve()
     out = Path(build_dir).resolve()

@@ -23,6 +23,18 @@ def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[st
     ``(step, manifest)`` (or an object with ``step``/``function`` and ``manifest``
     attributes).
 
+    Parameters
+    ----------
+    constrained : bool
+        The current-limited (QP) variant instead of the closed-form step.
+
+    Returns
+    -------
+    step : casadi.Function or ConstrainedStep
+        The step Function (or the constrained variant's halves).
+    manifest : mapping or Manifest
+        Its manifest (slices, sizes, defaults).
+
     Raises
     ------
     RuntimeError

@@ -118,12 +118,25 @@ class ConstrainedStep:
             raise ValueError("pre and post must take the same parameter vector p")
 
     def sizes(self) -> tuple[int, int, int, int]:
-        """``(NX, NW, NP, ND)`` of the C step (ND includes the three QP diagnostics)."""
+        """The sizes of the C step.
+
+        Returns
+        -------
+        tuple of int
+            ``(NX, NW, NP, ND)``: state, preview, parameter and diagnostic lengths (ND
+            includes the three QP diagnostics).
+        """
         return (self.pre.nnz_in(0), self.pre.nnz_in(2), self.pre.nnz_in(3),
                 len(CONSTRAINED_DIAG_NAMES))
 
     def serialize(self) -> str:
-        """Both Functions' serializations and the solver facts (for the generation digest)."""
+        """Both Functions' serializations and the solver facts (for the generation digest).
+
+        Returns
+        -------
+        str
+            ``pre``'s and ``post``'s CasADi serializations and ``nu``/``max_iter``, one a line.
+        """
         return "\n".join([self.pre.serialize(), self.post.serialize(),
                           f"nu={self.nu} max_iter={self.max_iter}"])
 

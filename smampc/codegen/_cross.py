@@ -103,7 +103,25 @@ def _run(cmd: list[str]) -> str:
 
 
 def section_sizes(path: str | os.PathLike[str]) -> SectionSizes:
-    """text/data/bss of an ARM object or ELF (``arm-none-eabi-size``, Berkeley format)."""
+    """text/data/bss of an ARM object or ELF (``arm-none-eabi-size``, Berkeley format).
+
+    Parameters
+    ----------
+    path : path
+        The object file or ELF.
+
+    Returns
+    -------
+    SectionSizes
+        Bytes of ``.text``, ``.data`` and ``.bss``.
+
+    Raises
+    ------
+    RuntimeError
+        If ``arm-none-eabi-size`` is missing.
+    CompileError
+        If it fails on ``path``.
+    """
     out = _run([_tool("arm-none-eabi-size"), str(path)])
     fields = out.strip().splitlines()[-1].split()
     return SectionSizes(int(fields[0]), int(fields[1]), int(fields[2]))
@@ -158,8 +176,15 @@ def build_cortex_m4(
     opt : str
         Optimisation flag (never ``-Ofast``: the header refuses finite-math).
 
+    Returns
+    -------
+    CrossBuild
+        The QEMU ELF, the controller's object and the section sizes of each.
+
     Raises
     ------
+    ValueError
+        If ``trace_w`` does not have one row per ``trace_y`` value.
     RuntimeError
         If ``arm-none-eabi-gcc`` is missing.
     CompileError
@@ -192,6 +217,18 @@ def build_cortex_m4(
 def run_qemu(elf: str | os.PathLike[str], *, timeout: float = 120.0) -> str:
     """Run ``elf`` on ``qemu-system-arm -M mps2-an386`` with semihosting; return its stdout.
 
+    Parameters
+    ----------
+    elf : path
+        A Cortex-M4F ELF for the mps2-an386 board (e.g. :attr:`CrossBuild.elf`).
+    timeout : float
+        s, > 0.
+
+    Returns
+    -------
+    str
+        What the program wrote through semihosting.
+
     Raises
     ------
     RuntimeError
@@ -212,6 +249,11 @@ def run_qemu(elf: str | os.PathLike[str], *, timeout: float = 120.0) -> str:
 
 def parse_replay_output(text: str) -> np.ndarray:
     """Rows of numbers from the replay/QEMU output (comment lines ``#`` skipped).
+
+    Parameters
+    ----------
+    text : str
+        The output of ``replay`` or of :func:`run_qemu`: comma-separated numbers a line.
 
     Returns
     -------

@@ -3,9 +3,8 @@
 CasADi's code generator writes every value as ``casadi_real``: a comparison becomes a double
 0/1, ``a && b`` tests two doubles, and ``if_else(c, a, b)`` — which SX stores as
 ``if_else_zero(c, a) + if_else_zero(!c, b)`` — becomes two conditional expressions, a negation
-and an addition. Compiled, each of these is a compare-and-branch on a double; the adaptive step
-has ≈ 100 selections and ≈ 250 boolean operations, and they made about half of its machine
-instructions.
+and an addition. Compiled, each of these is a compare-and-branch on a double, and the adaptive
+step has many selections and boolean operations.
 
 :func:`emit_sx_c` walks the same algorithm (``Function.instruction_*``) and writes
 

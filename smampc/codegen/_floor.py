@@ -34,7 +34,7 @@ input, constant, output                   0 (not counted as arithmetic)
 any other operation                       20 (:data:`OTHER_LATENCY`)
 ========================================  =======
 
-The divide, multiply/add and compare figures are the issue's table for an x86-64 core (the
+The divide, multiply/add and compare figures are a table for an x86-64 core (the
 double-precision ``divsd`` of AMD Zen is 8–13 cycles, ``mulsd``/``addsd`` 3); the benchmark
 (``benchmarks/bench_codegen.py``) measures the dependent multiply–add and divide latencies of
 the host it runs on and prints them beside the floor, so the table can be checked there.
@@ -92,7 +92,18 @@ _NAMES = {
 
 
 def op_name(op: int) -> str:
-    """A short name of the CasADi operation code ``op`` (``"op<k>"`` for unnamed ones)."""
+    """A short name of a CasADi operation code.
+
+    Parameters
+    ----------
+    op : int
+        A CasADi operation code (``casadi.OP_*``).
+
+    Returns
+    -------
+    str
+        Its name in :data:`LATENCY`'s terms (``"div"``, ``"mul"`` …), ``"op<k>"`` for others.
+    """
     return _NAMES.get(op, f"op{op}")
 
 
@@ -140,7 +151,23 @@ class FloorAnalysis:
         return "latency" if self.critical_path >= self.issue_bound else "issue"
 
     def floor_ns(self, ghz: float) -> float:
-        """The floor in ns at a clock of ``ghz`` GHz (cycles per ns)."""
+        """The floor in ns at a given clock.
+
+        Parameters
+        ----------
+        ghz : float
+            Clock frequency, GHz (cycles per ns), > 0.
+
+        Returns
+        -------
+        float
+            :attr:`floor_cycles` / ``ghz``, ns.
+
+        Raises
+        ------
+        ValueError
+            If ``ghz`` is not > 0.
+        """
         if not ghz > 0.0:
             raise ValueError(f"ghz={ghz!r} must be > 0")
         return self.floor_cycles / ghz

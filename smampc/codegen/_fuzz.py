@@ -65,6 +65,19 @@ def build_fuzzer(
 ) -> Path:
     """Compile ``fuzz/fuzz_step.c`` of a generated directory with libFuzzer and ASan/UBSan.
 
+    Parameters
+    ----------
+    source_dir : path
+        A directory written by :func:`~smampc.codegen.generate`.
+    build_dir : path
+        Output directory of the executable (created).
+    compiler : str
+        A compiler with libFuzzer (``-fsanitize=fuzzer``); default ``clang``.
+    opt : str
+        Optimisation flag.
+    extra_flags : sequence of str
+        Added to the compile line after :data:`FUZZ_FLAGS`.
+
     Returns
     -------
     Path
@@ -113,6 +126,18 @@ def run_fuzzer(
         Wall-clock limit for the whole run, s.
     corpus_dir : path, optional
         A corpus directory (created); crash artifacts go next to it.
+
+    Returns
+    -------
+    FuzzResult
+        Runs done, whether it crashed (non-zero exit), the time taken and libFuzzer's log.
+
+    Raises
+    ------
+    ValueError
+        If ``runs``, ``max_len``, ``seed`` or ``timeout`` is out of range.
+    subprocess.TimeoutExpired
+        If the run exceeds ``timeout``.
     """
     runs = check_int("runs", runs, 1)
     max_len = check_int("max_len", max_len, 4)

@@ -67,6 +67,11 @@ def templates_dir() -> Path:
     does. The environment variable ``SMAMPC_CODEGEN_DIR`` overrides the location (a modified
     copy of the templates).
 
+    Returns
+    -------
+    Path
+        The directory holding ``smampc.h.in`` and the other templates.
+
     Raises
     ------
     RuntimeError
@@ -127,6 +132,16 @@ def check_step_function(step: Any) -> tuple[int, int, int, int]:
 
     The contract is ``(x[NX], y, w[NW], p[NP]) -> (u, x_next[NX], diag[ND])`` with exactly
     these names, dense column vectors, scalar ``y`` and ``u``.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        The candidate step Function.
+
+    Returns
+    -------
+    tuple of int
+        ``(NX, NW, NP, ND)``: the lengths of ``x``, ``w``, ``p`` and ``diag``.
 
     Raises
     ------
@@ -370,6 +385,16 @@ def _locked(out: Path) -> Iterator[None]:
 
 def check_out_dir(out_dir: str | os.PathLike[str]) -> Path:
     """``out_dir`` as an absolute path, refusing an empty one and one that is a file.
+
+    Parameters
+    ----------
+    out_dir : path
+        The output directory asked for (need not exist).
+
+    Returns
+    -------
+    Path
+        It, resolved.
 
     Raises
     ------

@@ -245,6 +245,20 @@ class CompiledController:
         w_future : array_like, shape (NW,), optional
             Reference preview in mm as the step Function expects it (the harness passes
             ``r(t) … r(t + NW − 1)``); None reuses the previous preview.
+        dt : float, optional
+            s; the measured time since the previous sample (``smampc_step_dt``); None: the
+            nominal period (``smampc_step``).
+
+        Returns
+        -------
+        float
+            The command, A, within the limits of the parameters in use (0 A after a latched
+            fault).
+
+        Raises
+        ------
+        ValueError
+            If ``w_future`` does not have shape (NW,).
         """
         ptr: int | None = None
         if w_future is not None:
@@ -261,13 +275,43 @@ class CompiledController:
         return float(self._step_fn(self._state_addr, float(y), ptr))
 
     def set_temperature(self, temperature: float, age: float = 0.0) -> None:
-        """``smampc_set_temperature``: the estimate from a known temperature (°C), age s old."""
+        """``smampc_set_temperature``: start the thermal estimate from a known temperature.
+
+        Parameters
+        ----------
+        temperature : float
+            The wire's temperature, °C.
+        age : float
+            s; how long ago it was known.
+
+        Raises
+        ------
+        ControllerStatusError
+            If the C refuses it (``SMAMPC_E_CONFIG``): a temperature outside
+            (−273.15, 1000) °C, a negative or NaN age, or no thermal estimate in the build.
+        """
         rc = self._lib.smampc_set_temperature(self._state_addr, float(temperature), float(age))
         if rc != 0:
             raise ControllerStatusError(f"smampc_set_temperature returned {_STATUS.get(rc, rc)}")
 
     def thermal_save(self, now: float) -> bytes:
-        """``smampc_thermal_save``: the persisted 28-byte record valid at ``now`` (s)."""
+        """``smampc_thermal_save``: the thermal estimate as a record to persist.
+
+        Parameters
+        ----------
+        now : float
+            s; the time the record is valid at (the caller's clock).
+
+        Returns
+        -------
+        bytes
+            The 28-byte record (see smampc.h).
+
+        Raises
+        ------
+        ControllerStatusError
+            If the build has no thermal estimate.
+        """
         buf = (ctypes.c_ubyte * 28)()
         rc = self._lib.smampc_thermal_save(self._state_addr, float(now), ctypes.addressof(buf))
         if rc != 0:
@@ -275,7 +319,24 @@ class CompiledController:
         return bytes(buf)
 
     def thermal_restore(self, record: bytes, now: float, max_age: float) -> bool:
-        """``smampc_thermal_restore``; False when the record is refused (estimate unchanged)."""
+        """``smampc_thermal_restore``: the thermal estimate from a persisted record.
+
+        Parameters
+        ----------
+        record : bytes
+            A 28-byte record from :meth:`thermal_save`.
+        now : float
+            s; the present time on the clock the record was saved with.
+        max_age : float
+            s; an older record is refused.
+
+        Returns
+        -------
+        bool
+            True when restored; False when the record is refused (wrong length, magic,
+            version or CRC-32, a temperature out of range, older than ``max_age`` or from
+            the future; the estimate is unchanged then).
+        """
         if len(record) != 28:
             return False
         buf = (ctypes.c_ubyte * 28).from_buffer_copy(record)
@@ -301,8 +362,20 @@ class CompiledController:
         return self._read(self._lib.smampc_x, self.manifest.nx)
 
     def set_x(self, x: ArrayLike) -> None:
-        """Overwrite the C state (``smampc_set_x``); x must be finite, shape (NX,), and
-        inside the physical ranges (``SMAMPC_E_STATE`` otherwise, naming the entry)."""
+        """Overwrite the C state (``smampc_set_x``).
+
+        Parameters
+        ----------
+        x : array_like, shape (NX,)
+            The state, finite and inside the physical ranges.
+
+        Raises
+        ------
+        ValueError
+            If ``x`` is not finite or has the wrong length.
+        ControllerStatusError
+            If ``smampc_set_x`` refuses it (``SMAMPC_E_STATE``, naming the entry).
+        """
         arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
         rc = self._lib.smampc_set_x(ctypes.addressof(self._state), arr.ctypes.data)
         if rc != 0:
@@ -318,14 +391,40 @@ class CompiledController:
         return ""
 
     def x_crc32(self, x: ArrayLike | None = None) -> int:
-        """``smampc_x_crc32``: the checksum of a state record (default: the current state)."""
+        """``smampc_x_crc32``: the checksum of a state record.
+
+        Parameters
+        ----------
+        x : array_like, shape (NX,), optional
+            A state; default: the current one.
+
+        Returns
+        -------
+        int
+            Its CRC-32 (as :meth:`restore_x` checks it).
+        """
         arr = self.x if x is None else np.ascontiguousarray(
             self._checked("x", x, self.manifest.nx), dtype=self.dtype)
         return int(self._lib.smampc_x_crc32(arr.ctypes.data))
 
     def restore_x(self, x: ArrayLike, crc: int) -> None:
-        """State restored from non-volatile memory (``smampc_restore_x``): the record's
-        CRC-32 must match (``SMAMPC_E_CHECKSUM``), then as :meth:`set_x`."""
+        """State restored from non-volatile memory (``smampc_restore_x``).
+
+        Parameters
+        ----------
+        x : array_like, shape (NX,)
+            The saved state.
+        crc : int
+            Its CRC-32 (:meth:`x_crc32` at the time it was saved).
+
+        Raises
+        ------
+        ValueError
+            If ``x`` is not finite or has the wrong length.
+        ControllerStatusError
+            If the checksum does not match (``SMAMPC_E_CHECKSUM``) or the state is refused as
+            by :meth:`set_x`.
+        """
         arr = np.ascontiguousarray(self._checked("x", x, self.manifest.nx), dtype=self.dtype)
         rc = self._lib.smampc_restore_x(ctypes.addressof(self._state), arr.ctypes.data,
                                         int(crc) & 0xFFFFFFFF)
@@ -334,6 +433,11 @@ class CompiledController:
 
     def set_p(self, p: ArrayLike) -> None:
         """Replace the run-time parameters now and for later :meth:`reset` calls.
+
+        Parameters
+        ----------
+        p : array_like, shape (NP,)
+            The parameters in the manifest's layout (limits in A, mm, s).
 
         Raises
         ------
@@ -413,7 +517,27 @@ class CompiledController:
         return out
 
     def get(self, vector: str, name: str) -> NDArray[Any]:
-        """A named slice of ``"x"``, ``"p"`` or ``"diag"`` (manifest names)."""
+        """A named slice of the state, the parameters or the diagnostics.
+
+        Parameters
+        ----------
+        vector : {"x", "p", "diag"}
+            Which vector.
+        name : str
+            A slice name of that vector in the manifest.
+
+        Returns
+        -------
+        ndarray
+            A copy of the slice's values.
+
+        Raises
+        ------
+        ValueError
+            If ``vector`` is not one of the three.
+        KeyError
+            If the manifest has no such slice.
+        """
         sl = self.manifest.slice_of(vector, name)
         return {"x": self.x, "p": self.p, "diag": self.diag}[vector][sl]
 

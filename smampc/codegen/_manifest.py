@@ -62,7 +62,13 @@ class Slice:
         return self.offset + self.size
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON form ``{"name", "offset", "size"}``."""
+        """The JSON form of the slice.
+
+        Returns
+        -------
+        dict
+            ``{"name": str, "offset": int, "size": int}``.
+        """
         return {"name": self.name, "offset": self.offset, "size": self.size}
 
 
@@ -172,6 +178,16 @@ class Manifest:
             Sizes of ``x``, ``p``, ``diag`` of the step Function (the manifest must agree).
         nw : int, optional
             Size of ``w`` of the step Function; ``data["NW"]``, when given, must agree.
+
+        Returns
+        -------
+        Manifest
+            The validated manifest.
+
+        Raises
+        ------
+        ValueError
+            If ``NW`` is missing or disagrees, or a slice, ``x0`` or ``p0`` is invalid.
         """
         known = {"x", "p", "diag", "NW", "x0", "p0", "precision", "smampc_version"}
         if "NW" in data:
@@ -198,13 +214,31 @@ class Manifest:
         )
 
     def with_precision(self, precision: str) -> Manifest:
-        """A copy with another C floating type."""
+        """A copy with another C floating type.
+
+        Parameters
+        ----------
+        precision : {"double", "float"}
+            The C floating type of the build.
+
+        Returns
+        -------
+        Manifest
+            The same manifest with ``precision`` replaced (validated again).
+        """
         return Manifest(self.nx, self.nw, self.np_, self.nd, self.x, self.p, self.diag,
                         self.x0, self.p0, precision, self.smampc_version, self.extra)
 
     # ------------------------------------------------------------------ output
     def to_dict(self) -> dict[str, Any]:
-        """The contract's JSON form (sizes included as ``NX``, ``NW``, ``NP``, ``ND``)."""
+        """The contract's JSON form.
+
+        Returns
+        -------
+        dict
+            Sizes (``NX``, ``NW``, ``NP``, ``ND``), slices, ``x0``, ``p0``, precision,
+            version and the ``extra`` entries.
+        """
         out: dict[str, Any] = {
             "NX": self.nx,
             "NW": self.nw,
@@ -223,11 +257,37 @@ class Manifest:
         return out
 
     def to_json(self) -> str:
-        """Canonical JSON (sorted keys, ``repr`` floats, final newline): same in, same bytes."""
+        """Canonical JSON: same in, same bytes.
+
+        Returns
+        -------
+        str
+            :meth:`to_dict` with sorted keys, ``repr`` floats and a final newline.
+        """
         return json.dumps(self.to_dict(), sort_keys=True, indent=1, allow_nan=False) + "\n"
 
     def slice_of(self, vector: str, name: str) -> slice:
-        """Python ``slice`` of slice ``name`` in ``vector`` (``"x"``, ``"p"`` or ``"diag"``)."""
+        """The Python ``slice`` of a named slice.
+
+        Parameters
+        ----------
+        vector : {"x", "p", "diag"}
+            Which vector.
+        name : str
+            The slice's name in the manifest.
+
+        Returns
+        -------
+        slice
+            ``slice(offset, offset + size)``.
+
+        Raises
+        ------
+        ValueError
+            If ``vector`` is not one of the three.
+        KeyError
+            If ``vector`` has no slice ``name``.
+        """
         table = {"x": self.x, "p": self.p, "diag": self.diag}
         if vector not in table:
             raise ValueError(f"vector={vector!r} must be one of 'x', 'p', 'diag'")
@@ -242,6 +302,23 @@ def c_literal(value: float, precision: str) -> str:
     """A C literal that parses back to exactly ``value`` in the given precision.
 
     In a float build, values beyond the single-precision range saturate to ``±FLT_MAX``.
+
+    Parameters
+    ----------
+    value : float
+        A finite value.
+    precision : {"double", "float"}
+        The build's C floating type.
+
+    Returns
+    -------
+    str
+        ``repr`` of the double, or of the float with an ``f`` suffix.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is not finite.
     """
     if not math.isfinite(value):
         raise ValueError(f"value={value!r} must be finite to be written as a C literal")
@@ -259,6 +336,20 @@ def limit_to_real(value: float, precision: str, direction: int) -> float:
     ``direction`` −1 gives the largest float ≤ ``value`` (an upper limit such as u_max:
     0.85 becomes 0.84999996, not 0.8500000238 A), +1 the smallest float ≥ it (a lower limit);
     a double build keeps ``value``. Values beyond the single range saturate to ±FLT_MAX.
+
+    Parameters
+    ----------
+    value : float
+        The limit (A, mm, …) as a double.
+    precision : {"double", "float"}
+        The build's C floating type.
+    direction : {-1, 1}
+        −1 for an upper limit (round down), +1 for a lower limit (round up).
+
+    Returns
+    -------
+    float
+        The limit as the build will hold it (exactly representable in ``precision``).
     """
     if precision != "float" or not math.isfinite(value):
         return float(value)
@@ -273,5 +364,20 @@ def limit_to_real(value: float, precision: str, direction: int) -> float:
 
 
 def limit_literal(value: float, precision: str, direction: int) -> str:
-    """:func:`c_literal` of :func:`limit_to_real` (a limit rounded toward its safe side)."""
+    """:func:`c_literal` of :func:`limit_to_real` (a limit rounded toward its safe side).
+
+    Parameters
+    ----------
+    value : float
+        The limit as a double.
+    precision : {"double", "float"}
+        The build's C floating type.
+    direction : {-1, 1}
+        −1 for an upper limit, +1 for a lower limit.
+
+    Returns
+    -------
+    str
+        The C literal.
+    """
     return c_literal(limit_to_real(value, precision, direction), precision)

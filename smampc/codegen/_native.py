@@ -1,9 +1,9 @@
 """A compiled backend for the Python controller: the step graph as a CPython extension module.
 
-:class:`smampc.AdaptiveGpc` evaluates its CasADi step graph every sample. CasADi's virtual
-machine and its Python bindings cost ≈ 100–250 µs per call for the adaptive step; the same
-graph as C costs ≈ 0.5 µs, and the ctypes binding of the generated library
-(:class:`~smampc.codegen.CompiledController`) adds ≈ 6 µs per call. This module compiles the
+:class:`smampc.AdaptiveGpc` evaluates its CasADi step graph every sample. A call through
+CasADi's virtual machine and its Python bindings costs far more than the same graph as C, and
+the ctypes binding of the generated library (:class:`~smampc.codegen.CompiledController`) adds
+a per-call overhead of its own (the README gives the measured times). This module compiles the
 graph *as it stands at run time* into a small CPython extension module:
 
 * the step's C is :func:`smampc.codegen._emit.emit_sx_c` of the very Function Python would
@@ -61,9 +61,9 @@ __all__ = [
 BACKENDS = ("auto", "casadi", "compiled")
 #: in ``auto`` mode a graph without a cached module is compiled once this many steps of it
 #: (counted over every controller of this process with the same graph) ran on CasADi: a build
-#: costs ≈ 1–2 s of CPU, ≈ 10⁴ CasADi steps, so short runs (most unit tests, a single short
-#: experiment) never pay it and a long run pays at most ≈ 20 % more than if it had known its
-#: length in advance. A cached module is used from the first step.
+#: costs the CPU time of several thousand CasADi steps, so short runs (most unit tests, a
+#: single short experiment) never pay it and a long run pays only a fraction more than if it
+#: had known its length in advance. A cached module is used from the first step.
 COMPILE_AFTER_STEPS = 2000
 #: optimisation and the floating-point contract of the build (bit-identical to CasADi)
 _CFLAGS = ("-std=c99", "-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math",
@@ -190,6 +190,11 @@ def cache_dir() -> Path:
     ``$XDG_CACHE_HOME/smampc`` (default ``~/.cache/smampc``) on Linux and other Unixes,
     ``~/Library/Caches/smampc`` on macOS, ``%LOCALAPPDATA%\\smampc`` on Windows; the modules
     are in its ``compiled-steps`` subdirectory. Never the package or the working directory.
+
+    Returns
+    -------
+    Path
+        The directory (not created here).
     """
     env = os.environ.get("SMAMPC_CACHE_DIR")
     if env:
@@ -227,8 +232,19 @@ def _python_include() -> Path | None:
 
 
 def native_available(compiler: str | None = None) -> bool:
-    """True when a compiled step can be built here: a C compiler, ``Python.h``, a POSIX
-    platform (Linux, macOS, other Unixes)."""
+    """Whether a compiled step can be built here.
+
+    Parameters
+    ----------
+    compiler : str, optional
+        A compiler name or path; default: :func:`~smampc.codegen.find_compiler`'s search.
+
+    Returns
+    -------
+    bool
+        True with a C compiler, ``Python.h`` and a POSIX platform (Linux, macOS, other
+        Unixes).
+    """
     if os.name != "posix" or _python_include() is None:
         return False
     try:
@@ -280,6 +296,23 @@ class CompiledFunction:
     new 1-D float64 array, a scalar one a float, holding the same values, to the bit, as
     ``fn(*inputs)``. Inputs are float64
     arrays of their exact sizes (others are converted), a scalar input may be a float.
+    Made by :func:`compile_step` (it loads the module and checks its sizes).
+
+    Parameters
+    ----------
+    module : module
+        The loaded extension module (``N_IN``, ``N_OUT``, ``call``).
+    path : Path
+        The shared object it was loaded from.
+    digest : str
+        Its cache key.
+    nnz_in, nnz_out : list of int
+        Sizes of the Function's inputs and outputs.
+
+    Raises
+    ------
+    ImportError
+        If the module's numbers of inputs and outputs differ from the Function's.
 
     Attributes
     ----------
