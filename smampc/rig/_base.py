@@ -58,11 +58,23 @@ class Clock(Protocol):
     """A monotonic time source the loop schedules on (s)."""
 
     def now(self) -> float:
-        """Current time, s (monotonic)."""
+        """Current time (monotonic).
+
+        Returns
+        -------
+        float
+            s.
+        """
         ...
 
     def sleep_until(self, t: float) -> None:
-        """Return at (or just after) time ``t``; at once if ``t`` has passed."""
+        """Return at (or just after) time ``t``; at once if ``t`` has passed.
+
+        Parameters
+        ----------
+        t : float
+            The deadline, s on :meth:`now`'s scale.
+        """
         ...
 
 
@@ -76,11 +88,23 @@ class MonotonicClock:
     name = "monotonic"
 
     def now(self) -> float:
-        """``time.perf_counter()``, s."""
+        """``time.perf_counter()``.
+
+        Returns
+        -------
+        float
+            s.
+        """
         return time.perf_counter()
 
     def sleep_until(self, t: float) -> None:
-        """Sleep until ``t`` (s, on :meth:`now`'s scale)."""
+        """Sleep until ``t``.
+
+        Parameters
+        ----------
+        t : float
+            The deadline, s on :meth:`now`'s scale.
+        """
         while True:
             remaining = t - time.perf_counter()
             if remaining <= 0.0:
@@ -104,16 +128,34 @@ class VirtualClock:
         self._t = check_range("start", start)
 
     def now(self) -> float:
-        """The virtual time, s."""
+        """The virtual time.
+
+        Returns
+        -------
+        float
+            s.
+        """
         return self._t
 
     def sleep_until(self, t: float) -> None:
-        """Jump to ``t`` if it is in the future."""
+        """Jump to ``t`` if it is in the future.
+
+        Parameters
+        ----------
+        t : float
+            The deadline, s.
+        """
         if t > self._t:
             self._t = float(t)
 
     def advance(self, seconds: float) -> None:
-        """Spend ``seconds`` (≥ 0) of virtual time."""
+        """Spend virtual time (e.g. a slow controller step in a test).
+
+        Parameters
+        ----------
+        seconds : float
+            s, ≥ 0.
+        """
         self._t += check_range("seconds", seconds, 0.0)
 
 
@@ -137,10 +179,35 @@ class Rig(Protocol):
     clock: Clock
     i_max: float
 
-    def start(self) -> None: ...
+    def start(self) -> None:
+        """Begin a run (serial: the handshake; simulator: the plant starts now)."""
+        ...
 
-    def read(self) -> RigSample: ...
+    def read(self) -> RigSample:
+        """The latest measurement.
 
-    def write(self, current: float) -> float: ...
+        Returns
+        -------
+        RigSample
+            Position (mm) and its timestamp on :attr:`clock`.
+        """
+        ...
 
-    def close(self) -> None: ...
+    def write(self, current: float) -> float:
+        """Set the drive's current.
+
+        Parameters
+        ----------
+        current : float
+            A; the rig clamps it into ``[0, i_max]``.
+
+        Returns
+        -------
+        float
+            When it was written, s on :attr:`clock`.
+        """
+        ...
+
+    def close(self) -> None:
+        """Cut the current and release the device (idempotent)."""
+        ...

@@ -63,6 +63,13 @@ class FileReference(Reference):
         return np.interp(np.asarray(t, dtype=float), self.times, self.values).astype(float)
 
     def to_dict(self) -> dict[str, Any]:
+        """The reference's description for a run's metadata.
+
+        Returns
+        -------
+        dict
+            ``type``, the number of points ``n`` and the last time ``t_end`` (s).
+        """
         return {"type": "FileReference", "n": len(self.times),
                 "t_end": self.times[-1] if self.times else 0.0}
 
@@ -72,6 +79,24 @@ def load_reference(name: str) -> tuple[Reference, float]:
 
     The CSV may have a header; the first two numeric columns are time (s, increasing) and
     reference (mm).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`REFERENCE_CHOICES`, or the path of a CSV file.
+
+    Returns
+    -------
+    reference : Reference
+        ``r(t)`` in mm (a :class:`FileReference` for a file: interpolated, held at the ends).
+    duration : float
+        The experiment's duration, or the file's last time, s.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is neither a known experiment nor a readable CSV of at least two rows
+        with finite, increasing times.
     """
     if name in REFERENCE_CHOICES:
         from smampc.experiments.suite import EXPERIMENTS
@@ -99,7 +124,13 @@ def load_reference(name: str) -> tuple[Reference, float]:
 
 
 class OpenLoop:
-    """Plays a fixed current sequence (A), ignoring the measurement (identification runs)."""
+    """Plays a fixed current sequence (A), ignoring the measurement (identification runs).
+
+    Parameters
+    ----------
+    current : array_like, shape (n,)
+        A, one value a sample; the last is held after the end.
+    """
 
     horizon = 0
 
@@ -108,9 +139,24 @@ class OpenLoop:
         self.k = 0
 
     def reset(self) -> None:
+        """Back to the first sample."""
         self.k = 0
 
     def step(self, y: float, w_future: FloatArray) -> float:
+        """The next current of the sequence.
+
+        Parameters
+        ----------
+        y : float
+            Measurement, mm (ignored).
+        w_future : ndarray
+            Reference preview, mm (ignored).
+
+        Returns
+        -------
+        float
+            A.
+        """
         u = float(self.current[min(self.k, self.current.size - 1)])
         self.k += 1
         return u
@@ -124,6 +170,30 @@ def build_controller(name: str, model: Carima, hold_current: float, i_max: float
     ``"gpc-c"`` is the same adaptive GPC generated as C (``build_step_function`` with this
     model), compiled with the host's C compiler into ``build_dir`` and started from the
     Python controller's reset state (``set_x``), so both begin identically.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`CONTROLLER_CHOICES`.
+    model : Carima
+        The start model (its ``na``, ``nb``, ``delay`` and ``dt`` set the controller's).
+    hold_current : float
+        A; the current the controller starts from.
+    i_max : float
+        A; the command limit (``u_max``).
+    build_dir : Path, optional
+        Where ``"gpc-c"`` generates and builds the C (default: a new temporary directory).
+
+    Returns
+    -------
+    controller
+        ``reset()``/``step(y, w)``/``horizon`` (a :class:`~smampc.experiments.StartFromHold`
+        or, for ``"gpc-c"``, the compiled controller started in the same state).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not one of :data:`CONTROLLER_CHOICES`.
     """
     from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings
     from smampc.experiments.suite import StartFromHold
@@ -167,7 +237,33 @@ class _CompiledStart:
 
 def compiled_like(py: Any, settings: Any, model: Carima, build_dir: Path | None,
                   *, precision: str = "double") -> Any:
-    """The generated C of ``py`` (a StartFromHold AdaptiveGpc), built and loaded (ctypes)."""
+    """The generated C of ``py`` (a StartFromHold AdaptiveGpc), built and loaded (ctypes).
+
+    Parameters
+    ----------
+    py : StartFromHold
+        The Python controller (an :class:`~smampc.adaptive.AdaptiveGpc` inside); reset here.
+    settings : AdaptiveGpcSettings
+        Its settings (the step Function is built from them and ``model``).
+    model : Carima
+        Its start model.
+    build_dir : Path or None
+        Where the C is generated (``gen/``) and built (``build/``); None: a new temporary
+        directory.
+    precision : {"double", "float"}
+        The C floating type.
+
+    Returns
+    -------
+    controller
+        ``reset()``/``step(y, w)``/``horizon``/``info``: the compiled controller, reset to
+        the Python controller's reset state.
+
+    Raises
+    ------
+    CompileError
+        If the build fails.
+    """
     from smampc.adaptive.controller import build_step_function
     from smampc.codegen import CompiledController, build_host, generate
 
@@ -182,7 +278,35 @@ def compiled_like(py: Any, settings: Any, model: Carima, build_dir: Path | None,
 
 def open_rig(spec: str, *, params: Any = None, seed: int = 0, lockstep: bool = False,
              initial_current: float = 0.0, timeout: float = 0.5) -> Rig:
-    """``"sim"`` → :class:`SimulatedRig`; ``"serial:PORT"`` → :class:`SerialRig` (pyserial)."""
+    """``"sim"`` → :class:`SimulatedRig`; ``"serial:PORT"`` → :class:`SerialRig` (pyserial).
+
+    Parameters
+    ----------
+    spec : str
+        ``"sim"`` or ``"serial:PORT"`` (e.g. ``serial:/dev/ttyACM0``).
+    params : SmaParameters, optional
+        The simulated wire's parameters.
+    seed : int
+        The simulated wire's seed.
+    lockstep : bool
+        The simulated wire on a :class:`VirtualClock`.
+    initial_current : float
+        A; the simulated drive holds it from ``start()`` until the first ``write``.
+    timeout : float
+        s; the serial link's reply timeout.
+
+    Returns
+    -------
+    Rig
+        The rig, not started.
+
+    Raises
+    ------
+    ValueError
+        If ``spec`` is neither form.
+    RigError
+        If the serial port cannot be opened.
+    """
     if spec == "sim":
         return SimulatedRig(params, seed=seed, lockstep=lockstep,
                             initial_current=initial_current)
@@ -490,6 +614,24 @@ def identify_log_main(log: Path, out: Path, *, na: int = 5, nb: int = 4, delay: 
     (``measured_mm``, else ``position_mm``, ``y_mm``, ``y``), sample-aligned as ``smampc run``
     writes them (y read at t_k, then the current written for [t_k, t_k+1)); the sample time
     is the median time step. Writes ``model.json``, ``fit.png`` and prints the fit.
+
+    Parameters
+    ----------
+    log : Path
+        The CSV log.
+    out : Path
+        Output directory (created).
+    na, nb, delay : int
+        The CARIMA structure: numbers of a- and b-coefficients and the dead time d, samples
+        (paper eqs. 14–15).
+    i_max : float
+        A; the current limit written into the model file.
+
+    Returns
+    -------
+    int
+        Exit code: 0 the model passed the model check, 1 it did not (still written), 2 an
+        unreadable or unusable log.
     """
     try:
         with Path(log).open(newline="") as fh:
@@ -545,6 +687,34 @@ def identify_rig_main(rig: str, out: Path, *, bias: float | None, amplitude: flo
     :func:`identify_log_main`. On the simulated wire without ``bias``/``amplitude``: heat
     pulses and free cooling about the hold current at 2.5 mm (the suite's excitation; the wire
     has return-point memory, see :func:`smampc.identification.heat_cool_pulses`).
+
+    Parameters
+    ----------
+    rig : str
+        ``"sim"`` or ``"serial:PORT"``.
+    out : Path
+        Output directory (``model.json``, ``fit.png``, ``identification/``).
+    bias, amplitude : float or None
+        A; the PRBS level and swing (required for a serial rig; on the simulated wire
+        derived from its settled currents when not given).
+    n_samples : int
+        Length of the experiment, samples.
+    clock : int
+        PRBS bit length, samples.
+    ts : float
+        Sample time, s.
+    seed : int
+        The simulated wire's seed.
+    lockstep : bool
+        The simulated wire on a virtual clock.
+    na, nb, delay : int
+        The CARIMA structure (paper eqs. 14–15).
+
+    Returns
+    -------
+    int
+        Exit code: 0 the model passed the model check, 1 it did not or the fit failed, 2
+        bad arguments or an unusable rig.
     """
     from smampc.identification import heat_cool_pulses, prbs
 

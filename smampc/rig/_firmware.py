@@ -35,7 +35,18 @@ __all__ = [
 
 
 def rig_sources_dir() -> Path:
-    """``templates/rig`` (located like the code generator's templates: ``SMAMPC_CODEGEN_DIR``)."""
+    """``templates/rig`` (located like the code generator's templates: ``SMAMPC_CODEGEN_DIR``).
+
+    Returns
+    -------
+    Path
+        The directory of the rig firmware's C sources.
+
+    Raises
+    ------
+    RuntimeError
+        If the sources are not there.
+    """
     path = templates_dir() / "rig"
     if not (path / "rig_firmware.c").is_file():
         raise RuntimeError(f"the rig firmware sources were not found in {path}")
@@ -207,6 +218,29 @@ def build_qemu_firmware(generated: str | os.PathLike[str], build_dir: str | os.P
     Start-up and linker script: ``codegen/cortex_m4``; UART and clock: ``rig_hal_mps2.c``.
     The link watchdog defaults to 60 s here: the emulated board has no wire to protect, and
     a loaded host may pause QEMU.
+
+    Parameters
+    ----------
+    generated : path
+        A directory written by :func:`smampc.codegen.generate`.
+    build_dir : path
+        Output directory (created).
+    link_timeout_ms : int
+        The firmware's link watchdog, ms: silence this long cuts the current.
+    dt : float, optional
+        s; the firmware's sample time (default: the one built into its sources).
+
+    Returns
+    -------
+    Path
+        The ELF.
+
+    Raises
+    ------
+    RuntimeError
+        If ``arm-none-eabi-gcc`` is missing.
+    CompileError
+        If the build fails.
     """
     src = rig_sources_dir()
     m4 = templates_dir() / "cortex_m4"
@@ -234,6 +268,16 @@ class QemuFirmware:
 
     :attr:`url` (``socket://127.0.0.1:PORT``) opens with pyserial once :meth:`connect` has
     seen QEMU listening. A context manager; :meth:`close` ends QEMU (its own process).
+
+    Parameters
+    ----------
+    elf : path
+        A firmware ELF for the board (:func:`build_qemu_firmware`).
+
+    Raises
+    ------
+    RuntimeError
+        If ``qemu-system-arm`` is missing.
     """
 
     def __init__(self, elf: str | os.PathLike[str]) -> None:
@@ -247,7 +291,23 @@ class QemuFirmware:
                                      stderr=subprocess.PIPE, text=True)
 
     def connect(self, *, timeout: float = 20.0) -> Any:
-        """A pyserial transport on the UART (retried until QEMU listens)."""
+        """A pyserial transport on the UART (retried until QEMU listens).
+
+        Parameters
+        ----------
+        timeout : float
+            s to wait for QEMU's UART.
+
+        Returns
+        -------
+        serial.Serial
+            The open ``socket://`` transport.
+
+        Raises
+        ------
+        RigError
+            If QEMU exits or its UART does not open in time.
+        """
         from smampc.rig._serial import open_port
 
         t_end = time.monotonic() + timeout
@@ -270,7 +330,18 @@ class QemuFirmware:
         self.close()
 
     def close(self, *, timeout: float = 10.0) -> str:
-        """Wait for QEMU to exit (after BYE) or end it; return its stdout (semihosting)."""
+        """Wait for QEMU to exit (after BYE) or end it.
+
+        Parameters
+        ----------
+        timeout : float
+            s to wait before ending QEMU.
+
+        Returns
+        -------
+        str
+            QEMU's stdout (the firmware's semihosting output).
+        """
         try:
             out, _ = self.proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:

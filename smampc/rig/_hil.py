@@ -79,14 +79,31 @@ def run_hil(model: Carima, hold_current: float, params: Any, reference: Referenc
     params : SmaParameters
         The simulated wire (with its initial state).
     reference : Reference
+        ``r(t)``, mm.
     duration : float
         s.
     build_dir : Path
         Generated C, builds.
     precision : {"double", "float"}
+        The firmware's C floating type.
     target : {"qemu", "host"}
+        The Cortex-M4F firmware under QEMU, or the same firmware built for this computer.
     seed : int
         Sensor-noise seed of the wire.
+
+    Returns
+    -------
+    HilReport
+        Both loops' runs and the comparison summary.
+
+    Raises
+    ------
+    ValueError
+        If ``precision`` or ``target`` is outside its set.
+    RigError
+        If the firmware cannot be started or the link fails.
+    CompileError
+        If a build fails.
     """
     from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
     from smampc.codegen import generate
@@ -209,9 +226,29 @@ def _figure(report: HilReport, path: Path) -> None:
 
 def hil_main(*, duration: float, out: Path, precision: str = "double", target: str = "qemu",
              reference: str = "sine80", seed: int = 0) -> int:
-    """``smampc hil``: exit 0 when the double build matches Python exactly (float: always 0
-    unless the loop failed) and no frame was lost; 1 otherwise; 2 on bad arguments or a
-    missing tool."""
+    """``smampc hil``: the generated controller in the firmware against Python, in lock-step.
+
+    Parameters
+    ----------
+    duration : float
+        s, > 0.
+    out : Path
+        Output directory (``hil.json``, ``hil.png``, both loops' logs).
+    precision : {"double", "float"}
+        The firmware's C floating type.
+    target : {"qemu", "host"}
+        The Cortex-M4F firmware under QEMU, or the same firmware built for this computer.
+    reference : str
+        One of :data:`~smampc.rig.REFERENCE_CHOICES` or a CSV file.
+    seed : int
+        The simulated wire's seed.
+
+    Returns
+    -------
+    int
+        Exit code: 0 when the double build matches Python exactly (float: unless the loop
+        failed) and no frame was lost; 1 otherwise; 2 on bad arguments or a missing tool.
+    """
     from smampc.experiments.suite import identify_rig
     from smampc.rig._cli import load_reference
     from smampc.rig._output import write_run

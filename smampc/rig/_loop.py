@@ -134,6 +134,26 @@ def timing_stats(timing: dict[str, FloatArray], dt: float, overrun: FloatArray,
     ``period`` is the difference of successive wake-ups; ``jitter`` is ``period − Ts``
     (``p99_abs``: the 99th percentile of its magnitude); ``wake_latency`` is wake − deadline;
     ``latency`` is write − deadline (what the overrun rule measures).
+
+    Parameters
+    ----------
+    timing : dict of str to ndarray
+        Per sample, s: at least ``deadline``, ``wake``, ``compute`` and ``lateness``
+        (:data:`TIMING_COLUMNS`).
+    dt : float
+        Sample time Ts, s.
+    overrun : array_like of bool, shape (n,)
+        Which samples overran.
+    threshold : float
+        The overrun threshold as a fraction of Ts (:attr:`OverrunPolicy.threshold`).
+
+    Returns
+    -------
+    dict
+        ``ts_s``, ``n_samples``, and p50/p99/max/mean summaries (s) of ``period_s``,
+        ``wake_latency_s``, ``compute_s``, ``latency_s``; ``jitter_s`` (``p99_abs``,
+        ``max_abs``, ``std``); ``overruns`` (``threshold_s``, ``count``, ``longest_s``,
+        ``longest_consecutive``). NaN where there are no samples.
     """
     wake = timing["wake"]
     period = np.diff(wake)

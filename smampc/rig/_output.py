@@ -25,7 +25,19 @@ MODEL_FORMAT = ("smampc-model", 1)
 
 
 def log_columns(run: RigRun) -> dict[str, FloatArray]:
-    """Every per-sample column of a run: signals (unit suffix), timing, diagnostics."""
+    """Every per-sample column of a run: signals (unit suffix), timing, diagnostics.
+
+    Parameters
+    ----------
+    run : RigRun
+        A run of :func:`~smampc.rig.run_realtime`.
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``measured_mm``, ``current_A`` …, ``t_<column>_s`` and ``diag_<name>``, in the
+        order ``log.csv`` has them.
+    """
     r = run.result
     cols: dict[str, FloatArray] = {f"{n}_{u}": np.asarray(getattr(r, n), dtype=float)
                                    for n, u in _SIGNALS}
@@ -41,6 +53,22 @@ def write_run(run: RigRun, out: Path, *, metrics: dict[str, float] | None = None
     ``log.mat`` (``scipy.io.savemat``) holds one column vector per CSV column (names with
     characters MATLAB refuses replaced by ``_``) and ``metadata_json``, the run's metadata,
     events and timing statistics as a JSON string.
+
+    Parameters
+    ----------
+    run : RigRun
+        A run of :func:`~smampc.rig.run_realtime`.
+    out : Path
+        Output directory (created).
+    metrics : dict, optional
+        Tracking metrics to write as ``metrics.json``.
+    figures : bool
+        Also ``tracking.png`` and ``timing.png``.
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     from scipy.io import savemat
 
@@ -134,6 +162,26 @@ def write_model_file(path: Path, model: Carima, *, hold_current: float, i_max: f
 
     Format ``{"format": "smampc-model", "version": 1, "model": {"a", "b", "delay", "dt"},
     "hold_current": A, "i_max": A, "source": str, "fit": {...}}``.
+
+    Parameters
+    ----------
+    path : Path
+        The file (its directory is created).
+    model : Carima
+        The model.
+    hold_current : float
+        A; the current the wire was held at (a run's bumpless start).
+    i_max : float
+        A; the drive's limit.
+    source : str
+        Where the model came from (free text).
+    fit : dict, optional
+        Fit figures (e.g. ``one_step_percent``).
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     doc = {"format": MODEL_FORMAT[0], "version": MODEL_FORMAT[1],
            "model": {"a": [float(v) for v in model.a], "b": [float(v) for v in model.b],
@@ -147,12 +195,27 @@ def write_model_file(path: Path, model: Carima, *, hold_current: float, i_max: f
 
 
 def load_model_file(path: Path) -> dict[str, Any]:
-    """Read a model file: ``{"model": Carima, "hold_current", "i_max", "source", "fit"}``.
+    """Read a model file (:func:`write_model_file`).
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+
+    Returns
+    -------
+    dict
+        ``{"model": Carima, "hold_current": A, "i_max": A, "source": str, "fit": dict}``.
 
     Raises
     ------
+    OSError
+        If the file cannot be read.
+    KeyError
+        If an entry is missing.
     ValueError
-        Not a smampc model file, or a version this smampc cannot read.
+        Not a smampc model file (or not JSON), a version this smampc cannot read, or a
+        hold current that is not finite and ≥ 0.
     """
     doc = json.loads(Path(path).read_text())
     if not isinstance(doc, dict) or doc.get("format") != MODEL_FORMAT[0]:

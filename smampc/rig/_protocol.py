@@ -99,7 +99,18 @@ _TABLE = _crc_table()
 
 
 def crc16(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE of ``data``."""
+    """CRC-16/CCITT-FALSE of ``data``.
+
+    Parameters
+    ----------
+    data : bytes
+        The bytes covered (a frame's version, type, seq, length and payload).
+
+    Returns
+    -------
+    int
+        The checksum, 0…0xFFFF.
+    """
     crc = 0xFFFF
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
@@ -117,6 +128,20 @@ class Frame:
 
 def encode_frame(type_: int, seq: int, payload: bytes = b"") -> bytes:
     """The bytes of one frame.
+
+    Parameters
+    ----------
+    type_ : int
+        Message type (:class:`Msg`), 0…255.
+    seq : int
+        Sequence number, 0…255.
+    payload : bytes
+        At most :data:`MAX_PAYLOAD` bytes.
+
+    Returns
+    -------
+    bytes
+        Sync bytes, header, payload and CRC-16.
 
     Raises
     ------
@@ -147,7 +172,18 @@ class FrameParser:
         self.oversize = 0
 
     def feed(self, data: bytes) -> list[Frame]:
-        """Append received bytes; return the complete valid frames among them, in order."""
+        """Append received bytes; return the complete valid frames among them, in order.
+
+        Parameters
+        ----------
+        data : bytes
+            Bytes as they arrived (any split of the stream).
+
+        Returns
+        -------
+        list of Frame
+            The frames completed by ``data`` (a partial frame waits for more bytes).
+        """
         self._buf += data
         out: list[Frame] = []
         buf = self._buf
@@ -183,14 +219,50 @@ class FrameParser:
 
 
 def encode_command(value: float, mode: int = MODE_CURRENT) -> bytes:
-    """COMMAND payload: mode and value (A or duty)."""
+    """COMMAND payload: mode and value (A or duty).
+
+    Parameters
+    ----------
+    value : float
+        A (current mode) or the PWM duty, 0…1.
+    mode : int
+        :data:`MODE_CURRENT` or :data:`MODE_PWM`.
+
+    Returns
+    -------
+    bytes
+        The payload.
+
+    Raises
+    ------
+    ValueError
+        If ``mode`` is neither.
+    """
     if mode not in (MODE_CURRENT, MODE_PWM):
         raise ValueError(f"mode={mode!r} must be 0 (current) or 1 (PWM duty)")
     return struct.pack("<Bd", mode, float(value))
 
 
 def encode_sample(y: float, w: Any) -> bytes:
-    """SAMPLE payload: measurement (mm) and the reference preview (mm)."""
+    """SAMPLE payload: measurement (mm) and the reference preview (mm).
+
+    Parameters
+    ----------
+    y : float
+        Measurement, mm.
+    w : iterable of float
+        Reference preview, mm.
+
+    Returns
+    -------
+    bytes
+        The payload.
+
+    Raises
+    ------
+    ValueError
+        If the preview does not fit into one frame.
+    """
     ws = [float(v) for v in w]
     if len(ws) > (MAX_PAYLOAD - 9) // 8:
         raise ValueError(f"preview of {len(ws)} values; at most {(MAX_PAYLOAD - 9) // 8}")
@@ -198,7 +270,24 @@ def encode_sample(y: float, w: Any) -> bytes:
 
 
 def decode_hello_ack(p: bytes) -> dict[str, Any]:
-    """HELLO_ACK payload → dict (``version``, ``role``, ``nw``, ``timeout_ms``, …)."""
+    """HELLO_ACK payload → dict.
+
+    Parameters
+    ----------
+    p : bytes
+        The payload of a HELLO_ACK frame (40 bytes).
+
+    Returns
+    -------
+    dict
+        ``version``, ``role``, ``nw``, ``timeout_ms``, ``adc_bits``, ``modes``, ``i_max``
+        (A), ``name``, ``dt_us`` (µs).
+
+    Raises
+    ------
+    ValueError
+        If ``p`` is not 40 bytes long.
+    """
     if len(p) != 40:
         raise ValueError(f"HELLO_ACK payload has {len(p)} bytes; 40 expected")
     ver, role, nw, timeout_ms, adc_bits, modes, _, i_max, name, dt_us = struct.unpack(
@@ -209,8 +298,24 @@ def decode_hello_ack(p: bytes) -> dict[str, Any]:
 
 
 def decode_measurement(p: bytes) -> dict[str, Any]:
-    """MEASUREMENT payload → dict (``ack``, ``flags``, ``adc``, ``t_us``, ``y``, ``ohm``,
-    ``applied``; fields whose flag is clear are NaN/None)."""
+    """MEASUREMENT payload → dict.
+
+    Parameters
+    ----------
+    p : bytes
+        The payload of a MEASUREMENT frame (32 bytes).
+
+    Returns
+    -------
+    dict
+        ``ack``, ``flags``, ``adc``, ``t_us`` (µs), ``y`` (mm), ``ohm`` (Ω), ``applied``
+        (A), ``cut``, ``clamped``; fields whose flag is clear are NaN/None.
+
+    Raises
+    ------
+    ValueError
+        If ``p`` is not 32 bytes long.
+    """
     if len(p) != 32:
         raise ValueError(f"MEASUREMENT payload has {len(p)} bytes; 32 expected")
     ack, flags, adc, t_us, y, ohm, applied = struct.unpack("<BBHIddd", p)
@@ -221,7 +326,23 @@ def decode_measurement(p: bytes) -> dict[str, Any]:
 
 
 def decode_control(p: bytes) -> dict[str, Any]:
-    """CONTROL payload → dict (``ack``, ``status``, ``t_us``, ``compute_us``, ``u``, ``cut``)."""
+    """CONTROL payload → dict.
+
+    Parameters
+    ----------
+    p : bytes
+        The payload of a CONTROL frame (19 bytes).
+
+    Returns
+    -------
+    dict
+        ``ack``, ``status``, ``t_us`` and ``compute_us`` (µs), ``u`` (A), ``cut``.
+
+    Raises
+    ------
+    ValueError
+        If ``p`` is not 19 bytes long.
+    """
     if len(p) != 19:
         raise ValueError(f"CONTROL payload has {len(p)} bytes; 19 expected")
     ack, status, t_us, compute_us, u, cut = struct.unpack("<BBIIdB", p)
@@ -230,8 +351,23 @@ def decode_control(p: bytes) -> dict[str, Any]:
 
 
 def decode_heartbeat_ack(p: bytes) -> dict[str, Any]:
-    """HEARTBEAT_ACK payload → dict (``ack``, ``flags``, ``t_us``, ``crc_errors``, ``lost``,
-    ``frames``)."""
+    """HEARTBEAT_ACK payload → dict.
+
+    Parameters
+    ----------
+    p : bytes
+        The payload of a HEARTBEAT_ACK frame (18 bytes).
+
+    Returns
+    -------
+    dict
+        ``ack``, ``flags``, ``t_us`` (µs), ``crc_errors``, ``lost``, ``frames``.
+
+    Raises
+    ------
+    ValueError
+        If ``p`` is not 18 bytes long.
+    """
     if len(p) != 18:
         raise ValueError(f"HEARTBEAT_ACK payload has {len(p)} bytes; 18 expected")
     ack, flags, t_us, crc_errors, lost, frames = struct.unpack("<BBIIII", p)

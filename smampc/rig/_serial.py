@@ -24,6 +24,20 @@ __all__ = ["FirmwareController", "Link", "SerialRig", "open_port"]
 def open_port(port: str, *, baudrate: int = 115200, timeout: float = 0.5) -> Any:
     """Open ``port`` with pyserial (``serial.serial_for_url``: paths and URLs).
 
+    Parameters
+    ----------
+    port : str
+        A device path (``/dev/ttyACM0``) or a pyserial URL (``socket://host:port``).
+    baudrate : int
+        Bits per second.
+    timeout : float
+        Read timeout, s.
+
+    Returns
+    -------
+    serial.Serial
+        The open port.
+
     Raises
     ------
     RigError
@@ -70,7 +84,25 @@ class Link:
         self._timeout: float | None = None
 
     def send(self, type_: int, payload: bytes = b"") -> int:
-        """Send a request; return its sequence number (no reply awaited)."""
+        """Send a request (no reply awaited).
+
+        Parameters
+        ----------
+        type_ : int
+            Message type (a protocol ``Msg`` code).
+        payload : bytes
+            The request's payload.
+
+        Returns
+        -------
+        int
+            Its sequence number (0…255).
+
+        Raises
+        ------
+        RigError
+            If the link is closed.
+        """
         seq = self._seq
         self._seq = (seq + 1) & 0xFF
         try:
@@ -82,6 +114,22 @@ class Link:
 
     def request(self, type_: int, payload: bytes, reply: int, timeout: float) -> P.Frame:
         """Send a request and wait for the reply of type ``reply`` that acknowledges it.
+
+        Parameters
+        ----------
+        type_ : int
+            Request message type.
+        payload : bytes
+            The request's payload.
+        reply : int
+            The expected reply's message type.
+        timeout : float
+            s.
+
+        Returns
+        -------
+        Frame
+            The reply (its ``seq`` acknowledges the request).
 
         Raises
         ------
@@ -171,9 +219,11 @@ class SerialRig:
     port : str or object
         A pyserial port name or URL, or an open transport.
     baudrate : int
+        Bits per second.
     timeout : float
         Reply timeout, s.
     mode : {"current", "pwm"}
+        Command the current (A) or the PWM duty ``u / i_max``.
     clock : Clock, optional
         Default :class:`MonotonicClock`.
 
@@ -211,7 +261,19 @@ class SerialRig:
         self.write(0.0)
 
     def heartbeat(self) -> dict[str, Any]:
-        """The device's counters: ``crc_errors``, ``lost`` requests, ``frames``, ``t_us``."""
+        """The device's link counters (HEARTBEAT).
+
+        Returns
+        -------
+        dict
+            ``crc_errors``, ``lost`` requests, ``frames``, ``t_us`` (µs, device clock),
+            ``ack``, ``flags``.
+
+        Raises
+        ------
+        RigTimeout
+            No reply within the timeout.
+        """
         f = self.link.request(P.Msg.HEARTBEAT, b"", P.Msg.HEARTBEAT_ACK, self.timeout)
         return P.decode_heartbeat_ack(f.payload)
 
@@ -230,7 +292,19 @@ class SerialRig:
         raise exc
 
     def read(self) -> RigSample:
-        """READ → the latest measurement (``time``: when the reply arrived)."""
+        """READ → the latest measurement.
+
+        Returns
+        -------
+        RigSample
+            Position (mm), ADC code, resistance (Ω), applied current (A); ``time``: when the
+            reply arrived.
+
+        Raises
+        ------
+        RigTimeout
+            No reply within the timeout (a 0 A command is sent first, best effort).
+        """
         try:
             f = self.link.request(P.Msg.READ, b"", P.Msg.MEASUREMENT, self.timeout)
         except RigTimeout as exc:
@@ -238,7 +312,23 @@ class SerialRig:
         return self._measurement(f, self.clock.now())
 
     def write(self, current: float) -> float:
-        """COMMAND ``current`` (A; non-finite → 0); returns the time it was sent."""
+        """COMMAND a current.
+
+        Parameters
+        ----------
+        current : float
+            A; clamped into ``[0, i_max]``, non-finite → 0.
+
+        Returns
+        -------
+        float
+            When it was sent, s on :attr:`clock`.
+
+        Raises
+        ------
+        RigTimeout
+            No acknowledgement within the timeout (a 0 A command is sent, best effort).
+        """
         u = float(current)
         u = min(max(u, 0.0), self.i_max) if math.isfinite(u) else 0.0
         if self.mode == "pwm":
@@ -271,7 +361,13 @@ class SerialRig:
         self.link.close()
 
     def describe(self) -> dict[str, Any]:
-        """Metadata for the log."""
+        """Metadata for the log.
+
+        Returns
+        -------
+        dict
+            ``rig``, the firmware's HELLO information, ``stale_replies``, ``cuts_reported``.
+        """
         return {"rig": f"serial:{self.port}", "firmware": self.info,
                 "stale_replies": self.link.stale, "cuts_reported": self.cuts}
 
@@ -284,6 +380,21 @@ class FirmwareController:
     through the serial link. The firmware's controller starts from its generated initial
     state when the firmware boots; it cannot be reset over the link, so :meth:`reset` is
     accepted only before the first step.
+
+    Parameters
+    ----------
+    transport : object
+        The link's byte transport (an open pyserial port or ``socket://`` connection).
+    timeout : float
+        Reply timeout, s, in (0, 600].
+    name : str
+        For messages.
+
+    Raises
+    ------
+    RigError
+        Nothing answers, or the device is not the controller firmware of this protocol
+        version.
 
     Attributes
     ----------
@@ -308,7 +419,27 @@ class FirmwareController:
             raise RigError("the firmware's controller can only be reset by restarting it")
 
     def step(self, y: float, w_future: Any) -> float:
-        """One sample on the device: ``y`` (mm), ``w_future`` (NW values, mm) → command (A)."""
+        """One sample on the device.
+
+        Parameters
+        ----------
+        y : float
+            Measurement, mm.
+        w_future : array_like, shape (NW,)
+            Reference preview, mm.
+
+        Returns
+        -------
+        float
+            The device's command, A.
+
+        Raises
+        ------
+        ValueError
+            If ``w_future`` does not have NW values.
+        RigTimeout
+            No CONTROL reply within the timeout.
+        """
         w = np.asarray(w_future, dtype=float)
         if w.shape != (self.nw,):
             raise ValueError(f"w_future has shape {w.shape}; the firmware needs ({self.nw},)")
@@ -321,7 +452,19 @@ class FirmwareController:
         return float(c["u"])
 
     def heartbeat(self) -> dict[str, Any]:
-        """The device's counters (``crc_errors``, ``lost``, ``frames``)."""
+        """The device's link counters (HEARTBEAT).
+
+        Returns
+        -------
+        dict
+            ``crc_errors``, ``lost``, ``frames``, ``t_us`` (µs, device clock), ``ack``,
+            ``flags``.
+
+        Raises
+        ------
+        RigTimeout
+            No reply within the timeout.
+        """
         f = self.link.request(P.Msg.HEARTBEAT, b"", P.Msg.HEARTBEAT_ACK, self.timeout)
         return P.decode_heartbeat_ack(f.payload)
 

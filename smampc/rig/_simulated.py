@@ -119,7 +119,19 @@ class SimulatedRig:
         self.writes = 0
 
     def read(self) -> RigSample:
-        """The measurement now (the plant integrated up to now first)."""
+        """The measurement now (the plant integrated up to now first).
+
+        Returns
+        -------
+        RigSample
+            Position (mm) with sensor noise, its ADC code, resistance (Ω), applied current
+            (A) and, for the log only, the simulator's true state.
+
+        Raises
+        ------
+        RigError
+            If the rig is closed or not started.
+        """
         self._check_open()
         t = self.clock.now()
         self._advance(t)
@@ -133,7 +145,23 @@ class SimulatedRig:
         )
 
     def write(self, current: float) -> float:
-        """Apply ``current`` (A, clamped into ``[0, i_max]``; non-finite → 0) from now on."""
+        """Apply a current from now on.
+
+        Parameters
+        ----------
+        current : float
+            A; clamped into ``[0, i_max]``, non-finite → 0.
+
+        Returns
+        -------
+        float
+            When it was written, s on :attr:`clock`.
+
+        Raises
+        ------
+        RigError
+            If the rig is closed or not started.
+        """
         self._check_open()
         t = self.clock.now()
         if self._pending is not None:
@@ -159,7 +187,13 @@ class SimulatedRig:
         self._closed = True
 
     def describe(self) -> dict[str, Any]:
-        """Metadata for the log."""
+        """Metadata for the log.
+
+        Returns
+        -------
+        dict
+            ``rig``, ``lockstep``, ``seed``, ``clock``.
+        """
         return {"rig": "sim", "lockstep": self.lockstep, "seed": self.seed,
                 "clock": getattr(self.clock, "name", type(self.clock).__name__)}
 
