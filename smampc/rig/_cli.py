@@ -63,6 +63,13 @@ class FileReference(Reference):
         return np.interp(np.asarray(t, dtype=float), self.times, self.values).astype(float)
 
     def to_dict(self) -> dict[str, Any]:
+        """The reference's description for a run's metadata.
+
+        Returns
+        -------
+        dict
+            ``type``, the number of points ``n`` and the last time ``t_end`` (s).
+        """
         return {"type": "FileReference", "n": len(self.times),
                 "t_end": self.times[-1] if self.times else 0.0}
 
@@ -72,6 +79,24 @@ def load_reference(name: str) -> tuple[Reference, float]:
 
     The CSV may have a header; the first two numeric columns are time (s, increasing) and
     reference (mm).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`REFERENCE_CHOICES`, or the path of a CSV file.
+
+    Returns
+    -------
+    reference : Reference
+        ``r(t)`` in mm (a :class:`FileReference` for a file: interpolated, held at the ends).
+    duration : float
+        The experiment's duration, or the file's last time, s.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is neither a known experiment nor a readable CSV of at least two rows
+        with finite, increasing times.
     """
     if name in REFERENCE_CHOICES:
         from smampc.experiments.suite import EXPERIMENTS
@@ -99,7 +124,13 @@ def load_reference(name: str) -> tuple[Reference, float]:
 
 
 class OpenLoop:
-    """Plays a fixed current sequence (A), ignoring the measurement (identification runs)."""
+    """Plays a fixed current sequence (A), ignoring the measurement (identification runs).
+
+    Parameters
+    ----------
+    current : array_like, shape (n,)
+        A, one value a sample; the last is held after the end.
+    """
 
     horizon = 0
 
@@ -108,9 +139,24 @@ class OpenLoop:
         self.k = 0
 
     def reset(self) -> None:
+        """Back to the first sample."""
         self.k = 0
 
     def step(self, y: float, w_future: FloatArray) -> float:
+        """The next current of the sequence.
+
+        Parameters
+        ----------
+        y : float
+            Measurement, mm (ignored).
+        w_future : ndarray
+            Reference preview, mm (ignored).
+
+        Returns
+        -------
+        float
+            A.
+        """
         u = float(self.current[min(self.k, self.current.size - 1)])
         self.k += 1
         return u
@@ -124,6 +170,30 @@ def build_controller(name: str, model: Carima, hold_current: float, i_max: float
     ``"gpc-c"`` is the same adaptive GPC generated as C (``build_step_function`` with this
     model), compiled with the host's C compiler into ``build_dir`` and started from the
     Python controller's reset state (``set_x``), so both begin identically.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`CONTROLLER_CHOICES`.
+    model : Carima
+        The start model (its ``na``, ``nb``, ``delay`` and ``dt`` set the controller's).
+    hold_current : float
+        A; the current the controller starts from.
+    i_max : float
+        A; the command limit (``u_max``).
+    build_dir : Path, optional
+        Where ``"gpc-c"`` generates and builds the C (default: a new temporary directory).
+
+    Returns
+    -------
+    controller
+        ``reset()``/``step(y, w)``/``horizon`` (a :class:`~smampc.experiments.StartFromHold`
+        or, for ``"gpc-c"``, the compiled controller started in the same state).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not one of :data:`CONTROLLER_CHOICES`.
     """
     from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings
     from smampc.experiments.suite import StartFromHold
@@ -167,7 +237,33 @@ class _CompiledStart:
 
 def compiled_like(py: Any, settings: Any, model: Carima, build_dir: Path | None,
                   *, precision: str = "double") -> Any:
-    """The generated C of ``py`` (a StartFromHold AdaptiveGpc), built and loaded (ctypes)."""
+    """The generated C of ``py`` (a StartFromHold AdaptiveGpc), built and loaded (ctypes).
+
+    Parameters
+    ----------
+    py : StartFromHold
+        The Python controller (an :class:`~smampc.adaptive.AdaptiveGpc` inside); reset here.
+    settings : AdaptiveGpcSettings
+        Its settings (the step Function is built from them and ``model``).
+    model : Carima
+        Its start model.
+    build_dir : Path or None
+        Where the C is generated (``gen/``) and built (``build/``); None: a new temporary
+        directory.
+    precision : {"double", "float"}
+        The C floating type.
+
+    Returns
+    -------
+    controller
+        ``reset()``/``step(y, w)``/``horizon``/``info``: the compiled controller, reset to
+        the Python controller's reset state.
+
+    Raises
+    ------
+    CompileError
+        If the build fails.
+    """
     from smampc.adaptive.controller import build_step_function
     from smampc.codegen import CompiledController, build_host, generate
 
@@ -182,7 +278,35 @@ def compiled_like(py: Any, settings: Any, model: Carima, build_dir: Path | None,
 
 def open_rig(spec: str, *, params: Any = None, seed: int = 0, lockstep: bool = False,
              initial_current: float = 0.0, timeout: float = 0.5) -> Rig:
-    """``"sim"`` → :class:`SimulatedRig`; ``"serial:PORT"`` → :class:`SerialRig` (pyserial)."""
+    """``"sim"`` → :class:`SimulatedRig`; ``"serial:PORT"`` → :class:`SerialRig` (pyserial).
+
+    Parameters
+    ----------
+    spec : str
+        ``"sim"`` or ``"serial:PORT"`` (e.g. ``serial:/dev/ttyACM0``).
+    params : SmaParameters, optional
+        The simulated wire's parameters.
+    seed : int
+        The simulated wire's seed.
+    lockstep : bool
+        The simulated wire on a :class:`VirtualClock`.
+    initial_current : float
+        A; the simulated drive holds it from ``start()`` until the first ``write``.
+    timeout : float
+        s; the serial link's reply timeout.
+
+    Returns
+    -------
+    Rig
+        The rig, not started.
+
+    Raises
+    ------
+    ValueError
+        If ``spec`` is neither form.
+    RigError
+        If the serial port cannot be opened.
+    """
     if spec == "sim":
         return SimulatedRig(params, seed=seed, lockstep=lockstep,
                             initial_current=initial_current)
@@ -212,83 +336,207 @@ def _summary_line(run: RigRun) -> str:
             f"{100 * s['cpu']['loop_fraction']:.1f} % of a core; {s['scheduling']}")
 
 
+class _Exit(Exception):
+    """Leave a command with ``code`` after writing ``message`` to stderr."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+@dataclass(frozen=True)
+class _RunModel:
+    """The model a run's controller starts from, its hold current and limit (A), and the
+    simulated wire's parameters (None for a serial rig)."""
+
+    model: Carima
+    hold: float
+    i_max: float
+    params: Any
+
+
+def _check_run_arguments(*, rig: str, controller: str, reference: str,
+                         duration: float | None, model_file: str | Path | None
+                         ) -> tuple[Reference, float]:
+    """Stage 1 of ``smampc run``: the reference and the run's duration (s); every argument
+    checked before anything is written.
+
+    Raises
+    ------
+    ValueError
+        An unknown reference or controller, a duration that is not > 0, or a serial rig
+        without a model file (or with ``--model start``).
+    """
+    ref, ref_duration = load_reference(reference)
+    dur = ref_duration if duration is None else float(duration)
+    if not (math.isfinite(dur) and dur > 0):
+        raise ValueError(f"duration={duration!r} must be > 0 s")
+    if controller not in CONTROLLER_CHOICES:
+        raise ValueError(f"controller={controller!r} is not one of {CONTROLLER_CHOICES}")
+    if rig != "sim" and model_file is None:
+        raise ValueError("a serial rig needs --model FILE (write one with 'smampc identify "
+                         "--rig ...' or 'smampc identify --log ...')")
+    if rig != "sim" and str(model_file) == "start":
+        raise ValueError("--model start is for the simulated rig only")
+    return ref, dur
+
+
+def _start_model(ts: float | None) -> _RunModel:
+    """``--model start``: no identification, the adaptive controller's default start-up model
+    at Ts (s), from 0 A."""
+    from smampc.adaptive.controller import AdaptiveGpcSettings, default_start_model
+    from smampc.plant import SmaParameters
+
+    p = SmaParameters() if ts is None else SmaParameters(dt=ts)
+    model = default_start_model(AdaptiveGpcSettings(dt=p.dt, u_max=p.i_max))
+    return _RunModel(model, 0.0, p.i_max, p)
+
+
+def _file_model(model_file: str | Path, rig: str) -> _RunModel:
+    """``--model FILE``: the model, hold current and limit a model file holds (the simulated
+    wire, if that is the rig, at the model's Ts)."""
+    try:
+        mf = load_model_file(Path(model_file))
+    except (OSError, ValueError, KeyError) as exc:
+        raise _Exit(2, f"smampc run: --model {model_file}: {exc}") from exc
+    params = None
+    if rig == "sim":
+        from smampc.plant import SmaParameters
+
+        params = SmaParameters(dt=mf["model"].dt)
+    return _RunModel(mf["model"], mf["hold_current"], mf["i_max"], params)
+
+
+def _identified_model(out: Path, *, ts: float | None, seed: int, quiet: bool) -> _RunModel:
+    """No model given, the simulated wire: the identification experiment first
+    (:func:`smampc.experiments.suite.identify_rig`), its model written to ``model.json``."""
+    from smampc.experiments.suite import IdentificationSettings, identify_rig
+    from smampc.plant import SmaParameters
+
+    p = SmaParameters() if ts is None else SmaParameters(dt=ts)
+    scale = max(1, round(0.1 / p.dt))
+    ident = IdentificationSettings(n_samples=1200 * scale, clock=20 * scale)
+    if not quiet:
+        print(f"identifying the simulated wire (Ts = {p.dt:g} s) ...", file=sys.stderr)
+    try:
+        ir = identify_rig(p, seed=seed, settings=ident)
+    except ValueError as exc:  # IdentificationError included
+        raise _Exit(1, f"smampc run: identification of the simulated wire failed: {exc} (use "
+                       "--model FILE, or --model start for the default start-up model)"
+                    ) from exc
+    write_model_file(out / "model.json", ir.model, hold_current=ir.hold_current, i_max=p.i_max,
+                     source=f"identify_rig on the simulated wire (seed {seed})",
+                     fit={"one_step_percent": ir.fit.fit,
+                          "free_run_percent": ir.fit.fit_simulation})
+    return _RunModel(ir.model, ir.hold_current, p.i_max, ir.initial_params)
+
+
+def _run_model(out: Path, *, rig: str, model_file: str | Path | None, ts: float | None,
+               seed: int, quiet: bool) -> _RunModel:
+    """Stage 2 of ``smampc run``: the start model from ``--model start``, a model file, or
+    (no ``--model``) the identification of the simulated wire."""
+    if model_file is not None and str(model_file) == "start":
+        return _start_model(ts)
+    if model_file is not None:
+        return _file_model(model_file, rig)
+    return _identified_model(out, ts=ts, seed=seed, quiet=quiet)
+
+
+def _report_run(run: RigRun, out: Path, *, figures: bool) -> None:
+    """Stage 4 of ``smampc run``: the metrics, the log and figures in ``out``, the summary."""
+    from smampc.metrics import compute_metrics
+
+    try:
+        metrics = compute_metrics(run.result)
+    except (ValueError, ZeroDivisionError):
+        metrics = {}
+    write_run(run, out, metrics=metrics, figures=figures)
+    print(_summary_line(run))
+    print(f"wrote {out}/log.csv, log.mat, timing.json, events.json"
+          f"{', tracking.png, timing.png' if figures else ''}")
+
+
 def run_main(*, rig: str, controller: str, reference: str, duration: float | None,
              out: Path, model_file: str | Path | None = None, ts: float | None = None,
              seed: int = 0, lockstep: bool = False, hold_current: float | None = None,
              figures: bool = True, quiet: bool = False,
              realtime_priority: int | None = None) -> int:
-    """``smampc run``: returns the exit code (0 done, 1 stopped by an overrun latch, 2 bad
-    arguments or an unusable rig)."""
-    from smampc.metrics import compute_metrics
+    """``smampc run``: a controller on a rig in real time, logged to ``out``.
 
+    The stages: check the arguments, get the start model (``--model start``, a model file,
+    or the identification of the simulated wire), build the controller and open the rig,
+    run :func:`~smampc.rig.run_realtime`, write the log, figures and ``timing.json``.
+
+    Parameters
+    ----------
+    rig : str
+        ``"sim"`` (the simulated wire in wall-clock time) or ``"serial:PORT"``.
+    controller : str
+        One of :data:`CONTROLLER_CHOICES`.
+    reference : str
+        One of :data:`REFERENCE_CHOICES` or a CSV file ``t_s, r_mm``.
+    duration : float or None
+        s; None: the experiment's (or the CSV's last time).
+    out : Path
+        Output directory (created).
+    model_file : str or Path, optional
+        A model file (``smampc identify``), or ``"start"`` (simulated rig only): the
+        adaptive controller's default start-up model. Required for a serial rig; without
+        it the simulated wire is identified first.
+    ts : float, optional
+        Sample time of the simulated wire, s (with ``--model start`` or identification).
+    seed : int
+        Seed of the simulated wire (and its identification).
+    lockstep : bool
+        Simulated rig on a virtual clock (deterministic, not wall-clock).
+    hold_current : float, optional
+        A; the bumpless start current (default: the model's hold current).
+    figures : bool
+        Write ``tracking.png`` and ``timing.png``.
+    quiet : bool
+        No progress line or messages on stderr (errors still are).
+    realtime_priority : int, optional
+        ``SCHED_FIFO`` priority of the loop (see :func:`~smampc.rig.run_realtime`).
+
+    Returns
+    -------
+    int
+        Exit code: 0 done, 1 stopped by an overrun latch (or the simulated wire's
+        identification failed), 2 bad arguments or an unusable rig.
+    """
     try:
-        ref, ref_duration = load_reference(reference)
-        dur = ref_duration if duration is None else float(duration)
-        if not (math.isfinite(dur) and dur > 0):
-            raise ValueError(f"duration={duration!r} must be > 0 s")
-        if controller not in CONTROLLER_CHOICES:
-            raise ValueError(f"controller={controller!r} is not one of {CONTROLLER_CHOICES}")
-        if rig != "sim" and model_file is None:
-            raise ValueError("a serial rig needs --model FILE (write one with 'smampc identify "
-                             "--rig ...' or 'smampc identify --log ...')")
-        if rig != "sim" and str(model_file) == "start":
-            raise ValueError("--model start is for the simulated rig only")
+        ref, dur = _check_run_arguments(rig=rig, controller=controller, reference=reference,
+                                        duration=duration, model_file=model_file)
     except ValueError as exc:
         print(f"smampc run: {exc}", file=sys.stderr)
         return 2
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    params = None
-    if model_file is not None and str(model_file) == "start":
-        # no identification: the adaptive controller's default start-up model at Ts
-        from smampc.adaptive.controller import AdaptiveGpcSettings, default_start_model
-        from smampc.plant import SmaParameters
-
-        p = SmaParameters() if ts is None else SmaParameters(dt=ts)
-        model = default_start_model(AdaptiveGpcSettings(dt=p.dt, u_max=p.i_max))
-        hold, i_max, params = 0.0, p.i_max, p
-    elif model_file is not None:
-        try:
-            mf = load_model_file(Path(model_file))
-        except (OSError, ValueError, KeyError) as exc:
-            print(f"smampc run: --model {model_file}: {exc}", file=sys.stderr)
-            return 2
-        model, hold, i_max = mf["model"], mf["hold_current"], mf["i_max"]
-        if rig == "sim":
-            from smampc.plant import SmaParameters
-
-            params = SmaParameters(dt=model.dt)
-    else:  # the simulated wire: the identification experiment first (smampc.experiments.suite)
-        from smampc.experiments.suite import IdentificationSettings, identify_rig
-        from smampc.plant import SmaParameters
-
-        p = SmaParameters() if ts is None else SmaParameters(dt=ts)
-        scale = max(1, round(0.1 / p.dt))
-        ident = IdentificationSettings(n_samples=1200 * scale, clock=20 * scale)
-        if not quiet:
-            print(f"identifying the simulated wire (Ts = {p.dt:g} s) ...", file=sys.stderr)
-        try:
-            ir = identify_rig(p, seed=seed, settings=ident)
-        except ValueError as exc:  # IdentificationError included
-            print(f"smampc run: identification of the simulated wire failed: {exc} (use "
-                  "--model FILE, or --model start for the default start-up model)",
-                  file=sys.stderr)
-            return 1
-        model, hold, i_max, params = ir.model, ir.hold_current, p.i_max, ir.initial_params
-        write_model_file(out / "model.json", model, hold_current=hold, i_max=i_max,
-                         source=f"identify_rig on the simulated wire (seed {seed})",
-                         fit={"one_step_percent": ir.fit.fit,
-                              "free_run_percent": ir.fit.fit_simulation})
-    if hold_current is not None:
-        hold = float(hold_current)
-    dt = model.dt
     try:
-        ctrl = build_controller(controller, model, hold, i_max, build_dir=out / "c_build")
-        the_rig = open_rig(rig, params=params, seed=seed, lockstep=lockstep,
+        start = _run_model(out, rig=rig, model_file=model_file, ts=ts, seed=seed, quiet=quiet)
+        return _run_on_rig(start, out, rig=rig, controller=controller, ref=ref, dur=dur,
+                           seed=seed, lockstep=lockstep, hold_current=hold_current,
+                           figures=figures, quiet=quiet, realtime_priority=realtime_priority)
+    except _Exit as stop:
+        print(stop.message, file=sys.stderr)
+        return stop.code
+
+
+def _run_on_rig(start: _RunModel, out: Path, *, rig: str, controller: str, ref: Reference,
+                dur: float, seed: int, lockstep: bool, hold_current: float | None,
+                figures: bool, quiet: bool, realtime_priority: int | None) -> int:
+    """Stage 3 of ``smampc run``: build the controller, open the rig, run it, report; the
+    exit code (1 when the overrun latch stopped the run)."""
+    hold = start.hold if hold_current is None else float(hold_current)
+    try:
+        ctrl = build_controller(controller, start.model, hold, start.i_max,
+                                build_dir=out / "c_build")
+        the_rig = open_rig(rig, params=start.params, seed=seed, lockstep=lockstep,
                            initial_current=hold)
     except (RigError, ValueError, RuntimeError, OSError) as exc:
-        print(f"smampc run: {exc}", file=sys.stderr)
-        return 2
+        raise _Exit(2, f"smampc run: {exc}") from exc
+    dt = start.model.dt
     if not quiet:
         print(f"running {controller} on {rig} at Ts = {dt:g} s for {dur:g} s "
               "(Ctrl-C stops: current cut first, log kept)", file=sys.stderr)
@@ -298,20 +546,12 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
                            realtime_priority=realtime_priority,
                            controller_name=controller, seed=seed, hold_current=hold)
     except RigError as exc:
-        print(f"\nsmampc run: {exc} (current cut)", file=sys.stderr)
-        return 2
+        raise _Exit(2, f"\nsmampc run: {exc} (current cut)") from exc
     finally:
         the_rig.close()
     if not quiet:
         sys.stderr.write("\n")
-    try:
-        metrics = compute_metrics(run.result)
-    except (ValueError, ZeroDivisionError):
-        metrics = {}
-    write_run(run, out, metrics=metrics, figures=figures)
-    print(_summary_line(run))
-    print(f"wrote {out}/log.csv, log.mat, timing.json, events.json"
-          f"{', tracking.png, timing.png' if figures else ''}")
+    _report_run(run, out, figures=figures)
     return 1 if run.stats["overruns"]["latched"] else 0
 
 
@@ -374,6 +614,24 @@ def identify_log_main(log: Path, out: Path, *, na: int = 5, nb: int = 4, delay: 
     (``measured_mm``, else ``position_mm``, ``y_mm``, ``y``), sample-aligned as ``smampc run``
     writes them (y read at t_k, then the current written for [t_k, t_k+1)); the sample time
     is the median time step. Writes ``model.json``, ``fit.png`` and prints the fit.
+
+    Parameters
+    ----------
+    log : Path
+        The CSV log.
+    out : Path
+        Output directory (created).
+    na, nb, delay : int
+        The CARIMA structure: numbers of a- and b-coefficients and the dead time d, samples
+        (paper eqs. 14–15).
+    i_max : float
+        A; the current limit written into the model file.
+
+    Returns
+    -------
+    int
+        Exit code: 0 the model passed the model check, 1 it did not (still written), 2 an
+        unreadable or unusable log.
     """
     try:
         with Path(log).open(newline="") as fh:
@@ -429,6 +687,34 @@ def identify_rig_main(rig: str, out: Path, *, bias: float | None, amplitude: flo
     :func:`identify_log_main`. On the simulated wire without ``bias``/``amplitude``: heat
     pulses and free cooling about the hold current at 2.5 mm (the suite's excitation; the wire
     has return-point memory, see :func:`smampc.identification.heat_cool_pulses`).
+
+    Parameters
+    ----------
+    rig : str
+        ``"sim"`` or ``"serial:PORT"``.
+    out : Path
+        Output directory (``model.json``, ``fit.png``, ``identification/``).
+    bias, amplitude : float or None
+        A; the PRBS level and swing (required for a serial rig; on the simulated wire
+        derived from its settled currents when not given).
+    n_samples : int
+        Length of the experiment, samples.
+    clock : int
+        PRBS bit length, samples.
+    ts : float
+        Sample time, s.
+    seed : int
+        The simulated wire's seed.
+    lockstep : bool
+        The simulated wire on a virtual clock.
+    na, nb, delay : int
+        The CARIMA structure (paper eqs. 14–15).
+
+    Returns
+    -------
+    int
+        Exit code: 0 the model passed the model check, 1 it did not or the fit failed, 2
+        bad arguments or an unusable rig.
     """
     from smampc.identification import heat_cool_pulses, prbs
 
