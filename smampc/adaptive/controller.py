@@ -470,7 +470,7 @@ class AdaptiveGpc:
         self.initial_model = initial_model
         self.graph = _graph(s)
         self.layout = self.graph.layout
-        from smampc.codegen._native import StepBackend  # (smampc.codegen imports this module)
+        from smampc.codegen import StepBackend  # lazily: smampc.codegen imports this module
 
         # the graph's Functions, evaluated as compiled C where a compiler is present, else by
         # CasADi — the same numbers to the bit (``backend`` names the one in use)
@@ -805,7 +805,7 @@ class AdaptiveGpc:
     @property
     def backend(self) -> str:
         """``"compiled"`` or ``"casadi"``: what evaluates the graph now (the step, or for
-        ``law="qp"`` the halves around OSQP; :class:`smampc.codegen._native.StepBackend`,
+        ``law="qp"`` the halves around OSQP; :class:`smampc.codegen.StepBackend`,
         ``SMAMPC_BACKEND`` selects)."""
         return (self._step_fn if self.settings.law == "closed" else self._pre_fn).name
 
