@@ -15,7 +15,7 @@ __all__ = ["codegen_main", "resolve_step_function"]
 
 
 def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[str, Any]]:
-    """The adaptive controller's step Function and manifest, from ``smampc.adaptive.controller``.
+    """The adaptive controller's step Function and manifest, from :mod:`smampc.adaptive`.
 
     With ``constrained=True``: :func:`~smampc.codegen.build_constrained_step_function` (the
     graph's pre/post halves and the QP data; the QP is solved in C). Otherwise calls
@@ -23,10 +23,22 @@ def resolve_step_function(*, constrained: bool = False) -> tuple[Any, Mapping[st
     ``(step, manifest)`` (or an object with ``step``/``function`` and ``manifest``
     attributes).
 
+    Parameters
+    ----------
+    constrained : bool
+        The current-limited (QP) variant instead of the closed-form step.
+
+    Returns
+    -------
+    step : casadi.Function or ConstrainedStep
+        The step Function (or the constrained variant's halves).
+    manifest : mapping or Manifest
+        Its manifest (slices, sizes, defaults).
+
     Raises
     ------
     RuntimeError
-        If ``smampc.adaptive`` or its ``build_step_function`` does not exist (yet), or it
+        If :mod:`smampc.adaptive` or its ``build_step_function`` does not exist (yet), or it
         returns something else.
     """
     if constrained:

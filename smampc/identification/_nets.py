@@ -26,14 +26,13 @@ is the default of :meth:`SafetyNets.sma_default` because
 
 Its price: the ``1 +`` in the gain assumes unit noise variance, so ``β``, ``δ`` carry the data
 scale, and the extra terms break the rank-one structure, so the UD estimator re-factorises
-``P`` after each step (``O(n³)``: ≈ 1 700 of the 7 100 operations the adaptive sample had with
-it, n = 9).
+``P`` after each step (``O(n³)``, a large share of the adaptive sample's operations).
 
 **TraceBound** keeps ``tr P`` in ``[t_min, t_max]`` by rescaling D (``O(n²)``), optionally
 with EFRA's normalised gain (``alpha``) and its rank-one step but without ``βI − δP²``. It is
 what the adaptive controller uses by default (``AdaptiveGpcSettings``), whose sample must fit
 a 250 ns budget in C: the upper bound caps every eigenvalue (``σ_max ≤ tr P``), the floor only
-the sum. On the wire it also tracked better than EFRA (see :meth:`SafetyNets.sma_default`).
+the sum.
 """
 
 from __future__ import annotations
@@ -46,7 +45,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from smampc._lib.ops import FloatScalarOps, tree_sum
 from smampc._lib.validation import check_int, check_range
+from smampc.exceptions import SettingsError, SettingsTypeError
 
 __all__ = [
     "Efra",
@@ -66,6 +67,11 @@ class RlsFlag(IntFlag):
 
     ``NONE`` (0) means a normal update. The numeric values are part of the interface: the
     CasADi function returns their sum as a float.
+
+    Attributes
+    ----------
+    NONE, REJECTED, FROZEN, DEAD_ZONE, PROJECTED, UNSTABLE : int
+        0, 1, 2, 4, 8, 16 (see each member).
     """
 
     NONE = 0
@@ -115,16 +121,40 @@ class Efra:
         must start below this limit — ≈ 520 for the SMA defaults (λ = 0.98, α = 0.5,
         δ = 1e-3). EFRA's own invariant range (:meth:`bounds`) is much narrower; a P0 above
         ``σ_max`` but below this limit is pulled down into it.
+
+        Parameters
+        ----------
+        forgetting : float
+            λ ∈ (0, 1].
+
+        Returns
+        -------
+        float
+            ``(1/λ − α)/δ``.
         """
         lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
         return (1.0 / lam - self.alpha) / self.delta
 
     def check_p0(self, p0_top: float, forgetting: float, *, what: str) -> None:
-        """Raise ``ValueError`` unless ``p0_top`` (P0's largest eigenvalue) is below
-        :meth:`p0_limit`; ``what`` names the value in the message (``"p0=10.0"``, …)."""
+        """Raise unless ``p0_top`` (P0's largest eigenvalue) is below :meth:`p0_limit`.
+
+        Parameters
+        ----------
+        p0_top : float
+            Largest eigenvalue of the initial covariance.
+        forgetting : float
+            λ ∈ (0, 1].
+        what : str
+            Names the value in the message (``"p0=10.0"``, …).
+
+        Raises
+        ------
+        SettingsError
+            ``p0_top`` is not below the limit.
+        """
         limit = self.p0_limit(forgetting)
         if not p0_top < limit:
-            raise ValueError(
+            raise SettingsError(
                 f"{what} must be < {limit:.6g} = (1/forgetting − alpha)/delta with EFRA "
                 f"(forgetting={forgetting!r}, alpha={self.alpha!r}, delta={self.delta!r}): "
                 "above it the first update makes P indefinite and the estimator would reject "
@@ -136,6 +166,16 @@ class Efra:
 
         ``σ_min = β/(α − η)`` (``inf`` if α ≤ η) and ``σ_max = η/δ + β/η`` with
         ``η = (1 − λ)/λ`` (``σ_max = inf`` for λ = 1).
+
+        Parameters
+        ----------
+        forgetting : float
+            λ ∈ (0, 1].
+
+        Returns
+        -------
+        (float, float)
+            ``(σ_min, σ_max)``.
         """
         lam = check_range("forgetting", forgetting, 0.0, 1.0, lo_open=True)
         eta = (1.0 - lam) / lam
@@ -186,7 +226,18 @@ class TraceBound:
         object.__setattr__(self, "t_max", t_max)
 
     def scale(self, trace: float) -> float:
-        """The factor ``clip(trace, t_min, t_max) / trace`` applied to P."""
+        """The factor ``clip(trace, t_min, t_max) / trace`` applied to P.
+
+        Parameters
+        ----------
+        trace : float
+            ``tr P`` (finite, > 0).
+
+        Returns
+        -------
+        float
+            The scale factor.
+        """
         return min(max(trace, self.t_min), self.t_max) / trace
 
 
@@ -194,6 +245,18 @@ def efra_fixed_point(forgetting: float, beta: float, delta: float) -> float:
     """Closed-form fixed point of ``p⁺ = p/λ + β − δ p²`` (EFRA with φ ≡ 0).
 
     ``p* = [(1/λ − 1) + √((1/λ − 1)² + 4βδ)] / (2δ)``.
+
+    Parameters
+    ----------
+    forgetting : float
+        λ ∈ (0, 1].
+    beta, delta : float
+        EFRA's β ≥ 0 and δ > 0.
+
+    Returns
+    -------
+    float
+        ``p*``.
 
     Examples
     --------
@@ -244,7 +307,7 @@ class GainProjection:
         object.__setattr__(self, "na", check_int("na", self.na, 1))
         sign = check_int("sign", self.sign, -1, 1)
         if sign == 0:
-            raise ValueError("sign=0 is outside the allowed set {-1, +1}")
+            raise SettingsError("sign=0 is outside the allowed set {-1, +1}")
         object.__setattr__(self, "sign", sign)
         lo = check_range("dc_gain_min", self.dc_gain_min, 0.0, lo_open=True)
         hi = check_range("dc_gain_max", self.dc_gain_max, lo, lo_open=True)
@@ -261,6 +324,16 @@ class GainProjection:
 
         ``wx = na``, ``wz = nb`` (the metric ``Δx²/na + Δz²/nb``); the projection onto the
         edge's line is ``p − (wx nx, wz nz)·r`` with ``r = (nᵀp − h)·c``, at distance² ``r²/c``.
+
+        Parameters
+        ----------
+        nb : int
+            Number of B coefficients.
+
+        Returns
+        -------
+        list of tuple
+            One ``(nx, nz, h, c, (wx·nx, wz·nz))`` per edge of :meth:`edges`.
         """
         wx, wz = float(self.na), float(nb)
         return [
@@ -269,12 +342,24 @@ class GainProjection:
         ]
 
     def vertices(self) -> list[tuple[float, float]]:
-        """The polygon's two vertices (on ``x = a_sum_min``)."""
+        """The polygon's two vertices (on ``x = a_sum_min``).
+
+        Returns
+        -------
+        list of (float, float)
+            ``[(x0, g_min x0), (x0, g_max x0)]``.
+        """
         x0 = self.a_sum_min
         return [(x0, self.dc_gain_min * x0), (x0, self.dc_gain_max * x0)]
 
     def edges(self) -> list[tuple[float, float, float]]:
-        """The three half-planes ``nx·x + nz·z ≥ h`` as ``(nx, nz, h)``."""
+        """The three half-planes ``nx·x + nz·z ≥ h`` as ``(nx, nz, h)``.
+
+        Returns
+        -------
+        list of (float, float, float)
+            ``x ≥ a_sum_min``, ``z ≥ g_min x``, ``z ≤ g_max x``.
+        """
         return [
             (1.0, 0.0, self.a_sum_min),
             (-self.dc_gain_min, 1.0, 0.0),
@@ -312,8 +397,8 @@ def project_gain(
     na = proj.na
     nb = theta.shape[0] - na
     s = float(proj.sign)
-    x = 1.0 + _tree_sum(theta[:na])
-    z = s * _tree_sum(theta[na:])
+    x = 1.0 + tree_sum([float(t) for t in theta[:na]])
+    z = s * tree_sum([float(t) for t in theta[na:]])
     (bx, bz), inside = project_xz(x, z, proj, nb, _FLOAT_OPS)
     if inside:
         return theta, False
@@ -323,27 +408,8 @@ def project_gain(
     return out, True
 
 
-class _FloatOps:
-    """Scalar operations of :func:`project_xz` on Python floats."""
-
-    @staticmethod
-    def sel(c: Any, a: Any, b: Any) -> Any:
-        return a if c else b
-
-    @staticmethod
-    def land(a: Any, b: Any) -> Any:
-        return bool(a) and bool(b)
-
-    @staticmethod
-    def lnot(a: Any) -> Any:
-        return not a
-
-    @staticmethod
-    def fabs(a: Any) -> Any:
-        return abs(a)
-
-
-_FLOAT_OPS = _FloatOps()
+#: the float ops of :func:`project_xz` (the float twin of :class:`smampc._lib.ops.SxOps`)
+_FLOAT_OPS = FloatScalarOps()
 
 
 def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple[Any, Any]:
@@ -359,10 +425,25 @@ def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple
     CasADi SX (``ops`` supplies selection and logic), so the numeric and the symbolic
     projection are the same computation.
 
+    Parameters
+    ----------
+    x : float or casadi.SX
+        ``A(1) = 1 + Σa``.
+    z : float or casadi.SX
+        ``sign · B(1)``.
+    proj : GainProjection
+        The wedge.
+    nb : int
+        Number of B coefficients (the metric's weight).
+    ops : FloatScalarOps or SxOps
+        Selection and logic (:mod:`smampc._lib.ops`).
+
     Returns
     -------
-    (bx, bz) : the projected point (``(x, z)`` itself when inside)
-    inside : whether the point satisfied all three half-planes
+    (bx, bz) : tuple
+        The projected point (``(x, z)`` itself when inside).
+    inside : bool or casadi.SX
+        Whether the point satisfied all three half-planes.
     """
     tol = 1e-12
     consts = proj.constants(nb)
@@ -396,19 +477,6 @@ def project_xz(x: Any, z: Any, proj: GainProjection, nb: int, ops: Any) -> tuple
     px, pz = ops.sel(on_bottom, bx1, px), ops.sel(on_bottom, bz1, pz)
     px, pz = ops.sel(inside, x, px), ops.sel(inside, z, pz)
     return (px, pz), inside
-
-
-def _tree_sum(v: NDArray[np.floating]) -> float:
-    """Sum in the balanced-tree order of the symbolic graph (``smampc._lib.ops.tree_reduce``)."""
-    xs = [float(t) for t in v]
-    if not xs:
-        return 0.0
-    while len(xs) > 1:
-        nxt = [xs[i] + xs[i + 1] for i in range(0, len(xs) - 1, 2)]
-        if len(xs) % 2:
-            nxt.append(xs[-1])
-        xs = nxt
-    return xs[0]
 
 
 @dataclass(frozen=True)
@@ -456,15 +524,17 @@ class SafetyNets:
 
     def __post_init__(self) -> None:
         if self.efra is not None and not isinstance(self.efra, Efra):
-            raise TypeError(f"efra={self.efra!r} must be an Efra or None")
+            raise SettingsTypeError(f"efra={self.efra!r} must be an Efra or None")
         if self.trace_bound is not None and not isinstance(self.trace_bound, TraceBound):
-            raise TypeError(f"trace_bound={self.trace_bound!r} must be a TraceBound or None")
+            raise SettingsTypeError(
+                f"trace_bound={self.trace_bound!r} must be a TraceBound or None")
         if self.efra is not None and self.trace_bound is not None:
-            raise ValueError(
+            raise SettingsError(
                 "efra and trace_bound are both set; choose one bounded-covariance net"
             )
         if self.projection is not None and not isinstance(self.projection, GainProjection):
-            raise TypeError(f"projection={self.projection!r} must be a GainProjection or None")
+            raise SettingsTypeError(
+                f"projection={self.projection!r} must be a GainProjection or None")
         object.__setattr__(self, "dead_zone", check_range("dead_zone", self.dead_zone, 0.0))
         object.__setattr__(
             self,
@@ -473,7 +543,7 @@ class SafetyNets:
         )
         for name in ("reject_nonfinite", "reject_nonfinite_input"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise TypeError(f"{name}={getattr(self, name)!r} must be a bool")
+                raise SettingsTypeError(f"{name}={getattr(self, name)!r} must be a bool")
             object.__setattr__(self, name, bool(getattr(self, name)))
         for name in ("max_abs_regressor", "max_abs_target"):
             v = check_range(name, getattr(self, name), 0.0, lo_open=True, finite=False)
@@ -509,11 +579,9 @@ class SafetyNets:
           rest, with λ = 0.98, P settles at ``p* ≈ 20`` instead of growing by 1/λ per step;
           ``covariance="trace"``: :class:`TraceBound` with EFRA's normalised gain (α = 0.5)
           and ``tr P`` in [0.05, 30] — ``O(n²)`` instead of ``O(n³)``, the adaptive
-          controller's default (:mod:`smampc.adaptive.controller`). The ceiling 30 was chosen on the
-          wire: over 8 noise seeds of the codegen test's closed loop (steps, then a 20 s
-          sine) it gave RMSE 0.248–0.291 mm (mean 0.275) against 0.265–0.317 (15),
-          0.261–0.325 (45), 0.240–0.327 (60), 0.300–0.386 (90), 0.312–0.688 (180), EFRA
-          0.283–0.450 and the plain gain 0.273–0.803 mm;
+          controller's default (:mod:`smampc.adaptive.controller`); the ceiling 30 was
+          chosen on the wire's closed loop against other ceilings, EFRA and the plain gain
+          (the comparison is in the README);
         * dead zone 0.015 mm ≈ 2–3 σ of the increment noise of a 5 µm, 10-bit potentiometer
           (Δy carries two samples' noise plus ≈ 10 µm quantisation);
         * freeze below ‖φ‖ = 1e-4 (no information in the sample);
@@ -531,9 +599,13 @@ class SafetyNets:
             ``|DC gain|`` box in mm/A.
         covariance : {"efra", "trace"}
             Which bounded-covariance net.
+
+        Returns
+        -------
+        SafetyNets
         """
         if covariance not in ("efra", "trace"):
-            raise ValueError(
+            raise SettingsError(
                 f"covariance={covariance!r} is outside the allowed set {{'efra', 'trace'}}"
             )
         return cls(
@@ -576,7 +648,13 @@ class RlsCounters:
     unstable: int = 0
 
     def record(self, flags: RlsFlag) -> None:
-        """Count one update with the given flags."""
+        """Count one update with the given flags.
+
+        Parameters
+        ----------
+        flags : RlsFlag
+            What the update did.
+        """
         self.updates += 1
         if flags & RlsFlag.REJECTED:
             self.rejected += 1
