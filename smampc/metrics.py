@@ -21,8 +21,7 @@ over the window's samples):
     (a step: the whole window; a pulse: its on-phase; a staircase: its first level), ended
     ``controller_horizon`` samples (``result.metadata``; 0 for a PID) before the reference's
     next change — a predictive controller sees that change coming and leaves the level
-    early, so the end of the level is not steady state (on the pulse the C-GPC cuts the current
-    1.6 s before the falling edge). With
+    early, so the end of the level is not steady state. With
     ``r_f`` the reference on it, ``r_0`` the reference just before it and ``Δ = r_f − r_0``
     (the *reference* step; when the window starts at the run's first sample, ``r_0`` is
     replaced by the measurement ``y0`` there): overshoot
@@ -57,6 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smampc._lib.validation import check_range
+from smampc.exceptions import SettingsError
 
 __all__ = ["METRIC_KEYS", "compute_metrics", "step_segment_metrics"]
 
@@ -146,6 +146,11 @@ def compute_metrics(
 ) -> dict[str, float]:
     """The metrics of the module docstring for a :class:`smampc.sim.SimResult`.
 
+    The stages: the window's samples (:func:`_window_samples`), the tracking metrics
+    (:func:`_tracking_metrics`), the step segment (:func:`_step_segment`, then
+    :func:`step_segment_metrics`), energy and heat (:func:`_energy_metrics`) and the current
+    (:func:`_current_metrics`).
+
     Parameters
     ----------
     result : SimResult
@@ -175,47 +180,19 @@ def compute_metrics(
         Empty window, unknown ``signal``, or invalid options.
     """
     if signal not in ("measured", "position"):
-        raise ValueError(f"signal={signal!r} is not one of 'measured', 'position'")
+        raise SettingsError(f"signal={signal!r} is not one of 'measured', 'position'")
     band = check_range("band", band, 0.0, 1.0, lo_open=True)
     steady_fraction = check_range("steady_fraction", steady_fraction, 0.0, 1.0, lo_open=True)
     meta = getattr(result, "metadata", {}) or {}
     t = np.asarray(result.time, dtype=float)
-    if window is None:
-        w = meta.get("metric_window", (-math.inf, math.inf))
-        t0, t1 = float(w[0]), float(w[1])
-    else:
-        t0, t1 = float(window[0]), float(window[1])
-    if math.isnan(t0) or math.isnan(t1) or t1 < t0:
-        raise ValueError(f"window=({t0!r}, {t1!r}) must be an interval with t0 <= t1")
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(t))) if t.size else 1.0)
-    sel = (t >= t0 - tol) & (t <= t1 + tol)
-    if not np.any(sel):
-        raise ValueError(f"window=({t0:g}, {t1:g}) contains no sample of the run")
-    dt = float(meta.get("dt", t[1] - t[0] if t.size > 1 else 1.0))
+    sel, dt = _window_samples(t, window, meta)
 
     tw = t[sel]
     r = np.asarray(result.reference, dtype=float)[sel]
     y = np.asarray(getattr(result, signal), dtype=float)[sel]
     cur = np.asarray(result.current, dtype=float)[sel]
-    e = r - y
-
-    out: dict[str, float] = {
-        "rmse_mm": float(np.sqrt(np.mean(e * e))),
-        "max_abs_error_mm": float(np.max(np.abs(e))),
-        "iae_mm_s": float(np.sum(np.abs(e)) * dt),
-    }
-
-    # step segment: first run of constant reference from the window start
-    scale = max(1.0, float(np.max(np.abs(r))))
-    change = np.nonzero(np.abs(np.diff(r)) > 1e-12 * scale)[0]
-    end = int(change[0]) + 1 if change.size else r.size
-    if change.size:
-        # the preview reaches the next change this many samples early
-        horizon = int(meta.get("controller_horizon", 0) or 0)
-        end = max(min(end, 3), end - horizon)
-    first = int(np.argmax(sel))
-    r_all = np.asarray(result.reference, dtype=float)
-    r_before = float(r_all[first - 1]) if first > 0 else None
+    out = _tracking_metrics(r - y, dt)
+    end, r_before = _step_segment(r, sel, np.asarray(result.reference, dtype=float), meta)
     out.update(
         step_segment_metrics(
             tw[:end],
@@ -226,21 +203,91 @@ def compute_metrics(
             r_initial=r_before,
         )
     )
+    out.update(_energy_metrics(result, sel, cur, dt, resistance))
+    out.update(_current_metrics(cur, dt, meta, i_max))
+    return {k: out[k] for k in METRIC_KEYS}
 
+
+def _window_samples(
+    t: FloatArray, window: tuple[float, float] | None, meta: dict[str, Any]
+) -> tuple[NDArray[np.bool_], float]:
+    """The samples inside the metric window (a mask) and the sample time (s).
+
+    The window is ``window`` or ``meta["metric_window"]`` (default: the whole run), inclusive
+    with a relative tolerance of 1e-9 on the times.
+    """
+    if window is None:
+        w = meta.get("metric_window", (-math.inf, math.inf))
+        t0, t1 = float(w[0]), float(w[1])
+    else:
+        t0, t1 = float(window[0]), float(window[1])
+    if math.isnan(t0) or math.isnan(t1) or t1 < t0:
+        raise SettingsError(f"window=({t0!r}, {t1!r}) must be an interval with t0 <= t1")
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(t))) if t.size else 1.0)
+    sel = (t >= t0 - tol) & (t <= t1 + tol)
+    if not np.any(sel):
+        raise SettingsError(f"window=({t0:g}, {t1:g}) contains no sample of the run")
+    dt = float(meta.get("dt", t[1] - t[0] if t.size > 1 else 1.0))
+    return sel, dt
+
+
+def _tracking_metrics(e: FloatArray, dt: float) -> dict[str, float]:
+    """``rmse_mm``, ``max_abs_error_mm`` and ``iae_mm_s`` of the error ``e`` (mm)."""
+    return {
+        "rmse_mm": float(np.sqrt(np.mean(e * e))),
+        "max_abs_error_mm": float(np.max(np.abs(e))),
+        "iae_mm_s": float(np.sum(np.abs(e)) * dt),
+    }
+
+
+def _step_segment(
+    r: FloatArray, sel: NDArray[np.bool_], r_all: FloatArray, meta: dict[str, Any]
+) -> tuple[int, float | None]:
+    """The step segment: its length in window samples, and the reference just before it.
+
+    The first run of constant reference from the window start, ended ``controller_horizon``
+    samples before the reference's next change (the preview sees it coming; at least 3
+    samples kept). The reference before it is None when the window starts at the run's first
+    sample (then :func:`step_segment_metrics` measures the step from ``y[0]``).
+    """
+    scale = max(1.0, float(np.max(np.abs(r))))
+    change = np.nonzero(np.abs(np.diff(r)) > 1e-12 * scale)[0]
+    end = int(change[0]) + 1 if change.size else r.size
+    if change.size:
+        # the preview reaches the next change this many samples early
+        horizon = int(meta.get("controller_horizon", 0) or 0)
+        end = max(min(end, 3), end - horizon)
+    first = int(np.argmax(sel))
+    r_before = float(r_all[first - 1]) if first > 0 else None
+    return end, r_before
+
+
+def _energy_metrics(
+    result: Any, sel: NDArray[np.bool_], cur: FloatArray, dt: float, resistance: float | None
+) -> dict[str, float]:
+    """``energy_J`` (the power log, or ``Σ I² R dt``) and ``peak_temperature_C``."""
+    n = np.asarray(result.time).size
+    out: dict[str, float] = {}
     if resistance is not None:
         res = check_range("resistance", resistance, 0.0)
         out["energy_J"] = float(np.sum(cur * cur) * res * dt)
     else:
-        p = np.asarray(getattr(result, "power", np.full(t.size, np.nan)), dtype=float)[sel]
+        p = np.asarray(getattr(result, "power", np.full(n, np.nan)), dtype=float)[sel]
         out["energy_J"] = float(np.sum(p) * dt) if np.all(np.isfinite(p)) else math.nan
-    temp = np.asarray(getattr(result, "temperature", np.full(t.size, np.nan)), dtype=float)[sel]
+    temp = np.asarray(getattr(result, "temperature", np.full(n, np.nan)), dtype=float)[sel]
     out["peak_temperature_C"] = float(np.nanmax(temp)) if np.any(np.isfinite(temp)) else math.nan
-    out["max_current_A"] = float(np.max(cur))
-    out["min_current_A"] = float(np.min(cur))
+    return out
+
+
+def _current_metrics(
+    cur: FloatArray, dt: float, meta: dict[str, Any], i_max: float | None
+) -> dict[str, float]:
+    """``max_current_A``, ``min_current_A`` and ``time_at_limit_s`` (within 1e-6 A of I_max)."""
     lim = meta.get("i_max", math.nan) if i_max is None else check_range("i_max", i_max)
     lim = float(lim) if lim is not None else math.nan
-    if math.isfinite(lim):
-        out["time_at_limit_s"] = float(np.count_nonzero(cur >= lim - 1e-6) * dt)
-    else:
-        out["time_at_limit_s"] = math.nan
-    return {k: out[k] for k in METRIC_KEYS}
+    at_limit = float(np.count_nonzero(cur >= lim - 1e-6) * dt) if math.isfinite(lim) else math.nan
+    return {
+        "max_current_A": float(np.max(cur)),
+        "min_current_A": float(np.min(cur)),
+        "time_at_limit_s": at_limit,
+    }

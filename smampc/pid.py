@@ -49,9 +49,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
 
 from smampc._lib.validation import check_finite, check_range
+from smampc.exceptions import SettingsError, SettingsTypeError
 from smampc.model import Carima
 from smampc.safety.protection import Protection
-from smampc.safety.settings import ThermalModel
+from smampc.safety.thermal import ThermalModel
 
 __all__ = [
     "Pid",
@@ -123,6 +124,22 @@ def default_tracking_gain(kp: float, ki: float, kd: float, dt: float) -> float:
     (so ``Tt = √(Kd/Ki)`` and ``Kp/Ki`` respectively); the result is capped at ``1/dt``.
     Returns 0 for ``Ki = 0`` (no integrator to wind up) and ``1/dt`` for a pure I controller.
     Nothing is divided by ``Ki`` when it is zero.
+
+    Parameters
+    ----------
+    kp : float, A/mm
+        Proportional gain, ≥ 0.
+    ki : float, A/(mm s)
+        Integral gain, ≥ 0.
+    kd : float, A s/mm
+        Derivative gain, ≥ 0.
+    dt : float, s
+        Sample time, > 0.
+
+    Returns
+    -------
+    float, 1/s
+        ``Kt`` in ``[0, 1/dt]``.
     """
     if ki <= 0.0:
         return 0.0
@@ -205,9 +222,9 @@ class Pid:
     ) -> None:
         dt_v = check_range("dt", dt, 0.0, lo_open=True)
         if protection is not None and not isinstance(protection, Protection):
-            raise TypeError(f"protection={protection!r} must be a Protection or None")
+            raise SettingsTypeError(f"protection={protection!r} must be a Protection or None")
         if protection is not None and protection.dt != dt_v:
-            raise ValueError(f"protection.dt={protection.dt!r} must equal dt={dt_v!r}")
+            raise SettingsError(f"protection.dt={protection.dt!r} must equal dt={dt_v!r}")
         self.protection = protection
         tf = _resolve_filter(kp, kd, derivative_filter, derivative_filter_n)
         if tracking_gain is None:
@@ -232,7 +249,17 @@ class Pid:
 
     @classmethod
     def from_settings(cls, settings: PidSettings) -> Pid:
-        """Build a controller from a :class:`PidSettings`."""
+        """Build a controller from a :class:`PidSettings`.
+
+        Parameters
+        ----------
+        settings : PidSettings
+
+        Returns
+        -------
+        Pid
+            Without protection.
+        """
         s = settings
         return cls(
             s.kp,
@@ -256,6 +283,20 @@ class Pid:
         thermal estimate starts at the model's steady state for it); without ``u0`` the
         estimate starts at the worst case (the trip temperature: current waits for the
         cool-down), unless a measured ``temperature`` (°C, ``age`` s old) is given.
+
+        Parameters
+        ----------
+        u0 : float, A, optional
+            Integral state and last command, in ``[u_min, u_max]``.
+        temperature : float, °C, optional
+            A measured wire temperature for the protection's estimate.
+        age : float, s
+            Age of ``temperature``.
+
+        Raises
+        ------
+        SettingsError
+            ``u0`` outside ``[u_min, u_max]``.
         """
         s = self.settings
         if self.protection is not None:
@@ -378,6 +419,17 @@ class Pid:
         ``(r, y)`` is unchanged. Unspecified settings keep their values; the tracking gain is
         recomputed by the default rule unless given. Invalid values raise ``ValueError`` and
         leave the controller untouched.
+
+        Parameters
+        ----------
+        kp, ki, kd : float, optional
+            New gains (A/mm, A/(mm s), A s/mm), ≥ 0.
+        b, c : float, optional
+            New set-point weights, in [0, 1].
+        derivative_filter : float, s, optional
+            New ``Tf ≥ 0``.
+        tracking_gain : float, 1/s, optional
+            New ``Kt`` in ``[0, 1/dt]`` (default: :func:`default_tracking_gain` of the new gains).
         """
         s = self.settings
         new_kp = s.kp if kp is None else kp
@@ -429,6 +481,13 @@ class Pid:
           ``u_applied``: ``I = u_applied − P − D``.
 
         ``u_applied`` is clipped to the limits; a non-finite value is ignored.
+
+        Parameters
+        ----------
+        u_applied : float, A
+            The command the drive really applied.
+        instant : bool
+            Bumpless transfer (True) rather than tracking (False).
         """
         u_a = float(u_applied)
         if not math.isfinite(u_a):
@@ -454,7 +513,7 @@ def _resolve_filter(
     kp: float, kd: float, derivative_filter: float | None, derivative_filter_n: float | None
 ) -> float:
     if derivative_filter is not None and derivative_filter_n is not None:
-        raise ValueError(
+        raise SettingsError(
             f"derivative_filter={derivative_filter!r} and derivative_filter_n="
             f"{derivative_filter_n!r}: give at most one of them"
         )
@@ -463,7 +522,7 @@ def _resolve_filter(
         kp_v = check_range("kp", kp, 0.0)
         kd_v = check_range("kd", kd, 0.0)
         if kp_v == 0.0:
-            raise ValueError(f"derivative_filter_n={n:g} needs kp > 0 (Tf = Kd/(N Kp)); kp=0")
+            raise SettingsError(f"derivative_filter_n={n:g} needs kp > 0 (Tf = Kd/(N Kp)); kp=0")
         return kd_v / (n * kp_v)
     if derivative_filter is None:
         return 0.0
@@ -497,6 +556,15 @@ def pid_transfer_function(
     kp: float, ki: float, kd: float = 0.0, *, dt: float, derivative_filter: float = 0.0
 ) -> Any:
     """The linear PID ``C(z)`` of the module docstring (b = c = 1, no saturation).
+
+    Parameters
+    ----------
+    kp, ki, kd : float
+        Parallel gains (A/mm, A/(mm s), A s/mm).
+    dt : float, s
+        Sample time, > 0.
+    derivative_filter : float, s
+        ``Tf ≥ 0``.
 
     Returns
     -------
@@ -583,6 +651,21 @@ class PidDesign:
         thermal model (:meth:`smampc.safety.ThermalModel.sma_default`) when the drive is
         heating-only (``u_min ≥ 0``); a bipolar output (``u_min < 0``, not an SMA drive) gets
         none. ``None``: the bare law; or pass a :class:`~smampc.safety.protection.Protection`.
+
+        Parameters
+        ----------
+        u_min, u_max : float, A
+            Output limits.
+        b, c : float
+            Set-point weights, in [0, 1].
+        tracking_gain : float, 1/s, optional
+            Default: :func:`default_tracking_gain`.
+        protection : Protection, "sma" or None
+            See above.
+
+        Returns
+        -------
+        Pid
         """
         if protection == "sma":
             protection = (
@@ -604,13 +687,25 @@ class PidDesign:
         )
 
     def controller_tf(self) -> Any:
-        """``C(z)`` as a ``control.TransferFunction``."""
+        """``C(z)`` as a ``control.TransferFunction``.
+
+        Returns
+        -------
+        control.TransferFunction
+            Discrete, sample time ``dt``.
+        """
         return pid_transfer_function(
             self.kp, self.ki, self.kd, dt=self.dt, derivative_filter=self.derivative_filter
         )
 
     def loop_tf(self) -> Any:
-        """The loop transfer function ``L(z) = C(z) G(z)``."""
+        """The loop transfer function ``L(z) = C(z) G(z)``.
+
+        Returns
+        -------
+        control.TransferFunction
+            Discrete, sample time ``dt``.
+        """
         return self.controller_tf() * self.model.to_tf()
 
 
@@ -717,6 +812,11 @@ def design_pid(
 ) -> PidDesign:
     """Tune a :class:`Pid` from an identified CARIMA model.
 
+    The stages: check the model (:func:`_design_dc_gain`), reduce it to a low-order model
+    plus dead time (:func:`_fit_reduction`), the gains by the chosen rule
+    (:func:`_simc_gains` or :class:`_MsSearch`), the derivative filter, and the margins of the
+    discrete loop (:func:`_margins`).
+
     Parameters
     ----------
     model : Carima
@@ -752,80 +852,29 @@ def design_pid(
     Raises
     ------
     ValueError
-        Unknown method, non-positive or non-finite DC gain, or an unstable model.
+        Unknown method, non-positive or non-finite DC gain, an unstable model, an invalid
+        ``tau_c``, ``ms_target`` or ``filter_n``, or (``method="ms"``) no PI(D) with positive
+        integral gain meeting ``ms_target``.
+    TypeError
+        ``model`` is not a :class:`~smampc.model.Carima`.
     """
     if not isinstance(model, Carima):
-        raise TypeError(f"model must be a Carima, got {type(model).__name__}")
+        raise SettingsTypeError(f"model must be a Carima, got {type(model).__name__}")
     if method not in ("simc", "ms"):
-        raise ValueError(f"method={method!r} is not one of 'simc', 'ms'")
+        raise SettingsError(f"method={method!r} is not one of 'simc', 'ms'")
     ms_target = check_range("ms_target", ms_target, 1.1, 3.0)
     filter_n = check_range("filter_n", filter_n, 0.0, lo_open=True)
-    k = model.dc_gain
-    if not (math.isfinite(k) and k > 0.0):
-        raise ValueError(f"model.dc_gain={k!r}: a stable model with positive DC gain is needed")
-    if model.na and np.max(np.abs(model.poles)) >= 1.0:
-        raise ValueError(
-            f"model has a pole at |z|={np.max(np.abs(model.poles)):.6g} >= 1: design needs a "
-            "stable model"
-        )
+    k = _design_dc_gain(model)
     dt = model.dt
     red = _fit_reduction(model, 2 if derivative else 1)
-    tau1, tau2 = red["tau1"], red["tau2"]
-    theta = red["theta"] + 0.5 * dt
-    td = tau2 if derivative else 0.0
-
+    theta = red["theta"] + 0.5 * dt  # + half a sample: the zero-order hold's delay
+    td = red["tau2"] if derivative else 0.0
     if method == "simc":
-        tc = theta if tau_c is None else check_range("tau_c", tau_c, 0.0, lo_open=True)
-        tc = max(tc, 1e-9)
-        kc = tau1 / (k * (tc + theta))
-        ti = min(tau1, 4.0 * (tc + theta))
-        kp, ki, kd = kc * (1.0 + td / ti), kc / ti, kc * td
+        kp, ki, kd = _simc_gains(k, red["tau1"], theta, td, tau_c)
     else:
-        loop = _Loop(model)
-
-        def tf_of(kp_: float) -> float:
-            return (kp_ * td) / (filter_n * kp_) if (derivative and kp_ > 0) else 0.0
-
-        def ms_of(kp_: float, ki_: float) -> float:
-            return loop.ms(kp_, ki_, kp_ * td, tf_of(kp_))
-
-        def max_ki(kp_: float) -> float:
-            """Largest Ki with Ms ≤ target at this Kp (bisection; 0 if none)."""
-            if ms_of(kp_, 0.0) > ms_target:
-                return 0.0
-            hi = 1e-3 / (k * max(tau1, dt))
-            while ms_of(kp_, hi) <= ms_target and hi < 1e12:
-                hi *= 2.0
-            lo = 0.0
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                if ms_of(kp_, mid) <= ms_target:
-                    lo = mid
-                else:
-                    hi = mid
-            return lo
-
-        # the largest Kp for which a P(D) loop alone meets the constraint bounds the search
-        kp_hi = 1.0 / k
-        while ms_of(kp_hi, 0.0) <= ms_target and kp_hi < 1e9 / k:
-            kp_hi *= 2.0
-        grid = np.linspace(0.0, kp_hi, 25)
-        kis = np.array([max_ki(float(v)) for v in grid])
-        j = int(np.argmax(kis))
-        a, b_ = float(grid[max(j - 1, 0)]), float(grid[min(j + 1, grid.size - 1)])
-        res = optimize.minimize_scalar(
-            lambda v: -max_ki(float(v)),
-            bounds=(a, b_),
-            method="bounded",
-            options={"xatol": 1e-4 * kp_hi},
-        )
-        kp = float(res.x) if -res.fun >= kis[j] else float(grid[j])
-        ki = max_ki(kp)
-        kd = kp * td
-        if ki <= 0.0:
-            raise ValueError(
-                f"ms_target={ms_target:g}: no PI(D) with positive integral gain meets it"
-            )
+        search = _MsSearch(model, k, red["tau1"], td, derivative=derivative,
+                           filter_n=filter_n, ms_target=ms_target)
+        kp, ki, kd = search.gains()
     tf = kd / (filter_n * kp) if (kd > 0.0 and kp > 0.0) else 0.0
     c_tf = pid_transfer_function(kp, ki, kd, dt=dt, derivative_filter=tf)
     gm, pm, ms, wgc = _margins(c_tf * model.to_tf())
@@ -843,3 +892,96 @@ def design_pid(
         crossover_rad_s=wgc,
         model=model,
     )
+
+
+def _design_dc_gain(model: Carima) -> float:
+    """The model's DC gain (mm/A), after checking that a design can start from it.
+
+    Raises ``ValueError`` for a non-finite or non-positive DC gain, or a pole on or outside
+    the unit circle.
+    """
+    k = model.dc_gain
+    if not (math.isfinite(k) and k > 0.0):
+        raise SettingsError(f"model.dc_gain={k!r}: a stable model with positive DC gain is needed")
+    if model.na and np.max(np.abs(model.poles)) >= 1.0:
+        raise SettingsError(
+            f"model has a pole at |z|={np.max(np.abs(model.poles)):.6g} >= 1: design needs a "
+            "stable model"
+        )
+    return float(k)
+
+
+def _simc_gains(
+    k: float, tau1: float, theta: float, td: float, tau_c: float | None
+) -> tuple[float, float, float]:
+    """Skogestad's SIMC rule, series form converted to the parallel ``(Kp, Ki, Kd)``.
+
+    ``Kc = τ1 / (K (τc + θ))``, ``τI = min(τ1, 4 (τc + θ))``, ``Kp = Kc (1 + τD/τI)``,
+    ``Ki = Kc/τI``, ``Kd = Kc τD``; ``τc`` defaults to ``θ`` ("tight" control).
+    """
+    tc = theta if tau_c is None else check_range("tau_c", tau_c, 0.0, lo_open=True)
+    tc = max(tc, 1e-9)
+    kc = tau1 / (k * (tc + theta))
+    ti = min(tau1, 4.0 * (tc + theta))
+    return kc * (1.0 + td / ti), kc / ti, kc * td
+
+
+class _MsSearch:
+    """The MIGO search: the largest ``Ki`` with ``Ms ≤ ms_target`` over ``Kp`` (``Kd = Kp Td``).
+
+    Evaluated on the discrete loop (:class:`_Loop`): for each ``Kp`` the largest ``Ki``
+    meeting the constraint by bisection (:meth:`max_ki`), the ``Kp`` range bounded by the
+    largest P(D) loop that meets it alone, a grid over it and a bounded scalar refinement
+    around the grid's best point (:meth:`gains`).
+    """
+
+    def __init__(self, model: Carima, k: float, tau1: float, td: float, *, derivative: bool,
+                 filter_n: float, ms_target: float) -> None:
+        self.loop = _Loop(model)
+        self.k, self.tau1, self.td, self.dt = k, tau1, td, model.dt
+        self.derivative, self.filter_n, self.ms_target = derivative, filter_n, ms_target
+
+    def ms(self, kp: float, ki: float) -> float:
+        """Maximum sensitivity of the loop with ``(Kp, Ki, Kp Td)`` and ``Tf = Td/N``."""
+        tf = (kp * self.td) / (self.filter_n * kp) if (self.derivative and kp > 0) else 0.0
+        return self.loop.ms(kp, ki, kp * self.td, tf)
+
+    def max_ki(self, kp: float) -> float:
+        """Largest Ki with Ms ≤ target at this Kp (bisection; 0 if none)."""
+        if self.ms(kp, 0.0) > self.ms_target:
+            return 0.0
+        hi = 1e-3 / (self.k * max(self.tau1, self.dt))
+        while self.ms(kp, hi) <= self.ms_target and hi < 1e12:
+            hi *= 2.0
+        lo = 0.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if self.ms(kp, mid) <= self.ms_target:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    def gains(self) -> tuple[float, float, float]:
+        """``(Kp, Ki, Kd)`` maximising ``Ki``; ``ValueError`` if no positive ``Ki`` exists."""
+        # the largest Kp for which a P(D) loop alone meets the constraint bounds the search
+        kp_hi = 1.0 / self.k
+        while self.ms(kp_hi, 0.0) <= self.ms_target and kp_hi < 1e9 / self.k:
+            kp_hi *= 2.0
+        grid = np.linspace(0.0, kp_hi, 25)
+        kis = np.array([self.max_ki(float(v)) for v in grid])
+        j = int(np.argmax(kis))
+        a, b_ = float(grid[max(j - 1, 0)]), float(grid[min(j + 1, grid.size - 1)])
+        res = optimize.minimize_scalar(
+            lambda v: -self.max_ki(float(v)),
+            bounds=(a, b_),
+            method="bounded",
+            options={"xatol": 1e-4 * kp_hi},
+        )
+        kp = float(res.x) if -res.fun >= kis[j] else float(grid[j])
+        ki = self.max_ki(kp)
+        if ki <= 0.0:
+            raise SettingsError(
+                f"ms_target={self.ms_target:g}: no PI(D) with positive integral gain meets it"
+            )
+        return kp, ki, kp * self.td

@@ -33,13 +33,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.provenance import from_json_safe, to_json_safe, versions
 from smampc._lib.validation import check_array, check_finite, check_int, check_range
+from smampc.exceptions import InputError, MissingExtraError, SettingsError, SettingsTypeError
 from smampc.model import Carima
+from smampc.plant import PlantSample
 
 __all__ = [
     "Controller",
     "LinearPlant",
     "LinearPlantParameters",
-    "LinearPlantSample",
     "Plant",
     "Pulse",
     "Reference",
@@ -47,11 +48,11 @@ __all__ = [
     "Sine",
     "Staircase",
     "Step",
-    "pulse",
+    "pulse_reference",
     "simulate_closed_loop",
-    "sine",
-    "staircase",
-    "step",
+    "sine_reference",
+    "staircase_reference",
+    "step_reference",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -79,7 +80,20 @@ class Controller(Protocol):
         """Return to the initial state."""
 
     def step(self, y: float, w_future: FloatArray) -> float:
-        """Command (A) from the measurement ``y`` (mm) and ``w_future[k] = r(t + k)`` (mm)."""
+        """Command (A) from the measurement ``y`` (mm) and ``w_future[k] = r(t + k)`` (mm).
+
+        Parameters
+        ----------
+        y : float, mm
+            The measurement at ``t``.
+        w_future : ndarray, shape (horizon + 1,), mm
+            The reference preview.
+
+        Returns
+        -------
+        float, A
+            The command to hold until the next sample.
+        """
         ...
 
 
@@ -100,7 +114,22 @@ class Plant(Protocol):
 
     def reset(self) -> None: ...
 
-    def step(self, current: float, dt: float | None = None) -> float: ...
+    def step(self, current: float, dt: float | None = None) -> float:
+        """Hold ``current`` for ``dt``; the measured position at the end.
+
+        Parameters
+        ----------
+        current : float, A
+            The command to hold.
+        dt : float, s, optional
+            The interval (default ``params.dt``).
+
+        Returns
+        -------
+        float, mm
+            The measured position at the end of the interval.
+        """
+        ...
 
     @property
     def last(self) -> Any: ...
@@ -118,19 +147,55 @@ class Reference(abc.ABC):
 
     @abc.abstractmethod
     def __call__(self, t: ArrayLike) -> FloatArray:
-        """``r(t)`` in mm for an array of times in s."""
+        """``r(t)`` in mm for an array of times in s.
+
+        Parameters
+        ----------
+        t : array_like, s
+            Times.
+
+        Returns
+        -------
+        ndarray, mm
+            ``r(t)``, the shape of ``t``.
+        """
 
     def preview(self, t0: float, dt: float, horizon: int) -> FloatArray:
-        """``r(t0 + k dt)`` for ``k = 0 … horizon``, shape (horizon + 1,), mm."""
+        """``r(t0 + k dt)`` for ``k = 0 … horizon``, shape (horizon + 1,), mm.
+
+        Parameters
+        ----------
+        t0 : float, s
+            The time of the current sample.
+        dt : float, s
+            The sample time.
+        horizon : int
+            Preview samples beyond ``t0``, ≥ 0.
+
+        Returns
+        -------
+        ndarray, shape (horizon + 1,), mm
+        """
         horizon = check_int("horizon", horizon, 0)
         return self(t0 + dt * np.arange(horizon + 1))
 
     def window(self) -> tuple[float, float]:
-        """Default metric window ``(t_start, t_end)`` in s (documented per reference)."""
+        """Default metric window ``(t_start, t_end)`` in s (documented per reference).
+
+        Returns
+        -------
+        (float, float), s
+        """
         return (0.0, math.inf)
 
     def to_dict(self) -> dict[str, Any]:
-        """Type name and fields (for metadata)."""
+        """Type name and fields (for metadata).
+
+        Returns
+        -------
+        dict
+            ``{"type": class name, <field>: value, …}`` (tuples as lists).
+        """
         d: dict[str, Any] = {"type": type(self).__name__}
         if dataclasses.is_dataclass(self):
             for f in dataclasses.fields(self):
@@ -141,7 +206,17 @@ class Reference(abc.ABC):
 
 @dataclass(frozen=True)
 class Step(Reference):
-    """Step from ``initial`` to ``final`` (mm) at ``time`` (s). Metric window: from ``time``."""
+    """Step from ``initial`` to ``final`` (mm) at ``time`` (s). Metric window: from ``time``.
+
+    Parameters
+    ----------
+    final : float, mm
+        Value from ``time`` on.
+    time : float, s
+        Time of the step.
+    initial : float, mm
+        Value before ``time``.
+    """
 
     final: float
     time: float = 0.0
@@ -165,6 +240,17 @@ class Pulse(Reference):
     """``base + amplitude`` (mm) for ``start ≤ t < start + width``, ``base`` elsewhere.
 
     Metric window: from ``start`` (the whole response, rise and return).
+
+    Parameters
+    ----------
+    amplitude : float, mm
+        Height above ``base``.
+    start : float, s
+        Start of the pulse.
+    width : float, s
+        Duration, > 0.
+    base : float, mm
+        Value outside the pulse.
     """
 
     amplitude: float
@@ -193,6 +279,18 @@ class Sine(Reference):
 
     Before ``start`` the value at ``start`` is held. Metric window: after the first period,
     ``[start + period, ∞)`` (the initial transient from rest is excluded).
+
+    Parameters
+    ----------
+    period : float, s
+        > 0.
+    amplitude : float, mm
+    offset : float, mm
+        Mean value.
+    phase : float, rad
+        Phase at ``start``.
+    start : float, s
+        Start of the oscillation.
     """
 
     period: float
@@ -224,6 +322,15 @@ class Staircase(Reference):
     """``levels[j]`` (mm) on ``[start + j·dwell, start + (j+1)·dwell)``; the last level holds.
 
     Before ``start`` the first level. Metric window: from ``start``.
+
+    Parameters
+    ----------
+    levels : tuple of float, mm
+        At least one.
+    dwell : float, s
+        Time on each level, > 0.
+    start : float, s
+        Start of the first level.
     """
 
     levels: tuple[float, ...]
@@ -246,25 +353,88 @@ class Staircase(Reference):
         return (self.start, math.inf)
 
 
-def step(final: float, *, time: float = 0.0, initial: float = 0.0) -> Step:
-    """A :class:`Step` reference (mm, s)."""
+def step_reference(final: float, *, time: float = 0.0, initial: float = 0.0) -> Step:
+    """A :class:`Step` reference.
+
+    Parameters
+    ----------
+    final : float, mm
+        Value from ``time`` on.
+    time : float, s
+        Time of the step.
+    initial : float, mm
+        Value before ``time``.
+
+    Returns
+    -------
+    Step
+    """
     return Step(final, time, initial)
 
 
-def pulse(amplitude: float, *, start: float = 0.0, width: float = 10.0, base: float = 0.0) -> Pulse:
-    """A :class:`Pulse` reference (mm, s)."""
+def pulse_reference(
+    amplitude: float, *, start: float = 0.0, width: float = 10.0, base: float = 0.0
+) -> Pulse:
+    """A :class:`Pulse` reference.
+
+    Parameters
+    ----------
+    amplitude : float, mm
+        Height of the pulse above ``base``.
+    start : float, s
+        Start of the pulse.
+    width : float, s
+        Duration of the pulse, > 0.
+    base : float, mm
+        Value outside the pulse.
+
+    Returns
+    -------
+    Pulse
+    """
     return Pulse(amplitude, start, width, base)
 
 
-def sine(
+def sine_reference(
     period: float, amplitude: float, offset: float = 0.0, *, phase: float = 0.0, start: float = 0.0
 ) -> Sine:
-    """A :class:`Sine` reference: period (s), amplitude and offset (mm), phase (rad)."""
+    """A :class:`Sine` reference.
+
+    Parameters
+    ----------
+    period : float, s
+        Period, > 0.
+    amplitude : float, mm
+    offset : float, mm
+        Mean value.
+    phase : float, rad
+        Phase at ``start``.
+    start : float, s
+        Start of the oscillation (the value at ``start`` is held before it).
+
+    Returns
+    -------
+    Sine
+    """
     return Sine(period, amplitude, offset, phase, start)
 
 
-def staircase(levels: Sequence[float], dwell: float, *, start: float = 0.0) -> Staircase:
-    """A :class:`Staircase` reference: levels (mm), dwell per level (s)."""
+def staircase_reference(levels: Sequence[float], dwell: float, *, start: float = 0.0) -> Staircase:
+    """A :class:`Staircase` reference.
+
+    Parameters
+    ----------
+    levels : sequence of float, mm
+        The levels, in order (at least one); the last holds.
+    dwell : float, s
+        Time on each level, > 0.
+    start : float, s
+        Start of the first level (which is also held before it).
+
+    Returns
+    -------
+    Staircase
+    """
     return Staircase(tuple(levels), dwell, start)
 
 
@@ -296,24 +466,9 @@ class LinearPlantParameters:
     t_amb: float = math.nan
 
 
-@dataclass(frozen=True)
-class LinearPlantSample:
-    """One sample of :class:`LinearPlant` (same fields as ``smampc.plant.PlantSample``).
-
-    ``temperature``, ``martensite`` and ``stress`` are NaN (no such state).
-    """
-
-    time: float
-    current: float
-    position: float
-    measured: float
-    temperature: float
-    martensite: float
-    stress: float
-    resistance: float
-    power: float
-    guard_tripped: bool
-    clamped: bool
+#: The sample of :class:`LinearPlant` is the plant's :class:`smampc.plant.PlantSample` (its
+#: ``temperature``, ``martensite`` and ``stress`` NaN, ``memory`` None); the old name stays.
+LinearPlantSample = PlantSample
 
 
 class LinearPlant:
@@ -352,7 +507,7 @@ class LinearPlant:
         resistance: float = 2.2,
     ) -> None:
         if not isinstance(model, Carima):
-            raise TypeError(f"model must be a Carima, got {type(model).__name__}")
+            raise SettingsTypeError(f"model must be a Carima, got {type(model).__name__}")
         i_min = check_finite("i_min", i_min)
         self.model = model
         self.params = LinearPlantParameters(
@@ -379,11 +534,11 @@ class LinearPlant:
         self._x = 0.0  # deviation at the current time
         self.last = self._sample(self.u0, clamped=False)
 
-    def _sample(self, current: float, *, clamped: bool) -> LinearPlantSample:
+    def _sample(self, current: float, *, clamped: bool) -> PlantSample:
         position = self.y0 + self._x
         noise = self._rng.normal(0.0, self.params.noise_std) if self.params.noise_std else 0.0
         r = self.params.resistance
-        return LinearPlantSample(
+        return PlantSample(
             time=self.time,
             current=current,
             position=position,
@@ -404,10 +559,22 @@ class LinearPlant:
         ------
         ValueError
             Non-finite current, or ``dt`` different from the model's sample time.
+
+        Parameters
+        ----------
+        current : float, A
+            The command (clamped to ``[i_min, i_max]``; ``last.clamped`` says so).
+        dt : float, s, optional
+            Must be the model's sample time if given.
+
+        Returns
+        -------
+        float, mm
+            The measured position at the end of the sample (with noise).
         """
         u = check_finite("current", current)
         if dt is not None and abs(check_finite("dt", dt) - self.params.dt) > 1e-12:
-            raise ValueError(
+            raise InputError(
                 f"dt={dt:g}: a LinearPlant only steps by its model's dt={self.params.dt:g}"
             )
         p = self.params
@@ -501,7 +668,7 @@ class SimResult:
         if "dt" in self.metadata:
             return float(self.metadata["dt"])
         if self.time.size < 2:
-            raise ValueError("SimResult.dt: no 'dt' in metadata and fewer than 2 samples")
+            raise InputError("SimResult.dt: no 'dt' in metadata and fewer than 2 samples")
         return float(self.time[1] - self.time[0])
 
     @property
@@ -511,7 +678,13 @@ class SimResult:
 
     # ------------------------------------------------------------------ export
     def to_csv(self, path: str | Path) -> None:
-        """Write the signals (one row per sample; units in the header) and diagnostics."""
+        """Write the signals (one row per sample; units in the header) and diagnostics.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write.
+        """
         cols = [(f"{name}_{unit}", getattr(self, name)) for name, unit in _SIGNALS]
         cols += [(f"diag_{k}", v) for k, v in self.diagnostics.items()]
         with Path(path).open("w", newline="") as fh:
@@ -526,6 +699,11 @@ class SimResult:
         Non-finite numbers follow the toolbox's one rule (``smampc._lib.provenance``): ``null``,
         which alone means NaN, and for ±∞ a sibling ``<key>_nonfinite`` entry (``"inf"``,
         ``"-inf"``, or ``{"inf": [indices], "-inf": [indices]}`` for an array).
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write.
         """
         doc = {
             "signals": {name: getattr(self, name) for name, _ in _SIGNALS},
@@ -541,6 +719,15 @@ class SimResult:
         """Read a file written by :meth:`to_json` (signals: ``null`` → NaN; ±∞ restored).
 
         In ``metadata`` a NaN comes back as None (``null``); ±∞ are restored.
+
+        Parameters
+        ----------
+        path : str or Path
+            A file written by :meth:`to_json`.
+
+        Returns
+        -------
+        SimResult
         """
         doc = from_json_safe(json.loads(Path(path).read_text()))
         sig = {name: _decode(doc["signals"][name]) for name, _ in _SIGNALS}
@@ -573,6 +760,11 @@ class SimResult:
 
         The columns of :meth:`to_csv`, :meth:`to_pandas`, :meth:`to_mat` and
         :meth:`to_hdf5`; θ is in the ``diag_theta_<name>`` columns.
+
+        Returns
+        -------
+        dict[str, ndarray]
+            Each of shape (n,).
         """
         cols = {f"{name}_{unit}": np.asarray(getattr(self, name), dtype=float)
                 for name, unit in _SIGNALS}
@@ -584,6 +776,11 @@ class SimResult:
 
         Needs pandas (``pip install 'smampc[data]'``); the frame's ``attrs`` holds the
         metadata.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One column per entry of :meth:`columns` but the time.
 
         Raises
         ------
@@ -603,6 +800,11 @@ class SimResult:
         One column vector per entry of :meth:`columns` (diagnostic keys are made valid
         MATLAB names), ``theta`` as an (n, na + nb) matrix with ``theta_names``, and
         ``metadata_json``: the metadata as JSON text (the module's non-finite rule).
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write.
         """
         from scipy.io import savemat
 
@@ -623,6 +825,11 @@ class SimResult:
         ------
         ImportError
             Without h5py, with a one-line message naming the extra.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write.
         """
         h5py = _optional("h5py", "data")
         units = dict(_SIGNALS)
@@ -640,6 +847,16 @@ class SimResult:
         """Plot the run: one panel per signal, metric window shaded.
 
         See :func:`smampc.experiments.plotting.plot_result` (this method calls it).
+
+        Parameters
+        ----------
+        signals : sequence of str, optional
+            Panels, from ``"tracking"``, ``"error"``, ``"current"``, ``"temperature"``,
+            ``"theta"``; default: all that the run has data for.
+        title : str, optional
+            Figure title.
+        fig : matplotlib.figure.Figure, optional
+            Draw into this figure (cleared first).
 
         Returns
         -------
@@ -661,7 +878,7 @@ def _optional(module: str, extra: str) -> Any:
     try:
         return importlib.import_module(module)
     except ImportError:
-        raise ImportError(
+        raise MissingExtraError(
             f"{module} is needed for this; install it with: pip install 'smampc[{extra}]'"
         ) from None
 
@@ -730,6 +947,10 @@ def simulate_closed_loop(
 ) -> SimResult:
     """Run ``controller`` against ``plant`` following ``reference`` (see the module docstring).
 
+    The stages: the run length (:func:`_run_length`), the start (:func:`_start`: reset and
+    the first sample), the samples (:func:`_run_samples`, steps 1–5 of the module docstring,
+    logged by a :class:`_Log`), and the record (:func:`_metadata`, :func:`_event_log`).
+
     Parameters
     ----------
     controller : Controller
@@ -766,17 +987,49 @@ def simulate_closed_loop(
     Returns
     -------
     SimResult
+
+    Raises
+    ------
+    ValueError
+        Neither or both of ``duration`` and ``n_steps``, or an invalid value of either, of
+        ``plant.params.dt``, ``controller.horizon`` or ``metric_window[0]``.
     """
+    dt, n = _run_length(plant, duration, n_steps)
+    horizon = check_int("controller.horizon", getattr(controller, "horizon", 0), 0)
+    sample = _start(controller, plant, supervisor, reset)
+    log = _Log(n, dt, horizon, reference, _theta_names(controller))
+    tracker = getattr(controller, "track", None) if track_applied else None
+    bar = _Progress(n, type(controller).__name__) if progress else None
+    wall0 = _time.perf_counter()
+    _run_samples(controller, plant, reference, supervisor, tracker, sample, log, bar)
+    wall = _time.perf_counter() - wall0
+    if bar is not None:
+        bar.close()
+    meta = _metadata(controller, plant, reference, metric_window, dt, n, horizon, wall)
+    meta.update(metadata)
+    events = _event_log(supervisor, controller)
+    return SimResult(**log.sig, diagnostics=log.diagnostics(), metadata=meta, events=events)
+
+
+def _run_length(plant: Plant, duration: float | None, n_steps: int | None) -> tuple[float, int]:
+    """The sample time (s) and the number of samples (≥ 1) from exactly one of the two."""
     dt = check_range("plant.params.dt", plant.params.dt, 0.0, lo_open=True)
     if (duration is None) == (n_steps is None):
-        raise ValueError(f"duration={duration!r}, n_steps={n_steps!r}: give exactly one")
+        raise SettingsError(f"duration={duration!r}, n_steps={n_steps!r}: give exactly one")
     if n_steps is None:
         dur = check_range("duration", duration, 0.0, lo_open=True)
         n = round(dur / dt)
     else:
         n = check_int("n_steps", n_steps, 1)
-    n = max(n, 1)
-    horizon = check_int("controller.horizon", getattr(controller, "horizon", 0), 0)
+    return dt, max(n, 1)
+
+
+def _start(controller: Any, plant: Plant, supervisor: Any, reset: bool) -> Any:
+    """Reset controller, plant and supervisor (if asked); the plant's sample at t = 0.
+
+    A plant without an initial sample (``last`` None) is taken through one zero-current
+    interval first (a pre-roll).
+    """
     if reset:
         controller.reset()
         plant.reset()
@@ -787,50 +1040,90 @@ def simulate_closed_loop(
     if sample is None:  # plant without an initial sample: one zero-current pre-roll interval
         plant.step(0.0)
         sample = plant.last
-    tracker = getattr(controller, "track", None) if track_applied else None
-    theta_names = _theta_names(controller)
+    return sample
 
-    sig = {name: np.full(n, np.nan) for name, _ in _SIGNALS}
-    diag: dict[str, FloatArray] = {}
-    t: FloatArray = dt * np.arange(n, dtype=float)
-    sig["time"] = t
-    sig["reference"] = np.asarray(reference(t), dtype=float)
-    offsets = dt * np.arange(horizon + 1)
-    theta_log = np.full((n, len(theta_names)), np.nan)
-    bar = _Progress(n, type(controller).__name__) if progress else None
-    wall0 = _time.perf_counter()
-    for k in range(n):
+
+class _Log:
+    """The per-sample record of a run: the signals, the diagnostics and θ (NaN-filled)."""
+
+    def __init__(self, n: int, dt: float, horizon: int, reference: Any,
+                 theta_names: list[str]) -> None:
+        self.n = n
+        self.sig = {name: np.full(n, np.nan) for name, _ in _SIGNALS}
+        self.sig["time"] = dt * np.arange(n, dtype=float)
+        self.sig["reference"] = np.asarray(reference(self.sig["time"]), dtype=float)
+        #: preview times relative to t_k (s): the controller's ``w_future`` covers them
+        self.offsets = dt * np.arange(horizon + 1)
+        self.diag: dict[str, FloatArray] = {}
+        self.theta_names = theta_names
+        self.theta_log = np.full((n, len(theta_names)), np.nan)
+
+    def measurement(self, k: int, sample: Any) -> float:
+        """Step 1: log the sample the controller sees at ``t_k``; its ``measured`` (mm)."""
         y = float(sample.measured)
-        sig["measured"][k] = y
-        sig["position"][k] = float(sample.position)
-        sig["temperature"][k] = float(getattr(sample, "temperature", math.nan))
-        sig["martensite"][k] = float(getattr(sample, "martensite", math.nan))
-        w_future = np.asarray(reference(t[k] + offsets), dtype=float)
-        u_ctrl = float(controller.step(y, w_future))
-        sig["command"][k] = u_ctrl
-        u = u_ctrl
-        if supervisor is not None:
-            u = float(supervisor(u_ctrl, y, float(t[k])))
-            sup = diag.get("supervised_command")
-            if sup is None:
-                sup = diag["supervised_command"] = np.full(n, np.nan)
-            sup[k] = u
+        self.sig["measured"][k] = y
+        self.sig["position"][k] = float(sample.position)
+        self.sig["temperature"][k] = float(getattr(sample, "temperature", math.nan))
+        self.sig["martensite"][k] = float(getattr(sample, "martensite", math.nan))
+        return y
+
+    def column(self, key: str) -> FloatArray:
+        """The diagnostic ``key`` (created NaN-filled at its first value)."""
+        arr = self.diag.get(key)
+        if arr is None:
+            arr = self.diag[key] = np.full(self.n, np.nan)
+        return arr
+
+    def controller_state(self, k: int, controller: Any) -> None:
+        """Log the controller's ``info`` and its θ after sample ``k``."""
         info = getattr(controller, "info", None)
         if info:
             for key, val in info.items():
-                arr = diag.get(key)
-                if arr is None:
-                    arr = diag[key] = np.full(n, np.nan)
-                arr[k] = float(val)
-        if theta_names:
+                self.column(key)[k] = float(val)
+        if self.theta_names:
             th = np.asarray(getattr(controller, "theta", ()), dtype=float).ravel()
-            m = min(th.size, len(theta_names))
-            theta_log[k, :m] = th[:m]
+            m = min(th.size, len(self.theta_names))
+            self.theta_log[k, :m] = th[:m]
+
+    def applied(self, k: int, sample: Any) -> float:
+        """Step 5: log what the plant applied over ``[t_k, t_k + dt)``; the current (A)."""
+        applied = float(sample.current)
+        self.sig["current"][k] = applied
+        self.sig["power"][k] = float(getattr(sample, "power", math.nan))
+        return applied
+
+    def diagnostics(self) -> dict[str, FloatArray]:
+        """The diagnostics, θ as ``theta_<name>`` columns last."""
+        for j, name in enumerate(self.theta_names):
+            self.diag[THETA_PREFIX + name] = self.theta_log[:, j]
+        return self.diag
+
+
+def _run_samples(
+    controller: Any,
+    plant: Plant,
+    reference: Any,
+    supervisor: Any,
+    tracker: Any,
+    sample: Any,
+    log: _Log,
+    bar: _Progress | None,
+) -> None:
+    """The samples ``k = 0 … n − 1``, in the order of the module docstring's steps 1–5."""
+    t = log.sig["time"]
+    for k in range(log.n):
+        y = log.measurement(k, sample)
+        w_future = np.asarray(reference(t[k] + log.offsets), dtype=float)
+        u_ctrl = float(controller.step(y, w_future))
+        log.sig["command"][k] = u_ctrl
+        u = u_ctrl
+        if supervisor is not None:
+            u = float(supervisor(u_ctrl, y, float(t[k])))
+            log.column("supervised_command")[k] = u
+        log.controller_state(k, controller)
         plant.step(u)
         sample = plant.last
-        applied = float(sample.current)
-        sig["current"][k] = applied
-        sig["power"][k] = float(getattr(sample, "power", math.nan))
+        applied = log.applied(k, sample)
         if (
             tracker is not None
             and math.isfinite(applied)
@@ -839,17 +1132,24 @@ def simulate_closed_loop(
             tracker(applied)
         if bar is not None:
             bar.update(k)
-    wall = _time.perf_counter() - wall0
-    if bar is not None:
-        bar.close()
-    for j, name in enumerate(theta_names):
-        diag[THETA_PREFIX + name] = theta_log[:, j]
 
+
+def _metadata(
+    controller: Any,
+    plant: Plant,
+    reference: Any,
+    metric_window: tuple[float, float] | None,
+    dt: float,
+    n: int,
+    horizon: int,
+    wall: float,
+) -> dict[str, Any]:
+    """The run's metadata (see :class:`SimResult`), before the user's entries."""
     if metric_window is None:
         win = reference.window() if isinstance(reference, Reference) else (0.0, math.inf)
     else:
         win = (check_finite("metric_window[0]", metric_window[0]), float(metric_window[1]))
-    meta: dict[str, Any] = {
+    return {
         "dt": dt,
         "n_steps": n,
         "controller": type(controller).__name__,
@@ -865,9 +1165,6 @@ def simulate_closed_loop(
         "versions": versions(),
         "wall_time_s": wall,
     }
-    meta.update(metadata)
-    events = _event_log(supervisor, controller)
-    return SimResult(**sig, diagnostics=diag, metadata=meta, events=events)
 
 
 def _theta_names(controller: Any) -> list[str]:

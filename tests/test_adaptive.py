@@ -241,13 +241,13 @@ def test_in_graph_thermal_protection_on_the_wire() -> None:
     """Maximum demand (a reference beyond the stroke) for 10 simulated minutes: the graph's
     thermal cap keeps the simulated wire below the trip, the drive's own guard never trips."""
     from smampc.plant import SmaActuator
-    from smampc.sim import simulate_closed_loop, step
+    from smampc.sim import simulate_closed_loop, step_reference
 
     s = AdaptiveGpcSettings()
     model = Carima([1.0, -0.98, 0.0, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.0], delay=3, dt=0.1)
     ctrl = AdaptiveGpc(model, s)
     wire = SmaActuator(seed=3)
-    res = simulate_closed_loop(ctrl, wire, step(8.0), duration=600.0)
+    res = simulate_closed_loop(ctrl, wire, step_reference(8.0), duration=600.0)
     assert s.thermal is not None
     assert np.nanmax(res.temperature) < s.thermal.t_trip
     assert wire.guard_trips == 0

@@ -11,7 +11,14 @@ import pytest
 from smampc.metrics import METRIC_KEYS, compute_metrics, step_segment_metrics
 from smampc.model import Carima
 from smampc.pid import Pid
-from smampc.sim import LinearPlant, SimResult, pulse, simulate_closed_loop, sine, step
+from smampc.sim import (
+    LinearPlant,
+    SimResult,
+    pulse_reference,
+    simulate_closed_loop,
+    sine_reference,
+    step_reference,
+)
 
 DT = 0.1
 
@@ -111,7 +118,7 @@ def test_step_metrics_match_control_step_info(
     pid.reset(u0=y0 / model.dc_gain)  # both at the rest point (y0, u0) before the step
     ts = 3.0
     res = simulate_closed_loop(
-        pid, plant, step(final, time=ts, initial=y0), duration=60.0, reset=False
+        pid, plant, step_reference(final, time=ts, initial=y0), duration=60.0, reset=False
     )
     m = compute_metrics(res)
     sel = res.time >= ts - 1e-9
@@ -124,7 +131,8 @@ def test_step_metrics_match_control_step_info(
     pid.reset(u0=y0 / model.dc_gain)
     plant.reset()
     res_p = simulate_closed_loop(
-        pid, plant, pulse(final - y0, start=ts, width=40.0, base=y0), duration=60.0, reset=False
+        pid, plant, pulse_reference(final - y0, start=ts, width=40.0, base=y0), duration=60.0,
+        reset=False,
     )
     mp = compute_metrics(res_p)
     assert mp["overshoot_pct"] == pytest.approx(info["Overshoot"], rel=1e-9)
@@ -132,7 +140,7 @@ def test_step_metrics_match_control_step_info(
 
 def test_sine_window_after_first_period(model: Carima) -> None:
     res = simulate_closed_loop(
-        Pid(0.6, 0.6, dt=DT), LinearPlant(model), sine(20.0, 1.0, 2.0), duration=60.0
+        Pid(0.6, 0.6, dt=DT), LinearPlant(model), sine_reference(20.0, 1.0, 2.0), duration=60.0
     )
     m = compute_metrics(res)
     sel = res.time >= 20.0 - 1e-9

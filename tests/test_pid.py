@@ -14,7 +14,7 @@ from scipy import signal
 
 from smampc.model import Carima
 from smampc.pid import Pid, PidSettings, design_pid, pid_transfer_function
-from smampc.sim import Controller, LinearPlant, simulate_closed_loop, step
+from smampc.sim import Controller, LinearPlant, simulate_closed_loop, step_reference
 
 DT = 0.1
 pytestmark = pytest.mark.filterwarnings("ignore:stability_margins. Falling back:UserWarning")
@@ -132,7 +132,7 @@ def test_output_limits_always_hold(rng: np.random.Generator) -> None:
 def test_ki_zero_is_pd_with_constant_bias(fopdt: Carima) -> None:
     pid = Pid(0.3, 0.0, 0.0, dt=DT)
     assert pid.settings.tracking_gain == 0.0
-    res = simulate_closed_loop(pid, LinearPlant(fopdt), step(1.0), duration=60.0)
+    res = simulate_closed_loop(pid, LinearPlant(fopdt), step_reference(1.0), duration=60.0)
     assert np.all(np.isfinite(res.command))
     assert pid.integral == 0.0  # frozen: nothing integrates, nothing divided by Ki
     # P-only loop: y_ss = K kp r / (1 + K kp) (hand-computed), no saturation at this level
@@ -143,11 +143,11 @@ def test_ki_zero_is_pd_with_constant_bias(fopdt: Carima) -> None:
 # ------------------------------------------------------------------ anti-windup
 def _windup_run(fopdt: Carima, tracking_gain: float | None) -> tuple[np.ndarray, np.ndarray, Pid]:
     """Unreachable 6 mm for 30 s (needs 1.2 A > 0.85 A), then a reachable 2 mm."""
-    from smampc.sim import staircase
+    from smampc.sim import staircase_reference
 
     pid = Pid(0.5, 0.4, dt=DT, tracking_gain=tracking_gain)
     plant = LinearPlant(fopdt)
-    res = simulate_closed_loop(pid, plant, staircase([6.0, 2.0], 30.0), duration=70.0)
+    res = simulate_closed_loop(pid, plant, staircase_reference([6.0, 2.0], 30.0), duration=70.0)
     return res.time, res.measured, pid
 
 
@@ -159,12 +159,12 @@ def test_back_calculation_bounds_integrator_and_recovers_faster(fopdt: Carima) -
     assert kt > 0
     integral_bound = 0.85 + 6.0 * abs(0.4 / kt - 0.5)
     # re-run recording the integral state
-    from smampc.sim import staircase
+    from smampc.sim import staircase_reference
 
     for kt_try, bound in ((None, integral_bound), (0.0, None)):
         pid = Pid(0.5, 0.4, dt=DT, tracking_gain=kt_try)
         res = simulate_closed_loop(
-            pid, LinearPlant(fopdt), staircase([6.0, 2.0], 30.0), duration=30.0
+            pid, LinearPlant(fopdt), staircase_reference([6.0, 2.0], 30.0), duration=30.0
         )
         integral = res.diagnostics["i"]
         if bound is not None:
@@ -289,7 +289,8 @@ def test_rejected_sample_leaves_state_identical() -> None:
 def test_zero_steady_state_error_on_linear_plant(second_order: Carima) -> None:
     design = design_pid(second_order, method="simc", derivative=True)
     # the law on a linear plant: without the SMA wire's protection (a linear plant is no wire)
-    res = simulate_closed_loop(design.pid(protection=None), LinearPlant(second_order), step(1.5),
+    res = simulate_closed_loop(design.pid(protection=None), LinearPlant(second_order),
+                               step_reference(1.5),
                                duration=80.0)
     assert np.max(res.current) <= 0.85
     assert abs(res.measured[-1] - 1.5) < 1e-6

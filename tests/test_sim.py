@@ -22,11 +22,11 @@ from smampc.sim import (
     Sine,
     Staircase,
     Step,
-    pulse,
+    pulse_reference,
     simulate_closed_loop,
-    sine,
-    staircase,
-    step,
+    sine_reference,
+    staircase_reference,
+    step_reference,
 )
 
 DT = 0.1
@@ -48,15 +48,17 @@ def model() -> Carima:
 # ------------------------------------------------------------------ references
 def test_step_pulse_sine_staircase_values() -> None:
     t = np.array([0.0, 0.9, 1.0, 1.1, 2.5, 3.0, 10.0])
-    np.testing.assert_array_equal(step(2.0, time=1.0, initial=0.5)(t), [0.5, 0.5, 2, 2, 2, 2, 2])
     np.testing.assert_array_equal(
-        pulse(1.5, start=1.0, width=2.0, base=0.2)(t), [0.2, 0.2, 1.7, 1.7, 1.7, 0.2, 0.2]
+        step_reference(2.0, time=1.0, initial=0.5)(t), [0.5, 0.5, 2, 2, 2, 2, 2]
     )
-    s = sine(4.0, 2.0, 2.5, start=1.0)
+    np.testing.assert_array_equal(
+        pulse_reference(1.5, start=1.0, width=2.0, base=0.2)(t), [0.2, 0.2, 1.7, 1.7, 1.7, 0.2, 0.2]
+    )
+    s = sine_reference(4.0, 2.0, 2.5, start=1.0)
     np.testing.assert_allclose(
         s(np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])), [2.5, 2.5, 4.5, 2.5, 0.5, 2.5], atol=1e-12
     )
-    sc = staircase([1.0, 2.0, 3.0], 2.0, start=1.0)
+    sc = staircase_reference([1.0, 2.0, 3.0], 2.0, start=1.0)
     np.testing.assert_array_equal(sc(t), [1, 1, 1, 1, 1, 2, 3])
 
 
@@ -136,7 +138,7 @@ def test_harness_equals_python_control_closed_loop(model: Carima) -> None:
     d = design_pid(model, method="ms", ms_target=1.5)
     pid = d.pid(u_min=-1e3, u_max=1e3)
     plant = LinearPlant(model, i_min=-1e3, i_max=1e3)
-    ref = staircase([0.0, 1.0, -0.5, 2.0], 8.0)
+    ref = staircase_reference([0.0, 1.0, -0.5, 2.0], 8.0)
     res = simulate_closed_loop(pid, plant, ref, duration=32.0)
     closed = control.feedback(d.loop_tf(), 1)
     y = control.forced_response(closed, res.time, res.reference).outputs
@@ -153,7 +155,9 @@ def test_harness_with_noise_equals_closed_loop_with_noise_input(model: Carima) -
     d = design_pid(model, method="simc")
     sigma, seed = 0.02, 11
     plant = LinearPlant(model, i_min=-1e3, i_max=1e3, noise_std=sigma, seed=seed)
-    res = simulate_closed_loop(d.pid(u_min=-1e3, u_max=1e3), plant, sine(10.0, 1.0), n_steps=300)
+    res = simulate_closed_loop(
+        d.pid(u_min=-1e3, u_max=1e3), plant, sine_reference(10.0, 1.0), n_steps=300
+    )
     n = np.random.default_rng(seed).normal(0.0, sigma, size=301)[:300]
     closed = control.feedback(d.loop_tf(), 1)
     x = control.forced_response(closed, res.time, res.reference - n).outputs
@@ -186,7 +190,7 @@ class _Recorder:
 
 
 def test_preview_supervisor_track_and_diagnostics(model: Carima) -> None:
-    ref = sine(5.0, 1.0, 1.0)
+    ref = sine_reference(5.0, 1.0, 1.0)
     ctrl = _Recorder(horizon=12)
     calls: list[tuple[float, float, float]] = []
 
@@ -213,12 +217,12 @@ def test_preview_supervisor_track_and_diagnostics(model: Carima) -> None:
 def test_pid_anti_windup_sees_plant_clamp(model: Carima) -> None:
     """The plant limit (0.3 A) is tighter than the PID's (0.85 A): tracking keeps I bounded."""
     res = simulate_closed_loop(
-        Pid(0.5, 0.5, dt=DT), LinearPlant(model, i_max=0.3), step(3.0), duration=40.0
+        Pid(0.5, 0.5, dt=DT), LinearPlant(model, i_max=0.3), step_reference(3.0), duration=40.0
     )
     res_off = simulate_closed_loop(
         Pid(0.5, 0.5, dt=DT),
         LinearPlant(model, i_max=0.3),
-        step(3.0),
+        step_reference(3.0),
         duration=40.0,
         track_applied=False,
     )
@@ -230,11 +234,11 @@ def test_harness_argument_errors(model: Carima) -> None:
     pid = Pid(0.5, 0.5, dt=DT)
     plant = LinearPlant(model)
     with pytest.raises(ValueError, match="exactly one"):
-        simulate_closed_loop(pid, plant, step(1.0))
+        simulate_closed_loop(pid, plant, step_reference(1.0))
     with pytest.raises(ValueError, match="exactly one"):
-        simulate_closed_loop(pid, plant, step(1.0), duration=1.0, n_steps=10)
+        simulate_closed_loop(pid, plant, step_reference(1.0), duration=1.0, n_steps=10)
     with pytest.raises(ValueError, match="duration"):
-        simulate_closed_loop(pid, plant, step(1.0), duration=-1.0)
+        simulate_closed_loop(pid, plant, step_reference(1.0), duration=-1.0)
     res = simulate_closed_loop(pid, plant, lambda t: np.ones_like(t), duration=2.0, run="x")
     assert res.metadata["run"] == "x" and res.time.size == 20
     assert res.metadata["metric_window"] == [0.0, math.inf]
@@ -242,7 +246,7 @@ def test_harness_argument_errors(model: Carima) -> None:
 
 def test_progress_goes_to_stderr(model: Carima, capsys: pytest.CaptureFixture[str]) -> None:
     simulate_closed_loop(
-        Pid(0.5, 0.5, dt=DT), LinearPlant(model), step(1.0), n_steps=40, progress=True
+        Pid(0.5, 0.5, dt=DT), LinearPlant(model), step_reference(1.0), n_steps=40, progress=True
     )
     captured = capsys.readouterr()
     assert captured.out == ""
@@ -253,7 +257,7 @@ def test_progress_goes_to_stderr(model: Carima, capsys: pytest.CaptureFixture[st
 def _run(model: Carima) -> SimResult:
     plant = LinearPlant(model, noise_std=0.01, seed=5)
     return simulate_closed_loop(
-        Pid(0.5, 0.5, dt=DT), plant, sine(4.0, 1.0, 1.5), duration=6.0, experiment="t"
+        Pid(0.5, 0.5, dt=DT), plant, sine_reference(4.0, 1.0, 1.5), duration=6.0, experiment="t"
     )
 
 
@@ -305,7 +309,7 @@ def test_pid_on_the_sma_plant(tmp_path: Path) -> None:
     plant_mod = pytest.importorskip("smampc.plant")
     plant = plant_mod.SmaActuator(seed=0)
     assert isinstance(plant, Plant)
-    ref = step(2.5, time=1.0)
+    ref = step_reference(2.5, time=1.0)
     res = simulate_closed_loop(Pid(0.3, 0.15, dt=plant.params.dt), plant, ref, duration=30.0)
     assert np.all(np.isfinite(res.current))
     assert np.all((res.current >= -1e-12) & (res.current <= plant.params.i_max + 1e-12))
@@ -325,7 +329,8 @@ def test_pi_tracks_slow_sine_on_the_sma_plant() -> None:
     plant_mod = pytest.importorskip("smampc.plant")
     plant = plant_mod.SmaActuator(seed=0)
     res = simulate_closed_loop(
-        Pid(2.3, 1.7, dt=plant.params.dt), plant, sine(80.0, 2.0, 2.5), duration=170.0, seed=0
+        Pid(2.3, 1.7, dt=plant.params.dt), plant, sine_reference(80.0, 2.0, 2.5), duration=170.0,
+        seed=0,
     )
     m = compute_metrics(res)  # after the first period
     assert m["rmse_mm"] < 0.2
@@ -341,7 +346,7 @@ def test_overheat_guard_and_anti_windup_on_the_sma_plant() -> None:
         runs[track] = simulate_closed_loop(
             Pid(2.3, 1.7, dt=plant.params.dt),
             plant,
-            step(6.0),
+            step_reference(6.0),
             duration=60.0,
             track_applied=track,
         )
@@ -373,7 +378,7 @@ def test_supervisor_with_reset_is_reset(model: Carima) -> None:
     sup = Halver()
     sup.calls = 99
     simulate_closed_loop(
-        Pid(0.5, 0.5, dt=DT), LinearPlant(model), step(1.0), n_steps=10, supervisor=sup
+        Pid(0.5, 0.5, dt=DT), LinearPlant(model), step_reference(1.0), n_steps=10, supervisor=sup
     )
     assert sup.resets == 1 and sup.calls == 10
 
@@ -408,7 +413,7 @@ def test_safety_events_land_in_the_result(model: Carima, tmp_path: Path) -> None
 
     sup = Supervisor(SupervisorSettings.sma_default())
     res = simulate_closed_loop(
-        Pid(0.5, 0.5, dt=DT), Disconnect(), step(1.0), n_steps=40, supervisor=sup
+        Pid(0.5, 0.5, dt=DT), Disconnect(), step_reference(1.0), n_steps=40, supervisor=sup
     )
     assert res.events, "a disconnect must leave events in the result"
     assert [e["kind"] for e in res.events] == [ev.kind.name for ev in sup.events]

@@ -8,6 +8,7 @@ agree to the bit only because both sum in the same order.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import casadi as ca
@@ -95,6 +96,70 @@ def recip(y: Any) -> Any:
     if isinstance(y, (int, float)):
         return 1.0 / y
     return 0.5 * (2.0 / y)
+
+
+# ---------------------------------------------------------------- the protection rules' ops
+class FloatRuleOps:
+    """The operations of :mod:`smampc.safety.protection`'s rules on Python floats.
+
+    The rules (thermal advance, current cap, trip latch, elapsed time, plausibility) take an
+    *ops* object for everything beyond ``+ − × /`` and comparisons; this is the float one
+    (the step graph passes its CasADi twin, whose ``fmin``/``fmax`` are the selections
+    :func:`smin`/:func:`smax`). ``fmin(a, b)`` / ``fmax(a, b)`` are selections
+    ``a if a < b else b`` (``a if a > b else b``): a NaN in ``a`` gives ``b``, as the step
+    graph's selections do (``b`` is always a bound or a constant).
+    """
+
+    @staticmethod
+    def fmin(a: Any, b: Any) -> Any:
+        """``a`` if ``a < b`` else ``b`` (NaN in ``a`` gives ``b``)."""
+        return a if a < b else b
+
+    @staticmethod
+    def fmax(a: Any, b: Any) -> Any:
+        """``a`` if ``a > b`` else ``b`` (NaN in ``a`` gives ``b``)."""
+        return a if a > b else b
+
+    @staticmethod
+    def where(c: Any, a: Any, b: Any) -> Any:
+        """``a`` where ``c`` else ``b``."""
+        return a if c else b
+
+    @staticmethod
+    def and_(a: Any, b: Any) -> Any:
+        """Logical and."""
+        return bool(a) and bool(b)
+
+    @staticmethod
+    def or_(a: Any, b: Any) -> Any:
+        """Logical or."""
+        return bool(a) or bool(b)
+
+    @staticmethod
+    def not_(a: Any) -> Any:
+        """Logical not."""
+        return not a
+
+    @staticmethod
+    def sqrt(a: Any) -> Any:
+        """Square root (``math.sqrt``)."""
+        return math.sqrt(a)
+
+    @staticmethod
+    def fabs(a: Any) -> Any:
+        """Absolute value."""
+        return abs(a)
+
+    @staticmethod
+    def flag(c: Any) -> Any:
+        """A condition as 0.0 / 1.0."""
+        return 1.0 if c else 0.0
+
+
+#: the float ops of the protection rules (module singleton)
+FLOAT_RULE_OPS = FloatRuleOps()
+
+__all__ += ["FLOAT_RULE_OPS", "FloatRuleOps"]
 
 
 class SxOps:

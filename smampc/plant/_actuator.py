@@ -22,7 +22,7 @@ BoolArray = NDArray[np.bool_]
 
 @dataclass(frozen=True)
 class PlantSample:
-    """The wire after one :meth:`SmaActuator.step` (or at reset).
+    """The wire after one :meth:`SmaActuator.step` (or at reset); one sample of any plant.
 
     Attributes
     ----------
@@ -49,10 +49,12 @@ class PlantSample:
         The overheat guard held the current off during (part of) the step.
     clamped : bool
         The command was outside the drive's range and was clamped.
-    memory : ReversalMemory
+    memory : ReversalMemory or None
         The hysteresis memory (direction and stored reversal points, newest first, as plain
         floats; only the first ``int(memory.depth)`` points are in use). Part of the wire's
-        state, with ``temperature`` and ``martensite``.
+        state, with ``temperature`` and ``martensite``. None for a plant without one (the
+        linear stand-in ``smampc.sim.LinearPlant``, whose ``temperature``, ``martensite`` and
+        ``stress`` are NaN).
     """
 
     time: float
@@ -66,7 +68,7 @@ class PlantSample:
     power: float
     guard_tripped: bool
     clamped: bool
-    memory: ReversalMemory
+    memory: ReversalMemory | None = None
 
 
 def _memory_of(z: FloatArray, depth: int) -> ReversalMemory:

@@ -2,8 +2,12 @@
 
 :mod:`smampc.safety.supervisor`
     :class:`Supervisor` — sits between any controller and the drive.
+:mod:`smampc.safety.supervised`
+    :func:`wrap` / :class:`Supervised` — a controller (and a fallback) behind a Supervisor.
 :mod:`smampc.safety.settings`, :mod:`smampc.safety.types`
     its settings and the records it emits.
+:mod:`smampc.safety.thermal`
+    :class:`ThermalModel` — the wire's lumped heat balance the temperature estimate follows.
 :mod:`smampc.safety.protection`
     the protection rules written once (clamp, slew, thermal estimate, plausibility) and used
     by every controller, the Supervisor and the step graph.
@@ -15,33 +19,33 @@
 
 from __future__ import annotations
 
-from smampc.safety.supervisor import (
+from smampc.safety.cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
+from smampc.safety.protection import (
     RECORD_SIZE,
-    CommandLimits,
-    CoolingBounds,
-    CoolingEstimator,
-    CoolingLimits,
-    EventKind,
-    FallbackSettings,
-    MeasurementCheck,
-    Mode,
     PlausibilityLimits,
     Protection,
-    Reason,
     Rule,
-    SafetyCounters,
-    SafetyEvent,
-    SensorLimits,
-    Supervised,
-    Supervisor,
-    SupervisorSettings,
-    ThermalModel,
-    WatchdogSettings,
-    cooling_update,
     decode_temperature_record,
     encode_temperature_record,
     start_temperature,
-    wrap,
+)
+from smampc.safety.settings import (
+    CommandLimits,
+    FallbackSettings,
+    SensorLimits,
+    SupervisorSettings,
+    WatchdogSettings,
+)
+from smampc.safety.supervised import Supervised, wrap
+from smampc.safety.supervisor import Supervisor
+from smampc.safety.thermal import ThermalModel
+from smampc.safety.types import (
+    EventKind,
+    MeasurementCheck,
+    Mode,
+    Reason,
+    SafetyCounters,
+    SafetyEvent,
 )
 
 __all__ = [

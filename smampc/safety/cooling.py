@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from smampc._lib.validation import check_range
+from smampc.exceptions import SettingsTypeError
 from smampc.safety.protection import FLOAT_OPS, exp_neg
 
 __all__ = ["CoolingBounds", "CoolingEstimator", "CoolingLimits", "LearnedThermal",
@@ -169,6 +170,15 @@ class LearnedThermal:
 
     Has the attributes the rules read (``t_amb``, ``heating_gain``, ``inv_tau``, ``t_trip``,
     ``t_derate``, ``t_reenable``); works with float or SX values.
+
+    Parameters
+    ----------
+    limits : CoolingLimits
+        The wire's bounds (``resistance_high``, ``heat_capacity``, the trip temperatures).
+    conductance : float or casadi.SX, W/(m K)
+        The learned (worst-case) conductance ``G'``.
+    ambient : float or casadi.SX, °C
+        The ambient the model assumes.
     """
 
     def __init__(self, limits: CoolingLimits, conductance: Any, ambient: Any) -> None:
@@ -187,6 +197,8 @@ def cooling_update(limits: CoolingLimits, state: tuple[Any, Any, Any, Any, Any],
 
     Parameters
     ----------
+    limits : CoolingLimits
+        The wire's bounds and the learning's windows.
     state : (energy J/m, time s, conductance W/(m K), y_last mm, frozen_run s)
         The trusted in-band segment's ``∫ I² R'_A dt`` and duration, the learned conductance,
         the last position and how long it has not changed.
@@ -198,6 +210,8 @@ def cooling_update(limits: CoolingLimits, state: tuple[Any, Any, Any, Any, Any],
         Elapsed time.
     trusted :
         The measurement is valid and no plausibility rule or fault doubts it.
+    ops : FloatRuleOps or the step graph's CasADi ops
+        The operations beyond ``+ − × /`` (default the float ones).
 
     Returns
     -------
@@ -248,7 +262,7 @@ class CoolingEstimator:
     def __init__(self, limits: CoolingLimits | None = None) -> None:
         self.limits = CoolingLimits() if limits is None else limits
         if not isinstance(self.limits, CoolingLimits):
-            raise TypeError(f"limits={limits!r} must be a CoolingLimits")
+            raise SettingsTypeError(f"limits={limits!r} must be a CoolingLimits")
         self.reset()
 
     def reset(self) -> None:
@@ -264,6 +278,22 @@ class CoolingEstimator:
         ``trusted=False`` (a rejected sample, a fault, a plausibility rule in doubt) freezes
         the learning: the segment ends and the learned value only relaxes toward the prior.
         A non-finite value is never trusted.
+
+        Parameters
+        ----------
+        current : float, A
+            Current applied over the interval.
+        position : float, mm
+            The measurement at its end.
+        dt : float, s
+            The interval's length (> 0 for a trusted sample).
+        trusted : bool
+            The sample may feed the learning.
+
+        Returns
+        -------
+        CoolingBounds
+            The bounds after the sample (:attr:`bounds`).
         """
         vals = (float(current), float(position), float(dt))
         ok = bool(trusted) and all(math.isfinite(v) for v in vals) and vals[2] > 0.0
@@ -283,5 +313,11 @@ class CoolingEstimator:
                              in_band_time=float(self._state[1]))
 
     def model(self) -> LearnedThermal:
-        """The worst-case thermal model consistent with the data (for the protection rules)."""
+        """The worst-case thermal model consistent with the data (for the protection rules).
+
+        Returns
+        -------
+        LearnedThermal
+            With the learned conductance and the ambient it allows.
+        """
         return LearnedThermal(self.limits, self._g, self._amb)

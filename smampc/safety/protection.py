@@ -3,10 +3,11 @@
 The rules of the safety layer that act on the wire's temperature and on the measurement's
 plausibility are written here a single time, as functions of scalars that work on Python
 floats and on CasADi ``SX`` expressions alike. The operations they need beyond ``+ − × /``
-and comparisons come in through an *ops* object: :data:`FLOAT_OPS` (plain ``math``, used by
+and comparisons come in through an *ops* object: :data:`FLOAT_OPS`
+(:class:`smampc._lib.ops.FloatRuleOps`, plain ``math``, used by
 :class:`~smampc.safety.ThermalModel`, the :class:`~smampc.safety.Supervisor` and
 :class:`Protection`) or the CasADi ops of the adaptive step graph (so the generated C holds
-the very same rules). This module imports ``math`` only.
+the very same rules).
 
 Rules
 -----
@@ -48,7 +49,9 @@ import zlib
 from dataclasses import dataclass
 from typing import Any
 
+from smampc._lib.ops import FLOAT_RULE_OPS, FloatRuleOps
 from smampc._lib.validation import check_range
+from smampc.exceptions import SettingsError
 
 __all__ = [
     "FLOAT_OPS",
@@ -70,54 +73,10 @@ __all__ = [
 
 
 # ============================================================================ ops
-class FloatOps:
-    """The operations of the rules on Python floats (the C semantics of ``fmin``/``fmax``).
-
-    ``fmin(a, b)`` / ``fmax(a, b)`` are selections ``a if a < b else b`` (``a if a > b else
-    b``): a NaN in ``a`` gives ``b``, as the step graph's selections do (``b`` is always a
-    bound or a constant).
-    """
-
-    @staticmethod
-    def fmin(a: Any, b: Any) -> Any:
-        return a if a < b else b
-
-    @staticmethod
-    def fmax(a: Any, b: Any) -> Any:
-        return a if a > b else b
-
-    @staticmethod
-    def where(c: Any, a: Any, b: Any) -> Any:
-        return a if c else b
-
-    @staticmethod
-    def and_(a: Any, b: Any) -> Any:
-        return bool(a) and bool(b)
-
-    @staticmethod
-    def or_(a: Any, b: Any) -> Any:
-        return bool(a) or bool(b)
-
-    @staticmethod
-    def not_(a: Any) -> Any:
-        return not a
-
-    @staticmethod
-    def sqrt(a: Any) -> Any:
-        return math.sqrt(a)
-
-    @staticmethod
-    def fabs(a: Any) -> Any:
-        return abs(a)
-
-    @staticmethod
-    def flag(c: Any) -> Any:
-        """A condition as 0.0 / 1.0."""
-        return 1.0 if c else 0.0
-
-
-#: the float ops (module singleton)
-FLOAT_OPS = FloatOps()
+#: The float ops of the rules (:class:`smampc._lib.ops.FloatRuleOps`; ``fmin``/``fmax`` as
+#: the selections of the step graph: a NaN in the first argument gives the second).
+FloatOps = FloatRuleOps
+FLOAT_OPS = FLOAT_RULE_OPS
 
 # ============================================================================ exp(−x)
 #: e^(−x) is evaluated on x clipped to [0, EXP_X_MAX]: e^(−40) ≈ 4e-18 is 0 for every use
@@ -140,6 +99,18 @@ def exp_neg(x: Any, ops: Any = FLOAT_OPS) -> Any:
     multiply–adds (the generated C is compiled without ``-ffp-contract=fast`` on the
     double build; on a single-precision FPU with FMA contraction, the float build differs
     from Python by that float tolerance).
+
+    Parameters
+    ----------
+    x : float or casadi.SX
+        The exponent's magnitude, ≥ 0 (clipped to ``[0, 40]``).
+    ops : FloatRuleOps or the step graph's CasADi ops
+        The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
+
+    Returns
+    -------
+    float or casadi.SX
+        ``e^(−x)``.
     """
     xc = ops.fmin(ops.fmax(x, 0.0), EXP_X_MAX)
     y = xc * (1.0 / (1 << EXP_SQUARINGS))
@@ -160,6 +131,24 @@ def thermal_advance(model: Any, temperature: Any, current: Any, dt: Any,
     :class:`~smampc.safety.ThermalModel`'s heat balance for a constant current, with
     :func:`exp_neg`. ``model`` is a ThermalModel (its ``t_amb``, ``heating_gain = R'/G'`` and
     ``inv_tau = 1/τ``).
+
+    Parameters
+    ----------
+    model : ThermalModel
+        Or any object with ``t_amb`` (°C), ``heating_gain`` (K/A²) and ``inv_tau`` (1/s).
+    temperature : float or casadi.SX, °C
+        The estimate at the start of the hold.
+    current : float or casadi.SX, A
+        The current held.
+    dt : float or casadi.SX, s
+        The hold, ≥ 0.
+    ops : FloatRuleOps or the step graph's CasADi ops
+        The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
+
+    Returns
+    -------
+    float or casadi.SX, °C
+        The estimate at the end of the hold.
     """
     t_ss = model.t_amb + current * current * model.heating_gain
     return t_ss + (temperature - t_ss) * exp_neg(dt * model.inv_tau, ops)
@@ -170,6 +159,22 @@ def hold_constants(model: Any, hold: float, ops: Any = FLOAT_OPS) -> tuple[Any, 
 
     Floats when the model's ``inv_tau`` is a number (a fixed model: the graph gets
     constants); expressions in ``ops`` when it is one (a learned model).
+
+    Parameters
+    ----------
+    model : ThermalModel
+        Its ``inv_tau`` (1/s) is a number or an expression.
+    hold : float, s
+        The hold the look-ahead covers.
+    ops : FloatRuleOps or the step graph's CasADi ops
+        The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
+
+    Returns
+    -------
+    decay : float or casadi.SX
+        ``e^(−hold/τ)``.
+    inv_one_minus : float or casadi.SX
+        ``1/(1 − e^(−hold/τ))`` (``inf`` for a zero hold of a fixed model).
     """
     if isinstance(model.inv_tau, (int, float)):
         decay = exp_neg(hold * model.inv_tau)
@@ -187,6 +192,23 @@ def thermal_cap(model: Any, temperature: Any, u_max: Any, hold: float,
     and the look-ahead bound: the current that, held for ``hold`` s, keeps the estimate
     ≤ ``t_trip``, ``I² ≤ (G'/R') ((t_trip − T e^(−hold/τ)) / (1 − e^(−hold/τ)) − T_amb)``.
     A trip is applied separately (:func:`trip_next`).
+
+    Parameters
+    ----------
+    model : ThermalModel
+    temperature : float or casadi.SX, °C
+        The estimate now.
+    u_max : float or casadi.SX, A
+        The drive's limit (``inf`` gives the look-ahead bound alone).
+    hold : float, s
+        The longest a command is held (the look-ahead).
+    ops : FloatRuleOps or the step graph's CasADi ops
+        The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
+
+    Returns
+    -------
+    float or casadi.SX, A
+        ``min(u_max · derate, look-ahead bound)``, ≥ 0.
     """
     decay, inv_one_minus = hold_constants(model, hold, ops)
     derate = ops.fmin(
@@ -199,13 +221,41 @@ def thermal_cap(model: Any, temperature: Any, u_max: Any, hold: float,
 
 
 def trip_next(model: Any, temperature: Any, tripped: Any, ops: Any = FLOAT_OPS) -> Any:
-    """Trip latch: set at ``T ≥ t_trip``, held until ``T ≤ t_reenable`` (enforced cool-down)."""
+    """Trip latch: set at ``T ≥ t_trip``, held until ``T ≤ t_reenable`` (enforced cool-down).
+
+    Parameters
+    ----------
+    model : ThermalModel
+        Its ``t_trip`` and ``t_reenable`` (°C).
+    temperature : float or casadi.SX, °C
+        The estimate now.
+    tripped : bool or casadi.SX
+        The latch before this sample.
+    ops : FloatRuleOps or the step graph's CasADi ops
+        The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
+
+    Returns
+    -------
+    bool or casadi.SX
+        The latch after this sample.
+    """
     return ops.or_(temperature >= model.t_trip,
                    ops.and_(tripped, temperature > model.t_reenable))
 
 
 def elapsed(dt: Any, nominal: float, overrun: float, ops: Any = FLOAT_OPS) -> tuple[Any, Any, Any]:
     """Check a measured elapsed time (s) since the previous sample.
+
+    Parameters
+    ----------
+    dt : float or casadi.SX, s
+        The measured elapsed time (any value).
+    nominal : float, s
+        The nominal sample period (the slew budget's unit).
+    overrun : float, s
+        The longest allowed elapsed time (the thermal look-ahead's hold).
+    ops : FloatRuleOps or the step graph's CasADi ops
+        The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
 
     Returns
     -------
@@ -366,6 +416,11 @@ def encode_temperature_record(temperature: float, time_s: float) -> bytes:
         The estimate to save (finite, above −273.15 °C).
     time_s : float, s
         When it was valid (finite).
+
+    Returns
+    -------
+    bytes
+        :data:`RECORD_SIZE` bytes.
     """
     t = check_range("temperature", temperature, -273.15, lo_open=True)
     ts = check_range("time_s", time_s)
@@ -380,6 +435,15 @@ def decode_temperature_record(record: bytes, now: float, max_age: float
     ``None`` for a wrong size, magic, version or checksum, a non-finite or implausible
     temperature (not in (−273.15, 1000) °C), a time stamp in the future, or one older than
     ``max_age`` s at ``now`` — the caller then starts from the worst case.
+
+    Parameters
+    ----------
+    record : bytes
+        :data:`RECORD_SIZE` bytes as written by :func:`encode_temperature_record`.
+    now : float, s
+        The time now, on the clock the record's time stamp was taken on.
+    max_age : float, s
+        The oldest record still trusted.
 
     Returns
     -------
@@ -416,6 +480,27 @@ def start_temperature(
       state for that current);
     * else the worst case, ``t_trip``: the wire may be as hot as the protection ever allowed
       (a restart right after a run at maximum demand), so current waits for the cool-down.
+
+    Parameters
+    ----------
+    model : ThermalModel
+        The model the estimate follows.
+    temperature : float, °C, optional
+        A measured or persisted temperature (above −273.15 °C).
+    age : float, s
+        Age of ``temperature``, ≥ 0 (``inf`` allowed: the ambient).
+    history : (float, float), optional
+        ``(current A ≥ 0, duration s ≥ 0)`` applied up to now (``inf`` allowed).
+
+    Returns
+    -------
+    float, °C
+        The start estimate.
+
+    Raises
+    ------
+    SettingsError
+        A value outside the ranges above.
     """
     if temperature is not None:
         t0 = check_range("temperature", temperature, -273.15, lo_open=True)
@@ -474,14 +559,22 @@ class Protection:
         self.y_min = check_range("y_min", y_min)
         self.y_max = check_range("y_max", y_max, self.y_min, lo_open=True)
         if isinstance(latch_after, bool) or not isinstance(latch_after, int) or latch_after < 1:
-            raise ValueError(f"latch_after={latch_after!r} is outside the allowed range [1, inf)")
+            raise SettingsError(
+                f"latch_after={latch_after!r} is outside the allowed range [1, inf)")
         self.latch_after = latch_after
         self.plausibility = PlausibilityLimits() if plausibility is None else plausibility
         self.reset()
 
     def reset(self, *, temperature: float | None = None, age: float = 0.0,
               history: tuple[float, float] | None = None) -> None:
-        """No fault, zero current, estimate from :func:`start_temperature`."""
+        """No fault, zero current, estimate from :func:`start_temperature`.
+
+        Parameters
+        ----------
+        temperature, age, history
+            As :func:`start_temperature` (the worst case, ``t_trip``, without any of them);
+            ``history`` also sets the last command (its current, clamped to ``[0, u_max]``).
+        """
         if self.cooling is not None:
             self.cooling.reset()
         self.temperature = start_temperature(self.model, temperature=temperature, age=age,
@@ -512,6 +605,19 @@ class Protection:
         Advances the thermal estimate with the current applied since the previous sample,
         runs the overrun and plausibility rules and the reject-run latch. False for a rejected
         sample or while a fault is latched (the controller must hold its state).
+
+        Parameters
+        ----------
+        y : float, mm
+            The measurement (any value: a non-number is invalid).
+        dt : float, s, optional
+            Elapsed time since the previous sample (default the nominal ``dt``); a non-finite,
+            non-positive or too long one latches the overrun fault.
+
+        Returns
+        -------
+        bool
+            The sample may drive the controller (valid and no fault latched).
         """
         d = self.dt if dt is None else float(dt)
         dt_th, _, over = elapsed(d, self.dt, self.hold)
@@ -538,7 +644,19 @@ class Protection:
         return valid and not self.fault
 
     def condition(self, u_request: float) -> float:
-        """The command to apply (A): finite, clamped, thermally capped, 0 on trip or fault."""
+        """The command to apply (A): finite, clamped, thermally capped, 0 on trip or fault.
+
+        Parameters
+        ----------
+        u_request : float, A
+            The controller's command; a non-finite one holds the last command while the sample
+            was valid, else gives 0.
+
+        Returns
+        -------
+        float, A
+            In ``[0, u_max]`` (``[u_min, u_max]`` unless capped, tripped or faulted).
+        """
         r = float(u_request)
         if not math.isfinite(r):
             r = self.u if self.valid else 0.0

@@ -99,7 +99,19 @@ class FieldRange:
     unit: str = ""
 
     def admits(self, v: float) -> bool:
-        """Whether the finite value ``v`` lies in the range."""
+        """Whether the finite value ``v`` lies in the range.
+
+        Parameters
+        ----------
+        v : float
+            One entry of the slice.
+
+        Returns
+        -------
+        bool
+            False for a non-finite value, one outside ``[lo, hi]`` (``(lo, hi]`` when
+            ``lo_open``) or a fraction where integers are required.
+        """
         if not math.isfinite(v):
             return False
         if v > self.hi or v < self.lo or (self.lo_open and v == self.lo):
@@ -107,6 +119,13 @@ class FieldRange:
         return not (self.integer and v != math.floor(v))
 
     def describe(self) -> str:
+        """The range as text, for a message.
+
+        Returns
+        -------
+        str
+            E.g. ``"[0, 0.85] A"`` or ``"integers in [0, 1]"``.
+        """
         left = "(" if self.lo_open else "["
         kind = "integers in " if self.integer else ""
         unit = f" {self.unit}" if self.unit else ""
@@ -114,7 +133,19 @@ class FieldRange:
 
 
 def hottest_wire(thermal: Any, u_max: float) -> float:
-    """``max(t_trip, T_ss(u_max))``, °C: the hottest temperature the estimate can reach."""
+    """``max(t_trip, T_ss(u_max))``, °C: the hottest temperature the estimate can reach.
+
+    Parameters
+    ----------
+    thermal : ThermalModel
+        Its ``t_amb``, ``t_trip`` (°C), ``resistance`` (Ω/m) and ``conductance`` (W/(m K)).
+    u_max : float, A
+        The largest current the drive applies.
+
+    Returns
+    -------
+    float, °C
+    """
     t_ss = thermal.t_amb + u_max * u_max * (thermal.resistance / thermal.conductance)
     return float(max(thermal.t_trip, t_ss))
 
@@ -130,6 +161,11 @@ def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
     ----------
     settings : AdaptiveGpcSettings
         Limits (``u_max``, ``y_min``, ``y_max``), orders and the thermal model.
+
+    Returns
+    -------
+    tuple of FieldRange
+        One per named slice of the state (``theta``, ``U``, ``D``, …, ``rule``).
     """
     s = settings
     n = s.n_params
@@ -189,7 +225,19 @@ def check_state(x: NDArray[np.float64], layout: Any, settings: Any,
 
 
 def c_range_constants(settings: Any) -> dict[str, float]:
-    """The constants of the generated header's physical ranges (``SMAMPC_*``), for ``settings``."""
+    """The constants of the generated header's physical ranges (``SMAMPC_*``), for ``settings``.
+
+    Parameters
+    ----------
+    settings : AdaptiveGpcSettings
+        For :func:`state_ranges`.
+
+    Returns
+    -------
+    dict[str, float]
+        ``THETA_ABS_MAX``, ``FACTOR_ABS_MAX``, ``D_MAX``, ``COUNT_MAX``, ``T_EST_MIN``,
+        ``T_EST_MAX``, ``TR_P_MAX``, ``U_DRIVE_MAX``, ``RULE_MAX``.
+    """
     r = {f.name: f for f in state_ranges(settings)}
     return {
         "THETA_ABS_MAX": THETA_ABS_MAX,

@@ -19,8 +19,9 @@ holds a few guarantees whatever the numerics upstream return:
   transfer (:attr:`Supervisor.last_command`, to feed a PID's ``track``);
 * an **event log** of :class:`SafetyEvent` and :class:`SafetyCounters`.
 
-:func:`wrap` turns any controller (``reset()``, ``step(y, w_future) -> u``, ``horizon``) into a
-supervised one with the same protocol.
+:func:`~smampc.safety.wrap` (:mod:`smampc.safety.supervised`) turns any controller
+(``reset()``, ``step(y, w_future) -> u``, ``horizon``) into a supervised one with the same
+protocol.
 
 The per-step logic uses scalar floats and ``math`` only, with few branches, so that it can be
 mirrored one-to-one in CasADi and C. One sample, in order::
@@ -41,11 +42,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
 from smampc._lib.validation import check_range
+from smampc.exceptions import SettingsTypeError
 from smampc.safety.cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
 from smampc.safety.protection import (
     RECORD_SIZE,
@@ -63,9 +64,9 @@ from smampc.safety.settings import (
     FallbackSettings,
     SensorLimits,
     SupervisorSettings,
-    ThermalModel,
     WatchdogSettings,
 )
+from smampc.safety.thermal import ThermalModel
 from smampc.safety.types import (
     _REASON_COUNTER,
     EventKind,
@@ -94,7 +95,6 @@ __all__ = [
     "SafetyCounters",
     "SafetyEvent",
     "SensorLimits",
-    "Supervised",
     "Supervisor",
     "SupervisorSettings",
     "ThermalModel",
@@ -103,7 +103,6 @@ __all__ = [
     "decode_temperature_record",
     "encode_temperature_record",
     "start_temperature",
-    "wrap",
 ]
 
 
@@ -138,7 +137,7 @@ class Supervisor:
         if settings is None:
             settings = SupervisorSettings.sma_default()
         if not isinstance(settings, SupervisorSettings):
-            raise TypeError(f"settings={settings!r} must be a SupervisorSettings instance")
+            raise SettingsTypeError(f"settings={settings!r} must be a SupervisorSettings instance")
         self._settings = settings
         self._events: deque[SafetyEvent] = deque(maxlen=settings.max_events)
         self.reset()
@@ -280,6 +279,15 @@ class Supervisor:
     def check_measurement(self, y: float, t: float) -> MeasurementCheck:
         """Validate one position sample.
 
+        The rules of the reliability specification's "bad samples" row, in order (each a
+        method below): the clock (:meth:`_clock_rule`), the sample on its own and against the
+        last accepted one — non-finite, rail, guard band, rate (:meth:`_sample_rule`) — a
+        stuck wiper while current flows (:meth:`_stuck_rule`), the plausibility of the
+        position against the heat put in (:meth:`_plausibility_rule`); then the bookkeeping
+        of accepted and rejected samples (:meth:`_record_sample`) and the FAULT latch
+        (:meth:`_latch_rule`). The first rule that fails names the :class:`Reason` (the
+        enum's order of precedence).
+
         Parameters
         ----------
         y : float, mm
@@ -293,70 +301,97 @@ class Supervisor:
             ``valid`` is False for a rejected sample: the caller must not use it (no estimator
             update, hold the command). ``fault`` is True while a FAULT is latched.
         """
-        sl = self._settings.sensor
-        c = self._counters
-        c.measurements += 1
+        self._counters.measurements += 1
         yf = _as_float(y)
         tf = _as_float(t)
+        time_ok = self._clock_rule(tf)
+        reason = self._sample_rule(yf, tf, time_ok)
+        clean = reason is Reason.OK
+        stuck = clean and self._stuck_rule(yf)
+        rule = self._plausibility_rule(yf, tf, clean) if time_ok else Rule.OK
+        implausible = rule != Rule.OK
+        if stuck:
+            reason = Reason.STUCK
+        elif clean and implausible:
+            reason = Reason(int(Reason.HOT_AT_BOTTOM) + int(rule) - int(Rule.HOT_AT_BOTTOM))
+        self._record_sample(reason, yf, tf, time_ok)
+        latch = self._latch_rule(reason, implausible)
+        return MeasurementCheck(reason is Reason.OK, reason, self._mode is Mode.FAULT, latch)
+
+    def _clock_rule(self, tf: float) -> bool:
+        """Rule "broken clock": a sample time must be finite and after the previous sample's.
+
+        Advances the supervisor's notion of now (the time of logged events) on a good time.
+        """
         time_ok = math.isfinite(tf) and (not self._has_meas or tf > self._t_meas)
         if time_ok:
             self._t_now = max(self._t_now, tf)
-        finite = math.isfinite(yf)
-        rail = finite and (yf <= sl.rail_low or yf >= sl.rail_high)
-        band = finite and (yf < sl.y_min or yf > sl.y_max)
-        rate = (
-            finite
-            and time_ok
-            and self._has_ok
-            and abs(yf - self._y_ok) > sl.max_rate * (tf - self._t_ok) + sl.rate_allowance
-        )
-        stuck = False
-        if finite and time_ok and not (rail or band or rate):
-            # stuck: the run of samples within stuck_epsilon of its first value, while current
-            # flows, reaches stuck_samples.
-            same = self._has_stuck_ref and abs(yf - self._stuck_ref) <= sl.stuck_epsilon
-            if same and self._u > sl.stuck_current:
-                self._stuck_count += 1
-            else:
-                self._has_stuck_ref = True
-                self._stuck_ref = yf
-                self._stuck_count = 1
-            stuck = sl.stuck_samples > 0 and self._stuck_count >= sl.stuck_samples
+        return time_ok
 
-        # plausibility of y against the heat put in (smampc.safety.protection.plausibility_step):
-        # the estimate at this sample, the current applied since the last command
-        if time_ok:
-            dt_p = tf - self._t_plaus if math.isfinite(self._t_plaus) else 0.0
-            temp_now = self._settings.thermal.step(
-                self._temp, self._u, max(tf - self._t_thermal, 0.0))
-            self._plaus, rule = plausibility_step(
-                self._settings.plausibility, self._plaus, yf,
-                finite and not (rail or band or rate), temp_now, self._u, dt_p)
-            self._t_plaus = tf
+    def _sample_rule(self, yf: float, tf: float, time_ok: bool) -> Reason:
+        """Rules "NaN, ±Inf, ADC rails, guard band, spikes": the sample on its own.
+
+        In order of precedence: non-finite (a disconnect), at or beyond an ADC rail (a
+        disconnect), the clock (:meth:`_clock_rule`'s verdict), outside the guard band
+        ``[y_min, y_max]``, faster than ``max_rate`` since the last accepted sample (plus
+        ``rate_allowance``). Reads no state but the last accepted sample.
+        """
+        sl = self._settings.sensor
+        if not math.isfinite(yf):
+            return Reason.NON_FINITE
+        if yf <= sl.rail_low or yf >= sl.rail_high:
+            return Reason.RAIL
+        if not time_ok:
+            return Reason.TIME
+        if yf < sl.y_min or yf > sl.y_max:
+            return Reason.GUARD_BAND
+        bound = sl.max_rate * (tf - self._t_ok) + sl.rate_allowance
+        if self._has_ok and abs(yf - self._y_ok) > bound:
+            return Reason.RATE
+        return Reason.OK
+
+    def _stuck_rule(self, yf: float) -> bool:
+        """Rule "stuck value": ``stuck_samples`` samples within ``stuck_epsilon`` of the run's
+        first value while the applied current exceeds ``stuck_current``.
+
+        Runs on samples that passed :meth:`_sample_rule` only; a sample outside the run, or
+        taken at low current, starts a new run.
+        """
+        sl = self._settings.sensor
+        same = self._has_stuck_ref and abs(yf - self._stuck_ref) <= sl.stuck_epsilon
+        if same and self._u > sl.stuck_current:
+            self._stuck_count += 1
         else:
-            rule = Rule.OK
-        implausible = rule != Rule.OK
+            self._has_stuck_ref = True
+            self._stuck_ref = yf
+            self._stuck_count = 1
+        return sl.stuck_samples > 0 and self._stuck_count >= sl.stuck_samples
 
-        if not finite:
-            reason = Reason.NON_FINITE
-        elif rail:
-            reason = Reason.RAIL
-        elif not time_ok:
-            reason = Reason.TIME
-        elif band:
-            reason = Reason.GUARD_BAND
-        elif rate:
-            reason = Reason.RATE
-        elif stuck:
-            reason = Reason.STUCK
-        elif implausible:
-            reason = Reason(int(Reason.HOT_AT_BOTTOM) + int(rule) - int(Rule.HOT_AT_BOTTOM))
-        else:
-            reason = Reason.OK
-        valid = reason is Reason.OK
-        disconnect = reason in (Reason.NON_FINITE, Reason.RAIL)
+    def _plausibility_rule(self, yf: float, tf: float, clean: bool) -> Any:
+        """Rule "position against the heat put in" (shared with the adaptive step graph).
 
-        if valid:
+        :func:`~smampc.safety.protection.plausibility_step` on the wire estimate at this
+        sample (advanced with the current applied since the last command); ``clean`` says
+        whether the sample passed :meth:`_sample_rule`. Runs on samples with a good clock
+        only. Returns the rule code (``Rule.OK`` = 0 if none fired).
+        """
+        dt_p = tf - self._t_plaus if math.isfinite(self._t_plaus) else 0.0
+        temp_now = self._settings.thermal.step(
+            self._temp, self._u, max(tf - self._t_thermal, 0.0))
+        self._plaus, rule = plausibility_step(
+            self._settings.plausibility, self._plaus, yf, clean, temp_now, self._u, dt_p)
+        self._t_plaus = tf
+        return rule
+
+    def _record_sample(self, reason: Reason, yf: float, tf: float, time_ok: bool) -> None:
+        """Bookkeeping: "a rejected sample changes no estimator state".
+
+        An accepted sample becomes the reference of the rate rule and resets the rejection
+        runs; a rejected one extends them (disconnects separately), is counted by reason and
+        logged at the start of a run. The window of the intermittent-sensor rule records both.
+        """
+        c = self._counters
+        if reason is Reason.OK:
             self._n_reject = 0
             self._n_disconnect = 0
             self._n_healthy += 1
@@ -371,6 +406,7 @@ class Supervisor:
                     "sample not to be used; command held",
                 )
             self._n_reject += 1
+            disconnect = reason in (Reason.NON_FINITE, Reason.RAIL)
             self._n_disconnect = self._n_disconnect + 1 if disconnect else 0
             self._n_healthy = 0
             c.rejected += 1
@@ -379,10 +415,20 @@ class Supervisor:
         if time_ok:
             self._has_meas = True
             self._t_meas = tf
-        self._recent.append(not valid)
+        self._recent.append(reason is not Reason.OK)
+
+    def _latch_rule(self, reason: Reason, implausible: bool) -> bool:
+        """Rule "k consecutive rejections latch a fault that cuts current until re-armed".
+
+        A FAULT latches on ``disconnect_limit`` consecutive disconnects (≤ 3: within 3
+        samples of a disconnect), ``reject_limit`` consecutive rejections, ``window_rejects``
+        rejections among the last ``window_samples`` (an intermittent sensor), or an
+        implausible position (:meth:`_plausibility_rule`). Returns whether this sample
+        latched it.
+        """
+        sl = self._settings.sensor
         intermittent = (sl.window_samples > 0 and len(self._recent) == sl.window_samples
                         and sum(self._recent) >= sl.window_rejects)
-
         latch = self._mode is not Mode.FAULT and (
             self._n_disconnect >= sl.disconnect_limit or self._n_reject >= sl.reject_limit
             or intermittent or implausible
@@ -390,7 +436,7 @@ class Supervisor:
         if latch:
             self._mode = Mode.FAULT
             self._fault_reason = reason
-            c.faults += 1
+            self._counters.faults += 1
             self._log(
                 EventKind.FAULT_LATCHED,
                 f"{self._n_reject} consecutive rejected samples "
@@ -398,7 +444,7 @@ class Supervisor:
                 f"{len(self._recent)}, last: {reason.name}",
                 "FAULT latched: zero current until rearm()",
             )
-        return MeasurementCheck(valid, reason, self._mode is Mode.FAULT, latch)
+        return latch
 
     def rearm(self) -> bool:
         """Leave a latched FAULT, if the sensor has been healthy for ``rearm_samples`` samples.
@@ -487,6 +533,14 @@ class Supervisor:
     def condition(self, u_request: float, t: float) -> float:
         """Turn a requested current into a safe one, to be applied until the next sample.
 
+        The stages, each a rule of the reliability specification (the wire-overheating,
+        bad-request and clock rows): advance the thermal estimate to ``t`` with the current
+        actually applied (:meth:`_thermal_rule`), the trip latch with enforced cool-down and
+        the derating band (:meth:`_trip_rule`), the request — finite, or the last command held
+        while fresh — clipped to ``[u_min, u_max]`` (:meth:`_request_rule`), then the limits:
+        slew on increases, the thermal cap, zero while tripped or faulted
+        (:meth:`_limit_rule`).
+
         Parameters
         ----------
         u_request : float, A
@@ -505,15 +559,29 @@ class Supervisor:
             Finite, in ``[0, u_max]``, at most ``last_command + slew · dt``, at most the
             thermal limits, 0 while tripped or while a FAULT is latched.
         """
-        cmd = self._settings.command
-        th = self._settings.thermal
-        max_age = self._settings.watchdog.max_age
-        c = self._counters
-        c.commands += 1
+        self._counters.commands += 1
         tf = _as_float(t)
         time_ok = math.isfinite(tf) and (not self._has_t_cmd or tf > self._t_cmd)
+        dt = self._thermal_rule(tf, time_ok)
+        self._trip_rule()
+        request = self._request_rule(u_request, tf, time_ok)
+        u = self._limit_rule(request, dt)
+        self._u = u
+        if time_ok:
+            self._has_t_cmd = True
+            self._t_cmd = tf
+        return u
 
-        # 1. thermal estimate up to now, with the current actually applied since the last call
+    def _thermal_rule(self, tf: float, time_ok: bool) -> float:
+        """Rule "lumped thermal estimate": advance it to ``tf`` with the current applied.
+
+        With a good clock the estimate follows :meth:`ThermalModel.step` over the time since
+        it was last integrated; a clock fault (non-finite time, or not after the previous
+        command's) raises it as if the last command had been held for ``max_age`` and is
+        logged at the start of a run. Returns the slew budget's elapsed time (s): the time
+        since the last command, 0 for the first command without a time base or a clock fault.
+        """
+        th = self._settings.thermal
         if time_ok:
             dt = tf - self._t_cmd if self._has_t_cmd else 0.0
             if self._has_t_cmd:
@@ -521,23 +589,28 @@ class Supervisor:
             self._t_thermal = tf
             self._t_now = max(self._t_now, tf)
             self._clock_run = False
-        else:
-            dt = 0.0
-            self._temp = max(self._temp, th.step(self._temp, self._u, max_age))
-            c.clock_faults += 1
-            if not self._clock_run:
-                self._log(
-                    EventKind.CLOCK,
-                    f"command time t={tf!r} s is not after {self._t_cmd!r} s",
-                    "no increase; temperature estimate raised by a max_age hold",
-                )
-            self._clock_run = True
+            return dt
+        max_age = self._settings.watchdog.max_age
+        self._temp = max(self._temp, th.step(self._temp, self._u, max_age))
+        self._counters.clock_faults += 1
+        if not self._clock_run:
+            self._log(
+                EventKind.CLOCK,
+                f"command time t={tf!r} s is not after {self._t_cmd!r} s",
+                "no increase; temperature estimate raised by a max_age hold",
+            )
+        self._clock_run = True
+        return 0.0
 
-        # 2. thermal latch: trip at t_trip, enforced cool-down to t_reenable
+    def _trip_rule(self) -> None:
+        """Rule "cut-off with enforced cool-down": trip at ``t_trip``, re-enable at
+        ``t_reenable`` (:func:`~smampc.safety.protection.trip_next`); log the derating band.
+        """
+        th = self._settings.thermal
         tripped = bool(trip_next(th, self._temp, self._tripped))
         if tripped and not self._tripped:
             self._tripped = True
-            c.trips += 1
+            self._counters.trips += 1
             self._log(
                 EventKind.THERMAL_TRIP,
                 f"wire estimate {self._temp:.2f} °C >= t_trip {th.t_trip:g} °C",
@@ -559,7 +632,15 @@ class Supervisor:
             )
         self._derating = in_band
 
-        # 3. the request: finite, or hold the last command while it is fresh
+    def _request_rule(self, u_request: float, tf: float, time_ok: bool) -> float:
+        """Rule "bad requests": a finite request, or the last command while it is fresh.
+
+        A non-finite request holds the last applied command while the last finite request is
+        at most ``max_age`` old, and gives 0 after that (logged at the start of a run). The
+        result is clipped to ``[u_min, u_max]`` (A).
+        """
+        cmd = self._settings.command
+        c = self._counters
         r = _as_float(u_request)
         if math.isfinite(r):
             if time_ok:
@@ -568,6 +649,7 @@ class Supervisor:
             self._bad_run = False
         else:
             c.bad_requests += 1
+            max_age = self._settings.watchdog.max_age
             fresh = time_ok and self._has_req and tf - self._t_req <= max_age
             if not self._bad_run:
                 self._log(
@@ -580,24 +662,29 @@ class Supervisor:
         r_clip = min(max(r, cmd.u_min), cmd.u_max)
         if r_clip != r:
             c.clipped += 1
+        return r_clip
 
-        # 4. limits: slew on increases, thermal derating and look-ahead, trip, fault
+    def _limit_rule(self, request: float, dt: float) -> float:
+        """Rule "hard clamp 0 … I_max, slew limit, derating": the current to apply (A).
+
+        ``min(request, u_prev + slew · dt, thermal cap)`` (the cap: linear derating and the
+        look-ahead bound over ``max_age``, :meth:`ThermalModel.current_cap`), at least 0, and
+        0 while tripped or while a FAULT is latched. Decreases are never rate-limited.
+        """
+        cmd = self._settings.command
+        c = self._counters
         slew_cap = self._u + cmd.slew * dt
-        thermal_cap = th.current_cap(self._temp, cmd.u_max, max_age)
+        thermal_cap = self._settings.thermal.current_cap(
+            self._temp, cmd.u_max, self._settings.watchdog.max_age)
         enabled = not self._tripped and self._mode is not Mode.FAULT
-        u = min(r_clip, slew_cap, thermal_cap)
+        u = min(request, slew_cap, thermal_cap)
         u = max(u, 0.0) if enabled else 0.0
-        if slew_cap < r_clip and slew_cap <= thermal_cap:
+        if slew_cap < request and slew_cap <= thermal_cap:
             c.slew_limited += 1
-        if thermal_cap < r_clip and thermal_cap < slew_cap:
+        if thermal_cap < request and thermal_cap < slew_cap:
             c.derated += 1
         c.tripped_samples += self._tripped
         c.fault_samples += self._mode is Mode.FAULT
-
-        self._u = u
-        if time_ok:
-            self._has_t_cmd = True
-            self._t_cmd = tf
         return u
 
     def __call__(self, u_request: float, y: float, t: float) -> float:
@@ -607,6 +694,20 @@ class Supervisor:
         the request is replaced by the last applied command (held, then conditioned). The
         controller has already seen ``y`` here; :func:`wrap` keeps rejected samples away from
         it and is preferred.
+
+        Parameters
+        ----------
+        u_request : float, A
+            The controller's command (any value).
+        y : float, mm
+            The measurement of this sample.
+        t : float, s
+            The sample time.
+
+        Returns
+        -------
+        float, A
+            The conditioned command (:meth:`condition`).
         """
         check = self.check_measurement(y, t)
         return self.condition(u_request if check.usable else self._u, t)
@@ -618,6 +719,11 @@ class Supervisor:
         The temperature estimate is integrated with the old command up to the moment it
         expired, and with 0 from then on. A non-finite ``t`` or one before the command's time
         cannot prove freshness and expires the command.
+
+        Parameters
+        ----------
+        t : float, s
+            The drive's time now.
 
         Returns
         -------
@@ -647,170 +753,16 @@ class Supervisor:
         """The command the drive should apply at time ``t`` (A): the last one, or 0 if stale.
 
         For the drive's (faster) loop in real-time use; calls :meth:`expire`.
+
+        Parameters
+        ----------
+        t : float, s
+            The drive's time now.
+
+        Returns
+        -------
+        float, A
+            The command to apply.
         """
         self.expire(t)
         return self._u
-
-
-# ------------------------------------------------------------------------ wrap
-def _healthy_from_info(controller: Any) -> tuple[bool, str]:
-    info = getattr(controller, "info", None)
-    if isinstance(info, Mapping) and "healthy" in info:
-        ok = bool(info["healthy"])
-        return ok, "" if ok else str(info.get("reason", "controller reports unhealthy"))
-    return True, ""
-
-
-class Supervised:
-    """A controller behind a :class:`Supervisor`, with the same ``reset``/``step`` protocol.
-
-    Every step: validate ``y``; with a usable sample, step the primary controller and the
-    fallback (if any; stepped every sample so that its state stays warm), report the primary's
-    health (a finite command, a step without ``ArithmeticError``/``ValueError``, and
-    ``info["healthy"]`` when the controller's ``info`` mapping has that key), and take the
-    fallback's command while the mode is FALLBACK; with a rejected sample or a latched FAULT,
-    call no controller and hold the last command. The request is then conditioned, and the
-    applied command is passed to every controller that has a ``track(u)`` method (bumpless
-    transfer both ways). A latched FAULT stays until ``supervisor.rearm()`` is called.
-
-    Parameters
-    ----------
-    controller : object
-        Primary controller: ``reset()``, ``step(y, w_future) -> float``, ``horizon``.
-    supervisor : Supervisor
-    dt : float, s
-        Sample period, in ``(0, max_age]`` with ``max_age`` the supervisor's
-        ``settings.watchdog.max_age`` (0.35 s by default); step k is taken at ``t = k · dt``
-        and the supervisor is reset with the drive at zero current since ``t = −dt``.
-    fallback : object, optional
-        Controller used in FALLBACK mode (e.g. a PID with ``track``).
-
-    Raises
-    ------
-    ValueError
-        ``dt`` is not in ``(0, max_age]``. A period longer than ``max_age`` holds every command
-        longer than the thermal look-ahead (:meth:`ThermalModel.max_current` over ``max_age``)
-        covers, and than the freshness watchdog allows. Both ``dt`` and the supervisor's
-        settings are known here, so the mismatch is refused at construction rather than
-        warned about at the first step.
-    """
-
-    def __init__(
-        self,
-        controller: Any,
-        supervisor: Supervisor,
-        *,
-        dt: float,
-        fallback: Any | None = None,
-    ) -> None:
-        for name, obj in (("controller", controller), ("fallback", fallback)):
-            if obj is not None and not (
-                callable(getattr(obj, "step", None)) and callable(getattr(obj, "reset", None))
-            ):
-                raise TypeError(f"{name}={obj!r} needs reset() and step(y, w_future) methods")
-        if not isinstance(supervisor, Supervisor):
-            raise TypeError(f"supervisor={supervisor!r} must be a Supervisor instance")
-        self.controller = controller
-        self.fallback = fallback
-        self.supervisor = supervisor
-        max_age = supervisor.settings.watchdog.max_age
-        self.dt = check_range("dt", dt, 0.0, lo_open=True)
-        if self.dt > max_age:
-            raise ValueError(
-                f"dt={self.dt:g} s exceeds the supervisor's watchdog max_age={max_age:g} s "
-                f"(the thermal look-ahead would not cover a held command); the allowed range "
-                f"is (0, {max_age:g}]"
-            )
-        self._k = 0
-        self._last_check: MeasurementCheck | None = None
-        self._last_request = 0.0
-        self.reset()
-
-    @property
-    def horizon(self) -> int:
-        """Reference preview the primary controller needs (its ``horizon``)."""
-        return int(getattr(self.controller, "horizon", 1))
-
-    @property
-    def info(self) -> dict[str, float]:
-        """Diagnostics of the last step, all floats (the harness logs every key).
-
-        The primary controller's own ``info`` keys, plus ``safety_mode`` (:class:`Mode` code),
-        ``safety_valid``, ``safety_reason`` (:class:`Reason` code), ``safety_request`` (A),
-        ``safety_command`` (A), ``safety_temperature`` (°C), ``safety_tripped``,
-        ``safety_rejected`` and ``safety_faults`` (counts since reset).
-        """
-        inner = getattr(self.controller, "info", None)
-        out: dict[str, float] = {}
-        if isinstance(inner, Mapping):
-            out.update({str(k): _as_float(v) for k, v in inner.items()})
-        sup = self.supervisor
-        chk = self._last_check
-        out.update(
-            safety_mode=float(sup.mode),
-            safety_valid=math.nan if chk is None else float(chk.valid),
-            safety_reason=math.nan if chk is None else float(chk.reason),
-            safety_request=self._last_request,
-            safety_command=sup.last_command,
-            safety_temperature=sup.temperature,
-            safety_tripped=float(sup.tripped),
-            safety_rejected=float(sup._counters.rejected),
-            safety_faults=float(sup._counters.faults),
-        )
-        return out
-
-    def reset(self) -> None:
-        """Reset the controllers and the supervisor (zero current since ``t = −dt``)."""
-        self.controller.reset()
-        if self.fallback is not None:
-            self.fallback.reset()
-        # the controller's known start (e.g. StartFromHold's hold current) is a command
-        # history; without one the supervisor starts from the worst case
-        history = getattr(self.controller, "start_history", None)
-        self.supervisor.reset(t=-self.dt, history=history)
-        self._k = 0
-        self._last_check = None
-        self._last_request = 0.0
-
-    def _step_inner(self, ctrl: Any, y: float, w_future: Any) -> tuple[float, str]:
-        try:
-            u = _as_float(ctrl.step(y, w_future))
-        except (ArithmeticError, ValueError) as exc:  # numerical failure: reported, not hidden
-            return math.nan, f"{type(exc).__name__}: {exc}"
-        return u, "" if math.isfinite(u) else f"non-finite command {u!r}"
-
-    def step(self, y: float, w_future: Any) -> float:
-        """One sample: validate ``y``, step the controller(s), condition the command (A)."""
-        sup = self.supervisor
-        t = self._k * self.dt
-        self._k += 1
-        check = sup.check_measurement(y, t)
-        self._last_check = check
-        if check.usable:
-            u_primary, why = self._step_inner(self.controller, y, w_future)
-            ok, why_info = _healthy_from_info(self.controller)
-            ok = ok and not why
-            mode = sup.report_primary_health(ok, why or why_info, t=t)
-            request = u_primary
-            if self.fallback is not None:  # stepped every sample, so its state stays warm
-                u_fallback, _ = self._step_inner(self.fallback, y, w_future)
-                if mode is Mode.FALLBACK:
-                    request = u_fallback
-        else:
-            request = sup.last_command
-        self._last_request = request
-        u = sup.condition(request, t)
-        for ctrl in (self.controller, self.fallback):
-            track = getattr(ctrl, "track", None)
-            if callable(track):
-                track(u)
-        return u
-
-
-def wrap(controller: Any, supervisor: Supervisor, *, dt: float, fallback: Any = None) -> Supervised:
-    """Put ``controller`` (and an optional ``fallback``) behind ``supervisor``.
-
-    See :class:`Supervised`; ``dt`` must be in ``(0, supervisor.settings.watchdog.max_age]``
-    (``ValueError`` otherwise).
-    """
-    return Supervised(controller, supervisor, dt=dt, fallback=fallback)

@@ -110,7 +110,30 @@ class MeasurementCheck:
 
 @dataclass
 class SafetyCounters:
-    """Counters of everything the supervisor did since the last reset."""
+    """Counters of everything the supervisor did since the last reset.
+
+    Attributes
+    ----------
+    measurements, commands : int
+        Calls of :meth:`Supervisor.check_measurement` and :meth:`Supervisor.condition`.
+    rejected : int
+        Rejected samples, and by reason: ``non_finite``, ``rail``, ``time``, ``guard_band``,
+        ``rate``, ``stuck``, ``implausible`` (the three plausibility rules together).
+    faults, rearms, rearms_refused : int
+        FAULT latches and the calls of :meth:`Supervisor.rearm` that left or kept one.
+    bad_requests, clipped : int
+        Non-finite requests; requests outside ``[u_min, u_max]``.
+    slew_limited, derated : int
+        Commands reduced by the slew limit, resp. by the thermal cap.
+    tripped_samples, fault_samples : int
+        Commands while the thermal trip, resp. a FAULT, held the current at 0.
+    trips, watchdog_expiries, clock_faults : int
+        Thermal trips; expired commands; invalid command times.
+    primary_failures, fallbacks : int
+        Unhealthy reports of the primary controller; switches to FALLBACK.
+    events_dropped : int
+        Events that fell out of the bounded event log.
+    """
 
     measurements: int = 0
     rejected: int = 0
