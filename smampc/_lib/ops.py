@@ -99,15 +99,15 @@ def recip(y: Any) -> Any:
 
 
 # ---------------------------------------------------------------- the protection rules' ops
-class FloatRuleOps:
+class FloatProtectionOps:
     """The operations of :mod:`smampc.safety.protection`'s rules on Python floats.
 
     The rules (thermal advance, current cap, trip latch, elapsed time, plausibility) take an
     *ops* object for everything beyond ``+ − × /`` and comparisons; this is the float one
-    (the step graph passes its CasADi twin, whose ``fmin``/``fmax`` are the selections
-    :func:`smin`/:func:`smax`). ``fmin(a, b)`` / ``fmax(a, b)`` are selections
-    ``a if a < b else b`` (``a if a > b else b``): a NaN in ``a`` gives ``b``, as the step
-    graph's selections do (``b`` is always a bound or a constant).
+    (the step graph passes its CasADi twin, ``SxProtectionOps``, whose ``fmin``/``fmax``
+    are the selections :func:`smin`/:func:`smax`). ``fmin(a, b)`` / ``fmax(a, b)`` are
+    selections ``a if a < b else b`` (``a if a > b else b``): a NaN in ``a`` gives ``b``, as
+    the step selections do (``b`` is always a bound or a constant).
     """
 
     @staticmethod
@@ -156,10 +156,10 @@ class FloatRuleOps:
         return 1.0 if c else 0.0
 
 
-#: the float ops of the protection rules (module singleton)
-FLOAT_RULE_OPS = FloatRuleOps()
+#: the float protection ops (module singleton)
+FLOAT_PROTECTION_OPS = FloatProtectionOps()
 
-__all__ += ["FLOAT_RULE_OPS", "FloatRuleOps"]
+__all__ += ["FLOAT_PROTECTION_OPS", "FloatProtectionOps"]
 
 
 class SxOps:

@@ -210,7 +210,7 @@ def cooling_update(limits: CoolingLimits, state: tuple[Any, Any, Any, Any, Any],
         Elapsed time.
     trusted :
         The measurement is valid and no plausibility rule or fault doubts it.
-    ops : FloatRuleOps or the step graph's CasADi ops
+    ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones).
 
     Returns

@@ -4,7 +4,7 @@ The rules of the safety layer that act on the wire's temperature and on the meas
 plausibility are written here a single time, as functions of scalars that work on Python
 floats and on CasADi ``SX`` expressions alike. The operations they need beyond ``+ − × /``
 and comparisons come in through an *ops* object: :data:`FLOAT_OPS`
-(:class:`smampc._lib.ops.FloatRuleOps`, plain ``math``, used by
+(:class:`smampc._lib.ops.FloatProtectionOps`, plain ``math``, used by
 :class:`~smampc.safety.ThermalModel`, the :class:`~smampc.safety.Supervisor` and
 :class:`Protection`) or the CasADi ops of the adaptive step graph (so the generated C holds
 the very same rules).
@@ -49,7 +49,7 @@ import zlib
 from dataclasses import dataclass
 from typing import Any
 
-from smampc._lib.ops import FLOAT_RULE_OPS, FloatRuleOps
+from smampc._lib.ops import FLOAT_PROTECTION_OPS, FloatProtectionOps
 from smampc._lib.validation import check_range
 from smampc.exceptions import SettingsError
 
@@ -73,10 +73,10 @@ __all__ = [
 
 
 # ============================================================================ ops
-#: The float ops of the rules (:class:`smampc._lib.ops.FloatRuleOps`; ``fmin``/``fmax`` as
+#: The float ops of the rules (:class:`smampc._lib.ops.FloatProtectionOps`; ``fmin``/``fmax`` as
 #: the selections of the step graph: a NaN in the first argument gives the second).
-FloatOps = FloatRuleOps
-FLOAT_OPS = FLOAT_RULE_OPS
+FloatOps = FloatProtectionOps
+FLOAT_OPS = FLOAT_PROTECTION_OPS
 
 # ============================================================================ exp(−x)
 #: e^(−x) is evaluated on x clipped to [0, EXP_X_MAX]: e^(−40) ≈ 4e-18 is 0 for every use
@@ -104,7 +104,7 @@ def exp_neg(x: Any, ops: Any = FLOAT_OPS) -> Any:
     ----------
     x : float or casadi.SX
         The exponent's magnitude, ≥ 0 (clipped to ``[0, 40]``).
-    ops : FloatRuleOps or the step graph's CasADi ops
+    ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
 
     Returns
@@ -142,7 +142,7 @@ def thermal_advance(model: Any, temperature: Any, current: Any, dt: Any,
         The current held.
     dt : float or casadi.SX, s
         The hold, ≥ 0.
-    ops : FloatRuleOps or the step graph's CasADi ops
+    ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
 
     Returns
@@ -166,7 +166,7 @@ def hold_constants(model: Any, hold: float, ops: Any = FLOAT_OPS) -> tuple[Any, 
         Its ``inv_tau`` (1/s) is a number or an expression.
     hold : float, s
         The hold the look-ahead covers.
-    ops : FloatRuleOps or the step graph's CasADi ops
+    ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
 
     Returns
@@ -202,7 +202,7 @@ def thermal_cap(model: Any, temperature: Any, u_max: Any, hold: float,
         The drive's limit (``inf`` gives the look-ahead bound alone).
     hold : float, s
         The longest a command is held (the look-ahead).
-    ops : FloatRuleOps or the step graph's CasADi ops
+    ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
 
     Returns
@@ -231,7 +231,7 @@ def trip_next(model: Any, temperature: Any, tripped: Any, ops: Any = FLOAT_OPS) 
         The estimate now.
     tripped : bool or casadi.SX
         The latch before this sample.
-    ops : FloatRuleOps or the step graph's CasADi ops
+    ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
 
     Returns
@@ -254,7 +254,7 @@ def elapsed(dt: Any, nominal: float, overrun: float, ops: Any = FLOAT_OPS) -> tu
         The nominal sample period (the slew budget's unit).
     overrun : float, s
         The longest allowed elapsed time (the thermal look-ahead's hold).
-    ops : FloatRuleOps or the step graph's CasADi ops
+    ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones, :data:`FLOAT_OPS`).
 
     Returns
