@@ -107,7 +107,7 @@ class FloatProtectionOps:
     (the step graph passes its CasADi twin, ``SxProtectionOps``, whose ``fmin``/``fmax``
     are the selections :func:`smin`/:func:`smax`). ``fmin(a, b)`` / ``fmax(a, b)`` are
     selections ``a if a < b else b`` (``a if a > b else b``): a NaN in ``a`` gives ``b``, as
-    the step selections do (``b`` is always a bound or a constant).
+    the step graph's selections do (``b`` is always a bound or a constant).
     """
 
     @staticmethod
