@@ -14,6 +14,7 @@ import pytest
 
 from smampc.model import Carima
 from smampc.pid import Pid, design_pid
+from smampc.plant import PlantSample
 from smampc.sim import (
     LinearPlant,
     Plant,
@@ -117,6 +118,19 @@ def test_linear_plant_clamps_and_validates(model: Carima) -> None:
         plant.step(0.1, dt=0.05)
     with pytest.raises(ValueError, match="noise_std"):
         LinearPlant(model, noise_std=-1.0)
+
+
+def test_linear_plant_sample_is_the_plant_sample(model: Carima) -> None:
+    """One sample type for every plant: the linear stand-in's has the wire's fields."""
+    plant = LinearPlant(model)
+    plant.step(0.4)
+    sample = plant.last
+    assert type(sample) is PlantSample
+    assert sample.memory is None and math.isnan(sample.temperature)
+    assert math.isnan(sample.martensite) and math.isnan(sample.stress)
+    fields = [f.name for f in dataclasses.fields(PlantSample)]
+    assert fields[-1] == "memory" and dataclasses.astuple(sample)[:-1] == tuple(
+        getattr(sample, name) for name in fields[:-1])
 
 
 def test_linear_plant_noise_is_seeded(model: Carima) -> None:
