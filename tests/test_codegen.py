@@ -431,7 +431,7 @@ def test_firmware_example_runs_on_host_hal(generated, tmp_path):
 # ============================================================================ closed loop
 def test_closed_loop_same_as_python(gcc_builds, generated, step_and_manifest):
     from smampc.model import Carima
-    from smampc.sim import LinearPlant, simulate_closed_loop, staircase
+    from smampc.sim import LinearPlant, simulate_closed_loop, staircase_reference
 
     step, man = step_and_manifest
 
@@ -449,7 +449,7 @@ def test_closed_loop_same_as_python(gcc_builds, generated, step_and_manifest):
             return float(u)
 
     plant = LinearPlant(Carima([1.0, -0.9], [1.5], dt=0.1), noise_std=0.01, seed=3)
-    ref = staircase([2.0, 5.0, 3.0], dwell=8.0, start=1.0)
+    ref = staircase_reference([2.0, 5.0, 3.0], dwell=8.0, start=1.0)
     ctl = CompiledController(gcc_builds["double"].shared_library, generated["double"].manifest)
     res_c = simulate_closed_loop(ctl, plant, ref, n_steps=300)
     res_py = simulate_closed_loop(PythonStep(), plant, ref, n_steps=300)
