@@ -29,6 +29,22 @@ mirrored one-to-one in CasADi and C. One sample, in order::
     check = sup.check_measurement(y, t)     # skip the estimator update if not check.valid
     u = sup.condition(u_request, t)         # the current to apply until the next sample
 
+The rules, one method each, by the failure they answer:
+
+===================================================  =====================================
+failure                                              rule
+===================================================  =====================================
+broken clock (non-finite or non-increasing time)     ``_clock_rule``, ``_thermal_rule``
+NaN, ±Inf, ADC rails, outside the band, spikes       ``_sample_rule``
+stuck value while current flows                      ``_stuck_rule``
+position implausible for the heat put in             ``_plausibility_rule``
+k consecutive / intermittent rejections              ``_record_sample``, ``_latch_rule``
+wire overheating: estimate, trip and cool-down       ``_thermal_rule``, ``_trip_rule``
+non-finite request                                   ``_request_rule``
+clamp to [0, u_max], slew on increases, derating     ``_limit_rule``
+stale command                                        :meth:`Supervisor.expire`
+===================================================  =====================================
+
 The slew rule
 -------------
 Let ``u_prev`` be the last applied command (0 after a watchdog expiry or a reset) and ``dt`` the
