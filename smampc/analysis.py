@@ -18,7 +18,7 @@ characteristic polynomial ``P_c = AΔR + q⁻⁽ᵈ⁺¹⁾BS``, and the sensiti
 
 :func:`frozen_time_margins` repeats the analysis for each θ logged along an adaptive run
 (the "frozen-time" view: each sample's law, as if the model stayed fixed), using the CasADi
-graph of :func:`smampc.gpc.gpc_graph` to get R, S, T from θ.
+graph of :func:`smampc.gpc.build_gpc_graph` to get R, S, T from θ.
 """
 
 from __future__ import annotations
@@ -34,7 +34,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_array, check_int, check_range
-from smampc.gpc.controller import Gpc, GpcSettings, gpc_graph
+from smampc.exceptions import SettingsError, SettingsTypeError
+from smampc.gpc import Gpc, GpcSettings, build_gpc_graph
+from smampc.gpc.prediction import check_t_filter
 from smampc.model import Carima
 
 __all__ = [
@@ -100,16 +102,42 @@ class RstController:
     dt: float
 
     def feedback_tf(self) -> Any:
-        """Feedback part ``C(z) = S/(R Δ)`` as a discrete TransferFunction (``u = −C y + …``)."""
+        """Feedback part ``C(z) = S/(R Δ)`` as a discrete TransferFunction (``u = −C y + …``).
+
+        Returns
+        -------
+        control.TransferFunction
+        """
         return _tf(self.S, np.convolve(self.R, [1.0, -1.0]), self.dt)
 
     def reference_tf(self) -> Any:
-        """Reference part ``T/(R Δ)`` as a discrete TransferFunction (``u = … + T/(RΔ) r``)."""
+        """Reference part ``T/(R Δ)`` as a discrete TransferFunction (``u = … + T/(RΔ) r``).
+
+        Returns
+        -------
+        control.TransferFunction
+        """
         return _tf(self.T, np.convolve(self.R, [1.0, -1.0]), self.dt)
 
     def step(self, r: float, y_hist: ArrayLike, du_hist: ArrayLike, r_hist: ArrayLike) -> float:
-        """Δu(t) from the difference equation (histories newest first, ``y_hist[0] = y(t)``,
-        ``du_hist[0] = Δu(t−1)``, ``r_hist[0] = r(t−1)``; missing values count as zero)."""
+        """Δu(t) from the difference equation ``R Δu = T r − S y``.
+
+        Parameters
+        ----------
+        r : float
+            Reference r(t) (mm).
+        y_hist : array_like
+            ``y(t), y(t−1), …`` newest first (mm); missing values count as zero.
+        du_hist : array_like
+            ``Δu(t−1), Δu(t−2), …`` newest first (A); missing values count as zero.
+        r_hist : array_like
+            ``r(t−1), r(t−2), …`` newest first (mm); missing values count as zero.
+
+        Returns
+        -------
+        float
+            Δu(t) (A).
+        """
         y = _pad(np.asarray(y_hist, dtype=float)[: self.S.size], self.S.size)
         du = _pad(np.asarray(du_hist, dtype=float)[: self.R.size - 1], self.R.size - 1)
         rr = np.concatenate([[r], np.asarray(r_hist, dtype=float)])[: self.T.size]
@@ -120,7 +148,7 @@ class RstController:
 @functools.lru_cache(maxsize=16)
 def _rst_function(s: GpcSettings) -> Any:
     """CasADi Function ``rst(theta) -> (R_tail, S, gain_sum)`` on the GPC graph."""
-    g = gpc_graph(s.na, s.nb, s.delay, s.n1, s.n2, s.nu, s.move_weight, t_filter=s.t_filter)
+    g = build_gpc_graph(s)
     K, Fy, Fu = g.sym["gain"], g.sym["Fy"], g.sym["Fu"]
     return ca.Function(
         "gpc_rst",
@@ -139,9 +167,27 @@ def _rst_from_parts(
 
 
 def rst_from_gpc(gpc: Gpc) -> RstController:
-    """The RST form of a fixed-model :class:`~smampc.gpc.Gpc` (constant future reference)."""
+    """The RST form of a fixed-model :class:`~smampc.gpc.Gpc` (constant future reference).
+
+    ``R = T_c + Σ_(k≥1) (K Fu)_k q⁻ᵏ``, ``S = K Fy``, ``T = (Σ_j K_j) T_c`` from the gain row K
+    of eq. 41 and the free-response matrices of eqs. 32–36.
+
+    Parameters
+    ----------
+    gpc : Gpc
+        Fixed-model unconstrained GPC.
+
+    Returns
+    -------
+    RstController
+
+    Raises
+    ------
+    SettingsTypeError
+        If ``gpc`` is not a :class:`~smampc.gpc.Gpc`.
+    """
     if not isinstance(gpc, Gpc):
-        raise TypeError(f"gpc must be a smampc.gpc.Gpc, got {type(gpc).__name__}")
+        raise SettingsTypeError(f"gpc must be a smampc.gpc.Gpc, got {type(gpc).__name__}")
     t_c = np.asarray(gpc.settings.t_filter, dtype=float)
     return _rst_from_parts(gpc.gain @ gpc.Fu, gpc.gain @ gpc.Fy, float(np.sum(gpc.gain)), t_c,
                            gpc.model.dt)
@@ -205,7 +251,12 @@ class LinearAnalysis:
         return float(np.max(np.abs(self.sensitivity)))
 
     def closed_loop_tf(self) -> Any:
-        """Reference to output ``y/r = q⁻⁽ᵈ⁺¹⁾ B T / P_c`` as a TransferFunction."""
+        """Reference to output ``y/r = q⁻⁽ᵈ⁺¹⁾ B T / P_c`` as a TransferFunction.
+
+        Returns
+        -------
+        control.TransferFunction
+        """
         return _tf(np.convolve(_plant_num(self.plant), self.rst.T), self.char_poly, self.rst.dt)
 
 
@@ -264,13 +315,20 @@ def analyze(
     Returns
     -------
     LinearAnalysis
+
+    Raises
+    ------
+    SettingsTypeError
+        If ``gpc`` or ``plant`` has the wrong type.
+    SettingsError
+        If the plant's ``dt`` differs from the model's.
     """
     rst = rst_from_gpc(gpc)
     p = gpc.model if plant is None else plant
     if not isinstance(p, Carima):
-        raise TypeError(f"plant must be a smampc.model.Carima, got {type(p).__name__}")
+        raise SettingsTypeError(f"plant must be a smampc.model.Carima, got {type(p).__name__}")
     if p.dt != gpc.model.dt:
-        raise ValueError(f"plant.dt={p.dt:g} differs from the model's dt={gpc.model.dt:g}")
+        raise SettingsError(f"plant.dt={p.dt:g} differs from the model's dt={gpc.model.dt:g}")
     om = None if omega is None else check_array("omega", omega, min_len=1)
     return _analyze_rst(rst, p, om)
 
@@ -321,22 +379,28 @@ def frozen_time_margins(
     thetas : array_like, shape (n_samples, na + nb)
         Logged ``θ = [a1 … a_na, b0 … b_(nb−1)]``, one row per sample.
     na, nb, delay, n1, n2, nu, move_weight, t_filter
-        The adaptive controller's sizes and tuning.
+        The adaptive controller's sizes and tuning (one :class:`~smampc.gpc.GpcSettings`).
     dt : float
         Sample time (s), > 0.
 
     Returns
     -------
     FrozenTimeMargins
+
+    Raises
+    ------
+    SettingsError
+        If ``thetas`` does not have ``na + nb`` columns or a setting is out of range.
     """
     th = check_array("thetas", thetas, ndim=2, finite=False)
     na, nb = check_int("na", na, 0), check_int("nb", nb, 1)
     dt = check_range("dt", dt, 0.0, lo_open=True)
     if th.shape[1] != na + nb:
-        raise ValueError(f"thetas has {th.shape[1]} columns; na + nb = {na + nb} expected")
-    g = gpc_graph(na, nb, delay, n1, n2, nu, move_weight, t_filter=t_filter)
-    fn = _rst_function(g.settings)
-    t_c = np.asarray(g.settings.t_filter, dtype=float)
+        raise SettingsError(
+            f"thetas has {th.shape[1]} columns; na + nb = {na + nb} expected")
+    design = GpcSettings(na, nb, delay, n1, n2, nu, move_weight, check_t_filter(t_filter))
+    fn = _rst_function(design)
+    t_c = np.asarray(design.t_filter, dtype=float)
     n = th.shape[0]
     out = {k: np.full(n, np.nan) for k in ("gm", "pm", "mm", "rad")}
     stable = np.zeros(n, dtype=bool)

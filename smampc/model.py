@@ -8,6 +8,8 @@ Conventions:
 * the model is ``A y(t) = B u(t−1−d) + ξ(t)/Δ`` (paper eqs. 14–15 with C = 1), total input
   delay ``nk = d + 1`` samples;
 * ``θ = [a1 … a_na, b0 … b_(nb−1)]``.
+
+:func:`check_structure` is the one test that a model has the sizes a design expects.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from smampc._lib.validation import check_array, check_int, check_range
+from smampc.exceptions import InputError, SettingsError
 
-__all__ = ["Carima"]
+__all__ = ["Carima", "check_structure"]
 
 FloatArray = NDArray[np.float64]
 
@@ -42,6 +45,11 @@ class Carima:
     dt : float
         Sample time in seconds, > 0.
 
+    Raises
+    ------
+    SettingsError
+        If ``a[0] != 1``, a coefficient is not finite, ``delay < 0`` or ``dt ≤ 0``.
+
     Examples
     --------
     >>> m = Carima([1.0, -0.8], [0.4, 0.6], dt=0.1)
@@ -57,7 +65,7 @@ class Carima:
     def __init__(self, a: ArrayLike, b: ArrayLike, *, delay: int = 0, dt: float) -> None:
         a_arr = check_array("a", a, min_len=1)
         if a_arr[0] != 1.0:
-            raise ValueError(
+            raise SettingsError(
                 f"a[0]={a_arr[0]!r}: the A polynomial must be monic (a[0] == 1); "
                 "divide a and b by a[0]"
             )
@@ -97,16 +105,34 @@ class Carima:
     ) -> Carima:
         """Build a model from ``θ = [a1 … a_na, b0 … b_(nb−1)]``.
 
+        Parameters
+        ----------
+        theta : array_like, shape (na + nb,)
+            Parameter vector.
+        na : int
+            Number of A coefficients after the leading 1 (≥ 0).
+        nb : int
+            Number of B coefficients (≥ 1).
+        delay : int, optional
+            Extra dead time d ≥ 0 (samples).
+        dt : float
+            Sample time (s), > 0.
+
+        Returns
+        -------
+        Carima
+
         Raises
         ------
-        ValueError
-            If ``len(theta) != na + nb``.
+        SettingsError
+            If ``len(theta) != na + nb`` or a value is out of range.
         """
         na = check_int("na", na, 0)
         nb = check_int("nb", nb, 1)
         th = check_array("theta", theta)
         if th.shape[0] != na + nb:
-            raise ValueError(f"theta has {th.shape[0]} values; na + nb = {na + nb} expected")
+            raise SettingsError(
+                f"theta has {th.shape[0]} values; na + nb = {na + nb} expected")
         return cls(np.concatenate([[1.0], th[:na]]), th[na:], delay=delay, dt=dt)
 
     # ------------------------------------------------------------------ responses
@@ -148,7 +174,7 @@ class Carima:
         if noise is not None:
             e = check_array("noise", noise)
             if e.shape != u_arr.shape:
-                raise ValueError(f"noise has shape {e.shape}; u has shape {u_arr.shape}")
+                raise InputError(f"noise has shape {e.shape}; u has shape {u_arr.shape}")
             y = y + signal.lfilter([1.0], np.convolve(self.a, [1.0, -1.0]), e)
         return np.asarray(y, dtype=float)
 
@@ -156,7 +182,17 @@ class Carima:
         """Unit-step response samples ``g_0 … g_(n−1)`` (step applied at t = 0).
 
         ``g_k = 0`` for ``k ≤ d``; for ``d = 0``, ``g_1 = b0``. These are the coefficients of
-        the GPC matrix ``G[j − N1, i] = g_(j−i)``.
+        the GPC matrix ``G[j − N1, i] = g_(j−i)`` (:mod:`smampc.gpc.prediction`).
+
+        Parameters
+        ----------
+        n : int
+            Number of samples (≥ 0).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Output units per input unit.
         """
         n = check_int("n", n, 0)
         return self.simulate(np.ones(n))
@@ -183,7 +219,13 @@ class Carima:
 
     # ------------------------------------------------------------------ python-control
     def to_tf(self) -> Any:
-        """The deterministic part ``q⁻⁽¹⁺ᵈ⁾ B / A`` as a discrete ``control.TransferFunction``."""
+        """The deterministic part ``q⁻⁽¹⁺ᵈ⁾ B / A`` as a discrete ``control.TransferFunction``.
+
+        Returns
+        -------
+        control.TransferFunction
+            In z, with the model's ``dt``.
+        """
         import control
 
         num, den = self._num_den()
@@ -196,9 +238,18 @@ class Carima:
         The number of leading zeros of the numerator (in q⁻¹) after aligning it with the
         denominator gives the total delay ``d + 1``.
 
+        Parameters
+        ----------
+        sys : control.TransferFunction or control.StateSpace
+            Discrete-time SISO system with a numeric ``dt``.
+
+        Returns
+        -------
+        Carima
+
         Raises
         ------
-        ValueError
+        SettingsError
             If ``sys`` is continuous-time, not SISO, or not strictly proper.
         """
         import control
@@ -206,18 +257,19 @@ class Carima:
         if not isinstance(sys, control.TransferFunction):
             sys = control.ss2tf(sys)
         if sys.ninputs != 1 or sys.noutputs != 1:
-            raise ValueError(f"sys must be SISO, got {sys.noutputs}x{sys.ninputs}")
+            raise SettingsError(f"sys must be SISO, got {sys.noutputs}x{sys.ninputs}")
         dt = sys.dt
         if dt is None or dt is True or dt == 0:
-            raise ValueError(f"sys.dt={dt!r}: a discrete-time system with a numeric dt is needed")
+            raise SettingsError(
+                f"sys.dt={dt!r}: a discrete-time system with a numeric dt is needed")
         num = np.atleast_1d(np.asarray(sys.num[0][0], dtype=float))
         den = np.atleast_1d(np.asarray(sys.den[0][0], dtype=float))
         num = np.trim_zeros(num, "f")
         den = np.trim_zeros(den, "f")
         if num.size == 0:
-            raise ValueError("sys has a zero numerator")
+            raise SettingsError("sys has a zero numerator")
         if num.size >= den.size:
-            raise ValueError("sys must be strictly proper (at least one sample of delay)")
+            raise SettingsError("sys must be strictly proper (at least one sample of delay)")
         num = np.pad(num, (den.size - num.size, 0))  # now both in q⁻¹, ascending
         nk = int(np.argmax(num != 0.0))
         a = np.trim_zeros(den / den[0], "b")
@@ -242,3 +294,39 @@ class Carima:
         )
 
     __hash__ = None  # type: ignore[assignment]
+
+
+def check_structure(
+    name: str, model: Carima, *, na: int, nb: int, delay: int, wanted: str = "expected"
+) -> Carima:
+    """Check that ``model`` has the structure ``(na, nb, delay)`` a design asks for.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name (for the message), e.g. ``"initial_model"``.
+    model : Carima
+        The model to check.
+    na, nb, delay : int
+        The sizes the design expects (A coefficients after the 1, B coefficients, extra dead
+        time in samples).
+    wanted : str, optional
+        Who expects them, for the message (e.g. ``"the settings ask for"``).
+
+    Returns
+    -------
+    Carima
+        ``model``, unchanged.
+
+    Raises
+    ------
+    SettingsError
+        If ``(model.na, model.nb, model.delay) != (na, nb, delay)``; the message names both.
+    """
+    got = (model.na, model.nb, model.delay)
+    if got != (na, nb, delay):
+        raise SettingsError(
+            f"{name} has (na, nb, delay)=({got[0]}, {got[1]}, {got[2]}); {wanted} "
+            f"({na}, {nb}, {delay})"
+        )
+    return model

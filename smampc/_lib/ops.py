@@ -8,12 +8,13 @@ agree to the bit only because both sum in the same order.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import casadi as ca
 
-__all__ = ["SxOps", "all_of", "dot", "finite", "gate", "recip", "sequential_sum", "smax", "smin",
-           "tree_reduce"]
+__all__ = ["SxOps", "all_of", "chain_sum", "dot", "finite", "gate", "is_structural_zero", "recip",
+           "sequential_sum", "smax", "smin", "tree_reduce"]
 
 
 def finite(x: Any) -> Any:
@@ -104,3 +105,26 @@ class SxOps:
     land = staticmethod(ca.logic_and)
     lnot = staticmethod(ca.logic_not)
     fabs = staticmethod(ca.fabs)
+
+
+def chain_sum(terms: Sequence[Any]) -> Any:
+    """``t_0 + t_1 + … + t_(n−1)``, left to right, without a leading ``0 +`` (0.0 when empty).
+
+    For the GPC predictor and law (:mod:`smampc.gpc`): the first term is the start of the
+    chain, so a sum of CasADi symbols has exactly ``n − 1`` additions and a sum of floats the
+    same rounding as Python's left-to-right ``+``.
+    """
+    if not terms:
+        return 0.0
+    acc = terms[0]
+    for t in terms[1:]:
+        acc = acc + t
+    return acc
+
+
+def is_structural_zero(x: Any) -> bool:
+    """True for a Python ``float`` equal to 0 — a term known to vanish, which makes no node.
+
+    CasADi symbols are never structural zeros here, even when their value is 0.
+    """
+    return isinstance(x, float) and x == 0.0

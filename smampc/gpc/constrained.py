@@ -13,7 +13,7 @@ subject to, over the control horizon i = 0 … nu − 1,
   limits make the QP infeasible in closed loop). With a quadratic slack weight only (the
   default), the QP is posed in variables whose constraints are all bounds (the cumulative
   increments and the band's nearest points, see ``ConstrainedGpc._build_band_qp``): the same
-  minimiser, and OSQP converges in ≈ 60 iterations instead of up to its cap.
+  minimiser, and OSQP converges in far fewer iterations (the counts are in the README).
 
 The QP data are CasADi Functions built on the very graph of :func:`smampc.gpc.gpc_graph`
 (``qp_matrices(theta) -> (Px, Ax)`` and ``qp_vectors(theta, y_past, du_past, w, u_prev) ->
@@ -58,8 +58,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from smampc._lib.validation import check_array, check_int, check_range
-from smampc.gpc.controller import GpcGraph, _history, _reference, _SampleHistory, gpc_graph
-from smampc.model import Carima
+from smampc.exceptions import SettingsError, SettingsTypeError
+from smampc.gpc.graph import GpcGraph, build_gpc_graph
+from smampc.gpc.history import SampleHistory, check_history, check_reference
+from smampc.gpc.law import apply_increment, qp_cost
+from smampc.gpc.prediction import check_t_filter
+from smampc.gpc.settings import GpcSettings
+from smampc.model import Carima, check_structure
 from smampc.safety.state_ranges import DRIVE_CURRENT_MAX
 
 __all__ = [
@@ -106,9 +111,9 @@ class SoftOutputBand:
         for name in ("lower", "upper"):  # ±inf allowed (one-sided band)
             object.__setattr__(self, name, check_range(name, getattr(self, name), finite=False))
         if self.lower > self.upper:
-            raise ValueError(f"lower={self.lower:g} > upper={self.upper:g}: empty output band")
+            raise SettingsError(f"lower={self.lower:g} > upper={self.upper:g}: empty output band")
         if math.isinf(self.lower) and math.isinf(self.upper):
-            raise ValueError("lower and upper are both infinite: give at least one finite limit")
+            raise SettingsError("lower and upper are both infinite: give at least one finite limit")
         object.__setattr__(
             self, "weight", check_range("weight", self.weight, 0.0, lo_open=True)
         )
@@ -143,7 +148,7 @@ class OsqpSettings:
     adaptive_rho_interval : int
         Iterations between OSQP's ρ updates (≥ 0). The default 25 makes every solve
         repeatable; 0 lets OSQP choose the interval from its measured setup time, which makes
-        results depend on machine load (seen: a "solved" answer 0.3 A off between two runs).
+        results depend on machine load (a "solved" answer can then differ between two runs).
     """
 
     eps_abs: float = 1e-7
@@ -174,10 +179,17 @@ class OsqpSettings:
         )
         for name in ("polishing", "accept_inaccurate"):
             if not isinstance(getattr(self, name), bool):
-                raise TypeError(f"{name}={getattr(self, name)!r} must be a bool")
+                raise SettingsTypeError(f"{name}={getattr(self, name)!r} must be a bool")
 
     def solver_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for ``osqp.OSQP.setup``."""
+        """Keyword arguments for ``osqp.OSQP.setup``.
+
+        Returns
+        -------
+        dict
+            These settings without the acceptance rule, plus ``verbose=False`` and
+            ``warm_starting=True``.
+        """
         kw = {f.name: getattr(self, f.name) for f in fields(self)}
         kw.pop("accept_inaccurate")
         kw.pop("feasibility_tol")
@@ -309,20 +321,22 @@ class ConstrainedGpc:
         solver: OsqpSettings | None = None,
     ) -> None:
         if not isinstance(model, Carima):
-            raise TypeError(f"model must be a smampc.model.Carima, got {type(model).__name__}")
+            raise SettingsTypeError(
+                f"model must be a smampc.model.Carima, got {type(model).__name__}")
         self.u_min = check_range("u_min", u_min)
         self.u_max = check_range("u_max", u_max, self.u_min, DRIVE_CURRENT_MAX, lo_open=True)
         self.du_max = None if du_max is None else check_range("du_max", du_max, 0.0, lo_open=True)
         if y_soft is not None and not isinstance(y_soft, SoftOutputBand):
-            raise TypeError(f"y_soft must be a SoftOutputBand, got {type(y_soft).__name__}")
+            raise SettingsTypeError(
+                f"y_soft must be a SoftOutputBand, got {type(y_soft).__name__}")
         self.y_soft = y_soft
         if solver is not None and not isinstance(solver, OsqpSettings):
-            raise TypeError(f"solver must be an OsqpSettings, got {type(solver).__name__}")
+            raise SettingsTypeError(
+                f"solver must be an OsqpSettings, got {type(solver).__name__}")
         self.solver_settings = solver if solver is not None else OsqpSettings()
-        self.graph: GpcGraph = gpc_graph(
-            model.na, model.nb, model.delay, n1, n2, nu, move_weight, t_filter=t_filter
-        )
-        self.settings = self.graph.settings
+        self.settings: GpcSettings = GpcSettings(
+            model.na, model.nb, model.delay, n1, n2, nu, move_weight, check_t_filter(t_filter))
+        self.graph: GpcGraph = build_gpc_graph(self.settings)
         self.model = model
         self._layout, self.qp_matrices, self.qp_vectors = self._build_qp()
         self._theta = model.theta.copy()
@@ -333,7 +347,7 @@ class ConstrainedGpc:
         self._plan_age = 0
         self._cold = True
         self._set_matrices(self._theta)
-        self._sample = _SampleHistory(self.settings, self.u_min, self.u_max)
+        self._sample = SampleHistory(self.settings, self.u_min, self.u_max)
         self.info: dict[str, float] = {}
 
     # ------------------------------------------------------------------ QP construction
@@ -348,13 +362,13 @@ class ConstrainedGpc:
         theta, y_past, du_past, w = sym["theta"], sym["y_past"], sym["du_past"], sym["w"]
         u_prev = ca.SX.sym("u_prev")
         G, f = sym["G"], sym["f"]
-        lam = s.move_weight
         inf = math.inf
 
         # Cost ½ zᵀPz + qᵀz with P = blockdiag(2(GᵀG + λI), 2ρI), q = [2Gᵀ(f − w); ρ_lin 1]
         Pm = ca.SX(nz, nz)
-        Pm[:nu, :nu] = 2.0 * (ca.mtimes(G.T, G) + lam * ca.SX.eye(nu))
-        qv = [2.0 * ca.mtimes(G.T, f - w)]
+        P_u, q_u = qp_cost(G, f, w, s.move_weight)  # eq. 41's cost in the increments
+        Pm[:nu, :nu] = P_u
+        qv = [q_u]
         if ns:
             assert self.y_soft is not None
             Pm[nu:, nu:] = 2.0 * self.y_soft.weight * ca.SX.eye(ns)
@@ -446,9 +460,9 @@ class ConstrainedGpc:
 
         over the box is the same QP as the slack form's (same minimiser Δũ), without its
         ``3·rows`` coupled, degenerate rows: OSQP needed up to its 4 000-iteration cap (and
-        the fallback, up to 0.85 A from the exact answer) on cold solves with a 1 mm band at
-        the default ρ = 1e3; here ≤ ≈ 300 iterations (the test compares with an exact
-        bounded least-squares solution). The slew limit, if any, is the rows ``L⁻¹c``. A
+        the fallback) on cold solves with a 1 mm band at the default ρ = 1e3; here a few
+        hundred at most (the test compares with an exact bounded least-squares solution; the
+        counts are in the README). The slew limit, if any, is the rows ``L⁻¹c``. A
         linear slack weight needs the slacks themselves: that case keeps the slack form.
         """
         s = self.settings
@@ -542,6 +556,11 @@ class ConstrainedGpc:
         """The sparsity patterns of P (upper triangle) and A as CSC matrices of ones.
 
         ``Px``/``Ax`` from :attr:`qp_data` are the ``.data`` arrays of these patterns.
+
+        Returns
+        -------
+        P : scipy.sparse.csc_matrix, shape (nz, nz)
+        A : scipy.sparse.csc_matrix, shape (nc, nz)
         """
         lay = self._layout
         P = self._csc(lay.p_rows, lay.p_cols, np.ones(lay.p_rows.size), (lay.nz, lay.nz))
@@ -561,20 +580,21 @@ class ConstrainedGpc:
         model_or_theta : Carima or array_like, shape (na + nb,)
             A model with the same sizes and delay, or its θ. A non-finite θ is accepted and
             makes every following step use the fallback chain until a finite one arrives.
+
+        Raises
+        ------
+        SettingsError
+            If the model's structure or θ's length differs from the design's.
         """
         s = self.settings
         if isinstance(model_or_theta, Carima):
-            m = model_or_theta
-            if (m.na, m.nb, m.delay) != (s.na, s.nb, s.delay):
-                raise ValueError(
-                    f"model has (na, nb, delay)=({m.na}, {m.nb}, {m.delay}); "
-                    f"({s.na}, {s.nb}, {s.delay}) expected"
-                )
+            m = check_structure("model", model_or_theta, na=s.na, nb=s.nb, delay=s.delay)
             theta = m.theta
         else:
             theta = check_array("theta", model_or_theta, finite=False)
             if theta.shape[0] != s.na + s.nb:
-                raise ValueError(f"theta has {theta.shape[0]} values; {s.na + s.nb} expected")
+                raise SettingsError(
+                    f"theta has {theta.shape[0]} values; {s.na + s.nb} expected")
         self._theta = np.array(theta, dtype=float)
         self._set_matrices(self._theta)
         self._cold = True
@@ -584,6 +604,11 @@ class ConstrainedGpc:
 
         For the sample protocol (:meth:`step`) also empty the histories and set the last
         command to ``u0`` (A, default ``u_min``), as :meth:`smampc.gpc.Gpc.reset`.
+
+        Parameters
+        ----------
+        u0 : float, optional
+            Command (A) taken as applied before the first sample, in ``[u_min, u_max]``.
         """
         self.last_info = None
         self.last_plan = None
@@ -609,6 +634,23 @@ class ConstrainedGpc:
         on the kept histories and ``w_future[n1 : n2 + 1]``; the command is finite and inside
         ``[u_min, u_max]``. ``w_future`` needs at least ``n2 + 1`` values. A non-finite ``y``
         changes no state and the last command is held.
+
+        Parameters
+        ----------
+        y : float
+            Measurement y(t) (mm).
+        w_future : array_like, shape (≥ n2 + 1,)
+            ``w_future[k] = r(t+k)`` (mm).
+
+        Returns
+        -------
+        float
+            u(t) (A), finite and within ``[u_min, u_max]``.
+
+        Raises
+        ------
+        InputError
+            If ``w_future`` has fewer than ``n2 + 1`` values.
         """
         w = self._sample.preview(w_future)
         try:
@@ -622,7 +664,7 @@ class ConstrainedGpc:
         y_past = self._sample.candidate(y_in)
         u_prev = self._sample.u_prev
         du = self.increment(y_past, self._sample.du_past, w, u_prev=u_prev)
-        u = self._sample.clip(u_prev + du if math.isfinite(du) else 0.0)
+        u = self._sample.clip(apply_increment(u_prev, du) if math.isfinite(du) else 0.0)
         self._sample.commit(y_past, u)
         qi = self.last_info
         self.info = {
@@ -634,7 +676,13 @@ class ConstrainedGpc:
         return u
 
     def track(self, u_applied: float) -> None:
-        """The plant applied ``u_applied`` (A) instead of the last command: record that."""
+        """The plant applied ``u_applied`` instead of the last command: record that.
+
+        Parameters
+        ----------
+        u_applied : float
+            The command actually applied (A), finite.
+        """
         self._sample.track(u_applied)
 
     def _clip(self, du: float, u_prev: float) -> float:
@@ -674,14 +722,16 @@ class ConstrainedGpc:
 
         Raises
         ------
-        ValueError
-            If a history is too short, w has the wrong length or u_prev is not finite.
+        InputError
+            If a history is too short or w has the wrong length.
+        SettingsError
+            If u_prev is not finite.
         """
         s = self.settings
         u_prev = check_range("u_prev", u_prev)
-        y = _history("y_past", y_past, s.n_y_past, "y(t), y(t−1), …", finite=False)
-        du = _history("du_past", du_past, s.n_du_past, "Δu(t−1), Δu(t−2), …", finite=False)
-        w_arr = _reference(w, s.rows, finite=False)
+        y = check_history("y_past", y_past, s.n_y_past, "y(t), y(t−1), …", finite=False)
+        du = check_history("du_past", du_past, s.n_du_past, "Δu(t−1), Δu(t−2), …", finite=False)
+        w_arr = check_reference(w, s.rows, finite=False)
         q, l, u = (
             np.array(v, dtype=float).ravel()
             for v in self.qp_vectors(self._theta, y, du, w_arr, u_prev)

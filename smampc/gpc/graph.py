@@ -1,48 +1,61 @@
-"""Symbolic (CasADi SX) construction of the GPC predictor and law — private builder.
+"""The GPC sample composed as CasADi Functions of θ (the stages live in their own modules).
 
 Everything here is a function of a symbolic parameter vector ``θ = [a1 … a_na, b0 … b_(nb−1)]``
 (``smampc.model`` conventions), so that one graph serves a fixed model, the adaptive loop
-(a fresh θ every sample) and C code generation. The public entry point is
-:func:`smampc.gpc.gpc_graph`; this module holds the pieces:
+(a fresh θ every sample) and C code generation. Two compositions of the paper's steps:
 
-* :func:`diophantine` — the corrected recursion of paper eqs. 29–31,
-  generalised to a T polynomial (Clarke & Mohtadi): ``T = E_j Ã + q⁻ʲ F_j``, ``Ã = AΔ``;
-* :func:`step_coefficients` — the step response ``g_k`` of ``q⁻ᵈ B/(AΔ)`` (the entries of G);
-* :func:`free_response_expr` — the free response f (eqs. 32–36, future Δu = 0);
-* :func:`householder_lstsq` — the regularised least squares of eq. 41 solved by Householder QR
-  of the stacked matrix ``[G; √λ I]`` (never ``casadi.solve``);
+:func:`gpc_graph` / :func:`build_gpc_graph` — the textbook law
+    :func:`~smampc.gpc.diophantine.diophantine` (eqs. 29–31) →
+    :func:`~smampc.gpc.prediction.step_coefficients` and
+    :func:`~smampc.gpc.prediction.toeplitz_g` (G) →
+    :func:`~smampc.gpc.prediction.free_response_expr` (f, eqs. 32–36, optional T filter) →
+    :func:`~smampc.gpc.law.householder_lstsq` (eq. 41, the whole plan).
+:func:`normal_law` / :func:`first_move_function` — the lean law (T = 1)
+    :func:`~smampc.gpc.prediction.step_response` →
+    :func:`~smampc.gpc.prediction.free_response_recursive` →
+    :func:`~smampc.gpc.law.first_move_normal` (eq. 41, ``Δu(t)`` only).
 
-and the lean forms the adaptive step uses by default (same quantities, fewer operations and a
-shorter dependency chain; checked against the ones above in ``tests/test_gpc_lean.py``):
-
-* :func:`step_response` — ``g_k`` by running the model's difference equation on a unit step;
-* :func:`free_response_recursive` — f by running the incremental model ``A Δy = B Δu`` forward
-  with future ``Δu = 0`` (T = 1 only);
-* :func:`first_move_normal` — only ``Δu(t)`` of eq. 41, from the normal equations
-  ``(GᵀG + λI) x = Gᵀ(w − f)``: ``GᵀG`` by the shift structure of the Toeplitz G, then a
-  reverse-order symmetric elimination (UDUᵀ) that leaves ``x_0`` last.
-
-The functions work on plain Python lists of scalars (``casadi.SX`` or ``float``), so the same
-code can be exercised numerically.
+The stage functions are also importable from this module, where they lived before
+(``from smampc.gpc.graph import first_move_normal``); their homes are
+:mod:`smampc.gpc.diophantine`, :mod:`smampc.gpc.prediction` and :mod:`smampc.gpc.law`.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
-from typing import Any, cast
+from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
+from numpy.typing import ArrayLike
 
-from smampc._lib.ops import recip
+from smampc.gpc.diophantine import atilde, diophantine
+from smampc.gpc.law import first_move_normal, householder_lstsq
+from smampc.gpc.prediction import (
+    check_t_filter,
+    free_response_expr,
+    free_response_recursive,
+    impulse_coefficients,
+    step_coefficients,
+    step_response,
+    toeplitz_g,
+)
+from smampc.gpc.settings import GpcSettings
 
 __all__ = [
+    "GpcGraph",
     "atilde",
+    "build_gpc_graph",
     "diophantine",
     "first_move_function",
     "first_move_normal",
     "free_response_expr",
     "free_response_recursive",
+    "gpc_graph",
     "householder_lstsq",
+    "impulse_coefficients",
+    "normal_law",
     "step_coefficients",
     "step_response",
     "toeplitz_g",
@@ -51,328 +64,186 @@ __all__ = [
 Scalar = Any  # casadi.SX scalar or float
 
 
-def atilde(a: Sequence[Scalar]) -> list[Scalar]:
-    """Coefficients of ``Ã = A(q⁻¹)·(1 − q⁻¹)`` given ``a = [a1 … a_na]`` (A monic).
+@dataclass(frozen=True, eq=False)
+class GpcGraph:
+    """The GPC graph for one design: CasADi symbols, expressions and Functions.
 
-    Returns a list of length na + 2 with ``Ã[0] = 1``.
+    Attributes
+    ----------
+    settings : GpcSettings
+    law : casadi.Function
+        ``law(theta, y_past, du_past, w) -> (du, plan, f, gain)``: the applied increment
+        ``du`` (A, scalar), the whole plan ``Δũ`` (shape (nu, 1)), the free response f
+        (shape (rows, 1)) and the gain row ``K`` (shape (1, rows)) with ``du = K (w − f)``.
+    G : casadi.Function
+        ``G(theta) -> G`` of shape (rows, nu).
+    free_response : casadi.Function
+        ``free_response(theta, y_past, du_past) -> f``.
+    free_matrices : casadi.Function
+        ``free_matrices(theta) -> (Fy, Fu)`` with ``f = Fy y_past + Fu du_past``.
+    plan_matrix : casadi.Function
+        ``plan_matrix(theta) -> Kp``, shape (nu, rows): ``plan = Kp (w − f)``, i.e.
+        ``(GᵀG + λI)⁻¹Gᵀ`` (its first row is ``gain``).
+    diophantine : casadi.Function
+        ``diophantine(theta) -> (E, F)``: ``E`` shape (1, n2) holds ``e_0 … e_(n2−1)``
+        (``E_j`` is its first j entries) and ``F`` shape (n2, n_f) row ``j − 1`` = ``F_j``.
+    sym : dict
+        The SX symbols (``theta``, ``y_past``, ``du_past``, ``w``) and expressions (``G``,
+        ``f``, ``plan``, ``du``, ``gain``, ``Fy``, ``Fu``) for building further functions on
+        the same graph (the QP data of :mod:`smampc.gpc.constrained`, code generation).
     """
-    full = [1.0, *a, 0.0]
-    return [full[0]] + [full[i] - full[i - 1] for i in range(1, len(full))]
+
+    settings: GpcSettings
+    law: Any
+    G: Any
+    free_response: Any
+    free_matrices: Any
+    plan_matrix: Any
+    diophantine: Any
+    sym: dict[str, Any]
 
 
-def diophantine(
-    at: Sequence[Scalar], t_poly: Sequence[float], n: int
-) -> tuple[list[Scalar], list[list[Scalar]]]:
-    """E_j, F_j of ``T = E_j Ã + q⁻ʲ F_j`` for j = 1 … n (corrected paper eqs. 29–31).
+def _split_theta(theta: Any, s: GpcSettings) -> tuple[list[Scalar], list[Scalar]]:
+    """``θ → ([a1 … a_na], [b0 … b_(nb−1)])``."""
+    return [theta[i] for i in range(s.na)], [theta[s.na + i] for i in range(s.nb)]
 
-    This is long division of T by Ã. With ``T = 1`` it is exactly the recursion of
-    the conventions (docs: Concepts): ``E_1 = 1``, ``F_1 = q(1 − Ã)``,
-    ``E_(j+1) = E_j + f_(j,0) q⁻ʲ``, ``f_(j+1,i) = f_(j,i+1) − f_(j,0) ã_(i+1)``.
-    (The paper's own eqs. 29–31 are garbled; this is the form that satisfies the identity.)
+
+@functools.lru_cache(maxsize=32)
+def build_gpc_graph(settings: GpcSettings) -> GpcGraph:
+    """Build (once per distinct design; cached) the textbook GPC predictor and law.
+
+    Diophantine (eqs. 29–31) → G → free response (eqs. 32–36) → Householder solve of eq. 41,
+    as SX expressions of θ and the histories, and the Functions of :class:`GpcGraph`.
 
     Parameters
     ----------
-    at : sequence, length na + 2
-        ``Ã = AΔ`` coefficients (monic).
-    t_poly : sequence of float, length nt + 1
-        Monic T polynomial (``[1.0]`` for the paper's C = T = 1).
-    n : int
-        Largest j.
+    settings : GpcSettings
+        The design (sizes, horizons, λ, T filter).
 
     Returns
     -------
-    e : list, length n
-        ``e_0 … e_(n−1)``; ``E_j`` is the prefix ``e[:j]``.
-    F : list of lists, shape (n, nf)
-        ``F[j−1]`` holds the coefficients of ``F_j`` (ascending powers of q⁻¹),
-        ``nf = max(na + 1, nt)``.
+    GpcGraph
     """
-    width = max(len(at), len(t_poly))  # length of the running remainder before the shift
-    at_p = list(at) + [0.0] * (width - len(at))
-    rem: list[Scalar] = list(t_poly) + [0.0] * (width - len(t_poly))
-    e: list[Scalar] = []
-    rows: list[list[Scalar]] = []
-    for _ in range(n):
-        lead = rem[0]
-        e.append(lead)
-        # R_j = q (R_(j−1) − e_(j−1) Ã): subtract, then drop the (zero) leading coefficient.
-        rem = [rem[i] - lead * at_p[i] for i in range(1, width)] + [0.0]
-        rows.append(rem[: width - 1])
-    return e, rows
+    s = settings
+    theta = ca.SX.sym("theta", s.na + s.nb)
+    y_past = ca.SX.sym("y_past", s.n_y_past)
+    du_past = ca.SX.sym("du_past", s.n_du_past)
+    w = ca.SX.sym("w", s.rows)
+    a, b = _split_theta(theta, s)
+
+    e, F = diophantine(atilde(a), s.t_filter, s.n2)
+    G = toeplitz_g(step_coefficients(e, b, s.delay, s.n2), s.n1, s.n2, s.nu)
+    f = free_response_expr(e, F, b, s.delay, s.t_filter, s.n1, s.n2, y_past, du_past)
+    plan = householder_lstsq(G, w - f, s.move_weight)
+    du = plan[0]
+    gain = ca.jacobian(du, w)  # linear in w: depends on θ only
+    Fy = ca.jacobian(f, y_past)
+    Fu = ca.jacobian(f, du_past)
+    Kp = ca.jacobian(plan, w)
+    E = ca.horzcat(*[ca.SX(x) for x in e])
+    Fm = ca.vertcat(*[ca.horzcat(*[ca.SX(x) for x in row]) for row in F])
+
+    opts = {"cse": True}
+    law = ca.Function("gpc_law", [theta, y_past, du_past, w], [du, plan, f, gain],
+                      ["theta", "y_past", "du_past", "w"], ["du", "plan", "f", "gain"], opts)
+    return GpcGraph(
+        settings=s,
+        law=law,
+        G=ca.Function("gpc_G", [theta], [G], ["theta"], ["G"], opts),
+        free_response=ca.Function("gpc_free_response", [theta, y_past, du_past], [f],
+                                  ["theta", "y_past", "du_past"], ["f"], opts),
+        free_matrices=ca.Function(
+            "gpc_free_matrices", [theta], [Fy, Fu], ["theta"], ["Fy", "Fu"], opts
+        ),
+        plan_matrix=ca.Function("gpc_plan_matrix", [theta], [Kp], ["theta"], ["Kp"], opts),
+        diophantine=ca.Function("gpc_diophantine", [theta], [E, Fm], ["theta"], ["E", "F"], opts),
+        sym={"theta": theta, "y_past": y_past, "du_past": du_past, "w": w, "G": G, "f": f,
+             "plan": plan, "du": du, "gain": gain, "Fy": Fy, "Fu": Fu},
+    )
 
 
-def impulse_coefficients(e: Sequence[Scalar], b: Sequence[Scalar], n: int) -> list[Scalar]:
-    """First n coefficients ``c_k = Σ_l e_l b_(k−l)`` of ``E B`` (equal to those of B/Ã)."""
-    out: list[Scalar] = []
-    for k in range(n):
-        terms = [e[l] * b[k - l] for l in range(max(0, k - len(b) + 1), min(k, len(e) - 1) + 1)]
-        out.append(_sum(terms))
-    return out
-
-
-def step_coefficients(e: Sequence[Scalar], b: Sequence[Scalar], delay: int, n: int) -> list[Scalar]:
-    """Step-response samples ``g_0 … g_n`` of ``q⁻⁽ᵈ⁺¹⁾ B / A`` (``g_k = 0`` for k ≤ d).
-
-    ``g_k = c_(k−1−d)`` with ``c`` the coefficients of ``E_n B`` (series of ``B/Ã``).
-    """
-    c = impulse_coefficients(e, b, n)
-    return [0.0 if k - 1 - delay < 0 else c[k - 1 - delay] for k in range(n + 1)]
-
-
-def toeplitz_g(g: Sequence[Scalar], n1: int, n2: int, nu: int) -> ca.SX:
-    """``G[j − n1, i] = g_(j−i)`` (zero for j − i < 1), shape (n2 − n1 + 1, nu)."""
-    rows = n2 - n1 + 1
-    G = ca.SX(rows, nu)
-    for r in range(rows):
-        j = n1 + r
-        for i in range(nu):
-            k = j - i
-            if k >= 1:
-                G[r, i] = g[k]
-    return G
-
-
-def free_response_expr(
-    e: Sequence[Scalar],
-    F: Sequence[Sequence[Scalar]],
-    b: Sequence[Scalar],
+def gpc_graph(
+    na: int,
+    nb: int,
     delay: int,
-    t_poly: Sequence[float],
-    n1: int,
-    n2: int,
-    y_past: ca.SX,
-    du_past: ca.SX,
-) -> ca.SX:
-    """Free response ``f_j = F_j y(t) + [E_j B Δu(t+j−1−d)]_past`` for j = n1 … n2.
-
-    Paper eqs. 32–36 with the corrections of ``paper-notes.md``. With a T polynomial, the
-    inputs are the filtered histories ``y_f = y/T``, ``Δu_f = Δu/T`` and the predictor is
-    ``ŷ(t+j) = F_j y_f(t) + E_j B Δu_f(t+j−1−d)`` with ``T = E_j Ã + q⁻ʲ F_j``; the future
-    filtered increments are those of the free motion, ``Δu_f(t+m) = −Σ_(i≥1) t_i Δu_f(t+m−i)``
-    (future Δu = 0), which vanish when T = 1.
-
-    Parameters
-    ----------
-    y_past : casadi.SX, shape (ny, 1)
-        ``y(t), y(t−1), …`` (newest first; filtered if T ≠ 1).
-    du_past : casadi.SX, shape (ndu, 1)
-        ``Δu(t−1), Δu(t−2), …`` (newest first; filtered if T ≠ 1).
-    """
-    ndu = du_past.shape[0]
-    nt = len(t_poly) - 1
-    # v[m] = Δu_f(t + m) for m = −ndu … n2 (future part: free motion of 1/T).
-    v: dict[int, Scalar] = {-(i + 1): du_past[i] for i in range(ndu)}
-    for m in range(n2 + 1):
-        terms = [-t_poly[i] * v[m - i] for i in range(1, nt + 1) if m - i in v]
-        v[m] = _sum(terms)
-    rows = []
-    for j in range(n1, n2 + 1):
-        Fj = F[j - 1]
-        acc = [Fj[i] * y_past[i] for i in range(len(Fj))]
-        # H_j = E_j B, degree (j − 1) + (nb − 1); index k multiplies Δu_f(t + j − 1 − d − k).
-        for k in range(j + len(b) - 1):
-            m = j - 1 - delay - k
-            if m >= 0 and nt == 0:
-                continue  # a future increment: its effect is in G, and 1/T has no free motion
-            # m < 0: a past filtered increment; m ≥ 0: the free motion of 1/T (T ≠ 1 only).
-            lo, hi = max(0, k - len(b) + 1), min(k, j - 1)
-            h = _sum([e[l] * b[k - l] for l in range(lo, hi + 1)])
-            acc.append(h * v[m])
-        rows.append(_sum(acc))
-    return cast(ca.SX, ca.vertcat(*rows))
-
-
-def householder_lstsq(G: ca.SX, rhs: ca.SX, move_weight: float) -> ca.SX:
-    """Solve ``min ‖G x − rhs‖² + λ‖x‖²`` by Householder QR of ``[G; √λ I]`` (paper eq. 41).
-
-    Equivalent to ``x = (GᵀG + λI)⁻¹ Gᵀ rhs`` but with the conditioning of the stacked matrix
-    (√cond(GᵀG + λI)) instead of that of the normal equations. The reflections are unrolled into
-    the SX graph (no pivoting is needed: with λ > 0 the stacked matrix has full column rank; with
-    λ = 0 G itself must have full column rank, else the result is non-finite).
-
-    Parameters
-    ----------
-    G : casadi.SX, shape (m, nu)
-    rhs : casadi.SX, shape (m, 1)
-    move_weight : float
-        λ ≥ 0.
-
-    Returns
-    -------
-    x : casadi.SX, shape (nu, 1)
-    """
-    nu = G.shape[1]
-    R = ca.vertcat(G, ca.sqrt(move_weight) * ca.SX.eye(nu)) if move_weight > 0 else G
-    c = ca.vertcat(rhs, ca.SX(nu, 1)) if move_weight > 0 else rhs
-    R = ca.densify(R)
-    c = ca.densify(c)
-    rows = R.shape[0]
-    for k in range(nu):
-        x = R[k:rows, k]
-        normx = ca.sqrt(ca.sumsqr(x))
-        sgn = ca.if_else(x[0] >= 0, 1.0, -1.0)
-        alpha = -sgn * normx
-        v = ca.vertcat(x[0] - alpha, x[1:])
-        # vᵀv = 2‖x‖(‖x‖ + |x0|); H = I − 2vvᵀ/(vᵀv)
-        beta = 2.0 / ca.sumsqr(v)
-        sub = R[k:rows, k:nu]
-        R[k:rows, k:nu] = sub - beta * ca.mtimes(v, ca.mtimes(v.T, sub))
-        cs = c[k:rows]
-        c[k:rows] = cs - beta * v * ca.dot(v, cs)
-    # Back substitution R[:nu, :nu] x = c[:nu]
-    xs: list[Scalar] = [0.0] * nu
-    for i in reversed(range(nu)):
-        s = c[i] - _sum([R[i, j] * xs[j] for j in range(i + 1, nu)])
-        xs[i] = s / R[i, i]
-    return cast(ca.SX, ca.vertcat(*xs))
-
-
-def step_response(a: Sequence[Scalar], b: Sequence[Scalar], delay: int, n: int) -> list[Scalar]:
-    """Step-response samples ``g_0 … g_n`` of ``q⁻⁽ᵈ⁺¹⁾ B / A`` by the difference equation.
-
-    ``g_k = Σ_(j ≤ k−1−d) b_j − Σ_i a_i g_(k−i)`` for ``k > d`` and ``g_k = 0`` (a Python
-    ``0.0``, so no graph node) for ``k ≤ d`` — the same numbers as :func:`step_coefficients`
-    from the Diophantine E. The sum adds the input term first and ``a_1 g_(k−1)`` last, so the
-    chain from one sample to the next is one multiply and one add.
-    """
-    bc: list[Scalar] = []
-    acc_b: Scalar = 0.0
-    for bj in b:
-        acc_b = bj if isinstance(acc_b, float) and acc_b == 0.0 else acc_b + bj
-        bc.append(acc_b)
-    g: list[Scalar] = [0.0] * (n + 1)
-    for k in range(delay + 1, n + 1):
-        acc = bc[min(k - 1 - delay, len(b) - 1)]
-        for i in range(len(a), 0, -1):
-            if k - i > delay:
-                acc = acc - a[i - 1] * g[k - i]
-        g[k] = acc
-    return g
-
-
-def free_response_recursive(
-    a: Sequence[Scalar],
-    b: Sequence[Scalar],
-    delay: int,
-    n1: int,
-    n2: int,
-    y_past: Any,
-    du_past: Any,
-) -> list[Scalar]:
-    """Free response ``f_j``, j = n1 … n2, by running ``A Δy = q⁻⁽ᵈ⁺¹⁾B Δu`` forward (T = 1).
-
-    ``Δŷ(t+j) = Σ_k b_k Δu(t+j−1−d−k) − Σ_i a_i Δŷ(t+j−i)`` with ``Δu(t+m) = 0`` for m ≥ 0
-    and ``ŷ(t+j) = ŷ(t+j−1) + Δŷ(t+j)``: the same numbers as :func:`free_response_expr`
-    (``F_j y(t) + H_j Δu_past``, eqs. 32–36) at a fraction of the operations.
-
-    Parameters
-    ----------
-    y_past : sequence or casadi.SX, length ≥ na + 1
-        ``y(t), y(t−1), …`` (newest first).
-    du_past : sequence or casadi.SX, length ≥ nb + d − 1
-        ``Δu(t−1), Δu(t−2), …`` (newest first).
-    """
-    na, nb = len(a), len(b)
-    dy: dict[int, Scalar] = {-i: y_past[i] - y_past[i + 1] for i in range(na)}
-    y: Scalar = y_past[0]
-    out: list[Scalar] = []
-    for j in range(1, n2 + 1):
-        terms: list[Scalar] = []
-        for k in range(nb - 1, -1, -1):
-            m = j - 1 - delay - k
-            if m < 0:
-                terms.append(b[k] * du_past[-m - 1])
-        acc: Scalar = _sum(terms)
-        for i in range(na, 0, -1):
-            term = a[i - 1] * dy[j - i]
-            acc = -term if not terms and i == na else acc - term
-        dy[j] = acc
-        y = y + acc
-        if j >= n1:
-            out.append(y)
-    return out
-
-
-def first_move_normal(
-    g: Sequence[Scalar],
     n1: int,
     n2: int,
     nu: int,
-    rhs: Sequence[Scalar],
     move_weight: float,
     *,
-    delay: int,
-) -> Scalar:
-    """``Δu(t)``, the first entry of ``(GᵀG + λI)⁻¹ Gᵀ rhs`` (eq. 41), by the normal equations.
-
-    ``G[r, i] = g_(n1+r−i)`` is Toeplitz, so ``H = GᵀG`` needs only its last column as sums;
-    the rest follows from ``H_(i,k) = H_(i+1,k+1) − g_(n1−1−i) g_(n1−1−k) + g_(n2−i) g_(n2−k)``
-    (the subtracted product vanishes when ``n1 ≤ d + 1``: then only positive terms are added).
-    The variables ``x_(nu−1) … x_1`` are then eliminated in turn (UDUᵀ order:
-    ``l_i = H_ij/H_jj``, ``H_ik −= l_i H_kj``), each pivot inverted once, leaving
-    ``x_0 = c_0 / H'_00``.
-
-    With ``λ > 0`` every pivot is ≥ λ (a Schur complement of the SPD matrix ``GᵀG + λI``), so no
-    division can fail. The price of the normal equations is accuracy: the relative error is of
-    order ``ε · cond(GᵀG + λI) ≤ ε (1 + ‖G‖²/λ)`` instead of Householder's ``ε·√cond``
-    (``householder_lstsq``) — about 1e-13 on the paper's tuning and the identified wire models.
+    t_filter: ArrayLike | None = None,
+) -> GpcGraph:
+    """The GPC graph of a design given by its values (:func:`build_gpc_graph` on a GpcSettings).
 
     Parameters
     ----------
-    g : sequence
-        ``g_0 … g_(n2)`` (:func:`step_response`); ``g_k`` for ``k ≤ delay`` must be 0.
-    rhs : sequence, length n2 − n1 + 1
-        ``w − f``.
+    na, nb, delay : int
+        Model sizes (``smampc.model`` conventions; the paper: 5, 4, 3).
+    n1, n2, nu : int
+        Cost rows ``n1 … n2`` and control horizon (the paper: 4, 20, 7); capped at
+        ``n2 ≤ N2_MAX = 100``, ``nu ≤ NU_MAX = 15`` (build time, see :class:`GpcSettings`).
     move_weight : float
-        λ > 0.
-    delay : int
-        The model's d (entries ``g_k``, ``k ≤ d``, are structural zeros).
+        λ of eq. 41 (the paper: 0.25).
+    t_filter : array_like, optional
+        Monic, stable T polynomial (Clarke & Mohtadi). Off by default, as in the paper.
+
+    Returns
+    -------
+    GpcGraph
+        The Functions ``law``, ``G``, ``free_response``, ``free_matrices``, ``diophantine``
+        and the underlying SX expressions (cached: the same object for the same design).
+
+    Raises
+    ------
+    SettingsError
+        If a value is out of range (see :class:`GpcSettings`).
+
+    Examples
+    --------
+    >>> gr = gpc_graph(1, 2, 0, 1, 3, 3, 0.8)
+    >>> out = gr.law(theta=[-0.8, 0.4, 0.6], y_past=[0, 0], du_past=[0], w=[1, 1, 1])
+    >>> round(float(out["du"]), 4)
+    0.5664
     """
-    if not move_weight > 0.0:
-        raise ValueError(f"move_weight={move_weight!r} is outside the allowed range (0, inf)")
-    rows = n2 - n1 + 1
+    s = GpcSettings(na, nb, delay, n1, n2, nu, move_weight, check_t_filter(t_filter))
+    return build_gpc_graph(s)
 
-    def gg(k: int) -> Scalar:
-        return 0.0 if k <= delay or k > n2 else g[k]
 
-    def mul(x: Scalar, y: Scalar) -> Scalar:
-        if _is_zero(x) or _is_zero(y):
-            return 0.0
-        return x * y
+def normal_law(
+    a: Sequence[Scalar],
+    b: Sequence[Scalar],
+    y_past: Any,
+    du_past: Any,
+    w_rows: Any,
+    settings: GpcSettings,
+) -> Scalar:
+    """The lean law's ``Δu(t)`` (T = 1): step response → free response → normal equations.
 
-    # last column of GᵀG as sums (the shortest: n2 − n1 + 1 − (nu − 1) terms each, ordered by
-    # row so that g_k enters as the recursion produces it), the rest along the diagonals by
-    # H_(i,k) = H_(i+1,k+1) − g_(n1−1−i) g_(n1−1−k) + g_(n2−i) g_(n2−k)
-    H: list[list[Scalar]] = [[0.0] * nu for _ in range(nu)]
-    last = nu - 1
-    for i in range(nu):
-        H[i][last] = _sum([t for t in (mul(gg(n1 + r - i), gg(n1 + r - last))
-                                       for r in range(rows)) if not _is_zero(t)])
-    for k in range(last - 1, -1, -1):
-        for i in range(k, -1, -1):
-            sub = mul(gg(n1 - 1 - i), gg(n1 - 1 - k))
-            add = mul(gg(n2 - i), gg(n2 - k))
-            h = H[i + 1][k + 1]
-            if not _is_zero(sub):
-                h = h - sub
-            if not _is_zero(add):
-                h = h + add
-            H[i][k] = h
-    for i in range(nu):
-        H[i][i] = H[i][i] + move_weight
-    c = [
-        _sum([t for t in (mul(gg(n1 + r - i), rhs[r]) for r in range(rows)) if not _is_zero(t)])
-        for i in range(nu)
-    ]
-    # reverse elimination: x_(nu−1) … x_1; the products are formed beside the one reciprocal
-    for j in range(nu - 1, 0, -1):
-        rj = recip(H[j][j])
-        lj = [H[i][j] * rj for i in range(j)]  # column j of the unit factor
-        for i in range(j):
-            for k in range(i, j):
-                H[i][k] = H[i][k] - lj[i] * H[k][j]
-            c[i] = c[i] - lj[i] * c[j]
-    return c[0] / H[0][0]
+    Parameters
+    ----------
+    a : sequence, length na
+        ``a_1 … a_na`` (floats or SX).
+    b : sequence, length nb
+        ``b_0 … b_(nb−1)``.
+    y_past : sequence or casadi.SX, length ≥ na + 1
+        ``y(t), y(t−1), …`` newest first (output units).
+    du_past : sequence or casadi.SX, length ≥ nb + d − 1
+        ``Δu(t−1), …`` newest first (input units).
+    w_rows : sequence or casadi.SX, length n2 − n1 + 1
+        The reference ``r(t+n1) … r(t+n2)`` (output units).
+    settings : GpcSettings
+        The design (its ``t_filter`` is not used; λ must be > 0).
+
+    Returns
+    -------
+    float or casadi.SX
+        ``Δu(t)`` of eq. 41 (input units).
+    """
+    s = settings
+    g = step_response(a, b, s.delay, s.n2)
+    f = free_response_recursive(a, b, s.delay, s.n1, s.n2, y_past, du_past)
+    rhs = [w_rows[r] - f[r] for r in range(s.rows)]
+    return first_move_normal(g, s.n1, s.n2, s.nu, rhs, s.move_weight, delay=s.delay)
 
 
 def first_move_function(
@@ -380,40 +251,29 @@ def first_move_function(
 ) -> ca.Function:
     """The lean law as a CasADi Function ``(theta, y_past, du_past, w) -> du``.
 
-    :func:`step_response`, :func:`free_response_recursive` and :func:`first_move_normal`
-    composed (T = 1) — what the adaptive step computes with ``law_solver="normal"``; ``w``
-    holds ``r(t+n1) … r(t+n2)``. For tests and benchmarks.
+    :func:`normal_law` on symbols (T = 1) — what the adaptive step computes with
+    ``law_solver="normal"``; ``w`` holds ``r(t+n1) … r(t+n2)``. For tests and benchmarks.
+
+    Parameters
+    ----------
+    na, nb, delay : int
+        Model sizes.
+    n1, n2, nu : int
+        Cost rows and control horizon.
+    move_weight : float
+        λ > 0 of eq. 41.
+
+    Returns
+    -------
+    casadi.Function
+        ``gpc_first_move(theta, y_past[na + 1], du_past[nb + d − 1], w[n2 − n1 + 1]) -> du``.
     """
+    s = GpcSettings(na, nb, delay, n1, n2, nu, move_weight)
     theta = ca.SX.sym("theta", na + nb)
     y_past = ca.SX.sym("y_past", na + 1)
-    n_dup = nb + delay - 1
-    du_past = ca.SX.sym("du_past", n_dup)
-    w = ca.SX.sym("w", n2 - n1 + 1)
-    a = [theta[i] for i in range(na)]
-    b = [theta[na + i] for i in range(nb)]
-    g = step_response(a, b, delay, n2)
-    f = free_response_recursive(a, b, delay, n1, n2, y_past, du_past)
-    rhs = [w[r] - f[r] for r in range(n2 - n1 + 1)]
-    du = first_move_normal(g, n1, n2, nu, rhs, move_weight, delay=delay)
-    return ca.Function(
-        "gpc_first_move",
-        [theta, y_past, du_past, w],
-        [du],
-        ["theta", "y_past", "du_past", "w"],
-        ["du"],
-        {"cse": True},
-    )
-
-
-def _is_zero(x: Scalar) -> bool:
-    return isinstance(x, float) and x == 0.0
-
-
-def _sum(terms: Sequence[Scalar]) -> Scalar:
-    """Sum of a list (0.0 when empty), without a leading ``0 +`` node."""
-    if not terms:
-        return 0.0
-    acc = terms[0]
-    for t in terms[1:]:
-        acc = acc + t
-    return acc
+    du_past = ca.SX.sym("du_past", nb + delay - 1)
+    w = ca.SX.sym("w", s.rows)
+    a, b = _split_theta(theta, s)
+    du = normal_law(a, b, y_past, du_past, w, s)
+    return ca.Function("gpc_first_move", [theta, y_past, du_past, w], [du],
+                       ["theta", "y_past", "du_past", "w"], ["du"], {"cse": True})
