@@ -350,6 +350,39 @@ class ConstrainedGpc:
         self._sample = SampleHistory(self.settings, self.u_min, self.u_max)
         self.info: dict[str, float] = {}
 
+    @classmethod
+    def from_settings(
+        cls, model: Carima, settings: GpcSettings, **limits: Any
+    ) -> ConstrainedGpc:
+        """The current-limited GPC of a design given as one :class:`~smampc.gpc.GpcSettings`.
+
+        Parameters
+        ----------
+        model : Carima
+            The prediction model; its ``(na, nb, delay)`` must be the design's.
+        settings : GpcSettings
+            Horizons, move weight and T filter (its sizes are checked against the model).
+        **limits
+            ``u_min``, ``u_max``, ``du_max``, ``y_soft``, ``solver``, as for the constructor.
+
+        Returns
+        -------
+        ConstrainedGpc
+
+        Raises
+        ------
+        SettingsError
+            If the model's structure differs from the design's.
+        """
+        if not isinstance(settings, GpcSettings):
+            raise SettingsTypeError(
+                f"settings must be a GpcSettings, got {type(settings).__name__}")
+        s = settings
+        check_structure("model", model, na=s.na, nb=s.nb, delay=s.delay,
+                        wanted="the settings ask for")
+        return cls(model, n1=s.n1, n2=s.n2, nu=s.nu, move_weight=s.move_weight,
+                   t_filter=s.t_filter, **limits)
+
     # ------------------------------------------------------------------ QP construction
     def _build_qp(self) -> tuple[_QpLayout, Any, Any]:
         if self.y_soft is not None and self.y_soft.linear_weight == 0.0:

@@ -22,7 +22,7 @@ from smampc.gpc.graph import GpcGraph, build_gpc_graph, gpc_graph
 from smampc.gpc.history import SampleHistory, check_history, check_reference, t_filter_history
 from smampc.gpc.prediction import check_t_filter
 from smampc.gpc.settings import N2_MAX, NU_MAX, GpcSettings
-from smampc.model import Carima
+from smampc.model import Carima, check_structure
 
 # Gpc is defined here; the other names (from smampc.gpc.settings, .graph and .history) stay
 # importable from here, as before
@@ -160,6 +160,39 @@ class Gpc:
             )
         self._sample = SampleHistory(self.settings, u_min, u_max)
         self.info: dict[str, float] = {}
+
+    @classmethod
+    def from_settings(
+        cls, model: Carima, settings: GpcSettings, *, u_min: float = 0.0, u_max: float = 0.85
+    ) -> Gpc:
+        """The GPC of a design given as one :class:`GpcSettings`.
+
+        Parameters
+        ----------
+        model : Carima
+            The prediction model; its ``(na, nb, delay)`` must be the design's.
+        settings : GpcSettings
+            Horizons, move weight and T filter (its sizes are checked against the model).
+        u_min, u_max : float
+            Command limits of the sample protocol (A), as for the constructor.
+
+        Returns
+        -------
+        Gpc
+
+        Raises
+        ------
+        SettingsError
+            If the model's structure differs from the design's.
+        """
+        if not isinstance(settings, GpcSettings):
+            raise SettingsTypeError(
+                f"settings must be a GpcSettings, got {type(settings).__name__}")
+        s = settings
+        check_structure("model", model, na=s.na, nb=s.nb, delay=s.delay,
+                        wanted="the settings ask for")
+        return cls(model, n1=s.n1, n2=s.n2, nu=s.nu, move_weight=s.move_weight,
+                   t_filter=s.t_filter, u_min=u_min, u_max=u_max)
 
     @property
     def law(self) -> Any:
