@@ -12,7 +12,7 @@ subject to, over the control horizon i = 0 … nu − 1,
 * ``y_lo − s_j ≤ ŷ(t+j) ≤ y_hi + s_j``, ``s_j ≥ 0`` (soft output band, optional: hard output
   limits make the QP infeasible in closed loop). With a quadratic slack weight only (the
   default), the QP is posed in variables whose constraints are all bounds (the cumulative
-  increments and the band's nearest points, see ``ConstrainedGpc._build_band_qp``): the same
+  increments and the band's nearest points, see :mod:`smampc.gpc.qp`): the same
   minimiser, and OSQP converges in far fewer iterations (the counts are in the README).
 
 The QP data are CasADi Functions built on the very graph of :func:`smampc.gpc.gpc_graph`
@@ -48,10 +48,9 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
-import casadi as ca
 import numpy as np
 import osqp
 from numpy.typing import ArrayLike, NDArray
@@ -61,8 +60,9 @@ from smampc._lib.validation import check_array, check_int, check_range
 from smampc.exceptions import SettingsError, SettingsTypeError
 from smampc.gpc.graph import GpcGraph, build_gpc_graph
 from smampc.gpc.history import SampleHistory, check_history, check_reference
-from smampc.gpc.law import apply_increment, qp_cost
+from smampc.gpc.law import apply_increment
 from smampc.gpc.prediction import check_t_filter
+from smampc.gpc.qp import QpLayout, SoftOutputBand, build_qp
 from smampc.gpc.settings import GpcSettings
 from smampc.model import Carima, check_structure
 from smampc.safety.state_ranges import DRIVE_CURRENT_MAX
@@ -85,41 +85,6 @@ class Fallback(enum.IntEnum):
     CLIPPED_CLOSED_FORM = 1
     SHIFTED_PLAN = 2
     ZERO_CURRENT = 3
-
-
-@dataclass(frozen=True)
-class SoftOutputBand:
-    """Soft output limits ``lower ≤ ŷ(t+j) ≤ upper`` over rows n1 … n2, enforced by slacks.
-
-    Parameters
-    ----------
-    lower, upper : float
-        Band in output units (mm); ``±inf`` for one-sided; ``lower ≤ upper``.
-    weight : float
-        Quadratic slack weight ρ > 0 (cost ``ρ Σ s_j²``, per output unit²).
-    linear_weight : float
-        Linear slack weight ≥ 0 (cost ``Σ linear_weight · s_j``); large enough makes the
-        penalty exact (no violation when the band is reachable).
-    """
-
-    lower: float = -math.inf
-    upper: float = math.inf
-    weight: float = 1e3
-    linear_weight: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("lower", "upper"):  # ±inf allowed (one-sided band)
-            object.__setattr__(self, name, check_range(name, getattr(self, name), finite=False))
-        if self.lower > self.upper:
-            raise SettingsError(f"lower={self.lower:g} > upper={self.upper:g}: empty output band")
-        if math.isinf(self.lower) and math.isinf(self.upper):
-            raise SettingsError("lower and upper are both infinite: give at least one finite limit")
-        object.__setattr__(
-            self, "weight", check_range("weight", self.weight, 0.0, lo_open=True)
-        )
-        object.__setattr__(
-            self, "linear_weight", check_range("linear_weight", self.linear_weight, 0.0)
-        )
 
 
 @dataclass(frozen=True)
@@ -227,35 +192,6 @@ class SolveInfo:
     reason: str = ""
 
 
-def _dense_upper_pattern(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """(rows, cols) of the upper triangle of an n × n matrix in CSC order."""
-    rows = [i for j in range(n) for i in range(j + 1)]
-    cols = [j for j in range(n) for _ in range(j + 1)]
-    return np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
-
-
-@dataclass(frozen=True, eq=False)
-class _QpLayout:
-    """Fixed sparsity of the QP: variables z = [Δũ (nu); s (ns)]."""
-
-    nz: int
-    nc: int
-    p_rows: NDArray[np.int64]
-    p_cols: NDArray[np.int64]
-    a_rows: NDArray[np.int64]
-    a_cols: NDArray[np.int64]
-    a_blocks: dict[str, slice] = field(default_factory=dict)
-    #: the first nu variables are the cumulative increments c (Δũ = L⁻¹c), not Δũ
-    cumulative: bool = False
-
-    def plan(self, z: FloatArray, nu: int) -> FloatArray:
-        """The increments Δũ (shape (nu,)) of a solution z."""
-        x = np.array(z[:nu], dtype=float)
-        if self.cumulative:
-            x[1:] = x[1:] - z[: nu - 1]
-        return x
-
-
 class ConstrainedGpc:
     """GPC with current (and optional slew and soft output) limits solved as a QP by OSQP.
 
@@ -338,7 +274,10 @@ class ConstrainedGpc:
             model.na, model.nb, model.delay, n1, n2, nu, move_weight, check_t_filter(t_filter))
         self.graph: GpcGraph = build_gpc_graph(self.settings)
         self.model = model
-        self._layout, self.qp_matrices, self.qp_vectors = self._build_qp()
+        qp = build_qp(self.graph, u_min=self.u_min, u_max=self.u_max, du_max=self.du_max,
+                      y_soft=self.y_soft)
+        self._layout: QpLayout = qp.layout
+        self.qp_matrices, self.qp_vectors, self.qp_data = qp.matrices, qp.vectors, qp.data
         self._theta = model.theta.copy()
         self._solver: Any = None
         self._matrices_ok = False
@@ -384,185 +323,6 @@ class ConstrainedGpc:
                    t_filter=s.t_filter, **limits)
 
     # ------------------------------------------------------------------ QP construction
-    def _build_qp(self) -> tuple[_QpLayout, Any, Any]:
-        if self.y_soft is not None and self.y_soft.linear_weight == 0.0:
-            return self._build_band_qp()
-        s = self.settings
-        sym = self.graph.sym
-        nu, rows = s.nu, s.rows
-        ns = rows if self.y_soft is not None else 0
-        nz = nu + ns
-        theta, y_past, du_past, w = sym["theta"], sym["y_past"], sym["du_past"], sym["w"]
-        u_prev = ca.SX.sym("u_prev")
-        G, f = sym["G"], sym["f"]
-        inf = math.inf
-
-        # Cost ½ zᵀPz + qᵀz with P = blockdiag(2(GᵀG + λI), 2ρI), q = [2Gᵀ(f − w); ρ_lin 1]
-        Pm = ca.SX(nz, nz)
-        P_u, q_u = qp_cost(G, f, w, s.move_weight)  # eq. 41's cost in the increments
-        Pm[:nu, :nu] = P_u
-        qv = [q_u]
-        if ns:
-            assert self.y_soft is not None
-            Pm[nu:, nu:] = 2.0 * self.y_soft.weight * ca.SX.eye(ns)
-            qv.append(self.y_soft.linear_weight * ca.SX.ones(ns))
-        # Constraints: cumulative current, slew, soft output band
-        blocks: dict[str, slice] = {}
-        a_parts: list[ca.SX] = []
-        lo: list[Any] = []
-        hi: list[Any] = []
-        n = 0
-        L = ca.SX(np.tril(np.ones((nu, nu))))
-        a_parts.append(ca.horzcat(L, ca.SX(nu, ns)))
-        lo.append((self.u_min - u_prev) * ca.SX.ones(nu))
-        hi.append((self.u_max - u_prev) * ca.SX.ones(nu))
-        blocks["current"] = slice(n, n + nu)
-        n += nu
-        if self.du_max is not None:
-            a_parts.append(ca.horzcat(ca.SX.eye(nu), ca.SX(nu, ns)))
-            lo.append(-self.du_max * ca.SX.ones(nu))
-            hi.append(self.du_max * ca.SX.ones(nu))
-            blocks["slew"] = slice(n, n + nu)
-            n += nu
-        if ns:
-            assert self.y_soft is not None
-            eye = ca.SX.eye(ns)
-            a_parts.append(ca.horzcat(G, -eye))  # G x − s ≤ y_hi − f
-            lo.append(-inf * ca.SX.ones(rows))
-            hi.append(self.y_soft.upper - f)
-            a_parts.append(ca.horzcat(G, eye))  # G x + s ≥ y_lo − f
-            lo.append(self.y_soft.lower - f)
-            hi.append(inf * ca.SX.ones(rows))
-            a_parts.append(ca.horzcat(ca.SX(ns, nu), eye))  # s ≥ 0
-            lo.append(ca.SX.zeros(ns))
-            hi.append(inf * ca.SX.ones(ns))
-            blocks["soft"] = slice(n, n + 3 * rows)
-            n += 3 * rows
-        Am = ca.vertcat(*a_parts)
-        # Fixed patterns: dense upper block of P and dense G blocks of A (values may be 0).
-        p_rows, p_cols = _dense_upper_pattern(nu)
-        p_rows = np.concatenate([p_rows, np.arange(nu, nz)])
-        p_cols = np.concatenate([p_cols, np.arange(nu, nz)])
-        mask = np.zeros((n, nz), dtype=bool)
-        mask[blocks["current"], :nu] = np.tril(np.ones((nu, nu), dtype=bool))
-        if "slew" in blocks:
-            mask[blocks["slew"], :nu] = np.eye(nu, dtype=bool)
-        if ns:
-            base = blocks["soft"].start
-            mask[base : base + 2 * rows, :nu] = True
-            mask[base : base + 2 * rows, nu:] = np.vstack([np.eye(ns), np.eye(ns)]).astype(bool)
-            mask[base + 2 * rows :, nu:] = np.eye(ns, dtype=bool)
-        a_cols, a_rows = np.nonzero(mask.T)  # column-major (CSC) order
-        Px = ca.vertcat(*[Pm[int(i), int(j)] for i, j in zip(p_rows, p_cols, strict=True)])
-        Ax = ca.vertcat(*[Am[int(i), int(j)] for i, j in zip(a_rows, a_cols, strict=True)])
-        opts = {"cse": True}
-        qp_matrices = ca.Function(
-            "cgpc_qp_matrices", [theta], [Px, Ax], ["theta"], ["Px", "Ax"], opts
-        )
-        qp_vectors = ca.Function(
-            "cgpc_qp_vectors",
-            [theta, y_past, du_past, w, u_prev],
-            [ca.vertcat(*qv), ca.vertcat(*lo), ca.vertcat(*hi)],
-            ["theta", "y_past", "du_past", "w", "u_prev"],
-            ["q", "l", "u"],
-            opts,
-        )
-        qp_data = ca.Function(
-            "cgpc_qp_data",
-            [theta, y_past, du_past, w, u_prev],
-            [Px, ca.vertcat(*qv), Ax, ca.vertcat(*lo), ca.vertcat(*hi)],
-            ["theta", "y_past", "du_past", "w", "u_prev"],
-            ["Px", "q", "Ax", "l", "u"],
-            opts,
-        )
-        layout = _QpLayout(nz, n, p_rows, p_cols, a_rows.astype(np.int64),
-                           a_cols.astype(np.int64), blocks)
-        self.qp_data = qp_data
-        return layout, qp_matrices, qp_vectors
-
-    def _build_band_qp(self) -> tuple[_QpLayout, Any, Any]:
-        """The QP with a quadratic soft output band, in variables whose constraints are bounds.
-
-        ``z = [c; d]``: ``c_i = Σ_(k≤i) Δu(t+k)`` (the current relative to ``u(t−1)``, so the
-        current limits are bounds on c; ``Δũ = L⁻¹c``) and ``d_j ∈ [y_lo − f_j, y_hi − f_j]``,
-        the nearest point of the band to the prediction, relative to the free response. The
-        slack penalty ``ρ Σ s_j²`` with ``s_j = dist(ŷ_j, band)`` is
-        ``min over d ρ ‖G Δũ − d‖²``, so the cost
-
-        ``‖G L⁻¹c + f − w‖² + λ‖L⁻¹c‖² + ρ‖G L⁻¹c − d‖²``
-
-        over the box is the same QP as the slack form's (same minimiser Δũ), without its
-        ``3·rows`` coupled, degenerate rows: OSQP needed up to its 4 000-iteration cap (and
-        the fallback) on cold solves with a 1 mm band at the default ρ = 1e3; here a few
-        hundred at most (the test compares with an exact bounded least-squares solution; the
-        counts are in the README). The slew limit, if any, is the rows ``L⁻¹c``. A
-        linear slack weight needs the slacks themselves: that case keeps the slack form.
-        """
-        s = self.settings
-        sym = self.graph.sym
-        assert self.y_soft is not None
-        nu, rows = s.nu, s.rows
-        nz = nu + rows
-        theta, y_past, du_past, w = sym["theta"], sym["y_past"], sym["du_past"], sym["w"]
-        u_prev = ca.SX.sym("u_prev")
-        G, f = sym["G"], sym["f"]
-        lam, rho = s.move_weight, self.y_soft.weight
-        inf = math.inf
-        Li = ca.SX(np.eye(nu) - np.eye(nu, k=-1))  # L⁻¹: Δũ = L⁻¹ c
-        GL = ca.mtimes(G, Li)
-        # ½ zᵀPz + qᵀz, P = 2[(1+ρ)(GL)ᵀGL + λ L⁻ᵀL⁻¹, −ρ(GL)ᵀ; −ρ GL, ρI], q = [2(GL)ᵀ(f−w); 0]
-        Pm = ca.SX(nz, nz)
-        Pm[:nu, :nu] = 2.0 * ((1.0 + rho) * ca.mtimes(GL.T, GL) + lam * ca.mtimes(Li.T, Li))
-        Pm[:nu, nu:] = -2.0 * rho * GL.T
-        Pm[nu:, nu:] = 2.0 * rho * ca.SX.eye(rows)
-        qv = ca.vertcat(2.0 * ca.mtimes(GL.T, f - w), ca.SX.zeros(rows))
-        blocks: dict[str, slice] = {}
-        a_parts: list[ca.SX] = [ca.horzcat(ca.SX.eye(nu), ca.SX(nu, rows))]
-        lo: list[Any] = [(self.u_min - u_prev) * ca.SX.ones(nu)]
-        hi: list[Any] = [(self.u_max - u_prev) * ca.SX.ones(nu)]
-        blocks["current"] = slice(0, nu)
-        n = nu
-        if self.du_max is not None:
-            a_parts.append(ca.horzcat(Li, ca.SX(nu, rows)))
-            lo.append(-self.du_max * ca.SX.ones(nu))
-            hi.append(self.du_max * ca.SX.ones(nu))
-            blocks["slew"] = slice(n, n + nu)
-            n += nu
-        a_parts.append(ca.horzcat(ca.SX(rows, nu), ca.SX.eye(rows)))
-        ones = ca.SX.ones(rows)
-        lo.append(self.y_soft.lower - f if math.isfinite(self.y_soft.lower) else -inf * ones)
-        hi.append(self.y_soft.upper - f if math.isfinite(self.y_soft.upper) else inf * ones)
-        blocks["band"] = slice(n, n + rows)
-        n += rows
-        Am = ca.vertcat(*a_parts)
-        # fixed patterns: P's dense upper c-block, the dense c–d coupling and d's diagonal
-        pr, pc = _dense_upper_pattern(nu)
-        p_rows = np.concatenate([pr] + [np.r_[np.arange(nu), j] for j in range(nu, nz)])
-        p_cols = np.concatenate([pc] + [np.full(nu + 1, j) for j in range(nu, nz)])
-        mask = np.zeros((n, nz), dtype=bool)
-        mask[blocks["current"], :nu] = np.eye(nu, dtype=bool)
-        if "slew" in blocks:
-            mask[blocks["slew"], :nu] = (np.eye(nu) - np.eye(nu, k=-1)) != 0
-        mask[blocks["band"], nu:] = np.eye(rows, dtype=bool)
-        a_cols, a_rows = np.nonzero(mask.T)  # column-major (CSC) order
-        Px = ca.vertcat(*[Pm[int(i), int(j)] for i, j in zip(p_rows, p_cols, strict=True)])
-        Ax = ca.vertcat(*[Am[int(i), int(j)] for i, j in zip(a_rows, a_cols, strict=True)])
-        opts = {"cse": True}
-        args = [theta, y_past, du_past, w, u_prev]
-        names = ["theta", "y_past", "du_past", "w", "u_prev"]
-        qp_matrices = ca.Function("cgpc_qp_matrices", [theta], [Px, Ax], ["theta"],
-                                  ["Px", "Ax"], opts)
-        qp_vectors = ca.Function("cgpc_qp_vectors", args,
-                                 [qv, ca.vertcat(*lo), ca.vertcat(*hi)], names,
-                                 ["q", "l", "u"], opts)
-        self.qp_data = ca.Function("cgpc_qp_data", args,
-                                   [Px, qv, Ax, ca.vertcat(*lo), ca.vertcat(*hi)], names,
-                                   ["Px", "q", "Ax", "l", "u"], opts)
-        layout = _QpLayout(nz, n, p_rows.astype(np.int64), p_cols.astype(np.int64),
-                           a_rows.astype(np.int64), a_cols.astype(np.int64), blocks,
-                           cumulative=True)
-        return layout, qp_matrices, qp_vectors
-
     def _csc(self, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: FloatArray,
              shape: tuple[int, int]) -> sparse.csc_matrix:
         indptr = np.searchsorted(cols, np.arange(shape[1] + 1)).astype(np.int64)
@@ -770,59 +530,85 @@ class ConstrainedGpc:
             for v in self.qp_vectors(self._theta, y, du, w_arr, u_prev)
         )
         cold = self._cold
-        reason = ""
         status, status_val, iters = "not solved", 0, 0
-        if not self._matrices_ok:
-            reason = "P or A not finite (model)"
-        elif not np.all(np.isfinite(q)):
-            reason = "q not finite"
-        elif np.any(np.isnan(l)) or np.any(np.isnan(u)):
-            reason = "l or u is NaN"
-        elif np.any(l > u):
-            reason = "l > u"
+        reason = self._data_problem(q, l, u)  # failure policy, step 1
         if reason:
             status = f"not solved: {reason}"
         else:
-            solver = self._solver
-            if cold:
-                solver.update_settings(rho=self.solver_settings.rho)
-                solver.warm_start(x=np.zeros(self._layout.nz), y=np.zeros(self._layout.nc))
-            solver.update(q=q, l=l, u=u)
-            res = solver.solve(raise_error=False)
-            status_val = int(res.info.status_val)
-            status = str(res.info.status)
-            iters = int(res.info.iter)
-            x = np.asarray(res.x, dtype=float)
-            ok_status = {int(osqp.SolverStatus.OSQP_SOLVED)}
-            if self.solver_settings.accept_inaccurate:
-                ok_status.add(int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
-            if status_val not in ok_status:
-                reason = f"status {status!r}"
-            elif x.shape != (self._layout.nz,) or not np.all(np.isfinite(x)):
-                reason = "non-finite solution"
-            else:
-                viol = self._violation(x, l, u)
-                if viol > self.solver_settings.feasibility_tol:
-                    reason = f"constraint violation {viol:.3g}"
+            x, status, status_val, iters = self._solve(q, l, u, cold)
+            reason = self._rejection(x, status, status_val, l, u)  # step 2
         if not reason:
             self.last_plan = self._layout.plan(x, s.nu)
             self._plan_age = 0
             self._cold = False
             self.last_info = SolveInfo(status, status_val, Fallback.NONE, cold, iters)
             return self._clip(float(self.last_plan[0]), u_prev)
-        # ---- fallback chain
-        self._cold = True
+        self._cold = True  # step 4: the next solve starts cold
         self._plan_age += 1
-        du_cf = float(self.graph.law(self._theta, y, du, w_arr)[0])  # closed form, same graph
-        if np.isfinite(du_cf):
-            level, du_out = Fallback.CLIPPED_CLOSED_FORM, self._clip(du_cf, u_prev)
-        elif self.last_plan is not None and self._plan_age < s.nu:
-            level = Fallback.SHIFTED_PLAN
-            du_out = self._clip(float(self.last_plan[self._plan_age]), u_prev)
-        else:
-            level, du_out = Fallback.ZERO_CURRENT, -u_prev
+        level, du_out = self._fallback(y, du, w_arr, u_prev)  # step 3
         self.last_info = SolveInfo(status, status_val, level, cold, iters, reason)
         return du_out
+
+    def _data_problem(self, q: FloatArray, l: FloatArray, u: FloatArray) -> str:
+        """Failure policy, step 1: why the QP data must not be solved ("" when they may)."""
+        if not self._matrices_ok:
+            return "P or A not finite (model)"
+        if not np.all(np.isfinite(q)):
+            return "q not finite"
+        if np.any(np.isnan(l)) or np.any(np.isnan(u)):
+            return "l or u is NaN"
+        if np.any(l > u):
+            return "l > u"
+        return ""
+
+    def _solve(
+        self, q: FloatArray, l: FloatArray, u: FloatArray, cold: bool
+    ) -> tuple[FloatArray, str, int, int]:
+        """One OSQP solve (cold: x = y = 0 and the initial ρ): ``(x, status, status_val, iter)``."""
+        solver = self._solver
+        if cold:
+            solver.update_settings(rho=self.solver_settings.rho)
+            solver.warm_start(x=np.zeros(self._layout.nz), y=np.zeros(self._layout.nc))
+        solver.update(q=q, l=l, u=u)
+        res = solver.solve(raise_error=False)
+        x = np.asarray(res.x, dtype=float)
+        return x, str(res.info.status), int(res.info.status_val), int(res.info.iter)
+
+    def _rejection(
+        self, x: FloatArray, status: str, status_val: int, l: FloatArray, u: FloatArray
+    ) -> str:
+        """Failure policy, step 2: why a solution is not accepted ("" when it is).
+
+        Accepted: status *solved* (or *solved inaccurate* with ``accept_inaccurate``), every
+        entry finite, constraints met to ``feasibility_tol`` (checked here, not by OSQP).
+        """
+        ok_status = {int(osqp.SolverStatus.OSQP_SOLVED)}
+        if self.solver_settings.accept_inaccurate:
+            ok_status.add(int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+        if status_val not in ok_status:
+            return f"status {status!r}"
+        if x.shape != (self._layout.nz,) or not np.all(np.isfinite(x)):
+            return "non-finite solution"
+        viol = self._violation(x, l, u)
+        if viol > self.solver_settings.feasibility_tol:
+            return f"constraint violation {viol:.3g}"
+        return ""
+
+    def _fallback(
+        self, y: FloatArray, du: FloatArray, w: FloatArray, u_prev: float
+    ) -> tuple[Fallback, float]:
+        """Failure policy, step 3: the first finite rule of the fallback chain.
+
+        (1) the closed-form increment (eq. 41 on the same graph) clipped to the limits; (2) the
+        previous accepted plan shifted by the samples since it was computed, clipped; (3) zero
+        current, ``Δu = −u_prev``.
+        """
+        du_cf = float(self.graph.law(self._theta, y, du, w)[0])
+        if np.isfinite(du_cf):
+            return Fallback.CLIPPED_CLOSED_FORM, self._clip(du_cf, u_prev)
+        if self.last_plan is not None and self._plan_age < self.settings.nu:
+            return Fallback.SHIFTED_PLAN, self._clip(float(self.last_plan[self._plan_age]), u_prev)
+        return Fallback.ZERO_CURRENT, -u_prev
 
     def __repr__(self) -> str:
         s = self.settings
