@@ -9,12 +9,31 @@ agree to the bit only because both sum in the same order.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import casadi as ca
 
-__all__ = ["SxOps", "all_of", "dot", "finite", "gate", "recip", "sequential_sum", "smax", "smin",
-           "tree_reduce"]
+__all__ = [
+    "FLOAT_PROTECTION_OPS",
+    "SX_PROTECTION_OPS",
+    "FloatProtectionOps",
+    "FloatScalarOps",
+    "SxOps",
+    "SxProtectionOps",
+    "all_of",
+    "chain_sum",
+    "dot",
+    "finite",
+    "gate",
+    "is_structural_zero",
+    "recip",
+    "sequential_sum",
+    "smax",
+    "smin",
+    "tree_reduce",
+    "tree_sum",
+]
 
 
 def finite(x: Any) -> Any:
@@ -159,8 +178,6 @@ class FloatProtectionOps:
 #: the float protection ops (module singleton)
 FLOAT_PROTECTION_OPS = FloatProtectionOps()
 
-__all__ += ["FLOAT_PROTECTION_OPS", "FloatProtectionOps"]
-
 
 class SxOps:
     """Scalar operations of :func:`~smampc.identification._nets.project_xz` on CasADi SX."""
@@ -248,4 +265,25 @@ class SxProtectionOps:
 #: the SX protection ops (module singleton)
 SX_PROTECTION_OPS = SxProtectionOps()
 
-__all__ += ["SX_PROTECTION_OPS", "FloatScalarOps", "SxProtectionOps", "tree_sum"]
+
+def chain_sum(terms: Sequence[Any]) -> Any:
+    """``t_0 + t_1 + … + t_(n−1)``, left to right, without a leading ``0 +`` (0.0 when empty).
+
+    For the GPC predictor and law (:mod:`smampc.gpc`): the first term is the start of the
+    chain, so a sum of CasADi symbols has exactly ``n − 1`` additions and a sum of floats the
+    same rounding as Python's left-to-right ``+``.
+    """
+    if not terms:
+        return 0.0
+    acc = terms[0]
+    for t in terms[1:]:
+        acc = acc + t
+    return acc
+
+
+def is_structural_zero(x: Any) -> bool:
+    """True for a Python ``float`` equal to 0 — a term known to vanish, which makes no node.
+
+    CasADi symbols are never structural zeros here, even when their value is 0.
+    """
+    return isinstance(x, float) and x == 0.0
