@@ -59,6 +59,7 @@ from smampc._lib.ops import SX_PROTECTION_OPS, all_of, recip, smax, smin, tree_r
 from smampc.exceptions import SettingsError
 from smampc.gpc import graph as _g
 from smampc.gpc.controller import gpc_graph
+from smampc.gpc.law import apply_increment
 from smampc.identification import RlsFlag, ud_trace, ud_update_function
 from smampc.safety.protection import (
     Rule,
@@ -807,8 +808,8 @@ def increment_command(du: Any, u_prev: Any, valid: Any) -> Any:
 
     The paper's summary has ``u_i = u_(i−1) − Δu_i``: an erratum, the increment is added.
     The command is held (``u(t−1)``) when the measurement was rejected or the law returned a
-    non-finite increment. (:mod:`smampc.gpc` may hold the same increment for the plain
-    controller; this is the adaptive step's.)
+    non-finite increment. The increment itself is :func:`smampc.gpc.law.apply_increment`,
+    the one the fixed-model controllers use.
 
     Parameters
     ----------
@@ -825,7 +826,7 @@ def increment_command(du: Any, u_prev: Any, valid: Any) -> Any:
         The requested u(t), A (before slew, limits and protection).
     """
     du_ok = ca.logic_and(ca.fabs(du) < ca.inf, valid)
-    return ca.if_else(du_ok, u_prev + du, u_prev)
+    return ca.if_else(du_ok, apply_increment(u_prev, du), u_prev)
 
 
 def condition_command(
