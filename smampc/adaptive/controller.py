@@ -53,7 +53,7 @@ from smampc.exceptions import InputError, SettingsError, SettingsTypeError
 from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.gpc.controller import N2_MAX, NU_MAX
 from smampc.identification import P0_MAX, GainProjection, SafetyNets, batch_arx
-from smampc.model import Carima
+from smampc.model import Carima, check_structure
 from smampc.safety.protection import (
     PlausibilityLimits,
     encode_temperature_record,
@@ -458,11 +458,8 @@ class AdaptiveGpc:
         if not isinstance(initial_model, Carima):
             raise SettingsTypeError(
                 f"initial_model must be a Carima, got {type(initial_model).__name__}")
-        if (initial_model.na, initial_model.nb, initial_model.delay) != (s.na, s.nb, s.delay):
-            raise SettingsError(
-                f"initial_model has (na, nb, delay)=({initial_model.na}, {initial_model.nb}, "
-                f"{initial_model.delay}); settings ask for ({s.na}, {s.nb}, {s.delay})"
-            )
+        check_structure("initial_model", initial_model, na=s.na, nb=s.nb, delay=s.delay,
+                        wanted="settings ask for")
         ok, reason = model_check(initial_model, s)
         if not ok:
             raise SettingsError(f"initial_model fails the model check: {reason}")
