@@ -126,7 +126,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from smampc.experiments.suite import reproduce_main
+    from smampc.experiments import reproduce_main
 
     try:
         check_out_path("--out", args.out)
@@ -170,7 +170,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from smampc.rig._cli import run_main
+    from smampc.rig import run_main
 
     return run_main(rig=args.rig, controller=args.controller, reference=args.reference,
                     duration=args.duration, out=Path(args.out), model_file=args.model,
@@ -180,7 +180,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from smampc.rig._cli import identify_log_main, identify_rig_main
+    from smampc.rig import identify_log_main, identify_rig_main
 
     if (args.log is None) == (args.rig is None):
         return _invalid("identify", ValueError("give exactly one of --log FILE.csv and --rig"))
@@ -194,7 +194,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _cmd_hil(args: argparse.Namespace) -> int:
-    from smampc.rig._hil import hil_main
+    from smampc.rig import hil_main
 
     return hil_main(duration=args.duration, out=Path(args.out), precision=args.precision,
                     target=args.target, reference=args.reference, seed=args.seed)
@@ -202,7 +202,7 @@ def _cmd_hil(args: argparse.Namespace) -> int:
 
 def _add_rig_commands(add: Any) -> None:
     """The ``run`` and ``identify`` subcommands (smampc.rig)."""
-    from smampc.rig._cli import CONTROLLER_CHOICES, REFERENCE_CHOICES
+    from smampc.rig import CONTROLLER_CHOICES, REFERENCE_CHOICES
 
     p = add("run", "a controller on a rig in real time: log (CSV, .mat), figures, timing.json")
     p.add_argument("--rig", default="sim", help="'sim' (the simulated wire in wall-clock time) "

@@ -20,15 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from smampc._lib.validation import check_int
+from smampc.exceptions import IdentificationError
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
+from smampc.experiments.controllers import CONTROLLERS
+from smampc.experiments.identify import identify_rig
 from smampc.experiments.reproduce import STEP_FROM_0, Suite, bound_problems, metrics_document
-from smampc.experiments.suite import (
-    CONTROLLERS,
-    EXPERIMENTS,
-    IdentificationError,
-    identify_rig,
-    run_experiment,
-)
+from smampc.experiments.run import run_experiment
+from smampc.experiments.specs import EXPERIMENTS
 
 __all__ = ["STUDY_BOUND", "bound_study", "bound_study_main"]
 

@@ -52,8 +52,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
+    from smampc.experiments.identify import IdentifiedRig
     from smampc.experiments.reproduce import Suite
-    from smampc.experiments.suite import IdentifiedRig
     from smampc.sim import SimResult
 
 __all__ = [

@@ -1,4 +1,4 @@
-"""The whole suite behind ``smampc reproduce`` (private; see :mod:`smampc.experiments.suite`).
+"""The whole suite behind ``smampc reproduce`` (:func:`reproduce_main`).
 
 :func:`run_suite` identifies the rig, runs every experiment with every controller, and the
 best open-loop current found for each experiment (:func:`suite_bounds`, the fast
@@ -11,22 +11,29 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from smampc import __version__
+from smampc._lib.outputs import new_run_id, staging, utc_now
+from smampc._lib.provenance import run_metadata, to_json_safe
+from smampc._lib.validation import check_int
+from smampc.exceptions import IdentificationError, SettingsError
+from smampc.experiments import plotting
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments.suite import (
-    CONTROLLERS,
-    EXPERIMENTS,
+from smampc.experiments.controllers import CONTROLLERS, StartFromHold
+from smampc.experiments.identify import (
+    QUICK_IDENTIFICATION,
     IdentificationSettings,
     IdentifiedRig,
-    StartFromHold,
     identify_rig,
-    run_experiment,
 )
+from smampc.experiments.run import run_experiment
+from smampc.experiments.specs import EXPERIMENTS
 from smampc.metrics import compute_metrics
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
@@ -34,7 +41,7 @@ from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
 
 __all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0", "Suite",
            "bound_problems", "fairness_check", "metrics_document", "pi_anchor_rmse",
-           "run_suite", "suite_bounds", "suite_metadata", "write_outputs"]
+           "reproduce_main", "run_suite", "suite_bounds", "suite_metadata", "write_outputs"]
 
 Progress = Callable[[str], None]
 
@@ -326,8 +333,6 @@ def suite_metadata(suite: Suite) -> dict[str, Any]:
     The tuning records the adaptive controllers' settings, the PID's gains, the
     identification settings and each controller's reference preview (s).
     """
-    from smampc._lib.provenance import run_metadata
-
     rig = suite.rig
     d = rig.pid_design
     per = next(iter(suite.results.values())) if suite.results else {}
@@ -352,8 +357,6 @@ def metrics_document(suite: Suite, run: dict[str, Any] | None = None) -> dict[st
     controller beats it: then the bound is no limit); the step also has
     ``bound_from_0s`` (window from t = 0).
     """
-    from smampc._lib.provenance import to_json_safe
-
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
         doc[name] = {}
@@ -386,8 +389,6 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     JSON. ``formats``: figure formats (``"png"``, ``"svg"``, ``"pdf"``). ``metrics.json`` is
     written last.
     """
-    from smampc.experiments import plotting
-
     say = _quiet if progress is None else progress
     t0 = time.perf_counter()
     out = Path(out)
@@ -422,3 +423,73 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     say(f"[outputs] {len(figures)} figures, metrics.json, report.md in {out} "
         f"({time.perf_counter() - t0:.1f} s)")
+
+
+def _stage(msg: str) -> None:
+    """``smampc reproduce``'s progress: one line on stderr, flushed."""
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
+
+
+def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
+                   formats: tuple[str, ...] = ("png",)) -> int:
+    """``smampc reproduce``: the whole suite, figures, ``metrics.json`` and ``report.md``.
+
+    Parameters
+    ----------
+    out : Path
+        Output directory (created). The results are written into a staging directory
+        inside it and moved into place at the end, ``metrics.json`` last: an interrupted
+        run leaves the previous complete results, or no ``metrics.json`` — never one that
+        describes other files. ``metrics.json["run"]`` holds the run's ``id``, ``seed``,
+        ``quick``, ``smampc_version`` and UTC start/finish times.
+    quick : bool
+        Shortened runs, a shortened identification
+        (:data:`~smampc.experiments.QUICK_IDENTIFICATION`: 30 s settles, 800 samples) and a
+        shortened bound (:data:`QUICK_BOUND` from :data:`QUICK_STARTS`; it may stop at its
+        iteration cap, which is not a failure here).
+    seed : int
+        Sensor-noise seed.
+    formats : tuple of {"png", "svg", "pdf"}
+        Figure formats.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 if the identification failed or a bound optimisation did
+        not converge (the outputs are still written and say so), 2 on an invalid ``seed``
+        (one line on stderr, nothing written).
+    """
+    try:
+        seed = check_int("seed", seed, 0)
+        bad = [f for f in formats if f not in plotting.FIGURE_FORMATS]
+        if bad or not formats:
+            raise SettingsError(f"formats={list(formats)!r}: each must be one of "
+                                f"{plotting.FIGURE_FORMATS}")
+    except (TypeError, ValueError) as exc:
+        print(f"smampc reproduce: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    out = Path(out)
+    run_id = new_run_id()
+    run: dict[str, Any] = {"id": run_id, "seed": seed, "quick": bool(quick),
+                           "smampc_version": __version__, "started_utc": utc_now()}
+    _stage(f"[run] {run['id']} (seed {seed}{', quick' if quick else ''}), "
+           f"smampc {__version__}")
+    try:
+        # --quick: shortened identification and bound (said in the progress and the README)
+        suite = run_suite(seed=seed, quick=quick, progress=_stage,
+                          identification=QUICK_IDENTIFICATION if quick else None,
+                          quick_bound=quick)
+    except IdentificationError as exc:
+        _stage(f"identification failed: {exc}")
+        return 1
+    run["finished_utc"] = utc_now()
+    with staging(out, run_id) as stage:  # published only when everything is written
+        write_outputs(suite, stage, progress=_stage, run=run, formats=formats)
+    _stage(f"[outputs] published in {out} (run {run_id})")
+    wall = time.perf_counter() - t0
+    print(f"total wall time {wall:.1f} s")
+    # a start that stops at its iteration cap (the quick bound's, by design) is a normal stop
+    ok = all(b.success for b in suite.bounds.values())
+    return 0 if ok else 1

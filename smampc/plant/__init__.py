@@ -17,6 +17,8 @@ PlantSample, PlantTrajectory
     One step's diagnostics; a whole zero-order-hold run.
 casadi_model, PlantModel
     Smooth one-interval dynamics as CasADi functions (for IPOPT).
+settle_current
+    The constant current that settles the wire at a position from its reset state.
 validation
     Module measuring the seven validation targets of the spec (``run_validations``).
 """
@@ -26,6 +28,7 @@ from __future__ import annotations
 from smampc.plant._actuator import PlantSample, PlantTrajectory, SmaActuator
 from smampc.plant._integrator import PlantModel, casadi_model
 from smampc.plant._parameters import FLEXINOL_OHM_PER_M, SmaParameters
+from smampc.plant._settling import settle_current
 
 __all__ = [
     "FLEXINOL_OHM_PER_M",
@@ -35,4 +38,5 @@ __all__ = [
     "SmaActuator",
     "SmaParameters",
     "casadi_model",
+    "settle_current",
 ]

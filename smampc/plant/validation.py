@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from smampc.plant import physics as ph
 from smampc.plant._actuator import SmaActuator
 from smampc.plant._parameters import SmaParameters
+from smampc.plant._settling import settle_current
 
 __all__ = [
     "DYNALLOY_COOLING_TIMES",
@@ -296,29 +297,14 @@ def hold_state_actuator(params: SmaParameters, position: float = 2.5, *,
                         settle_time: float = 100.0) -> tuple[SmaActuator, float]:
     """An actuator settled at ``position`` (mm) on the heating branch from ambient.
 
-    The hold current is found by bisection of the contraction after ``settle_time`` at a
-    constant current from the reset state (monotone on that path); returns the actuator in
-    that state and the current (A).
+    The hold current is :func:`~smampc.plant.settle_current` (18 bisection steps); returns
+    the actuator in that state and the current (A).
     """
     n = round(settle_time / params.dt)
-    current = _hold_current(params, position, n)
+    current, _ = settle_current(params, position, settle_time=settle_time, iterations=18)
     act = SmaActuator(params, seed=0)
     act.simulate(np.full(n, current))
     return act, current
-
-
-@functools.lru_cache(maxsize=32)
-def _hold_current(params: SmaParameters, position: float, n: int) -> float:
-    act = SmaActuator(params, seed=0)
-    lo, hi = 0.0, params.i_max
-    for _ in range(18):
-        mid = 0.5 * (lo + hi)
-        act.reset()
-        if act.simulate(np.full(n, mid)).position[-1] < position:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
 
 
 def dither_drift(params: SmaParameters, amplitude: float, period: float, *,

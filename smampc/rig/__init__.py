@@ -30,20 +30,29 @@ from smampc.rig._base import (
     RigTimeout,
     VirtualClock,
 )
+from smampc.rig._cli import (
+    CONTROLLER_CHOICES,
+    REFERENCE_CHOICES,
+    identify_log_main,
+    identify_rig_main,
+    run_main,
+)
 from smampc.rig._firmware import (
     HostFirmware,
     QemuFirmware,
     build_host_firmware,
     build_qemu_firmware,
 )
-from smampc.rig._hil import HilReport, run_hil
+from smampc.rig._hil import HilReport, hil_main, run_hil
 from smampc.rig._loop import OverrunPolicy, RigRun, run_realtime, timing_stats
 from smampc.rig._protocol import PROTOCOL_VERSION
 from smampc.rig._serial import FirmwareController, Link, SerialRig
 from smampc.rig._simulated import SimulatedRig
 
 __all__ = [
+    "CONTROLLER_CHOICES",
     "PROTOCOL_VERSION",
+    "REFERENCE_CHOICES",
     "Clock",
     "FirmwareController",
     "HilReport",
@@ -62,7 +71,11 @@ __all__ = [
     "VirtualClock",
     "build_host_firmware",
     "build_qemu_firmware",
+    "hil_main",
+    "identify_log_main",
+    "identify_rig_main",
     "run_hil",
+    "run_main",
     "run_realtime",
     "timing_stats",
 ]

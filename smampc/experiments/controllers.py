@@ -1,0 +1,190 @@
+"""The controllers of the suite, all designed from one identified rig (:func:`make_controller`).
+
+``gpc``
+    :class:`~smampc.adaptive.AdaptiveGpc`, closed-form law (eq. 41), the paper's tuning
+    (N1 = 4, N2 = 20, Nu = 7, na = 5, nb = 4, λ = 0.25), RLS forgetting 0.98, command clamped
+    into 0 … 0.85 A.
+``cgpc``
+    the same with ``law="qp"``: the current limits inside the optimisation (OSQP).
+``pid``
+    :func:`~smampc.pid.design_pid` on the same model, ``method="ms"`` (largest integral gain
+    with maximum sensitivity ≤ 1.5 on the identified model), PI form, same limits,
+    back-calculation anti-windup.
+``pmpc``
+    :class:`~smampc.pmpc.PhysicsMpc`: the wire's physics as the predictor (nominal datasheet
+    parameters corrected by a grey-box fit of [h_scale, shift, ambient] to a 60-s record of
+    heat pulses and free cooling taken on the rig from the hold state,
+    :func:`smampc.estimation.fit_lot`), EKF state estimate, 5-s horizon, Gauss–Newton with
+    candidate plans, same limits. It does not use the CARIMA model.
+
+No supervisor is used, for any of them: the drive's clamp (0 … 0.85 A) and overheat
+guard (120 °C) are the plant's, and the spec limits are checked on the results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import weakref
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smampc._lib.validation import check_range
+from smampc.adaptive import AdaptiveGpc
+from smampc.exceptions import SettingsError, SettingsTypeError
+from smampc.experiments.identify import IdentifiedRig
+from smampc.gpc import ConstrainedGpc, Gpc
+from smampc.model import Carima
+from smampc.pid import Pid
+from smampc.plant import SmaActuator, SmaParameters
+
+__all__ = ["AVAILABLE_CONTROLLERS", "CONTROLLERS", "StartFromHold", "make_controller", "pmpc_fit"]
+
+FloatArray = NDArray[np.float64]
+
+#: Controller names of the suite, in the order of the report's tables.
+CONTROLLERS: tuple[str, ...] = ("gpc", "cgpc", "pid")
+#: Every controller :func:`make_controller` builds: the suite's and ``pmpc``, the physics-model
+#: MPC, on request only (its predictor and grey-box fit assume the bare Duhem kinetics; on the
+#: default wire with return-point memory the lot fit is refused, see the README).
+AVAILABLE_CONTROLLERS: tuple[str, ...] = (*CONTROLLERS, "pmpc")
+
+
+class StartFromHold:
+    """A controller that starts bumplessly at the hold current.
+
+    ``reset()`` resets the inner controller and then presets its last command to ``u0``
+    (AdaptiveGpc: the applied-command state ``u_prev``; Pid: the integral state via
+    ``reset(u0)``), so the first sample continues the hold current instead of stepping from
+    0 A. An AdaptiveGpc's thermal estimate starts at its model's steady state for ``u0``
+    (the wire has been held there), not at ambient, so its thermal protection does not
+    under-estimate the warm wire. Everything else is forwarded (``step``, ``info``,
+    ``horizon``, ``track``).
+
+    Parameters
+    ----------
+    inner : AdaptiveGpc or Pid
+    u0 : float
+        Hold current, A.
+    name : str
+        Label (``"gpc"``, ``"cgpc"``, ``"pid"``).
+    """
+
+    def __init__(self, inner: AdaptiveGpc | Pid | Gpc | ConstrainedGpc, u0: float, *,
+                 name: str) -> None:
+        if not isinstance(inner, (AdaptiveGpc, Pid, Gpc, ConstrainedGpc)):
+            raise SettingsTypeError(f"inner={inner!r} must be an AdaptiveGpc, Gpc, ConstrainedGpc "
+                            "or a Pid")
+        self.inner = inner
+        self.u0 = check_range("u0", u0, 0.0)
+        self.name = name
+        self.horizon = int(inner.horizon)
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the inner controller, then preset its last command to ``u0``."""
+        if isinstance(self.inner, AdaptiveGpc):
+            self.inner.reset()
+            self.inner.x[self.inner.layout["u_prev"]] = self.u0
+            # the hold current is the command history: the estimate starts at the worst case
+            # advanced over an unlimited hold (the model's steady state for u0)
+            self.inner.reset(history=self.start_history)
+            self.inner.x[self.inner.layout["u_prev"]] = self.u0
+        else:
+            self.inner.reset(self.u0)
+
+    @property
+    def start_history(self) -> tuple[float, float]:
+        """The command history the wire starts from: ``(u0 A, inf s)`` (the hold)."""
+        return (self.u0, math.inf)
+
+    def step(self, y: float, w_future: FloatArray) -> float:
+        """One sample of the inner controller (A)."""
+        return float(self.inner.step(y, w_future))
+
+    @property
+    def info(self) -> dict[str, float]:
+        """The inner controller's diagnostics."""
+        return self.inner.info
+
+    @property
+    def theta(self) -> FloatArray | None:
+        """The inner GPC's θ (the adaptive estimate, or the fixed model's), None for a PID."""
+        return None if isinstance(self.inner, Pid) else self.inner.theta
+
+    @property
+    def model(self) -> Carima | None:
+        """The inner GPC's model, None for a PID."""
+        return None if isinstance(self.inner, Pid) else self.inner.model
+
+    def track(self, u_applied: float) -> None:
+        """Forward the applied current to the anti-windup (no-op for the adaptive GPC)."""
+        if not isinstance(self.inner, AdaptiveGpc):
+            self.inner.track(u_applied)
+
+    def __repr__(self) -> str:
+        return f"StartFromHold({self.name}, u0={self.u0:.5g} A, {self.inner!r})"
+
+
+def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None = None
+                    ) -> Any:
+    """A fresh controller ``"gpc"``, ``"cgpc"``, ``"pid"`` or ``"pmpc"`` built from ``rig``.
+
+    ``gpc``, ``cgpc`` and ``pid`` come from ``rig``'s model (a :class:`StartFromHold`);
+    ``pmpc`` is a :class:`~smampc.pmpc.PhysicsMpc` on the lot parameters fitted to its own
+    identification record (:func:`pmpc_fit`, taken once per rig), started at the hold current.
+
+    Parameters
+    ----------
+    name : {"gpc", "cgpc", "pid", "pmpc"}
+    rig : IdentifiedRig
+    params : SmaParameters, optional
+        For the current limit ``i_max`` (default ``rig.params``).
+
+    Raises
+    ------
+    ValueError
+        Unknown name.
+    """
+    p = rig.params if params is None else params
+    if name == "gpc":
+        gs = dataclasses.replace(rig.gpc_settings, law="closed", u_max=p.i_max)
+        return StartFromHold(AdaptiveGpc(rig.model, gs), rig.hold_current, name=name)
+    if name == "cgpc":
+        gs = dataclasses.replace(rig.gpc_settings, law="qp", u_max=p.i_max)
+        return StartFromHold(AdaptiveGpc(rig.model, gs), rig.hold_current, name=name)
+    if name == "pid":
+        pid = rig.pid_design.pid(u_min=0.0, u_max=p.i_max)
+        return StartFromHold(pid, rig.hold_current, name=name)
+    if name == "pmpc":
+        from smampc.pmpc import PhysicsMpc, PhysicsMpcSettings
+
+        fit = pmpc_fit(rig, i_max=p.i_max)
+        return PhysicsMpc(rig.hold_current, fit.theta,
+                          PhysicsMpcSettings(u_max=p.i_max, dt=p.dt))
+    raise SettingsError(f"name={name!r} is not one of {AVAILABLE_CONTROLLERS}")
+
+
+_PMPC_FITS: weakref.WeakKeyDictionary[IdentifiedRig, Any] = weakref.WeakKeyDictionary()
+
+
+def pmpc_fit(rig: IdentifiedRig, *, i_max: float | None = None) -> Any:
+    """The grey-box fit of the physics MPC for ``rig`` (run once per rig, then cached).
+
+    The identification record (:func:`smampc.estimation.run_identification`: heat pulses and
+    free cooling, 60 s) is taken on the rig's wire from the common initial state, with the
+    rig's noise seed; only its (current, measurement) pairs reach the fit. A fit worse than
+    :data:`smampc.estimation.MAX_FIT_RMSE` raises :class:`smampc.estimation.PoorFitError`.
+    """
+    from smampc.estimation import fit_lot, run_identification
+
+    if rig in _PMPC_FITS:
+        return _PMPC_FITS[rig]
+    i_top = rig.params.i_max if i_max is None else i_max
+    plant = SmaActuator(rig.initial_params, seed=rig.seed)
+    u, y = run_identification(plant.step, rig.hold_current, i_max=i_top, dt=rig.params.dt)
+    fit = fit_lot(u, y, rig.hold_current, dt=rig.params.dt).require()
+    _PMPC_FITS[rig] = fit
+    return fit
