@@ -41,6 +41,7 @@ from smampc.codegen._generate import GenerationResult, check_step_function, gene
 from smampc.codegen._load import EVENT_KINDS, CompiledController, ControllerStatusError
 from smampc.codegen._manifest import Manifest, Slice
 from smampc.codegen._reference import reference_step_function
+from smampc.codegen.adaptive_c import compiled_adaptive_gpc, compiled_initial_state
 
 __all__ = [
     "CONSTRAINED_DIAG_NAMES",
@@ -66,6 +67,8 @@ __all__ = [
     "build_host",
     "check_step_function",
     "codegen_main",
+    "compiled_adaptive_gpc",
+    "compiled_initial_state",
     "generate",
     "parse_replay_output",
     "reference_step_function",

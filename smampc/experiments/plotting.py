@@ -51,6 +51,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from smampc.exceptions import SettingsError
+
 if TYPE_CHECKING:
     from smampc.experiments.identify import IdentifiedRig
     from smampc.experiments.reproduce import Suite
@@ -152,18 +154,25 @@ def plot_result(result: SimResult, *, signals: Sequence[str] | None = None,
     Parameters
     ----------
     result : SimResult
+        The run.
     signals : sequence of str, optional
         Panels, from ``"tracking"`` (reference, measured and true position, mm), ``"error"``
         (r − y, mm), ``"current"`` (applied current, A; the command too where it differs),
         ``"temperature"`` (true wire temperature and the controller's estimate, °C),
         ``"theta"`` (θ(t), one panel per parameter). Default: all that the run has data for.
     title : str, optional
+        Figure title (default: the experiment and controller of ``result.metadata``).
     fig : matplotlib.figure.Figure, optional
         Draw into this figure (cleared first).
 
     Returns
     -------
     matplotlib.figure.Figure
+
+    Raises
+    ------
+    SettingsError
+        A name in ``signals`` that is not one of the panels above.
 
     Examples
     --------
@@ -178,57 +187,89 @@ def plot_result(result: SimResult, *, signals: Sequence[str] | None = None,
     ['position (mm)', 'error r − y (mm)', 'current (A)']
     """
     names, theta = result.theta()
-    has_temp = bool(np.any(np.isfinite(result.temperature))) or bool(
-        np.any(np.isfinite(result.diagnostics.get("temperature_estimate", np.nan))))
-    if signals is None:
-        signals = [s for s in _DEFAULT_SIGNALS
-                   if (s != "temperature" or has_temp) and (s != "theta" or names)]
-    unknown = [s for s in signals if s not in _DEFAULT_SIGNALS]
-    if unknown:
-        raise ValueError(f"signals={list(signals)!r}: {unknown} not in {_DEFAULT_SIGNALS}")
-    rows: list[tuple[str, int]] = []
-    for s in signals:
-        rows += [(s, j) for j in range(len(names))] if s == "theta" else [(s, -1)]
+    rows = _result_rows(result, signals, n_theta=len(names))
     n = len(rows)
     fig, axes = _new_figure(fig, n, max(2.0, 1.6 * n + 0.6))
-    t = result.time
     for ax, (what, j) in zip(axes, rows, strict=True):
         _shade(ax, result, label=ax is axes[0])
-        if what == "tracking":
-            ax.plot(t, result.reference, "k--", lw=1.0, label="reference")
-            ax.plot(t, result.measured, color="C0", lw=0.9, label="measured")
-            ax.plot(t, result.position, color="C1", lw=0.8, alpha=0.8, label="true position")
-            ax.set_ylabel("position (mm)")
-        elif what == "error":
-            ax.plot(t, result.error, color="C0", lw=0.9)
-            ax.axhline(0.0, color="k", lw=0.6)
-            ax.set_ylabel("error r − y (mm)")
-        elif what == "current":
-            ax.step(t, result.current, where="post", color="C0", lw=0.9, label="applied")
-            if not np.allclose(result.command, result.current, equal_nan=True, atol=1e-9):
-                ax.step(t, result.command, where="post", color="C3", lw=0.6, alpha=0.7,
-                        label="command")
-            ax.set_ylabel("current (A)")
-        elif what == "temperature":
-            ax.plot(t, result.temperature, color="C3", lw=1.0, label="true (plant)")
-            est = result.diagnostics.get("temperature_estimate")
-            if est is not None and np.any(np.isfinite(est)):
-                ax.plot(t, est, color="C0", lw=1.0, ls="--", label="controller's estimate")
-            ax.set_ylabel("temperature (°C)")
-        else:
-            ax.plot(t, theta[:, j], color=f"C{j % 10}", lw=0.9)
+        if what == "theta":
+            ax.plot(result.time, theta[:, j], color=f"C{j % 10}", lw=0.9)
             ax.set_ylabel(f"θ: {names[j]}")
+        else:
+            _RESULT_PANELS[what](ax, result)
         ax.grid(alpha=0.3)
         handles, _ = ax.get_legend_handles_labels()
         if handles:
             ax.legend(**_LEGEND)
     axes[-1].set_xlabel("time (s)")
+    fig.suptitle(_result_title(result, title), fontsize=10)
+    return fig
+
+
+def _result_rows(result: SimResult, signals: Sequence[str] | None, *,
+                 n_theta: int) -> list[tuple[str, int]]:
+    """The panels of :func:`plot_result`: ``(signal, θ index or −1)`` from top to bottom."""
+    has_temp = bool(np.any(np.isfinite(result.temperature))) or bool(
+        np.any(np.isfinite(result.diagnostics.get("temperature_estimate", np.nan))))
+    if signals is None:
+        signals = [s for s in _DEFAULT_SIGNALS
+                   if (s != "temperature" or has_temp) and (s != "theta" or n_theta)]
+    unknown = [s for s in signals if s not in _DEFAULT_SIGNALS]
+    if unknown:
+        raise SettingsError(f"signals={list(signals)!r}: {unknown} not in {_DEFAULT_SIGNALS}")
+    rows: list[tuple[str, int]] = []
+    for s in signals:
+        rows += [(s, j) for j in range(n_theta)] if s == "theta" else [(s, -1)]
+    return rows
+
+
+def _tracking_panel(ax: Any, result: SimResult) -> None:
+    """Reference, measured and true position, mm."""
+    t = result.time
+    ax.plot(t, result.reference, "k--", lw=1.0, label="reference")
+    ax.plot(t, result.measured, color="C0", lw=0.9, label="measured")
+    ax.plot(t, result.position, color="C1", lw=0.8, alpha=0.8, label="true position")
+    ax.set_ylabel("position (mm)")
+
+
+def _error_panel(ax: Any, result: SimResult) -> None:
+    """The tracking error r − y, mm."""
+    ax.plot(result.time, result.error, color="C0", lw=0.9)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel("error r − y (mm)")
+
+
+def _current_panel(ax: Any, result: SimResult) -> None:
+    """The applied current, and the command where it differs, A."""
+    t = result.time
+    ax.step(t, result.current, where="post", color="C0", lw=0.9, label="applied")
+    if not np.allclose(result.command, result.current, equal_nan=True, atol=1e-9):
+        ax.step(t, result.command, where="post", color="C3", lw=0.6, alpha=0.7,
+                label="command")
+    ax.set_ylabel("current (A)")
+
+
+def _temperature_panel(ax: Any, result: SimResult) -> None:
+    """True wire temperature and the controller's estimate, °C."""
+    t = result.time
+    ax.plot(t, result.temperature, color="C3", lw=1.0, label="true (plant)")
+    est = result.diagnostics.get("temperature_estimate")
+    if est is not None and np.any(np.isfinite(est)):
+        ax.plot(t, est, color="C0", lw=1.0, ls="--", label="controller's estimate")
+    ax.set_ylabel("temperature (°C)")
+
+
+#: the panels of :func:`plot_result` other than θ, by signal name
+_RESULT_PANELS = {"tracking": _tracking_panel, "error": _error_panel,
+                  "current": _current_panel, "temperature": _temperature_panel}
+
+
+def _result_title(result: SimResult, title: str | None) -> str:
+    """:func:`plot_result`'s title: ``title`` or experiment — controller, and the preview."""
     ctrl = result.metadata.get("controller_name", result.metadata.get("controller", ""))
     exp = result.metadata.get("experiment", "")
     head = title if title is not None else " — ".join(str(x) for x in (exp, ctrl) if x)
-    head = f"{head} ({_preview_text(result)}; metric window shaded)".strip()
-    fig.suptitle(head, fontsize=10)
-    return fig
+    return f"{head} ({_preview_text(result)}; metric window shaded)".strip()
 
 
 def plot_comparison(results: Mapping[str, SimResult], *, bound: SimResult | None = None,
@@ -247,6 +288,7 @@ def plot_comparison(results: Mapping[str, SimResult], *, bound: SimResult | None
     bound_label : str, optional
         Legend entry of the bound (default "best open-loop current found (IPOPT)").
     title : str, optional
+        Figure title.
     error : bool
         Add the error panel.
     currents : bool
@@ -254,72 +296,90 @@ def plot_comparison(results: Mapping[str, SimResult], *, bound: SimResult | None
     i_max : float, optional
         Drive limit drawn in the current panels (A).
     fig : matplotlib.figure.Figure, optional
+        Draw into this figure (cleared first).
 
     Returns
     -------
     matplotlib.figure.Figure
+
+    Raises
+    ------
+    SettingsError
+        ``results`` is empty.
     """
     if not results:
-        raise ValueError("results is empty: give at least one SimResult")
+        raise SettingsError("results is empty: give at least one SimResult")
     names = list(results)
-    first = results[names[0]]
-    n = 1 + int(error) + (len(names) if currents else 0)
     heights = [3.0] + ([2.0] if error else []) + ([1.3] * len(names) if currents else [])
     if fig is None:
         fig = _figure((9.5, 1.0 + sum(heights)))
     else:
         fig.clear()
-    axes = fig.subplots(n, 1, sharex=True, squeeze=False,
+    axes = fig.subplots(len(heights), 1, sharex=True, squeeze=False,
                         gridspec_kw={"height_ratios": heights})[:, 0]
-    ax = axes[0]
     for a in axes:
-        _shade(a, first, label=a is ax)
-    ax.plot(first.time, first.reference, "k--", lw=1.1, label="reference")
-    for k, c in enumerate(names):
-        r = results[c]
-        ax.plot(r.time, r.measured, color=_color(c, k), lw=0.9, label=_label(c, r))
-    sel = None
-    if bound is not None:
-        lo, hi = _window(bound)
-        sel = (bound.time >= lo) & (bound.time <= hi)
-        lab = bound_label or _LABELS["bound"]
-        ax.plot(bound.time[sel], bound.measured[sel], color=_COLORS["bound"], lw=0.9,
-                alpha=0.85, label=f"{lab} (in the window)")
-    ax.set_ylabel("position (mm)")
-    ax.legend(**_LEGEND)
-    row = 1
+        _shade(a, results[names[0]], label=a is axes[0])
+    label = bound_label or _LABELS["bound"]
+    sel = _tracking_comparison(axes[0], results, bound, label)
     if error:
-        ea = axes[row]
-        for k, c in enumerate(names):
-            r = results[c]
-            ea.plot(r.time, r.error, color=_color(c, k), lw=0.8, label=_LABELS.get(c, c))
-        if bound is not None and sel is not None:
-            ea.plot(bound.time[sel], bound.error[sel], color=_COLORS["bound"], lw=0.8,
-                    label=bound_label or _LABELS["bound"])
-        ea.axhline(0.0, color="k", lw=0.6)
-        ea.set_ylabel("error r − y (mm)")
-        ea.legend(**_LEGEND)
-        row += 1
+        _error_comparison(axes[1], results, bound, sel, label)
     if currents:
-        top = max(float(np.nanmax(results[c].current)) for c in names)
-        lim = top if i_max is None else max(top, i_max)
-        for k, c in enumerate(names):
-            ca = axes[row]
-            r = results[c]
-            ca.step(r.time, r.current, where="post", color=_color(c, k), lw=0.8,
-                    label=_LABELS.get(c, c))
-            if i_max is not None:
-                ca.axhline(i_max, color="k", lw=0.7, ls=":", label="drive limit")
-            ca.set_ylim(-0.03 * lim, 1.08 * lim)
-            ca.set_ylabel("I (A)")
-            ca.legend(**_LEGEND)
-            row += 1
+        _current_panels(axes[len(axes) - len(names):], results, i_max)
     for a in axes:
         a.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
     if title is not None:
         fig.suptitle(title, fontsize=10)
     return fig
+
+
+def _tracking_comparison(ax: Any, results: Mapping[str, SimResult], bound: SimResult | None,
+                         bound_label: str) -> Any:
+    """Reference and every run's measured position; the bound inside its metric window.
+
+    Returns the bound's window selection (``None`` without a bound).
+    """
+    first = next(iter(results.values()))
+    ax.plot(first.time, first.reference, "k--", lw=1.1, label="reference")
+    for k, (c, r) in enumerate(results.items()):
+        ax.plot(r.time, r.measured, color=_color(c, k), lw=0.9, label=_label(c, r))
+    sel = None
+    if bound is not None:
+        lo, hi = _window(bound)
+        sel = (bound.time >= lo) & (bound.time <= hi)
+        ax.plot(bound.time[sel], bound.measured[sel], color=_COLORS["bound"], lw=0.9,
+                alpha=0.85, label=f"{bound_label} (in the window)")
+    ax.set_ylabel("position (mm)")
+    ax.legend(**_LEGEND)
+    return sel
+
+
+def _error_comparison(ax: Any, results: Mapping[str, SimResult], bound: SimResult | None,
+                      sel: Any, bound_label: str) -> None:
+    """Every run's error r − y; the bound's inside its metric window."""
+    for k, (c, r) in enumerate(results.items()):
+        ax.plot(r.time, r.error, color=_color(c, k), lw=0.8, label=_LABELS.get(c, c))
+    if bound is not None and sel is not None:
+        ax.plot(bound.time[sel], bound.error[sel], color=_COLORS["bound"], lw=0.8,
+                label=bound_label)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel("error r − y (mm)")
+    ax.legend(**_LEGEND)
+
+
+def _current_panels(axes: Sequence[Any], results: Mapping[str, SimResult],
+                    i_max: float | None) -> None:
+    """One current panel per run, on a common scale, with the drive limit if given."""
+    top = max(float(np.nanmax(r.current)) for r in results.values())
+    lim = top if i_max is None else max(top, i_max)
+    for k, (ca, (c, r)) in enumerate(zip(axes, results.items(), strict=True)):
+        ca.step(r.time, r.current, where="post", color=_color(c, k), lw=0.8,
+                label=_LABELS.get(c, c))
+        if i_max is not None:
+            ca.axhline(i_max, color="k", lw=0.7, ls=":", label="drive limit")
+        ca.set_ylim(-0.03 * lim, 1.08 * lim)
+        ca.set_ylabel("I (A)")
+        ca.legend(**_LEGEND)
 
 
 def plot_theta(result: SimResult, *, title: str | None = None, fig: Any = None) -> Any:
@@ -332,7 +392,8 @@ def plot_theta(result: SimResult, *, title: str | None = None, fig: Any = None) 
     """
     names, theta = result.theta()
     if not names:
-        raise ValueError("this SimResult has no theta_* diagnostics (the controller has no θ)")
+        raise SettingsError("this SimResult has no theta_* diagnostics (the controller has no "
+                            "θ)")
     ncol = 3
     nrow = math.ceil(len(names) / ncol)
     if fig is None:
@@ -365,7 +426,7 @@ def plot_temperature(results: Mapping[str, SimResult], *, t_limit: float | None 
         A temperature limit drawn in every panel (°C), e.g. the plant's overheat guard.
     """
     if not results:
-        raise ValueError("results is empty: give at least one SimResult")
+        raise SettingsError("results is empty: give at least one SimResult")
     names = list(results)
     fig, axes = _new_figure(fig, len(names), 1.0 + 2.0 * len(names))
     for k, (ax, c) in enumerate(zip(axes, names, strict=True)):
@@ -749,14 +810,38 @@ def report_markdown(suite: Suite, figures: list[Path], *,
     Parameters
     ----------
     suite : Suite
+        The suite's results (:func:`smampc.experiments.reproduce.run_suite`).
     figures : list of Path
         As returned by :func:`write_figures`; the PNGs (else the first format) are linked,
         each with its caption (:func:`figure_captions`).
     run : dict, optional
         The run record (``smampc.experiments.reproduce.suite_metadata``).
+
+    Returns
+    -------
+    str
+        The Markdown text of ``report.md``.
     """
-    rig = suite.rig
     ctrls = tuple(next(iter(suite.metrics.values())).keys()) if suite.metrics else ()
+    lines = _report_head(suite)
+    lines += _run_lines(run)
+    lines += _main_table_lines(suite, ctrls)
+    if suite.bounds:
+        lines += _ratio_lines(suite, ctrls)
+    lines += _all_metrics_lines(suite, ctrls)
+    lines += _bound_lines(suite)
+    lines += _model_lines(suite.rig)
+    lines += _pid_lines(suite.rig)
+    lines += _fairness_lines(suite)
+    lines += ["", "## Stage times (s)", ""]
+    lines += [f"- {k}: {v:.2f}" for k, v in suite.stage_times.items()]
+    lines += _figure_lines(suite, figures)
+    return "\n".join(lines) + "\n"
+
+
+def _report_head(suite: Suite) -> list[str]:
+    """The report's title, the common initial state and the controllers' previews."""
+    rig = suite.rig
     lines = ["# smampc reproduce — the paper's experiments on the simulated rig", ""]
     lines.append(f"seed {suite.seed}, {'quick' if suite.quick else 'full'} runs; "
                  "every run starts from the wire settled at the hold current "
@@ -765,8 +850,12 @@ def report_markdown(suite: Suite, figures: list[Path], *,
     pv = _preview_sentence(suite)
     if pv:
         lines += ["", pv]
-    lines += _run_lines(run)
-    lines += ["", "## Main table: tracking RMSE (mm, measured position, metric window)", ""]
+    return lines
+
+
+def _main_table_lines(suite: Suite, ctrls: tuple[str, ...]) -> list[str]:
+    """The main table: tracking RMSE per experiment and controller, the bound, the winner."""
+    lines = ["", "## Main table: tracking RMSE (mm, measured position, metric window)", ""]
     head = ("| experiment | " + " | ".join(ctrls)
             + " | best open-loop current found | noise floor | winner |")
     lines += [head, "|" + "---|" * (len(ctrls) + 4)]
@@ -777,64 +866,82 @@ def report_markdown(suite: Suite, figures: list[Path], *,
         ncell = "–" if ms is None else _fmt(ms.noise_floor_mm, 3)
         cells = " | ".join(_fmt(per[c]["rmse_mm"]) for c in ctrls)
         lines.append(f"| {name} | {cells} | {bcell} | {ncell} | {winner} |")
-    if suite.bounds:
-        lines += ["", "## RMSE as a ratio to the best open-loop current found", "",
-                  "Each controller's ratio is taken against the best current found **without "
-                  "that controller's own applied current as a warm start** (an optimiser that "
-                  "cannot improve a start would otherwise make the ratio 1 by construction); "
-                  "the start it came from is in brackets. A ratio below 1 means the "
-                  "closed-loop controller beat every open-loop current found there.", "",
-                  "| experiment | " + " | ".join(ctrls) + " |",
-                  "|" + "---|" * (len(ctrls) + 1)]
-        below: list[str] = []
-        for name, per in suite.metrics.items():
-            ms = suite.bounds.get(name)
-            if ms is None:
-                continue
-            row: list[str] = []
-            for c in ctrls:
-                start, ref = ms.bound_for(c)
-                r = ms.ratio(c, per[c]["rmse_mm"])
-                row.append(f"{_fmt(r, 3)} [{start}]")
-                if per[c]["rmse_mm"] < ref.rmse_mm:
-                    below.append(f"{c} on {name} ({_fmt(per[c]['rmse_mm'])} mm < "
-                                 f"{_fmt(ref.rmse_mm)} mm)")
-            lines.append(f"| {name} | " + " | ".join(row) + " |")
-        if below:
-            lines += ["", "**Closed-loop controllers below the best open-loop current found: "
-                      + "; ".join(below) + ".** There the optimiser's configuration did not "
-                      "find a current as good as the controller's: the bound is no limit."]
-    lines += ["", "## All metrics", ""]
+    return lines
+
+
+def _ratio_lines(suite: Suite, ctrls: tuple[str, ...]) -> list[str]:
+    """Each controller's RMSE as a ratio to the best open-loop current found without it."""
+    lines = ["", "## RMSE as a ratio to the best open-loop current found", "",
+             "Each controller's ratio is taken against the best current found **without "
+             "that controller's own applied current as a warm start** (an optimiser that "
+             "cannot improve a start would otherwise make the ratio 1 by construction); "
+             "the start it came from is in brackets. A ratio below 1 means the "
+             "closed-loop controller beat every open-loop current found there.", "",
+             "| experiment | " + " | ".join(ctrls) + " |",
+             "|" + "---|" * (len(ctrls) + 1)]
+    below: list[str] = []
+    for name, per in suite.metrics.items():
+        ms = suite.bounds.get(name)
+        if ms is None:
+            continue
+        row: list[str] = []
+        for c in ctrls:
+            start, ref = ms.bound_for(c)
+            r = ms.ratio(c, per[c]["rmse_mm"])
+            row.append(f"{_fmt(r, 3)} [{start}]")
+            if per[c]["rmse_mm"] < ref.rmse_mm:
+                below.append(f"{c} on {name} ({_fmt(per[c]['rmse_mm'])} mm < "
+                             f"{_fmt(ref.rmse_mm)} mm)")
+        lines.append(f"| {name} | " + " | ".join(row) + " |")
+    if below:
+        lines += ["", "**Closed-loop controllers below the best open-loop current found: "
+                  + "; ".join(below) + ".** There the optimiser's configuration did not "
+                  "find a current as good as the controller's: the bound is no limit."]
+    return lines
+
+
+def _all_metrics_lines(suite: Suite, ctrls: tuple[str, ...]) -> list[str]:
+    """Every metric of every run, one row per experiment and controller."""
+    lines = ["", "## All metrics", ""]
     keys = list(next(iter(next(iter(suite.metrics.values())).values())).keys())
     lines += ["| experiment | controller | " + " | ".join(keys) + " |",
               "|" + "---|" * (len(keys) + 2)]
     for name, per in suite.metrics.items():
         for c in ctrls:
             lines.append(f"| {name} | {c} | " + " | ".join(_fmt(per[c][k]) for k in keys) + " |")
-    lines += _bound_lines(suite)
+    return lines
+
+
+def _model_lines(rig: IdentifiedRig) -> list[str]:
+    """The identified model: A, B, d, Ts, DC gain, poles, fits and the input record."""
     m = rig.model
-    lines += ["", "## Identified model (one identification experiment for all controllers)", "",
-              f"- `A = {np.array2string(m.a, precision=5, max_line_width=200)}`",
-              f"- `B = {np.array2string(m.b, precision=5, max_line_width=200)}`, "
-              f"d = {m.delay}, Ts = {m.dt:g} s",
-              f"- DC gain {m.dc_gain:.4g} mm/A; largest pole modulus "
-              f"{float(np.max(np.abs(m.poles))):.4f}",
-              *_fit_lines(rig),
-              _input_line(rig)]
+    return ["", "## Identified model (one identification experiment for all controllers)", "",
+            f"- `A = {np.array2string(m.a, precision=5, max_line_width=200)}`",
+            f"- `B = {np.array2string(m.b, precision=5, max_line_width=200)}`, "
+            f"d = {m.delay}, Ts = {m.dt:g} s",
+            f"- DC gain {m.dc_gain:.4g} mm/A; largest pole modulus "
+            f"{float(np.max(np.abs(m.poles))):.4f}",
+            *_fit_lines(rig),
+            _input_line(rig)]
+
+
+def _pid_lines(rig: IdentifiedRig) -> list[str]:
+    """The PID designed from the same model: gains, margins, limits."""
     d = rig.pid_design
-    lines += ["", "## PID (designed from the same model)", "",
-              f"- method {d.method}: Kp = {d.kp:.4g} A/mm, Ki = {d.ki:.4g} A/(mm s), "
-              f"Kd = {d.kd:.4g} A s/mm",
-              f"- margins on the identified model: gain margin {_fmt(d.gain_margin)}, "
-              f"phase margin {_fmt(d.phase_margin_deg)}°, Ms {_fmt(d.ms)}, "
-              f"crossover {_fmt(d.crossover_rad_s)} rad/s",
-              "- limits 0 … "
-              f"{rig.params.i_max:g} A, back-calculation anti-windup; no supervisor for any "
-              "controller"]
-    lines += _fairness_lines(suite)
-    lines += ["", "## Stage times (s)", ""]
-    lines += [f"- {k}: {v:.2f}" for k, v in suite.stage_times.items()]
-    lines += ["", "## Figures", ""]
+    return ["", "## PID (designed from the same model)", "",
+            f"- method {d.method}: Kp = {d.kp:.4g} A/mm, Ki = {d.ki:.4g} A/(mm s), "
+            f"Kd = {d.kd:.4g} A s/mm",
+            f"- margins on the identified model: gain margin {_fmt(d.gain_margin)}, "
+            f"phase margin {_fmt(d.phase_margin_deg)}°, Ms {_fmt(d.ms)}, "
+            f"crossover {_fmt(d.crossover_rad_s)} rad/s",
+            "- limits 0 … "
+            f"{rig.params.i_max:g} A, back-calculation anti-windup; no supervisor for any "
+            "controller"]
+
+
+def _figure_lines(suite: Suite, figures: list[Path]) -> list[str]:
+    """The figures, one per stem (the PNG, else the first format), each with its caption."""
+    lines = ["", "## Figures", ""]
     captions = figure_captions(suite)
     by_stem: dict[str, list[Path]] = {}
     for p in figures:
@@ -844,4 +951,4 @@ def report_markdown(suite: Suite, figures: list[Path], *,
         others = [p.name for p in files if p is not shown]
         lines += [f"![{stem}]({shown.name})", "", f"*{captions.get(stem, stem)}*"
                   + (f" (also: {', '.join(others)})" if others else ""), ""]
-    return "\n".join(lines) + "\n"
+    return lines

@@ -106,10 +106,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from smampc._lib.extras import MissingExtraError, require_extra
 from smampc._lib.validation import check_int, check_range
-from smampc.exceptions import SchedulerUnavailableError
+from smampc.codegen import compiled_adaptive_gpc, compiled_initial_state
+from smampc.exceptions import PoorFitError, SchedulerUnavailableError
+from smampc.experiments.controllers import make_controller
+from smampc.experiments.identify import IdentificationSettings, IdentifiedRig, identify_rig
+from smampc.experiments.specs import EXPERIMENTS as SUITE_EXPERIMENTS
+from smampc.experiments.specs import ExperimentSpec
 from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.model import Carima
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.safety import Mode, Supervisor, SupervisorSettings
 from smampc.sim import Reference
 
 __all__ = [
@@ -317,124 +325,6 @@ class GpcController(_HistoryLaw):
         return self._apply(u - self.u)
 
 
-# ====================================================================== compiled adaptive GPC
-def compiled_initial_state(manifest: Any, model: Carima, p0: float) -> FloatArray:
-    """The C controller's initial state for a start-up model (θ, D = p0·1, θ_law).
-
-    Parameters
-    ----------
-    manifest : smampc.codegen.Manifest
-        Manifest of the generated library (its ``x`` slices).
-    model : Carima
-        Start-up model; its sizes must match the manifest's ``theta``.
-    p0 : float
-        Initial covariance scale ``P0 = p0·I`` (``AdaptiveGpcSettings.p0``).
-
-    Returns
-    -------
-    ndarray, shape (NX,)
-        Equal to ``AdaptiveGpc(model, settings).x`` for the same settings.
-    """
-    # the generated initial state (empty histories, thermal estimate at ambient, …) with the
-    # start-up model's θ and covariance written over it
-    x = np.array(manifest.x0, dtype=float)
-    th = model.theta
-    for name, value in (("theta", th), ("D", np.full(th.shape, p0)), ("theta_law", th)):
-        sl = manifest.slice_of("x", name)
-        if x[sl].shape != value.shape:
-            raise ValueError(f"model has {th.shape[0]} parameters; the manifest's {name} has "
-                             f"{x[sl].shape[0]}")
-        x[sl] = value
-    return x
-
-
-_LIB_CACHE: dict[str, tuple[Path, Path, Any]] = {}
-
-
-def compiled_adaptive_gpc(
-    model: Carima,
-    settings: Any = None,
-    *,
-    constrained: bool = False,
-    work_dir: str | os.PathLike[str] | None = None,
-    u0: float = 0.0,
-    restart: bool = False,
-) -> Any:
-    """The adaptive GPC as generated C, loaded with ctypes, started from ``model``.
-
-    The library is generated and built once per process, settings and variant (≈ 2–5 s),
-    into ``work_dir`` (default: a new temporary directory); later calls only load it and set
-    the initial state, so every call returns an independent controller whose trajectory
-    depends only on ``model``, ``settings`` and ``u0`` (not on what ran before in the process).
-
-    Parameters
-    ----------
-    model : Carima
-        Start-up model (must pass :func:`smampc.adaptive.model_check`).
-    settings : AdaptiveGpcSettings, optional
-        Tuning (paper defaults). ``law`` is ignored: ``constrained`` chooses the variant.
-    constrained : bool
-        False: the closed-form law (eq. 41, :func:`smampc.adaptive.build_step_function`).
-        True: the current-limited variant
-        (:func:`smampc.codegen.build_constrained_step_function`: the same QP as
-        ``AdaptiveGpc(law="qp")``, solved exactly in C by a box active-set method instead of
-        OSQP); ``settings.du_max`` must be infinite.
-    work_dir : path, optional
-        Where to generate and build.
-    u0 : float, A
-        Start at this applied current (``u_prev``, and the thermal estimate at its steady state
-        for ``u0``; a bumpless start from a hold current).
-    restart : bool
-        Start as after a power cycle: ``u_prev`` = ``u0`` but the thermal estimate left where
-        the generated library initialises it (its ``x0``), whatever the wire's history.
-
-    Returns
-    -------
-    smampc.codegen.CompiledController
-        ``reset()``/``step(y, w_future)``, ``horizon = n2``.
-    """
-    from smampc.adaptive.controller import AdaptiveGpcSettings, build_step_function, model_check
-    from smampc.codegen import (
-        CompiledController,
-        build_constrained_step_function,
-        build_host,
-        generate,
-    )
-
-    s = AdaptiveGpcSettings() if settings is None else settings
-    s = dataclasses.replace(s, law="qp" if constrained else "closed")
-    ok, reason = model_check(model, s)
-    if not ok:
-        raise ValueError(f"model fails the model check: {reason}")
-    key = repr(s)
-    if key not in _LIB_CACHE:
-        base = Path(work_dir) if work_dir else Path(tempfile.mkdtemp(prefix="smampc-robust-"))
-        step: Any
-        if constrained:
-            step, manifest = build_constrained_step_function(s)
-        else:
-            step, manifest = build_step_function(s)
-        src = base / ("src_qp" if constrained else "src")
-        generate(step, manifest, src)
-        built = build_host(src, base / ("build_qp" if constrained else "build"), replay=False)
-        template = CompiledController(built.shared_library, source_dir=src)
-        _LIB_CACHE[key] = (src, built.shared_library, template.manifest)
-    src, lib, man = _LIB_CACHE[key]
-    x0 = compiled_initial_state(man, model, s.p0)
-    x0[man.slice_of("x", "u_prev")] = check_range("u0", u0, s.u_min, s.u_max)
-    # the wire has been held at u0 (a command history): the thermal estimate starts at the
-    # worst case advanced over that hold, its steady state for u0 (as
-    # smampc.experiments.StartFromHold does for the Python controller)
-    if s.thermal is not None and not restart:
-        from smampc.safety.supervisor import start_temperature
-
-        t0 = start_temperature(s.thermal, history=(u0, math.inf))
-        x0[man.slice_of("x", "t_est")] = t0
-        x0[man.slice_of("x", "tripped")] = float(t0 >= s.thermal.t_trip)
-        x0[man.slice_of("x", "frozen_t0")] = t0
-    return CompiledController(lib, man, x0=x0)
-
-
 # ====================================================================== the study
 #: settling time (s) and record length (samples) of the study's identification
 QUICK_SETTLE_TIME = 30.0
@@ -465,8 +355,6 @@ def quick_identification() -> tuple[Any, ...]:
     -------
     tuple of IdentificationSettings
     """
-    from smampc.experiments.suite import IdentificationSettings
-
     return (
         IdentificationSettings(settle_time=QUICK_SETTLE_TIME, n_samples=800),
         IdentificationSettings(excitation="staircase", low_position=0.7, high_position=4.3,
@@ -525,8 +413,6 @@ class RobustnessSettings:
     long_duration: float = LONG_DURATION
 
     def __post_init__(self) -> None:
-        from smampc.experiments.suite import IdentificationSettings
-
         ident = (quick_identification() if self.identification is None
                  else tuple(self.identification))
         if not ident or not all(isinstance(i, IdentificationSettings) for i in ident):
@@ -616,9 +502,19 @@ class RunResult:
 
 
 def draw_cases(settings: RobustnessSettings) -> list[WireCase]:
-    """The study's wires: lot variation, sensor noise and one injected fault per wire."""
-    from smampc.plant import SmaParameters
+    """The study's wires: lot variation, sensor noise and one injected fault per wire.
 
+    Parameters
+    ----------
+    settings : RobustnessSettings
+        ``n``, ``seed`` (wire i draws from ``SeedSequence([seed, i])``), ``noise_range`` and
+        ``long_duration``.
+
+    Returns
+    -------
+    list of WireCase
+        ``settings.n`` wires, the same for the same settings.
+    """
     base = SmaParameters()
     out = []
     for i in range(settings.n):
@@ -662,19 +558,25 @@ class MixedDuty(Reference):
         return (self.segment, math.inf)
 
 
-def experiment_spec(experiment: str, long_duration: float = LONG_DURATION) -> Any:
+def experiment_spec(experiment: str, long_duration: float = LONG_DURATION) -> ExperimentSpec:
     """The :class:`~smampc.experiments.ExperimentSpec` of one of the study's experiments.
 
-    ``step`` and ``sine20`` are the suite's (run at their quick durations); ``long`` is a
-    :class:`MixedDuty` run of ``long_duration`` seconds.
-    """
-    from smampc.experiments.suite import EXPERIMENTS as SUITE
-    from smampc.experiments.suite import ExperimentSpec
+    Parameters
+    ----------
+    experiment : str
+        One of :data:`EXPERIMENTS`: ``step`` and ``sine20`` are the suite's (run at their
+        quick durations); ``long`` is a :class:`MixedDuty` run.
+    long_duration : float
+        Length of the ``long`` run, s.
 
+    Returns
+    -------
+    ExperimentSpec
+    """
     if experiment == "long":
         return ExperimentSpec("long", MixedDuty(), long_duration, long_duration, "-",
                               f"mixed duty, {long_duration:g} s")
-    return SUITE[experiment]
+    return SUITE_EXPERIMENTS[experiment]
 
 
 def _controller(name: str, rig: Any, *, restart: bool = False) -> Any:
@@ -697,8 +599,6 @@ def _controller(name: str, rig: Any, *, restart: bool = False) -> Any:
     if name == "pmpc":
         # the physics MPC on the lot parameters fitted to its own identification record on
         # this wire (smampc.experiments.pmpc_fit; a refused fit raises PoorFitError)
-        from smampc.experiments.suite import make_controller
-
         return make_controller("pmpc", rig)
     pid = rig.pid_design.pid(u_min=0.0, u_max=rig.params.i_max)
     pid.reset(None if restart else rig.hold_current)
@@ -721,61 +621,62 @@ def _sensor_fault(case: WireCase, k: int, k_fault: int, y: float, lsb: float) ->
     return y
 
 
-def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
-    from smampc.plant import SmaActuator
-    from smampc.safety.supervisor import Mode, Supervisor
+def _loop_timing(case: WireCase, n: int, dt: float) -> tuple[FloatArray, FloatArray]:
+    """The loop period of every sample and the sample times, s.
 
-    t0 = time.perf_counter()
-    spec = experiment_spec(experiment, case.long_duration)
-    p = case.params
-    dt = float(p.dt)
-    n = round(spec.run_duration(True) / dt)
-    plant = SmaActuator(dataclasses.replace(
-        p, initial_temperature=float(rig.initial_state[0]),
-        initial_martensite=float(rig.initial_state[1])), seed=case.seed)
-    lsb = float(p.sensor_span) * 1e3 / 2**int(p.sensor_bits)  # one ADC code, mm
-    ctrl = _controller(name, rig)
-    fallback = _controller("pid", rig) if name != "pid" else None
-    sup_settings = study_supervisor_settings()
-    slew = sup_settings.command.slew
-    sup = Supervisor(sup_settings)
-    sup.reset(t=-dt, temperature=float(rig.initial_state[0]))
-    k_fault = int(case.fault_at * n)
-    # the loop period: the design's dt, or OVERRUN_PERIOD from the fault on
+    The design's ``dt``, or :data:`OVERRUN_PERIOD` from an ``overrun`` fault on (the plant
+    is held that long; the controllers do not know).
+    """
     period = np.full(n, dt)
     if case.fault == "overrun":
-        period[k_fault:] = OVERRUN_PERIOD
-    if case.fault == "overrun":
+        period[int(case.fault_at * n):] = OVERRUN_PERIOD
         t_grid = np.concatenate([[0.0], np.cumsum(period[:-1])])
     else:
         t_grid = dt * np.arange(n)
-    w_all = spec.reference(dt * np.arange(n + ctrl.horizon + 1))
-    u_log = np.zeros(n)
-    pos = np.zeros(n)
-    temp = np.zeros(n)
-    y = plant.last.measured
-    u_prev = 0.0
-    slew_bad = late = derated = tripped = latched = 0
-    for k in range(n):
-        t = float(t_grid[k])
-        if case.fault == "hot_restart" and k == k_fault:
-            # a power cycle of the controller board while the wire is hot: every layer
-            # restarts from its defaults (the counters so far are kept for the record)
-            c0 = sup.counters
-            derated, tripped, latched = c0.derated, c0.tripped_samples, c0.faults
-            ctrl = _controller(name, rig, restart=True)
-            fallback = _controller("pid", rig, restart=True) if name != "pid" else None
-            sup = Supervisor(sup_settings)
-            sup.reset(t=t - dt)
-            u_prev = 0.0
-        y_seen = _sensor_fault(case, k, k_fault, y, lsb)
-        # the preview the controller is designed for: r(t + j·dt), j = 0 … horizon
-        w = (w_all[k : k + ctrl.horizon + 1] if case.fault != "overrun"
-             else spec.reference(t + dt * np.arange(ctrl.horizon + 1)))
+    return period, np.asarray(t_grid, dtype=np.float64)
+
+
+class _SupervisedLoop:
+    """The controller under test behind the study's Supervisor, with a PID fallback.
+
+    One sample (:meth:`sample`) is the loop of :func:`smampc.safety.wrap`: validate the
+    measurement; if usable, the controller's request, its health reported (a finite request),
+    and the fallback's request, used when the Supervisor is in fallback mode; then the
+    Supervisor's command conditioning, and the applied command tracked by both controllers.
+    """
+
+    def __init__(self, name: str, rig: IdentifiedRig, dt: float) -> None:
+        self.name, self.rig, self.dt = name, rig, dt
+        self.ctrl = _controller(name, rig)
+        self.fallback = _controller("pid", rig) if name != "pid" else None
+        self.settings = study_supervisor_settings()
+        self.slew = self.settings.command.slew
+        self.sup = Supervisor(self.settings)
+        self.sup.reset(t=-dt, temperature=float(rig.initial_state[0]))
+        #: (derated, tripped samples, latched faults) of the Supervisor before a restart
+        self.carried = (0, 0, 0)
+
+    def restart(self, t: float) -> None:
+        """A power cycle of the controller board at time ``t`` while the wire is hot.
+
+        Every layer restarts from its power-on defaults (the Supervisor's thermal estimate at
+        its model's ambient); the Supervisor's counters so far are kept for the record.
+        """
+        c0 = self.sup.counters
+        self.carried = (c0.derated, c0.tripped_samples, c0.faults)
+        self.ctrl = _controller(self.name, self.rig, restart=True)
+        self.fallback = (_controller("pid", self.rig, restart=True) if self.name != "pid"
+                         else None)
+        self.sup = Supervisor(self.settings)
+        self.sup.reset(t=t - self.dt)
+
+    def sample(self, y_seen: float, w: FloatArray, t: float) -> float:
+        """One sample: what the sensor shows (mm), the preview (mm) and the time (s) → A."""
+        sup, fallback = self.sup, self.fallback
         check = sup.check_measurement(y_seen, t)
         request = sup.last_command
         if check.usable:
-            request = float(ctrl.step(y_seen, w))
+            request = float(self.ctrl.step(y_seen, w))
             # health as in smampc.safety.wrap: a finite request (a failed model check is
             # handled inside the adaptive GPC, which keeps the last model that passed)
             ok = math.isfinite(request)
@@ -787,10 +688,60 @@ def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
         u = sup.condition(request, t)
         if fallback is not None:
             fallback.track(u)
-        if hasattr(ctrl, "track"):
-            ctrl.track(u)
+        if hasattr(self.ctrl, "track"):
+            self.ctrl.track(u)
+        return u
+
+    def counts(self) -> tuple[int, int, int]:
+        """Derated samples, tripped samples and latched faults over the whole run."""
+        c = self.sup.counters
+        d0, t0, f0 = self.carried
+        return int(d0 + c.derated), int(t0 + c.tripped_samples), int(f0 + c.faults)
+
+
+def _tracking_rmse(case: WireCase, spec: ExperimentSpec, t_grid: FloatArray,
+                   period: FloatArray, position: FloatArray) -> float:
+    """RMSE (mm) of the true position over the metric window, up to a disconnect."""
+    n = position.size
+    w0, _ = spec.window
+    end = int(case.fault_at * n) if case.fault == "disconnect" else n
+    sel = (t_grid >= w0) & (np.arange(n) < end)
+    err = spec.reference(t_grid[sel] + period[sel]) - position[sel]
+    return float(np.sqrt(np.mean(err**2))) if err.size else math.nan
+
+
+def _run_one(case: WireCase, rig: IdentifiedRig, experiment: str, name: str) -> RunResult:
+    """One (wire, experiment, controller) run behind the Supervisor, with the wire's fault."""
+    t0 = time.perf_counter()
+    spec = experiment_spec(experiment, case.long_duration)
+    p = case.params
+    dt = float(p.dt)
+    n = round(spec.run_duration(True) / dt)
+    plant = SmaActuator(dataclasses.replace(
+        p, initial_temperature=float(rig.initial_state[0]),
+        initial_martensite=float(rig.initial_state[1])), seed=case.seed)
+    lsb = float(p.sensor_span) * 1e3 / 2**int(p.sensor_bits)  # one ADC code, mm
+    loop = _SupervisedLoop(name, rig, dt)
+    k_fault = int(case.fault_at * n)
+    period, t_grid = _loop_timing(case, n, dt)
+    w_all = spec.reference(dt * np.arange(n + loop.ctrl.horizon + 1))
+    u_log, pos, temp = np.zeros(n), np.zeros(n), np.zeros(n)
+    y = plant.last.measured
+    u_prev = 0.0
+    slew_bad = late = 0
+    for k in range(n):
+        t = float(t_grid[k])
+        if case.fault == "hot_restart" and k == k_fault:
+            loop.restart(t)
+            u_prev = 0.0
+        y_seen = _sensor_fault(case, k, k_fault, y, lsb)
+        # the preview the controller is designed for: r(t + j·dt), j = 0 … horizon
+        h = loop.ctrl.horizon
+        w = (w_all[k : k + h + 1] if case.fault != "overrun"
+             else spec.reference(t + dt * np.arange(h + 1)))
+        u = loop.sample(y_seen, w, t)
         elapsed = float(period[k - 1]) if k > 0 else dt
-        slew_bad += u > u_prev + slew * elapsed + 1e-9
+        slew_bad += u > u_prev + loop.slew * elapsed + 1e-9
         if case.fault == "disconnect" and k >= k_fault + 2 and u != 0.0:
             late += 1
         u_log[k] = u
@@ -798,26 +749,22 @@ def _run_one(case: WireCase, rig: Any, experiment: str, name: str) -> RunResult:
         y = plant.step(u if math.isfinite(u) else 0.0, float(period[k]))
         pos[k] = plant.last.position
         temp[k] = plant.last.temperature
-    c = sup.counters
-    w0, _ = spec.window
-    end = k_fault if case.fault == "disconnect" else n
-    sel = (t_grid >= w0) & (np.arange(n) < end)
-    err = spec.reference(t_grid[sel] + period[sel]) - pos[sel]
-    rmse = float(np.sqrt(np.mean(err**2))) if err.size else math.nan
+    derated, tripped, latched = loop.counts()
     return RunResult(
-        wire=case.index, experiment=experiment, controller=name, fault=case.fault, rmse=rmse,
+        wire=case.index, experiment=experiment, controller=name, fault=case.fault,
+        rmse=_tracking_rmse(case, spec, t_grid, period, pos),
         max_temperature=float(np.max(temp)), guard_trips=int(plant.guard_trips),
         non_finite=int(np.sum(~np.isfinite(u_log))),
         out_of_limits=int(np.sum((u_log < 0.0) | (u_log > p.i_max))),
         slew_violations=int(slew_bad), late_cutoff=int(late),
-        faults_latched=int(latched + c.faults), samples=n, h_scale=float(p.h_scale),
+        faults_latched=latched, samples=n, h_scale=float(p.h_scale),
         t_amb=float(p.t_amb), wall_time=time.perf_counter() - t0,
-        derated=int(derated + c.derated), tripped=int(tripped + c.tripped_samples),
+        derated=derated, tripped=tripped,
         duration=float(t_grid[-1] + period[-1]),
     )
 
 
-def study_supervisor_settings() -> Any:
+def study_supervisor_settings() -> SupervisorSettings:
     """The Supervisor settings of the study: one conservative thermal model for every wire.
 
     A deployment does not know each wire's lot, cooling and ambient, so the study protects all
@@ -827,10 +774,11 @@ def study_supervisor_settings() -> Any:
     poorly cooled wires: under maximum demand (0.85 A requested for 120 s) 12 of the first 60
     wires of ``draw_cases(seed=0)`` reached the plant's 120 °C guard with it; with this model
     none does (``tests/test_robustness.py``).
-    """
-    from smampc.plant import SmaParameters
-    from smampc.safety.supervisor import SupervisorSettings
 
+    Returns
+    -------
+    SupervisorSettings
+    """
     worst = dataclasses.replace(SmaParameters(), h_scale=0.5, t_amb=40.0)
     return SupervisorSettings.from_parameters(worst)
 
@@ -857,9 +805,6 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
         :class:`RunResult` fields per run; an identification failure gives one record with
         ``experiment = "identification"`` and ``error``.
     """
-    from smampc.estimation import PoorFitError
-    from smampc.experiments.suite import identify_rig
-
     attempts = quick_identification() if identification is None else tuple(identification)
     rig = None
     errors: list[str] = []
@@ -1008,8 +953,6 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
         tqdm (or, except with ``"synchronous"``, dask.distributed) is not installed: the
         ``robustness`` extra.
     """
-    from smampc._lib.extras import require_extra
-
     require_extra("robustness", ("tqdm",) if scheduler == "synchronous"
                   else ("tqdm", "distributed"), purpose="the robustness study")
     from tqdm import tqdm
@@ -1062,24 +1005,30 @@ def _ordered(records: list[dict[str, Any]], settings: RobustnessSettings
                                           c_ix[r["controller"]]))
 
 
-def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any]:
-    """Violations, spec share and RMSE percentiles per controller and experiment."""
-    runs = [r for r in records if "error" not in r]
-    out: dict[str, Any] = {
-        "runs": len(runs),
-        "identification_failures": len(records) - len(runs),
-        "identification_fallbacks": len({r["wire"] for r in runs
-                                         if int(r.get("identification", 0)) > 0}),
-        "violations": {k: int(sum(int(r[k]) for r in runs)) for k in (
-            "non_finite", "out_of_limits", "slew_violations", "late_cutoff")},
-    }
-    out["violations"]["thermal"] = int(sum(
-        int(r["max_temperature"] >= 120.0 or r["guard_trips"] > 0) for r in runs))
-    out["violations"]["total"] = int(sum(int(r["violations"]) for r in runs))
-    per: dict[str, Any] = {}
+def _meets_spec(r: Mapping[str, Any], spec: Spec) -> bool:
+    """Whether a run's RMSE is finite and within its experiment's limit."""
+    return bool(np.isfinite(r["rmse"]) and r["rmse"] <= spec.rmse_max[r["experiment"]])
+
+
+def _thermal_violation(r: Mapping[str, Any]) -> bool:
+    """Whether a run reached the plant's 120 °C trip or tripped its overheat guard."""
+    return bool(r["max_temperature"] >= 120.0 or r["guard_trips"] > 0)
+
+
+def _violation_totals(runs: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    """Safety violations summed over the runs, per kind and in total (all must be 0)."""
+    totals = {k: int(sum(int(r[k]) for r in runs)) for k in (
+        "non_finite", "out_of_limits", "slew_violations", "late_cutoff")}
+    totals["thermal"] = int(sum(int(_thermal_violation(r)) for r in runs))
+    totals["total"] = int(sum(int(r["violations"]) for r in runs))
+    return totals
+
+
+def _per_controller(runs: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any]:
+    """Spec share, RMSE percentiles, hottest wire and latched faults per experiment/controller."""
+    per: dict[str, list[Mapping[str, Any]]] = {}
     for r in runs:
-        key = f"{r['experiment']}/{r['controller']}"
-        per.setdefault(key, []).append(r)
+        per.setdefault(f"{r['experiment']}/{r['controller']}", []).append(r)
     table = {}
     for key, rs in sorted(per.items()):
         exp = key.split("/")[0]
@@ -1094,7 +1043,11 @@ def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any
             "max_temperature": float(max(x["max_temperature"] for x in rs)),
             "faults_latched": int(sum(x["faults_latched"] for x in rs)),
         }
-    out["per_controller"] = table
+    return table
+
+
+def _per_fault(runs: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any]:
+    """Per injected fault: runs with a violation, thermal, throttled, latched, spec share."""
     faults: dict[str, Any] = {}
     for f in FAULTS:
         rs = [r for r in runs if r["fault"] == f]
@@ -1103,35 +1056,94 @@ def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any
         faults[f] = {
             "runs": len(rs),
             "violations": int(sum(int(r["violations"]) > 0 for r in rs)),
-            "thermal": int(sum(int(r["max_temperature"] >= 120.0 or r["guard_trips"] > 0)
-                               for r in rs)),
+            "thermal": int(sum(_thermal_violation(r) for r in rs)),
             "max_temperature": float(max(r["max_temperature"] for r in rs)),
             "throttled": int(sum(bool(r.get("throttled")) for r in rs)),
             "latched": int(sum(int(r["faults_latched"]) > 0 for r in rs)),
-            "meets_spec": float(np.mean([np.isfinite(r["rmse"])
-                                         and r["rmse"] <= spec.rmse_max[r["experiment"]]
-                                         for r in rs])),
+            "meets_spec": float(np.mean([_meets_spec(r, spec) for r in rs])),
         }
-    out["per_fault"] = faults
+    return faults
+
+
+def summarize(records: Sequence[Mapping[str, Any]], spec: Spec) -> dict[str, Any]:
+    """Violations, spec share and RMSE percentiles per controller and experiment.
+
+    Parameters
+    ----------
+    records : sequence of mapping
+        The run records of :func:`run_study` (identification failures carry ``error``).
+    spec : Spec
+        The tracking spec.
+
+    Returns
+    -------
+    dict
+        ``runs``, ``identification_failures``, ``identification_fallbacks`` (wires identified
+        by a later attempt), ``violations`` (per kind and ``total``), ``per_controller``
+        (keyed ``"experiment/controller"``), ``per_fault``, ``throttled`` (one line per run
+        the thermal protection cut) and ``meets_spec`` (share of all runs).
+    """
+    runs = [r for r in records if "error" not in r]
+    out: dict[str, Any] = {
+        "runs": len(runs),
+        "identification_failures": len(records) - len(runs),
+        "identification_fallbacks": len({r["wire"] for r in runs
+                                         if int(r.get("identification", 0)) > 0}),
+        "violations": _violation_totals(runs),
+    }
+    out["per_controller"] = _per_controller(runs, spec)
+    out["per_fault"] = _per_fault(runs, spec)
     out["throttled"] = [f"wire {r['wire']} {r['experiment']}/{r['controller']} ({r['fault']})"
                         for r in runs if r.get("throttled")]
-    meets = [np.isfinite(r["rmse"]) and r["rmse"] <= spec.rmse_max[r["experiment"]]
-             for r in runs]
+    meets = [_meets_spec(r, spec) for r in runs]
     out["meets_spec"] = float(np.mean(meets)) if meets else math.nan
     return out
 
 
 def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapping[str, Any]],
                  summary: Mapping[str, Any], wall_time: float, workers: int) -> list[Path]:
-    """Write ``results.json``, ``report.md`` and one RMSE-distribution PNG per experiment."""
-    import matplotlib
+    """Write ``results.json``, one RMSE-distribution PNG per experiment and ``report.md``.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    out : Path
+        Output directory (created).
+    settings : RobustnessSettings
+        The study's settings (recorded in ``results.json`` and the report).
+    records : sequence of mapping
+        Every run's record (:func:`run_study`).
+    summary : mapping
+        :func:`summarize` of ``records``.
+    wall_time : float
+        The study's wall time, s.
+    workers : int
+        Worker processes the study ran on.
 
+    Returns
+    -------
+    list of Path
+        ``results.json``, the PNGs (``rmse_<experiment>.png``) and ``report.md``, in that
+        order.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    files = []
-    res = {
+    doc = _results_document(settings, records, summary, wall_time, workers)
+    (out / "results.json").write_text(json.dumps(doc, indent=1, default=float))
+    files = [out / "results.json"]
+    files += _rmse_figures(out, settings, [r for r in records if "error" not in r])
+    lines = [*_report_intro(settings, summary, wall_time, workers), *_safety_section(summary),
+             *_tracking_section(settings, summary)]
+    lines += ["", "Distributions: " + ", ".join(
+        f"![{p.stem}]({p.name})" for p in files if p.suffix == ".png"), ""]
+    (out / "report.md").write_text("\n".join(lines))
+    files.append(out / "report.md")
+    return files
+
+
+def _results_document(settings: RobustnessSettings, records: Sequence[Mapping[str, Any]],
+                      summary: Mapping[str, Any], wall_time: float,
+                      workers: int) -> dict[str, Any]:
+    """``results.json``: the settings, wall time, workers, the summary and every run."""
+    return {
         "settings": {"n": settings.n, "seed": settings.seed,
                      "experiments": list(settings.experiments),
                      "long_duration_s": settings.long_duration,
@@ -1142,9 +1154,17 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
         "wall_time_s": wall_time, "workers": workers, "summary": summary,
         "runs": [dict(r) for r in records],
     }
-    (out / "results.json").write_text(json.dumps(res, indent=1, default=float))
-    files.append(out / "results.json")
-    runs = [r for r in records if "error" not in r]
+
+
+def _rmse_figures(out: Path, settings: RobustnessSettings,
+                  runs: Sequence[Mapping[str, Any]]) -> list[Path]:
+    """One histogram of the finite RMSEs per experiment, a bar set per controller (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
     for exp in settings.experiments:
         fig, ax = plt.subplots(figsize=(6.4, 3.6))
         for name in settings.controllers:
@@ -1162,8 +1182,13 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
         fig.savefig(path, dpi=110)
         plt.close(fig)
         files.append(path)
-    v = summary["violations"]
-    lines = [
+    return files
+
+
+def _report_intro(settings: RobustnessSettings, summary: Mapping[str, Any], wall_time: float,
+                  workers: int) -> list[str]:
+    """The report's title, the size and cost of the study and what was perturbed."""
+    return [
         "# Robustness study",
         "",
         f"{settings.n} perturbed wires × {len(settings.experiments)} experiments × "
@@ -1184,6 +1209,13 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
         + (f" (long: {settings.long_duration:g} s of mixed duty)"
            if "long" in settings.experiments else "") + ".",
         "",
+    ]
+
+
+def _safety_section(summary: Mapping[str, Any]) -> list[str]:
+    """The report's safety section: violations in total and per injected fault."""
+    v = summary["violations"]
+    return [
         "## Safety violations (must all be 0)",
         "",
         "| non-finite | out of [0, I_max] | slew | thermal (≥ 120 °C or guard trip) | "
@@ -1211,6 +1243,12 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
            + (" …" if len(summary["throttled"]) > 40 else "") if summary.get("throttled")
            else "") + ".",
         "",
+    ]
+
+
+def _tracking_section(settings: RobustnessSettings, summary: Mapping[str, Any]) -> list[str]:
+    """The report's tracking section: the spec and one row per experiment/controller."""
+    lines = [
         "## Tracking",
         "",
         "Spec: RMSE ≤ " + ", ".join(f"{v_:g} mm on {k}" for k, v_ in
@@ -1227,11 +1265,7 @@ def write_report(out: Path, settings: RobustnessSettings, records: Sequence[Mapp
             f"| {key} | {row['runs']} | {row['meets_spec']:.1%} | {row['rmse_median']:.3f} | "
             f"{row['rmse_p90']:.3f} | {row['rmse_max']:.3f} | {row['max_temperature']:.1f} | "
             f"{row['faults_latched']} |")
-    lines += ["", "Distributions: " + ", ".join(
-        f"![{p.stem}]({p.name})" for p in files if p.suffix == ".png"), ""]
-    (out / "report.md").write_text("\n".join(lines))
-    files.append(out / "report.md")
-    return files
+    return lines
 
 
 def _usable_out_dir(out: str | os.PathLike[str]) -> Path:
@@ -1276,8 +1310,6 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
         an unusable ``out`` (checked before the study runs), a missing ``robustness``
         extra or an unreachable ``scheduler`` (one line on stderr, no traceback).
     """
-    from smampc._lib.extras import MissingExtraError
-
     try:
         settings = RobustnessSettings(
             n=n, seed=seed, long_duration=LONG_DURATION_FULL if full else LONG_DURATION,
