@@ -39,12 +39,19 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from smampc._lib.extras import MissingExtraError
+from smampc.exceptions import SettingsError
 
 __all__ = ["build_parser", "check_out_path", "main", "version"]
 
 
 def version() -> str:
-    """The installed smampc's version, from its package metadata (``smampc.__version__``)."""
+    """The installed smampc's version.
+
+    Returns
+    -------
+    str
+        ``smampc.__version__``, from the package metadata.
+    """
     from smampc import __version__
 
     return __version__
@@ -79,26 +86,31 @@ def check_out_path(name: str, value: str | os.PathLike[str]) -> Path:
     value : path
         The directory.
 
+    Returns
+    -------
+    Path
+        ``value`` as a path.
+
     Raises
     ------
-    ValueError
+    SettingsError
         Empty, an existing non-directory, or not creatable (under a file or not writable).
     """
     raw = os.fspath(value)
     if not str(raw).strip():
-        raise ValueError(f"{name}={raw!r} is empty: name the output directory explicitly")
+        raise SettingsError(f"{name}={raw!r} is empty: name the output directory explicitly")
     path = Path(raw)
     if path.exists() and not path.is_dir():
-        raise ValueError(f"{name}={raw!r} is an existing file, not a directory")
+        raise SettingsError(f"{name}={raw!r} is an existing file, not a directory")
     # nothing is created here (an invalid argument checked later must leave no trace): the
     # nearest existing ancestor must be a writable directory, so the command can create it
     probe = path.absolute()
     while not probe.exists():
         probe = probe.parent
     if not probe.is_dir():
-        raise ValueError(f"{name}={raw!r} cannot be created: {str(probe)!r} is a file")
+        raise SettingsError(f"{name}={raw!r} cannot be created: {str(probe)!r} is a file")
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise ValueError(f"{name}={raw!r} is not writable")
+        raise SettingsError(f"{name}={raw!r} is not writable")
     return path
 
 
@@ -262,7 +274,13 @@ def _add_rig_commands(add: Any) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``smampc`` command (every ``--help`` shows the defaults)."""
+    """The argument parser of the ``smampc`` command (every ``--help`` shows the defaults).
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        With one subcommand per command of the module docstring.
+    """
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = _Parser(
         prog="smampc",
@@ -342,6 +360,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``smampc`` command.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments (default: ``sys.argv[1:]``).
 
     Returns
     -------

@@ -50,13 +50,14 @@ from typing import Any
 
 import numpy as np
 
-from smampc.adaptive.controller import (
+from smampc.adaptive import (
     AdaptiveGpc,
     AdaptiveGpcSettings,
+    build_step_function,
     default_start_model,
     model_check,
 )
-from smampc.exceptions import DesignError
+from smampc.exceptions import DesignError, SettingsError, SettingsTypeError
 from smampc.model import Carima
 
 __all__ = ["Design", "DesignError", "load_design", "save_design"]
@@ -74,6 +75,13 @@ class Design:
         Tuning, limits and protection (paper defaults).
     model : Carima or None
         Start-up model; ``None``: :func:`smampc.adaptive.default_start_model` of the settings.
+
+    Raises
+    ------
+    SettingsTypeError
+        ``controller`` or ``model`` of the wrong type.
+    SettingsError
+        ``model``'s orders are not the settings', or it fails the model check.
     """
 
     controller: AdaptiveGpcSettings = dataclasses.field(default_factory=AdaptiveGpcSettings)
@@ -81,18 +89,19 @@ class Design:
 
     def __post_init__(self) -> None:
         if not isinstance(self.controller, AdaptiveGpcSettings):
-            raise TypeError(f"controller must be AdaptiveGpcSettings, got "
-                            f"{type(self.controller).__name__}")
+            raise SettingsTypeError(f"controller must be AdaptiveGpcSettings, got "
+                                    f"{type(self.controller).__name__}")
         if self.model is not None and not isinstance(self.model, Carima):
-            raise TypeError(f"model must be a Carima or None, got {type(self.model).__name__}")
+            raise SettingsTypeError(f"model must be a Carima or None, got "
+                                    f"{type(self.model).__name__}")
         if self.model is not None:
             m, c = self.model, self.controller
             if (m.na, m.nb, m.delay) != (c.na, c.nb, c.delay):
-                raise ValueError(f"model has (na, nb, delay)=({m.na}, {m.nb}, {m.delay}); the "
-                                 f"controller asks for ({c.na}, {c.nb}, {c.delay})")
+                raise SettingsError(f"model has (na, nb, delay)=({m.na}, {m.nb}, {m.delay}); "
+                                    f"the controller asks for ({c.na}, {c.nb}, {c.delay})")
             ok, reason = model_check(m, c)
             if not ok:
-                raise ValueError(f"model fails the controller's model check: {reason}")
+                raise SettingsError(f"model fails the controller's model check: {reason}")
 
     @property
     def start_model(self) -> Carima:
@@ -100,17 +109,35 @@ class Design:
         return default_start_model(self.controller) if self.model is None else self.model
 
     def make_controller(self) -> AdaptiveGpc:
-        """A fresh :class:`~smampc.adaptive.AdaptiveGpc` of this design."""
+        """A fresh controller of this design.
+
+        Returns
+        -------
+        AdaptiveGpc
+            Started from :attr:`start_model` with the design's settings.
+        """
         return AdaptiveGpc(self.start_model, self.controller)
 
     def step_function(self) -> tuple[Any, dict[str, Any]]:
-        """The design's step as a CasADi Function and manifest (what ``codegen`` compiles)."""
-        from smampc.adaptive.controller import build_step_function
+        """The design's step as a CasADi Function and manifest (what ``codegen`` compiles).
 
+        Returns
+        -------
+        step : casadi.Function
+            One sample of the adaptive controller (:func:`smampc.adaptive.build_step_function`).
+        manifest : Manifest
+            Its state, parameter and diagnostic layout and initial state.
+        """
         return build_step_function(self.controller, self.start_model)
 
     def to_toml(self) -> str:
-        """This design as TOML text (see the module docstring)."""
+        """This design as TOML text (see the module docstring).
+
+        Returns
+        -------
+        str
+            The ``[controller]`` table and, with a model, the ``[model]`` table.
+        """
         doc: dict[str, Any] = {"controller": _to_table(self.controller)}
         if self.model is not None:
             m = self.model
@@ -120,9 +147,27 @@ class Design:
 
 
 def save_design(design: Design, path: str | os.PathLike[str]) -> Path:
-    """Write ``design`` to ``path`` as TOML; returns the path."""
+    """Write ``design`` to ``path`` as TOML (UTF-8).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    path : path
+        The file (overwritten).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    SettingsTypeError
+        ``design`` is not a :class:`Design`.
+    """
     if not isinstance(design, Design):
-        raise TypeError(f"design must be a Design, got {type(design).__name__}")
+        raise SettingsTypeError(f"design must be a Design, got {type(design).__name__}")
     out = Path(path)
     out.write_text(design.to_toml(), encoding="utf-8")
     return out
@@ -130,6 +175,15 @@ def save_design(design: Design, path: str | os.PathLike[str]) -> Path:
 
 def load_design(path: str | os.PathLike[str]) -> Design:
     """Read a design written by :func:`save_design` (or by hand).
+
+    Parameters
+    ----------
+    path : path
+        The TOML file.
+
+    Returns
+    -------
+    Design
 
     Raises
     ------
@@ -146,7 +200,24 @@ def load_design(path: str | os.PathLike[str]) -> Design:
 
 
 def loads_design(text: str, *, source: str = "<string>") -> Design:
-    """:func:`load_design` from TOML text."""
+    """:func:`load_design` from TOML text.
+
+    Parameters
+    ----------
+    text : str
+        The TOML text.
+    source : str
+        Where it came from, for the messages.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        Not TOML, an unknown table or key, or a value the settings refuse.
+    """
     toml = _toml_module()
     try:
         doc = toml.loads(text)

@@ -64,6 +64,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_array, check_int, check_range
+from smampc.exceptions import SettingsError
 from smampc.metrics import compute_metrics
 from smampc.plant import PlantModel, SmaActuator, SmaParameters, casadi_model
 from smampc.sim import Reference, SimResult
@@ -84,9 +85,9 @@ class BoundSettings:
         Samples per piecewise-constant current block (1 = a free current every Ts).
     smoothing : float
         Branch-blend width of :func:`smampc.plant.casadi_model`, W/m (> 0). 0.01 W/m
-        (≈ 0.1 % of the heating power at 0.85 A) kept the smoothed model within a few µm of
-        the plant with the same (Duhem) kinetics along the optimum (measured: 3.849 vs
-        3.856 µm RMSE on the quick 80 s sine; 0.05 W/m left 6–7 µm, which IPOPT exploited).
+        (≈ 0.1 % of the heating power at 0.85 A) keeps the smoothed model within a few µm of
+        the plant with the same (Duhem) kinetics along the optimum; a wider blend leaves a
+        mismatch that IPOPT exploits.
     move_weight : float
         ρ, regularisation of block-to-block current moves, mm²/A² (≥ 0, tiny).
     max_iter : int
@@ -199,7 +200,15 @@ class BoundResult:
     metrics: dict[str, float] = field(repr=False)
 
     def summary(self) -> dict[str, Any]:
-        """JSON-friendly numbers and status."""
+        """JSON-friendly numbers and status.
+
+        Returns
+        -------
+        dict
+            The RMSEs (mm: re-simulated measured and true position, optimisation model,
+            warm start, optimiser's own), solver status, success, iterations, wall time (s)
+            and the reported ``source``.
+        """
         return {
             "rmse_mm": self.rmse_mm,
             "rmse_position_mm": self.rmse_position_mm,
@@ -592,15 +601,28 @@ class MultiStartBound:
     def best(self, exclude: str | tuple[str, ...] = ()) -> tuple[str, BoundResult]:
         """The start with the lowest re-simulated RMSE, among those not in ``exclude``.
 
+        Parameters
+        ----------
+        exclude : str or tuple of str
+            Start names left out.
+
+        Returns
+        -------
+        name : str
+            The start's name.
+        result : BoundResult
+            Its bound.
+
         Raises
         ------
-        ValueError
+        SettingsError
             If every start is excluded.
         """
         ex = (exclude,) if isinstance(exclude, str) else tuple(exclude)
         left = {k: v for k, v in self.starts.items() if k not in ex}
         if not left:
-            raise ValueError(f"exclude={ex!r} leaves none of the starts {tuple(self.starts)}")
+            raise SettingsError(f"exclude={ex!r} leaves none of the starts "
+                                f"{tuple(self.starts)}")
         name = min(left, key=lambda k: left[k].rmse_mm)
         return name, left[name]
 
@@ -623,18 +645,52 @@ class MultiStartBound:
         return float(min(v)), float(max(v))
 
     def bound_for(self, controller: str) -> tuple[str, BoundResult]:
-        """The bound a controller's ratio is taken against: the best start that is **not**
-        that controller's own applied current (an optimiser that cannot improve a start
-        would otherwise make the ratio 1 by construction)."""
+        """The bound a controller's ratio is taken against.
+
+        The best start that is **not** that controller's own applied current (an optimiser
+        that cannot improve a start would otherwise make the ratio 1 by construction).
+
+        Parameters
+        ----------
+        controller : str
+            The controller's name (the name of its warm start, if it was one).
+
+        Returns
+        -------
+        name : str
+            The start the bound came from.
+        result : BoundResult
+        """
         return self.best(exclude=controller)
 
     def ratio(self, controller: str, rmse_mm: float) -> float:
-        """``rmse_mm`` over :meth:`bound_for` ``(controller)``'s RMSE (NaN if that is 0)."""
+        """A controller's RMSE as a ratio to the bound it is taken against.
+
+        Parameters
+        ----------
+        controller : str
+            The controller's name (:meth:`bound_for`).
+        rmse_mm : float
+            The controller's RMSE, mm.
+
+        Returns
+        -------
+        float
+            ``rmse_mm`` over :meth:`bound_for` ``(controller)``'s RMSE (NaN if that is 0).
+        """
         b = self.bound_for(controller)[1].rmse_mm
         return rmse_mm / b if b > 0.0 else math.nan
 
     def summary(self) -> dict[str, Any]:
-        """JSON-friendly: best, spread, noise floor, wall time and every start's numbers."""
+        """JSON-friendly: best, spread, noise floor, wall time and every start's numbers.
+
+        Returns
+        -------
+        dict
+            ``rmse_mm``, ``success``, ``best_start``, ``spread_mm``, ``noise_floor_mm``,
+            ``window_s`` (``None`` for an open end), ``wall_time_s``, ``settings`` and
+            ``starts`` (:meth:`BoundResult.summary` per start).
+        """
         name, b = self.best()
         lo, hi = self.spread_mm
         return {

@@ -157,6 +157,21 @@ def bound_study_main(out: Path, *, seed: int = 0, quick: bool = False,
                      fallback: bool = True) -> int:
     """``smampc bound``: run :func:`bound_study`, write ``bound.json`` and ``bound.md``.
 
+    Parameters
+    ----------
+    out : Path
+        Output directory (created).
+    seed : int
+        Sensor-noise seed (≥ 0).
+    quick : bool
+        The suite's shortened runs.
+    block : int, optional
+        Samples per current block for every experiment, 1 … 10⁴ (default: the study's).
+    max_iter : int, optional
+        IPOPT iterations per start, 1 … 10⁵ (default: the study's).
+    fallback : bool
+        Report a start's warm start where it re-simulates better than the optimiser's answer.
+
     Returns
     -------
     int

@@ -65,11 +65,19 @@ class StartFromHold:
 
     Parameters
     ----------
-    inner : AdaptiveGpc or Pid
+    inner : AdaptiveGpc, Gpc, ConstrainedGpc or Pid
+        The controller started at the hold.
     u0 : float
-        Hold current, A.
+        Hold current, A (≥ 0).
     name : str
         Label (``"gpc"``, ``"cgpc"``, ``"pid"``).
+
+    Raises
+    ------
+    SettingsTypeError
+        ``inner`` is none of the above.
+    SettingsError
+        ``u0`` negative.
     """
 
     def __init__(self, inner: AdaptiveGpc | Pid | Gpc | ConstrainedGpc, u0: float, *,
@@ -101,7 +109,20 @@ class StartFromHold:
         return (self.u0, math.inf)
 
     def step(self, y: float, w_future: FloatArray) -> float:
-        """One sample of the inner controller (A)."""
+        """One sample of the inner controller.
+
+        Parameters
+        ----------
+        y : float
+            Measured position, mm.
+        w_future : ndarray, shape (horizon + 1,)
+            Reference preview ``w_future[k] = r(t + k·Ts)``, mm.
+
+        Returns
+        -------
+        float
+            The current command, A.
+        """
         return float(self.inner.step(y, w_future))
 
     @property
@@ -120,7 +141,13 @@ class StartFromHold:
         return None if isinstance(self.inner, Pid) else self.inner.model
 
     def track(self, u_applied: float) -> None:
-        """Forward the applied current to the anti-windup (no-op for the adaptive GPC)."""
+        """Forward the applied current to the anti-windup (no-op for the adaptive GPC).
+
+        Parameters
+        ----------
+        u_applied : float
+            The current the drive applied, A.
+        """
         if not isinstance(self.inner, AdaptiveGpc):
             self.inner.track(u_applied)
 
@@ -139,13 +166,20 @@ def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None 
     Parameters
     ----------
     name : {"gpc", "cgpc", "pid", "pmpc"}
+        The controller (module docstring).
     rig : IdentifiedRig
+        The identification it is designed from.
     params : SmaParameters, optional
         For the current limit ``i_max`` (default ``rig.params``).
 
+    Returns
+    -------
+    StartFromHold or PhysicsMpc
+        A controller with ``reset()``/``step(y, w_future)``, started at the hold current.
+
     Raises
     ------
-    ValueError
+    SettingsError
         Unknown name.
     """
     p = rig.params if params is None else params

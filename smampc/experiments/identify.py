@@ -135,6 +135,13 @@ class IdentificationSettings:
         (s) of ``"pulses"`` and of the validation record.
     validation_samples : int
         Length of the validation record (samples of Ts).
+
+    Raises
+    ------
+    SettingsError
+        A value outside its range (the message names the field, the value and the range),
+        ``validation_seed == pulse_seed``, or a ``(lo, hi)`` range that is not
+        ``0 < lo <= hi``.
     """
 
     hold_position: float = HOLD_POSITION
@@ -169,7 +176,7 @@ class IdentificationSettings:
         put("hold_position", check_range("hold_position", self.hold_position, 0.0, 10.0,
                                          lo_open=True))
         if self.excitation not in EXCITATIONS:
-            raise ValueError(f"excitation={self.excitation!r} is outside the allowed set "
+            raise SettingsError(f"excitation={self.excitation!r} is outside the allowed set "
                              f"{set(EXCITATIONS)}")
         put("amplitude_fraction", check_range("amplitude_fraction", self.amplitude_fraction,
                                               0.0, 2.0, lo_open=True))
@@ -185,14 +192,14 @@ class IdentificationSettings:
         put("pulse_seed", check_int("pulse_seed", self.pulse_seed, 0))
         put("validation_seed", check_int("validation_seed", self.validation_seed, 0))
         if self.validation_seed == self.pulse_seed:
-            raise ValueError(f"validation_seed={self.validation_seed} equals pulse_seed: the "
+            raise SettingsError(f"validation_seed={self.validation_seed} equals pulse_seed: the "
                              "validation record must not be the identification record")
         put("validation_samples", check_int("validation_samples", self.validation_samples,
                                             100, 10**6))
         for name in ("pulse_amplitude", "heat_time", "cool_time", "rest_time"):
             v = tuple(float(x) for x in getattr(self, name))
             if len(v) != 2 or not 0.0 < v[0] <= v[1]:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be (lo, hi) with "
+                raise SettingsError(f"{name}={getattr(self, name)!r} must be (lo, hi) with "
                                  "0 < lo <= hi")
             put(name, v)
 
@@ -298,7 +305,17 @@ def in_band_gain(initial_params: SmaParameters, hold_current: float, *,
     step : float
         A, in (0, 0.1].
     duration : float
-        s, > 0.
+        s, in (0, 3600].
+
+    Returns
+    -------
+    float
+        ``(x(duration) − x(0)) / step``, mm/A, of the true contraction x.
+
+    Raises
+    ------
+    SettingsError
+        ``step`` or ``duration`` outside its range.
     """
     step = check_range("step", step, 0.0, 0.1, lo_open=True)
     duration = check_range("duration", duration, 0.0, 3600.0, lo_open=True)
@@ -310,7 +327,21 @@ def in_band_gain(initial_params: SmaParameters, hold_current: float, *,
 
 def default_gpc_settings(params: SmaParameters, ident: IdentificationSettings
                          ) -> AdaptiveGpcSettings:
-    """The paper's tuning with the rig's limits and sample time."""
+    """The paper's tuning with the rig's limits and sample time.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The rig: ``dt`` (s) and ``i_max`` (A).
+    ident : IdentificationSettings
+        The model orders ``na``, ``nb`` and dead time ``delay``.
+
+    Returns
+    -------
+    AdaptiveGpcSettings
+        The paper's defaults (N1 = 4, N2 = 20, Nu = 7, λ = 0.25, forgetting 0.98) with those
+        orders, ``dt`` and the current limits ``0 … i_max``.
+    """
     return AdaptiveGpcSettings(na=ident.na, nb=ident.nb, delay=ident.delay, dt=params.dt,
                                u_min=0.0, u_max=params.i_max)
 
@@ -543,13 +574,30 @@ def fit_in_gain_box(fit: ArxFit, u: FloatArray, y: FloatArray, gs: AdaptiveGpcSe
 
     On a wire with return-point memory the position at a constant current depends on the
     history, not on the current, so the unconstrained equation-error fit of a record that
-    crosses both branches has a static gain near zero (measured: −0.015 … 0.04 mm/A on the
-    default record) although its responses over the first seconds are right. If the fit's
-    ``sign·B(1)/A(1)`` is outside ``[dc_gain_min, dc_gain_max]`` (the box the adaptive
-    controller's projection keeps θ in online), the fit is repeated with the linear equality
-    ``sign·B(1) = g·A(1)``, ``g`` the nearer edge moved :data:`GAIN_BOX_MARGIN` inside:
+    crosses both branches has a static gain near zero although its responses over the first
+    seconds are right. If the fit's ``sign·B(1)/A(1)`` is outside
+    ``[dc_gain_min, dc_gain_max]`` (the box the adaptive controller's projection keeps θ in
+    online), the fit is repeated with the linear equality ``sign·B(1) = g·A(1)``, ``g`` the
+    nearer edge moved :data:`GAIN_BOX_MARGIN` inside:
     ``θ_c = θ − M c (cᵀ M c)⁻¹ (cᵀ θ − g)``, ``M = (ΦᵀΦ)⁻¹`` (∝ the fit's covariance),
-    the least-squares solution under that constraint.
+    the least-squares solution of eq. 15's regression under that constraint.
+
+    Parameters
+    ----------
+    fit : ArxFit
+        The unconstrained :func:`~smampc.identification.batch_arx` fit of ``(u, y)``.
+    u : ndarray, shape (n,)
+        The record's current, A.
+    y : ndarray, shape (n,)
+        The record's measured position, mm.
+    gs : AdaptiveGpcSettings
+        ``gain_sign``, ``dc_gain_min`` and ``dc_gain_max`` (mm/A): the model check's box.
+
+    Returns
+    -------
+    ArxFit
+        ``fit`` itself if its DC gain is inside the box (or ``A(1) ≤ 0``); otherwise the
+        constrained fit, its residuals and fits (one-step and free-run NRMSE) on ``(u, y)``.
     """
     m = fit.model
     sign = float(gs.gain_sign)

@@ -102,7 +102,18 @@ def _close(fig: Any) -> None:
 
 
 def preview_seconds(result: SimResult) -> float:
-    """The reference preview the run's controller saw beyond t, s (``horizon · dt``)."""
+    """The reference preview the run's controller saw beyond t.
+
+    Parameters
+    ----------
+    result : SimResult
+        A run; its metadata's ``controller_horizon`` (samples, 0 if absent).
+
+    Returns
+    -------
+    float
+        ``horizon · dt``, s.
+    """
     return float(result.metadata.get("controller_horizon", 0)) * result.dt
 
 
@@ -385,9 +396,22 @@ def _current_panels(axes: Sequence[Any], results: Mapping[str, SimResult],
 def plot_theta(result: SimResult, *, title: str | None = None, fig: Any = None) -> Any:
     """θ(t) of a run, one panel per parameter (3 columns), metric window shaded.
 
+    Parameters
+    ----------
+    result : SimResult
+        A run that logged θ (``theta_*`` diagnostics: the RLS estimate, eq. 13).
+    title : str, optional
+        Figure title.
+    fig : matplotlib.figure.Figure, optional
+        Draw into this figure (cleared first).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
     Raises
     ------
-    ValueError
+    SettingsError
         If the run logged no θ (e.g. a PID).
     """
     names, theta = result.theta()
@@ -422,8 +446,22 @@ def plot_temperature(results: Mapping[str, SimResult], *, t_limit: float | None 
     Parameters
     ----------
     results : mapping of str to SimResult
+        Runs by controller name.
     t_limit : float, optional
         A temperature limit drawn in every panel (°C), e.g. the plant's overheat guard.
+    title : str, optional
+        Figure title.
+    fig : matplotlib.figure.Figure, optional
+        Draw into this figure (cleared first).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    SettingsError
+        ``results`` is empty.
     """
     if not results:
         raise SettingsError("results is empty: give at least one SimResult")
@@ -457,7 +495,18 @@ def _preview_sentence(suite: Suite) -> str:
 
 
 def figure_captions(suite: Suite) -> dict[str, str]:
-    """Caption of each figure of :func:`write_figures`, by file stem."""
+    """Caption of each figure of :func:`write_figures`, by file stem.
+
+    Parameters
+    ----------
+    suite : Suite
+        The suite's results (the captions name each controller's preview).
+
+    Returns
+    -------
+    dict of str to str
+        ``stem → caption``.
+    """
     pv = _preview_sentence(suite)
     win = "The shaded band is the metric window (where the RMSE is computed)."
     return {
@@ -500,11 +549,16 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",))
     list of Path
         Every file written, figure by figure in the order of the module docstring (formats
         in the order given).
+
+    Raises
+    ------
+    SettingsError
+        ``formats`` empty or with a format not in :data:`FIGURE_FORMATS`.
     """
     fmts = tuple(formats)
     bad = [f for f in fmts if f not in FIGURE_FORMATS]
     if bad or not fmts:
-        raise ValueError(f"formats={list(fmts)!r}: each must be one of {FIGURE_FORMATS}")
+        raise SettingsError(f"formats={list(fmts)!r}: each must be one of {FIGURE_FORMATS}")
     out = Path(out)
     paths: list[Path] = []
     i_max = float(suite.rig.params.i_max)

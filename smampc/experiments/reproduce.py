@@ -121,6 +121,16 @@ def run_suite(
         Without ``bound_settings``: the short bound configuration :data:`QUICK_BOUND` from
         the :data:`QUICK_STARTS` only — an achievable tracking, a weaker upper estimate of the
         best one than the default configuration.
+
+    Returns
+    -------
+    Suite
+        The rig, every run and its metrics, the bounds, the fairness check, stage times.
+
+    Raises
+    ------
+    IdentificationError
+        The identified model fails the model check (:func:`~smampc.experiments.identify_rig`).
     """
     say = _quiet if progress is None else progress
     names = tuple(EXPERIMENTS) if experiments is None else experiments
@@ -201,6 +211,19 @@ def bound_problems(names: tuple[str, ...], *, quick: bool
     rise is over when the suite's window opens at the step time — its bound there is the
     sensor-noise floor and says nothing about the rise; from t = 0 the early heating is
     paid for and the bound measures how fast the wire can follow the step.
+
+    Parameters
+    ----------
+    names : tuple of str
+        Experiments (keys of :data:`~smampc.experiments.EXPERIMENTS`).
+    quick : bool
+        The shortened runs' durations.
+
+    Returns
+    -------
+    dict
+        ``key → (experiment, reference, duration s, metric window (t0, t1) s)``; the keys
+        are the experiments and :data:`STEP_FROM_0`.
     """
     out: dict[str, tuple[str, Reference, float, tuple[float, float]]] = {}
     for name in names:
@@ -234,6 +257,17 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
         ``"pulses"``), controller names, ``"controllers"`` (every controller) or ``"best"``
         (the controller with the lowest RMSE on that experiment).
     progress : callable, optional
+        ``progress(message)`` before and after each bound and per start.
+
+    Returns
+    -------
+    dict of str to MultiStartBound
+        By the keys of :func:`bound_problems`.
+
+    Raises
+    ------
+    SettingsError
+        A name in ``starts`` that is none of the above.
     """
     say = _quiet if progress is None else progress
     rig = suite.rig
@@ -256,7 +290,7 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
             elif st in per:
                 chosen[st] = suite.results[name][st].current
             else:
-                raise ValueError(f"starts contains {st!r}: not one of {tuple(heur)}, "
+                raise SettingsError(f"starts contains {st!r}: not one of {tuple(heur)}, "
                                  f"{tuple(per)}, 'controllers', 'best'")
         say(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block {bs.block}, "
             f"max_iter {bs.max_iter}")
@@ -286,6 +320,26 @@ def pi_anchor_rmse(rig: IdentifiedRig, kp: float, ki: float, period: float, *,
     ``ki`` (A/(mm s)) — continuous-time parallel gains, so they carry over between sample
     times — with the rig's limits and back-calculation anti-windup, started at the hold
     current.
+
+    Parameters
+    ----------
+    rig : IdentifiedRig
+        The wire (its common initial state) and hold current.
+    kp, ki : float
+        PI gains, A/mm and A/(mm s).
+    period : float
+        Sine period, s.
+    dt : float
+        Sample time, s.
+    amplitude : float
+        Sine amplitude, mm.
+    seed : int
+        Sensor-noise seed.
+
+    Returns
+    -------
+    float
+        RMSE of the measured position over the second period, mm.
     """
     p = dataclasses.replace(rig.initial_params, dt=dt)
     pid = Pid(kp, ki, 0.0, dt=dt, u_min=0.0, u_max=p.i_max)
@@ -303,6 +357,19 @@ def fairness_check(suite: Suite, *, quick: bool = False) -> dict[str, Any]:
     * ``staircase`` (full runs only): the earlier staircase identification's model DC gain,
       its Ms-designed PI and that PI's RMSE on ``step`` and ``sine80`` — the crippled
       baseline this identification replaced.
+
+    Parameters
+    ----------
+    suite : Suite
+        The suite (its rig, PID design and seed).
+    quick : bool
+        Skip the staircase comparison (an identification and two runs).
+
+    Returns
+    -------
+    dict
+        ``anchor[period] = {rmse_mm, quoted_mm}`` and, on full runs, ``staircase``
+        (DC gain mm/A, Kp, Ki, Ms, margins, RMSE per experiment mm).
     """
     rig = suite.rig
     d = rig.pid_design
@@ -332,6 +399,16 @@ def suite_metadata(suite: Suite) -> dict[str, Any]:
 
     The tuning records the adaptive controllers' settings, the PID's gains, the
     identification settings and each controller's reference preview (s).
+
+    Parameters
+    ----------
+    suite : Suite
+        The suite.
+
+    Returns
+    -------
+    dict
+        The run record (versions, git commit, run id, seed, quick, tuning).
     """
     rig = suite.rig
     d = rig.pid_design
@@ -356,6 +433,18 @@ def metrics_document(suite: Suite, run: dict[str, Any] | None = None) -> dict[st
     (``bound_for_ratio``: that start and its RMSE), and ``below_bound`` (true when the
     controller beats it: then the bound is no limit); the step also has
     ``bound_from_0s`` (window from t = 0).
+
+    Parameters
+    ----------
+    suite : Suite
+        The suite.
+    run : dict, optional
+        The run record.
+
+    Returns
+    -------
+    dict
+        JSON-safe (no NaN or ±∞), the content of ``metrics.json``.
     """
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
@@ -386,8 +475,20 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     updated with ``run`` (``smampc reproduce`` passes its id, seed, version and times; its
     ``id`` is the run id), becomes the ``"run"`` entry of ``metrics.json``, the "Run" section
     and the last line of ``report.md``, and ``run_id`` in the metadata of every per-run
-    JSON. ``formats``: figure formats (``"png"``, ``"svg"``, ``"pdf"``). ``metrics.json`` is
-    written last.
+    JSON. ``metrics.json`` is written last.
+
+    Parameters
+    ----------
+    suite : Suite
+        The suite's results.
+    out : Path
+        Output directory (created).
+    progress : callable, optional
+        ``progress(message)`` when done.
+    run : dict, optional
+        The run record's updates (``smampc reproduce``'s id, seed, version and times).
+    formats : tuple of {"png", "svg", "pdf"}
+        Figure formats.
     """
     say = _quiet if progress is None else progress
     t0 = time.perf_counter()

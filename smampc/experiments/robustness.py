@@ -25,20 +25,16 @@ Experiments (a subset of :data:`smampc.experiments.EXPERIMENTS`, at their ``quic
 The 80 s sine and the pulse are left out: they test the same tracking at lower speed (the 20 s
 sine is the harder one) and would triple the cost of a run.
 
-What each wire runs (and what it costs; measured, one core, machine shared with other jobs)
--------------------------------------------------------------------------------------------
+What each wire runs (the README gives the measured cost)
+---------------------------------------------------------
 1. :func:`smampc.experiments.identify_rig` with :func:`quick_identification` (30 s settles,
    the default PRBS over 800 samples, and if its model fails the check the staircase over
    600; otherwise the experiments' own pipeline: three settling-current bisections, batch
-   ARX, model check, the Ms-constrained PID design): ≈ 0.9 s (≈ 2 s with the fallback), half
-   of it the PID design, most of the rest the 3 × 17 settling simulations.
+   ARX, model check, the Ms-constrained PID design); the PID design and the 3 × 17 settling
+   simulations dominate its cost.
 2. 2 experiments × 3 controllers = 6 closed-loop runs, 1 650 samples in all, each sample a
    Python plant step, the Supervisor and the controller (the adaptive GPCs as compiled C via
-   ctypes): ≈ 0.2 s.
-
-So ≈ 1.1 s per wire without the ``long`` experiment, ≈ 5.5 runs/s on one worker; the
-``long`` runs (3 × 1 200 samples at CI size, 3 × 6 000 with ``--full``) add ≈ 0.5 s per minute
-of run and controller.
+   ctypes); the ``long`` runs add 3 × 1 200 samples at CI size, 3 × 6 000 with ``--full``.
 
 Controllers (all behind a :class:`~smampc.safety.Supervisor` built from the *nominal* wire)
 --------------------------------------------------------------------------------------------
@@ -78,9 +74,9 @@ slew, 8.5 A/s = the whole 0 … 0.85 A range per 0.1 s sample, this checks the w
 arithmetic rather than a binding limit: the wire's ≈ 5 s thermal time constant filters
 current steps, so the default leaves them free); wire temperature at or above the trip (the
 plant's 120 °C cut-off) or a plant overheat-guard trip; a disconnect not answered by zero
-current within 3 samples. The study's experiments heat the wires moderately (≈ 73–79 °C
-peak); the thermal protection under maximum demand is tested separately
-(``tests/test_robustness.py``, ``tests/test_soak.py``).
+current within 3 samples. The study's experiments heat the wires moderately (the report
+gives each run's peak temperature); the thermal protection under maximum demand is tested
+separately (``tests/test_robustness.py``, ``tests/test_soak.py``).
 
 Tracking spec (:class:`Spec`, reported as a share of runs): RMSE of the true position
 ≤ 0.35 mm on ``step`` and ≤ 0.45 mm on ``sine20``, over the experiment's metric window of
@@ -340,16 +336,13 @@ def quick_identification() -> tuple[Any, ...]:
 
     1. the experiments' default PRBS from the bottom of the transformation band
        (800 samples);
-    2. if that model fails the check (measured: 4 of 16 perturbed wires at 800 samples, 14 of
-       16 at the default 1200 samples and 100 s settles — the PRBS misses the band of a
-       shifted wire), the PRBS-timed staircase through the band (0.7 → 4.3 mm, clock 30,
-       600 samples), what :class:`~smampc.experiments.IdentificationError` advises a user to
-       do.
+    2. if that model fails the check (the PRBS misses the band of a shifted wire), the
+       PRBS-timed staircase through the band (0.7 → 4.3 mm, clock 30, 600 samples), what
+       :class:`~smampc.experiments.IdentificationError` advises a user to do.
 
     The bisections dominate the cost of a wire (3 × 17 settling simulations); at 30 s the
-    settled currents differ by ≈ 1–3 % from the 100 s ones (measured on three perturbed
-    wires: 0.2817 → 0.2906 A at h_scale 0.63), i.e. the wire starts the experiments still
-    drifting slowly — a disturbance the controllers reject.
+    settled currents differ by a few per cent from the 100 s ones, i.e. the wire starts the
+    experiments still drifting slowly — a disturbance the controllers reject.
 
     Returns
     -------
@@ -365,7 +358,13 @@ def quick_identification() -> tuple[Any, ...]:
 
 @dataclass(frozen=True)
 class Spec:
-    """Tracking spec of the study: RMSE limits (mm) per experiment over its metric window."""
+    """Tracking spec of the study: RMSE limits (mm) per experiment over its metric window.
+
+    Parameters
+    ----------
+    rmse_max : mapping of str to float
+        RMSE limit of the true position per experiment, mm (> 0).
+    """
 
     rmse_max: Mapping[str, float] = field(
         default_factory=lambda: {"step": 0.35, "sine20": 0.45, "long": 0.45}
@@ -466,7 +465,36 @@ class WireCase:
 
 @dataclass(frozen=True)
 class RunResult:
-    """Outcome of one (wire, experiment, controller) run; plain numbers (JSON-ready)."""
+    """Outcome of one (wire, experiment, controller) run; plain numbers (JSON-ready).
+
+    Attributes
+    ----------
+    wire : int
+        :attr:`WireCase.index`.
+    experiment, controller, fault : str
+        What ran, and the wire's injected fault.
+    rmse : float
+        RMSE of the true position over the metric window, mm (NaN: no run).
+    max_temperature : float
+        Hottest wire temperature of the run, °C.
+    guard_trips : int
+        Plant overheat-guard trips.
+    non_finite, out_of_limits, slew_violations, late_cutoff : int
+        Samples with a non-finite command, a command outside ``[0, I_max]``, a rise faster
+        than the Supervisor's slew, a disconnect not answered by 0 A within 3 samples.
+    faults_latched : int
+        Faults the Supervisor latched.
+    samples : int
+        Samples of the run.
+    h_scale, t_amb : float
+        The wire's convection scale and ambient (°C).
+    wall_time : float
+        s.
+    derated, tripped : int
+        Samples the thermal protection derated or tripped the command.
+    duration : float
+        Simulated length of the run, s.
+    """
 
     wire: int
     experiment: str
@@ -539,6 +567,15 @@ class MixedDuty(Reference):
     40 s period; then again. Long runs exercise what short ones cannot: the estimator's
     covariance over many minutes, the thermal estimate's drift, the fault latches at
     minute 5 rather than second 5. Metric window: from the first change (one ``segment``).
+
+    Parameters
+    ----------
+    offset : float
+        Centre position, mm.
+    amplitude : float
+        Hold offset and sine amplitude, mm.
+    segment : float
+        Length of each segment, s.
     """
 
     offset: float = 2.5
@@ -555,6 +592,13 @@ class MixedDuty(Reference):
         return np.asarray(out, dtype=float)
 
     def window(self) -> tuple[float, float]:
+        """Metric window from the first change, s.
+
+        Returns
+        -------
+        (float, float)
+            ``(segment, inf)``.
+        """
         return (self.segment, math.inf)
 
 
@@ -771,9 +815,9 @@ def study_supervisor_settings() -> SupervisorSettings:
     of them with the worst-case model of :class:`~smampc.safety.ThermalModel`'s "remedy 2":
     the nominal wire with ``h_scale = 0.5`` (the study's poorest cooling) at 40 °C (its
     hottest ambient). A model of the nominal wire (25 °C, ``h_scale`` 1) under-estimates the
-    poorly cooled wires: under maximum demand (0.85 A requested for 120 s) 12 of the first 60
-    wires of ``draw_cases(seed=0)`` reached the plant's 120 °C guard with it; with this model
-    none does (``tests/test_robustness.py``).
+    poorly cooled wires: under maximum demand (0.85 A requested for 120 s) some of the wires
+    of ``draw_cases(seed=0)`` reach the plant's 120 °C guard with it; with this model none
+    does (``tests/test_robustness.py``).
 
     Returns
     -------
@@ -949,6 +993,11 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
         ``scheduler`` is not an address, or no Dask scheduler answered there within
         ``connect_timeout`` (a server that accepts the connection but is not a Dask
         scheduler included).
+
+    Returns
+    -------
+    list of dict
+        Every run's record (:func:`run_case`), in (wire, experiment, controller) order.
     smampc._lib.extras.MissingExtraError
         tqdm (or, except with ``"synchronous"``, dask.distributed) is not installed: the
         ``robustness`` extra.
@@ -1300,8 +1349,26 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
                     controllers: Sequence[str] = CONTROLLERS) -> int:
     """The ``smampc robustness`` command: run the study and write the report.
 
-    ``full=True`` (``--full``) runs the ``long`` experiment at its full size
-    (:data:`LONG_DURATION_FULL`, 10 minutes) instead of the CI size (:data:`LONG_DURATION`).
+    Parameters
+    ----------
+    n : int
+        Number of perturbed wires (≥ 1).
+    out : Path
+        Output directory (checked before the study runs, created by :func:`write_report`).
+    scheduler : str or None
+        Dask scheduler address, ``"synchronous"``, or None for a local cluster
+        (:func:`run_study`).
+    workers : int
+        Local worker processes (≥ 1).
+    seed : int
+        Master seed (≥ 0).
+    connect_timeout : float
+        Seconds to wait for ``scheduler`` (> 0).
+    full : bool
+        Run the ``long`` experiment at its full size (:data:`LONG_DURATION_FULL`, 10 minutes)
+        instead of the CI size (:data:`LONG_DURATION`).
+    controllers : sequence of str
+        Subset of :data:`AVAILABLE_CONTROLLERS`.
 
     Returns
     -------

@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from smampc._lib.validation import check_range
+from smampc.exceptions import SettingsTypeError
 from smampc.sim import Pulse, Reference, Sine, Step
 
 __all__ = ["EXPERIMENTS", "HOLD_POSITION", "ExperimentSpec"]
@@ -73,7 +74,7 @@ class ExperimentSpec:
                            check_range("quick_duration", self.quick_duration, 0.0,
                                        self.duration, lo_open=True))
         if not isinstance(self.reference, Reference):
-            raise TypeError(f"reference={self.reference!r} must be a smampc.sim.Reference")
+            raise SettingsTypeError(f"reference={self.reference!r} must be a smampc.sim.Reference")
 
     @property
     def window(self) -> tuple[float, float]:
@@ -81,7 +82,18 @@ class ExperimentSpec:
         return self.reference.window()
 
     def run_duration(self, quick: bool) -> float:
-        """Duration of a run, s."""
+        """Duration of a run.
+
+        Parameters
+        ----------
+        quick : bool
+            The shortened run.
+
+        Returns
+        -------
+        float
+            ``quick_duration`` if ``quick`` else ``duration``, s.
+        """
         return self.quick_duration if quick else self.duration
 
     @property
