@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from smampc.adaptive import AdaptiveGpc
+from smampc.codegen import compiled_initial_state
 from smampc.experiments.robustness import (
     CONTROLLERS,
     FAULTS,
     RobustnessSettings,
-    compiled_initial_state,
     draw_cases,
     robustness_main,
     run_case,

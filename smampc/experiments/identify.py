@@ -371,6 +371,7 @@ def identify_rig(
     seed : int
         Sensor-noise seed of the identification run (≥ 0).
     settings : IdentificationSettings, optional
+        The identification experiment (default ``IdentificationSettings()``).
     gpc_settings : AdaptiveGpcSettings, optional
         Settings the model is checked against (default: the paper's tuning with the rig's
         ``i_max`` and ``dt``).

@@ -107,7 +107,12 @@ from smampc._lib.validation import check_int, check_range
 from smampc.codegen import compiled_adaptive_gpc, compiled_initial_state
 from smampc.exceptions import PoorFitError, SchedulerUnavailableError
 from smampc.experiments.controllers import make_controller
-from smampc.experiments.identify import IdentificationSettings, IdentifiedRig, identify_rig
+from smampc.experiments.identify import (
+    IdentificationSettings,
+    IdentifiedRig,
+    _at_state,
+    identify_rig,
+)
 from smampc.experiments.specs import EXPERIMENTS as SUITE_EXPERIMENTS
 from smampc.experiments.specs import ExperimentSpec
 from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
@@ -761,9 +766,7 @@ def _run_one(case: WireCase, rig: IdentifiedRig, experiment: str, name: str) -> 
     p = case.params
     dt = float(p.dt)
     n = round(spec.run_duration(True) / dt)
-    plant = SmaActuator(dataclasses.replace(
-        p, initial_temperature=float(rig.initial_state[0]),
-        initial_martensite=float(rig.initial_state[1])), seed=case.seed)
+    plant = SmaActuator(_at_state(p, rig.initial_state), seed=case.seed)
     lsb = float(p.sensor_span) * 1e3 / 2**int(p.sensor_bits)  # one ADC code, mm
     loop = _SupervisedLoop(name, rig, dt)
     k_fault = int(case.fault_at * n)

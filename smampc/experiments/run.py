@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 from smampc._lib.validation import check_int
 from smampc.exceptions import SettingsError
 from smampc.experiments.controllers import make_controller
-from smampc.experiments.identify import IdentifiedRig, identify_rig
+from smampc.experiments.identify import IdentifiedRig, _at_state, identify_rig
 from smampc.experiments.specs import EXPERIMENTS
 from smampc.metrics import compute_metrics
 from smampc.plant import SmaActuator, SmaParameters
@@ -59,11 +57,7 @@ def run_experiment(
         rig = identify_rig(params, seed=seed)
     p = rig.params if params is None else params
     ctrl = make_controller(controller_name, rig, p)
-    plant_params = dataclasses.replace(
-        p, initial_temperature=float(rig.initial_state[0]),
-        initial_martensite=float(rig.initial_state[1]),
-    )
-    plant = SmaActuator(plant_params, seed=seed)
+    plant = SmaActuator(_at_state(p, rig.initial_state), seed=seed)
     result = simulate_closed_loop(
         ctrl, plant, spec.reference, duration=spec.run_duration(quick), progress=progress,
         experiment=experiment, controller_name=controller_name, seed=seed,
