@@ -314,8 +314,8 @@ def _small_suite(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_reproduce_publishes_atomically_and_names_its_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from smampc import __version__, plotting
-    from smampc.experiments import reproduce_main
+    from smampc import __version__
+    from smampc.experiments import plotting, reproduce_main
 
     _small_suite(monkeypatch)
     out = tmp_path / "results"
