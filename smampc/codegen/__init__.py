@@ -50,6 +50,7 @@ from smampc.codegen._load import EVENT_KINDS, CompiledController, ControllerStat
 from smampc.codegen._manifest import Manifest, Slice
 from smampc.codegen._native import StepBackend
 from smampc.codegen._reference import reference_step_function
+from smampc.codegen.adaptive_c import compiled_adaptive_gpc, compiled_initial_state
 
 __all__ = [
     "CONSTRAINED_DIAG_NAMES",
@@ -76,6 +77,8 @@ __all__ = [
     "build_host",
     "check_step_function",
     "codegen_main",
+    "compiled_adaptive_gpc",
+    "compiled_initial_state",
     "find_compiler",
     "generate",
     "parse_replay_output",

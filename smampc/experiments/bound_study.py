@@ -20,15 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from smampc._lib.validation import check_int
+from smampc.exceptions import IdentificationError
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
+from smampc.experiments.controllers import CONTROLLERS
+from smampc.experiments.identify import identify_rig
 from smampc.experiments.reproduce import STEP_FROM_0, Suite, bound_problems, metrics_document
-from smampc.experiments.suite import (
-    CONTROLLERS,
-    EXPERIMENTS,
-    IdentificationError,
-    identify_rig,
-    run_experiment,
-)
+from smampc.experiments.run import run_experiment
+from smampc.experiments.specs import EXPERIMENTS
 
 __all__ = ["STUDY_BOUND", "bound_study", "bound_study_main"]
 
@@ -158,6 +156,21 @@ def bound_study_main(out: Path, *, seed: int = 0, quick: bool = False,
                      block: int | None = None, max_iter: int | None = None,
                      fallback: bool = True) -> int:
     """``smampc bound``: run :func:`bound_study`, write ``bound.json`` and ``bound.md``.
+
+    Parameters
+    ----------
+    out : Path
+        Output directory (created).
+    seed : int
+        Sensor-noise seed (≥ 0).
+    quick : bool
+        The suite's shortened runs.
+    block : int, optional
+        Samples per current block for every experiment, 1 … 10⁴ (default: the study's).
+    max_iter : int, optional
+        IPOPT iterations per start, 1 … 10⁵ (default: the study's).
+    fallback : bool
+        Report a start's warm start where it re-simulates better than the optimiser's answer.
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""The whole suite behind ``smampc reproduce`` (private; see :mod:`smampc.experiments.suite`).
+"""The whole suite behind ``smampc reproduce`` (:func:`reproduce_main`).
 
 :func:`run_suite` identifies the rig, runs every experiment with every controller, and the
 best open-loop current found for each experiment (:func:`suite_bounds`, the fast
@@ -11,22 +11,29 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from smampc import __version__
+from smampc._lib.outputs import new_run_id, staging, utc_now
+from smampc._lib.provenance import run_metadata, to_json_safe
+from smampc._lib.validation import check_int
+from smampc.exceptions import IdentificationError, SettingsError
+from smampc.experiments import plotting
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments.suite import (
-    CONTROLLERS,
-    EXPERIMENTS,
+from smampc.experiments.controllers import CONTROLLERS, StartFromHold
+from smampc.experiments.identify import (
+    QUICK_IDENTIFICATION,
     IdentificationSettings,
     IdentifiedRig,
-    StartFromHold,
     identify_rig,
-    run_experiment,
 )
+from smampc.experiments.run import run_experiment
+from smampc.experiments.specs import EXPERIMENTS
 from smampc.metrics import compute_metrics
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
@@ -34,7 +41,7 @@ from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
 
 __all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0", "Suite",
            "bound_problems", "fairness_check", "metrics_document", "pi_anchor_rmse",
-           "run_suite", "suite_bounds", "suite_metadata", "write_outputs"]
+           "reproduce_main", "run_suite", "suite_bounds", "suite_metadata", "write_outputs"]
 
 Progress = Callable[[str], None]
 
@@ -114,6 +121,16 @@ def run_suite(
         Without ``bound_settings``: the short bound configuration :data:`QUICK_BOUND` from
         the :data:`QUICK_STARTS` only — an achievable tracking, a weaker upper estimate of the
         best one than the default configuration.
+
+    Returns
+    -------
+    Suite
+        The rig, every run and its metrics, the bounds, the fairness check, stage times.
+
+    Raises
+    ------
+    IdentificationError
+        The identified model fails the model check (:func:`~smampc.experiments.identify_rig`).
     """
     say = _quiet if progress is None else progress
     names = tuple(EXPERIMENTS) if experiments is None else experiments
@@ -194,6 +211,19 @@ def bound_problems(names: tuple[str, ...], *, quick: bool
     rise is over when the suite's window opens at the step time — its bound there is the
     sensor-noise floor and says nothing about the rise; from t = 0 the early heating is
     paid for and the bound measures how fast the wire can follow the step.
+
+    Parameters
+    ----------
+    names : tuple of str
+        Experiments (keys of :data:`~smampc.experiments.EXPERIMENTS`).
+    quick : bool
+        The shortened runs' durations.
+
+    Returns
+    -------
+    dict
+        ``key → (experiment, reference, duration s, metric window (t0, t1) s)``; the keys
+        are the experiments and :data:`STEP_FROM_0`.
     """
     out: dict[str, tuple[str, Reference, float, tuple[float, float]]] = {}
     for name in names:
@@ -227,6 +257,17 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
         ``"pulses"``), controller names, ``"controllers"`` (every controller) or ``"best"``
         (the controller with the lowest RMSE on that experiment).
     progress : callable, optional
+        ``progress(message)`` before and after each bound and per start.
+
+    Returns
+    -------
+    dict of str to MultiStartBound
+        By the keys of :func:`bound_problems`.
+
+    Raises
+    ------
+    SettingsError
+        A name in ``starts`` that is none of the above.
     """
     say = _quiet if progress is None else progress
     rig = suite.rig
@@ -249,7 +290,7 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
             elif st in per:
                 chosen[st] = suite.results[name][st].current
             else:
-                raise ValueError(f"starts contains {st!r}: not one of {tuple(heur)}, "
+                raise SettingsError(f"starts contains {st!r}: not one of {tuple(heur)}, "
                                  f"{tuple(per)}, 'controllers', 'best'")
         say(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block {bs.block}, "
             f"max_iter {bs.max_iter}")
@@ -279,6 +320,26 @@ def pi_anchor_rmse(rig: IdentifiedRig, kp: float, ki: float, period: float, *,
     ``ki`` (A/(mm s)) — continuous-time parallel gains, so they carry over between sample
     times — with the rig's limits and back-calculation anti-windup, started at the hold
     current.
+
+    Parameters
+    ----------
+    rig : IdentifiedRig
+        The wire (its common initial state) and hold current.
+    kp, ki : float
+        PI gains, A/mm and A/(mm s).
+    period : float
+        Sine period, s.
+    dt : float
+        Sample time, s.
+    amplitude : float
+        Sine amplitude, mm.
+    seed : int
+        Sensor-noise seed.
+
+    Returns
+    -------
+    float
+        RMSE of the measured position over the second period, mm.
     """
     p = dataclasses.replace(rig.initial_params, dt=dt)
     pid = Pid(kp, ki, 0.0, dt=dt, u_min=0.0, u_max=p.i_max)
@@ -296,6 +357,19 @@ def fairness_check(suite: Suite, *, quick: bool = False) -> dict[str, Any]:
     * ``staircase`` (full runs only): the earlier staircase identification's model DC gain,
       its Ms-designed PI and that PI's RMSE on ``step`` and ``sine80`` — the crippled
       baseline this identification replaced.
+
+    Parameters
+    ----------
+    suite : Suite
+        The suite (its rig, PID design and seed).
+    quick : bool
+        Skip the staircase comparison (an identification and two runs).
+
+    Returns
+    -------
+    dict
+        ``anchor[period] = {rmse_mm, quoted_mm}`` and, on full runs, ``staircase``
+        (DC gain mm/A, Kp, Ki, Ms, margins, RMSE per experiment mm).
     """
     rig = suite.rig
     d = rig.pid_design
@@ -325,9 +399,17 @@ def suite_metadata(suite: Suite) -> dict[str, Any]:
 
     The tuning records the adaptive controllers' settings, the PID's gains, the
     identification settings and each controller's reference preview (s).
-    """
-    from smampc._lib.provenance import run_metadata
 
+    Parameters
+    ----------
+    suite : Suite
+        The suite.
+
+    Returns
+    -------
+    dict
+        The run record (versions, git commit, run id, seed, quick, tuning).
+    """
     rig = suite.rig
     d = rig.pid_design
     per = next(iter(suite.results.values())) if suite.results else {}
@@ -351,9 +433,19 @@ def metrics_document(suite: Suite, run: dict[str, Any] | None = None) -> dict[st
     (``bound_for_ratio``: that start and its RMSE), and ``below_bound`` (true when the
     controller beats it: then the bound is no limit); the step also has
     ``bound_from_0s`` (window from t = 0).
-    """
-    from smampc._lib.provenance import to_json_safe
 
+    Parameters
+    ----------
+    suite : Suite
+        The suite.
+    run : dict, optional
+        The run record.
+
+    Returns
+    -------
+    dict
+        JSON-safe (no NaN or ±∞), the content of ``metrics.json``.
+    """
     doc: dict[str, Any] = {}
     for name, per in suite.metrics.items():
         doc[name] = {}
@@ -383,11 +475,21 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     updated with ``run`` (``smampc reproduce`` passes its id, seed, version and times; its
     ``id`` is the run id), becomes the ``"run"`` entry of ``metrics.json``, the "Run" section
     and the last line of ``report.md``, and ``run_id`` in the metadata of every per-run
-    JSON. ``formats``: figure formats (``"png"``, ``"svg"``, ``"pdf"``). ``metrics.json`` is
-    written last.
-    """
-    from smampc.experiments import plotting
+    JSON. ``metrics.json`` is written last.
 
+    Parameters
+    ----------
+    suite : Suite
+        The suite's results.
+    out : Path
+        Output directory (created).
+    progress : callable, optional
+        ``progress(message)`` when done.
+    run : dict, optional
+        The run record's updates (``smampc reproduce``'s id, seed, version and times).
+    formats : tuple of {"png", "svg", "pdf"}
+        Figure formats.
+    """
     say = _quiet if progress is None else progress
     t0 = time.perf_counter()
     out = Path(out)
@@ -422,3 +524,73 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     say(f"[outputs] {len(figures)} figures, metrics.json, report.md in {out} "
         f"({time.perf_counter() - t0:.1f} s)")
+
+
+def _stage(msg: str) -> None:
+    """``smampc reproduce``'s progress: one line on stderr, flushed."""
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
+
+
+def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
+                   formats: tuple[str, ...] = ("png",)) -> int:
+    """``smampc reproduce``: the whole suite, figures, ``metrics.json`` and ``report.md``.
+
+    Parameters
+    ----------
+    out : Path
+        Output directory (created). The results are written into a staging directory
+        inside it and moved into place at the end, ``metrics.json`` last: an interrupted
+        run leaves the previous complete results, or no ``metrics.json`` — never one that
+        describes other files. ``metrics.json["run"]`` holds the run's ``id``, ``seed``,
+        ``quick``, ``smampc_version`` and UTC start/finish times.
+    quick : bool
+        Shortened runs, a shortened identification
+        (:data:`~smampc.experiments.QUICK_IDENTIFICATION`: 30 s settles, 800 samples) and a
+        shortened bound (:data:`QUICK_BOUND` from :data:`QUICK_STARTS`; it may stop at its
+        iteration cap, which is not a failure here).
+    seed : int
+        Sensor-noise seed.
+    formats : tuple of {"png", "svg", "pdf"}
+        Figure formats.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 if the identification failed or a bound optimisation did
+        not converge (the outputs are still written and say so), 2 on an invalid ``seed``
+        (one line on stderr, nothing written).
+    """
+    try:
+        seed = check_int("seed", seed, 0)
+        bad = [f for f in formats if f not in plotting.FIGURE_FORMATS]
+        if bad or not formats:
+            raise SettingsError(f"formats={list(formats)!r}: each must be one of "
+                                f"{plotting.FIGURE_FORMATS}")
+    except (TypeError, ValueError) as exc:
+        print(f"smampc reproduce: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    out = Path(out)
+    run_id = new_run_id()
+    run: dict[str, Any] = {"id": run_id, "seed": seed, "quick": bool(quick),
+                           "smampc_version": __version__, "started_utc": utc_now()}
+    _stage(f"[run] {run['id']} (seed {seed}{', quick' if quick else ''}), "
+           f"smampc {__version__}")
+    try:
+        # --quick: shortened identification and bound (said in the progress and the README)
+        suite = run_suite(seed=seed, quick=quick, progress=_stage,
+                          identification=QUICK_IDENTIFICATION if quick else None,
+                          quick_bound=quick)
+    except IdentificationError as exc:
+        _stage(f"identification failed: {exc}")
+        return 1
+    run["finished_utc"] = utc_now()
+    with staging(out, run_id) as stage:  # published only when everything is written
+        write_outputs(suite, stage, progress=_stage, run=run, formats=formats)
+    _stage(f"[outputs] published in {out} (run {run_id})")
+    wall = time.perf_counter() - t0
+    print(f"total wall time {wall:.1f} s")
+    # a start that stops at its iteration cap (the quick bound's, by design) is a normal stop
+    ok = all(b.success for b in suite.bounds.values())
+    return 0 if ok else 1
