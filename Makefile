@@ -46,6 +46,7 @@ docs: $(DOCS_STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check smampc tests benchmarks
 	$(BIN)/mypy
+	$(BIN)/python tools/check_size.py smampc
 
 ## bench: calibrated benchmarks (host, load, latency calibration, floors, ratios); one file
 ## with e.g. `make bench BENCH=benchmarks/bench_codegen.py`

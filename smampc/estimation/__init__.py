@@ -28,8 +28,30 @@ from smampc.estimation._greybox import (
     identification_current,
     run_identification,
 )
-from smampc.estimation._model import LOT_NAMES, NOMINAL_LOT, WireModel, wire_model
+from smampc.estimation._model import (
+    HYSTERESIS,
+    LOT_NAMES,
+    NOMINAL_LOT,
+    WireModel,
+    compiler_available,
+    lot_vector,
+    wire_model,
+)
 
-__all__ = ["LOT_NAMES", "MAX_FIT_RMSE", "NOMINAL_LOT", "EkfSettings", "ExtendedKalmanFilter",
-           "LotFit", "PoorFitError", "WireModel", "fit_lot", "identification_current",
-           "run_identification", "wire_model"]
+__all__ = [
+    "HYSTERESIS",
+    "LOT_NAMES",
+    "MAX_FIT_RMSE",
+    "NOMINAL_LOT",
+    "EkfSettings",
+    "ExtendedKalmanFilter",
+    "LotFit",
+    "PoorFitError",
+    "WireModel",
+    "compiler_available",
+    "fit_lot",
+    "identification_current",
+    "lot_vector",
+    "run_identification",
+    "wire_model",
+]

@@ -47,8 +47,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from smampc.plant import SmaParameters
 from smampc.plant import physics as ph
-from smampc.plant._parameters import SmaParameters
 
 __all__ = [
     "HYSTERESIS",

@@ -53,18 +53,22 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_int, check_range
-from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
-from smampc.estimation._greybox import MAX_FIT_RMSE, LotFit, fit_lot, run_identification
-from smampc.estimation._model import (
+from smampc.estimation import (
     HYSTERESIS,
+    MAX_FIT_RMSE,
     NOMINAL_LOT,
+    EkfSettings,
+    ExtendedKalmanFilter,
+    LotFit,
     WireModel,
     compiler_available,
+    fit_lot,
     lot_vector,
+    run_identification,
     wire_model,
 )
 from smampc.pmpc._boxqp import box_qp
-from smampc.safety.supervisor import ThermalModel
+from smampc.safety import ThermalModel
 
 __all__ = ["PhysicsMpc", "PhysicsMpcSettings"]
 

@@ -99,7 +99,7 @@ def load_reference(name: str) -> tuple[Reference, float]:
         with finite, increasing times.
     """
     if name in REFERENCE_CHOICES:
-        from smampc.experiments.suite import EXPERIMENTS
+        from smampc.experiments import EXPERIMENTS
 
         spec = EXPERIMENTS[name]
         return spec.reference, spec.duration
@@ -196,7 +196,7 @@ def build_controller(name: str, model: Carima, hold_current: float, i_max: float
         If ``name`` is not one of :data:`CONTROLLER_CHOICES`.
     """
     from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings
-    from smampc.experiments.suite import StartFromHold
+    from smampc.experiments import StartFromHold
     from smampc.pid import design_pid
 
     if name not in CONTROLLER_CHOICES:
@@ -411,7 +411,7 @@ def _file_model(model_file: str | Path, rig: str) -> _RunModel:
 def _identified_model(out: Path, *, ts: float | None, seed: int, quiet: bool) -> _RunModel:
     """No model given, the simulated wire: the identification experiment first
     (:func:`smampc.experiments.suite.identify_rig`), its model written to ``model.json``."""
-    from smampc.experiments.suite import IdentificationSettings, identify_rig
+    from smampc.experiments import IdentificationSettings, identify_rig
     from smampc.plant import SmaParameters
 
     p = SmaParameters() if ts is None else SmaParameters(dt=ts)
@@ -598,7 +598,7 @@ def _identify(u: FloatArray, y: FloatArray, dt: float, *, na: int, nb: int, dela
         # a hysteretic wire's static gain is ill-defined (its position at a constant current
         # depends on the history): the fit constrained to the estimator's DC-gain box, as the
         # suite's identification does (smampc.experiments.fit_in_gain_box)
-        from smampc.experiments.suite import fit_in_gain_box
+        from smampc.experiments import fit_in_gain_box
 
         fit = fit_in_gain_box(fit, u, y, gs)
         good, reason = model_check(fit.model, gs)
@@ -721,7 +721,7 @@ def identify_rig_main(rig: str, out: Path, *, bias: float | None, amplitude: flo
     pulses = False
     try:
         if rig == "sim":
-            from smampc.experiments.suite import settle_current
+            from smampc.experiments import settle_current
             from smampc.plant import SmaParameters
 
             p = SmaParameters(dt=ts)

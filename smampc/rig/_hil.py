@@ -107,7 +107,7 @@ def run_hil(model: Carima, hold_current: float, params: Any, reference: Referenc
     """
     from smampc.adaptive.controller import AdaptiveGpc, AdaptiveGpcSettings, build_step_function
     from smampc.codegen import generate
-    from smampc.experiments.suite import StartFromHold
+    from smampc.experiments import StartFromHold
     from smampc.rig._firmware import (
         HostFirmware,
         QemuFirmware,
@@ -249,7 +249,7 @@ def hil_main(*, duration: float, out: Path, precision: str = "double", target: s
         Exit code: 0 when the double build matches Python exactly (float: unless the loop
         failed) and no frame was lost; 1 otherwise; 2 on bad arguments or a missing tool.
     """
-    from smampc.experiments.suite import identify_rig
+    from smampc.experiments import identify_rig
     from smampc.rig._cli import load_reference
     from smampc.rig._output import write_run
 
