@@ -62,7 +62,7 @@ from smampc.identification._ud import (
 )
 
 if TYPE_CHECKING:  # (imported lazily at run time, see __getattr__)
-    from smampc.identification._symbolic import (
+    from smampc.identification.symbolic import (
         SoakSummary,
         UdChunk,
         jit_function,
@@ -88,9 +88,9 @@ _SYMBOLIC = (
 def __getattr__(name: str) -> Any:
     """Import the CasADi-based names on first use (keeps ``import smampc`` light)."""
     if name in _SYMBOLIC:
-        from smampc.identification import _symbolic
+        from smampc.identification import symbolic
 
-        return getattr(_symbolic, name)
+        return getattr(symbolic, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

@@ -391,8 +391,8 @@ def project_gain(
     The set only involves ``x = A(1)`` and ``z = sign·B(1)``, so the projection of θ (all a's
     move by the same amount, all b's by the same amount) is the projection of ``(x, z)`` in
     the metric ``Δx²/na + Δz²/nb`` onto the wedge ``x ≥ x0``, ``g_min x ≤ z ≤ g_max x``
-    (:func:`project_xz`). The symbolic update in ``_symbolic`` calls the same function with
-    CasADi's selections.
+    (:func:`project_xz`). The symbolic update in :mod:`smampc.identification.symbolic` calls
+    the same function with CasADi's selections.
     """
     na = proj.na
     nb = theta.shape[0] - na
