@@ -73,7 +73,7 @@ static int state_finite(const smampc_real *v) {
     defined(SMAMPC_X_D_OFFSET)
 /* tr_P is a cache of tr(U D Uᵀ) = Σ_j d_j (1 + Σ_(i<j) u_ij²) that every applied update of
  * the step re-derives from the new U and D; a state written from outside could leave it stale
- * until then (held samples carry it). Summed in the order of smampc._adaptive_graph.sync_trace
+ * until then (held samples carry it). Summed in the order of smampc.adaptive.graph.sync_trace
  * and of the step, so Python, C and the step give the same bits; a value that agrees (within
  * SMAMPC_TRACE_SYNC_RTOL, 0 by default: exactly) is kept as it is. */
 static void sync_trace(smampc_real *x) {
@@ -115,7 +115,7 @@ static int range_bad(const smampc_real *v, int off, int n, smampc_real lo, smamp
     if (bad_ >= 0) return bad_;                                                              \
   } while (0)
 
-/* Every named field of x inside its physical range (smampc._state_ranges, documented in
+/* Every named field of x inside its physical range (smampc.safety.state_ranges, documented in
  * smampc.h), with the limits p; -1, or the index of the first entry outside. tr_P is checked
  * as it stands (smampc_set_x and smampc_init re-derive it first). */
 static int state_bad(const smampc_real *x, const smampc_real *p) {
@@ -690,7 +690,7 @@ smampc_real smampc_step_native_dt(smampc_state *s, smampc_real y, const smampc_r
 
 /* ------------------------------------------------------------------ restart (thermal) */
 #if SMAMPC_THERMAL && defined(SMAMPC_X_T_EST_OFFSET)
-/* e^(-x) from + and * only, as smampc._protection.exp_neg: x clipped to [0, 40] (NaN -> 0),
+/* e^(-x) from + and * only, as smampc.safety.protection.exp_neg: x clipped to [0, 40] (NaN -> 0),
  * scaled by 2^-8, degree-12 Taylor polynomial (Horner), squared 8 times; coefficients
  * (-1)^k / k! correctly rounded as Python's (-1.0)**k / math.factorial(k). */
 static double exp_neg(double x) {
@@ -715,7 +715,7 @@ int smampc_set_temperature(smampc_state *s, double t, double age_s) {
   double temp;
   if (s == NULL) return SMAMPC_E_NULL;
   if (!(t > -273.15 && t < 1000.0) || !(age_s >= 0.0)) return SMAMPC_E_CONFIG;
-  /* smampc._protection.start_temperature: cooled at zero current over the age */
+  /* smampc.safety.protection.start_temperature: cooled at zero current over the age */
   temp = SMAMPC_THERMAL_T_AMB + (t - SMAMPC_THERMAL_T_AMB) * exp_neg(age_s * SMAMPC_THERMAL_INV_TAU);
   x = s->x[s->cur];
   x[SMAMPC_X_T_EST_OFFSET] = (smampc_real)temp;
