@@ -58,7 +58,7 @@ from smampc.adaptive import (
     model_check,
 )
 from smampc.exceptions import DesignError, SettingsError, SettingsTypeError
-from smampc.model import Carima
+from smampc.model import Carima, check_structure
 
 __all__ = ["Design", "DesignError", "load_design", "save_design"]
 
@@ -96,9 +96,8 @@ class Design:
                                     f"{type(self.model).__name__}")
         if self.model is not None:
             m, c = self.model, self.controller
-            if (m.na, m.nb, m.delay) != (c.na, c.nb, c.delay):
-                raise SettingsError(f"model has (na, nb, delay)=({m.na}, {m.nb}, {m.delay}); "
-                                    f"the controller asks for ({c.na}, {c.nb}, {c.delay})")
+            check_structure("model", m, na=c.na, nb=c.nb, delay=c.delay,
+                            wanted="the controller asks for")
             ok, reason = model_check(m, c)
             if not ok:
                 raise SettingsError(f"model fails the controller's model check: {reason}")

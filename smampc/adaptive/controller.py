@@ -52,6 +52,7 @@ from smampc.adaptive.graph import (
 from smampc.exceptions import InputError, SettingsError, SettingsTypeError
 from smampc.gpc.constrained import ConstrainedGpc, OsqpSettings
 from smampc.gpc.controller import N2_MAX, NU_MAX
+from smampc.gpc.settings import GpcSettings
 from smampc.identification import P0_MAX, GainProjection, SafetyNets, batch_arx
 from smampc.model import Carima, check_structure
 from smampc.safety.protection import (
@@ -290,6 +291,13 @@ class AdaptiveGpcSettings:
         return self.n2
 
     @property
+    def gpc(self) -> GpcSettings:
+        """The GPC design inside these settings (model sizes, horizons, move weight; no T
+        filter), as one :class:`~smampc.gpc.GpcSettings`."""
+        return GpcSettings(self.na, self.nb, self.delay, self.n1, self.n2, self.nu,
+                           self.move_weight)
+
+    @property
     def limits(self) -> FloatArray:
         """The run-time parameter vector ``p`` of the graph (order of ``P_NAMES``; ``dt`` is
         the nominal period, replaced by the measured elapsed time in ``step(..., dt=)``)."""
@@ -481,12 +489,9 @@ class AdaptiveGpc:
         self._p = s.limits
         self._qp: ConstrainedGpc | None = None
         if s.law == "qp":
-            self._qp = ConstrainedGpc(
+            self._qp = ConstrainedGpc.from_settings(
                 initial_model,
-                n1=s.n1,
-                n2=s.n2,
-                nu=s.nu,
-                move_weight=s.move_weight,
+                s.gpc,
                 u_min=s.u_min,
                 u_max=s.u_max,
                 du_max=None if math.isinf(s.du_max) else s.du_max,

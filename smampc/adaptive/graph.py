@@ -58,7 +58,7 @@ import numpy as np
 from smampc._lib.ops import SX_PROTECTION_OPS, all_of, recip, smax, smin, tree_reduce, tree_sum
 from smampc.exceptions import SettingsError
 from smampc.gpc import graph as _g
-from smampc.gpc.controller import gpc_graph
+from smampc.gpc.graph import build_gpc_graph
 from smampc.gpc.law import apply_increment
 from smampc.identification import RlsFlag, ud_trace, ud_update_function
 from smampc.safety.protection import (
@@ -926,8 +926,8 @@ def carries_trace(s: AdaptiveGpcSettings) -> bool:
 
 
 def _gpc_graph(s: AdaptiveGpcSettings) -> Any:
-    """:func:`smampc.gpc.gpc_graph` of the settings' orders and horizons (cached there)."""
-    return gpc_graph(s.na, s.nb, s.delay, s.n1, s.n2, s.nu, s.move_weight)
+    """The GPC graph of the settings' design (:func:`smampc.gpc.graph.build_gpc_graph`, cached)."""
+    return build_gpc_graph(s.gpc)
 
 
 # ============================================================================ composition

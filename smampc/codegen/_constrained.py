@@ -196,9 +196,8 @@ def build_constrained_step_function(
     model = AdaptiveGpc(_start_model(s, initial_model), dataclasses.replace(s, law="closed"))
     graph = model.graph
     lay = graph.layout
-    cg = ConstrainedGpc(model.initial_model, n1=s.n1, n2=s.n2, nu=nu,
-                        move_weight=s.move_weight, u_min=s.u_min, u_max=s.u_max,
-                        du_max=None, solver=s.osqp)
+    cg = ConstrainedGpc.from_settings(model.initial_model, s.gpc, u_min=s.u_min,
+                                      u_max=s.u_max, du_max=None, solver=s.osqp)
     nx = lay.size
     x = ca.SX.sym("x", nx)
     y = ca.SX.sym("y")
