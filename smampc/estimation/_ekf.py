@@ -147,6 +147,18 @@ class ExtendedKalmanFilter:
         ξ from the reading (the contraction is affine in ξ), T the temperature at which the
         current holds that phase (zero net heat flow) — the state the wire settles to; the
         memory empty (reached by heating from martensite).
+
+        Parameters
+        ----------
+        y : float
+            The reading at start, mm (finite).
+        hold_current : float
+            The current that has held the wire, A.
+
+        Raises
+        ------
+        ValueError
+            If ``y`` is not finite or the hold balance has no solution.
         """
         y = float(y)
         if not math.isfinite(y):
@@ -177,7 +189,13 @@ class ExtendedKalmanFilter:
 
     # ------------------------------------------------------------------ recursion
     def predict(self, u: float) -> None:
-        """Propagate over one period with current ``u`` (A) held."""
+        """Propagate over one period with current ``u`` (A) held.
+
+        Parameters
+        ----------
+        u : float
+            The current applied over the period, A.
+        """
         out = self.model.step_jac(self.x, self.memory, float(u), self.theta)
         x_next = np.asarray(out[0], dtype=float).ravel()
         m_next = np.asarray(out[1], dtype=float).ravel()
@@ -194,7 +212,18 @@ class ExtendedKalmanFilter:
         self.P = a @ self.P @ a.T + self.Q
 
     def update(self, y: float) -> bool:
-        """Correct with measurement ``y`` (mm); returns whether the sample was used."""
+        """Correct with measurement ``y`` (mm); returns whether the sample was used.
+
+        Parameters
+        ----------
+        y : float
+            The measured position, mm.
+
+        Returns
+        -------
+        bool
+            False when the innovation gate (or a non-finite ``y``) rejected the sample.
+        """
         s = self.settings
         pos, c = self.model.output(self.x, self.theta)
         c = np.asarray(c, dtype=float).ravel()

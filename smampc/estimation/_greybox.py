@@ -139,6 +139,21 @@ class LotFit:
 
         Usable: the optimiser converged, the residual RMS is at most ``max_rmse`` (mm) and no
         parameter sits on its bound.
+
+        Parameters
+        ----------
+        max_rmse : float, optional
+            Largest acceptable residual RMS, mm (default :data:`MAX_FIT_RMSE`).
+
+        Returns
+        -------
+        LotFit
+            ``self``.
+
+        Raises
+        ------
+        PoorFitError
+            If the fit is not usable; the message lists every reason.
         """
         max_rmse = check_range("max_rmse", max_rmse, 0.0, lo_open=True)
         problems = []
@@ -169,6 +184,20 @@ def identification_current(hold_current: float, *, i_max: float = 0.85,
     From the hold state: 1 s hold, a 2-s pulse at ``0.7 i_max``, 10 s free cooling, 10 s
     at the hold current, a 3-s pulse at ``0.6 i_max``, 8 s cooling, 10 s at 1.15 × the hold
     current (the second power level), 7 s cooling, 9 s at the hold current.
+
+    Parameters
+    ----------
+    hold_current : float
+        The current that holds the wire at its start point, A, in ``[0, i_max]``.
+    i_max : float, optional
+        The drive's maximum current, A.
+    dt : float, optional
+        Sample period, s.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The current of each sample, A.
     """
     i0 = check_range("hold_current", hold_current, 0.0, i_max)
     dt = check_range("dt", dt, 0.0, 10.0, lo_open=True)
@@ -184,6 +213,24 @@ def run_identification(step: Callable[[float], float], hold_current: float, *,
     ``step`` is the rig (e.g. ``SmaActuator.step`` of a wire settled at the hold current):
     only its measurements are used. Returns ``(current, measured)``, sample-aligned (the
     reading taken at the end of each held interval).
+
+    Parameters
+    ----------
+    step : callable
+        ``step(current) -> measured`` (A → mm), one sample of the rig.
+    hold_current : float
+        The wire's hold current, A.
+    i_max : float, optional
+        The drive's maximum current, A.
+    dt : float, optional
+        Sample period, s.
+
+    Returns
+    -------
+    current : ndarray, shape (n,)
+        The applied current, A.
+    measured : ndarray, shape (n,)
+        The measured position, mm.
     """
     u = identification_current(hold_current, i_max=i_max, dt=dt)
     y = np.array([float(step(float(v))) for v in u])

@@ -97,13 +97,35 @@ def _position_mm(p: dict[str, Any], xi: Any) -> Any:
 
 
 def memory_size(memory_depth: int) -> int:
-    """Length of the flat memory vector, ``2 + 4 · memory_depth``."""
+    """Length of the flat memory vector, ``2 + 4 · memory_depth``.
+
+    Parameters
+    ----------
+    memory_depth : int
+        Reversal points the memory holds.
+
+    Returns
+    -------
+    int
+        Length of the flat memory vector.
+    """
     return 2 + len(ph.REVERSAL_FIELDS) * int(memory_depth)
 
 
 def empty_memory(memory_depth: int) -> FloatArray:
     """The memory of a wire brought to its state by heating from martensite: no reversal
-    stored, on the heating branch (the simulator's reset memory)."""
+    stored, on the heating branch (the simulator's reset memory).
+
+    Parameters
+    ----------
+    memory_depth : int
+        Reversal points the memory holds.
+
+    Returns
+    -------
+    ndarray, shape (memory_size(memory_depth),)
+        The flat empty memory.
+    """
     return np.asarray(ph.ReversalMemory.empty(int(memory_depth)).flat(), dtype=float)
 
 
@@ -369,6 +391,18 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
     in a temporary directory that is removed once the library is loaded. Without a compiler
     (or if compiling fails) the CasADi virtual-machine function is returned unchanged — the
     two give the same numbers up to rounding (the generated C evaluates the same operations).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to compile.
+    flags : tuple of str, optional
+        Compiler flags.
+
+    Returns
+    -------
+    casadi.Function
+        The compiled function, or ``fn`` when no compiler is available or compiling failed.
     """
     cc = _compiler()
     if cc is None:
@@ -391,7 +425,22 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
 
 
 def lot_vector(theta: Any) -> FloatArray:
-    """θ as a float array of shape (3,), checked finite."""
+    """θ as a float array of shape (3,), checked finite.
+
+    Parameters
+    ----------
+    theta : array_like, shape (3,)
+        Lot parameters in the order of :data:`LOT_NAMES`.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+
+    Raises
+    ------
+    ValueError
+        If ``theta`` is not three finite numbers.
+    """
     t = np.asarray(theta, dtype=float).ravel()
     if t.shape != (3,) or not np.all(np.isfinite(t)):
         raise ValueError(f"theta={theta!r} must be 3 finite numbers {LOT_NAMES}")

@@ -260,6 +260,27 @@ class PhysicsMpc:
         fits :func:`smampc.estimation.fit_lot` and refuses a poor fit
         (:class:`smampc.estimation.PoorFitError`, threshold ``max_rmse`` mm). The fit is kept
         as :attr:`fit`.
+
+        Parameters
+        ----------
+        step : callable
+            ``step(current) -> measured`` (A → mm), one sample of the rig.
+        hold_current : float
+            The current that holds the wire at its start point, A.
+        settings : PhysicsMpcSettings, optional
+            The controller's settings (defaults if omitted).
+        max_rmse : float, optional
+            Largest acceptable residual RMS of the fit, mm.
+
+        Returns
+        -------
+        PhysicsMpc
+            The controller on the fitted lot parameters.
+
+        Raises
+        ------
+        PoorFitError
+            If the fit is worse than ``max_rmse`` or a parameter is on its bound.
         """
         s = PhysicsMpcSettings() if settings is None else settings
         u, y = run_identification(step, hold_current, i_max=s.u_max, dt=s.dt)
@@ -289,7 +310,13 @@ class PhysicsMpc:
         self._reject_run = 0
 
     def track(self, u_applied: float) -> None:
-        """The current actually applied (when the drive changed the command), A."""
+        """The current actually applied (when the drive changed the command), A.
+
+        Parameters
+        ----------
+        u_applied : float
+            The applied current, A; a non-finite or non-numeric value is ignored.
+        """
         try:
             u = float(u_applied)
         except (TypeError, ValueError):
@@ -304,6 +331,23 @@ class PhysicsMpc:
         command is always finite and inside ``[u_min, u_max]`` whatever ``y`` and the
         preview's values are (a non-finite preview value is replaced by the last finite one,
         or by the measurement).
+
+        Parameters
+        ----------
+        y : float
+            The measured position, mm (any float; invalid samples are rejected and latched).
+        w_future : array_like, shape (horizon + 1,) or longer
+            The reference ``r(t) … r(t + horizon)``, mm.
+
+        Returns
+        -------
+        float
+            The command u(t), A, finite and inside ``[u_min, u_max]``.
+
+        Raises
+        ------
+        ValueError
+            If ``w_future`` is shorter than ``horizon + 1``.
         """
         t0 = time.perf_counter()
         s = self.settings
