@@ -210,6 +210,23 @@ def pmpc_fit(rig: IdentifiedRig, *, i_max: float | None = None) -> Any:
     free cooling, 60 s) is taken on the rig's wire from the common initial state, with the
     rig's noise seed; only its (current, measurement) pairs reach the fit. A fit worse than
     :data:`smampc.estimation.MAX_FIT_RMSE` raises :class:`smampc.estimation.PoorFitError`.
+
+    Parameters
+    ----------
+    rig : IdentifiedRig
+        The identified rig (its wire, noise seed and hold current).
+    i_max : float, optional
+        The drive's maximum current for the record, A (default the rig's).
+
+    Returns
+    -------
+    LotFit
+        The accepted fit.
+
+    Raises
+    ------
+    PoorFitError
+        If the fit is not usable.
     """
     from smampc.estimation import fit_lot, run_identification
 
