@@ -68,20 +68,53 @@ I_MEMORY = N_CORE
 
 
 def state_names(memory_depth: int) -> tuple[str, ...]:
-    """Names of every entry of the integrator state for a memory of ``memory_depth`` slots."""
+    """Names of every entry of the integrator state for a memory of ``memory_depth`` slots.
+
+    Parameters
+    ----------
+    memory_depth : int
+        Number of reversal-point slots of the hysteresis memory.
+
+    Returns
+    -------
+    tuple of str
+        One name per state entry, length ``n_state(memory_depth)``.
+    """
     slots = tuple(f"reversal{i}_{field}" for i in range(memory_depth)
                   for field in ph.REVERSAL_FIELDS)
     return (*STATE_NAMES, "direction", "depth", *slots)
 
 
 def n_state(memory_depth: int) -> int:
-    """Length of the integrator state, ``8 + 2 + 4 · memory_depth``."""
+    """Length of the integrator state, ``8 + 2 + 4 · memory_depth``.
+
+    Parameters
+    ----------
+    memory_depth : int
+        Number of reversal-point slots of the hysteresis memory.
+
+    Returns
+    -------
+    int
+        Number of state entries.
+    """
     return N_CORE + 2 + len(ph.REVERSAL_FIELDS) * memory_depth
 
 
 def initial_state(params: SmaParameters) -> NDArray[np.float64]:
     """The integrator state at reset: ``start_temperature``, ``initial_martensite``, no
-    reversal stored, on the heating branch."""
+    reversal stored, on the heating branch.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+
+    Returns
+    -------
+    ndarray, shape (n_state(params.memory_depth),)
+        State vector at reset (layout as :func:`state_names`).
+    """
     z = np.zeros(n_state(params.memory_depth))
     z[0] = params.start_temperature
     z[1] = params.initial_martensite
@@ -94,12 +127,35 @@ N_PARAM = len(ph.PHYSICS_NAMES) + len(_EXTRA)
 
 
 def n_substeps(params: SmaParameters) -> int:
-    """RK4 steps per control period: ``ceil(dt / max_substep)``."""
+    """RK4 steps per control period: ``ceil(dt / max_substep)``.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+
+    Returns
+    -------
+    int
+        Number of RK4 substeps per control period (≥ 1).
+    """
     return max(1, math.ceil(params.dt / params.max_substep - 1e-9))
 
 
 def parameter_vector(params: SmaParameters) -> NDArray[np.float64]:
-    """The numeric parameter vector the CasADi functions take, shape (N_PARAM,)."""
+    """The numeric parameter vector the CasADi functions take, shape (N_PARAM,).
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+
+    Returns
+    -------
+    ndarray, shape (N_PARAM,)
+        The physics vector followed by t_cutoff (°C), guard_hysteresis (K), stop_min and
+        stop_max (m).
+    """
     extra = [params.t_cutoff, params.guard_hysteresis, params.stop_min, params.stop_max]
     return np.array(ph.physics_vector(params.physics_values()) + extra, dtype=float)
 
@@ -197,6 +253,16 @@ def interval_function(params: SmaParameters) -> ca.Function:
     ``nz = n_state(params.memory_depth)``; ``y = [position (m), stress (Pa), resistance (Ω)]``
     at the end of the interval. The function is built once per structure (branch, drive,
     spring, substeps, hysteresis model, memory depth) and cached.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        Settings; only their structure selects the (cached) function.
+
+    Returns
+    -------
+    casadi.Function
+        Inputs ``z``, ``u``, ``dt``, ``p``; outputs ``z_next``, ``y``.
     """
     return _interval_function_cached(*_structure(params))
 
@@ -215,7 +281,20 @@ def _trajectory_function_cached(structure: Structure, n: int) -> ca.Function:
 
 
 def trajectory_function(params: SmaParameters, n: int) -> ca.Function:
-    """``(z0[nz], u[1×n], dt, p) → (z[nz×n], y[3×n])``: ``n`` intervals via ``mapaccum``."""
+    """``(z0[nz], u[1×n], dt, p) → (z[nz×n], y[3×n])``: ``n`` intervals via ``mapaccum``.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        Settings; only their structure selects the (cached) function.
+    n : int
+        Number of hold intervals.
+
+    Returns
+    -------
+    casadi.Function
+        Inputs ``z0``, ``u``, ``dt``, ``p``; outputs ``z``, ``y``.
+    """
     return _trajectory_function_cached(_structure(params), int(n))
 
 
@@ -232,6 +311,26 @@ def run_trajectory(
     cached ``mapaccum`` function, so any length costs at most a few CasADi calls and no
     per-length build. Each interval is the same function as in :func:`interval_function`,
     so the result equals calling it interval by interval, bit for bit.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        Settings; their structure selects the CasADi functions.
+    z0 : ndarray, shape (nz,)
+        Initial state, ``nz = n_state(params.memory_depth)``.
+    u : ndarray, shape (n,)
+        Drive per interval: current, A (voltage, V, with the voltage drive).
+    dt : float
+        Hold interval, s.
+    pv : ndarray, shape (N_PARAM,)
+        Numeric parameters, as from :func:`parameter_vector`.
+
+    Returns
+    -------
+    z : ndarray, shape (nz, n)
+        State after each interval.
+    y : ndarray, shape (3, n)
+        Position (m), stress (Pa) and resistance (Ω) after each interval.
     """
     structure = _structure(params)
     n = int(u.shape[0])
@@ -251,7 +350,24 @@ def run_trajectory(
 
 
 def python_interval(params: SmaParameters, z: list[float], u: float, dt: float) -> list[float]:
-    """The same interval in plain Python floats (reference and speed baseline)."""
+    """The same interval in plain Python floats (reference and speed baseline).
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+    z : list of float, length nz
+        State at the start, layout as :func:`state_names`.
+    u : float
+        Drive held over the interval: current, A (voltage, V, with the voltage drive).
+    dt : float
+        Hold interval, s.
+
+    Returns
+    -------
+    list of float, length nz
+        State at the end of the interval.
+    """
     p = _named(parameter_vector(params).tolist())
     branch, voltage, spring, n_sub, hysteresis, depth = _structure(params)
     return [float(v) for v in _interval(ph.FLOAT_OPS, p, list(z), u, dt, branch=branch,

@@ -245,6 +245,16 @@ class SmaParameters:
         * ``h_scale × U(0.5, 1.5)`` (convection ±50 %, draughts);
         * ``load × U(0.9, 1.1)``;
         * ``t_amb ~ U(10, 40)`` °C (the cut-off and initial temperature are kept).
+
+        Parameters
+        ----------
+        seed : int, numpy.random.SeedSequence or None
+            Seed of ``numpy.random.default_rng``; None draws fresh entropy.
+
+        Returns
+        -------
+        SmaParameters
+            A copy with the randomised fields replaced.
         """
         rng = np.random.default_rng(seed)
         shift = rng.uniform(-5.0, 5.0)
@@ -297,35 +307,145 @@ class SmaParameters:
         return self.t_amb if self.initial_temperature is None else self.initial_temperature
 
     def resistance(self, martensite: float = 1.0) -> float:
-        """Wire resistance ``L0 (ρ_A (1−ξ) + ρ_M ξ)/A0`` at martensite fraction ξ, Ω."""
+        """Wire resistance ``L0 (ρ_A (1−ξ) + ρ_M ξ)/A0`` at martensite fraction ξ, Ω.
+
+        Parameters
+        ----------
+        martensite : float, default 1.0
+            Martensite fraction ξ, – (in [0, 1]).
+
+        Returns
+        -------
+        float
+            Whole-wire resistance, Ω.
+
+        Raises
+        ------
+        TypeError
+            ``martensite`` is not a real number.
+        ValueError
+            ``martensite`` is NaN or outside [0, 1].
+        """
         xi = check_range("martensite", martensite, 0.0, 1.0)
         return self.length * (self.resistivity_austenite * (1 - xi)
                               + self.resistivity_martensite * xi) / self.area
 
     def heat_transfer_coefficient(self, temperature: float) -> float:
-        """Total surface coefficient ``h_scale h_conv(T) + h_rad(T)``, W/(m² K)."""
+        """Total surface coefficient ``h_scale h_conv(T) + h_rad(T)``, W/(m² K).
+
+        Parameters
+        ----------
+        temperature : float
+            Wire temperature, °C.
+
+        Returns
+        -------
+        float
+            Surface heat-transfer coefficient, W/(m² K).
+
+        Raises
+        ------
+        TypeError
+            ``temperature`` is not a real number.
+        ValueError
+            ``temperature`` is NaN or ±inf.
+        """
         t = check_finite("temperature", temperature)
         p = self.physics_values()
         return (self.h_scale * ph.air_convection_coefficient(ph.FLOAT_OPS, p, t)
                 + ph.radiation_coefficient(ph.FLOAT_OPS, p, t))
 
     def convective_conductance(self, temperature: float) -> float:
-        """Whole-wire conductance to ambient ``h(T) π d L0``, W/K (convection + radiation)."""
+        """Whole-wire conductance to ambient ``h(T) π d L0``, W/K (convection + radiation).
+
+        Parameters
+        ----------
+        temperature : float
+            Wire temperature, °C.
+
+        Returns
+        -------
+        float
+            Conductance from the wire to ambient, W/K.
+
+        Raises
+        ------
+        TypeError
+            ``temperature`` is not a real number.
+        ValueError
+            ``temperature`` is NaN or ±inf.
+        """
         return self.heat_transfer_coefficient(temperature) * math.pi * self.diameter * self.length
 
     def thermal_time_constant(self, temperature: float) -> float:
-        """``τ = ρ c d / (4 h(T))``, s (sensible heat only)."""
+        """``τ = ρ c d / (4 h(T))``, s (sensible heat only).
+
+        Parameters
+        ----------
+        temperature : float
+            Wire temperature at which h is evaluated, °C.
+
+        Returns
+        -------
+        float
+            Thermal time constant τ, s.
+
+        Raises
+        ------
+        TypeError
+            ``temperature`` is not a real number.
+        ValueError
+            ``temperature`` is NaN or ±inf.
+        """
         return (self.density * self.specific_heat * self.diameter
                 / (4.0 * self.heat_transfer_coefficient(temperature)))
 
     def steady_current(self, temperature: float, martensite: float = 0.0) -> float:
-        """Current holding the wire at ``temperature`` in still air, A (``I²R = G(T)(T−T_a)``)."""
+        """Current holding the wire at ``temperature`` in still air, A (``I²R = G(T)(T−T_a)``).
+
+        Parameters
+        ----------
+        temperature : float
+            Temperature to hold, °C (at or below ambient the current is 0).
+        martensite : float, default 0.0
+            Martensite fraction ξ used for the resistance, – (in [0, 1]).
+
+        Returns
+        -------
+        float
+            Steady holding current, A.
+
+        Raises
+        ------
+        TypeError
+            An argument is not a real number.
+        ValueError
+            An argument is NaN or ±inf, or ``martensite`` is outside [0, 1].
+        """
         t = check_finite("temperature", temperature)
         g = self.convective_conductance(t) * max(t - self.t_amb, 0.0)
         return math.sqrt(g / self.resistance(martensite))
 
     def transformation_temperatures(self, stress: float | None = None) -> dict[str, float]:
-        """As, Af, Ms, Mf (°C) shifted to ``stress`` (Pa; default :attr:`stress`)."""
+        """As, Af, Ms, Mf (°C) shifted to ``stress`` (Pa; default :attr:`stress`).
+
+        Parameters
+        ----------
+        stress : float, optional
+            Wire stress, Pa; default :attr:`stress` (the load over A0).
+
+        Returns
+        -------
+        dict of str to float
+            ``a_s``, ``a_f``, ``m_s``, ``m_f``: the shifted temperatures, °C.
+
+        Raises
+        ------
+        TypeError
+            ``stress`` is not a real number.
+        ValueError
+            ``stress`` is NaN or ±inf.
+        """
         s = self.stress if stress is None else check_finite("stress", stress)
         da = (s - self.sigma_ref) / self.c_a
         dm = (s - self.sigma_ref) / self.c_m

@@ -183,7 +183,19 @@ PHYSICS_NAMES: tuple[str, ...] = (
 
 
 def physics_vector(values: Mapping[str, float]) -> list[float]:
-    """Order ``values`` as :data:`PHYSICS_NAMES` (the layout of CasADi parameter vectors)."""
+    """Order ``values`` as :data:`PHYSICS_NAMES` (the layout of CasADi parameter vectors).
+
+    Parameters
+    ----------
+    values : Mapping[str, float]
+        Numbers keyed by (at least) every name in :data:`PHYSICS_NAMES`, e.g.
+        ``SmaParameters.physics_values()``.
+
+    Returns
+    -------
+    list of float, length len(PHYSICS_NAMES)
+        The values in that order.
+    """
     return [float(values[name]) for name in PHYSICS_NAMES]
 
 
@@ -200,6 +212,20 @@ def air_convection_coefficient(ops: Ops, p: Mapping[str, Any], temperature: Any)
     put the 0.003" wire's cooling time outside Dynalloy's figure). It gives h ≈ 58–68 W/(m² K)
     (with radiation) for the 0.010" wire at 50–110 °C (58.2 / 63.75 / 67.9 at 50 / 80 / 110 °C;
     the spec states ≈ 60–66).
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    temperature : float or SX
+        Wire temperature T, °C.
+
+    Returns
+    -------
+    float or SX
+        Convection coefficient h_conv, W/(m² K).
     """
     tk = temperature + T_ZERO
     tak = p["t_amb"] + T_ZERO
@@ -215,14 +241,44 @@ def air_convection_coefficient(ops: Ops, p: Mapping[str, Any], temperature: Any)
 
 
 def radiation_coefficient(ops: Ops, p: Mapping[str, Any], temperature: Any) -> Any:
-    """Radiative conductance ``ε σ_SB (T² + T_a²)(T + T_a)``, W/(m² K) (temperatures in K)."""
+    """Radiative conductance ``ε σ_SB (T² + T_a²)(T + T_a)``, W/(m² K) (temperatures in K).
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    temperature : float or SX
+        Wire temperature T, °C.
+
+    Returns
+    -------
+    float or SX
+        Radiation coefficient h_rad, W/(m² K).
+    """
     tk = temperature + T_ZERO
     tak = p["t_amb"] + T_ZERO
     return p["emissivity"] * SIGMA_SB * (tk * tk + tak * tak) * (tk + tak)
 
 
 def loss_per_length(ops: Ops, p: Mapping[str, Any], temperature: Any) -> Any:
-    """Heat lost to the surroundings per metre, ``π d (h_scale h_conv + h_rad)(T − T_amb)``, W/m."""
+    """Heat lost to the surroundings per metre, ``π d (h_scale h_conv + h_rad)(T − T_amb)``, W/m.
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    temperature : float or SX
+        Wire temperature T, °C.
+
+    Returns
+    -------
+    float or SX
+        Heat loss per unit length, W/m.
+    """
     h = p["h_scale"] * air_convection_coefficient(ops, p, temperature)
     h = h + radiation_coefficient(ops, p, temperature)
     return math.pi * p["d"] * h * (temperature - p["t_amb"])
@@ -230,7 +286,24 @@ def loss_per_length(ops: Ops, p: Mapping[str, Any], temperature: Any) -> Any:
 
 # ----------------------------------------------------------------------------- mechanics
 def strain(ops: Ops, p: Mapping[str, Any], xi: Any, sigma: Any) -> Any:
-    """``ε = σ (ξ/E_M + (1−ξ)/E_A) + H_max (1 − exp(−k_t σ)) ξ`` (–)."""
+    """``ε = σ (ξ/E_M + (1−ξ)/E_A) + H_max (1 − exp(−k_t σ)) ξ`` (–).
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    xi : float or SX
+        Martensite fraction ξ, –.
+    sigma : float or SX
+        Wire stress σ, Pa.
+
+    Returns
+    -------
+    float or SX
+        Strain ε, –.
+    """
     compliance = xi * p["inv_e_m"] + (1.0 - xi) * p["inv_e_a"]
     return sigma * compliance + p["h_max"] * (1.0 - ops.exp(-p["k_t"] * sigma)) * xi
 
@@ -254,6 +327,26 @@ def stress_of(
     ``A0 σ = F0 + k_b L0 (ε(1, σ_0) − ε(ξ, σ))`` by Newton's method from σ_0 = F0/A0 (the map
     is a contraction for any realistic spring; four iterations reach rounding error), and
     ``s = −k_b L0 ∂ε/∂ξ / (A0 + k_b L0 ∂ε/∂σ)`` by implicit differentiation.
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    xi : float or SX
+        Martensite fraction ξ, –.
+    spring : bool
+        Bias spring (True) or dead weight (False).
+    newton_iterations : int, default 4
+        Newton steps for the spring case.
+
+    Returns
+    -------
+    sigma : float or SX
+        Wire stress σ, Pa.
+    s : float or SX
+        Sensitivity dσ/dξ, Pa (0 for a dead weight).
     """
     sigma0 = p["load"] / p["area"]
     if not spring:
@@ -271,7 +364,24 @@ def stress_of(
 
 
 def contraction(ops: Ops, p: Mapping[str, Any], xi: Any, sigma: Any) -> Any:
-    """Contraction ``x = L0 (ε(ξ=1, σ_0) − ε(ξ, σ))``, m (before the hard stops)."""
+    """Contraction ``x = L0 (ε(ξ=1, σ_0) − ε(ξ, σ))``, m (before the hard stops).
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    xi : float or SX
+        Martensite fraction ξ, –.
+    sigma : float or SX
+        Wire stress σ, Pa.
+
+    Returns
+    -------
+    float or SX
+        Contraction x, m (positive when the wire shortens).
+    """
     sigma0 = p["load"] / p["area"]
     return p["length"] * (strain(ops, p, 1.0, sigma0) - strain(ops, p, xi, sigma))
 
@@ -283,6 +393,24 @@ def major_heating(ops: Ops, p: Mapping[str, Any], theta: Any, *, branch: str) ->
     logistic: ``f_h = 1/(1 + exp(k_A (θ − (As+Af)/2)))``, ``df_h/dθ = −k_A f_h (1 − f_h)``;
     cosine (Liang–Rogers): ``f_h = ½(1 + cos(π (θ − As)/(Af − As)))`` inside [As, Af], 1 below,
     0 above.
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    theta : float or SX
+        Effective temperature θ_A, °C.
+    branch : {"logistic", "cosine"}
+        Shape of the major branches.
+
+    Returns
+    -------
+    f : float or SX
+        Branch value f_h, –.
+    df : float or SX
+        Derivative df_h/dθ_A, 1/K.
     """
     a_s, a_f = p["a_s"], p["a_f"]
     if branch == "logistic":
@@ -299,6 +427,24 @@ def major_cooling(ops: Ops, p: Mapping[str, Any], theta: Any, *, branch: str) ->
 
     logistic: ``f_c = 1/(1 + exp(k_M (θ − (Ms+Mf)/2)))``, ``df_c/dθ = −k_M f_c (1 − f_c)``;
     cosine: ``f_c = ½(1 − cos(π (Ms − θ)/(Ms − Mf)))`` inside [Mf, Ms], 0 above, 1 below.
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    theta : float or SX
+        Effective temperature θ_M, °C.
+    branch : {"logistic", "cosine"}
+        Shape of the major branches.
+
+    Returns
+    -------
+    f : float or SX
+        Branch value f_c, –.
+    df : float or SX
+        Derivative df_c/dθ_M, 1/K.
     """
     m_s, m_f = p["m_s"], p["m_f"]
     if branch == "logistic":
@@ -317,6 +463,26 @@ def branch_heating(
 
     The Liang–Rogers differential form, which conserves ξ/f_h while heating. logistic:
     ``g_h = −k_A ξ (1 − f_h)`` (no division); cosine: ``ξ/f_h`` limited to [0, 1].
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    xi : float or SX
+        Martensite fraction ξ, –.
+    theta : float or SX
+        Effective temperature θ_A, °C.
+    branch : {"logistic", "cosine"}
+        Shape of the major branches.
+
+    Returns
+    -------
+    f : float or SX
+        Major-branch value f_h, –.
+    g : float or SX
+        Slope g_h = dξ/dθ_A, 1/K (≤ 0).
     """
     f, df = major_heating(ops, p, theta, branch=branch)
     if branch == "logistic":
@@ -331,6 +497,26 @@ def branch_cooling(
     """Duhem cooling slope: ``(f_c(θ_M), g_c = ((1 − ξ)/(1 − f_c)) df_c/dθ_M)``, g_c ≤ 0 (1/K).
 
     logistic: ``g_c = −k_M (1 − ξ) f_c``; cosine: ``(1−ξ)/(1−f_c)`` limited to [0, 1].
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    xi : float or SX
+        Martensite fraction ξ, –.
+    theta : float or SX
+        Effective temperature θ_M, °C.
+    branch : {"logistic", "cosine"}
+        Shape of the major branches.
+
+    Returns
+    -------
+    f : float or SX
+        Major-branch value f_c, –.
+    g : float or SX
+        Slope g_c = dξ/dθ_M, 1/K (≤ 0).
     """
     f, df = major_cooling(ops, p, theta, branch=branch)
     if branch == "logistic":
@@ -413,13 +599,38 @@ class ReversalMemory:
 
     @classmethod
     def from_flat(cls, values: Any, size: int) -> ReversalMemory:
-        """Inverse of :meth:`flat` for a stack of ``size`` slots."""
+        """Inverse of :meth:`flat` for a stack of ``size`` slots.
+
+        Parameters
+        ----------
+        values : sequence of float or SX, length 2 + 4 size
+            ``[direction, depth, θ_A0, θ_M0, ξ0, s0, …]``; entries beyond are ignored.
+        size : int
+            Number of reversal-point slots.
+
+        Returns
+        -------
+        ReversalMemory
+        """
         pts = tuple(tuple(values[2 + _NF * i + k] for k in range(_NF)) for i in range(size))
         return cls(values[0], values[1], pts)
 
     @classmethod
     def empty(cls, size: int, *, direction: float = 1.0) -> ReversalMemory:
-        """No reversal stored yet (``direction`` +1: on the heating branch)."""
+        """No reversal stored yet (``direction`` +1: on the heating branch).
+
+        Parameters
+        ----------
+        size : int
+            Number of reversal-point slots.
+        direction : float, default 1.0
+            +1 on the heating branch, −1 on the cooling branch.
+
+        Returns
+        -------
+        ReversalMemory
+            Depth 0, all slots zero.
+        """
         return cls(direction, 0.0, tuple(_ZERO for _ in range(size)))
 
 
@@ -455,6 +666,30 @@ def memory_update(ops: Ops, p: Mapping[str, Any], mem: ReversalMemory, theta_a: 
     unless it lies within :data:`REVERSAL_MERGE` of the top point, which it then cancels.
     Then loops are closed (wiping-out, up to two levels): heating past the target's θ_A, or
     cooling past its θ_M, pops the latest reversal and its target.
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    mem : ReversalMemory
+        The memory before the update.
+    theta_a : float or SX
+        Effective temperature θ_A, °C.
+    theta_m : float or SX
+        Effective temperature θ_M, °C.
+    xi : float or SX
+        Martensite fraction ξ, –.
+    q : float or SX
+        Net non-latent heat flow per length, W/m.
+    branch : {"logistic", "cosine"}
+        Shape of the major branches.
+
+    Returns
+    -------
+    ReversalMemory
+        The updated memory (same number of slots).
     """
     size = mem.size
     d_new = ops.if_else(q > 0.0, 1.0, ops.if_else(q < 0.0, -1.0, mem.direction))
@@ -489,6 +724,28 @@ def memory_slope(ops: Ops, p: Mapping[str, Any], mem: ReversalMemory, xi: Any, t
     still follows the heat flow, so a step that over-runs a reversal moves back along the same
     branch). Beyond the target of the latest branch the enclosing branch applies (the loop
     closes inside the step; :func:`memory_update` pops it at the next step).
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    mem : ReversalMemory
+        The current memory (direction and reversal stack).
+    xi : float or SX
+        Martensite fraction ξ, –.
+    theta_a : float or SX
+        Effective temperature θ_A, °C.
+    theta_m : float or SX
+        Effective temperature θ_M, °C.
+    branch : {"logistic", "cosine"}
+        Shape of the major branches.
+
+    Returns
+    -------
+    float or SX
+        Slope g = dξ/dθ, 1/K (≤ 0).
     """
     pts = mem.points
     slopes = []
@@ -519,6 +776,23 @@ def heat_flows(
     dict
         ``rprime`` (Ω/m), ``current`` (A), ``joule`` and ``loss`` (W/m), ``q = joule − loss``
         (W/m), ``sigma`` (Pa), ``s = dσ/dξ`` (Pa), ``theta_a``, ``theta_m`` (°C).
+
+    Parameters
+    ----------
+    ops : Ops
+        :data:`FLOAT_OPS` or :data:`CASADI_OPS`.
+    p : Mapping[str, Any]
+        Physics numbers keyed by :data:`PHYSICS_NAMES` (floats or CasADi symbols).
+    temperature : float or SX
+        Wire temperature T, °C.
+    xi : float or SX
+        Martensite fraction ξ, –.
+    drive : float or SX
+        Current I (A), or voltage V (V) when ``voltage`` is true.
+    voltage : bool
+        Voltage drive (I = V/R(ξ)) instead of current drive.
+    spring : bool
+        Bias spring instead of a dead weight.
     """
     rprime = (p["rho_a"] * (1.0 - xi) + p["rho_m"] * xi) / p["area"]
     current = drive / (rprime * p["length"]) if voltage else drive

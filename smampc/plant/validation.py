@@ -110,6 +110,18 @@ def validate_cooling_time_constants(
     before it relaxes, ``τ = (t₂ − t₁) / ln((T₁ − T_a)/(T₂ − T_a))`` between ``T₁ = Af(σ)``
     and ``T₂ = Ms(σ)`` (sensible heat only there; equals ``ρ c d / (4 h)`` at the effective
     mean h).
+
+    Parameters
+    ----------
+    base : SmaParameters, optional
+        Source of ``t_amb`` and ``h_scale`` for every size; default ``SmaParameters()``.
+    tolerance : float, default 0.25
+        Relative acceptance band around each target, –.
+
+    Returns
+    -------
+    list of ValidationResult
+        One row per diameter (τ in s).
     """
     base = SmaParameters() if base is None else base
     out = []
@@ -143,7 +155,18 @@ def _heated_and_cooled(params: SmaParameters) -> tuple[float, float]:
 
 
 def validate_full_stroke(params: SmaParameters | None = None) -> list[ValidationResult]:
-    """Target 2: full stroke under 8 N, 5.0 ± 0.3 mm (heated to Af(σ)+20 K, then cooled)."""
+    """Target 2: full stroke under 8 N, 5.0 ± 0.3 mm (heated to Af(σ)+20 K, then cooled).
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``.
+
+    Returns
+    -------
+    list of ValidationResult
+        One row (stroke in mm).
+    """
     params = SmaParameters() if params is None else params
     x_hot, x_cold = _heated_and_cooled(params)
     return [ValidationResult(2, "full stroke under the dead weight", x_hot - x_cold, 5.0,
@@ -152,7 +175,19 @@ def validate_full_stroke(params: SmaParameters | None = None) -> list[Validation
 
 # ----------------------------------------------------------------------------- 3
 def validate_heating_times(params: SmaParameters | None = None) -> list[ValidationResult]:
-    """Target 3: time to 95 % of stroke from ambient at 0.85 A (1–2 s) and 1.05 A (≈1 s)."""
+    """Target 3: time to 95 % of stroke from ambient at 0.85 A (1–2 s) and 1.05 A (≈1 s).
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``. ``i_max`` is raised to at
+        least 1.05 A for this test.
+
+    Returns
+    -------
+    list of ValidationResult
+        One row per current (times in s).
+    """
     params = SmaParameters() if params is None else params
     stroke = params.full_stroke() * 1e3
     p = dataclasses.replace(params, i_max=max(params.i_max, 1.05))
@@ -175,6 +210,16 @@ def validate_cooling_dead_time(params: SmaParameters | None = None) -> list[Vali
     Heated at 0.85 A (10 ms steps) until T ≥ 87 °C, then 0 A. Measured: the time until the
     contraction has fallen by 2 % of the stroke (target ≈ 5 s; 3.5–6.5 s accepted), and the
     wire temperature at that moment against Ms(σ) (±2 K).
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``.
+
+    Returns
+    -------
+    list of ValidationResult
+        Dead time (s) and temperature at the start of extension (°C).
     """
     params = SmaParameters() if params is None else params
     act = SmaActuator(params, seed=0)
@@ -199,7 +244,24 @@ def validate_cooling_dead_time(params: SmaParameters | None = None) -> list[Vali
 def major_branches(params: SmaParameters, temperature: NDArray[np.float64],
                    stress: NDArray[np.float64]) -> tuple[NDArray[np.float64],
                                                        NDArray[np.float64]]:
-    """Major-loop bounds of ξ at given T (°C) and σ (Pa): ``(f_c(θ_M), f_h(θ_A))``."""
+    """Major-loop bounds of ξ at given T (°C) and σ (Pa): ``(f_c(θ_M), f_h(θ_A))``.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+    temperature : ndarray, shape (n,)
+        Wire temperatures, °C.
+    stress : ndarray, shape (n,)
+        Wire stresses, Pa.
+
+    Returns
+    -------
+    fc : ndarray, shape (n,)
+        Lower bound f_c(θ_M), –.
+    fh : ndarray, shape (n,)
+        Upper bound f_h(θ_A), –.
+    """
     pv = params.physics_values()
     fc = np.empty_like(temperature)
     fh = np.empty_like(temperature)
@@ -217,6 +279,18 @@ def minor_loop_current(params: SmaParameters, dt: float) -> NDArray[np.float64]:
     Heats to the middle of the austenite band, cools into the martensite band, heats back
     part way (nested minor loops), then heats through Af(σ) and finally cools through Mf(σ):
     the path must stay inside the major loop and re-join it at both band ends.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire settings (``i_max`` limits the heating current).
+    dt : float
+        Sample period of the programme, s.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Current per sample, A.
     """
     def seg(current: float, seconds: float) -> NDArray[np.float64]:
         return np.full(round(seconds / dt), current)
@@ -242,6 +316,16 @@ def validate_minor_loops(params: SmaParameters | None = None) -> list[Validation
       x(T) (max difference over the band, ≤ 1e-3 mm: rate-independent);
     * position-vs-current: the current at half stroke on the rising leg of a 20 s and of an
       80 s triangle differ (thermal lag, ≥ 0.01 A: rate-dependent).
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``.
+
+    Returns
+    -------
+    list of ValidationResult
+        One row per measurement above.
     """
     params = SmaParameters() if params is None else params
     tt = params.transformation_temperatures()
@@ -299,6 +383,22 @@ def hold_state_actuator(params: SmaParameters, position: float = 2.5, *,
 
     The hold current is :func:`~smampc.plant.settle_current` (18 bisection steps); returns
     the actuator in that state and the current (A).
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+    position : float, default 2.5
+        Contraction to hold, mm.
+    settle_time : float, default 100.0
+        Time the hold current is applied, s.
+
+    Returns
+    -------
+    actuator : SmaActuator
+        The actuator after settling.
+    current : float
+        The hold current, A.
     """
     n = round(settle_time / params.dt)
     current, _ = settle_current(params, position, settle_time=settle_time, iterations=18)
@@ -316,6 +416,26 @@ def dither_drift(params: SmaParameters, amplitude: float, period: float, *,
     mean Joule power as the hold current I_h) for ``duration`` s. Returns ``(first, drift)``:
     the position change over the first period, and the position change from the end of the
     first period to the end (mm).
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+    amplitude : float
+        Upward current step of the dither above the hold current, A.
+    period : float
+        Dither period, s.
+    duration : float, default 40.0
+        Length of the dither run, s.
+    position : float, default 2.5
+        Hold position, mm.
+
+    Returns
+    -------
+    first : float
+        Position change over the first period, mm.
+    drift : float
+        Position change from the end of the first period to the end, mm.
     """
     act, i_hold = hold_state_actuator(params, position)
     n = max(2, round(period / params.dt))
@@ -357,6 +477,20 @@ def return_point_excursion(params: SmaParameters, *, t_cool: float | None = None
     * ``wipe_error``: after re-passing T₁, max |ξ − ξ_ref| against a wire heated to the same
       temperatures without the excursion (the branch it was on before);
     * ``inside_error``: largest excursion of ξ outside the major loop.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+    t_cool : float, optional
+        Lower temperature T₂, °C; default Mf(σ) + 2 K.
+    dt : float, default 0.005
+        Simulation step, s.
+
+    Returns
+    -------
+    dict of str to float
+        The quantities above (ξ errors in –, ``*_mm`` in mm) and ``t1``, ``t2`` (°C).
     """
     tt = params.transformation_temperatures()
     t1 = 0.5 * (tt["a_s"] + tt["a_f"])
@@ -409,6 +543,18 @@ def congruency_deviation(params: SmaParameters, *, dt: float = 0.005) -> float:
     martensite (after heating to the lower end), the other after a partial transformation
     (heated to mid-band first). A Preisach model would give congruent loops (equal height);
     the turning-point model need not — this is the deviation it has.
+
+    Parameters
+    ----------
+    params : SmaParameters
+        The wire and plant settings.
+    dt : float, default 0.005
+        Simulation step, s.
+
+    Returns
+    -------
+    float
+        Absolute difference of the two loop heights, – (in ξ).
     """
     tt = params.transformation_temperatures()
     lo_t, hi_t = tt["m_s"] - 4.0, tt["a_s"] + 4.0
@@ -436,6 +582,16 @@ def validate_return_point_memory(params: SmaParameters | None = None
 
     With ``hysteresis="duhem"`` the dither and return-point rows fail: that is the artefact
     the memory removes.
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``.
+
+    Returns
+    -------
+    list of ValidationResult
+        Dither, return-point, wiping-out and congruency rows.
     """
     params = SmaParameters() if params is None else params
     rows = []
@@ -475,6 +631,16 @@ def validate_overheat_and_energy(params: SmaParameters | None = None
     60 s at ``i_max``: guard trips (≥ 1), peak temperature (≤ t_cutoff + 1 K), and the
     relative closure ``|E_J − E_loss − (C ΔT − Λ Δξ)| / E_J`` (≤ 1e-9), with C the wire's heat
     capacity and Λ its latent heat of full transformation.
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``.
+
+    Returns
+    -------
+    list of ValidationResult
+        Guard trips, peak temperature (°C) and energy closure (–).
     """
     params = SmaParameters() if params is None else params
     act = SmaActuator(params, seed=0)
@@ -505,6 +671,20 @@ def validate_lot_variation(params: SmaParameters | None = None, *, n_lots: int =
     load and ambient actually produced, that the same seed reproduces the same wire, and the
     spread of the hot contraction of the varied wires heated at 0.6 A for 8 s (all
     within 4.5–5.6 mm: every lot wire is a working actuator).
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``.
+    n_lots : int, default 40
+        Number of lot wires drawn.
+    seed : int, default 2024
+        Seed of the generator that draws the per-wire seeds.
+
+    Returns
+    -------
+    list of ValidationResult
+        One row per measurement above.
     """
     params = SmaParameters() if params is None else params
     rng = np.random.default_rng(seed)
@@ -550,7 +730,20 @@ VALIDATIONS: tuple[Callable[[SmaParameters], list[ValidationResult]], ...] = (
 
 def run_validations(params: SmaParameters | None = None, *,
                     progress: Callable[[str], None] | None = None) -> list[ValidationResult]:
-    """Run all seven validations; ``progress`` (if given) is called with each one's name."""
+    """Run all seven validations; ``progress`` (if given) is called with each one's name.
+
+    Parameters
+    ----------
+    params : SmaParameters, optional
+        The wire and plant settings; default ``SmaParameters()``.
+    progress : callable, optional
+        Called with each validation's function name before it runs.
+
+    Returns
+    -------
+    list of ValidationResult
+        The rows of all validations, in order.
+    """
     params = SmaParameters() if params is None else params
     rows: list[ValidationResult] = []
     for fn in VALIDATIONS:
@@ -561,7 +754,18 @@ def run_validations(params: SmaParameters | None = None, *,
 
 
 def format_table(rows: Sequence[ValidationResult]) -> str:
-    """The rows as a fixed-width text table (measured vs acceptance interval, pass/fail)."""
+    """The rows as a fixed-width text table (measured vs acceptance interval, pass/fail).
+
+    Parameters
+    ----------
+    rows : sequence of ValidationResult
+        The results to tabulate.
+
+    Returns
+    -------
+    str
+        The table, one line per row plus a header and a pass count.
+    """
     lines = [f"{'#':>2} {'quantity':<46} {'measured':>12} {'target':>9} "
              f"{'accepted':>22} {'unit':<6} result"]
     for r in rows:
