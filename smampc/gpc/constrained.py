@@ -63,7 +63,7 @@ from smampc.gpc.history import SampleHistory, check_history, check_reference
 from smampc.gpc.law import apply_increment
 from smampc.gpc.prediction import check_t_filter
 from smampc.gpc.qp import QpLayout, SoftOutputBand, build_qp
-from smampc.gpc.settings import GpcSettings
+from smampc.gpc.settings import GpcSettings, design_keywords
 from smampc.model import Carima, check_structure
 from smampc.safety.state_ranges import DRIVE_CURRENT_MAX
 
@@ -313,14 +313,7 @@ class ConstrainedGpc:
         SettingsError
             If the model's structure differs from the design's.
         """
-        if not isinstance(settings, GpcSettings):
-            raise SettingsTypeError(
-                f"settings must be a GpcSettings, got {type(settings).__name__}")
-        s = settings
-        check_structure("model", model, na=s.na, nb=s.nb, delay=s.delay,
-                        wanted="the settings ask for")
-        return cls(model, n1=s.n1, n2=s.n2, nu=s.nu, move_weight=s.move_weight,
-                   t_filter=s.t_filter, **limits)
+        return cls(model, **design_keywords(model, settings), **limits)
 
     # ------------------------------------------------------------------ QP construction
     def _csc(self, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: FloatArray,

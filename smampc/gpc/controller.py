@@ -21,8 +21,8 @@ from smampc.exceptions import SettingsError, SettingsTypeError
 from smampc.gpc.graph import GpcGraph, build_gpc_graph, gpc_graph
 from smampc.gpc.history import SampleHistory, check_history, check_reference, t_filter_history
 from smampc.gpc.prediction import check_t_filter
-from smampc.gpc.settings import N2_MAX, NU_MAX, GpcSettings
-from smampc.model import Carima, check_structure
+from smampc.gpc.settings import N2_MAX, NU_MAX, GpcSettings, design_keywords
+from smampc.model import Carima
 
 # Gpc is defined here; the other names (from smampc.gpc.settings, .graph and .history) stay
 # importable from here, as before
@@ -185,14 +185,7 @@ class Gpc:
         SettingsError
             If the model's structure differs from the design's.
         """
-        if not isinstance(settings, GpcSettings):
-            raise SettingsTypeError(
-                f"settings must be a GpcSettings, got {type(settings).__name__}")
-        s = settings
-        check_structure("model", model, na=s.na, nb=s.nb, delay=s.delay,
-                        wanted="the settings ask for")
-        return cls(model, n1=s.n1, n2=s.n2, nu=s.nu, move_weight=s.move_weight,
-                   t_filter=s.t_filter, u_min=u_min, u_max=u_max)
+        return cls(model, **design_keywords(model, settings), u_min=u_min, u_max=u_max)
 
     @property
     def law(self) -> Any:

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from smampc._lib.validation import check_int, check_range
-from smampc.exceptions import SettingsError
+from smampc.exceptions import SettingsError, SettingsTypeError
 from smampc.gpc.prediction import check_t_filter
+from smampc.model import Carima, check_structure
 
-__all__ = ["N2_MAX", "NU_MAX", "GpcSettings"]
+__all__ = ["N2_MAX", "NU_MAX", "GpcSettings", "design_keywords"]
 
 #: Largest prediction horizon ``n2`` accepted (see :class:`GpcSettings` for the build times).
 N2_MAX = 100
@@ -119,3 +121,36 @@ class GpcSettings:
     def n_f(self) -> int:
         """Number of coefficients of each ``F_j``: ``max(na + 1, nt)``."""
         return max(self.na + 1, self.nt)
+
+
+def design_keywords(model: Carima, settings: GpcSettings) -> dict[str, Any]:
+    """The constructor keywords of a GPC design given as one :class:`GpcSettings`.
+
+    Shared by ``Gpc.from_settings`` and ``ConstrainedGpc.from_settings``.
+
+    Parameters
+    ----------
+    model : Carima
+        The prediction model; its ``(na, nb, delay)`` must be the design's.
+    settings : GpcSettings
+        The design.
+
+    Returns
+    -------
+    dict
+        ``n1``, ``n2``, ``nu``, ``move_weight`` and ``t_filter``.
+
+    Raises
+    ------
+    SettingsTypeError
+        If ``settings`` is not a :class:`GpcSettings`.
+    SettingsError
+        If the model's structure differs from the design's.
+    """
+    if not isinstance(settings, GpcSettings):
+        raise SettingsTypeError(f"settings must be a GpcSettings, got {type(settings).__name__}")
+    s = settings
+    check_structure("model", model, na=s.na, nb=s.nb, delay=s.delay,
+                    wanted="the settings ask for")
+    return {"n1": s.n1, "n2": s.n2, "nu": s.nu, "move_weight": s.move_weight,
+            "t_filter": s.t_filter}
