@@ -31,8 +31,10 @@ plant: $(STAMP)
 	$(BIN)/smampc plant --out $(OUT)/plant
 
 ## test: the whole suite (unit, property, closed-loop regression, C, notebooks via nbmake)
+## (NOTEBOOKS= leaves the notebooks out: CI does, because `make docs` executes them next)
+NOTEBOOKS ?= notebooks
 test: $(STAMP)
-	SMAMPC_NB_QUICK=$${SMAMPC_NB_QUICK:-1} $(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
+	SMAMPC_NB_QUICK=$${SMAMPC_NB_QUICK:-1} $(BIN)/python -m pytest -n $(JOBS) --durations=15 $(if $(NOTEBOOKS),--nbmake $(NOTEBOOKS)) tests
 
 ## docs: the documentation site into docs/_build/html (warnings are errors; runs the notebooks)
 DOCS_STAMP := $(VENV)/.installed-docs

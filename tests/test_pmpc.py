@@ -129,7 +129,9 @@ def test_candidates_escape_the_dead_band(held):
     plan_nc, cost_nc, _ = ctrl_nc._optimise(ref)
     assert plan[0] < 0.05  # cuts the current
     assert plan_nc[0] > 0.1, plan_nc[:5]  # Gauss–Newton from hold alone does not
-    assert cost < 0.9 * cost_nc
+    # most of the horizon's cost is the cooling delay no plan avoids (≈ 3 s at 1 mm off);
+    # the cut still saves more than 1 mm² (1 mm of error over one sample)
+    assert cost_nc - cost > 1.0, (cost, cost_nc)
 
 
 # ---------------------------------------------------------------------------- safety

@@ -144,4 +144,12 @@ def test_run_over_the_serial_link_to_the_host_firmware(identified, tmp_path):
     written = data[:, header.index("current_A")]
     assert set(np.round(written[written > 0], 12)) <= set(np.round(drive, 12))
     codes = data[:, header.index("diag_adc_code")]
-    assert np.all(codes >= 0) and codes[-1] > 0  # codes from the wire, which has moved
+    measured = data[:, header.index("measured_mm")]
+    q = 1e3 * wire.params.sensor_span / 2**wire.params.sensor_bits  # mm per ADC code
+    # the codes are the wire's: each is its sample's measurement in ADC units
+    assert np.all(codes >= 0)
+    np.testing.assert_array_less(np.abs(codes * q - measured), 0.5 * q + 1e-9)
+    if not timing["overruns"]["latched"]:
+        # the loop drove the wire (the cold wire contracts within ≈ 1 s at full current);
+        # with a latched overrun the current was cut, and the wire may not have moved
+        assert codes[-1] > 0, (rc, codes.tolist(), written.tolist())

@@ -127,10 +127,10 @@ class PhysicsMpcSettings:
         Reversal points the predictor's memory keeps (2 … 64).
     reversal_heat_flow : float
         Dead zone of the memory's direction in the EKF and the predictor, W/m
-        (:func:`smampc.estimation.wire_model`; 0 = the simulator's rule). 0.05 W/m (≈ 1 K of
-        estimate error at the hold balance, ≈ 4 mA) keeps the estimate's jitter about the
-        hold balance from storing spurious reversals; measured on three runs only, not yet
-        the default.
+        (:func:`smampc.estimation.wire_model`; 0 = the simulator's rule). The default 0.05 W/m
+        (≈ 1 K of estimate error at the hold balance, ≈ 4 mA) keeps the estimate's jitter
+        about the hold balance from storing spurious reversals, which with 0 made a step's
+        rise late on some noise seeds (the README's physics-MPC section has the figures).
     """
 
     horizon: int = 50
@@ -154,7 +154,7 @@ class PhysicsMpcSettings:
     compiled: bool | None = None
     hysteresis: str = "memory"
     memory_depth: int = 8
-    reversal_heat_flow: float = 0.0
+    reversal_heat_flow: float = 0.05
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
