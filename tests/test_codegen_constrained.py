@@ -234,10 +234,6 @@ def test_capped_solver_falls_back_to_clipped_closed_form(tmp_path, qp_recorded):
     assert fallbacks.count(1.0) >= 50
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "measured after the reliability merges: with the poisoned output history the C's shifted "
-    "plan (exact QP) and Python's (OSQP, soft band in bound-only variables) give commands up "
-    "to 0.098 A apart; the fallback levels agree. To be traced (issue note)."))
 def test_fallback_chain_matches_python(con_ctl, qp_recorded):
     """Non-finite QP data (a poisoned output history): previous plan shifted, then zero current
     — the same levels, in the same order, as Python's ConstrainedGpc."""
@@ -265,9 +261,11 @@ def test_fallback_chain_matches_python(con_ctl, qp_recorded):
         levels_c.append(float(con_ctl.diag[COL["qp_fallback"]]))
         levels_py.append(py.info["qp_fallback"])
         assert math.isfinite(u_c) and SETTINGS.u_min <= u_c <= SETTINGS.u_max
-        # the shifted plans are OSQP's (Python) and the exact QP's (C): measured up to 0.0117 A
-        # apart since the soft band is posed in bound-only variables (OSQP's tolerance)
-        assert abs(u_c - u_py) <= 0.02
+        # the state is huge but finite: the C keeps stepping as Python does (its state check
+        # once summed the entries, overflowed, and cut to 0 A). The shifted plans are OSQP's
+        # (Python) and the exact QP's (C), equal to ≈ 1e-6 A on this recording
+        assert con_ctl.status == 0
+        assert abs(u_c - u_py) <= 1e-5
     assert levels_c == levels_py
     assert levels_c == [2.0] * (SETTINGS.nu - 1) + [3.0] * 3
 

@@ -46,26 +46,26 @@ static int all_finite(const smampc_real *v, int n) {
   return 1;
 }
 
-/* The step's own check of its new state: a NaN or an infinity anywhere makes the sum NaN or
- * infinite. Eight partial sums keep the chains of dependent additions short (this runs at the
- * end of every sample; four made the -O2 step ≈ 7 ns slower on the benchmark). It could only
- * misfire if finite entries summed beyond the floating-point range; the state's entries are
- * estimates, factors, histories in mm and A, counters and a temperature, all far below that,
- * and a misfire fails safe (zero current, SMAMPC_E_NONFINITE). */
+/* The step's own check of its new state: v - v is +0 for every finite entry and NaN for a NaN
+ * or an infinity, so the sum of the differences is NaN exactly when some entry is not finite
+ * (summing the entries themselves would also flag finite entries whose sum overflows, such as
+ * a corrupted history of 1e308 mm, and then differ from Python, which keeps such a state).
+ * Eight partial sums keep the chains of dependent additions short (this runs at the end of
+ * every sample). */
 static int state_finite(const smampc_real *v) {
   smampc_real a0 = 0, a1 = 0, a2 = 0, a3 = 0, a4 = 0, a5 = 0, a6 = 0, a7 = 0;
   int i;
   for (i = 0; i < SMAMPC_NX / 8 * 8; i += 8) {
-    a0 += v[i];
-    a1 += v[i + 1];
-    a2 += v[i + 2];
-    a3 += v[i + 3];
-    a4 += v[i + 4];
-    a5 += v[i + 5];
-    a6 += v[i + 6];
-    a7 += v[i + 7];
+    a0 += v[i] - v[i];
+    a1 += v[i + 1] - v[i + 1];
+    a2 += v[i + 2] - v[i + 2];
+    a3 += v[i + 3] - v[i + 3];
+    a4 += v[i + 4] - v[i + 4];
+    a5 += v[i + 5] - v[i + 5];
+    a6 += v[i + 6] - v[i + 6];
+    a7 += v[i + 7] - v[i + 7];
   }
-  for (i = SMAMPC_NX / 8 * 8; i < SMAMPC_NX; ++i) a0 += v[i];
+  for (i = SMAMPC_NX / 8 * 8; i < SMAMPC_NX; ++i) a0 += v[i] - v[i];
   return isfinite(((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)));
 }
 
