@@ -147,7 +147,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
     return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed,
-                              formats=formats))
+                              formats=formats, workers=args.workers))
 
 
 def _cmd_bound(args: argparse.Namespace) -> int:
@@ -307,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
     p.add_argument("--formats", default="png", metavar="LIST",
                    help="figure formats, comma-separated, from png, svg, pdf")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="processes for the runs and the bounds (1: in this process; the "
+                        "numbers do not depend on it); default min(2, CPUs)")
     p.set_defaults(func=_cmd_reproduce)
 
     p = add("bound", "multi-start study of the best open-loop current for each experiment")

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +27,7 @@ from smampc._lib.validation import check_int
 from smampc.exceptions import IdentificationError, SettingsError
 from smampc.experiments import plotting
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments.controllers import CONTROLLERS, StartFromHold
+from smampc.experiments.controllers import CONTROLLERS, StartFromHold, pmpc_fit
 from smampc.experiments.identify import (
     QUICK_IDENTIFICATION,
     IdentificationSettings,
@@ -94,6 +96,7 @@ def run_suite(
     progress: Progress | None = None,
     identification: IdentificationSettings | None = None,
     quick_bound: bool = False,
+    workers: int = 1,
 ) -> Suite:
     """Identify, run every experiment × controller, and compute the bounds.
 
@@ -121,6 +124,11 @@ def run_suite(
         Without ``bound_settings``: the short bound configuration :data:`QUICK_BOUND` from
         the :data:`QUICK_STARTS` only — an achievable tracking, a weaker upper estimate of the
         best one than the default configuration.
+    workers : int
+        Processes for the closed-loop runs and the bounds (1: all in this process). With
+        more, each run and each bound is one job for a pool of forked processes (POSIX
+        ``fork``; elsewhere the suite runs in this process); every job computes exactly what
+        it computes in this process, so the results do not depend on ``workers``.
 
     Returns
     -------
@@ -141,27 +149,35 @@ def run_suite(
     suite.stage_times["identification"] = time.perf_counter() - t0
     say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
         f"{rig.model.dc_gain:.3g} mm/A, hold current {rig.hold_current:.4f} A")
-    total = len(names) * len(CONTROLLERS)
-    done = 0
-    for name in names:
-        suite.results[name] = {}
-        suite.metrics[name] = {}
-        t1 = time.perf_counter()
-        for ctrl in CONTROLLERS:
-            res, met = run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick)
-            suite.results[name][ctrl] = res
-            suite.metrics[name][ctrl] = met
-            done += 1
-            say(f"[{done}/{total}] {name:7s} {ctrl:5s} RMSE {met['rmse_mm']:.4f} mm "
-                f"({res.metadata['wall_time_s']:.1f} s)")
-        suite.stage_times[f"runs:{name}"] = time.perf_counter() - t1
+    workers = check_int("workers", workers, 1, 64)
+    jobs = [(name, ctrl, seed, quick) for name in names for ctrl in CONTROLLERS]
+    finished = [0]
+
+    def ran(job: tuple[str, str, int, bool], out: tuple[SimResult, dict[str, float]]) -> None:
+        finished[0] += 1
+        res, met = out
+        say(f"[{finished[0]}/{len(jobs)}] {job[0]:7s} {job[1]:5s} RMSE {met['rmse_mm']:.4f} mm "
+            f"({res.metadata['wall_time_s']:.1f} s)")
+
+    t1 = time.perf_counter()
+    if workers > 1 and "pmpc" in CONTROLLERS:
+        pmpc_fit(rig)  # once, here: the forked workers inherit the cached fit
+    outs = _map_jobs(_run_job, jobs, workers, ran, {"rig": rig})
+    for (name, ctrl, _, _), (res, met) in zip(jobs, outs, strict=True):
+        suite.results.setdefault(name, {})[ctrl] = res
+        suite.metrics.setdefault(name, {})[ctrl] = met
+    for name in names:  # the runs' own wall times (they overlap when workers > 1)
+        suite.stage_times[f"runs:{name}"] = sum(
+            r.metadata["wall_time_s"] for r in suite.results[name].values())
+    suite.stage_times["runs"] = time.perf_counter() - t1
     if bounds:
         t1 = time.perf_counter()
         if quick_bound and bound_settings is None:
             suite.bounds = suite_bounds(suite, names, configuration=QUICK_BOUND,
-                                        starts=QUICK_STARTS, progress=say)
+                                        starts=QUICK_STARTS, progress=say, workers=workers)
         else:
-            suite.bounds = suite_bounds(suite, names, settings=bound_settings, progress=say)
+            suite.bounds = suite_bounds(suite, names, settings=bound_settings, progress=say,
+                                        workers=workers)
         suite.stage_times["bounds"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     suite.fairness = fairness_check(suite, quick=quick)
@@ -239,7 +255,8 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
                  settings: BoundSettings | None = None,
                  configuration: dict[str, BoundSettings] | None = None,
                  starts: tuple[str, ...] = FAST_STARTS,
-                 progress: Progress | None = None) -> dict[str, MultiStartBound]:
+                 progress: Progress | None = None,
+                 workers: int = 1) -> dict[str, MultiStartBound]:
     """The best open-loop current found for each experiment of ``suite``.
 
     Parameters
@@ -258,6 +275,8 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
         (the controller with the lowest RMSE on that experiment).
     progress : callable, optional
         ``progress(message)`` before and after each bound and per start.
+    workers : int
+        Processes: one bound per job (see :func:`run_suite`; the results do not depend on it).
 
     Returns
     -------
@@ -271,7 +290,7 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
     """
     say = _quiet if progress is None else progress
     rig = suite.rig
-    out: dict[str, MultiStartBound] = {}
+    problems: dict[str, tuple[Any, ...]] = {}
     for key, (name, ref, duration, window) in bound_problems(names, quick=suite.quick).items():
         table = FAST_BOUND if configuration is None else configuration
         bs = table.get(name, BoundSettings()) if settings is None else settings
@@ -294,13 +313,66 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
                                  f"{tuple(per)}, 'controllers', 'best'")
         say(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block {bs.block}, "
             f"max_iter {bs.max_iter}")
-        ms = multistart_bound(ref, rig.initial_params, duration=duration, window=window,
-                              starts=chosen, seed=suite.seed, settings=bs, progress=say)
-        out[key] = ms
+        problems[key] = (ref, rig.initial_params, duration, window, chosen, suite.seed, bs)
+
+    def found(key: str, ms: MultiStartBound) -> None:
         lo, hi = ms.spread_mm
         say(f"[bound] {key}: best {ms.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, noise "
             f"floor {ms.noise_floor_mm:.4f}; {ms.wall_time_s:.1f} s)")
-    return out
+
+    keys = list(problems)
+    found_all = _map_jobs(_bound_job, keys, workers, found, {"problems": problems, "say": say})
+    return dict(zip(keys, found_all, strict=True))
+
+
+#: What the forked workers of :func:`_map_jobs` inherit (set only while its pool runs): the
+#: rig of the runs, the bound problems, the progress callback — objects that need not pickle.
+_INHERITED: dict[str, Any] = {}
+
+
+def _run_job(job: tuple[str, str, int, bool]) -> tuple[SimResult, dict[str, float]]:
+    """One closed-loop run ``(experiment, controller, seed, quick)`` on the inherited rig."""
+    name, ctrl, seed, quick = job
+    rig = _INHERITED["rig"]
+    return run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick)
+
+
+def _bound_job(key: str) -> MultiStartBound:
+    """The multi-start bound of the inherited problem ``key``."""
+    ref, params, duration, window, chosen, seed, bs = _INHERITED["problems"][key]
+    return multistart_bound(ref, params, duration=duration, window=window, starts=chosen,
+                            seed=seed, settings=bs, progress=_INHERITED.get("say"))
+
+
+def _map_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int,
+              done: Callable[[Any, Any], None], inherited: dict[str, Any]) -> list[Any]:
+    """``[fn(job) for job in jobs]``, ``done(job, result)`` as each finishes.
+
+    With ``workers > 1`` (and POSIX ``fork``), the jobs run in a pool of forked processes
+    that inherit ``inherited`` through :data:`_INHERITED`; ``fn`` must be a module-level
+    function (it is sent by reference) and each result must pickle. The results come back in
+    the order of ``jobs``; ``done`` is called in completion order, in this process.
+    """
+    _INHERITED.clear()
+    _INHERITED.update(inherited)
+    try:
+        if workers <= 1 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+            results = []
+            for job in jobs:
+                results.append(fn(job))
+                done(job, results[-1])
+            return results
+        out: list[Any] = [None] * len(jobs)
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                                 mp_context=multiprocessing.get_context("fork")) as pool:
+            futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+            for fut in as_completed(futures):
+                i = futures[fut]
+                out[i] = fut.result()
+                done(jobs[i], out[i])
+        return out
+    finally:
+        _INHERITED.clear()
 
 
 #: The PI anchor of the simulated rig's specification: Ts = 50 ms, ±2 mm sine about 2.5 mm.
@@ -533,7 +605,7 @@ def _stage(msg: str) -> None:
 
 
 def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
-                   formats: tuple[str, ...] = ("png",)) -> int:
+                   formats: tuple[str, ...] = ("png",), workers: int = 1) -> int:
     """``smampc reproduce``: the whole suite, figures, ``metrics.json`` and ``report.md``.
 
     Parameters
@@ -553,6 +625,9 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         Sensor-noise seed.
     formats : tuple of {"png", "svg", "pdf"}
         Figure formats.
+    workers : int
+        Processes for the runs and the bounds (:func:`run_suite`; the numbers do not depend
+        on it).
 
     Returns
     -------
@@ -563,6 +638,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
     """
     try:
         seed = check_int("seed", seed, 0)
+        workers = check_int("workers", workers, 1, 64)
         bad = [f for f in formats if f not in plotting.FIGURE_FORMATS]
         if bad or not formats:
             raise SettingsError(f"formats={list(formats)!r}: each must be one of "
@@ -581,7 +657,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         # --quick: shortened identification and bound (said in the progress and the README)
         suite = run_suite(seed=seed, quick=quick, progress=_stage,
                           identification=QUICK_IDENTIFICATION if quick else None,
-                          quick_bound=quick)
+                          quick_bound=quick, workers=workers)
     except IdentificationError as exc:
         _stage(f"identification failed: {exc}")
         return 1

@@ -1,0 +1,45 @@
+"""``run_suite(workers=N)``: the jobs run in forked processes and give the same bits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smampc.experiments import QUICK_IDENTIFICATION, identify_rig
+from smampc.experiments.reproduce import _map_jobs, _run_job, reproduce_main
+
+
+def _scaled(job: int) -> float:
+    from smampc.experiments.reproduce import _INHERITED
+
+    return job * _INHERITED["scale"]
+
+
+def test_map_jobs_keeps_the_order_and_reports_each_job_once():
+    for workers in (1, 3):
+        seen: list[int] = []
+        out = _map_jobs(_scaled, list(range(7)), workers, lambda j, r: seen.append(j),
+                        {"scale": 2.5})
+        assert out == [2.5 * j for j in range(7)]
+        assert sorted(seen) == list(range(7))
+
+
+def test_runs_in_worker_processes_equal_the_runs_in_this_process():
+    rig = identify_rig(None, seed=0, settings=QUICK_IDENTIFICATION)
+    jobs = [("step", c, 0, True) for c in ("gpc", "cgpc", "pid")]
+    serial = _map_jobs(_run_job, jobs, 1, lambda j, r: None, {"rig": rig})
+    forked = _map_jobs(_run_job, jobs, 2, lambda j, r: None, {"rig": rig})
+    for (ra, ma), (rb, mb) in zip(serial, forked, strict=True):
+        np.testing.assert_array_equal(ra.current, rb.current)
+        np.testing.assert_array_equal(ra.measured, rb.measured)
+        assert ma.keys() == mb.keys()
+        for k in ma:
+            assert np.array_equal(ma[k], mb[k], equal_nan=True), k
+
+
+@pytest.mark.parametrize("workers", [0, 65])
+def test_reproduce_refuses_a_worker_count_outside_its_range(tmp_path, capsys, workers):
+    assert reproduce_main(tmp_path / "r", quick=True, workers=workers) == 2
+    err = capsys.readouterr().err
+    assert "workers" in err and str(workers) in err
+    assert not (tmp_path / "r").exists()
