@@ -38,6 +38,7 @@ from __future__ import annotations
 import functools
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from dataclasses import dataclass
@@ -414,14 +415,42 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
         gen.add(fn)
         src = gen.generate(tmp + os.sep)
         lib = os.path.join(tmp, f"{name}.so")
-        subprocess.run([cc, *flags, "-shared", "-fPIC", "-o", lib, src], check=True,
-                       capture_output=True, timeout=300)
+        _run_compiler([cc, *flags, "-shared", "-fPIC", "-o", lib, src], timeout=300.0)
         out = ca.external(name, lib)
     except (OSError, subprocess.SubprocessError, RuntimeError):
         return fn
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def _run_compiler(cmd: list[str], *, timeout: float) -> None:
+    """Run a compiler command in its own process group; on a timeout kill the whole group.
+
+    ``subprocess.run(timeout=…)`` kills only the driver (``cc``), which leaves its ``cc1``
+    running as an orphan — on a generated file too large to compile in time, one that keeps a
+    core and gigabytes of memory for as long as it takes.
+
+    Raises
+    ------
+    subprocess.CalledProcessError
+        The compiler failed.
+    subprocess.TimeoutExpired
+        It did not finish within ``timeout`` s (the group has been killed).
+    """
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.communicate()
+        raise
+    if proc.returncode != 0:
+        raise subprocess.CalledProcessError(proc.returncode, cmd, out, err)
 
 
 def lot_vector(theta: Any) -> FloatArray:
