@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from smampc._lib.cache import compiler_id, user_cache_dir
 from smampc.codegen import _emit
 from smampc.codegen._build import CompileError, find_compiler
 
@@ -185,43 +186,19 @@ _OUT_NAMES = ["u", "x_next", "diag"]
 
 
 def cache_dir() -> Path:
-    """Where compiled steps are kept: ``$SMAMPC_CACHE_DIR``, else the user's cache directory.
-
-    ``$XDG_CACHE_HOME/smampc`` (default ``~/.cache/smampc``) on Linux and other Unixes,
-    ``~/Library/Caches/smampc`` on macOS, ``%LOCALAPPDATA%\\smampc`` on Windows; the modules
-    are in its ``compiled-steps`` subdirectory. Never the package or the working directory.
+    """Where compiled steps are kept: the ``compiled-steps`` subdirectory of
+    :func:`smampc._lib.cache.user_cache_dir` (``$SMAMPC_CACHE_DIR``, else the user's cache
+    directory). Never the package or the working directory.
 
     Returns
     -------
     Path
         The directory (not created here).
     """
-    env = os.environ.get("SMAMPC_CACHE_DIR")
-    if env:
-        base = Path(env)
-    elif sys.platform == "darwin":
-        base = Path.home() / "Library" / "Caches" / "smampc"
-    elif os.name == "nt":
-        base = Path(os.environ.get("LOCALAPPDATA", str(Path.home()))) / "smampc"
-    else:
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        base = (Path(xdg) if xdg else Path.home() / ".cache") / "smampc"
-    return base / "compiled-steps"
+    return user_cache_dir() / "compiled-steps"
 
 
-_COMPILER_ID: dict[str, str] = {}
-
-
-def _compiler_id(cc: str) -> str:
-    """``cc --version``'s first line (memoised): part of the cache key."""
-    if cc not in _COMPILER_ID:
-        try:
-            out = subprocess.run([cc, "--version"], capture_output=True, text=True,
-                                 check=False, timeout=30).stdout
-        except (OSError, subprocess.SubprocessError):
-            out = ""
-        _COMPILER_ID[cc] = cc + "|" + (out.splitlines()[0] if out else "")
-    return _COMPILER_ID[cc]
+_compiler_id = compiler_id
 
 
 def _python_include() -> Path | None:

@@ -36,10 +36,12 @@ is present and keeps the CasADi virtual machine otherwise.
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 from dataclasses import dataclass
 from typing import Any
@@ -48,6 +50,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from smampc._lib.cache import compiler_id, user_cache_dir
 from smampc.plant import SmaParameters
 from smampc.plant import physics as ph
 
@@ -389,9 +392,16 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
     """``fn`` compiled to a shared library and loaded (``casadi.external``), or ``fn`` itself.
 
     The C source comes from CasADi's code generator; it is compiled with the system compiler
-    in a temporary directory that is removed once the library is loaded. Without a compiler
-    (or if compiling fails) the CasADi virtual-machine function is returned unchanged — the
-    two give the same numbers up to rounding (the generated C evaluates the same operations).
+    in a temporary directory, and the library is kept in the user's cache directory
+    (``pmpc-functions`` under :func:`smampc._lib.cache.user_cache_dir`: ``$SMAMPC_CACHE_DIR``
+    or the platform's cache) under the SHA-256 of the serialized function, the flags, the
+    compiler's version line and CasADi's version, moved there atomically. A later call with
+    the same function — in this process or another — loads it instead of compiling again
+    (the predictor's functions take tens of seconds of CPU to compile). Without a compiler,
+    if compiling fails, or if the cache cannot be written, the CasADi virtual-machine function
+    is returned (or the library is loaded from the temporary directory) — the compiled and the
+    virtual-machine functions give the same numbers up to rounding (the generated C evaluates
+    the same operations).
 
     Parameters
     ----------
@@ -408,14 +418,30 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
     cc = _compiler()
     if cc is None:
         return fn
+    name = fn.name()
+    key = hashlib.sha256("\0".join(
+        (fn.serialize(), " ".join(flags), compiler_id(cc), str(ca.CasadiMeta.version()), sys.platform)
+    ).encode()).hexdigest()
+    cache = user_cache_dir() / "pmpc-functions"
+    cached = cache / f"{name}-{key[:32]}.so"
+    if cached.is_file():
+        try:
+            return ca.external(name, str(cached))
+        except RuntimeError:
+            pass  # a damaged file: compile again and replace it
     tmp = tempfile.mkdtemp(prefix="smampc_pmpc_")
     try:
-        name = fn.name()
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         gen.add(fn)
         src = gen.generate(tmp + os.sep)
         lib = os.path.join(tmp, f"{name}.so")
         _run_compiler([cc, *flags, "-shared", "-fPIC", "-o", lib, src], timeout=300.0)
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            os.replace(lib, cached)  # atomic: another process sees no file or this one
+            lib = str(cached)
+        except OSError:
+            pass  # no writable cache: load from the temporary directory
         out = ca.external(name, lib)
     except (OSError, subprocess.SubprocessError, RuntimeError):
         return fn

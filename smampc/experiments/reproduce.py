@@ -27,7 +27,7 @@ from smampc._lib.validation import check_int
 from smampc.exceptions import IdentificationError, SettingsError
 from smampc.experiments import plotting
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments.controllers import CONTROLLERS, StartFromHold, pmpc_fit
+from smampc.experiments.controllers import CONTROLLERS, StartFromHold, make_controller
 from smampc.experiments.identify import (
     QUICK_IDENTIFICATION,
     IdentificationSettings,
@@ -161,7 +161,8 @@ def run_suite(
 
     t1 = time.perf_counter()
     if workers > 1 and "pmpc" in CONTROLLERS:
-        pmpc_fit(rig)  # once, here: the forked workers inherit the cached fit
+        # once, here: the forked workers inherit the cached fit and the compiled predictor
+        make_controller("pmpc", rig, rig.params)
     outs = _map_jobs(_run_job, jobs, workers, ran, {"rig": rig})
     for (name, ctrl, _, _), (res, met) in zip(jobs, outs, strict=True):
         suite.results.setdefault(name, {})[ctrl] = res
