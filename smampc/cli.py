@@ -134,7 +134,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from smampc.codegen import codegen_main
 
     return int(codegen_main(args.out, constrained=args.constrained, precision=args.precision,
-                            config=getattr(args, "config", None)))
+                            config=getattr(args, "config", None), memory=args.memory))
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -324,6 +324,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_bound)
 
     p = add("codegen", "generate the adaptive controller's step as a malloc-free C library")
+    p.description = (
+        "Generate the adaptive controller's step as a malloc-free C library. OUT/lib/ is the "
+        "library (add the folder to any IDE: every .c file in it compiles; smampc.c selects "
+        "the core, -DSMAMPC_NO_FAST_CORE for CasADi's); OUT/examples/ holds replay, firmware "
+        "(host-simulated loop), stm32 (STM32Cube HAL timer/ADC/PWM loop), fuzz and bench, "
+        "each with its own main; OUT/Makefile and OUT/CMakeLists.txt build libsmampc.a, "
+        "libsmampc.so and the host examples.")
     p.add_argument("--out", required=True, default=argparse.SUPPRESS,
                    help="output directory for the C sources (required)")
     p.add_argument("--constrained", action="store_true",
@@ -332,6 +339,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="C floating type of the generated code")
     p.add_argument("--config", default=argparse.SUPPRESS, metavar="FILE",
                    help="design file (TOML, smampc.design): generate exactly that controller")
+    p.add_argument("--memory", action="store_true",
+                   help="also write OUT/memory.md and memory.json: flash, RAM and stack "
+                        "(-fstack-usage) on a Cortex-M4F and, with qemu-system-arm, "
+                        "instructions per step under emulation (needs arm-none-eabi-gcc)")
     p.set_defaults(func=_cmd_codegen)
 
     p = add("robustness", "Monte Carlo study over perturbed wires, in parallel with Dask")

@@ -2,8 +2,10 @@
 
 The pipeline (see ``smampc/codegen/templates/README.md``)::
 
-    step Function + manifest ──generate()──► DIR/ (smampc_core.c from CasADi, smampc.h/.c API,
-                                                  Makefile, CMakeLists.txt, replay.c, firmware/)
+    step Function + manifest ──generate()──► DIR/lib/ (the library: smampc.h/.c API, the
+                                                      cores, the defaults)
+                                             DIR/examples/ (replay, firmware, stm32, fuzz, bench)
+                                             DIR/Makefile, CMakeLists.txt, README.md
     DIR ──build_host()──► libsmampc.so, replay ──CompiledController──► reset()/step(y, w) in Python
     DIR ──build_cortex_m4()──► ELF for a Cortex-M4F ──run_qemu()──► semihosting output
 
@@ -15,7 +17,7 @@ Public names
 :func:`build_fuzzer`, :func:`run_fuzzer`, :class:`FuzzResult` (libFuzzer harness),
 :func:`reference_step_function` (a small genuine step Function for trying the pipeline),
 :func:`find_compiler` (the host C compiler), :func:`templates_dir` (the C templates and
-hand-written sources), :class:`StepBackend` (the step graph evaluated as a compiled CPython
+hand-written sources), :func:`library_dir` (the ``lib/`` folder of a generated project), :class:`StepBackend` (the step graph evaluated as a compiled CPython
 extension, or by CasADi),
 :func:`build_constrained_step_function`, :class:`ConstrainedStep` (the current-limited variant:
 the adaptive graph's halves and the QP data, the QP solved in C by an exact active-set method).
@@ -41,9 +43,12 @@ from smampc.codegen._cross import (
 )
 from smampc.codegen._fuzz import FUZZ_FLAGS, FuzzResult, build_fuzzer, run_fuzzer
 from smampc.codegen._generate import (
+    EXAMPLES_DIR,
+    LIB_DIR,
     GenerationResult,
     check_step_function,
     generate,
+    library_dir,
     templates_dir,
 )
 from smampc.codegen._load import EVENT_KINDS, CompiledController, ControllerStatusError
@@ -56,7 +61,9 @@ __all__ = [
     "CONSTRAINED_DIAG_NAMES",
     "CORTEX_M4F_FLAGS",
     "EVENT_KINDS",
+    "EXAMPLES_DIR",
     "FUZZ_FLAGS",
+    "LIB_DIR",
     "QP_STATUS",
     "STRICT_FLAGS",
     "BuildResult",
@@ -81,6 +88,7 @@ __all__ = [
     "compiled_initial_state",
     "find_compiler",
     "generate",
+    "library_dir",
     "parse_replay_output",
     "reference_step_function",
     "run_fuzzer",

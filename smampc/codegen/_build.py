@@ -1,7 +1,7 @@
 """Compile a generated controller on the host (gcc or clang) into a build directory.
 
-The generated project is one translation unit (``smampc.c`` includes the CasADi core), so a
-build is one compiler call per artifact. Builds are strict by default: C99, ``-Wall -Wextra
+The generated library (``lib/``) is one translation unit (``smampc.c`` includes the core it
+selects), so a build is one compiler call per artifact. Builds are strict by default: C99, ``-Wall -Wextra
 -Werror -pedantic``. ``-ffast-math`` is refused by the header itself (``#error``).
 """
 
@@ -111,7 +111,7 @@ def build_host(
         Also build the ``replay`` example.
     extra_programs : dict, optional
         ``name → [source files]`` of further programs linked with the controller (the
-        generated directory is on the include path).
+        library's folder ``lib/`` is on the include path).
 
     Returns
     -------
@@ -125,7 +125,10 @@ def build_host(
     RuntimeError
         If no C compiler is found.
     """
+    from smampc.codegen._generate import EXAMPLES_DIR, library_dir, templates_dir
+
     src = Path(source_dir).resolve()
+    lib_dir = library_dir(src)
     out = Path(build_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     cc = find_compiler(compiler)
@@ -135,17 +138,18 @@ def build_host(
     # -fno-semantic-interposition: CasADi's helpers (casadi_sq, …) have external linkage; in
     # PIC code they would stay PLT calls, each spilling every floating-point register
     pic = ("-fPIC", "-fno-semantic-interposition")
-    _run([cc, *flags, *pic, "-c", "-o", str(obj), str(src / "smampc.c")])
+    _run([cc, *flags, *pic, "-c", "-o", str(obj), str(lib_dir / "smampc.c")])
     _run([cc, *flags, *pic, "-shared", "-o", str(lib), str(obj), "-lm"])
     programs: dict[str, list[str | os.PathLike[str]]] = {}
     if replay:
-        programs["replay"] = [src / "replay.c"]
+        replay_c = src / EXAMPLES_DIR / "replay" / "replay.c"
+        programs["replay"] = [replay_c if replay_c.is_file() else templates_dir() / "replay.c"]
     for name, sources in (extra_programs or {}).items():
         programs[name] = list(sources)
     exes: dict[str, Path] = {}
     for name, sources in programs.items():
         exe = out / name
-        cmd = [cc, *flags, f"-I{src}", "-o", str(exe), *map(str, sources), str(obj), "-lm"]
+        cmd = [cc, *flags, f"-I{lib_dir}", "-o", str(exe), *map(str, sources), str(obj), "-lm"]
         _run(cmd)
         exes[name] = exe
     return BuildResult(out, lib, exes, cc, tuple(flags))

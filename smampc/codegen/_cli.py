@@ -6,6 +6,7 @@ import importlib
 import os
 import sys
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from smampc.codegen._generate import check_out_dir, generate
@@ -80,6 +81,7 @@ def codegen_main(
     manifest: Mapping[str, Any] | Manifest | None = None,
     force: bool = False,
     config: str | os.PathLike[str] | None = None,
+    memory: bool = False,
 ) -> int:
     """Generate the C controller into ``out_dir``; the ``smampc codegen`` command.
 
@@ -102,6 +104,11 @@ def codegen_main(
         settings and start-up model, so the C is the controller the design describes
         (``Design.make_controller()`` in Python). Not combined with ``constrained`` or
         ``step``.
+    memory : bool
+        Also write ``memory.md`` and ``memory.json`` into ``out_dir``: flash, RAM and stack
+        (``-fstack-usage``) of the library on a Cortex-M4F and, where ``qemu-system-arm`` is
+        installed, instructions per step under emulation (:func:`smampc.codegen.memory_report`;
+        needs ``arm-none-eabi-gcc``).
 
     Returns
     -------
@@ -128,7 +135,8 @@ def codegen_main(
                 return 2
             from smampc.design import load_design
 
-            step, manifest = load_design(config).step_function()
+            design = load_design(config)
+            step, manifest = design.step_function()
         if step is None:
             step, resolved = resolve_step_function(constrained=constrained)
             manifest = resolved if manifest is None else manifest
@@ -141,5 +149,37 @@ def codegen_main(
         return 2
     state = "unchanged, skipped" if result.skipped else f"wrote {len(result.files)} files"
     print(f"smampc codegen: {result.out_dir} ({precision}): {state}; digest {result.digest[:12]}")
+    if memory:
+        try:
+            md = _memory_table(result.out_dir, None if config is None else design,
+                               constrained=constrained)
+        except (RuntimeError, ValueError, OSError) as exc:
+            print(f"smampc codegen: --memory: {exc}", file=sys.stderr)
+            return 2
+        print(f"memory table: {md}")
     print(f"build with: make -C {result.out_dir}")
     return 0
+
+
+def _memory_table(out: Path, design: Any, *, constrained: bool) -> Path:
+    """``memory.md``/``.json`` in ``out`` (the instruction count on the design's controller
+    closed around its own start-up model, where QEMU is installed)."""
+    import shutil
+    import tempfile
+
+    from smampc.codegen._memory import memory_report, model_loop_trace
+
+    trace = None
+    if shutil.which("qemu-system-arm") and not constrained:
+        from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, default_start_model
+
+        if design is None:
+            settings = AdaptiveGpcSettings()
+            model = default_start_model(settings)
+            ctrl = AdaptiveGpc(model, settings)
+        else:
+            model, ctrl = design.start_model, design.make_controller()
+        trace = model_loop_trace(ctrl, model)
+    with tempfile.TemporaryDirectory(prefix="smampc_mem_") as tmp:
+        report = memory_report(out, tmp, trace=trace)
+    return report.write(out)[1]

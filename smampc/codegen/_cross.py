@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike
 
 from smampc._lib.validation import check_array, check_range
 from smampc.codegen._build import STRICT_FLAGS, CompileError
-from smampc.codegen._generate import templates_dir
+from smampc.codegen._generate import library_dir, templates_dir
 
 __all__ = [
     "CORTEX_M4F_FLAGS",
@@ -190,7 +190,7 @@ def build_cortex_m4(
     CompileError
         If a compile or link fails.
     """
-    src = Path(source_dir).resolve()
+    src = library_dir(source_dir)
     out = Path(build_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     y = check_array("trace_y", trace_y, finite=False)

@@ -1,6 +1,6 @@
 """Build and run the libFuzzer harness (``templates/fuzz/fuzz_step.c``) on a generated step.
 
-The harness (copied into every generated directory as ``fuzz/fuzz_step.c``) drives sequences
+The harness (copied into every generated directory as ``examples/fuzz/fuzz_step.c``) drives sequences
 of measurements, reference changes and run-time parameter changes from the fuzzer's bytes and
 aborts on any invariant failure (command non-finite or outside ``[u_min, u_max]``, status not
 OK, a non-finite state, ``D ≤ 0``). Build it with clang's
@@ -19,6 +19,7 @@ from pathlib import Path
 
 from smampc._lib.validation import check_int, check_range
 from smampc.codegen._build import STRICT_FLAGS, CompileError, find_compiler
+from smampc.codegen._generate import EXAMPLES_DIR, library_dir, templates_dir
 
 __all__ = ["FUZZ_FLAGS", "FuzzResult", "build_fuzzer", "run_fuzzer"]
 
@@ -63,7 +64,7 @@ def build_fuzzer(
     opt: str = "-O2",
     extra_flags: Sequence[str] = (),
 ) -> Path:
-    """Compile ``fuzz/fuzz_step.c`` of a generated directory with libFuzzer and ASan/UBSan.
+    """Compile ``examples/fuzz/fuzz_step.c`` of a generated directory with libFuzzer and ASan/UBSan.
 
     Parameters
     ----------
@@ -89,12 +90,16 @@ def build_fuzzer(
         If the compile fails (e.g. no libFuzzer runtime: Debian ``libclang-rt-14-dev``).
     """
     src = Path(source_dir).resolve()
+    lib = library_dir(src)
+    harness = src / EXAMPLES_DIR / "fuzz" / "fuzz_step.c"
+    if not harness.is_file():  # a flat copy of the library: the package's harness
+        harness = templates_dir() / "fuzz" / "fuzz_step.c"
     out = Path(build_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     cc = find_compiler(compiler)
     exe = out / "fuzz_step"
-    cmd = [cc, *STRICT_FLAGS, opt, *FUZZ_FLAGS, *extra_flags, f"-I{src}",
-           str(src / "fuzz" / "fuzz_step.c"), str(src / "smampc.c"), "-lm", "-o", str(exe)]
+    cmd = [cc, *STRICT_FLAGS, opt, *FUZZ_FLAGS, *extra_flags, f"-I{lib}",
+           str(harness), str(lib / "smampc.c"), "-lm", "-o", str(exe)]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise CompileError(cmd, proc.stderr + proc.stdout)

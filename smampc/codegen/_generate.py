@@ -3,8 +3,8 @@
 The pipeline (acados style): step Function + manifest → one digest → if the digest in the
 output directory's stamp is unchanged and every file is intact, nothing is written; otherwise
 CasADi emits ``smampc_core.c`` and the templates (package data in ``templates/``) give
-``smampc.h``, ``smampc.c``, ``smampc_defaults.h``, ``Makefile``, ``CMakeLists.txt`` and the
-examples. Every output is a pure function of its inputs (no timestamps, no paths), so
+``smampc.h``, ``smampc.c``, ``smampc_defaults.h`` — the library, in ``lib/`` — and
+``Makefile``, ``CMakeLists.txt`` and the examples (``examples/<name>/``, one ``main`` each). Every output is a pure function of its inputs (no timestamps, no paths), so
 generating twice gives identical bytes.
 """
 
@@ -32,31 +32,48 @@ __all__ = [
     "CORE_NAME",
     "GenerationResult",
     "check_out_dir",
+    "EXAMPLES_DIR",
+    "LIB_DIR",
     "check_step_function",
     "generate",
+    "library_dir",
     "templates_dir",
 ]
 
 #: C name the CasADi step is emitted under (``smampc_step`` is the hand-written API's name).
 CORE_NAME = "smampc_core"
 #: bump when the generator's output format changes without a template change
-_GENERATOR_FORMAT = "2"
+_GENERATOR_FORMAT = "3"
 #: the stamp: digest, hash of every file of the generation, and every name codegen ever wrote
 #: into the directory (the manifest of what it may overwrite)
 _STAMP = ".smampc_stamp.json"
 _LOCK = ".smampc.lock"
 _IN_NAMES = ["x", "y", "w", "p"]
 _OUT_NAMES = ["u", "x_next", "diag"]
-_VERBATIM = (
-    "smampc.c",
-    "replay.c",
-    "firmware/hal.h",
-    "firmware/firmware_example.c",
-    "firmware/hal_host.c",
-    "fuzz/fuzz_step.c",
-    "README.md",
-)
+#: the library's folder in the generated project: every ``.c`` file in it may be compiled (an
+#: IDE compiles the folder as a set); the examples live under :data:`EXAMPLES_DIR`
+LIB_DIR = "lib"
+#: the examples' folder: one subfolder per example program (each has its own ``main``)
+EXAMPLES_DIR = "examples"
+#: template (path in ``templates/``) → where the generated project has it, copied verbatim
+_VERBATIM: dict[str, str] = {
+    "smampc.c": f"{LIB_DIR}/smampc.c",
+    "replay.c": f"{EXAMPLES_DIR}/replay/replay.c",
+    "firmware/hal.h": f"{EXAMPLES_DIR}/firmware/hal.h",
+    "firmware/firmware_example.c": f"{EXAMPLES_DIR}/firmware/firmware_example.c",
+    "firmware/hal_host.c": f"{EXAMPLES_DIR}/firmware/hal_host.c",
+    "stm32/smampc_app.h": f"{EXAMPLES_DIR}/stm32/smampc_app.h",
+    "stm32/smampc_app.c": f"{EXAMPLES_DIR}/stm32/smampc_app.c",
+    "stm32/README.md": f"{EXAMPLES_DIR}/stm32/README.md",
+    "fuzz/fuzz_step.c": f"{EXAMPLES_DIR}/fuzz/fuzz_step.c",
+    "bench_main.c": f"{EXAMPLES_DIR}/bench/bench_main.c",
+    "README.md": "README.md",
+}
 _TEMPLATES = ("smampc.h.in", "Makefile.in", "CMakeLists.txt.in")
+#: a core file compiled on its own (an IDE compiling every file of lib/) must not be empty
+_STANDALONE_TU = ("#else\n/* compiled on its own (an IDE building every file of lib/): nothing here; "
+                  "smampc.c\n * #includes this file. ISO C wants a non-empty unit. */\n"
+                  "typedef int smampc_{name}_is_included_by_smampc_c;\n#endif\n")
 
 
 def templates_dir() -> Path:
@@ -117,14 +134,46 @@ class GenerationResult:
     manifest: Manifest
 
     @property
+    def lib_dir(self) -> Path:
+        """The library's folder (``lib/``): add it to a firmware project as a whole."""
+        return self.out_dir / LIB_DIR
+
+    @property
     def header(self) -> Path:
-        """Path of ``smampc.h``."""
-        return self.out_dir / "smampc.h"
+        """Path of ``lib/smampc.h``."""
+        return self.lib_dir / "smampc.h"
 
     @property
     def source(self) -> Path:
-        """Path of ``smampc.c`` (the one translation unit to compile)."""
-        return self.out_dir / "smampc.c"
+        """Path of ``lib/smampc.c`` (the translation unit that holds the controller)."""
+        return self.lib_dir / "smampc.c"
+
+
+def library_dir(source_dir: str | os.PathLike[str]) -> Path:
+    """The folder holding ``smampc.c`` and ``smampc.h`` of a generated project.
+
+    Parameters
+    ----------
+    source_dir : path
+        A directory written by :func:`generate` (its ``lib/`` is returned), or a folder that
+        holds the library itself (a copy of ``lib/`` in another project: returned as is).
+
+    Returns
+    -------
+    Path
+        The library's folder, resolved.
+
+    Raises
+    ------
+    FileNotFoundError
+        If neither ``source_dir/lib/smampc.c`` nor ``source_dir/smampc.c`` exists.
+    """
+    src = Path(source_dir).resolve()
+    for cand in (src / LIB_DIR, src):
+        if (cand / "smampc.c").is_file():
+            return cand
+    raise FileNotFoundError(f"{src} holds no generated smampc library "
+                            f"({LIB_DIR}/smampc.c); run smampc codegen --out {src} first")
 
 
 def check_step_function(step: Any) -> tuple[int, int, int, int]:
@@ -309,6 +358,7 @@ def _digest(step: Any, manifest: Manifest, tdir: Path, avoid_stack: bool) -> str
         step.serialize().encode(),
     ]
     parts += [(tdir / name).read_bytes() for name in (*_TEMPLATES, *_VERBATIM)]
+    parts += [f"{k}->{v}".encode() for k, v in _VERBATIM.items()]  # the layout
     parts.append(Path(_emit.__file__).read_bytes())  # the second emitter's own source
     for p in parts:
         h.update(len(p).to_bytes(8, "little"))
@@ -504,7 +554,21 @@ def _core_sources(step: Any, cores: list[Any], precision: str,
         fast = _fast_core(cores[0])
         if fast:
             contents[f"{CORE_NAME}_fast.c"] = fast
-    return contents
+    for name in (f"{CORE_NAME}.c", f"{CORE_NAME}_fast.c"):
+        if name in contents:
+            contents[name] = _included_only(contents[name], name[:-2])
+    return {f"{LIB_DIR}/{name}": data for name, data in contents.items()}
+
+
+def _included_only(source: bytes, name: str) -> bytes:
+    """``source`` (a core that ``smampc.c`` #includes) wrapped so that compiling the file on its
+    own gives an empty unit: ``smampc.c`` defines ``SMAMPC_USE_FAST_CORE`` (0 or 1) before it
+    includes the one core it selects, so only the selected core's text is ever compiled, and
+    an IDE may compile every ``.c`` file of ``lib/`` without duplicate or missing symbols."""
+    head = (f"/* {name}.c -- #included by smampc.c (which selects the core: SMAMPC_NO_FAST_CORE);\n"
+            " * compiling this file on its own gives an empty unit. */\n"
+            "#ifdef SMAMPC_USE_FAST_CORE\n").encode()
+    return head + source + _STANDALONE_TU.format(name=name).encode()
 
 
 def _template_values(step: Any, m: Manifest, cores: list[Any], *, precision: str,
@@ -547,14 +611,14 @@ def _project_files(tdir: Path, values: Mapping[str, str], m: Manifest) -> dict[s
     """Stage 3: the filled templates, the defaults header, the manifest and the verbatim
     files (hand-written C, examples, README)."""
     contents = {
-        "smampc.h": _fill((tdir / "smampc.h.in").read_text(), values).encode(),
+        f"{LIB_DIR}/smampc.h": _fill((tdir / "smampc.h.in").read_text(), values).encode(),
         "Makefile": _fill((tdir / "Makefile.in").read_text(), values).encode(),
         "CMakeLists.txt": _fill((tdir / "CMakeLists.txt.in").read_text(), values).encode(),
-        "smampc_defaults.h": _defaults_header(m).encode(),
+        f"{LIB_DIR}/smampc_defaults.h": _defaults_header(m).encode(),
         "smampc_manifest.json": m.to_json().encode(),
     }
-    for name in _VERBATIM:
-        contents[name] = (tdir / name).read_bytes()
+    for name, target in _VERBATIM.items():
+        contents[target] = (tdir / name).read_bytes()
     return contents
 
 
@@ -579,9 +643,27 @@ def _write_project(out: Path, contents: Mapping[str, bytes], ours: set[str],
         target = out / name
         if not (target.is_file() and target.read_bytes() == data):
             _write(target, data)
+    _remove_stale(out, contents)
     stamp = {"digest": digest, "files": {n: _sha(d) for n, d in sorted(contents.items())},
              "written": sorted(ours | set(contents))}
     _write(out / _STAMP, (json.dumps(stamp, indent=1, sort_keys=True) + "\n").encode())
+
+
+def _remove_stale(out: Path, contents: Mapping[str, bytes]) -> None:
+    """Delete the files the previous generation wrote that this one does not (e.g. a layout
+    change), but only those still holding the bytes it wrote (an edited file stays)."""
+    try:
+        previous = json.loads((out / _STAMP).read_text()).get("files", {})
+    except (OSError, ValueError, AttributeError):
+        return
+    for name, sha in sorted(previous.items()):
+        path = out / name
+        if name in contents or not isinstance(sha, str) or not path.is_file():
+            continue
+        if _sha(path.read_bytes()) == sha:
+            path.unlink()
+            with contextlib.suppress(OSError):  # an emptied folder of the old layout
+                path.parent.rmdir()
 
 
 def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str, *,
@@ -595,7 +677,7 @@ def _generate_locked(step: Any, m: Manifest, out: Path, tdir: Path, digest: str,
     cores = _core_functions(step)
     contents = _core_sources(step, cores, precision, avoid_stack)
     values = _template_values(step, m, cores, precision=precision,
-                              fast=f"{CORE_NAME}_fast.c" in contents)
+                              fast=f"{LIB_DIR}/{CORE_NAME}_fast.c" in contents)
     contents.update(_project_files(tdir, values, m))
     ours = _written_before(out)
     _refuse_foreign(out, contents, ours)

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from smampc.codegen import STRICT_FLAGS, CompileError, find_compiler, templates_dir
+from smampc.codegen import STRICT_FLAGS, CompileError, find_compiler, library_dir, templates_dir
 from smampc.rig._base import RigError
 
 __all__ = [
@@ -97,7 +97,7 @@ def build_host_firmware(build_dir: str | os.PathLike[str], *, generated: Any = N
              str(src / "rig_hal_posix.c")]
     flags = [*STRICT_FLAGS, "-O2", f"-I{src}", *_defines(link_timeout_ms, dt)]
     if generated is not None:
-        gen = Path(generated).resolve()
+        gen = library_dir(generated)
         flags += ["-DRIG_WITH_CONTROLLER", f"-I{gen}"]
         files.append(str(gen / "smampc.c"))
     _run([cc, *flags, *files, "-lm", "-o", str(exe)])
@@ -244,7 +244,7 @@ def build_qemu_firmware(generated: str | os.PathLike[str], build_dir: str | os.P
     """
     src = rig_sources_dir()
     m4 = templates_dir() / "cortex_m4"
-    gen = Path(generated).resolve()
+    gen = library_dir(generated)
     out = Path(build_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     cc = _tool("arm-none-eabi-gcc")
