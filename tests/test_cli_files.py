@@ -71,16 +71,16 @@ def test_codegen_never_overwrites_files_it_did_not_write(step_and_manifest, tmp_
     assert "README.md" in line and "Makefile" in line and "did not write" in line
     assert (out / "README.md").read_text() == "my notes\n"
     assert (out / "Makefile").read_text() == "all:\n"
-    assert not (out / "smampc.c").exists()  # refused before writing anything
+    assert not (out / "lib" / "smampc.c").exists()  # refused before writing anything
     with pytest.raises(FileExistsError, match=r"README\.md"):
         generate(step, man, out)
     # its own files it regenerates (a changed manifest, a hand-edited output)
     fresh = tmp_path / "fresh"
     first = generate(step, man, fresh)
-    (fresh / "smampc.c").write_text("edited")
+    (fresh / "lib" / "smampc.c").write_text("edited")
     again = generate(step, dict(man, p0=[*man["p0"][:-1], 0.03]), fresh)
     assert not again.skipped
-    assert (fresh / "smampc.c").read_bytes() == (first.out_dir / "smampc.c").read_bytes()
+    assert (fresh / "lib" / "smampc.c").read_bytes() == (first.source).read_bytes()
     stamp = json.loads((fresh / ".smampc_stamp.json").read_text())
     assert set(stamp["written"]) == {p.name if p.parent == fresh else
                                      str(p.relative_to(fresh)) for p in first.files}

@@ -305,14 +305,14 @@ def test_generation_deterministic_and_skipped(step_and_manifest, tmp_path):
     # a changed manifest regenerates; only the files that changed are rewritten
     changed = generate(step, dict(man, p0=[*man["p0"][:-1], 0.03]), tmp_path / "a")
     assert not changed.skipped and changed.digest != a.digest
-    assert "0.03" in (tmp_path / "a" / "smampc_defaults.h").read_text()
-    assert (tmp_path / "a" / "smampc_core.c").stat().st_mtime_ns == mtimes[
-        tmp_path / "a" / "smampc_core.c"]
+    assert "0.03" in (tmp_path / "a" / "lib" / "smampc_defaults.h").read_text()
+    assert (tmp_path / "a" / "lib" / "smampc_core.c").stat().st_mtime_ns == mtimes[
+        tmp_path / "a" / "lib" / "smampc_core.c"]
     # a hand-edited output file is restored
-    (tmp_path / "a" / "smampc.c").write_text("broken")
+    (tmp_path / "a" / "lib" / "smampc.c").write_text("broken")
     fixed = generate(step, dict(man, p0=[*man["p0"][:-1], 0.03]), tmp_path / "a")
     assert not fixed.skipped
-    assert (tmp_path / "a" / "smampc.c").read_bytes() == (b.out_dir / "smampc.c").read_bytes()
+    assert (tmp_path / "a" / "lib" / "smampc.c").read_bytes() == b.source.read_bytes()
     # a different function (same manifest) regenerates
     other, _ = reference_step_function(nw=NW)
     assert generate(other, man, tmp_path / "a").skipped is False
@@ -411,8 +411,9 @@ def test_firmware_example_runs_on_host_hal(generated, tmp_path):
     src = generated["double"].out_dir
     b = build_host(src, tmp_path, compiler="gcc", replay=False,
                    extra_flags=["-DHAL_TICKS=400"],
-                   extra_programs={"firmware": [src / "firmware" / "firmware_example.c",
-                                                src / "firmware" / "hal_host.c"]})
+                   extra_programs={"firmware": [
+                       src / "examples" / "firmware" / "firmware_example.c",
+                       src / "examples" / "firmware" / "hal_host.c"]})
     proc = subprocess.run([str(b.executables["firmware"])], capture_output=True, text=True,
                           check=True)
     log = np.array([[float(v) for v in ln.split(",")] for ln in proc.stdout.split()])

@@ -278,7 +278,7 @@ def test_codegen_main_constrained_builds(tmp_path, capsys):
 
     assert codegen_main(tmp_path / "c", constrained=True) == 0
     assert "wrote" in capsys.readouterr().out
-    text = (tmp_path / "c" / "smampc.h").read_text()
+    text = (tmp_path / "c" / "lib" / "smampc.h").read_text()
     assert "#define SMAMPC_CONSTRAINED 1" in text and "#define SMAMPC_NU 7" in text
     proc = subprocess.run([make, "-C", str(tmp_path / "c"), "CC=gcc", "CFLAGS=-O2 -Werror"],
                           capture_output=True, text=True, check=False)

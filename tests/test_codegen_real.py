@@ -206,8 +206,8 @@ def test_typed_core_equals_casadi_core_to_the_bit(tmp_path, real_builds, real_ge
     (``-DSMAMPC_NO_FAST_CORE``) give identical bits: command, state and diagnostics, over the
     recorded closed loop with its bad samples."""
     gen = real_generated[precision]
-    assert (gen.out_dir / "smampc_core_fast.c").is_file()
-    assert "#define SMAMPC_FAST_CORE 1" in (gen.out_dir / "smampc.h").read_text()
+    assert (gen.lib_dir / "smampc_core_fast.c").is_file()
+    assert "#define SMAMPC_FAST_CORE 1" in gen.header.read_text()
     ref = build_host(gen.out_dir, tmp_path, compiler="gcc", replay=False,
                      extra_flags=("-DSMAMPC_NO_FAST_CORE",))
     fast = CompiledController(real_builds[precision].shared_library, gen.manifest)
@@ -319,8 +319,7 @@ def test_set_x_rederives_a_stale_carried_trace(real_builds, real_generated, reco
 
     ctl = CompiledController(real_builds["double"].shared_library,
                              real_generated["double"].manifest)
-    assert '#define SMAMPC_TRACE_CARRIED 1' in (
-        real_generated["double"].out_dir / "smampc.h").read_text()
+    assert '#define SMAMPC_TRACE_CARRIED 1' in real_generated["double"].header.read_text()
     py = AdaptiveGpc(initial_model(), SETTINGS)
     lay, n = py.layout, SETTINGS.n_params
     k0 = 150

@@ -109,8 +109,9 @@ def test_fuzz_harness_compares_in_double_on_the_float_build(float_src: Path,
 
     cc = find_compiler()
     exe = tmp_path / "fuzz_stub"
-    subprocess.run([cc, "-std=c99", "-O1", "-I", str(float_src),
-                    str(float_src / "fuzz" / "fuzz_step.c"), str(float_src / "smampc.c"),
+    lib = float_src / "lib"
+    subprocess.run([cc, "-std=c99", "-O1", "-I", str(lib),
+                    str(float_src / "examples" / "fuzz" / "fuzz_step.c"), str(lib / "smampc.c"),
                     str(Path(__file__).with_name("fuzz_stub_main.c")), "-lm", "-o", str(exe)],
                    check=True, capture_output=True, text=True, timeout=300)
     out = subprocess.run([str(exe), "20000", "7"], capture_output=True, text=True, timeout=300)

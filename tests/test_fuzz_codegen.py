@@ -59,10 +59,10 @@ def test_fuzz_harness_catches_a_broken_library(fuzz_gen, tmp_path):
     """Negative control: a library whose command overshoots u_max by 1 mA is caught."""
     src = tmp_path / "broken"
     shutil.copytree(fuzz_gen.out_dir, src)
-    c = (src / "smampc.c").read_text()
+    c = (src / "lib" / "smampc.c").read_text()
     needle = "  s->u = u;\n  return u;\n}"
     assert needle in c
-    (src / "smampc.c").write_text(c.replace(needle, "  s->u = u;\n  return u + 1e-3;\n}"))
+    (src / "lib" / "smampc.c").write_text(c.replace(needle, "  s->u = u;\n  return u + 1e-3;\n}"))
     exe = build_fuzzer(src, tmp_path / "build")
     res = run_fuzzer(exe, runs=20_000, max_len=48, seed=1, timeout=120.0)
     assert res.crashed

@@ -65,7 +65,9 @@ def test_the_wheel_carries_templates_license_and_types(wheel: Path) -> None:
               "smampc/codegen/templates/smampc.c", "smampc/codegen/templates/Makefile.in",
               "smampc/codegen/templates/firmware/firmware_example.c",
               "smampc/codegen/templates/cortex_m4/startup.c",
-              "smampc/codegen/templates/fuzz/fuzz_step.c"):
+              "smampc/codegen/templates/fuzz/fuzz_step.c",
+              "smampc/codegen/templates/stm32/smampc_app.c",
+              "smampc/codegen/templates/cortex_m4/qemu_count.c"):
         assert f in names, f
     lic = [n for n in names if n.endswith("LICENSE") and ".dist-info/" in n]
     assert lic, sorted(names)[:20]

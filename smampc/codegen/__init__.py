@@ -17,8 +17,10 @@ Public names
 :func:`build_fuzzer`, :func:`run_fuzzer`, :class:`FuzzResult` (libFuzzer harness),
 :func:`reference_step_function` (a small genuine step Function for trying the pipeline),
 :func:`find_compiler` (the host C compiler), :func:`templates_dir` (the C templates and
-hand-written sources), :func:`library_dir` (the ``lib/`` folder of a generated project), :class:`StepBackend` (the step graph evaluated as a compiled CPython
-extension, or by CasADi),
+hand-written sources), :func:`library_dir` (the ``lib/`` folder of a generated project),
+:func:`memory_report`, :class:`MemoryReport`, :func:`count_cortex_m4`, :class:`StepCount`
+(flash, RAM, stack and instructions per step on a Cortex-M4F),
+:class:`StepBackend` (the step graph evaluated as a compiled CPython extension, or by CasADi),
 :func:`build_constrained_step_function`, :class:`ConstrainedStep` (the current-limited variant:
 the adaptive graph's halves and the QP data, the QP solved in C by an exact active-set method).
 """
@@ -53,6 +55,7 @@ from smampc.codegen._generate import (
 )
 from smampc.codegen._load import EVENT_KINDS, CompiledController, ControllerStatusError
 from smampc.codegen._manifest import Manifest, Slice
+from smampc.codegen._memory import MemoryReport, StepCount, count_cortex_m4, memory_report
 from smampc.codegen._native import StepBackend
 from smampc.codegen._reference import reference_step_function
 from smampc.codegen.adaptive_c import compiled_adaptive_gpc, compiled_initial_state
@@ -75,9 +78,11 @@ __all__ = [
     "FuzzResult",
     "GenerationResult",
     "Manifest",
+    "MemoryReport",
     "SectionSizes",
     "Slice",
     "StepBackend",
+    "StepCount",
     "build_constrained_step_function",
     "build_cortex_m4",
     "build_fuzzer",
@@ -86,9 +91,11 @@ __all__ = [
     "codegen_main",
     "compiled_adaptive_gpc",
     "compiled_initial_state",
+    "count_cortex_m4",
     "find_compiler",
     "generate",
     "library_dir",
+    "memory_report",
     "parse_replay_output",
     "reference_step_function",
     "run_fuzzer",

@@ -1,8 +1,8 @@
 """Compile a generated controller on the host (gcc or clang) into a build directory.
 
 The generated library (``lib/``) is one translation unit (``smampc.c`` includes the core it
-selects), so a build is one compiler call per artifact. Builds are strict by default: C99, ``-Wall -Wextra
--Werror -pedantic``. ``-ffast-math`` is refused by the header itself (``#error``).
+selects), so a build is one compiler call per artifact. Builds are strict by default: C99,
+``-Wall -Wextra -Werror -pedantic``. ``-ffast-math`` is refused by the header itself (``#error``).
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """Build and run the libFuzzer harness (``templates/fuzz/fuzz_step.c``) on a generated step.
 
-The harness (copied into every generated directory as ``examples/fuzz/fuzz_step.c``) drives sequences
-of measurements, reference changes and run-time parameter changes from the fuzzer's bytes and
-aborts on any invariant failure (command non-finite or outside ``[u_min, u_max]``, status not
-OK, a non-finite state, ``D ≤ 0``). Build it with clang's
+The harness (copied into every generated directory as ``examples/fuzz/fuzz_step.c``) drives
+sequences of measurements, reference changes and run-time parameter changes from the fuzzer's
+bytes and aborts on any invariant failure (command non-finite or outside ``[u_min, u_max]``,
+status not OK, a non-finite state, ``D ≤ 0``). Build it with clang's
 ``-fsanitize=fuzzer,address,undefined``.
 """
 

@@ -4,8 +4,9 @@ The pipeline (acados style): step Function + manifest → one digest → if the 
 output directory's stamp is unchanged and every file is intact, nothing is written; otherwise
 CasADi emits ``smampc_core.c`` and the templates (package data in ``templates/``) give
 ``smampc.h``, ``smampc.c``, ``smampc_defaults.h`` — the library, in ``lib/`` — and
-``Makefile``, ``CMakeLists.txt`` and the examples (``examples/<name>/``, one ``main`` each). Every output is a pure function of its inputs (no timestamps, no paths), so
-generating twice gives identical bytes.
+``Makefile``, ``CMakeLists.txt`` and the examples (``examples/<name>/``, one ``main`` each).
+Every output is a pure function of its inputs (no timestamps, no paths), so generating twice
+gives identical bytes.
 """
 
 from __future__ import annotations
@@ -30,10 +31,10 @@ from smampc.codegen._manifest import PRECISIONS, Manifest, c_literal, limit_lite
 
 __all__ = [
     "CORE_NAME",
-    "GenerationResult",
-    "check_out_dir",
     "EXAMPLES_DIR",
     "LIB_DIR",
+    "GenerationResult",
+    "check_out_dir",
     "check_step_function",
     "generate",
     "library_dir",
@@ -71,8 +72,9 @@ _VERBATIM: dict[str, str] = {
 }
 _TEMPLATES = ("smampc.h.in", "Makefile.in", "CMakeLists.txt.in")
 #: a core file compiled on its own (an IDE compiling every file of lib/) must not be empty
-_STANDALONE_TU = ("#else\n/* compiled on its own (an IDE building every file of lib/): nothing here; "
-                  "smampc.c\n * #includes this file. ISO C wants a non-empty unit. */\n"
+_STANDALONE_TU = ("#else\n/* compiled on its own (an IDE building every file of lib/): "
+                  "nothing here; smampc.c\n * #includes this file. ISO C wants a non-empty "
+                  "unit. */\n"
                   "typedef int smampc_{name}_is_included_by_smampc_c;\n#endif\n")
 
 
