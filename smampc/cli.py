@@ -147,7 +147,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
     return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed,
-                              formats=formats))
+                              formats=formats, config=args.config))
 
 
 def _cmd_bound(args: argparse.Namespace) -> int:
@@ -176,6 +176,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             workers=args.workers,
             seed=args.seed,
             full=args.full,
+            config=args.config,
             **timeout,
         )
     )
@@ -307,6 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
     p.add_argument("--formats", default="png", metavar="LIST",
                    help="figure formats, comma-separated, from png, svg, pdf")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="design file (TOML, smampc.design): the rig's Ts and current limit, "
+                        "the model orders and the adaptive GPC's tuning of that design")
     p.set_defaults(func=_cmd_reproduce)
 
     p = add("bound", "multi-start study of the best open-loop current for each experiment")
@@ -364,6 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "2 minutes)")
     p.add_argument("--controllers", default=None, metavar="LIST",
                    help="comma-separated subset of gpc,cgpc,pid,pmpc; None: gpc,cgpc,pid")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="design file (TOML, smampc.design): every wire's Ts and current "
+                        "limit, the model orders and the adaptive GPC's tuning of that design")
     p.set_defaults(func=_cmd_robustness)
     _add_rig_commands(add)
     return parser

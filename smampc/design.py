@@ -129,6 +129,38 @@ class Design:
         """
         return build_step_function(self.controller, self.start_model)
 
+    def experiment_inputs(self, identification: Any = None) -> tuple[Any, Any, Any]:
+        """The simulated rig, identification settings and controller settings of this design,
+        for the experiments (``smampc reproduce --config``, ``smampc robustness --config``).
+
+        The rig's sample time and current limit become the design's (``controller.dt``,
+        ``controller.u_max``); the identification fits the design's orders and dead time;
+        the adaptive GPC runs with the design's settings. The start-up model of the design is
+        not used there: each experiment starts from the model identified on its rig.
+
+        Parameters
+        ----------
+        identification : IdentificationSettings, optional
+            The identification to adapt (default ``IdentificationSettings()``).
+
+        Returns
+        -------
+        params : SmaParameters
+            The rig (``smampc.plant``), with ``dt`` and ``i_max`` of the design.
+        identification : IdentificationSettings
+            With the design's ``na``, ``nb`` and ``delay``.
+        gpc_settings : AdaptiveGpcSettings
+            ``controller`` itself.
+        """
+        from smampc.experiments.identify import IdentificationSettings
+        from smampc.plant import SmaParameters
+
+        c = self.controller
+        ident = IdentificationSettings() if identification is None else identification
+        ident = dataclasses.replace(ident, na=c.na, nb=c.nb, delay=c.delay)
+        params = dataclasses.replace(SmaParameters(), dt=c.dt, i_max=c.u_max)
+        return params, ident, c
+
     def to_toml(self) -> str:
         """This design as TOML text (see the module docstring).
 

@@ -97,3 +97,49 @@ def test_codegen_config_refuses_constrained(tmp_path: Path,
     path = save_design(Design(), tmp_path / "d.toml")
     assert codegen_main(tmp_path / "gen", config=path, constrained=True) == 2
     assert "--config" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- --config for the experiments
+def test_reproduce_and_robustness_take_the_design(tmp_path: Path, monkeypatch) -> None:
+    """``--config`` reaches the suite and the study: the rig's dt and current limit, the
+    identified orders and the GPC's settings are the design's (identification run once)."""
+    from smampc import cli
+    from smampc.experiments import QUICK_IDENTIFICATION
+    from smampc.experiments import reproduce as rep
+    from smampc.experiments import robustness as rob
+    from smampc.experiments.identify import identify_rig
+
+    d = _design()
+    path = save_design(d, tmp_path / "design.toml")
+    params, ident, gs = load_design(path).experiment_inputs(QUICK_IDENTIFICATION)
+    assert (params.dt, params.i_max) == (0.1, 0.7)
+    assert (ident.na, ident.nb, ident.delay) == (5, 4, 3) and gs == d.controller
+    assert ident.n_samples == QUICK_IDENTIFICATION.n_samples
+    rig = identify_rig(params, settings=ident, gpc_settings=gs)
+    assert rig.gpc_settings == d.controller  # what the experiments' GPC runs with
+    seen: dict[str, object] = {}
+
+    def fake_suite(**kw):
+        seen.update(kw)
+        raise rep.IdentificationError("stop here")
+
+    monkeypatch.setattr(rep, "run_suite", fake_suite)
+    assert cli.main(["reproduce", "--quick", "--out", str(tmp_path / "r"),
+                     "--config", str(path)]) == 1
+    assert seen["gpc_settings"] == d.controller and seen["params"] == params
+    assert seen["identification"] == ident
+    study: dict[str, object] = {}
+
+    def fake_study(settings, **kw):
+        study["settings"] = settings
+        raise rob.SchedulerUnavailableError("stop here")
+
+    monkeypatch.setattr(rob, "run_study", fake_study)
+    assert cli.main(["robustness", "--n", "1", "--out", str(tmp_path / "s"),
+                     "--config", str(path)]) == 2
+    st = study["settings"]
+    assert st.gpc_settings == d.controller  # type: ignore[attr-defined]
+    case = rob.draw_cases(st)[0]  # type: ignore[arg-type]
+    assert (case.params.dt, case.params.i_max) == (0.1, 0.7)
+    assert all((i.na, i.nb, i.delay) == (5, 4, 3)
+               for i in st.identification)  # type: ignore[attr-defined]

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from smampc import __version__
 from smampc._lib.outputs import new_run_id, staging, utc_now
@@ -38,6 +39,9 @@ from smampc.metrics import compute_metrics
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
+
+if TYPE_CHECKING:
+    from smampc.adaptive import AdaptiveGpcSettings
 
 __all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0", "Suite",
            "bound_problems", "fairness_check", "metrics_document", "pi_anchor_rmse",
@@ -94,6 +98,7 @@ def run_suite(
     progress: Progress | None = None,
     identification: IdentificationSettings | None = None,
     quick_bound: bool = False,
+    gpc_settings: AdaptiveGpcSettings | None = None,
 ) -> Suite:
     """Identify, run every experiment × controller, and compute the bounds.
 
@@ -121,6 +126,9 @@ def run_suite(
         Without ``bound_settings``: the short bound configuration :data:`QUICK_BOUND` from
         the :data:`QUICK_STARTS` only — an achievable tracking, a weaker upper estimate of the
         best one than the default configuration.
+    gpc_settings : AdaptiveGpcSettings, optional
+        The adaptive GPC's settings (a design's, :meth:`smampc.design.Design.experiment_inputs`);
+        default :func:`~smampc.experiments.identify.default_gpc_settings`.
 
     Returns
     -------
@@ -136,7 +144,8 @@ def run_suite(
     names = tuple(EXPERIMENTS) if experiments is None else experiments
     t0 = time.perf_counter()
     say("[identification] settling currents, excitation, fit, PID design ...")
-    rig = identify_rig(params, seed=seed, settings=identification, progress=say)
+    rig = identify_rig(params, seed=seed, settings=identification, progress=say,
+                       gpc_settings=gpc_settings)
     suite = Suite(rig=rig, seed=seed, quick=quick)
     suite.stage_times["identification"] = time.perf_counter() - t0
     say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
@@ -533,7 +542,8 @@ def _stage(msg: str) -> None:
 
 
 def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
-                   formats: tuple[str, ...] = ("png",)) -> int:
+                   formats: tuple[str, ...] = ("png",),
+                   config: str | os.PathLike[str] | None = None) -> int:
     """``smampc reproduce``: the whole suite, figures, ``metrics.json`` and ``report.md``.
 
     Parameters
@@ -553,6 +563,11 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         Sensor-noise seed.
     formats : tuple of {"png", "svg", "pdf"}
         Figure formats.
+    config : path, optional
+        A design file (:func:`smampc.design.load_design`): the rig's sample time and current
+        limit, the identified orders and the adaptive GPC's settings are the design's
+        (:meth:`~smampc.design.Design.experiment_inputs`); the other controllers are designed
+        from the identification as usual.
 
     Returns
     -------
@@ -579,9 +594,16 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
            f"smampc {__version__}")
     try:
         # --quick: shortened identification and bound (said in the progress and the README)
-        suite = run_suite(seed=seed, quick=quick, progress=_stage,
-                          identification=QUICK_IDENTIFICATION if quick else None,
-                          quick_bound=quick)
+        ident = QUICK_IDENTIFICATION if quick else None
+        params = gpc = None
+        if config is not None:
+            from smampc.design import load_design
+
+            params, ident, gpc = load_design(config).experiment_inputs(ident)
+            _stage(f"[config] {config}: dt {gpc.dt:g} s, u_max {gpc.u_max:g} A, orders "
+                   f"na={gpc.na} nb={gpc.nb} d={gpc.delay}")
+        suite = run_suite(seed=seed, quick=quick, progress=_stage, params=params,
+                          identification=ident, quick_bound=quick, gpc_settings=gpc)
     except IdentificationError as exc:
         _stage(f"identification failed: {exc}")
         return 1

@@ -253,6 +253,11 @@ class RobustnessSettings:
     long_duration : float, s
         Length of the ``long`` runs (default :data:`LONG_DURATION`, the CI size;
         :data:`LONG_DURATION_FULL` = 10 minutes with ``smampc robustness --full``), ≥ 60 s.
+    gpc_settings : AdaptiveGpcSettings, optional
+        The adaptive GPC's settings on every wire (a design's, ``smampc robustness
+        --config``; its orders and dead time must be those of ``identification``, and the
+        wires' sample time and current limit are its ``dt`` and ``u_max``); default the
+        paper's tuning for the identified rig.
     """
 
     n: int = 100
@@ -263,6 +268,7 @@ class RobustnessSettings:
     spec: Spec = field(default_factory=Spec)
     identification: Any = None
     long_duration: float = LONG_DURATION
+    gpc_settings: Any = None
 
     def __post_init__(self) -> None:
         ident = (quick_identification() if self.identification is None
@@ -397,6 +403,9 @@ def draw_cases(settings: RobustnessSettings) -> list[WireCase]:
         ``settings.n`` wires, the same for the same settings.
     """
     base = SmaParameters()
+    gs = settings.gpc_settings
+    if gs is not None:  # the design's rig: its sample time and current limit
+        base = dataclasses.replace(base, dt=gs.dt, i_max=gs.u_max)
     out = []
     for i in range(settings.n):
         ss = np.random.SeedSequence([settings.seed, i])
@@ -680,7 +689,7 @@ def study_supervisor_settings() -> SupervisorSettings:
 
 def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
              controllers: Sequence[str] = CONTROLLERS, *,
-             identification: Any = None) -> list[dict[str, Any]]:
+             identification: Any = None, gpc_settings: Any = None) -> list[dict[str, Any]]:
     """Identify one wire and run every experiment with every controller (a Dask task).
 
     A pure function of its arguments: the records do not depend on the process, on what
@@ -693,6 +702,8 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
     identification : sequence of smampc.experiments.IdentificationSettings, optional
         Attempts in order, the first whose model passes the check is used (default
         :func:`quick_identification`); the record's ``identification`` is its index.
+    gpc_settings : AdaptiveGpcSettings, optional
+        The adaptive GPC's settings (:attr:`RobustnessSettings.gpc_settings`).
 
     Returns
     -------
@@ -706,7 +717,8 @@ def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,
     used = 0
     for ident in attempts:
         try:
-            rig = identify_rig(case.params, seed=case.seed, settings=ident)
+            rig = identify_rig(case.params, seed=case.seed, settings=ident,
+                               gpc_settings=gpc_settings)
             break
         except ValueError as exc:  # IdentificationError is a ValueError: reported, not hidden
             errors.append(str(exc))
@@ -867,7 +879,8 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
         bar = tqdm(total=len(cases), desc="robustness", unit="wire", disable=not progress,
                    file=sys.stderr)
         for c in cases:
-            records.extend(run_case(c, exps, ctrls, identification=ident))
+            records.extend(run_case(c, exps, ctrls, identification=ident,
+                                    gpc_settings=settings.gpc_settings))
             bar.update(1)
         bar.close()
         return _ordered(records, settings)
@@ -884,7 +897,8 @@ def run_study(settings: RobustnessSettings, *, scheduler: str | None = None, wor
                file=sys.stderr)
     try:
         futures = client.map(run_case, cases, experiments=exps, controllers=ctrls,
-                             identification=ident, pure=False)
+                             identification=ident, gpc_settings=settings.gpc_settings,
+                             pure=False)
         for fut in as_completed(futures):
             records.extend(fut.result())
             bar.update(1)
@@ -1197,7 +1211,8 @@ def _usable_out_dir(out: str | os.PathLike[str]) -> Path:
 def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
                     seed: int, connect_timeout: float = CONNECT_TIMEOUT,
                     full: bool = False,
-                    controllers: Sequence[str] = CONTROLLERS) -> int:
+                    controllers: Sequence[str] = CONTROLLERS,
+                    config: str | os.PathLike[str] | None = None) -> int:
     """The ``smampc robustness`` command: run the study and write the report.
 
     Parameters
@@ -1220,6 +1235,10 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
         instead of the CI size (:data:`LONG_DURATION`).
     controllers : sequence of str
         Subset of :data:`AVAILABLE_CONTROLLERS`.
+    config : path, optional
+        A design file (:func:`smampc.design.load_design`): every wire's sample time and
+        current limit, the identified orders and the adaptive GPC's settings are the
+        design's (:meth:`smampc.design.Design.experiment_inputs`).
 
     Returns
     -------
@@ -1229,9 +1248,17 @@ def robustness_main(*, n: int, out: Path, scheduler: str | None, workers: int,
         extra or an unreachable ``scheduler`` (one line on stderr, no traceback).
     """
     try:
+        extra: dict[str, Any] = {}
+        if config is not None:
+            from smampc.design import load_design
+
+            design = load_design(config)
+            extra["gpc_settings"] = design.controller
+            extra["identification"] = tuple(design.experiment_inputs(i)[1]
+                                            for i in quick_identification())
         settings = RobustnessSettings(
             n=n, seed=seed, long_duration=LONG_DURATION_FULL if full else LONG_DURATION,
-            controllers=tuple(controllers))
+            controllers=tuple(controllers), **extra)
         workers = check_int("workers", workers, 1)
         connect_timeout = check_range("connect_timeout", connect_timeout, 0.0, lo_open=True)
         out = _usable_out_dir(out)
