@@ -1,4 +1,4 @@
-/* A libFuzzer-free driver for codegen/fuzz/fuzz_step.c (for compilers without libFuzzer):
+/* A libFuzzer-free driver for examples/fuzz/fuzz_step.c (for compilers without libFuzzer):
  * feeds argv[1] pseudo-random 48-byte inputs (seed argv[2]), a third of them changing the
  * current limit; the harness aborts on any invariant failure. */
 #include <stdint.h>

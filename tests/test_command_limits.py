@@ -99,7 +99,7 @@ def float_build(float_src: Path) -> Any:
 
 def test_fuzz_harness_compares_in_double_on_the_float_build(float_src: Path,
                                                             tmp_path: Path) -> None:
-    """The fuzz harness (codegen/fuzz/fuzz_step.c, driven by tests/fuzz_stub_main.c where no
+    """The fuzz harness (examples/fuzz/fuzz_step.c, driven by tests/fuzz_stub_main.c where no
     libFuzzer is available) checks the command against the limits in double: 20 000 inputs on
     the float build, a third changing u_max at run time, pass (they failed at the first
     saturated sample while the float u_max was 0.8500000238)."""

@@ -40,7 +40,8 @@ from smampc.model import Carima
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
 
-__all__ = ["AVAILABLE_CONTROLLERS", "CONTROLLERS", "StartFromHold", "make_controller", "pmpc_fit"]
+__all__ = ["AVAILABLE_CONTROLLERS", "CONTROLLERS", "QUICK_PMPC", "StartFromHold", "make_controller",
+           "pmpc_fit"]
 
 FloatArray = NDArray[np.float64]
 
@@ -154,8 +155,15 @@ class StartFromHold:
         return f"StartFromHold({self.name}, u0={self.u0:.5g} A, {self.inner!r})"
 
 
-def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None = None
-                    ) -> Any:
+#: The physics MPC's tuning under ``smampc reproduce --quick`` (the full suite keeps the
+#: defaults): one Gauss–Newton iteration from one start instead of two from two — 11.7 instead
+#: of 30.3 ms of CPU per step, sine20 (quick) RMSE 0.047 instead of 0.053 mm, measured on one
+#: machine in one session. Its predictor's C compile (≈ 30 s of CPU per process) stays.
+QUICK_PMPC: dict[str, Any] = {"gn_iterations": 1, "n_starts": 1}
+
+
+def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None = None, *,
+                    quick: bool = False) -> Any:
     """A fresh controller ``"gpc"``, ``"cgpc"``, ``"pid"`` or ``"pmpc"`` built from ``rig``.
 
     ``gpc``, ``cgpc`` and ``pid`` come from ``rig``'s model (a :class:`StartFromHold`);
@@ -170,6 +178,8 @@ def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None 
         The identification it is designed from.
     params : SmaParameters, optional
         For the current limit ``i_max`` (default ``rig.params``).
+    quick : bool
+        ``pmpc`` with :data:`QUICK_PMPC` (``smampc reproduce --quick``); the others unchanged.
 
     Returns
     -------
@@ -196,7 +206,8 @@ def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None 
 
         fit = pmpc_fit(rig, i_max=p.i_max)
         return PhysicsMpc(rig.hold_current, fit.theta,
-                          PhysicsMpcSettings(u_max=p.i_max, dt=p.dt))
+                          PhysicsMpcSettings(u_max=p.i_max, dt=p.dt,
+                                             **(QUICK_PMPC if quick else {})))
     raise SettingsError(f"name={name!r} is not one of {AVAILABLE_CONTROLLERS}")
 
 

@@ -26,7 +26,7 @@ from smampc._lib.validation import check_int
 from smampc.exceptions import IdentificationError, SettingsError
 from smampc.experiments import plotting
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments.controllers import CONTROLLERS, StartFromHold
+from smampc.experiments.controllers import CONTROLLERS, QUICK_PMPC, StartFromHold
 from smampc.experiments.identify import (
     QUICK_IDENTIFICATION,
     IdentificationSettings,
@@ -426,6 +426,8 @@ def suite_metadata(suite: Suite) -> dict[str, Any]:
     tuning = {"gpc": rig.gpc_settings, "cgpc": {"law": "qp"},
               "pid": {"kp": d.kp, "ki": d.ki, "kd": d.kd, "method": d.method},
               "identification": rig.settings, "preview_s": preview}
+    if suite.quick:
+        tuning["pmpc_quick"] = dict(QUICK_PMPC)
     return run_metadata(seed=suite.seed, tuning=tuning, quick=suite.quick)
 
 
@@ -558,7 +560,8 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         Shortened runs, a shortened identification
         (:data:`~smampc.experiments.QUICK_IDENTIFICATION`: 30 s settles, 800 samples) and a
         shortened bound (:data:`QUICK_BOUND` from :data:`QUICK_STARTS`; it may stop at its
-        iteration cap, which is not a failure here).
+        iteration cap, which is not a failure here) and the physics MPC's quick tuning
+        (:data:`~smampc.experiments.controllers.QUICK_PMPC`).
     seed : int
         Sensor-noise seed.
     formats : tuple of {"png", "svg", "pdf"}
@@ -592,6 +595,10 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
                            "smampc_version": __version__, "started_utc": utc_now()}
     _stage(f"[run] {run['id']} (seed {seed}{', quick' if quick else ''}), "
            f"smampc {__version__}")
+    if quick:
+        _stage("[quick] shortened runs, identification and bound; physics MPC with "
+               f"{QUICK_PMPC['gn_iterations']} Gauss–Newton iteration from "
+               f"{QUICK_PMPC['n_starts']} start")
     try:
         # --quick: shortened identification and bound (said in the progress and the README)
         ident = QUICK_IDENTIFICATION if quick else None

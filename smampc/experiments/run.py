@@ -38,7 +38,8 @@ def run_experiment(
     rig : IdentifiedRig, optional
         Reuse an identification (default: :func:`identify_rig` on ``params``).
     quick : bool
-        Shortened run.
+        Shortened run (and the physics MPC's quick tuning,
+        :data:`~smampc.experiments.controllers.QUICK_PMPC`).
     progress : bool
         Progress bar on stderr.
 
@@ -56,7 +57,7 @@ def run_experiment(
     if rig is None:
         rig = identify_rig(params, seed=seed)
     p = rig.params if params is None else params
-    ctrl = make_controller(controller_name, rig, p)
+    ctrl = make_controller(controller_name, rig, p, quick=quick)
     plant = SmaActuator(_at_state(p, rig.initial_state), seed=seed)
     result = simulate_closed_loop(
         ctrl, plant, spec.reference, duration=spec.run_duration(quick), progress=progress,
