@@ -189,3 +189,25 @@ def test_memory_report_on_cortex_m4(pack, tmp_path):
     # the M4F's FPU is single precision: the double build runs in software floating point
     assert d["count"]["median"] > 5 * f["count"]["median"]
     assert d["state_bytes"] > f["state_bytes"]
+
+
+def test_regenerating_an_old_layout_removes_its_files(tmp_path):
+    """A folder generated with the flat layout (smampc.c next to the Makefile) loses the flat
+    files codegen wrote, once regenerated; a flat file the user edited stays."""
+    import hashlib
+
+    from smampc.codegen import reference_step_function
+
+    step, man = reference_step_function()
+    out = tmp_path / "c"
+    generate(step, man, out)
+    stamp = json.loads((out / ".smampc_stamp.json").read_text())
+    for name, text in (("smampc.c", "/* old */\n"), ("replay.c", "/* old, edited */\n")):
+        (out / name).write_text(text)
+        stamp["files"][name] = hashlib.sha256(b"/* old */\n").hexdigest()
+    stamp["digest"] = "old"
+    (out / ".smampc_stamp.json").write_text(json.dumps(stamp))
+    generate(step, man, out)
+    assert not (out / "smampc.c").exists()  # written by codegen, unchanged: removed
+    assert (out / "replay.c").read_text() == "/* old, edited */\n"  # edited: kept
+    assert (out / "lib" / "smampc.c").is_file()
