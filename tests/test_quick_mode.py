@@ -28,3 +28,31 @@ def test_quick_pmpc_tuning_only_in_quick_mode(monkeypatch) -> None:
     assert (full.gn_iterations, full.n_starts) == (default.gn_iterations, default.n_starts)
     assert (quick.gn_iterations, quick.n_starts) == (1, 1)
     assert quick.horizon == full.horizon and quick.u_max == full.u_max
+
+
+def test_reproduce_quick_asks_for_the_quick_pmpc(tmp_path, monkeypatch) -> None:
+    """The CLI's --quick passes quick_pmpc; run_suite(quick=True) alone (the goldens) not."""
+    import inspect
+
+    import pytest
+
+    import smampc.experiments.reproduce as rep
+
+    seen: dict[str, object] = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(**kwargs: object) -> None:
+        seen.update(kwargs)
+        raise Stop
+
+    monkeypatch.setattr(rep, "run_suite", capture)
+    with pytest.raises(Stop):
+        rep.reproduce_main(tmp_path, quick=True)
+    assert seen["quick_pmpc"] is True
+    with pytest.raises(Stop):
+        rep.reproduce_main(tmp_path, quick=False)
+    assert seen["quick_pmpc"] is False
+    monkeypatch.undo()
+    assert inspect.signature(rep.run_suite).parameters["quick_pmpc"].default is False

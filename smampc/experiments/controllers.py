@@ -155,7 +155,8 @@ class StartFromHold:
         return f"StartFromHold({self.name}, u0={self.u0:.5g} A, {self.inner!r})"
 
 
-#: The physics MPC's tuning under ``smampc reproduce --quick`` (the full suite keeps the
+#: The physics MPC's tuning under ``smampc reproduce --quick`` (``run_suite(quick_pmpc=True)``;
+#: the full suite, ``run_suite(quick=True)`` alone and the robustness study keep the
 #: defaults): one Gauss–Newton iteration from one start instead of two from two — 11.7 instead
 #: of 30.3 ms of CPU per step, sine20 (quick) RMSE 0.047 instead of 0.053 mm, measured on one
 #: machine in one session. Its predictor's C compile (≈ 30 s of CPU per process) stays.

@@ -71,6 +71,8 @@ class Suite:
         the earlier staircase identification's PID, measured.
     seed : int
     quick : bool
+    quick_pmpc : bool
+        The physics MPC ran with :data:`~smampc.experiments.controllers.QUICK_PMPC`.
     """
 
     rig: IdentifiedRig
@@ -81,6 +83,7 @@ class Suite:
     seed: int = 0
     quick: bool = False
     fairness: dict[str, Any] = field(default_factory=dict)
+    quick_pmpc: bool = False
 
 
 def _quiet(_: str) -> None:
@@ -99,6 +102,7 @@ def run_suite(
     identification: IdentificationSettings | None = None,
     quick_bound: bool = False,
     gpc_settings: AdaptiveGpcSettings | None = None,
+    quick_pmpc: bool = False,
 ) -> Suite:
     """Identify, run every experiment × controller, and compute the bounds.
 
@@ -129,6 +133,9 @@ def run_suite(
     gpc_settings : AdaptiveGpcSettings, optional
         The adaptive GPC's settings (a design's, :meth:`smampc.design.Design.experiment_inputs`);
         default :func:`~smampc.experiments.identify.default_gpc_settings`.
+    quick_pmpc : bool
+        The physics MPC with :data:`~smampc.experiments.controllers.QUICK_PMPC` (one
+        Gauss–Newton iteration from one start; ``smampc reproduce --quick`` passes it).
 
     Returns
     -------
@@ -146,7 +153,7 @@ def run_suite(
     say("[identification] settling currents, excitation, fit, PID design ...")
     rig = identify_rig(params, seed=seed, settings=identification, progress=say,
                        gpc_settings=gpc_settings)
-    suite = Suite(rig=rig, seed=seed, quick=quick)
+    suite = Suite(rig=rig, seed=seed, quick=quick, quick_pmpc=quick_pmpc)
     suite.stage_times["identification"] = time.perf_counter() - t0
     say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
         f"{rig.model.dc_gain:.3g} mm/A, hold current {rig.hold_current:.4f} A")
@@ -157,7 +164,8 @@ def run_suite(
         suite.metrics[name] = {}
         t1 = time.perf_counter()
         for ctrl in CONTROLLERS:
-            res, met = run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick)
+            res, met = run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick,
+                                      quick_pmpc=quick_pmpc)
             suite.results[name][ctrl] = res
             suite.metrics[name][ctrl] = met
             done += 1
@@ -426,7 +434,7 @@ def suite_metadata(suite: Suite) -> dict[str, Any]:
     tuning = {"gpc": rig.gpc_settings, "cgpc": {"law": "qp"},
               "pid": {"kp": d.kp, "ki": d.ki, "kd": d.kd, "method": d.method},
               "identification": rig.settings, "preview_s": preview}
-    if suite.quick:
+    if suite.quick_pmpc:
         tuning["pmpc_quick"] = dict(QUICK_PMPC)
     return run_metadata(seed=suite.seed, tuning=tuning, quick=suite.quick)
 
@@ -610,7 +618,8 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
             _stage(f"[config] {config}: dt {gpc.dt:g} s, u_max {gpc.u_max:g} A, orders "
                    f"na={gpc.na} nb={gpc.nb} d={gpc.delay}")
         suite = run_suite(seed=seed, quick=quick, progress=_stage, params=params,
-                          identification=ident, quick_bound=quick, gpc_settings=gpc)
+                          identification=ident, quick_bound=quick, gpc_settings=gpc,
+                          quick_pmpc=quick)
     except IdentificationError as exc:
         _stage(f"identification failed: {exc}")
         return 1

@@ -23,6 +23,7 @@ def run_experiment(
     rig: IdentifiedRig | None = None,
     quick: bool = False,
     progress: bool = False,
+    quick_pmpc: bool = False,
 ) -> tuple[SimResult, dict[str, float]]:
     """Run one experiment with one controller from the common initial state.
 
@@ -38,10 +39,12 @@ def run_experiment(
     rig : IdentifiedRig, optional
         Reuse an identification (default: :func:`identify_rig` on ``params``).
     quick : bool
-        Shortened run (and the physics MPC's quick tuning,
-        :data:`~smampc.experiments.controllers.QUICK_PMPC`).
+        Shortened run.
     progress : bool
         Progress bar on stderr.
+    quick_pmpc : bool
+        ``pmpc`` with its quick tuning
+        (:data:`~smampc.experiments.controllers.QUICK_PMPC`, ``smampc reproduce --quick``).
 
     Returns
     -------
@@ -57,7 +60,7 @@ def run_experiment(
     if rig is None:
         rig = identify_rig(params, seed=seed)
     p = rig.params if params is None else params
-    ctrl = make_controller(controller_name, rig, p, quick=quick)
+    ctrl = make_controller(controller_name, rig, p, quick=quick_pmpc)
     plant = SmaActuator(_at_state(p, rig.initial_state), seed=seed)
     result = simulate_closed_loop(
         ctrl, plant, spec.reference, duration=spec.run_duration(quick), progress=progress,
