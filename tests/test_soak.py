@@ -85,7 +85,8 @@ def test_soak_driver_detects_violations(soak_build: Any, tmp_path: Path) -> None
     bad = tmp_path / "soak_bad.c"
     bad.write_text(src)
     build = soak_build.build_dir
-    subprocess.run([soak_build.compiler, *soak_build.flags, f"-I{build.parent / 'src'}", "-o",
+    lib = build.parent / "src" / "lib"
+    subprocess.run([soak_build.compiler, *soak_build.flags, f"-I{lib}", "-o",
                     str(tmp_path / "soak_bad"), str(bad), str(build / "smampc.o"), "-lm"],
                    check=True)
     r = _run_soak(tmp_path / "soak_bad", 100_000, seed=7)
