@@ -134,7 +134,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from smampc.codegen import codegen_main
 
     return int(codegen_main(args.out, constrained=args.constrained, precision=args.precision,
-                            config=getattr(args, "config", None)))
+                            config=getattr(args, "config", None), memory=args.memory))
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -147,7 +147,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
     return int(reproduce_main(Path(args.out), quick=args.quick, seed=args.seed,
-                              formats=formats, workers=args.workers))
+                              formats=formats, config=args.config, workers=args.workers))
 
 
 def _cmd_bound(args: argparse.Namespace) -> int:
@@ -176,6 +176,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             workers=args.workers,
             seed=args.seed,
             full=args.full,
+            config=args.config,
             **timeout,
         )
     )
@@ -307,6 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (>= 0)")
     p.add_argument("--formats", default="png", metavar="LIST",
                    help="figure formats, comma-separated, from png, svg, pdf")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="design file (TOML, smampc.design): the rig's Ts and current limit, "
+                        "the model orders and the adaptive GPC's tuning of that design")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="processes for the runs and the bounds (1: in this process; the "
                         "numbers do not depend on it); default min(2, CPUs)")
@@ -327,6 +331,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_bound)
 
     p = add("codegen", "generate the adaptive controller's step as a malloc-free C library")
+    p.description = (
+        "Generate the adaptive controller's step as a malloc-free C library. OUT/lib/ is the "
+        "library (add the folder to any IDE: every .c file in it compiles; smampc.c selects "
+        "the core, -DSMAMPC_NO_FAST_CORE for CasADi's); OUT/examples/ holds replay, firmware "
+        "(host-simulated loop), stm32 (STM32Cube HAL timer/ADC/PWM loop), fuzz and bench, "
+        "each with its own main; OUT/Makefile and OUT/CMakeLists.txt build libsmampc.a, "
+        "libsmampc.so and the host examples.")
     p.add_argument("--out", required=True, default=argparse.SUPPRESS,
                    help="output directory for the C sources (required)")
     p.add_argument("--constrained", action="store_true",
@@ -335,6 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="C floating type of the generated code")
     p.add_argument("--config", default=argparse.SUPPRESS, metavar="FILE",
                    help="design file (TOML, smampc.design): generate exactly that controller")
+    p.add_argument("--memory", action="store_true",
+                   help="also write OUT/memory.md and memory.json: flash, RAM and stack "
+                        "(-fstack-usage) on a Cortex-M4F and, with qemu-system-arm, "
+                        "instructions per step under emulation (needs arm-none-eabi-gcc)")
     p.set_defaults(func=_cmd_codegen)
 
     p = add("robustness", "Monte Carlo study over perturbed wires, in parallel with Dask")
@@ -356,6 +371,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "2 minutes)")
     p.add_argument("--controllers", default=None, metavar="LIST",
                    help="comma-separated subset of gpc,cgpc,pid,pmpc; None: gpc,cgpc,pid")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="design file (TOML, smampc.design): every wire's Ts and current "
+                        "limit, the model orders and the adaptive GPC's tuning of that design")
     p.set_defaults(func=_cmd_robustness)
     _add_rig_commands(add)
     return parser

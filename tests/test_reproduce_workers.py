@@ -18,8 +18,8 @@ def _scaled(job: int) -> float:
 def test_map_jobs_keeps_the_order_and_reports_each_job_once():
     for workers in (1, 3):
         seen: list[int] = []
-        out = _map_jobs(_scaled, list(range(7)), workers, lambda j, r: seen.append(j),
-                        {"scale": 2.5})
+        out = _map_jobs(_scaled, list(range(7)), workers,
+                        lambda j, r, seen=seen: seen.append(j), {"scale": 2.5})
         assert out == [2.5 * j for j in range(7)]
         assert sorted(seen) == list(range(7))
 

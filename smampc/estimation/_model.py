@@ -419,9 +419,9 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
     if cc is None:
         return fn
     name = fn.name()
-    key = hashlib.sha256("\0".join(
-        (fn.serialize(), " ".join(flags), compiler_id(cc), str(ca.CasadiMeta.version()), sys.platform)
-    ).encode()).hexdigest()
+    parts = (fn.serialize(), " ".join(flags), compiler_id(cc), str(ca.CasadiMeta.version()),
+             sys.platform)
+    key = hashlib.sha256("\0".join(parts).encode()).hexdigest()
     cache = user_cache_dir() / "pmpc-functions"
     cached = cache / f"{name}-{key[:32]}.so"
     if cached.is_file():

@@ -12,13 +12,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from smampc import __version__
 from smampc._lib.outputs import new_run_id, staging, utc_now
@@ -27,7 +28,12 @@ from smampc._lib.validation import check_int
 from smampc.exceptions import IdentificationError, SettingsError
 from smampc.experiments import plotting
 from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
-from smampc.experiments.controllers import CONTROLLERS, StartFromHold, make_controller
+from smampc.experiments.controllers import (
+    CONTROLLERS,
+    QUICK_PMPC,
+    StartFromHold,
+    make_controller,
+)
 from smampc.experiments.identify import (
     QUICK_IDENTIFICATION,
     IdentificationSettings,
@@ -40,6 +46,9 @@ from smampc.metrics import compute_metrics
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
+
+if TYPE_CHECKING:
+    from smampc.adaptive import AdaptiveGpcSettings
 
 __all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0", "Suite",
            "bound_problems", "fairness_check", "metrics_document", "pi_anchor_rmse",
@@ -69,6 +78,8 @@ class Suite:
         the earlier staircase identification's PID, measured.
     seed : int
     quick : bool
+    quick_pmpc : bool
+        The physics MPC ran with :data:`~smampc.experiments.controllers.QUICK_PMPC`.
     """
 
     rig: IdentifiedRig
@@ -79,6 +90,7 @@ class Suite:
     seed: int = 0
     quick: bool = False
     fairness: dict[str, Any] = field(default_factory=dict)
+    quick_pmpc: bool = False
 
 
 def _quiet(_: str) -> None:
@@ -96,6 +108,8 @@ def run_suite(
     progress: Progress | None = None,
     identification: IdentificationSettings | None = None,
     quick_bound: bool = False,
+    gpc_settings: AdaptiveGpcSettings | None = None,
+    quick_pmpc: bool = False,
     workers: int = 1,
 ) -> Suite:
     """Identify, run every experiment × controller, and compute the bounds.
@@ -124,6 +138,12 @@ def run_suite(
         Without ``bound_settings``: the short bound configuration :data:`QUICK_BOUND` from
         the :data:`QUICK_STARTS` only — an achievable tracking, a weaker upper estimate of the
         best one than the default configuration.
+    gpc_settings : AdaptiveGpcSettings, optional
+        The adaptive GPC's settings (a design's, :meth:`smampc.design.Design.experiment_inputs`);
+        default :func:`~smampc.experiments.identify.default_gpc_settings`.
+    quick_pmpc : bool
+        The physics MPC with :data:`~smampc.experiments.controllers.QUICK_PMPC` (one
+        Gauss–Newton iteration from one start; ``smampc reproduce --quick`` passes it).
     workers : int
         Processes for the closed-loop runs and the bounds (1: all in this process). With
         more, each run and each bound is one job for a pool of forked processes (POSIX
@@ -144,16 +164,17 @@ def run_suite(
     names = tuple(EXPERIMENTS) if experiments is None else experiments
     t0 = time.perf_counter()
     say("[identification] settling currents, excitation, fit, PID design ...")
-    rig = identify_rig(params, seed=seed, settings=identification, progress=say)
-    suite = Suite(rig=rig, seed=seed, quick=quick)
+    rig = identify_rig(params, seed=seed, settings=identification, progress=say,
+                       gpc_settings=gpc_settings)
+    suite = Suite(rig=rig, seed=seed, quick=quick, quick_pmpc=quick_pmpc)
     suite.stage_times["identification"] = time.perf_counter() - t0
     say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
         f"{rig.model.dc_gain:.3g} mm/A, hold current {rig.hold_current:.4f} A")
     workers = check_int("workers", workers, 1, 64)
-    jobs = [(name, ctrl, seed, quick) for name in names for ctrl in CONTROLLERS]
+    jobs = [(name, ctrl, seed, quick, quick_pmpc) for name in names for ctrl in CONTROLLERS]
     finished = [0]
 
-    def ran(job: tuple[str, str, int, bool], out: tuple[SimResult, dict[str, float]]) -> None:
+    def ran(job: tuple[str, str, int, bool, bool], out: tuple[SimResult, dict[str, float]]) -> None:
         finished[0] += 1
         res, met = out
         say(f"[{finished[0]}/{len(jobs)}] {job[0]:7s} {job[1]:5s} RMSE {met['rmse_mm']:.4f} mm "
@@ -162,9 +183,9 @@ def run_suite(
     t1 = time.perf_counter()
     if workers > 1 and "pmpc" in CONTROLLERS:
         # once, here: the forked workers inherit the cached fit and the compiled predictor
-        make_controller("pmpc", rig, rig.params)
+        make_controller("pmpc", rig, rig.params, quick=quick_pmpc)
     outs = _map_jobs(_run_job, jobs, workers, ran, {"rig": rig})
-    for (name, ctrl, _, _), (res, met) in zip(jobs, outs, strict=True):
+    for (name, ctrl, *_), (res, met) in zip(jobs, outs, strict=True):
         suite.results.setdefault(name, {})[ctrl] = res
         suite.metrics.setdefault(name, {})[ctrl] = met
     for name in names:  # the runs' own wall times (they overlap when workers > 1)
@@ -331,11 +352,13 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
 _INHERITED: dict[str, Any] = {}
 
 
-def _run_job(job: tuple[str, str, int, bool]) -> tuple[SimResult, dict[str, float]]:
-    """One closed-loop run ``(experiment, controller, seed, quick)`` on the inherited rig."""
-    name, ctrl, seed, quick = job
+def _run_job(job: tuple[str, str, int, bool, bool]) -> tuple[SimResult, dict[str, float]]:
+    """One closed-loop run ``(experiment, controller, seed, quick, quick_pmpc)`` on the
+    inherited rig."""
+    name, ctrl, seed, quick, quick_pmpc = job
     rig = _INHERITED["rig"]
-    return run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick)
+    return run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick,
+                          quick_pmpc=quick_pmpc)
 
 
 def _bound_job(key: str) -> MultiStartBound:
@@ -490,6 +513,8 @@ def suite_metadata(suite: Suite) -> dict[str, Any]:
     tuning = {"gpc": rig.gpc_settings, "cgpc": {"law": "qp"},
               "pid": {"kp": d.kp, "ki": d.ki, "kd": d.kd, "method": d.method},
               "identification": rig.settings, "preview_s": preview}
+    if suite.quick_pmpc:
+        tuning["pmpc_quick"] = dict(QUICK_PMPC)
     return run_metadata(seed=suite.seed, tuning=tuning, quick=suite.quick)
 
 
@@ -606,7 +631,8 @@ def _stage(msg: str) -> None:
 
 
 def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
-                   formats: tuple[str, ...] = ("png",), workers: int = 1) -> int:
+                   formats: tuple[str, ...] = ("png",),
+                   config: str | os.PathLike[str] | None = None, workers: int = 1) -> int:
     """``smampc reproduce``: the whole suite, figures, ``metrics.json`` and ``report.md``.
 
     Parameters
@@ -621,11 +647,17 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         Shortened runs, a shortened identification
         (:data:`~smampc.experiments.QUICK_IDENTIFICATION`: 30 s settles, 800 samples) and a
         shortened bound (:data:`QUICK_BOUND` from :data:`QUICK_STARTS`; it may stop at its
-        iteration cap, which is not a failure here).
+        iteration cap, which is not a failure here) and the physics MPC's quick tuning
+        (:data:`~smampc.experiments.controllers.QUICK_PMPC`).
     seed : int
         Sensor-noise seed.
     formats : tuple of {"png", "svg", "pdf"}
         Figure formats.
+    config : path, optional
+        A design file (:func:`smampc.design.load_design`): the rig's sample time and current
+        limit, the identified orders and the adaptive GPC's settings are the design's
+        (:meth:`~smampc.design.Design.experiment_inputs`); the other controllers are designed
+        from the identification as usual.
     workers : int
         Processes for the runs and the bounds (:func:`run_suite`; the numbers do not depend
         on it).
@@ -654,11 +686,23 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
                            "smampc_version": __version__, "started_utc": utc_now()}
     _stage(f"[run] {run['id']} (seed {seed}{', quick' if quick else ''}), "
            f"smampc {__version__}")
+    if quick:
+        _stage("[quick] shortened runs, identification and bound; physics MPC with "
+               f"{QUICK_PMPC['gn_iterations']} Gauss–Newton iteration from "
+               f"{QUICK_PMPC['n_starts']} start")
     try:
         # --quick: shortened identification and bound (said in the progress and the README)
-        suite = run_suite(seed=seed, quick=quick, progress=_stage,
-                          identification=QUICK_IDENTIFICATION if quick else None,
-                          quick_bound=quick, workers=workers)
+        ident = QUICK_IDENTIFICATION if quick else None
+        params = gpc = None
+        if config is not None:
+            from smampc.design import load_design
+
+            params, ident, gpc = load_design(config).experiment_inputs(ident)
+            _stage(f"[config] {config}: dt {gpc.dt:g} s, u_max {gpc.u_max:g} A, orders "
+                   f"na={gpc.na} nb={gpc.nb} d={gpc.delay}")
+        suite = run_suite(seed=seed, quick=quick, progress=_stage, params=params,
+                          identification=ident, quick_bound=quick, gpc_settings=gpc,
+                          quick_pmpc=quick, workers=workers)
     except IdentificationError as exc:
         _stage(f"identification failed: {exc}")
         return 1
