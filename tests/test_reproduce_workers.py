@@ -26,7 +26,7 @@ def test_map_jobs_keeps_the_order_and_reports_each_job_once():
 
 def test_runs_in_worker_processes_equal_the_runs_in_this_process():
     rig = identify_rig(None, seed=0, settings=QUICK_IDENTIFICATION)
-    jobs = [("step", c, 0, True) for c in ("gpc", "cgpc", "pid")]
+    jobs = [("step", c, 0, True, False) for c in ("gpc", "cgpc", "pid")]
     serial = _map_jobs(_run_job, jobs, 1, lambda j, r: None, {"rig": rig})
     forked = _map_jobs(_run_job, jobs, 2, lambda j, r: None, {"rig": rig})
     for (ra, ma), (rb, mb) in zip(serial, forked, strict=True):
