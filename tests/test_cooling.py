@@ -85,12 +85,14 @@ def test_a_hold_that_proves_strong_cooling_is_learned_and_forgotten() -> None:
     lim = est.limits
     for k in range(400):
         b = est.update(0.42, 2.5 + 0.01 * (k % 2), 0.1)
-    expect = (0.42 ** 2 * lim.resistance_low * 40.0 - lim.slack) / (40.0 * 75.0)
+    seg = 39.9  # the first interval enters the band and is not counted
+    expect = (0.42 ** 2 * lim.resistance_low * seg - lim.slack) / (seg * 75.0)
     assert b.learned and b.conductance == pytest.approx(expect, rel=1e-9)
     assert b.ambient_high == lim.t_amb_min
     for _ in range(6000):  # 10 min out of the band: the proof fades toward the prior
         b = est.update(0.0, 0.0, 0.1)
-    assert b.conductance < lim.conductance_prior + 0.37 * (expect - lim.conductance_prior)
+    even = lim.conductance_even
+    assert b.conductance < even + 0.37 * (expect - even)
 
 
 def test_stuck_sensor_mid_band_teaches_nothing() -> None:

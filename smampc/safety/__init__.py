@@ -19,7 +19,13 @@
 
 from __future__ import annotations
 
-from smampc.safety.cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
+from smampc.safety.cooling import (
+    CoolingBounds,
+    CoolingEstimator,
+    CoolingLimits,
+    cooling_model,
+    cooling_update,
+)
 from smampc.safety.protection import (
     RECORD_SIZE,
     PlausibilityLimits,

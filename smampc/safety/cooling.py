@@ -4,37 +4,75 @@ Inside the transformation band the wire is its own thermometer: while the positi
 wire is neither fully extended nor fully contracted (``y_band_low ≤ y ≤ y_band_high``), its
 temperature lies between the stress-shifted transformation temperatures,
 ``t_band_low ≤ T ≤ t_band_high`` (over lot variation and load, with margin). The current that
-keeps it there is a calorimeter. Over a contiguous in-band segment of duration ``W`` the heat
-balance of the wire (per unit length, ``smampc.safety.ThermalModel`` plus the latent heat)
-gives, with ``R'_A ≤ R' ≤ R'_M`` (austenite and martensite resistance), ``T_amb ≥ t_amb_min``
-and the stored heat bounded by the band's width and the whole latent heat::
+keeps it there is a calorimeter: ``I² R ≈ h A (T_band − T_amb)``.
 
-    G' ≥ G'_L = (∫ I² R'_A dt − C' (t_band_high − t_band_low) − L') / (W (t_band_high − t_amb_min))
+The bound
+---------
+Over a trusted in-band segment of duration ``W`` the heat balance of the wire (per unit
+length, :class:`smampc.safety.ThermalModel` plus the latent heat) gives, with
+``R'_A ≤ R' ≤ R'_M`` (austenite and martensite resistance), ``T_amb ≥ t_amb_min`` and the heat
+the wire can store over the segment bounded by the band's width and the whole latent heat
+(``slack``)::
 
-a *lower* bound of the convective conductance ``G'`` that no wire in the envelope can beat.
-The protection model built from it (:meth:`CoolingEstimator.model`: conductance ``G'_L``,
-resistance ``R'_M``, ambient ``t_amb_min``) predicts a steady state at least as hot as the
-wire's for every current at or above the in-band holding current (``T_m(I) − T(I) ≥ 0`` for
-``I ≥ I_hold``; below it the wire is below ``t_band_high``, far from the trip). This is the
-resolution of the collinearity of convection and ambient at one operating point: the bound
-pairs the lowest ambient with the conductance it implies, instead of fitting both.
+    G' ≥ G'_L = (∫ I² R'_A dt − slack) / (W (t_band_high − t_amb_min))
 
-Distrust, in code:
+a *lower* bound of the convective conductance at the band's top that no wire in the envelope
+can beat (natural convection and radiation grow with temperature, so ``G'(T) ≥ G'_L`` for
+``T ≥ t_band_high`` as well). Paired with the *lowest* ambient it gives a cooling power
+``G'_L (T − t_amb_min)`` that is at or below the wire's ``G'(T) (T − T_amb)`` at every
+``T ≥ t_band_high`` — for every split of the measured heat flow between convection and ambient.
+This is how the collinearity of ``h_scale`` and ambient at one operating point is handled:
+the estimate never tries to separate them; it keeps the one combination the data prove, in
+the direction that matters near the trip. And the position pins the temperature only to the
+band: the bound takes the band's hottest temperature and the segment's stored heat at its
+largest.
 
-* one-sided: the learned conductance is never below the worst-case prior
-  (``conductance_prior``: half the nominal convection) nor above ``conductance_max``
-  (1.5 × the high end), and it is used only after ``window`` seconds of in-band data;
-  until then the model is the worst case (prior conductance at ``t_amb_max``);
-* frozen: a sample that is not ``trusted`` (rejected, a latched fault, a plausibility
-  rule in doubt) ends the segment, and so does a position that has not changed for
-  ``frozen_max`` seconds (a stuck wiper reading mid-band would otherwise "prove" any
-  current safe) or that leaves the band;
-* forgetting: between segments the learned conductance relaxes back to the prior with time
-  constant ``keep`` (the wire's surroundings may change), so an old proof fades.
+The protection model (:meth:`CoolingEstimator.model`) is the better of two proven models,
+compared by the heat flow they credit at the trip temperature:
+
+* the conservative prior: ``conductance_prior`` (half the nominal convection) at
+  ``t_amb_max`` — what the protection uses until data prove more;
+* the learned one: ``G'_L`` at ``t_amb_min``, used once
+  ``G'_L (t_trip − t_amb_min) > G'_prior (t_trip − t_amb_max)``, i.e.
+  ``G'_L > conductance_even`` (:attr:`CoolingLimits.conductance_even`).
+
+Both use the martensite resistance ``R'_M`` (the most heating per A²). Either model's
+estimate stays at or above the wire's temperature above ``t_band_high`` (the comparison
+principle of :class:`~smampc.safety.ThermalModel`'s notes), so switching between them keeps the
+guarantee. At the learned model's own operating point the estimate sits at
+``t_amb_min + (t_band_high − t_amb_min) R'_M/R'_A`` (≈ 94 °C for the default wire): the
+sustained current it allows is ≈ 1.09 × the proven in-band current at the derating
+temperature (110 °C) and ≈ 1.14 × at the trip. A loop whose wire needs more than the prior
+allows climbs there in steps: at the cap, in band, it proves the power it is given, which
+allows ≈ 10 % more current, and so on, until the wire reaches its reference or leaves the
+band at the top (then nothing more is learned).
+
+Distrust, in code
+-----------------
+* one-sided: the learned conductance is never credited above ``conductance_max`` (1.5 × the
+  high end of the nominal convection), and a value is used only from a segment of at least
+  ``window`` seconds of committed data;
+* frozen: a sample that is not ``trusted`` (rejected, a latched fault, a plausibility rule
+  in doubt, an invalid clock) ends the segment, and so does a position outside the band;
+* a reading that has not changed (within ``frozen_epsilon`` mm) for ``frozen_max`` s ends
+  the segment: a wiper stuck mid-band cannot teach "strong cooling" (a real potentiometer
+  with ≈ 5 µm noise on ≈ 10 µm ADC codes changes code within a few samples); a zero
+  reading, or a flicker between the bottom codes, is outside the band anyway. A fault that
+  imitates sensor noise *inside* the band (a reading wandering over several codes while the
+  wire is elsewhere) is not detectable from the position alone and is outside what this
+  estimate guards against; the plausibility rules of :mod:`smampc.safety.protection` are
+  the layer for it;
+* the interval that *enters* the band is not counted (the wire's temperature at its start
+  is not pinned);
+* forgetting: the learned conductance relaxes back to ``conductance_even`` (the prior's
+  equivalent) with time constant ``keep`` (the wire's surroundings may change), so an old
+  proof fades.
 
 Everything is a function of scalars on floats or CasADi SX through the ops of
-:mod:`smampc.safety.protection` (:func:`cooling_update`), so the same estimate can sit in a step
-graph and its generated C; :class:`CoolingEstimator` is the Python object.
+:mod:`smampc.safety.protection` (:func:`cooling_update`), so the same estimate sits in the
+adaptive step graph (and so in its generated C, bit-identical), in :class:`Protection
+<smampc.safety.protection.Protection>` (the PID baseline) and in the
+:class:`~smampc.safety.Supervisor`; :class:`CoolingEstimator` is the Python object.
 """
 
 from __future__ import annotations
@@ -47,11 +85,17 @@ from smampc._lib.validation import check_range
 from smampc.exceptions import SettingsTypeError
 from smampc.safety.protection import FLOAT_OPS, exp_neg
 
-__all__ = ["CoolingBounds", "CoolingEstimator", "CoolingLimits", "LearnedThermal",
-           "cooling_update"]
+__all__ = ["STATE_NAMES", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
+           "LearnedThermal", "cooling_model", "cooling_update"]
 
 _D = 0.254e-3  # m, Flexinol 0.010"
 _AREA = math.pi * _D * _D / 4.0
+_H_NOMINAL = 60.0  # W/m²K, the low end of the default wire's convection (ThermalModel)
+
+#: Names of the estimate's state entries (the adaptive step graph's ``cool_*`` slices, in
+#: this order): segment energy J/m, segment time s, learned conductance W/(m K), last trusted
+#: position mm, time that position has not changed s, inside-the-band flag (0/1).
+STATE_NAMES = ("energy", "time", "conductance", "y_last", "frozen_run", "inside")
 
 
 @dataclass(frozen=True)
@@ -65,8 +109,9 @@ class CoolingLimits:
     resistance_low, resistance_high : float, Ω/m
         ``R'_A`` and ``R'_M`` (austenite, martensite): the least and the most heating per A².
     conductance_prior : float, W/(m K)
-        Worst-case convective conductance, used until data prove more (default: h = 30
-        W/m²K, half the low end of the nominal 60–67).
+        Worst-case convective conductance, used (with ``t_amb_max``) until data prove more
+        (default: h = 30 W/m²K, half the low end of the nominal 60–67: the conservative
+        model ``h_scale`` 0.5 at 40 °C).
     conductance_max : float, W/(m K)
         The most cooling ever credited (default: h = 105 W/m²K, 1.5 × the high end).
     latent_heat : float, J/m
@@ -74,25 +119,28 @@ class CoolingLimits:
     t_amb_min, t_amb_max : float, °C
         Ambient range of the envelope (10–40 °C).
     t_band_low, t_band_high : float, °C
-        The wire's temperature range while ``y_band_low ≤ y ≤ y_band_high`` (Flexinol LT:
-        Mf 42 … Af 78 °C at 172 MPa, shifted by the stress, ±5 °C lot variation, 3 K margin).
+        The wire's temperature range while ``y_band_low ≤ y ≤ y_band_high``. Default for
+        Flexinol LT under 8 N (measured on the simulated wire at lot shifts of −5, 0, +5 °C:
+        0.3 mm is reached at 62.8–72.8 °C heating, 4.5 mm at 69.5–79.5 °C; cooling leaves
+        4.0 mm at 43.2–53.3 °C and reaches 0.3 mm at 37.0–47.0 °C), with ≥ 5 K margin: 32–85 °C.
     y_band_low, y_band_high : float, mm
-        Positions that prove the wire is partly transformed (not at either end of its stroke).
+        Positions that prove the wire is partly transformed (not at either end of its
+        ≈ 5 mm stroke).
     window : float, s
-        In-band time before a learned value is used.
+        Committed in-band time a segment needs before its bound is used.
     keep : float, s
-        Relaxation time of the learned conductance back to the prior.
+        Relaxation time of the learned conductance back to ``conductance_even``.
     frozen_epsilon, frozen_max : float
         A position unchanged (within ``frozen_epsilon`` mm) for ``frozen_max`` s ends the
-        segment.
+        segment (a stuck wiper).
     t_trip, t_derate, t_reenable : float, °C
-        Protection thresholds of the model (as :class:`~smampc.safety.ThermalModel`).
+        Protection thresholds of the models (as :class:`~smampc.safety.ThermalModel`).
     """
 
     heat_capacity: float = 6450.0 * _AREA * 837.0
     resistance_low: float = 0.89e-6 / _AREA
     resistance_high: float = 1.00e-6 / _AREA
-    conductance_prior: float = 30.0 * math.pi * _D
+    conductance_prior: float = 0.5 * _H_NOMINAL * math.pi * _D
     conductance_max: float = 105.0 * math.pi * _D
     latent_heat: float = 6450.0 * _AREA * 24.0e3
     t_amb_min: float = 10.0
@@ -100,8 +148,8 @@ class CoolingLimits:
     t_band_low: float = 32.0
     t_band_high: float = 85.0
     y_band_low: float = 0.3
-    y_band_high: float = 4.0
-    window: float = 30.0
+    y_band_high: float = 4.5
+    window: float = 20.0
     keep: float = 600.0
     frozen_epsilon: float = 1e-9
     frozen_max: float = 2.0
@@ -116,10 +164,9 @@ class CoolingLimits:
             put(self, name, check_range(name, getattr(self, name), 0.0, lo_open=True))
         put(self, "resistance_high", check_range("resistance_high", self.resistance_high,
                                                  self.resistance_low))
-        put(self, "conductance_max", check_range("conductance_max", self.conductance_max,
-                                                 self.conductance_prior))
         put(self, "latent_heat", check_range("latent_heat", self.latent_heat, 0.0))
         put(self, "frozen_epsilon", check_range("frozen_epsilon", self.frozen_epsilon, 0.0))
+        put(self, "t_amb_min", check_range("t_amb_min", self.t_amb_min, -273.15, lo_open=True))
         put(self, "t_amb_max", check_range("t_amb_max", self.t_amb_max, self.t_amb_min))
         put(self, "t_band_high", check_range("t_band_high", self.t_band_high, self.t_amb_max,
                                              lo_open=True))
@@ -131,11 +178,55 @@ class CoolingLimits:
                                           self.t_trip, lo_open=True, hi_open=True))
         put(self, "t_reenable", check_range("t_reenable", self.t_reenable, self.t_amb_max,
                                             self.t_trip, lo_open=True, hi_open=True))
+        put(self, "conductance_max", check_range("conductance_max", self.conductance_max,
+                                                 self.conductance_even))
 
     @property
     def slack(self) -> float:
         """Heat (J/m) a segment can store: band width × C' plus the whole latent heat."""
         return self.heat_capacity * (self.t_band_high - self.t_band_low) + self.latent_heat
+
+    @property
+    def conductance_even(self) -> float:
+        """The learned conductance (W/(m K)) at which the learned model credits the prior's heat
+        flow at the trip: ``G'_prior (t_trip − t_amb_max) / (t_trip − t_amb_min)``."""
+        return self.conductance_prior * ((self.t_trip - self.t_amb_max)
+                                         / (self.t_trip - self.t_amb_min))
+
+    def prior(self) -> LearnedThermal:
+        """The conservative model used until data prove more (``conductance_prior`` at
+        ``t_amb_max``).
+
+        Returns
+        -------
+        LearnedThermal
+        """
+        return LearnedThermal(self, self.conductance_prior, self.t_amb_max)
+
+    def initial_state(self) -> tuple[float, ...]:
+        """The state of an estimate that knows nothing (:data:`STATE_NAMES` order).
+
+        Returns
+        -------
+        tuple of float
+            Empty segment, conductance at ``conductance_even`` (the prior in use), last
+            position 0 mm, no frozen run, outside the band.
+        """
+        return (0.0, 0.0, self.conductance_even, 0.0, 0.0, 0.0)
+
+    def state_ranges(self) -> tuple[tuple[str, float, float], ...]:
+        """The physical range of each state entry (for a state written from outside).
+
+        Returns
+        -------
+        tuple of (name, lo, hi)
+            In :data:`STATE_NAMES` order; energies J/m, times s, conductance W/(m K),
+            position mm (any finite one), flag 0/1.
+        """
+        big = 1e12
+        return (("energy", 0.0, big), ("time", 0.0, big),
+                ("conductance", self.conductance_even, self.conductance_max),
+                ("y_last", -big, big), ("frozen_run", 0.0, big), ("inside", 0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -145,17 +236,19 @@ class CoolingBounds:
     Attributes
     ----------
     conductance : float, W/(m K)
-        Lower bound of ``G' = h π d`` in use (the prior until learned).
+        The model's conductance in use (``conductance_prior`` until learned).
     h_scale_low : float
-        ``conductance`` over the nominal (h = 60 W/m²K): a lower bound of the wire's
-        convection multiplier at the band's temperatures.
+        ``conductance`` over the nominal (h = 60 W/m²K).
     ambient_high : float, °C
         The ambient the protection model uses with it (``t_amb_max`` with the prior,
         ``t_amb_min`` with a learned bound: see the module docstring).
     learned : bool
         Whether a learned value is in use.
     in_band_time : float, s
-        Length of the current trusted in-band segment.
+        Committed time of the current trusted in-band segment.
+    trip_heat_flow : float, W/m
+        The cooling power the model credits at the trip temperature,
+        ``conductance · (t_trip − ambient_high)``.
     """
 
     conductance: float
@@ -163,6 +256,7 @@ class CoolingBounds:
     ambient_high: float
     learned: bool
     in_band_time: float
+    trip_heat_flow: float
 
 
 class LearnedThermal:
@@ -176,12 +270,13 @@ class LearnedThermal:
     limits : CoolingLimits
         The wire's bounds (``resistance_high``, ``heat_capacity``, the trip temperatures).
     conductance : float or casadi.SX, W/(m K)
-        The learned (worst-case) conductance ``G'``.
+        The (worst-case) conductance ``G'``.
     ambient : float or casadi.SX, °C
         The ambient the model assumes.
     """
 
     def __init__(self, limits: CoolingLimits, conductance: Any, ambient: Any) -> None:
+        self.conductance = conductance
         self.t_amb = ambient
         self.heating_gain = limits.resistance_high * (1.0 / conductance)
         self.inv_tau = conductance * (1.0 / limits.heat_capacity)
@@ -189,53 +284,95 @@ class LearnedThermal:
         self.t_derate = limits.t_derate
         self.t_reenable = limits.t_reenable
 
+    def steady_state(self, current: float) -> float:
+        """Steady-state estimate (°C) for a held current (A): ``T_amb + I² R'_M / G'``.
 
-def cooling_update(limits: CoolingLimits, state: tuple[Any, Any, Any, Any, Any],
-                   current: Any, position: Any, dt: Any, trusted: Any,
-                   ops: Any = FLOAT_OPS) -> tuple[tuple[Any, Any, Any, Any, Any], Any, Any]:
+        Parameters
+        ----------
+        current : float, A
+
+        Returns
+        -------
+        float, °C
+        """
+        return float(self.t_amb + current * current * self.heating_gain)
+
+
+def cooling_model(limits: CoolingLimits, conductance: Any, ops: Any = FLOAT_OPS
+                  ) -> LearnedThermal:
+    """The protection model for a learned-conductance state entry (see the module docstring).
+
+    Parameters
+    ----------
+    limits : CoolingLimits
+    conductance : float or casadi.SX, W/(m K)
+        The state's learned conductance (≥ ``conductance_even``).
+    ops : FloatProtectionOps or the step graph's CasADi ops
+
+    Returns
+    -------
+    LearnedThermal
+        The learned model (``conductance`` at ``t_amb_min``) when
+        ``conductance > conductance_even``, else the prior (``conductance_prior`` at
+        ``t_amb_max``).
+    """
+    learned = conductance > limits.conductance_even
+    return LearnedThermal(limits, ops.where(learned, conductance, limits.conductance_prior),
+                          ops.where(learned, limits.t_amb_min, limits.t_amb_max))
+
+
+def cooling_update(limits: CoolingLimits, state: tuple[Any, ...], current: Any,
+                   position: Any, dt: Any, trusted: Any, ops: Any = FLOAT_OPS
+                   ) -> tuple[tuple[Any, ...], LearnedThermal]:
     """One sample of the cooling estimate.
 
     Parameters
     ----------
     limits : CoolingLimits
         The wire's bounds and the learning's windows.
-    state : (energy J/m, time s, conductance W/(m K), y_last mm, frozen_run s)
-        The trusted in-band segment's ``∫ I² R'_A dt`` and duration, the learned conductance,
-        the last position and how long it has not changed.
-    current : A
+    state : tuple
+        :data:`STATE_NAMES`: committed ``∫ I² R'_A dt`` (J/m) and time (s) of the trusted
+        in-band segment, the learned conductance (W/(m K)), the last trusted position (mm),
+        how long it has not changed (s), and whether the previous sample was in the band
+        (0/1).
+    current : float or casadi.SX, A
         Current applied over the last ``dt``.
-    position : mm
-        The measurement at the end of the interval.
-    dt : s
-        Elapsed time.
-    trusted :
+    position : float or casadi.SX, mm
+        The measurement at the end of the interval (only read when ``trusted``).
+    dt : float or casadi.SX, s
+        Elapsed time (> 0).
+    trusted : bool or casadi.SX
         The measurement is valid and no plausibility rule or fault doubts it.
     ops : FloatProtectionOps or the step graph's CasADi ops
         The operations beyond ``+ − × /`` (default the float ones).
 
     Returns
     -------
-    state_next, conductance, ambient
-        The model's conductance (W/(m K)) and ambient (°C) for the protection.
+    state_next : tuple
+        The state after the sample.
+    model : LearnedThermal
+        The protection model (:func:`cooling_model` of the new conductance).
     """
-    energy, seg_t, g, y_last, run = state
+    energy, seg_t, g, y_last, run, inside = state
     same = ops.fabs(position - y_last) <= limits.frozen_epsilon
-    run_next = ops.where(same, run + dt, 0.0)
+    run_next = ops.where(ops.and_(trusted, same), run + dt, 0.0)
     in_band = ops.and_(trusted, ops.and_(
         ops.and_(position >= limits.y_band_low, position <= limits.y_band_high),
         run_next < limits.frozen_max))
-    e_next = ops.where(in_band, energy + current * current * limits.resistance_low * dt, 0.0)
-    t_next = ops.where(in_band, seg_t + dt, 0.0)
+    # the interval counts only if the wire was in the band at both of its ends
+    counts = ops.and_(in_band, inside > 0.5)
+    e_next = ops.where(counts, energy + current * current * limits.resistance_low * dt, 0.0)
+    t_next = ops.where(counts, seg_t + dt, 0.0)
+    y_next = ops.where(trusted, position, y_last)
+    g_even = limits.conductance_even
     cand = (e_next - limits.slack) * (1.0 / (limits.t_band_high - limits.t_amb_min)) / \
         ops.fmax(t_next, limits.window)
-    cand = ops.where(t_next >= limits.window, ops.fmin(cand, limits.conductance_max), 0.0)
-    relaxed = limits.conductance_prior + (g - limits.conductance_prior) * exp_neg(
-        dt * (1.0 / limits.keep), ops)
-    g_next = ops.fmax(ops.fmax(relaxed, cand), limits.conductance_prior)
-    y_next = ops.where(trusted, position, y_last)
-    learned = g_next > limits.conductance_prior
-    ambient = ops.where(learned, limits.t_amb_min, limits.t_amb_max)
-    return (e_next, t_next, g_next, y_next, run_next), g_next, ambient
+    cand = ops.where(t_next >= limits.window, ops.fmin(cand, limits.conductance_max), g_even)
+    relaxed = g_even + (g - g_even) * exp_neg(dt * (1.0 / limits.keep), ops)
+    g_next = ops.fmax(ops.fmax(relaxed, cand), g_even)
+    inside_next = ops.where(in_band, 1.0, 0.0)
+    state_next = (e_next, t_next, g_next, y_next, run_next, inside_next)
+    return state_next, cooling_model(limits, g_next, ops)
 
 
 class CoolingEstimator:
@@ -251,12 +388,12 @@ class CoolingEstimator:
     --------
     >>> est = CoolingEstimator()
     >>> b = est.bounds
-    >>> b.learned, round(b.h_scale_low, 2)
-    (False, 0.5)
-    >>> for _ in range(400):  # 40 s holding mid-band at 0.42 A
-    ...     b = est.update(0.42, 2.5 + 0.01 * (_ % 2), 0.1)
-    >>> b.learned and b.conductance > est.limits.conductance_prior
-    True
+    >>> b.learned, round(b.h_scale_low, 2), b.ambient_high
+    (False, 0.5, 40.0)
+    >>> for k in range(400):  # 40 s in the band at 0.42 A
+    ...     b = est.update(0.42, 2.5 + 0.01 * (k % 2), 0.1)
+    >>> b.learned, b.ambient_high, b.trip_heat_flow > est.bounds_of_prior().trip_heat_flow
+    (True, 10.0, True)
     """
 
     def __init__(self, limits: CoolingLimits | None = None) -> None:
@@ -266,18 +403,42 @@ class CoolingEstimator:
         self.reset()
 
     def reset(self) -> None:
-        """Forget everything: the worst-case prior."""
-        self._state: tuple[Any, ...] = (0.0, 0.0, self.limits.conductance_prior, -1e3, 0.0)
-        self._g = self.limits.conductance_prior
-        self._amb = self.limits.t_amb_max
+        """Forget everything: the conservative prior."""
+        self.state: tuple[Any, ...] = self.limits.initial_state()
+        self._model = cooling_model(self.limits, self.state[2])
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        """Restore a state (e.g. persisted), checked against :meth:`CoolingLimits.state_ranges`.
+
+        Parameters
+        ----------
+        state : tuple of float
+            :data:`STATE_NAMES` order.
+
+        Raises
+        ------
+        StateRangeError
+            An entry not finite or outside its range (named).
+        """
+        from smampc.exceptions import StateRangeError
+
+        vals = tuple(float(v) for v in state)
+        if len(vals) != len(STATE_NAMES):
+            raise StateRangeError(f"state has {len(vals)} entries, expected {len(STATE_NAMES)}")
+        for v, (name, lo, hi) in zip(vals, self.limits.state_ranges(), strict=True):
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise StateRangeError(f"cooling state {name}={v!r} is outside the physical "
+                                      f"range [{lo!r}, {hi!r}]")
+        self.state = vals
+        self._model = cooling_model(self.limits, vals[2])
 
     def update(self, current: float, position: float, dt: float, *,
                trusted: bool = True) -> CoolingBounds:
         """Feed one sample (A applied over ``dt`` s, position mm at its end); the new bounds.
 
         ``trusted=False`` (a rejected sample, a fault, a plausibility rule in doubt) freezes
-        the learning: the segment ends and the learned value only relaxes toward the prior.
-        A non-finite value is never trusted.
+        the learning: the segment ends and the learned value only relaxes toward the prior's
+        equivalent. A non-finite value is never trusted.
 
         Parameters
         ----------
@@ -298,19 +459,31 @@ class CoolingEstimator:
         vals = (float(current), float(position), float(dt))
         ok = bool(trusted) and all(math.isfinite(v) for v in vals) and vals[2] > 0.0
         i, y, d = (v if math.isfinite(v) else 0.0 for v in vals)
-        d = max(d, 0.0)
-        self._state, self._g, self._amb = cooling_update(
-            self.limits, self._state, i, y if ok else self._state[3], d, ok)
+        self.state, self._model = cooling_update(self.limits, self.state, i, y, max(d, 0.0), ok)
         return self.bounds
+
+    def _bounds(self, model: LearnedThermal, seg_t: float) -> CoolingBounds:
+        g = float(model.conductance)
+        return CoolingBounds(conductance=g, h_scale_low=g / (_H_NOMINAL * math.pi * _D),
+                             ambient_high=float(model.t_amb),
+                             learned=bool(model.t_amb != self.limits.t_amb_max
+                                          or g != self.limits.conductance_prior),
+                             in_band_time=seg_t,
+                             trip_heat_flow=g * (self.limits.t_trip - float(model.t_amb)))
 
     @property
     def bounds(self) -> CoolingBounds:
         """The current bounds."""
-        nominal = 60.0 * math.pi * _D
-        return CoolingBounds(conductance=float(self._g), h_scale_low=float(self._g) / nominal,
-                             ambient_high=float(self._amb),
-                             learned=bool(self._g > self.limits.conductance_prior),
-                             in_band_time=float(self._state[1]))
+        return self._bounds(self._model, float(self.state[1]))
+
+    def bounds_of_prior(self) -> CoolingBounds:
+        """The bounds of the conservative prior (what :attr:`bounds` says before learning).
+
+        Returns
+        -------
+        CoolingBounds
+        """
+        return self._bounds(self.limits.prior(), 0.0)
 
     def model(self) -> LearnedThermal:
         """The worst-case thermal model consistent with the data (for the protection rules).
@@ -318,6 +491,6 @@ class CoolingEstimator:
         Returns
         -------
         LearnedThermal
-            With the learned conductance and the ambient it allows.
+            The learned model, or the prior until enough in-band data.
         """
-        return LearnedThermal(self.limits, self._g, self._amb)
+        return self._model
