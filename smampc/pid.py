@@ -51,6 +51,7 @@ from scipy import optimize
 from smampc._lib.validation import check_finite, check_range
 from smampc.exceptions import SettingsError, SettingsTypeError
 from smampc.model import Carima
+from smampc.safety.cooling import CoolingEstimator
 from smampc.safety.protection import Protection
 from smampc.safety.thermal import ThermalModel
 
@@ -643,14 +644,17 @@ class PidDesign:
         b: float = 1.0,
         c: float = 1.0,
         tracking_gain: float | None = None,
-        protection: Protection | Literal["sma"] | None = "sma",
+        protection: Protection | Literal["sma", "learned"] | None = "sma",
     ) -> Pid:
         """A fresh :class:`Pid` with these gains and the given limits.
 
         ``protection="sma"`` (default) gives it the shared protection with the default wire's
         thermal model (:meth:`smampc.safety.ThermalModel.sma_default`) when the drive is
-        heating-only (``u_min ≥ 0``); a bipolar output (``u_min < 0``, not an SMA drive) gets
-        none. ``None``: the bare law; or pass a :class:`~smampc.safety.protection.Protection`.
+        heating-only (``u_min ≥ 0``); ``"learned"`` the same protection with the wire's
+        cooling learned online (:class:`smampc.safety.CoolingEstimator`: the conservative
+        model until in-band data prove more; see :mod:`smampc.safety.cooling`); a bipolar
+        output (``u_min < 0``, not an SMA drive) gets none. ``None``: the bare law; or pass a
+        :class:`~smampc.safety.protection.Protection`.
 
         Parameters
         ----------
@@ -660,16 +664,18 @@ class PidDesign:
             Set-point weights, in [0, 1].
         tracking_gain : float, 1/s, optional
             Default: :func:`default_tracking_gain`.
-        protection : Protection, "sma" or None
+        protection : Protection, "sma", "learned" or None
             See above.
 
         Returns
         -------
         Pid
         """
-        if protection == "sma":
+        if protection in ("sma", "learned"):
+            cooling = CoolingEstimator() if protection == "learned" else None
             protection = (
-                Protection(ThermalModel.sma_default(), dt=self.dt, u_min=u_min, u_max=u_max)
+                Protection(ThermalModel.sma_default(), dt=self.dt, u_min=u_min, u_max=u_max,
+                           cooling=cooling)
                 if u_min >= 0.0 else None
             )
         return Pid(

@@ -83,7 +83,7 @@ from typing import Any
 
 from smampc._lib.validation import check_range
 from smampc.exceptions import SettingsTypeError
-from smampc.safety.protection import FLOAT_OPS, exp_neg
+from smampc.safety.protection import FLOAT_OPS, exp_neg, thermal_advance, thermal_cap
 
 __all__ = ["STATE_NAMES", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
            "LearnedThermal", "cooling_model", "cooling_update"]
@@ -283,6 +283,38 @@ class LearnedThermal:
         self.t_trip = limits.t_trip
         self.t_derate = limits.t_derate
         self.t_reenable = limits.t_reenable
+
+    def step(self, temperature: float, current: float, dt: float) -> float:
+        """Temperature (°C) after ``current`` (A) held ``dt`` (s), as
+        :meth:`ThermalModel.step <smampc.safety.ThermalModel.step>`.
+
+        Parameters
+        ----------
+        temperature : float, °C
+        current : float, A
+        dt : float, s
+
+        Returns
+        -------
+        float, °C
+        """
+        return float(thermal_advance(self, temperature, current, dt))
+
+    def current_cap(self, temperature: float, u_max: float, hold: float) -> float:
+        """The thermal current cap (A), as :meth:`ThermalModel.current_cap
+        <smampc.safety.ThermalModel.current_cap>`.
+
+        Parameters
+        ----------
+        temperature : float, °C
+        u_max : float, A
+        hold : float, s
+
+        Returns
+        -------
+        float, A
+        """
+        return float(thermal_cap(self, temperature, u_max, hold))
 
     def steady_state(self, current: float) -> float:
         """Steady-state estimate (°C) for a held current (A): ``T_amb + I² R'_M / G'``.

@@ -14,6 +14,7 @@ from typing import Any
 
 from smampc._lib.validation import check_finite, check_int, check_range
 from smampc.exceptions import SettingsTypeError
+from smampc.safety.cooling import CoolingLimits
 from smampc.safety.protection import PlausibilityLimits
 from smampc.safety.state_ranges import DRIVE_CURRENT_MAX as _DRIVE_CURRENT_MAX
 from smampc.safety.thermal import ThermalModel
@@ -214,6 +215,10 @@ class SupervisorSettings:
     max_events : int
         Length of the event log (oldest events are dropped first, counted in
         ``counters.events_dropped``), so that memory stays flat in long runs.
+    cooling : CoolingLimits or None
+        Learn the wire's cooling online (:mod:`smampc.safety.cooling`): the thermal rules
+        then use the estimate's worst-case model (the conservative prior until enough
+        in-band data) instead of ``thermal``. Default ``None``: ``thermal`` alone.
     """
 
     thermal: ThermalModel = field(default_factory=ThermalModel.sma_default)
@@ -224,8 +229,11 @@ class SupervisorSettings:
     plausibility: PlausibilityLimits = field(
         default_factory=lambda: PlausibilityLimits(frozen_time=0.0))
     max_events: int = 1000
+    cooling: CoolingLimits | None = None
 
     def __post_init__(self) -> None:
+        if self.cooling is not None and not isinstance(self.cooling, CoolingLimits):
+            raise SettingsTypeError(f"cooling={self.cooling!r} must be a CoolingLimits or None")
         for name, kind in (
             ("thermal", ThermalModel),
             ("sensor", SensorLimits),

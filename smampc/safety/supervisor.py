@@ -194,8 +194,11 @@ class Supervisor:
         latch holds the current at 0 until the estimate has cooled to ``t_reenable``
         (≈ 1.4 s for the default model).
         """
-        th = self._settings.thermal
-        temp = start_temperature(th, temperature=temperature, age=age, history=history)
+        lim = self._settings.cooling
+        self._cool = None if lim is None else CoolingEstimator(lim)
+        self._t_cool = math.nan
+        temp = start_temperature(self._model(), temperature=temperature, age=age,
+                                 history=history)
         self._mode = Mode.NORMAL
         self._fault_reason = Reason.OK
         # measurement checker
@@ -235,6 +238,15 @@ class Supervisor:
         self._t_now = self._t_cmd
         self._counters = SafetyCounters()
         self._events.clear()
+
+    def _model(self) -> Any:
+        """The thermal model in use: the cooling estimate's, else ``settings.thermal``."""
+        return self._settings.thermal if self._cool is None else self._cool.model()
+
+    @property
+    def cooling(self) -> CoolingBounds | None:
+        """The cooling estimate's bounds (``None`` without ``settings.cooling``)."""
+        return None if self._cool is None else self._cool.bounds
 
     @property
     def settings(self) -> SupervisorSettings:
@@ -332,6 +344,11 @@ class Supervisor:
             reason = Reason(int(Reason.HOT_AT_BOTTOM) + int(rule) - int(Rule.HOT_AT_BOTTOM))
         self._record_sample(reason, yf, tf, time_ok)
         latch = self._latch_rule(reason, implausible)
+        if self._cool is not None and time_ok:  # frozen whenever a rule doubts the sample
+            dt_c = tf - self._t_cool if math.isfinite(self._t_cool) else 0.0
+            self._cool.update(self._u, yf, dt_c, trusted=reason is Reason.OK
+                              and self._mode is not Mode.FAULT and dt_c > 0.0)
+            self._t_cool = tf
         return MeasurementCheck(reason is Reason.OK, reason, self._mode is Mode.FAULT, latch)
 
     def _clock_rule(self, tf: float) -> bool:
@@ -392,7 +409,7 @@ class Supervisor:
         only. Returns the rule code (``Rule.OK`` = 0 if none fired).
         """
         dt_p = tf - self._t_plaus if math.isfinite(self._t_plaus) else 0.0
-        temp_now = self._settings.thermal.step(
+        temp_now = self._model().step(
             self._temp, self._u, max(tf - self._t_thermal, 0.0))
         self._plaus, rule = plausibility_step(
             self._settings.plausibility, self._plaus, yf, clean, temp_now, self._u, dt_p)
@@ -597,7 +614,7 @@ class Supervisor:
         logged at the start of a run. Returns the slew budget's elapsed time (s): the time
         since the last command, 0 for the first command without a time base or a clock fault.
         """
-        th = self._settings.thermal
+        th = self._model()
         if time_ok:
             dt = tf - self._t_cmd if self._has_t_cmd else 0.0
             if self._has_t_cmd:
@@ -622,7 +639,7 @@ class Supervisor:
         """Rule "cut-off with enforced cool-down": trip at ``t_trip``, re-enable at
         ``t_reenable`` (:func:`~smampc.safety.protection.trip_next`); log the derating band.
         """
-        th = self._settings.thermal
+        th = self._model()
         tripped = bool(trip_next(th, self._temp, self._tripped))
         if tripped and not self._tripped:
             self._tripped = True
@@ -690,7 +707,7 @@ class Supervisor:
         cmd = self._settings.command
         c = self._counters
         slew_cap = self._u + cmd.slew * dt
-        thermal_cap = self._settings.thermal.current_cap(
+        thermal_cap = self._model().current_cap(
             self._temp, cmd.u_max, self._settings.watchdog.max_age)
         enabled = not self._tripped and self._mode is not Mode.FAULT
         u = min(request, slew_cap, thermal_cap)
@@ -751,7 +768,7 @@ class Supervisor:
         fresh = math.isfinite(tf) and self._has_t_cmd and 0.0 <= tf - self._t_cmd <= max_age
         if fresh or self._u == 0.0:
             return False
-        th = self._settings.thermal
+        th = self._model()
         t_end = self._t_cmd + max_age
         self._temp = th.step(self._temp, self._u, max(t_end - self._t_thermal, 0.0))
         self._t_thermal = max(self._t_thermal, t_end)

@@ -1,0 +1,177 @@
+"""Learning the wire's cooling online: the envelope it guarantees, the faults it distrusts,
+the tracking it gives back (the calorimeter of :mod:`smampc.safety.cooling`).
+
+Every run uses the simulated wire with its own 120 °C guard moved to 400 °C, so that the wire
+temperature shows what the *controller's* protection does. ``SMAMPC_BUDGET=N`` (N ≥ 2) runs
+the whole envelope grid (h_scale 0.5–1.5 × ambient 10–40 °C, 15 wires) instead of its
+corners and centre.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from smampc.adaptive import AdaptiveGpcSettings, default_start_model
+from smampc.pid import design_pid
+from smampc.plant import SmaActuator, SmaParameters
+from smampc.safety import (
+    CoolingEstimator,
+    CoolingLimits,
+    Protection,
+    Supervisor,
+    SupervisorSettings,
+    ThermalModel,
+    wrap,
+)
+
+TRIP = 120.0
+BUDGET = max(1, int(os.environ.get("SMAMPC_BUDGET", "1")))
+_DESIGN = design_pid(default_start_model(AdaptiveGpcSettings()), method="ms", ms_target=1.5)
+
+
+def _sine20(t: float) -> float:
+    return 2.5 + 1.5 * math.sin(2.0 * math.pi * t / 20.0)
+
+
+def _plant(h_scale: float, ambient: float, seed: int = 2) -> SmaActuator:
+    return SmaActuator(SmaParameters(h_scale=h_scale, t_amb=ambient, t_cutoff=400.0), seed=seed)
+
+
+def _pid(protection: object) -> tuple[object, Protection]:
+    pid = _DESIGN.pid(protection=protection)  # type: ignore[arg-type]
+    pid.reset(0.0)  # the wire at rest, cold: a command history of 0 A
+    assert pid.protection is not None
+    return pid, pid.protection
+
+
+def _run(pid: object, plant: SmaActuator, ref: Callable[[float], float], n: int, t0: float = 0.0,
+         sensor: Callable[[float, int], float] | None = None,
+         each: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+    y = plant.last.measured
+    ys, rs, temps, us = [], [], [], []
+    for k in range(n):
+        r = ref(t0 + 0.1 * k)
+        u = pid.step(y if sensor is None else sensor(y, k), np.array([r]))  # type: ignore[attr-defined]
+        y = plant.step(u)
+        ys.append(plant.last.position)
+        rs.append(r)
+        temps.append(plant.last.temperature)
+        us.append(u)
+        if each is not None:
+            each(k)
+    return {"y": np.array(ys), "r": np.array(rs), "T": np.array(temps), "u": np.array(us)}
+
+
+def _rmse(run: dict[str, np.ndarray], last: int) -> float:
+    return float(np.sqrt(np.mean(np.square(run["y"][-last:] - run["r"][-last:]))))
+
+
+_CORNERS = [(0.5, 10.0), (0.5, 40.0), (1.0, 25.0), (1.5, 10.0), (1.5, 40.0)]
+_GRID = [(h, a) for h in (0.5, 0.75, 1.0, 1.25, 1.5) for a in (10.0, 25.0, 40.0)]
+
+
+@pytest.mark.parametrize(("h_scale", "ambient"), _GRID if BUDGET > 1 else _CORNERS)
+def test_sustained_maximum_demand_after_learning_stays_below_the_trip(
+        h_scale: float, ambient: float) -> None:
+    """(i) 200 s of sine20 tracking (the in-band data the estimate learns from), then 150 s
+    of maximum demand (r = 7 mm, above the stroke): the wire stays below the trip on every
+    wire of the envelope; and the estimate has learned where the wire let it into the band
+    long enough (the nominal wire at 25 °C must learn: the conservative model alone is not
+    the answer)."""
+    pid, prot = _pid("learned")
+    plant = _plant(h_scale, ambient)
+    track = _run(pid, plant, _sine20, 2000)
+    demand = _run(pid, plant, lambda t: 7.0, 1500)
+    assert max(track["T"].max(), demand["T"].max()) < TRIP
+    assert np.all(np.isfinite(demand["u"])) and demand["u"].min() >= 0.0
+    assert prot.cooling is not None
+    if (h_scale, ambient) == (1.0, 25.0):
+        assert prot.cooling.bounds.learned
+        # and it gives the current back: the wire rises far above where the conservative
+        # model alone holds it (≈ 1.1 mm)
+        assert demand["y"][-100:].mean() > 3.0
+
+
+def _stuck(value: float) -> Callable[[float, int], float]:
+    return lambda y, k: value
+
+
+_Q = 10.0 / 1024  # one ADC code of the default sensor, mm
+
+
+@pytest.mark.parametrize(("name", "sensor"), [
+    ("stuck mid-band", _stuck(2.4)),
+    ("zero", _stuck(0.0)),
+    ("0/1-code flicker", lambda y, k: _Q * (k % 2)),
+])
+def test_a_faulty_sensor_never_teaches_strong_cooling(
+        name: str, sensor: Callable[[float, int], float]) -> None:
+    """(ii) With the sensor faulty from the start, the estimate never leaves the conservative
+    prior (learning frozen): the model's credited heat flow at the trip never rises above the
+    prior's. The same run with a healthy sensor learns (so the test can fail)."""
+    est = CoolingEstimator()
+    prior = est.bounds_of_prior().trip_heat_flow
+    worst = [prior]
+    pid, _ = _pid(Protection(ThermalModel.sma_default(), dt=0.1, cooling=est))
+    _run(pid, _plant(1.0, 25.0), lambda t: 2.5 + 0.5 * math.sin(2.0 * math.pi * t / 20.0),
+         2000, sensor=sensor, each=lambda k: worst.append(est.bounds.trip_heat_flow))
+    assert max(worst) == prior and not est.bounds.learned, name
+    healthy = CoolingEstimator()
+    pid, _ = _pid(Protection(ThermalModel.sma_default(), dt=0.1, cooling=healthy))
+    _run(pid, _plant(1.0, 25.0), lambda t: 2.5 + 0.5 * math.sin(2.0 * math.pi * t / 20.0),
+         2000)
+    assert healthy.bounds.learned and healthy.bounds.trip_heat_flow > prior
+
+
+def test_a_sensor_that_sticks_after_learning_teaches_nothing_more() -> None:
+    """(ii) A wiper that sticks mid-band after the estimate has learned: from then on the
+    credited heat flow never increases (it relaxes toward the prior)."""
+    est = CoolingEstimator()
+    pid, _ = _pid(Protection(ThermalModel.sma_default(), dt=0.1, cooling=est))
+    plant = _plant(1.0, 25.0)
+    _run(pid, plant, _sine20, 2500)
+    assert est.bounds.learned
+    flows = [est.bounds.trip_heat_flow]
+    _run(pid, plant, _sine20, 1000, t0=250.0, sensor=_stuck(2.4),
+         each=lambda k: flows.append(est.bounds.trip_heat_flow))
+    assert np.all(np.diff(flows) <= 0.0)
+
+
+def test_learning_gives_back_the_tracking_the_conservative_model_takes() -> None:
+    """(iii) The nominal wire needs ≈ 0.36 A to hold mid-band, more than the conservative
+    model's sustained ≈ 0.30 A. Over 300 s of sine20 (RMSE of the last 60 s): with the
+    learned model the PID tracks as with the nominal model (measured 0.61 mm), with the
+    conservative model alone it cannot (1.75 mm: the wire is stuck low in the band)."""
+    out = {}
+    for variant, lim in (("learned", CoolingLimits()), ("conservative",
+                                                        CoolingLimits(window=1e12))):
+        pid, _ = _pid(Protection(ThermalModel.sma_default(), dt=0.1,
+                                 cooling=CoolingEstimator(lim)))
+        out[variant] = _rmse(_run(pid, _plant(1.0, 25.0), _sine20, 3000), 600)
+    assert out["learned"] < 0.8 < 1.5 < out["conservative"], out
+
+
+def test_supervisor_learns_and_distrusts_the_same_way() -> None:
+    """The Supervisor with ``SupervisorSettings(cooling=CoolingLimits())`` runs the same
+    estimate: a healthy wire held in the band teaches it, a stuck sensor does not, and the
+    wire stays below the trip at maximum demand."""
+    def supervised() -> tuple[object, Supervisor]:
+        sup = Supervisor(SupervisorSettings(cooling=CoolingLimits()))
+        ctl = wrap(_DESIGN.pid(protection=None), sup, dt=0.1)
+        ctl.reset()
+        sup.reset(t=-0.1, history=(0.0, math.inf))  # the wire at rest, cold
+        return ctl, sup
+
+    ctl, sup = supervised()
+    plant = _plant(1.0, 25.0)
+    _run(ctl, plant, _sine20, 2500)
+    assert sup.cooling is not None and sup.cooling.learned
+    assert _run(ctl, plant, lambda t: 7.0, 600)["T"].max() < TRIP
+    ctl, sup = supervised()
+    _run(ctl, _plant(1.0, 25.0), _sine20, 1500, sensor=_stuck(2.4))
+    assert sup.cooling is not None and not sup.cooling.learned
