@@ -1,14 +1,19 @@
-"""The guaranteed envelope of the online cooling estimate (README table).
+"""The guaranteed envelope of the online cooling estimate (README table and figure).
 
 For each wire (h_scale × ambient; the plant's own guard moved to 400 °C) a PID with the
-shared protection holds 2.5 mm for 90 s (the in-band data the estimate learns from), then is
-asked for the impossible (r = 7 mm: maximum demand) for 240 s. Reported: the wire's peak
-temperature during maximum demand, the mean current and position of its last 60 s (what the
-protection still allows: the highest position it can hold), and the learned bounds.
-Variants: ``learned`` (CoolingEstimator), ``prior`` (the worst-case model, never learning),
-``nominal`` (ThermalModel.sma_default, the default of the other controllers).
+shared protection tracks sine20 (2.5 ± 1.5 mm, 20 s) for 200 s — the in-band data the
+estimate learns from — then is asked for the impossible (r = 7 mm, above the stroke:
+maximum demand) for 240 s. Reported per wire and protection model: the wire's peak
+temperature over the whole run, the sine20 RMSE of its last 60 s of tracking, the mean
+current and position of the last 60 s of maximum demand (what the protection still allows),
+and whether the estimate learned (the model's credited heat flow at the trip, W/m).
+Models: ``learned`` (CoolingEstimator, the conservative prior until data prove more),
+``conservative`` (the prior alone: h_scale 0.5 at 40 °C), ``nominal``
+(ThermalModel.sma_default, the default of the other controllers).
 
-Run: ``python benchmarks/cooling_envelope.py [--quick]`` (≈ 5 min on a loaded core).
+Run: ``python benchmarks/cooling_envelope.py [--out DIR] [--quick]`` (≈ 3 min on one core);
+prints the Markdown table and writes ``DIR/cooling_envelope.png`` (default: the current
+directory).
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -24,8 +30,13 @@ from smampc.pid import design_pid
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.safety import CoolingEstimator, CoolingLimits, Protection, ThermalModel
 
+H_SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)
+AMBIENTS = (10.0, 25.0, 40.0)
+N_TRACK, N_DEMAND = 2000, 2400
+
 
 def run(h: float, amb: float, variant: str) -> dict[str, float]:
+    """One wire, one protection model (see the module docstring)."""
     design = design_pid(default_start_model(AdaptiveGpcSettings()), method="ms", ms_target=1.5)
     if variant == "nominal":
         prot = Protection(ThermalModel.sma_default(), dt=0.1)
@@ -36,41 +47,76 @@ def run(h: float, amb: float, variant: str) -> dict[str, float]:
     pid.reset(0.0)  # the wire at rest, cold: a command history of 0 A
     plant = SmaActuator(SmaParameters(h_scale=h, t_amb=amb, t_cutoff=400.0), seed=2)
     y = plant.last.measured
-    peak, us, ys = 0.0, [], []
-    for k in range(3300):
-        r = 2.5 if k < 900 else 7.0
+    peak, err, us, ys = -math.inf, [], [], []
+    for k in range(N_TRACK + N_DEMAND):
+        t = 0.1 * k
+        r = 2.5 + 1.5 * math.sin(2.0 * math.pi * t / 20.0) if k < N_TRACK else 7.0
         u = pid.step(y, np.array([r]))
         y = plant.step(u)
-        if k >= 900:
-            peak = max(peak, plant.last.temperature)
-        if k >= 3300 - 600:
+        peak = max(peak, plant.last.temperature)
+        if N_TRACK - 600 <= k < N_TRACK:
+            err.append(plant.last.position - r)
+        if k >= N_TRACK + N_DEMAND - 600:
             us.append(u)
             ys.append(plant.last.position)
     b = prot.cooling.bounds if prot.cooling is not None else None
-    return {"peak": peak, "u": float(np.mean(us)), "y": float(np.mean(ys)),
-            "h_low": b.h_scale_low if b else math.nan, "fault": float(prot.fault)}
+    return {"peak": peak, "rmse": float(np.sqrt(np.mean(np.square(err)))),
+            "u": float(np.mean(us)), "y": float(np.mean(ys)),
+            "learned": float(b.learned) if b else math.nan,
+            "flow": b.trip_heat_flow if b else math.nan, "fault": float(prot.fault)}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("."))
+    ap.add_argument("--quick", action="store_true", help="corners and centre only")
     args = ap.parse_args()
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out} is not a directory")
+    args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    grid = [(h, a) for h in (0.5, 1.0, 1.5) for a in (10.0, 25.0, 40.0)]
+    grid = [(h, a) for h in H_SCALES for a in AMBIENTS]
     if args.quick:
-        grid = [(0.5, 40.0), (1.0, 25.0), (1.5, 10.0)]
-    print("| h_scale | ambient °C | variant | peak °C at max demand | sustained A | holds mm "
-          "| learned h_scale ≥ |")
-    print("|---|---|---|---|---|---|---|")
+        grid = [(0.5, 10.0), (0.5, 40.0), (1.0, 25.0), (1.5, 10.0), (1.5, 40.0)]
+    res = {}
+    print("| h_scale | ambient °C | peak °C: learned / conservative / nominal "
+          "| sine20 RMSE mm: learned / conservative / nominal "
+          "| max demand, learned: A held, mm held | learned? (trip heat flow W/m) |")
+    print("|---|---|---|---|---|---|")
     for h, a in grid:
-        variants = ["learned"]
-        if (h, a) in ((0.5, 40.0), (1.0, 25.0), (1.5, 10.0)):
-            variants += ["prior", "nominal"]
-        for v in variants:
-            m = run(h, a, v)
-            print(f"| {h:g} | {a:g} | {v} | {m['peak']:.1f} | {m['u']:.3f} | {m['y']:.2f} "
-                  f"| {m['h_low']:.2f} |" + (" fault" if m["fault"] else ""), flush=True)
-    print(f"({time.time() - t0:.0f} s)")
+        m = {v: run(h, a, v) for v in ("learned", "conservative", "nominal")}
+        res[(h, a)] = m
+        L, C, N = m["learned"], m["conservative"], m["nominal"]
+        flt = " (fault latched)" if L["fault"] else ""
+        print(f"| {h:g} | {a:g} | {L['peak']:.1f} / {C['peak']:.1f} / {N['peak']:.1f} "
+              f"| {L['rmse']:.3f} / {C['rmse']:.3f} / {N['rmse']:.3f} "
+              f"| {L['u']:.3f}, {L['y']:.2f}{flt} "
+              f"| {'yes' if L['learned'] else 'no'} ({L['flow']:.2f}) |", flush=True)
+    worst = max(r["learned"]["peak"] for r in res.values())
+    print(f"worst peak with the learned model: {worst:.1f} °C (trip 120 °C); "
+          f"{time.time() - t0:.0f} s")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    labels = [f"{h:g}/{a:g}" for h, a in grid]
+    xs = np.arange(len(grid))
+    for i, v in enumerate(("learned", "conservative", "nominal")):
+        axes[0].bar(xs + (i - 1) * 0.27, [res[g][v]["peak"] for g in grid], 0.27, label=v)
+        axes[1].bar(xs + (i - 1) * 0.27, [res[g][v]["rmse"] for g in grid], 0.27, label=v)
+    axes[0].axhline(120.0, color="k", ls="--", lw=1, label="trip")
+    axes[0].set_ylabel("peak wire temperature, °C")
+    axes[1].set_ylabel("sine20 RMSE (last 60 s of 200 s), mm")
+    for ax in axes:
+        ax.set_xticks(xs, labels, rotation=60, fontsize=7)
+        ax.set_xlabel("h_scale / ambient °C")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    png = args.out / "cooling_envelope.png"
+    fig.savefig(png, dpi=120)
+    print(f"wrote {png}")
 
 
 if __name__ == "__main__":

@@ -671,9 +671,10 @@ class PidDesign:
         -------
         Pid
         """
-        if protection in ("sma", "learned"):
+        prot: Any = protection
+        if isinstance(protection, str) and protection in ("sma", "learned"):
             cooling = CoolingEstimator() if protection == "learned" else None
-            protection = (
+            prot = (
                 Protection(ThermalModel.sma_default(), dt=self.dt, u_min=u_min, u_max=u_max,
                            cooling=cooling)
                 if u_min >= 0.0 else None
@@ -689,7 +690,7 @@ class PidDesign:
             u_min=u_min,
             u_max=u_max,
             tracking_gain=tracking_gain,
-            protection=protection,
+            protection=prot,
         )
 
     def controller_tf(self) -> Any:

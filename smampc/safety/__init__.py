@@ -59,6 +59,6 @@ __all__ = [
     "EventKind", "FallbackSettings", "MeasurementCheck", "Mode", "PlausibilityLimits",
     "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent", "SensorLimits",
     "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel", "WatchdogSettings",
-    "cooling_update", "decode_temperature_record", "encode_temperature_record",
+    "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
     "start_temperature", "wrap",
 ]
