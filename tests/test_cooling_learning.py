@@ -71,7 +71,8 @@ def _rmse(run: dict[str, np.ndarray], last: int) -> float:
     return float(np.sqrt(np.mean(np.square(run["y"][-last:] - run["r"][-last:]))))
 
 
-_CORNERS = [(0.5, 10.0), (0.5, 40.0), (1.0, 25.0), (1.5, 10.0), (1.5, 40.0)]
+#: CI size: the hottest and the coldest corner and the nominal wire (SMAMPC_BUDGET ≥ 2: all)
+_CORNERS = [(0.5, 40.0), (1.0, 25.0), (1.5, 10.0)]
 _GRID = [(h, a) for h in (0.5, 0.75, 1.0, 1.25, 1.5) for a in (10.0, 25.0, 40.0)]
 
 
@@ -113,7 +114,7 @@ def test_a_faulty_sensor_never_teaches_strong_cooling(
         name: str, sensor: Callable[[float, int], float]) -> None:
     """(ii) With the sensor faulty from the start, the estimate never leaves the conservative
     prior (learning frozen): the model's credited heat flow at the trip never rises above the
-    prior's. The same run with a healthy sensor learns (so the test can fail)."""
+    prior's (the same run with a healthy sensor learns: the next test)."""
     est = CoolingEstimator()
     prior = est.bounds_of_prior().trip_heat_flow
     worst = [prior]
@@ -121,7 +122,12 @@ def test_a_faulty_sensor_never_teaches_strong_cooling(
     _run(pid, _plant(1.0, 25.0), lambda t: 2.5 + 0.5 * math.sin(2.0 * math.pi * t / 20.0),
          2000, sensor=sensor, each=lambda k: worst.append(est.bounds.trip_heat_flow))
     assert max(worst) == prior and not est.bounds.learned, name
+
+
+def test_the_same_run_with_a_healthy_sensor_learns() -> None:
+    """The control of the faulty-sensor test: a healthy sensor in the same run teaches it."""
     healthy = CoolingEstimator()
+    prior = healthy.bounds_of_prior().trip_heat_flow
     pid, _ = _pid(Protection(ThermalModel.sma_default(), dt=0.1, cooling=healthy))
     _run(pid, _plant(1.0, 25.0), lambda t: 2.5 + 0.5 * math.sin(2.0 * math.pi * t / 20.0),
          2000)
@@ -175,3 +181,58 @@ def test_supervisor_learns_and_distrusts_the_same_way() -> None:
     ctl, sup = supervised()
     _run(ctl, _plant(1.0, 25.0), _sine20, 1500, sensor=_stuck(2.4))
     assert sup.cooling is not None and not sup.cooling.learned
+
+
+def test_generated_c_learns_the_cooling_to_the_bit(tmp_path) -> None:
+    """The adaptive step graph with ``AdaptiveGpcSettings(cooling=CoolingLimits())`` has the
+    learner in it, so the generated C (double) reproduces the Python controller to the bit
+    on a recorded closed loop in which it learns (sine20 for 240 s), sees invalid samples
+    and a sensor stuck mid-band; ``smampc_set_x`` refuses a learned conductance outside its
+    range (named error code, state kept)."""
+    from smampc.adaptive import AdaptiveGpc, build_step_function
+    from smampc.codegen import CompiledController, build_host, generate
+    from smampc.exceptions import ControllerStatusError
+    from tests.conftest import require_tool
+
+    require_tool("gcc")
+    s = AdaptiveGpcSettings(cooling=CoolingLimits())
+    model = default_start_model(s)
+    ctrl = AdaptiveGpc(model, s)
+    # the wire at rest, cold (a command history of 0 A): from the worst-case start the
+    # conservative prior's slow estimate trips the hot-at-bottom rule before the wire lifts off
+    ctrl.reset(history=(0.0, math.inf))
+    x_start = ctrl.x.copy()
+    lay = ctrl.layout
+    plant = _plant(1.0, 25.0, seed=5)
+    y = plant.last.measured
+    ys, ws, us, xs = [], [], [], []
+    for k in range(2400):
+        w = np.array([_sine20(0.1 * (k + j)) for j in range(ctrl.graph.n_w)])
+        y_in = {1700: math.nan, 1701: math.inf, 1900: -7.0}.get(k, y)
+        if 2100 <= k < 2200:
+            y_in = 2.4  # stuck mid-band for 10 s
+        u = ctrl.step(y_in, w)
+        y = plant.step(u)
+        ys.append(y_in)
+        ws.append(w)
+        us.append(u)
+        xs.append(ctrl.x.copy())
+    g = np.array(xs)[:, lay["cool_conductance"]][:, 0]
+    assert g[1699] > s.cooling.conductance_even  # type: ignore[union-attr]  # it learned
+    assert np.all(np.diff(g[2100:2200]) <= 0.0)  # and the stuck sensor taught nothing
+    step, man = build_step_function(s, model)
+    gen = generate(step, man, tmp_path / "gen", precision="double")
+    lib = build_host(gen.out_dir, tmp_path / "build", compiler="gcc")
+    ctl = CompiledController(lib.shared_library, gen.manifest)
+    ctl.reset()
+    ctl.set_x(x_start)
+    for k in range(len(ys)):
+        u_c = ctl.step(ys[k], ws[k])
+        assert ctl.status == 0
+        assert u_c == us[k] and np.array_equal(ctl.x.astype(float), xs[k]), k
+    bad = ctl.x.astype(float).copy()
+    bad[lay["cool_conductance"]] = 10.0  # far above the most cooling ever credited
+    before = ctl.x.astype(float).copy()
+    with pytest.raises(ControllerStatusError, match="cool_conductance"):
+        ctl.set_x(bad)
+    assert np.array_equal(ctl.x.astype(float), before)

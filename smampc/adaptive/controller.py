@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from smampc._lib.validation import check_finite, check_int, check_range
 from smampc.adaptive.graph import (
     A_SUM_MIN,
+    COOLING_SLICES,
     DIAG_NAMES,
     P_NAMES,
     AdaptiveGraph,
@@ -55,6 +56,7 @@ from smampc.gpc.controller import N2_MAX, NU_MAX
 from smampc.gpc.settings import GpcSettings
 from smampc.identification import P0_MAX, GainProjection, SafetyNets, batch_arx
 from smampc.model import Carima, check_structure
+from smampc.safety.cooling import CoolingLimits
 from smampc.safety.protection import (
     PlausibilityLimits,
     encode_temperature_record,
@@ -152,6 +154,15 @@ class AdaptiveGpcSettings:
     plausibility : PlausibilityLimits or None
         Limits of the plausibility rules of the measurement against the heat put in
         (:class:`smampc.safety.PlausibilityLimits`; ``None``: its defaults).
+    cooling : CoolingLimits or None
+        Learn the wire's cooling online inside the step graph (and so in its generated C):
+        :func:`smampc.safety.cooling.cooling_update`, the same rule as
+        :class:`~smampc.safety.Protection` and the Supervisor use; the protection then
+        follows the estimate's worst-case model (the conservative prior, h_scale 0.5 at
+        the hottest ambient, until in-band data prove more) instead of ``thermal``, whose
+        role is then only to fill the fields the default needs. The state grows by the
+        ``cool_*`` slices (:data:`smampc.adaptive.graph.COOLING_SLICES`). Default
+        ``None``: the fixed ``thermal`` model (closed-loop behaviour unchanged).
     osqp : OsqpSettings or None
         Settings of the QP solver (``law="qp"``).
     """
@@ -183,6 +194,7 @@ class AdaptiveGpcSettings:
     thermal: ThermalModel | None = None
     thermal_hold: float = 0.35
     plausibility: PlausibilityLimits | None = None
+    cooling: CoolingLimits | None = None
 
     def __post_init__(self) -> None:
         # the checks in the order of the fields; each names the parameter, value and range
@@ -249,6 +261,8 @@ class AdaptiveGpcSettings:
         elif not isinstance(self.plausibility, PlausibilityLimits):
             raise SettingsTypeError(
                 f"plausibility={self.plausibility!r} must be a PlausibilityLimits")
+        if self.cooling is not None and not isinstance(self.cooling, CoolingLimits):
+            raise SettingsTypeError(f"cooling={self.cooling!r} must be a CoolingLimits or None")
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
@@ -392,7 +406,23 @@ def _graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
 _NO_RUN_Y = 0.0
 
 
-def _set_temperature(x: FloatArray, lay: Any, thermal: ThermalModel, temp: float) -> None:
+def start_model(s: AdaptiveGpcSettings) -> Any:
+    """The thermal model the estimate starts (and restarts) with: ``s.thermal``, or with
+    ``s.cooling`` its conservative prior (a learned proof is not persisted over a restart).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+
+    Returns
+    -------
+    ThermalModel or LearnedThermal
+    """
+    assert s.thermal is not None
+    return s.thermal if s.cooling is None else s.cooling.prior()
+
+
+def _set_temperature(x: FloatArray, lay: Any, thermal: Any, temp: float) -> None:
     """Start the state's estimate at ``temp`` (°C): trip latch as the estimate says."""
     x[lay["t_est"]] = temp
     x[lay["tripped"]] = float(temp >= thermal.t_trip)
@@ -408,12 +438,14 @@ def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima,
     x[lay["D"]] = s.p0
     x[lay["tr_P"]] = s.p0 * s.n_params  # trace of P0 = p0·I (U = I)
     x[lay["theta_law"]] = model.theta
-    assert s.thermal is not None
+    th = start_model(s)
     # the worst case unless told (smampc.safety.start_temperature): a restart may follow a
     # run at maximum demand, so the trip holds the current at 0 until the estimate cooled
-    _set_temperature(x, lay, s.thermal,
-                     s.thermal.t_trip if temperature is None else temperature)
+    _set_temperature(x, lay, th, th.t_trip if temperature is None else temperature)
     x[lay["frozen_y"]] = _NO_RUN_Y
+    if s.cooling is not None:  # nothing learned: the conservative prior
+        for name, v in zip(COOLING_SLICES, s.cooling.initial_state(), strict=True):
+            x[lay[name]] = v
     return x
 
 
@@ -564,8 +596,7 @@ class AdaptiveGpc:
         starts the same way (``smampc_init``; ``smampc_thermal_restore``,
         ``smampc_set_temperature``).
         """
-        th = self.settings.thermal
-        assert th is not None
+        th = start_model(self.settings)
         temp = start_temperature(th, temperature=temperature, age=age, history=history)
         self.x = _initial_state(self.graph, self.settings, self.initial_model, temp)
         if history is not None:
@@ -606,8 +637,7 @@ class AdaptiveGpc:
             raise StateRangeError(
                 f"temperature={t!r} is outside the physical range {r.describe()}"
             )
-        assert self.settings.thermal is not None
-        _set_temperature(self.x, self.layout, self.settings.thermal, t)
+        _set_temperature(self.x, self.layout, start_model(self.settings), t)
 
     def temperature_record(self, now: float) -> bytes:
         """The estimate as a persisted record valid at time ``now`` (s), for a restart.
@@ -907,8 +937,7 @@ def build_step_function(
         raise SettingsError(f"initial_model fails the model check: {reason}")
     g = _graph(s)
     x0 = _initial_state(g, s, initial_model)
-    g_th = s.thermal
-    assert g_th is not None  # set in __post_init__
+    g_th = start_model(s)
     manifest = {
         "x": g.layout.as_dicts(),
         "p": [{"name": n, "offset": i, "size": 1} for i, n in enumerate(P_NAMES)],

@@ -61,6 +61,8 @@ from smampc.gpc import graph as _g
 from smampc.gpc.graph import build_gpc_graph
 from smampc.gpc.law import apply_increment
 from smampc.identification import RlsFlag, ud_trace, ud_update_function
+from smampc.safety.cooling import STATE_NAMES as COOLING_STATE_NAMES
+from smampc.safety.cooling import cooling_model, cooling_update
 from smampc.safety.protection import (
     Rule,
     elapsed,
@@ -75,6 +77,7 @@ if TYPE_CHECKING:  # (the settings module imports this one)
 
 __all__ = [
     "A_SUM_MIN",
+    "COOLING_SLICES",
     "DIAG_NAMES",
     "P_NAMES",
     "TRACE_SYNC_RTOL",
@@ -87,15 +90,18 @@ __all__ = [
     "build_adaptive_graph",
     "carries_trace",
     "condition_command",
+    "cooling_estimate",
     "estimator_update",
     "factor_trace",
     "fault_latch",
     "increment_command",
     "law_histories",
     "law_increment",
+    "layout_of",
     "model_check_expr",
     "post_sample",
     "pre_sample",
+    "protection_model",
     "regressor",
     "schur_cohn_check",
     "schur_cohn_reflections",
@@ -168,7 +174,26 @@ class Layout:
         return [{"name": n, "offset": o, "size": s} for n, o, s in self.slices]
 
 
-def _layout(na: int, nb: int, delay: int) -> Layout:
+#: the state slices of the online cooling estimate (``AdaptiveGpcSettings.cooling``), in
+#: the order of :data:`smampc.safety.cooling.STATE_NAMES`
+COOLING_SLICES = tuple(f"cool_{n}" for n in COOLING_STATE_NAMES)
+
+
+def layout_of(s: AdaptiveGpcSettings) -> Layout:
+    """The state layout of the graph for settings ``s`` (with the cooling slices if set).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+
+    Returns
+    -------
+    Layout
+    """
+    return _layout(s.na, s.nb, s.delay, cooling=s.cooling is not None)
+
+
+def _layout(na: int, nb: int, delay: int, cooling: bool = False) -> Layout:
     n = na + nb
     sizes = [
         ("theta", n),  # RLS estimate θ(t)
@@ -192,6 +217,8 @@ def _layout(na: int, nb: int, delay: int) -> Layout:
         ("frozen_t0", 1),  # estimate when that run began (°C)
         ("rule", 1),  # reason of the latched fault (smampc.safety.protection.Rule; 0 none)
     ]
+    if cooling:  # the online cooling estimate (smampc.safety.cooling.cooling_update)
+        sizes += [(name, 1) for name in COOLING_SLICES]
     out = []
     off = 0
     for name, size in sizes:
@@ -560,9 +587,64 @@ def thermal_estimate(s: AdaptiveGpcSettings, x: State, dt_th: Any) -> tuple[Any,
     tripped : casadi.SX
         The trip latch.
     """
-    assert s.thermal is not None  # set in AdaptiveGpcSettings.__post_init__
-    t_now = thermal_advance(s.thermal, x["t_est"], x["u_prev"], dt_th, SX_PROTECTION_OPS)
-    return t_now, trip_next(s.thermal, t_now, x["tripped"], SX_PROTECTION_OPS)
+    model = protection_model(s, x)
+    t_now = thermal_advance(model, x["t_est"], x["u_prev"], dt_th, SX_PROTECTION_OPS)
+    return t_now, trip_next(model, t_now, x["tripped"], SX_PROTECTION_OPS)
+
+
+def protection_model(s: AdaptiveGpcSettings, x: State) -> Any:
+    """The thermal model of the protection rules: ``s.thermal``, or with ``s.cooling`` the
+    cooling estimate's (:func:`smampc.safety.cooling.cooling_model` of the state's learned
+    conductance ``cool_conductance``: the conservative prior until in-band data prove more).
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+    x : dict of str to casadi.SX
+        The state's fields.
+
+    Returns
+    -------
+    ThermalModel or LearnedThermal
+    """
+    if s.cooling is None:
+        assert s.thermal is not None  # set in AdaptiveGpcSettings.__post_init__
+        return s.thermal
+    return cooling_model(s.cooling, x["cool_conductance"], SX_PROTECTION_OPS)
+
+
+def cooling_estimate(s: AdaptiveGpcSettings, x: State, y: Any, trusted: Any,
+                     dt_th: Any) -> dict[str, Any]:
+    """Stage 1d (with ``s.cooling``): one sample of the online cooling estimate.
+
+    :func:`smampc.safety.cooling.cooling_update` on SX, the same rule as
+    :class:`~smampc.safety.Protection`'s and the Supervisor's on floats: the in-band
+    calorimeter of the current applied over the last interval, frozen unless ``trusted``.
+
+    Parameters
+    ----------
+    s : AdaptiveGpcSettings
+        Settings (``cooling``).
+    x : dict of str to casadi.SX
+        The state's fields (``u_prev``, the ``cool_*`` slices).
+    y : casadi.SX
+        The raw measurement, mm (read only when ``trusted``).
+    trusted : casadi.SX
+        The sample is valid and no fault is latched (nor a rule fired) at this sample.
+    dt_th : casadi.SX
+        The elapsed time, s.
+
+    Returns
+    -------
+    dict of str to casadi.SX
+        The ``cool_*`` slices next (empty without ``s.cooling``).
+    """
+    if s.cooling is None:
+        return {}
+    state = tuple(x[name] for name in COOLING_SLICES)
+    nxt, _ = cooling_update(s.cooling, state, x["u_prev"], y, dt_th, trusted,
+                            SX_PROTECTION_OPS)
+    return dict(zip(COOLING_SLICES, nxt, strict=True))
 
 
 def fault_latch(
@@ -863,14 +945,14 @@ def condition_command(
     cap : casadi.SX
         The thermal cap, A.
     """
-    assert s.thermal is not None  # set in AdaptiveGpcSettings.__post_init__
     _, slew_ratio, _ = elapsed(lim.dt, s.dt, s.thermal_hold, SX_PROTECTION_OPS)
     budget = smin(lim.du_max, 1e300) * slew_ratio
     u_s = smin(smax(u_req, u_prev - budget), u_prev + budget)
     u_floor = smin(lim.u_min, u_prev + budget)
     u_c = smin(smax(u_s, u_floor), lim.u_max)
-    cap = ca.if_else(x["tripped"], 0.0, thermal_cap(s.thermal, x["t_est"], lim.u_max,
-                                                     s.thermal_hold, SX_PROTECTION_OPS))
+    cap = ca.if_else(x["tripped"], 0.0, thermal_cap(protection_model(s, x), x["t_est"],
+                                                     lim.u_max, s.thermal_hold,
+                                                     SX_PROTECTION_OPS))
     u_t = smin(u_c, cap)
     u = ca.if_else(fault, 0.0, smin(smax(u_t, smin(u_floor, cap)), lim.u_max))
     return u, cap
@@ -987,13 +1069,15 @@ def pre_sample(s: AdaptiveGpcSettings, ud: Any, x: Any, y: Any, p: Any) -> PreSa
     -------
     PreSample
     """
-    lay = _layout(s.na, s.nb, s.delay)
+    lay = layout_of(s)
     f = state_fields(x, lay)
     lim = Limits.of(p)
     meas = validate_measurement(s, f, y, lim)
     dt_th, _, overrun = elapsed(lim.dt, s.dt, s.thermal_hold, SX_PROTECTION_OPS)
     t_now, tripped = thermal_estimate(s, f, dt_th)
     plaus, rule, fault, reason = fault_latch(s, f, y, meas, t_now, dt_th, overrun)
+    # learning is frozen whenever the validation, a rule or a latched fault doubts y
+    cool = cooling_estimate(s, f, y, ca.logic_and(meas.valid, ca.logic_not(fault)), dt_th)
     phi = regressor(s, meas.y_hist, f["du_hist"])
     dy = meas.y_used - meas.y_hist[0]
     # the regressor window y(t) … y(t−na−1) must hold only valid samples
@@ -1006,7 +1090,7 @@ def pre_sample(s: AdaptiveGpcSettings, ud: Any, x: Any, y: Any, p: Any) -> PreSa
         **f, **est, "theta_law": theta_law, "y_hist": meas.y_hist, "primed": meas.primed,
         "clean_run": meas.clean_run, "reject_run": meas.reject_run, "fault": fault,
         "t_est": t_now, "tripped": tripped, "hot_time": plaus[0], "frozen_time": plaus[1],
-        "frozen_y": plaus[2], "frozen_t0": plaus[3], "rule": reason,
+        "frozen_y": plaus[2], "frozen_t0": plaus[3], "rule": reason, **cool,
     }
     return PreSample(
         x_mid=assemble_state(mid, lay), theta_law=theta_law, y_past=y_past, du_past=du_past,
@@ -1043,7 +1127,7 @@ def post_sample(s: AdaptiveGpcSettings, x_mid: Any, du: Any, gate_: Any, y_used:
     thermal : casadi.SX
         ``[estimate °C, cap A, trip flag, reason of a latched fault]``.
     """
-    lay = _layout(s.na, s.nb, s.delay)
+    lay = layout_of(s)
     f = state_fields(x_mid, lay)
     lim = Limits.of(p)
     u_req = increment_command(du, f["u_prev"], gate_[0])
@@ -1075,7 +1159,7 @@ def build_adaptive_graph(s: AdaptiveGpcSettings) -> AdaptiveGraph:
         ``s.law_solver`` outside ``{"normal", "householder"}``.
     """
     assert s.nets is not None
-    lay = _layout(s.na, s.nb, s.delay)
+    lay = layout_of(s)
     ud = ud_update_function(s.n_params, forgetting=s.forgetting, safety=s.nets, packed=True,
                             with_enable=True, with_trace=carries_trace(s))
     n_w = s.n2 + 1

@@ -170,6 +170,22 @@ def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
     s = settings
     n = s.n_params
     th = s.thermal
+    t_lo, t_hi = th.t_amb, hottest_wire(th, s.u_max)
+    cool: tuple[FieldRange, ...] = ()
+    lim = getattr(s, "cooling", None)
+    if lim is not None:  # the learned model's estimate: any ambient of the envelope, and
+        # the hottest steady state of the least conductance it can hold at the lowest ambient
+        t_lo = min(t_lo, lim.t_amb_min)
+        g_min = lim.conductance_even
+        t_hi = max(t_hi, lim.t_trip,
+                   lim.t_amb_min + s.u_max * s.u_max * lim.resistance_high / g_min,
+                   lim.t_amb_max + s.u_max * s.u_max * lim.resistance_high
+                   / lim.conductance_prior)
+        units = {"energy": "J/m", "time": "s", "conductance": "W/(m K)", "y_last": "mm",
+                 "frozen_run": "s", "inside": ""}
+        cool = tuple(FieldRange(f"cool_{name}", lo, hi, integer=(name == "inside"),
+                                unit=units[name])
+                     for name, lo, hi in lim.state_ranges())
     return (
         FieldRange("theta", -THETA_ABS_MAX, THETA_ABS_MAX),
         FieldRange("U", -FACTOR_ABS_MAX, FACTOR_ABS_MAX),
@@ -183,15 +199,16 @@ def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
         FieldRange("clean_run", 0.0, COUNT_MAX, integer=True),
         FieldRange("reject_run", 0.0, COUNT_MAX, integer=True),
         FieldRange("fault", 0.0, 1.0, integer=True),
-        FieldRange("t_est", th.t_amb, hottest_wire(th, s.u_max), unit="°C"),
+        FieldRange("t_est", t_lo, t_hi, unit="°C"),
         FieldRange("tripped", 0.0, 1.0, integer=True),
         FieldRange("tr_P", 0.0, n * D_MAX * (1.0 + (n - 1) * FACTOR_ABS_MAX**2), lo_open=True),
         # the plausibility rules' timers and references (smampc.safety.protection)
         FieldRange("hot_time", 0.0, COUNT_MAX, unit="s"),
         FieldRange("frozen_time", 0.0, COUNT_MAX, unit="s"),
         FieldRange("frozen_y", min(s.y_min, 0.0), max(s.y_max, 0.0), unit="mm"),
-        FieldRange("frozen_t0", th.t_amb, hottest_wire(th, s.u_max), unit="°C"),
+        FieldRange("frozen_t0", t_lo, t_hi, unit="°C"),
         FieldRange("rule", 0.0, RULE_MAX, integer=True),
+        *cool,
     )
 
 
@@ -236,9 +253,16 @@ def c_range_constants(settings: Any) -> dict[str, float]:
     -------
     dict[str, float]
         ``THETA_ABS_MAX``, ``FACTOR_ABS_MAX``, ``D_MAX``, ``COUNT_MAX``, ``T_EST_MIN``,
-        ``T_EST_MAX``, ``TR_P_MAX``, ``U_DRIVE_MAX``, ``RULE_MAX``.
+        ``T_EST_MAX``, ``TR_P_MAX``, ``U_DRIVE_MAX``, ``RULE_MAX``, and the cooling
+        estimate's ``COOL_G_MIN``, ``COOL_G_MAX``, ``COOL_BIG`` (those of the default
+        :class:`~smampc.safety.CoolingLimits` when the settings learn none: the header
+        always defines them, the checks exist only for the slices the state has).
     """
+    from smampc.safety.cooling import CoolingLimits
+
     r = {f.name: f for f in state_ranges(settings)}
+    lim = getattr(settings, "cooling", None) or CoolingLimits()
+    cool = {name: (lo, hi) for name, lo, hi in lim.state_ranges()}
     return {
         "THETA_ABS_MAX": THETA_ABS_MAX,
         "FACTOR_ABS_MAX": FACTOR_ABS_MAX,
@@ -249,4 +273,7 @@ def c_range_constants(settings: Any) -> dict[str, float]:
         "TR_P_MAX": r["tr_P"].hi,
         "U_DRIVE_MAX": DRIVE_CURRENT_MAX,
         "RULE_MAX": RULE_MAX,
+        "COOL_G_MIN": cool["conductance"][0],
+        "COOL_G_MAX": cool["conductance"][1],
+        "COOL_BIG": cool["energy"][1],
     }

@@ -194,6 +194,26 @@ static int state_bad(const smampc_real *x, const smampc_real *p) {
 #ifdef SMAMPC_X_RULE_OFFSET
   SMAMPC_RANGE(RULE, zero, (smampc_real)SMAMPC_RULE_MAX, 0, 1);
 #endif
+  /* the online cooling estimate (present when the settings learn the cooling) */
+#ifdef SMAMPC_X_COOL_ENERGY_OFFSET
+  SMAMPC_RANGE(COOL_ENERGY, zero, (smampc_real)SMAMPC_COOL_BIG, 0, 0);
+#endif
+#ifdef SMAMPC_X_COOL_TIME_OFFSET
+  SMAMPC_RANGE(COOL_TIME, zero, (smampc_real)SMAMPC_COOL_BIG, 0, 0);
+#endif
+#ifdef SMAMPC_X_COOL_CONDUCTANCE_OFFSET
+  SMAMPC_RANGE(COOL_CONDUCTANCE, (smampc_real)SMAMPC_COOL_G_MIN, (smampc_real)SMAMPC_COOL_G_MAX,
+               0, 0);
+#endif
+#ifdef SMAMPC_X_COOL_Y_LAST_OFFSET
+  SMAMPC_RANGE(COOL_Y_LAST, -(smampc_real)SMAMPC_COOL_BIG, (smampc_real)SMAMPC_COOL_BIG, 0, 0);
+#endif
+#ifdef SMAMPC_X_COOL_FROZEN_RUN_OFFSET
+  SMAMPC_RANGE(COOL_FROZEN_RUN, zero, (smampc_real)SMAMPC_COOL_BIG, 0, 0);
+#endif
+#ifdef SMAMPC_X_COOL_INSIDE_OFFSET
+  SMAMPC_RANGE(COOL_INSIDE, zero, one, 0, 1);
+#endif
   return -1;
 }
 #undef SMAMPC_RANGE
