@@ -11,9 +11,12 @@ Models: ``learned`` (CoolingEstimator, the conservative prior until data prove m
 ``conservative`` (the prior alone: h_scale 0.5 at 40 °C), ``nominal``
 (ThermalModel.sma_default, the default of the other controllers).
 
-Run: ``python benchmarks/cooling_envelope.py [--out DIR] [--quick]`` (≈ 3 min on one core);
-prints the Markdown table and writes ``DIR/cooling_envelope.png`` (default: the current
-directory).
+``--controller gpc`` runs the adaptive GPC (paper tuning) instead, with the learner in its
+step graph (``AdaptiveGpcSettings(cooling=...)``, the same rule the generated C runs).
+
+Run: ``python benchmarks/cooling_envelope.py [--out DIR] [--quick] [--controller pid|gpc]``
+(PID ≈ 3 min, GPC ≈ 6 min on one core); prints the Markdown table and writes
+``DIR/cooling_envelope_<controller>.png`` (default: the current directory).
 """
 
 from __future__ import annotations
@@ -22,10 +25,11 @@ import argparse
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from smampc.adaptive import AdaptiveGpcSettings, default_start_model
+from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, default_start_model
 from smampc.pid import design_pid
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.safety import CoolingEstimator, CoolingLimits, Protection, ThermalModel
@@ -35,23 +39,52 @@ AMBIENTS = (10.0, 25.0, 40.0)
 N_TRACK, N_DEMAND = 2000, 2400
 
 
+def _limits(variant: str) -> CoolingLimits | None:
+    if variant == "nominal":
+        return None
+    return CoolingLimits() if variant == "learned" else CoolingLimits(window=1e12)
+
+
+def run_gpc(h: float, amb: float, variant: str) -> dict[str, float]:
+    """One wire, one protection model, the adaptive GPC with the learner in its graph."""
+    s = AdaptiveGpcSettings(cooling=_limits(variant))
+    ctl = AdaptiveGpc(default_start_model(s), s)
+    ctl.reset(history=(0.0, math.inf))  # the wire at rest, cold
+    return _loop(h, amb, lambda y, k: ctl.step(y, [_ref(k + j) for j in range(ctl.graph.n_w)]),
+                 lambda: (ctl.x[ctl.layout["cool_conductance"]][0] > s.cooling.conductance_even
+                          if s.cooling is not None else math.nan),
+                 lambda: math.nan, lambda: float(ctl.x[ctl.layout["fault"]][0]))
+
+
+def _ref(k: int) -> float:
+    return 2.5 + 1.5 * math.sin(2.0 * math.pi * 0.1 * k / 20.0) if k < N_TRACK else 7.0
+
+
 def run(h: float, amb: float, variant: str) -> dict[str, float]:
     """One wire, one protection model (see the module docstring)."""
     design = design_pid(default_start_model(AdaptiveGpcSettings()), method="ms", ms_target=1.5)
-    if variant == "nominal":
+    lim = _limits(variant)
+    if lim is None:
         prot = Protection(ThermalModel.sma_default(), dt=0.1)
     else:
-        lim = CoolingLimits() if variant == "learned" else CoolingLimits(window=1e12)
         prot = Protection(ThermalModel.sma_default(), dt=0.1, cooling=CoolingEstimator(lim))
     pid = design.pid(protection=prot)
     pid.reset(0.0)  # the wire at rest, cold: a command history of 0 A
+    c = prot.cooling
+    return _loop(h, amb, lambda y, k: pid.step(y, np.array([_ref(k)])),
+                 lambda: float(c.bounds.learned) if c is not None else math.nan,
+                 lambda: c.bounds.trip_heat_flow if c is not None else math.nan,
+                 lambda: float(prot.fault))
+
+
+def _loop(h: float, amb: float, step: Any, learned: Any, flow: Any,
+          fault: Any) -> dict[str, float]:
     plant = SmaActuator(SmaParameters(h_scale=h, t_amb=amb, t_cutoff=400.0), seed=2)
     y = plant.last.measured
     peak, err, us, ys = -math.inf, [], [], []
     for k in range(N_TRACK + N_DEMAND):
-        t = 0.1 * k
-        r = 2.5 + 1.5 * math.sin(2.0 * math.pi * t / 20.0) if k < N_TRACK else 7.0
-        u = pid.step(y, np.array([r]))
+        r = _ref(k)
+        u = step(y, k)
         y = plant.step(u)
         peak = max(peak, plant.last.temperature)
         if N_TRACK - 600 <= k < N_TRACK:
@@ -59,17 +92,16 @@ def run(h: float, amb: float, variant: str) -> dict[str, float]:
         if k >= N_TRACK + N_DEMAND - 600:
             us.append(u)
             ys.append(plant.last.position)
-    b = prot.cooling.bounds if prot.cooling is not None else None
     return {"peak": peak, "rmse": float(np.sqrt(np.mean(np.square(err)))),
-            "u": float(np.mean(us)), "y": float(np.mean(ys)),
-            "learned": float(b.learned) if b else math.nan,
-            "flow": b.trip_heat_flow if b else math.nan, "fault": float(prot.fault)}
+            "u": float(np.mean(us)), "y": float(np.mean(ys)), "learned": float(learned()),
+            "flow": float(flow()), "fault": float(fault())}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("."))
     ap.add_argument("--quick", action="store_true", help="corners and centre only")
+    ap.add_argument("--controller", choices=("pid", "gpc"), default="pid")
     args = ap.parse_args()
     if args.out.exists() and not args.out.is_dir():
         ap.error(f"--out {args.out} is not a directory")
@@ -84,7 +116,8 @@ def main() -> None:
           "| max demand, learned: A held, mm held | learned? (trip heat flow W/m) |")
     print("|---|---|---|---|---|---|")
     for h, a in grid:
-        m = {v: run(h, a, v) for v in ("learned", "conservative", "nominal")}
+        fn = run if args.controller == "pid" else run_gpc
+        m = {v: fn(h, a, v) for v in ("learned", "conservative", "nominal")}
         res[(h, a)] = m
         L, C, N = m["learned"], m["conservative"], m["nominal"]
         flt = " (fault latched)" if L["fault"] else ""
@@ -114,7 +147,7 @@ def main() -> None:
         ax.set_xlabel("h_scale / ambient °C")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    png = args.out / "cooling_envelope.png"
+    png = args.out / f"cooling_envelope_{args.controller}.png"
     fig.savefig(png, dpi=120)
     print(f"wrote {png}")
 

@@ -14,6 +14,8 @@ stage                                  function
 validate the measurement               :func:`validate_measurement`
 thermal estimate, trip (protection)    :func:`thermal_estimate`
 plausibility, overrun, fault latch     :func:`fault_latch`
+cooling learned online (``cooling``)   :func:`cooling_estimate` (the model of the thermal
+                                       rules: :func:`protection_model`)
 regressor on increments (eq. 15)       :func:`regressor`
 UD RLS update with nets (eq. 13)       :func:`estimator_update` (the update itself:
                                        :func:`smampc.identification.ud_update_function`)

@@ -31,6 +31,11 @@ t_est      ``[t_amb, T_hot]``, °C                 the lumped model cannot cool 
                                                   ``T_hot = max(t_trip, T_ss(u_max))``, its
                                                   steady state at the largest command
 tr_P       ``(0, n·1e12·(1 + (n−1)·1e12)]``       re-derived from U and D anyway
+cool_*     :meth:`CoolingLimits.state_ranges          with ``cooling`` set: energies and times
+           <smampc.safety.CoolingLimits.state_ranges>` ≥ 0, the learned conductance between the
+                                                  prior's equivalent and the most ever
+                                                  credited, a 0/1 flag; the estimate's range
+                                                  then spans the envelope's ambients
 ========== ====================================== =============================================
 """
 
