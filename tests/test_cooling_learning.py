@@ -236,3 +236,35 @@ def test_generated_c_learns_the_cooling_to_the_bit(tmp_path) -> None:
     with pytest.raises(ControllerStatusError, match="cool_conductance"):
         ctl.set_x(bad)
     assert np.array_equal(ctl.x.astype(float), before)
+
+
+def test_float_rule_equals_the_graph_rule_to_the_bit() -> None:
+    """One description: :func:`cooling_update` on floats (Protection, Supervisor) and on
+    CasADi SX (the step graph, hence the C) give the same bits on a random sequence with
+    untrusted and non-finite samples."""
+    import casadi as ca
+
+    from smampc._lib.ops import SX_PROTECTION_OPS
+    from smampc.safety import cooling_update
+
+    lim = CoolingLimits(window=5.0, latent_heat=0.0, t_band_low=80.0)  # learns quickly
+    xs = ca.SX.sym("x", 6)
+    i, yv, d, tr = (ca.SX.sym(n) for n in ("i", "y", "d", "tr"))
+    nxt, model = cooling_update(lim, tuple(xs[j] for j in range(6)), i, yv, d, tr > 0.5,
+                                SX_PROTECTION_OPS)
+    fn = ca.Function("cool", [xs, i, yv, d, tr], [ca.vertcat(*nxt), model.t_amb,
+                                                   model.heating_gain])
+    rng = np.random.default_rng(7)
+    state = lim.initial_state()
+    learned = 0
+    for k in range(3000):
+        cur = float(rng.uniform(0.3, 0.6))
+        pos = float(rng.choice([2.5 + 0.01 * (k % 3), 0.1, 4.9, math.nan], p=[.99, .004, .003, .003]))
+        trusted = math.isfinite(pos) and rng.random() > 0.003
+        dt = float(rng.uniform(0.05, 0.2))
+        out = fn(np.array(state), cur, pos if trusted else 0.0, dt, float(trusted))
+        state, m = cooling_update(lim, state, cur, pos if trusted else 0.0, dt, trusted)
+        assert np.array_equal(np.array(out[0]).ravel(), np.array(state, dtype=float)), k
+        assert float(out[1]) == m.t_amb and float(out[2]) == m.heating_gain, k
+        learned += m.t_amb == lim.t_amb_min
+    assert learned > 100

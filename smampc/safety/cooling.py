@@ -278,7 +278,9 @@ class LearnedThermal:
     def __init__(self, limits: CoolingLimits, conductance: Any, ambient: Any) -> None:
         self.conductance = conductance
         self.t_amb = ambient
-        self.heating_gain = limits.resistance_high * (1.0 / conductance)
+        # one division (CasADi would turn ``R * (1/G)`` into ``R / G``: the float rule must
+        # round as the graph does)
+        self.heating_gain = limits.resistance_high / conductance
         self.inv_tau = conductance * (1.0 / limits.heat_capacity)
         self.t_trip = limits.t_trip
         self.t_derate = limits.t_derate
