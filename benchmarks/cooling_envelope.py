@@ -32,7 +32,13 @@ import numpy as np
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, default_start_model
 from smampc.pid import design_pid
 from smampc.plant import SmaActuator, SmaParameters
-from smampc.safety import CoolingEstimator, CoolingLimits, Protection, ThermalModel
+from smampc.safety import (
+    CoolingEstimator,
+    CoolingLimits,
+    Protection,
+    ThermalModel,
+    cooling_model,
+)
 
 H_SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)
 AMBIENTS = (10.0, 25.0, 40.0)
@@ -50,10 +56,17 @@ def run_gpc(h: float, amb: float, variant: str) -> dict[str, float]:
     s = AdaptiveGpcSettings(cooling=_limits(variant))
     ctl = AdaptiveGpc(default_start_model(s), s)
     ctl.reset(history=(0.0, math.inf))  # the wire at rest, cold
+    lim = s.cooling
+
+    def model() -> Any:
+        assert lim is not None
+        return cooling_model(lim, float(ctl.x[ctl.layout["cool_conductance"]][0]))
+
     return _loop(h, amb, lambda y, k: ctl.step(y, [_ref(k + j) for j in range(ctl.graph.n_w)]),
-                 lambda: (ctl.x[ctl.layout["cool_conductance"]][0] > s.cooling.conductance_even
-                          if s.cooling is not None else math.nan),
-                 lambda: math.nan, lambda: float(ctl.x[ctl.layout["fault"]][0]))
+                 lambda: model().t_amb == lim.t_amb_min if lim is not None else math.nan,
+                 lambda: (model().conductance * (lim.t_trip - model().t_amb)
+                          if lim is not None else math.nan),
+                 lambda: float(ctl.x[ctl.layout["fault"]][0]))
 
 
 def _ref(k: int) -> float:

@@ -259,7 +259,8 @@ def test_float_rule_equals_the_graph_rule_to_the_bit() -> None:
     learned = 0
     for k in range(3000):
         cur = float(rng.uniform(0.3, 0.6))
-        pos = float(rng.choice([2.5 + 0.01 * (k % 3), 0.1, 4.9, math.nan], p=[.99, .004, .003, .003]))
+        pos = float(rng.choice([2.5 + 0.01 * (k % 3), 0.1, 4.9, math.nan],
+                               p=[.99, .004, .003, .003]))
         trusted = math.isfinite(pos) and rng.random() > 0.003
         dt = float(rng.uniform(0.05, 0.2))
         out = fn(np.array(state), cur, pos if trusted else 0.0, dt, float(trusted))
