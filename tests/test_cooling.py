@@ -24,18 +24,6 @@ def _pid(cooling: CoolingEstimator | None) -> tuple[object, Protection]:
     return pid, prot
 
 
-def _run(pid: object, plant: SmaActuator, n: int, r: float,
-         sensor: object = None) -> tuple[float, float]:
-    y = plant.last.measured
-    peak, us = 0.0, []
-    for _ in range(n):
-        u = pid.step(sensor(y) if callable(sensor) else y, np.array([r]))  # type: ignore[attr-defined]
-        y = plant.step(u)
-        peak = max(peak, plant.last.temperature)
-        us.append(u)
-    return peak, float(np.mean(us[-100:]))
-
-
 def test_prior_is_the_worst_case_and_limits_are_validated() -> None:
     est = CoolingEstimator()
     b = est.bounds
@@ -103,14 +91,4 @@ def test_stuck_sensor_mid_band_teaches_nothing() -> None:
     assert not est.bounds.learned
 
 
-@pytest.mark.parametrize(("h_scale", "ambient"), [(0.5, 40.0), (1.5, 10.0)])
-def test_envelope_corners_stay_below_the_trip_at_maximum_demand(h_scale: float,
-                                                                 ambient: float) -> None:
-    """The README's envelope: 90 s of in-band holding, then 240 s of maximum demand; the wire
-    stays below the trip at the corners of h_scale 0.5–1.5 × ambient 10–40 °C. (The nominal
-    model lets the half-cooled wire reach 150.9 °C.)"""
-    pid, _prot = _pid(CoolingEstimator())
-    plant = SmaActuator(SmaParameters(h_scale=h_scale, t_amb=ambient, t_cutoff=400.0), seed=2)
-    _run(pid, plant, 900, 2.5)
-    peak, _ = _run(pid, plant, 2400, 7.0)
-    assert peak < TRIP
+# (the envelope at maximum demand after learning: tests/test_cooling_learning.py)
