@@ -188,10 +188,10 @@ def test_generated_c_learns_the_cooling_to_the_bit(tmp_path) -> None:
     learner in it, so the generated C (double) reproduces the Python controller to the bit
     on a recorded closed loop in which it learns (sine20 for 240 s), sees invalid samples
     and a sensor stuck mid-band; ``smampc_set_x`` refuses a learned conductance outside its
-    range (named error code, state kept)."""
+    range (named error code, state kept), as the Python controller does."""
     from smampc.adaptive import AdaptiveGpc, build_step_function
     from smampc.codegen import CompiledController, build_host, generate
-    from smampc.exceptions import ControllerStatusError
+    from smampc.exceptions import ControllerStatusError, StateRangeError
     from tests.conftest import require_tool
 
     require_tool("gcc")
@@ -236,6 +236,9 @@ def test_generated_c_learns_the_cooling_to_the_bit(tmp_path) -> None:
     with pytest.raises(ControllerStatusError, match="cool_conductance"):
         ctl.set_x(bad)
     assert np.array_equal(ctl.x.astype(float), before)
+    ctrl.x = bad  # the Python controller refuses the same state at its next step
+    with pytest.raises(StateRangeError, match="cool_conductance"):
+        ctrl.step(2.5, ws[0])
 
 
 def test_float_rule_equals_the_graph_rule_to_the_bit() -> None:
