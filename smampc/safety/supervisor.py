@@ -147,6 +147,13 @@ class Supervisor:
     :meth:`ThermalModel.max_current` over ``max_age`` (the longest a command can be held), so
     the estimate reaches ``t_trip`` only if a command is held longer than ``max_age`` or the
     clock jumps; the trip then cuts the current until the estimate is down to ``t_reenable``.
+
+    With ``settings.cooling`` the thermal rules follow the online cooling estimate
+    (:mod:`smampc.safety.cooling`, the rule the adaptive step graph runs): every accepted
+    sample with a good clock and no latched FAULT feeds it (the current applied since the
+    previous sample, the position), any other sample ends its in-band segment; the model in
+    use is its worst case (the conservative prior until in-band data prove more), see
+    :attr:`cooling`.
     """
 
     def __init__(self, settings: SupervisorSettings | None = None) -> None:
