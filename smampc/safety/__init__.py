@@ -19,7 +19,13 @@
 
 from __future__ import annotations
 
-from smampc.safety.cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
+from smampc.safety.cooling import (
+    CoolingBounds,
+    CoolingEstimator,
+    CoolingLimits,
+    cooling_model,
+    cooling_update,
+)
 from smampc.safety.protection import (
     RECORD_SIZE,
     PlausibilityLimits,
@@ -53,6 +59,6 @@ __all__ = [
     "EventKind", "FallbackSettings", "MeasurementCheck", "Mode", "PlausibilityLimits",
     "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent", "SensorLimits",
     "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel", "WatchdogSettings",
-    "cooling_update", "decode_temperature_record", "encode_temperature_record",
+    "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
     "start_temperature", "wrap",
 ]
