@@ -8,6 +8,8 @@ Public API
 ExtendedKalmanFilter, EkfSettings
     EKF on ``x = [T, ξ]`` from the potentiometer, with an innovation gate and divergence
     detection by innovation statistics; start-up from the known hold current.
+ekf_functions, EkfFunctions
+    The filter's arithmetic as CasADi Functions (for generated C).
 fit_lot, LotFit, PoorFitError, identification_current, run_identification, MAX_FIT_RMSE
     Grey-box (output-error) fit of the lot parameters to a purpose-designed record (heat
     pulses and free cooling from the hold state), its residual and uncertainty, and the
@@ -19,7 +21,12 @@ WireModel, wire_model, LOT_NAMES, NOMINAL_LOT
 
 from __future__ import annotations
 
-from smampc.estimation._ekf import EkfSettings, ExtendedKalmanFilter
+from smampc.estimation._ekf import (
+    EkfFunctions,
+    EkfSettings,
+    ExtendedKalmanFilter,
+    ekf_functions,
+)
 from smampc.estimation._greybox import (
     MAX_FIT_RMSE,
     LotFit,
@@ -43,12 +50,14 @@ __all__ = [
     "LOT_NAMES",
     "MAX_FIT_RMSE",
     "NOMINAL_LOT",
+    "EkfFunctions",
     "EkfSettings",
     "ExtendedKalmanFilter",
     "LotFit",
     "PoorFitError",
     "WireModel",
     "compiler_available",
+    "ekf_functions",
     "fit_lot",
     "identification_current",
     "lot_vector",

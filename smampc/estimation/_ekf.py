@@ -36,17 +36,23 @@ T is propagated by the model alone and its variance grows by ``Q``.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smampc._lib.validation import check_int, check_range
-from smampc.estimation._model import NOMINAL_LOT, WireModel, lot_vector, wire_model
+from smampc.estimation._model import (
+    NOMINAL_LOT,
+    WireModel,
+    compiled,
+    lot_vector,
+    wire_model,
+)
 
-__all__ = ["EkfSettings", "ExtendedKalmanFilter"]
+__all__ = ["EkfFunctions", "EkfSettings", "ExtendedKalmanFilter", "ekf_functions"]
 
 FloatArray = NDArray[np.float64]
 
@@ -97,6 +103,153 @@ class EkfSettings:
         put("gate_limit", check_int("gate_limit", self.gate_limit, 1, 10_000))
 
 
+@dataclass(frozen=True)
+class EkfFunctions:
+    """The filter's arithmetic as CasADi Functions (every floating-point operation of
+    :class:`ExtendedKalmanFilter` happens in one of them; the filter around them only
+    compares and copies, so a C port that calls their generated C is bit-identical).
+
+    Attributes
+    ----------
+    start : casadi.Function
+        ``(y (mm), i0 (A), θ) → (x[2], P0[4], t_fallback)``: ξ from the reading (clipped to
+        [0, 1]), T the hold balance of ``i0`` at that ξ (may be non-finite: then use
+        ``t_fallback`` = T_amb), P0 column-major.
+    predict : casadi.Function
+        ``(x, P[4], m, u, θ) → (x_raw[2], m_next, A[4], x_next[2], P_next[4], P_inflated[4])``:
+        ``x_next`` is ``x_raw`` with ξ clipped, ``P_next = A P Aᵀ + Q``; ``P_inflated = P +
+        100 Q`` is the covariance kept when ``x_raw``, ``A`` or ``m_next`` is not finite.
+    update : casadi.Function
+        ``(x, P, m, y, θ) → (y_pred, ν, S, over_gate, x_new, m_new, P_new, nis)``: the
+        innovation, its variance, ``|ν| > gate`` (0/1), the corrected state (ξ clipped), the
+        memory translated with the correction, the Joseph-form covariance and ``ν²/S``.
+    nis_mean : casadi.Function
+        ``(window[W], count) → mean`` of the first ``count`` entries (oldest first).
+    """
+
+    start: ca.Function
+    predict: ca.Function
+    update: ca.Function
+    nis_mean: ca.Function
+
+
+_EKF_FUNCTIONS: dict[tuple[Any, ...], EkfFunctions] = {}
+_EKF_FAST: dict[tuple[Any, ...], EkfFunctions] = {}
+
+
+def ekf_functions(model: WireModel, settings: EkfSettings, *,
+                  fast: bool = False) -> EkfFunctions:
+    """The filter's CasADi Functions for ``model`` and ``settings`` (built once, cached).
+
+    Parameters
+    ----------
+    model : WireModel
+        The predictor (its symbolic graphs are used, :meth:`WireModel.symbolic`).
+    settings : EkfSettings
+        Q, R, the gate and the window are constants of the graphs.
+    fast : bool
+        Return the functions compiled to C (:func:`smampc.estimation.compiled`; the graphs
+        themselves when no compiler is present): the same numbers as the graphs.
+
+    Returns
+    -------
+    EkfFunctions
+    """
+    sym = model.symbolic()
+    key = (sym.horizon, sym.dt, sym.n_substeps, sym.smoothing, sym.hysteresis,
+           sym.memory_depth, sym.reversal_heat_flow, settings)
+    if key not in _EKF_FUNCTIONS:
+        _EKF_FUNCTIONS[key] = _build_ekf_functions(sym, settings)
+    graphs = _EKF_FUNCTIONS[key]
+    if not fast:
+        return graphs
+    if key not in _EKF_FAST:
+        _EKF_FAST[key] = EkfFunctions(*(compiled(f) for f in (
+            graphs.start, graphs.predict, graphs.update, graphs.nis_mean)))
+    return _EKF_FAST[key]
+
+
+def _build_ekf_functions(sym: WireModel, s: EkfSettings) -> EkfFunctions:
+    nm = sym.memory_size
+    depth = sym.memory_depth
+    th = ca.SX.sym("theta", 3)
+    # start
+    y = ca.SX.sym("y")
+    i0 = ca.SX.sym("i0")
+    xi = ca.fmin(ca.fmax(sym.xi_of_position(y, th), 0.0), 1.0)
+    t0 = sym.steady(xi, i0, th)
+    p0 = ca.SX([s.p0_temperature**2, 0.0, 0.0, s.p0_martensite**2])
+    start = ca.Function("ekf_start", [y, i0, th], [ca.vertcat(t0, xi), p0, th[2]],
+                        ["y", "i0", "theta"], ["x", "P0", "t_fallback"])
+    # predict: P⁻ = A P Aᵀ + Q (on MX: the model's step_jac is called, not inlined, so the
+    # generated C shares it with the rollouts)
+    x = ca.MX.sym("x", 2)
+    pv = ca.MX.sym("P", 4)
+    m = ca.MX.sym("m", nm)
+    u = ca.MX.sym("u")
+    thm = ca.MX.sym("theta", 3)
+    q = ca.DM([[s.q_temperature**2, 0.0], [0.0, s.q_martensite**2]])
+    out = sym.step_jac(x, m, u, thm)
+    x_raw, m_next, a_v = out[0], out[1], out[2]
+    a = ca.reshape(a_v, 2, 2)
+    pm = ca.reshape(pv, 2, 2)
+    x_next = ca.vertcat(x_raw[0], ca.fmin(ca.fmax(x_raw[1], 0.0), 1.0))
+    p_next = ca.mtimes(ca.mtimes(a, pm), a.T) + q
+    p_infl = pm + 100.0 * q
+    predict = ca.Function(
+        "ekf_predict", [x, pv, m, u, thm],
+        [x_raw, m_next, a_v, x_next, ca.reshape(p_next, 4, 1), ca.reshape(p_infl, 4, 1)],
+        ["x", "P", "m", "u", "theta"],
+        ["x_raw", "m_next", "A", "x_next", "P_next", "P_inflated"])
+    x = ca.SX.sym("x", 2)
+    pv = ca.SX.sym("P", 4)
+    m = ca.SX.sym("m", nm)
+    pm = ca.reshape(pv, 2, 2)
+    # update: ν = y − h(x⁻), S = C P⁻ Cᵀ + R, K = P⁻ Cᵀ / S, Joseph form
+    pos, c = sym.output(x, th)
+    c = ca.reshape(c, 2, 1)
+    nu = y - pos
+    big_s = ca.mtimes(ca.mtimes(c.T, pm), c) + s.r
+    k = ca.mtimes(pm, c) / big_s
+    xk = x + k * nu
+    x_new = ca.vertcat(xk[0], ca.fmin(ca.fmax(xk[1], 0.0), 1.0))
+    dx = x_new - x
+    # the stored reversal points move with the correction: the correction re-anchors the
+    # state, and the memory's points move with it so the loops keep the shape the model gave
+    # them — the differences between the present state and each stored point (which set a
+    # new branch's scale and where a loop closes) contain the model's own motion only, not
+    # the measurement noise the corrections carry (left uncorrected, two reversals a few
+    # corrections apart give a branch scale that is the ratio of two noises)
+    m_list = [m[i] for i in range(nm)]
+    for i in range(depth):
+        j = 2 + 4 * i
+        on = i < m[1]
+        m_list[j] = ca.if_else(on, m[j] + dx[0], m[j])
+        m_list[j + 1] = ca.if_else(on, m[j + 1] + dx[0], m[j + 1])
+        m_list[j + 2] = ca.if_else(on, m[j + 2] + dx[1], m[j + 2])
+    ikc = ca.SX.eye(2) - ca.mtimes(k, c.T)
+    p_new = ca.mtimes(ca.mtimes(ikc, pm), ikc.T) + s.r * ca.mtimes(k, k.T)
+    update = ca.Function(
+        "ekf_update", [x, pv, m, y, th],
+        [pos, nu, big_s, ca.fabs(nu) > s.gate, x_new, ca.vertcat(*m_list),
+         ca.reshape(p_new, 4, 1), nu * nu / big_s],
+        ["x", "P", "m", "y", "theta"],
+        ["y_pred", "nu", "S", "over_gate", "x_new", "m_new", "P_new", "nis"])
+    # mean NIS over the window (oldest first)
+    win = ca.SX.sym("window", s.window)
+    cnt = ca.SX.sym("count")
+    total = ca.SX(0.0)
+    for i in range(s.window):
+        total = total + ca.if_else(i < cnt, win[i], 0.0)
+    nis_mean = ca.Function("ekf_nis_mean", [win, cnt], [total / cnt],
+                           ["window", "count"], ["mean"])
+    return EkfFunctions(start, predict, update, nis_mean)
+
+
+def _finite(*values: Any) -> bool:
+    return all(bool(np.all(np.isfinite(np.asarray(v, dtype=float)))) for v in values)
+
+
 class ExtendedKalmanFilter:
     """EKF on ``x = [T, ξ]`` from the potentiometer (see the module docstring).
 
@@ -108,6 +261,9 @@ class ExtendedKalmanFilter:
     settings : EkfSettings, optional
     model : WireModel, optional
         The predictor (default :func:`~smampc.estimation._model.wire_model`).
+    fast : bool, optional
+        Evaluate the filter's functions (:func:`ekf_functions`) compiled to C (default: when
+        ``model`` is compiled).
 
     Attributes
     ----------
@@ -124,13 +280,17 @@ class ExtendedKalmanFilter:
     """
 
     def __init__(self, theta: ArrayLike = NOMINAL_LOT, settings: EkfSettings | None = None,
-                 model: WireModel | None = None) -> None:
+                 model: WireModel | None = None, *, fast: bool | None = None) -> None:
         self.settings = EkfSettings() if settings is None else settings
         self.model = wire_model() if model is None else model
         self.theta = lot_vector(theta)
         s = self.settings
+        use_fast = self.model.compiled if fast is None else bool(fast)
+        self.functions = ekf_functions(self.model, s, fast=use_fast)
         self.Q = np.diag([s.q_temperature**2, s.q_martensite**2])
-        self._nis: deque[float] = deque(maxlen=s.window)
+        # the NIS window, oldest first (a fixed array: its mean is a graph, see nis)
+        self.window = np.zeros(s.window)
+        self.window_count = 0
         self.x = np.array([math.nan, math.nan])
         self.memory = self.model.empty_memory()
         self.P = np.zeros((2, 2))
@@ -164,16 +324,14 @@ class ExtendedKalmanFilter:
         if not math.isfinite(y):
             raise ValueError(f"y={y!r} must be finite to start the filter")
         i0 = check_range("hold_current", hold_current, 0.0, 100.0)
-        xi = float(self.model.xi_of_position(y, self.theta))
-        xi = min(max(xi, 0.0), 1.0)
-        t = float(self.model.steady(xi, i0, self.theta))
-        if not math.isfinite(t):
-            t = float(self.theta[2])
-        s = self.settings
-        self.x = np.array([t, xi])
+        x, p0, t_fb = self.functions.start(y, i0, self.theta)
+        self.x = np.asarray(x, dtype=float).ravel()
+        if not math.isfinite(self.x[0]):
+            self.x[0] = float(t_fb)
         self.memory = self.model.empty_memory()
-        self.P = np.diag([s.p0_temperature**2, s.p0_martensite**2])
-        self._nis.clear()
+        self.P = np.asarray(p0, dtype=float).reshape(2, 2, order="F")
+        self.window[:] = 0.0
+        self.window_count = 0
         self.gated = 0
         self.started = True
 
@@ -182,7 +340,8 @@ class ExtendedKalmanFilter:
         self.x = np.array([math.nan, math.nan])
         self.memory = self.model.empty_memory()
         self.P = np.zeros((2, 2))
-        self._nis.clear()
+        self.window[:] = 0.0
+        self.window_count = 0
         self.gated = 0
         self.started = False
         self.y_pred = self.innovation = self.s = math.nan
@@ -191,25 +350,23 @@ class ExtendedKalmanFilter:
     def predict(self, u: float) -> None:
         """Propagate over one period with current ``u`` (A) held.
 
+        A non-finite prediction is not propagated: the estimate is kept and ``P`` inflated
+        by ``100 Q``.
+
         Parameters
         ----------
         u : float
             The current applied over the period, A.
         """
-        out = self.model.step_jac(self.x, self.memory, float(u), self.theta)
-        x_next = np.asarray(out[0], dtype=float).ravel()
-        m_next = np.asarray(out[1], dtype=float).ravel()
-        a = np.asarray(out[2], dtype=float).reshape(2, 2, order="F")
-        if not (np.all(np.isfinite(x_next)) and np.all(np.isfinite(a))
-                and np.all(np.isfinite(m_next))):
-            # a model blow-up is not propagated: keep the estimate, inflate P
-            self.P = self.P + 100.0 * self.Q
+        x_raw, m_next, a, x_next, p_next, p_infl = self.functions.predict(
+            self.x, self.P.ravel(order="F"), self.memory, float(u), self.theta)
+        if not _finite(x_raw, a, m_next):
+            self.P = np.asarray(p_infl, dtype=float).reshape(2, 2, order="F")
             return
-        self.x = x_next
-        self.memory = m_next
-        self.x[1] = min(max(self.x[1], 0.0), 1.0)
+        self.x = np.asarray(x_next, dtype=float).ravel()
+        self.memory = np.asarray(m_next, dtype=float).ravel()
         # P⁻ = A P Aᵀ + Q
-        self.P = a @ self.P @ a.T + self.Q
+        self.P = np.asarray(p_next, dtype=float).reshape(2, 2, order="F")
 
     def update(self, y: float) -> bool:
         """Correct with measurement ``y`` (mm); returns whether the sample was used.
@@ -224,59 +381,42 @@ class ExtendedKalmanFilter:
         bool
             False when the innovation gate (or a non-finite ``y``) rejected the sample.
         """
-        s = self.settings
-        pos, c = self.model.output(self.x, self.theta)
-        c = np.asarray(c, dtype=float).ravel()
-        self.y_pred = float(pos)
-        # ν = y − h(x⁻),  S = C P⁻ Cᵀ + R
-        nu = float(y) - self.y_pred
-        big_s = float(c @ self.P @ c) + s.r
-        self.innovation, self.s = nu, big_s
-        if not math.isfinite(nu) or abs(nu) > s.gate:
+        # ν = y − h(x⁻), S = C P⁻ Cᵀ + R, K = P⁻ Cᵀ / S, x = x⁻ + K ν (the stored reversal
+        # points translated with the correction), Joseph form for P
+        y_pred, nu, big_s, over, x_new, m_new, p_new, nis = self.functions.update(
+            self.x, self.P.ravel(order="F"), self.memory, float(y), self.theta)
+        self.y_pred = float(y_pred)
+        nu = float(nu)
+        self.innovation, self.s = nu, float(big_s)
+        if not math.isfinite(nu) or float(over) > 0.5:
             self.gated += 1
             return False
         self.gated = 0
-        self._nis.append(nu * nu / big_s)
-        # K = P⁻ Cᵀ / S
-        k = (self.P @ c) / big_s
-        x_old = self.x.copy()
-        self.x = self.x + k * nu
-        self.x[1] = min(max(self.x[1], 0.0), 1.0)
-        self._translate_memory(self.x - x_old)
-        # Joseph form: P = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ
-        ikc = np.eye(2) - np.outer(k, c)
-        self.P = ikc @ self.P @ ikc.T + s.r * np.outer(k, k)
+        w = self.settings.window
+        if self.window_count == w:
+            self.window[:-1] = self.window[1:].copy()
+            self.window[-1] = float(nis)
+        else:
+            self.window[self.window_count] = float(nis)
+            self.window_count += 1
+        self.x = np.asarray(x_new, dtype=float).ravel()
+        self.memory = np.asarray(m_new, dtype=float).ravel()
+        self.P = np.asarray(p_new, dtype=float).reshape(2, 2, order="F")
         return True
-
-    def _translate_memory(self, dx: FloatArray) -> None:
-        """Move the stored reversal points with a correction ``dx = [ΔT, Δξ]``.
-
-        The correction re-anchors the state; the memory's points move with it, so the loops
-        keep the shape the model gave them: the differences between the present state and
-        each stored point (which set a new branch's scale and where a loop closes) contain
-        the model's own motion only, not the measurement noise the corrections carry. (Left
-        uncorrected, two reversals a few corrections apart give a branch scale that is the
-        ratio of two noises.)
-        """
-        depth = round(float(self.memory[1]))
-        nf = 4
-        for i in range(min(depth, (self.memory.size - 2) // nf)):
-            j = 2 + nf * i
-            self.memory[j] += dx[0]  # θ_A
-            self.memory[j + 1] += dx[0]  # θ_M
-            self.memory[j + 2] += dx[1]  # ξ
 
     # ------------------------------------------------------------------ health
     @property
     def nis(self) -> float:
         """Mean normalised innovation squared over the window (nan before any update)."""
-        return float(np.mean(self._nis)) if self._nis else math.nan
+        if self.window_count == 0:
+            return math.nan
+        return float(self.functions.nis_mean(self.window, float(self.window_count)))
 
     @property
     def diverged(self) -> bool:
         """Innovation statistics inconsistent with the filter (see the module docstring)."""
         s = self.settings
-        full = len(self._nis) == s.window
+        full = self.window_count == s.window
         return bool((full and self.nis > s.nis_limit) or self.gated >= s.gate_limit
                     or not np.all(np.isfinite(self.x)))
 

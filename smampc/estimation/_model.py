@@ -178,6 +178,10 @@ class WireModel:
     hysteresis : {"memory", "duhem"}
     memory_depth : int
         Reversal points the memory keeps.
+    reversal_heat_flow : float
+        Dead zone of the memory's direction, W/m.
+    compiled : bool
+        Whether the per-sample functions are compiled (``compile_c`` and a compiler).
     """
 
     step: ca.Function
@@ -197,6 +201,24 @@ class WireModel:
     smoothing: float
     hysteresis: str
     memory_depth: int
+    reversal_heat_flow: float = 0.0
+    compiled: bool = False
+
+    def symbolic(self) -> WireModel:
+        """The same model with every function a CasADi graph (never a compiled library):
+        the one to compose into larger graphs and to generate C from.
+
+        Returns
+        -------
+        WireModel
+            :func:`wire_model` with the same arguments and ``compile_c=False``.
+        """
+        if not self.compiled:
+            return self
+        return wire_model(self.horizon, dt=self.dt, n_substeps=self.n_substeps,
+                          smoothing=self.smoothing, compile_c=False,
+                          hysteresis=self.hysteresis, memory_depth=self.memory_depth,
+                          reversal_heat_flow=self.reversal_heat_flow)
 
     @property
     def memory_size(self) -> int:
@@ -357,11 +379,13 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     p1 = _position_mm(p, 1.0)
     xi_of_position = ca.Function("wire_xi", [pos_s, th], [(pos_s - p1) / (p0 - p1)],
                                  ["pos", "theta"], ["xi"])
-    if compile_c:
+    is_compiled = False
+    if compile_c and compiler_available():
         step_jac = compiled(step_jac)
         rollout = compiled(rollout)
         rollout_jac = compiled(rollout_jac)
         rollout_sens = compiled(rollout_sens)
+        is_compiled = True
     return WireModel(step=step, advance=advance, period=period_x, step_jac=step_jac,
                      output=output, rollout=rollout, rollout_jac=rollout_jac,
                      rollout_sens=rollout_sens,
@@ -369,7 +393,7 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
                      xi_of_position=xi_of_position,
                      horizon=int(horizon), dt=float(dt), n_substeps=int(n_substeps),
                      smoothing=float(smoothing), hysteresis=hysteresis,
-                     memory_depth=depth)
+                     memory_depth=depth, reversal_heat_flow=q_tol, compiled=is_compiled)
 
 
 def compiler_available() -> bool:

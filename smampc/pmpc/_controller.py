@@ -43,6 +43,7 @@ thermal trip).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -57,25 +58,24 @@ from smampc.estimation import (
     HYSTERESIS,
     MAX_FIT_RMSE,
     NOMINAL_LOT,
+    EkfFunctions,
     EkfSettings,
     ExtendedKalmanFilter,
     LotFit,
     WireModel,
     compiler_available,
+    ekf_functions,
     fit_lot,
     lot_vector,
     run_identification,
     wire_model,
 )
-from smampc.pmpc._boxqp import box_qp
+from smampc.pmpc._graphs import DAMPINGS, PmpcGraphs, compiled_functions, pmpc_graphs
 from smampc.safety import ThermalModel
 
 __all__ = ["PhysicsMpc", "PhysicsMpcSettings"]
 
 FloatArray = NDArray[np.float64]
-
-#: Backtracking step lengths of each Gauss–Newton step (evaluated in one batched rollout).
-_ALPHAS = np.array([1.0, 0.5, 0.25, 0.1])
 
 
 @dataclass(frozen=True)
@@ -226,24 +226,22 @@ class PhysicsMpc:
         self.hold_current = check_range("hold_current", hold_current, s.u_min, s.u_max)
         self.theta = lot_vector(theta)
         use_c = compiler_available() if s.compiled is None else bool(s.compiled)
-        self.model: WireModel = wire_model(s.horizon, dt=s.dt, compile_c=use_c,
+        # the model's own functions are composed into the controller's graphs, never called
+        # on their own: the graphs (and the filter's) are what is compiled
+        self.model: WireModel = wire_model(s.horizon, dt=s.dt, compile_c=False,
                                            hysteresis=s.hysteresis,
                                            memory_depth=s.memory_depth,
                                            reversal_heat_flow=s.reversal_heat_flow)
-        self.compiled = use_c
+        self.compiled = use_c and compiler_available()
         self.horizon = s.horizon
-        n = s.horizon
-        # the move matrix: (Du)_j = u_j − u_{j−1}, u_{−1} = u_prev (enters the residual)
-        self._diff = np.eye(n) - np.eye(n, k=-1)
-        self._sqrt_rho = math.sqrt(s.move_weight)
-        self._sqrt_wc = math.sqrt(s.ceiling_weight)
-        assert s.thermal is not None
-        th = s.thermal
-        self._decay_hold = math.exp(-s.thermal_hold / th.tau)
-        self._n_cand = 3 + 2 * len(s.candidate_lengths)
-        self._rollout_many = self.model.rollout.map(self._n_cand)
-        self._rollout_alpha = self.model.rollout.map(_ALPHAS.size)
-        self.ekf = ExtendedKalmanFilter(self.theta, s.ekf, self.model)
+        self.graphs: PmpcGraphs = _graphs_for(self.model, s)
+        self._fn = self.graphs
+        ekf_fast = None
+        if self.compiled:
+            self._fn, ekf_fast = _fast_graphs_for(self.model, s)
+        self.ekf = ExtendedKalmanFilter(self.theta, s.ekf, self.model, fast=False)
+        if ekf_fast is not None:
+            self.ekf.functions = ekf_fast
         self.info: dict[str, float] = {}
         self.step_times: list[float] = []
         self.reset()
@@ -421,50 +419,32 @@ class PhysicsMpc:
         return u
 
     # ------------------------------------------------------------------ internals
-    def _costs(self, pos: FloatArray, temp: FloatArray, plans: FloatArray,
-               ref: FloatArray) -> FloatArray:
-        """Cost of each plan (columns), mm²."""
-        s = self.settings
-        e = pos - ref[:, None]
-        du = np.diff(np.vstack((np.full((1, plans.shape[1]), self.u_prev), plans)), axis=0)
-        over = np.maximum(temp - s.t_ceiling, 0.0)
-        return (np.sum(e * e, axis=0) + s.move_weight * np.sum(du * du, axis=0)
-                + s.ceiling_weight * np.sum(over * over, axis=0))
-
-    def _candidates(self, x0: FloatArray) -> FloatArray:
-        s = self.settings
-        n = s.horizon
-        u_hold = float(self.model.hold(x0, self.theta))
-        u_hold = min(max(u_hold if math.isfinite(u_hold) else self.u_prev, s.u_min), s.u_max)
-        cols = [np.concatenate((self.plan[1:], self.plan[-1:])),
-                np.full(n, self.u_prev), np.full(n, u_hold)]
-        for level in (s.u_min, s.u_max):
-            for m in s.candidate_lengths:
-                c = np.full(n, u_hold)
-                c[:m] = level
-                cols.append(c)
-        return np.clip(np.array(cols).T, s.u_min, s.u_max)
-
+    # Every floating-point operation below is inside a CasADi Function of self._fn
+    # (smampc.pmpc._graphs); the code around the calls only compares and copies, exactly as
+    # the generated C (smampc.codegen.pmpc_c) does, so the two agree to the bit.
     def _optimise(self, ref: FloatArray) -> tuple[FloatArray, float, float]:
         """Candidates, then Gauss–Newton from the best ``n_starts``: (plan, cost, index)."""
         s = self.settings
+        fn = self._fn
         x0 = self.ekf.x.copy()
         m0 = self.ekf.memory.copy()
-        plans = self._candidates(x0)
-        k = plans.shape[1]
-        pos, temp = (np.asarray(v, dtype=float).reshape(s.horizon, k, order="F")
-                     for v in self._rollout_many(x0, m0, plans.T.reshape(1, -1), self.theta))
-        costs = self._costs(pos, temp, plans, ref)
-        costs = np.where(np.isfinite(costs), costs, np.inf)
+        u_hold = float(fn.hold(x0, self.theta))
+        if not math.isfinite(u_hold):
+            u_hold = self.u_prev
+        plans_dm, costs_dm, rank0 = fn.candidates(x0, m0, self.theta, self.plan, self.u_prev,
+                                                  u_hold, ref)
+        plans = np.asarray(plans_dm, dtype=float)
+        costs = _inf_if_not_finite(np.asarray(costs_dm, dtype=float).ravel())
         rank = costs.copy()
-        rank[0] -= s.candidate_margin  # the shifted plan is kept unless clearly beaten
-        order = np.argsort(rank, kind="stable")[: s.n_starts]
+        # the shifted plan is kept unless clearly beaten (rank0 = cost0 − margin)
+        rank[0] = float(rank0) if math.isfinite(costs[0]) else math.inf
+        order = _smallest(rank, s.n_starts)
         best: tuple[float, float, FloatArray, int] | None = None
         for ix in order:
             if not math.isfinite(costs[ix]):
                 continue
-            plan, c = self._gauss_newton(x0, m0, plans[:, ix].copy(), float(costs[ix]), ref)
-            key = c - (s.candidate_margin if ix == 0 else 0.0)
+            plan, c, key = self._gauss_newton(x0, m0, plans[:, ix].copy(), float(costs[ix]),
+                                              float(rank[ix]), ref, ix == 0)
             if best is None or key < best[0]:
                 best = (key, c, plan, int(ix))
         if best is None:
@@ -472,75 +452,118 @@ class PhysicsMpc:
         return best[2], best[1], float(best[3])
 
     def _gauss_newton(self, x0: FloatArray, m0: FloatArray, u: FloatArray, cost: float,
-                      ref: FloatArray) -> tuple[FloatArray, float]:
+                      key: float, ref: FloatArray,
+                      shifted: bool) -> tuple[FloatArray, float, float]:
+        """Gauss–Newton from plan ``u``: (plan, cost, ranking key)."""
         s = self.settings
-        n = s.horizon
+        fn = self._fn
+        cap = self.graphs.qp_cap
         for _ in range(s.gn_iterations):
-            # the rollout and its sensitivities in one call: J_pos[j, i] = ∂pos(t+j+1)/∂u_i,
-            # J_T likewise (forward recursion over the stage linearisations)
-            temp, pos, j_pos, j_t = (np.asarray(v, dtype=float) for v in
-                                     self.model.rollout_sens(x0, m0, u.reshape(1, n),
-                                                             self.theta))
-            temp = temp.ravel()
-            pos = pos.ravel()
-            over = temp - s.t_ceiling
-            on = over > 0.0
-            r = np.concatenate((pos - ref,
-                                self._sqrt_rho * (self._diff @ u - np.r_[self.u_prev,
-                                                                         np.zeros(n - 1)]),
-                                self._sqrt_wc * np.where(on, over, 0.0)))
-            jac = np.vstack((j_pos, self._sqrt_rho * self._diff,
-                             self._sqrt_wc * j_t * on[:, None]))
-            h = jac.T @ jac
-            g = jac.T @ r
+            # the rollout, its sensitivities and the normal equations in one call
+            h_dm, g_dm = fn.gn_setup(x0, m0, self.theta, u, self.u_prev, ref)
+            h = np.asarray(h_dm, dtype=float)
+            g = np.asarray(g_dm, dtype=float).ravel()
+            if not (np.all(np.isfinite(h)) and np.all(np.isfinite(g))):
+                raise ArithmeticError("the Gauss–Newton step is not finite")
             # Levenberg–Marquardt damping on failure: the dead band and the branch switch
             # make the linearisation poor far from the current plan
             improved = False
-            for damping in (1e-9, 1e-3, 1e-1):
-                hd = h + damping * (np.diag(np.diag(h)) + np.eye(n))
-                step = box_qp(hd, g, s.u_min - u, s.u_max - u).d
-                trial = np.clip(u[:, None] + step[:, None] * _ALPHAS[None, :],
-                                s.u_min, s.u_max)
-                pk, tk = (np.asarray(v, dtype=float).reshape(n, _ALPHAS.size, order="F")
-                          for v in self._rollout_alpha(x0, m0, trial.T.reshape(1, -1),
-                                                       self.theta))
-                ck = self._costs(pk, tk, trial, ref)
-                ck = np.where(np.isfinite(ck), ck, np.inf)
-                b = int(np.argmin(ck))
+            for damping in DAMPINGS:
+                hd, lo, hi, d, act, scale = fn.qp_init(h, g, u, damping)
+                for _ in range(cap):
+                    d, act, done = fn.qp_iter(hd, g, lo, hi, d, act, scale)
+                    if float(done) > 0.5:
+                        break
+                tr_dm, ck_dm, kk_dm = fn.trial(x0, m0, self.theta, u, d, ref, self.u_prev,
+                                               1.0 if shifted else 0.0)
+                ck = _inf_if_not_finite(np.asarray(ck_dm, dtype=float).ravel())
+                b = _first_min(ck)
                 if ck[b] < cost:
-                    u, cost = trial[:, b], float(ck[b])
+                    u = np.asarray(tr_dm, dtype=float)[:, b].copy()
+                    cost = float(ck[b])
+                    key = float(np.asarray(kk_dm, dtype=float).ravel()[b])
                     improved = True
                     break
             if not improved:
                 break
-        return u, cost
+        return u, cost, key
 
     def _condition(self, u_req: float) -> float:
         """Slew, clamp, thermal protection on the estimated temperature, fault."""
-        s = self.settings
-        th = s.thermal
-        assert th is not None
-        up = self.u_prev
-        if not math.isfinite(u_req):
-            u_req = up
-        u_s = min(max(u_req, up - s.du_max), up + s.du_max)
-        u_c = min(max(u_s, s.u_min), s.u_max)
         t_now = float(self.ekf.x[0]) if self.ekf.started else math.nan
-        if not math.isfinite(t_now):
-            t_now = th.t_trip  # no estimate: the protection assumes the worst
-        self.tripped = t_now >= th.t_trip or (self.tripped and t_now > th.t_reenable)
-        derate = min(max((th.t_trip - t_now) / (th.t_trip - th.t_derate), 0.0), 1.0)
-        headroom = (th.t_trip - t_now * self._decay_hold) / (1.0 - self._decay_hold) - th.t_amb
-        lookahead = math.sqrt(max(headroom, 0.0) * th.conductance / th.resistance)
-        cap = 0.0 if self.tripped else min(s.u_max * derate, lookahead)
-        self._cap = cap
-        u = min(u_c, cap)
-        u = max(u, min(s.u_min, cap))
-        if self.fault:
-            u = 0.0
-        return float(min(max(u, 0.0), s.u_max))
+        u, tripped, cap = self._fn.condition(
+            u_req, 1.0 if math.isfinite(u_req) else 0.0, self.u_prev, t_now,
+            1.0 if math.isfinite(t_now) else 0.0, 1.0 if self.tripped else 0.0,
+            1.0 if self.fault else 0.0)
+        self.tripped = float(tripped) > 0.5
+        self._cap = float(cap)
+        return float(u)
 
     _cap: float = math.nan
+
+
+#: the controller's graphs per (model, settings): symbolic, and compiled
+_GRAPHS: dict[tuple[int, PhysicsMpcSettings], PmpcGraphs] = {}
+_FAST: dict[tuple[int, PhysicsMpcSettings], tuple[PmpcGraphs, EkfFunctions]] = {}
+
+
+def _graph_key(model: WireModel, s: PhysicsMpcSettings) -> tuple[int, PhysicsMpcSettings]:
+    # the settings that shape the graphs (the compiled flag does not)
+    return (id(model.symbolic()), dataclasses.replace(s, compiled=None))
+
+
+def _graphs_for(model: WireModel, s: PhysicsMpcSettings) -> PmpcGraphs:
+    key = _graph_key(model, s)
+    if key not in _GRAPHS:
+        _GRAPHS[key] = pmpc_graphs(model, s)
+    return _GRAPHS[key]
+
+
+def _fast_graphs_for(model: WireModel,
+                     s: PhysicsMpcSettings) -> tuple[PmpcGraphs, EkfFunctions]:
+    """The graphs and the filter's functions compiled into one library (the C the
+    generated controller has), once per process and settings."""
+    key = _graph_key(model, s)
+    if key not in _FAST:
+        g = _graphs_for(model, s)
+        assert s.ekf is not None
+        e = ekf_functions(model, s.ekf)
+        fns = compiled_functions([e.start, e.predict, e.update, e.nis_mean, *g.functions()])
+        _FAST[key] = (PmpcGraphs(*fns[4:], g.n, g.n_candidates, g.qp_cap),
+                      EkfFunctions(*fns[:4]))
+    return _FAST[key]
+
+
+def _inf_if_not_finite(v: FloatArray) -> FloatArray:
+    """Non-finite entries replaced by +inf (a copy; no arithmetic)."""
+    out = v.copy()
+    for i in range(out.size):
+        if not math.isfinite(out[i]):
+            out[i] = math.inf
+    return out
+
+
+def _first_min(v: FloatArray) -> int:
+    """Index of the first smallest entry (ordered comparisons, as the C)."""
+    b = 0
+    for i in range(1, v.size):
+        if v[i] < v[b]:
+            b = i
+    return b
+
+
+def _smallest(v: FloatArray, count: int) -> list[int]:
+    """Indices of the ``count`` smallest entries, ties by index (a stable sort's head)."""
+    chosen: list[int] = []
+    for _ in range(min(count, v.size)):
+        b = -1
+        for i in range(v.size):
+            if i in chosen:
+                continue
+            if b < 0 or v[i] < v[b]:
+                b = i
+        chosen.append(b)
+    return chosen
 
 
 def _finite_preview(r: FloatArray, y: float) -> FloatArray:

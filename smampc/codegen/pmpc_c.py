@@ -1,0 +1,244 @@
+"""The physics-model MPC (:class:`smampc.pmpc.PhysicsMpc`) as generated, malloc-free C.
+
+:func:`generate_pmpc` writes one C unit from the CasADi Functions the Python step evaluates
+(:mod:`smampc.pmpc._graphs` and :func:`smampc.estimation.ekf_functions`):
+
+``pmpc_core.c``
+    CasADi's C of every Function (the estimator, the model linearisations and rollouts, the
+    candidates, the Gauss–Newton normal equations, the active-set QP iteration, the
+    backtracking trial and the conditioning).
+``pmpc.c``, ``pmpc.h``
+    The step around them (hand-written, ``templates/pmpc/``): it only compares and copies,
+    in the order :meth:`PhysicsMpc.step` does, so the C command equals the Python command
+    to the bit in double on the host.
+``pmpc_config.h``
+    The tuning it was generated for: sizes, limits, the lot parameters θ, the hold current.
+``pmpc_replay.c``
+    A trace replay (``y w0 … wN`` per line on stdin → the command, ``%.17g``).
+
+Supported tunings: any :class:`~smampc.pmpc.PhysicsMpcSettings` (the horizon sets the C's
+size: its arrays are O(N²), the QP O(N³) per iteration). :data:`EMBEDDED_SETTINGS` is the
+tuning for a Cortex-M4F (see there).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from smampc.codegen._build import STRICT_FLAGS, find_compiler
+from smampc.codegen._build import _run as _run_host
+from smampc.codegen._generate import templates_dir
+from smampc.estimation import EkfSettings, ekf_functions, lot_vector, wire_model
+from smampc.pmpc._graphs import ALPHAS, DAMPINGS, PmpcGraphs, core_source, pmpc_graphs
+
+__all__ = [
+    "EMBEDDED_SETTINGS",
+    "PmpcBuild",
+    "build_pmpc_host",
+    "generate_pmpc",
+    "pmpc_functions",
+]
+
+#: The embedded tuning: horizon 30 samples (3 s: just the ≈ 3 s of passive cooling a cut to
+#: 0 A needs), one Gauss–Newton start with one iteration, and six "0 A / u_max for m
+#: samples" candidates (m ∈ {2, 6, 15}) instead of eighteen; everything else as the default.
+EMBEDDED_SETTINGS: dict[str, Any] = {
+    "horizon": 30,
+    "n_starts": 1,
+    "gn_iterations": 1,
+    "candidate_lengths": (2, 6, 15),
+}
+
+_FILES = ("pmpc.c", "pmpc.h", "pmpc_replay.c")
+_CORE = "pmpc_core"
+
+
+def pmpc_functions(settings: Any) -> tuple[PmpcGraphs, Any]:
+    """The controller's and the estimator's CasADi Functions for ``settings`` (symbolic).
+
+    Parameters
+    ----------
+    settings : PhysicsMpcSettings
+
+    Returns
+    -------
+    graphs : PmpcGraphs
+    ekf : EkfFunctions
+    """
+    s = settings
+    model = wire_model(s.horizon, dt=s.dt, compile_c=False, hysteresis=s.hysteresis,
+                       memory_depth=s.memory_depth, reversal_heat_flow=s.reversal_heat_flow)
+    ekf_s = s.ekf if s.ekf is not None else EkfSettings()
+    return pmpc_graphs(model, s), ekf_functions(model, ekf_s)
+
+
+def _all_functions(graphs: PmpcGraphs, ekf: Any) -> list[ca.Function]:
+    return [ekf.start, ekf.predict, ekf.update, ekf.nis_mean, *graphs.functions()]
+
+
+def _lit(v: float) -> str:
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "-INFINITY"
+    return repr(float(v))
+
+
+def _config_header(s: Any, graphs: PmpcGraphs, ekf: Any, theta: np.ndarray,
+                   hold_current: float, precision: str, fns: list[ca.Function]) -> str:
+    nm = int(ekf.predict.size1_in(2))
+    ekf_s = s.ekf if s.ekf is not None else EkfSettings()
+    empty = np.asarray(wire_model(s.horizon, dt=s.dt, compile_c=False,
+                                  hysteresis=s.hysteresis, memory_depth=s.memory_depth,
+                                  reversal_heat_flow=s.reversal_heat_flow).empty_memory())
+    n = graphs.n
+    tmp = max(2 + nm + 4 + 2 + 4 + 4, 2 * n)
+    names = {"EKF_START": ekf.start, "EKF_PREDICT": ekf.predict, "EKF_UPDATE": ekf.update,
+             "EKF_NIS_MEAN": ekf.nis_mean, "CANDIDATES": graphs.candidates,
+             "GN_SETUP": graphs.gn_setup, "QP_INIT": graphs.qp_init,
+             "QP_ITER": graphs.qp_iter, "TRIAL": graphs.trial,
+             "CONDITION": graphs.condition, "HOLD": graphs.hold}
+    lines = [
+        "/* pmpc_config.h -- the tuning of this generated controller (smampc.codegen.pmpc_c). */",
+        "#ifndef PMPC_CONFIG_H", "#define PMPC_CONFIG_H", "",
+        f"#define PMPC_REAL {precision}",
+        f"#define PMPC_N {n}", f"#define PMPC_K {graphs.n_candidates}",
+        f"#define PMPC_NA {len(ALPHAS)}",
+        f"#define PMPC_NM {nm}", f"#define PMPC_W {ekf_s.window}",
+        f"#define PMPC_QP_CAP {graphs.qp_cap}", f"#define PMPC_N_STARTS {s.n_starts}",
+        f"#define PMPC_GN_ITERATIONS {s.gn_iterations}",
+        f"#define PMPC_NDAMP {len(DAMPINGS)}",
+        "#define PMPC_DAMPINGS {" + ", ".join(_lit(v) for v in DAMPINGS) + "}",
+        "#define PMPC_THETA {" + ", ".join(_lit(v) for v in theta) + "}",
+        "#define PMPC_EMPTY_MEMORY {" + ", ".join(_lit(v) for v in empty) + "}",
+        f"#define PMPC_HOLD_CURRENT {_lit(hold_current)}",
+        f"#define PMPC_U_MAX {_lit(s.u_max)}",
+        f"#define PMPC_Y_MIN {_lit(s.y_min)}", f"#define PMPC_Y_MAX {_lit(s.y_max)}",
+        f"#define PMPC_LATCH_AFTER {s.latch_after}",
+        f"#define PMPC_GATE_LIMIT {ekf_s.gate_limit}",
+        f"#define PMPC_NIS_LIMIT {_lit(ekf_s.nis_limit)}",
+        f"#define PMPC_TMP {tmp}",
+        f"#define PMPC_SZ_ARG {max(int(f.sz_arg()) for f in fns)}",
+        f"#define PMPC_SZ_RES {max(int(f.sz_res()) for f in fns)}",
+        f"#define PMPC_SZ_IW {max(1, max(int(f.sz_iw()) for f in fns))}",
+        f"#define PMPC_SZ_W {max(1, max(int(f.sz_w()) for f in fns))}",
+    ]
+    lines += [f"#define PMPC_FN_{k} {f.name()}" for k, f in names.items()]
+    lines += ["", "#endif /* PMPC_CONFIG_H */", ""]
+    return "\n".join(lines)
+
+
+def generate_pmpc(out_dir: str | os.PathLike[str], settings: Any = None, *,
+                  theta: Any = (1.0, 0.0, 25.0), hold_current: float = 0.0,
+                  precision: str = "double") -> list[Path]:
+    """Write the C controller for ``settings`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if missing; the files listed in the module docstring are (over)written.
+    settings : PhysicsMpcSettings, optional
+        The tuning (default: the default settings).
+    theta : array_like, shape (3,)
+        Lot parameters ``[h_scale, shift (K), T_amb (°C)]`` (a grey-box fit's).
+    hold_current : float
+        The current the wire is held at when the controller starts, A.
+    precision : {"double", "float"}
+        The C floating type (double: bit-identical to Python on the host).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+
+    Raises
+    ------
+    ValueError
+        Invalid precision, θ or hold current.
+    """
+    from smampc._lib.validation import check_range
+    from smampc.pmpc import PhysicsMpcSettings
+
+    s = PhysicsMpcSettings() if settings is None else settings
+    if not isinstance(s, PhysicsMpcSettings):
+        raise TypeError(f"settings must be PhysicsMpcSettings, got {type(s).__name__}")
+    if precision not in ("double", "float"):
+        raise ValueError(f"precision={precision!r} is not one of ('double', 'float')")
+    th = lot_vector(theta)
+    i0 = check_range("hold_current", hold_current, s.u_min, s.u_max)
+    graphs, ekf = pmpc_functions(s)
+    fns = _all_functions(graphs, ekf)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tdir = templates_dir() / "pmpc"
+    contents = {
+        f"{_CORE}.c": core_source(fns, precision),
+        "pmpc_config.h": _config_header(s, graphs, ekf, th, i0, precision, fns),
+        **{name: (tdir / name).read_text() for name in _FILES},
+    }
+    written = []
+    for name, text in contents.items():
+        path = out / name
+        path.write_text(text)
+        written.append(path)
+    return written
+
+
+@dataclasses.dataclass(frozen=True)
+class PmpcBuild:
+    """A host build of :func:`generate_pmpc`'s output.
+
+    Attributes
+    ----------
+    replay : Path
+        The trace-replay program.
+    flags : tuple of str
+    """
+
+    replay: Path
+    flags: tuple[str, ...]
+
+
+def build_pmpc_host(source_dir: str | os.PathLike[str], build_dir: str | os.PathLike[str], *,
+                    opt: str = "-O2", extra_flags: tuple[str, ...] = (),
+                    compiler: str | None = None) -> PmpcBuild:
+    """Compile the replay program with the strict flags (:data:`STRICT_FLAGS`).
+
+    Parameters
+    ----------
+    source_dir : path
+        A directory written by :func:`generate_pmpc`.
+    build_dir : path
+        Where the program goes (created).
+    opt : str
+        Optimisation flag.
+    extra_flags : tuple of str
+        E.g. ``("-fsanitize=address,undefined",)``.
+    compiler : str, optional
+        Default :func:`smampc.codegen.find_compiler`.
+
+    Returns
+    -------
+    PmpcBuild
+
+    Raises
+    ------
+    CompileError
+        If compiling fails (a warning is an error).
+    """
+    src = Path(source_dir).resolve()
+    out = Path(build_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    cc = find_compiler(compiler)
+    flags = (*STRICT_FLAGS, opt, *extra_flags)
+    exe = out / "pmpc_replay"
+    _run_host([cc, *flags, f"-I{src}", "-o", str(exe), str(src / "pmpc_replay.c"),
+               str(src / "pmpc.c"), "-lm"])
+    return PmpcBuild(exe, tuple(flags))

@@ -1,0 +1,394 @@
+"""The physics-model MPC's arithmetic as CasADi Functions (one set for Python and for C).
+
+Every floating-point operation of :meth:`smampc.pmpc.PhysicsMpc.step` happens inside one of
+the Functions built here (and those of :func:`smampc.estimation.ekf_functions`); the step
+around them — loops, the ranking of the candidates, the break conditions, the counters of
+the measurement latch, the copies — only compares and copies values, which is exact in any
+language. Python evaluates the Functions (compiled to C by CasADi when a compiler is
+present, else on CasADi's virtual machine: the same operations in the same order), and the
+generated C controller (:mod:`smampc.codegen.pmpc_c`) calls their generated C, so the two
+give the same command to the bit in double.
+
+Functions (``N`` the horizon, ``K`` the candidates, ``A`` the backtracking step lengths, ``m``
+the flat reversal memory, ``θ`` the lot parameters):
+
+``candidates``
+    ``(x0, m0, θ, plan[N], u_prev, u_hold, ref[N]) → (plans[N×K], cost[K], rank0)``: the
+    candidate plans (shifted plan, previous current, hold, "0 A / u_max for m samples, then
+    hold"), the cost of each (one batched rollout) and the shifted plan's ranking value
+    ``cost[0] − candidate_margin``.
+``gn_setup``
+    ``(x0, m0, θ, u[N], u_prev, ref[N]) → (H[N×N], g[N])``: the Gauss–Newton normal equations
+    ``H = JᵀJ``, ``g = Jᵀr`` of the stacked residual (tracking, √ρ·moves, √w_c·ceiling).
+``qp_init``
+    ``(H, g, u, damping) → (H_d, lo, hi, d, active, scale)``: the damped Hessian
+    ``H + damping·(diag H + I)``, the box of the step ``u_min − u ≤ d ≤ u_max − u``, the
+    start (the projection of 0) and its active set (−1 lower, +1 upper, 0 free).
+``qp_iter``
+    ``(H_d, g, lo, hi, d, active, scale) → (d, active, done)``: :data:`QP_PER_CALL`
+    iterations (frozen once done) of the
+    primal active-set method of :func:`smampc.pmpc.box_qp` (the free block solved by an
+    LDLᵀ factorisation of the masked Hessian, the ratio test and the multiplier test as
+    ordered selections).
+``trial``
+    ``(x0, m0, θ, u, d, ref, u_prev, shifted) → (trials[N×A], cost[A], key[A])``: the
+    backtracking plans ``clip(u + α d)``, their costs, and the ranking key (``cost −
+    candidate_margin`` for a start from the shifted plan).
+``condition``
+    ``(u_req, req_ok, u_prev, T_est, T_ok, tripped, fault) → (u, tripped, cap)``: slew,
+    clamp and the thermal protection on the estimated temperature.
+``hold``
+    ``(x, θ) → u_hold``: the current that holds the estimate (may be non-finite).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from smampc.estimation import WireModel
+from smampc.estimation._model import _compiler
+
+__all__ = ["ALPHAS", "DAMPINGS", "QP_PER_CALL", "QP_TOL", "PmpcGraphs", "compiled_functions",
+           "core_source", "pmpc_graphs"]
+
+#: Backtracking step lengths of each Gauss–Newton step (evaluated in one batched rollout).
+ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1)
+#: Levenberg–Marquardt dampings tried in turn until a step lowers the cost.
+DAMPINGS: tuple[float, ...] = (1e-9, 1e-3, 1e-1)
+#: Relative tolerance of the QP's bound and multiplier tests.
+QP_TOL = 1e-12
+#: Active-set iterations per call of ``qp_iter`` (the loop around it stops when one is done).
+QP_PER_CALL = 4
+
+
+@dataclass(frozen=True)
+class PmpcGraphs:
+    """The controller's CasADi Functions (module docstring) and their sizes.
+
+    Attributes
+    ----------
+    candidates, gn_setup, qp_init, qp_iter, trial, condition, hold : casadi.Function
+    n : int
+        Horizon N.
+    n_candidates : int
+        K.
+    qp_cap : int
+        Calls of ``qp_iter`` at most (``⌈(3 N + 10) / QP_PER_CALL⌉``, each
+        :data:`QP_PER_CALL` iterations).
+    """
+
+    candidates: ca.Function
+    gn_setup: ca.Function
+    qp_init: ca.Function
+    qp_iter: ca.Function
+    trial: ca.Function
+    condition: ca.Function
+    hold: ca.Function
+    n: int
+    n_candidates: int
+    qp_cap: int
+
+    def functions(self) -> list[ca.Function]:
+        """Every Function, in the order the C declares them."""
+        return [self.candidates, self.gn_setup, self.qp_init, self.qp_iter, self.trial,
+                self.condition, self.hold]
+
+
+def _first_index(values: Any, target: Any, idx: Any) -> Any:
+    """Index of the first entry of ``values`` equal to ``target`` (n if none): exact."""
+    return ca.mmin(ca.if_else(values == target, idx, ca.inf))
+
+
+def _qp_iteration(n: int) -> ca.Function:
+    """One active-set iteration (see :func:`smampc.pmpc.box_qp` for the method), vectorised:
+    every step is an elementwise operation, a product, a min/max over the entries or one
+    LDLᵀ solve, so the graph (and its C) is small and the result does not depend on how the
+    loops are written."""
+    h = ca.MX.sym("H", n, n)
+    g = ca.MX.sym("g", n)
+    lo = ca.MX.sym("lo", n)
+    hi = ca.MX.sym("hi", n)
+    d = ca.MX.sym("d", n)
+    act = ca.MX.sym("active", n)
+    scale = ca.MX.sym("scale")
+    idx = ca.DM(np.arange(n, dtype=float))
+    free = act == 0.0
+    fixed = 1.0 - free
+    # the equality-constrained problem on the free variables: the masked system
+    # [H_ff 0; 0 I] [t_f; t_x] = [−(g_f + H_fx d_x); d_x] (masks are 0/1: exact)
+    hm = h * ca.mtimes(free, free.T) + ca.diag(fixed)
+    rhs = ca.if_else(free, -(g + ca.mtimes(h, d * fixed)), d)
+    sol = ca.solve(hm, rhs, "ldl")
+    target = ca.if_else(free, sol, d)
+    p = target - d
+    btol = QP_TOL * (1.0 + ca.fabs(d))
+    out = ca.logic_or(target < lo - btol, target > hi + btol)
+    blocked = ca.mmax(ca.if_else(free, out, 0.0)) > 0.0
+    # stationary: the target (clipped); the multipliers at a lower bound must be ≥ 0, at an
+    # upper ≤ 0, else the worst violation is freed
+    d_stat = ca.fmin(ca.fmax(target, lo), hi)
+    grad = ca.mtimes(h, d_stat) + g
+    viol = ca.if_else(act == -1.0, -grad, 0.0) + ca.if_else(act == 1.0, grad, 0.0)
+    v_max = ca.mmax(viol)
+    worst = _first_index(viol, v_max, idx)
+    converged = v_max <= QP_TOL * scale
+    a_stat = ca.if_else(ca.logic_or(converged, idx != worst), act, 0.0)
+    # blocked: step to the first bound in the way (ratio test over the free variables)
+    ratio = ca.if_else(p < 0.0, (lo - d) / p, ca.if_else(p > 0.0, (hi - d) / p, ca.inf))
+    ratio = ca.if_else(free, ratio, ca.inf)
+    r_min = ca.mmin(ratio)
+    j = _first_index(ratio, r_min, idx)
+    alpha = ca.fmin(ca.fmax(r_min, 0.0), 1.0)
+    at_j = idx == j
+    moved = ca.if_else(at_j, ca.if_else(p < 0.0, lo, hi), d + alpha * p)
+    d_step = ca.fmin(ca.fmax(moved, lo), hi)
+    a_step = ca.if_else(at_j, ca.if_else(p < 0.0, -1.0, 1.0), act)
+    d_new = ca.if_else(blocked, d_step, d_stat)
+    a_new = ca.if_else(blocked, a_step, a_stat)
+    done = ca.if_else(blocked, 0.0, ca.if_else(converged, 1.0, 0.0))
+    return ca.Function("pmpc_qp_iter1", [h, g, lo, hi, d, act, scale], [d_new, a_new, done],
+                       ["H", "g", "lo", "hi", "d", "active", "scale"],
+                       ["d_next", "active_next", "done"])
+
+
+def _qp_iterations(n: int, per_call: int) -> ca.Function:
+    """``per_call`` iterations of :func:`_qp_iteration` in one call; once one reports done,
+    the rest copy its result (so calling it until done is the one-iteration loop exactly)."""
+    one = _qp_iteration(n)
+    h = ca.MX.sym("H", n, n)
+    g = ca.MX.sym("g", n)
+    lo = ca.MX.sym("lo", n)
+    hi = ca.MX.sym("hi", n)
+    d = ca.MX.sym("d", n)
+    act = ca.MX.sym("active", n)
+    scale = ca.MX.sym("scale")
+    done = ca.MX(0.0)
+    dk, ak = d, act
+    for _ in range(per_call):
+        dn, an, fin = one(h, g, lo, hi, dk, ak, scale)
+        keep = done > 0.5
+        dk = ca.if_else(keep, dk, dn)
+        ak = ca.if_else(keep, ak, an)
+        done = ca.if_else(keep, done, fin)
+    return ca.Function("pmpc_qp_iter", [h, g, lo, hi, d, act, scale], [dk, ak, done],
+                       ["H", "g", "lo", "hi", "d", "active", "scale"],
+                       ["d_next", "active_next", "done"])
+
+
+def pmpc_graphs(model: WireModel, settings: Any, theta_free: bool = True) -> PmpcGraphs:
+    """Build the controller's Functions for ``model`` (symbolic) and ``settings``.
+
+    Parameters
+    ----------
+    model : WireModel
+        The predictor; its symbolic graphs are composed (:meth:`WireModel.symbolic`).
+    settings : PhysicsMpcSettings
+        Horizon, weights, candidates, limits and the thermal protection (constants of the
+        graphs).
+    theta_free : bool
+        Unused (θ is always an input); kept for the signature's stability.
+
+    Returns
+    -------
+    PmpcGraphs
+    """
+    del theta_free
+    sym = model.symbolic()
+    s = settings
+    n = s.horizon
+    lengths = tuple(s.candidate_lengths)
+    k = 3 + 2 * len(lengths)
+    na = len(ALPHAS)
+    nm = sym.memory_size
+    rho, wc = s.move_weight, s.ceiling_weight
+    rollout_k = sym.rollout.map(k)
+    rollout_a = sym.rollout.map(na)
+
+    def costs(pos: Any, temp: Any, plans: Any, u_prev: Any, ref: Any, cols: int) -> Any:
+        """Σ(pos − r)² + ρ Σ Δu² + w_c Σ max(0, T − T_ceil)² per column (MX)."""
+        e = pos - ca.repmat(ref, 1, cols)
+        prev = ca.vertcat(ca.repmat(u_prev, 1, cols), plans[: n - 1, :])
+        du = plans - prev
+        over = ca.fmax(temp - s.t_ceiling, 0.0)
+        return (ca.sum1(e * e) + rho * ca.sum1(du * du) + wc * ca.sum1(over * over)).T
+
+    x0 = ca.MX.sym("x0", 2)
+    m0 = ca.MX.sym("m0", nm)
+    th = ca.MX.sym("theta", 3)
+    ref = ca.MX.sym("ref", n)
+    u_prev = ca.MX.sym("u_prev")
+
+    # ------------------------------------------------------------ candidates
+    plan = ca.MX.sym("plan", n)
+    u_hold = ca.MX.sym("u_hold")
+    uh = ca.fmin(ca.fmax(u_hold, s.u_min), s.u_max)
+    cols = [ca.vertcat(plan[1:], plan[n - 1]), ca.repmat(u_prev, n, 1), ca.repmat(uh, n, 1)]
+    for level in (s.u_min, s.u_max):
+        for m in lengths:
+            cols.append(ca.vertcat(ca.repmat(ca.MX(level), m, 1), ca.repmat(uh, n - m, 1)))
+    plans = ca.fmin(ca.fmax(ca.horzcat(*cols), s.u_min), s.u_max)
+    pos, temp = rollout_k(x0, m0, ca.reshape(plans, 1, n * k), th)
+    cost_k = costs(ca.reshape(pos, n, k), ca.reshape(temp, n, k), plans, u_prev, ref, k)
+    candidates = ca.Function(
+        "pmpc_candidates", [x0, m0, th, plan, u_prev, u_hold, ref],
+        [plans, cost_k, cost_k[0] - s.candidate_margin],
+        ["x0", "m0", "theta", "plan", "u_prev", "u_hold", "ref"], ["plans", "cost", "rank0"])
+
+    # ------------------------------------------------------------ Gauss–Newton setup
+    u = ca.MX.sym("u", n)
+    # the N × N sensitivities by forward recursion over the stage linearisations (as
+    # WireModel.rollout_sens, written on MX so the graph stays O(N) nodes):
+    # S_j = A_j S_{j−1}, column j = B_j; J_pos[j] = C_j S_j, J_T[j] = S_j[0]
+    xs_r, a_r, b_r, pos_s, c_r = sym.rollout_jac(x0, m0, u.T, th)
+    temp_s = xs_r[0, :]
+    sens = ca.MX(2, n)
+    rows_p, rows_t = [], []
+    for jj in range(n):
+        sens = ca.mtimes(ca.reshape(a_r[:, jj], 2, 2), sens)
+        sens[:, jj] = b_r[:, jj]
+        rows_p.append(ca.mtimes(c_r[:, jj].T, sens))
+        rows_t.append(sens[0, :])
+    j_pos = ca.densify(ca.vertcat(*rows_p))
+    j_t = ca.densify(ca.vertcat(*rows_t))
+    over = temp_s.T - s.t_ceiling
+    on = over > 0.0
+    diff = ca.DM(np.eye(n) - np.eye(n, k=-1))
+    sr, sw = math.sqrt(rho), math.sqrt(wc)
+    first = ca.vertcat(u_prev, ca.MX(n - 1, 1))
+    r = ca.vertcat(pos_s.T - ref, sr * (ca.mtimes(diff, u) - first),
+                   sw * ca.if_else(on, over, 0.0))
+    jac = ca.vertcat(j_pos, sr * diff, sw * j_t * ca.repmat(on, 1, n))
+    gn_setup = ca.Function("pmpc_gn_setup", [x0, m0, th, u, u_prev, ref],
+                           [ca.mtimes(jac.T, jac), ca.mtimes(jac.T, r)],
+                           ["x0", "m0", "theta", "u", "u_prev", "ref"], ["H", "g"])
+
+    # ------------------------------------------------------------ QP
+    hq = ca.MX.sym("H", n, n)
+    gq = ca.MX.sym("g", n)
+    damp = ca.MX.sym("damping")
+    # H + damping (diag H + I): the diagonal changed, the rest copied
+    hd = hq + ca.diag(damp * (ca.diag(hq) + 1.0))
+    lo = s.u_min - u
+    hi = s.u_max - u
+    d0 = ca.fmin(ca.fmax(0.0, lo), hi)
+    grad0 = ca.mtimes(hd, d0) + gq
+    act0 = ca.if_else(ca.logic_and(d0 >= hi, grad0 < 0.0), 1.0,
+                      ca.if_else(ca.logic_and(d0 <= lo, grad0 > 0.0), -1.0, 0.0))
+    qp_init = ca.Function("pmpc_qp_init", [hq, gq, u, damp],
+                          [hd, lo, hi, d0, act0, 1.0 + ca.fmax(ca.mmax(ca.fabs(gq)), 0.0)],
+                          ["H", "g", "u", "damping"],
+                          ["H_d", "lo", "hi", "d", "active", "scale"])
+    qp_iter = _qp_iterations(n, QP_PER_CALL)
+
+    # ------------------------------------------------------------ backtracking trial
+    dstep = ca.MX.sym("d", n)
+    shifted = ca.MX.sym("shifted")
+    alphas = ca.DM(ALPHAS).T
+    trials = ca.fmin(ca.fmax(ca.repmat(u, 1, na) + ca.mtimes(dstep, alphas), s.u_min), s.u_max)
+    pos_a, temp_a = rollout_a(x0, m0, ca.reshape(trials, 1, n * na), th)
+    cost_a = costs(ca.reshape(pos_a, n, na), ca.reshape(temp_a, n, na), trials, u_prev, ref, na)
+    key_a = ca.if_else(shifted > 0.5, cost_a - s.candidate_margin, cost_a)
+    trial = ca.Function("pmpc_trial", [x0, m0, th, u, dstep, ref, u_prev, shifted],
+                        [trials, cost_a, key_a],
+                        ["x0", "m0", "theta", "u", "d", "ref", "u_prev", "shifted"],
+                        ["trials", "cost", "key"])
+
+    # ------------------------------------------------------------ conditioning
+    th_m = s.thermal
+    decay = math.exp(-s.thermal_hold / th_m.tau)
+    names = ["u_req", "req_ok", "u_prev", "t_est", "t_ok", "tripped", "fault"]
+    u_req, req_ok, up, t_est, t_ok, tripped, fault = (ca.SX.sym(nm_) for nm_ in names)
+    ur = ca.if_else(req_ok > 0.5, u_req, up)
+    u_s = ca.fmin(ca.fmax(ur, up - s.du_max), up + s.du_max)
+    u_c = ca.fmin(ca.fmax(u_s, s.u_min), s.u_max)
+    t_now = ca.if_else(t_ok > 0.5, t_est, th_m.t_trip)  # no estimate: assume the worst
+    trip = ca.logic_or(t_now >= th_m.t_trip,
+                        ca.logic_and(tripped > 0.5, t_now > th_m.t_reenable))
+    derate = ca.fmin(ca.fmax((th_m.t_trip - t_now) / (th_m.t_trip - th_m.t_derate), 0.0), 1.0)
+    headroom = (th_m.t_trip - t_now * decay) / (1.0 - decay) - th_m.t_amb
+    lookahead = ca.sqrt(ca.fmax(headroom, 0.0) * th_m.conductance / th_m.resistance)
+    cap = ca.if_else(trip, 0.0, ca.fmin(s.u_max * derate, lookahead))
+    uu = ca.fmin(u_c, cap)
+    uu = ca.fmax(uu, ca.fmin(s.u_min, cap))
+    uu = ca.if_else(fault > 0.5, 0.0, uu)
+    uu = ca.fmin(ca.fmax(uu, 0.0), s.u_max)
+    condition = ca.Function("pmpc_condition", [u_req, req_ok, up, t_est, t_ok, tripped, fault],
+                            [uu, ca.if_else(trip, 1.0, 0.0), cap], names,
+                            ["u", "trip", "cap"])
+
+    xs = ca.SX.sym("x", 2)
+    ths = ca.SX.sym("theta", 3)
+    hold = ca.Function("pmpc_hold", [xs, ths], [sym.hold(xs, ths)], ["x", "theta"], ["u_hold"])
+    return PmpcGraphs(candidates, gn_setup, qp_init, qp_iter, trial, condition, hold,
+                      n, k, -(-(3 * n + 10) // QP_PER_CALL))
+
+
+def core_source(functions: list[ca.Function], precision: str = "double", *,
+                casadi_int: str = "int") -> str:
+    """CasADi's C of ``functions`` in one file ``pmpc_core.c`` (shared dependencies once).
+
+    Parameters
+    ----------
+    functions : list of casadi.Function
+    precision : {"double", "float"}
+        ``casadi_real``.
+    casadi_int : str
+        ``casadi_int`` (``"int"`` for the generated C unit; ``""``: CasADi's default, for a
+        library loaded with ``casadi.external``).
+
+    Returns
+    -------
+    str
+        The source.
+    """
+    opts: dict[str, Any] = {"with_header": False, "casadi_real": precision, "verbose": False,
+                            "indent": 2}
+    if casadi_int:
+        opts["casadi_int"] = casadi_int
+    cg = ca.CodeGenerator("pmpc_core.c", opts)
+    for f in functions:
+        cg.add(f)
+    with tempfile.TemporaryDirectory(prefix="smampc_pmpc_cg_") as tmp:
+        cg.generate(tmp + os.sep)
+        return (Path(tmp) / "pmpc_core.c").read_text()
+
+
+def compiled_functions(functions: list[ca.Function]) -> list[ca.Function]:
+    """``functions`` compiled into one shared library (the C of :func:`core_source`, as the
+    generated controller has it) and loaded with ``casadi.external``; ``functions``
+    unchanged when no compiler is found or compiling fails (the same numbers: the C
+    evaluates the same operations in the same order).
+
+    Parameters
+    ----------
+    functions : list of casadi.Function
+
+    Returns
+    -------
+    list of casadi.Function
+    """
+    cc = _compiler()
+    if cc is None:
+        return functions
+    tmp = tempfile.mkdtemp(prefix="smampc_pmpc_lib_")
+    try:
+        src = Path(tmp) / "pmpc_core.c"
+        src.write_text(core_source(functions, "double", casadi_int=""))
+        lib = Path(tmp) / "pmpc_core.so"
+        subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(lib), str(src), "-lm"],
+                       check=True, capture_output=True, timeout=900)
+        return [ca.external(f.name(), str(lib)) for f in functions]
+    except (OSError, subprocess.SubprocessError, RuntimeError):
+        return functions
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
