@@ -131,6 +131,12 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
+    if getattr(args, "controller", "adaptive") == "pmpc":
+        from smampc.codegen.pmpc_c import pmpc_codegen_main
+
+        return int(pmpc_codegen_main(args.out, precision=args.precision,
+                                     horizon=args.horizon, embedded=args.embedded,
+                                     theta=args.theta, hold_current=args.hold_current))
     from smampc.codegen import codegen_main
 
     return int(codegen_main(args.out, constrained=args.constrained, precision=args.precision,
@@ -323,9 +329,24 @@ def build_parser() -> argparse.ArgumentParser:
                         "its warm start re-simulates better")
     p.set_defaults(func=_cmd_bound)
 
-    p = add("codegen", "generate the adaptive controller's step as a malloc-free C library")
+    p = add("codegen", "generate the adaptive controller's step (or, with --controller pmpc, "
+                       "the physics-model MPC) as a malloc-free C library")
     p.add_argument("--out", required=True, default=argparse.SUPPRESS,
                    help="output directory for the C sources (required)")
+    p.add_argument("--controller", choices=("adaptive", "pmpc"), default="adaptive",
+                   help="adaptive: the adaptive GPC (default); pmpc: the physics-model MPC "
+                        "(estimator, Gauss-Newton/QP loop and conditioning; double is "
+                        "bit-identical to PhysicsMpc.step)")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="pmpc: prediction horizon N (default 50, or 30 with --embedded)")
+    p.add_argument("--embedded", action="store_true",
+                   help="pmpc: the embedded tuning (smampc.codegen.pmpc_c.EMBEDDED_SETTINGS: "
+                        "N = 30, one Gauss-Newton start and iteration, six candidates)")
+    p.add_argument("--theta", type=float, nargs=3, default=(1.0, 0.0, 25.0),
+                   metavar=("H_SCALE", "SHIFT", "T_AMB"),
+                   help="pmpc: lot parameters of the predictor (a grey-box fit's)")
+    p.add_argument("--hold-current", type=float, default=0.0, metavar="A",
+                   help="pmpc: the current the wire is held at when the controller starts")
     p.add_argument("--constrained", action="store_true",
                    help="generate the current-limited (QP) variant")
     p.add_argument("--precision", choices=("double", "float"), default="double",

@@ -173,13 +173,18 @@ def _build_ekf_functions(sym: WireModel, s: EkfSettings) -> EkfFunctions:
     nm = sym.memory_size
     depth = sym.memory_depth
     th = ca.SX.sym("theta", 3)
-    # start
-    y = ca.SX.sym("y")
-    i0 = ca.SX.sym("i0")
-    xi = ca.fmin(ca.fmax(sym.xi_of_position(y, th), 0.0), 1.0)
-    t0 = sym.steady(xi, i0, th)
-    p0 = ca.SX([s.p0_temperature**2, 0.0, 0.0, s.p0_martensite**2])
-    start = ca.Function("ekf_start", [y, i0, th], [ca.vertcat(t0, xi), p0, th[2]],
+    # start: ξ from the reading
+    # T: the hold balance (WireModel.steady's 30 Newton steps, as a loop: short C)
+    ym = ca.MX.sym("y")
+    i0m = ca.MX.sym("i0")
+    thm = ca.MX.sym("theta", 3)
+    xim = ca.fmin(ca.fmax(sym.xi_of_position(ym, thm), 0.0), 1.0)
+    assert sym.hold_newton is not None
+    tm = sym.hold_newton.fold(30)(thm[2] + 20.0, ca.repmat(xim, 1, 30),
+                                  ca.repmat(i0m, 1, 30), ca.repmat(thm, 1, 30))
+    start = ca.Function("ekf_start", [ym, i0m, thm],
+                        [ca.vertcat(tm, xim), ca.DM([s.p0_temperature**2, 0.0, 0.0,
+                                                     s.p0_martensite**2]), thm[2]],
                         ["y", "i0", "theta"], ["x", "P0", "t_fallback"])
     # predict: P⁻ = A P Aᵀ + Q (on MX: the model's step_jac is called, not inlined, so the
     # generated C shares it with the rollouts)
@@ -208,6 +213,7 @@ def _build_ekf_functions(sym: WireModel, s: EkfSettings) -> EkfFunctions:
     # update: ν = y − h(x⁻), S = C P⁻ Cᵀ + R, K = P⁻ Cᵀ / S, Joseph form
     pos, c = sym.output(x, th)
     c = ca.reshape(c, 2, 1)
+    y = ca.SX.sym("y")
     nu = y - pos
     big_s = ca.mtimes(ca.mtimes(c.T, pm), c) + s.r
     k = ca.mtimes(pm, c) / big_s

@@ -180,6 +180,9 @@ class WireModel:
         Reversal points the memory keeps.
     reversal_heat_flow : float
         Dead zone of the memory's direction, W/m.
+    hold_newton : casadi.Function
+        ``(T, ξ, u, θ) → T − q/q'``: one Newton step of :attr:`steady` (which is 30 of
+        them from ``T_amb + 20``).
     compiled : bool
         Whether the per-sample functions are compiled (``compile_c`` and a compiler).
     """
@@ -203,6 +206,7 @@ class WireModel:
     memory_depth: int
     reversal_heat_flow: float = 0.0
     compiled: bool = False
+    hold_newton: ca.Function | None = None
 
     def symbolic(self) -> WireModel:
         """The same model with every function a CasADi graph (never a compiled library):
@@ -366,9 +370,12 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     qf = ca.Function("q", [t_s, xi_s, u, th],
                      [u * u * rprime - ph.loss_per_length(ops, p, t_s)])
     dqf = ca.Function("dq", [t_s, xi_s, u, th], [ca.jacobian(qf(t_s, xi_s, u, th), t_s)])
+    hold_newton = ca.Function("wire_hold_newton", [t_s, xi_s, u, th],
+                              [t_s - qf(t_s, xi_s, u, th) / dqf(t_s, xi_s, u, th)],
+                              ["T", "xi", "u", "theta"], ["T_next"])
     tt = th[2] + 20.0
     for _ in range(30):
-        tt = tt - qf(tt, xi_s, u, th) / dqf(tt, xi_s, u, th)
+        tt = hold_newton(tt, xi_s, u, th)
     steady = ca.Function("wire_steady", [xi_s, u, th], [tt], ["xi", "u", "theta"], ["T"])
     rp_x = (p["rho_a"] * (1.0 - x[1]) + p["rho_m"] * x[1]) / p["area"]
     loss_x = ph.loss_per_length(ops, p, x[0])
@@ -389,7 +396,7 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     return WireModel(step=step, advance=advance, period=period_x, step_jac=step_jac,
                      output=output, rollout=rollout, rollout_jac=rollout_jac,
                      rollout_sens=rollout_sens,
-                     steady=steady, hold=hold,
+                     steady=steady, hold=hold, hold_newton=hold_newton,
                      xi_of_position=xi_of_position,
                      horizon=int(horizon), dt=float(dt), n_substeps=int(n_substeps),
                      smoothing=float(smoothing), hysteresis=hysteresis,

@@ -14,6 +14,10 @@
 #include <math.h>
 #include <string.h>
 
+#if PMPC_FLOAT
+/* type-generic <math.h>: exp(x) of a float is expf (the FPU path), not a double call */
+#include <tgmath.h>
+#endif
 #define casadi_real pmpc_real
 #define casadi_int int
 #pragma GCC diagnostic push
