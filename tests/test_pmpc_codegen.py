@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -85,12 +84,12 @@ def _hostile(ctrl: PhysicsMpc, i0: float, rng: np.random.Generator) -> tuple[np.
             w[-1] = math.inf
         ys.append(y)
         ws.append(w)
-    us = [ctrl.step(y, w) for y, w in zip(ys, ws)]
+    us = [ctrl.step(y, w) for y, w in zip(ys, ws, strict=True)]
     return np.array(ys), np.array(ws), np.array(us)
 
 
 def _replay(exe, ys: np.ndarray, ws: np.ndarray) -> np.ndarray:
-    lines = [" ".join(repr(float(v)) for v in (y, *w)) for y, w in zip(ys, ws)]
+    lines = [" ".join(repr(float(v)) for v in (y, *w)) for y, w in zip(ys, ws, strict=True)]
     proc = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
                           text=True, check=True, timeout=120)
     assert proc.stdout.rstrip().endswith("# done"), proc.stdout[-500:] + proc.stderr
@@ -149,13 +148,14 @@ def test_c_equals_python_on_hostile_inputs_under_sanitizers(traces, c_build):
     for build in ("plain", "san"):
         uc = _replay(c_build[build].replay, ys, ws)
         diff = np.flatnonzero(uc != us)
-        assert diff.size == 0, f"{build}: differs from sample {diff[0]}: {uc[diff[0]]} {us[diff[0]]}"
+        assert diff.size == 0, (f"{build}: differs from sample {diff[0]}: "
+                                f"{uc[diff[0]]!r} vs {us[diff[0]]!r}")
     # the latched fault (samples 45–48 invalid) holds 0 A to the end
     assert np.all(us[47:] == 0.0)
 
 
 def test_commands_finite_and_in_range(traces):
-    for ys, ws, us in traces.values():
+    for _ys, _ws, us in traces.values():
         assert np.all(np.isfinite(us))
         assert np.all((us >= 0.0) & (us <= SMALL.u_max))
 
@@ -167,12 +167,15 @@ def test_generation_is_strict_c_and_malloc_free(c_build):
     assert "-Werror" in c_build["plain"].flags and "-pedantic" in c_build["plain"].flags
 
 
-def test_cli_codegen_pmpc(tmp_path):
+def test_cli_codegen_pmpc(tmp_path, capsys):
+    from smampc.cli import main
+
     out = tmp_path / "c"
-    proc = subprocess.run([sys.executable, "-m", "smampc", "codegen", "--controller", "pmpc",
-                           "--out", str(out), "--horizon", "12"],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
+    assert main(["codegen", "--controller", "pmpc", "--out", str(out), "--horizon", "12",
+                 "--hold-current", "0.3"]) == 0
+    assert "pmpc, N = 12" in capsys.readouterr().out
+    assert main(["codegen", "--controller", "pmpc", "--out", str(out), "--horizon", "1"]) == 2
+    assert "horizon" in capsys.readouterr().err
     for name in ("pmpc.c", "pmpc.h", "pmpc_core.c", "pmpc_config.h", "pmpc_replay.c"):
         assert (out / name).is_file()
     assert "#define PMPC_N 12" in (out / "pmpc_config.h").read_text()
@@ -184,7 +187,7 @@ def test_embedded_float_build_on_cortex_m4(tmp_path, held, traces):
     _, i0 = held
     s = PhysicsMpcSettings(**EMBEDDED_SETTINGS)
     generate_pmpc(tmp_path / "gen", s, theta=THETA, hold_current=i0, precision="float")
-    ys, ws, _ = traces["sine20"]
+    ys = traces["sine20"][0]
     n = s.horizon
     w = np.array([_sine20(k, n) for k in range(12)])
     cb = build_pmpc_cortex_m4(tmp_path / "gen", tmp_path / "arm", ys[:12], w)

@@ -206,37 +206,37 @@ def _build_ekf_functions(sym: WireModel, s: EkfSettings) -> EkfFunctions:
         [x_raw, m_next, a_v, x_next, ca.reshape(p_next, 4, 1), ca.reshape(p_infl, 4, 1)],
         ["x", "P", "m", "u", "theta"],
         ["x_raw", "m_next", "A", "x_next", "P_next", "P_inflated"])
-    x = ca.SX.sym("x", 2)
-    pv = ca.SX.sym("P", 4)
-    m = ca.SX.sym("m", nm)
-    pm = ca.reshape(pv, 2, 2)
+    xs = ca.SX.sym("x", 2)
+    pvs = ca.SX.sym("P", 4)
+    ms = ca.SX.sym("m", nm)
+    pms = ca.reshape(pvs, 2, 2)
     # update: ν = y − h(x⁻), S = C P⁻ Cᵀ + R, K = P⁻ Cᵀ / S, Joseph form
-    pos, c = sym.output(x, th)
+    pos, c = sym.output(xs, th)
     c = ca.reshape(c, 2, 1)
     y = ca.SX.sym("y")
     nu = y - pos
-    big_s = ca.mtimes(ca.mtimes(c.T, pm), c) + s.r
-    k = ca.mtimes(pm, c) / big_s
-    xk = x + k * nu
+    big_s = ca.mtimes(ca.mtimes(c.T, pms), c) + s.r
+    k = ca.mtimes(pms, c) / big_s
+    xk = xs + k * nu
     x_new = ca.vertcat(xk[0], ca.fmin(ca.fmax(xk[1], 0.0), 1.0))
-    dx = x_new - x
+    dx = x_new - xs
     # the stored reversal points move with the correction: the correction re-anchors the
     # state, and the memory's points move with it so the loops keep the shape the model gave
     # them — the differences between the present state and each stored point (which set a
     # new branch's scale and where a loop closes) contain the model's own motion only, not
     # the measurement noise the corrections carry (left uncorrected, two reversals a few
     # corrections apart give a branch scale that is the ratio of two noises)
-    m_list = [m[i] for i in range(nm)]
+    m_list = [ms[i] for i in range(nm)]
     for i in range(depth):
         j = 2 + 4 * i
-        on = i < m[1]
-        m_list[j] = ca.if_else(on, m[j] + dx[0], m[j])
-        m_list[j + 1] = ca.if_else(on, m[j + 1] + dx[0], m[j + 1])
-        m_list[j + 2] = ca.if_else(on, m[j + 2] + dx[1], m[j + 2])
+        on = i < ms[1]
+        m_list[j] = ca.if_else(on, ms[j] + dx[0], ms[j])
+        m_list[j + 1] = ca.if_else(on, ms[j + 1] + dx[0], ms[j + 1])
+        m_list[j + 2] = ca.if_else(on, ms[j + 2] + dx[1], ms[j + 2])
     ikc = ca.SX.eye(2) - ca.mtimes(k, c.T)
-    p_new = ca.mtimes(ca.mtimes(ikc, pm), ikc.T) + s.r * ca.mtimes(k, k.T)
+    p_new = ca.mtimes(ca.mtimes(ikc, pms), ikc.T) + s.r * ca.mtimes(k, k.T)
     update = ca.Function(
-        "ekf_update", [x, pv, m, y, th],
+        "ekf_update", [xs, pvs, ms, y, th],
         [pos, nu, big_s, ca.fabs(nu) > s.gate, x_new, ca.vertcat(*m_list),
          ca.reshape(p_new, 4, 1), nu * nu / big_s],
         ["x", "P", "m", "y", "theta"],

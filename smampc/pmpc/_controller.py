@@ -23,15 +23,17 @@ the loop close at its reversal point. Each sample:
            + w_c Σ_{j=1..N} max(0, T(t+j) − T_ceil)²,    u_min ≤ u ≤ u_max
 
    by Gauss–Newton: each iteration linearises the N-step rollout (the stage Jacobians
-   ``∂F/∂x``, ``∂F/∂u`` and ``∂pos/∂x`` in one call, the N × N sensitivity by forward
-   recursion), solves the box-constrained least-squares step with the dense active-set QP
-   (:func:`smampc.pmpc._boxqp.box_qp`) and backtracks (α = 1, ½, ¼); a fixed iteration
-   cap. The cost is flat inside the wire's dead band (a small current change moves nothing
-   for seconds), so Gauss–Newton from "hold" finds no gradient: every sample also evaluates
-   **candidate plans** — the shifted previous plan, the previous current, the current that
-   holds the present estimate, and "0 A (or u_max) for m samples, then hold" for
-   ``m ∈ candidate_lengths`` — in one batched rollout, and runs Gauss–Newton from the
-   ``n_starts`` cheapest (a candidate must beat the shifted plan by ``candidate_margin``);
+   ``∂F/∂x``, ``∂F/∂u`` and ``∂pos/∂x``, the N × N sensitivity by forward recursion) into
+   the normal equations ``H = JᵀJ``, ``g = Jᵀr``, solves the box-constrained least-squares
+   step by the primal active-set method of :func:`smampc.pmpc.box_qp` (each iteration one
+   LDLᵀ solve of the masked free block), with Levenberg–Marquardt damping on failure, and
+   backtracks (α = 1, ½, ¼, 0.1); a fixed iteration cap. The cost is flat inside the wire's
+   dead band (a small current change moves nothing for seconds), so Gauss–Newton from
+   "hold" finds no gradient: every sample also evaluates **candidate plans** — the shifted
+   previous plan, the previous current, the current that holds the present estimate, and
+   "0 A (or u_max) for m samples, then hold" for ``m ∈ candidate_lengths`` — in one batched
+   rollout, and runs Gauss–Newton from the ``n_starts`` cheapest (a candidate must beat the
+   shifted plan by ``candidate_margin``);
 4. **condition** the first move as :class:`smampc.adaptive.AdaptiveGpc` does: slew limit,
    clamp, thermal protection (linear derating, look-ahead cap over ``thermal_hold``, trip
    with enforced cool-down; :class:`smampc.safety.ThermalModel`'s rules) — fed by the
@@ -39,6 +41,12 @@ the loop close at its reversal point. Each sample:
 
 The command is always finite and inside ``[u_min, u_max]`` (0 A on a latched fault or a
 thermal trip).
+
+Every floating-point operation of the step is inside a CasADi Function
+(:mod:`smampc.pmpc._graphs`, :func:`smampc.estimation.ekf_functions`); the step around them
+only compares and copies. The generated C (``smampc codegen --controller pmpc``,
+:mod:`smampc.codegen.pmpc_c`) calls the same Functions' C, so its command equals this
+step's to the bit in double.
 """
 
 from __future__ import annotations
@@ -529,8 +537,10 @@ def _fast_graphs_for(model: WireModel,
         assert s.ekf is not None
         e = ekf_functions(model, s.ekf)
         fns = compiled_functions([e.start, e.predict, e.update, e.nis_mean, *g.functions()])
-        _FAST[key] = (PmpcGraphs(*fns[4:], g.n, g.n_candidates, g.qp_cap),
-                      EkfFunctions(*fns[:4]))
+        c = fns[4:]
+        _FAST[key] = (PmpcGraphs(c[0], c[1], c[2], c[3], c[4], c[5], c[6], g.n,
+                                 g.n_candidates, g.qp_cap),
+                      EkfFunctions(fns[0], fns[1], fns[2], fns[3]))
     return _FAST[key]
 
 

@@ -15,8 +15,21 @@
 #include <string.h>
 
 #if PMPC_FLOAT
-/* type-generic <math.h>: exp(x) of a float is expf (the FPU path), not a double call */
-#include <tgmath.h>
+/* the float functions of <math.h> for the generated core (exp(x) of a float would be a
+ * double call: software floating point on a single-precision FPU) */
+#define exp(x) expf(x)
+#define log(x) logf(x)
+#define sqrt(x) sqrtf(x)
+#define tanh(x) tanhf(x)
+#define pow(x, y) powf(x, y)
+#define fabs(x) fabsf(x)
+#define fmin(x, y) fminf(x, y)
+#define fmax(x, y) fmaxf(x, y)
+#define floor(x) floorf(x)
+#define ceil(x) ceilf(x)
+#define sin(x) sinf(x)
+#define cos(x) cosf(x)
+#define erf(x) erff(x)
 #endif
 #define casadi_real pmpc_real
 #define casadi_int int
