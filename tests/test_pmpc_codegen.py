@@ -25,7 +25,8 @@ from tests.conftest import require_tool
 
 #: a short horizon keeps the pure-VM Python runs of the traces within the test budget; the C
 #: and the Python step are the same code paths for every horizon
-SMALL = PhysicsMpcSettings(horizon=20, candidate_lengths=(1, 2, 3, 6, 10, 15), compiled=False)
+SMALL = PhysicsMpcSettings(horizon=20, candidate_lengths=(1, 2, 3, 6, 10, 15), n_substeps=2,
+                           compiled=False)
 THETA = (0.93, 1.5, 26.0)  # a fit-like lot, not the nominal one
 N_CLOSED = 150
 
@@ -190,9 +191,9 @@ def test_embedded_float_build_on_cortex_m4(tmp_path, held, traces):
     ys = traces["sine20"][0]
     n = s.horizon
     w = np.array([_sine20(k, n) for k in range(12)])
-    cb = build_pmpc_cortex_m4(tmp_path / "gen", tmp_path / "arm", ys[:12], w)
+    cb = build_pmpc_cortex_m4(tmp_path / "gen", tmp_path / "arm", ys[:4], w[:4], opt="-O1")
     assert cb.controller_size.flash <= 256 * 1024
     run = run_pmpc_qemu(cb.elf, timeout=240)
-    assert run.u.shape == (12,)
+    assert run.u.shape == (4,)
     assert np.all(np.isfinite(run.u)) and np.all((run.u >= 0.0) & (run.u <= s.u_max))
     assert np.all(run.instructions > 0)

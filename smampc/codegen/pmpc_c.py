@@ -36,7 +36,7 @@ from smampc.codegen._build import STRICT_FLAGS, find_compiler
 from smampc.codegen._build import _run as _run_host
 from smampc.codegen._generate import templates_dir
 from smampc.estimation import EkfSettings, ekf_functions, lot_vector, wire_model
-from smampc.pmpc._graphs import ALPHAS, DAMPINGS, PmpcGraphs, core_source, pmpc_graphs
+from smampc.pmpc._graphs import ALPHAS, PmpcGraphs, core_source, pmpc_graphs
 
 __all__ = [
     "EMBEDDED_SETTINGS",
@@ -55,10 +55,13 @@ __all__ = [
 #: 0 A needs), one Gauss–Newton start with one iteration, and six "0 A / u_max for m
 #: samples" candidates (m ∈ {2, 6, 15}) instead of eighteen; everything else as the default.
 EMBEDDED_SETTINGS: dict[str, Any] = {
-    "horizon": 30,
+    "horizon": 40,
+    "n_substeps": 2,
     "n_starts": 1,
     "gn_iterations": 1,
-    "candidate_lengths": (2, 6, 15),
+    "candidate_lengths": (2, 6, 15, 30),
+    "qp_iterations": 4,
+    "dampings": (1e-3,),
 }
 
 _FILES = ("pmpc.c", "pmpc.h", "pmpc_replay.c")
@@ -78,8 +81,9 @@ def pmpc_functions(settings: Any) -> tuple[PmpcGraphs, Any]:
     ekf : EkfFunctions
     """
     s = settings
-    model = wire_model(s.horizon, dt=s.dt, compile_c=False, hysteresis=s.hysteresis,
-                       memory_depth=s.memory_depth, reversal_heat_flow=s.reversal_heat_flow)
+    model = wire_model(s.horizon, dt=s.dt, n_substeps=s.n_substeps, compile_c=False,
+                       hysteresis=s.hysteresis, memory_depth=s.memory_depth,
+                       reversal_heat_flow=s.reversal_heat_flow)
     ekf_s = s.ekf if s.ekf is not None else EkfSettings()
     return pmpc_graphs(model, s), ekf_functions(model, ekf_s)
 
@@ -100,7 +104,8 @@ def _config_header(s: Any, graphs: PmpcGraphs, ekf: Any, theta: np.ndarray,
                    hold_current: float, precision: str, fns: list[ca.Function]) -> str:
     nm = int(ekf.predict.size1_in(2))
     ekf_s = s.ekf if s.ekf is not None else EkfSettings()
-    empty = np.asarray(wire_model(s.horizon, dt=s.dt, compile_c=False,
+    empty = np.asarray(wire_model(s.horizon, dt=s.dt, n_substeps=s.n_substeps,
+                                  compile_c=False,
                                   hysteresis=s.hysteresis, memory_depth=s.memory_depth,
                                   reversal_heat_flow=s.reversal_heat_flow).empty_memory())
     n = graphs.n
@@ -120,8 +125,8 @@ def _config_header(s: Any, graphs: PmpcGraphs, ekf: Any, theta: np.ndarray,
         f"#define PMPC_NM {nm}", f"#define PMPC_W {ekf_s.window}",
         f"#define PMPC_QP_CAP {graphs.qp_cap}", f"#define PMPC_N_STARTS {s.n_starts}",
         f"#define PMPC_GN_ITERATIONS {s.gn_iterations}",
-        f"#define PMPC_NDAMP {len(DAMPINGS)}",
-        "#define PMPC_DAMPINGS {" + ", ".join(_lit(v) for v in DAMPINGS) + "}",
+        f"#define PMPC_NDAMP {len(s.dampings)}",
+        "#define PMPC_DAMPINGS {" + ", ".join(_lit(v) for v in s.dampings) + "}",
         "#define PMPC_THETA {" + ", ".join(_lit(v) for v in theta) + "}",
         "#define PMPC_EMPTY_MEMORY {" + ", ".join(_lit(v) for v in empty) + "}",
         f"#define PMPC_HOLD_CURRENT {_lit(hold_current)}",

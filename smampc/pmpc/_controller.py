@@ -139,6 +139,15 @@ class PhysicsMpcSettings:
         estimate error at the hold balance, ≈ 4 mA) keeps the estimate's jitter about the
         hold balance from storing spurious reversals; measured on three runs only, not yet
         the default.
+    n_substeps : int
+        RK4 steps per sample of the predictor and the EKF (1 … 20; 5 × 20 ms by default).
+    qp_iterations : int or None
+        Cap of the active-set iterations of each QP (None: ``3 N + 10``); every iterate is
+        feasible, so a capped QP still returns a usable step (rounded up to a multiple of
+        :data:`smampc.pmpc._graphs.QP_PER_CALL`).
+    dampings : tuple of float
+        Levenberg–Marquardt dampings tried in turn until a Gauss–Newton step lowers the cost
+        (default ``(1e-9, 1e-3, 1e-1)``).
     """
 
     horizon: int = 50
@@ -163,6 +172,9 @@ class PhysicsMpcSettings:
     hysteresis: str = "memory"
     memory_depth: int = 8
     reversal_heat_flow: float = 0.0
+    n_substeps: int = 5
+    qp_iterations: int | None = None
+    dampings: tuple[float, ...] = DAMPINGS
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -191,6 +203,13 @@ class PhysicsMpcSettings:
         put("memory_depth", check_int("memory_depth", self.memory_depth, 2, 64))
         put("reversal_heat_flow", check_range("reversal_heat_flow", self.reversal_heat_flow,
                                               0.0, 10.0))
+        put("n_substeps", check_int("n_substeps", self.n_substeps, 1, 20))
+        if self.qp_iterations is not None:
+            put("qp_iterations", check_int("qp_iterations", self.qp_iterations, 1, 10_000))
+        damp = tuple(float(check_range("dampings", v, 0.0, 1e6)) for v in self.dampings)
+        if not damp:
+            raise ValueError("dampings=() must hold at least one value in [0, 1e6]")
+        put("dampings", damp)
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
@@ -236,7 +255,8 @@ class PhysicsMpc:
         use_c = compiler_available() if s.compiled is None else bool(s.compiled)
         # the model's own functions are composed into the controller's graphs, never called
         # on their own: the graphs (and the filter's) are what is compiled
-        self.model: WireModel = wire_model(s.horizon, dt=s.dt, compile_c=False,
+        self.model: WireModel = wire_model(s.horizon, dt=s.dt, n_substeps=s.n_substeps,
+                                           compile_c=False,
                                            hysteresis=s.hysteresis,
                                            memory_depth=s.memory_depth,
                                            reversal_heat_flow=s.reversal_heat_flow)
@@ -476,7 +496,7 @@ class PhysicsMpc:
             # Levenberg–Marquardt damping on failure: the dead band and the branch switch
             # make the linearisation poor far from the current plan
             improved = False
-            for damping in DAMPINGS:
+            for damping in s.dampings:
                 hd, lo, hi, d, act, scale = fn.qp_init(h, g, u, damping)
                 for _ in range(cap):
                     d, act, done = fn.qp_iter(hd, g, lo, hi, d, act, scale)

@@ -83,8 +83,8 @@ class PmpcGraphs:
     n_candidates : int
         K.
     qp_cap : int
-        Calls of ``qp_iter`` at most (``⌈(3 N + 10) / QP_PER_CALL⌉``, each
-        :data:`QP_PER_CALL` iterations).
+        Calls of ``qp_iter`` at most (``⌈(3 N + 10) / QP_PER_CALL⌉``, or the settings'
+        ``qp_iterations`` in place of ``3 N + 10``; each :data:`QP_PER_CALL` iterations).
     """
 
     candidates: ca.Function
@@ -211,6 +211,7 @@ def pmpc_graphs(model: WireModel, settings: Any, theta_free: bool = True) -> Pmp
     na = len(ALPHAS)
     nm = sym.memory_size
     rho, wc = s.move_weight, s.ceiling_weight
+    cap_iterations = 3 * n + 10 if s.qp_iterations is None else int(s.qp_iterations)
     rollout_k = sym.rollout.map(k)
     rollout_a = sym.rollout.map(na)
 
@@ -330,7 +331,7 @@ def pmpc_graphs(model: WireModel, settings: Any, theta_free: bool = True) -> Pmp
     ths = ca.SX.sym("theta", 3)
     hold = ca.Function("pmpc_hold", [xs, ths], [sym.hold(xs, ths)], ["x", "theta"], ["u_hold"])
     return PmpcGraphs(candidates, gn_setup, qp_init, qp_iter, trial, condition, hold,
-                      n, k, -(-(3 * n + 10) // QP_PER_CALL))
+                      n, k, -(-cap_iterations // QP_PER_CALL))
 
 
 def core_source(functions: list[ca.Function], precision: str = "double", *,
