@@ -134,6 +134,11 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     if getattr(args, "controller", "adaptive") == "pmpc":
         from smampc.codegen.pmpc_c import pmpc_codegen_main
 
+        if args.constrained or getattr(args, "config", None) is not None:
+            print("smampc codegen: --constrained and --config are options of the adaptive "
+                  "controller, not of --controller pmpc", file=sys.stderr)
+            return 2
+
         return int(pmpc_codegen_main(args.out, precision=args.precision,
                                      horizon=args.horizon, embedded=args.embedded,
                                      theta=args.theta, hold_current=args.hold_current))
@@ -338,10 +343,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(estimator, Gauss-Newton/QP loop and conditioning; double is "
                         "bit-identical to PhysicsMpc.step)")
     p.add_argument("--horizon", type=int, default=None,
-                   help="pmpc: prediction horizon N (default 50, or 30 with --embedded)")
+                   help="pmpc: prediction horizon N (default 50, or 40 with --embedded)")
     p.add_argument("--embedded", action="store_true",
-                   help="pmpc: the embedded tuning (smampc.codegen.pmpc_c.EMBEDDED_SETTINGS: "
-                        "N = 30, one Gauss-Newton start and iteration, six candidates)")
+                   help="pmpc: the Cortex-M4F tuning (smampc.codegen.pmpc_c."
+                        "EMBEDDED_SETTINGS: N = 40, 2 RK4 steps per sample, one "
+                        "Gauss-Newton start and iteration, one damping, 4 QP iterations, "
+                        "eight 0 A / I_max candidates)")
     p.add_argument("--theta", type=float, nargs=3, default=(1.0, 0.0, 25.0),
                    metavar=("H_SCALE", "SHIFT", "T_AMB"),
                    help="pmpc: lot parameters of the predictor (a grey-box fit's)")

@@ -16,9 +16,10 @@
 ``pmpc_replay.c``
     A trace replay (``y w0 … wN`` per line on stdin → the command, ``%.17g``).
 
-Supported tunings: any :class:`~smampc.pmpc.PhysicsMpcSettings` (the horizon sets the C's
-size: its arrays are O(N²), the QP O(N³) per iteration). :data:`EMBEDDED_SETTINGS` is the
-tuning for a Cortex-M4F (see there).
+Supported tunings: any :class:`~smampc.pmpc.PhysicsMpcSettings` (no move blocking is
+needed: the horizon sets the arrays, O(N²) of RAM in ``pmpc_state``, and the QP's work,
+O(N³) per iteration, not the code size — the rollouts are loops). :data:`EMBEDDED_SETTINGS`
+is the tuning for a Cortex-M4F (see there).
 """
 
 from __future__ import annotations
@@ -51,9 +52,19 @@ __all__ = [
     "run_pmpc_qemu",
 ]
 
-#: The embedded tuning: horizon 30 samples (3 s: just the ≈ 3 s of passive cooling a cut to
-#: 0 A needs), one Gauss–Newton start with one iteration, and six "0 A / u_max for m
-#: samples" candidates (m ∈ {2, 6, 15}) instead of eighteen; everything else as the default.
+#: The embedded (Cortex-M4F) tuning: horizon 40 samples (4 s, longer than the ≈ 3 s of
+#: passive cooling a cut to 0 A needs), 2 RK4 steps per sample in the predictor and the EKF
+#: (50 ms; the default 5), one Gauss–Newton start with one iteration and one damping (1e-3),
+#: at most 4 active-set iterations per QP (one call of ``qp_iter``), and eight "0 A / I_max
+#: for m samples" candidates (m ∈ {2, 6, 15, 30}; the default eighteen). Measured (float
+#: build, ``arm-none-eabi-gcc -O2``, QEMU mps2-an386 with ``-icount shift=0``, a 60-sample
+#: closed-loop sine20 trace): 7.58 M instructions per step median, 7.60 M max (the budget:
+#: 8.4 M cycles = half of 0.1 s at 168 MHz; instructions, not cycles), ``pmpc.o`` 177,849 B
+#: of flash, ``pmpc_state`` 125,216 B of RAM. The same tuning in double (software floating
+#: point on the M4F) was measured at N = 30 only: ≈ 20× the instructions of float (227 M vs
+#: 11.1 M per step) and 354 kB of flash. Tracking against the default tuning (seed 0, quick
+#: suite, RMSE mm, embedded / default): pulse 0.236 / 0.125, step 0.0101 / 0.0354, sine20
+#: 0.171 / 0.0527, sine80 0.0068 / 0.0083.
 EMBEDDED_SETTINGS: dict[str, Any] = {
     "horizon": 40,
     "n_substeps": 2,

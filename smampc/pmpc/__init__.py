@@ -6,7 +6,8 @@ PhysicsMpc, PhysicsMpcSettings
     The controller (``reset()``, ``step(y, w_future) -> u``, ``horizon``, ``info``) and its
     frozen, validated settings.
 box_qp, BoxQpResult
-    The dense box-constrained QP (primal active set) of each Gauss–Newton step.
+    The dense box-constrained QP (primal active set) in numpy: the reference of the
+    method each Gauss–Newton step runs as CasADi Functions (``smampc.pmpc._graphs``).
 """
 
 from __future__ import annotations
