@@ -140,7 +140,8 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
             return 2
 
         return int(pmpc_codegen_main(args.out, precision=args.precision,
-                                     horizon=args.horizon, embedded=args.embedded,
+                                     horizon=getattr(args, "horizon", None),
+                                     embedded=args.embedded,
                                      theta=args.theta, hold_current=args.hold_current))
     from smampc.codegen import codegen_main
 
@@ -342,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="adaptive: the adaptive GPC (default); pmpc: the physics-model MPC "
                         "(estimator, Gauss-Newton/QP loop and conditioning; double is "
                         "bit-identical to PhysicsMpc.step)")
-    p.add_argument("--horizon", type=int, default=None,
+    p.add_argument("--horizon", type=int, default=argparse.SUPPRESS,
                    help="pmpc: prediction horizon N (default 50, or 40 with --embedded)")
     p.add_argument("--embedded", action="store_true",
                    help="pmpc: the Cortex-M4F tuning (smampc.codegen.pmpc_c."
