@@ -12,7 +12,8 @@ from pathlib import Path
 import casadi as ca
 import pytest
 
-from smampc.estimation._model import _run_compiler, compiled, compiler_available
+from smampc._lib.cache import run_compiler
+from smampc.estimation._model import compiled, compiler_available
 
 
 def _function() -> ca.Function:
@@ -59,7 +60,7 @@ def test_a_timed_out_compile_leaves_no_process_behind(tmp_path):
     script = f"sleep 60 & echo $! > {pid_file}; wait"
     t0 = time.monotonic()
     with pytest.raises(subprocess.TimeoutExpired):
-        _run_compiler(["sh", "-c", script], timeout=1.0)
+        run_compiler(["sh", "-c", script], timeout=1.0)
     assert time.monotonic() - t0 < 30
     child = int(pid_file.read_text())
     for _ in range(50):  # the kill is asynchronous: give the kernel a moment
@@ -81,5 +82,5 @@ def test_a_timed_out_compile_leaves_no_process_behind(tmp_path):
 
 def test_a_failing_compile_raises_with_its_output():
     with pytest.raises(subprocess.CalledProcessError) as info:
-        _run_compiler(["sh", "-c", "echo broken >&2; exit 3"], timeout=30.0)
+        run_compiler(["sh", "-c", "echo broken >&2; exit 3"], timeout=30.0)
     assert info.value.returncode == 3 and b"broken" in info.value.stderr

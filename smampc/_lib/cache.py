@@ -1,13 +1,19 @@
-"""The user's cache directory for compiled code, and the compiler's identity in a cache key."""
+"""Compiled code kept in the user's cache: the directory, the compiler and its identity, a
+shared library built once per source (and a compiler timeout that leaves no process)."""
 
 from __future__ import annotations
 
+import hashlib
 import os
+import shutil
+import signal
 import subprocess
 import sys
+import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["compiler_id", "user_cache_dir"]
+__all__ = ["compiler_id", "find_c_compiler", "run_compiler", "shared_library", "user_cache_dir"]
 
 
 def user_cache_dir() -> Path:
@@ -57,3 +63,115 @@ def compiler_id(cc: str) -> str:
             out = ""
         _COMPILER_ID[cc] = cc + "|" + (out.splitlines()[0] if out else "")
     return _COMPILER_ID[cc]
+
+
+def find_c_compiler() -> str | None:
+    """The system C compiler: ``$CC``, else the first of ``cc``, ``gcc``, ``clang`` on the path.
+
+    Returns
+    -------
+    str or None
+        Its name, or None when there is none.
+    """
+    for name in (os.environ.get("CC", ""), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def run_compiler(cmd: Sequence[str], *, timeout: float) -> None:
+    """Run a compiler command in its own process group; on a timeout kill the whole group.
+
+    ``subprocess.run(timeout=…)`` kills only the driver (``cc``), which leaves its ``cc1``
+    running as an orphan — on a generated file too large to compile in time, one that keeps a
+    core and gigabytes of memory for as long as it takes.
+
+    Parameters
+    ----------
+    cmd : sequence of str
+        The command.
+    timeout : float
+        s.
+
+    Raises
+    ------
+    subprocess.CalledProcessError
+        The compiler failed.
+    subprocess.TimeoutExpired
+        It did not finish within ``timeout`` s (the group has been killed).
+    """
+    proc = subprocess.Popen(list(cmd), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.communicate()
+        raise
+    if proc.returncode != 0:
+        raise subprocess.CalledProcessError(proc.returncode, list(cmd), out, err)
+
+
+def shared_library(source: str, *, stem: str, subdir: str, flags: Sequence[str] = ("-O1",),
+                   libs: Sequence[str] = (), timeout: float = 300.0,
+                   rebuild: bool = False) -> Path | None:
+    """``source`` (C) compiled into a shared library kept in the cache, or None.
+
+    The library is ``user_cache_dir()/subdir/stem-KEY.so`` with KEY the SHA-256 of the
+    source, the flags, the compiler's version line and the platform; it is compiled in a
+    temporary directory (:func:`run_compiler`) and moved into place atomically, so concurrent
+    processes see no file or a whole one. A later call with the same source loads it instead
+    of compiling again. Without a writable cache the library stays in a temporary directory
+    (the caller loads it at once; it stays mapped after the directory is removed).
+
+    Parameters
+    ----------
+    source : str
+        The C source.
+    stem : str
+        File-name stem.
+    subdir : str
+        The cache's subdirectory.
+    flags, libs : sequence of str
+        Compiler flags, and libraries to link (e.g. ``-lm``).
+    timeout : float
+        s, for the compiler.
+    rebuild : bool
+        Compile even if the cached file exists (it was found damaged).
+
+    Returns
+    -------
+    Path or None
+        The library, or None without a compiler or when compiling failed or timed out.
+    """
+    cc = find_c_compiler()
+    if cc is None:
+        return None
+    parts = (source, " ".join(flags), " ".join(libs), compiler_id(cc), sys.platform)
+    key = hashlib.sha256("\0".join(parts).encode()).hexdigest()
+    cache = user_cache_dir() / subdir
+    cached = cache / f"{stem}-{key[:32]}.so"
+    if cached.is_file() and not rebuild:
+        return cached
+    tmp = tempfile.mkdtemp(prefix="smampc_cc_")
+    try:
+        src = Path(tmp) / f"{stem}.c"
+        src.write_text(source)
+        lib = Path(tmp) / f"{stem}.so"
+        run_compiler([cc, *flags, "-shared", "-fPIC", "-o", str(lib), str(src), *libs],
+                     timeout=timeout)
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            os.replace(lib, cached)  # atomic: another process sees no file or this one
+            return cached
+        except OSError:
+            keep = Path(tempfile.mkdtemp(prefix="smampc_lib_")) / lib.name
+            os.replace(lib, keep)
+            return keep
+    except (OSError, subprocess.SubprocessError):
+        return None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -36,21 +36,17 @@ is present and keeps the CasADi virtual machine otherwise.
 from __future__ import annotations
 
 import functools
-import hashlib
 import os
-import shutil
-import signal
-import subprocess
-import sys
 import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._lib.cache import compiler_id, user_cache_dir
+from smampc._lib.cache import find_c_compiler, shared_library
 from smampc.plant import SmaParameters
 from smampc.plant import physics as ph
 
@@ -182,6 +178,13 @@ class WireModel:
     hysteresis : {"memory", "duhem"}
     memory_depth : int
         Reversal points the memory keeps.
+    reversal_heat_flow : float
+        Dead zone of the memory's direction, W/m.
+    hold_newton : casadi.Function
+        ``(T, ξ, u, θ) → T − q/q'``: one Newton step of :attr:`steady` (which is 30 of
+        them from ``T_amb + 20``).
+    compiled : bool
+        Whether the per-sample functions are compiled (``compile_c`` and a compiler).
     """
 
     step: ca.Function
@@ -201,6 +204,25 @@ class WireModel:
     smoothing: float
     hysteresis: str
     memory_depth: int
+    reversal_heat_flow: float = 0.0
+    compiled: bool = False
+    hold_newton: ca.Function | None = None
+
+    def symbolic(self) -> WireModel:
+        """The same model with every function a CasADi graph (never a compiled library):
+        the one to compose into larger graphs and to generate C from.
+
+        Returns
+        -------
+        WireModel
+            :func:`wire_model` with the same arguments and ``compile_c=False``.
+        """
+        if not self.compiled:
+            return self
+        return wire_model(self.horizon, dt=self.dt, n_substeps=self.n_substeps,
+                          smoothing=self.smoothing, compile_c=False,
+                          hysteresis=self.hysteresis, memory_depth=self.memory_depth,
+                          reversal_heat_flow=self.reversal_heat_flow)
 
     @property
     def memory_size(self) -> int:
@@ -348,9 +370,12 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     qf = ca.Function("q", [t_s, xi_s, u, th],
                      [u * u * rprime - ph.loss_per_length(ops, p, t_s)])
     dqf = ca.Function("dq", [t_s, xi_s, u, th], [ca.jacobian(qf(t_s, xi_s, u, th), t_s)])
+    hold_newton = ca.Function("wire_hold_newton", [t_s, xi_s, u, th],
+                              [t_s - qf(t_s, xi_s, u, th) / dqf(t_s, xi_s, u, th)],
+                              ["T", "xi", "u", "theta"], ["T_next"])
     tt = th[2] + 20.0
     for _ in range(30):
-        tt = tt - qf(tt, xi_s, u, th) / dqf(tt, xi_s, u, th)
+        tt = hold_newton(tt, xi_s, u, th)
     steady = ca.Function("wire_steady", [xi_s, u, th], [tt], ["xi", "u", "theta"], ["T"])
     rp_x = (p["rho_a"] * (1.0 - x[1]) + p["rho_m"] * x[1]) / p["area"]
     loss_x = ph.loss_per_length(ops, p, x[0])
@@ -361,19 +386,21 @@ def wire_model(horizon: int = 50, *, dt: float = 0.1, n_substeps: int = 5,
     p1 = _position_mm(p, 1.0)
     xi_of_position = ca.Function("wire_xi", [pos_s, th], [(pos_s - p1) / (p0 - p1)],
                                  ["pos", "theta"], ["xi"])
-    if compile_c:
+    is_compiled = False
+    if compile_c and compiler_available():
         step_jac = compiled(step_jac)
         rollout = compiled(rollout)
         rollout_jac = compiled(rollout_jac)
         rollout_sens = compiled(rollout_sens)
+        is_compiled = True
     return WireModel(step=step, advance=advance, period=period_x, step_jac=step_jac,
                      output=output, rollout=rollout, rollout_jac=rollout_jac,
                      rollout_sens=rollout_sens,
-                     steady=steady, hold=hold,
+                     steady=steady, hold=hold, hold_newton=hold_newton,
                      xi_of_position=xi_of_position,
                      horizon=int(horizon), dt=float(dt), n_substeps=int(n_substeps),
                      smoothing=float(smoothing), hysteresis=hysteresis,
-                     memory_depth=depth)
+                     memory_depth=depth, reversal_heat_flow=q_tol, compiled=is_compiled)
 
 
 def compiler_available() -> bool:
@@ -381,27 +408,20 @@ def compiler_available() -> bool:
     return _compiler() is not None
 
 
-def _compiler() -> str | None:
-    for name in (os.environ.get("CC", ""), "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return name
-    return None
+_compiler = find_c_compiler
 
 
 def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """``fn`` compiled to a shared library and loaded (``casadi.external``), or ``fn`` itself.
 
-    The C source comes from CasADi's code generator; it is compiled with the system compiler
-    in a temporary directory, and the library is kept in the user's cache directory
-    (``pmpc-functions`` under :func:`smampc._lib.cache.user_cache_dir`: ``$SMAMPC_CACHE_DIR``
-    or the platform's cache) under the SHA-256 of the serialized function, the flags, the
-    compiler's version line and CasADi's version, moved there atomically. A later call with
-    the same function — in this process or another — loads it instead of compiling again
-    (the predictor's functions take tens of seconds of CPU to compile). Without a compiler,
-    if compiling fails, or if the cache cannot be written, the CasADi virtual-machine function
-    is returned (or the library is loaded from the temporary directory) — the compiled and the
-    virtual-machine functions give the same numbers up to rounding (the generated C evaluates
-    the same operations).
+    The C source comes from CasADi's code generator and is compiled once per source into the
+    user's cache (:func:`smampc._lib.cache.shared_library`, subdirectory ``pmpc-functions``:
+    ``$SMAMPC_CACHE_DIR`` or the platform's cache): a later call with the same function — in
+    this process or another — loads the library instead of compiling again (the predictor's
+    functions take tens of seconds of CPU to compile). A cached file that does not load is
+    compiled again. Without a compiler, or if compiling fails, the CasADi virtual-machine
+    function is returned — the compiled and the virtual-machine functions give the same
+    numbers up to rounding (the generated C evaluates the same operations).
 
     Parameters
     ----------
@@ -415,68 +435,23 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
     casadi.Function
         The compiled function, or ``fn`` when no compiler is available or compiling failed.
     """
-    cc = _compiler()
-    if cc is None:
+    if _compiler() is None:
         return fn
     name = fn.name()
-    parts = (fn.serialize(), " ".join(flags), compiler_id(cc), str(ca.CasadiMeta.version()),
-             sys.platform)
-    key = hashlib.sha256("\0".join(parts).encode()).hexdigest()
-    cache = user_cache_dir() / "pmpc-functions"
-    cached = cache / f"{name}-{key[:32]}.so"
-    if cached.is_file():
-        try:
-            return ca.external(name, str(cached))
-        except RuntimeError:
-            pass  # a damaged file: compile again and replace it
-    tmp = tempfile.mkdtemp(prefix="smampc_pmpc_")
-    try:
+    with tempfile.TemporaryDirectory(prefix="smampc_pmpc_cg_") as tmp:
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         gen.add(fn)
-        src = gen.generate(tmp + os.sep)
-        lib = os.path.join(tmp, f"{name}.so")
-        _run_compiler([cc, *flags, "-shared", "-fPIC", "-o", lib, src], timeout=300.0)
+        source = Path(gen.generate(tmp + os.sep)).read_text()
+    for rebuild in (False, True):
+        lib = shared_library(source, stem=name, subdir="pmpc-functions", flags=flags,
+                             rebuild=rebuild)
+        if lib is None:
+            return fn
         try:
-            cache.mkdir(parents=True, exist_ok=True)
-            os.replace(lib, cached)  # atomic: another process sees no file or this one
-            lib = str(cached)
-        except OSError:
-            pass  # no writable cache: load from the temporary directory
-        out = ca.external(name, lib)
-    except (OSError, subprocess.SubprocessError, RuntimeError):
-        return fn
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return out
-
-
-def _run_compiler(cmd: list[str], *, timeout: float) -> None:
-    """Run a compiler command in its own process group; on a timeout kill the whole group.
-
-    ``subprocess.run(timeout=…)`` kills only the driver (``cc``), which leaves its ``cc1``
-    running as an orphan — on a generated file too large to compile in time, one that keeps a
-    core and gigabytes of memory for as long as it takes.
-
-    Raises
-    ------
-    subprocess.CalledProcessError
-        The compiler failed.
-    subprocess.TimeoutExpired
-        It did not finish within ``timeout`` s (the group has been killed).
-    """
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.communicate()
-        raise
-    if proc.returncode != 0:
-        raise subprocess.CalledProcessError(proc.returncode, cmd, out, err)
+            return ca.external(name, str(lib))
+        except RuntimeError:
+            continue  # a damaged cached file: compile again and replace it
+    return fn
 
 
 def lot_vector(theta: Any) -> FloatArray:
