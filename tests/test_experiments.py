@@ -240,8 +240,10 @@ def test_bounds_for_every_experiment_with_spread_floor_and_exclusion(suite: Suit
         assert set(ms.starts) == {"pulses", best}
         # the best controller's ratio is never taken against its own current
         assert ms.bound_for(best)[0] == "pulses"
-    # the step's window from t = 0 pays for the rise: far above the suite's step window
-    assert suite.bounds[STEP_FROM_0].rmse_mm > 3.0 * suite.bounds["step"].rmse_mm
+    # the step's window from t = 0 pays for the rise that the suite's window (from the step
+    # on) lets a previewing current hide: well above the sensor-noise floor
+    from_0 = suite.bounds[STEP_FROM_0]
+    assert from_0.rmse_mm > 3.0 * from_0.noise_floor_mm
 
 
 # ---------------------------------------------------------------------------- identification
