@@ -286,6 +286,49 @@ def _add_rig_commands(add: Any) -> None:
     p.set_defaults(func=_cmd_hil)
 
 
+def _add_codegen(add: Any) -> None:
+    """The ``codegen`` subcommand's arguments (``add(name, help)`` makes a subparser)."""
+    p = add("codegen", "generate the adaptive controller's step (or, with --controller pmpc, "
+                       "the physics-model MPC) as a malloc-free C library")
+    p.description = (
+        "Generate the adaptive controller's step as a malloc-free C library. OUT/lib/ is the "
+        "library (add the folder to any IDE: every .c file in it compiles; smampc.c selects "
+        "the core, -DSMAMPC_NO_FAST_CORE for CasADi's); OUT/examples/ holds replay, firmware "
+        "(host-simulated loop), stm32 (STM32Cube HAL timer/ADC/PWM loop), fuzz and bench, "
+        "each with its own main; OUT/Makefile and OUT/CMakeLists.txt build libsmampc.a, "
+        "libsmampc.so and the host examples. With --controller pmpc: the physics-model MPC as "
+        "one malloc-free C unit (pmpc.c, pmpc.h, pmpc_core.c, a replay example).")
+    p.add_argument("--out", required=True, default=argparse.SUPPRESS,
+                   help="output directory for the C sources (required)")
+    p.add_argument("--controller", choices=("adaptive", "pmpc"), default="adaptive",
+                   help="adaptive: the adaptive GPC (default); pmpc: the physics-model MPC "
+                        "(estimator, Gauss-Newton/QP loop and conditioning; double is "
+                        "bit-identical to PhysicsMpc.step)")
+    p.add_argument("--horizon", type=int, default=argparse.SUPPRESS,
+                   help="pmpc: prediction horizon N (default 50, or 40 with --embedded)")
+    p.add_argument("--embedded", action="store_true",
+                   help="pmpc: the Cortex-M4F tuning (smampc.codegen.pmpc_c."
+                        "EMBEDDED_SETTINGS: N = 40, 2 RK4 steps per sample, one "
+                        "Gauss-Newton start and iteration, one damping, 4 QP iterations, "
+                        "eight 0 A / I_max candidates)")
+    p.add_argument("--theta", type=float, nargs=3, default=(1.0, 0.0, 25.0),
+                   metavar=("H_SCALE", "SHIFT", "T_AMB"),
+                   help="pmpc: lot parameters of the predictor (a grey-box fit's)")
+    p.add_argument("--hold-current", type=float, default=0.0, metavar="A",
+                   help="pmpc: the current the wire is held at when the controller starts")
+    p.add_argument("--constrained", action="store_true",
+                   help="generate the current-limited (QP) variant")
+    p.add_argument("--precision", choices=("double", "float"), default="double",
+                   help="C floating type of the generated code")
+    p.add_argument("--config", default=argparse.SUPPRESS, metavar="FILE",
+                   help="design file (TOML, smampc.design): generate exactly that controller")
+    p.add_argument("--memory", action="store_true",
+                   help="also write OUT/memory.md and memory.json: flash, RAM and stack "
+                        "(-fstack-usage) on a Cortex-M4F and, with qemu-system-arm, "
+                        "instructions per step under emulation (needs arm-none-eabi-gcc)")
+    p.set_defaults(func=_cmd_codegen)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``smampc`` command (every ``--help`` shows the defaults).
 
@@ -342,45 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "its warm start re-simulates better")
     p.set_defaults(func=_cmd_bound)
 
-    p = add("codegen", "generate the adaptive controller's step (or, with --controller pmpc, "
-                       "the physics-model MPC) as a malloc-free C library")
-    p.description = (
-        "Generate the adaptive controller's step as a malloc-free C library. OUT/lib/ is the "
-        "library (add the folder to any IDE: every .c file in it compiles; smampc.c selects "
-        "the core, -DSMAMPC_NO_FAST_CORE for CasADi's); OUT/examples/ holds replay, firmware "
-        "(host-simulated loop), stm32 (STM32Cube HAL timer/ADC/PWM loop), fuzz and bench, "
-        "each with its own main; OUT/Makefile and OUT/CMakeLists.txt build libsmampc.a, "
-        "libsmampc.so and the host examples. With --controller pmpc: the physics-model MPC as "
-        "one malloc-free C unit (pmpc.c, pmpc.h, pmpc_core.c, a replay example).")
-    p.add_argument("--out", required=True, default=argparse.SUPPRESS,
-                   help="output directory for the C sources (required)")
-    p.add_argument("--controller", choices=("adaptive", "pmpc"), default="adaptive",
-                   help="adaptive: the adaptive GPC (default); pmpc: the physics-model MPC "
-                        "(estimator, Gauss-Newton/QP loop and conditioning; double is "
-                        "bit-identical to PhysicsMpc.step)")
-    p.add_argument("--horizon", type=int, default=argparse.SUPPRESS,
-                   help="pmpc: prediction horizon N (default 50, or 40 with --embedded)")
-    p.add_argument("--embedded", action="store_true",
-                   help="pmpc: the Cortex-M4F tuning (smampc.codegen.pmpc_c."
-                        "EMBEDDED_SETTINGS: N = 40, 2 RK4 steps per sample, one "
-                        "Gauss-Newton start and iteration, one damping, 4 QP iterations, "
-                        "eight 0 A / I_max candidates)")
-    p.add_argument("--theta", type=float, nargs=3, default=(1.0, 0.0, 25.0),
-                   metavar=("H_SCALE", "SHIFT", "T_AMB"),
-                   help="pmpc: lot parameters of the predictor (a grey-box fit's)")
-    p.add_argument("--hold-current", type=float, default=0.0, metavar="A",
-                   help="pmpc: the current the wire is held at when the controller starts")
-    p.add_argument("--constrained", action="store_true",
-                   help="generate the current-limited (QP) variant")
-    p.add_argument("--precision", choices=("double", "float"), default="double",
-                   help="C floating type of the generated code")
-    p.add_argument("--config", default=argparse.SUPPRESS, metavar="FILE",
-                   help="design file (TOML, smampc.design): generate exactly that controller")
-    p.add_argument("--memory", action="store_true",
-                   help="also write OUT/memory.md and memory.json: flash, RAM and stack "
-                        "(-fstack-usage) on a Cortex-M4F and, with qemu-system-arm, "
-                        "instructions per step under emulation (needs arm-none-eabi-gcc)")
-    p.set_defaults(func=_cmd_codegen)
+    _add_codegen(add)
 
     p = add("robustness", "Monte Carlo study over perturbed wires, in parallel with Dask")
     p.add_argument("--n", type=int, default=100, help="number of perturbed wires")

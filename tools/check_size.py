@@ -19,6 +19,10 @@ ALLOWED: dict[str, str] = {
     "smampc/estimation/_model.py:wire_model": (
         "builds the CasADi wire model (state, lot parameters, RK4 substeps, memory, outputs) "
         "as one sequence of symbolic definitions; a split into named builders is pending"),
+    "smampc/pmpc/_graphs.py:pmpc_graphs": (
+        "builds the physics MPC's seven CasADi Functions (candidates, normal equations, QP "
+        "init and iteration, trial, conditioning, hold) from one set of shared symbols; a "
+        "split into one builder per Function is pending"),
 }
 
 

@@ -183,7 +183,7 @@ def _qp_iterations(n: int, per_call: int) -> ca.Function:
                        ["d_next", "active_next", "done"])
 
 
-def pmpc_graphs(model: WireModel, settings: Any, theta_free: bool = True) -> PmpcGraphs:
+def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     """Build the controller's Functions for ``model`` (symbolic) and ``settings``.
 
     Parameters
@@ -193,14 +193,11 @@ def pmpc_graphs(model: WireModel, settings: Any, theta_free: bool = True) -> Pmp
     settings : PhysicsMpcSettings
         Horizon, weights, candidates, limits and the thermal protection (constants of the
         graphs).
-    theta_free : bool
-        Unused (θ is always an input); kept for the signature's stability.
 
     Returns
     -------
     PmpcGraphs
     """
-    del theta_free
     sym = model.symbolic()
     s = settings
     n = s.horizon
