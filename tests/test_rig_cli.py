@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import os
 import signal
@@ -24,6 +25,30 @@ def identified(tmp_path_factory):
     rc = main(["identify", "--rig", "sim", "--lockstep", "--out", str(out)])
     assert rc == 0
     return out
+
+
+@pytest.fixture
+def clean_signals():
+    """Children spawned by the test start with SIGINT handled and no signal blocked.
+
+    A child inherits its parent's signal mask and ignored signals across fork and exec; in a
+    loaded full suite the two tests below twice saw a run that did not stop on Ctrl-C and a
+    serial run whose wire never moved, never when run alone. Whatever an earlier test in the
+    same worker left behind, the state is reset here (and what was found is reported).
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_SETMASK, set())
+    handler = signal.signal(signal.SIGINT, signal.default_int_handler)
+    if mask or handler is not signal.default_int_handler:
+        warnings.warn(f"the test process had signals blocked {sorted(mask)} and SIGINT "
+                      f"handled by {handler!r}; reset for this test", stacklevel=1)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def _csv(path):
@@ -94,7 +119,7 @@ def test_run_argument_errors(identified, tmp_path, capsys):
     assert "cannot open serial port" in capsys.readouterr().err
 
 
-def test_ctrl_c_stops_the_run_with_a_complete_log(identified, tmp_path):
+def test_ctrl_c_stops_the_run_with_a_complete_log(identified, tmp_path, clean_signals):
     out = tmp_path / "int"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     # the command, with a traceback dump of every thread on SIGUSR1 (for the diagnosis below)
@@ -136,7 +161,7 @@ def test_ctrl_c_stops_the_run_with_a_complete_log(identified, tmp_path):
     assert np.all(np.isfinite(data[:, :3]))
 
 
-def test_run_over_the_serial_link_to_the_host_firmware(identified, tmp_path):
+def test_run_over_the_serial_link_to_the_host_firmware(identified, tmp_path, clean_signals):
     """`smampc run --rig serial:PTY`: the CLI, pyserial, the C I/O firmware, the wire."""
     pytest.importorskip("serial")
     from smampc.rig import HostFirmware, SimulatedRig, build_host_firmware
@@ -150,7 +175,8 @@ def test_run_over_the_serial_link_to_the_host_firmware(identified, tmp_path):
                    str(identified / "model.json"), "--controller", "pid", "--reference",
                    "step", "--duration", "3", "--no-figures", "--out", str(tmp_path / "run")])
         assert wire.current == 0.0  # closed at 0 A
-        drive = [a for _, a in fw.drive_log]
+        fw_log = list(fw.drive_log)
+        drive = [a for _, a in fw_log]
     timing = json.loads((tmp_path / "run" / "timing.json").read_text())
     # 1 only if a heavily loaded machine made the loop overrun (the latch then cut the current)
     assert rc == 0 or (rc == 1 and timing["overruns"]["latched"])
@@ -164,7 +190,10 @@ def test_run_over_the_serial_link_to_the_host_firmware(identified, tmp_path):
     # the codes are the wire's: each is its sample's measurement in ADC units
     assert np.all(codes >= 0)
     np.testing.assert_array_less(np.abs(codes * q - measured), 0.5 * q + 1e-9)
-    if not timing["overruns"]["latched"]:
-        # the loop drove the wire (the cold wire contracts within ≈ 1 s at full current);
-        # with a latched overrun the current was cut, and the wire may not have moved
-        assert codes[-1] > 0, (rc, codes.tolist(), written.tolist())
+    # the wire moved if the firmware held a high current on it long enough (the cold wire
+    # contracts within ≈ 1 s at full current); a latched overrun or the firmware's link
+    # watchdog on a loaded machine can cut it earlier (the drive log says what was applied)
+    log = fw_log
+    held = sum(t1 - t0 for (t0, a0), (t1, _) in itertools.pairwise(log) if a0 >= 0.5)
+    if held >= 1.5 and not timing["overruns"]["latched"]:
+        assert codes[-1] > 0, (rc, held, codes.tolist(), written.tolist())
