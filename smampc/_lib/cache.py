@@ -12,8 +12,10 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-__all__ = ["compiler_id", "find_c_compiler", "run_compiler", "shared_library", "user_cache_dir"]
+__all__ = ["compiler_id", "find_c_compiler", "load_compiled", "run_compiler", "shared_library",
+           "user_cache_dir"]
 
 
 def user_cache_dir() -> Path:
@@ -175,3 +177,37 @@ def shared_library(source: str, *, stem: str, subdir: str, flags: Sequence[str] 
         return None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def load_compiled(source: str, names: Sequence[str], *, stem: str, subdir: str,
+                  flags: Sequence[str] = ("-O1",), libs: Sequence[str] = (),
+                  timeout: float = 300.0) -> list[Any] | None:
+    """The CasADi Functions ``names`` of ``source`` compiled by :func:`shared_library` and
+    loaded with ``casadi.external``; a cached library that does not load is compiled again.
+
+    Parameters
+    ----------
+    source : str
+        CasADi-generated C defining every function of ``names``.
+    names : sequence of str
+        The functions to load.
+    stem, subdir, flags, libs, timeout
+        As for :func:`shared_library`.
+
+    Returns
+    -------
+    list of casadi.Function or None
+        In the order of ``names``; None without a compiler or when compiling failed.
+    """
+    import casadi as ca
+
+    for rebuild in (False, True):
+        lib = shared_library(source, stem=stem, subdir=subdir, flags=flags, libs=libs,
+                             timeout=timeout, rebuild=rebuild)
+        if lib is None:
+            return None
+        try:
+            return [ca.external(name, str(lib)) for name in names]
+        except RuntimeError:
+            continue  # a damaged cached file: compile again and replace it
+    return None

@@ -46,7 +46,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from smampc._lib.cache import find_c_compiler, shared_library
+from smampc._lib.cache import find_c_compiler, load_compiled
 from smampc.plant import SmaParameters
 from smampc.plant import physics as ph
 
@@ -442,16 +442,8 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O1",)) -> ca.Functi
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         gen.add(fn)
         source = Path(gen.generate(tmp + os.sep)).read_text()
-    for rebuild in (False, True):
-        lib = shared_library(source, stem=name, subdir="pmpc-functions", flags=flags,
-                             rebuild=rebuild)
-        if lib is None:
-            return fn
-        try:
-            return ca.external(name, str(lib))
-        except RuntimeError:
-            continue  # a damaged cached file: compile again and replace it
-    return fn
+    out = load_compiled(source, [name], stem=name, subdir="pmpc-functions", flags=flags)
+    return fn if out is None else out[0]
 
 
 def lot_vector(theta: Any) -> FloatArray:

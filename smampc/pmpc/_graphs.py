@@ -53,7 +53,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from smampc._lib.cache import find_c_compiler, shared_library
+from smampc._lib.cache import find_c_compiler, load_compiled
 from smampc.estimation import WireModel
 
 __all__ = ["ALPHAS", "DAMPINGS", "QP_PER_CALL", "QP_TOL", "PmpcGraphs", "compiled_functions",
@@ -380,13 +380,6 @@ def compiled_functions(functions: list[ca.Function]) -> list[ca.Function]:
     if find_c_compiler() is None:
         return functions
     source = core_source(functions, "double", casadi_int="")
-    for rebuild in (False, True):
-        lib = shared_library(source, stem="pmpc_core", subdir="pmpc-core", flags=("-O2",),
-                             libs=("-lm",), timeout=900.0, rebuild=rebuild)
-        if lib is None:
-            return functions
-        try:
-            return [ca.external(f.name(), str(lib)) for f in functions]
-        except RuntimeError:
-            continue  # a damaged cached file: compile again and replace it
-    return functions
+    out = load_compiled(source, [f.name() for f in functions], stem="pmpc_core",
+                        subdir="pmpc-core", flags=("-O2",), libs=("-lm",), timeout=900.0)
+    return functions if out is None else out
