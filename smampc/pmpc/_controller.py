@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from smampc._lib.fastcall import buffered_fields
 from smampc._lib.validation import check_int, check_range
 from smampc.estimation import (
     HYSTERESIS,
@@ -270,6 +271,11 @@ class PhysicsMpc:
         self.ekf = ExtendedKalmanFilter(self.theta, s.ekf, self.model, fast=False)
         if ekf_fast is not None:
             self.ekf.functions = ekf_fast
+        # called through preallocated buffers (smampc._lib.fastcall): the same Functions and
+        # results, without SWIG's conversions, which cost more than the arithmetic; each
+        # controller has its own buffers
+        self._fn = buffered_fields(self._fn)
+        self.ekf.functions = buffered_fields(self.ekf.functions)
         self.info: dict[str, float] = {}
         self.step_times: list[float] = []
         self.reset()
