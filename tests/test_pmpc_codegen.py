@@ -197,3 +197,26 @@ def test_embedded_float_build_on_cortex_m4(tmp_path, held, traces):
     assert run.u.shape == (4,)
     assert np.all(np.isfinite(run.u)) and np.all((run.u >= 0.0) & (run.u <= s.u_max))
     assert np.all(run.instructions > 0)
+
+
+def test_the_makefile_and_cmake_build_the_same_controller(tmp_path, traces, c_build):
+    """The generated Makefile and CMakeLists.txt build a replay that gives the strict build's
+    commands to the bit (and the libraries a project links)."""
+    require_tool("make")
+    require_tool("cmake")
+    import shutil
+
+    ys, ws, us = traces["sine20"]
+    src = tmp_path / "src"
+    shutil.copytree(c_build["dir"], src)
+    subprocess.run(["make", "-C", str(src), "all", "shared", "CC=gcc"], check=True,
+                   capture_output=True, timeout=600)
+    assert (src / "libpmpc.a").is_file() and (src / "libpmpc.so").is_file()
+    np.testing.assert_array_equal(_replay(src / "pmpc_replay", ys, ws), us)
+    build = tmp_path / "build"
+    subprocess.run(["cmake", "-S", str(c_build["dir"]), "-B", str(build),
+                    "-DCMAKE_C_COMPILER=gcc"], check=True, capture_output=True, timeout=300)
+    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True,
+                   timeout=600)
+    assert (build / "libpmpc.a").is_file() and (build / "libpmpc.so").is_file()
+    np.testing.assert_array_equal(_replay(build / "pmpc_replay", ys, ws), us)

@@ -43,3 +43,30 @@ def test_reproduce_refuses_a_worker_count_outside_its_range(tmp_path, capsys, wo
     err = capsys.readouterr().err
     assert "workers" in err and str(workers) in err
     assert not (tmp_path / "r").exists()
+
+
+def _chain(job: tuple[str, int]) -> int:
+    from smampc.experiments.reproduce import _INHERITED
+
+    return job[1] * _INHERITED["scale"]
+
+
+def test_run_dynamic_runs_follow_up_jobs_and_gives_the_same_results_forked():
+    from smampc.experiments.reproduce import _run_dynamic
+
+    def collect(workers: int) -> dict[tuple[str, int], int]:
+        seen: dict[tuple[str, int], int] = {}
+
+        def done(job, result):
+            assert job not in seen  # reported once
+            seen[job] = result
+            # every "run" job n spawns a "bound" job of it, once its own result is known
+            return [(("bound", result), _chain)] if job[0] == "run" else []
+
+        _run_dynamic([(("run", n), _chain) for n in range(5)], workers, done, {"scale": 3})
+        return seen
+
+    serial, forked = collect(1), collect(2)
+    assert serial == forked
+    assert {k for k in serial if k[0] == "bound"} == {("bound", 3 * n) for n in range(5)}
+    assert serial[("bound", 12)] == 36

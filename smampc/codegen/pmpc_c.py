@@ -15,6 +15,9 @@
     The tuning it was generated for: sizes, limits, the lot parameters θ, the hold current.
 ``pmpc_replay.c``
     A trace replay (``y w0 … wN`` per line on stdin → the command, ``%.17g``).
+``Makefile``, ``CMakeLists.txt``
+    Build the static library (``libpmpc.a``), the shared one (``make shared``; CMake target
+    ``pmpc_shared``) and the replay program, with FMA contraction off.
 
 Supported tunings: any :class:`~smampc.pmpc.PhysicsMpcSettings` (no move blocking is
 needed: the horizon sets the arrays, O(N²) of RAM in ``pmpc_state``, and the QP's work,
@@ -75,7 +78,7 @@ EMBEDDED_SETTINGS: dict[str, Any] = {
     "dampings": (1e-3,),
 }
 
-_FILES = ("pmpc.c", "pmpc.h", "pmpc_replay.c")
+_FILES = ("pmpc.c", "pmpc.h", "pmpc_replay.c", "Makefile", "CMakeLists.txt")
 _CORE = "pmpc_core"
 
 

@@ -16,7 +16,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, as_completed, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -145,10 +145,12 @@ def run_suite(
         The physics MPC with :data:`~smampc.experiments.controllers.QUICK_PMPC` (one
         Gauss–Newton iteration from one start; ``smampc reproduce --quick`` passes it).
     workers : int
-        Processes for the closed-loop runs and the bounds (1: all in this process). With
-        more, each run and each bound is one job for a pool of forked processes (POSIX
-        ``fork``; elsewhere the suite runs in this process); every job computes exactly what
-        it computes in this process, so the results do not depend on ``workers``.
+        Processes for the closed-loop runs, the bounds and the fairness check (1: all in
+        this process). With more, each run, each bound and the fairness check is one job for
+        one pool of forked processes (POSIX ``fork``; elsewhere the suite runs in this
+        process): the runs longest first, an experiment's bounds as soon as its runs are
+        done. Every job computes exactly what it computes in this process, so the results do
+        not depend on ``workers`` or on the order the jobs finish in.
 
     Returns
     -------
@@ -171,42 +173,70 @@ def run_suite(
     say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
         f"{rig.model.dc_gain:.3g} mm/A, hold current {rig.hold_current:.4f} A")
     workers = check_int("workers", workers, 1, 64)
-    jobs = [(name, ctrl, seed, quick, quick_pmpc) for name in names for ctrl in CONTROLLERS]
+    runs = [(name, ctrl, seed, quick, quick_pmpc) for name in names for ctrl in CONTROLLERS]
+    left = {name: len(CONTROLLERS) for name in names}
     finished = [0]
+    table = FAST_BOUND
+    starts = FAST_STARTS
+    if quick_bound and bound_settings is None:
+        table, starts = QUICK_BOUND, QUICK_STARTS
+    found: dict[str, MultiStartBound] = {}
+    fairness: list[dict[str, Any]] = []
+    t_ran: dict[str, float] = {}
 
-    def ran(job: tuple[str, str, int, bool, bool], out: tuple[SimResult, dict[str, float]]) -> None:
+    def done(job: tuple[Any, ...], out: Any) -> list[tuple[Any, Callable[[Any], Any]]]:
+        """Record a finished job; an experiment whose runs are all done gets its bounds."""
+        if job[0] == "fairness":
+            fairness.append(out[0])
+            suite.stage_times["fairness"] = out[1]
+            say(f"[fairness] PI anchor 80 s {out[0]['anchor']['80']['rmse_mm']:.4f} mm, "
+                f"20 s {out[0]['anchor']['20']['rmse_mm']:.4f} mm ({out[1]:.1f} s)")
+            return []
+        if job[0] == "bound":
+            found[job[1]] = out
+            lo, hi = out.spread_mm
+            say(f"[bound] {job[1]}: best {out.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, "
+                f"noise floor {out.noise_floor_mm:.4f}; {out.wall_time_s:.1f} s)")
+            return []
         finished[0] += 1
         res, met = out
-        say(f"[{finished[0]}/{len(jobs)}] {job[0]:7s} {job[1]:5s} RMSE {met['rmse_mm']:.4f} mm "
+        name, ctrl = job[0], job[1]
+        suite.results.setdefault(name, {})[ctrl] = res
+        suite.metrics.setdefault(name, {})[ctrl] = met
+        say(f"[{finished[0]}/{len(runs)}] {name:7s} {ctrl:5s} RMSE {met['rmse_mm']:.4f} mm "
             f"({res.metadata['wall_time_s']:.1f} s)")
+        left[name] -= 1
+        if left[name]:
+            return []
+        t_ran[name] = time.perf_counter()
+        if not bounds:
+            return []
+        problems = _bound_problems(suite, (name,), settings=bound_settings,
+                                   configuration=table, starts=starts, progress=say)
+        return [(("bound", key, problem), _bound_job) for key, problem in problems.items()]
 
     t1 = time.perf_counter()
     if workers > 1 and "pmpc" in CONTROLLERS:
         # once, here: the forked workers inherit the cached fit and the compiled predictor
         make_controller("pmpc", rig, rig.params, quick=quick_pmpc)
-    outs = _map_jobs(_run_job, jobs, workers, ran, {"rig": rig})
-    for (name, ctrl, *_), (res, met) in zip(jobs, outs, strict=True):
-        suite.results.setdefault(name, {})[ctrl] = res
-        suite.metrics.setdefault(name, {})[ctrl] = met
+    # the longest jobs first (the physics MPC's, the longest experiments), so that the pool
+    # is not left with one long run at the end; the fairness check runs beside them
+    order = sorted(runs, key=lambda j: (-_RUN_COST.get(j[1], 1.0) * _EXPERIMENT_COST.get(
+        j[0], 1.0), runs.index(j)))
+    initial: list[tuple[Any, Callable[[Any], Any]]] = [(j, _run_job) for j in order]
+    initial.insert(min(2, len(initial)), (("fairness", quick, seed), _fairness_job))
+    _run_dynamic(initial, workers, done, {"rig": rig, "say": say})
+    # the results in the canonical order (experiments × controllers), whatever finished first
+    suite.results = {n: {c: suite.results[n][c] for c in CONTROLLERS} for n in names}
+    suite.metrics = {n: {c: suite.metrics[n][c] for c in CONTROLLERS} for n in names}
     for name in names:  # the runs' own wall times (they overlap when workers > 1)
         suite.stage_times[f"runs:{name}"] = sum(
             r.metadata["wall_time_s"] for r in suite.results[name].values())
-    suite.stage_times["runs"] = time.perf_counter() - t1
+    suite.stage_times["runs"] = max(t_ran.values(), default=time.perf_counter()) - t1
     if bounds:
-        t1 = time.perf_counter()
-        if quick_bound and bound_settings is None:
-            suite.bounds = suite_bounds(suite, names, configuration=QUICK_BOUND,
-                                        starts=QUICK_STARTS, progress=say, workers=workers)
-        else:
-            suite.bounds = suite_bounds(suite, names, settings=bound_settings, progress=say,
-                                        workers=workers)
-        suite.stage_times["bounds"] = time.perf_counter() - t1
-    t1 = time.perf_counter()
-    suite.fairness = fairness_check(suite, quick=quick)
-    suite.stage_times["fairness"] = time.perf_counter() - t1
-    say(f"[fairness] PI anchor 80 s {suite.fairness['anchor']['80']['rmse_mm']:.4f} mm, "
-        f"20 s {suite.fairness['anchor']['20']['rmse_mm']:.4f} mm "
-        f"({suite.stage_times['fairness']:.1f} s)")
+        suite.bounds = {k: found[k] for k in bound_problems(names, quick=quick)}
+        suite.stage_times["bounds"] = time.perf_counter() - t1 - suite.stage_times["runs"]
+    suite.fairness = fairness[0]
     return suite
 
 
@@ -311,6 +341,27 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
         A name in ``starts`` that is none of the above.
     """
     say = _quiet if progress is None else progress
+    problems = _bound_problems(suite, names, settings=settings, configuration=configuration,
+                               starts=starts, progress=say)
+
+    def found(key: str, ms: MultiStartBound) -> None:
+        lo, hi = ms.spread_mm
+        say(f"[bound] {key}: best {ms.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, noise "
+            f"floor {ms.noise_floor_mm:.4f}; {ms.wall_time_s:.1f} s)")
+
+    keys = [("bound", key, problem) for key, problem in problems.items()]
+    found_all = _map_jobs(_bound_job, keys, workers, lambda job, ms: found(job[1], ms),
+                          {"say": say})
+    return {job[1]: ms for job, ms in zip(keys, found_all, strict=True)}
+
+
+def _bound_problems(suite: Suite, names: tuple[str, ...], *,
+                    settings: BoundSettings | None,
+                    configuration: dict[str, BoundSettings] | None,
+                    starts: tuple[str, ...],
+                    progress: Progress) -> dict[str, tuple[Any, ...]]:
+    """``key → (reference, params, duration, window, starts, seed, settings)`` of the bounds
+    of ``names`` (:func:`suite_bounds`' parameters), each announced through ``progress``."""
     rig = suite.rig
     problems: dict[str, tuple[Any, ...]] = {}
     for key, (name, ref, duration, window) in bound_problems(names, quick=suite.quick).items():
@@ -333,18 +384,10 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
             else:
                 raise SettingsError(f"starts contains {st!r}: not one of {tuple(heur)}, "
                                  f"{tuple(per)}, 'controllers', 'best'")
-        say(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block {bs.block}, "
-            f"max_iter {bs.max_iter}")
+        progress(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block "
+                 f"{bs.block}, max_iter {bs.max_iter}")
         problems[key] = (ref, rig.initial_params, duration, window, chosen, suite.seed, bs)
-
-    def found(key: str, ms: MultiStartBound) -> None:
-        lo, hi = ms.spread_mm
-        say(f"[bound] {key}: best {ms.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, noise "
-            f"floor {ms.noise_floor_mm:.4f}; {ms.wall_time_s:.1f} s)")
-
-    keys = list(problems)
-    found_all = _map_jobs(_bound_job, keys, workers, found, {"problems": problems, "say": say})
-    return dict(zip(keys, found_all, strict=True))
+    return problems
 
 
 #: What the forked workers of :func:`_map_jobs` inherit (set only while its pool runs): the
@@ -361,11 +404,57 @@ def _run_job(job: tuple[str, str, int, bool, bool]) -> tuple[SimResult, dict[str
                           quick_pmpc=quick_pmpc)
 
 
-def _bound_job(key: str) -> MultiStartBound:
-    """The multi-start bound of the inherited problem ``key``."""
-    ref, params, duration, window, chosen, seed, bs = _INHERITED["problems"][key]
+def _bound_job(job: tuple[str, str, tuple[Any, ...]]) -> MultiStartBound:
+    """The multi-start bound of ``("bound", key, problem)`` (:func:`_bound_problems`)."""
+    ref, params, duration, window, chosen, seed, bs = job[2]
     return multistart_bound(ref, params, duration=duration, window=window, starts=chosen,
                             seed=seed, settings=bs, progress=_INHERITED.get("say"))
+
+
+def _fairness_job(job: tuple[str, bool, int]) -> tuple[dict[str, Any], float]:
+    """``("fairness", quick, seed)`` → (:func:`fairness_check` of the inherited rig, its wall
+    time s)."""
+    t0 = time.perf_counter()
+    out = fairness_check(Suite(rig=_INHERITED["rig"], seed=job[2]), quick=job[1])
+    return out, time.perf_counter() - t0
+
+
+#: Relative cost of a closed-loop run per controller and per experiment (CPU time measured
+#: in one full suite), only to start the longest runs first.
+_RUN_COST: dict[str, float] = {"pmpc": 20.0, "cgpc": 3.0, "gpc": 1.0, "pid": 1.0}
+_EXPERIMENT_COST: dict[str, float] = {"sine80": 3.0, "sine20": 2.0, "pulse": 1.5, "step": 1.0}
+
+
+def _run_dynamic(initial: Sequence[tuple[Any, Callable[[Any], Any]]], workers: int,
+                 done: Callable[[Any, Any], Sequence[tuple[Any, Callable[[Any], Any]]]],
+                 inherited: dict[str, Any]) -> None:
+    """Run ``fn(job)`` for every ``(job, fn)`` of ``initial``, and of what ``done(job,
+    result)`` returns as each job finishes (called in this process, in completion order).
+
+    With ``workers > 1`` (and POSIX ``fork``) the jobs run in one pool of forked processes
+    that inherit ``inherited`` through :data:`_INHERITED` (jobs and results must pickle; a
+    job's ``fn`` a module-level function); else in this process, in submission order.
+    """
+    _INHERITED.clear()
+    _INHERITED.update(inherited)
+    try:
+        if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+            queue = list(initial)
+            while queue:
+                job, fn = queue.pop(0)
+                queue.extend(done(job, fn(job)))
+            return
+        with ProcessPoolExecutor(max_workers=workers,
+                                 mp_context=multiprocessing.get_context("fork")) as pool:
+            pending = {pool.submit(fn, job): job for job, fn in initial}
+            while pending:
+                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    job = pending.pop(fut)
+                    for more, fn in done(job, fut.result()):
+                        pending[pool.submit(fn, more)] = more
+    finally:
+        _INHERITED.clear()
 
 
 def _map_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int,

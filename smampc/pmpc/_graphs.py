@@ -254,18 +254,25 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
         sens[:, jj] = b_r[:, jj]
         rows_p.append(ca.mtimes(c_r[:, jj].T, sens))
         rows_t.append(sens[0, :])
-    j_pos = ca.densify(ca.vertcat(*rows_p))
-    j_t = ca.densify(ca.vertcat(*rows_t))
+    # both Jacobians are lower triangular (causal): kept sparse, so that JᵀJ costs ≈ N³/3
+    # multiply–adds per block instead of the N³ of a dense product; the moves' block is a
+    # constant, DᵀD computed here once
+    j_pos = ca.vertcat(*rows_p)
+    j_t = ca.vertcat(*rows_t)
     over = temp_s.T - s.t_ceiling
     on = over > 0.0
-    diff = ca.DM(np.eye(n) - np.eye(n, k=-1))
+    diff = ca.sparsify(ca.DM(np.eye(n) - np.eye(n, k=-1)))
     sr, sw = math.sqrt(rho), math.sqrt(wc)
     first = ca.vertcat(u_prev, ca.MX(n - 1, 1))
-    r = ca.vertcat(pos_s.T - ref, sr * (ca.mtimes(diff, u) - first),
-                   sw * ca.if_else(on, over, 0.0))
-    jac = ca.vertcat(j_pos, sr * diff, sw * j_t * ca.repmat(on, 1, n))
+    r_pos = pos_s.T - ref
+    r_move = sr * (ca.mtimes(diff, u) - first)
+    r_ceil = sw * ca.if_else(on, over, 0.0)
+    j_ceil = sw * j_t * ca.repmat(on, 1, n)
+    h_gn = (ca.mtimes(j_pos.T, j_pos) + ca.mtimes(j_ceil.T, j_ceil)
+            + ca.DM(rho * (diff.T @ diff)))
+    g_gn = ca.mtimes(j_pos.T, r_pos) + ca.mtimes(j_ceil.T, r_ceil) + sr * ca.mtimes(diff.T, r_move)
     gn_setup = ca.Function("pmpc_gn_setup", [x0, m0, th, u, u_prev, ref],
-                           [ca.mtimes(jac.T, jac), ca.mtimes(jac.T, r)],
+                           [ca.densify(h_gn), ca.densify(g_gn)],
                            ["x0", "m0", "theta", "u", "u_prev", "ref"], ["H", "g"])
 
     # ------------------------------------------------------------ QP
