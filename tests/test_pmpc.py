@@ -235,3 +235,55 @@ def test_pmpc_is_selectable_in_the_suite_and_the_study():
     assert args.controllers == "pid,pmpc"
     with pytest.raises(ValueError, match="controllers="):
         robustness.RobustnessSettings(n=1, controllers=("mpc",))
+
+
+def _costs_moved_by_one_ulp(fn, rng):
+    """``fn`` with every cost the ranking reads moved by ±1 ulp at random: what a libm that
+    rounds exp/pow differently (newlib on the Cortex-M4 against glibc) can do to them."""
+
+    def move(v):
+        v = np.asarray(v, dtype=float)
+        return np.nextafter(v, np.where(rng.random(v.shape) < 0.5, -np.inf, np.inf))
+
+    def candidates(*args):
+        plans, cost, rank0 = fn.candidates(*args)
+        return plans, move(cost), float(move(rank0))
+
+    def trial(*args):
+        trials, cost, key = fn.trial(*args)
+        return trials, move(cost), move(key)
+
+    return dataclasses.replace(fn, candidates=candidates, trial=trial)
+
+
+def test_a_one_ulp_change_of_the_costs_cannot_make_a_command_unsafe(held):
+    """Costs 1 ulp apart may rank the candidates differently, and then the plans differ, but
+    every command still passes slew, clamp and the thermal cap (applied after the choice):
+    finite, in [0, u_max], at most the cap, 0 when tripped. The wire is driven between the
+    stroke's ends (candidates near ties) and its estimate forced hot every 20 samples so the
+    cap binds."""
+    params, i0 = held
+    s = dataclasses.replace(SMALL, n_substeps=2)
+    moved, plain = PhysicsMpc(i0, settings=s), PhysicsMpc(i0, settings=s)
+    moved._fn = _costs_moved_by_one_ulp(moved._fn, np.random.default_rng(11))
+    plant = SmaActuator(params, seed=4)
+    y = plant.step(i0)
+    differ = capped = 0
+    for k in range(160):
+        level = 4.6 if (k // 30) % 2 == 0 else 0.6
+        w = np.full(s.horizon + 1, level)
+        if k % 20 == 10:
+            for c in (moved, plain):
+                c.step(y, w)  # started, then forced hot
+                c.ekf.x[0] = 108.0 + (k % 40) / 4.0
+        u, u_plain = moved.step(y, w), plain.step(y, w)
+        for c, v in ((moved, u), (plain, u_plain)):
+            assert math.isfinite(v) and 0.0 <= v <= s.u_max
+            assert v <= c.info["thermal_cap"] + 1e-15
+            if c.info["thermal_trip"]:
+                assert v == 0.0
+        capped += moved.info["thermal_cap"] < s.u_max
+        differ += u != u_plain
+        y = plant.step(u)
+    assert capped >= 8  # the cap did bind
+    assert differ > 0  # the perturbation did change choices (else this test tests nothing)
