@@ -294,7 +294,14 @@ def test_horizon_fit_one_step_is_the_regression_residual(suite: Suite) -> None:
 
 # ---------------------------------------------------------------------------- outputs
 def test_outputs(suite: Suite, tmp_path: Path) -> None:
-    write_outputs(suite, tmp_path)
+    from smampc.experiments.plotting import write_figures
+
+    write_outputs(suite, tmp_path, workers=2)
+    # the figures drawn by two worker processes are the files this process draws
+    one = write_figures(suite, tmp_path / "one")
+    assert len(one) >= 6
+    for p in one:
+        assert p.read_bytes() == (tmp_path / p.name).read_bytes(), p.name
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert set(doc) == {*EXPERIMENTS, "run"}
     run = doc.pop("run")

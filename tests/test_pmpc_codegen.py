@@ -209,13 +209,16 @@ def test_the_makefile_and_cmake_build_the_same_controller(tmp_path, traces, c_bu
     ys, ws, us = traces["sine20"]
     src = tmp_path / "src"
     shutil.copytree(c_build["dir"], src)
-    subprocess.run(["make", "-C", str(src), "all", "shared", "CC=gcc"], check=True,
-                   capture_output=True, timeout=600)
+    # -O0: quick to build; the numbers do not depend on the level (no contraction, no
+    # fast-math)
+    subprocess.run(["make", "-C", str(src), "all", "shared", "CC=gcc", "CFLAGS=-O0"],
+                   check=True, capture_output=True, timeout=600)
     assert (src / "libpmpc.a").is_file() and (src / "libpmpc.so").is_file()
     np.testing.assert_array_equal(_replay(src / "pmpc_replay", ys, ws), us)
     build = tmp_path / "build"
     subprocess.run(["cmake", "-S", str(c_build["dir"]), "-B", str(build),
-                    "-DCMAKE_C_COMPILER=gcc"], check=True, capture_output=True, timeout=300)
+                    "-DCMAKE_C_COMPILER=gcc", "-DCMAKE_BUILD_TYPE=Debug"], check=True,
+                   capture_output=True, timeout=300)
     subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True,
                    timeout=600)
     assert (build / "libpmpc.a").is_file() and (build / "libpmpc.so").is_file()

@@ -534,7 +534,8 @@ def figure_captions(suite: Suite) -> dict[str, str]:
     }
 
 
-def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",)) -> list[Path]:
+def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",),
+                  workers: int = 1) -> list[Path]:
     """Write the figures of the module docstring into ``out``.
 
     Parameters
@@ -543,6 +544,9 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",))
     out : Path
     formats : sequence of {"png", "svg", "pdf"}
         File formats; every figure is written in each.
+    workers : int
+        Processes that draw the figures (POSIX ``fork``; else, or with 1, this process
+        draws them all). The files do not depend on it.
 
     Returns
     -------
@@ -560,61 +564,99 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",))
     if bad or not fmts:
         raise SettingsError(f"formats={list(fmts)!r}: each must be one of {FIGURE_FORMATS}")
     out = Path(out)
-    paths: list[Path] = []
-    i_max = float(suite.rig.params.i_max)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = _figure_jobs(suite)
 
-    def save(fig: Any, stem: str) -> None:
+    def draw(i: int) -> list[Path]:
+        stem, build = jobs[i]
+        fig = build()
+        paths = []
         for f in fmts:
             p = out / f"{stem}.{f}"
             fig.savefig(p, dpi=110, metadata=_file_metadata(f))
             paths.append(p)
         _close(fig)
+        return paths
 
+    import multiprocessing
+
+    if workers <= 1 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return [p for i in range(len(jobs)) for p in draw(i)]
+    from concurrent.futures import ProcessPoolExecutor
+
+    _DRAW[:] = [draw]
+    try:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                                 mp_context=multiprocessing.get_context("fork")) as pool:
+            return [p for paths in pool.map(_draw_inherited, range(len(jobs))) for p in paths]
+    finally:
+        _DRAW.clear()
+
+
+#: The drawing function the forked workers of :func:`write_figures` inherit.
+_DRAW: list[Any] = []
+
+
+def _draw_inherited(i: int) -> list[Path]:
+    return list(_DRAW[0](i))
+
+
+def _figure_jobs(suite: Suite) -> list[tuple[str, Any]]:
+    """``(stem, build)`` of every figure of ``suite``, in the module docstring's order;
+    ``build()`` returns the figure."""
+    i_max = float(suite.rig.params.i_max)
     res = suite.results
+    jobs: list[tuple[str, Any]] = []
     if "pulse" in res:
-        save(plot_comparison(res["pulse"], currents=False,
-                             title="Pulse reference: system response (cf. paper Fig. 3)"),
-             "fig3_pulse_response")
-        fig, axes = _new_figure(None, len(res["pulse"]), 1.0 + 1.5 * len(res["pulse"]))
-        for k, (ax, (c, r)) in enumerate(zip(axes, res["pulse"].items(), strict=True)):
-            ax.step(r.time, r.current, where="post", color=_color(c, k), lw=0.9,
-                    label=_label(c, r))
-            ax.axhline(i_max, color="k", lw=0.7, ls=":", label="drive limit")
-            ax.set_ylabel("current (A)")
-            ax.grid(alpha=0.3)
-            ax.legend(**_LEGEND)
-        axes[-1].set_xlabel("time (s)")
-        fig.suptitle("Pulse reference: control signal (cf. paper Fig. 4)", fontsize=10)
-        save(fig, "fig4_pulse_control")
+        jobs.append(("fig3_pulse_response", lambda: plot_comparison(
+            res["pulse"], currents=False,
+            title="Pulse reference: system response (cf. paper Fig. 3)")))
+
+        def pulse_control() -> Any:
+            fig, axes = _new_figure(None, len(res["pulse"]), 1.0 + 1.5 * len(res["pulse"]))
+            for k, (ax, (c, r)) in enumerate(zip(axes, res["pulse"].items(), strict=True)):
+                ax.step(r.time, r.current, where="post", color=_color(c, k), lw=0.9,
+                        label=_label(c, r))
+                ax.axhline(i_max, color="k", lw=0.7, ls=":", label="drive limit")
+                ax.set_ylabel("current (A)")
+                ax.grid(alpha=0.3)
+                ax.legend(**_LEGEND)
+            axes[-1].set_xlabel("time (s)")
+            fig.suptitle("Pulse reference: control signal (cf. paper Fig. 4)", fontsize=10)
+            return fig
+
+        jobs.append(("fig4_pulse_control", pulse_control))
     if "step" in res:
-        save(plot_comparison(res["step"], error=False, i_max=i_max,
-                             title="Step reference: GPC vs PID (cf. paper Figs. 5-6)"),
-             "fig5_6_step")
+        jobs.append(("fig5_6_step", lambda: plot_comparison(
+            res["step"], error=False, i_max=i_max,
+            title="Step reference: GPC vs PID (cf. paper Figs. 5-6)")))
     for name, stem, fig_no in (("sine20", "fig7_sine20", "7"), ("sine80", "fig8_sine80", "8")):
         if name not in res:
             continue
-        ms = suite.bounds.get(name)
-        start, b = (None, None) if ms is None else ms.best()
-        save(plot_comparison(res[name], bound=None if b is None else b.result,
-                             bound_label=None if ms is None else
-                             f"{_LABELS['bound']} [from {start}]"
-                             + ("" if ms.success else " [FAILED]"), i_max=i_max,
-                             title=f"Sine reference, period {name[4:]} s (cf. paper Fig. "
-                                   f"{fig_no}); metric window shaded"),
-             stem)
+
+        def sine(name: str = name, fig_no: str = fig_no) -> Any:
+            ms = suite.bounds.get(name)
+            start, b = (None, None) if ms is None else ms.best()
+            return plot_comparison(res[name], bound=None if b is None else b.result,
+                                   bound_label=None if ms is None else
+                                   f"{_LABELS['bound']} [from {start}]"
+                                   + ("" if ms.success else " [FAILED]"), i_max=i_max,
+                                   title=f"Sine reference, period {name[4:]} s (cf. paper "
+                                         f"Fig. {fig_no}); metric window shaded")
+
+        jobs.append((stem, sine))
     if "sine80" in res:
-        save(_hysteresis_figure(suite), "fig9_hysteresis")
+        jobs.append(("fig9_hysteresis", lambda: _hysteresis_figure(suite)))
         gpc = res["sine80"].get("gpc")
         if gpc is not None and gpc.theta()[0]:
-            save(plot_theta(gpc, title="Adaptive GPC on the 80 s sine: θ(t) (metric window "
-                                       "shaded)"), "fig10_theta")
+            jobs.append(("fig10_theta", lambda: plot_theta(
+                gpc, title="Adaptive GPC on the 80 s sine: θ(t) (metric window shaded)")))
     if "sine20" in res:
         t_guard = getattr(suite.rig.params, "t_cutoff", None)
-        save(plot_temperature(res["sine20"], t_limit=None if t_guard is None else
-                              float(t_guard),
-                              title="20 s sine: true vs estimated wire temperature"),
-             "fig11_temperature")
-    return paths
+        jobs.append(("fig11_temperature", lambda: plot_temperature(
+            res["sine20"], t_limit=None if t_guard is None else float(t_guard),
+            title="20 s sine: true vs estimated wire temperature")))
+    return jobs
 
 
 def _file_metadata(fmt: str) -> dict[str, Any]:

@@ -655,7 +655,7 @@ def metrics_document(suite: Suite, run: dict[str, Any] | None = None) -> dict[st
 
 def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
                   run: dict[str, Any] | None = None,
-                  formats: tuple[str, ...] = ("png",)) -> None:
+                  formats: tuple[str, ...] = ("png",), workers: int = 1) -> None:
     """Write ``metrics.json``, ``report.md``, ``runs/*.csv|json`` and the figures.
 
     The run record (:func:`suite_metadata`: run id, versions, git commit, seed, tuning),
@@ -676,6 +676,8 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
         The run record's updates (``smampc reproduce``'s id, seed, version and times).
     formats : tuple of {"png", "svg", "pdf"}
         Figure formats.
+    workers : int
+        Processes that draw the figures (:func:`~smampc.experiments.plotting.write_figures`).
     """
     say = _quiet if progress is None else progress
     t0 = time.perf_counter()
@@ -701,7 +703,7 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     doc = metrics_document(suite, record)
     suite.stage_times["outputs:data"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    figures = plotting.write_figures(suite, out, formats=formats)
+    figures = plotting.write_figures(suite, out, formats=formats, workers=workers)
     suite.stage_times["outputs:figures"] = time.perf_counter() - t1
     report = plotting.report_markdown(suite, figures, run=record)
     if run is not None:
@@ -797,7 +799,7 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         return 1
     run["finished_utc"] = utc_now()
     with staging(out, run_id) as stage:  # published only when everything is written
-        write_outputs(suite, stage, progress=_stage, run=run, formats=formats)
+        write_outputs(suite, stage, progress=_stage, run=run, formats=formats, workers=workers)
     _stage(f"[outputs] published in {out} (run {run_id})")
     wall = time.perf_counter() - t0
     print(f"total wall time {wall:.1f} s")
