@@ -584,6 +584,10 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",),
         return [p for i in range(len(jobs)) for p in draw(i)]
     from concurrent.futures import ProcessPoolExecutor
 
+    # imported (fonts loaded) once here, so every forked worker inherits them
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
+
     _DRAW[:] = [draw]
     try:
         with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
