@@ -27,7 +27,9 @@ def test_quick_pmpc_tuning_only_in_quick_mode(monkeypatch) -> None:
     default = smampc.pmpc.PhysicsMpcSettings()
     assert (full.gn_iterations, full.n_starts) == (default.gn_iterations, default.n_starts)
     assert (quick.gn_iterations, quick.n_starts) == (1, 1)
-    assert quick.horizon == full.horizon and quick.u_max == full.u_max
+    for k, v in smampc.pmpc.EMBEDDED_TUNING.items():
+        assert getattr(quick, k) == v, k
+    assert full.horizon == default.horizon and quick.u_max == full.u_max
 
 
 def test_reproduce_quick_asks_for_the_quick_pmpc(tmp_path, monkeypatch) -> None:

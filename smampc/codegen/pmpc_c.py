@@ -40,6 +40,7 @@ from smampc.codegen._build import STRICT_FLAGS, find_compiler
 from smampc.codegen._build import _run as _run_host
 from smampc.codegen._generate import templates_dir
 from smampc.estimation import EkfSettings, ekf_functions, lot_vector, wire_model
+from smampc.pmpc._controller import EMBEDDED_TUNING
 from smampc.pmpc._graphs import ALPHAS, PmpcGraphs, core_source, pmpc_graphs
 
 __all__ = [
@@ -68,15 +69,9 @@ __all__ = [
 #: 11.1 M per step) and 354 kB of flash. Tracking against the default tuning (seed 0, quick
 #: suite, RMSE mm, embedded / default): pulse 0.236 / 0.125, step 0.0101 / 0.0354, sine20
 #: 0.171 / 0.0527, sine80 0.0068 / 0.0083.
-EMBEDDED_SETTINGS: dict[str, Any] = {
-    "horizon": 40,
-    "n_substeps": 2,
-    "n_starts": 1,
-    "gn_iterations": 1,
-    "candidate_lengths": (2, 6, 15, 30),
-    "qp_iterations": 4,
-    "dampings": (1e-3,),
-}
+#: (The same dict as :data:`smampc.pmpc.EMBEDDED_TUNING`; ``smampc reproduce --quick`` runs
+#: the physics MPC with it.)
+EMBEDDED_SETTINGS: dict[str, Any] = EMBEDDED_TUNING
 
 _FILES = ("pmpc.c", "pmpc.h", "pmpc_replay.c", "Makefile", "CMakeLists.txt")
 _CORE = "pmpc_core"

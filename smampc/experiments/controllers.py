@@ -39,6 +39,7 @@ from smampc.gpc import ConstrainedGpc, Gpc
 from smampc.model import Carima
 from smampc.pid import Pid
 from smampc.plant import SmaActuator, SmaParameters
+from smampc.pmpc._controller import EMBEDDED_TUNING
 
 __all__ = ["AVAILABLE_CONTROLLERS", "CONTROLLERS", "QUICK_PMPC", "StartFromHold", "make_controller",
            "pmpc_fit"]
@@ -156,11 +157,14 @@ class StartFromHold:
 
 
 #: The physics MPC's tuning under ``smampc reproduce --quick`` (``run_suite(quick_pmpc=True)``;
-#: the full suite, ``run_suite(quick=True)`` alone and the robustness study keep the
-#: defaults): one Gauss–Newton iteration from one start instead of two from two — 11.7 instead
-#: of 30.3 ms of CPU per step, sine20 (quick) RMSE 0.047 instead of 0.053 mm, measured on one
-#: machine in one session. Its predictor's C compile (≈ 30 s of CPU per process) stays.
-QUICK_PMPC: dict[str, Any] = {"gn_iterations": 1, "n_starts": 1}
+#: the full suite, ``run_suite(quick=True)`` alone — the goldens — and the robustness study keep
+#: the defaults): the embedded tuning (:data:`smampc.pmpc.EMBEDDED_TUNING` — horizon 40, 2 RK4
+#: steps per sample, one Gauss–Newton start and iteration, 4 QP iterations, eight candidates),
+#: so ``--quick`` shows what the microcontroller's tuning tracks. Measured (seed 0, quick
+#: runs, RMSE mm, this tuning / the former quick tuning, one Gauss–Newton iteration from one
+#: start at the default horizon): pulse 0.135 / 0.130, step 0.024 / 0.021, sine20 0.152 /
+#: 0.084, sine80 0.0076 / 0.0088; the four runs took 15 s instead of 68 s (one loaded machine).
+QUICK_PMPC: dict[str, Any] = dict(EMBEDDED_TUNING)
 
 
 def make_controller(name: str, rig: IdentifiedRig, params: SmaParameters | None = None, *,

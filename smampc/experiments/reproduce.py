@@ -778,9 +778,10 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
     _stage(f"[run] {run['id']} (seed {seed}{', quick' if quick else ''}), "
            f"smampc {__version__}")
     if quick:
-        _stage("[quick] shortened runs, identification and bound; physics MPC with "
-               f"{QUICK_PMPC['gn_iterations']} Gauss–Newton iteration from "
-               f"{QUICK_PMPC['n_starts']} start")
+        _stage("[quick] shortened runs, identification and bound; physics MPC with its "
+               f"embedded tuning (N = {QUICK_PMPC['horizon']}, {QUICK_PMPC['n_substeps']} RK4 "
+               f"steps per sample, {QUICK_PMPC['gn_iterations']} Gauss–Newton iteration from "
+               f"{QUICK_PMPC['n_starts']} start)")
     try:
         # --quick: shortened identification and bound (said in the progress and the README)
         ident = QUICK_IDENTIFICATION if quick else None

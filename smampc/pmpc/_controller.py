@@ -87,6 +87,21 @@ __all__ = ["PhysicsMpc", "PhysicsMpcSettings"]
 FloatArray = NDArray[np.float64]
 
 
+#: The embedded (Cortex-M4F) tuning, as :class:`PhysicsMpcSettings` keyword arguments:
+#: horizon 40, 2 RK4 steps per sample, one Gauss–Newton start and iteration, one damping,
+#: at most 4 QP iterations, eight "0 A / u_max for m samples" candidates. Its measured cost and
+#: tracking are at :data:`smampc.codegen.pmpc_c.EMBEDDED_SETTINGS` (the same dict).
+EMBEDDED_TUNING: dict[str, Any] = {
+    "horizon": 40,
+    "n_substeps": 2,
+    "n_starts": 1,
+    "gn_iterations": 1,
+    "candidate_lengths": (2, 6, 15, 30),
+    "qp_iterations": 4,
+    "dampings": (1e-3,),
+}
+
+
 @dataclass(frozen=True)
 class PhysicsMpcSettings:
     """Settings of :class:`PhysicsMpc` (frozen, validated).
