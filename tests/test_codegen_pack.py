@@ -191,6 +191,23 @@ def test_memory_report_on_cortex_m4(pack, tmp_path):
     assert d["state_bytes"] > f["state_bytes"]
 
 
+def test_memory_report_counts_the_current_limited_build(tmp_path):
+    """``codegen --constrained --memory``: the current-limited float build's instruction count
+    too (its QP solver is in the step), on the trace of its Python twin."""
+    require_tool("arm-none-eabi-gcc")
+    require_tool("qemu-system-arm")
+    from smampc.cli import main
+
+    qp = tmp_path / "qp"
+    assert main(["codegen", "--out", str(qp), "--precision", "float", "--memory",
+                 "--constrained"]) == 0
+    q = json.loads((qp / "memory.json").read_text())
+    assert "instructions per step" in (qp / "memory.md").read_text()
+    assert q["precision"] == "float" and q["stack"]["worst_path"][0] == "smampc_step"
+    # the active-set QP costs instructions on top of the closed form's ≈ 7,400 per step
+    assert 10_000 < q["count"]["median"] <= q["count"]["max"] < 500_000
+
+
 def test_regenerating_an_old_layout_removes_its_files(tmp_path):
     """A folder generated with the flat layout (smampc.c next to the Makefile) loses the flat
     files codegen wrote, once regenerated; a flat file the user edited stays."""

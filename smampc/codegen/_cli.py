@@ -170,11 +170,13 @@ def _memory_table(out: Path, design: Any, *, constrained: bool) -> Path:
     from smampc.codegen._memory import memory_report, model_loop_trace
 
     trace = None
-    if shutil.which("qemu-system-arm") and not constrained:
+    if shutil.which("qemu-system-arm"):
         from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, default_start_model
 
         if design is None:
-            settings = AdaptiveGpcSettings()
+            # the current-limited build is counted on the trace of its Python twin (the QP
+            # solved by OSQP there, by the generated active-set solver in the C)
+            settings = AdaptiveGpcSettings(law="qp" if constrained else "closed")
             model = default_start_model(settings)
             ctrl = AdaptiveGpc(model, settings)
         else:
