@@ -201,7 +201,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                     duration=args.duration, out=Path(args.out), model_file=args.model,
                     ts=args.ts, seed=args.seed, lockstep=args.lockstep,
                     hold_current=args.hold_current, figures=not args.no_figures,
-                    realtime_priority=args.realtime_priority)
+                    realtime_priority=args.realtime_priority,
+                    spin=None if args.spin_ms is None else 1e-3 * args.spin_ms)
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -254,6 +255,9 @@ def _add_rig_commands(add: Any) -> None:
     p.add_argument("--realtime-priority", type=int, default=None, metavar="1-99",
                    help="run the loop under SCHED_FIFO at this priority (Linux; root or "
                         "CAP_SYS_NICE); None: normal scheduling")
+    p.add_argument("--spin-ms", type=float, default=None, metavar="MS",
+                   help="ms of polling before each deadline after the sleep (0-2); None: "
+                        "0.5 (at most 5 %% of Ts) under SCHED_FIFO, 0 otherwise")
     p.set_defaults(func=_cmd_run)
 
     p = add("identify", "a CARIMA model from a rig (PRBS in real time) or a rig's CSV log")

@@ -82,10 +82,20 @@ class MonotonicClock:
     """Wall-clock time: ``time.perf_counter`` (CLOCK_MONOTONIC on Linux) and ``time.sleep``.
 
     :meth:`sleep_until` sleeps for the remaining time to an *absolute* deadline (re-measured
-    after every wake-up, so an early wake-up sleeps again); it never spins.
+    after every wake-up, so an early wake-up sleeps again). With ``spin`` > 0 it sleeps until
+    ``spin`` s before the deadline and then polls the clock up to it: the wake-up latency is
+    then absorbed when it is shorter than ``spin``, at the cost of ``spin / Ts`` of a core.
+
+    Parameters
+    ----------
+    spin : float
+        s, in [0, 0.002]; the bounded spin before each deadline (0: none, sleep only).
     """
 
     name = "monotonic"
+
+    def __init__(self, spin: float = 0.0) -> None:
+        self.spin = check_range("spin", spin, 0.0, 0.002)
 
     def now(self) -> float:
         """``time.perf_counter()``.
@@ -97,19 +107,24 @@ class MonotonicClock:
         """
         return time.perf_counter()
 
-    def sleep_until(self, t: float) -> None:
+    def sleep_until(self, t: float, spin: float | None = None) -> None:
         """Sleep until ``t``.
 
         Parameters
         ----------
         t : float
             The deadline, s on :meth:`now`'s scale.
+        spin : float, optional
+            s; the spin before ``t`` for this call (default :attr:`spin`).
         """
+        wake = t - (self.spin if spin is None else spin)
         while True:
-            remaining = t - time.perf_counter()
+            remaining = wake - time.perf_counter()
             if remaining <= 0.0:
-                return
+                break
             time.sleep(remaining)
+        while time.perf_counter() < t:  # at most ``spin`` s
+            pass
 
 
 class VirtualClock:

@@ -461,7 +461,7 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
              out: Path, model_file: str | Path | None = None, ts: float | None = None,
              seed: int = 0, lockstep: bool = False, hold_current: float | None = None,
              figures: bool = True, quiet: bool = False,
-             realtime_priority: int | None = None) -> int:
+             realtime_priority: int | None = None, spin: float | None = None) -> int:
     """``smampc run``: a controller on a rig in real time, logged to ``out``.
 
     The stages: check the arguments, get the start model (``--model start``, a model file,
@@ -498,6 +498,9 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
         No progress line or messages on stderr (errors still are).
     realtime_priority : int, optional
         ``SCHED_FIFO`` priority of the loop (see :func:`~smampc.rig.run_realtime`).
+    spin : float, optional
+        s; the bounded spin before each deadline (see :func:`~smampc.rig.run_realtime`;
+        None: its default).
 
     Returns
     -------
@@ -517,7 +520,8 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
         start = _run_model(out, rig=rig, model_file=model_file, ts=ts, seed=seed, quiet=quiet)
         return _run_on_rig(start, out, rig=rig, controller=controller, ref=ref, dur=dur,
                            seed=seed, lockstep=lockstep, hold_current=hold_current,
-                           figures=figures, quiet=quiet, realtime_priority=realtime_priority)
+                           figures=figures, quiet=quiet, realtime_priority=realtime_priority,
+                           spin=spin)
     except _Exit as stop:
         print(stop.message, file=sys.stderr)
         return stop.code
@@ -525,7 +529,8 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
 
 def _run_on_rig(start: _RunModel, out: Path, *, rig: str, controller: str, ref: Reference,
                 dur: float, seed: int, lockstep: bool, hold_current: float | None,
-                figures: bool, quiet: bool, realtime_priority: int | None) -> int:
+                figures: bool, quiet: bool, realtime_priority: int | None,
+                spin: float | None) -> int:
     """Stage 3 of ``smampc run``: build the controller, open the rig, run it, report; the
     exit code (1 when the overrun latch stopped the run)."""
     hold = start.hold if hold_current is None else float(hold_current)
@@ -544,6 +549,7 @@ def _run_on_rig(start: _RunModel, out: Path, *, rig: str, controller: str, ref: 
         run = run_realtime(ctrl, the_rig, ref, dt=dt, duration=dur,
                            progress=None if quiet else _progress,
                            realtime_priority=realtime_priority,
+                           spin=spin,
                            controller_name=controller, seed=seed, hold_current=hold)
     except RigError as exc:
         raise _Exit(2, f"\nsmampc run: {exc} (current cut)") from exc

@@ -3,11 +3,42 @@
 One sample ``k`` (nominal time ``t_k = k Ts``, deadline ``d_k = t_start + k Ts`` on the rig's
 clock)::
 
-    sleep until d_k               (absolute deadline: no drift, no busy-wait)
+    sleep until d_k               (absolute deadline: no drift; optional bounded spin)
     s = rig.read()                (measurement and its timestamp)
-    u = controller.step(y, w)     (w = r(t_k + j Ts), j = 0 … horizon)
+    u = controller.step(y, w)     (w = r(t_k + j Ts), j = 0 … horizon, evaluated ahead)
     u = supervisor(u, y, t)       (optional: smampc.safety.Supervisor, actual times)
     rig.write(u)                  (t_write)
+    --- the slack: log, progress, rig.prepare(d_k+1), w for k+1, young GC collection
+
+*What delays a command, and what is done about it* (measured with ``smampc run --rig sim
+--controller gpc-c --model start --ts 0.01``, 60 s, on a shared 2-core VM; every sample's
+lateness is split into parts by :func:`lateness_parts`, and ``timing.json`` says which part
+was the largest on each overrun):
+
+* the wake-up from the sleep: the largest part on 146 of 172 overruns under normal
+  scheduling (load 2–4) and on nearly all at load 7–10, where the wake-up latency's p99 is
+  ≈ 4 ms. A busy process keeps the core for its time slice; only ``SCHED_FIFO``
+  (``realtime_priority``) removes that (wake-up p99 0.15 ms at load 7). A short EEVDF time
+  slice (``time_slice``, unprivileged) lowered the wake-up p99 from 2.7 to 1.2 ms at load
+  2.5 in a sleep-only probe but did not help the loop at load 10, so it is off by default;
+* the simulated wire's integration inside ``read`` (≈ 0.75 ms on every sample, two CasADi
+  evaluations): now done in the slack (:meth:`SimulatedRig.prepare
+  <smampc.rig.SimulatedRig.prepare>`); the write's latency p50 fell from 1.0 to 0.3 ms;
+* the work after the write (logging, progress, the next reference preview) delays nothing
+  while it fits in the slack; it is timed (``after_write``) and counted when it runs past
+  the next deadline (``previous_sample``);
+* Python's garbage collector: frozen after set-up and disabled during the run; its young
+  generations are collected in the slack (``gc_in_slack``; ≤ 0.1 ms each, 5–7 in 60 s);
+* spinning: under ``SCHED_FIFO`` the loop sleeps until 0.5 ms (at most 5 % of Ts) before
+  the deadline and polls the clock up to it (``spin``): jitter p99 0.86 → 0.11 ms, at
+  ≈ 5 % of a core at Ts = 10 ms (0.5 % at 0.1 s). Under normal scheduling it is off: a
+  spinning process is preempted like any other, and the spin did not lower the wake-up
+  latency there (sleep-only probe);
+* ``SCHED_FIFO`` also locks the process's memory (``mlockall``), so no page fault lands in
+  a sample; refused privileges are reported in ``timing.json`` (``scheduling``) and the run
+  goes on. What is left are outages of the whole virtual machine (≈ 10 ms with the process
+  not running at all, seen about once a minute at load 7 under ``SCHED_FIFO``;
+  ``machine.steal_s`` gives the time the hypervisor took during the run).
 
 *Overrun*: sample ``k`` overruns when its command is written more than ``threshold · Ts``
 (default 20 %) after ``d_k``. The deadlines stay on the grid: a late sample does not shift the
@@ -34,28 +65,40 @@ written command; other exceptions are re-raised after the cut.
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import gc
 import math
 import os
+import platform
+import struct
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from smampc._lib.validation import check_int, check_range
-from smampc.rig._base import Rig
+from smampc.rig._base import MonotonicClock, Rig
 from smampc.sim import Reference, SimResult
 
-__all__ = ["OverrunPolicy", "RigRun", "run_realtime", "timing_stats"]
+__all__ = ["LATENESS_PARTS", "OverrunPolicy", "RigRun", "lateness_parts", "run_realtime",
+           "timing_stats"]
 
 FloatArray = NDArray[np.float64]
 
 #: Per-sample timing columns of :attr:`RigRun.timing` (s on the rig clock, relative to start).
-TIMING_COLUMNS = ("deadline", "wake", "read", "write", "compute", "lateness")
+TIMING_COLUMNS = ("deadline", "wake", "read", "write", "compute", "lateness", "read_call",
+                  "after_write", "gc", "done")
+#: Young-generation objects that trigger a collection in the slack (CPython's threshold0),
+#: and the collections of it that include generation 1 (threshold1).
+_GC_YOUNG, _GC_OLDER = 700, 10
+_MCL_CURRENT, _MCL_FUTURE = 1, 2  # mlockall flags (Linux)
+#: The default spin before each deadline under SCHED_FIFO, s (at most 5 % of Ts).
+SPIN_FIFO = 5e-4
 
 
 @dataclass(frozen=True)
@@ -100,8 +143,12 @@ class RigRun:
         NaN on a real rig) and diagnostics (the controller's ``info``, ``overrun``,
         ``cut``, the rig's ``adc_code``, ``resistance``, ``rig_current``).
     timing : dict of str to ndarray
-        Per sample, s: ``deadline``, ``wake``, ``read``, ``write`` (relative to the start),
-        ``compute`` (controller + supervisor), ``lateness`` (write − deadline).
+        Per sample, s: ``deadline``, ``wake``, ``read`` (the measurement's time), ``write``
+        and ``done`` (the end of the sample's work after the write), relative to the start;
+        ``compute`` (controller + supervisor), ``lateness`` (write − deadline),
+        ``read_call`` (the rig's ``read``), ``after_write`` (the work after the write:
+        logging, progress, ``rig.prepare``, the next reference preview, garbage collection)
+        and ``gc`` (the collection in it).
     stats : dict
         :func:`timing_stats` (what ``timing.json`` holds).
     interrupted : bool
@@ -153,7 +200,11 @@ def timing_stats(timing: dict[str, FloatArray], dt: float, overrun: FloatArray,
         ``ts_s``, ``n_samples``, and p50/p99/max/mean summaries (s) of ``period_s``,
         ``wake_latency_s``, ``compute_s``, ``latency_s``; ``jitter_s`` (``p99_abs``,
         ``max_abs``, ``std``); ``overruns`` (``threshold_s``, ``count``, ``longest_s``,
-        ``longest_consecutive``). NaN where there are no samples.
+        ``longest_consecutive``). NaN where there are no samples. With every column of
+        :data:`TIMING_COLUMNS`, also ``read_call_s`` and ``after_write_s`` summaries, ``gc``
+        (``collections`` in the slack, ``max_s``) and ``overrun_causes``: per part of
+        :func:`lateness_parts`, on how many overruns it was the largest
+        (``largest_part``) and its median over them (``median_s``).
     """
     wake = timing["wake"]
     period = np.diff(wake)
@@ -165,11 +216,20 @@ def timing_stats(timing: dict[str, FloatArray], dt: float, overrun: FloatArray,
     for flag in over:
         run = run + 1 if flag else 0
         longest_run = max(longest_run, run)
-    return {
+    extra: dict[str, Any] = {}
+    if all(c in timing for c in TIMING_COLUMNS):
+        gc_time = timing["gc"]
+        extra = {"read_call_s": _summary(timing["read_call"]),
+                 "after_write_s": _summary(timing["after_write"][np.isfinite(
+                     timing["after_write"])]),
+                 "gc": {"collections": int(np.sum(gc_time > 0)),
+                        "max_s": float(np.max(gc_time)) if gc_time.size else 0.0},
+                 "overrun_causes": _overrun_causes(timing, over)}
+    return extra | {
         "ts_s": dt,
         "n_samples": int(wake.size),
         "period_s": _summary(period),
-        "jitter_s": {"p99_abs": _pct(np.abs(jitter), 99),
+        "jitter_s": {"p50_abs": _pct(np.abs(jitter), 50), "p99_abs": _pct(np.abs(jitter), 99),
                      "max_abs": float(np.max(np.abs(jitter))) if jitter.size else math.nan,
                      "std": float(np.std(jitter)) if jitter.size else math.nan},
         "wake_latency_s": _summary(wake - timing["deadline"]),
@@ -179,6 +239,57 @@ def timing_stats(timing: dict[str, FloatArray], dt: float, overrun: FloatArray,
                      "longest_s": float(np.max(late[over])) if np.any(over) else 0.0,
                      "longest_consecutive": int(longest_run)},
     }
+
+
+#: The parts a sample's lateness (write − deadline) is split into (:func:`lateness_parts`).
+LATENESS_PARTS = ("previous_sample", "wake_up", "read", "compute", "other")
+
+
+def lateness_parts(timing: dict[str, FloatArray]) -> dict[str, FloatArray]:
+    """Split each sample's lateness (write − deadline, s) into where it went.
+
+    ``previous_sample``: the previous sample's work after its write (logging, progress, the
+    rig's next sample, garbage collection) still running at this deadline; ``wake_up``: the
+    rest of wake − deadline (the sleep's wake-up latency: the scheduler, the timer);
+    ``read``: the rig's ``read`` (for the simulated wire, its integration when not prepared
+    ahead); ``compute``: controller and supervisor; ``other``: the rest (reference preview,
+    command conditioning, the write itself). The parts sum to the lateness.
+
+    Parameters
+    ----------
+    timing : dict of str to ndarray
+        Per sample, s: :data:`TIMING_COLUMNS`.
+
+    Returns
+    -------
+    dict of str to ndarray
+        One array (s) per name of :data:`LATENESS_PARTS`.
+    """
+    deadline, wake = timing["deadline"], timing["wake"]
+    wake_latency = wake - deadline
+    prev = np.zeros_like(wake_latency)
+    if wake.size > 1:
+        done_before = np.nan_to_num(timing["done"][:-1], nan=-np.inf)
+        prev[1:] = np.clip(done_before - deadline[1:], 0.0, None)
+    prev = np.minimum(prev, np.clip(wake_latency, 0.0, None))
+    read, compute = timing["read_call"], timing["compute"]
+    return {"previous_sample": prev, "wake_up": wake_latency - prev, "read": read,
+            "compute": compute,
+            "other": timing["lateness"] - wake_latency - read - compute}
+
+
+def _overrun_causes(timing: dict[str, FloatArray], over: NDArray[np.bool_]
+                    ) -> dict[str, Any]:
+    """Which part of the lateness (:func:`lateness_parts`) was the largest on each overrun,
+    and each part's median (s) over the overruns."""
+    parts = lateness_parts(timing)
+    names = list(LATENESS_PARTS)
+    if not np.any(over):
+        return {"largest_part": dict.fromkeys(names, 0), "median_s": dict.fromkeys(names, 0.0)}
+    table = np.vstack([parts[nm][over] for nm in names])
+    largest = np.argmax(table, axis=0)
+    return {"largest_part": {nm: int(np.sum(largest == i)) for i, nm in enumerate(names)},
+            "median_s": {nm: float(np.median(table[i])) for i, nm in enumerate(names)}}
 
 
 def _supervisor_events(source: Any) -> list[dict[str, Any]]:
@@ -192,27 +303,90 @@ def _supervisor_events(source: Any) -> list[dict[str, Any]]:
     return out
 
 
-def _enter_realtime(priority: int | None) -> dict[str, Any]:
-    """Switch this process to SCHED_FIFO at ``priority`` if asked and allowed."""
+#: ``sched_setattr``/``sched_getattr`` system call numbers (Linux), by machine.
+_SCHED_ATTR_CALLS = {"x86_64": (314, 315), "aarch64": (274, 275)}
+_SCHED_ATTR = struct.Struct("IIQiIQQQII")  # struct sched_attr, SCHED_ATTR_SIZE_VER1 (56 B)
+
+
+def _sched_attr(set_runtime_ns: int | None = None) -> int:
+    """This thread's fair-scheduling time slice (ns, ``sched_attr.sched_runtime``), after
+    setting it to ``set_runtime_ns`` if given (Linux ≥ 6.12: the EEVDF custom slice, no
+    privilege needed).
+
+    Raises
+    ------
+    OSError
+        The system has no ``sched_setattr`` or refused it.
+    """
+    calls = _SCHED_ATTR_CALLS.get(platform.machine())
+    if not sys.platform.startswith("linux") or calls is None:
+        raise OSError(errno.ENOSYS, "sched_setattr is not available on this system")
+    libc = ctypes.CDLL(None, use_errno=True)
+    buf = ctypes.create_string_buffer(_SCHED_ATTR.size)
+    if libc.syscall(calls[1], 0, buf, _SCHED_ATTR.size, 0) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+    attr = list(_SCHED_ATTR.unpack(buf.raw))
+    if attr[1] != 0:  # not SCHED_OTHER (the slice applies to fair scheduling only)
+        raise OSError(errno.EINVAL, "not under SCHED_OTHER")
+    if set_runtime_ns is not None:
+        attr[0], attr[2], attr[5] = _SCHED_ATTR.size, 0, int(set_runtime_ns)
+        new = ctypes.create_string_buffer(_SCHED_ATTR.pack(*attr), _SCHED_ATTR.size)
+        if libc.syscall(calls[0], 0, new, 0) != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, os.strerror(err))
+    return int(attr[5])
+
+
+def _enter_realtime(priority: int | None, time_slice: float | None) -> dict[str, Any]:
+    """Switch this process to SCHED_FIFO at ``priority`` (and lock its memory) if asked and
+    allowed; otherwise, under normal scheduling, request a ``time_slice`` (s) if given."""
     if priority is None:
-        return {"report": "normal (SCHED_OTHER)", "restore": None}
+        report = "normal (SCHED_OTHER)"
+        if time_slice is None:
+            return {"report": report, "restore": None}
+        ns = round(1e9 * check_range("time_slice", time_slice, 1e-4, 0.1))
+        try:
+            old = _sched_attr(ns)
+        except OSError as exc:
+            return {"report": f"{report}; time slice not set ({exc.strerror})",
+                    "restore": None}
+        return {"report": f"{report}, time slice {ns / 1e6:g} ms", "restore": None,
+                "slice": old}
     prio = check_int("realtime_priority", priority, 1, 99)
     if not hasattr(os, "sched_setscheduler"):
         return {"report": "normal: SCHED_FIFO is not available on this system", "restore": None}
     try:
-        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
     except OSError as exc:
-        return {"report": f"normal: SCHED_FIFO refused ({exc.strerror})", "restore": None}
-    return {"report": f"SCHED_FIFO priority {prio}", "restore": old}
+        return {"report": f"normal: SCHED_FIFO refused ({exc.strerror}; it needs root or "
+                          "CAP_SYS_NICE, e.g. a non-zero 'ulimit -r')", "restore": None}
+    report = f"SCHED_FIFO priority {prio}"
+    locked = False
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            locked = True
+            report += ", memory locked"
+        else:
+            report += f", memory not locked (mlockall: {os.strerror(ctypes.get_errno())})"
+    return {"report": report, "restore": old_policy, "locked": locked}
 
 
 def _leave_realtime(sched: dict[str, Any]) -> None:
+    if sched.get("locked"):
+        ctypes.CDLL(None).munlockall()
     old = sched.get("restore")
     if old is not None:
         try:
             os.sched_setscheduler(0, old[0], old[1])
         except OSError:  # pragma: no cover - restoring a lower priority is always allowed
+            pass
+    if sched.get("slice") is not None:
+        try:
+            _sched_attr(sched["slice"])
+        except OSError:  # pragma: no cover - restoring the slice it had is always allowed
             pass
 
 
@@ -364,28 +538,47 @@ class _RunLog:
 class _Loop:
     """One run's sample, in the order of the module docstring: sleep to the deadline, read,
     step the controller (and the supervisor), condition the command, write, judge the
-    lateness (:class:`_OverrunLatch`), tell the controller the applied current, log."""
+    lateness (:class:`_OverrunLatch`), tell the controller the applied current; then, in the
+    slack before the next deadline: log, report progress, let the rig prepare the next sample
+    (``rig.prepare``, when it has one), evaluate the next reference preview, and collect
+    garbage (``gc_in_slack``)."""
 
     def __init__(self, controller: Any, rig: Rig, reference: Any, supervisor: Any, *,
                  dt: float, t_nom: FloatArray, horizon: int, latch: _OverrunLatch,
-                 log: _RunLog) -> None:
+                 log: _RunLog, gc_in_slack: bool,
+                 progress: Callable[[dict[str, float]], None] | None,
+                 progress_interval: float, spin: float) -> None:
         self.controller, self.rig, self.reference = controller, rig, reference
         self.supervisor, self.dt, self.t_nom = supervisor, dt, t_nom
         self.latch, self.log = latch, log
         self.offsets = dt * np.arange(horizon + 1)
         self.tracker = getattr(controller, "track", None)
+        self.prepare = getattr(rig, "prepare", None)
+        self.gc_in_slack = gc_in_slack
         self.clock = rig.clock
         self.i_max = float(rig.i_max)
+        self.w_next: FloatArray | None = None
+        self.progress, self.progress_interval = progress, progress_interval
+        # the bounded spin needs a clock that advances by itself
+        self.spin = spin if isinstance(self.clock, MonotonicClock) else 0.0
+        self.next_report = progress_interval
 
-    def sample(self, k: int, t_start: float) -> tuple[float, float]:
-        """Run sample ``k`` of a run started at ``t_start`` (rig clock, s); return its wake-up
-        time (rig clock, s) and compute time (controller + supervisor, s)."""
+    def _preview(self, k: int) -> FloatArray:
+        return np.asarray(self.reference(self.t_nom[k] + self.offsets), dtype=float)
+
+    def sample(self, k: int, t_start: float) -> None:
+        """Run sample ``k`` of a run started at ``t_start`` (rig clock, s) and log it."""
+        now = self.clock.now
         deadline = t_start + k * self.dt
-        self.clock.sleep_until(deadline)
-        t_wake = self.clock.now()
+        if self.spin > 0.0:
+            cast(MonotonicClock, self.clock).sleep_until(deadline, spin=self.spin)
+        else:
+            self.clock.sleep_until(deadline)
+        t_wake = now()
         s = self.rig.read()
+        t_read = now()
         y = float(s.measured)
-        w = np.asarray(self.reference(self.t_nom[k] + self.offsets), dtype=float)
+        w = self.w_next if self.w_next is not None else self._preview(k)
         c0 = time.perf_counter()
         u_ctrl = float(self.controller.step(y, w))
         u = u_ctrl
@@ -402,17 +595,54 @@ class _Loop:
             u = 0.0
         if self.tracker is not None and abs(u - u_ctrl) > 1e-9 * max(1.0, abs(u_ctrl)):
             self.tracker(u)
-        self.log.record(k, s, u_ctrl, u, is_over=is_over, latched=self.latch.latched,
-                        info=getattr(self.controller, "info", None),
-                        times=(deadline - t_start, t_wake - t_start, s.time - t_start,
-                               t_write - t_start, compute, late))
-        return t_wake, compute
+        # ---- the slack: nothing below delays this sample's command
+        log = self.log
+        log.record(k, s, u_ctrl, u, is_over=is_over, latched=self.latch.latched,
+                   info=getattr(self.controller, "info", None),
+                   times=(deadline - t_start, t_wake - t_start, s.time - t_start,
+                          t_write - t_start, compute, late, t_read - t_wake, math.nan,
+                          0.0, math.nan))
+        if self.progress is not None and t_wake - t_start >= self.next_report:
+            self.next_report += self.progress_interval
+            self.progress(log.progress(k, t_wake - t_start, compute))
+        log.tim["gc"][k] = self._slack(k, t_start)
+        t_done = now()
+        log.tim["after_write"][k] = t_done - t_write
+        log.tim["done"][k] = t_done - t_start
+
+    def _slack(self, k: int, t_start: float) -> float:
+        """The work after sample ``k``'s write: the rig's next sample, the next reference
+        preview, a young-generation collection; return the collection's time (s)."""
+        t_gc = 0.0
+        if k + 1 < self.t_nom.size:
+            if self.prepare is not None:
+                self.prepare(t_start + (k + 1) * self.dt)
+            self.w_next = self._preview(k + 1)
+        if self.gc_in_slack:
+            count = gc.get_count()
+            if count[0] >= _GC_YOUNG:
+                g0 = time.perf_counter()
+                gc.collect(1 if count[1] >= _GC_OLDER else 0)
+                t_gc = time.perf_counter() - g0
+        return t_gc
 
 
-def _usage(rig: Rig) -> tuple[float, float, tuple[float, ...]]:
-    """Process CPU time (s), the simulated wire's own CPU time (s) and the load averages."""
+def _steal() -> float:
+    """CPU time the hypervisor took from this virtual machine so far, all CPUs (s; Linux
+    ``/proc/stat``; NaN elsewhere)."""
+    try:
+        with open("/proc/stat") as fh:
+            fields = fh.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
+def _usage(rig: Rig) -> tuple[float, float, tuple[float, ...], float]:
+    """Process CPU time (s), the simulated wire's own CPU time (s), the load averages and the
+    machine's stolen time (s)."""
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
-    return time.process_time(), float(getattr(rig, "sim_cpu_s", 0.0)), load
+    return time.process_time(), float(getattr(rig, "sim_cpu_s", 0.0)), load, _steal()
 
 
 def _run_stats(log: _RunLog, *, dt: float, latch: _OverrunLatch, usage0: tuple[Any, ...],
@@ -439,9 +669,11 @@ def _run_stats(log: _RunLog, *, dt: float, latch: _OverrunLatch, usage0: tuple[A
     }
     stats["interrupted"] = interrupted
     stats["scheduling"] = sched["report"]
+    stats["spin_s"] = sched.get("spin_s", 0.0)
     stats["clock"] = getattr(clock, "name", type(clock).__name__)
     stats["machine"] = {"cpus": os.cpu_count(), "loadavg_start": list(usage0[2]),
-                        "loadavg_end": list(usage1[2]), "python": sys.version.split()[0]}
+                        "loadavg_end": list(usage1[2]), "steal_s": usage1[3] - usage0[3],
+                        "python": sys.version.split()[0]}
     stats["rmse_mm"] = math.sqrt(log.sq_err / m) if m else math.nan
     return tim, stats
 
@@ -482,6 +714,9 @@ def run_realtime(
     progress: Callable[[dict[str, float]], None] | None = None,
     progress_interval: float = 1.0,
     realtime_priority: int | None = None,
+    time_slice: float | None = None,
+    spin: float | None = None,
+    gc_in_slack: bool = True,
     **metadata: Any,
 ) -> RigRun:
     """Run ``controller`` on ``rig`` in real time at ``dt`` (see the module docstring).
@@ -510,9 +745,24 @@ def run_realtime(
         ``rmse`` (mm, so far), ``period`` and ``compute`` (s, last sample), ``overruns``.
     realtime_priority : int, optional
         Run the loop under ``SCHED_FIFO`` at this priority (1–99; Linux, needs root or
-        CAP_SYS_NICE) and restore the policy after; if refused, the run goes on at the normal
-        priority and ``timing.json`` says so. The garbage collector is paused during every
-        run (collected before), so no collection lands inside a sample.
+        CAP_SYS_NICE) with its memory locked (``mlockall``), and restore both after; if
+        refused, the run goes on at the normal priority and ``timing.json`` says why.
+    time_slice : float, optional
+        s, in [1e-4, 0.1]; under normal scheduling, the time slice asked of the kernel for
+        the loop (Linux ≥ 6.12: ``sched_setattr``'s EEVDF custom slice, unprivileged; a
+        short slice lets the waking loop preempt a busy process sooner), restored after.
+        None: the kernel's default. Ignored under ``realtime_priority``.
+    spin : float, optional
+        s, in [0, 0.002]; on a wall clock (:class:`MonotonicClock`), sleep until ``spin``
+        before each deadline and poll the clock up to it (absorbs wake-up latency shorter
+        than ``spin``; costs ``spin / Ts`` of a core). None: ``min(0.5 ms, 0.05 Ts)`` when
+        ``SCHED_FIFO`` was granted, else 0 (under normal scheduling a spin only spends the
+        time slice the wake-up needs).
+    gc_in_slack : bool
+        Python's garbage collector: collected and frozen before the run (``gc.freeze``),
+        disabled during it, and its young generations collected in the slack after a
+        sample's command is written (when ≥ 700 objects are pending); re-enabled after.
+        False: left as it is (its automatic collections may then land inside a sample).
     **metadata
         Added to ``result.metadata``.
 
@@ -530,30 +780,38 @@ def run_realtime(
     t_nom: FloatArray = dt * np.arange(n, dtype=float)
     log = _RunLog(n, np.asarray(reference(t_nom), dtype=float))
     loop = _Loop(controller, rig, reference, supervisor, dt=dt, t_nom=t_nom, horizon=horizon,
-                 latch=latch, log=log)
+                 latch=latch, log=log, gc_in_slack=gc_in_slack, progress=progress,
+                 progress_interval=progress_interval, spin=0.0)
     clock = rig.clock
     interrupted = False
     usage0 = _usage(rig)
 
-    sched = _enter_realtime(realtime_priority)
-    gc.collect()
+    sched = _enter_realtime(realtime_priority, time_slice)
+    if spin is None:
+        spin = min(SPIN_FIFO, 0.05 * dt) if sched["restore"] is not None else 0.0
+    spin = check_range("spin", spin, 0.0, 0.002)
+    loop.spin = spin if isinstance(clock, MonotonicClock) else 0.0
+    sched["spin_s"] = loop.spin
     gc_was_enabled = gc.isenabled()
-    gc.disable()
-    rig.start()
-    t_start = clock.now()
-    next_report = progress_interval
+    if gc_in_slack:
+        gc.collect()
+        gc.freeze()  # what set-up left is never traversed again
+        gc.disable()
     try:
-        for k in range(n):
-            t_wake, compute = loop.sample(k, t_start)
-            if progress is not None and t_wake - t_start >= next_report:
-                next_report += progress_interval
-                progress(log.progress(k, t_wake - t_start, compute))
-    except KeyboardInterrupt:
-        interrupted = True
+        rig.start()
+        t_start = clock.now()
+        try:
+            for k in range(n):
+                loop.sample(k, t_start)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            rig.write(0.0)  # the current is cut first, whatever happened
     finally:
-        rig.write(0.0)  # the current is cut first, whatever happened
-        if gc_was_enabled:
-            gc.enable()
+        if gc_in_slack:
+            gc.unfreeze()
+            if gc_was_enabled:
+                gc.enable()
         _leave_realtime(sched)
     wall = clock.now() - t_start
     tim, stats = _run_stats(log, dt=dt, latch=latch, usage0=usage0, usage1=_usage(rig),

@@ -37,6 +37,23 @@ class SimulatedRig:
     initial_current : float
         Current the drive holds from :meth:`start` until the first :meth:`write`, A (e.g.
         the hold current the wire was settled at).
+    sample_window : float, optional
+        s; a :meth:`read` up to this long after the time given to :meth:`prepare` returns
+        the sample taken at that time; default ``0.2 · params.dt`` (the overrun
+        threshold: a read later than that samples the wire at the read time).
+
+    Notes
+    -----
+    *Where the simulation's time goes.* One interval of the wire costs a CasADi evaluation
+    (≈ 0.3 ms here) and a sample needs two (the old current up to the write, the new one
+    after it). Integrated inside :meth:`read`, they delayed every command by ≈ 0.75 ms
+    (measured at Ts = 10 ms). The real-time loop therefore calls :meth:`prepare` in the slack
+    after each write: the wire is integrated ahead to the next deadline, where its sensor is
+    sampled, as a timer-triggered ADC samples a real rig's sensor on the sample clock. The
+    physics is unchanged: the current written is held over the interval that really elapsed,
+    a write before the prepared time rolls the speculative integration back, and a read more
+    than ``sample_window`` late integrates on to the read time (a late loop still reads a
+    wire that moved on).
 
     Attributes
     ----------
@@ -55,6 +72,7 @@ class SimulatedRig:
         lockstep: bool = False,
         clock: Clock | None = None,
         initial_current: float = 0.0,
+        sample_window: float | None = None,
     ) -> None:
         self.params = SmaParameters() if params is None else params
         self.seed = check_int("seed", seed, 0)
@@ -71,6 +89,10 @@ class SimulatedRig:
         self._t_plant = math.nan
         self._started = False
         self._closed = False
+        self.sample_window = (0.2 * self.params.dt if sample_window is None else
+                              check_range("sample_window", sample_window, 0.0))
+        self._prepared: float | None = None
+        self._undo_state: tuple[Any, ...] | None = None
         self.sim_cpu_s = 0.0
         self.writes = 0
 
@@ -99,6 +121,38 @@ class SimulatedRig:
             self._current = u_w
         self._integrate(t)
 
+    def _snapshot(self) -> tuple[Any, ...]:
+        """Everything an integration changes (the plant's state, noise generator and last
+        sample; the drive's current, pending write and the plant's time)."""
+        pl = self.plant
+        return (pl._z, pl.time, pl.guard_trips, pl.clamp_count, pl.last,
+                pl._rng.bit_generator.state, self._current, self._pending, self._t_plant)
+
+    def _rollback(self) -> None:
+        """Undo the integration ahead of :meth:`prepare` (a read or write came before its
+        time)."""
+        snap = self._undo_state
+        self._prepared = self._undo_state = None
+        if snap is None:
+            return
+        pl = self.plant
+        (z, pl.time, pl.guard_trips, pl.clamp_count, pl.last, rng, self._current,
+         self._pending, self._t_plant) = snap
+        pl._z = z
+        pl._rng.bit_generator.state = rng
+
+    def _settle_prepared(self, t: float) -> bool:
+        """Before an access at ``t``: roll back a preparation ahead of ``t``; return whether
+        ``t`` falls in the prepared sample's window (the prepared sample is the reading)."""
+        if self._prepared is None:
+            return False
+        if t < self._prepared:
+            self._rollback()
+            return False
+        in_window = t <= self._prepared + self.sample_window
+        self._prepared = self._undo_state = None
+        return in_window
+
     def _check_open(self) -> None:
         if self._closed:
             raise RigError("SimulatedRig: the rig is closed")
@@ -114,6 +168,7 @@ class SimulatedRig:
         self._current = self.initial_current
         self._pending = None
         self._t_plant = self.clock.now()
+        self._prepared = self._undo_state = None
         self._started = True
         self.sim_cpu_s = 0.0
         self.writes = 0
@@ -134,7 +189,10 @@ class SimulatedRig:
         """
         self._check_open()
         t = self.clock.now()
-        self._advance(t)
+        if self._settle_prepared(t):
+            t = self._t_plant  # sampled at the prepared time
+        else:
+            self._advance(t)
         s = self.plant.last
         code = round(s.measured / self._q)
         return RigSample(
@@ -164,12 +222,40 @@ class SimulatedRig:
         """
         self._check_open()
         t = self.clock.now()
+        self._settle_prepared(t)
         if self._pending is not None:
             self._advance(t)
         u = float(current)
         self._pending = (t, min(max(u, 0.0), self.i_max) if math.isfinite(u) else 0.0)
         self.writes += 1
         return t
+
+    def prepare(self, t_next: float) -> None:
+        """Integrate the wire ahead to ``t_next`` (the next deadline) in the loop's slack.
+
+        The drive's current is assumed held until then; the wire's sensor is sampled at
+        ``t_next``. A :meth:`read` in ``[t_next, t_next + sample_window]`` returns that sample
+        (timestamped ``t_next``) without integrating; a read later integrates on from
+        ``t_next`` to the read time; a read, write or close before ``t_next`` undoes the
+        integration ahead first (the plant is then exactly as without the call). Nothing
+        happens when ``t_next`` has passed.
+
+        Parameters
+        ----------
+        t_next : float
+            s on :attr:`clock`.
+
+        Raises
+        ------
+        RigError
+            If the rig is closed or not started.
+        """
+        self._check_open()
+        if self._prepared is not None or t_next <= self.clock.now():
+            return
+        self._undo_state = self._snapshot()
+        self._advance(float(t_next))
+        self._prepared = float(t_next)
 
     @property
     def current(self) -> float:
@@ -181,7 +267,9 @@ class SimulatedRig:
         if self._closed:
             return
         if self._started:
-            self._advance(self.clock.now())
+            t = self.clock.now()
+            self._settle_prepared(t)
+            self._advance(t)
         self._current = 0.0
         self._pending = None
         self._closed = True
