@@ -6,7 +6,8 @@
   elapsed (wall clock), or lock-step on a :class:`VirtualClock` for deterministic runs;
 * :func:`run_realtime` — the loop on absolute deadlines with overrun accounting, the
   :class:`OverrunPolicy` current cut, Ctrl-C → 0 A first, and timing statistics
-  (:class:`RigRun`, ``timing.json``);
+  (:class:`RigRun`, ``timing.json``; :func:`lateness_parts` splits each sample's lateness
+  into the parts :data:`LATENESS_PARTS` name);
 * :class:`SerialRig` — a microcontroller running the rig firmware (``templates/rig``) over a
   serial port (pyserial), protocol version :data:`PROTOCOL_VERSION` (framing, CRC-16,
   sequence numbers, heartbeat, timeouts that cut the current); :class:`FirmwareController` —
@@ -47,13 +48,21 @@ from smampc.rig._firmware import (
     build_qemu_firmware,
 )
 from smampc.rig._hil import HilReport, hil_main, run_hil
-from smampc.rig._loop import OverrunPolicy, RigRun, run_realtime, timing_stats
+from smampc.rig._loop import (
+    LATENESS_PARTS,
+    OverrunPolicy,
+    RigRun,
+    lateness_parts,
+    run_realtime,
+    timing_stats,
+)
 from smampc.rig._protocol import PROTOCOL_VERSION
 from smampc.rig._serial import FirmwareController, Link, SerialRig
 from smampc.rig._simulated import SimulatedRig
 
 __all__ = [
     "CONTROLLER_CHOICES",
+    "LATENESS_PARTS",
     "PROTOCOL_VERSION",
     "REFERENCE_CHOICES",
     "Clock",
@@ -77,6 +86,7 @@ __all__ = [
     "hil_main",
     "identify_log_main",
     "identify_rig_main",
+    "lateness_parts",
     "run_hil",
     "run_main",
     "run_realtime",

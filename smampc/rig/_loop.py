@@ -309,8 +309,8 @@ _SCHED_ATTR = struct.Struct("IIQiIQQQII")  # struct sched_attr, SCHED_ATTR_SIZE_
 
 
 def _sched_attr(set_runtime_ns: int | None = None) -> int:
-    """This thread's fair-scheduling time slice (ns, ``sched_attr.sched_runtime``), after
-    setting it to ``set_runtime_ns`` if given (Linux ≥ 6.12: the EEVDF custom slice, no
+    """This thread's fair-scheduling time slice (ns, ``sched_attr.sched_runtime``), then set
+    to ``set_runtime_ns`` if given (Linux ≥ 6.12: the EEVDF custom slice, no
     privilege needed).
 
     Raises
@@ -327,6 +327,7 @@ def _sched_attr(set_runtime_ns: int | None = None) -> int:
         err = ctypes.get_errno()
         raise OSError(err, os.strerror(err))
     attr = list(_SCHED_ATTR.unpack(buf.raw))
+    old = int(attr[5])
     if attr[1] != 0:  # not SCHED_OTHER (the slice applies to fair scheduling only)
         raise OSError(errno.EINVAL, "not under SCHED_OTHER")
     if set_runtime_ns is not None:
@@ -335,7 +336,7 @@ def _sched_attr(set_runtime_ns: int | None = None) -> int:
         if libc.syscall(calls[0], 0, new, 0) != 0:
             err = ctypes.get_errno()
             raise OSError(err, os.strerror(err))
-    return int(attr[5])
+    return old
 
 
 def _enter_realtime(priority: int | None, time_slice: float | None) -> dict[str, Any]:
@@ -385,7 +386,7 @@ def _leave_realtime(sched: dict[str, Any]) -> None:
             pass
     if sched.get("slice") is not None:
         try:
-            _sched_attr(sched["slice"])
+            _sched_attr(0)  # 0: the kernel's default slice again
         except OSError:  # pragma: no cover - restoring the slice it had is always allowed
             pass
 
@@ -750,7 +751,8 @@ def run_realtime(
     time_slice : float, optional
         s, in [1e-4, 0.1]; under normal scheduling, the time slice asked of the kernel for
         the loop (Linux ≥ 6.12: ``sched_setattr``'s EEVDF custom slice, unprivileged; a
-        short slice lets the waking loop preempt a busy process sooner), restored after.
+        short slice lets the waking loop preempt a busy process sooner), then the kernel's
+        default again.
         None: the kernel's default. Ignored under ``realtime_priority``.
     spin : float, optional
         s, in [0, 0.002]; on a wall clock (:class:`MonotonicClock`), sleep until ``spin``
