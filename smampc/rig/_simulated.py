@@ -146,7 +146,7 @@ class SimulatedRig:
         ``t`` falls in the prepared sample's window (the prepared sample is the reading)."""
         if self._prepared is None:
             return False
-        if t < self._prepared:
+        if t < self._prepared or self._t_plant < self._prepared:  # early, or interrupted
             self._rollback()
             return False
         in_window = t <= self._prepared + self.sample_window
@@ -254,8 +254,8 @@ class SimulatedRig:
         if self._prepared is not None or t_next <= self.clock.now():
             return
         self._undo_state = self._snapshot()
-        self._advance(float(t_next))
-        self._prepared = float(t_next)
+        self._prepared = float(t_next)  # first: an interrupted integration is rolled back
+        self._advance(self._prepared)
 
     @property
     def current(self) -> float:
