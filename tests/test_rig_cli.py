@@ -113,6 +113,8 @@ def test_run_argument_errors(identified, tmp_path, capsys):
     assert "neither one of" in capsys.readouterr().err
     assert main(["run", "--rig", "serial:/dev/null-x", "--out", str(tmp_path)]) == 2
     assert "needs --model" in capsys.readouterr().err
+    assert main(["run", "--model", "start", "--spin-ms", "5", "--out", str(tmp_path)]) == 2
+    assert "spin=0.005 is outside the allowed range" in capsys.readouterr().err
     pytest.importorskip("serial")
     assert main(["run", "--rig", "serial:" + str(tmp_path / "no_tty"), "--model",
                  str(identified / "model.json"), "--out", str(tmp_path)]) == 2

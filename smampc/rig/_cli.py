@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from smampc._lib.validation import check_range
 from smampc.model import Carima
 from smampc.rig._base import MonotonicClock, Rig, RigError
 from smampc.rig._loop import RigRun, run_realtime
@@ -511,6 +512,8 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
     try:
         ref, dur = _check_run_arguments(rig=rig, controller=controller, reference=reference,
                                         duration=duration, model_file=model_file)
+        if spin is not None:
+            check_range("spin", spin, 0.0, 0.002)
     except ValueError as exc:
         print(f"smampc run: {exc}", file=sys.stderr)
         return 2
