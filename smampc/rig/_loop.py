@@ -20,7 +20,9 @@ was the largest on each overrun):
   ≈ 4 ms. A busy process keeps the core for its time slice; only ``SCHED_FIFO``
   (``realtime_priority``) removes that (wake-up p99 0.15 ms at load 7). A short EEVDF time
   slice (``time_slice``, unprivileged) lowered the wake-up p99 from 2.7 to 1.2 ms at load
-  2.5 in a sleep-only probe but did not help the loop at load 10, so it is off by default;
+  2.5 in a sleep-only probe, but in the loop (30 s runs alternating without and with it,
+  load 6–8: 225, 393, 885, 277 overruns) nothing beyond the load's own swings, so it is
+  off by default;
 * the simulated wire's integration inside ``read`` (≈ 0.75 ms on every sample, two CasADi
   evaluations): now done in the slack (:meth:`SimulatedRig.prepare
   <smampc.rig.SimulatedRig.prepare>`); the write's latency p50 fell from 1.0 to 0.3 ms;
@@ -30,14 +32,14 @@ was the largest on each overrun):
 * Python's garbage collector: frozen after set-up and disabled during the run; its young
   generations are collected in the slack (``gc_in_slack``; ≤ 0.1 ms each, 5–7 in 60 s);
 * spinning: under ``SCHED_FIFO`` the loop sleeps until 0.5 ms (at most 5 % of Ts) before
-  the deadline and polls the clock up to it (``spin``): jitter p99 0.86 → 0.11 ms, at
-  ≈ 5 % of a core at Ts = 10 ms (0.5 % at 0.1 s). Under normal scheduling it is off: a
-  spinning process is preempted like any other, and the spin did not lower the wake-up
-  latency there (sleep-only probe);
+  the deadline and polls the clock up to it (``spin``): jitter p99 0.69 ms without it,
+  0.004–0.010 ms with it (load 8–11), at ≈ 5 % of a core at Ts = 10 ms (0.5 % at 0.1 s).
+  Under normal scheduling it is off: a spinning process is preempted like any other, and
+  the spin did not lower the wake-up latency there (sleep-only probe);
 * ``SCHED_FIFO`` also locks the process's memory (``mlockall``), so no page fault lands in
   a sample; refused privileges are reported in ``timing.json`` (``scheduling``) and the run
-  goes on. What is left are outages of the whole virtual machine (≈ 10 ms with the process
-  not running at all, seen about once a minute at load 7 under ``SCHED_FIFO``;
+  goes on. What is left are outages of the whole virtual machine (7–11 ms with the process
+  not running at all, in 2 of 6 one-minute runs under ``SCHED_FIFO`` at load 7–11;
   ``machine.steal_s`` gives the time the hypervisor took during the run).
 
 *Overrun*: sample ``k`` overruns when its command is written more than ``threshold · Ts``
