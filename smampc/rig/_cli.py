@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from smampc._lib.validation import check_range
 from smampc.model import Carima
 from smampc.rig._base import MonotonicClock, Rig, RigError
 from smampc.rig._loop import RigRun, run_realtime
@@ -461,7 +462,7 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
              out: Path, model_file: str | Path | None = None, ts: float | None = None,
              seed: int = 0, lockstep: bool = False, hold_current: float | None = None,
              figures: bool = True, quiet: bool = False,
-             realtime_priority: int | None = None) -> int:
+             realtime_priority: int | None = None, spin: float | None = None) -> int:
     """``smampc run``: a controller on a rig in real time, logged to ``out``.
 
     The stages: check the arguments, get the start model (``--model start``, a model file,
@@ -498,6 +499,9 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
         No progress line or messages on stderr (errors still are).
     realtime_priority : int, optional
         ``SCHED_FIFO`` priority of the loop (see :func:`~smampc.rig.run_realtime`).
+    spin : float, optional
+        s; the bounded spin before each deadline (see :func:`~smampc.rig.run_realtime`;
+        None: its default).
 
     Returns
     -------
@@ -508,6 +512,8 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
     try:
         ref, dur = _check_run_arguments(rig=rig, controller=controller, reference=reference,
                                         duration=duration, model_file=model_file)
+        if spin is not None:
+            check_range("spin", spin, 0.0, 0.002)
     except ValueError as exc:
         print(f"smampc run: {exc}", file=sys.stderr)
         return 2
@@ -517,7 +523,8 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
         start = _run_model(out, rig=rig, model_file=model_file, ts=ts, seed=seed, quiet=quiet)
         return _run_on_rig(start, out, rig=rig, controller=controller, ref=ref, dur=dur,
                            seed=seed, lockstep=lockstep, hold_current=hold_current,
-                           figures=figures, quiet=quiet, realtime_priority=realtime_priority)
+                           figures=figures, quiet=quiet, realtime_priority=realtime_priority,
+                           spin=spin)
     except _Exit as stop:
         print(stop.message, file=sys.stderr)
         return stop.code
@@ -525,7 +532,8 @@ def run_main(*, rig: str, controller: str, reference: str, duration: float | Non
 
 def _run_on_rig(start: _RunModel, out: Path, *, rig: str, controller: str, ref: Reference,
                 dur: float, seed: int, lockstep: bool, hold_current: float | None,
-                figures: bool, quiet: bool, realtime_priority: int | None) -> int:
+                figures: bool, quiet: bool, realtime_priority: int | None,
+                spin: float | None) -> int:
     """Stage 3 of ``smampc run``: build the controller, open the rig, run it, report; the
     exit code (1 when the overrun latch stopped the run)."""
     hold = start.hold if hold_current is None else float(hold_current)
@@ -544,6 +552,7 @@ def _run_on_rig(start: _RunModel, out: Path, *, rig: str, controller: str, ref: 
         run = run_realtime(ctrl, the_rig, ref, dt=dt, duration=dur,
                            progress=None if quiet else _progress,
                            realtime_priority=realtime_priority,
+                           spin=spin,
                            controller_name=controller, seed=seed, hold_current=hold)
     except RigError as exc:
         raise _Exit(2, f"\nsmampc run: {exc} (current cut)") from exc
