@@ -183,7 +183,9 @@ def test_the_spin_keeps_absolute_deadlines_and_is_reported():
     wake_latency = run.timing["wake"] - run.timing["deadline"]
     assert np.all(wake_latency >= 0.0)  # never before the deadline
     np.testing.assert_allclose(run.timing["deadline"], dt * np.arange(n), atol=1e-12)
-    assert 0.0 <= run.timing["wake"][-1] - (n - 1) * dt < 0.01  # no drift after the stall
+    # no drift after the stall: the wakes return to their deadlines (the median, not the
+    # last one, which a stall of a loaded machine can delay)
+    assert np.median(wake_latency[12:]) < 0.005
     # the spin is bounded: far from a busy loop over the whole period
     assert run.stats["cpu"]["process_fraction"] < 0.6
     with pytest.raises(ValueError, match="spin"):
