@@ -151,13 +151,15 @@ def test_a_sensor_that_sticks_after_learning_teaches_nothing_more() -> None:
 def test_learning_gives_back_the_tracking_the_conservative_model_takes() -> None:
     """(iii) The nominal wire needs ≈ 0.36 A to hold mid-band, more than the conservative
     model's sustained ≈ 0.30 A. Over 300 s of sine20 (RMSE of the last 60 s): with the
-    learned model the PID tracks as with the nominal model (measured 0.61 mm), with the
-    conservative model alone it cannot (1.75 mm: the wire is stuck low in the band)."""
+    learned cooling (and the band's proof of the temperature) the PID tracks as with the
+    nominal model (measured 0.63 mm), with the conservative model alone it cannot (1.75 mm:
+    the wire is stuck low in the band)."""
     out = {}
-    for variant, lim in (("learned", CoolingLimits()), ("conservative",
-                                                        CoolingLimits(window=1e12))):
-        pid, _ = _pid(Protection(ThermalModel.sma_default(), dt=0.1,
-                                 cooling=CoolingEstimator(lim)))
+    for variant, prot in (
+            ("learned", Protection(ThermalModel.sma_default(), dt=0.1,
+                                   cooling=CoolingEstimator(CoolingLimits()))),
+            ("conservative", Protection(CoolingLimits().prior(), dt=0.1))):
+        pid, _ = _pid(prot)
         out[variant] = _rmse(_run(pid, _plant(1.0, 25.0), _sine20, 3000), 600)
     assert out["learned"] < 0.8 < 1.5 < out["conservative"], out
 

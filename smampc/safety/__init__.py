@@ -20,9 +20,11 @@
 from __future__ import annotations
 
 from smampc.safety.cooling import (
+    DEFAULT_COOLING,
     CoolingBounds,
     CoolingEstimator,
     CoolingLimits,
+    band_clamp,
     cooling_model,
     cooling_update,
 )
@@ -33,6 +35,7 @@ from smampc.safety.protection import (
     Rule,
     decode_temperature_record,
     encode_temperature_record,
+    start_excess,
     start_temperature,
 )
 from smampc.safety.settings import (
@@ -55,10 +58,10 @@ from smampc.safety.types import (
 )
 
 __all__ = [
-    "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
+    "DEFAULT_COOLING", "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
     "EventKind", "FallbackSettings", "MeasurementCheck", "Mode", "PlausibilityLimits",
     "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent", "SensorLimits",
     "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel", "WatchdogSettings",
-    "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
-    "start_temperature", "wrap",
+    "band_clamp", "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
+    "start_excess", "start_temperature", "wrap",
 ]

@@ -85,8 +85,8 @@ from smampc._lib.validation import check_range
 from smampc.exceptions import SettingsTypeError
 from smampc.safety.protection import FLOAT_OPS, exp_neg, thermal_advance, thermal_cap
 
-__all__ = ["STATE_NAMES", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
-           "LearnedThermal", "cooling_model", "cooling_update"]
+__all__ = ["DEFAULT_COOLING", "STATE_NAMES", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
+           "LearnedThermal", "band_clamp", "cooling_model", "cooling_update"]
 
 _D = 0.254e-3  # m, Flexinol 0.010"
 _AREA = math.pi * _D * _D / 4.0
@@ -227,6 +227,13 @@ class CoolingLimits:
         return (("energy", 0.0, big), ("time", 0.0, big),
                 ("conductance", self.conductance_even, self.conductance_max),
                 ("y_last", -big, big), ("frozen_run", 0.0, big), ("inside", 0.0, 1.0))
+
+
+#: The default ``cooling`` of :class:`~smampc.adaptive.AdaptiveGpcSettings` and
+#: :class:`~smampc.safety.SupervisorSettings` (this very instance: settings that are given a
+#: thermal model of another wire drop it, since its bounds describe the paper's wire; pass
+#: ``CoolingLimits(...)`` for that wire to learn there too, or ``None`` to switch it off).
+DEFAULT_COOLING = CoolingLimits()
 
 
 @dataclass(frozen=True)
@@ -407,6 +414,49 @@ def cooling_update(limits: CoolingLimits, state: tuple[Any, ...], current: Any,
     inside_next = ops.where(in_band, 1.0, 0.0)
     state_next = (e_next, t_next, g_next, y_next, run_next, inside_next)
     return state_next, cooling_model(limits, g_next, ops)
+
+
+def band_clamp(limits: CoolingLimits, state_next: tuple[Any, ...], temperature: Any,
+               excess: Any, ops: Any = FLOAT_OPS) -> tuple[Any, Any]:
+    """What a trusted in-band position proves about the temperature estimate.
+
+    The sample that :func:`cooling_update` found trusted and inside the band (its
+    ``inside`` entry, 1) pins the wire's temperature to at most ``t_band_high``: the estimate
+    becomes ``min(T_est, t_band_high)`` and the worst-case start's excess
+    (:func:`smampc.safety.protection.start_excess`) is replaced by that evidence (0).
+
+    Why it is sound: the estimate is an upper bound of the wire's temperature (the
+    comparison principle of :class:`~smampc.safety.ThermalModel`'s notes) and so is
+    ``t_band_high`` at this sample, so their minimum is one too, and the upper-bound model
+    carries it on from there. It trusts exactly what the learning trusts (the same
+    predicate: valid, no fault or rule in doubt, a position that is not frozen, inside the
+    band) and no more. Why it is needed: the conservative prior's estimate over-states a
+    well-cooled wire by tens of kelvin (≈ 116 °C while a wire with h_scale 1.5 at 10 °C
+    ambient is at ≈ 50 °C in the band): without the clamp its cap holds such a wire at
+    ≈ 0.30 A, where it falls back to the bottom of the stroke with the estimate still above
+    the contraction temperature, and the hot-at-bottom rule latches a fault; it then never
+    learns and never tracks. With the clamp the wire in the band gets the current its
+    reference needs while the band proves it cool, and the learning collects its segment.
+
+    Parameters
+    ----------
+    limits : CoolingLimits
+    state_next : tuple
+        The state :func:`cooling_update` returned for this sample.
+    temperature : float or casadi.SX, °C
+        The estimate at this sample.
+    excess : float or casadi.SX, K
+        The start's excess at this sample.
+    ops : FloatProtectionOps or the step graph's CasADi ops
+
+    Returns
+    -------
+    temperature : float or casadi.SX, °C
+    excess : float or casadi.SX, K
+    """
+    inside = state_next[5] > 0.5
+    return (ops.where(inside, ops.fmin(temperature, limits.t_band_high), temperature),
+            ops.where(inside, 0.0, excess))
 
 
 class CoolingEstimator:
