@@ -17,6 +17,7 @@ PLANT = Carima([1.0, -1.2, 0.35], [0.3, 0.15], delay=1, dt=0.1)  # DC gain 3 mm/
 SETTINGS = AdaptiveGpcSettings(
     na=2, nb=2, delay=1, n1=2, n2=12, nu=4, move_weight=0.5, forgetting=0.99, p0=5.0,
     dc_gain_min=0.2, dc_gain_max=50.0, u_max=2.0,
+    cooling=None,  # the fixed thermal model the numpy recomposition below re-implements
 )
 
 
