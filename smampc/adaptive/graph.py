@@ -64,7 +64,7 @@ from smampc.gpc.graph import build_gpc_graph
 from smampc.gpc.law import apply_increment
 from smampc.identification import RlsFlag, ud_trace, ud_update_function
 from smampc.safety.cooling import STATE_NAMES as COOLING_STATE_NAMES
-from smampc.safety.cooling import band_clamp, cooling_model, cooling_update
+from smampc.safety.cooling import band_clamp, cooling_model, cooling_update, restart_hold
 from smampc.safety.protection import (
     Rule,
     elapsed,
@@ -1090,7 +1090,9 @@ def pre_sample(s: AdaptiveGpcSettings, ud: Any, x: Any, y: Any, p: Any) -> PreSa
     if s.cooling is not None:  # a trusted in-band position pins the temperature
         t_now, excess = band_clamp(s.cooling, tuple(cool[n] for n in COOLING_SLICES), t_now,
                                    excess, SX_PROTECTION_OPS)
-        tripped = trip_next(model, t_now, f["tripped"], SX_PROTECTION_OPS)
+        # after a worst-case start, current waits for a cold start's estimate
+        tripped = ca.logic_or(trip_next(model, t_now, f["tripped"], SX_PROTECTION_OPS),
+                              restart_hold(s.cooling, excess))
     phi = regressor(s, meas.y_hist, f["du_hist"])
     dy = meas.y_used - meas.y_hist[0]
     # the regressor window y(t) … y(t−na−1) must hold only valid samples

@@ -27,6 +27,7 @@ from smampc.safety.cooling import (
     band_clamp,
     cooling_model,
     cooling_update,
+    restart_hold,
 )
 from smampc.safety.protection import (
     RECORD_SIZE,
@@ -63,5 +64,5 @@ __all__ = [
     "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent", "SensorLimits",
     "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel", "WatchdogSettings",
     "band_clamp", "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
-    "start_excess", "start_temperature", "wrap",
+    "restart_hold", "start_excess", "start_temperature", "wrap",
 ]

@@ -86,7 +86,7 @@ from smampc.exceptions import SettingsTypeError
 from smampc.safety.protection import FLOAT_OPS, exp_neg, thermal_advance, thermal_cap
 
 __all__ = ["DEFAULT_COOLING", "STATE_NAMES", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
-           "LearnedThermal", "band_clamp", "cooling_model", "cooling_update"]
+           "LearnedThermal", "band_clamp", "cooling_model", "cooling_update", "restart_hold"]
 
 _D = 0.254e-3  # m, Flexinol 0.010"
 _AREA = math.pi * _D * _D / 4.0
@@ -135,6 +135,10 @@ class CoolingLimits:
         segment (a stuck wiper).
     t_trip, t_derate, t_reenable : float, °C
         Protection thresholds of the models (as :class:`~smampc.safety.ThermalModel`).
+    restart_excess : float, K
+        After a start at the worst case, current waits (the trip latch holds) until the
+        start's excess (:func:`smampc.safety.start_excess`) has decayed to this: the
+        restart rule of :func:`band_clamp` (default 10 K: ≈ 24 s with the prior).
     """
 
     heat_capacity: float = 6450.0 * _AREA * 837.0
@@ -156,9 +160,11 @@ class CoolingLimits:
     t_trip: float = 120.0
     t_derate: float = 110.0
     t_reenable: float = 100.0
+    restart_excess: float = 10.0
 
     def __post_init__(self) -> None:
         put = object.__setattr__
+        put(self, "restart_excess", check_range("restart_excess", self.restart_excess, 0.0))
         for name in ("heat_capacity", "resistance_low", "conductance_prior", "window", "keep",
                      "frozen_max"):
             put(self, name, check_range(name, getattr(self, name), 0.0, lo_open=True))
@@ -414,6 +420,36 @@ def cooling_update(limits: CoolingLimits, state: tuple[Any, ...], current: Any,
     inside_next = ops.where(in_band, 1.0, 0.0)
     state_next = (e_next, t_next, g_next, y_next, run_next, inside_next)
     return state_next, cooling_model(limits, g_next, ops)
+
+
+def restart_hold(limits: CoolingLimits, excess: Any) -> Any:
+    """The restart rule's hold: True while the worst-case start's excess exceeds
+    ``restart_excess`` (the trip latch is held, so no current flows).
+
+    Why: the conservative prior cools slowly (τ ≈ 11 s) and, at the current its cap allows
+    from a high estimate (≈ 0.30 A), holds its estimate at ≈ 114 °C. A genuinely cold wire
+    restarted at the bottom of its stroke then lies there — too little current to lift off,
+    ≈ 61 °C for the nominal wire — while the heat put in since the restart takes the rules'
+    estimate above the contraction temperature: the hot-at-bottom rule latches a fault on a
+    healthy wire. A cold start has no such problem: from an estimate near ambient the cap
+    admits a burst of current that lifts the wire into the band, whose position then pins the
+    estimate (:func:`band_clamp`). So after a start at the worst case the current waits until
+    the estimate has cooled to within ``restart_excess`` of a cold start's: then it starts as
+    a cold start does. A genuinely hot wire only waits longer (it cools meanwhile, and the
+    estimate stays an upper bound); a sensor stuck at the bottom of a hot wire is latched by
+    the rules as after a cold start.
+
+    Parameters
+    ----------
+    limits : CoolingLimits
+    excess : float or casadi.SX, K
+        The start's excess at this sample.
+
+    Returns
+    -------
+    bool or casadi.SX
+    """
+    return excess > limits.restart_excess
 
 
 def band_clamp(limits: CoolingLimits, state_next: tuple[Any, ...], temperature: Any,

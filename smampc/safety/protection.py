@@ -702,12 +702,15 @@ class Protection:
         if self.cooling is not None:  # frozen whenever a rule or the validation doubts y
             self.cooling.update(self.u, yf, dt_th, trusted=valid and not self.fault)
             # a trusted in-band position pins the temperature (cooling.band_clamp)
-            from smampc.safety.cooling import band_clamp
+            from smampc.safety.cooling import band_clamp, restart_hold
 
-            t_c, self.excess = band_clamp(self.cooling.limits, self.cooling.state,
-                                          self.temperature, self.excess)
+            lim = self.cooling.limits
+            t_c, self.excess = band_clamp(lim, self.cooling.state, self.temperature,
+                                          self.excess)
             self.temperature = float(t_c)
-            self.tripped = bool(trip_next(model, self.temperature, was_tripped))
+            # after a worst-case start, current waits for a cold start's estimate
+            self.tripped = bool(trip_next(model, self.temperature, was_tripped)
+                                or restart_hold(lim, self.excess))
         self.valid = valid
         return valid and not self.fault
 

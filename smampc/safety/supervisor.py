@@ -69,6 +69,7 @@ from smampc.safety.cooling import (
     CoolingLimits,
     band_clamp,
     cooling_update,
+    restart_hold,
 )
 from smampc.safety.protection import (
     RECORD_SIZE,
@@ -674,6 +675,10 @@ class Supervisor:
         """
         th = self._model()
         tripped = bool(trip_next(th, self._temp, self._tripped))
+        if self._cool is not None and not tripped:  # the restart rule (cooling.restart_hold)
+            gap = self._t_thermal - self._t_excess if math.isfinite(self._t_excess) else 0.0
+            excess = self._excess * exp_neg(max(gap, 0.0) * th.inv_tau)
+            tripped = bool(restart_hold(self._cool.limits, excess))
         if tripped and not self._tripped:
             self._tripped = True
             self._counters.trips += 1
