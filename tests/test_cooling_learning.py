@@ -298,6 +298,10 @@ def test_the_learner_is_on_by_default_everywhere_and_can_be_switched_off() -> No
     off = AdaptiveGpcSettings(cooling=None)
     assert off.cooling is None
     assert not set(COOLING_SLICES) & {n for n, _, _ in layout_of(off).slices}
+    # dataclasses.replace keeps it (the filled-in default thermal model is the paper wire's)
+    import dataclasses
+
+    assert dataclasses.replace(s, law="qp").cooling is s.cooling
     other = ThermalModel.from_parameters(SmaParameters(h_scale=0.7))
     assert AdaptiveGpcSettings(thermal=other).cooling is None
     assert isinstance(AdaptiveGpcSettings(thermal=other, cooling=CoolingLimits()).cooling,

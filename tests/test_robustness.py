@@ -116,8 +116,8 @@ def test_local_cluster_gives_the_same_records_as_synchronous() -> None:
 def test_study_supervisor_protects_every_perturbed_wire_at_maximum_demand() -> None:
     """0.85 A requested every sample for 120 s on the study's first 60 wires: behind the
     study's Supervisor (the learned cooling: the conservative h_scale 0.5 at 40 °C until
-    in-band data prove more) no wire reaches the plant's 120 °C guard; a model of the nominal wire lets the poorly
-    cooled ones reach it."""
+    in-band data prove more) no wire reaches the plant's 120 °C guard; a model of the
+    nominal wire lets the poorly cooled ones reach it."""
     from smampc.experiments.robustness import (
         RobustnessSettings,
         draw_cases,

@@ -168,9 +168,9 @@ class AdaptiveGpcSettings:
         (:data:`smampc.safety.cooling.DEFAULT_COOLING`, the paper's wire over h_scale
         0.5–1.5 and ambient 10–40 °C); ``None`` switches it off (the fixed ``thermal``
         model, e.g. ``ThermalModel.sma_default()``: nominal cooling, 25 °C). Settings given
-        a ``thermal`` model of their own and the default ``cooling`` use that model alone
-        (the default bounds describe the paper's wire): pass ``CoolingLimits(...)`` for
-        the wire to learn there.
+        a ``thermal`` model of another wire (not ``sma_default()``) and the default
+        ``cooling`` use that model alone (the default bounds describe the paper's wire):
+        pass ``CoolingLimits(...)`` for the wire to learn there.
     osqp : OsqpSettings or None
         Settings of the QP solver (``law="qp"``).
     """
@@ -271,7 +271,8 @@ class AdaptiveGpcSettings:
                 f"plausibility={self.plausibility!r} must be a PlausibilityLimits")
         if self.cooling is not None and not isinstance(self.cooling, CoolingLimits):
             raise SettingsTypeError(f"cooling={self.cooling!r} must be a CoolingLimits or None")
-        if self.cooling is DEFAULT_COOLING and self.thermal is not None:
+        if (self.cooling is DEFAULT_COOLING and self.thermal is not None
+                and self.thermal != ThermalModel.sma_default()):
             put("cooling", None)  # another wire's model: the default bounds do not apply
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())

@@ -59,10 +59,11 @@ from smampc.safety.types import (
 )
 
 __all__ = [
-    "DEFAULT_COOLING", "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
-    "EventKind", "FallbackSettings", "MeasurementCheck", "Mode", "PlausibilityLimits",
-    "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent", "SensorLimits",
-    "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel", "WatchdogSettings",
-    "band_clamp", "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
-    "restart_hold", "start_excess", "start_temperature", "wrap",
+    "DEFAULT_COOLING", "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator",
+    "CoolingLimits", "EventKind", "FallbackSettings", "MeasurementCheck", "Mode",
+    "PlausibilityLimits", "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent",
+    "SensorLimits", "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel",
+    "WatchdogSettings", "band_clamp", "cooling_model", "cooling_update",
+    "decode_temperature_record", "encode_temperature_record", "restart_hold", "start_excess",
+    "start_temperature", "wrap",
 ]
