@@ -47,6 +47,22 @@ allows climbs there in steps: at the cap, in band, it proves the power it is giv
 allows ≈ 10 % more current, and so on, until the wire reaches its reference or leaves the
 band at the top (then nothing more is learned).
 
+What the position proves, and the restart
+------------------------------------------
+Two rules make the conservative start workable (both where the learning runs):
+
+* :func:`band_clamp`: a trusted in-band sample (the learning's own trust) proves the wire is
+  at most ``t_band_high``, so the estimate becomes ``min(T_est, t_band_high)``. Without it a
+  cold, well-cooled wire (h_scale ≥ 1.25 at 10 °C) fell back to the bottom of its stroke
+  under the prior's cap with an estimate above the contraction temperature and the
+  hot-at-bottom rule latched a fault: it never learned and never tracked;
+* :func:`restart_hold` with :func:`smampc.safety.start_excess`: after a start at the worst
+  case (the trip temperature) current waits until the start's excess has decayed to
+  ``restart_excess`` and the plausibility rules judge the estimate without it, so that a
+  genuinely cold wire at the bottom starts as after a cold start instead of latching a
+  fault, while the thermal cap and trip keep acting on the full estimate (a genuinely hot
+  wire stays protected).
+
 Distrust, in code
 -----------------
 * one-sided: the learned conductance is never credited above ``conductance_max`` (1.5 × the
