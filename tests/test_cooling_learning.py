@@ -346,7 +346,7 @@ def test_worst_case_restart_of_a_cold_wire_latches_no_fault(controller: str) -> 
     temperature while a genuinely cold wire still lay at the bottom at the ≈ 0.30 A the cap
     allowed (too little to lift it off), and the hot-at-bottom rule latched a fault (GPC,
     measured: at 15.5 s, then 0 A for ever). Now the current waits until the worst-case
-    start's excess has decayed to ``restart_excess`` (``restart_hold``, ≈ 24 s), then starts
+    start's excess has decayed to ``restart_excess`` (``restart_hold``, ≈ 50 s), then starts
     as a cold start does, and the rules judge the estimate without that excess: no fault, and
     the wire tracks."""
     plant = _plant(1.0, 25.0)  # cold, at rest

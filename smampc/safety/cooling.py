@@ -154,7 +154,10 @@ class CoolingLimits:
     restart_excess : float, K
         After a start at the worst case, current waits (the trip latch holds) until the
         start's excess (:func:`smampc.safety.start_excess`) has decayed to this: the
-        restart rule of :func:`band_clamp` (default 10 K: ≈ 24 s with the prior).
+        restart rule of :func:`restart_hold` (default 1 K: ≈ 50 s with the prior; at 10 K
+        the estimate is still so far above a cold start's that a cold, well-cooled wire
+        (h_scale 1.5 at 10 °C) could not be lifted off the bottom before the hot-at-bottom
+        rule latched).
     """
 
     heat_capacity: float = 6450.0 * _AREA * 837.0
@@ -176,7 +179,7 @@ class CoolingLimits:
     t_trip: float = 120.0
     t_derate: float = 110.0
     t_reenable: float = 100.0
-    restart_excess: float = 10.0
+    restart_excess: float = 1.0
 
     def __post_init__(self) -> None:
         put = object.__setattr__

@@ -317,7 +317,8 @@ class PlausibilityLimits:
         ≈ 10 µm codes changes code within a few samples, so 5 s is a sound value there).
     frozen_current : float, A
     energy_rise : float, K
-        The energy rule: a run of unchanged positions during which the estimate rose by at
+        The energy rule: a run of unchanged positions above ``y_bottom`` (the bottom is the
+        hot-at-bottom rule's) during which the estimate rose by at
         least this and reached ``t_contracted`` latches a fault (the heat put in must have
         moved the wire: a wire heated from below the band starts moving long before the
         estimate is 25 K higher and above the contraction temperature); ``inf`` disables it.
@@ -391,8 +392,11 @@ def plausibility_step(
     r_hot = hot_next >= limits.hot_time
     # (frozen_time = 0 disables the rule: frz_next ≥ 0 is never below −1)
     r_frozen = frz_next >= limits.frozen_time if limits.frozen_time > 0.0 else frz_next < -1.0
-    r_energy = ops.and_(same, ops.and_(temperature - frz_t0 >= limits.energy_rise,
-                                       temperature >= limits.t_contracted))
+    # (above the bottom only: at the bottom the hot-at-bottom rule, with its hot_time grace,
+    # judges the same evidence; without the grace a cold, well-cooled wire heated from the
+    # bottom by the conservative model's burst tripped it before it could lift off)
+    r_energy = ops.and_(ops.and_(same, y > limits.y_bottom), ops.and_(
+        temperature - frz_t0 >= limits.energy_rise, temperature >= limits.t_contracted))
     rule = ops.where(r_hot, float(Rule.HOT_AT_BOTTOM),
                      ops.where(r_frozen, float(Rule.NO_VARIANCE),
                                ops.where(r_energy, float(Rule.ENERGY), 0.0)))
