@@ -382,9 +382,22 @@ def test_worst_case_restart_still_protects_a_hot_wire_with_a_sensor_stuck_at_zer
     hot = _loop_gpc(ctrl, plant, 600, lambda t: 7.0)
     assert hot["y"][-1] > 3.0  # contracted, hot
     ctrl.reset()  # type: ignore[attr-defined]  # the restart: nothing known
-    after = _loop_gpc(ctrl, plant, 300, lambda t: 7.0, sensor=lambda y, k: 0.0)
+    after = _loop_gpc(ctrl, plant, 800, lambda t: 7.0, sensor=lambda y, k: 0.0)
     assert after["T"].max() < TRIP
     assert ctrl.fault  # type: ignore[attr-defined]
     assert ctrl.info["protection_rule"] in (Rule.HOT_AT_BOTTOM, Rule.ENERGY)  # type: ignore[attr-defined]
     on = np.nonzero(after["u"] > 0.0)[0]  # the restart's hold, current, then the latch
     assert on.size and (on.max() - on.min()) * 0.1 <= 10.0
+
+
+def test_the_robustness_study_protects_with_the_learned_cooling() -> None:
+    """The study's Supervisor learns the cooling (it used the fixed worst-case model,
+    h_scale 0.5 at 40 °C, which throttled 1,366 of 1,800 runs), and so do its controllers'
+    own protections (the adaptive GPC's settings, the PID's protection)."""
+    from smampc.experiments.identify import IdentificationSettings, default_gpc_settings
+    from smampc.experiments.robustness import study_supervisor_settings
+
+    assert isinstance(study_supervisor_settings().cooling, CoolingLimits)
+    assert study_supervisor_settings(learned=False).cooling is None
+    gs = default_gpc_settings(SmaParameters(), IdentificationSettings())
+    assert isinstance(gs.cooling, CoolingLimits)
