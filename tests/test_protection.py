@@ -183,13 +183,17 @@ def test_zero_and_flicker_latch_in_the_graph_at_half_cooling(fault: str) -> None
 
 
 def test_stuck_sensor_while_the_command_changes_latches() -> None:
-    """Stuck at 2.5 mm while a sine reference moves the command: the energy-in rule."""
+    """Stuck at 2.5 mm while a sine reference moves the command: the energy-in rule.
+
+    It latches after the fault, not before (it used to latch at 0.7 s, on the healthy wire
+    still at the bottom of its stroke: the energy rule now leaves the bottom to the
+    hot-at-bottom rule), measured 11.8 s after the fault, peak 100.5 °C."""
     plant = _plant(h_scale=0.5)
     c = _gpc()
     c.reset(history=(0.3, math.inf))
     peak, latch = _loop(c, plant, 600, lambda t: 2.5 + 2.0 * math.sin(2 * math.pi * t / 20.0),
                         sensor=lambda t, y: 2.5 if t >= 10.0 else y)
-    assert latch - 10.0 <= 10.0
+    assert 10.0 <= latch <= 10.0 + 15.0
     assert c.info["protection_rule"] in (Rule.ENERGY, Rule.NO_VARIANCE)
     assert peak < TRIP
 
