@@ -10,6 +10,12 @@ step has many selections and boolean operations.
 
 * one C variable per instruction (static single assignment: the compiler allocates registers),
   only for instructions an output depends on;
+* an input read where it is used (``arg[i][j]`` in every expression that reads it) instead of
+  into a variable: an input already lives in memory, so the compiler may fold the read into the
+  arithmetic instruction (a memory operand) instead of keeping the value in a register or
+  spilling a copy of it to the stack. On the adaptive step (89 state entries, most read several
+  times far apart) this removed ≈ 230 of ≈ 4 100 machine instructions per step, most of them
+  spill stores and reloads (gcc -O2, x86-64), and ≈ 10 % of the time;
 * comparisons and logic as ``int`` (``&``, ``|``, ``!`` on 0/1 — branch-free);
 * the selection idiom as ``(c ? a : b) + 0.0``: the ``+ 0.0`` reproduces SX's ``a + 0`` /
   ``0 + b`` bit for bit (it only turns −0.0 into +0.0, as the sum does);
@@ -17,7 +23,9 @@ step has many selections and boolean operations.
 
 Every operation is the same IEEE operation in the same order as in CasADi's virtual machine
 and its generated C, so the result is the same to the bit (tested against both). The emitted
-function requires every ``arg``/``res`` pointer to be non-null (the smampc wrapper passes all).
+function requires every ``arg``/``res`` pointer to be non-null (the smampc wrapper passes all)
+and the outputs not to overlap the inputs (an input is read again after outputs were written;
+the wrapper's and the extension module's buffers are distinct, and the module checks it).
 Functions with an operation outside the supported set raise :class:`UnsupportedOperation`, and
 the generator falls back to CasADi's own C.
 """
@@ -198,24 +206,33 @@ def _schedule(ops: list[int], deps: list[list[int]], live: list[bool]) -> list[i
     return order
 
 
-def _as_real(k: int, is_bool: list[bool]) -> str:
-    """The value of instruction ``k`` as a ``casadi_real`` operand."""
+def _as_real(k: int, is_bool: list[bool], ref: dict[int, str]) -> str:
+    """The value of instruction ``k`` as a ``casadi_real`` operand: its variable, or for an
+    input the memory it is read from (``ref``)."""
+    if k in ref:
+        return ref[k]
     return f"((casadi_real)t{k})" if is_bool[k] else f"t{k}"
 
 
-def _as_int(k: int, is_bool: list[bool]) -> str:
+def _as_int(k: int, is_bool: list[bool], ref: dict[int, str]) -> str:
     """The value of instruction ``k`` as a 0/1 ``int`` operand (a condition)."""
+    if k in ref:
+        return f"({ref[k]} != 0)"
     return f"t{k}" if is_bool[k] else f"(t{k} != 0)"
 
 
+def _input_refs(alg: _Algorithm) -> dict[int, str]:
+    """Instruction index → ``arg[i][j]`` for every input instruction (read where used)."""
+    return {k: f"arg[{alg.ins[k][0]}][{alg.ins[k][1]}]" for k, op in enumerate(alg.ops)
+            if op == ca.OP_INPUT}
+
+
 def _expression(fn: Any, k: int, alg: _Algorithm, operands: list[int], fused: bool,
-                is_bool: list[bool]) -> str:
-    """The C expression instruction ``k`` assigns: an input, a constant, or a template of
+                is_bool: list[bool], ref: dict[int, str]) -> str:
+    """The C expression instruction ``k`` assigns: a constant, or a template of
     :data:`_TEMPLATES` (:data:`_SELECT_TEMPLATE` for a fused selection) filled with its
-    operands."""
+    operands (inputs as the memory they are read from, ``ref``)."""
     op = alg.ops[k]
-    if op == ca.OP_INPUT:
-        return f"arg[{alg.ins[k][0]}][{alg.ins[k][1]}]"
     if op == ca.OP_CONST:
         return _literal(float(fn.instruction_constant(k)))
     template = _SELECT_TEMPLATE if fused else _TEMPLATES.get(op)
@@ -223,8 +240,8 @@ def _expression(fn: Any, k: int, alg: _Algorithm, operands: list[int], fused: bo
         raise UnsupportedOperation(f"operation {op} in {fn.name()} is not translated")
     fill: dict[str, str] = {}
     for i, d in enumerate(operands):
-        fill[f"v{i}"] = _as_real(d, is_bool)
-        fill[f"c{i}"] = _as_int(d, is_bool)
+        fill[f"v{i}"] = _as_real(d, is_bool, ref)
+        fill[f"c{i}"] = _as_int(d, is_bool, ref)
     return template.format(**fill)
 
 
@@ -240,7 +257,8 @@ def emit_sx_c(fn: Any, name: str) -> str:
     The stages: read the instruction list (:func:`_read_algorithm`), fuse the selections
     (:func:`_fuse_selections`), keep the instructions an output depends on (:func:`_live`),
     order them (:func:`_schedule`), and write one assignment per instruction
-    (:func:`_expression`), the declarations first.
+    (:func:`_expression`; inputs are read where used, :func:`_input_refs`), the declarations
+    first. ``res`` must not overlap the inputs.
 
     Parameters
     ----------
@@ -271,13 +289,16 @@ def emit_sx_c(fn: Any, name: str) -> str:
     decl_r: list[str] = []
     decl_i: list[str] = []
     body: list[str] = []
+    ref = _input_refs(alg)
     for k in _schedule(alg.ops, operands, live):
+        if k in ref:  # an input: read where it is used
+            continue
         if alg.ops[k] == ca.OP_OUTPUT:
             o_idx, o_nz = alg.outs[k]
-            body.append(f"  res[{o_idx}][{o_nz}] = {_as_real(operands[k][0], is_bool)};")
+            body.append(f"  res[{o_idx}][{o_nz}] = {_as_real(operands[k][0], is_bool, ref)};")
             continue
         (decl_i if is_bool[k] else decl_r).append(f"t{k}")
-        expr = _expression(fn, k, alg, operands[k], k in select, is_bool)
+        expr = _expression(fn, k, alg, operands[k], k in select, is_bool, ref)
         body.append(f"  t{k} = {expr};")
     lines = [
         f"/* {name}: {fn.name()} as typed, single-assignment C (smampc.codegen._emit). */",
