@@ -251,7 +251,7 @@ def _declarations(kind: str, names: list[str]) -> list[str]:
             for i in range(0, len(names), _NAMES_PER_LINE)]
 
 
-def emit_sx_c(fn: Any, name: str) -> str:
+def emit_sx_c(fn: Any, name: str, attributes: str = "") -> str:
     """C99 source of ``static int name(const casadi_real **arg, casadi_real **res)``.
 
     The stages: read the instruction list (:func:`_read_algorithm`), fuse the selections
@@ -266,6 +266,9 @@ def emit_sx_c(fn: Any, name: str) -> str:
         An SX Function.
     name : str
         C identifier of the emitted function.
+    attributes : str, optional
+        Text written before ``static`` in the definition (e.g. a macro that expands to
+        function attributes); empty by default.
 
     Returns
     -------
@@ -302,7 +305,7 @@ def emit_sx_c(fn: Any, name: str) -> str:
         body.append(f"  t{k} = {expr};")
     lines = [
         f"/* {name}: {fn.name()} as typed, single-assignment C (smampc.codegen._emit). */",
-        f"static int {name}(const casadi_real **arg, casadi_real **res) {{",
+        f"{attributes}static int {name}(const casadi_real **arg, casadi_real **res) {{",
         *_declarations("casadi_real", decl_r),
         *_declarations("int", decl_i),
         *body,

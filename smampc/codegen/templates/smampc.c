@@ -22,6 +22,18 @@
 #define casadi_int int
 #if SMAMPC_FAST_CORE && !defined(SMAMPC_NO_FAST_CORE)
 #define SMAMPC_USE_FAST_CORE 1
+/* On x86-64 GNU/Linux with gcc the typed core is compiled twice, for baseline x86-64 (SSE2)
+ * and for AVX, and the dynamic loader picks the one this CPU runs (target_clones: an ifunc,
+ * resolved once). AVX's three-operand encoding needs no register-to-register copies: about
+ * a fifth fewer machine instructions per step at -O2. Both clones are the same IEEE
+ * operations in the same order (AVX has no fused multiply-add, and C99 does not contract),
+ * so they give the same bits. -DSMAMPC_NO_TARGET_CLONES compiles the baseline alone. */
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 6 && defined(__x86_64__) && \
+    defined(__ELF__) && defined(__GLIBC__) && !defined(SMAMPC_NO_TARGET_CLONES)
+#define SMAMPC_CORE_ATTRIBUTES __attribute__((target_clones("avx", "default")))
+#else
+#define SMAMPC_CORE_ATTRIBUTES
+#endif
 /* the step as typed single-assignment C (smampc.codegen._emit): only this core is compiled */
 #include "smampc_core_fast.c"
 #else

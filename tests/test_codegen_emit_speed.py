@@ -1,0 +1,91 @@
+"""The shape of the typed C core (smampc.codegen._emit) that its speed rests on, bit for bit.
+
+* Inputs are read where they are used (``arg[i][j]`` inside the expressions), never copied
+  into a variable that the compiler would have to keep in a register or spill.
+* On x86-64 GNU/Linux with gcc the core is compiled for baseline x86-64 and for AVX
+  (``target_clones``): both builds replay the recorded closed loop (bad samples included) to
+  the same bits, and each stays under its count of machine instructions per step (callgrind,
+  load-independent; the counts measured before these changes were 4,082 for either).
+"""
+
+from __future__ import annotations
+
+import platform
+import re
+import subprocess
+from pathlib import Path
+
+import casadi as ca
+import pytest
+
+from smampc.adaptive import build_step_function
+from smampc.codegen import build_host, generate
+from smampc.codegen._emit import emit_sx_c
+from tests.conftest import require_tool
+from tests.test_codegen_real import SETTINGS, initial_model, record_trace, write_csv
+
+#: instructions per ``smampc_step`` (callgrind, gcc -O2) measured with these changes: 3,856
+#: (baseline x86-64) and 3,109 (AVX clone); before them 4,082. The bounds leave ≈ 4–9 %.
+MAX_IR_BASELINE = 4_000
+MAX_IR_AVX = 3_400
+
+
+def test_inputs_are_read_where_used() -> None:
+    """No input is copied into a variable: each use reads ``arg[i][j]`` itself."""
+    x = ca.SX.sym("x", 2)
+    y = ca.SX.sym("y")
+    f = ca.Function("f", [x, y], [x[0] * y + x[1], x[0] - y * x[1]])
+    src = emit_sx_c(f, "fast")
+    assert not re.search(r"\bt\d+ = arg\[\d+\]\[\d+\];", src), src
+    for ref in ("arg[0][0]", "arg[0][1]", "arg[1][0]"):
+        assert src.count(ref) == 2, (ref, src)
+    assert emit_sx_c(f, "fast", attributes="MY_ATTR ").count("MY_ATTR static int fast(") == 1
+
+
+def _has_avx() -> bool:
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return re.search(r"^flags\s*:.*\bavx\b", flags, re.M) is not None
+
+
+def _ir_per_step(valgrind: str, replay: Path, csv: Path, n: int) -> float:
+    proc = subprocess.run([valgrind, "--tool=callgrind", "--toggle-collect=smampc_step",
+                           "--callgrind-out-file=/dev/null", str(replay), str(csv)],
+                          capture_output=True, text=True, check=True)
+    m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
+    assert m, proc.stderr
+    return int(m.group(1)) / n
+
+
+@pytest.mark.skipif(platform.machine() != "x86_64" or platform.system() != "Linux"
+                    or platform.libc_ver()[0] != "glibc",
+                    reason="target clones are built on x86-64 GNU/Linux only")
+def test_isa_clones_same_bits_and_fewer_instructions(tmp_path) -> None:
+    require_tool("gcc")
+    valgrind = require_tool("valgrind")
+    step, man = build_step_function(SETTINGS, initial_model())
+    gen = generate(step, man, tmp_path / "gen")
+    tr = record_trace(n=300)
+    csv = write_csv(tmp_path / "trace.csv", tr["y"], tr["w"])
+    n = len(tr["y"])
+    clones = build_host(gen.out_dir, tmp_path / "clones", compiler="gcc")
+    base = build_host(gen.out_dir, tmp_path / "base", compiler="gcc",
+                      extra_flags=("-DSMAMPC_NO_TARGET_CLONES",))
+    symbols = subprocess.run(["nm", str(clones.shared_library)], capture_output=True,
+                             text=True, check=True).stdout
+    assert "smampc_core_fast.avx" in symbols
+    assert "smampc_core_fast.avx" not in subprocess.run(
+        ["nm", str(base.shared_library)], capture_output=True, text=True, check=True).stdout
+    out = {}
+    for name, b in (("clones", clones), ("base", base)):
+        out[name] = subprocess.run([str(b.executables["replay"]), str(csv)],
+                                   capture_output=True, text=True, check=True).stdout
+    assert out["clones"] == out["base"]  # printed with %.17g: the same doubles
+    assert len(out["base"].splitlines()) >= n
+    ir_base = _ir_per_step(valgrind, base.executables["replay"], csv, n)
+    assert ir_base <= MAX_IR_BASELINE, ir_base
+    if _has_avx():
+        ir_avx = _ir_per_step(valgrind, clones.executables["replay"], csv, n)
+        assert ir_avx <= MAX_IR_AVX, ir_avx
