@@ -19,7 +19,9 @@ Rows
   the largest p99 and max; "min" is the smallest mean per step of a tight loop over the whole
   trace (no timer between steps). Single-step medians are what a preemption cannot move (a
   preempted step is one outlier), where a loop's mean is not; the spread of the run medians is
-  printed, so whether two runs agree within 5 % is visible): unconstrained double/float, -O2,
+  printed, so whether two runs agree within 5 % is visible; the bench program also times a
+  dependent multiply–add pair between its repeats, and every C row is given a second ratio,
+  against its floor at the clock of its own run): unconstrained double/float, -O2,
   -O3 -march=native and -O3 -march=native -ffp-contract=fast (never -ffast-math); the
   previous default step (EFRA + Householder law) as a named baseline; the current-limited
   step (active-set QP in C);
@@ -137,6 +139,9 @@ def per_call_ns(fn: Callable[[int], Any], n: int, repeats: int) -> Stats:
 
 #: spread of the run medians of each C row, (max − min) / median
 SPREADS: dict[str, float] = {}
+#: each C row's multiply–add pair measured in the bench program between its repeats (ns):
+#: (median over the runs of the run medians, smallest run minimum)
+IN_RUN_PAIR: dict[str, tuple[float, float]] = {}
 
 
 def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str, ...] = (),
@@ -145,7 +150,7 @@ def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str,
                    extra_programs={"bench": [templates_dir() / "bench_main.c"]})
     # separate runs of the program (this shared VM has bursts that can double one run): the
     # median of their medians, the min of their minima, the max of their p99 and max
-    meds, lows, p99s, maxs = [], [], [], []
+    meds, lows, p99s, maxs, pair_med, pair_min = [], [], [], [], [], []
     for _ in range(runs):
         out = subprocess.run([str(b.executables["bench"]), str(csv), str(repeats)],
                              capture_output=True, text=True, check=True).stdout
@@ -154,8 +159,11 @@ def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str,
         lows.append(float(kv["min_ns"]))
         p99s.append(float(kv["step_p99_ns"]))
         maxs.append(float(kv["step_max_ns"]))
+        pair_med.append(float(kv["madd_median_ns"]))
+        pair_min.append(float(kv["madd_min_ns"]))
     med = statistics.median(meds)
     SPREADS[str(build.name)] = (max(meds) - min(meds)) / med
+    IN_RUN_PAIR[str(build.name)] = (statistics.median(pair_med), min(pair_min))
     return (med, min(lows), max(p99s), max(maxs)), b.shared_library
 
 
@@ -574,13 +582,27 @@ def main() -> int:
         f = floor_of[fkey]
         print(f"{name:{wn}s} {med:11.1f} {low:10.1f} {p99:11.1f} {mx:12.1f} {f:9.1f} "
               f"{med / f:8.2f} {low / f:9.2f}")
+    # the C rows against the clock they ran at: the pair timed inside the bench program between
+    # its repeats (the header's calibration is the fastest of 101 runs at another moment; a
+    # shared host's clock and contention change between the two, by up to ≈ 20 % here)
+    print("C rows against the floor at the clock of their own run (multiply–add pair timed in "
+          "the bench program between repeats; table cycle = pair median / 6):")
+    for (name, (med, low, _p99, _mx), fkey), (pm, pmin) in zip(
+            rows, IN_RUN_PAIR.values(), strict=False):
+        f_run = floor_of[fkey] / cal.cycle_ns * pm / 6.0
+        print(f"  {name:{wn - 2}s} pair {pm:.3f} ns (min {pmin:.3f}) → floor {f_run:7.1f} ns: "
+              f"median {med / f_run:.2f} × floor, min {low / f_run:.2f} × floor")
     spread = ", ".join(f"{k} {100 * v:.1f} %" for k, v in SPREADS.items())
     print(f"spread of the {RUNS} run medians per C row, (max − min)/median: {spread}")
     base = rows[0][1]
     ratio = base[0] / floor_of["step"]
+    pair_run = next(iter(IN_RUN_PAIR.values()))[0]
+    ratio_run = base[0] / (floor_of["step"] / cal.cycle_ns * pair_run / 6.0)
     print(f"unconstrained C step at -O2: median {base[0]:.0f} ns = {ratio:.2f} × floor "
           f"({'met' if ratio <= 2.0 else 'not met'}: target ≤ 2 × floor), min "
-          f"{base[1] / floor_of['step']:.2f} × floor, p99 {base[2]:.0f} ns, max {base[3]:.0f} ns")
+          f"{base[1] / floor_of['step']:.2f} × floor, p99 {base[2]:.0f} ns, max {base[3]:.0f} ns; "
+          f"against the clock of its own run {ratio_run:.2f} × floor "
+          f"({'met' if ratio_run <= 2.0 else 'not met'})")
     py_med = dict((r[0], r[1]) for r in rows)[
         "AdaptiveGpc.step (Python, closed form, compiled backend)"][0]
     print(f"AdaptiveGpc.step with the compiled backend: median {py_med / 1e3:.1f} µs "

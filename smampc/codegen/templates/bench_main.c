@@ -8,11 +8,15 @@
  *   2. every step timed alone with the cycle counter (x86-64: rdtsc between lfences; elsewhere
  *      clock_gettime), less the timer's own median overhead, converted to ns with the
  *      counter's rate measured against CLOCK_MONOTONIC over the run.
+ *   3. a calibration chain in the same process, between the two: a dependent multiply-add
+ *      pair x = x*a + b (MADD_N iterations, kept unfused), so a step's time can be compared
+ *      with the clock it ran at, not one measured at another moment.
  * It prints one line:
- *   rows= repeats= median_ns= min_ns= step_median_ns= step_p99_ns= step_max_ns= timer_ns= sink=
+ *   rows= repeats= median_ns= min_ns= step_median_ns= step_p99_ns= step_max_ns= timer_ns=
+ *   madd_median_ns= madd_min_ns= sink=
  * median_ns / min_ns are the median and minimum over the repeats of the tight loop's mean;
- * step_* are percentiles of the REPEATS x rows single-step times. Build with -O2 and never
- * -ffast-math.
+ * step_* are percentiles of the REPEATS x rows single-step times; madd_* the median and
+ * minimum over the repeats of the pair's latency. Build with -O2 and never -ffast-math.
  */
 #define _POSIX_C_SOURCE 199309L
 #include "smampc.h"
@@ -48,9 +52,31 @@ static unsigned long long ticks(void) {
 static unsigned long long ticks(void) { return (unsigned long long)now_ns(); }
 #endif
 
+#define MADD_N 20000L
+
+/* ns per dependent multiply-add pair over MADD_N iterations (the empty asm keeps the multiply
+ * and the add apart, so even a build with -ffp-contract=fast runs the 3 + 3 cycle pair). */
+static double madd_pair_ns(void) {
+  volatile double va = 0.9999999, vb = 1e-7;
+  double a = va, b = vb, x = 1.0, t0;
+  long i;
+  t0 = now_ns();
+  for (i = 0; i < MADD_N; ++i) {
+    x = x * a;
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__)
+    __asm__("" : "+x"(x));
+#elif (defined(__GNUC__) || defined(__clang__)) && defined(__aarch64__)
+    __asm__("" : "+w"(x));
+#endif
+    x = x + b;
+  }
+  va = x;
+  return (now_ns() - t0) / (double)MADD_N;
+}
+
 int main(int argc, char **argv) {
   static smampc_state s;
-  static double per_rep[1000];
+  static double per_rep[1000], madd[1000];
   double *per_step, *over;
   char line[65536];
   FILE *in;
@@ -97,6 +123,7 @@ int main(int argc, char **argv) {
     for (k = 0; k < n; ++k) sink += smampc_step(&s, trace_y[k], trace_w[k]);
     t1 = now_ns();
     per_rep[r] = (t1 - t0) / n;
+    madd[r] = madd_pair_ns();
     smampc_init(&s, NULL);
     for (k = 0; k < n; ++k) {
       unsigned long long a = ticks();
@@ -111,11 +138,12 @@ int main(int argc, char **argv) {
   for (i = 0; i < m; ++i) per_step[i] = (per_step[i] - timer) * ns_per_tick;
   qsort(per_rep, (size_t)reps, sizeof per_rep[0], cmp);
   qsort(per_step, (size_t)m, sizeof per_step[0], cmp);
+  qsort(madd, (size_t)reps, sizeof madd[0], cmp);
   printf("rows=%d repeats=%d median_ns=%.2f min_ns=%.2f step_median_ns=%.2f step_p99_ns=%.2f "
-         "step_max_ns=%.2f timer_ns=%.2f sink=%g\n",
+         "step_max_ns=%.2f timer_ns=%.2f madd_median_ns=%.4f madd_min_ns=%.4f sink=%g\n",
          n, reps, per_rep[reps / 2], per_rep[0], per_step[m / 2],
          per_step[(long)(0.99 * (double)(m - 1))], per_step[m - 1], timer * ns_per_tick,
-         (double)sink);
+         madd[reps / 2], madd[0], (double)sink);
   free(per_step);
   free(over);
   return 0;
