@@ -139,9 +139,9 @@ def per_call_ns(fn: Callable[[int], Any], n: int, repeats: int) -> Stats:
 
 #: spread of the run medians of each C row, (max − min) / median
 SPREADS: dict[str, float] = {}
-#: each C row's multiply–add pair measured in the bench program between its repeats (ns):
-#: (median over the runs of the run medians, smallest run minimum)
-IN_RUN_PAIR: dict[str, tuple[float, float]] = {}
+#: per run of each C row: (step median, tight-loop min, multiply–add pair median measured in
+#: the bench program between its repeats), ns
+IN_RUN: dict[str, list[tuple[float, float, float]]] = {}
 
 
 def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str, ...] = (),
@@ -150,7 +150,7 @@ def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str,
                    extra_programs={"bench": [templates_dir() / "bench_main.c"]})
     # separate runs of the program (this shared VM has bursts that can double one run): the
     # median of their medians, the min of their minima, the max of their p99 and max
-    meds, lows, p99s, maxs, pair_med, pair_min = [], [], [], [], [], []
+    meds, lows, p99s, maxs, pair_med = [], [], [], [], []
     for _ in range(runs):
         out = subprocess.run([str(b.executables["bench"]), str(csv), str(repeats)],
                              capture_output=True, text=True, check=True).stdout
@@ -160,10 +160,9 @@ def c_loop(gen_dir: Path, build: Path, csv: Path, *, opt: str, extra: tuple[str,
         p99s.append(float(kv["step_p99_ns"]))
         maxs.append(float(kv["step_max_ns"]))
         pair_med.append(float(kv["madd_median_ns"]))
-        pair_min.append(float(kv["madd_min_ns"]))
     med = statistics.median(meds)
     SPREADS[str(build.name)] = (max(meds) - min(meds)) / med
-    IN_RUN_PAIR[str(build.name)] = (statistics.median(pair_med), min(pair_min))
+    IN_RUN[str(build.name)] = list(zip(meds, lows, pair_med, strict=True))
     return (med, min(lows), max(p99s), max(maxs)), b.shared_library
 
 
@@ -586,18 +585,22 @@ def main() -> int:
     # its repeats (the header's calibration is the fastest of 101 runs at another moment; a
     # shared host's clock and contention change between the two, by up to ≈ 20 % here)
     print("C rows against the floor at the clock of their own run (multiply–add pair timed in "
-          "the bench program between repeats; table cycle = pair median / 6):")
-    for (name, (med, low, _p99, _mx), fkey), (pm, pmin) in zip(
-            rows, IN_RUN_PAIR.values(), strict=False):
-        f_run = floor_of[fkey] / cal.cycle_ns * pm / 6.0
-        print(f"  {name:{wn - 2}s} pair {pm:.3f} ns (min {pmin:.3f}) → floor {f_run:7.1f} ns: "
-              f"median {med / f_run:.2f} × floor, min {low / f_run:.2f} × floor")
+          "the bench program between repeats, table cycle = its median / 6; each run's ratio, "
+          "the median and the smallest over the runs):")
+    own: dict[str, float] = {}
+    for (name, _stats, fkey), per_run in zip(rows, IN_RUN.values(), strict=False):
+        cycles = floor_of[fkey] / cal.cycle_ns
+        r_med = statistics.median(m / (cycles * p / 6.0) for m, _lo, p in per_run)
+        r_min = min(lo / (cycles * p / 6.0) for _m, lo, p in per_run)
+        pairs = [p for _m, _lo, p in per_run]
+        own.setdefault(fkey, r_med)
+        print(f"  {name:{wn - 2}s} pair {min(pairs):.3f}–{max(pairs):.3f} ns: median "
+              f"{r_med:.2f} × floor, min {r_min:.2f} × floor")
     spread = ", ".join(f"{k} {100 * v:.1f} %" for k, v in SPREADS.items())
     print(f"spread of the {RUNS} run medians per C row, (max − min)/median: {spread}")
     base = rows[0][1]
     ratio = base[0] / floor_of["step"]
-    pair_run = next(iter(IN_RUN_PAIR.values()))[0]
-    ratio_run = base[0] / (floor_of["step"] / cal.cycle_ns * pair_run / 6.0)
+    ratio_run = own["step"]
     print(f"unconstrained C step at -O2: median {base[0]:.0f} ns = {ratio:.2f} × floor "
           f"({'met' if ratio <= 2.0 else 'not met'}: target ≤ 2 × floor), min "
           f"{base[1] / floor_of['step']:.2f} × floor, p99 {base[2]:.0f} ns, max {base[3]:.0f} ns; "
