@@ -20,14 +20,11 @@
 from __future__ import annotations
 
 from smampc.safety.cooling import (
-    DEFAULT_COOLING,
     CoolingBounds,
     CoolingEstimator,
     CoolingLimits,
-    band_clamp,
     cooling_model,
     cooling_update,
-    restart_hold,
 )
 from smampc.safety.protection import (
     RECORD_SIZE,
@@ -36,7 +33,6 @@ from smampc.safety.protection import (
     Rule,
     decode_temperature_record,
     encode_temperature_record,
-    start_excess,
     start_temperature,
 )
 from smampc.safety.settings import (
@@ -59,11 +55,10 @@ from smampc.safety.types import (
 )
 
 __all__ = [
-    "DEFAULT_COOLING", "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator",
-    "CoolingLimits", "EventKind", "FallbackSettings", "MeasurementCheck", "Mode",
-    "PlausibilityLimits", "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent",
-    "SensorLimits", "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel",
-    "WatchdogSettings", "band_clamp", "cooling_model", "cooling_update",
-    "decode_temperature_record", "encode_temperature_record", "restart_hold", "start_excess",
+    "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
+    "EventKind", "FallbackSettings", "MeasurementCheck", "Mode", "PlausibilityLimits",
+    "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent", "SensorLimits",
+    "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel", "WatchdogSettings",
+    "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
     "start_temperature", "wrap",
 ]
