@@ -48,6 +48,20 @@ def run_valgrind(exe: Path, csv: Path) -> tuple[int, int]:
     return int(errors.group(1)), int(allocs.group(1).replace(",", ""))
 
 
+@pytest.fixture(scope="session")
+def held():
+    """The nominal wire started at its hold state at 2.5 mm, and the hold current (A)."""
+    import dataclasses
+
+    from smampc.experiments import settle_current
+    from smampc.plant import SmaParameters
+
+    p = SmaParameters()
+    i0, state = settle_current(p, 2.5)
+    return dataclasses.replace(p, initial_temperature=float(state[0]),
+                               initial_martensite=float(state[1])), i0
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     """A seeded random generator (each test gets the same stream)."""

@@ -11,20 +11,11 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from smampc.experiments import settle_current
-from smampc.plant import SmaActuator, SmaParameters
+from smampc.plant import SmaActuator
 from smampc.pmpc import PhysicsMpc, PhysicsMpcSettings, box_qp
 from smampc.sim import Step, simulate_closed_loop
 
 SMALL = PhysicsMpcSettings(horizon=20, candidate_lengths=(1, 2, 3, 6, 10, 15), compiled=False)
-
-
-@pytest.fixture(scope="module")
-def held() -> tuple[SmaParameters, float]:
-    p = SmaParameters()
-    i0, state = settle_current(p, 2.5)
-    return dataclasses.replace(p, initial_temperature=float(state[0]),
-                               initial_martensite=float(state[1])), i0
 
 
 # ---------------------------------------------------------------------------- box QP

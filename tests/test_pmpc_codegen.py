@@ -4,7 +4,6 @@ embedded (float) tuning on a Cortex-M4F under QEMU."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import subprocess
 
@@ -18,7 +17,6 @@ from smampc.codegen.pmpc_c import (
     generate_pmpc,
     run_pmpc_qemu,
 )
-from smampc.experiments import settle_current
 from smampc.plant import SmaActuator, SmaParameters
 from smampc.pmpc import PhysicsMpc, PhysicsMpcSettings
 from tests.conftest import require_tool
@@ -95,14 +93,6 @@ def _replay(exe, ys: np.ndarray, ws: np.ndarray) -> np.ndarray:
                           text=True, check=True, timeout=120)
     assert proc.stdout.rstrip().endswith("# done"), proc.stdout[-500:] + proc.stderr
     return np.array([float(v) for v in proc.stdout.splitlines() if not v.startswith("#")])
-
-
-@pytest.fixture(scope="module")
-def held() -> tuple[SmaParameters, float]:
-    p = SmaParameters()
-    i0, state = settle_current(p, 2.5)
-    return dataclasses.replace(p, initial_temperature=float(state[0]),
-                               initial_martensite=float(state[1])), i0
 
 
 @pytest.fixture(scope="module")

@@ -51,6 +51,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from smampc._lib.pool import INHERITED, map_jobs
 from smampc.exceptions import SettingsError
 
 if TYPE_CHECKING:
@@ -578,31 +579,17 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",),
         _close(fig)
         return paths
 
-    import multiprocessing
-
-    if workers <= 1 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
-        return [p for i in range(len(jobs)) for p in draw(i)]
-    from concurrent.futures import ProcessPoolExecutor
-
-    # imported (fonts loaded) once here, so every forked worker inherits them
-    import matplotlib.backends.backend_agg
-    import matplotlib.figure  # noqa: F401
-
-    _DRAW[:] = [draw]
-    try:
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
-                                 mp_context=multiprocessing.get_context("fork")) as pool:
-            return [p for paths in pool.map(_draw_inherited, range(len(jobs))) for p in paths]
-    finally:
-        _DRAW.clear()
-
-
-#: The drawing function the forked workers of :func:`write_figures` inherit.
-_DRAW: list[Any] = []
+    if workers > 1:
+        # imported (fonts loaded) once here, so every forked worker inherits them
+        import matplotlib.backends.backend_agg
+        import matplotlib.figure  # noqa: F401
+    drawn = map_jobs(_draw_inherited, range(len(jobs)), workers, lambda i, paths: None,
+                     {"draw": draw})
+    return [p for paths in drawn for p in paths]
 
 
 def _draw_inherited(i: int) -> list[Path]:
-    return list(_DRAW[0](i))
+    return list(INHERITED["draw"](i))
 
 
 def _figure_jobs(suite: Suite) -> list[tuple[str, Any]]:

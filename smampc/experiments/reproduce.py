@@ -11,18 +11,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, as_completed, wait
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from smampc import __version__
 from smampc._lib.outputs import new_run_id, staging, utc_now
+from smampc._lib.pool import INHERITED, map_jobs, run_dynamic
 from smampc._lib.provenance import run_metadata, to_json_safe
 from smampc._lib.validation import check_int
 from smampc.exceptions import IdentificationError, SettingsError
@@ -225,7 +224,7 @@ def run_suite(
         j[0], 1.0), runs.index(j)))
     initial: list[tuple[Any, Callable[[Any], Any]]] = [(j, _run_job) for j in order]
     initial.insert(min(2, len(initial)), (("fairness", quick, seed), _fairness_job))
-    _run_dynamic(initial, workers, done, {"rig": rig, "say": say})
+    run_dynamic(initial, workers, done, {"rig": rig, "say": say})
     # the results in the canonical order (experiments × controllers), whatever finished first
     suite.results = {n: {c: suite.results[n][c] for c in CONTROLLERS} for n in names}
     suite.metrics = {n: {c: suite.metrics[n][c] for c in CONTROLLERS} for n in names}
@@ -350,7 +349,7 @@ def suite_bounds(suite: Suite, names: tuple[str, ...], *,
             f"floor {ms.noise_floor_mm:.4f}; {ms.wall_time_s:.1f} s)")
 
     keys = [("bound", key, problem) for key, problem in problems.items()]
-    found_all = _map_jobs(_bound_job, keys, workers, lambda job, ms: found(job[1], ms),
+    found_all = map_jobs(_bound_job, keys, workers, lambda job, ms: found(job[1], ms),
                           {"say": say})
     return {job[1]: ms for job, ms in zip(keys, found_all, strict=True)}
 
@@ -390,16 +389,11 @@ def _bound_problems(suite: Suite, names: tuple[str, ...], *,
     return problems
 
 
-#: What the forked workers of :func:`_map_jobs` inherit (set only while its pool runs): the
-#: rig of the runs, the bound problems, the progress callback — objects that need not pickle.
-_INHERITED: dict[str, Any] = {}
-
-
 def _run_job(job: tuple[str, str, int, bool, bool]) -> tuple[SimResult, dict[str, float]]:
     """One closed-loop run ``(experiment, controller, seed, quick, quick_pmpc)`` on the
     inherited rig."""
     name, ctrl, seed, quick, quick_pmpc = job
-    rig = _INHERITED["rig"]
+    rig = INHERITED["rig"]
     return run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick,
                           quick_pmpc=quick_pmpc)
 
@@ -408,14 +402,14 @@ def _bound_job(job: tuple[str, str, tuple[Any, ...]]) -> MultiStartBound:
     """The multi-start bound of ``("bound", key, problem)`` (:func:`_bound_problems`)."""
     ref, params, duration, window, chosen, seed, bs = job[2]
     return multistart_bound(ref, params, duration=duration, window=window, starts=chosen,
-                            seed=seed, settings=bs, progress=_INHERITED.get("say"))
+                            seed=seed, settings=bs, progress=INHERITED.get("say"))
 
 
 def _fairness_job(job: tuple[str, bool, int]) -> tuple[dict[str, Any], float]:
     """``("fairness", quick, seed)`` → (:func:`fairness_check` of the inherited rig, its wall
     time s)."""
     t0 = time.perf_counter()
-    out = fairness_check(Suite(rig=_INHERITED["rig"], seed=job[2]), quick=job[1])
+    out = fairness_check(Suite(rig=INHERITED["rig"], seed=job[2]), quick=job[1])
     return out, time.perf_counter() - t0
 
 
@@ -423,69 +417,6 @@ def _fairness_job(job: tuple[str, bool, int]) -> tuple[dict[str, Any], float]:
 #: in one full suite), only to start the longest runs first.
 _RUN_COST: dict[str, float] = {"pmpc": 20.0, "cgpc": 3.0, "gpc": 1.0, "pid": 1.0}
 _EXPERIMENT_COST: dict[str, float] = {"sine80": 3.0, "sine20": 2.0, "pulse": 1.5, "step": 1.0}
-
-
-def _run_dynamic(initial: Sequence[tuple[Any, Callable[[Any], Any]]], workers: int,
-                 done: Callable[[Any, Any], Sequence[tuple[Any, Callable[[Any], Any]]]],
-                 inherited: dict[str, Any]) -> None:
-    """Run ``fn(job)`` for every ``(job, fn)`` of ``initial``, and of what ``done(job,
-    result)`` returns as each job finishes (called in this process, in completion order).
-
-    With ``workers > 1`` (and POSIX ``fork``) the jobs run in one pool of forked processes
-    that inherit ``inherited`` through :data:`_INHERITED` (jobs and results must pickle; a
-    job's ``fn`` a module-level function); else in this process, in submission order.
-    """
-    _INHERITED.clear()
-    _INHERITED.update(inherited)
-    try:
-        if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-            queue = list(initial)
-            while queue:
-                job, fn = queue.pop(0)
-                queue.extend(done(job, fn(job)))
-            return
-        with ProcessPoolExecutor(max_workers=workers,
-                                 mp_context=multiprocessing.get_context("fork")) as pool:
-            pending = {pool.submit(fn, job): job for job, fn in initial}
-            while pending:
-                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in ready:
-                    job = pending.pop(fut)
-                    for more, fn in done(job, fut.result()):
-                        pending[pool.submit(fn, more)] = more
-    finally:
-        _INHERITED.clear()
-
-
-def _map_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int,
-              done: Callable[[Any, Any], None], inherited: dict[str, Any]) -> list[Any]:
-    """``[fn(job) for job in jobs]``, ``done(job, result)`` as each finishes.
-
-    With ``workers > 1`` (and POSIX ``fork``), the jobs run in a pool of forked processes
-    that inherit ``inherited`` through :data:`_INHERITED`; ``fn`` must be a module-level
-    function (it is sent by reference) and each result must pickle. The results come back in
-    the order of ``jobs``; ``done`` is called in completion order, in this process.
-    """
-    _INHERITED.clear()
-    _INHERITED.update(inherited)
-    try:
-        if workers <= 1 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
-            results = []
-            for job in jobs:
-                results.append(fn(job))
-                done(job, results[-1])
-            return results
-        out: list[Any] = [None] * len(jobs)
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
-                                 mp_context=multiprocessing.get_context("fork")) as pool:
-            futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
-            for fut in as_completed(futures):
-                i = futures[fut]
-                out[i] = fut.result()
-                done(jobs[i], out[i])
-        return out
-    finally:
-        _INHERITED.clear()
 
 
 #: The PI anchor of the simulated rig's specification: Ts = 50 ms, ±2 mm sine about 2.5 mm.

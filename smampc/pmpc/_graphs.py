@@ -107,18 +107,18 @@ def _first_index(values: Any, target: Any, idx: Any) -> Any:
     return ca.mmin(ca.if_else(values == target, idx, ca.inf))
 
 
+def _qp_symbols(n: int) -> tuple[Any, ...]:
+    """The inputs of a QP iteration: ``(H, g, lo, hi, d, active, scale)`` (MX)."""
+    return (ca.MX.sym("H", n, n), ca.MX.sym("g", n), ca.MX.sym("lo", n), ca.MX.sym("hi", n),
+            ca.MX.sym("d", n), ca.MX.sym("active", n), ca.MX.sym("scale"))
+
+
 def _qp_iteration(n: int) -> ca.Function:
     """One active-set iteration (see :func:`smampc.pmpc.box_qp` for the method), vectorised:
     every step is an elementwise operation, a product, a min/max over the entries or one
     LDLᵀ solve, so the graph (and its C) is small and the result does not depend on how the
     loops are written."""
-    h = ca.MX.sym("H", n, n)
-    g = ca.MX.sym("g", n)
-    lo = ca.MX.sym("lo", n)
-    hi = ca.MX.sym("hi", n)
-    d = ca.MX.sym("d", n)
-    act = ca.MX.sym("active", n)
-    scale = ca.MX.sym("scale")
+    h, g, lo, hi, d, act, scale = _qp_symbols(n)
     idx = ca.DM(np.arange(n, dtype=float))
     free = act == 0.0
     fixed = 1.0 - free
@@ -163,13 +163,7 @@ def _qp_iterations(n: int, per_call: int) -> ca.Function:
     """``per_call`` iterations of :func:`_qp_iteration` in one call; once one reports done,
     the rest copy its result (so calling it until done is the one-iteration loop exactly)."""
     one = _qp_iteration(n)
-    h = ca.MX.sym("H", n, n)
-    g = ca.MX.sym("g", n)
-    lo = ca.MX.sym("lo", n)
-    hi = ca.MX.sym("hi", n)
-    d = ca.MX.sym("d", n)
-    act = ca.MX.sym("active", n)
-    scale = ca.MX.sym("scale")
+    h, g, lo, hi, d, act, scale = _qp_symbols(n)
     done = ca.MX(0.0)
     dk, ak = d, act
     for _ in range(per_call):
