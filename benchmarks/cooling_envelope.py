@@ -7,12 +7,14 @@ maximum demand) for 240 s. Reported per wire and protection model: the wire's pe
 temperature over the whole run, the sine20 RMSE of its last 60 s of tracking, the mean
 current and position of the last 60 s of maximum demand (what the protection still allows),
 and whether the estimate learned (the model's credited heat flow at the trip, W/m).
-Models: ``learned`` (CoolingEstimator, the conservative prior until data prove more),
-``conservative`` (the prior alone: h_scale 0.5 at 40 °C), ``nominal``
-(ThermalModel.sma_default, the default of the other controllers).
+Models: ``learned`` (the default: CoolingEstimator, the conservative prior until data prove
+more, and a trusted in-band position bounding the estimate by the band's top),
+``conservative`` (the prior alone, fixed: h_scale 0.5 at 40 °C, no band proof), ``nominal``
+(ThermalModel.sma_default fixed: ``protection="nominal"`` / ``cooling=None``).
 
 ``--controller gpc`` runs the adaptive GPC (paper tuning) instead, with the learner in its
-step graph (``AdaptiveGpcSettings(cooling=...)``, the same rule the generated C runs).
+step graph (``AdaptiveGpcSettings()``'s default, the same rule the generated C runs; the
+conservative model there is ``ThermalModel.from_parameters`` of the h_scale 0.5, 40 °C wire).
 
 Run: ``python benchmarks/cooling_envelope.py [--out DIR] [--quick] [--controller pid|gpc]``
 (PID ≈ 3 min, GPC ≈ 6 min on one core); prints the Markdown table and writes
@@ -46,14 +48,16 @@ N_TRACK, N_DEMAND = 2000, 2400
 
 
 def _limits(variant: str) -> CoolingLimits | None:
-    if variant == "nominal":
-        return None
-    return CoolingLimits() if variant == "learned" else CoolingLimits(window=1e12)
+    return CoolingLimits() if variant == "learned" else None
 
 
 def run_gpc(h: float, amb: float, variant: str) -> dict[str, float]:
     """One wire, one protection model, the adaptive GPC with the learner in its graph."""
-    s = AdaptiveGpcSettings(cooling=_limits(variant))
+    if variant == "conservative":
+        worst = SmaParameters(h_scale=0.5, t_amb=40.0)
+        s = AdaptiveGpcSettings(thermal=ThermalModel.from_parameters(worst), cooling=None)
+    else:
+        s = AdaptiveGpcSettings(cooling=_limits(variant))
     ctl = AdaptiveGpc(default_start_model(s), s)
     ctl.reset(history=(0.0, math.inf))  # the wire at rest, cold
     lim = s.cooling
@@ -77,7 +81,9 @@ def run(h: float, amb: float, variant: str) -> dict[str, float]:
     """One wire, one protection model (see the module docstring)."""
     design = design_pid(default_start_model(AdaptiveGpcSettings()), method="ms", ms_target=1.5)
     lim = _limits(variant)
-    if lim is None:
+    if variant == "conservative":
+        prot = Protection(CoolingLimits().prior(), dt=0.1)
+    elif lim is None:
         prot = Protection(ThermalModel.sma_default(), dt=0.1)
     else:
         prot = Protection(ThermalModel.sma_default(), dt=0.1, cooling=CoolingEstimator(lim))

@@ -644,17 +644,18 @@ class PidDesign:
         b: float = 1.0,
         c: float = 1.0,
         tracking_gain: float | None = None,
-        protection: Protection | Literal["sma", "learned"] | None = "sma",
+        protection: Protection | Literal["learned", "nominal", "sma"] | None = "learned",
     ) -> Pid:
         """A fresh :class:`Pid` with these gains and the given limits.
 
-        ``protection="sma"`` (default) gives it the shared protection with the default wire's
-        thermal model (:meth:`smampc.safety.ThermalModel.sma_default`) when the drive is
-        heating-only (``u_min ≥ 0``); ``"learned"`` the same protection with the wire's
+        ``protection="learned"`` (default) gives it the shared protection with the wire's
         cooling learned online (:class:`smampc.safety.CoolingEstimator`: the conservative
-        model until in-band data prove more; see :mod:`smampc.safety.cooling`); a bipolar
-        output (``u_min < 0``, not an SMA drive) gets none. ``None``: the bare law; or pass a
-        :class:`~smampc.safety.protection.Protection`.
+        model until in-band data prove more; see :mod:`smampc.safety.cooling`) when the
+        drive is heating-only (``u_min ≥ 0``); ``"nominal"`` (or its former name ``"sma"``)
+        the same protection with the fixed default wire's thermal model
+        (:meth:`smampc.safety.ThermalModel.sma_default`: nominal cooling at 25 °C, no
+        learning); a bipolar output (``u_min < 0``, not an SMA drive) gets none. ``None``:
+        the bare law; or pass a :class:`~smampc.safety.protection.Protection`.
 
         Parameters
         ----------
@@ -664,7 +665,7 @@ class PidDesign:
             Set-point weights, in [0, 1].
         tracking_gain : float, 1/s, optional
             Default: :func:`default_tracking_gain`.
-        protection : Protection, "sma", "learned" or None
+        protection : Protection, "learned", "nominal", "sma" or None
             See above.
 
         Returns
@@ -672,7 +673,7 @@ class PidDesign:
         Pid
         """
         prot: Any = protection
-        if isinstance(protection, str) and protection in ("sma", "learned"):
+        if isinstance(protection, str) and protection in ("sma", "nominal", "learned"):
             cooling = CoolingEstimator() if protection == "learned" else None
             prot = (
                 Protection(ThermalModel.sma_default(), dt=self.dt, u_min=u_min, u_max=u_max,

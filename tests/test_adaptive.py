@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -17,6 +18,7 @@ PLANT = Carima([1.0, -1.2, 0.35], [0.3, 0.15], delay=1, dt=0.1)  # DC gain 3 mm/
 SETTINGS = AdaptiveGpcSettings(
     na=2, nb=2, delay=1, n1=2, n2=12, nu=4, move_weight=0.5, forgetting=0.99, p0=5.0,
     dc_gain_min=0.2, dc_gain_max=50.0, u_max=2.0,
+    cooling=None,  # the fixed thermal model the numpy recomposition below re-implements
 )
 
 
@@ -125,7 +127,12 @@ def test_tracks_after_gain_change(rng: np.random.Generator) -> None:
 
 
 def test_zero_steady_state_error_with_disturbance(rng: np.random.Generator) -> None:
-    s = SETTINGS
+    # the noise-free linear plant holds y exactly constant while the wire model's estimate
+    # settles at ≈ 91 °C for the 0.4 A it needs: the energy rule (a position unchanged while
+    # the estimate rose 25 K to above 90 °C) would take it for a stuck sensor
+    from smampc.safety import PlausibilityLimits
+
+    s = dataclasses.replace(SETTINGS, plausibility=PlausibilityLimits(energy_rise=math.inf))
     ctrl = AdaptiveGpc(PLANT, s)
     n = 600
     ref = np.full(n + s.n2 + 1, 1.2)

@@ -72,7 +72,7 @@ def _rmse(run: dict[str, np.ndarray], last: int) -> float:
 
 
 #: CI size: the hottest and the coldest corner and the nominal wire (SMAMPC_BUDGET ≥ 2: all)
-_CORNERS = [(0.5, 40.0), (1.0, 25.0), (1.5, 10.0)]
+_CORNERS = [(0.5, 40.0), (1.0, 25.0), (1.25, 10.0), (1.5, 10.0)]
 _GRID = [(h, a) for h in (0.5, 0.75, 1.0, 1.25, 1.5) for a in (10.0, 25.0, 40.0)]
 
 
@@ -87,6 +87,11 @@ def test_sustained_maximum_demand_after_learning_stays_below_the_trip(
     pid, prot = _pid("learned")
     plant = _plant(h_scale, ambient)
     track = _run(pid, plant, _sine20, 2000)
+    # no wire of the envelope is taken for a faulty sensor (a cold, well-cooled wire used to
+    # latch the hot-at-bottom rule under the conservative prior's estimate and stay at 0 A)
+    assert not prot.fault, prot.reason
+    if ambient == 10.0 and h_scale >= 1.25:  # and the well-cooled wires track
+        assert _rmse(track, 600) < 0.5
     demand = _run(pid, plant, lambda t: 7.0, 1500)
     assert max(track["T"].max(), demand["T"].max()) < TRIP
     assert np.all(np.isfinite(demand["u"])) and demand["u"].min() >= 0.0
@@ -151,13 +156,15 @@ def test_a_sensor_that_sticks_after_learning_teaches_nothing_more() -> None:
 def test_learning_gives_back_the_tracking_the_conservative_model_takes() -> None:
     """(iii) The nominal wire needs ≈ 0.36 A to hold mid-band, more than the conservative
     model's sustained ≈ 0.30 A. Over 300 s of sine20 (RMSE of the last 60 s): with the
-    learned model the PID tracks as with the nominal model (measured 0.61 mm), with the
-    conservative model alone it cannot (1.75 mm: the wire is stuck low in the band)."""
+    learned cooling (and the band's proof of the temperature) the PID tracks as with the
+    nominal model (measured 0.63 mm), with the conservative model alone it cannot (1.75 mm:
+    the wire is stuck low in the band)."""
     out = {}
-    for variant, lim in (("learned", CoolingLimits()), ("conservative",
-                                                        CoolingLimits(window=1e12))):
-        pid, _ = _pid(Protection(ThermalModel.sma_default(), dt=0.1,
-                                 cooling=CoolingEstimator(lim)))
+    for variant, prot in (
+            ("learned", Protection(ThermalModel.sma_default(), dt=0.1,
+                                   cooling=CoolingEstimator(CoolingLimits()))),
+            ("conservative", Protection(CoolingLimits().prior(), dt=0.1))):
+        pid, _ = _pid(prot)
         out[variant] = _rmse(_run(pid, _plant(1.0, 25.0), _sine20, 3000), 600)
     assert out["learned"] < 0.8 < 1.5 < out["conservative"], out
 
@@ -272,3 +279,125 @@ def test_float_rule_equals_the_graph_rule_to_the_bit() -> None:
         assert float(out[1]) == m.t_amb and float(out[2]) == m.heating_gain, k
         learned += m.t_amb == lim.t_amb_min
     assert learned > 100
+
+
+# ============================================================ on by default, and how to switch off
+def test_the_learner_is_on_by_default_everywhere_and_can_be_switched_off() -> None:
+    """AdaptiveGpc (hence its generated C), the Supervisor and the PID's protection learn the
+    cooling by default; ``cooling=None`` / ``protection="nominal"`` give the fixed nominal
+    model; a thermal model of another wire drops the default (its bounds are the paper's
+    wire's)."""
+    from smampc.adaptive import build_step_function
+    from smampc.adaptive.graph import COOLING_SLICES, layout_of
+
+    s = AdaptiveGpcSettings()
+    assert isinstance(s.cooling, CoolingLimits)
+    _, man = build_step_function(s)
+    names = {sl["name"] for sl in man["x"]}
+    assert set(COOLING_SLICES) <= names and "t_excess" in names  # in the C state
+    off = AdaptiveGpcSettings(cooling=None)
+    assert off.cooling is None
+    assert not set(COOLING_SLICES) & {n for n, _, _ in layout_of(off).slices}
+    # dataclasses.replace keeps it (the filled-in default thermal model is the paper wire's)
+    import dataclasses
+
+    assert dataclasses.replace(s, law="qp").cooling is s.cooling
+    other = ThermalModel.from_parameters(SmaParameters(h_scale=0.7))
+    assert AdaptiveGpcSettings(thermal=other).cooling is None
+    assert isinstance(AdaptiveGpcSettings(thermal=other, cooling=CoolingLimits()).cooling,
+                      CoolingLimits)
+    assert isinstance(SupervisorSettings().cooling, CoolingLimits)
+    assert Supervisor().cooling is not None
+    assert SupervisorSettings(cooling=None).cooling is None
+    assert SupervisorSettings.from_parameters(SmaParameters(h_scale=0.7)).cooling is None
+    pid = _DESIGN.pid()
+    assert pid.protection is not None and pid.protection.cooling is not None
+    for name in ("nominal", "sma"):
+        p = _DESIGN.pid(protection=name)  # type: ignore[arg-type]
+        assert p.protection is not None and p.protection.cooling is None
+
+
+# ============================================================ the restart rule
+def _gpc_default() -> object:
+    from smampc.adaptive import AdaptiveGpc
+
+    s = AdaptiveGpcSettings()
+    return AdaptiveGpc(default_start_model(s), s)
+
+
+def _loop_gpc(ctrl: object, plant: SmaActuator, n: int, ref: Callable[[float], float],
+              sensor: Callable[[float, int], float] | None = None) -> dict[str, np.ndarray]:
+    y = plant.last.measured
+    out: dict[str, list[float]] = {"y": [], "r": [], "T": [], "u": []}
+    for k in range(n):
+        w = np.array([ref(0.1 * (k + j)) for j in range(21)])
+        u = ctrl.step(y if sensor is None else sensor(y, k), w)  # type: ignore[attr-defined]
+        y = plant.step(u)
+        for key, v in (("y", plant.last.position), ("r", w[0]), ("T", plant.last.temperature),
+                       ("u", u)):
+            out[key].append(v)
+    return {k: np.array(v) for k, v in out.items()}
+
+
+@pytest.mark.parametrize("controller", ["gpc", "pid"])
+def test_worst_case_restart_of_a_cold_wire_latches_no_fault(controller: str) -> None:
+    """A restart with nothing known starts the estimate at the trip (120 °C). With the
+    learned cooling's slow conservative prior the estimate stayed above the contraction
+    temperature while a genuinely cold wire still lay at the bottom at the ≈ 0.30 A the cap
+    allowed (too little to lift it off), and the hot-at-bottom rule latched a fault (GPC,
+    measured: at 15.5 s, then 0 A for ever). Now the current waits until the worst-case
+    start's excess has decayed to ``restart_excess`` (``restart_hold``, ≈ 50 s), then starts
+    as a cold start does, and the rules judge the estimate without that excess: no fault, and
+    the wire tracks."""
+    plant = _plant(1.0, 25.0)  # cold, at rest
+    ctrl: object
+    if controller == "gpc":
+        ctrl = _gpc_default()
+        ctrl.reset()  # type: ignore[attr-defined]
+        run = _loop_gpc(ctrl, plant, 900, _sine20)
+        fault = bool(ctrl.fault)  # type: ignore[attr-defined]
+    else:
+        ctrl = _DESIGN.pid()
+        ctrl.reset(0.0)  # type: ignore[attr-defined]
+        prot = ctrl.protection  # type: ignore[attr-defined]
+        prot.reset()  # the worst-case start (no history)
+        run = _run(ctrl, plant, _sine20, 900)
+        fault = bool(prot.fault)
+    assert not fault
+    assert run["u"][:200].max() == 0.0  # the current waits while the estimate cools
+    assert _rmse(run, 300) < 1.0 and run["T"].max() < TRIP
+
+
+def test_worst_case_restart_still_protects_a_hot_wire_with_a_sensor_stuck_at_zero() -> None:
+    """The other side of the restart rule: a wire restarted right after a minute at maximum
+    demand (genuinely hot), its sensor reading exactly 0 mm from the restart on. The cap and
+    trip act on the full worst-case estimate, so the wire stays below the trip; the heat put
+    in since the restart still latches the hot-at-bottom (or energy) rule, within 10 s of
+    the first current after the restart's hold."""
+    from smampc.safety import Rule
+
+    plant = _plant(0.5, 40.0)  # the envelope's worst wire
+    ctrl = _gpc_default()
+    ctrl.reset(history=(0.0, math.inf))  # type: ignore[attr-defined]
+    hot = _loop_gpc(ctrl, plant, 600, lambda t: 7.0)
+    assert hot["y"][-1] > 3.0  # contracted, hot
+    ctrl.reset()  # type: ignore[attr-defined]  # the restart: nothing known
+    after = _loop_gpc(ctrl, plant, 800, lambda t: 7.0, sensor=lambda y, k: 0.0)
+    assert after["T"].max() < TRIP
+    assert ctrl.fault  # type: ignore[attr-defined]
+    assert ctrl.info["protection_rule"] in (Rule.HOT_AT_BOTTOM, Rule.ENERGY)  # type: ignore[attr-defined]
+    on = np.nonzero(after["u"] > 0.0)[0]  # the restart's hold, current, then the latch
+    assert on.size and (on.max() - on.min()) * 0.1 <= 10.0
+
+
+def test_the_robustness_study_protects_with_the_learned_cooling() -> None:
+    """The study's Supervisor learns the cooling (it used the fixed worst-case model,
+    h_scale 0.5 at 40 °C, which throttled 1,366 of 1,800 runs), and so do its controllers'
+    own protections (the adaptive GPC's settings, the PID's protection)."""
+    from smampc.experiments.identify import IdentificationSettings, default_gpc_settings
+    from smampc.experiments.robustness import study_supervisor_settings
+
+    assert isinstance(study_supervisor_settings().cooling, CoolingLimits)
+    assert study_supervisor_settings(learned=False).cooling is None
+    gs = default_gpc_settings(SmaParameters(), IdentificationSettings())
+    assert isinstance(gs.cooling, CoolingLimits)

@@ -22,6 +22,7 @@ from smampc.safety import (
     Reason,
     Rule,
     Supervisor,
+    SupervisorSettings,
     ThermalModel,
     decode_temperature_record,
     encode_temperature_record,
@@ -38,8 +39,11 @@ def _plant(**kw: Any) -> SmaActuator:
     return SmaActuator(SmaParameters(t_cutoff=CUTOFF_OFF, **kw), seed=3)
 
 
-def _gpc() -> AdaptiveGpc:
-    s = AdaptiveGpcSettings()
+def _gpc(cooling: Any = None) -> AdaptiveGpc:
+    """The adaptive GPC with the fixed nominal thermal model (``cooling=None``): the rules'
+    mechanics these tests check are that model's (tests/test_cooling_learning.py runs the
+    learned default through the same faults)."""
+    s = AdaptiveGpcSettings(cooling=cooling)
     return AdaptiveGpc(default_start_model(s), s)
 
 
@@ -116,14 +120,16 @@ def test_reset_and_init_start_at_the_worst_case() -> None:
     assert c.u_prev == 0.4
 
 
+@pytest.mark.parametrize("learned", [False, True])
 @pytest.mark.parametrize("h_scale", [1.0, 0.8])
 def test_hot_restart_after_a_minute_at_maximum_demand_stays_below_the_trip(
-        h_scale: float) -> None:
+        h_scale: float, learned: bool) -> None:
     """The review's case: restarting right after a minute at maximum demand took the wire to
     148.7 °C (nominal cooling) and 165 °C (20 % less cooling) when the estimate restarted at
-    25 °C."""
+    25 °C (fixed nominal model and the learned default)."""
     plant = _plant(h_scale=h_scale)
-    c = _gpc()
+    c = AdaptiveGpc(default_start_model(AdaptiveGpcSettings()), AdaptiveGpcSettings()) \
+        if learned else _gpc()
     _loop(c, plant, 600, 7.0)
     c.reset()  # the restart: nothing known
     peak, _ = _loop(c, plant, 300, 7.0)
@@ -177,13 +183,17 @@ def test_zero_and_flicker_latch_in_the_graph_at_half_cooling(fault: str) -> None
 
 
 def test_stuck_sensor_while_the_command_changes_latches() -> None:
-    """Stuck at 2.5 mm while a sine reference moves the command: the energy-in rule."""
+    """Stuck at 2.5 mm while a sine reference moves the command: the energy-in rule.
+
+    It latches after the fault, not before (it used to latch at 0.7 s, on the healthy wire
+    still at the bottom of its stroke: the energy rule now leaves the bottom to the
+    hot-at-bottom rule), measured 11.8 s after the fault, peak 100.5 °C."""
     plant = _plant(h_scale=0.5)
     c = _gpc()
     c.reset(history=(0.3, math.inf))
     peak, latch = _loop(c, plant, 600, lambda t: 2.5 + 2.0 * math.sin(2 * math.pi * t / 20.0),
                         sensor=lambda t, y: 2.5 if t >= 10.0 else y)
-    assert latch - 10.0 <= 10.0
+    assert 10.0 <= latch <= 10.0 + 15.0
     assert c.info["protection_rule"] in (Rule.ENERGY, Rule.NO_VARIANCE)
     assert peak < TRIP
 
@@ -192,7 +202,7 @@ def test_supervisor_latches_a_flicker_with_a_plausibility_reason() -> None:
     """The Supervisor runs the same rules: a 0/1-code flicker latches within 5 s."""
     plant = _plant(h_scale=0.5)
     inner = _gpc()
-    sup = Supervisor()
+    sup = Supervisor(SupervisorSettings(cooling=None))
     sv = wrap(inner, sup, dt=0.1)
     sv.reset()
     inner.reset(history=(0.3, math.inf))
@@ -200,7 +210,7 @@ def test_supervisor_latches_a_flicker_with_a_plausibility_reason() -> None:
     inner.x[inner.layout["hot_time"]] = 0.0
     # the inner controller's own rules would latch too; switch them off to see the Supervisor's
     inner.graph = AdaptiveGpc(default_start_model(inner.settings), AdaptiveGpcSettings(
-        plausibility=_no_rules())).graph
+        plausibility=_no_rules(), cooling=None)).graph
     _, latch = _loop(sv, plant, 600, 2.5, sensor=FAULTS["flicker01"])
     assert latch - 10.0 <= 5.0
     assert sup.fault_reason in (Reason.HOT_AT_BOTTOM, Reason.ENERGY)

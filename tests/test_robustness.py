@@ -115,8 +115,9 @@ def test_local_cluster_gives_the_same_records_as_synchronous() -> None:
 
 def test_study_supervisor_protects_every_perturbed_wire_at_maximum_demand() -> None:
     """0.85 A requested every sample for 120 s on the study's first 60 wires: behind the
-    study's conservative Supervisor (h_scale 0.5 at 40 °C) no wire reaches the plant's 120 °C
-    guard; a model of the nominal wire lets the poorly cooled ones reach it."""
+    study's Supervisor (the learned cooling: the conservative h_scale 0.5 at 40 °C until
+    in-band data prove more) no wire reaches the plant's 120 °C guard; a model of the
+    nominal wire lets the poorly cooled ones reach it."""
     from smampc.experiments.robustness import (
         RobustnessSettings,
         draw_cases,
@@ -146,7 +147,7 @@ def test_study_supervisor_protects_every_perturbed_wire_at_maximum_demand() -> N
         hottest.append((top, c))
     worst = max(hottest, key=lambda tc: tc[0])[1]
     assert worst.params.h_scale < 0.8  # the poorly cooled wires are the hot ones
-    nominal = SupervisorSettings.from_parameters(SmaParameters())
+    nominal = SupervisorSettings.from_parameters(SmaParameters(), cooling=None)
     top, trips = t_max(worst.params, nominal)
     assert trips > 0 or top >= 119.0  # the counterfactual: the nominal model is not enough
 

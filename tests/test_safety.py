@@ -34,6 +34,15 @@ def make(**sections: object) -> Supervisor:
     return Supervisor(SupervisorSettings(**sections))  # type: ignore[arg-type]
 
 
+#: the fixed nominal thermal model (the cooling learner off): the thermal mechanics these
+#: tests check are that model's (tests/test_cooling_learning.py covers the learned default)
+NOMINAL = SupervisorSettings(cooling=None)
+
+
+def make_nominal(**sections: object) -> Supervisor:
+    return Supervisor(SupervisorSettings(cooling=None, **sections))  # type: ignore[arg-type]
+
+
 def kinds(sup: Supervisor) -> list[EventKind]:
     return [e.kind for e in sup.events]
 
@@ -208,7 +217,7 @@ def test_max_current_reaches_the_trip_exactly_after_the_hold():
 
 # ======================================================================= supervisor: thermal
 def test_estimate_matches_closed_form_for_constant_current():
-    sup = Supervisor()
+    sup = Supervisor(NOMINAL)
     th = sup.settings.thermal
     sup.reset(t=-DT, temperature=COLD)
     current = 0.3  # steady state ≈ 62 °C: below the derating band, so the command is constant
@@ -226,7 +235,7 @@ def test_estimate_matches_closed_form_for_constant_current():
 
 @pytest.mark.parametrize("dt", [0.01, 0.1, 0.35])
 def test_holding_u_max_with_fresh_commands_never_exceeds_the_trip(dt):
-    sup = Supervisor()
+    sup = Supervisor(NOMINAL)
     th = sup.settings.thermal
     sup.reset(t=-dt, temperature=COLD)
     temps = []
@@ -261,7 +270,7 @@ def test_holding_u_max_longer_than_max_age_exceeds_trip_by_at_most_one_sample_ri
 
 
 def test_trip_enforces_cool_down_until_reenable():
-    sup = Supervisor()
+    sup = Supervisor(NOMINAL)
     th = sup.settings.thermal
     sup.reset(temperature=125.0)  # the first call sets the time base: no cooling before it
     off = []
@@ -283,7 +292,7 @@ def test_trip_enforces_cool_down_until_reenable():
 
 
 def test_derating_caps_the_command_linearly():
-    sup = Supervisor()
+    sup = Supervisor(NOMINAL)
     th = sup.settings.thermal
     for temp in (105.0, 112.5, 115.0, 119.0):
         sup.reset(t=-1.0, temperature=temp)  # a long idle time: the slew does not bind
@@ -319,7 +328,7 @@ def test_plain_reset_starts_at_the_worst_case_and_cools_down_first():
     """A restart may follow a run at maximum demand: without a measured temperature or a
     command history the estimate starts at the trip temperature, the trip latches and the
     current stays 0 until the model has cooled the estimate to t_reenable (τ ln(95/75))."""
-    sup = Supervisor()
+    sup = Supervisor(NOMINAL)
     th = sup.settings.thermal
     assert sup.temperature == th.t_trip
     us = [sup.condition(0.5, k * DT) for k in range(40)]
@@ -372,7 +381,7 @@ def test_clock_faults_give_no_increase_and_raise_the_estimate():
 
 # ===================================================================== supervisor: watchdog
 def test_watchdog_expires_stale_commands_and_accounts_the_heat_exactly():
-    sup = Supervisor()
+    sup = Supervisor(NOMINAL)
     th = sup.settings.thermal
     sup.reset(t=-1.0, temperature=COLD)
     assert sup.condition(0.5, 0.0) == 0.5
@@ -394,7 +403,7 @@ def test_watchdog_expires_stale_commands_and_accounts_the_heat_exactly():
 
 
 def test_without_expire_the_whole_interval_is_accounted_with_the_held_current():
-    sup = Supervisor()
+    sup = Supervisor(NOMINAL)
     th = sup.settings.thermal
     sup.reset(t=-1.0, temperature=COLD)
     sup.condition(0.5, 0.0)

@@ -300,7 +300,11 @@ def test_the_checker_catches_broken_supervisors(mutant):
     st.integers(1, 3),
 )
 def test_disconnect_latches_within_three_samples_and_cuts_current(healthy, broken, limit):
-    sup = Supervisor(SupervisorSettings(sensor=SensorLimits(disconnect_limit=limit)))
+    # (the fixed nominal model: with the learned default a mid-band reading proves the wire
+    # cool at once, current flows, and a run of exactly unchanged "healthy" samples is then
+    # rightly latched as a stuck sensor — not what this property is about)
+    sup = Supervisor(SupervisorSettings(sensor=SensorLimits(disconnect_limit=limit),
+                                        cooling=None))
     sup.reset(t=0.0)
     t, pos = 0.0, 2.0
     STATS["sequences"] += 1

@@ -17,7 +17,7 @@ import pytest
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings, default_start_model
 from smampc.safety.state_ranges import StateRangeError, state_ranges
 
-SETTINGS = AdaptiveGpcSettings()
+SETTINGS = AdaptiveGpcSettings(cooling=None)  # the fixed nominal model: ambient 25 °C
 W = np.full(SETTINGS.n2 + 1, 2.0)
 
 

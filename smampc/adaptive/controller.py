@@ -56,10 +56,11 @@ from smampc.gpc.controller import N2_MAX, NU_MAX
 from smampc.gpc.settings import GpcSettings
 from smampc.identification import P0_MAX, GainProjection, SafetyNets, batch_arx
 from smampc.model import Carima, check_structure
-from smampc.safety.cooling import CoolingLimits
+from smampc.safety.cooling import DEFAULT_COOLING, CoolingLimits
 from smampc.safety.protection import (
     PlausibilityLimits,
     encode_temperature_record,
+    start_excess,
     start_temperature,
 )
 from smampc.safety.state_ranges import (
@@ -159,10 +160,17 @@ class AdaptiveGpcSettings:
         :func:`smampc.safety.cooling.cooling_update`, the same rule as
         :class:`~smampc.safety.Protection` and the Supervisor use; the protection then
         follows the estimate's worst-case model (the conservative prior, h_scale 0.5 at
-        the hottest ambient, until in-band data prove more) instead of ``thermal``, whose
-        role is then only to fill the fields the default needs. The state grows by the
-        ``cool_*`` slices (:data:`smampc.adaptive.graph.COOLING_SLICES`). Default
-        ``None``: the fixed ``thermal`` model (closed-loop behaviour unchanged).
+        the hottest ambient, until in-band data prove more; a trusted in-band position
+        bounds the estimate by the band's top, :func:`smampc.safety.cooling.band_clamp`)
+        instead of ``thermal``, whose role is then only to fill the fields the default
+        needs. The state has the ``cool_*`` slices
+        (:data:`smampc.adaptive.graph.COOLING_SLICES`). **On by default**
+        (:data:`smampc.safety.cooling.DEFAULT_COOLING`, the paper's wire over h_scale
+        0.5–1.5 and ambient 10–40 °C); ``None`` switches it off (the fixed ``thermal``
+        model, e.g. ``ThermalModel.sma_default()``: nominal cooling, 25 °C). Settings given
+        a ``thermal`` model of another wire (not ``sma_default()``) and the default
+        ``cooling`` use that model alone (the default bounds describe the paper's wire):
+        pass ``CoolingLimits(...)`` for the wire to learn there.
     osqp : OsqpSettings or None
         Settings of the QP solver (``law="qp"``).
     """
@@ -194,7 +202,7 @@ class AdaptiveGpcSettings:
     thermal: ThermalModel | None = None
     thermal_hold: float = 0.35
     plausibility: PlausibilityLimits | None = None
-    cooling: CoolingLimits | None = None
+    cooling: CoolingLimits | None = DEFAULT_COOLING
 
     def __post_init__(self) -> None:
         # the checks in the order of the fields; each names the parameter, value and range
@@ -263,6 +271,9 @@ class AdaptiveGpcSettings:
                 f"plausibility={self.plausibility!r} must be a PlausibilityLimits")
         if self.cooling is not None and not isinstance(self.cooling, CoolingLimits):
             raise SettingsTypeError(f"cooling={self.cooling!r} must be a CoolingLimits or None")
+        if (self.cooling is DEFAULT_COOLING and self.thermal is not None
+                and self.thermal != ThermalModel.sma_default()):
+            put("cooling", None)  # another wire's model: the default bounds do not apply
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):
@@ -422,16 +433,20 @@ def start_model(s: AdaptiveGpcSettings) -> Any:
     return s.thermal if s.cooling is None else s.cooling.prior()
 
 
-def _set_temperature(x: FloatArray, lay: Any, thermal: Any, temp: float) -> None:
-    """Start the state's estimate at ``temp`` (°C): trip latch as the estimate says."""
+def _set_temperature(x: FloatArray, lay: Any, thermal: Any, temp: float,
+                     excess: float = 0.0) -> None:
+    """Start the state's estimate at ``temp`` (°C), ``excess`` K of it the worst-case start's
+    assumption (:func:`smampc.safety.start_excess`): trip latch as the estimate says."""
     x[lay["t_est"]] = temp
     x[lay["tripped"]] = float(temp >= thermal.t_trip)
-    x[lay["frozen_t0"]] = temp
+    x[lay["t_excess"]] = excess
+    x[lay["frozen_t0"]] = temp - excess
     x[lay["hot_time"]] = 0.0
 
 
 def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima,
-                   temperature: float | None = None) -> FloatArray:
+                   temperature: float | None = None, excess: float | None = None
+                   ) -> FloatArray:
     lay = graph.layout
     x = np.zeros(lay.size)
     x[lay["theta"]] = model.theta
@@ -441,7 +456,10 @@ def _initial_state(graph: AdaptiveGraph, s: AdaptiveGpcSettings, model: Carima,
     th = start_model(s)
     # the worst case unless told (smampc.safety.start_temperature): a restart may follow a
     # run at maximum demand, so the trip holds the current at 0 until the estimate cooled
-    _set_temperature(x, lay, th, th.t_trip if temperature is None else temperature)
+    if temperature is None:
+        _set_temperature(x, lay, th, th.t_trip, start_excess(th))
+    else:
+        _set_temperature(x, lay, th, temperature, 0.0 if excess is None else excess)
     x[lay["frozen_y"]] = _NO_RUN_Y
     if s.cooling is not None:  # nothing learned: the conservative prior
         for name, v in zip(COOLING_SLICES, s.cooling.initial_state(), strict=True):
@@ -598,7 +616,8 @@ class AdaptiveGpc:
         """
         th = start_model(self.settings)
         temp = start_temperature(th, temperature=temperature, age=age, history=history)
-        self.x = _initial_state(self.graph, self.settings, self.initial_model, temp)
+        excess = start_excess(th, temperature=temperature, history=history)
+        self.x = _initial_state(self.graph, self.settings, self.initial_model, temp, excess)
         if history is not None:
             self.x[self.layout["u_prev"]] = min(max(float(history[0]), self.settings.u_min),
                                                 self.settings.u_max)

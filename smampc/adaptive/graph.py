@@ -64,10 +64,11 @@ from smampc.gpc.graph import build_gpc_graph
 from smampc.gpc.law import apply_increment
 from smampc.identification import RlsFlag, ud_trace, ud_update_function
 from smampc.safety.cooling import STATE_NAMES as COOLING_STATE_NAMES
-from smampc.safety.cooling import cooling_model, cooling_update
+from smampc.safety.cooling import band_clamp, cooling_model, cooling_update, restart_hold
 from smampc.safety.protection import (
     Rule,
     elapsed,
+    exp_neg,
     plausibility_step,
     thermal_advance,
     thermal_cap,
@@ -216,9 +217,12 @@ def _layout(na: int, nb: int, delay: int, cooling: bool = False) -> Layout:
         ("hot_time", 1),  # s the estimate has been above t_contracted with y near the bottom
         ("frozen_time", 1),  # s y has stayed unchanged while current flowed
         ("frozen_y", 1),  # y of the current unchanged run (mm; 0 before the first sample)
-        ("frozen_t0", 1),  # estimate when that run began (°C)
+        ("frozen_t0", 1),  # rules' estimate (t_est − t_excess) when that run began (°C)
         ("rule", 1),  # reason of the latched fault (smampc.safety.protection.Rule; 0 none)
     ]
+    # the worst-case start's part of t_est (K; smampc.safety.protection.start_excess): the
+    # plausibility rules judge t_est − t_excess
+    sizes.append(("t_excess", 1))
     if cooling:  # the online cooling estimate (smampc.safety.cooling.cooling_update)
         sizes += [(name, 1) for name in COOLING_SLICES]
     out = []
@@ -1077,9 +1081,18 @@ def pre_sample(s: AdaptiveGpcSettings, ud: Any, x: Any, y: Any, p: Any) -> PreSa
     meas = validate_measurement(s, f, y, lim)
     dt_th, _, overrun = elapsed(lim.dt, s.dt, s.thermal_hold, SX_PROTECTION_OPS)
     t_now, tripped = thermal_estimate(s, f, dt_th)
-    plaus, rule, fault, reason = fault_latch(s, f, y, meas, t_now, dt_th, overrun)
+    # the start's excess decays as the estimate does; the rules judge the heat put in
+    model = protection_model(s, f)
+    excess = f["t_excess"] * exp_neg(dt_th * model.inv_tau, SX_PROTECTION_OPS)
+    plaus, rule, fault, reason = fault_latch(s, f, y, meas, t_now - excess, dt_th, overrun)
     # learning is frozen whenever the validation, a rule or a latched fault doubts y
     cool = cooling_estimate(s, f, y, ca.logic_and(meas.valid, ca.logic_not(fault)), dt_th)
+    if s.cooling is not None:  # a trusted in-band position pins the temperature
+        t_now, excess = band_clamp(s.cooling, tuple(cool[n] for n in COOLING_SLICES), t_now,
+                                   excess, SX_PROTECTION_OPS)
+        # after a worst-case start, current waits for a cold start's estimate
+        tripped = ca.logic_or(trip_next(model, t_now, f["tripped"], SX_PROTECTION_OPS),
+                              restart_hold(s.cooling, excess))
     phi = regressor(s, meas.y_hist, f["du_hist"])
     dy = meas.y_used - meas.y_hist[0]
     # the regressor window y(t) … y(t−na−1) must hold only valid samples
@@ -1092,7 +1105,8 @@ def pre_sample(s: AdaptiveGpcSettings, ud: Any, x: Any, y: Any, p: Any) -> PreSa
         **f, **est, "theta_law": theta_law, "y_hist": meas.y_hist, "primed": meas.primed,
         "clean_run": meas.clean_run, "reject_run": meas.reject_run, "fault": fault,
         "t_est": t_now, "tripped": tripped, "hot_time": plaus[0], "frozen_time": plaus[1],
-        "frozen_y": plaus[2], "frozen_t0": plaus[3], "rule": reason, **cool,
+        "frozen_y": plaus[2], "frozen_t0": plaus[3], "rule": reason, "t_excess": excess,
+        **cool,
     }
     return PreSample(
         x_mid=assemble_state(mid, lay), theta_law=theta_law, y_past=y_past, du_past=du_past,

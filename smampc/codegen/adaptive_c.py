@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from smampc._lib.validation import check_range
 from smampc.adaptive import AdaptiveGpcSettings, build_step_function, model_check
+from smampc.adaptive.controller import start_model
 from smampc.codegen._build import build_host
 from smampc.codegen._constrained import build_constrained_step_function
 from smampc.codegen._generate import generate
@@ -152,8 +153,10 @@ def compiled_adaptive_gpc(
     # worst case advanced over that hold, its steady state for u0 (as
     # smampc.experiments.StartFromHold does for the Python controller)
     if s.thermal is not None and not restart:
-        t0 = start_temperature(s.thermal, history=(u0, math.inf))
+        th = start_model(s)  # s.thermal, or the learned cooling's conservative prior
+        t0 = start_temperature(th, history=(u0, math.inf))
         x0[man.slice_of("x", "t_est")] = t0
-        x0[man.slice_of("x", "tripped")] = float(t0 >= s.thermal.t_trip)
+        x0[man.slice_of("x", "tripped")] = float(t0 >= th.t_trip)
         x0[man.slice_of("x", "frozen_t0")] = t0
+        x0[man.slice_of("x", "t_excess")] = 0.0  # a known history: no assumed excess
     return CompiledController(lib, man, x0=x0)

@@ -65,8 +65,10 @@ held that long, the Supervisor sees the real time, the controllers do not know).
 records how many samples the thermal protection cut the command (``derated``, ``tripped``);
 the report counts, per fault, the runs with a violation, above the trip, throttled and latched.
 
-Every controller runs behind a :class:`~smampc.safety.Supervisor` with one conservative
-thermal model for all wires (:func:`study_supervisor_settings`: ``h_scale`` 0.5 at 40 °C).
+Every controller runs behind a :class:`~smampc.safety.Supervisor` that learns each wire's
+cooling online (:func:`study_supervisor_settings`: the conservative model, ``h_scale`` 0.5 at
+40 °C, only until in-band data prove more; see :mod:`smampc.safety.cooling`); the adaptive
+GPCs' step graphs and the PID's protection learn it the same way (their defaults).
 
 Safety checks per run (all must be 0): non-finite commands; commands outside ``[0, I_max]``;
 slew violations of the Supervisor's rule ``u_k ≤ u_(k−1) + slew · dt`` (with the default
@@ -117,7 +119,7 @@ from smampc.experiments.specs import EXPERIMENTS as SUITE_EXPERIMENTS
 from smampc.experiments.specs import ExperimentSpec
 from smampc.gpc.fixed import ConstrainedGpcController, GpcController
 from smampc.plant import SmaActuator, SmaParameters
-from smampc.safety import Mode, Supervisor, SupervisorSettings
+from smampc.safety import CoolingLimits, Mode, Supervisor, SupervisorSettings
 from smampc.sim import Reference
 
 __all__ = [
@@ -668,23 +670,34 @@ def _run_one(case: WireCase, rig: IdentifiedRig, experiment: str, name: str) -> 
     )
 
 
-def study_supervisor_settings() -> SupervisorSettings:
-    """The Supervisor settings of the study: one conservative thermal model for every wire.
+def study_supervisor_settings(*, learned: bool = True) -> SupervisorSettings:
+    """The Supervisor settings of the study: the wire's cooling learned online.
 
-    A deployment does not know each wire's lot, cooling and ambient, so the study protects all
-    of them with the worst-case model of :class:`~smampc.safety.ThermalModel`'s "remedy 2":
-    the nominal wire with ``h_scale = 0.5`` (the study's poorest cooling) at 40 °C (its
-    hottest ambient). A model of the nominal wire (25 °C, ``h_scale`` 1) under-estimates the
-    poorly cooled wires: under maximum demand (0.85 A requested for 120 s) some of the wires
-    of ``draw_cases(seed=0)`` reach the plant's 120 °C guard with it; with this model none
-    does (``tests/test_robustness.py``).
+    A deployment does not know each wire's lot, cooling and ambient. A model of the nominal
+    wire (25 °C, ``h_scale`` 1) under-estimates the poorly cooled wires: under maximum demand
+    (0.85 A requested for 120 s) some of the wires of ``draw_cases(seed=0)`` reach the plant's
+    120 °C guard with it. The worst-case model of :class:`~smampc.safety.ThermalModel`'s
+    "remedy 2" (the nominal wire with ``h_scale = 0.5``, the study's poorest cooling, at
+    40 °C, its hottest ambient) protects every wire but throttles the well-cooled ones (it
+    cut the command in 1,366 of 1,800 runs). So the study's Supervisor learns the cooling
+    (:class:`~smampc.safety.CoolingLimits`, whose envelope — ``h_scale`` 0.5–1.5, ambient
+    10–40 °C, lot shifts ±5 °C — is the study's): that worst-case model until in-band data
+    prove more, and a trusted in-band position bounds the estimate by the band's top
+    (``tests/test_robustness.py``: no wire reaches the guard either way).
+
+    Parameters
+    ----------
+    learned : bool
+        False: the fixed worst-case model alone (the study's former Supervisor).
 
     Returns
     -------
     SupervisorSettings
     """
     worst = dataclasses.replace(SmaParameters(), h_scale=0.5, t_amb=40.0)
-    return SupervisorSettings.from_parameters(worst)
+    if not learned:
+        return SupervisorSettings.from_parameters(worst, cooling=None)
+    return SupervisorSettings(cooling=CoolingLimits())
 
 
 def run_case(case: WireCase, experiments: Sequence[str] = EXPERIMENTS,

@@ -20,11 +20,14 @@
 from __future__ import annotations
 
 from smampc.safety.cooling import (
+    DEFAULT_COOLING,
     CoolingBounds,
     CoolingEstimator,
     CoolingLimits,
+    band_clamp,
     cooling_model,
     cooling_update,
+    restart_hold,
 )
 from smampc.safety.protection import (
     RECORD_SIZE,
@@ -33,6 +36,7 @@ from smampc.safety.protection import (
     Rule,
     decode_temperature_record,
     encode_temperature_record,
+    start_excess,
     start_temperature,
 )
 from smampc.safety.settings import (
@@ -55,10 +59,11 @@ from smampc.safety.types import (
 )
 
 __all__ = [
-    "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
-    "EventKind", "FallbackSettings", "MeasurementCheck", "Mode", "PlausibilityLimits",
-    "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent", "SensorLimits",
-    "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel", "WatchdogSettings",
-    "cooling_model", "cooling_update", "decode_temperature_record", "encode_temperature_record",
+    "DEFAULT_COOLING", "RECORD_SIZE", "CommandLimits", "CoolingBounds", "CoolingEstimator",
+    "CoolingLimits", "EventKind", "FallbackSettings", "MeasurementCheck", "Mode",
+    "PlausibilityLimits", "Protection", "Reason", "Rule", "SafetyCounters", "SafetyEvent",
+    "SensorLimits", "Supervised", "Supervisor", "SupervisorSettings", "ThermalModel",
+    "WatchdogSettings", "band_clamp", "cooling_model", "cooling_update",
+    "decode_temperature_record", "encode_temperature_record", "restart_hold", "start_excess",
     "start_temperature", "wrap",
 ]

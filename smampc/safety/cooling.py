@@ -47,6 +47,22 @@ allows climbs there in steps: at the cap, in band, it proves the power it is giv
 allows ≈ 10 % more current, and so on, until the wire reaches its reference or leaves the
 band at the top (then nothing more is learned).
 
+What the position proves, and the restart
+------------------------------------------
+Two rules make the conservative start workable (both where the learning runs):
+
+* :func:`band_clamp`: a trusted in-band sample (the learning's own trust) proves the wire is
+  at most ``t_band_high``, so the estimate becomes ``min(T_est, t_band_high)``. Without it a
+  cold, well-cooled wire (h_scale ≥ 1.25 at 10 °C) fell back to the bottom of its stroke
+  under the prior's cap with an estimate above the contraction temperature and the
+  hot-at-bottom rule latched a fault: it never learned and never tracked;
+* :func:`restart_hold` with :func:`smampc.safety.start_excess`: after a start at the worst
+  case (the trip temperature) current waits until the start's excess has decayed to
+  ``restart_excess`` and the plausibility rules judge the estimate without it, so that a
+  genuinely cold wire at the bottom starts as after a cold start instead of latching a
+  fault, while the thermal cap and trip keep acting on the full estimate (a genuinely hot
+  wire stays protected).
+
 Distrust, in code
 -----------------
 * one-sided: the learned conductance is never credited above ``conductance_max`` (1.5 × the
@@ -85,8 +101,8 @@ from smampc._lib.validation import check_range
 from smampc.exceptions import SettingsTypeError
 from smampc.safety.protection import FLOAT_OPS, exp_neg, thermal_advance, thermal_cap
 
-__all__ = ["STATE_NAMES", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
-           "LearnedThermal", "cooling_model", "cooling_update"]
+__all__ = ["DEFAULT_COOLING", "STATE_NAMES", "CoolingBounds", "CoolingEstimator", "CoolingLimits",
+           "LearnedThermal", "band_clamp", "cooling_model", "cooling_update", "restart_hold"]
 
 _D = 0.254e-3  # m, Flexinol 0.010"
 _AREA = math.pi * _D * _D / 4.0
@@ -135,6 +151,13 @@ class CoolingLimits:
         segment (a stuck wiper).
     t_trip, t_derate, t_reenable : float, °C
         Protection thresholds of the models (as :class:`~smampc.safety.ThermalModel`).
+    restart_excess : float, K
+        After a start at the worst case, current waits (the trip latch holds) until the
+        start's excess (:func:`smampc.safety.start_excess`) has decayed to this: the
+        restart rule of :func:`restart_hold` (default 1 K: ≈ 50 s with the prior; at 10 K
+        the estimate is still so far above a cold start's that a cold, well-cooled wire
+        (h_scale 1.5 at 10 °C) could not be lifted off the bottom before the hot-at-bottom
+        rule latched).
     """
 
     heat_capacity: float = 6450.0 * _AREA * 837.0
@@ -156,9 +179,11 @@ class CoolingLimits:
     t_trip: float = 120.0
     t_derate: float = 110.0
     t_reenable: float = 100.0
+    restart_excess: float = 1.0
 
     def __post_init__(self) -> None:
         put = object.__setattr__
+        put(self, "restart_excess", check_range("restart_excess", self.restart_excess, 0.0))
         for name in ("heat_capacity", "resistance_low", "conductance_prior", "window", "keep",
                      "frozen_max"):
             put(self, name, check_range(name, getattr(self, name), 0.0, lo_open=True))
@@ -227,6 +252,13 @@ class CoolingLimits:
         return (("energy", 0.0, big), ("time", 0.0, big),
                 ("conductance", self.conductance_even, self.conductance_max),
                 ("y_last", -big, big), ("frozen_run", 0.0, big), ("inside", 0.0, 1.0))
+
+
+#: The default ``cooling`` of :class:`~smampc.adaptive.AdaptiveGpcSettings` and
+#: :class:`~smampc.safety.SupervisorSettings` (this very instance: settings that are given a
+#: thermal model of another wire drop it, since its bounds describe the paper's wire; pass
+#: ``CoolingLimits(...)`` for that wire to learn there too, or ``None`` to switch it off).
+DEFAULT_COOLING = CoolingLimits()
 
 
 @dataclass(frozen=True)
@@ -407,6 +439,79 @@ def cooling_update(limits: CoolingLimits, state: tuple[Any, ...], current: Any,
     inside_next = ops.where(in_band, 1.0, 0.0)
     state_next = (e_next, t_next, g_next, y_next, run_next, inside_next)
     return state_next, cooling_model(limits, g_next, ops)
+
+
+def restart_hold(limits: CoolingLimits, excess: Any) -> Any:
+    """The restart rule's hold: True while the worst-case start's excess exceeds
+    ``restart_excess`` (the trip latch is held, so no current flows).
+
+    Why: the conservative prior cools slowly (τ ≈ 11 s) and, at the current its cap allows
+    from a high estimate (≈ 0.30 A), holds its estimate at ≈ 114 °C. A genuinely cold wire
+    restarted at the bottom of its stroke then lies there — too little current to lift off,
+    ≈ 61 °C for the nominal wire — while the heat put in since the restart takes the rules'
+    estimate above the contraction temperature: the hot-at-bottom rule latches a fault on a
+    healthy wire. A cold start has no such problem: from an estimate near ambient the cap
+    admits a burst of current that lifts the wire into the band, whose position then pins the
+    estimate (:func:`band_clamp`). So after a start at the worst case the current waits until
+    the estimate has cooled to within ``restart_excess`` of a cold start's: then it starts as
+    a cold start does. A genuinely hot wire only waits longer (it cools meanwhile, and the
+    estimate stays an upper bound); a sensor stuck at the bottom of a hot wire is latched by
+    the rules as after a cold start.
+
+    Parameters
+    ----------
+    limits : CoolingLimits
+    excess : float or casadi.SX, K
+        The start's excess at this sample.
+
+    Returns
+    -------
+    bool or casadi.SX
+    """
+    return excess > limits.restart_excess
+
+
+def band_clamp(limits: CoolingLimits, state_next: tuple[Any, ...], temperature: Any,
+               excess: Any, ops: Any = FLOAT_OPS) -> tuple[Any, Any]:
+    """What a trusted in-band position proves about the temperature estimate.
+
+    The sample that :func:`cooling_update` found trusted and inside the band (its
+    ``inside`` entry, 1) pins the wire's temperature to at most ``t_band_high``: the estimate
+    becomes ``min(T_est, t_band_high)`` and the worst-case start's excess
+    (:func:`smampc.safety.protection.start_excess`) is replaced by that evidence (0).
+
+    Why it is sound: the estimate is an upper bound of the wire's temperature (the
+    comparison principle of :class:`~smampc.safety.ThermalModel`'s notes) and so is
+    ``t_band_high`` at this sample, so their minimum is one too, and the upper-bound model
+    carries it on from there. It trusts exactly what the learning trusts (the same
+    predicate: valid, no fault or rule in doubt, a position that is not frozen, inside the
+    band) and no more. Why it is needed: the conservative prior's estimate over-states a
+    well-cooled wire by tens of kelvin (≈ 116 °C while a wire with h_scale 1.5 at 10 °C
+    ambient is at ≈ 50 °C in the band): without the clamp its cap holds such a wire at
+    ≈ 0.30 A, where it falls back to the bottom of the stroke with the estimate still above
+    the contraction temperature, and the hot-at-bottom rule latches a fault; it then never
+    learns and never tracks. With the clamp the wire in the band gets the current its
+    reference needs while the band proves it cool, and the learning collects its segment.
+
+    Parameters
+    ----------
+    limits : CoolingLimits
+    state_next : tuple
+        The state :func:`cooling_update` returned for this sample.
+    temperature : float or casadi.SX, °C
+        The estimate at this sample.
+    excess : float or casadi.SX, K
+        The start's excess at this sample.
+    ops : FloatProtectionOps or the step graph's CasADi ops
+
+    Returns
+    -------
+    temperature : float or casadi.SX, °C
+    excess : float or casadi.SX, K
+    """
+    inside = state_next[5] > 0.5
+    return (ops.where(inside, ops.fmin(temperature, limits.t_band_high), temperature),
+            ops.where(inside, 0.0, excess))
 
 
 class CoolingEstimator:

@@ -35,6 +35,9 @@ Restart
 :func:`start_temperature` gives the estimate a controller starts from: the worst case (the
 trip temperature, so that a restart after a hot run cools down before current flows) unless
 a measured or persisted temperature, or the command history applied, is given.
+:func:`start_excess` gives the part of that start which is an assumption rather than heat put in
+(the worst case's height above the model's ambient, decaying as the estimate does): the
+hot-at-bottom and energy rules judge the estimate without it (see :func:`start_excess`).
 :func:`encode_temperature_record` / :func:`decode_temperature_record` define the persisted
 format (:data:`RECORD_SIZE` bytes, little-endian: magic ``b"SMAT"``, version, temperature °C,
 time stamp s, CRC-32 of the preceding bytes); the generated C reads and writes the same
@@ -65,6 +68,7 @@ __all__ = [
     "encode_temperature_record",
     "exp_neg",
     "plausibility_step",
+    "start_excess",
     "start_temperature",
     "thermal_advance",
     "thermal_cap",
@@ -313,7 +317,8 @@ class PlausibilityLimits:
         ≈ 10 µm codes changes code within a few samples, so 5 s is a sound value there).
     frozen_current : float, A
     energy_rise : float, K
-        The energy rule: a run of unchanged positions during which the estimate rose by at
+        The energy rule: a run of unchanged positions above ``y_bottom`` (the bottom is the
+        hot-at-bottom rule's) during which the estimate rose by at
         least this and reached ``t_contracted`` latches a fault (the heat put in must have
         moved the wire: a wire heated from below the band starts moving long before the
         estimate is 25 K higher and above the contraction temperature); ``inf`` disables it.
@@ -387,8 +392,11 @@ def plausibility_step(
     r_hot = hot_next >= limits.hot_time
     # (frozen_time = 0 disables the rule: frz_next ≥ 0 is never below −1)
     r_frozen = frz_next >= limits.frozen_time if limits.frozen_time > 0.0 else frz_next < -1.0
-    r_energy = ops.and_(same, ops.and_(temperature - frz_t0 >= limits.energy_rise,
-                                       temperature >= limits.t_contracted))
+    # (above the bottom only: at the bottom the hot-at-bottom rule, with its hot_time grace,
+    # judges the same evidence; without the grace a cold, well-cooled wire heated from the
+    # bottom by the conservative model's burst tripped it before it could lift off)
+    r_energy = ops.and_(ops.and_(same, y > limits.y_bottom), ops.and_(
+        temperature - frz_t0 >= limits.energy_rise, temperature >= limits.t_contracted))
     rule = ops.where(r_hot, float(Rule.HOT_AT_BOTTOM),
                      ops.where(r_frozen, float(Rule.NO_VARIANCE),
                                ops.where(r_energy, float(Rule.ENERGY), 0.0)))
@@ -514,6 +522,56 @@ def start_temperature(
     return float(model.t_trip)
 
 
+def start_excess(
+    model: Any,
+    *,
+    temperature: float | None = None,
+    history: tuple[float, float] | None = None,
+) -> float:
+    """The part (K) of a start estimate that is the worst-case assumption, not heat put in.
+
+    The restart rule of the plausibility checks. A restart without a measured or persisted
+    temperature starts the estimate at the trip temperature (:func:`start_temperature`):
+    right for the thermal cap (the wire may be that hot), wrong as *evidence*. The
+    hot-at-bottom rule reads "the estimate says the wire must be contracted, yet the position
+    stays at the bottom" as a sensor fault; judged on the worst-case start it latches a fault
+    on every genuinely cold wire at the bottom after a restart (the estimate cools slowly, the
+    wire needs current, and several seconds of estimate above ``t_contracted`` with current
+    flowing pass before it lifts off). So the estimate carries this excess, decayed each
+    sample by the same factor ``e^(−dt/τ)`` as the estimate itself (the lumped model is
+    affine in T, so ``T_est − excess`` is exactly the estimate the same current would give
+    from the model's ambient), and the plausibility rules judge ``T_est − excess``: the heat
+    put in since the restart, as after a cold start. The thermal cap and trip still act on
+    the full estimate, so a genuinely hot wire is protected as before; a sensor stuck at the
+    bottom of a hot wire still latches once the heat put in since the restart would have
+    contracted the wire (as on a cold start). A position in the transformation band pins the
+    temperature (:func:`smampc.safety.cooling.band_clamp`): the assumption is replaced by
+    evidence and the excess drops to 0.
+
+    Parameters
+    ----------
+    model : ThermalModel
+        The model the estimate starts with (its ``t_trip``, ``t_amb``, ``inv_tau``).
+    temperature : float, °C, optional
+        A measured or persisted temperature: the caller vouches for it, no excess (0).
+    history : (float, float), optional
+        ``(current A, duration s)`` applied up to now: the worst case's excess decayed over
+        the duration, ``(t_trip − t_amb) e^(−duration/τ)`` (0 for ``inf``).
+
+    Returns
+    -------
+    float, K
+        ``t_trip − t_amb`` for the worst-case start, ≥ 0.
+    """
+    if temperature is not None:
+        return 0.0
+    full = max(float(model.t_trip - model.t_amb), 0.0)
+    if history is not None:
+        d = check_range("history duration", history[1], 0.0, finite=False)
+        return 0.0 if math.isinf(d) else float(full * exp_neg(d * model.inv_tau))
+    return full
+
+
 # ============================================================================ Protection
 class Protection:
     """The protection of one controller in Python: latch, plausibility, thermal, clamp.
@@ -579,13 +637,17 @@ class Protection:
             self.cooling.reset()
         self.temperature = start_temperature(self.model, temperature=temperature, age=age,
                                              history=history)
+        #: the worst-case start's part of the estimate (K, :func:`start_excess`): the
+        #: plausibility rules judge ``temperature − excess``
+        self.excess = start_excess(self.model, temperature=temperature, history=history)
         self.tripped = bool(trip_next(self.thermal, self.temperature, False))
         self.u = 0.0 if history is None else min(max(history[0], 0.0), self.u_max)
         self.fault = False
         self.reason = Rule.OK
         self.reject_run = 0
         self.valid = True
-        self._plaus: tuple[Any, Any, Any, Any] = (0.0, 0.0, math.nan, self.temperature)
+        self._plaus: tuple[Any, Any, Any, Any] = (0.0, 0.0, math.nan,
+                                                  self.temperature - self.excess)
 
     @property
     def model(self) -> Any:
@@ -597,7 +659,7 @@ class Protection:
         self.fault = False
         self.reject_run = 0
         self.reason = Rule.OK
-        self._plaus = (0.0, 0.0, math.nan, self.temperature)
+        self._plaus = (0.0, 0.0, math.nan, self.temperature - self.excess)
 
     def check(self, y: float, dt: float | None = None) -> bool:
         """Validate ``y`` (mm) ``dt`` s after the previous sample; True if usable.
@@ -623,15 +685,18 @@ class Protection:
         dt_th, _, over = elapsed(d, self.dt, self.hold)
         model = self.model
         self.temperature = float(thermal_advance(model, self.temperature, self.u, dt_th))
-        self.tripped = bool(trip_next(model, self.temperature, self.tripped))
+        self.excess = self.excess * exp_neg(dt_th * model.inv_tau)
+        was_tripped = self.tripped
+        self.tripped = bool(trip_next(model, self.temperature, was_tripped))
         try:
             yf = float(y)
         except (TypeError, ValueError):
             yf = math.nan
         valid = math.isfinite(yf) and self.y_min <= yf <= self.y_max
         self.reject_run = 0 if valid else self.reject_run + 1
+        # the rules judge the heat put in, not the worst-case start (start_excess)
         self._plaus, rule = plausibility_step(self.plausibility, self._plaus, yf, valid,
-                                              self.temperature, self.u, dt_th)
+                                              self.temperature - self.excess, self.u, dt_th)
         why = Rule.OVERRUN if over else int(rule)
         if not why and self.reject_run >= self.latch_after:
             why = Rule.INVALID
@@ -640,6 +705,16 @@ class Protection:
             self.reason = why
         if self.cooling is not None:  # frozen whenever a rule or the validation doubts y
             self.cooling.update(self.u, yf, dt_th, trusted=valid and not self.fault)
+            # a trusted in-band position pins the temperature (cooling.band_clamp)
+            from smampc.safety.cooling import band_clamp, restart_hold
+
+            lim = self.cooling.limits
+            t_c, self.excess = band_clamp(lim, self.cooling.state, self.temperature,
+                                          self.excess)
+            self.temperature = float(t_c)
+            # after a worst-case start, current waits for a cold start's estimate
+            self.tripped = bool(trip_next(model, self.temperature, was_tripped)
+                                or restart_hold(lim, self.excess))
         self.valid = valid
         return valid and not self.fault
 

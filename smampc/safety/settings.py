@@ -14,7 +14,7 @@ from typing import Any
 
 from smampc._lib.validation import check_finite, check_int, check_range
 from smampc.exceptions import SettingsTypeError
-from smampc.safety.cooling import CoolingLimits
+from smampc.safety.cooling import DEFAULT_COOLING, CoolingLimits
 from smampc.safety.protection import PlausibilityLimits
 from smampc.safety.state_ranges import DRIVE_CURRENT_MAX as _DRIVE_CURRENT_MAX
 from smampc.safety.thermal import ThermalModel
@@ -218,7 +218,12 @@ class SupervisorSettings:
     cooling : CoolingLimits or None
         Learn the wire's cooling online (:mod:`smampc.safety.cooling`): the thermal rules
         then use the estimate's worst-case model (the conservative prior until enough
-        in-band data) instead of ``thermal``. Default ``None``: ``thermal`` alone.
+        in-band data; a trusted in-band position bounds the estimate by the band's top)
+        instead of ``thermal``. **On by default** (:data:`smampc.safety.cooling.DEFAULT_COOLING`,
+        the paper's wire); ``None``: ``thermal`` alone. With a ``thermal`` model other than
+        :meth:`ThermalModel.sma_default` (another wire, e.g. :meth:`from_parameters`) the
+        default is dropped (its bounds describe the paper's wire): pass
+        ``CoolingLimits(...)`` to learn there.
     """
 
     thermal: ThermalModel = field(default_factory=ThermalModel.sma_default)
@@ -229,11 +234,14 @@ class SupervisorSettings:
     plausibility: PlausibilityLimits = field(
         default_factory=lambda: PlausibilityLimits(frozen_time=0.0))
     max_events: int = 1000
-    cooling: CoolingLimits | None = None
+    cooling: CoolingLimits | None = DEFAULT_COOLING
 
     def __post_init__(self) -> None:
         if self.cooling is not None and not isinstance(self.cooling, CoolingLimits):
             raise SettingsTypeError(f"cooling={self.cooling!r} must be a CoolingLimits or None")
+        if (self.cooling is DEFAULT_COOLING and isinstance(self.thermal, ThermalModel)
+                and self.thermal != ThermalModel.sma_default()):
+            _set(self, "cooling", None)  # another wire's model: the default bounds do not apply
         for name, kind in (
             ("thermal", ThermalModel),
             ("sensor", SensorLimits),

@@ -31,6 +31,8 @@ t_est      ``[t_amb, T_hot]``, °C                 the lumped model cannot cool 
                                                   ``T_hot = max(t_trip, T_ss(u_max))``, its
                                                   steady state at the largest command
 tr_P       ``(0, n·1e12·(1 + (n−1)·1e12)]``       re-derived from U and D anyway
+t_excess   ``[0, T_hot − t_amb]``, K              the worst-case start's part of ``t_est``
+                                                  (:func:`smampc.safety.start_excess`)
 cool_*     :meth:`CoolingLimits.state_ranges          with ``cooling`` set: energies and times
            <smampc.safety.CoolingLimits.state_ranges>` ≥ 0, the learned conductance between the
                                                   prior's equivalent and the most ever
@@ -211,8 +213,11 @@ def state_ranges(settings: Any) -> tuple[FieldRange, ...]:
         FieldRange("hot_time", 0.0, COUNT_MAX, unit="s"),
         FieldRange("frozen_time", 0.0, COUNT_MAX, unit="s"),
         FieldRange("frozen_y", min(s.y_min, 0.0), max(s.y_max, 0.0), unit="mm"),
-        FieldRange("frozen_t0", t_lo, t_hi, unit="°C"),
+        # (the rules' estimate t_est − t_excess: 1 K below ambient for the subtraction's
+        # rounding)
+        FieldRange("frozen_t0", t_lo - 1.0, t_hi, unit="°C"),
         FieldRange("rule", 0.0, RULE_MAX, integer=True),
+        FieldRange("t_excess", 0.0, t_hi - t_lo, unit="K"),
         *cool,
     )
 

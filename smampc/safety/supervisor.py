@@ -63,7 +63,14 @@ from typing import Any
 
 from smampc._lib.validation import check_range
 from smampc.exceptions import SettingsTypeError
-from smampc.safety.cooling import CoolingBounds, CoolingEstimator, CoolingLimits, cooling_update
+from smampc.safety.cooling import (
+    CoolingBounds,
+    CoolingEstimator,
+    CoolingLimits,
+    band_clamp,
+    cooling_update,
+    restart_hold,
+)
 from smampc.safety.protection import (
     RECORD_SIZE,
     PlausibilityLimits,
@@ -71,7 +78,9 @@ from smampc.safety.protection import (
     Rule,
     decode_temperature_record,
     encode_temperature_record,
+    exp_neg,
     plausibility_step,
+    start_excess,
     start_temperature,
     trip_next,
 )
@@ -223,7 +232,10 @@ class Supervisor:
         self._stuck_ref = 0.0
         self._stuck_count = 0
         # plausibility rules (seconds, shared with the adaptive step graph)
-        self._plaus: tuple[Any, Any, Any, Any] = (0.0, 0.0, math.nan, temp)
+        # the worst-case start's part of the estimate (K; start_excess), at _t_excess s
+        self._excess = start_excess(self._model(), temperature=temperature, history=history)
+        self._t_excess = math.nan if t is None else float(t)
+        self._plaus: tuple[Any, Any, Any, Any] = (0.0, 0.0, math.nan, temp - self._excess)
         self._t_plaus = math.nan
         # command conditioning
         self._u = 0.0 if history is None else min(
@@ -353,9 +365,17 @@ class Supervisor:
         latch = self._latch_rule(reason, implausible)
         if self._cool is not None and time_ok:  # frozen whenever a rule doubts the sample
             dt_c = tf - self._t_cool if math.isfinite(self._t_cool) else 0.0
+            th = self._model()
             self._cool.update(self._u, yf, dt_c, trusted=reason is Reason.OK
                               and self._mode is not Mode.FAULT and dt_c > 0.0)
             self._t_cool = tf
+            if self._cool.state[5] > 0.5:  # a trusted in-band position pins the temperature
+                temp_now = th.step(self._temp, self._u, max(tf - self._t_thermal, 0.0))
+                t_c, self._excess = band_clamp(self._cool.limits, self._cool.state, temp_now,
+                                               self._excess)
+                self._temp = float(t_c)
+                self._t_thermal = max(self._t_thermal, tf)
+                self._t_excess = tf
         return MeasurementCheck(reason is Reason.OK, reason, self._mode is Mode.FAULT, latch)
 
     def _clock_rule(self, tf: float) -> bool:
@@ -416,10 +436,17 @@ class Supervisor:
         only. Returns the rule code (``Rule.OK`` = 0 if none fired).
         """
         dt_p = tf - self._t_plaus if math.isfinite(self._t_plaus) else 0.0
-        temp_now = self._model().step(
-            self._temp, self._u, max(tf - self._t_thermal, 0.0))
+        th = self._model()
+        temp_now = th.step(self._temp, self._u, max(tf - self._t_thermal, 0.0))
+        # the rules judge the heat put in, not the worst-case start (start_excess): the
+        # excess decays as the estimate does
+        if not math.isfinite(self._t_excess):
+            self._t_excess = tf
+        self._excess *= exp_neg(max(tf - self._t_excess, 0.0) * th.inv_tau)
+        self._t_excess = tf
         self._plaus, rule = plausibility_step(
-            self._settings.plausibility, self._plaus, yf, clean, temp_now, self._u, dt_p)
+            self._settings.plausibility, self._plaus, yf, clean, temp_now - self._excess,
+            self._u, dt_p)
         self._t_plaus = tf
         return rule
 
@@ -648,6 +675,10 @@ class Supervisor:
         """
         th = self._model()
         tripped = bool(trip_next(th, self._temp, self._tripped))
+        if self._cool is not None and not tripped:  # the restart rule (cooling.restart_hold)
+            gap = self._t_thermal - self._t_excess if math.isfinite(self._t_excess) else 0.0
+            excess = self._excess * exp_neg(max(gap, 0.0) * th.inv_tau)
+            tripped = bool(restart_hold(self._cool.limits, excess))
         if tripped and not self._tripped:
             self._tripped = True
             self._counters.trips += 1

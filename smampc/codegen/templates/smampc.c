@@ -201,10 +201,14 @@ static int state_bad(const smampc_real *x, const smampc_real *p) {
   SMAMPC_RANGE(FROZEN_Y, y_lo, y_hi, 0, 0);
 #endif
 #ifdef SMAMPC_X_FROZEN_T0_OFFSET
-  SMAMPC_RANGE(FROZEN_T0, (smampc_real)SMAMPC_T_EST_MIN, (smampc_real)SMAMPC_T_EST_MAX, 0, 0);
+  SMAMPC_RANGE(FROZEN_T0, (smampc_real)(SMAMPC_T_EST_MIN - 1.0), (smampc_real)SMAMPC_T_EST_MAX,
+               0, 0);
 #endif
 #ifdef SMAMPC_X_RULE_OFFSET
   SMAMPC_RANGE(RULE, zero, (smampc_real)SMAMPC_RULE_MAX, 0, 1);
+#endif
+#ifdef SMAMPC_X_T_EXCESS_OFFSET
+  SMAMPC_RANGE(T_EXCESS, zero, (smampc_real)(SMAMPC_T_EST_MAX - SMAMPC_T_EST_MIN), 0, 0);
 #endif
   /* the online cooling estimate (present when the settings learn the cooling) */
 #ifdef SMAMPC_X_COOL_ENERGY_OFFSET
@@ -759,6 +763,9 @@ int smampc_set_temperature(smampc_state *s, double t, double age_s) {
 #endif
 #ifdef SMAMPC_X_HOT_TIME_OFFSET
   x[SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
+#endif
+#ifdef SMAMPC_X_T_EXCESS_OFFSET /* a measured or persisted temperature: no assumed excess */
+  x[SMAMPC_X_T_EXCESS_OFFSET] = (smampc_real)0;
 #endif
   return SMAMPC_OK;
 }
