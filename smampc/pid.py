@@ -644,18 +644,19 @@ class PidDesign:
         b: float = 1.0,
         c: float = 1.0,
         tracking_gain: float | None = None,
-        protection: Protection | Literal["learned", "nominal", "sma"] | None = "learned",
+        protection: Protection | Literal["learned", "nominal", "sma"] | None = "nominal",
     ) -> Pid:
         """A fresh :class:`Pid` with these gains and the given limits.
 
-        ``protection="learned"`` (default) gives it the shared protection with the wire's
-        cooling learned online (:class:`smampc.safety.CoolingEstimator`: the conservative
-        model until in-band data prove more; see :mod:`smampc.safety.cooling`) when the
-        drive is heating-only (``u_min ≥ 0``); ``"nominal"`` (or its former name ``"sma"``)
-        the same protection with the fixed default wire's thermal model
-        (:meth:`smampc.safety.ThermalModel.sma_default`: nominal cooling at 25 °C, no
-        learning); a bipolar output (``u_min < 0``, not an SMA drive) gets none. ``None``:
-        the bare law; or pass a :class:`~smampc.safety.protection.Protection`.
+        ``protection="nominal"`` (default; ``"sma"`` is its former name) gives it the shared
+        protection with the fixed default wire's thermal model
+        (:meth:`smampc.safety.ThermalModel.sma_default`: nominal cooling at 25 °C) when the
+        drive is heating-only (``u_min ≥ 0``); ``"learned"`` the same protection with the
+        wire's cooling learned online (:class:`smampc.safety.CoolingEstimator`: the
+        conservative model until in-band data prove more; opt-in, see
+        :mod:`smampc.safety.cooling` for why it is not the default); a bipolar output
+        (``u_min < 0``, not an SMA drive) gets none. ``None``: the bare law; or pass a
+        :class:`~smampc.safety.protection.Protection`.
 
         Parameters
         ----------

@@ -19,6 +19,7 @@ import pytest
 from smampc.adaptive import AdaptiveGpc, AdaptiveGpcSettings
 from smampc.codegen import _native
 from smampc.codegen._native import StepBackend, cache_dir, compile_step, native_available
+from smampc.safety import UNPOWERED
 from tests.conftest import REQUIRE_ALL
 from tests.test_codegen_real import SETTINGS, initial_model, record_trace
 
@@ -54,6 +55,7 @@ def _fresh(tmp_path, monkeypatch):
 
 
 def replay(ctrl: AdaptiveGpc, tr: dict[str, np.ndarray]) -> tuple[list[str], dict[str, Any]]:
+    ctrl.reset(history=UNPOWERED)  # the recorded trace's start (record_trace)
     names, us, xs, ds = [], [], [], []
     for y, w in zip(tr["y"], tr["w"], strict=True):
         us.append(ctrl.step(float(y), w))

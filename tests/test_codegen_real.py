@@ -28,9 +28,11 @@ from smampc.adaptive import (
 )
 from smampc.adaptive.graph import DIAG_NAMES
 from smampc.codegen import CompiledController, build_host, generate, parse_replay_output
+from smampc.experiments import StartFromHold
 from smampc.metrics import compute_metrics
 from smampc.model import Carima
 from smampc.plant import SmaActuator
+from smampc.safety import UNPOWERED
 from smampc.sim import simulate_closed_loop
 from tests.conftest import require_tool, run_valgrind
 
@@ -77,7 +79,7 @@ class Recorder:
         return self.ctrl.info
 
     def reset(self) -> None:
-        self.ctrl.reset()
+        self.ctrl.reset(history=UNPOWERED)  # the fresh wire: the cold boot, vouched for
         self.rows = []
 
     def step(self, y: float, w_future: np.ndarray) -> float:
@@ -117,8 +119,9 @@ def rel_dev(a: np.ndarray, b: np.ndarray, floor: float = 1e-3) -> float:
 
 
 def c_replay(ctl: CompiledController, y: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
-    """Replay (y, w) through the compiled controller from its initial state."""
-    ctl.reset()
+    """Replay (y, w) through the compiled controller from the recorded trace's start (the
+    cold boot, ``smampc_set_history(s, 0, INFINITY)``)."""
+    ctl.reset(history=UNPOWERED)
     us, xs, ds = [], [], []
     for k in range(len(y)):
         us.append(ctl.step(y[k], w[k]))
@@ -131,6 +134,7 @@ def c_replay(ctl: CompiledController, y: np.ndarray, w: np.ndarray) -> dict[str,
 def write_csv(path: Path, y: np.ndarray, w: np.ndarray) -> Path:
     with path.open("w") as f:
         f.write("# y, w_1..w_NW\n")
+        f.write("#!history 0, inf\n")  # the recorded trace's start: UNPOWERED
         for k in range(len(y)):
             f.write(",".join(repr(float(v)) for v in [y[k], *w[k]]) + "\n")
     return path
@@ -256,10 +260,10 @@ def test_replay_program_equals_python(real_builds, recorded, recorded_csv):
 def test_closed_loop_with_compiled_controller_same_metrics(real_builds, real_generated):
     """The compiled controller in the loop with the SMA wire ≡ the Python controller."""
     window = (5.0, N_REAL * SETTINGS.dt)
-    res_py = simulate_closed_loop(AdaptiveGpc(initial_model(), SETTINGS), SmaActuator(seed=4),
-                                  reference, n_steps=N_REAL)
+    py = StartFromHold(AdaptiveGpc(initial_model(), SETTINGS), 0.0, name="gpc")  # cold boot
+    res_py = simulate_closed_loop(py, SmaActuator(seed=4), reference, n_steps=N_REAL)
     ctl = CompiledController(real_builds["double"].shared_library,
-                             real_generated["double"].manifest)
+                             real_generated["double"].manifest, start_history=UNPOWERED)
     res_c = simulate_closed_loop(ctl, SmaActuator(seed=4), reference, n_steps=N_REAL)
     m_py = compute_metrics(res_py, window=window)
     m_c = compute_metrics(res_c, window=window)
@@ -276,11 +280,12 @@ def test_set_p_changes_the_current_limit(real_builds, real_generated, recorded):
     """A run-time current limit set in C acts like the same limit in Python."""
     s = AdaptiveGpcSettings(u_max=0.5)
     ctl = CompiledController(real_builds["double"].shared_library,
-                             real_generated["double"].manifest)
+                             real_generated["double"].manifest, start_history=UNPOWERED)
     p = ctl.p.astype(float)
     p[1] = 0.5
     ctl.set_p(p)
     py = AdaptiveGpc(initial_model(s), s)
+    py.reset(history=UNPOWERED)
     u_c = [ctl.step(recorded["y"][k], recorded["w"][k]) for k in range(200)]
     u_py = [py.step(recorded["y"][k], recorded["w"][k]) for k in range(200)]
     assert max(u_c) == 0.5
@@ -380,7 +385,7 @@ def test_real_replay_valgrind_clean_no_heap_in_step(real_builds, recorded_csv, t
     exe = real_builds["double"].executables["replay"]
     lines = recorded_csv.read_text().splitlines()
     one = tmp_path / "one.csv"
-    one.write_text("\n".join(lines[:2]) + "\n")
+    one.write_text("\n".join(lines[:3]) + "\n")  # header, start directive, one sample
     err_full, allocs_full = run_valgrind(exe, recorded_csv)
     err_one, allocs_one = run_valgrind(exe, one)
     assert err_full == 0 and err_one == 0
@@ -392,11 +397,9 @@ def _float_double_loops(real_builds, real_generated, seed: int = 4):
     res = {}
     for prec in ("double", "float"):
         man = real_generated[prec].manifest
-        # the wire starts at ambient, a known (measured) temperature: not the worst-case start
-        x0 = man.x0.copy()
-        for name, v in (("t_est", 25.0), ("tripped", 0.0), ("frozen_t0", 25.0)):
-            x0[man.slice_of("x", name)] = v
-        ctl = CompiledController(real_builds[prec].shared_library, man, x0=x0)
+        # the wire has been unpowered (the cold boot, declared): not the worst-case start
+        ctl = CompiledController(real_builds[prec].shared_library, man,
+                                 start_history=UNPOWERED)
         res[prec] = simulate_closed_loop(ctl, SmaActuator(seed=seed), reference, n_steps=N_REAL)
     window = (5.0, N_REAL * SETTINGS.dt)
     rmse = {p: compute_metrics(r, window=window)["rmse_mm"] for p, r in res.items()}
@@ -477,3 +480,57 @@ def test_step_dt_and_thermal_record_equal_python(real_builds, real_generated, re
     assert not ctl.thermal_restore(bytes(bad), 14.0, 60.0)
     assert not ctl.thermal_restore(rec, 100.0, 60.0)  # older than the age limit
     assert ctl.x[sl][0] == 120.0  # left at the worst case
+
+
+def test_set_history_equals_python_reset_with_a_history(real_builds, real_generated, recorded):
+    """smampc_set_history ≡ AdaptiveGpc.reset(history=...) to the bit (the cold boot, a
+    drive declared off for 30 s, a known hold), then the same steps; out-of-range
+    declarations are refused with SMAMPC_E_CONFIG and leave the state as it was."""
+    from smampc.codegen import ControllerStatusError
+
+    ctl = CompiledController(real_builds["double"].shared_library,
+                             real_generated["double"].manifest)
+    py = AdaptiveGpc(initial_model(), SETTINGS)
+    for hist in (UNPOWERED, (0.0, 30.0), (0.3, math.inf), (0.6, 2.5)):
+        ctl.reset(history=hist)
+        py.reset(history=hist)
+        np.testing.assert_array_equal(ctl.x, py.x)
+        for k in range(30):
+            assert ctl.step(recorded["y"][k], recorded["w"][k]) == \
+                py.step(recorded["y"][k], recorded["w"][k])
+        np.testing.assert_array_equal(ctl.x, py.x)
+    ctl.reset()
+    before = ctl.x.copy()
+    for bad in ((-0.1, 1.0), (5.5, 1.0), (math.nan, 1.0), (0.0, -1.0), (0.0, math.nan)):
+        with pytest.raises(ControllerStatusError, match="SMAMPC_E_CONFIG"):
+            ctl.set_history(*bad)
+        np.testing.assert_array_equal(ctl.x, before)
+    with pytest.raises(Exception, match="history current"):
+        py.reset(history=(5.5, 1.0))
+
+
+def test_replay_start_directive(real_builds, recorded, tmp_path):
+    """``#!history`` declares the trace's start; without it the replay starts at the worst
+    case (no current for the first second); a malformed, misplaced, unknown or refused
+    directive exits 2 naming the line."""
+    exe = str(real_builds["double"].executables["replay"])
+    rows = [",".join(repr(float(v)) for v in [recorded["y"][k], *recorded["w"][k]])
+            for k in range(40)]
+    with_start = tmp_path / "start.csv"
+    with_start.write_text("#!history 0, inf\n" + "\n".join(rows) + "\n")
+    plain = tmp_path / "plain.csv"
+    plain.write_text("\n".join(rows) + "\n")
+    out = parse_replay_output(subprocess.run([exe, str(with_start)], capture_output=True,
+                                             text=True, check=True).stdout)
+    assert rel_dev(out[:, 0], recorded["u"][:40]) <= 1e-9
+    worst = parse_replay_output(subprocess.run([exe, str(plain)], capture_output=True,
+                                               text=True, check=True).stdout)
+    # (the worst case: the trip latched until the estimate cooled to the re-enable level)
+    assert np.all(worst[:10, 0] == 0.0) and not np.array_equal(worst[:, 0], out[:, 0])
+    for text, why in (("#!history 0\n", "two numbers"), ("#!history 0, -1\n", "refused"),
+                      ("#!history 9, 1\n", "refused"), ("#!start 0, 1\n", "unknown directive"),
+                      (rows[0] + "\n#!history 0, inf\n", "after the first sample")):
+        bad = tmp_path / "bad.csv"
+        bad.write_text(text + "\n".join(rows[:2]) + "\n")
+        proc = subprocess.run([exe, str(bad)], capture_output=True, text=True)
+        assert proc.returncode == 2 and why in proc.stderr and "line" in proc.stderr, text

@@ -23,6 +23,7 @@ from smampc.codegen import (
     parse_replay_output,
     run_qemu,
 )
+from smampc.safety import UNPOWERED
 from tests.conftest import require_tool
 from tests.test_codegen_real import (
     N_REAL,
@@ -46,7 +47,8 @@ def cross_real(tmp_path_factory, real_generated, recorded):
     root = tmp_path_factory.mktemp("cross_real")
     out = {}
     for prec, g in real_generated.items():
-        cb = build_cortex_m4(g.out_dir, root / f"arm_{prec}", recorded["y"], recorded["w"])
+        cb = build_cortex_m4(g.out_dir, root / f"arm_{prec}", recorded["y"], recorded["w"],
+                             history=UNPOWERED)
         text = run_qemu(cb.elf, timeout=120)
         host = build_host(g.out_dir, root / f"host_{prec}", compiler="gcc", replay=False)
         ctl = CompiledController(host.shared_library, g.manifest)
@@ -102,7 +104,7 @@ def cross_constrained(tmp_path_factory, recorded):
         g = generate(step, man, root / f"gen_{prec}", precision=prec)
         n = N_REAL if prec == "double" else 4
         cb = build_cortex_m4(g.out_dir, root / f"arm_{prec}", recorded["y"][:n],
-                             recorded["w"][:n])
+                             recorded["w"][:n], history=UNPOWERED)
         out[prec] = {"gen": g, "build": cb}
     g = out["double"]["gen"]
     out["double"]["text"] = run_qemu(out["double"]["build"].elf, timeout=120)

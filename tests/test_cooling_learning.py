@@ -281,47 +281,69 @@ def test_float_rule_equals_the_graph_rule_to_the_bit() -> None:
     assert learned > 100
 
 
-# ============================================================ on by default, and how to switch off
-def test_the_learner_is_on_by_default_everywhere_and_can_be_switched_off() -> None:
-    """AdaptiveGpc (hence its generated C), the Supervisor and the PID's protection learn the
-    cooling by default; ``cooling=None`` / ``protection="nominal"`` give the fixed nominal
-    model; a thermal model of another wire drops the default (its bounds are the paper's
-    wire's)."""
+# ============================================================ opt-in, and how to switch on
+def test_the_learner_is_opt_in_everywhere_and_can_be_switched_on() -> None:
+    """AdaptiveGpc (hence its generated C), the Supervisor and the PID's protection use the
+    fixed model by default (why: :mod:`smampc.safety.cooling`, "Why it is opt-in");
+    ``cooling=DEFAULT_COOLING`` / ``protection="learned"`` switch the learner on; a thermal
+    model of another wire drops ``DEFAULT_COOLING`` (its bounds are the paper's wire's); the
+    restart's ``t_excess`` is in the state either way."""
     from smampc.adaptive import build_step_function
     from smampc.adaptive.graph import COOLING_SLICES, layout_of
+    from smampc.safety import DEFAULT_COOLING
 
     s = AdaptiveGpcSettings()
-    assert isinstance(s.cooling, CoolingLimits)
+    assert s.cooling is None
     _, man = build_step_function(s)
     names = {sl["name"] for sl in man["x"]}
-    assert set(COOLING_SLICES) <= names and "t_excess" in names  # in the C state
-    off = AdaptiveGpcSettings(cooling=None)
-    assert off.cooling is None
-    assert not set(COOLING_SLICES) & {n for n, _, _ in layout_of(off).slices}
+    assert not set(COOLING_SLICES) & names and "t_excess" in names  # in the C state
+    on = AdaptiveGpcSettings(cooling=DEFAULT_COOLING)
+    assert isinstance(on.cooling, CoolingLimits)
+    assert set(COOLING_SLICES) <= {n for n, _, _ in layout_of(on).slices}
     # dataclasses.replace keeps it (the filled-in default thermal model is the paper wire's)
     import dataclasses
 
-    assert dataclasses.replace(s, law="qp").cooling is s.cooling
+    assert dataclasses.replace(on, law="qp").cooling is on.cooling
     other = ThermalModel.from_parameters(SmaParameters(h_scale=0.7))
-    assert AdaptiveGpcSettings(thermal=other).cooling is None
+    assert AdaptiveGpcSettings(thermal=other, cooling=DEFAULT_COOLING).cooling is None
     assert isinstance(AdaptiveGpcSettings(thermal=other, cooling=CoolingLimits()).cooling,
                       CoolingLimits)
-    assert isinstance(SupervisorSettings().cooling, CoolingLimits)
-    assert Supervisor().cooling is not None
-    assert SupervisorSettings(cooling=None).cooling is None
+    assert SupervisorSettings().cooling is None
+    assert isinstance(SupervisorSettings(cooling=DEFAULT_COOLING).cooling, CoolingLimits)
     assert SupervisorSettings.from_parameters(SmaParameters(h_scale=0.7)).cooling is None
-    pid = _DESIGN.pid()
-    assert pid.protection is not None and pid.protection.cooling is not None
-    for name in ("nominal", "sma"):
-        p = _DESIGN.pid(protection=name)  # type: ignore[arg-type]
+    for name in (None, "nominal", "sma"):
+        p = _DESIGN.pid() if name is None else _DESIGN.pid(protection=name)  # type: ignore[arg-type]
         assert p.protection is not None and p.protection.cooling is None
+    learned = _DESIGN.pid(protection="learned")
+    assert learned.protection is not None and learned.protection.cooling is not None
+
+
+@pytest.mark.xfail(strict=True, reason="why the learner is opt-in: at the bottom of the stroke "
+                   "the conservative prior's estimate (≈ 110 °C at 0.3 A) trips the "
+                   "hot-at-bottom rule on a healthy wire, and no position can pin it there")
+def test_the_learner_tracks_from_a_hold_at_the_bottom() -> None:
+    """A start declared as a 0.3 A hold, the nominal wire at the bottom of its stroke: with
+    the fixed model the adaptive GPC tracks 2.5 mm; with the learner it latches a false
+    hot-at-bottom fault after 2.9 s (measured) and never leaves 0 A."""
+    from smampc.adaptive import AdaptiveGpc
+    from smampc.safety import DEFAULT_COOLING
+
+    for cooling in (None, DEFAULT_COOLING):
+        s = AdaptiveGpcSettings(cooling=cooling)
+        ctrl = AdaptiveGpc(default_start_model(s), s)
+        ctrl.reset(history=(0.3, math.inf))
+        run = _loop_gpc(ctrl, _plant(1.0, 25.0), 400, lambda t: 2.5)
+        assert not ctrl.fault, cooling
+        assert np.sqrt(np.mean((run["y"][-100:] - 2.5) ** 2)) < 0.2, cooling
 
 
 # ============================================================ the restart rule
 def _gpc_default() -> object:
+    """The adaptive GPC with the learner switched on (the paper's wire)."""
     from smampc.adaptive import AdaptiveGpc
+    from smampc.safety import DEFAULT_COOLING
 
-    s = AdaptiveGpcSettings()
+    s = AdaptiveGpcSettings(cooling=DEFAULT_COOLING)
     return AdaptiveGpc(default_start_model(s), s)
 
 
@@ -357,7 +379,7 @@ def test_worst_case_restart_of_a_cold_wire_latches_no_fault(controller: str) -> 
         run = _loop_gpc(ctrl, plant, 900, _sine20)
         fault = bool(ctrl.fault)  # type: ignore[attr-defined]
     else:
-        ctrl = _DESIGN.pid()
+        ctrl = _DESIGN.pid(protection="learned")
         ctrl.reset(0.0)  # type: ignore[attr-defined]
         prot = ctrl.protection  # type: ignore[attr-defined]
         prot.reset()  # the worst-case start (no history)
@@ -390,14 +412,14 @@ def test_worst_case_restart_still_protects_a_hot_wire_with_a_sensor_stuck_at_zer
     assert on.size and (on.max() - on.min()) * 0.1 <= 10.0
 
 
-def test_the_robustness_study_protects_with_the_learned_cooling() -> None:
-    """The study's Supervisor learns the cooling (it used the fixed worst-case model,
-    h_scale 0.5 at 40 °C, which throttled 1,366 of 1,800 runs), and so do its controllers'
-    own protections (the adaptive GPC's settings, the PID's protection)."""
+def test_the_robustness_study_can_protect_with_the_learned_cooling() -> None:
+    """The study's Supervisor uses the fixed worst-case model (h_scale 0.5 at 40 °C) by
+    default, as its controllers' own protections use their fixed models; ``learned=True``
+    is the Supervisor that learns the cooling."""
     from smampc.experiments.identify import IdentificationSettings, default_gpc_settings
     from smampc.experiments.robustness import study_supervisor_settings
 
-    assert isinstance(study_supervisor_settings().cooling, CoolingLimits)
-    assert study_supervisor_settings(learned=False).cooling is None
+    assert study_supervisor_settings().cooling is None
+    assert isinstance(study_supervisor_settings(learned=True).cooling, CoolingLimits)
     gs = default_gpc_settings(SmaParameters(), IdentificationSettings())
-    assert isinstance(gs.cooling, CoolingLimits)
+    assert gs.cooling is None

@@ -164,13 +164,14 @@ class AdaptiveGpcSettings:
         bounds the estimate by the band's top, :func:`smampc.safety.cooling.band_clamp`)
         instead of ``thermal``, whose role is then only to fill the fields the default
         needs. The state has the ``cool_*`` slices
-        (:data:`smampc.adaptive.graph.COOLING_SLICES`). **On by default**
-        (:data:`smampc.safety.cooling.DEFAULT_COOLING`, the paper's wire over h_scale
-        0.5–1.5 and ambient 10–40 °C); ``None`` switches it off (the fixed ``thermal``
-        model, e.g. ``ThermalModel.sma_default()``: nominal cooling, 25 °C). Settings given
-        a ``thermal`` model of another wire (not ``sma_default()``) and the default
-        ``cooling`` use that model alone (the default bounds describe the paper's wire):
-        pass ``CoolingLimits(...)`` for the wire to learn there.
+        (:data:`smampc.adaptive.graph.COOLING_SLICES`). Opt-in:
+        ``cooling=smampc.safety.DEFAULT_COOLING`` (the paper's wire over h_scale 0.5–1.5
+        and ambient 10–40 °C) or ``CoolingLimits(...)`` for another wire; default ``None``,
+        the fixed ``thermal`` model. Not the default because the conservative prior's
+        estimate over-states a wire at the bottom of its stroke by up to ≈ 50 K, where no
+        position can pin it: a reference below the band (0.15 mm) or a start from a 0.3 A
+        hold with the wire at the bottom latches a false hot-at-bottom fault on the healthy
+        nominal wire (after 29 s and 2.9 s); see :mod:`smampc.safety.cooling`.
     osqp : OsqpSettings or None
         Settings of the QP solver (``law="qp"``).
     """
@@ -202,7 +203,7 @@ class AdaptiveGpcSettings:
     thermal: ThermalModel | None = None
     thermal_hold: float = 0.35
     plausibility: PlausibilityLimits | None = None
-    cooling: CoolingLimits | None = DEFAULT_COOLING
+    cooling: CoolingLimits | None = None
 
     def __post_init__(self) -> None:
         # the checks in the order of the fields; each names the parameter, value and range
@@ -969,6 +970,7 @@ def build_step_function(
         # physical ranges smampc_set_x / smampc_init check (smampc.safety.state_ranges)
         "state_ranges": c_range_constants(s),
         # the thermal model's numbers the C needs to start an estimate (restart API)
-        "thermal": {"t_amb": g_th.t_amb, "t_trip": g_th.t_trip, "inv_tau": g_th.inv_tau},
+        "thermal": {"t_amb": g_th.t_amb, "t_trip": g_th.t_trip, "inv_tau": g_th.inv_tau,
+                    "heating_gain": g_th.heating_gain},
     }
     return g.step, manifest

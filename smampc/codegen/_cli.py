@@ -181,7 +181,12 @@ def _memory_table(out: Path, design: Any, *, constrained: bool) -> Path:
             ctrl = AdaptiveGpc(model, settings)
         else:
             model, ctrl = design.start_model, design.make_controller()
+        # counted from a cold boot (the drive declared off: smampc_set_history), so that the
+        # trace runs the law rather than the restart's wait
+        from smampc.safety import UNPOWERED
+
+        ctrl.reset(history=UNPOWERED)
         trace = model_loop_trace(ctrl, model)
     with tempfile.TemporaryDirectory(prefix="smampc_mem_") as tmp:
-        report = memory_report(out, tmp, trace=trace)
+        report = memory_report(out, tmp, trace=trace, history=UNPOWERED)
     return report.write(out)[1]

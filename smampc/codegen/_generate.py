@@ -546,6 +546,8 @@ def _thermal_defines(th: Any) -> str:
         f"#define SMAMPC_THERMAL_T_AMB {float(th['t_amb'])!r}  /**< model ambient, °C */",
         f"#define SMAMPC_THERMAL_T_TRIP {float(th['t_trip'])!r}  /**< trip, °C */",
         f"#define SMAMPC_THERMAL_INV_TAU {float(th['inv_tau'])!r}  /**< 1/tau, 1/s */",
+        f"#define SMAMPC_THERMAL_HEATING_GAIN {float(th['heating_gain'])!r}"
+        "  /**< R'/G', K/A^2 */",
     ])
 
 

@@ -68,6 +68,11 @@ class CompiledController:
         Run-time parameters (default: the manifest's ``p0``).
     x0 : array_like, shape (NX,), optional
         Initial state (default: the manifest's ``x0``).
+    start_history : (current A, duration s), optional
+        What :meth:`reset` declares after ``smampc_init`` (``smampc_set_history``), as
+        :meth:`smampc.adaptive.AdaptiveGpc.reset`'s ``history``: e.g. ``(0.0, inf)``, a wire
+        that has been unpowered (the cold boot the caller vouches for). Default ``None``:
+        ``smampc_init``'s worst-case start.
 
     Raises
     ------
@@ -83,7 +88,9 @@ class CompiledController:
         source_dir: str | os.PathLike[str] | None = None,
         p: ArrayLike | None = None,
         x0: ArrayLike | None = None,
+        start_history: tuple[float, float] | None = None,
     ) -> None:
+        self.start_history = start_history
         lib_path = Path(library).resolve()
         if isinstance(manifest, Manifest):
             m = manifest
@@ -148,6 +155,8 @@ class CompiledController:
         lib.smampc_step_dt.restype = ctypes.c_double
         lib.smampc_set_temperature.argtypes = [vp, ctypes.c_double, ctypes.c_double]
         lib.smampc_set_temperature.restype = ctypes.c_int
+        lib.smampc_set_history.argtypes = [vp, ctypes.c_double, ctypes.c_double]
+        lib.smampc_set_history.restype = ctypes.c_int
         lib.smampc_thermal_save.argtypes = [vp, ctypes.c_double, vp]
         lib.smampc_thermal_save.restype = ctypes.c_int
         lib.smampc_thermal_restore.argtypes = [vp, vp, ctypes.c_double, ctypes.c_double]
@@ -208,13 +217,20 @@ class CompiledController:
         return np.array(arr, dtype=self.dtype)
 
     # ------------------------------------------------------------------ protocol
-    def reset(self) -> None:
+    def reset(self, *, history: tuple[float, float] | None = None) -> None:
         """Re-initialise the C state from ``p`` and ``x0`` (``smampc_init``).
+
+        Parameters
+        ----------
+        history : (current A, duration s), optional
+            Declared after ``smampc_init`` with ``smampc_set_history`` (default: the
+            constructor's ``start_history``; both ``None``: the worst-case start).
 
         Raises
         ------
         ControllerStatusError
-            If ``smampc_init`` rejects the configuration.
+            If ``smampc_init`` rejects the configuration, or ``smampc_set_history`` the
+            history.
         """
         m = self.manifest
         cfg = ctypes.addressof(self._config)
@@ -230,6 +246,9 @@ class CompiledController:
             raise ControllerStatusError(f"smampc_init returned {_STATUS.get(rc, rc)}")
         # a new buffer: the last preview may be the caller's own array (step keeps a reference)
         self._w = np.zeros(max(m.nw, 1))
+        start = self.start_history if history is None else history
+        if start is not None:
+            self.set_history(*start)
 
     def step(self, y: float, w_future: ArrayLike | None = None, dt: float | None = None
              ) -> float:
@@ -293,6 +312,31 @@ class CompiledController:
         rc = self._lib.smampc_set_temperature(self._state_addr, float(temperature), float(age))
         if rc != 0:
             raise ControllerStatusError(f"smampc_set_temperature returned {_STATUS.get(rc, rc)}")
+
+    def set_history(self, current: float, duration: float) -> None:
+        """``smampc_set_history``: start the thermal estimate from the command history.
+
+        Parameters
+        ----------
+        current : float
+            A, held for ``duration``; in [0, SMAMPC_U_DRIVE_MAX].
+        duration : float
+            s, up to now (``inf``: the steady state); ``(0.0, off_s)`` is a cold boot after
+            at least ``off_s`` s with the drive off.
+
+        Raises
+        ------
+        ControllerStatusError
+            If the C refuses it (``SMAMPC_E_CONFIG``): a current out of range, a negative or
+            NaN duration, or no thermal estimate in the build.
+
+        See Also
+        --------
+        smampc.adaptive.AdaptiveGpc.reset : ``history=(current, duration)``, the same start.
+        """
+        rc = self._lib.smampc_set_history(self._state_addr, float(current), float(duration))
+        if rc != 0:
+            raise ControllerStatusError(f"smampc_set_history returned {_STATUS.get(rc, rc)}")
 
     def thermal_save(self, now: float) -> bytes:
         """``smampc_thermal_save``: the thermal estimate as a record to persist.

@@ -206,6 +206,7 @@ def count_cortex_m4(
     *,
     opt: str = "-O2",
     timeout: float = 300.0,
+    history: tuple[float, float] | None = None,
 ) -> StepCount:
     """Instructions per step and the stack peak of the controller on a Cortex-M4F under QEMU.
 
@@ -223,6 +224,9 @@ def count_cortex_m4(
         Optimisation flag.
     timeout : float
         s, > 0, for the QEMU run.
+    history : (current A, duration s), optional
+        The command history before the trace (``smampc_set_history`` after
+        ``smampc_init``); default: the worst-case start.
 
     Returns
     -------
@@ -247,7 +251,7 @@ def count_cortex_m4(
         raise ValueError(f"trace_y has {y.shape[0]} values and trace_w {w.shape[0]} rows; "
                          "the same number, 1 to 4096, is needed")
     timeout = check_range("timeout", timeout, 0.0, lo_open=True)
-    (out / "trace_data.h").write_text(_trace_header(y, w))
+    (out / "trace_data.h").write_text(_trace_header(y, w, history))
     m4 = templates_dir() / "cortex_m4"
     obj = _m4_object(lib / "smampc.c", out, "smampc", opt, [])
     elf = out / "smampc_count.elf"
@@ -389,6 +393,7 @@ def memory_report(
     opt: str = "-O2",
     trace: tuple[ArrayLike, ArrayLike] | None = None,
     timeout: float = 300.0,
+    history: tuple[float, float] | None = None,
 ) -> MemoryReport:
     """Measure flash, RAM and stack of the generated controller for a Cortex-M4F.
 
@@ -405,6 +410,8 @@ def memory_report(
         (:func:`count_cortex_m4`).
     timeout : float
         s, for the QEMU run.
+    history : (current A, duration s), optional
+        The trace's start (:func:`count_cortex_m4`); default: the worst-case start.
 
     Returns
     -------
@@ -436,7 +443,7 @@ def memory_report(
     count: dict[str, float] | None = None
     if trace is not None:
         sc = count_cortex_m4(source_dir, out / "count", trace[0], trace[1], opt=opt,
-                             timeout=timeout)
+                             timeout=timeout, history=history)
         count = {**sc.summary(), "stack_measured_bytes": float(sc.stack_peak_bytes),
                  "steps": float(sc.instructions.size)}
     return MemoryReport(str(manifest.get("precision", "double")), opt, sizes.flash, sizes.ram,

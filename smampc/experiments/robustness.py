@@ -65,10 +65,10 @@ held that long, the Supervisor sees the real time, the controllers do not know).
 records how many samples the thermal protection cut the command (``derated``, ``tripped``);
 the report counts, per fault, the runs with a violation, above the trip, throttled and latched.
 
-Every controller runs behind a :class:`~smampc.safety.Supervisor` that learns each wire's
-cooling online (:func:`study_supervisor_settings`: the conservative model, ``h_scale`` 0.5 at
-40 °C, only until in-band data prove more; see :mod:`smampc.safety.cooling`); the adaptive
-GPCs' step graphs and the PID's protection learn it the same way (their defaults).
+Every controller runs behind a :class:`~smampc.safety.Supervisor` with one conservative
+thermal model for all wires (:func:`study_supervisor_settings`: ``h_scale`` 0.5 at 40 °C);
+``study_supervisor_settings(learned=True)`` is the Supervisor that learns each wire's cooling
+online instead (opt-in, as everywhere: see :mod:`smampc.safety.cooling`).
 
 Safety checks per run (all must be 0): non-finite commands; commands outside ``[0, I_max]``;
 slew violations of the Supervisor's rule ``u_k ≤ u_(k−1) + slew · dt`` (with the default
@@ -670,8 +670,9 @@ def _run_one(case: WireCase, rig: IdentifiedRig, experiment: str, name: str) -> 
     )
 
 
-def study_supervisor_settings(*, learned: bool = True) -> SupervisorSettings:
-    """The Supervisor settings of the study: the wire's cooling learned online.
+def study_supervisor_settings(*, learned: bool = False) -> SupervisorSettings:
+    """The Supervisor settings of the study: one worst-case thermal model (default), or the
+    wire's cooling learned online (``learned=True``).
 
     A deployment does not know each wire's lot, cooling and ambient. A model of the nominal
     wire (25 °C, ``h_scale`` 1) under-estimates the poorly cooled wires: under maximum demand
@@ -679,16 +680,18 @@ def study_supervisor_settings(*, learned: bool = True) -> SupervisorSettings:
     120 °C guard with it. The worst-case model of :class:`~smampc.safety.ThermalModel`'s
     "remedy 2" (the nominal wire with ``h_scale = 0.5``, the study's poorest cooling, at
     40 °C, its hottest ambient) protects every wire but throttles the well-cooled ones (it
-    cut the command in 1,366 of 1,800 runs). So the study's Supervisor learns the cooling
+    cut the command in 1,366 of 1,800 runs). The learning Supervisor
     (:class:`~smampc.safety.CoolingLimits`, whose envelope — ``h_scale`` 0.5–1.5, ambient
-    10–40 °C, lot shifts ±5 °C — is the study's): that worst-case model until in-band data
-    prove more, and a trusted in-band position bounds the estimate by the band's top
-    (``tests/test_robustness.py``: no wire reaches the guard either way).
+    10–40 °C, lot shifts ±5 °C — is the study's) uses that worst-case model until in-band
+    data prove more, and a trusted in-band position bounds the estimate by the band's top
+    (``tests/test_robustness.py``: no wire reaches the guard either way). It is opt-in for
+    the reason :mod:`smampc.safety.cooling` gives (a false hot-at-bottom fault on a healthy
+    wire held at the bottom of its stroke).
 
     Parameters
     ----------
     learned : bool
-        False: the fixed worst-case model alone (the study's former Supervisor).
+        True: the learning Supervisor; False (default): the fixed worst-case model alone.
 
     Returns
     -------

@@ -63,6 +63,32 @@ Two rules make the conservative start workable (both where the learning runs):
   fault, while the thermal cap and trip keep acting on the full estimate (a genuinely hot
   wire stays protected).
 
+Why the position at the bottom cannot end the restart's wait: a sensor stuck at 0 mm on a
+hot, contracted wire reads exactly what a cold wire at the bottom reads. Crediting the bottom
+with "at most the contraction-start temperature" (≈ 78 °C over lot variation) would let the
+cap give a hot wire with that single fault a burst of ≈ 30 K above its true temperature.
+Only time (the wait), or evidence from outside the position, ends it: a measured or
+persisted temperature, or a declared command history (``reset(history=...)``,
+``smampc_set_history``; :data:`smampc.safety.UNPOWERED` for a cold boot the caller vouches
+for).
+
+Why it is opt-in (``cooling=None`` is the default everywhere)
+--------------------------------------------------------------
+The conservative prior's estimate over-states a wire at the bottom of its stroke by up to
+≈ 50 K (at 0.30 A: ≈ 110 °C estimated, ≈ 61 °C real on the nominal wire), and at the bottom
+no position can pin it (see above). The hot-at-bottom plausibility rule judges that
+estimate, so a healthy wire that is *meant* to sit at the bottom with current flowing latches
+a false fault. Measured on the nominal wire with the adaptive GPC (paper tuning, seed 1):
+a reference of 0.15 mm from a cold boot latches after 29.1 s; a start declared as a 0.3 A
+hold (the wire at the bottom) latches after 2.9 s and never tracks 2.5 mm; with
+``cooling=None`` both track (RMSE 0.033 and 0.040 mm over the last 20 s). The prior's
+sustained current (≈ 0.30 A at the derating temperature) is below what the nominal wire
+needs to leave the bottom (≈ 0.33 A), so the learning bootstraps only from a cold start's
+burst of current; a start from a warm estimate cannot. Until a rule separates "held at the
+bottom on purpose" from "a sensor stuck at the bottom" (a second measurement, e.g. the
+wire's resistance, would), the learner is a choice for rigs whose references stay in the
+band.
+
 Distrust, in code
 -----------------
 * one-sided: the learned conductance is never credited above ``conductance_max`` (1.5 × the

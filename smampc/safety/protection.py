@@ -55,10 +55,12 @@ from typing import Any
 from smampc._lib.ops import FLOAT_PROTECTION_OPS, FloatProtectionOps
 from smampc._lib.validation import check_range
 from smampc.exceptions import SettingsError
+from smampc.safety.state_ranges import DRIVE_CURRENT_MAX
 
 __all__ = [
     "FLOAT_OPS",
     "RECORD_SIZE",
+    "UNPOWERED",
     "FloatOps",
     "PlausibilityLimits",
     "Protection",
@@ -498,7 +500,9 @@ def start_temperature(
     age : float, s
         Age of ``temperature``, ≥ 0 (``inf`` allowed: the ambient).
     history : (float, float), optional
-        ``(current A ≥ 0, duration s ≥ 0)`` applied up to now (``inf`` allowed).
+        ``(current A in [0, DRIVE_CURRENT_MAX], duration s ≥ 0)`` applied up to now
+        (``inf`` allowed: the steady state; ``(0.0, off_s)``: the drive has been off for at
+        least ``off_s`` s, e.g. a cold boot that an RTC or a hold-up timer vouches for).
 
     Returns
     -------
@@ -516,7 +520,7 @@ def start_temperature(
         return float(thermal_advance(model, t0, 0.0, a))
     if history is not None:
         current, duration = history
-        i = check_range("history current", current, 0.0)
+        i = check_range("history current", current, 0.0, DRIVE_CURRENT_MAX)
         d = check_range("history duration", duration, 0.0, finite=False)
         return float(thermal_advance(model, model.t_trip, i, d))
     return float(model.t_trip)
@@ -570,6 +574,14 @@ def start_excess(
         d = check_range("history duration", history[1], 0.0, finite=False)
         return 0.0 if math.isinf(d) else float(full * exp_neg(d * model.inv_tau))
     return full
+
+
+#: The command history of a wire that has been unpowered for long: ``(0 A, inf s)``, for
+#: ``reset(history=UNPOWERED)`` (and ``smampc_set_history(s, 0.0, INFINITY)`` in the C) —
+#: the cold boot, when the caller vouches for it (the suite's fresh simulated wire; a rig
+#: whose drive an RTC or a hold-up timer proves off). Without it a restart waits for the
+#: worst case to cool (:func:`start_temperature`).
+UNPOWERED: tuple[float, float] = (0.0, math.inf)
 
 
 # ============================================================================ Protection

@@ -219,11 +219,10 @@ class SupervisorSettings:
         Learn the wire's cooling online (:mod:`smampc.safety.cooling`): the thermal rules
         then use the estimate's worst-case model (the conservative prior until enough
         in-band data; a trusted in-band position bounds the estimate by the band's top)
-        instead of ``thermal``. **On by default** (:data:`smampc.safety.cooling.DEFAULT_COOLING`,
-        the paper's wire); ``None``: ``thermal`` alone. With a ``thermal`` model other than
-        :meth:`ThermalModel.sma_default` (another wire, e.g. :meth:`from_parameters`) the
-        default is dropped (its bounds describe the paper's wire): pass
-        ``CoolingLimits(...)`` to learn there.
+        instead of ``thermal``. Opt-in: :data:`smampc.safety.DEFAULT_COOLING` (the paper's
+        wire) or ``CoolingLimits(...)`` for another wire; default ``None``: ``thermal``
+        alone (why it is not the default: :class:`~smampc.adaptive.AdaptiveGpcSettings`'s
+        ``cooling``).
     """
 
     thermal: ThermalModel = field(default_factory=ThermalModel.sma_default)
@@ -234,7 +233,7 @@ class SupervisorSettings:
     plausibility: PlausibilityLimits = field(
         default_factory=lambda: PlausibilityLimits(frozen_time=0.0))
     max_events: int = 1000
-    cooling: CoolingLimits | None = DEFAULT_COOLING
+    cooling: CoolingLimits | None = None
 
     def __post_init__(self) -> None:
         if self.cooling is not None and not isinstance(self.cooling, CoolingLimits):

@@ -10,7 +10,12 @@
  * follow. Anything else is a malformed line: fewer or more numbers, an empty field, trailing
  * characters ("3.0garbage"), a trailing comma, a NUL byte, or a line longer than
  * REPLAY_LINE_MAX - 1 characters. Lines that are empty or blank, and lines whose first
- * character is '#', are skipped (they still count in the line numbers of the messages).
+ * character is '#', are skipped (they still count in the line numbers of the messages),
+ * except the start directive "#!history CURRENT, DURATION" (A, s; "inf" allowed), which,
+ * before the first sample, declares the command history the drive applied before the trace
+ * (smampc_set_history: e.g. "#!history 0, inf", a wire that has been unpowered); without it
+ * the replay starts as smampc_init does (the worst case). A malformed directive, one after
+ * the first sample or one the controller refuses is an error (exit 2).
  * Output: one line per sample: u, status, x[0..NX-1], diag[0..ND-1], printed with enough
  * digits to round-trip (%.17g).
  * Exit status: 0; or 2 on a malformed line (a message on stderr names the line and the
@@ -25,6 +30,7 @@
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define REPLAY_LINE_MAX 65536
 
@@ -108,7 +114,8 @@ int main(int argc, char **argv) {
   const char *name = argc > 1 ? argv[1] : "<stdin>";
   FILE *in = stdin;
   long lineno = 0;
-  int i, rl, field = 0, rc = 0;
+  int i, rl, field = 0, rc = 0, samples = 0;
+  double hist[2];
 
   if (argc > 2) {
     fprintf(stderr, "usage: replay [TRACE.csv]\n");
@@ -146,6 +153,25 @@ int main(int argc, char **argv) {
       rc = 2;
       break;
     }
+    if (line[0] == '#' && line[1] == '!') {
+      why = NULL;
+      if (strncmp(line + 2, "history", 7) != 0 || !(line[9] == ' ' || line[9] == '\t')) {
+        why = "unknown directive (known: #!history CURRENT, DURATION)";
+      } else if (samples > 0) {
+        why = "#!history after the first sample";
+      } else if (parse_line(line + 9, &hist[0], hist + 1, 1, &field) != NULL) {
+        why = "#!history needs two numbers: current (A), duration (s)";
+      } else if (smampc_set_history(&s, hist[0], hist[1]) != SMAMPC_OK) {
+        why = "#!history refused by smampc_set_history (current outside [0, drive max], "
+              "duration negative or NaN, or no thermal estimate)";
+      }
+      if (why != NULL) {
+        fprintf(stderr, "replay: %s: line %ld: %s\n", name, lineno, why);
+        rc = 2;
+        break;
+      }
+      continue;
+    }
     if (line[0] == '#' || only_space(line)) continue;
     why = parse_line(line, &y, w, SMAMPC_NW, &field);
     if (why != NULL) {
@@ -156,6 +182,7 @@ int main(int argc, char **argv) {
       rc = 2;
       break;
     }
+    ++samples;
     u = smampc_step(&s, y, w);
     x = smampc_x(&s);
     d = smampc_diag(&s);

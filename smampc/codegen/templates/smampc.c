@@ -770,6 +770,46 @@ int smampc_set_temperature(smampc_state *s, double t, double age_s) {
   return SMAMPC_OK;
 }
 
+int smampc_set_history(smampc_state *s, double current, double duration_s) {
+  smampc_real *x;
+  double t_ss, decay, temp, excess;
+  if (s == NULL) return SMAMPC_E_NULL;
+  if (!(current >= 0.0 && current <= SMAMPC_U_DRIVE_MAX) || !(duration_s >= 0.0))
+    return SMAMPC_E_CONFIG;
+  /* smampc.safety.protection.start_temperature / start_excess with a history: the worst case
+   * advanced over the duration at the current (inf: the steady state) */
+  t_ss = SMAMPC_THERMAL_T_AMB + current * current * SMAMPC_THERMAL_HEATING_GAIN;
+  decay = exp_neg(duration_s * SMAMPC_THERMAL_INV_TAU);
+  temp = t_ss + (SMAMPC_THERMAL_T_TRIP - t_ss) * decay;
+  excess = SMAMPC_THERMAL_T_TRIP - SMAMPC_THERMAL_T_AMB;
+  excess = excess > 0.0 ? excess : 0.0;
+  excess = isinf(duration_s) ? 0.0 : excess * decay;
+  x = s->x[s->cur];
+  x[SMAMPC_X_T_EST_OFFSET] = (smampc_real)temp;
+#ifdef SMAMPC_X_TRIPPED_OFFSET
+  x[SMAMPC_X_TRIPPED_OFFSET] = (smampc_real)(temp >= SMAMPC_THERMAL_T_TRIP ? 1 : 0);
+#endif
+#ifdef SMAMPC_X_T_EXCESS_OFFSET
+  x[SMAMPC_X_T_EXCESS_OFFSET] = (smampc_real)excess;
+#endif
+#ifdef SMAMPC_X_FROZEN_T0_OFFSET
+  x[SMAMPC_X_FROZEN_T0_OFFSET] = (smampc_real)(temp - excess);
+#endif
+#ifdef SMAMPC_X_HOT_TIME_OFFSET
+  x[SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
+#endif
+#if defined(SMAMPC_X_U_PREV_OFFSET) && defined(SMAMPC_P_U_MIN_OFFSET) && \
+    defined(SMAMPC_P_U_MAX_OFFSET)
+  { /* the last applied command is that current, inside the limits (AdaptiveGpc.reset) */
+    double u = current, lo = (double)s->p[SMAMPC_P_U_MIN_OFFSET];
+    double hi = (double)s->p[SMAMPC_P_U_MAX_OFFSET];
+    u = u > lo ? u : lo;
+    x[SMAMPC_X_U_PREV_OFFSET] = (smampc_real)(u < hi ? u : hi);
+  }
+#endif
+  return SMAMPC_OK;
+}
+
 static unsigned long crc32_ieee(const unsigned char *p, int n) {
   unsigned long c = 0xFFFFFFFFUL;
   int i, k;
@@ -832,6 +872,11 @@ int smampc_thermal_restore(smampc_state *s, const unsigned char *rec, double now
   return smampc_set_temperature(s, temp, age) == SMAMPC_OK ? SMAMPC_OK : SMAMPC_E_RANGE;
 }
 #else
+int smampc_set_history(smampc_state *s, double current, double duration_s) {
+  (void)current;
+  (void)duration_s;
+  return s == NULL ? SMAMPC_E_NULL : SMAMPC_E_CONFIG;
+}
 int smampc_set_temperature(smampc_state *s, double t, double age_s) {
   (void)t;
   (void)age_s;

@@ -79,6 +79,13 @@ int main(void) {
     printf("# init failed\n");
     return 1;
   }
+#if defined(SMAMPC_TRACE_HISTORY_CURRENT) && SMAMPC_THERMAL /* the trace's start (Python reset) */
+  if (smampc_set_history(&s, SMAMPC_TRACE_HISTORY_CURRENT, SMAMPC_TRACE_HISTORY_DURATION) !=
+      SMAMPC_OK) {
+    printf("# history refused\n");
+    return 1;
+  }
+#endif
   sp_main = stack_pointer();
   low = paint_stack();
   for (k = 0; k < SMAMPC_TRACE_N; ++k) {
