@@ -24,6 +24,7 @@ from smampc.codegen import (
     generate,
     reference_step_function,
 )
+from smampc.safety import UNPOWERED
 from tests.conftest import require_tool
 from tests.test_codegen_real import SETTINGS, initial_model, record_trace
 
@@ -69,7 +70,7 @@ def latch_recorded():
 
 
 def replay(ctl: CompiledController, rec: dict[str, np.ndarray]) -> None:
-    ctl.reset()
+    ctl.reset(history=UNPOWERED)  # the recorded trace's start (record_trace)
     for k in range(len(rec["y"])):
         ctl.step(rec["y"][k], rec["w"][k])
         assert ctl.status == 0
