@@ -39,6 +39,11 @@ Rows
 * OSQP from Python on the same QP (setup once, ``update(Px, q)`` + ``solve`` per step), and
   OSQP's own C timers (update + solve) for the same calls;
 * do-mpc's linear MPC on the same model and horizon (skipped if do-mpc is not installed).
+
+After the table, where the unconstrained -O2 step's machine instructions go, load-independent
+(``benchmarks/_machine.py``, where valgrind and objdump exist): instructions per step by
+function (callgrind), per table cycle at the median, and each function's code bytes, stack
+frame, spill stores and reloads.
 """
 
 from __future__ import annotations
@@ -59,6 +64,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 from _calibrate import calibrate, floor_line, floor_ns, floors, header, load, pin_to_one_core
+from _machine import machine_lines
 
 from smampc.adaptive import (
     AdaptiveGpc,
@@ -476,6 +482,10 @@ def main() -> int:
         gf = generate(step, man, root / "gen_float", precision="float")
         gc = generate(cstep, cman, root / "gen_con")
         ns, lib = c_loop(gd.out_dir, root / "b_d", csv, opt="-O2")
+        # the same -O2 build with the replay program, for the load-independent counts
+        machine = machine_lines(
+            build_host(gd.out_dir, root / "b_prof", opt="-O2").executables["replay"], csv, n,
+            ns[0], cal.cycle_ns)
         rows.append(("C loop: unconstrained step, double, gcc -O2", ns, "step"))
         rows.append(("C loop: unconstrained step, double, -O3 -march=native",
                      c_loop(gd.out_dir, root / "b_d3", csv, opt="-O3",
@@ -606,6 +616,9 @@ def main() -> int:
           f"{base[1] / floor_of['step']:.2f} × floor, p99 {base[2]:.0f} ns, max {base[3]:.0f} ns; "
           f"against the clock of its own run {ratio_run:.2f} × floor "
           f"({'met' if ratio_run <= 2.0 else 'not met'})")
+    if machine:
+        print("where the time goes, unconstrained C step at -O2 (load-independent counts):")
+        print("\n".join(machine))
     py_med = dict((r[0], r[1]) for r in rows)[
         "AdaptiveGpc.step (Python, closed form, compiled backend)"][0]
     print(f"AdaptiveGpc.step with the compiled backend: median {py_med / 1e3:.1f} µs "
