@@ -10,10 +10,13 @@
 
 from __future__ import annotations
 
+import importlib.util
 import platform
 import re
 import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import pytest
@@ -89,3 +92,42 @@ def test_isa_clones_same_bits_and_fewer_instructions(tmp_path) -> None:
     if _has_avx():
         ir_avx = _ir_per_step(valgrind, clones.executables["replay"], csv, n)
         assert ir_avx <= MAX_IR_AVX, ir_avx
+
+
+def _machine_module() -> Any:
+    """``benchmarks/_machine.py`` (the benchmark's load-independent counts; not a package)."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "_machine.py"
+    spec = importlib.util.spec_from_file_location("smampc_bench_machine", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve the module by name
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.skipif(platform.machine() != "x86_64", reason="x86-64 machine code")
+def test_machine_profile_counts_spills_and_bytes(tmp_path) -> None:
+    """The benchmark's static counts on a function that must spill: 12 values live across an
+    asm statement that clobbers every vector register and memory (the loads cannot sink below
+    it) are each stored to the stack and read back; the code bytes agree with the symbol's
+    size (nm)."""
+    gcc = require_tool("gcc")
+    require_tool("objdump")
+    nm = require_tool("nm")
+    names = [f"v{i}" for i in range(12)]
+    src = tmp_path / "spill.c"
+    src.write_text(
+        "double spill(const double *a) {\n"
+        + "".join(f"  double {v} = a[{2 * i}] * a[{2 * i + 1}];\n" for i, v in enumerate(names))
+        + '  __asm__ __volatile__("" ::: '
+        + ", ".join(f'"xmm{r}"' for r in range(16)) + ', "memory");\n'
+        + "  return " + " + ".join(names) + ";\n}\n")
+    obj = tmp_path / "spill.o"
+    subprocess.run([gcc, "-O2", "-c", "-o", str(obj), str(src)], check=True)
+    (prof,) = _machine_module().static_profile(obj, r"^spill$")
+    assert prof.spill_stores >= len(names), prof
+    assert prof.reloads + prof.folded >= len(names), prof
+    size = subprocess.run([nm, "-S", str(obj)], capture_output=True, text=True,
+                          check=True).stdout
+    m = re.search(r"^[0-9a-f]+ ([0-9a-f]+) T spill$", size, re.M)
+    assert m and prof.n_bytes == int(m.group(1), 16), (prof, size)
