@@ -106,7 +106,7 @@ def _machine_module() -> Any:
 
 
 @pytest.mark.skipif(platform.machine() != "x86_64", reason="x86-64 machine code")
-def test_machine_profile_counts_spills_and_bytes(tmp_path) -> None:
+def test_machine_profile_counts_spills_and_bytes(tmp_path: Path) -> None:
     """The benchmark's static counts on a function that must spill: 12 values live across an
     asm statement that clobbers every vector register and memory (the loads cannot sink below
     it) are each stored to the stack and read back; the code bytes agree with the symbol's
