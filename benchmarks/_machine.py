@@ -146,17 +146,28 @@ def static_profile(binary: Path, pattern: str) -> list[FunctionProfile] | None:
 
 
 def machine_lines(replay: Path, csv: Path, n_steps: int, median_ns: float,
-                  cycle_ns: float) -> list[str]:
+                  cycle_ns: float, n_arithmetic: int) -> list[str]:
     """The benchmark's lines for one build: instructions per step by function, the
-    instructions per table cycle at ``median_ns``, and the static counts of the functions
-    that run (empty where the tools are missing)."""
+    instructions per table cycle at ``median_ns``, the ratio to the floor split into its two
+    factors, and the static counts of the functions that run (empty where the tools are
+    missing).
+
+    With the issue bound as the floor (``n_arithmetic / 4`` table cycles: the graph's
+    arithmetic instructions at four a cycle), ``median / floor = (machine instructions /
+    n_arithmetic) × (4 / machine instructions per table cycle)``: how many machine
+    instructions the compiled step spends per operation of the graph, times how far from four a
+    cycle they run."""
     lines: list[str] = []
     ir = callgrind_per_step(replay, [str(csv)], n_steps)
     if ir is not None:
         parts = ", ".join(f"{name} {v:,.0f}" for name, v in ir.items() if name != "total")
+        ipc = ir["total"] / (median_ns / cycle_ns)
         lines.append(f"  {ir['total']:,.0f} machine instructions per step (callgrind): {parts}; "
-                     f"{ir['total'] / (median_ns / cycle_ns):.2f} per table cycle at the "
-                     f"median ({median_ns:.0f} ns)")
+                     f"{ipc:.2f} per table cycle at the median ({median_ns:.0f} ns)")
+        lines.append(f"  against the issue bound: {ir['total'] / n_arithmetic:.2f} machine "
+                     f"instructions per arithmetic operation of the graph ({n_arithmetic:,}) × "
+                     f"4 / {ipc:.2f} per cycle = {ir['total'] / n_arithmetic * 4 / ipc:.2f} × "
+                     f"(arithmetic / 4)")
     names = [n for n in (ir or {}) if n != "total"] or ["smampc_core_fast", "step_run"]
     profile = static_profile(replay, "^(" + "|".join(re.escape(n) for n in names) + ")$")
     for p in profile or []:

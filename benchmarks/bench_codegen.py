@@ -485,7 +485,7 @@ def main() -> int:
         # the same -O2 build with the replay program, for the load-independent counts
         machine = machine_lines(
             build_host(gd.out_dir, root / "b_prof", opt="-O2").executables["replay"], csv, n,
-            ns[0], cal.cycle_ns)
+            ns[0], cal.cycle_ns, fl["step"].n_arithmetic)
         rows.append(("C loop: unconstrained step, double, gcc -O2", ns, "step"))
         rows.append(("C loop: unconstrained step, double, -O3 -march=native",
                      c_loop(gd.out_dir, root / "b_d3", csv, opt="-O3",
