@@ -5,7 +5,8 @@
 * On x86-64 GNU/Linux with gcc the core is compiled for baseline x86-64 and for AVX
   (``target_clones``): both builds replay the recorded closed loop (bad samples included) to
   the same bits, and each stays under its count of machine instructions per step (callgrind,
-  load-independent; the counts measured before these changes were 4,082 for either).
+  load-independent, per arithmetic operation of the graph; the counts measured before these
+  changes were 4,082 for either).
 """
 
 from __future__ import annotations
@@ -24,13 +25,18 @@ import pytest
 from smampc.adaptive import build_step_function
 from smampc.codegen import build_host, generate
 from smampc.codegen._emit import emit_sx_c
+from smampc.codegen._floor import step_floor
 from tests.conftest import require_tool
 from tests.test_codegen_real import SETTINGS, initial_model, record_trace, write_csv
 
-#: instructions per ``smampc_step`` (callgrind, gcc -O2) measured with these changes: 3,856
-#: (baseline x86-64) and 3,109 (AVX clone); before them 4,082. The bounds leave ≈ 4–9 %.
-MAX_IR_BASELINE = 4_000
-MAX_IR_AVX = 3_400
+#: machine instructions per ``smampc_step`` (callgrind, gcc -O2) per arithmetic operation of
+#: the step's graph (``smampc.codegen._floor.step_floor(step).n_arithmetic``), so the bounds
+#: follow the graph as it grows. Measured with these changes: 3,856 (baseline x86-64) and
+#: 3,109 (AVX clone) instructions, before them 4,082 for either; with the cooling learner on by
+#: default (2,364 arithmetic operations) 4,006 and 3,289 on the test's trace: 1.69 and 1.39
+#: per operation. The bounds leave ≈ 4–6 %.
+MAX_IR_PER_OP_BASELINE = 1.76
+MAX_IR_PER_OP_AVX = 1.47
 
 
 def test_inputs_are_read_where_used() -> None:
@@ -87,11 +93,12 @@ def test_isa_clones_same_bits_and_fewer_instructions(tmp_path) -> None:
                                    capture_output=True, text=True, check=True).stdout
     assert out["clones"] == out["base"]  # printed with %.17g: the same doubles
     assert len(out["base"].splitlines()) >= n
+    n_ops = step_floor(step).n_arithmetic
     ir_base = _ir_per_step(valgrind, base.executables["replay"], csv, n)
-    assert ir_base <= MAX_IR_BASELINE, ir_base
+    assert ir_base / n_ops <= MAX_IR_PER_OP_BASELINE, (ir_base, n_ops)
     if _has_avx():
         ir_avx = _ir_per_step(valgrind, clones.executables["replay"], csv, n)
-        assert ir_avx <= MAX_IR_AVX, ir_avx
+        assert ir_avx / n_ops <= MAX_IR_PER_OP_AVX, (ir_avx, n_ops)
 
 
 def _machine_module() -> Any:
