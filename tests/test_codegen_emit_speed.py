@@ -33,7 +33,7 @@ from tests.test_codegen_real import SETTINGS, initial_model, record_trace, write
 #: the step's graph (``smampc.codegen._floor.step_floor(step).n_arithmetic``), so the bounds
 #: follow the graph as it grows. Measured with these changes: 3,856 (baseline x86-64) and
 #: 3,109 (AVX clone) instructions, before them 4,082 for either; with the cooling learner on by
-#: default (2,364 arithmetic operations) 4,006 and 3,289 on the test's trace: 1.69 and 1.39
+#: default (2,364 arithmetic operations) 4,006 and 3,261 on the test's trace: 1.69 and 1.38
 #: per operation. The bounds leave ≈ 4–6 %.
 MAX_IR_PER_OP_BASELINE = 1.76
 MAX_IR_PER_OP_AVX = 1.47
