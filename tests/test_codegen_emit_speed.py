@@ -34,9 +34,11 @@ from tests.test_codegen_real import SETTINGS, initial_model, record_trace, write
 #: follow the graph as it grows. Measured with these changes: 3,856 (baseline x86-64) and
 #: 3,109 (AVX clone) instructions, before them 4,082 for either; with the cooling learner on by
 #: default (2,364 arithmetic operations) 4,006 and 3,261 on the test's trace: 1.69 and 1.38
-#: per operation. The bounds leave ≈ 4–6 %.
-MAX_IR_PER_OP_BASELINE = 1.76
-MAX_IR_PER_OP_AVX = 1.47
+#: per operation; with the learner opt-in (2,192 operations, the trace from a declared cold
+#: boot) 3,867 and 3,109: 1.76 and 1.42 per operation (the wrapper's ≈ 315 fixed instructions
+#: weigh more on a smaller graph). The bounds leave ≈ 4 %.
+MAX_IR_PER_OP_BASELINE = 1.84
+MAX_IR_PER_OP_AVX = 1.48
 
 
 def test_inputs_are_read_where_used() -> None:
