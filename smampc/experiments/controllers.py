@@ -244,13 +244,45 @@ def pmpc_fit(rig: IdentifiedRig, *, i_max: float | None = None) -> Any:
     PoorFitError
         If the fit is not usable.
     """
-    from smampc.estimation import fit_lot, run_identification
-
     if rig in _PMPC_FITS:
         return _PMPC_FITS[rig]
     i_top = rig.params.i_max if i_max is None else i_max
-    plant = SmaActuator(rig.initial_params, seed=rig.seed)
-    u, y = run_identification(plant.step, rig.hold_current, i_max=i_top, dt=rig.params.dt)
-    fit = fit_lot(u, y, rig.hold_current, dt=rig.params.dt).require()
+    fit = lot_fit_at_hold(rig.initial_params, rig.hold_current, seed=rig.seed, i_max=i_top,
+                          dt=rig.params.dt)
     _PMPC_FITS[rig] = fit
     return fit
+
+
+def lot_fit_at_hold(initial_params: SmaParameters, hold_current: float, *, seed: int,
+                    i_max: float, dt: float) -> Any:
+    """:func:`pmpc_fit` from the parts of the rig it uses (before the rig is complete).
+
+    Parameters
+    ----------
+    initial_params : SmaParameters
+        The wire at the common initial state (``IdentifiedRig.initial_params``).
+    hold_current : float
+        A.
+    seed : int
+        The rig's sensor-noise seed.
+    i_max : float
+        The drive's maximum current for the record, A.
+    dt : float
+        Sample time, s.
+
+    Returns
+    -------
+    LotFit
+        The accepted fit (:func:`pmpc_fit` of a rig with these parts).
+    """
+    from smampc.estimation import fit_lot, run_identification
+
+    plant = SmaActuator(initial_params, seed=seed)
+    u, y = run_identification(plant.step, hold_current, i_max=i_max, dt=dt)
+    return fit_lot(u, y, hold_current, dt=dt).require()
+
+
+def remember_pmpc_fit(rig: IdentifiedRig, fit: Any) -> None:
+    """Make ``fit`` (:func:`lot_fit_at_hold` of ``rig``'s parts, computed elsewhere, e.g.
+    in another process) the cached :func:`pmpc_fit` of ``rig``."""
+    _PMPC_FITS[rig] = fit

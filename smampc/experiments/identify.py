@@ -353,6 +353,7 @@ def identify_rig(
     settings: IdentificationSettings | None = None,
     gpc_settings: AdaptiveGpcSettings | None = None,
     progress: Callable[[str], None] | None = None,
+    on_settled: Callable[[float, SmaParameters], None] | None = None,
 ) -> IdentifiedRig:
     """Run the identification experiment on the rig and design every controller from it.
 
@@ -377,6 +378,11 @@ def identify_rig(
         ``i_max`` and ``dt``).
     progress : callable, optional
         ``progress(message)`` after each stage (settling currents, record, fit, PID design).
+    on_settled : callable, optional
+        ``on_settled(hold_current, initial_params)`` as soon as the hold current (A) and the
+        common initial state are known — the returned rig's ``hold_current`` and
+        ``initial_params`` — before the rest of the identification (work that needs only
+        those can start early).
 
     Returns
     -------
@@ -404,6 +410,8 @@ def identify_rig(
     hold, state0 = settle_current(p, s.hold_position, settle_time=s.settle_time)
     initial = _at_state(p, state0)
     say(f"hold current {hold:.4f} A at {s.hold_position:g} mm")
+    if on_settled is not None:
+        on_settled(float(hold), initial)
     current, state_lo, (i_lo, i_hi) = _excitation_record(s, p, hold, state0, progress=say)
     tr = SmaActuator(_at_state(p, state_lo), seed=seed).simulate(current)
     measured = tr.measured[:-1]

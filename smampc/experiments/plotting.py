@@ -61,6 +61,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FIGURE_FORMATS",
+    "FIGURE_INPUTS",
+    "draw_figure",
     "figure_captions",
     "plot_comparison",
     "plot_result",
@@ -73,6 +75,20 @@ __all__ = [
 
 #: File formats :func:`write_figures` can write.
 FIGURE_FORMATS = ("png", "svg", "pdf")
+#: What each figure of :func:`write_figures` is drawn from: ``stem → (experiments whose runs,
+#: experiments whose tracking bound)`` (a figure can be drawn once those are done).
+FIGURE_INPUTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "fig3_pulse_response": (("pulse",), ()),
+    "fig4_pulse_control": (("pulse",), ()),
+    "fig5_6_step": (("step",), ()),
+    "fig7_sine20": (("sine20",), ("sine20",)),
+    "fig8_sine80": (("sine80",), ("sine80",)),
+    "fig9_hysteresis": (("sine80",), ()),
+    "fig10_theta": (("sine80",), ()),
+    "fig11_temperature": (("sine20",), ()),
+}
+#: Resolution of the PNG figures, dots per inch.
+_DPI = 110
 
 _COLORS = {"gpc": "tab:blue", "cgpc": "tab:green", "pid": "tab:red", "pmpc": "tab:orange",
            "bound": "tab:purple"}
@@ -536,7 +552,8 @@ def figure_captions(suite: Suite) -> dict[str, str]:
 
 
 def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",),
-                  workers: int = 1) -> list[Path]:
+                  workers: int = 1, drawn: Mapping[str, Sequence[Path]] | None = None
+                  ) -> list[Path]:
     """Write the figures of the module docstring into ``out``.
 
     Parameters
@@ -548,6 +565,9 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",),
     workers : int
         Processes that draw the figures (POSIX ``fork``; else, or with 1, this process
         draws them all). The files do not depend on it.
+    drawn : mapping, optional
+        ``stem → files`` already drawn into ``out`` (:func:`draw_figure` of the same
+        results, in ``formats``): not drawn again.
 
     Returns
     -------
@@ -560,36 +580,96 @@ def write_figures(suite: Suite, out: Path, *, formats: Sequence[str] = ("png",),
     SettingsError
         ``formats`` empty or with a format not in :data:`FIGURE_FORMATS`.
     """
+    fmts = _check_formats(formats)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stems = [stem for stem, _ in _figure_jobs(suite)]
+    have = {k: list(v) for k, v in (drawn or {}).items()
+            if [p.suffix[1:] for p in v] == list(fmts)
+            and all(p.parent == out for p in v)}
+    todo = [stem for stem in stems if stem not in have]
+    if workers > 1 and len(todo) > 1:
+        # imported (fonts loaded) once here, so every forked worker inherits them
+        import matplotlib.backends.backend_agg
+        import matplotlib.figure  # noqa: F401
+    new = map_jobs(_draw_inherited, todo, workers, lambda stem, paths: None,
+                   {"suite": suite, "out": out, "formats": fmts})
+    have.update(zip(todo, new, strict=True))
+    return [p for stem in stems for p in have[stem]]
+
+
+def _draw_inherited(stem: str) -> list[Path]:
+    return draw_figure(INHERITED["suite"], stem, INHERITED["out"],
+                       formats=INHERITED["formats"])
+
+
+def _check_formats(formats: Sequence[str]) -> tuple[str, ...]:
     fmts = tuple(formats)
     bad = [f for f in fmts if f not in FIGURE_FORMATS]
     if bad or not fmts:
         raise SettingsError(f"formats={list(fmts)!r}: each must be one of {FIGURE_FORMATS}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    jobs = _figure_jobs(suite)
-
-    def draw(i: int) -> list[Path]:
-        stem, build = jobs[i]
-        fig = build()
-        paths = []
-        for f in fmts:
-            p = out / f"{stem}.{f}"
-            fig.savefig(p, dpi=110, metadata=_file_metadata(f))
-            paths.append(p)
-        _close(fig)
-        return paths
-
-    if workers > 1:
-        # imported (fonts loaded) once here, so every forked worker inherits them
-        import matplotlib.backends.backend_agg
-        import matplotlib.figure  # noqa: F401
-    drawn = map_jobs(_draw_inherited, range(len(jobs)), workers, lambda i, paths: None,
-                     {"draw": draw})
-    return [p for paths in drawn for p in paths]
+    return fmts
 
 
-def _draw_inherited(i: int) -> list[Path]:
-    return list(INHERITED["draw"](i))
+def draw_figure(suite: Suite, stem: str, out: Path, *, formats: Sequence[str] = ("png",)
+                ) -> list[Path]:
+    """Draw one figure of :func:`write_figures` into ``out``.
+
+    ``suite`` needs only the runs and bounds :data:`FIGURE_INPUTS` names for ``stem`` (and
+    its rig); the files are the ones :func:`write_figures` writes from the whole suite.
+
+    Parameters
+    ----------
+    suite : Suite
+    stem : str
+        A key of :data:`FIGURE_INPUTS`.
+    out : Path
+        An existing directory.
+    formats : sequence of {"png", "svg", "pdf"}
+
+    Returns
+    -------
+    list of Path
+        The files, in the order of ``formats``.
+
+    Raises
+    ------
+    SettingsError
+        ``stem`` is not a figure of ``suite``, or a format is not in :data:`FIGURE_FORMATS`.
+    """
+    fmts = _check_formats(formats)
+    builds = dict(_figure_jobs(suite))
+    if stem not in builds:
+        raise SettingsError(f"stem={stem!r} is not one of this suite's figures {tuple(builds)}")
+    fig = builds[stem]()
+    paths = []
+    for f in fmts:
+        p = Path(out) / f"{stem}.{f}"
+        _save(fig, p, f)
+        paths.append(p)
+    _close(fig)
+    return paths
+
+
+def _save(fig: Any, path: Path, fmt: str) -> None:
+    """``fig.savefig(path, dpi=110)`` without creation dates; the same bytes every time.
+
+    A bare Figure's PNG is laid out and rendered in one draw (savefig draws twice: once
+    without rendering, for the layout, then with the layout frozen); the bytes are the same.
+    """
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    if fmt != "png" or type(fig.canvas) is not FigureCanvasBase:
+        fig.savefig(path, dpi=_DPI, metadata=_file_metadata(fmt))
+        return
+    import matplotlib.image
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig.dpi = _DPI
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    matplotlib.image.imsave(path, canvas.buffer_rgba(), format="png", origin="upper",
+                            dpi=_DPI, metadata=_file_metadata(fmt))
 
 
 def _figure_jobs(suite: Suite) -> list[tuple[str, Any]]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -21,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 from smampc import __version__
 from smampc._lib.outputs import new_run_id, staging, utc_now
-from smampc._lib.pool import INHERITED, map_jobs, run_dynamic
+from smampc._lib.pool import INHERITED, JobPool, map_jobs
 from smampc._lib.provenance import run_metadata, to_json_safe
 from smampc._lib.validation import check_int
 from smampc.exceptions import IdentificationError, SettingsError
@@ -31,7 +32,8 @@ from smampc.experiments.controllers import (
     CONTROLLERS,
     QUICK_PMPC,
     StartFromHold,
-    make_controller,
+    lot_fit_at_hold,
+    remember_pmpc_fit,
 )
 from smampc.experiments.identify import (
     QUICK_IDENTIFICATION,
@@ -49,7 +51,8 @@ from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
 if TYPE_CHECKING:
     from smampc.adaptive import AdaptiveGpcSettings
 
-__all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0", "Suite",
+__all__ = ["FAST_BOUND", "FAST_STARTS", "QUICK_BOUND", "QUICK_STARTS", "STEP_FROM_0",
+           "OutputTarget", "Suite",
            "bound_problems", "fairness_check", "metrics_document", "pi_anchor_rmse",
            "reproduce_main", "run_suite", "suite_bounds", "suite_metadata", "write_outputs"]
 
@@ -79,6 +82,11 @@ class Suite:
     quick : bool
     quick_pmpc : bool
         The physics MPC ran with :data:`~smampc.experiments.controllers.QUICK_PMPC`.
+    written : dict[str, list[Path]]
+        Files already written into ``written_to`` (``run:<experiment>_<controller>``,
+        ``bound:<key>``, ``figure:<stem>`` → paths; :class:`OutputTarget`).
+    written_to : tuple of (Path, str), optional
+        Their directory and run id.
     """
 
     rig: IdentifiedRig
@@ -90,6 +98,27 @@ class Suite:
     quick: bool = False
     fairness: dict[str, Any] = field(default_factory=dict)
     quick_pmpc: bool = False
+    written: dict[str, list[Path]] = field(default_factory=dict)
+    written_to: tuple[Path, str] | None = None
+
+
+@dataclass(frozen=True)
+class OutputTarget:
+    """Where :func:`run_suite` writes the per-run files and figures as soon as they are ready.
+
+    Attributes
+    ----------
+    directory : Path
+        The output directory of :func:`write_outputs` (``runs/`` and the figures inside).
+    run_id : str
+        The run id recorded in each per-run JSON.
+    formats : tuple of {"png", "svg", "pdf"}
+        Figure formats.
+    """
+
+    directory: Path
+    run_id: str
+    formats: tuple[str, ...] = ("png",)
 
 
 def _quiet(_: str) -> None:
@@ -110,6 +139,7 @@ def run_suite(
     gpc_settings: AdaptiveGpcSettings | None = None,
     quick_pmpc: bool = False,
     workers: int = 1,
+    outputs: OutputTarget | None = None,
 ) -> Suite:
     """Identify, run every experiment × controller, and compute the bounds.
 
@@ -144,12 +174,19 @@ def run_suite(
         The physics MPC with :data:`~smampc.experiments.controllers.QUICK_PMPC` (one
         Gauss–Newton iteration from one start; ``smampc reproduce --quick`` passes it).
     workers : int
-        Processes for the closed-loop runs, the bounds and the fairness check (1: all in
-        this process). With more, each run, each bound and the fairness check is one job for
-        one pool of forked processes (POSIX ``fork``; elsewhere the suite runs in this
-        process): the runs longest first, an experiment's bounds as soon as its runs are
-        done. Every job computes exactly what it computes in this process, so the results do
-        not depend on ``workers`` or on the order the jobs finish in.
+        Processes for the physics MPC's fit, the closed-loop runs, the bounds, the fairness
+        check and the figures (1: all in this process). With more, each is one job for one
+        pool of forked processes (POSIX ``fork``; elsewhere the suite runs in this process),
+        started as soon as what it needs is known: the physics MPC's fit and the bounds from
+        heuristic starts (:data:`QUICK_STARTS`) once the hold current is (while this process
+        goes on identifying the model), the runs once the model is, an experiment's figures
+        and bounds from its runs as soon as those runs are done; the most costly ready job
+        first. Every job computes exactly what it computes in this process, so the results
+        do not depend on ``workers`` or on the order the jobs finish in.
+    outputs : OutputTarget, optional
+        Write each run's and each bound's CSV/JSON and draw the figures into
+        ``outputs.directory`` as soon as they are ready (:func:`write_outputs` into the same
+        directory with the same run id then writes only the rest).
 
     Returns
     -------
@@ -163,84 +200,46 @@ def run_suite(
     """
     say = _quiet if progress is None else progress
     names = tuple(EXPERIMENTS) if experiments is None else experiments
-    t0 = time.perf_counter()
-    say("[identification] settling currents, excitation, fit, PID design ...")
-    rig = identify_rig(params, seed=seed, settings=identification, progress=say,
-                       gpc_settings=gpc_settings)
-    suite = Suite(rig=rig, seed=seed, quick=quick, quick_pmpc=quick_pmpc)
-    suite.stage_times["identification"] = time.perf_counter() - t0
-    say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
-        f"{rig.model.dc_gain:.3g} mm/A, hold current {rig.hold_current:.4f} A")
     workers = check_int("workers", workers, 1, 64)
-    runs = [(name, ctrl, seed, quick, quick_pmpc) for name in names for ctrl in CONTROLLERS]
-    left = {name: len(CONTROLLERS) for name in names}
-    finished = [0]
     table = FAST_BOUND
     starts = FAST_STARTS
     if quick_bound and bound_settings is None:
         table, starts = QUICK_BOUND, QUICK_STARTS
-    found: dict[str, MultiStartBound] = {}
-    fairness: list[dict[str, Any]] = []
-    t_ran: dict[str, float] = {}
-
-    def done(job: tuple[Any, ...], out: Any) -> list[tuple[Any, Callable[[Any], Any]]]:
-        """Record a finished job; an experiment whose runs are all done gets its bounds."""
-        if job[0] == "fairness":
-            fairness.append(out[0])
-            suite.stage_times["fairness"] = out[1]
-            say(f"[fairness] PI anchor 80 s {out[0]['anchor']['80']['rmse_mm']:.4f} mm, "
-                f"20 s {out[0]['anchor']['20']['rmse_mm']:.4f} mm ({out[1]:.1f} s)")
-            return []
-        if job[0] == "bound":
-            found[job[1]] = out
-            lo, hi = out.spread_mm
-            say(f"[bound] {job[1]}: best {out.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, "
-                f"noise floor {out.noise_floor_mm:.4f}; {out.wall_time_s:.1f} s)")
-            return []
-        finished[0] += 1
-        res, met = out
-        name, ctrl = job[0], job[1]
-        suite.results.setdefault(name, {})[ctrl] = res
-        suite.metrics.setdefault(name, {})[ctrl] = met
-        say(f"[{finished[0]}/{len(runs)}] {name:7s} {ctrl:5s} RMSE {met['rmse_mm']:.4f} mm "
-            f"({res.metadata['wall_time_s']:.1f} s)")
-        left[name] -= 1
-        if left[name]:
-            return []
-        t_ran[name] = time.perf_counter()
-        if not bounds:
-            return []
-        problems = _bound_problems(suite, (name,), settings=bound_settings,
-                                   configuration=table, starts=starts, progress=say)
-        return [(("bound", key, problem), _bound_job) for key, problem in problems.items()]
-
-    t1 = time.perf_counter()
-    if workers > 1 and "pmpc" in CONTROLLERS:
-        # once, here: the forked workers inherit the cached fit and the compiled predictor
-        make_controller("pmpc", rig, rig.params, quick=quick_pmpc)
-    # the longest jobs first (the physics MPC's, the longest experiments), so that the pool
-    # is not left with one long run at the end; the fairness check runs beside them
-    order = sorted(runs, key=lambda j: (-_RUN_COST.get(j[1], 1.0) * _EXPERIMENT_COST.get(
-        j[0], 1.0), runs.index(j)))
-    initial: list[tuple[Any, Callable[[Any], Any]]] = [(j, _run_job) for j in order]
-    initial.insert(min(2, len(initial)), (("fairness", quick, seed), _fairness_job))
-    run_dynamic(initial, workers, done, {"rig": rig, "say": say})
+    jobs = _SuiteJobs(names, seed=seed, quick=quick, quick_pmpc=quick_pmpc, bounds=bounds,
+                      bound_settings=bound_settings, table=table, starts=starts, say=say,
+                      outputs=outputs)
+    t0 = time.perf_counter()
+    with JobPool(workers, {"say": say}, eager=True) as pool:
+        jobs.pool = pool
+        if outputs is not None and pool.forked:
+            # imported (fonts loaded) once here, so every forked worker inherits them
+            import matplotlib.backends.backend_agg
+            import matplotlib.figure  # noqa: F401
+        say("[identification] settling currents, excitation, fit, PID design ...")
+        # the jobs that need only the hold current (the physics MPC's fit; bounds from
+        # heuristic starts) start in the workers while this process identifies the model
+        rig = identify_rig(params, seed=seed, settings=identification, progress=say,
+                           gpc_settings=gpc_settings, on_settled=jobs.settled)
+        pool.eager = False  # from here on the most costly ready job starts first
+        suite = jobs.start(rig)
+        suite.stage_times["identification"] = time.perf_counter() - t0
+        say(f"[identification] {suite.stage_times['identification']:.1f} s: DC gain "
+            f"{rig.model.dc_gain:.3g} mm/A, hold current {rig.hold_current:.4f} A")
+        pool.drain(jobs.done)
+    t1 = t0 + suite.stage_times["identification"]
     # the results in the canonical order (experiments × controllers), whatever finished first
     suite.results = {n: {c: suite.results[n][c] for c in CONTROLLERS} for n in names}
     suite.metrics = {n: {c: suite.metrics[n][c] for c in CONTROLLERS} for n in names}
     for name in names:  # the runs' own wall times (they overlap when workers > 1)
         suite.stage_times[f"runs:{name}"] = sum(
             r.metadata["wall_time_s"] for r in suite.results[name].values())
-    suite.stage_times["runs"] = max(t_ran.values(), default=time.perf_counter()) - t1
+    suite.stage_times["runs"] = max(jobs.t_ran.values(), default=time.perf_counter()) - t1
     if bounds:
-        suite.bounds = {k: found[k] for k in bound_problems(names, quick=quick)}
-        suite.stage_times["bounds"] = time.perf_counter() - t1 - suite.stage_times["runs"]
-    suite.fairness = fairness[0]
+        suite.bounds = {k: jobs.found[k] for k in bound_problems(names, quick=quick)}
+        suite.stage_times["bounds"] = max(jobs.t_found.values()) - t1
+    suite.stage_times["pool"] = time.perf_counter() - t1
+    suite.fairness = jobs.fairness[0]
     return suite
-
-
-#: The fast bound configuration of ``smampc reproduce`` per experiment: current blocks
-#: (samples), IPOPT iterations and the optimisation model's RK4 step (one per sample: the
 #: bound is re-simulated on the true plant anyway); ``smampc bound`` runs the full
 #: multi-start study.
 FAST_BOUND: dict[str, BoundSettings] = {
@@ -362,40 +361,243 @@ def _bound_problems(suite: Suite, names: tuple[str, ...], *,
     """``key → (reference, params, duration, window, starts, seed, settings)`` of the bounds
     of ``names`` (:func:`suite_bounds`' parameters), each announced through ``progress``."""
     rig = suite.rig
+    return _bound_problems_at(rig.initial_params, rig.hold_current, suite.seed, suite.quick,
+                              names, suite.metrics, suite.results, settings=settings,
+                              configuration=configuration, starts=starts, progress=progress)
+
+
+def _bound_problems_at(initial: SmaParameters, hold: float, seed: int, quick: bool,
+                       names: tuple[str, ...],
+                       metrics: dict[str, dict[str, dict[str, float]]] | None,
+                       results: dict[str, dict[str, SimResult]] | None, *,
+                       settings: BoundSettings | None,
+                       configuration: dict[str, BoundSettings] | None,
+                       starts: tuple[str, ...],
+                       progress: Progress) -> dict[str, tuple[Any, ...]]:
+    """:func:`_bound_problems` from the wire at the hold state (``initial``, ``hold`` A) and
+    the runs' ``metrics`` and ``results`` (None: before the runs; then only the heuristic
+    starts are known)."""
     problems: dict[str, tuple[Any, ...]] = {}
-    for key, (name, ref, duration, window) in bound_problems(names, quick=suite.quick).items():
+    for key, (name, ref, duration, window) in bound_problems(names, quick=quick).items():
         table = FAST_BOUND if configuration is None else configuration
         bs = table.get(name, BoundSettings()) if settings is None else settings
-        heur = warm_starts(ref, rig.initial_params, duration=duration,
-                           hold_current=rig.hold_current)
-        per = suite.metrics[name]
+        heur = warm_starts(ref, initial, duration=duration, hold_current=hold)
+        per = {} if metrics is None else metrics[name]
+        runs = {} if results is None else results[name]
         chosen: dict[str, Any] = {}
         for st in starts:
             if st in heur:
                 chosen[st] = heur[st]
-            elif st == "best":
+            elif st == "best" and per:
                 best = min(per, key=lambda c: per[c]["rmse_mm"])
-                chosen[best] = suite.results[name][best].current
-            elif st == "controllers":
-                chosen.update({c: suite.results[name][c].current for c in per})
+                chosen[best] = runs[best].current
+            elif st == "controllers" and per:
+                chosen.update({c: runs[c].current for c in per})
             elif st in per:
-                chosen[st] = suite.results[name][st].current
+                chosen[st] = runs[st].current
             else:
                 raise SettingsError(f"starts contains {st!r}: not one of {tuple(heur)}, "
                                  f"{tuple(per)}, 'controllers', 'best'")
         progress(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block "
                  f"{bs.block}, max_iter {bs.max_iter}")
-        problems[key] = (ref, rig.initial_params, duration, window, chosen, suite.seed, bs)
+        problems[key] = (ref, initial, duration, window, chosen, seed, bs)
     return problems
 
 
-def _run_job(job: tuple[str, str, int, bool, bool]) -> tuple[SimResult, dict[str, float]]:
-    """One closed-loop run ``(experiment, controller, seed, quick, quick_pmpc)`` on the
-    inherited rig."""
-    name, ctrl, seed, quick, quick_pmpc = job
-    rig = INHERITED["rig"]
+class _SuiteJobs:
+    """:func:`run_suite`'s jobs: what each needs, when it can start, what it starts when done.
+
+    A job is a tuple whose first item names it: ``("pmpc_fit", ...)``, ``("bound", key,
+    problem)``, ``("fairness", quick, seed, rig)``, ``("figure", stem, part, out, formats)``
+    or a run ``(experiment, controller, seed, quick, quick_pmpc, rig, fit)``; each carries
+    what it needs (forked workers start before the rig is identified).
+    """
+
+    def __init__(self, names: tuple[str, ...], *, seed: int, quick: bool, quick_pmpc: bool,
+                 bounds: bool, bound_settings: BoundSettings | None,
+                 table: dict[str, BoundSettings], starts: tuple[str, ...], say: Progress,
+                 outputs: OutputTarget | None) -> None:
+        self.names, self.seed, self.quick, self.quick_pmpc = names, seed, quick, quick_pmpc
+        self.bounds, self.bound_settings, self.table, self.starts = (bounds, bound_settings,
+                                                                     table, starts)
+        self.say, self.outputs = say, outputs
+        self.pool: JobPool | None = None
+        self.suite: Suite | None = None
+        self.held: tuple[float, SmaParameters] | None = None
+        self.fit: Any = None
+        self.early_bounds = False
+        self.left = {name: len(CONTROLLERS) for name in names}
+        self.n_runs = len(names) * len(CONTROLLERS)
+        self.finished = 0
+        self.found: dict[str, MultiStartBound] = {}
+        self.fairness: list[dict[str, Any]] = []
+        self.t_ran: dict[str, float] = {}
+        self.t_found: dict[str, float] = {}
+        self.figures = ({} if outputs is None else
+                        {s: n for s, n in plotting.FIGURE_INPUTS.items()
+                         if set(n[0]) <= set(names)})
+
+    def _submit(self, jobs: list[tuple[Any, Callable[[Any], Any], float]]) -> None:
+        assert self.pool is not None
+        for job, fn, cost in jobs:
+            self.pool.submit(job, fn, cost)
+
+    def settled(self, hold: float, initial: SmaParameters) -> None:
+        """The hold current is known: the physics MPC's fit and the bounds from heuristic
+        starts can start."""
+        self.held = (hold, initial)
+        todo: list[tuple[Any, Callable[[Any], Any], float]] = []
+        if "pmpc" in CONTROLLERS:
+            todo.append((("pmpc_fit", initial, hold, self.seed, initial.i_max, initial.dt),
+                         _pmpc_fit_job, math.inf))
+        if self.bounds and all(st in _HEURISTIC_STARTS for st in self.starts):
+            self.early_bounds = True
+            problems = _bound_problems_at(initial, hold, self.seed, self.quick, self.names,
+                                          None, None, settings=self.bound_settings,
+                                          configuration=self.table, starts=self.starts,
+                                          progress=self.say)
+            todo += [(("bound", k, pr), _bound_job, _bound_cost(pr)) for k, pr in
+                     problems.items()]
+        self._submit(todo)
+
+    def start(self, rig: IdentifiedRig) -> Suite:
+        """The rig is identified: the runs and the fairness check can start."""
+        if self.held is None or (self.held[0], self.held[1]) != (rig.hold_current,
+                                                                 rig.initial_params):
+            raise RuntimeError("identify_rig reported another hold state than it returned")
+        self.suite = Suite(rig=rig, seed=self.seed, quick=self.quick,
+                           quick_pmpc=self.quick_pmpc)
+        if self.outputs is not None:
+            (self.outputs.directory / "runs").mkdir(parents=True, exist_ok=True)
+            self.suite.written_to = (self.outputs.directory, self.outputs.run_id)
+        fairness_cost = 2.0 if self.quick else 20.0
+        self._submit([(("fairness", self.quick, self.seed, rig), _fairness_job,
+                       fairness_cost)])
+        self._submit(self._runs(c for c in CONTROLLERS if c != "pmpc"))
+        return self.suite
+
+    def _runs(self, ctrls: Any) -> list[tuple[Any, Callable[[Any], Any], float]]:
+        assert self.suite is not None
+        rig = self.suite.rig
+        cs = tuple(ctrls)
+        return [((name, c, self.seed, self.quick, self.quick_pmpc, rig,
+                  self.fit if c == "pmpc" else None), _run_job, self._run_cost(name, c))
+                for name in self.names for c in cs]
+
+    def _run_cost(self, name: str, ctrl: str) -> float:
+        per_s = _RUN_COST_QUICK_PMPC if ctrl == "pmpc" and self.quick_pmpc else \
+            _RUN_COST.get(ctrl, 1.0)
+        return per_s * EXPERIMENTS[name].run_duration(self.quick)
+
+    def done(self, job: tuple[Any, ...], out: Any) -> list[tuple[Any, Any, float]]:
+        """Record a finished job; return the jobs it made ready."""
+        suite = self.suite
+        assert suite is not None
+        kind = job[0]
+        if kind == "pmpc_fit":
+            self.fit = out
+            remember_pmpc_fit(suite.rig, out)
+            return self._runs(("pmpc",))
+        if kind == "fairness":
+            self.fairness.append(out[0])
+            suite.stage_times["fairness"] = out[1]
+            self.say(f"[fairness] PI anchor 80 s {out[0]['anchor']['80']['rmse_mm']:.4f} mm, "
+                     f"20 s {out[0]['anchor']['20']['rmse_mm']:.4f} mm ({out[1]:.1f} s)")
+            return []
+        if kind == "figure":
+            suite.written[f"figure:{job[1]}"] = out
+            return []
+        if kind == "bound":
+            key = job[1]
+            self.found[key] = out
+            self.t_found[key] = time.perf_counter()
+            lo, hi = out.spread_mm
+            self.say(f"[bound] {key}: best {out.rmse_mm:.4f} mm (spread {lo:.4f} … "
+                     f"{hi:.4f}, noise floor {out.noise_floor_mm:.4f}; "
+                     f"{out.wall_time_s:.1f} s)")
+            self._write_bound(key, out)
+            return self._figures()
+        self.finished += 1
+        res, met = out
+        name, ctrl = job[0], job[1]
+        suite.results.setdefault(name, {})[ctrl] = res
+        suite.metrics.setdefault(name, {})[ctrl] = met
+        self.say(f"[{self.finished}/{self.n_runs}] {name:7s} {ctrl:5s} RMSE "
+                 f"{met['rmse_mm']:.4f} mm ({res.metadata['wall_time_s']:.1f} s)")
+        self._write_run(name, ctrl, res)
+        self.left[name] -= 1
+        if self.left[name]:
+            return []
+        self.t_ran[name] = time.perf_counter()
+        todo = self._figures()
+        if self.bounds and not self.early_bounds:
+            problems = _bound_problems(suite, (name,), settings=self.bound_settings,
+                                       configuration=self.table, starts=self.starts,
+                                       progress=self.say)
+            todo += [(("bound", k, pr), _bound_job, _bound_cost(pr)) for k, pr in
+                     problems.items()]
+        return todo
+
+    def _write_run(self, name: str, ctrl: str, res: SimResult) -> None:
+        if self.outputs is None:
+            return
+        runs = self.outputs.directory / "runs"
+        res.metadata["run_id"] = self.outputs.run_id
+        res.to_csv(runs / f"{name}_{ctrl}.csv")
+        res.to_json(runs / f"{name}_{ctrl}.json")
+        assert self.suite is not None
+        self.suite.written[f"run:{name}_{ctrl}"] = [runs / f"{name}_{ctrl}.csv",
+                                                    runs / f"{name}_{ctrl}.json"]
+
+    def _write_bound(self, key: str, ms: MultiStartBound) -> None:
+        if self.outputs is None:
+            return
+        runs = self.outputs.directory / "runs"
+        best = ms.best()[1]
+        best.result.metadata["run_id"] = self.outputs.run_id
+        best.result.to_csv(runs / f"{key}_bound.csv")
+        best.result.to_json(runs / f"{key}_bound.json")
+        assert self.suite is not None
+        self.suite.written[f"bound:{key}"] = [runs / f"{key}_bound.csv",
+                                              runs / f"{key}_bound.json"]
+
+    def _figures(self) -> list[tuple[Any, Any, float]]:
+        """The figures whose runs (and bounds) are all done, as jobs."""
+        suite = self.suite
+        if self.outputs is None or suite is None:
+            return []
+        todo: list[tuple[Any, Any, float]] = []
+        for stem, (exps, bnds) in list(self.figures.items()):
+            if any(e in self.left and self.left[e] for e in exps):
+                continue
+            if self.bounds and any(b in self.names and b not in self.found for b in bnds):
+                continue
+            del self.figures[stem]
+            part = Suite(rig=suite.rig, seed=suite.seed, quick=suite.quick,
+                         quick_pmpc=suite.quick_pmpc,
+                         results={e: {c: suite.results[e][c] for c in CONTROLLERS}
+                                  for e in exps},
+                         bounds={b: self.found[b] for b in bnds if b in self.found})
+            todo.append((("figure", stem, part, self.outputs.directory,
+                          self.outputs.formats), _figure_job, _FIGURE_COST))
+        return todo
+
+
+def _run_job(job: tuple[Any, ...]) -> tuple[SimResult, dict[str, float]]:
+    """One closed-loop run ``(experiment, controller, seed, quick, quick_pmpc, rig, fit)``
+    (``fit``: the physics MPC's lot fit of ``rig``, or None)."""
+    name, ctrl, seed, quick, quick_pmpc, rig, fit = job
+    if fit is not None:
+        remember_pmpc_fit(rig, fit)
     return run_experiment(name, ctrl, rig.params, seed=seed, rig=rig, quick=quick,
                           quick_pmpc=quick_pmpc)
+
+
+def _pmpc_fit_job(job: tuple[Any, ...]) -> Any:
+    """``("pmpc_fit", initial_params, hold, seed, i_max, dt)`` →
+    :func:`~smampc.experiments.controllers.lot_fit_at_hold`."""
+    _, initial, hold, seed, i_max, dt = job
+    return lot_fit_at_hold(initial, hold, seed=seed, i_max=i_max, dt=dt)
 
 
 def _bound_job(job: tuple[str, str, tuple[Any, ...]]) -> MultiStartBound:
@@ -405,18 +607,34 @@ def _bound_job(job: tuple[str, str, tuple[Any, ...]]) -> MultiStartBound:
                             seed=seed, settings=bs, progress=INHERITED.get("say"))
 
 
-def _fairness_job(job: tuple[str, bool, int]) -> tuple[dict[str, Any], float]:
-    """``("fairness", quick, seed)`` → (:func:`fairness_check` of the inherited rig, its wall
-    time s)."""
+def _fairness_job(job: tuple[Any, ...]) -> tuple[dict[str, Any], float]:
+    """``("fairness", quick, seed, rig)`` → (:func:`fairness_check`, its wall time s)."""
     t0 = time.perf_counter()
-    out = fairness_check(Suite(rig=INHERITED["rig"], seed=job[2]), quick=job[1])
+    out = fairness_check(Suite(rig=job[3], seed=job[2]), quick=job[1])
     return out, time.perf_counter() - t0
 
 
-#: Relative cost of a closed-loop run per controller and per experiment (CPU time measured
-#: in one full suite), only to start the longest runs first.
-_RUN_COST: dict[str, float] = {"pmpc": 20.0, "cgpc": 3.0, "gpc": 1.0, "pid": 1.0}
-_EXPERIMENT_COST: dict[str, float] = {"sine80": 3.0, "sine20": 2.0, "pulse": 1.5, "step": 1.0}
+def _figure_job(job: tuple[Any, ...]) -> list[Path]:
+    """``("figure", stem, part, out, formats)``: draw one figure of the suite ``part``."""
+    _, stem, part, out, formats = job
+    return plotting.draw_figure(part, stem, out, formats=formats)
+
+
+def _bound_cost(problem: tuple[Any, ...]) -> float:
+    """A bound's estimated cost (s of one loaded core): ∝ duration × IPOPT iterations."""
+    duration, bs = problem[2], problem[6]
+    return 0.04 * float(duration) * bs.max_iter / 20.0 * len(problem[4])
+
+
+#: Estimated cost (s of one loaded core) per simulated second of a closed-loop run, per
+#: controller (measured on the quick runs), only to start the longest jobs first.
+_RUN_COST: dict[str, float] = {"pmpc": 0.2, "cgpc": 0.04, "gpc": 0.006, "pid": 0.006}
+#: The physics MPC with its quick tuning (:data:`QUICK_PMPC`).
+_RUN_COST_QUICK_PMPC = 0.04
+#: A figure's estimated cost (s of one loaded core).
+_FIGURE_COST = 0.8
+#: The warm starts that need no controller's run (:func:`warm_starts`).
+_HEURISTIC_STARTS = ("hold", "cut", "pulses")
 
 
 #: The PI anchor of the simulated rig's specification: Ts = 50 ms, ±2 mm sine about 2.5 mm.
@@ -621,12 +839,18 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
         record.update(run)
         if "id" in run:
             record["run_id"] = run["id"]
+    # what run_suite already wrote here for this run (OutputTarget) is not written again
+    done = suite.written if suite.written_to == (out, record["run_id"]) else {}
     for name, per in suite.results.items():
         for ctrl, res in per.items():
+            if f"run:{name}_{ctrl}" in done:
+                continue
             res.metadata["run_id"] = record["run_id"]
             res.to_csv(runs / f"{name}_{ctrl}.csv")
             res.to_json(runs / f"{name}_{ctrl}.json")
     for name, b in suite.bounds.items():
+        if f"bound:{name}" in done:
+            continue
         best = b.best()[1]
         best.result.metadata["run_id"] = record["run_id"]
         best.result.to_csv(runs / f"{name}_bound.csv")
@@ -634,7 +858,9 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     doc = metrics_document(suite, record)
     suite.stage_times["outputs:data"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    figures = plotting.write_figures(suite, out, formats=formats, workers=workers)
+    drawn = {k.split(":", 1)[1]: v for k, v in done.items() if k.startswith("figure:")}
+    figures = plotting.write_figures(suite, out, formats=formats, workers=workers,
+                                     drawn=drawn)
     suite.stage_times["outputs:figures"] = time.perf_counter() - t1
     report = plotting.report_markdown(suite, figures, run=record)
     if run is not None:
@@ -644,6 +870,28 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     say(f"[outputs] {len(figures)} figures, metrics.json, report.md in {out} "
         f"({time.perf_counter() - t0:.1f} s)")
+
+
+class _Unpublished(Exception):
+    """The suite failed before it had results: nothing is published."""
+
+
+def _stage_line(suite: Suite, outputs_s: float, wall_s: float) -> str:
+    """The progress line with each stage's wall time and the CPU time of the whole run."""
+    import resource
+
+    cpu = sum(getattr(resource.getrusage(who), f) for who in
+              (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN) for f in ("ru_utime", "ru_stime"))
+    st = suite.stage_times
+    parts = [f"identification {st['identification']:.1f} s",
+             f"runs {st['runs']:.1f} s"]
+    if "bounds" in st:
+        parts.append(f"bounds {st['bounds']:.1f} s")
+    parts += [f"runs, bounds and figures {st['pool']:.1f} s",
+              f"the rest of the outputs {outputs_s:.1f} s"]
+    return (f"[stages] {', '.join(parts)} (after the identification, overlapping); "
+            f"total {wall_s:.1f} s wall; CPU {cpu:.1f} s (this process since its start, and "
+            "its workers)")
 
 
 def _stage(msg: str) -> None:
@@ -713,27 +961,39 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
                f"embedded tuning (N = {QUICK_PMPC['horizon']}, {QUICK_PMPC['n_substeps']} RK4 "
                f"steps per sample, {QUICK_PMPC['gn_iterations']} Gauss–Newton iteration from "
                f"{QUICK_PMPC['n_starts']} start)")
-    try:
-        # --quick: shortened identification and bound (said in the progress and the README)
-        ident = QUICK_IDENTIFICATION if quick else None
-        params = gpc = None
-        if config is not None:
-            from smampc.design import load_design
+    # --quick: shortened identification and bound (said in the progress and the README)
+    ident = QUICK_IDENTIFICATION if quick else None
+    params = gpc = None
+    if config is not None:
+        from smampc.design import load_design
 
-            params, ident, gpc = load_design(config).experiment_inputs(ident)
-            _stage(f"[config] {config}: dt {gpc.dt:g} s, u_max {gpc.u_max:g} A, orders "
-                   f"na={gpc.na} nb={gpc.nb} d={gpc.delay}")
-        suite = run_suite(seed=seed, quick=quick, progress=_stage, params=params,
-                          identification=ident, quick_bound=quick, gpc_settings=gpc,
-                          quick_pmpc=quick, workers=workers)
-    except IdentificationError as exc:
+        params, ident, gpc = load_design(config).experiment_inputs(ident)
+        _stage(f"[config] {config}: dt {gpc.dt:g} s, u_max {gpc.u_max:g} A, orders "
+               f"na={gpc.na} nb={gpc.nb} d={gpc.delay}")
+    existed = out.exists()
+    try:
+        # published only when everything is written; the per-run files and the figures are
+        # written into the staging directory as soon as each is ready
+        with staging(out, run_id) as stage:
+            try:
+                suite = run_suite(seed=seed, quick=quick, progress=_stage, params=params,
+                                  identification=ident, quick_bound=quick, gpc_settings=gpc,
+                                  quick_pmpc=quick, workers=workers,
+                                  outputs=OutputTarget(stage, run_id, tuple(formats)))
+            except IdentificationError as exc:
+                raise _Unpublished(str(exc)) from exc
+            run["finished_utc"] = utc_now()
+            t_out = time.perf_counter()
+            write_outputs(suite, stage, progress=_stage, run=run, formats=formats,
+                          workers=workers)
+    except _Unpublished as exc:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
         _stage(f"identification failed: {exc}")
         return 1
-    run["finished_utc"] = utc_now()
-    with staging(out, run_id) as stage:  # published only when everything is written
-        write_outputs(suite, stage, progress=_stage, run=run, formats=formats, workers=workers)
     _stage(f"[outputs] published in {out} (run {run_id})")
     wall = time.perf_counter() - t0
+    _stage(_stage_line(suite, time.perf_counter() - t_out, wall))
     print(f"total wall time {wall:.1f} s")
     # a start that stops at its iteration cap (the quick bound's, by design) is a normal stop
     ok = all(b.success for b in suite.bounds.values())
