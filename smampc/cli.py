@@ -435,6 +435,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         (``SMAMPC_DEBUG=1`` in the environment re-raises it, for a developer), 130 when
         interrupted (Ctrl-C).
     """
+    if "numpy" not in sys.modules:  # a fresh process: the smampc command itself
+        # one BLAS thread: the toolbox's matrices are small (a BLAS thread pool only spins,
+        # and starves the worker processes of reproduce and robustness of their cores)
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     args = build_parser().parse_args(argv)
     try:
         result: int = args.func(args)

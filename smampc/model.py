@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
 
 from smampc._lib.validation import check_array, check_int, check_range
 from smampc.exceptions import InputError, SettingsError
@@ -168,6 +167,8 @@ class Carima:
         y : ndarray, shape (n,)
             Output y(0) … y(n−1).
         """
+        from scipy import signal  # here: scipy.signal (and scipy.stats) take ≈0.5 s to import
+
         u_arr = check_array("u", u)
         num, den = self._num_den()
         y = signal.lfilter(num, den, u_arr - u0) + (self.dc_gain * u0 if y0 is None else y0)

@@ -603,6 +603,16 @@ def _draw_inherited(stem: str) -> list[Path]:
                        formats=INHERITED["formats"])
 
 
+def warm_up() -> None:
+    """Import what drawing a figure needs and load its font (for processes that will draw:
+    the first figure then does not pay for it)."""
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
+    from matplotlib import font_manager
+
+    font_manager.get_font(font_manager.findfont(font_manager.FontProperties()))
+
+
 def _check_formats(formats: Sequence[str]) -> tuple[str, ...]:
     fmts = tuple(formats)
     bad = [f for f in fmts if f not in FIGURE_FORMATS]
@@ -654,19 +664,19 @@ def draw_figure(suite: Suite, stem: str, out: Path, *, formats: Sequence[str] = 
 def _save(fig: Any, path: Path, fmt: str) -> None:
     """``fig.savefig(path, dpi=110)`` without creation dates; the same bytes every time.
 
-    A bare Figure's PNG is laid out and rendered in one draw (savefig draws twice: once
-    without rendering, for the layout, then with the layout frozen); the bytes are the same.
+    A PNG (of a bare Figure or one on pyplot's Agg canvas) is laid out and rendered in one
+    draw (savefig draws twice: once without rendering, for the layout, then with the layout
+    frozen); the bytes are the same. The figure is left at 110 dpi (it is closed next).
     """
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    if fmt != "png" or type(fig.canvas) is not FigureCanvasBase:
-        fig.savefig(path, dpi=_DPI, metadata=_file_metadata(fmt))
-        return
     import matplotlib.image
+    from matplotlib.backend_bases import FigureCanvasBase
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+    if fmt != "png" or type(fig.canvas) not in (FigureCanvasBase, FigureCanvasAgg):
+        fig.savefig(path, dpi=_DPI, metadata=_file_metadata(fmt))
+        return
     fig.dpi = _DPI
-    canvas = FigureCanvasAgg(fig)
+    canvas = fig.canvas if type(fig.canvas) is FigureCanvasAgg else FigureCanvasAgg(fig)
     canvas.draw()
     matplotlib.image.imsave(path, canvas.buffer_rgba(), format="png", origin="upper",
                             dpi=_DPI, metadata=_file_metadata(fmt))

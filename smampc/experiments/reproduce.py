@@ -212,9 +212,10 @@ def run_suite(
     with JobPool(workers, {"say": say}, eager=True) as pool:
         jobs.pool = pool
         if outputs is not None and pool.forked:
-            # imported (fonts loaded) once here, so every forked worker inherits them
-            import matplotlib.backends.backend_agg
-            import matplotlib.figure  # noqa: F401
+            # the workers fork now and import matplotlib (one job each, most likely) while
+            # this process settles the wire
+            for i in range(workers):
+                pool.submit(("warm_up", i), _warm_up_job, math.inf)
         say("[identification] settling currents, excitation, fit, PID design ...")
         # the jobs that need only the hold current (the physics MPC's fit; bounds from
         # heuristic starts) start in the workers while this process identifies the model
@@ -504,6 +505,8 @@ class _SuiteJobs:
             self.say(f"[fairness] PI anchor 80 s {out[0]['anchor']['80']['rmse_mm']:.4f} mm, "
                      f"20 s {out[0]['anchor']['20']['rmse_mm']:.4f} mm ({out[1]:.1f} s)")
             return []
+        if kind == "warm_up":
+            return []
         if kind == "figure":
             suite.written[f"figure:{job[1]}"] = out
             return []
@@ -612,6 +615,11 @@ def _fairness_job(job: tuple[Any, ...]) -> tuple[dict[str, Any], float]:
     t0 = time.perf_counter()
     out = fairness_check(Suite(rig=job[3], seed=job[2]), quick=job[1])
     return out, time.perf_counter() - t0
+
+
+def _warm_up_job(job: tuple[str, int]) -> None:
+    """``("warm_up", i)``: :func:`~smampc.experiments.plotting.warm_up`."""
+    plotting.warm_up()
 
 
 def _figure_job(job: tuple[Any, ...]) -> list[Path]:
