@@ -89,18 +89,21 @@ def _touch(job: tuple[str, str]) -> str:
     return job[1]
 
 
+def _name(job: tuple[str]) -> str:
+    return job[0]
+
+
 def test_job_pool_starts_the_most_costly_ready_job_first():
     order: list[str] = []
 
     def done(job, result):
         order.append(result)
         # "b" makes two follow-ups ready; the costlier one overtakes "a", queued before
-        return [((job[0], "d"), _touch, 0.5), ((job[0], "e"), _touch, 9.0)] \
-            if result == "b" else []
+        return [(("d",), _name, 0.5), (("e",), _name, 9.0)] if result == "b" else []
 
     with JobPool(1, {}) as pool:  # one worker: this process, strictly by cost
         for name, cost in (("a", 1.0), ("b", 3.0), ("c", 2.0)):
-            pool.submit((str(Path("unused")), name), lambda job: job[1], cost)
+            pool.submit((name,), _name, cost)
         pool.drain(done)
     assert order == ["b", "e", "c", "a", "d"]
 
