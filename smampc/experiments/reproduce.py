@@ -9,7 +9,6 @@ figures (:mod:`smampc.experiments.plotting`).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -22,18 +21,35 @@ from typing import TYPE_CHECKING, Any
 
 from smampc import __version__
 from smampc._lib.outputs import new_run_id, staging, utc_now
-from smampc._lib.pool import INHERITED, JobPool, map_jobs
+from smampc._lib.pool import JobPool
 from smampc._lib.provenance import run_metadata, to_json_safe
 from smampc._lib.validation import check_int
 from smampc.exceptions import IdentificationError, SettingsError
 from smampc.experiments import plotting
-from smampc.experiments.bound import BoundSettings, MultiStartBound, multistart_bound, warm_starts
+from smampc.experiments._suite_bounds import (
+    _HEURISTIC_STARTS,
+    FAST_BOUND,
+    FAST_STARTS,
+    QUICK_BOUND,
+    QUICK_STARTS,
+    STEP_FROM_0,
+    _bound_cost,
+    _bound_job,
+    _bound_problems,
+    _bound_problems_at,
+    bound_problems,
+    suite_bounds,
+)
+from smampc.experiments.bound import BoundSettings, MultiStartBound
 from smampc.experiments.controllers import (
     CONTROLLERS,
     QUICK_PMPC,
-    StartFromHold,
     lot_fit_at_hold,
     remember_pmpc_fit,
+)
+from smampc.experiments.fairness import (
+    fairness_check,
+    pi_anchor_rmse,
 )
 from smampc.experiments.identify import (
     QUICK_IDENTIFICATION,
@@ -43,10 +59,8 @@ from smampc.experiments.identify import (
 )
 from smampc.experiments.run import run_experiment
 from smampc.experiments.specs import EXPERIMENTS
-from smampc.metrics import compute_metrics
-from smampc.pid import Pid
-from smampc.plant import SmaActuator, SmaParameters
-from smampc.sim import Reference, SimResult, Sine, Step, simulate_closed_loop
+from smampc.plant import SmaParameters
+from smampc.sim import SimResult
 
 if TYPE_CHECKING:
     from smampc.adaptive import AdaptiveGpcSettings
@@ -241,168 +255,6 @@ def run_suite(
     suite.stage_times["pool"] = time.perf_counter() - t1
     suite.fairness = jobs.fairness[0]
     return suite
-#: bound is re-simulated on the true plant anyway); ``smampc bound`` runs the full
-#: multi-start study.
-FAST_BOUND: dict[str, BoundSettings] = {
-    "pulse": BoundSettings(block=5, max_iter=60, max_substep=0.1),
-    "step": BoundSettings(block=5, max_iter=60, max_substep=0.1),
-    "sine20": BoundSettings(block=5, max_iter=60, max_substep=0.1),
-    "sine80": BoundSettings(block=20, max_iter=40, max_substep=0.1),
-}
-#: Warm starts of the fast configuration: cut-to-0 A and full-heat pulses
-#: (:func:`~smampc.experiments.bound.warm_starts`) and ``"best"``, the best controller's
-#: applied current.
-FAST_STARTS: tuple[str, ...] = ("pulses", "best")
-#: The quick configuration of ``smampc reproduce --quick``: coarser current blocks, at most 20
-#: IPOPT iterations, from :data:`QUICK_STARTS` only (an achievable tracking, a weaker estimate
-#: of the best one; IPOPT usually stops at its iteration cap).
-QUICK_BOUND: dict[str, BoundSettings] = {
-    "pulse": BoundSettings(block=10, max_iter=20, max_substep=0.1),
-    "step": BoundSettings(block=10, max_iter=20, max_substep=0.1),
-    "sine20": BoundSettings(block=10, max_iter=20, max_substep=0.1),
-    "sine80": BoundSettings(block=40, max_iter=20, max_substep=0.1),
-}
-#: Warm start of the quick configuration: the full-heat / cut-to-0 A pulses (no controller's
-#: current, so every controller's ratio has a bound that is not its own).
-QUICK_STARTS: tuple[str, ...] = ("pulses",)
-#: Key of the step's second bound, whose window opens at t = 0 (before the step).
-STEP_FROM_0 = "step_from_0s"
-
-
-def bound_problems(names: tuple[str, ...], *, quick: bool
-                   ) -> dict[str, tuple[str, Reference, float, tuple[float, float]]]:
-    """``key → (experiment, reference, duration, window)`` of every bound the suite reports.
-
-    Every experiment with its own metric window, and the step a second time with a window
-    from t = 0: with preview, an open-loop current can heat before the step so that the
-    rise is over when the suite's window opens at the step time — its bound there is the
-    sensor-noise floor and says nothing about the rise; from t = 0 the early heating is
-    paid for and the bound measures how fast the wire can follow the step.
-
-    Parameters
-    ----------
-    names : tuple of str
-        Experiments (keys of :data:`~smampc.experiments.EXPERIMENTS`).
-    quick : bool
-        The shortened runs' durations.
-
-    Returns
-    -------
-    dict
-        ``key → (experiment, reference, duration s, metric window (t0, t1) s)``; the keys
-        are the experiments and :data:`STEP_FROM_0`.
-    """
-    out: dict[str, tuple[str, Reference, float, tuple[float, float]]] = {}
-    for name in names:
-        spec = EXPERIMENTS[name]
-        out[name] = (name, spec.reference, spec.run_duration(quick), spec.window)
-        if isinstance(spec.reference, Step):
-            out[STEP_FROM_0] = (name, spec.reference, spec.run_duration(quick),
-                                (0.0, spec.window[1]))
-    return out
-
-
-def suite_bounds(suite: Suite, names: tuple[str, ...], *,
-                 settings: BoundSettings | None = None,
-                 configuration: dict[str, BoundSettings] | None = None,
-                 starts: tuple[str, ...] = FAST_STARTS,
-                 progress: Progress | None = None,
-                 workers: int = 1) -> dict[str, MultiStartBound]:
-    """The best open-loop current found for each experiment of ``suite``.
-
-    Parameters
-    ----------
-    suite : Suite
-        With the controllers' runs (their applied currents are warm starts).
-    names : tuple of str
-        Experiments.
-    settings : BoundSettings, optional
-        For every experiment (default: ``configuration`` per experiment).
-    configuration : dict, optional
-        Settings per experiment (default :data:`FAST_BOUND`).
-    starts : tuple of str
-        Warm starts: names of :func:`smampc.experiments.bound.warm_starts` (``"hold"``, ``"cut"``,
-        ``"pulses"``), controller names, ``"controllers"`` (every controller) or ``"best"``
-        (the controller with the lowest RMSE on that experiment).
-    progress : callable, optional
-        ``progress(message)`` before and after each bound and per start.
-    workers : int
-        Processes: one bound per job (see :func:`run_suite`; the results do not depend on it).
-
-    Returns
-    -------
-    dict of str to MultiStartBound
-        By the keys of :func:`bound_problems`.
-
-    Raises
-    ------
-    SettingsError
-        A name in ``starts`` that is none of the above.
-    """
-    say = _quiet if progress is None else progress
-    problems = _bound_problems(suite, names, settings=settings, configuration=configuration,
-                               starts=starts, progress=say)
-
-    def found(key: str, ms: MultiStartBound) -> None:
-        lo, hi = ms.spread_mm
-        say(f"[bound] {key}: best {ms.rmse_mm:.4f} mm (spread {lo:.4f} … {hi:.4f}, noise "
-            f"floor {ms.noise_floor_mm:.4f}; {ms.wall_time_s:.1f} s)")
-
-    keys = [("bound", key, problem) for key, problem in problems.items()]
-    found_all = map_jobs(_bound_job, keys, workers, lambda job, ms: found(job[1], ms),
-                          {"say": say})
-    return {job[1]: ms for job, ms in zip(keys, found_all, strict=True)}
-
-
-def _bound_problems(suite: Suite, names: tuple[str, ...], *,
-                    settings: BoundSettings | None,
-                    configuration: dict[str, BoundSettings] | None,
-                    starts: tuple[str, ...],
-                    progress: Progress) -> dict[str, tuple[Any, ...]]:
-    """``key → (reference, params, duration, window, starts, seed, settings)`` of the bounds
-    of ``names`` (:func:`suite_bounds`' parameters), each announced through ``progress``."""
-    rig = suite.rig
-    return _bound_problems_at(rig.initial_params, rig.hold_current, suite.seed, suite.quick,
-                              names, suite.metrics, suite.results, settings=settings,
-                              configuration=configuration, starts=starts, progress=progress)
-
-
-def _bound_problems_at(initial: SmaParameters, hold: float, seed: int, quick: bool,
-                       names: tuple[str, ...],
-                       metrics: dict[str, dict[str, dict[str, float]]] | None,
-                       results: dict[str, dict[str, SimResult]] | None, *,
-                       settings: BoundSettings | None,
-                       configuration: dict[str, BoundSettings] | None,
-                       starts: tuple[str, ...],
-                       progress: Progress) -> dict[str, tuple[Any, ...]]:
-    """:func:`_bound_problems` from the wire at the hold state (``initial``, ``hold`` A) and
-    the runs' ``metrics`` and ``results`` (None: before the runs; then only the heuristic
-    starts are known)."""
-    problems: dict[str, tuple[Any, ...]] = {}
-    for key, (name, ref, duration, window) in bound_problems(names, quick=quick).items():
-        table = FAST_BOUND if configuration is None else configuration
-        bs = table.get(name, BoundSettings()) if settings is None else settings
-        heur = warm_starts(ref, initial, duration=duration, hold_current=hold)
-        per = {} if metrics is None else metrics[name]
-        runs = {} if results is None else results[name]
-        chosen: dict[str, Any] = {}
-        for st in starts:
-            if st in heur:
-                chosen[st] = heur[st]
-            elif st == "best" and per:
-                best = min(per, key=lambda c: per[c]["rmse_mm"])
-                chosen[best] = runs[best].current
-            elif st == "controllers" and per:
-                chosen.update({c: runs[c].current for c in per})
-            elif st in per:
-                chosen[st] = runs[st].current
-            else:
-                raise SettingsError(f"starts contains {st!r}: not one of {tuple(heur)}, "
-                                 f"{tuple(per)}, 'controllers', 'best'")
-        progress(f"[bound] {key}: {len(chosen)} starts ({', '.join(chosen)}), block "
-                 f"{bs.block}, max_iter {bs.max_iter}")
-        problems[key] = (ref, initial, duration, window, chosen, seed, bs)
-    return problems
 
 
 class _SuiteJobs:
@@ -603,13 +455,6 @@ def _pmpc_fit_job(job: tuple[Any, ...]) -> Any:
     return lot_fit_at_hold(initial, hold, seed=seed, i_max=i_max, dt=dt)
 
 
-def _bound_job(job: tuple[str, str, tuple[Any, ...]]) -> MultiStartBound:
-    """The multi-start bound of ``("bound", key, problem)`` (:func:`_bound_problems`)."""
-    ref, params, duration, window, chosen, seed, bs = job[2]
-    return multistart_bound(ref, params, duration=duration, window=window, starts=chosen,
-                            seed=seed, settings=bs, progress=INHERITED.get("say"))
-
-
 def _fairness_job(job: tuple[Any, ...]) -> tuple[dict[str, Any], float]:
     """``("fairness", quick, seed, rig)`` → (:func:`fairness_check`, its wall time s)."""
     t0 = time.perf_counter()
@@ -628,12 +473,6 @@ def _figure_job(job: tuple[Any, ...]) -> list[Path]:
     return plotting.draw_figure(part, stem, out, formats=formats)
 
 
-def _bound_cost(problem: tuple[Any, ...]) -> float:
-    """A bound's estimated cost (s of one loaded core): ∝ duration × IPOPT iterations."""
-    duration, bs = problem[2], problem[6]
-    return 0.04 * float(duration) * bs.max_iter / 20.0 * len(problem[4])
-
-
 #: Estimated cost (s of one loaded core) per simulated second of a closed-loop run, per
 #: controller (measured on the quick runs), only to start the longest jobs first.
 _RUN_COST: dict[str, float] = {"pmpc": 0.2, "cgpc": 0.04, "gpc": 0.006, "pid": 0.006}
@@ -641,101 +480,6 @@ _RUN_COST: dict[str, float] = {"pmpc": 0.2, "cgpc": 0.04, "gpc": 0.006, "pid": 0
 _RUN_COST_QUICK_PMPC = 0.04
 #: A figure's estimated cost (s of one loaded core).
 _FIGURE_COST = 0.8
-#: The warm starts that need no controller's run (:func:`warm_starts`).
-_HEURISTIC_STARTS = ("hold", "cut", "pulses")
-
-
-#: The PI anchor of the simulated rig's specification: Ts = 50 ms, ±2 mm sine about 2.5 mm.
-ANCHOR_DT = 0.05
-ANCHOR_AMPLITUDE = 2.0
-#: sma-plant.md's anchor RMSE (mm) per period (s).
-ANCHOR_RMSE = {80.0: 0.025, 20.0: 0.36}
-
-
-def pi_anchor_rmse(rig: IdentifiedRig, kp: float, ki: float, period: float, *,
-                   dt: float = ANCHOR_DT, amplitude: float = ANCHOR_AMPLITUDE,
-                   seed: int = 0) -> float:
-    """RMSE (mm) of a PI on sma-plant.md's anchor experiment, from the common initial state.
-
-    The sine ``2.5 ± amplitude`` mm of the given period (s), two periods (metrics after the
-    first), on the rig sampled at ``dt`` (s; the anchor's 50 ms), PI gains ``kp`` (A/mm) and
-    ``ki`` (A/(mm s)) — continuous-time parallel gains, so they carry over between sample
-    times — with the rig's limits and back-calculation anti-windup, started at the hold
-    current.
-
-    Parameters
-    ----------
-    rig : IdentifiedRig
-        The wire (its common initial state) and hold current.
-    kp, ki : float
-        PI gains, A/mm and A/(mm s).
-    period : float
-        Sine period, s.
-    dt : float
-        Sample time, s.
-    amplitude : float
-        Sine amplitude, mm.
-    seed : int
-        Sensor-noise seed.
-
-    Returns
-    -------
-    float
-        RMSE of the measured position over the second period, mm.
-    """
-    p = dataclasses.replace(rig.initial_params, dt=dt)
-    pid = Pid(kp, ki, 0.0, dt=dt, u_min=0.0, u_max=p.i_max)
-    ctrl = StartFromHold(pid, rig.hold_current, name="pid")
-    ref = Sine(period=period, amplitude=amplitude, offset=rig.settings.hold_position)
-    res = simulate_closed_loop(ctrl, SmaActuator(p, seed=seed), ref, duration=2.0 * period)
-    return float(compute_metrics(res, window=ref.window())["rmse_mm"])
-
-
-def fairness_check(suite: Suite, *, quick: bool = False) -> dict[str, Any]:
-    """Measure what makes the PID baseline fair (the report's "Fairness" section).
-
-    * ``anchor``: the suite's PID gains on sma-plant.md's PI anchor (50 ms, ±2 mm sines of
-      80 s and 20 s) against its quoted RMSE;
-    * ``staircase`` (full runs only): the earlier staircase identification's model DC gain,
-      its Ms-designed PI and that PI's RMSE on ``step`` and ``sine80`` — the crippled
-      baseline this identification replaced.
-
-    Parameters
-    ----------
-    suite : Suite
-        The suite (its rig, PID design and seed).
-    quick : bool
-        Skip the staircase comparison (an identification and two runs).
-
-    Returns
-    -------
-    dict
-        ``anchor[period] = {rmse_mm, quoted_mm}`` and, on full runs, ``staircase``
-        (DC gain mm/A, Kp, Ki, Ms, margins, RMSE per experiment mm).
-    """
-    rig = suite.rig
-    d = rig.pid_design
-    out: dict[str, Any] = {"anchor": {}}
-    for period, quoted in ANCHOR_RMSE.items():
-        out["anchor"][f"{period:g}"] = {
-            "rmse_mm": pi_anchor_rmse(rig, d.kp, d.ki, period, seed=suite.seed),
-            "quoted_mm": quoted,
-        }
-    if not quick:
-        st = dataclasses.replace(rig.settings, excitation="staircase", low_position=0.7,
-                                 high_position=4.3, clock=30)
-        rig_st = identify_rig(rig.params, seed=suite.seed, settings=st,
-                              gpc_settings=rig.gpc_settings)
-        ds = rig_st.pid_design
-        with_st = dataclasses.replace(rig, pid_design=ds)
-        runs = {e: run_experiment(e, "pid", rig.params, seed=suite.seed, rig=with_st)[1]
-                ["rmse_mm"] for e in ("step", "sine80")}
-        out["staircase"] = {"dc_gain": float(rig_st.model.dc_gain), "kp": ds.kp, "ki": ds.ki,
-                            "ms": ds.ms, "gain_margin": ds.gain_margin,
-                            "phase_margin_deg": ds.phase_margin_deg, "rmse_mm": runs}
-    return out
-
-
 def suite_metadata(suite: Suite) -> dict[str, Any]:
     """:func:`smampc._lib.provenance.run_metadata` of the suite: seed, quick, tuning, run id.
 
