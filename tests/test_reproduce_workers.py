@@ -12,7 +12,9 @@ from smampc._lib.pool import JobPool, map_jobs, run_dynamic
 from smampc.experiments import QUICK_IDENTIFICATION, identify_rig
 from smampc.experiments.reproduce import (
     OutputTarget,
+    Suite,
     _run_job,
+    _stage_line,
     reproduce_main,
     run_suite,
     write_outputs,
@@ -151,3 +153,14 @@ def test_outputs_written_during_the_suite_are_the_files_written_after_it(tmp_pat
     assert len(files) == 13  # 4 runs and 2 bounds (csv, json), one figure
     for rel in files:
         assert (early / rel).read_bytes() == (late / rel).read_bytes(), rel
+
+
+def test_the_stage_line_names_every_stage_and_the_cpu_time():
+    times = {"identification": 3.25, "runs": 6.5, "bounds": 4.0, "pool": 8.75}
+    line = _stage_line(Suite(rig=None, stage_times=times), 0.5, 12.5)  # type: ignore[arg-type]
+    assert line.startswith("[stages] ")
+    for part in ("identification 3.2 s", "runs 6.5 s", "bounds 4.0 s",
+                 "runs, bounds and figures 8.8 s", "outputs 0.5 s", "total 12.5 s wall"):
+        assert part in line, part
+    cpu = float(line.split("CPU ")[1].split(" s")[0])
+    assert 0.0 < cpu  # this process has run

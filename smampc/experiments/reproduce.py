@@ -563,7 +563,9 @@ def write_outputs(suite: Suite, out: Path, *, progress: Progress | None = None,
     updated with ``run`` (``smampc reproduce`` passes its id, seed, version and times; its
     ``id`` is the run id), becomes the ``"run"`` entry of ``metrics.json``, the "Run" section
     and the last line of ``report.md``, and ``run_id`` in the metadata of every per-run
-    JSON. ``metrics.json`` is written last.
+    JSON. ``metrics.json`` is written last. What :func:`run_suite` already wrote into
+    ``out`` for the same run id (its ``outputs``: per-run files and figures) is not written
+    again.
 
     Parameters
     ----------
@@ -681,8 +683,10 @@ def reproduce_main(out: Path, *, quick: bool = False, seed: int = 0,
         (:meth:`~smampc.design.Design.experiment_inputs`); the other controllers are designed
         from the identification as usual.
     workers : int
-        Processes for the runs and the bounds (:func:`run_suite`; the numbers do not depend
-        on it).
+        Processes for the runs, the bounds and the figures (:func:`run_suite`: each job
+        starts as soon as its inputs are known, the figures and per-run files are written
+        as they are ready; the numbers and the files do not depend on it). The progress
+        ends with a ``[stages]`` line: each stage's wall time and the CPU time of the run.
 
     Returns
     -------
