@@ -138,10 +138,12 @@ def _c_double(v: float) -> str:
 def _trace_header(y: np.ndarray, w: np.ndarray,
                   history: tuple[float, float] | None = None) -> str:
     n, nw = w.shape
-    start = "" if history is None else (
-        "/* the command history before the trace (smampc_set_history) */\n"
-        f"#define SMAMPC_TRACE_HISTORY_CURRENT {_c_double(float(history[0]))}\n"
-        f"#define SMAMPC_TRACE_HISTORY_DURATION {_c_double(float(history[1]))}\n")
+    # the trace's start after smampc_init: 1 if it is done (or nothing is declared)
+    start = "#define SMAMPC_TRACE_START(s) 1\n" if history is None else (
+        "/* the command history before the trace (smampc_set_history; nothing to start\n"
+        " * in a build without a thermal estimate) */\n"
+        "#define SMAMPC_TRACE_START(s) (!SMAMPC_THERMAL || smampc_set_history((s), "
+        f"{_c_double(float(history[0]))}, {_c_double(float(history[1]))}) == SMAMPC_OK)\n")
     rows = []
     for k in range(n):
         vals = ", ".join(_c_double(v) for v in w[k]) if nw else "0.0"

@@ -746,27 +746,33 @@ static double exp_neg(double x) {
   return acc;
 }
 
+/* The estimate starts at temp (deg C), excess K of it the worst case's assumption
+ * (smampc.safety.start_excess), as AdaptiveGpc's _set_temperature: the trip latch as the
+ * estimate says, the plausibility timers from the estimate without the excess. */
+static void start_estimate(smampc_real *x, double temp, double excess) {
+  x[SMAMPC_X_T_EST_OFFSET] = (smampc_real)temp;
+#ifdef SMAMPC_X_TRIPPED_OFFSET
+  x[SMAMPC_X_TRIPPED_OFFSET] = (smampc_real)(temp >= SMAMPC_THERMAL_T_TRIP ? 1 : 0);
+#endif
+#ifdef SMAMPC_X_T_EXCESS_OFFSET
+  x[SMAMPC_X_T_EXCESS_OFFSET] = (smampc_real)excess;
+#endif
+#ifdef SMAMPC_X_FROZEN_T0_OFFSET
+  x[SMAMPC_X_FROZEN_T0_OFFSET] = (smampc_real)(temp - excess);
+#endif
+#ifdef SMAMPC_X_HOT_TIME_OFFSET
+  x[SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
+#endif
+  (void)excess;
+}
+
 int smampc_set_temperature(smampc_state *s, double t, double age_s) {
-  smampc_real *x;
   double temp;
   if (s == NULL) return SMAMPC_E_NULL;
   if (!(t > -273.15 && t < 1000.0) || !(age_s >= 0.0)) return SMAMPC_E_CONFIG;
   /* smampc.safety.protection.start_temperature: cooled at zero current over the age */
   temp = SMAMPC_THERMAL_T_AMB + (t - SMAMPC_THERMAL_T_AMB) * exp_neg(age_s * SMAMPC_THERMAL_INV_TAU);
-  x = s->x[s->cur];
-  x[SMAMPC_X_T_EST_OFFSET] = (smampc_real)temp;
-#ifdef SMAMPC_X_TRIPPED_OFFSET
-  x[SMAMPC_X_TRIPPED_OFFSET] = (smampc_real)(temp >= SMAMPC_THERMAL_T_TRIP ? 1 : 0);
-#endif
-#ifdef SMAMPC_X_FROZEN_T0_OFFSET
-  x[SMAMPC_X_FROZEN_T0_OFFSET] = (smampc_real)temp;
-#endif
-#ifdef SMAMPC_X_HOT_TIME_OFFSET
-  x[SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
-#endif
-#ifdef SMAMPC_X_T_EXCESS_OFFSET /* a measured or persisted temperature: no assumed excess */
-  x[SMAMPC_X_T_EXCESS_OFFSET] = (smampc_real)0;
-#endif
+  start_estimate(s->x[s->cur], temp, 0.0); /* measured or persisted: no assumed excess */
   return SMAMPC_OK;
 }
 
@@ -785,19 +791,8 @@ int smampc_set_history(smampc_state *s, double current, double duration_s) {
   excess = excess > 0.0 ? excess : 0.0;
   excess = isinf(duration_s) ? 0.0 : excess * decay;
   x = s->x[s->cur];
-  x[SMAMPC_X_T_EST_OFFSET] = (smampc_real)temp;
-#ifdef SMAMPC_X_TRIPPED_OFFSET
-  x[SMAMPC_X_TRIPPED_OFFSET] = (smampc_real)(temp >= SMAMPC_THERMAL_T_TRIP ? 1 : 0);
-#endif
-#ifdef SMAMPC_X_T_EXCESS_OFFSET
-  x[SMAMPC_X_T_EXCESS_OFFSET] = (smampc_real)excess;
-#endif
-#ifdef SMAMPC_X_FROZEN_T0_OFFSET
-  x[SMAMPC_X_FROZEN_T0_OFFSET] = (smampc_real)(temp - excess);
-#endif
-#ifdef SMAMPC_X_HOT_TIME_OFFSET
-  x[SMAMPC_X_HOT_TIME_OFFSET] = (smampc_real)0;
-#endif
+  start_estimate(x, temp, excess);
+  (void)x;
 #if defined(SMAMPC_X_U_PREV_OFFSET) && defined(SMAMPC_P_U_MIN_OFFSET) && \
     defined(SMAMPC_P_U_MAX_OFFSET)
   { /* the last applied command is that current, inside the limits (AdaptiveGpc.reset) */

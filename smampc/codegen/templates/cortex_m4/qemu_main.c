@@ -22,13 +22,10 @@ int main(void) {
     printf("# init failed\n");
     return 1;
   }
-#if defined(SMAMPC_TRACE_HISTORY_CURRENT) && SMAMPC_THERMAL /* the trace's start (Python reset) */
-  if (smampc_set_history(&s, SMAMPC_TRACE_HISTORY_CURRENT, SMAMPC_TRACE_HISTORY_DURATION) !=
-      SMAMPC_OK) {
+  if (!SMAMPC_TRACE_START(&s)) { /* the trace's start, as the Python run was reset */
     printf("# history refused\n");
     return 1;
   }
-#endif
   for (k = 0; k < SMAMPC_TRACE_N; ++k) {
     double u = smampc_step(&s, smampc_trace_y[k], smampc_trace_w[k]);
     const smampc_real *x = smampc_x(&s);
