@@ -158,9 +158,9 @@ class PhysicsMpcSettings:
     n_substeps : int
         RK4 steps per sample of the predictor and the EKF (1 … 20; 5 × 20 ms by default).
     qp_iterations : int or None
-        Cap of the active-set iterations of each QP (None: ``3 N + 10``); every iterate is
-        feasible, so a capped QP still returns a usable step (rounded up to a multiple of
-        :data:`smampc.pmpc._graphs.QP_PER_CALL`).
+        Cap of the active-set iterations of each QP, the start's included (None:
+        ``3 N + 10``); every iterate is feasible, so a capped QP still returns a usable
+        step (rounded up to 1 + a multiple of :data:`smampc.pmpc._graphs.QP_PER_CALL`).
     dampings : tuple of float
         Levenberg–Marquardt dampings tried in turn until a Gauss–Newton step lowers the cost
         (default ``(1e-9, 1e-3, 1e-1)``).
@@ -518,11 +518,11 @@ class PhysicsMpc:
             # make the linearisation poor far from the current plan
             improved = False
             for damping in s.dampings:
-                hd, lo, hi, d, act, scale = fn.qp_init(h, g, u, damping)
+                hd, lo, hi, d, act, scale, done = fn.qp_init(h, g, u, damping)
                 for _ in range(cap):
-                    d, act, done = fn.qp_iter(hd, g, lo, hi, d, act, scale)
                     if float(done) > 0.5:
                         break
+                    d, act, done = fn.qp_iter(hd, g, lo, hi, d, act, scale)
                 tr_dm, ck_dm, kk_dm = fn.trial(x0, m0, self.theta, u, d, ref, self.u_prev,
                                                1.0 if shifted else 0.0)
                 ck = _inf_if_not_finite(np.asarray(ck_dm, dtype=float).ravel())

@@ -21,9 +21,15 @@ the flat reversal memory, ``θ`` the lot parameters):
     ``(x0, m0, θ, u[N], u_prev, ref[N]) → (H[N×N], g[N])``: the Gauss–Newton normal equations
     ``H = JᵀJ``, ``g = Jᵀr`` of the stacked residual (tracking, √ρ·moves, √w_c·ceiling).
 ``qp_init``
-    ``(H, g, u, damping) → (H_d, lo, hi, d, active, scale)``: the damped Hessian
-    ``H + damping·(diag H + I)``, the box of the step ``u_min − u ≤ d ≤ u_max − u``, the
-    start (the projection of 0) and its active set (−1 lower, +1 upper, 0 free).
+    ``(H, g, u, damping) → (H_d, lo, hi, d, active, scale, done)``: the damped Hessian
+    ``H + damping·(diag H + I)``, the box of the step ``u_min − u ≤ d ≤ u_max − u``, and
+    the first active-set iteration from the projection of 0 (its active set: −1 lower, +1
+    upper, 0 free) — with a jump: if the equality-constrained minimiser leaves the box,
+    its projection, with every bound it clips fixed at once (the primal method would fix
+    them one per iteration, each an LDLᵀ of the whole N × N system). The iterations that
+    follow are the primal method's, so from the same final active set the QP's solution
+    is the same to the bit; measured on a sine20 run: 3.3 → 1.4 iterations per QP after
+    the first.
 ``qp_iter``
     ``(H_d, g, lo, hi, d, active, scale) → (d, active, done)``: :data:`QP_PER_CALL`
     iterations (frozen once done) of the
@@ -65,8 +71,10 @@ ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1)
 DAMPINGS: tuple[float, ...] = (1e-9, 1e-3, 1e-1)
 #: Relative tolerance of the QP's bound and multiplier tests.
 QP_TOL = 1e-12
-#: Active-set iterations per call of ``qp_iter`` (the loop around it stops when one is done).
-QP_PER_CALL = 4
+#: Active-set iterations per call of ``qp_iter`` (the loop around it stops when one is done;
+#: one: with the start's jump (``qp_init``) a QP needs ≈ 1.4 iterations after the first, so
+#: a batch of several would mostly compute frozen copies).
+QP_PER_CALL = 1
 
 
 @dataclass(frozen=True)
@@ -81,8 +89,9 @@ class PmpcGraphs:
     n_candidates : int
         K.
     qp_cap : int
-        Calls of ``qp_iter`` at most (``⌈(3 N + 10) / QP_PER_CALL⌉``, or the settings'
-        ``qp_iterations`` in place of ``3 N + 10``; each :data:`QP_PER_CALL` iterations).
+        Calls of ``qp_iter`` at most after ``qp_init`` (which makes the first iteration):
+        ``⌈(3 N + 10 − 1) / QP_PER_CALL⌉``, or the settings' ``qp_iterations`` in place of
+        ``3 N + 10``; each call :data:`QP_PER_CALL` iterations.
     """
 
     candidates: ca.Function
@@ -113,12 +122,19 @@ def _qp_symbols(n: int) -> tuple[Any, ...]:
             ca.MX.sym("d", n), ca.MX.sym("active", n), ca.MX.sym("scale"))
 
 
-def _qp_iteration(n: int) -> ca.Function:
-    """One active-set iteration (see :func:`smampc.pmpc.box_qp` for the method), vectorised:
-    every step is an elementwise operation, a product, a min/max over the entries or one
-    LDLᵀ solve, so the graph (and its C) is small and the result does not depend on how the
-    loops are written."""
-    h, g, lo, hi, d, act, scale = _qp_symbols(n)
+def _qp_update(h: Any, g: Any, lo: Any, hi: Any, d: Any, act: Any, scale: Any, *,
+               jump: bool) -> tuple[Any, Any, Any]:
+    """One active-set iteration on MX (see :func:`smampc.pmpc.box_qp` for the method),
+    vectorised: every step is an elementwise operation, a product, a min/max over the
+    entries or one LDLᵀ solve, so the graph (and its C) is small and the result does not
+    depend on how the loops are written.
+
+    ``jump``: when the target leaves the box, go to its projection and fix *every* free
+    variable it clipped (instead of stepping to the first bound in the way and fixing that
+    one): the start of the QP (:func:`pmpc_graphs`' ``qp_init``), which so fixes in one
+    iteration the bounds the primal method would add one per iteration.
+    Returns ``(d_next, active_next, done)``."""
+    n = g.shape[0]
     idx = ca.DM(np.arange(n, dtype=float))
     free = act == 0.0
     fixed = 1.0 - free
@@ -130,8 +146,9 @@ def _qp_iteration(n: int) -> ca.Function:
     target = ca.if_else(free, sol, d)
     p = target - d
     btol = QP_TOL * (1.0 + ca.fabs(d))
-    out = ca.logic_or(target < lo - btol, target > hi + btol)
-    blocked = ca.mmax(ca.if_else(free, out, 0.0)) > 0.0
+    below = ca.logic_and(free, target < lo - btol)
+    above = ca.logic_and(free, target > hi + btol)
+    blocked = ca.mmax(ca.logic_or(below, above)) > 0.0
     # stationary: the target (clipped); the multipliers at a lower bound must be ≥ 0, at an
     # upper ≤ 0, else the worst violation is freed
     d_stat = ca.fmin(ca.fmax(target, lo), hi)
@@ -141,19 +158,31 @@ def _qp_iteration(n: int) -> ca.Function:
     worst = _first_index(viol, v_max, idx)
     converged = v_max <= QP_TOL * scale
     a_stat = ca.if_else(ca.logic_or(converged, idx != worst), act, 0.0)
-    # blocked: step to the first bound in the way (ratio test over the free variables)
-    ratio = ca.if_else(p < 0.0, (lo - d) / p, ca.if_else(p > 0.0, (hi - d) / p, ca.inf))
-    ratio = ca.if_else(free, ratio, ca.inf)
-    r_min = ca.mmin(ratio)
-    j = _first_index(ratio, r_min, idx)
-    alpha = ca.fmin(ca.fmax(r_min, 0.0), 1.0)
-    at_j = idx == j
-    moved = ca.if_else(at_j, ca.if_else(p < 0.0, lo, hi), d + alpha * p)
-    d_step = ca.fmin(ca.fmax(moved, lo), hi)
-    a_step = ca.if_else(at_j, ca.if_else(p < 0.0, -1.0, 1.0), act)
+    if jump:
+        # blocked: the projection of the target, the clipped variables fixed at their bound
+        d_step = d_stat
+        a_step = ca.if_else(below, -1.0, ca.if_else(above, 1.0, act))
+    else:
+        # blocked: step to the first bound in the way (ratio test over the free variables)
+        ratio = ca.if_else(p < 0.0, (lo - d) / p, ca.if_else(p > 0.0, (hi - d) / p, ca.inf))
+        ratio = ca.if_else(free, ratio, ca.inf)
+        r_min = ca.mmin(ratio)
+        j = _first_index(ratio, r_min, idx)
+        alpha = ca.fmin(ca.fmax(r_min, 0.0), 1.0)
+        at_j = idx == j
+        moved = ca.if_else(at_j, ca.if_else(p < 0.0, lo, hi), d + alpha * p)
+        d_step = ca.fmin(ca.fmax(moved, lo), hi)
+        a_step = ca.if_else(at_j, ca.if_else(p < 0.0, -1.0, 1.0), act)
     d_new = ca.if_else(blocked, d_step, d_stat)
     a_new = ca.if_else(blocked, a_step, a_stat)
     done = ca.if_else(blocked, 0.0, ca.if_else(converged, 1.0, 0.0))
+    return d_new, a_new, done
+
+
+def _qp_iteration(n: int) -> ca.Function:
+    """One active-set iteration (:func:`_qp_update`) as a Function."""
+    h, g, lo, hi, d, act, scale = _qp_symbols(n)
+    d_new, a_new, done = _qp_update(h, g, lo, hi, d, act, scale, jump=False)
     return ca.Function("pmpc_qp_iter1", [h, g, lo, hi, d, act, scale], [d_new, a_new, done],
                        ["H", "g", "lo", "hi", "d", "active", "scale"],
                        ["d_next", "active_next", "done"])
@@ -163,6 +192,12 @@ def _qp_iterations(n: int, per_call: int) -> ca.Function:
     """``per_call`` iterations of :func:`_qp_iteration` in one call; once one reports done,
     the rest copy its result (so calling it until done is the one-iteration loop exactly)."""
     one = _qp_iteration(n)
+    if per_call == 1:
+        h, g, lo, hi, d, act, scale = _qp_symbols(n)
+        return ca.Function("pmpc_qp_iter", [h, g, lo, hi, d, act, scale],
+                           one(h, g, lo, hi, d, act, scale),
+                           ["H", "g", "lo", "hi", "d", "active", "scale"],
+                           ["d_next", "active_next", "done"])
     h, g, lo, hi, d, act, scale = _qp_symbols(n)
     done = ca.MX(0.0)
     dk, ak = d, act
@@ -175,6 +210,34 @@ def _qp_iterations(n: int, per_call: int) -> ca.Function:
     return ca.Function("pmpc_qp_iter", [h, g, lo, hi, d, act, scale], [dk, ak, done],
                        ["H", "g", "lo", "hi", "d", "active", "scale"],
                        ["d_next", "active_next", "done"])
+
+
+def _rollout(sym: WireModel, n: int) -> ca.Function:
+    """``(x0, m0, u[1×N], θ) → (pos[1×N], T[1×N])``: :attr:`WireModel.rollout` with its
+    stage's common subexpressions merged (CasADi's ``cse`` option, CasADi ≥ 3.6).
+
+    The stage is the model's own step and output (:attr:`WireModel.step`,
+    :attr:`WireModel.output`), inlined; ``cse`` evaluates each distinct operation on the
+    same operands once (the memory update's heat flows and the first RK4 stage's, for
+    one), so the values — and the command — are the model rollout's to the bit, at ≈ 80 %
+    of its operations.
+    """
+    nm = sym.memory_size
+    x = ca.SX.sym("x", 2)
+    m = ca.SX.sym("m", nm)
+    u = ca.SX.sym("u")
+    th = ca.SX.sym("theta", 3)
+    xn, mn = sym.step(x, m, u, th)
+    pn = sym.output(xn, th)[0]
+    stage = ca.Function("pmpc_stage", [x, m, u, th], [xn, mn, pn, xn[0]], {"cse": True})
+    acc = stage.mapaccum("pmpc_acc", n, [0, 1], [0, 1])
+    x0 = ca.MX.sym("x0", 2)
+    m0 = ca.MX.sym("m0", nm)
+    um = ca.MX.sym("u", 1, n)
+    thm = ca.MX.sym("theta", 3)
+    _, _, ps, ts = acc(x0, m0, um, ca.repmat(thm, 1, n))
+    return ca.Function("pmpc_rollout", [x0, m0, um, thm], [ps, ts],
+                       ["x0", "m0", "u", "theta"], ["pos", "T"])
 
 
 def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
@@ -201,8 +264,9 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     nm = sym.memory_size
     rho, wc = s.move_weight, s.ceiling_weight
     cap_iterations = 3 * n + 10 if s.qp_iterations is None else int(s.qp_iterations)
-    rollout_k = sym.rollout.map(k)
-    rollout_a = sym.rollout.map(na)
+    rollout = _rollout(sym, n)
+    rollout_k = rollout.map(k)
+    rollout_a = rollout.map(na)
 
     def costs(pos: Any, temp: Any, plans: Any, u_prev: Any, ref: Any, cols: int) -> Any:
         """Σ(pos − r)² + ρ Σ Δu² + w_c Σ max(0, T − T_ceil)² per column (MX)."""
@@ -281,10 +345,14 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     grad0 = ca.mtimes(hd, d0) + gq
     act0 = ca.if_else(ca.logic_and(d0 >= hi, grad0 < 0.0), 1.0,
                       ca.if_else(ca.logic_and(d0 <= lo, grad0 > 0.0), -1.0, 0.0))
+    scale0 = 1.0 + ca.fmax(ca.mmax(ca.fabs(gq)), 0.0)
+    # the first iteration, with the jump: from the start's active set straight to the
+    # projection of the equality-constrained minimiser, every bound it clips fixed
+    d1, act1, done1 = _qp_update(hd, gq, lo, hi, d0, act0, scale0, jump=True)
     qp_init = ca.Function("pmpc_qp_init", [hq, gq, u, damp],
-                          [hd, lo, hi, d0, act0, 1.0 + ca.fmax(ca.mmax(ca.fabs(gq)), 0.0)],
+                          [hd, lo, hi, d1, act1, scale0, done1],
                           ["H", "g", "u", "damping"],
-                          ["H_d", "lo", "hi", "d", "active", "scale"])
+                          ["H_d", "lo", "hi", "d", "active", "scale", "done"])
     qp_iter = _qp_iterations(n, QP_PER_CALL)
 
     # ------------------------------------------------------------ backtracking trial
@@ -327,7 +395,7 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     ths = ca.SX.sym("theta", 3)
     hold = ca.Function("pmpc_hold", [xs, ths], [sym.hold(xs, ths)], ["x", "theta"], ["u_hold"])
     return PmpcGraphs(candidates, gn_setup, qp_init, qp_iter, trial, condition, hold,
-                      n, k, -(-cap_iterations // QP_PER_CALL))
+                      n, k, -(-(cap_iterations - 1) // QP_PER_CALL))
 
 
 def core_source(functions: list[ca.Function], precision: str = "double", *,

@@ -161,9 +161,10 @@ static int gauss_newton(pmpc_state *s, pmpc_real *x0, pmpc_real *m0, int shifted
       pmpc_real damping = pmpc_dampings[k], scale, done;
       s->arg[0] = s->H; s->arg[1] = s->g; s->arg[2] = s->u; s->arg[3] = &damping;
       s->res[0] = s->Hd; s->res[1] = s->lo; s->res[2] = s->hi; s->res[3] = s->d;
-      s->res[4] = s->act; s->res[5] = &scale;
-      CALL(PMPC_FN_QP_INIT);
+      s->res[4] = s->act; s->res[5] = &scale; s->res[6] = &done;
+      CALL(PMPC_FN_QP_INIT); /* the first active-set iteration included */
       for (c = 0; c < PMPC_QP_CAP; ++c) {
+        if (done > (pmpc_real)0.5) break;
         /* in place: the generated function reads every input before it writes */
         copy(s->tmp, s->d, PMPC_N);
         copy(s->tmp + PMPC_N, s->act, PMPC_N);
@@ -171,7 +172,6 @@ static int gauss_newton(pmpc_state *s, pmpc_real *x0, pmpc_real *m0, int shifted
         s->arg[4] = s->tmp; s->arg[5] = s->tmp + PMPC_N; s->arg[6] = &scale;
         s->res[0] = s->d; s->res[1] = s->act; s->res[2] = &done;
         CALL(PMPC_FN_QP_ITER);
-        if (done > (pmpc_real)0.5) break;
       }
       s->arg[0] = x0; s->arg[1] = m0; s->arg[2] = pmpc_theta; s->arg[3] = s->u;
       s->arg[4] = s->d; s->arg[5] = s->ref; s->arg[6] = &s->u_prev; s->arg[7] = &sh;
