@@ -212,15 +212,15 @@ def _qp_iterations(n: int, per_call: int) -> ca.Function:
                        ["d_next", "active_next", "done"])
 
 
-def _rollout(sym: WireModel, n: int) -> ca.Function:
-    """``(x0, m0, u[1×N], θ) → (pos[1×N], T[1×N])``: :attr:`WireModel.rollout` with its
-    stage's common subexpressions merged (CasADi's ``cse`` option, CasADi ≥ 3.6).
+def _stage(sym: WireModel) -> ca.Function:
+    """``(x, m, u, θ) → (x_next, m_next, pos_next, T_next)``: one period of the model with
+    its common subexpressions merged (CasADi's ``cse`` option, CasADi ≥ 3.6).
 
     The stage is the model's own step and output (:attr:`WireModel.step`,
-    :attr:`WireModel.output`), inlined; ``cse`` evaluates each distinct operation on the
-    same operands once (the memory update's heat flows and the first RK4 stage's, for
-    one), so the values — and the command — are the model rollout's to the bit, at ≈ 80 %
-    of its operations.
+    :attr:`WireModel.output`), inlined: the stage of :attr:`WireModel.rollout`. ``cse``
+    evaluates each distinct operation on the same operands once (the memory update's heat
+    flows and the first RK4 stage's, for one), so the values are the model's to the bit,
+    at ≈ 80 % of its operations.
     """
     nm = sym.memory_size
     x = ca.SX.sym("x", 2)
@@ -229,15 +229,20 @@ def _rollout(sym: WireModel, n: int) -> ca.Function:
     th = ca.SX.sym("theta", 3)
     xn, mn = sym.step(x, m, u, th)
     pn = sym.output(xn, th)[0]
-    stage = ca.Function("pmpc_stage", [x, m, u, th], [xn, mn, pn, xn[0]], {"cse": True})
-    acc = stage.mapaccum("pmpc_acc", n, [0, 1], [0, 1])
+    return ca.Function("pmpc_stage", [x, m, u, th], [xn, mn, pn, xn[0]], {"cse": True})
+
+
+def _rollout(sym: WireModel, n: int) -> ca.Function:
+    """``(x0, m0, u[1×n], θ) → (x[2×n], m[·×n], pos[1×n], T[1×n])``: ``n`` periods of
+    :func:`_stage` (state, memory, position and temperature after each)."""
+    acc = _stage(sym).mapaccum(f"pmpc_acc{n}", n, [0, 1], [0, 1])
     x0 = ca.MX.sym("x0", 2)
-    m0 = ca.MX.sym("m0", nm)
+    m0 = ca.MX.sym("m0", sym.memory_size)
     um = ca.MX.sym("u", 1, n)
     thm = ca.MX.sym("theta", 3)
-    _, _, ps, ts = acc(x0, m0, um, ca.repmat(thm, 1, n))
-    return ca.Function("pmpc_rollout", [x0, m0, um, thm], [ps, ts],
-                       ["x0", "m0", "u", "theta"], ["pos", "T"])
+    xs, ms, ps, ts = acc(x0, m0, um, ca.repmat(thm, 1, n))
+    return ca.Function(f"pmpc_rollout{n}", [x0, m0, um, thm], [xs, ms, ps, ts],
+                       ["x0", "m0", "u", "theta"], ["x", "m", "pos", "T"])
 
 
 def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
@@ -264,9 +269,14 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     nm = sym.memory_size
     rho, wc = s.move_weight, s.ceiling_weight
     cap_iterations = 3 * n + 10 if s.qp_iterations is None else int(s.qp_iterations)
-    rollout = _rollout(sym, n)
-    rollout_k = rollout.map(k)
-    rollout_a = rollout.map(na)
+    rollouts: dict[int, ca.Function] = {}
+
+    def rollout(length: int) -> ca.Function:
+        if length not in rollouts:
+            rollouts[length] = _rollout(sym, length)
+        return rollouts[length]
+
+    rollout_a = rollout(n).map(na)
 
     def costs(pos: Any, temp: Any, plans: Any, u_prev: Any, ref: Any, cols: int) -> Any:
         """Σ(pos − r)² + ρ Σ Δu² + w_c Σ max(0, T − T_ceil)² per column (MX)."""
@@ -291,8 +301,29 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
         for m in lengths:
             cols.append(ca.vertcat(ca.repmat(ca.MX(level), m, 1), ca.repmat(uh, n - m, 1)))
     plans = ca.fmin(ca.fmax(ca.horzcat(*cols), s.u_min), s.u_max)
-    pos, temp = rollout_k(x0, m0, ca.reshape(plans, 1, n * k), th)
-    cost_k = costs(ca.reshape(pos, n, k), ca.reshape(temp, n, k), plans, u_prev, ref, k)
+    # one rollout per plan, except that the "level for m samples, then hold" plans of a
+    # level share their common first samples: one chain of max(m) samples at the level,
+    # and from its state after m samples the hold's N − m (the same stage on the same
+    # inputs: the same values as N samples per plan, at 83 % of the stages by default)
+    pos_cols: list[Any] = []
+    temp_cols: list[Any] = []
+    for col in range(3):
+        _, _, pc, tc = rollout(n)(x0, m0, plans[:, col].T, th)
+        pos_cols.append(pc.T)
+        temp_cols.append(tc.T)
+    for li in range(2):
+        first = 3 + li * len(lengths)
+        longest = max(range(len(lengths)), key=lambda i: lengths[i])
+        m_top = lengths[longest]
+        xc, mc, pc, tc = rollout(m_top)(x0, m0, plans[:m_top, first + longest].T, th)
+        for i, m in enumerate(lengths):
+            col = first + i
+            _, _, pt, tt = rollout(n - m)(xc[:, m - 1], mc[:, m - 1], plans[m:, col].T, th)
+            pos_cols.append(ca.vertcat(pc[:m].T, pt.T))
+            temp_cols.append(ca.vertcat(tc[:m].T, tt.T))
+    pos = ca.horzcat(*pos_cols)
+    temp = ca.horzcat(*temp_cols)
+    cost_k = costs(pos, temp, plans, u_prev, ref, k)
     candidates = ca.Function(
         "pmpc_candidates", [x0, m0, th, plan, u_prev, u_hold, ref],
         [plans, cost_k, cost_k[0] - s.candidate_margin],
@@ -360,7 +391,7 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     shifted = ca.MX.sym("shifted")
     alphas = ca.DM(ALPHAS).T
     trials = ca.fmin(ca.fmax(ca.repmat(u, 1, na) + ca.mtimes(dstep, alphas), s.u_min), s.u_max)
-    pos_a, temp_a = rollout_a(x0, m0, ca.reshape(trials, 1, n * na), th)
+    _, _, pos_a, temp_a = rollout_a(x0, m0, ca.reshape(trials, 1, n * na), th)
     cost_a = costs(ca.reshape(pos_a, n, na), ca.reshape(temp_a, n, na), trials, u_prev, ref, na)
     key_a = ca.if_else(shifted > 0.5, cost_a - s.candidate_margin, cost_a)
     trial = ca.Function("pmpc_trial", [x0, m0, th, u, dstep, ref, u_prev, shifted],
