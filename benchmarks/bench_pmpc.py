@@ -4,6 +4,7 @@ VM) and the generated C on the host.
 Usage::
 
     .venv/bin/python benchmarks/bench_pmpc.py [--steps 200] [--horizon 50] [--no-vm]
+        [--callgrind] [--cortex-m4 [--m4-steps 60]]
 
 Method: a closed loop of ``PhysicsMpc`` (the suite's default tuning unless ``--horizon``)
 on the simulated nominal wire, started at the hold of 2.5 mm, following the sine20 reference
@@ -15,6 +16,15 @@ equal to the Python ones to the bit first. The pure-VM row re-runs the same trac
 ``compiled=False`` (its first ``--vm-steps`` samples: it is slow). Figures: median and p99
 (and max), ms. The load average at start and end is printed: on a shared machine every
 figure is inflated by the load.
+
+``--callgrind`` also counts the instructions of every C ``pmpc_step`` under valgrind's
+callgrind (``--toggle-collect=pmpc_step --dump-after=pmpc_step``: one count per step, the
+same binary): a figure that does not depend on the machine's load (median, p99, max, mean,
+millions). ``--cortex-m4`` measures the embedded tuning (:data:`smampc.pmpc.EMBEDDED_TUNING`)
+instead of the timing rows' tuning as the test suite's Cortex-M4F build does, over
+``--m4-steps`` samples of its own closed-loop sine20 run: generated in float, built with
+``arm-none-eabi-gcc -O2``, run under QEMU (mps2-an386, ``-icount shift=0``); instructions per
+step (median, max), ``pmpc.o``'s flash and ``sizeof(pmpc_state)``.
 """
 
 from __future__ import annotations
@@ -22,6 +32,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
+import shutil
 import subprocess
 import tempfile
 import time
@@ -91,12 +103,56 @@ def _run(ctrl: PhysicsMpc, params: SmaParameters, i0: float, steps: int):
     return np.array(ys), np.array(ws), np.array(us), np.array(ts)
 
 
+def _callgrind(exe: Path, stdin: str, work: Path) -> np.ndarray:
+    """Instructions of every ``pmpc_step`` call of ``exe`` (callgrind, one dump per call)."""
+    dumps = work / "callgrind"
+    dumps.mkdir()
+    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={dumps / 'cg.out'}",
+                    "--toggle-collect=pmpc_step", "--dump-after=pmpc_step", str(exe)],
+                   input=stdin, capture_output=True, text=True, check=True)
+    counts = []
+    for f in sorted(dumps.iterdir()):
+        m = re.search(r"^(?:summary|totals): (\d+)", f.read_text(), re.M)
+        if m and int(m.group(1)) > 0:
+            counts.append(int(m.group(1)))
+    return np.array(counts, dtype=float)
+
+
+def _mstats(v: np.ndarray) -> str:
+    m = np.asarray(v) / 1e6
+    return (f"median {np.median(m):7.2f} M   p99 {np.percentile(m, 99):7.2f} M   "
+            f"max {m.max():7.2f} M   mean {m.mean():7.2f} M   (n = {m.size})")
+
+
+def _cortex_m4(p: SmaParameters, i0: float, steps: int) -> None:
+    from smampc.codegen.pmpc_c import build_pmpc_cortex_m4, run_pmpc_qemu
+    from smampc.pmpc import EMBEDDED_TUNING
+
+    s = PhysicsMpcSettings(**EMBEDDED_TUNING)
+    ctrl = PhysicsMpc(i0, settings=s)
+    ys, ws, us, _ = _run(ctrl, p, i0, steps)
+    with tempfile.TemporaryDirectory(prefix="bench_pmpc_m4_") as tmp:
+        root = Path(tmp)
+        generate_pmpc(root / "gen", s, theta=ctrl.theta, hold_current=i0, precision="float")
+        cb = build_pmpc_cortex_m4(root / "gen", root / "arm", ys, ws, opt="-O2")
+        run = run_pmpc_qemu(cb.elf, timeout=1800)
+    dev = float(np.max(np.abs(run.u - us)))
+    print(f"Cortex-M4F, embedded tuning, float, -O2, QEMU: {_mstats(run.instructions)} "
+          f"instructions per step; pmpc.o flash {cb.controller_size.flash} B, pmpc_state "
+          f"{run.state_bytes} B; max |u_float - u_python| = {dev:.3g} A")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--horizon", type=int, default=None)
     ap.add_argument("--vm-steps", type=int, default=40)
     ap.add_argument("--no-vm", action="store_true")
+    ap.add_argument("--callgrind", action="store_true",
+                    help="also count the C step's instructions under callgrind")
+    ap.add_argument("--cortex-m4", action="store_true",
+                    help="also measure the embedded tuning on the Cortex-M4F (QEMU)")
+    ap.add_argument("--m4-steps", type=int, default=60)
     args = ap.parse_args()
     print(f"load average at start: {os.getloadavg()}")
     kw = {}
@@ -131,6 +187,12 @@ def main() -> None:
         tc = np.array(out[1::2], dtype=float)
         same = bool(np.array_equal(uc, us))
         print(f"C (gcc -O2, double)   : {_stats(tc)}   bit-identical to Python: {same}")
+        if args.callgrind:
+            if shutil.which("valgrind") is None:
+                print("C instructions        : valgrind not found")
+            else:
+                counts = _callgrind(exe, "\n".join(lines) + "\n", root)
+                print(f"C instructions        : {_mstats(counts)} per step (callgrind)")
     if not args.no_vm:
         vm = PhysicsMpc(i0, settings=dataclasses.replace(s, compiled=False))
         n_vm = min(args.vm_steps, args.steps)
@@ -140,6 +202,8 @@ def main() -> None:
             vm.step(y, w)
             tv.append(time.process_time() - t0)
         print(f"Python, CasADi VM     : {_stats(np.array(tv))}")
+    if args.cortex_m4:
+        _cortex_m4(p, i0, args.m4_steps)
     print(f"load average at end: {os.getloadavg()}")
 
 

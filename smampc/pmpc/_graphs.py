@@ -311,7 +311,7 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
         _, _, pc, tc = rollout(n)(x0, m0, plans[:, col].T, th)
         pos_cols.append(pc.T)
         temp_cols.append(tc.T)
-    for li in range(2):
+    for li in range(2 if lengths else 0):
         first = 3 + li * len(lengths)
         longest = max(range(len(lengths)), key=lambda i: lengths[i])
         m_top = lengths[longest]
