@@ -46,6 +46,103 @@ def test_box_qp_iteration_cap_returns_a_feasible_point(rng):
         box_qp(np.eye(2), np.zeros(2), np.ones(2), np.zeros(2))
 
 
+def _graph_qp(graphs, h: np.ndarray, g: np.ndarray, u: np.ndarray,
+              damping: float) -> tuple[np.ndarray, int, bool]:
+    """The controller's QP loop (qp_init, then qp_iter until done): (d, LDLᵀ count, done)."""
+    hd, lo, hi, d, act, scale, done = graphs.qp_init(h, g, u, damping)
+    count = 1
+    for _ in range(graphs.qp_cap):
+        if float(done) > 0.5:
+            break
+        d, act, done = graphs.qp_iter(hd, g, lo, hi, d, act, scale)
+        count += 1
+    return np.asarray(d, dtype=float).ravel(), count, float(done) > 0.5
+
+
+def test_graph_qp_start_fixes_the_clipped_bounds_at_once(held, rng):
+    """The QP of the controller's graphs equals the reference active-set solver (the same
+    primal method from the projection of 0, one LDLᵀ per iteration) on the Gauss–Newton
+    steps of a closed loop; where the equality-constrained step clips k bounds that are the
+    solution's, it needs two factorisations (the start fixes all k at once, the next one
+    confirms) where the primal method needs k + 1."""
+    params, i0 = held
+
+    class Recording(PhysicsMpc):
+        problems: list[tuple[np.ndarray, ...]] = []
+
+        def _gauss_newton(self, x0, m0, u, cost, key, ref, shifted):  # type: ignore[no-untyped-def]
+            self.problems.append((x0, m0, u.copy(), self.u_prev, ref.copy()))
+            return super()._gauss_newton(x0, m0, u, cost, key, ref, shifted)
+
+    s = SMALL
+    n = s.horizon
+    ctrl = Recording(i0, settings=s)
+    plant = SmaActuator(params, seed=0)
+    y = plant.last.measured
+    for k in range(24):
+        w = np.full(n + 1, 2.5 if k < 4 else (1.5 if k < 14 else 3.5))
+        y = plant.step(ctrl.step(y, w))
+    graphs = ctrl.graphs
+    damping = s.dampings[0]
+    assert len(ctrl.problems) >= 20
+    for x0, m0, u, u_prev, ref in ctrl.problems:
+        h, g = (np.asarray(v, dtype=float) for v in graphs.gn_setup(x0, m0, ctrl.theta, u,
+                                                                    u_prev, ref))
+        d, _, done = _graph_qp(graphs, h, g.ravel(), u, damping)
+        ref_qp = box_qp(h + damping * np.diag(np.diag(h) + 1.0), g.ravel(), s.u_min - u,
+                        s.u_max - u)
+        assert done and ref_qp.converged
+        np.testing.assert_allclose(d, ref_qp.d, rtol=0.0, atol=1e-9)
+    diff = np.eye(n) - np.eye(n, k=-1)
+    for k in (3, 8, 15):
+        j = np.eye(n) + 0.02 * np.tril(rng.normal(size=(n, n)))
+        h = j.T @ j + s.move_weight * diff.T @ diff
+        u = rng.uniform(0.3, 0.5, n)
+        target = np.zeros(n)  # a step to u + target: k samples far beyond a bound
+        out = rng.choice(n, size=k, replace=False)
+        target[out] = rng.choice([-2.0, 2.0], size=k)
+        g = -(h + damping * np.diag(np.diag(h) + 1.0)) @ target
+        d, count, done = _graph_qp(graphs, h, g, u, damping)
+        ref_qp = box_qp(h + damping * np.diag(np.diag(h) + 1.0), g, s.u_min - u, s.u_max - u)
+        assert done and ref_qp.converged
+        np.testing.assert_allclose(d, ref_qp.d, rtol=0.0, atol=1e-9)
+        assert count == 2 and ref_qp.iterations == k + 1, (k, count, ref_qp.iterations)
+
+
+def test_rollouts_are_the_models_to_the_bit(held, rng):
+    """The candidates' shared-prefix rollouts of the common-subexpression stage give the
+    costs of the model's own rollout of every plan, to the bit; the stage has fewer
+    operations than the model's step."""
+    from smampc.estimation import wire_model
+    from smampc.pmpc._graphs import _stage, pmpc_graphs
+
+    s = SMALL
+    n = s.horizon
+    model = wire_model(n, compile_c=False, reversal_heat_flow=0.05)
+    graphs = pmpc_graphs(model, s)
+    assert _stage(model).n_instructions() < 0.85 * model.step.n_instructions()
+    mem = np.asarray(model.empty_memory())
+    theta = np.array([1.0, 0.0, 25.0])
+    u_prev = 0.3
+    for _ in range(3):
+        x0 = np.array([rng.uniform(55.0, 80.0), rng.uniform(0.2, 0.8)])
+        ref = rng.uniform(1.0, 4.0, n)
+        plans, cost, _ = graphs.candidates(x0, mem, theta, rng.uniform(0.0, 0.85, n), u_prev,
+                                           0.35, ref)
+        plans = np.asarray(plans, dtype=float)
+        cost = np.asarray(cost, dtype=float).ravel()
+        for c in range(plans.shape[1]):
+            # the same arithmetic as the graph's cost, on the model's rollout, as a graph
+            uc = ca.MX.sym("u", n)
+            pos, temp = model.rollout(x0, mem, uc.T, theta)
+            e = pos.T - ref
+            du = uc - ca.vertcat(u_prev, uc[: n - 1])
+            over = ca.fmax(temp.T - s.t_ceiling, 0.0)
+            j = (ca.sum1(e * e) + s.move_weight * ca.sum1(du * du)
+                 + s.ceiling_weight * ca.sum1(over * over))
+            assert float(ca.Function("j", [uc], [j])(plans[:, c])) == cost[c], c
+
+
 # ---------------------------------------------------------------------------- the law
 def _ipopt_reference(ctrl: PhysicsMpc, x0: np.ndarray, ref: np.ndarray,
                      starts: list[np.ndarray]) -> tuple[ca.Function, float]:

@@ -232,12 +232,13 @@ def _stage(sym: WireModel) -> ca.Function:
     return ca.Function("pmpc_stage", [x, m, u, th], [xn, mn, pn, xn[0]], {"cse": True})
 
 
-def _rollout(sym: WireModel, n: int) -> ca.Function:
+def _rollout(stage: ca.Function, n: int) -> ca.Function:
     """``(x0, m0, u[1×n], θ) → (x[2×n], m[·×n], pos[1×n], T[1×n])``: ``n`` periods of
-    :func:`_stage` (state, memory, position and temperature after each)."""
-    acc = _stage(sym).mapaccum(f"pmpc_acc{n}", n, [0, 1], [0, 1])
+    ``stage`` (:func:`_stage`; state, memory, position and temperature after each). Every
+    length calls the same ``stage`` object: the generated C has its code once."""
+    acc = stage.mapaccum(f"pmpc_acc{n}", n, [0, 1], [0, 1])
     x0 = ca.MX.sym("x0", 2)
-    m0 = ca.MX.sym("m0", sym.memory_size)
+    m0 = ca.MX.sym("m0", stage.size1_in(1))
     um = ca.MX.sym("u", 1, n)
     thm = ca.MX.sym("theta", 3)
     xs, ms, ps, ts = acc(x0, m0, um, ca.repmat(thm, 1, n))
@@ -270,10 +271,11 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     rho, wc = s.move_weight, s.ceiling_weight
     cap_iterations = 3 * n + 10 if s.qp_iterations is None else int(s.qp_iterations)
     rollouts: dict[int, ca.Function] = {}
+    stage = _stage(sym)
 
     def rollout(length: int) -> ca.Function:
         if length not in rollouts:
-            rollouts[length] = _rollout(sym, length)
+            rollouts[length] = _rollout(stage, length)
         return rollouts[length]
 
     rollout_a = rollout(n).map(na)
