@@ -67,11 +67,11 @@ def test_graph_qp_start_fixes_the_clipped_bounds_at_once(held, rng):
     confirms) where the primal method needs k + 1."""
     params, i0 = held
 
-    class Recording(PhysicsMpc):
-        problems: list[tuple[np.ndarray, ...]] = []
+    problems: list[tuple[np.ndarray, ...]] = []
 
+    class Recording(PhysicsMpc):
         def _gauss_newton(self, x0, m0, u, cost, key, ref, shifted):  # type: ignore[no-untyped-def]
-            self.problems.append((x0, m0, u.copy(), self.u_prev, ref.copy()))
+            problems.append((x0, m0, u.copy(), self.u_prev, ref.copy()))
             return super()._gauss_newton(x0, m0, u, cost, key, ref, shifted)
 
     s = SMALL
@@ -84,8 +84,8 @@ def test_graph_qp_start_fixes_the_clipped_bounds_at_once(held, rng):
         y = plant.step(ctrl.step(y, w))
     graphs = ctrl.graphs
     damping = s.dampings[0]
-    assert len(ctrl.problems) >= 20
-    for x0, m0, u, u_prev, ref in ctrl.problems:
+    assert len(problems) >= 20
+    for x0, m0, u, u_prev, ref in problems:
         h, g = (np.asarray(v, dtype=float) for v in graphs.gn_setup(x0, m0, ctrl.theta, u,
                                                                     u_prev, ref))
         d, _, done = _graph_qp(graphs, h, g.ravel(), u, damping)
@@ -107,6 +107,34 @@ def test_graph_qp_start_fixes_the_clipped_bounds_at_once(held, rng):
         assert done and ref_qp.converged
         np.testing.assert_allclose(d, ref_qp.d, rtol=0.0, atol=1e-9)
         assert count == 2 and ref_qp.iterations == k + 1, (k, count, ref_qp.iterations)
+
+
+def test_graph_qp_start_never_raises_the_objective(rng):
+    """The start's jump (the projection of the equality-constrained minimiser) is taken only
+    where it lowers ½ dᵀHd + gᵀd: on strongly coupled problems (J of cumulative effects, as
+    heat on position) the projection is often worse than the start, and a QP capped after
+    its first iteration must still end no worse than the projection of 0."""
+    from smampc.estimation import wire_model
+    from smampc.pmpc._graphs import pmpc_graphs
+
+    s = SMALL
+    n = s.horizon
+    graphs = pmpc_graphs(wire_model(n, compile_c=False, reversal_heat_flow=0.05), s)
+    diff = np.eye(n) - np.eye(n, k=-1)
+    jumped = 0
+    for _ in range(40):
+        j = np.tril(np.ones((n, n))) * rng.uniform(0.5, 1.5, (n, 1))
+        h = j.T @ j + s.move_weight * diff.T @ diff
+        u = rng.uniform(s.u_min, s.u_max, n)
+        g = j.T @ (5.0 * rng.normal(size=n))
+        hd, lo, hi, d1, act, _, _ = (np.asarray(v, dtype=float)
+                                     for v in graphs.qp_init(h, g, u, 1e-9))
+        d0 = np.clip(0.0, lo.ravel(), hi.ravel())
+        d1 = d1.ravel()
+        q0, q1 = 0.5 * d0 @ hd @ d0 + g @ d0, 0.5 * d1 @ hd @ d1 + g @ d1
+        assert q1 <= q0 + 1e-12 * abs(q0), (q0, q1)
+        jumped += int(np.sum(act != 0) > 1)
+    assert jumped > 0  # the jump was taken somewhere (more than one bound fixed at once)
 
 
 def test_rollouts_are_the_models_to_the_bit(held, rng):

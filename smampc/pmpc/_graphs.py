@@ -28,8 +28,9 @@ the flat reversal memory, ``θ`` the lot parameters):
     its projection, with every bound it clips fixed at once (the primal method would fix
     them one per iteration, each an LDLᵀ of the whole N × N system). The iterations that
     follow are the primal method's, so from the same final active set the QP's solution
-    is the same to the bit; measured on a sine20 run: 3.3 → 1.4 iterations per QP after
-    the first.
+    is the same to the bit (it differs, by ≈ 1e-40, only where a variable sits on its bound
+    with a zero multiplier). Measured on the suite's pulse run (seed 0): 6.05 → 2.50 LDLᵀ
+    factorisations per QP (2,400 QPs; 19 with such a difference).
 ``qp_iter``
     ``(H_d, g, lo, hi, d, active, scale) → (d, active, done)``: :data:`QP_PER_CALL`
     iterations (frozen once done) of the
@@ -72,7 +73,7 @@ DAMPINGS: tuple[float, ...] = (1e-9, 1e-3, 1e-1)
 #: Relative tolerance of the QP's bound and multiplier tests.
 QP_TOL = 1e-12
 #: Active-set iterations per call of ``qp_iter`` (the loop around it stops when one is done;
-#: one: with the start's jump (``qp_init``) a QP needs ≈ 1.4 iterations after the first, so
+#: one: with the start's jump (``qp_init``) a QP needs ≈ 1.5 iterations after the first, so
 #: a batch of several would mostly compute frozen copies).
 QP_PER_CALL = 1
 
@@ -131,8 +132,10 @@ def _qp_update(h: Any, g: Any, lo: Any, hi: Any, d: Any, act: Any, scale: Any, *
 
     ``jump``: when the target leaves the box, go to its projection and fix *every* free
     variable it clipped (instead of stepping to the first bound in the way and fixing that
-    one): the start of the QP (:func:`pmpc_graphs`' ``qp_init``), which so fixes in one
-    iteration the bounds the primal method would add one per iteration.
+    one) if that does not raise the QP's objective: the start of the QP
+    (:func:`pmpc_graphs`' ``qp_init``), which so fixes in one iteration the bounds the
+    primal method would add one per iteration, and keeps its descent (a capped QP still
+    ends no worse than its start).
     Returns ``(d_next, active_next, done)``."""
     n = g.shape[0]
     idx = ca.DM(np.arange(n, dtype=float))
@@ -158,21 +161,25 @@ def _qp_update(h: Any, g: Any, lo: Any, hi: Any, d: Any, act: Any, scale: Any, *
     worst = _first_index(viol, v_max, idx)
     converged = v_max <= QP_TOL * scale
     a_stat = ca.if_else(ca.logic_or(converged, idx != worst), act, 0.0)
+    # blocked: step to the first bound in the way (ratio test over the free variables)
+    ratio = ca.if_else(p < 0.0, (lo - d) / p, ca.if_else(p > 0.0, (hi - d) / p, ca.inf))
+    ratio = ca.if_else(free, ratio, ca.inf)
+    r_min = ca.mmin(ratio)
+    j = _first_index(ratio, r_min, idx)
+    alpha = ca.fmin(ca.fmax(r_min, 0.0), 1.0)
+    at_j = idx == j
+    moved = ca.if_else(at_j, ca.if_else(p < 0.0, lo, hi), d + alpha * p)
+    d_step = ca.fmin(ca.fmax(moved, lo), hi)
+    a_step = ca.if_else(at_j, ca.if_else(p < 0.0, -1.0, 1.0), act)
     if jump:
-        # blocked: the projection of the target, the clipped variables fixed at their bound
-        d_step = d_stat
-        a_step = ca.if_else(below, -1.0, ca.if_else(above, 1.0, act))
-    else:
-        # blocked: step to the first bound in the way (ratio test over the free variables)
-        ratio = ca.if_else(p < 0.0, (lo - d) / p, ca.if_else(p > 0.0, (hi - d) / p, ca.inf))
-        ratio = ca.if_else(free, ratio, ca.inf)
-        r_min = ca.mmin(ratio)
-        j = _first_index(ratio, r_min, idx)
-        alpha = ca.fmin(ca.fmax(r_min, 0.0), 1.0)
-        at_j = idx == j
-        moved = ca.if_else(at_j, ca.if_else(p < 0.0, lo, hi), d + alpha * p)
-        d_step = ca.fmin(ca.fmax(moved, lo), hi)
-        a_step = ca.if_else(at_j, ca.if_else(p < 0.0, -1.0, 1.0), act)
+        # or, if it lowers the QP's objective ½ dᵀHd + gᵀd (so every iterate stays no worse
+        # than the start, as in the primal method), the projection of the target with the
+        # clipped variables fixed at their bound
+        q_jump = 0.5 * ca.dot(d_stat, grad + g)
+        q_now = 0.5 * ca.dot(d, ca.mtimes(h, d) + 2.0 * g)
+        take = q_jump <= q_now
+        d_step = ca.if_else(take, d_stat, d_step)
+        a_step = ca.if_else(take, ca.if_else(below, -1.0, ca.if_else(above, 1.0, act)), a_step)
     d_new = ca.if_else(blocked, d_step, d_stat)
     a_new = ca.if_else(blocked, a_step, a_stat)
     done = ca.if_else(blocked, 0.0, ca.if_else(converged, 1.0, 0.0))
@@ -314,12 +321,12 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
         pos_cols.append(pc.T)
         temp_cols.append(tc.T)
     for li in range(2 if lengths else 0):
-        first = 3 + li * len(lengths)
+        col0 = 3 + li * len(lengths)
         longest = max(range(len(lengths)), key=lambda i: lengths[i])
         m_top = lengths[longest]
-        xc, mc, pc, tc = rollout(m_top)(x0, m0, plans[:m_top, first + longest].T, th)
+        xc, mc, pc, tc = rollout(m_top)(x0, m0, plans[:m_top, col0 + longest].T, th)
         for i, m in enumerate(lengths):
-            col = first + i
+            col = col0 + i
             _, _, pt, tt = rollout(n - m)(xc[:, m - 1], mc[:, m - 1], plans[m:, col].T, th)
             pos_cols.append(ca.vertcat(pc[:m].T, pt.T))
             temp_cols.append(ca.vertcat(tc[:m].T, tt.T))
