@@ -320,6 +320,8 @@ def test_settings_are_validated():
         PhysicsMpcSettings(reversal_heat_flow=-0.1)
     with pytest.raises(ValueError, match="hysteresis"):
         PhysicsMpcSettings(hysteresis="preisach")
+    with pytest.raises(TypeError, match="qp_jump='yes'"):
+        PhysicsMpcSettings(qp_jump="yes")  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------------------- closed loop

@@ -89,7 +89,9 @@ FloatArray = NDArray[np.float64]
 
 #: The embedded (Cortex-M4F) tuning, as :class:`PhysicsMpcSettings` keyword arguments:
 #: horizon 40, 2 RK4 steps per sample, one Gauss–Newton start and iteration, one damping,
-#: at most 4 QP iterations, eight "0 A / u_max for m samples" candidates. Its measured cost and
+#: at most 4 QP iterations from the primal start (``qp_jump=False``: with 4 iterations the
+#: jump start's path tracked worse, sine20 seed 1 2.29 mm vs 0.13 mm), eight "0 A / u_max for
+#: m samples" candidates. Its measured cost and
 #: tracking are at :data:`smampc.codegen.pmpc_c.EMBEDDED_SETTINGS` (the same dict).
 EMBEDDED_TUNING: dict[str, Any] = {
     "horizon": 40,
@@ -99,6 +101,7 @@ EMBEDDED_TUNING: dict[str, Any] = {
     "candidate_lengths": (2, 6, 15, 30),
     "qp_iterations": 4,
     "dampings": (1e-3,),
+    "qp_jump": False,
 }
 
 
@@ -164,6 +167,13 @@ class PhysicsMpcSettings:
     dampings : tuple of float
         Levenberg–Marquardt dampings tried in turn until a Gauss–Newton step lowers the cost
         (default ``(1e-9, 1e-3, 1e-1)``).
+    qp_jump : bool
+        Start each QP with the jump (:mod:`smampc.pmpc._graphs`, ``qp_init``): every bound
+        the first equality-constrained step clips fixed at once, where that lowers the QP's
+        objective (default). The same solution as the primal start's (to the bit, but for
+        variables on a bound with a zero multiplier) in fewer LDLᵀ factorisations (suite
+        pulse, seed 0: 2.50 vs 6.05 per QP); False: the primal start (the path of a QP
+        capped by ``qp_iterations`` is then the one the embedded tuning was tuned on).
     """
 
     horizon: int = 50
@@ -191,6 +201,7 @@ class PhysicsMpcSettings:
     n_substeps: int = 5
     qp_iterations: int | None = None
     dampings: tuple[float, ...] = DAMPINGS
+    qp_jump: bool = True
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -226,6 +237,9 @@ class PhysicsMpcSettings:
         if not damp:
             raise ValueError("dampings=() must hold at least one value in [0, 1e6]")
         put("dampings", damp)
+        if not isinstance(self.qp_jump, (bool, np.bool_)):
+            raise TypeError(f"qp_jump={self.qp_jump!r} must be a bool (True or False)")
+        put("qp_jump", bool(self.qp_jump))
         if self.thermal is None:
             put("thermal", ThermalModel.sma_default())
         elif not isinstance(self.thermal, ThermalModel):

@@ -24,9 +24,11 @@ the flat reversal memory, ``θ`` the lot parameters):
     ``(H, g, u, damping) → (H_d, lo, hi, d, active, scale, done)``: the damped Hessian
     ``H + damping·(diag H + I)``, the box of the step ``u_min − u ≤ d ≤ u_max − u``, and
     the first active-set iteration from the projection of 0 (its active set: −1 lower, +1
-    upper, 0 free) — with a jump: if the equality-constrained minimiser leaves the box,
-    its projection, with every bound it clips fixed at once (the primal method would fix
-    them one per iteration, each an LDLᵀ of the whole N × N system). The iterations that
+    upper, 0 free) — with a jump (the settings' ``qp_jump``, default): if the
+    equality-constrained minimiser leaves the box and its projection lowers the QP's
+    objective, that projection, with every bound it clips fixed at once (the primal
+    method would fix them one per iteration, each an LDLᵀ of the whole N × N system). The
+    iterations that
     follow are the primal method's, so from the same final active set the QP's solution
     is the same to the bit (it differs, by ≈ 1e-40, only where a variable sits on its bound
     with a zero multiplier). Measured on the suite's pulse run (seed 0): 6.05 → 2.50 LDLᵀ
@@ -386,9 +388,10 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     act0 = ca.if_else(ca.logic_and(d0 >= hi, grad0 < 0.0), 1.0,
                       ca.if_else(ca.logic_and(d0 <= lo, grad0 > 0.0), -1.0, 0.0))
     scale0 = 1.0 + ca.fmax(ca.mmax(ca.fabs(gq)), 0.0)
-    # the first iteration, with the jump: from the start's active set straight to the
-    # projection of the equality-constrained minimiser, every bound it clips fixed
-    d1, act1, done1 = _qp_update(hd, gq, lo, hi, d0, act0, scale0, jump=True)
+    # the first iteration, with the jump (settings' qp_jump): from the start's active set
+    # straight to the projection of the equality-constrained minimiser, every bound it
+    # clips fixed, where that lowers the objective
+    d1, act1, done1 = _qp_update(hd, gq, lo, hi, d0, act0, scale0, jump=bool(s.qp_jump))
     qp_init = ca.Function("pmpc_qp_init", [hq, gq, u, damp],
                           [hd, lo, hi, d1, act1, scale0, done1],
                           ["H", "g", "u", "damping"],
