@@ -172,7 +172,7 @@ class PhysicsMpcSettings:
         the first equality-constrained step clips fixed at once, where that lowers the QP's
         objective (default). The same solution as the primal start's (to the bit, but for
         variables on a bound with a zero multiplier) in fewer LDLᵀ factorisations (suite
-        pulse, seed 0: 2.50 vs 6.05 per QP); False: the primal start (the path of a QP
+        pulse, seed 0: 2.86 vs 5.22 per QP); False: the primal start (the path of a QP
         capped by ``qp_iterations`` is then the one the embedded tuning was tuned on).
     """
 

@@ -30,9 +30,9 @@ the flat reversal memory, ``θ`` the lot parameters):
     method would fix them one per iteration, each an LDLᵀ of the whole N × N system). The
     iterations that
     follow are the primal method's, so from the same final active set the QP's solution
-    is the same to the bit (it differs, by ≈ 1e-40, only where a variable sits on its bound
-    with a zero multiplier). Measured on the suite's pulse run (seed 0): 6.05 → 2.50 LDLᵀ
-    factorisations per QP (2,400 QPs; 19 with such a difference).
+    is the same to the bit (it differs, within the QP's tolerance, only where a variable
+    sits on its bound with a zero multiplier). Measured on the suite's pulse run (seed 0):
+    5.22 → 2.86 LDLᵀ factorisations per QP (2,400 QPs; 7 differ, by ≤ 3.3e-10 A).
 ``qp_iter``
     ``(H_d, g, lo, hi, d, active, scale) → (d, active, done)``: :data:`QP_PER_CALL`
     iterations (frozen once done) of the
@@ -75,8 +75,8 @@ DAMPINGS: tuple[float, ...] = (1e-9, 1e-3, 1e-1)
 #: Relative tolerance of the QP's bound and multiplier tests.
 QP_TOL = 1e-12
 #: Active-set iterations per call of ``qp_iter`` (the loop around it stops when one is done;
-#: one: with the start's jump (``qp_init``) a QP needs ≈ 1.5 iterations after the first, so
-#: a batch of several would mostly compute frozen copies).
+#: one: with the start's jump (``qp_init``) a QP needs ≈ 2 iterations after the first, so a
+#: batch of several would mostly compute frozen copies).
 QP_PER_CALL = 1
 
 
