@@ -59,12 +59,13 @@ __all__ = [
 #: The embedded (Cortex-M4F) tuning: horizon 40 samples (4 s, longer than the ≈ 3 s of
 #: passive cooling a cut to 0 A needs), 2 RK4 steps per sample in the predictor and the EKF
 #: (50 ms; the default 5), one Gauss–Newton start with one iteration and one damping (1e-3),
-#: at most 4 active-set iterations per QP (one call of ``qp_iter``), and eight "0 A / I_max
-#: for m samples" candidates (m ∈ {2, 6, 15, 30}; the default eighteen). Measured (float
+#: at most 4 active-set iterations per QP from the primal start (``qp_init`` and up to three
+#: calls of ``qp_iter``), and eight "0 A / I_max for m samples" candidates (m ∈ {2, 6, 15,
+#: 30}; the default eighteen). Measured (``benchmarks/bench_pmpc.py --cortex-m4``: float
 #: build, ``arm-none-eabi-gcc -O2``, QEMU mps2-an386 with ``-icount shift=0``, a 60-sample
-#: closed-loop sine20 trace): 7.58 M instructions per step median, 7.60 M max (the budget:
-#: 8.4 M cycles = half of 0.1 s at 168 MHz; instructions, not cycles), ``pmpc.o`` 177,849 B
-#: of flash, ``pmpc_state`` 125,216 B of RAM. The same tuning in double (software floating
+#: closed-loop sine20 trace): 5.15 M instructions per step median, 5.97 M max (the budget:
+#: 8.4 M cycles = half of 0.1 s at 168 MHz; instructions, not cycles), ``pmpc.o`` 179,873 B
+#: of flash, ``pmpc_state`` 77,924 B of RAM. The same tuning in double (software floating
 #: point on the M4F) was measured at N = 30 only: ≈ 20× the instructions of float (227 M vs
 #: 11.1 M per step) and 354 kB of flash. Tracking against the default tuning (seed 0, quick
 #: suite, RMSE mm, embedded / default): pulse 0.236 / 0.125, step 0.0101 / 0.0354, sine20
