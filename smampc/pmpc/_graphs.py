@@ -21,9 +21,18 @@ the flat reversal memory, ``θ`` the lot parameters):
     ``(x0, m0, θ, u[N], u_prev, ref[N]) → (H[N×N], g[N])``: the Gauss–Newton normal equations
     ``H = JᵀJ``, ``g = Jᵀr`` of the stacked residual (tracking, √ρ·moves, √w_c·ceiling).
 ``qp_init``
-    ``(H, g, u, damping) → (H_d, lo, hi, d, active, scale)``: the damped Hessian
-    ``H + damping·(diag H + I)``, the box of the step ``u_min − u ≤ d ≤ u_max − u``, the
-    start (the projection of 0) and its active set (−1 lower, +1 upper, 0 free).
+    ``(H, g, u, damping) → (H_d, lo, hi, d, active, scale, done)``: the damped Hessian
+    ``H + damping·(diag H + I)``, the box of the step ``u_min − u ≤ d ≤ u_max − u``, and
+    the first active-set iteration from the projection of 0 (its active set: −1 lower, +1
+    upper, 0 free) — with a jump (the settings' ``qp_jump``, default): if the
+    equality-constrained minimiser leaves the box and its projection lowers the QP's
+    objective, that projection, with every bound it clips fixed at once (the primal
+    method would fix them one per iteration, each an LDLᵀ of the whole N × N system). The
+    iterations that
+    follow are the primal method's, so from the same final active set the QP's solution
+    is the same to the bit (it differs, within the QP's tolerance, only where a variable
+    sits on its bound with a zero multiplier). Measured on the suite's pulse run (seed 0):
+    5.22 → 2.86 LDLᵀ factorisations per QP (2,400 QPs; 7 differ, by ≤ 3.3e-10 A).
 ``qp_iter``
     ``(H_d, g, lo, hi, d, active, scale) → (d, active, done)``: :data:`QP_PER_CALL`
     iterations (frozen once done) of the
@@ -65,8 +74,10 @@ ALPHAS: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1)
 DAMPINGS: tuple[float, ...] = (1e-9, 1e-3, 1e-1)
 #: Relative tolerance of the QP's bound and multiplier tests.
 QP_TOL = 1e-12
-#: Active-set iterations per call of ``qp_iter`` (the loop around it stops when one is done).
-QP_PER_CALL = 4
+#: Active-set iterations per call of ``qp_iter`` (the loop around it stops when one is done;
+#: one: with the start's jump (``qp_init``) a QP needs ≈ 2 iterations after the first, so a
+#: batch of several would mostly compute frozen copies).
+QP_PER_CALL = 1
 
 
 @dataclass(frozen=True)
@@ -81,8 +92,9 @@ class PmpcGraphs:
     n_candidates : int
         K.
     qp_cap : int
-        Calls of ``qp_iter`` at most (``⌈(3 N + 10) / QP_PER_CALL⌉``, or the settings'
-        ``qp_iterations`` in place of ``3 N + 10``; each :data:`QP_PER_CALL` iterations).
+        Calls of ``qp_iter`` at most after ``qp_init`` (which makes the first iteration):
+        ``⌈(3 N + 10 − 1) / QP_PER_CALL⌉``, or the settings' ``qp_iterations`` in place of
+        ``3 N + 10``; each call :data:`QP_PER_CALL` iterations.
     """
 
     candidates: ca.Function
@@ -113,12 +125,21 @@ def _qp_symbols(n: int) -> tuple[Any, ...]:
             ca.MX.sym("d", n), ca.MX.sym("active", n), ca.MX.sym("scale"))
 
 
-def _qp_iteration(n: int) -> ca.Function:
-    """One active-set iteration (see :func:`smampc.pmpc.box_qp` for the method), vectorised:
-    every step is an elementwise operation, a product, a min/max over the entries or one
-    LDLᵀ solve, so the graph (and its C) is small and the result does not depend on how the
-    loops are written."""
-    h, g, lo, hi, d, act, scale = _qp_symbols(n)
+def _qp_update(h: Any, g: Any, lo: Any, hi: Any, d: Any, act: Any, scale: Any, *,
+               jump: bool) -> tuple[Any, Any, Any]:
+    """One active-set iteration on MX (see :func:`smampc.pmpc.box_qp` for the method),
+    vectorised: every step is an elementwise operation, a product, a min/max over the
+    entries or one LDLᵀ solve, so the graph (and its C) is small and the result does not
+    depend on how the loops are written.
+
+    ``jump``: when the target leaves the box, go to its projection and fix *every* free
+    variable it clipped (instead of stepping to the first bound in the way and fixing that
+    one) if that does not raise the QP's objective: the start of the QP
+    (:func:`pmpc_graphs`' ``qp_init``), which so fixes in one iteration the bounds the
+    primal method would add one per iteration, and keeps its descent (a capped QP still
+    ends no worse than its start).
+    Returns ``(d_next, active_next, done)``."""
+    n = g.shape[0]
     idx = ca.DM(np.arange(n, dtype=float))
     free = act == 0.0
     fixed = 1.0 - free
@@ -130,8 +151,9 @@ def _qp_iteration(n: int) -> ca.Function:
     target = ca.if_else(free, sol, d)
     p = target - d
     btol = QP_TOL * (1.0 + ca.fabs(d))
-    out = ca.logic_or(target < lo - btol, target > hi + btol)
-    blocked = ca.mmax(ca.if_else(free, out, 0.0)) > 0.0
+    below = ca.logic_and(free, target < lo - btol)
+    above = ca.logic_and(free, target > hi + btol)
+    blocked = ca.mmax(ca.logic_or(below, above)) > 0.0
     # stationary: the target (clipped); the multipliers at a lower bound must be ≥ 0, at an
     # upper ≤ 0, else the worst violation is freed
     d_stat = ca.fmin(ca.fmax(target, lo), hi)
@@ -151,9 +173,25 @@ def _qp_iteration(n: int) -> ca.Function:
     moved = ca.if_else(at_j, ca.if_else(p < 0.0, lo, hi), d + alpha * p)
     d_step = ca.fmin(ca.fmax(moved, lo), hi)
     a_step = ca.if_else(at_j, ca.if_else(p < 0.0, -1.0, 1.0), act)
+    if jump:
+        # or, if it lowers the QP's objective ½ dᵀHd + gᵀd (so every iterate stays no worse
+        # than the start, as in the primal method), the projection of the target with the
+        # clipped variables fixed at their bound
+        q_jump = 0.5 * ca.dot(d_stat, grad + g)
+        q_now = 0.5 * ca.dot(d, ca.mtimes(h, d) + 2.0 * g)
+        take = q_jump <= q_now
+        d_step = ca.if_else(take, d_stat, d_step)
+        a_step = ca.if_else(take, ca.if_else(below, -1.0, ca.if_else(above, 1.0, act)), a_step)
     d_new = ca.if_else(blocked, d_step, d_stat)
     a_new = ca.if_else(blocked, a_step, a_stat)
     done = ca.if_else(blocked, 0.0, ca.if_else(converged, 1.0, 0.0))
+    return d_new, a_new, done
+
+
+def _qp_iteration(n: int) -> ca.Function:
+    """One active-set iteration (:func:`_qp_update`) as a Function."""
+    h, g, lo, hi, d, act, scale = _qp_symbols(n)
+    d_new, a_new, done = _qp_update(h, g, lo, hi, d, act, scale, jump=False)
     return ca.Function("pmpc_qp_iter1", [h, g, lo, hi, d, act, scale], [d_new, a_new, done],
                        ["H", "g", "lo", "hi", "d", "active", "scale"],
                        ["d_next", "active_next", "done"])
@@ -163,6 +201,12 @@ def _qp_iterations(n: int, per_call: int) -> ca.Function:
     """``per_call`` iterations of :func:`_qp_iteration` in one call; once one reports done,
     the rest copy its result (so calling it until done is the one-iteration loop exactly)."""
     one = _qp_iteration(n)
+    if per_call == 1:
+        h, g, lo, hi, d, act, scale = _qp_symbols(n)
+        return ca.Function("pmpc_qp_iter", [h, g, lo, hi, d, act, scale],
+                           one(h, g, lo, hi, d, act, scale),
+                           ["H", "g", "lo", "hi", "d", "active", "scale"],
+                           ["d_next", "active_next", "done"])
     h, g, lo, hi, d, act, scale = _qp_symbols(n)
     done = ca.MX(0.0)
     dk, ak = d, act
@@ -175,6 +219,40 @@ def _qp_iterations(n: int, per_call: int) -> ca.Function:
     return ca.Function("pmpc_qp_iter", [h, g, lo, hi, d, act, scale], [dk, ak, done],
                        ["H", "g", "lo", "hi", "d", "active", "scale"],
                        ["d_next", "active_next", "done"])
+
+
+def _stage(sym: WireModel) -> ca.Function:
+    """``(x, m, u, θ) → (x_next, m_next, pos_next, T_next)``: one period of the model with
+    its common subexpressions merged (CasADi's ``cse`` option, CasADi ≥ 3.6).
+
+    The stage is the model's own step and output (:attr:`WireModel.step`,
+    :attr:`WireModel.output`), inlined: the stage of :attr:`WireModel.rollout`. ``cse``
+    evaluates each distinct operation on the same operands once (the memory update's heat
+    flows and the first RK4 stage's, for one), so the values are the model's to the bit,
+    at ≈ 80 % of its operations.
+    """
+    nm = sym.memory_size
+    x = ca.SX.sym("x", 2)
+    m = ca.SX.sym("m", nm)
+    u = ca.SX.sym("u")
+    th = ca.SX.sym("theta", 3)
+    xn, mn = sym.step(x, m, u, th)
+    pn = sym.output(xn, th)[0]
+    return ca.Function("pmpc_stage", [x, m, u, th], [xn, mn, pn, xn[0]], {"cse": True})
+
+
+def _rollout(stage: ca.Function, n: int) -> ca.Function:
+    """``(x0, m0, u[1×n], θ) → (x[2×n], m[·×n], pos[1×n], T[1×n])``: ``n`` periods of
+    ``stage`` (:func:`_stage`; state, memory, position and temperature after each). Every
+    length calls the same ``stage`` object: the generated C has its code once."""
+    acc = stage.mapaccum(f"pmpc_acc{n}", n, [0, 1], [0, 1])
+    x0 = ca.MX.sym("x0", 2)
+    m0 = ca.MX.sym("m0", stage.size1_in(1))
+    um = ca.MX.sym("u", 1, n)
+    thm = ca.MX.sym("theta", 3)
+    xs, ms, ps, ts = acc(x0, m0, um, ca.repmat(thm, 1, n))
+    return ca.Function(f"pmpc_rollout{n}", [x0, m0, um, thm], [xs, ms, ps, ts],
+                       ["x0", "m0", "u", "theta"], ["x", "m", "pos", "T"])
 
 
 def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
@@ -201,8 +279,15 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     nm = sym.memory_size
     rho, wc = s.move_weight, s.ceiling_weight
     cap_iterations = 3 * n + 10 if s.qp_iterations is None else int(s.qp_iterations)
-    rollout_k = sym.rollout.map(k)
-    rollout_a = sym.rollout.map(na)
+    rollouts: dict[int, ca.Function] = {}
+    stage = _stage(sym)
+
+    def rollout(length: int) -> ca.Function:
+        if length not in rollouts:
+            rollouts[length] = _rollout(stage, length)
+        return rollouts[length]
+
+    rollout_a = rollout(n).map(na)
 
     def costs(pos: Any, temp: Any, plans: Any, u_prev: Any, ref: Any, cols: int) -> Any:
         """Σ(pos − r)² + ρ Σ Δu² + w_c Σ max(0, T − T_ceil)² per column (MX)."""
@@ -227,8 +312,29 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
         for m in lengths:
             cols.append(ca.vertcat(ca.repmat(ca.MX(level), m, 1), ca.repmat(uh, n - m, 1)))
     plans = ca.fmin(ca.fmax(ca.horzcat(*cols), s.u_min), s.u_max)
-    pos, temp = rollout_k(x0, m0, ca.reshape(plans, 1, n * k), th)
-    cost_k = costs(ca.reshape(pos, n, k), ca.reshape(temp, n, k), plans, u_prev, ref, k)
+    # one rollout per plan, except that the "level for m samples, then hold" plans of a
+    # level share their common first samples: one chain of max(m) samples at the level,
+    # and from its state after m samples the hold's N − m (the same stage on the same
+    # inputs: the same values as N samples per plan, at 83 % of the stages by default)
+    pos_cols: list[Any] = []
+    temp_cols: list[Any] = []
+    for col in range(3):
+        _, _, pc, tc = rollout(n)(x0, m0, plans[:, col].T, th)
+        pos_cols.append(pc.T)
+        temp_cols.append(tc.T)
+    for li in range(2 if lengths else 0):
+        col0 = 3 + li * len(lengths)
+        longest = max(range(len(lengths)), key=lambda i: lengths[i])
+        m_top = lengths[longest]
+        xc, mc, pc, tc = rollout(m_top)(x0, m0, plans[:m_top, col0 + longest].T, th)
+        for i, m in enumerate(lengths):
+            col = col0 + i
+            _, _, pt, tt = rollout(n - m)(xc[:, m - 1], mc[:, m - 1], plans[m:, col].T, th)
+            pos_cols.append(ca.vertcat(pc[:m].T, pt.T))
+            temp_cols.append(ca.vertcat(tc[:m].T, tt.T))
+    pos = ca.horzcat(*pos_cols)
+    temp = ca.horzcat(*temp_cols)
+    cost_k = costs(pos, temp, plans, u_prev, ref, k)
     candidates = ca.Function(
         "pmpc_candidates", [x0, m0, th, plan, u_prev, u_hold, ref],
         [plans, cost_k, cost_k[0] - s.candidate_margin],
@@ -281,10 +387,15 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     grad0 = ca.mtimes(hd, d0) + gq
     act0 = ca.if_else(ca.logic_and(d0 >= hi, grad0 < 0.0), 1.0,
                       ca.if_else(ca.logic_and(d0 <= lo, grad0 > 0.0), -1.0, 0.0))
+    scale0 = 1.0 + ca.fmax(ca.mmax(ca.fabs(gq)), 0.0)
+    # the first iteration, with the jump (settings' qp_jump): from the start's active set
+    # straight to the projection of the equality-constrained minimiser, every bound it
+    # clips fixed, where that lowers the objective
+    d1, act1, done1 = _qp_update(hd, gq, lo, hi, d0, act0, scale0, jump=bool(s.qp_jump))
     qp_init = ca.Function("pmpc_qp_init", [hq, gq, u, damp],
-                          [hd, lo, hi, d0, act0, 1.0 + ca.fmax(ca.mmax(ca.fabs(gq)), 0.0)],
+                          [hd, lo, hi, d1, act1, scale0, done1],
                           ["H", "g", "u", "damping"],
-                          ["H_d", "lo", "hi", "d", "active", "scale"])
+                          ["H_d", "lo", "hi", "d", "active", "scale", "done"])
     qp_iter = _qp_iterations(n, QP_PER_CALL)
 
     # ------------------------------------------------------------ backtracking trial
@@ -292,7 +403,7 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     shifted = ca.MX.sym("shifted")
     alphas = ca.DM(ALPHAS).T
     trials = ca.fmin(ca.fmax(ca.repmat(u, 1, na) + ca.mtimes(dstep, alphas), s.u_min), s.u_max)
-    pos_a, temp_a = rollout_a(x0, m0, ca.reshape(trials, 1, n * na), th)
+    _, _, pos_a, temp_a = rollout_a(x0, m0, ca.reshape(trials, 1, n * na), th)
     cost_a = costs(ca.reshape(pos_a, n, na), ca.reshape(temp_a, n, na), trials, u_prev, ref, na)
     key_a = ca.if_else(shifted > 0.5, cost_a - s.candidate_margin, cost_a)
     trial = ca.Function("pmpc_trial", [x0, m0, th, u, dstep, ref, u_prev, shifted],
@@ -327,7 +438,7 @@ def pmpc_graphs(model: WireModel, settings: Any) -> PmpcGraphs:
     ths = ca.SX.sym("theta", 3)
     hold = ca.Function("pmpc_hold", [xs, ths], [sym.hold(xs, ths)], ["x", "theta"], ["u_hold"])
     return PmpcGraphs(candidates, gn_setup, qp_init, qp_iter, trial, condition, hold,
-                      n, k, -(-cap_iterations // QP_PER_CALL))
+                      n, k, -(-(cap_iterations - 1) // QP_PER_CALL))
 
 
 def core_source(functions: list[ca.Function], precision: str = "double", *,
