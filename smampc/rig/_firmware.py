@@ -144,6 +144,12 @@ class HostFirmware:
         self._bridge.start()
 
     def _serve(self) -> None:
+        try:
+            self._bridge_lines()
+        except ValueError:  # stdout closed by close() while the bridge still read
+            return
+
+    def _bridge_lines(self) -> None:
         assert self.proc.stdin is not None and self.proc.stdout is not None
         for line in self.proc.stdout:
             parts = line.split()
@@ -190,13 +196,13 @@ class HostFirmware:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+        self._bridge.join(timeout=2)  # the process is gone: its stdout ends the bridge's loop
         for f in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
             if f is not None:
                 try:
                     f.close()
                 except OSError:
                     pass
-        self._bridge.join(timeout=2)
 
 
 # ============================================================================ QEMU
