@@ -70,7 +70,7 @@ from smampc.safety.state_ranges import (
     check_state,
     state_ranges,
 )
-from smampc.safety.supervisor import ThermalModel
+from smampc.safety.thermal import ThermalModel
 
 __all__ = [
     "AdaptiveGpc",

@@ -66,18 +66,11 @@ from smampc.exceptions import SettingsTypeError
 from smampc.safety.cooling import (
     CoolingBounds,
     CoolingEstimator,
-    CoolingLimits,
     band_clamp,
-    cooling_update,
     restart_hold,
 )
 from smampc.safety.protection import (
-    RECORD_SIZE,
-    PlausibilityLimits,
-    Protection,
     Rule,
-    decode_temperature_record,
-    encode_temperature_record,
     exp_neg,
     plausibility_step,
     start_excess,
@@ -85,13 +78,8 @@ from smampc.safety.protection import (
     trip_next,
 )
 from smampc.safety.settings import (
-    CommandLimits,
-    FallbackSettings,
-    SensorLimits,
     SupervisorSettings,
-    WatchdogSettings,
 )
-from smampc.safety.thermal import ThermalModel
 from smampc.safety.types import (
     _REASON_COUNTER,
     EventKind,
@@ -103,32 +91,7 @@ from smampc.safety.types import (
     _as_float,
 )
 
-__all__ = [
-    "RECORD_SIZE",
-    "CommandLimits",
-    "CoolingBounds",
-    "CoolingEstimator",
-    "CoolingLimits",
-    "EventKind",
-    "FallbackSettings",
-    "MeasurementCheck",
-    "Mode",
-    "PlausibilityLimits",
-    "Protection",
-    "Reason",
-    "Rule",
-    "SafetyCounters",
-    "SafetyEvent",
-    "SensorLimits",
-    "Supervisor",
-    "SupervisorSettings",
-    "ThermalModel",
-    "WatchdogSettings",
-    "cooling_update",
-    "decode_temperature_record",
-    "encode_temperature_record",
-    "start_temperature",
-]
+__all__ = ["Supervisor"]
 
 
 class Supervisor:
